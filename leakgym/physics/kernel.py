@@ -1,0 +1,230 @@
+"""The compiled, batched integrator: RK4 substeps of Eq. 12 with contact, noise and sensors.
+
+One call advances every detector of a batch by one control step. Detectors are independent,
+so the batch is split across threads with ``numba.prange``; each detector runs exactly the
+same arithmetic whatever the batch size or thread count, so results are bit-identical
+between a single env and any sub-environment of a vector env.
+
+The physics is not rewritten here: the equation functions of ``drum.py``, ``contact.py``
+and ``noise.py`` are compiled as they are and called per detector.
+
+Per sensor sample (period ``T_s``) the kernel
+1. draws the sample's noise torques (roughness, vibration), held over the sample;
+2. runs ``substeps_per_sample`` RK4 steps of Eq. 12. The speed loop is advanced per substep
+   and the leak/joint/deposit torques (Eq. 7) are evaluated at each RK4 stage time;
+3. reads both sensors (Eq. 13) and applies drift, white noise and the FSR model.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from . import contact
+from . import model_params as mp
+from .contact import bump_normal_force, friction_sign, leak_normal_force
+from .drum import drum_acceleration, sensor_pair
+from .noise import counter_normals, fsr_reading, roughness_intensity
+
+_jit = numba.njit(cache=True)
+
+# Columns of the per-detector robot/noise state.
+R_POSITION, R_SPEED, R_VIB_PHASE, R_ROUGH_X, R_ROUGH_Y, R_DRIFT_1, R_DRIFT_2 = range(7)
+ROBOT_STATE_SIZE = 7
+# Columns of the per-sample outputs.
+K_POSITION, K_SPEED = 0, 1
+T_LEAK_FZ, T_OTHER_FZ = 0, 1
+# Noise streams of the counter-based generator.
+_STREAM_ROUGH = np.uint64(1)
+_STREAM_WHITE = np.uint64(2)
+_STREAM_DRIFT = np.uint64(3)
+
+
+@_jit
+def feature_forces(features, first, last, position, speed, model):
+    """Tangential forces of one detector's features ``first..last-1``: ``(leak F_z, other
+    F_z, M_x / R, M_y / R)``, with ``M`` from Eq. 7."""
+    leak_fz = 0.0
+    other_fz = 0.0
+    arm_x = 0.0
+    arm_y = 0.0
+    for f in range(first, last):
+        offset = position - features[f, contact.COL_POSITION]
+        if abs(offset) >= features[f, contact.COL_REACH]:
+            continue
+        sign = friction_sign(speed, model[mp.M_VEPS])
+        if features[f, contact.COL_KIND] == contact.FEATURE_LEAK:
+            normal = leak_normal_force(
+                offset, speed, features[f, contact.COL_SIZE], features[f, contact.COL_LOAD],
+                model[mp.M_BAND], model[mp.M_APPROACH_GAIN], model[mp.M_APPROACH_LENGTH],
+                model[mp.M_SEAL_SPEED], model[mp.M_SEAL_DIAMETER],
+            )
+            fz = sign * model[mp.M_MU] * normal  # Eq. 2 with Coulomb friction
+            leak_fz += fz
+        else:
+            normal = bump_normal_force(offset, features[f, contact.COL_SIZE],
+                                       features[f, contact.COL_LOAD], model[mp.M_BAND])
+            fz = sign * model[mp.M_MU] * normal * (1.0 + model[mp.M_BUMP_IMPACT] * abs(speed))
+            other_fz += fz
+        arm_x -= fz * features[f, contact.COL_SIN_PHI]  # Eq. 7 divided by R
+        arm_y += fz * features[f, contact.COL_COS_PHI]
+    return leak_fz, other_fz, arm_x, arm_y
+
+
+@_jit
+def candidate_range(features, position, margin):
+    """Index range of the (position-sorted) features that can act within ``margin`` of
+    ``position``; the scan per sample keeps the per-stage work to the few nearby rows."""
+    first = features.shape[0]
+    last = 0
+    for f in range(features.shape[0]):
+        if features[f, contact.COL_KIND] == contact.FEATURE_NONE:
+            break
+        if abs(position - features[f, contact.COL_POSITION]) < features[f, contact.COL_REACH] + margin:
+            first = min(first, f)
+            last = f + 1
+    return first, max(first, last)
+
+
+@_jit
+def _derivative(x0, x1, x2, x3, tx, ty, p):
+    return drum_acceleration(x0, x1, x2, x3, tx, ty, p[0], p[1], p[2], p[3], p[4], p[5],
+                             p[6], p[7], p[8], p[9])
+
+
+@_jit
+def _stage_torque(features, first, last, position, speed, lever, noise_x, noise_y, model):
+    if first >= last:
+        return noise_x, noise_y
+    _, _, arm_x, arm_y = feature_forces(features, first, last, position, speed, model)
+    return noise_x + lever * arm_x, noise_y + lever * arm_y
+
+
+@_jit
+def _advance_one(drum_state, robot, counter, key, p, features, command, model,
+                 forces_out, kinematics_out, truth_out):
+    h = model[mp.M_SUBSTEP]
+    n_sub = int(model[mp.M_SUBSTEPS_PER_SAMPLE])
+    n_samples = forces_out.shape[0]
+    dt_sample = h * n_sub
+    lever = p[14]
+    target = command * model[mp.M_MAX_SPEED]
+    tau = model[mp.M_SPEED_TAU]
+    a_max = model[mp.M_MAX_ACCEL]
+    th, thd, ps, psd = drum_state[0], drum_state[1], drum_state[2], drum_state[3]
+    s, v = robot[R_POSITION], robot[R_SPEED]
+    phase = robot[R_VIB_PHASE]
+    rough_x, rough_y = robot[R_ROUGH_X], robot[R_ROUGH_Y]
+    drift_1, drift_2 = robot[R_DRIFT_1], robot[R_DRIFT_2]
+    # Travel bound over one sample, with slack for acceleration during it.
+    margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
+    for j in range(n_samples):
+        c = np.uint64(counter + j)
+        first, last = candidate_range(features, s, margin)
+        # Sample-held noise torques: band-limited roughness and speed-locked vibration.
+        noise_x = 0.0
+        noise_y = 0.0
+        if model[mp.M_ROUGH_STD] > 0.0:
+            xi_x, xi_y = counter_normals(key, c, _STREAM_ROUGH)
+            rough_std = roughness_intensity(v, model[mp.M_ROUGH_STD], model[mp.M_ROUGH_REF_SPEED],
+                                            model[mp.M_ROUGH_EXP])
+            rough_x = rough_x * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_x
+            rough_y = rough_y * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_y
+            noise_x += rough_x
+            noise_y += rough_y
+        if model[mp.M_VIB_TORQUE] > 0.0:
+            vib = model[mp.M_VIB_TORQUE] * abs(v)
+            noise_x += vib * math.sin(phase)
+            noise_y += vib * math.cos(phase)
+        for _ in range(n_sub):
+            # Speed loop: first-order lag towards the command, acceleration-limited.
+            accel = min(max((target - v) / tau, -a_max), a_max)
+            # Classic RK4 on Eq. 12; the contact torque moves with the robot within the step.
+            tx, ty = _stage_torque(features, first, last, s, v, lever, noise_x, noise_y, model)
+            k1a, k1b = _derivative(th, thd, ps, psd, tx, ty, p)
+            tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, lever, noise_x, noise_y, model)
+            k2a, k2b = _derivative(th + 0.5 * h * thd, thd + 0.5 * h * k1a,
+                                   ps + 0.5 * h * psd, psd + 0.5 * h * k1b, tx, ty, p)
+            k3a, k3b = _derivative(th + 0.5 * h * (thd + 0.5 * h * k1a), thd + 0.5 * h * k2a,
+                                   ps + 0.5 * h * (psd + 0.5 * h * k1b), psd + 0.5 * h * k2b,
+                                   tx, ty, p)
+            tx, ty = _stage_torque(features, first, last, s + h * v, v, lever, noise_x, noise_y, model)
+            k4a, k4b = _derivative(th + h * (thd + 0.5 * h * k2a), thd + h * k3a,
+                                   ps + h * (psd + 0.5 * h * k2b), psd + h * k3b, tx, ty, p)
+            th_next = th + h * (thd + h * (k1a + k2a + k3a) / 6.0)
+            ps_next = ps + h * (psd + h * (k1b + k2b + k3b) / 6.0)
+            thd += h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0
+            psd += h * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0
+            th, ps = th_next, ps_next
+            phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
+            s += h * v
+            v += h * accel
+            if s < 0.0:  # the section starts at a wall: the robot cannot back out of it
+                s = 0.0
+                v = max(v, 0.0)
+        phase = phase % (2.0 * math.pi)
+        y1, y2 = sensor_pair(th, ps, p[10], p[11], p[12], p[13])  # Eq. 13
+        if model[mp.M_DRIFT_STEP] > 0.0:
+            d1, d2 = counter_normals(key, c, _STREAM_DRIFT)
+            drift_1 += model[mp.M_DRIFT_STEP] * d1
+            drift_2 += model[mp.M_DRIFT_STEP] * d2
+        y1 += drift_1
+        y2 += drift_2
+        if model[mp.M_WHITE_STD] > 0.0:
+            w1, w2 = counter_normals(key, c, _STREAM_WHITE)
+            y1 += model[mp.M_WHITE_STD] * w1
+            y2 += model[mp.M_WHITE_STD] * w2
+        if model[mp.M_FSR] > 0.0:
+            y1 = fsr_reading(y1, model[mp.M_PRELOAD], model[mp.M_SATURATION], model[mp.M_LSB])
+            y2 = fsr_reading(y2, model[mp.M_PRELOAD], model[mp.M_SATURATION], model[mp.M_LSB])
+        first, last = candidate_range(features, s, 0.0)
+        leak_fz, other_fz, _, _ = feature_forces(features, first, last, s, v, model)
+        forces_out[j, 0] = y1
+        forces_out[j, 1] = y2
+        kinematics_out[j, K_POSITION] = s
+        kinematics_out[j, K_SPEED] = v
+        truth_out[j, T_LEAK_FZ] = leak_fz
+        truth_out[j, T_OTHER_FZ] = other_fz
+    drum_state[0], drum_state[1], drum_state[2], drum_state[3] = th, thd, ps, psd
+    robot[R_POSITION], robot[R_SPEED], robot[R_VIB_PHASE] = s, v, phase
+    robot[R_ROUGH_X], robot[R_ROUGH_Y] = rough_x, rough_y
+    robot[R_DRIFT_1], robot[R_DRIFT_2] = drift_1, drift_2
+    return counter + n_samples
+
+
+@numba.njit(parallel=True, cache=True)
+def advance_batch(drum_state, robot_state, counters, keys, drum_table, features, commands,
+                  model, active, forces_out, kinematics_out, truth_out):
+    """Advance every active detector by ``forces_out.shape[1]`` sensor samples, in place.
+
+    Parameters
+    ----------
+    drum_state : (N, 4) float64, updated
+        ``[theta, theta_dot, psi, psi_dot]``.
+    robot_state : (N, ROBOT_STATE_SIZE) float64, updated
+        Position, speed, vibration phase, roughness torques and sensor drifts.
+    counters : (N,) int64, updated
+        Per-episode sample counters of the counter-based noise.
+    keys : (N,) uint64
+        Per-episode noise keys.
+    drum_table : (N, 15) float64
+        ``LumpedDrum.packed()``.
+    features : (N, F, FEATURE_COLUMNS) float64
+        Scenario features (leaks, joints, deposits), kind 0 after the last.
+    commands : (N,) float64
+        Normalised speed commands in [-1, 1].
+    model : (M_SIZE,) float64
+        ``pack_model(...)``.
+    active : (N,) bool
+        Detectors to advance; the others are left untouched.
+    forces_out, kinematics_out, truth_out : (N, S, 2) float64, written
+        Sensor readings (N), ``[position, speed]`` and ``[leak F_z, other F_z]`` per sample.
+    """
+    for i in numba.prange(drum_state.shape[0]):
+        if active[i]:
+            counters[i] = _advance_one(
+                drum_state[i], robot_state[i], counters[i], keys[i], drum_table[i], features[i],
+                commands[i], model, forces_out[i], kinematics_out[i], truth_out[i],
+            )

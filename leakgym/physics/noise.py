@@ -1,0 +1,75 @@
+"""Pipe noise and the force-sensor (FSR) model: counter-based normals, roughness, vibration.
+
+All of this is beyond the paper (modelling choices, see ``docs/physics.md``).
+
+Randomness inside the compiled kernel is counter-based: each episode draws a 64-bit key from
+its ``numpy.random.Generator`` at reset, and the normal number ``j`` of stream ``k`` is a pure
+hash of ``(key, j, k)`` (SplitMix64 finaliser plus Box-Muller). The result depends only on the
+key and the sample index, so a sub-environment of a vector env and a single env seeded alike
+see bit-identical noise, in any batch layout and on any number of threads.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba.extending import register_jitable
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_INV_2_53 = 1.0 / 9007199254740992.0
+
+
+@register_jitable
+def splitmix64(x):
+    """SplitMix64 finaliser: a bijective 64-bit mix with full avalanche (uint64 in and out)."""
+    x = x + _GOLDEN
+    x = (x ^ (x >> _S30)) * _MIX1
+    x = (x ^ (x >> _S27)) * _MIX2
+    return x ^ (x >> _S31)
+
+
+@register_jitable
+def counter_normals(key, counter, stream):
+    """Two independent standard normals for ``(key, counter, stream)`` (Box-Muller).
+
+    ``key``, ``counter`` and ``stream`` are uint64. Uniforms are 53-bit, in (0, 1].
+    """
+    base = splitmix64(key ^ splitmix64(counter * np.uint64(8) + stream))
+    u1 = (np.float64(splitmix64(base) >> _S11) + 1.0) * _INV_2_53
+    u2 = np.float64(splitmix64(base + _GOLDEN) >> _S11) * _INV_2_53
+    radius = np.sqrt(-2.0 * np.log(u1))
+    angle = 2.0 * np.pi * u2
+    return radius * np.cos(angle), radius * np.sin(angle)
+
+
+@register_jitable
+def ou_decay(dt, correlation_time):
+    """Decay and innovation scale of an exact Ornstein-Uhlenbeck step of length ``dt``.
+
+    ``r <- r a + sigma sqrt(1 - a^2) xi`` with ``a = exp(-dt / tau)`` keeps the stationary
+    standard deviation at ``sigma`` (band-limited noise with corner ``1 / (2 pi tau)``).
+    """
+    a = np.exp(-dt / correlation_time)
+    return a, np.sqrt(1.0 - a * a)
+
+
+@register_jitable
+def roughness_intensity(speed, std_at_ref, ref_speed, exponent):
+    """Standard deviation of the wall-roughness torque at ``speed``, N m: grows as |v|^p."""
+    return std_at_ref * (np.abs(speed) / ref_speed) ** exponent
+
+
+@register_jitable
+def fsr_reading(force, preload, saturation, lsb):
+    """What a force-sensing resistor reports for a spring force ``force`` (N), tared.
+
+    The sensor sits behind a preloaded spring, reads compression only, saturates, and its
+    ADC quantises to ``lsb`` newtons (``lsb = 0`` disables quantisation). The preload is
+    subtracted again, so a quiet drum reads 0.
+    """
+    total = np.minimum(np.maximum(force + preload, 0.0), saturation)
+    if lsb > 0.0:
+        total = np.round(total / lsb) * lsb
+    return total - preload

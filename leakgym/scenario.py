@@ -1,0 +1,245 @@
+"""Random pipe sections: leaks, joints, deposits, line pressure and drum spread (all seeded).
+
+A scenario is everything fixed for one episode. ``sample_scenario`` draws one from an
+explicit ``numpy.random.Generator``; nothing here touches global random state. The
+distributions are modelling choices of leakgym (``docs/physics.md``, "Scenario").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .physics import contact
+from .physics.contact import FEATURE_COLUMNS, FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
+from .physics.drum_params import DrumParams, LumpedDrum
+from .validation import (ConfigError, require_int, require_interval, require_nonnegative,
+                         require_positive, require_range)
+
+BAR = 1.0e5  # Pa
+
+
+@dataclass(frozen=True)
+class ScenarioParams:
+    """How pipe sections are drawn. Lengths in m unless the name says mm; pressures in bar.
+
+    Parameters
+    ----------
+    section_length : float
+        Length of the inspected section, m.
+    joints : bool
+        Place pipe joints every ``joint_spacing`` m (jittered by ``joint_jitter``).
+    joint_force_range, joint_length_range : (float, float)
+        Peak normal force (N) and axial length (m) of a joint's bead, uniform.
+    leak_count_range : (int, int)
+        Inclusive range of the number of leaks per section, uniform.
+    leak_diameter_mm_range : (float, float)
+        Hole diameter, log-uniform, mm.
+    pressure_bar_range : (float, float)
+        Line pressure of the section, uniform, bar (known to the robot).
+    leak_near_joint_probability : float
+        Chance that a leak sits near a joint (Gaussian spread ``leak_joint_spread``, m);
+        otherwise its position is uniform.
+    deposits : bool
+        Place debris/deposits, leak-like confounders at random angles.
+    deposit_count_range : (int, int)
+        Inclusive range of the number of deposits.
+    deposit_force_range, deposit_length_range : (float, float)
+        Peak normal force (N) and axial length (m), uniform.
+    min_feature_gap : float
+        Minimum axial distance between any two leaks or deposits and from leaks to joints, m.
+    start_margin : float
+        No feature closer than this to either end of the section, m.
+    drum_variation : float
+        Relative (log-normal) spread of every drum parameter per episode.
+    """
+
+    section_length: float = 24.0
+    joints: bool = True
+    joint_spacing: float = 6.0
+    joint_jitter: float = 0.2
+    joint_force_range: tuple[float, float] = (0.05, 0.4)
+    joint_length_range: tuple[float, float] = (0.004, 0.02)
+    leak_count_range: tuple[int, int] = (0, 3)
+    leak_diameter_mm_range: tuple[float, float] = (1.0, 8.0)
+    pressure_bar_range: tuple[float, float] = (1.0, 6.0)
+    leak_near_joint_probability: float = 0.6
+    leak_joint_spread: float = 0.5
+    deposits: bool = True
+    deposit_count_range: tuple[int, int] = (0, 3)
+    deposit_force_range: tuple[float, float] = (0.05, 0.5)
+    deposit_length_range: tuple[float, float] = (0.005, 0.05)
+    min_feature_gap: float = 0.4
+    start_margin: float = 1.0
+    drum_variation: float = 0.03
+
+    def __post_init__(self) -> None:
+        require_positive("ScenarioParams.section_length", self.section_length)
+        require_positive("ScenarioParams.joint_spacing", self.joint_spacing)
+        require_nonnegative("ScenarioParams.joint_jitter", self.joint_jitter)
+        for name in ("joint_force_range", "joint_length_range", "leak_diameter_mm_range",
+                     "pressure_bar_range", "deposit_force_range", "deposit_length_range"):
+            object.__setattr__(self, name, require_interval(f"ScenarioParams.{name}", getattr(self, name),
+                                                            positive=True))
+        for name in ("leak_count_range", "deposit_count_range"):
+            value = getattr(self, name)
+            if not isinstance(value, (tuple, list)) or len(value) != 2:
+                raise ConfigError(f"ScenarioParams.{name} must be a pair [low, high], got {value!r}")
+            low = require_int(f"ScenarioParams.{name}[0]", value[0], minimum=0)
+            high = require_int(f"ScenarioParams.{name}[1]", value[1], minimum=low)
+            object.__setattr__(self, name, (low, high))
+        require_range("ScenarioParams.leak_near_joint_probability", self.leak_near_joint_probability, 0.0, 1.0)
+        require_positive("ScenarioParams.leak_joint_spread", self.leak_joint_spread)
+        require_nonnegative("ScenarioParams.min_feature_gap", self.min_feature_gap)
+        require_nonnegative("ScenarioParams.start_margin", self.start_margin)
+        require_range("ScenarioParams.drum_variation", self.drum_variation, 0.0, 0.5)
+        for name in ("joints", "deposits"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"ScenarioParams.{name} must be true or false, got {getattr(self, name)!r}")
+        if 2.0 * self.start_margin >= self.section_length:
+            raise ConfigError(
+                f"ScenarioParams.start_margin={self.start_margin!r} leaves no room in "
+                f"section_length={self.section_length!r}"
+            )
+
+    @property
+    def max_joints(self) -> int:
+        return int(math.floor(self.section_length / self.joint_spacing)) + 1 if self.joints else 0
+
+    @property
+    def max_features(self) -> int:
+        deposits = self.deposit_count_range[1] if self.deposits else 0
+        return self.max_joints + self.leak_count_range[1] + deposits
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One episode's pipe section and drum.
+
+    Attributes
+    ----------
+    features : (F, FEATURE_COLUMNS) float64
+        Feature rows (see ``physics.contact``), kind 0 after the last.
+    joint_positions : (J,) float64
+        Axial joint positions, m (the pipe map the robot knows).
+    pressure : float
+        Line pressure, Pa.
+    drum : LumpedDrum
+        This episode's drum (a batch of one).
+    noise_key : int
+        64-bit key of the episode's counter-based noise.
+    vibration_phase : float
+        Initial vibration phase, rad.
+    section_length : float
+        m.
+    """
+
+    features: np.ndarray
+    joint_positions: np.ndarray
+    pressure: float
+    drum: LumpedDrum
+    noise_key: int
+    vibration_phase: float
+    section_length: float
+
+    def _rows(self, kind: int) -> np.ndarray:
+        return self.features[self.features[:, contact.COL_KIND] == kind]
+
+    @property
+    def leaks(self) -> np.ndarray:
+        """Leak rows, sorted by position."""
+        rows = self._rows(FEATURE_LEAK)
+        return rows[np.argsort(rows[:, contact.COL_POSITION])]
+
+    @property
+    def leak_positions(self) -> np.ndarray:
+        return self.leaks[:, contact.COL_POSITION].copy()
+
+    @property
+    def leak_angles(self) -> np.ndarray:
+        return self.leaks[:, contact.COL_PHI].copy()
+
+    @property
+    def leak_diameters(self) -> np.ndarray:
+        return self.leaks[:, contact.COL_SIZE].copy()
+
+
+def feature_row(kind: int, position: float, phi: float, size: float, load: float,
+                band_length: float, approach_length: float) -> np.ndarray:
+    """One packed feature row (see ``physics.contact`` for the columns)."""
+    row = np.zeros(FEATURE_COLUMNS)
+    row[contact.COL_KIND] = kind
+    row[contact.COL_POSITION] = position
+    row[contact.COL_PHI] = phi
+    row[contact.COL_SIN_PHI] = math.sin(phi)
+    row[contact.COL_COS_PHI] = math.cos(phi)
+    row[contact.COL_SIZE] = size
+    row[contact.COL_LOAD] = load
+    row[contact.COL_REACH] = float(contact.feature_reach(np.asarray(kind), size, band_length, approach_length))
+    return row
+
+
+def _free_position(rng: np.random.Generator, taken: list[float], low: float, high: float,
+                   gap: float, centre: float | None = None, spread: float = 0.0) -> float | None:
+    """A position in [low, high] at least ``gap`` from all ``taken`` (None after 50 tries)."""
+    for _ in range(50):
+        x = rng.uniform(low, high) if centre is None else centre + spread * rng.standard_normal()
+        if low <= x <= high and all(abs(x - t) >= gap for t in taken):
+            return float(x)
+    return None
+
+
+def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: DrumParams,
+                    band_length: float, approach_length: float) -> Scenario:
+    """Draw one pipe section. ``band_length`` and ``approach_length`` set each feature's reach."""
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    length = params.section_length
+    low, high = params.start_margin, length - params.start_margin
+    rows: list[np.ndarray] = []
+    joints: list[float] = []
+    if params.joints:
+        for k in range(params.max_joints):
+            x = (k + 0.5) * params.joint_spacing + params.joint_jitter * rng.uniform(-1.0, 1.0)
+            if low <= x <= high:
+                joints.append(x)
+                rows.append(feature_row(
+                    FEATURE_JOINT, x, rng.uniform(0.0, 2.0 * math.pi),
+                    rng.uniform(*params.joint_length_range), rng.uniform(*params.joint_force_range),
+                    band_length, approach_length))
+    pressure = rng.uniform(*params.pressure_bar_range) * BAR
+    taken: list[float] = []
+    n_leaks = int(rng.integers(params.leak_count_range[0], params.leak_count_range[1] + 1))
+    log_d = np.log(np.asarray(params.leak_diameter_mm_range) * 1e-3)
+    for _ in range(n_leaks):
+        near = joints and rng.uniform() < params.leak_near_joint_probability
+        centre = float(joints[int(rng.integers(len(joints)))]) if near else None
+        # Leaks keep clear of the joint bead itself so each alarm has one true cause.
+        x = _free_position(rng, taken + joints, low, high, params.min_feature_gap, centre,
+                           params.leak_joint_spread)
+        if x is None:
+            continue
+        taken.append(x)
+        rows.append(feature_row(FEATURE_LEAK, x, rng.uniform(0.0, 2.0 * math.pi),
+                                float(np.exp(rng.uniform(*log_d))), pressure, band_length, approach_length))
+    if params.deposits:
+        n_deposits = int(rng.integers(params.deposit_count_range[0], params.deposit_count_range[1] + 1))
+        for _ in range(n_deposits):
+            x = _free_position(rng, taken, low, high, params.min_feature_gap)
+            if x is None:
+                continue
+            taken.append(x)
+            rows.append(feature_row(FEATURE_DEPOSIT, x, rng.uniform(0.0, 2.0 * math.pi),
+                                    rng.uniform(*params.deposit_length_range),
+                                    rng.uniform(*params.deposit_force_range), band_length, approach_length))
+    features = np.zeros((max(params.max_features, 1), FEATURE_COLUMNS))
+    if rows:
+        table = np.stack(rows)
+        features[: len(rows)] = table[np.argsort(table[:, contact.COL_POSITION])]
+    drum_batch = LumpedDrum.randomized(drum, 1, rng, params.drum_variation)
+    noise_key = int(rng.integers(0, 2**63, dtype=np.int64))
+    phase = float(rng.uniform(0.0, 2.0 * math.pi))
+    return Scenario(features, np.asarray(joints, dtype=np.float64), float(pressure), drum_batch,
+                    noise_key, phase, float(length))
