@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .drum_params import DrumParams
@@ -39,12 +41,29 @@ def linear_model(params: DrumParams) -> tuple[np.ndarray, np.ndarray, np.ndarray
             -params.k_cc / iyy, -(params.b_cc + params.bearing_damping_psi) / iyy]
     b = np.zeros((4, 2))
     b[1, 0], b[3, 1] = 1.0 / ixx, 1.0 / iyy
-    gain = params.sensor_stiffness * params.sensor_radius
-    c = np.array([
-        [gain * math.sin(angle), 0.0, -gain * math.cos(angle), 0.0]
-        for angle in params.sensor_angles_rad
-    ])
+    c = output_rows(params.sensor_stiffness * params.sensor_radius, params.sensor_angles_rad)
     return a, b, c
+
+
+def output_rows(gain: float, angles) -> np.ndarray:
+    """Rows of C (Eq. 18, 23) for sensors at ``angles``: ``k r [s_a, 0, -c_a, 0]``.
+
+    Parameters
+    ----------
+    gain : float
+        ``k r`` of the spring behind the sensors, N/rad.
+    angles : array_like
+        Sensor angles about z, rad; any shape.
+
+    Returns
+    -------
+    numpy.ndarray, shape ``angles.shape + (4,)``
+    """
+    angles = np.asarray(angles, dtype=np.float64)
+    rows = np.zeros(angles.shape + (4,))
+    rows[..., 0] = gain * np.sin(angles)
+    rows[..., 2] = -gain * np.cos(angles)
+    return rows
 
 
 def controllability_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -96,3 +115,445 @@ def is_input_observable(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarr
         if np.linalg.matrix_rank(scaled, tol=1e-9) == n + m:
             return True
     return False
+
+
+# -- sensitivity (Eq. 25-27) ---------------------------------------------------------------
+
+
+def _rotation_direction(phi) -> np.ndarray:
+    """State direction of a unit rotation about ``e_phi`` (Eq. 26): ``[-s_phi, 0, c_phi, 0]``."""
+    phi = np.asarray(phi, dtype=np.float64)
+    direction = np.zeros(phi.shape + (4,))
+    direction[..., 0] = -np.sin(phi)
+    direction[..., 2] = np.cos(phi)
+    return direction
+
+
+def sensor_sensitivity(params: DrumParams, phi) -> np.ndarray:
+    """Sensitivity ``dy/dchi`` of both sensors to a small drum rotation about ``e_phi`` (Eq. 27).
+
+    A leak at angle ``phi`` tilts the drum about the axis ``e_phi`` (Eq. 7). A rotation
+    ``delta chi`` about that axis is ``delta theta = -s_phi delta chi``,
+    ``delta psi = c_phi delta chi`` (Eq. 26); substituted into the linearised outputs (Eq. 25):
+
+    .. math::
+
+        \\frac{\\delta y_j}{\\delta \\chi} = -k r (s_{a_j} s_\\phi + c_{a_j} c_\\phi)
+                                          = -k r \\cos(a_j - \\phi),
+        \\qquad a_1 = \\alpha,\\ a_2 = \\beta
+
+    Parameters
+    ----------
+    params : DrumParams
+    phi : array_like
+        Leak angles, rad; any shape.
+
+    Returns
+    -------
+    numpy.ndarray, shape ``phi.shape + (2,)``
+        ``[dy1/dchi, dy2/dchi]`` in N/rad.
+    """
+    _, _, c = linear_model(params)
+    return _rotation_direction(phi) @ c.T
+
+
+@dataclass(frozen=True)
+class OptimalityRuleCheck:
+    """Numerical check of the paper's Optimality Rule (Sec. III-D).
+
+    Attributes
+    ----------
+    phi : numpy.ndarray, shape (P,)
+        Leak angles tested, rad.
+    best_sensor_angle : numpy.ndarray, shape (P,)
+        Sensor angle in ``[0, pi)`` that maximises ``|dy/dchi|`` for each leak angle, found
+        by scanning sensor angles (not from the closed form).
+    max_error_rad : float
+        Largest distance, modulo ``pi``, between ``best_sensor_angle`` and ``phi``.
+    resolution_rad : float
+        Step of the sensor-angle scan.
+    peak_sensitivity : float
+        Largest ``|dy/dchi|`` found, N/rad (the closed form says ``k r``).
+    design_sensitivity : numpy.ndarray, shape (P, 2)
+        ``dy/dchi`` of the actual sensors ``(alpha, beta)`` at each ``phi``, N/rad.
+    design_norm_range : tuple of float
+        Min and max over ``phi`` of ``||dy/dchi||`` of the two actual sensors. For orthogonal
+        sensors (``beta = alpha + pi/2``) it is ``k r`` at every ``phi``: the pair is equally
+        sensitive to a leak at any angle.
+    """
+
+    phi: np.ndarray
+    best_sensor_angle: np.ndarray
+    max_error_rad: float
+    resolution_rad: float
+    peak_sensitivity: float
+    design_sensitivity: np.ndarray
+    design_norm_range: tuple[float, float]
+
+    @property
+    def holds(self) -> bool:
+        """True when every optimum sits at ``phi + m pi`` to within the scan resolution."""
+        return self.max_error_rad <= self.resolution_rad
+
+
+def optimality_rule_check(params: DrumParams, phi=None, n_sensor_angles: int = 3600) -> OptimalityRuleCheck:
+    """Check the Optimality Rule ``a* = phi + m pi`` (Sec. III-D) by brute force.
+
+    For each leak angle the sensitivity of Eq. 27 is evaluated for a sensor at every angle
+    of a fine grid over ``[0, pi)`` (a sensor at ``a + pi`` has the same ``|dy/dchi|``), and
+    the maximiser is compared with ``phi`` modulo ``pi``.
+
+    Parameters
+    ----------
+    params : DrumParams
+        Supplies ``k r`` and the actual sensor angles.
+    phi : array_like, optional
+        Leak angles, rad; default 64 angles over ``[0, 2 pi)``.
+    n_sensor_angles : int
+        Grid size of the sensor-angle scan over ``[0, pi)``.
+
+    Returns
+    -------
+    OptimalityRuleCheck
+    """
+    phi = np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False) if phi is None else np.asarray(phi, float)
+    phi = np.atleast_1d(phi)
+    step = math.pi / n_sensor_angles
+    angles = np.arange(n_sensor_angles) * step
+    rows = output_rows(params.sensor_stiffness * params.sensor_radius, angles)  # (S, 4)
+    sensitivity = _rotation_direction(phi) @ rows.T  # (P, S), Eq. 27 for each trial sensor
+    best = angles[np.argmax(np.abs(sensitivity), axis=1)]
+    # Distance modulo pi, folded into [0, pi/2].
+    error = np.abs((best - phi + 0.5 * math.pi) % math.pi - 0.5 * math.pi)
+    design = sensor_sensitivity(params, phi)
+    norms = np.linalg.norm(design, axis=1)
+    return OptimalityRuleCheck(
+        phi=phi, best_sensor_angle=best, max_error_rad=float(error.max()), resolution_rad=step,
+        peak_sensitivity=float(np.abs(sensitivity).max()), design_sensitivity=design,
+        design_norm_range=(float(norms.min()), float(norms.max())),
+    )
+
+
+# -- transfer functions (Eq. 28) -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TransferMatrix:
+    """The 2x2 transfer matrix ``G(s) = C (sI - A)^{-1} B`` from ``d = [M_x, M_y]`` to ``y``.
+
+    Attributes
+    ----------
+    num : numpy.ndarray, shape (p, m, n + 1)
+        Numerator of ``G[j, i]`` (output j, input i), highest power of ``s`` first.
+    den : numpy.ndarray, shape (n + 1,)
+        Common denominator ``det(sI - A)``, monic, highest power first.
+    """
+
+    num: np.ndarray
+    den: np.ndarray
+
+    def __call__(self, s) -> np.ndarray:
+        """``G(s)`` at complex ``s`` (any shape), shape ``s.shape + (p, m)``."""
+        s = np.asarray(s, dtype=complex)
+        powers = s[..., None] ** np.arange(self.den.size - 1, -1, -1)  # (..., n+1)
+        numerator = np.einsum("...k,jik->...ji", powers, self.num)
+        return numerator / (powers @ self.den)[..., None, None]
+
+    @property
+    def dc_gain(self) -> np.ndarray:
+        """``G(0) = -C A^{-1} B``, N per N m, shape (p, m)."""
+        return self.num[..., -1] / self.den[-1]
+
+
+def transfer_functions(params: DrumParams) -> TransferMatrix:
+    """Transfer functions from the leak torque to the sensors (Eq. 28), for any geometry.
+
+    Computed from ``(A, B, C)`` of Eq. 21-23 with ``scipy.signal.ss2tf``, one input at a
+    time, so all four entries share the fourth-order denominator ``det(sI - A)``. For the
+    decoupled layout of Eq. 24 each entry reduces to the second-order form of Eq. 28 after
+    a pole-zero cancellation; :func:`second_order_form` gives those parameters directly.
+
+    Parameters
+    ----------
+    params : DrumParams
+
+    Returns
+    -------
+    TransferMatrix
+        ``G[j, i](s) = Y_j(s) / D_i(s)``, with ``D_1 = M_x = -F_z R s_phi`` and
+        ``D_2 = M_y = F_z R c_phi``.
+    """
+    from scipy.signal import ss2tf  # late: keeps scipy.signal off the import path of the kernel
+
+    a, b, c = linear_model(params)
+    d = np.zeros((c.shape[0], b.shape[1]))
+    nums, den = [], None
+    for i in range(b.shape[1]):
+        num_i, den = ss2tf(a, b, c, d, input=i)
+        nums.append(num_i)
+    return TransferMatrix(num=np.stack(nums, axis=1), den=np.asarray(den, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class SecondOrderAxes:
+    """Parameters of Eq. 28 for a drum whose theta and psi axes are decoupled.
+
+    ``G[j, i](s) = (gain[j, i] / R) wn_i^2 / (s^2 + 2 zeta_i wn_i s + wn_i^2)``, where input
+    ``i = 0`` is ``M_x`` (theta axis) and ``i = 1`` is ``M_y`` (psi axis).
+
+    Attributes
+    ----------
+    wn : tuple of float
+        ``(wn_1, wn_2)``, rad/s.
+    zeta : tuple of float
+        ``(zeta_1, zeta_2)``.
+    gain : numpy.ndarray, shape (2, 2)
+        Signed ``K`` of Eq. 28: newtons of sensor force per newton of ``F_z`` at steady state.
+        The paper writes ``[[K1, -K2], [K1, K2]]`` for its layout; its Table I values are in
+        prototype sensor units and are not comparable with these.
+    lever_arm : float
+        ``R``, m.
+    """
+
+    wn: tuple[float, float]
+    zeta: tuple[float, float]
+    gain: np.ndarray
+    lever_arm: float
+
+    def __call__(self, s) -> np.ndarray:
+        """``G(s)`` of Eq. 28, shape ``s.shape + (2, 2)``."""
+        s = np.asarray(s, dtype=complex)[..., None]
+        wn, zeta = np.asarray(self.wn), np.asarray(self.zeta)
+        modes = wn**2 / (s * s + 2.0 * zeta * wn * s + wn**2)  # (..., 2) per input axis
+        return self.gain / self.lever_arm * modes[..., None, :]
+
+
+def second_order_form(params: DrumParams, rtol: float = 1e-9) -> SecondOrderAxes:
+    """Eq. 28: the two second-order axes of a decoupled drum (``K_sc = B_sc = 0``).
+
+    With ``A_23 = A_24 = A_41 = A_42 = 0`` (Eq. 24 makes them vanish) the theta and psi
+    axes are independent oscillators,
+
+    .. math::
+
+        w_{n,1}^2 = K_{ss}/I_{xx},\\quad 2\\zeta_1 w_{n,1} = (B_{ss} + c_\\theta)/I_{xx},\\quad
+        w_{n,2}^2 = K_{cc}/I_{yy},\\quad 2\\zeta_2 w_{n,2} = (B_{cc} + c_\\psi)/I_{yy}
+
+    and ``Y_j / D_1 = k r s_{a_j} / (I_xx (s^2 + ...))``, ``Y_j / D_2 = -k r c_{a_j} / (I_yy
+    (s^2 + ...))``, so the steady-state gains per unit ``F_z`` (lever arm ``R``) are
+    ``K_j1 = R k r s_{a_j} / K_ss`` and ``K_j2 = -R k r c_{a_j} / K_cc``.
+
+    Raises
+    ------
+    ValueError
+        If the layout couples the axes (``|K_sc|`` or ``|B_sc|`` not negligible).
+    """
+    if abs(params.k_sc) > rtol * (params.k_ss + params.k_cc) or \
+            abs(params.b_sc) > rtol * max(params.b_ss + params.b_cc, 1e-300):
+        raise ValueError(
+            f"the spring layout couples theta and psi (K_sc={params.k_sc:.3g}, B_sc={params.b_sc:.3g}); "
+            "Eq. 28 holds only for a decoupled drum: use transfer_functions()"
+        )
+    gain_kr = params.sensor_stiffness * params.sensor_radius
+    lever = params.membrane_radius
+    alpha_beta = np.asarray(params.sensor_angles_rad)
+    gain = np.stack([lever * gain_kr * np.sin(alpha_beta) / params.k_ss,
+                     -lever * gain_kr * np.cos(alpha_beta) / params.k_cc], axis=1)
+    return SecondOrderAxes(wn=params.natural_frequencies, zeta=params.damping_ratios,
+                           gain=gain, lever_arm=lever)
+
+
+# -- which criterion the Observability Rule follows ----------------------------------------
+
+
+@dataclass(frozen=True)
+class RuleCase:
+    """Observability of one drum over a sweep of the second sensor's angle ``beta``.
+
+    Attributes
+    ----------
+    name : str
+        Short name of the drum ("calibrated", "symmetric").
+    description : str
+        What distinguishes it.
+    params : DrumParams
+        The drum with ``beta`` at its first grid value (``alpha`` is fixed).
+    betas : numpy.ndarray, shape (G,)
+        Angles of sensor B, rad.
+    rule_violated : numpy.ndarray of bool, shape (G,)
+        ``beta = alpha + m pi`` (the case the Observability Rule forbids).
+    rank_c : numpy.ndarray of int, shape (G,)
+        Rank of C.
+    controllable, state_observable, input_observable : numpy.ndarray of bool, shape (G,)
+        Kalman controllability, Kalman observability, and left invertibility of ``G(s)``.
+    sensor_a_alone_observable : bool
+        Kalman observability with sensor A only (C of one row).
+    """
+
+    name: str
+    description: str
+    params: DrumParams
+    betas: np.ndarray
+    rule_violated: np.ndarray
+    rank_c: np.ndarray
+    controllable: np.ndarray
+    state_observable: np.ndarray
+    input_observable: np.ndarray
+    sensor_a_alone_observable: bool
+
+    @property
+    def state_follows_rule(self) -> bool:
+        """State observability fails exactly where the rule is violated."""
+        return bool(np.array_equal(self.state_observable, ~self.rule_violated))
+
+    @property
+    def input_follows_rule(self) -> bool:
+        """Input observability fails exactly where the rule is violated."""
+        return bool(np.array_equal(self.input_observable, ~self.rule_violated))
+
+    @property
+    def observable_but_not_input_observable(self) -> int:
+        """Grid points that are controllable and state-observable yet not input-observable.
+
+        Non-zero counts refute "controllable and observable, hence input-observable"
+        (Sec. III-C) for this drum.
+        """
+        return int(np.sum(self.controllable & self.state_observable & ~self.input_observable))
+
+
+@dataclass(frozen=True)
+class ObservabilityRuleReport:
+    """Result of :func:`observability_rule_analysis`: one :class:`RuleCase` per drum."""
+
+    alpha: float
+    cases: tuple[RuleCase, ...]
+
+    def summary(self) -> str:
+        """Plain-text report of what the numbers say."""
+        lines = [f"Observability Rule beta != alpha + m*pi, alpha = {math.degrees(self.alpha):.1f} deg, "
+                 f"beta swept over {self.cases[0].betas.size} angles in [alpha - 180, alpha + 180] deg"]
+        for case in self.cases:
+            p = case.params
+            wn, zeta = p.natural_frequencies, p.damping_ratios
+            bad = np.degrees(case.betas[case.rule_violated] - self.alpha)
+            fail_state = np.degrees(case.betas[~case.state_observable] - self.alpha)
+            fail_input = np.degrees(case.betas[~case.input_observable] - self.alpha)
+            lines += [
+                "",
+                f"[{case.name}: {case.description}] Ixx={p.inertia_xx:.4g} Iyy={p.inertia_yy:.4g} kg m^2, "
+                f"wn=({wn[0]:.2f}, {wn[1]:.2f}) rad/s, zeta=({zeta[0]:.4f}, {zeta[1]:.4f})",
+                f"  rule violated at beta - alpha = {_degrees_list(bad)}",
+                f"  controllable everywhere: {bool(case.controllable.all())}",
+                f"  state observability (Kalman rank) fails at beta - alpha = {_degrees_list(fail_state)}"
+                f"  -> follows the rule: {case.state_follows_rule}",
+                f"  input observability (left invertibility) fails at beta - alpha = "
+                f"{_degrees_list(fail_input)}  -> follows the rule: {case.input_follows_rule}",
+                f"  rank C where the rule is violated: {sorted(set(case.rank_c[case.rule_violated].tolist()))}",
+                f"  sensor A alone gives state observability: {case.sensor_a_alone_observable}",
+                f"  controllable + observable but NOT input-observable at "
+                f"{case.observable_but_not_input_observable} grid angles",
+            ]
+        lines += ["", "Finding: " + self.finding()]
+        return "\n".join(lines)
+
+    def finding(self) -> str:
+        """One-paragraph conclusion drawn from the cases (not a fixed string)."""
+        parts = []
+        for case in self.cases:
+            if case.input_follows_rule and case.state_follows_rule:
+                parts.append(f"for the {case.name} drum both state and input observability follow the rule")
+            elif case.input_follows_rule:
+                parts.append(
+                    f"for the {case.name} drum only input observability (left invertibility, "
+                    f"rank C = 2) follows the rule; the system stays state-observable at "
+                    f"beta = alpha + m*pi{' (one sensor suffices)' if case.sensor_a_alone_observable else ''}")
+            elif case.state_follows_rule:
+                parts.append(f"for the {case.name} drum only state observability follows the rule")
+            else:
+                parts.append(f"for the {case.name} drum neither criterion follows the rule")
+        return "; ".join(parts) + "."
+
+
+def _degrees_list(values: np.ndarray) -> str:
+    return "none" if values.size == 0 else "[" + ", ".join(f"{v:.1f}" for v in values) + "]"
+
+
+def symmetric_drum(params: DrumParams) -> DrumParams:
+    """A fully symmetric copy of ``params``: ``I_xx = I_yy`` (their mean), equal damping.
+
+    The bearing terms are dropped and every spring gets the mean dashpot strength, so both
+    axes have the same ``wn`` and ``zeta`` when the layout has ``K_ss = K_cc``.
+    """
+    inertia = 0.5 * (params.inertia_xx + params.inertia_yy)
+    damping = float(np.mean(params.spring_damping))
+    return params.replace(inertia_xx=inertia, inertia_yy=inertia, bearing_damping_theta=0.0,
+                          bearing_damping_psi=0.0, spring_damping=(damping,) * params.n_springs,
+                          require_observable=False)
+
+
+def observability_rule_analysis(params: DrumParams | None = None, alpha: float = math.pi / 4,
+                                n_beta: int = 360) -> ObservabilityRuleReport:
+    """Which criterion does the Observability Rule ``beta != alpha + m pi`` (Sec. III-C) follow?
+
+    Sweeps the angle ``beta`` of sensor B over ``[alpha - pi, alpha + pi]`` (a grid that
+    contains ``alpha - pi``, ``alpha`` and ``alpha + pi`` exactly) with sensor A fixed at
+    ``alpha`` and evaluates, at every ``beta``,
+
+    - controllability, ``rank [B, AB, A^2 B, A^3 B] = 4``;
+    - state observability, ``rank [C; CA; CA^2; CA^3] = 4`` (Kalman);
+    - input observability, left invertibility of ``G(s) = C (sI - A)^{-1} B``, i.e. normal
+      rank 2, the condition for reconstructing the leak torque ``d`` from ``y``.
+
+    Two drums are analysed: ``params`` as given (default the Table I calibration, whose axes
+    have distinct modes because ``I_xx != I_yy``) and :func:`symmetric_drum` of it
+    (``I_xx = I_yy``, equal damping, so both axes share one repeated mode).
+
+    What the algebra predicts, and what the sweep checks: ``beta = alpha + m pi`` makes the
+    rows of C parallel, so ``rank C = 1`` and ``rank G(s) <= 1``: input observability
+    fails for any drum. State observability needs, by the PBH test, C to see each mode; with
+    distinct modes one sensor at an angle that is not a multiple of ``pi/2`` already does,
+    so it does not fail there. With a repeated mode the 2-D eigenspace needs ``rank C = 2``,
+    and state observability fails exactly where the rule says.
+
+    Parameters
+    ----------
+    params : DrumParams, optional
+        Default ``DrumParams.paper()``.
+    alpha : float
+        Angle of sensor A, rad.
+    n_beta : int
+        Number of grid steps over the full turn (even).
+
+    Returns
+    -------
+    ObservabilityRuleReport
+    """
+    if n_beta < 4 or n_beta % 2:
+        raise ValueError(f"n_beta must be an even integer >= 4, got {n_beta!r}")
+    base = DrumParams.paper() if params is None else params
+    steps = np.arange(-(n_beta // 2), n_beta // 2 + 1)
+    betas = alpha + steps * (2.0 * math.pi / n_beta)
+    # Exactly on the grid where steps is a multiple of n_beta / 2 (beta - alpha = m pi).
+    violated = steps % (n_beta // 2) == 0
+    cases = []
+    drums = (("calibrated", "as given (Table I by default), Ixx != Iyy", base.replace(require_observable=False)),
+             ("symmetric", "Ixx = Iyy, equal damping", symmetric_drum(base)))
+    for name, description, drum in drums:
+        a_mat, b_mat, _ = linear_model(drum)
+        gain = drum.sensor_stiffness * drum.sensor_radius
+        ctrl, state, inp, rank = [], [], [], []
+        for beta in betas:
+            c_mat = output_rows(gain, (alpha, beta))
+            ctrl.append(is_controllable(a_mat, b_mat))
+            state.append(is_observable(a_mat, c_mat))
+            inp.append(is_input_observable(a_mat, b_mat, c_mat))
+            rank.append(int(np.linalg.matrix_rank(c_mat / gain, tol=1e-9)))
+        cases.append(RuleCase(
+            name=name, description=description,
+            params=drum.replace(sensor_angles_rad=(alpha, float(betas[0]))),
+            betas=betas, rule_violated=violated, rank_c=np.asarray(rank),
+            controllable=np.asarray(ctrl), state_observable=np.asarray(state),
+            input_observable=np.asarray(inp),
+            sensor_a_alone_observable=is_observable(a_mat, output_rows(gain, (alpha,))),
+        ))
+    return ObservabilityRuleReport(alpha=float(alpha), cases=tuple(cases))
