@@ -1,0 +1,198 @@
+"""Configuration of the inspection task: rewards, observation, episode limits, and loading.
+
+``InspectionConfig`` holds everything an environment needs besides the detector. It is
+built strictly from keyword arguments and/or a YAML file: unknown keys, wrong types and
+non-physical values raise :class:`~leakgym.validation.ConfigError` naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import yaml
+
+from ..physics.drum_params import DrumParams
+from ..physics.model_params import ContactParams, NoiseParams, RobotParams, SensorParams, TimingParams
+from ..scenario import ScenarioParams
+from ..simulator import SimulatorParams
+from ..validation import ConfigError, from_dict, require_int, require_nonnegative, require_positive
+
+
+@dataclass(frozen=True)
+class RewardParams:
+    """Reward terms (each reported separately in ``info``).
+
+    Parameters
+    ----------
+    time_cost_per_s : float
+        Charged per second of mission time.
+    found_reward : float
+        Per true leak found (first alarm matched to it).
+    phi_accuracy_reward, phi_accuracy_scale_deg : float
+        Extra reward ``phi_accuracy_reward * exp(-(err / scale)^2)`` for the angle error of
+        that alarm, degrees.
+    false_alarm_penalty : float
+        Per alarm matched to no leak.
+    missed_penalty : float
+        Per leak never found, charged when the episode ends (terminated or truncated).
+    """
+
+    time_cost_per_s: float = 0.25
+    found_reward: float = 10.0
+    phi_accuracy_reward: float = 5.0
+    phi_accuracy_scale_deg: float = 20.0
+    false_alarm_penalty: float = 4.0
+    missed_penalty: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("time_cost_per_s", "found_reward", "phi_accuracy_reward", "false_alarm_penalty",
+                     "missed_penalty"):
+            require_nonnegative(f"RewardParams.{name}", getattr(self, name))
+        require_positive("RewardParams.phi_accuracy_scale_deg", self.phi_accuracy_scale_deg)
+
+
+@dataclass(frozen=True)
+class ObservationParams:
+    """What the policy sees.
+
+    Parameters
+    ----------
+    window_samples : int
+        Most recent sensor samples per channel in the observation.
+    force_scale : float
+        Forces are divided by this (N) and clipped to ``+-force_clip``.
+    force_clip : float
+        Clip of the scaled forces.
+    recent_peak_memory_s : float
+        How long the strongest recent detector response is remembered, s.
+    """
+
+    window_samples: int = 100
+    force_scale: float = 0.5
+    force_clip: float = 20.0
+    recent_peak_memory_s: float = 1.5
+
+    def __post_init__(self) -> None:
+        require_int("ObservationParams.window_samples", self.window_samples, minimum=1)
+        require_positive("ObservationParams.force_scale", self.force_scale)
+        require_positive("ObservationParams.force_clip", self.force_clip)
+        require_positive("ObservationParams.recent_peak_memory_s", self.recent_peak_memory_s)
+
+
+@dataclass(frozen=True)
+class EpisodeParams:
+    """Episode limits and alarm matching.
+
+    Parameters
+    ----------
+    max_time_s : float
+        Mission time limit; reaching it truncates the episode, s.
+    match_tolerance : float
+        An alarm within this axial distance of a true leak finds it, m.
+    alarm_hold_max_s : float
+        An above-threshold response lasting longer than this raises its alarm anyway, s.
+    """
+
+    max_time_s: float = 120.0
+    match_tolerance: float = 0.15
+    alarm_hold_max_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        require_positive("EpisodeParams.max_time_s", self.max_time_s)
+        require_positive("EpisodeParams.match_tolerance", self.match_tolerance)
+        require_positive("EpisodeParams.alarm_hold_max_s", self.alarm_hold_max_s)
+
+
+@dataclass(frozen=True)
+class InspectionConfig:
+    """Complete configuration of ``PipeInspection-v0`` (detector aside)."""
+
+    drum: DrumParams = field(default_factory=DrumParams.paper)
+    contact: ContactParams = field(default_factory=ContactParams)
+    noise: NoiseParams = field(default_factory=NoiseParams)
+    sensor: SensorParams = field(default_factory=SensorParams)
+    robot: RobotParams = field(default_factory=RobotParams)
+    timing: TimingParams = field(default_factory=TimingParams)
+    scenario: ScenarioParams = field(default_factory=ScenarioParams)
+    reward: RewardParams = field(default_factory=RewardParams)
+    observation: ObservationParams = field(default_factory=ObservationParams)
+    episode: EpisodeParams = field(default_factory=EpisodeParams)
+
+    @property
+    def simulator(self) -> SimulatorParams:
+        return SimulatorParams(drum=self.drum, contact=self.contact, noise=self.noise, sensor=self.sensor,
+                               robot=self.robot, timing=self.timing, scenario=self.scenario)
+
+
+SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario", "reward", "observation",
+            "episode")
+
+
+def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a YAML mapping, with errors that name the file."""
+    try:
+        with open(path, encoding="utf-8") as handle:
+            data = yaml.safe_load(handle)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {os.fspath(path)!r} does not exist") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {os.fspath(path)!r} is not valid YAML: {exc}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {os.fspath(path)!r} must hold a mapping, got {type(data).__name__}")
+    return data
+
+
+def _merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            merged[key] = _merge(dict(merged[key]), value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfig | None = None,
+                 **sections: Any) -> InspectionConfig:
+    """Build an :class:`InspectionConfig` from a YAML path or mapping, then section overrides.
+
+    ``drum`` may be the string ``"paper"`` (the default calibration) or a mapping of
+    overrides to it. Keyword sections override the file key by key.
+    """
+    if isinstance(config, InspectionConfig) and not sections:
+        return config
+    if isinstance(config, InspectionConfig):
+        raise ConfigError("pass either an InspectionConfig or section overrides, not both")
+    if config is None:
+        data: dict[str, Any] = {}
+    elif isinstance(config, (str, os.PathLike)):
+        data = load_yaml(config)
+    elif isinstance(config, Mapping):
+        data = dict(config)
+    else:
+        raise ConfigError(f"config must be a YAML path or a mapping, got {type(config).__name__}")
+    data = _merge(data, {k: v for k, v in sections.items() if v is not None})
+    unknown = sorted(set(data) - set(SECTIONS))
+    if unknown:
+        raise ConfigError(f"unknown config section(s) {', '.join(unknown)}; valid: {', '.join(SECTIONS)}")
+    drum = data.pop("drum", None)
+    if drum is None or drum == "paper":
+        drum_params = DrumParams.paper()
+    elif isinstance(drum, DrumParams):
+        drum_params = drum
+    elif isinstance(drum, Mapping):
+        drum_params = from_dict(DrumParams, {**_paper_dict(), **drum}, prefix="drum.")
+    else:
+        raise ConfigError(f"drum must be 'paper' or a mapping of DrumParams fields, got {drum!r}")
+    return dataclasses.replace(from_dict(InspectionConfig, data), drum=drum_params)
+
+
+def _paper_dict() -> dict[str, Any]:
+    from ..validation import to_dict
+
+    return to_dict(DrumParams.paper())

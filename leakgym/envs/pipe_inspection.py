@@ -1,0 +1,149 @@
+"""``leakgym/PipeInspection-v0``: the single Gymnasium environment, a thin shell over the core."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..detectors.factory import make_detector
+from .config import InspectionConfig, build_config
+from .core import ALARM_KEYS, InspectionCore
+from .render import render_frame
+
+
+def check_seed(seed) -> None:
+    """Refuse seeds that are not ``None`` or a non-negative int, naming the value."""
+    if seed is None:
+        return
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise TypeError(f"seed must be None or a non-negative int, got {seed!r} ({type(seed).__name__})")
+
+
+class PipeInspectionEnv(gym.Env):
+    """Inspect a pipe section for leaks by choosing the robot's speed.
+
+    A robot carrying the gimballed drum of Chatzigeorgiou et al. travels along a pipe
+    section with 0-3 leaks, pipe joints and leak-like deposits. A detector (by default the
+    model-based matched filter) scores the two force channels every control step and
+    raises alarms. The agent trades inspection speed against signal quality: slower travel
+    gives a better seal, less roughness and vibration noise, and so more and better
+    detections; it may also reverse to pass a suspicious spot again.
+
+    ## Action Space
+
+    ``Box(-1, 1, (1,), float32)``: the speed command, mapped to ``[-v_max, v_max]`` with
+    ``robot.max_speed`` = 1.3 m/s. The speed follows the command through a first-order lag
+    (``robot.speed_time_constant_s`` = 0.15 s) with ``|dv/dt| <= robot.max_acceleration`` =
+    2 m/s^2. Values outside [-1, 1] are clipped; NaN/inf or a wrong shape raises ValueError.
+
+    ## Observation Space
+
+    ``Box(float32)`` of size ``2 * W + 13`` (W = ``observation.window_samples`` = 100):
+
+    | index | observation | unit / scaling |
+    |---|---|---|
+    | 0 .. W-1 | sensor A force y1, the last W samples (1 kHz), oldest first | N / 0.5, clipped to +-20 |
+    | W .. 2W-1 | sensor B force y2, same samples | N / 0.5, clipped to +-20 |
+    | 2W | speed | v / v_max, [-1, 1] |
+    | 2W+1 | last speed command | [-1, 1] |
+    | 2W+2 | detector score | score / threshold, [0, 4] |
+    | 2W+3, 2W+4 | detector angle estimate | cos, sin of phi_hat times min(1, score / threshold) |
+    | 2W+5 | strongest recent response | score / threshold over the last 1.5 s, [0, 4] |
+    | 2W+6 | offset from that response | m, clipped to [-1, 1] |
+    | 2W+7 | distance to the next joint ahead | / joint spacing (6 m), [0, 1] |
+    | 2W+8 | distance past the last joint | / joint spacing, [0, 1] |
+    | 2W+9 | progress | position / section length, [0, 1] |
+    | 2W+10 | mission time | t / time limit, [0, 1] |
+    | 2W+11 | alarms raised | count / 5, [0, 1] |
+    | 2W+12 | line pressure | / 6 bar, [0, 2] |
+
+    ## Rewards
+
+    | term (``info`` key) | when | default |
+    |---|---|---|
+    | ``reward_time`` | every step | -0.25 per s of mission time (-0.005 per 20 ms step) |
+    | ``reward_found`` | an alarm finds a new leak (within 0.15 m) | +10, plus +5 exp(-(phi error / 20 deg)^2) |
+    | ``reward_false_alarm`` | an alarm matches no leak | -4 |
+    | ``reward_missed`` | at episode end, per leak never found | -10 |
+
+    A repeated alarm at a leak already found is a re-check: neither rewarded nor penalised.
+
+    ## Starting State
+
+    The robot rests at the start of the section (position 0, speed 0), drum at rest. Every
+    reset draws a new section: leaks (angle uniform, diameter log-uniform 1-8 mm, clustered
+    near joints), line pressure (1-6 bar), joints every 6 m, 0-3 deposits, and a drum whose
+    parameters vary by 3 %.
+
+    ## Episode End
+
+    * ``terminated``: the robot reaches the end of the section (24 m).
+    * ``truncated``: mission time reaches ``episode.max_time_s`` = 120 s.
+
+    ## Arguments
+
+    ``gym.make("leakgym/PipeInspection-v0", config=None, detector=None, render_mode=None,
+    **sections)``. ``config`` is a YAML path or mapping with any of the sections ``drum``,
+    ``contact``, ``noise``, ``sensor``, ``robot``, ``timing``, ``scenario``, ``reward``,
+    ``observation``, ``episode``; keyword ``sections`` override it key by key, for example
+    ``noise={"roughness": False}``. Every default is the field default of the matching
+    dataclass (``leakgym.envs.config``, ``leakgym.physics.model_params``,
+    ``leakgym.scenario.ScenarioParams``). ``detector``: ``None``/``"matched_filter"``, a
+    ``.pt`` checkpoint of a trained classifier, a mapping, or any object meeting
+    :class:`leakgym.detectors.LeakDetector`.
+
+    ## Info
+
+    Reward terms (above), ``position`` (m), ``speed`` (m/s), ``time`` (s), ``detector_score``,
+    ``detector_phi`` (rad), ``alarm`` (bool) with ``alarm_position``, ``alarm_phi``,
+    ``alarm_size``, ``alarm_matched``, ``alarm_phi_error`` (NaN without an alarm),
+    ``leaks_found``, ``leaks_total``, ``false_alarms``, ``alarms``, ``rechecks``,
+    ``reversals``, ``missed``, ``episode_return``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(self, config: Any = None, detector: Any = None, render_mode: str | None = None,
+                 **sections: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is not supported; use one of "
+                             f"{self.metadata['render_modes']} or None")
+        self.config: InspectionConfig = build_config(config, **sections)
+        self.detector = make_detector(detector, self.config.simulator)
+        self._core = InspectionCore(1, self.config, self.detector)
+        self.render_mode = render_mode
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        low, high = self._core.observation_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.timing.control_period_s))}
+
+    @property
+    def core(self) -> InspectionCore:
+        return self._core
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_seed(seed)
+        super().reset(seed=seed)
+        self._core.reset_rows([0], [self.np_random])
+        return self._core.observe()[0], self._reset_info()
+
+    def _reset_info(self) -> dict[str, Any]:
+        core = self._core
+        return {"leaks_total": int(core.leak_count[0]), "pressure": float(core.sim.pressure[0]),
+                "section_length": float(core.sim.section_length[0])}
+
+    def step(self, action):
+        reward, terminated, truncated, info = self._core.step(np.asarray(action, dtype=np.float64).reshape(1, -1))
+        obs = self._core.observe()[0]
+        alarm = bool(info["alarm"][0])
+        info = {key: value[0].item() for key, value in info.items() if alarm or key not in ALARM_KEYS}
+        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        return render_frame(self._core, 0)
+
