@@ -1,0 +1,60 @@
+"""Command-line entry point: ``python train.py <command>`` and the ``leakgym`` console script.
+
+Each command lives with the code it drives and is imported only when used, so ``--help``
+is instant and a command's heavy dependencies load only for that command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module:function taking argv, one-line summary)
+COMMANDS = {
+    "quickstart": ("agents.pipeline:main", "the whole pipeline on a small config (the default command)"),
+    "inspect": ("leakgym.inspection:main", "one constant-speed inspection with the baseline detector"),
+    "dataset": ("agents.detection.cli:dataset_main", "generate a window dataset from the simulator"),
+    "classifier": ("agents.detection.cli:classifier_main", "train the torch leak classifier/regressor"),
+    "evaluate-detector": ("agents.detection.cli:evaluate_main",
+                          "evaluate a classifier checkpoint against the baselines and the bound"),
+    "policy": ("agents.speed.cli:policy_main", "train a stable-baselines3 speed policy"),
+    "evaluate": ("agents.speed.cli:evaluate_main", "evaluate a speed policy against the baselines"),
+    "paper": ("leakgym.paper:main", "reproductions of the paper (Table I, Fig. 5, observability)"),
+}
+
+
+def _resolve(target: str):
+    module, function = target.split(":")
+    return getattr(importlib.import_module(module), function)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="train.py",
+        description="leakgym: train and evaluate leak detectors and speed policies for the in-pipe "
+                    "robotic leak detector. With no command, runs the quickstart pipeline.",
+        epilog="Run 'train.py COMMAND --help' for a command's options.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_, summary) in COMMANDS.items():
+        sub.add_parser(name, help=summary, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or (argv[0].startswith("-") and argv[0] not in ("-h", "--help")):
+        argv = ["quickstart", *argv]
+    if argv[0] in ("-h", "--help"):
+        build_parser().print_help()
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        build_parser().error(f"unknown command {name!r}; choose from {', '.join(COMMANDS)}")
+    result = _resolve(COMMANDS[name][0])(rest)
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
