@@ -147,6 +147,9 @@ class PipeInspectionVectorEnv(VectorEnv):
             infos["final_obs"], infos["_final_obs"] = final, done.copy()
             infos["final_info"] = _with_masks({k: v.copy() for k, v in step_info.items()}, done)
             infos["_final_info"] = done.copy()
+            # As in SyncVectorEnv, a reset sub-env's top-level info is its reset info only.
+            for key in step_info:
+                infos[f"_{key}"] = infos[f"_{key}"] & ~done
             core.reset_rows(rows, [self._rngs[i] for i in rows])
             self._merge_reset_info(infos, done)
         self._needs_reset = done if self.autoreset_mode != AutoresetMode.SAME_STEP else np.zeros(

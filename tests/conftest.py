@@ -1,0 +1,43 @@
+"""Shared fixtures: small, fast environment configurations and a cheap test detector."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from leakgym.detectors import DetectorOutput
+
+
+class EnergyDetector:
+    """A deliberately simple detector for testing the env machinery independently of the
+    baseline: score = detrended window energy over a fixed noise level; phi from the mean
+    force direction. It meets the LeakDetector protocol and is deterministic."""
+
+    window_samples = 64
+    threshold = 6.0
+
+    def score_windows(self, forces, speed, pressure):
+        centred = forces - forces.mean(axis=1, keepdims=True)
+        score = (centred**2).mean(axis=(1, 2)) / 0.02**2
+        peak = np.abs(centred).sum(axis=2).argmax(axis=1)
+        mean = forces.mean(axis=1)
+        phi = np.arctan2(mean[:, 1] - mean[:, 0], mean[:, 0] + mean[:, 1]) % (2 * np.pi)
+        return DetectorOutput(score, phi, np.sqrt(score) * 0.02, peak.astype(np.int64))
+
+
+# A short section with a leak-rich scenario, so episodes end within a few hundred steps.
+SMALL = dict(
+    scenario={"section_length": 4.0, "joint_spacing": 2.0, "start_margin": 0.5, "min_feature_gap": 0.3,
+              "leak_count_range": [1, 2], "deposit_count_range": [0, 1]},
+    episode={"max_time_s": 6.0},
+)
+
+
+@pytest.fixture
+def energy_detector():
+    return EnergyDetector()
+
+
+@pytest.fixture
+def small_kwargs():
+    return {**SMALL, "detector": EnergyDetector()}
