@@ -218,7 +218,7 @@ def second_order_fit(t, y) -> SecondOrderFit:
     first_lobe = y[: sign_change[0] + 1]
     amplitude0 = math.copysign(math.exp(intercept), first_lobe[np.argmax(np.abs(first_lobe))])
     p0 = (amplitude0, wn0, sigma / wn0, 0.0)
-    popt, _ = curve_fit(_damped_sine, t, y, p0=p0, maxfev=20000)
+    popt, _ = curve_fit(_damped_sine, t, y, p0=p0, maxfev=20000, xtol=1e-12, ftol=1e-12)
     amplitude, wn, zeta, phase = (float(v) for v in popt)
     if wn < 0.0:  # sin(-x + p) = sin(x - p + pi): keep wn positive
         wn, phase = -wn, math.pi - phase
