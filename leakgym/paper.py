@@ -20,7 +20,6 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -476,21 +475,15 @@ def _new_figure(width: float, height: float):
 
 
 def save_figure_atomic(fig, path) -> str:
-    """Write ``fig`` as PNG to ``path`` atomically (temporary file in the same folder, then
-    ``os.replace``), so a reader never sees a half-written file. Returns the path."""
+    """Write ``fig`` as PNG to ``path`` atomically (``leakgym.io.atomic_open``: a temporary
+    file in the same folder, then ``os.replace``), so a reader never sees a half-written
+    file. Returns the absolute path."""
+    from .io import atomic_open
+
     path = os.path.abspath(os.fspath(path))
-    directory = os.path.dirname(path)
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            fig.savefig(handle, format="png", dpi=120)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a figure is meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "wb") as handle:
+        os.fchmod(handle.fileno(), 0o644)  # mkstemp makes 0600; a figure is meant to be shared
+        fig.savefig(handle, format="png", dpi=120)
     return path
 
 
