@@ -287,8 +287,9 @@ class LumpedDrum:
         cls, base: DrumParams, n: int, rng: np.random.Generator, relative_std: float
     ) -> "LumpedDrum":
         """Draw ``n`` drums around ``base``: every spring's k and b, both inertias, the bearing
-        damping, the sensor gains and the lever arm get independent log-normal factors
-        ``exp(relative_std * N(0, 1))`` (a modelling choice: manufacturing spread)."""
+        damping and the two sensor gains get independent log-normal factors
+        ``exp(relative_std * N(0, 1))`` (a modelling choice: manufacturing spread). Spring
+        angles and radii, sensor angles and the lever arm are kept at ``base``'s values."""
         if relative_std == 0.0:
             return cls.from_params([base] * n)
         ns = base.n_springs
