@@ -1,0 +1,259 @@
+"""Configuration of a window dataset: trace layout, what is drawn, and the splits.
+
+A dataset config is a YAML mapping (``configs/dataset/*.yaml``) read strictly: unknown keys,
+wrong types and non-physical values raise :class:`~leakgym.validation.ConfigError` naming the
+field. The ``simulator`` section has the same sections as the environment config (``drum``,
+``contact``, ``noise``, ``sensor``, ``robot``, ``timing``, ``scenario``), so a detector
+trained on a dataset sees the physics of the environment built from the same sections. Leak
+diameter and pressure ranges, confounder (joint, deposit) ranges and the drum spread are read
+from its ``scenario`` section.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from ..validation import ConfigError, from_dict, require_int, require_interval, require_nonnegative, to_dict
+
+# Window kinds: 0 is a leak, the others are the negatives (each a deliberate confounder).
+KIND_NAMES = ("leak", "clean", "joint", "deposit", "speed_change")
+KIND_LEAK, KIND_CLEAN, KIND_JOINT, KIND_DEPOSIT, KIND_SPEED_CHANGE = range(len(KIND_NAMES))
+NEGATIVE_KINDS = KIND_NAMES[1:]
+SIMULATOR_SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario")
+
+
+@dataclass(frozen=True)
+class SamplingParams:
+    """How the traces of a split are drawn (speeds, class balance, confounders).
+
+    Parameters
+    ----------
+    leak_fraction : float
+        Share of traces with a leak passing under the membrane.
+    speed_range : (float, float)
+        Range of the constant travel speed ``|v|``, m/s, uniform.
+    reverse_fraction : float
+        Share of traces driven backwards (``v < 0``; friction, and so the leak torque, flips).
+    clean_weight, joint_weight, deposit_weight, speed_change_weight : float
+        Relative shares of the negative kinds: clean pipe, a joint bead, a deposit, and a
+        speed change (a new speed command inside the trace, possibly a reversal).
+    speed_change_reverse_fraction : float
+        Share of speed changes whose new command reverses the direction of travel.
+    """
+
+    leak_fraction: float = 0.5
+    speed_range: tuple[float, float] = (0.1, 1.1)
+    reverse_fraction: float = 0.25
+    clean_weight: float = 0.2
+    joint_weight: float = 0.3
+    deposit_weight: float = 0.3
+    speed_change_weight: float = 0.2
+    speed_change_reverse_fraction: float = 0.3
+
+    def __post_init__(self) -> None:
+        name = type(self).__name__
+        for key in ("leak_fraction", "reverse_fraction", "speed_change_reverse_fraction"):
+            value = require_nonnegative(f"{name}.{key}", getattr(self, key))
+            if value > 1.0:
+                raise ConfigError(f"{name}.{key} must be in [0, 1], got {value!r}")
+        object.__setattr__(self, "speed_range",
+                           require_interval(f"{name}.speed_range", self.speed_range, positive=True))
+        weights = [require_nonnegative(f"{name}.{k}_weight", getattr(self, f"{k}_weight")) for k in NEGATIVE_KINDS]
+        if self.leak_fraction < 1.0 and sum(weights) <= 0.0:
+            raise ConfigError(f"{name}: the negative kind weights are all zero but leak_fraction="
+                              f"{self.leak_fraction!r} < 1 asks for negatives")
+
+    @property
+    def kind_probabilities(self) -> tuple[float, ...]:
+        """Probabilities of ``KIND_NAMES`` (leak first)."""
+        weights = [getattr(self, f"{k}_weight") for k in NEGATIVE_KINDS]
+        total = sum(weights)
+        negatives = [(1.0 - self.leak_fraction) * w / total if total > 0 else 0.0 for w in weights]
+        return (self.leak_fraction, *negatives)
+
+
+@dataclass(frozen=True)
+class SplitSpec:
+    """One split: its size and how it departs from the dataset's common settings.
+
+    Parameters
+    ----------
+    traces : int
+        Number of traces.
+    noise_scale : float
+        Every pipe and sensor noise magnitude times this (``NoiseParams.scaled``).
+    clean_twin : bool
+        Also simulate each trace noise-free and store its signal energy (``clean_energy``),
+        from which the evaluation computes the SNR.
+    sampling : mapping
+        Overrides of the dataset's ``sampling`` keys.
+    simulator : mapping
+        Overrides of the dataset's ``simulator`` sections, key by key.
+    """
+
+    traces: int
+    noise_scale: float = 1.0
+    clean_twin: bool = False
+    sampling: Mapping[str, Any] = field(default_factory=dict)
+    simulator: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        require_int("SplitSpec.traces", self.traces, minimum=1)
+        require_nonnegative("SplitSpec.noise_scale", self.noise_scale)
+        for key in ("sampling", "simulator"):
+            if not isinstance(getattr(self, key), Mapping):
+                raise ConfigError(f"SplitSpec.{key} must be a mapping, got {getattr(self, key)!r}")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """A whole dataset.
+
+    Parameters
+    ----------
+    window_samples : int
+        Samples W of one detector window (at the sensor rate).
+    calls_per_trace : int
+        Successive detector calls C each trace covers. A trace holds ``L = W + (C - 1) S``
+        samples (S = ``timing.samples_per_control_step``): call ``k`` sees samples
+        ``k S .. k S + W - 1``, exactly the windows the environment passes the detector.
+    preroll_samples : int
+        Samples simulated and dropped before each trace, so the drum and the noise are in
+        their steady state (the drum starts at rest).
+    batch_size : int
+        Robots simulated together; also the chunk written to disk at a time.
+    simulator : mapping
+        Environment-style simulator sections (see the module docstring).
+    sampling : SamplingParams
+    splits : mapping of str to SplitSpec
+    """
+
+    window_samples: int = 128
+    calls_per_trace: int = 7
+    preroll_samples: int = 192
+    batch_size: int = 4096
+    simulator: Mapping[str, Any] = field(default_factory=dict)
+    sampling: SamplingParams = field(default_factory=SamplingParams)
+    splits: Mapping[str, SplitSpec] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        require_int("DatasetConfig.window_samples", self.window_samples, minimum=8)
+        require_int("DatasetConfig.calls_per_trace", self.calls_per_trace, minimum=1)
+        require_int("DatasetConfig.preroll_samples", self.preroll_samples, minimum=0)
+        require_int("DatasetConfig.batch_size", self.batch_size, minimum=1)
+        if not self.splits:
+            raise ConfigError("DatasetConfig.splits must name at least one split")
+        for name in self.splits:
+            if not isinstance(name, str) or not name.isidentifier():
+                raise ConfigError(f"DatasetConfig.splits: split name {name!r} must be an identifier")
+        unknown = sorted(set(self.simulator) - set(SIMULATOR_SECTIONS))
+        if unknown:
+            raise ConfigError(f"unknown simulator section(s) {', '.join('simulator.' + k for k in unknown)}; "
+                              f"valid: {', '.join(SIMULATOR_SECTIONS)}")
+        for name in self.splits:
+            self.split_params(name)  # every split must build (errors name the split)
+
+    # -- derived -----------------------------------------------------------------------
+    def simulator_params(self, split: str | None = None):
+        """The :class:`~leakgym.simulator.SimulatorParams` of ``split`` (or the common one)."""
+        from ..envs.config import _merge, build_config
+
+        sections = dict(self.simulator)
+        spec = self.splits[split] if split is not None else None
+        if spec is not None:
+            unknown = sorted(set(spec.simulator) - set(SIMULATOR_SECTIONS))
+            if unknown:
+                raise ConfigError(f"unknown simulator section(s) "
+                                  f"{', '.join(f'splits.{split}.simulator.{k}' for k in unknown)}")
+            sections = _merge(sections, spec.simulator)
+        params = build_config(sections).simulator
+        if spec is not None and spec.noise_scale != 1.0:
+            params = dataclasses.replace(params, noise=params.noise.scaled(spec.noise_scale))
+        return params
+
+    def split_params(self, split: str) -> tuple[Any, SamplingParams]:
+        """``(SimulatorParams, SamplingParams)`` of ``split``, validated."""
+        spec = self.splits[split]
+        try:
+            sampling = from_dict(SamplingParams, {**to_dict(self.sampling), **dict(spec.sampling)},
+                                 prefix=f"splits.{split}.sampling.")
+            params = self.simulator_params(split)
+        except ConfigError as exc:
+            raise ConfigError(f"split {split!r}: {exc}") from None
+        if sampling.speed_range[1] > params.robot.max_speed:
+            raise ConfigError(f"splits.{split}.sampling.speed_range={list(sampling.speed_range)} exceeds "
+                              f"robot.max_speed={params.robot.max_speed!r}")
+        return params, sampling
+
+    def stride(self, split: str | None = None) -> int:
+        """Samples S between successive detector calls (the control step)."""
+        return int(self.simulator_params(split).timing.samples_per_control_step)
+
+    def trace_samples(self, split: str | None = None) -> int:
+        """Samples L of one stored trace."""
+        return self.window_samples + (self.calls_per_trace - 1) * self.stride(split)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as plain JSON-able data (what the manifest stores)."""
+        return {
+            "window_samples": self.window_samples, "calls_per_trace": self.calls_per_trace,
+            "preroll_samples": self.preroll_samples, "batch_size": self.batch_size,
+            "simulator": _plain(self.simulator), "sampling": to_dict(self.sampling),
+            "splits": {name: {"traces": s.traces, "noise_scale": s.noise_scale, "clean_twin": s.clean_twin,
+                              "sampling": _plain(s.sampling), "simulator": _plain(s.simulator)}
+                       for name, s in self.splits.items()},
+        }
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"config value {value!r} is not finite")
+    return value
+
+
+def dataset_config(config: str | os.PathLike | Mapping[str, Any] | DatasetConfig | None = None,
+                   **overrides: Any) -> DatasetConfig:
+    """Build a :class:`DatasetConfig` from a YAML path, a mapping or defaults, then overrides.
+
+    ``splits`` entries are mappings of :class:`SplitSpec` fields; a bare integer is read as
+    ``{"traces": n}``.
+    """
+    from ..envs.config import _merge, load_yaml
+
+    if isinstance(config, DatasetConfig):
+        if not overrides:
+            return config
+        config = config.to_dict()
+    if config is None:
+        data: dict[str, Any] = {}
+    elif isinstance(config, (str, os.PathLike)):
+        data = load_yaml(config)
+    elif isinstance(config, Mapping):
+        data = dict(config)
+    else:
+        raise ConfigError(f"dataset config must be a YAML path or a mapping, got {type(config).__name__}")
+    data = _merge(data, overrides)
+    splits = data.get("splits", {})
+    if not isinstance(splits, Mapping):
+        raise ConfigError(f"splits must be a mapping of split name to settings, got {splits!r}")
+    built = {}
+    for name, spec in splits.items():
+        if isinstance(spec, int) and not isinstance(spec, bool):
+            spec = {"traces": spec}
+        if not isinstance(spec, Mapping):
+            raise ConfigError(f"splits.{name} must be a mapping or a trace count, got {spec!r}")
+        if "traces" not in spec:
+            raise ConfigError(f"splits.{name}.traces is required")
+        built[name] = from_dict(SplitSpec, spec, prefix=f"splits.{name}.")
+    data["splits"] = built
+    if "simulator" in data and not isinstance(data["simulator"], Mapping):
+        raise ConfigError(f"simulator must be a mapping of sections, got {data['simulator']!r}")
+    return from_dict(DatasetConfig, data)

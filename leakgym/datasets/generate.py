@@ -1,0 +1,306 @@
+"""Dataset generation: draw traces from the batched simulator and write them chunk by chunk.
+
+Each trace is one robot of a :class:`~leakgym.simulator.BatchSimulator` batch, driven at a
+constant speed past at most one feature placed for it (a leak, a joint bead or a deposit),
+or past clean pipe, or through a change of speed command. The simulator does all the
+physics; this module only places features, picks commands and cuts the outputs.
+
+Geometry of a trace
+-------------------
+The robot starts at ``x_0`` with speed ``v`` and is simulated for ``P`` preroll samples
+(dropped) and then the ``L = W + (C - 1) S`` samples of the trace. The simulator reports the
+position after each sample, ``s_j = x_0 + v (j + 1) T_s``, so a feature placed at
+
+.. math:: x_f = x_0 + v\\,(P + e + 1 + \\delta)\\, T_s, \\qquad
+          e = W - 1 - u, \\quad u \\in \\{0, .., S - 1\\}, \\quad \\delta \\in [-1/2, 1/2)
+
+passes the membrane centre at trace sample ``e``: it enters the newest end of call 0's
+window at a uniformly random phase of the control step and then moves through every later
+call, ``S`` samples earlier each time, as it does in the environment. The stored label
+``event_sample`` is not this formula but is read back from the simulator's own kinematics
+output (the sample whose position is nearest ``x_f``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import zlib
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .. import __version__
+from ..physics.contact import FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
+from ..physics.drum_params import LUMPED_FIELDS, LumpedDrum
+from ..physics.model_params import NoiseParams
+from ..scenario import BAR, Scenario, feature_row
+from ..simulator import BatchSimulator, SimulatorParams
+from ..validation import ConfigError, require_int, to_dict
+from .config import (KIND_CLEAN, KIND_DEPOSIT, KIND_JOINT, KIND_LEAK, KIND_NAMES, KIND_SPEED_CHANGE,
+                     DatasetConfig, SamplingParams, dataset_config)
+from .storage import FORMAT, NpyAppender, staging_directory, write_manifest
+
+START_POSITION = 2.0  # m; far enough from the section start for a reversing robot
+SECTION_LENGTH = 4.0  # m
+
+# name -> (dtype, per-trace shape with "L" for the trace length, unit, description)
+FIELDS: dict[str, tuple[str, tuple, str, str]] = {
+    "forces": ("float32", ("L", 2), "N", "sensor readings y1, y2 (Eq. 13 with pipe noise and the FSR model), "
+                                         "oldest sample first"),
+    "speed": ("float32", ("L",), "m/s", "robot speed at each sample (negative when reversing)"),
+    "pressure": ("float32", (), "Pa", "line pressure (known to the robot)"),
+    "direction": ("int8", (), "1", "+1 travelling forward, -1 reversing (sign of the speed at the start)"),
+    "kind": ("uint8", (), "1", "0 leak, 1 clean pipe, 2 joint, 3 deposit, 4 speed change"),
+    "leak": ("bool", (), "1", "a leak passes under the membrane in the trace"),
+    "event_sample": ("int16", (), "sample", "trace sample at which the leak/joint/deposit centre is under the "
+                                            "membrane centre, from the simulator's kinematics (-1: no feature); "
+                                            "the lag in call k is event_sample - k * stride"),
+    "phi": ("float32", (), "rad", "leak angle around the circumference, [0, 2 pi) (NaN without a leak)"),
+    "diameter": ("float32", (), "m", "leak hole diameter (NaN without a leak)"),
+    "fz_peak": ("float32", (), "N", "peak |F_z| of the leak's tangential force over the trace, from the "
+                                    "simulator's truth output (0 without a leak)"),
+    "other_fz_peak": ("float32", (), "N", "peak |F_z| of joints and deposits over the trace (truth output)"),
+    "confounder_size": ("float32", (), "m", "axial length of the joint bead or deposit (NaN otherwise)"),
+    "confounder_load": ("float32", (), "N", "peak normal force of the joint bead or deposit (NaN otherwise)"),
+}
+CLEAN_FIELD = ("clean_energy", ("float64", (), "N^2", "sum over the trace of y1^2 + y2^2 of the same trace "
+                                                      "simulated noise-free (clean_twin splits only)"))
+
+
+def split_fields(clean_twin: bool) -> dict[str, tuple[str, tuple, str, str]]:
+    return {**FIELDS, **({CLEAN_FIELD[0]: CLEAN_FIELD[1]} if clean_twin else {})}
+
+
+def _batch_rng(seed: int, split: str, batch: int) -> np.random.Generator:
+    """Independent stream per (seed, split, batch): a split's bytes do not depend on the others."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(zlib.crc32(split.encode()), batch)))
+
+
+def _uniform(rng: np.random.Generator, bounds, n: int) -> np.ndarray:
+    return rng.uniform(bounds[0], bounds[1], n)
+
+
+def draw_batch(params: SimulatorParams, sampling: SamplingParams, n: int, rng: np.random.Generator) -> dict:
+    """Draw the random settings of ``n`` traces (every quantity for every row, so the draws
+    consumed do not depend on the kinds drawn)."""
+    sc = params.scenario
+    kind = rng.choice(len(KIND_NAMES), size=n, p=np.asarray(sampling.kind_probabilities))
+    direction = np.where(rng.uniform(size=n) < sampling.reverse_fraction, -1, 1).astype(np.int8)
+    speed = direction * _uniform(rng, sampling.speed_range, n)
+    log_d = np.log(np.asarray(sc.leak_diameter_mm_range) * 1e-3)
+    out = dict(
+        kind=kind.astype(np.uint8), direction=direction, speed=speed,
+        phi=rng.uniform(0.0, 2.0 * math.pi, n), diameter=np.exp(_uniform(rng, log_d, n)),
+        pressure=_uniform(rng, sc.pressure_bar_range, n) * BAR,
+        phase_u=rng.integers(0, params.timing.samples_per_control_step, n), delta=rng.uniform(-0.5, 0.5, n),
+        joint_size=_uniform(rng, sc.joint_length_range, n), joint_load=_uniform(rng, sc.joint_force_range, n),
+        deposit_size=_uniform(rng, sc.deposit_length_range, n),
+        deposit_load=_uniform(rng, sc.deposit_force_range, n),
+        change_fraction=rng.uniform(size=n),
+        change_speed=_uniform(rng, sampling.speed_range, n),
+        change_reverse=rng.uniform(size=n) < sampling.speed_change_reverse_fraction,
+        drum=LumpedDrum.randomized(params.drum, n, rng, sc.drum_variation).packed(),
+        noise_key=rng.integers(0, 2**63, n, dtype=np.int64),
+        vibration_phase=rng.uniform(0.0, 2.0 * math.pi, n),
+    )
+    return out
+
+
+def _scenario(draw: dict, i: int, feature: np.ndarray | None) -> Scenario:
+    drum = LumpedDrum(**{name: draw["drum"][i:i + 1, j] for j, name in enumerate(LUMPED_FIELDS)})
+    features = np.zeros((1, 8)) if feature is None else feature[None, :]
+    return Scenario(features=features, joint_positions=np.zeros(0), pressure=float(draw["pressure"][i]),
+                    drum=drum, noise_key=int(draw["noise_key"][i]),
+                    vibration_phase=float(draw["vibration_phase"][i]), section_length=SECTION_LENGTH)
+
+
+def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int,
+                   rng: np.random.Generator, clean_twin: bool = False) -> dict[str, np.ndarray]:
+    """Simulate ``n`` traces and return their fields (see ``FIELDS``), plus ``raw`` extras.
+
+    Returns
+    -------
+    dict
+        Every field of ``split_fields(clean_twin)``, and ``feature_position`` (m),
+        ``position`` (n, L) (m) and ``truth`` (n, L, 2) (N), which are not stored but let
+        tests check the labels against the simulator.
+    """
+    w, s = config.window_samples, params.timing.samples_per_control_step
+    length = w + (config.calls_per_trace - 1) * s
+    steps = -(-(config.preroll_samples + length) // s)  # preroll rounded up to whole control steps
+    preroll = steps * s - length
+    ts = params.timing.sample_period_s
+    d = draw_batch(params, sampling, n, rng)
+    kind, speed = d["kind"], d["speed"]
+    event = w - 1 - d["phase_u"]
+    x_feature = START_POSITION + speed * (preroll + event + 1 + d["delta"]) * ts
+    band, approach = params.contact.band_length, params.contact.approach_length
+    nan = np.full(n, np.nan)
+    confounder_size = np.where(kind == KIND_JOINT, d["joint_size"], np.where(kind == KIND_DEPOSIT,
+                                                                             d["deposit_size"], nan))
+    confounder_load = np.where(kind == KIND_JOINT, d["joint_load"], np.where(kind == KIND_DEPOSIT,
+                                                                             d["deposit_load"], nan))
+    scenarios = []
+    for i in range(n):
+        k = int(kind[i])
+        if k == KIND_LEAK:
+            row = feature_row(FEATURE_LEAK, x_feature[i], d["phi"][i], d["diameter"][i], d["pressure"][i],
+                              band, approach)
+        elif k in (KIND_JOINT, KIND_DEPOSIT):
+            row = feature_row(FEATURE_JOINT if k == KIND_JOINT else FEATURE_DEPOSIT, x_feature[i], d["phi"][i],
+                              confounder_size[i], confounder_load[i], band, approach)
+        else:
+            row = None
+        scenarios.append(_scenario(d, i, row))
+    # Speed changes: a new command at a step inside the trace (never in the preroll).
+    first_step = preroll // s
+    change_step = first_step + np.minimum((d["change_fraction"] * (steps - first_step)).astype(np.int64),
+                                          steps - first_step - 1)
+    new_speed = np.where(d["change_reverse"], -np.sign(speed), np.sign(speed)) * d["change_speed"]
+    changing = kind == KIND_SPEED_CHANGE
+    vmax = params.robot.max_speed
+
+    def run(sim_params: SimulatorParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        sim = BatchSimulator(sim_params, n, samples_per_step=s)
+        for i, scenario in enumerate(scenarios):
+            sim.load(i, scenario, position=START_POSITION, speed=float(speed[i]))
+        forces = np.empty((n, length, 2))
+        kin = np.empty((n, length, 2))
+        truth = np.empty((n, length, 2))
+        for step in range(steps):
+            command = np.where(changing & (step >= change_step), new_speed, speed) / vmax
+            out = sim.step(command)
+            start = step * s - preroll  # trace index of this step's first sample
+            lo = max(start, 0)
+            if start + s > 0:
+                forces[:, lo:start + s] = out.forces[:, lo - start:]
+                kin[:, lo:start + s] = out.kinematics[:, lo - start:]
+                truth[:, lo:start + s] = out.truth[:, lo - start:]
+        return forces, kin, truth
+
+    forces, kin, truth = run(params)
+    has_feature = np.isin(kind, (KIND_LEAK, KIND_JOINT, KIND_DEPOSIT))
+    nearest = np.argmin(np.abs(kin[..., 0] - x_feature[:, None]), axis=1)
+    leak = kind == KIND_LEAK
+    out: dict[str, np.ndarray] = dict(
+        forces=forces.astype(np.float32), speed=kin[..., 1].astype(np.float32),
+        pressure=d["pressure"].astype(np.float32), direction=d["direction"], kind=kind, leak=leak,
+        event_sample=np.where(has_feature, nearest, -1).astype(np.int16),
+        phi=np.where(leak, d["phi"], np.nan).astype(np.float32),
+        diameter=np.where(leak, d["diameter"], np.nan).astype(np.float32),
+        fz_peak=np.abs(truth[..., 0]).max(axis=1).astype(np.float32),
+        other_fz_peak=np.abs(truth[..., 1]).max(axis=1).astype(np.float32),
+        confounder_size=confounder_size.astype(np.float32), confounder_load=confounder_load.astype(np.float32),
+        feature_position=np.where(has_feature, x_feature, np.nan), position=kin[..., 0], truth=truth,
+    )
+    if clean_twin:
+        quiet = SimulatorParams(**{**{f: getattr(params, f) for f in ("drum", "contact", "sensor", "robot",
+                                                                       "timing", "scenario")},
+                                   "noise": NoiseParams.off()})
+        clean, _, _ = run(quiet)
+        out["clean_energy"] = np.sum(clean**2, axis=(1, 2))
+    return out
+
+
+def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLike, out_dir: str | os.PathLike,
+                     seed: int, progress: bool = True, overwrite: bool = False,
+                     callback: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Generate every split of ``config`` into the dataset directory ``out_dir``.
+
+    Parameters
+    ----------
+    config : DatasetConfig, mapping or YAML path
+    out_dir : path
+        Created atomically: nothing appears there until the whole dataset is written.
+    seed : int
+        The same seed and config give byte-identical files.
+    progress : bool
+        Show a tqdm progress bar (traces).
+    overwrite : bool
+        Replace an existing ``out_dir`` (only once the new dataset is complete).
+    callback : callable, optional
+        ``callback(split, traces_written, split_traces)`` after each chunk is written.
+
+    Returns
+    -------
+    dict
+        The manifest (also written to ``out_dir/manifest.json``), plus the run's wall time
+        under the key ``"_elapsed_s"`` (not stored: the files must not depend on it).
+    """
+    from tqdm.auto import tqdm
+
+    config = dataset_config(config)
+    check_consistent_rates(config)
+    seed = require_int("seed", seed, minimum=0)
+    out_dir = Path(out_dir)
+    started = time.perf_counter()
+    total = sum(spec.traces for spec in config.splits.values())
+    manifest: dict[str, Any] = {
+        "format": FORMAT, "leakgym_version": __version__, "seed": seed, "config": config.to_dict(),
+        "kinds": list(KIND_NAMES), "fields": {}, "splits": {},
+    }
+    with staging_directory(out_dir, overwrite) as staging, \
+            tqdm(total=total, unit="trace", disable=not progress, desc="dataset") as bar:
+        for split, spec in config.splits.items():
+            params, sampling = config.split_params(split)
+            length = config.trace_samples(split)
+            fields = split_fields(spec.clean_twin)
+            (staging / split).mkdir()
+            writers = {}
+            try:
+                for name, (dtype, shape, unit, description) in fields.items():
+                    full = (spec.traces, *[length if dim == "L" else dim for dim in shape])
+                    writers[name] = NpyAppender(staging / split / f"{name}.npy", dtype, full)
+                    manifest["fields"][name] = {"dtype": dtype, "shape": ["N", *shape], "unit": unit,
+                                                "description": description}
+                written, batch = 0, 0
+                while written < spec.traces:
+                    n = min(config.batch_size, spec.traces - written)
+                    bar.set_postfix_str(split)
+                    data = simulate_batch(params, sampling, config, n, _batch_rng(seed, split, batch), spec.clean_twin)
+                    for name, writer in writers.items():
+                        writer.append(data[name])
+                    written += n
+                    batch += 1
+                    bar.update(n)
+                    if callback is not None:
+                        callback(split, written, spec.traces)
+                files = {}
+                for name, writer in writers.items():
+                    digest = writer.close()
+                    files[name] = {"path": f"{split}/{name}.npy", "sha256": digest, "dtype": fields[name][0],
+                                   "shape": list(writer.shape)}
+            except BaseException:
+                for writer in writers.values():
+                    writer.abort()
+                raise
+            counts = {}
+            kind_counts = np.bincount(np.load(staging / split / "kind.npy", mmap_mode="r"),
+                                      minlength=len(KIND_NAMES))
+            for k, name in enumerate(KIND_NAMES):
+                counts[name] = int(kind_counts[k])
+            manifest["splits"][split] = {
+                "traces": spec.traces, "kind_counts": counts, "files": files,
+                "layout": {"window_samples": config.window_samples, "stride": params.timing.samples_per_control_step,
+                           "calls": config.calls_per_trace, "trace_samples": length},
+                "simulator": to_dict(params),
+            }
+        any_params = config.simulator_params(None)
+        manifest["layout"] = {"window_samples": config.window_samples, "calls": config.calls_per_trace,
+                              "sample_rate_hz": any_params.timing.sample_rate_hz,
+                              "stride": any_params.timing.samples_per_control_step}
+        write_manifest(staging, manifest)
+    result = dict(manifest)
+    result["_elapsed_s"] = time.perf_counter() - started
+    return result
+
+
+def check_consistent_rates(config: DatasetConfig) -> None:
+    """All splits must share the sensor rate and control step (one detector reads them all)."""
+    rates = {split: (config.simulator_params(split).timing.sample_rate_hz, config.stride(split))
+             for split in config.splits}
+    if len(set(rates.values())) > 1:
+        raise ConfigError(f"splits differ in timing.sample_rate_hz / samples_per_control_step: {rates}")
