@@ -3,6 +3,11 @@
 The model is ``xdot = A x + B d``, ``y = C x`` (Eq. 19-20) with ``x = [theta, theta_dot, psi,
 psi_dot]`` and ``d = [M_x, M_y]``. A, B and C are built from the per-spring sums for any
 geometry, not only the symmetric layout of Eq. 24.
+
+Analysis: controllability and state observability (Kalman rank), input observability
+(left invertibility of ``G(s)``), the sensitivity of Eq. 25-27 with a check of the
+Optimality Rule, the transfer functions of Eq. 28, and a sweep that shows which of these
+criteria the paper's Observability Rule ``beta != alpha + m pi`` follows.
 """
 
 from __future__ import annotations
