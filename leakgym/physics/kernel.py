@@ -195,9 +195,10 @@ def _advance_one(drum_state, robot, counter, key, p, features, command, model,
 
 
 @numba.njit(parallel=True, cache=True)
-def advance_batch(drum_state, robot_state, counters, keys, drum_table, features, commands,
-                  model, active, forces_out, kinematics_out, truth_out):
-    """Advance every active detector by ``forces_out.shape[1]`` sensor samples, in place.
+def advance_batch_parallel(drum_state, robot_state, counters, keys, drum_table, features, commands,
+                           model, active, forces_out, kinematics_out, truth_out):
+    """Advance every active detector by ``forces_out.shape[1]`` sensor samples, in place,
+    spread over threads.
 
     Parameters
     ----------
@@ -224,7 +225,31 @@ def advance_batch(drum_state, robot_state, counters, keys, drum_table, features,
     """
     for i in numba.prange(drum_state.shape[0]):
         if active[i]:
-            counters[i] = _advance_one(
-                drum_state[i], robot_state[i], counters[i], keys[i], drum_table[i], features[i],
-                commands[i], model, forces_out[i], kinematics_out[i], truth_out[i],
-            )
+            counters[i] = _advance_one(drum_state[i], robot_state[i], counters[i], keys[i], drum_table[i],
+                                       features[i], commands[i], model, forces_out[i], kinematics_out[i],
+                                       truth_out[i])
+
+
+@numba.njit(cache=True)
+def advance_batch_serial(drum_state, robot_state, counters, keys, drum_table, features, commands,
+                         model, active, forces_out, kinematics_out, truth_out):
+    """``advance_batch_parallel`` on the calling thread. A separate function, not the same one
+    compiled twice: numba's cache keys on the function, and two variants would collide."""
+    for i in range(drum_state.shape[0]):
+        if active[i]:
+            counters[i] = _advance_one(drum_state[i], robot_state[i], counters[i], keys[i], drum_table[i],
+                                       features[i], commands[i], model, forces_out[i], kinematics_out[i],
+                                       truth_out[i])
+
+
+# Threads pay off for large batches; for a few robots, waking them costs more than the work.
+PARALLEL_MIN_BATCH = 256
+
+
+def advance_batch(drum_state, robot_state, counters, keys, drum_table, features, commands, model, active,
+                  forces_out, kinematics_out, truth_out):
+    """Advance the batch in place (arguments as ``advance_batch_parallel``), threaded when it
+    has at least ``PARALLEL_MIN_BATCH`` robots."""
+    kernel = advance_batch_parallel if drum_state.shape[0] >= PARALLEL_MIN_BATCH else advance_batch_serial
+    kernel(drum_state, robot_state, counters, keys, drum_table, features, commands, model, active,
+           forces_out, kinematics_out, truth_out)
