@@ -1,0 +1,201 @@
+"""Benchmark of the simulator, the vector env and the SB3 adapter, measured side by side.
+
+Run ``python benchmarks/bench_simulator.py`` (``--quick`` for a shorter run). Every figure
+is measured in this run against its reference in the same run, because absolute times on
+a shared machine mean little. Prints one table per measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import math
+import resource
+import sys
+import time
+import tracemalloc
+
+import numpy as np
+
+from leakgym.physics import kernel
+from leakgym.physics.drum import drum_acceleration
+from leakgym.physics.model_params import NoiseParams, SensorParams
+from leakgym.scenario import ScenarioParams
+from leakgym.simulator import BatchSimulator, SimulatorParams
+
+
+def timed(fn, min_seconds: float) -> float:
+    """Seconds per call of ``fn``, repeated for at least ``min_seconds`` after a warm-up call."""
+    fn()
+    calls, start = 0, time.perf_counter()
+    while True:
+        fn()
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_seconds:
+            return elapsed / calls
+
+
+def python_rk4_loop(n_envs: int, substeps: int, params) -> None:
+    """The reference: a per-environment pure-Python RK4 loop of the same Eq. 12 model."""
+    lumped = params.lumped()
+    p = [float(getattr(lumped, f)[0]) for f in ("k_ss", "k_sc", "k_cc", "b_ss", "b_sc", "b_cc", "inertia_xx",
+                                                 "inertia_yy", "bearing_damping_theta", "bearing_damping_psi")]
+    h = 5e-4
+    for _ in range(n_envs):
+        th, thd, ps, psd = 0.01, 0.0, -0.01, 0.0
+        for _ in range(substeps):
+            k1a, k1b = drum_acceleration(th, thd, ps, psd, 0.0, 0.0, *p)
+            k2a, k2b = drum_acceleration(th + 0.5 * h * thd, thd + 0.5 * h * k1a, ps + 0.5 * h * psd,
+                                         psd + 0.5 * h * k1b, 0.0, 0.0, *p)
+            k3a, k3b = drum_acceleration(th + 0.5 * h * (thd + 0.5 * h * k1a), thd + 0.5 * h * k2a,
+                                         ps + 0.5 * h * (psd + 0.5 * h * k1b), psd + 0.5 * h * k2b, 0.0, 0.0, *p)
+            k4a, k4b = drum_acceleration(th + h * (thd + 0.5 * h * k2a), thd + h * k3a,
+                                         ps + h * (psd + 0.5 * h * k2b), psd + h * k3b, 0.0, 0.0, *p)
+            th, ps = th + h * (thd + h * (k1a + k2a + k3a) / 6.0), ps + h * (psd + h * (k1b + k2b + k3b) / 6.0)
+            thd += h * (k1a + 2 * k2a + 2 * k3a + k4a) / 6.0
+            psd += h * (k1b + 2 * k2b + 2 * k3b + k4b) / 6.0
+
+
+BARE = SimulatorParams(noise=NoiseParams.off(), sensor=SensorParams(fsr_effects=False),
+                       scenario=ScenarioParams(joints=False, deposits=False, leak_count_range=(0, 0)))
+
+
+def loaded_simulator(params: SimulatorParams, n: int, samples: int) -> BatchSimulator:
+    sim = BatchSimulator(params, n, samples_per_step=samples)
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        sim.load(i, params.sample_scenario(rng), speed=0.6)
+    return sim
+
+
+def bench_substeps(sizes, seconds: float) -> None:
+    print("\n## Drum substeps/s (float64 RK4, 5e-4 s substep), compiled batch vs per-env Python loop")
+    print("| N | compiled, drum only | compiled, full model (contact, noise, FSR) | Python RK4 loop | speed-up (drum only) |")
+    print("|---:|---:|---:|---:|---:|")
+    loop_rate = 20 * 200 / timed(lambda: python_rk4_loop(20, 200, BARE.drum), seconds)
+    for n in sizes:
+        samples = max(2, 100_000 // n)  # ~ 200k substeps per call keeps the call overhead small
+        rates = []
+        for params in (BARE, SimulatorParams()):
+            sim = loaded_simulator(params, n, samples)
+            commands = np.full(n, 0.5)
+            substeps = n * samples * params.timing.substeps_per_sample
+            rates.append(substeps / timed(lambda: sim.step(commands), seconds))
+        print(f"| {n} | {rates[0] / 1e6:.2f} M | {rates[1] / 1e6:.2f} M | {loop_rate / 1e3:.1f} k | "
+              f"{rates[0] / loop_rate:,.0f}x |")
+
+
+def bench_vector_env(sizes, seconds: float) -> None:
+    import gymnasium as gym
+
+    from leakgym.envs import PipeInspectionEnv, PipeInspectionVectorEnv
+
+    print("\n## Env-steps/s with the matched-filter detector in the loop (20 ms control steps)")
+    print("| N | native VectorEnv | SyncVectorEnv of single envs | ratio |")
+    print("|---:|---:|---:|---:|")
+    for n in sizes:
+        native = PipeInspectionVectorEnv(n)
+        native.reset(seed=0)
+        actions = np.full((n, 1), 0.6, dtype=np.float32)
+        native_rate = n / timed(lambda: native.step(actions), seconds)
+        if n <= 256:
+            sync = gym.vector.SyncVectorEnv([lambda: PipeInspectionEnv() for _ in range(n)])
+            sync.reset(seed=0)
+            sync_rate = n / timed(lambda: sync.step(actions), seconds)
+            print(f"| {n} | {native_rate:,.0f} | {sync_rate:,.0f} | {native_rate / sync_rate:.1f}x |")
+        else:
+            print(f"| {n} | {native_rate:,.0f} | (not run: {n} single envs) | |")
+
+
+def bench_ppo(n_envs: int, timesteps: int) -> None:
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from leakgym.sb3 import PipeInspectionSB3VecEnv
+
+    print(f"\n## SB3 PPO training fps ({n_envs} envs, {timesteps} steps, n_steps=128)")
+    print("| vec env | env-steps/s | ratio |")
+    print("|---|---:|---:|")
+    rates = {}
+    for name, factory in (
+        ("PipeInspectionSB3VecEnv (batched core)", lambda: PipeInspectionSB3VecEnv(n_envs, seed=0)),
+        ("DummyVecEnv of single envs", lambda: DummyVecEnv([lambda: gym.make("leakgym/PipeInspection-v0")] * n_envs)),
+    ):
+        env = factory()
+        model = PPO("MlpPolicy", env, n_steps=128, batch_size=512, seed=0, device="cpu")
+        start = time.perf_counter()
+        model.learn(timesteps)
+        rates[name] = timesteps / (time.perf_counter() - start)
+    base = rates["DummyVecEnv of single envs"]
+    for name, rate in rates.items():
+        print(f"| {name} | {rate:,.0f} | {rate / base:.1f}x |")
+
+
+def bench_memory(steps_list) -> None:
+    from leakgym.envs import PipeInspectionVectorEnv
+
+    print("\n## Peak traced memory vs episode length (native vector env, N = 64)")
+    print("| env-steps per sub-env | peak traced memory during stepping |")
+    print("|---:|---:|")
+    for steps in steps_list:
+        env = PipeInspectionVectorEnv(64, episode={"max_time_s": 10_000.0},
+                                      scenario={"section_length": 10_000.0})
+        env.reset(seed=0)
+        actions = np.full((64, 1), 0.05, dtype=np.float32)
+        gc.collect()
+        tracemalloc.start()
+        for _ in range(steps):
+            env.step(actions)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        print(f"| {steps} | {peak / 2**20:.2f} MiB |")
+
+
+def bench_long_rollout(total_steps: int, n: int) -> None:
+    from leakgym.envs import PipeInspectionVectorEnv
+
+    print(f"\n## Randomised rollout: {total_steps:,} env-steps over N = {n}")
+    env = PipeInspectionVectorEnv(n)
+    obs, _ = env.reset(seed=123)
+    rng = np.random.default_rng(0)
+    space = env.single_observation_space
+    bad = outside = 0
+    start = time.perf_counter()
+    for _ in range(math.ceil(total_steps / n)):
+        actions = rng.uniform(-1.0, 1.0, size=(n, 1)).astype(np.float32)
+        obs, *_ = env.step(actions)
+        bad += int((~np.isfinite(obs)).any(axis=1).sum())
+        outside += int(((obs < space.low) | (obs > space.high)).any(axis=1).sum())
+    elapsed = time.perf_counter() - start
+    print(f"non-finite observations: {bad}; outside the observation space: {outside}; "
+          f"{total_steps / elapsed:,.0f} env-steps/s; max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+    if bad or outside:
+        sys.exit(1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="short timings, smaller sizes")
+    parser.add_argument("--only", choices=("substeps", "vector", "ppo", "memory", "rollout"), default=None)
+    args = parser.parse_args()
+    seconds = 0.5 if args.quick else 2.0
+    import numba
+
+    print(f"# leakgym benchmark (numba {numba.__version__}, {numba.get_num_threads()} threads, "
+          f"parallel kernel from N >= {kernel.PARALLEL_MIN_BATCH})")
+    runs = {
+        "substeps": lambda: bench_substeps((1, 64, 1024, 4096, 16384), seconds),
+        "vector": lambda: bench_vector_env((64, 1024) if not args.quick else (64,), seconds),
+        "ppo": lambda: bench_ppo(16 if args.quick else 64, 8192 if args.quick else 32768),
+        "memory": lambda: bench_memory((250, 1000, 4000) if not args.quick else (200, 800)),
+        "rollout": lambda: bench_long_rollout(100_000 if args.quick else 1_000_000, 1024),
+    }
+    for name, run in runs.items():
+        if args.only in (None, name):
+            run()
+
+
+if __name__ == "__main__":
+    main()
