@@ -109,43 +109,59 @@ def _nearest_feature(record: InspectionRecord, position: float) -> str:
 
 
 def plot_inspection(record: InspectionRecord, path: str | Path, title: str = "") -> Path:
-    """Write the force traces along the pipe with leaks, joints, deposits and alarms marked."""
+    """Write the force traces along the pipe with leaks, joints, deposits and alarms marked:
+    the whole section on top, and a zoom of +-0.4 m around each leak below it."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(13, 5.5), dpi=110)
+    leaks = record.leaks[:4]
+    fig = Figure(figsize=(13, 7.5 if len(leaks) else 5), dpi=100)
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    ax.plot(record.position, record.forces[:, 0], "k--", linewidth=0.7, label="y1 (sensor A)")
-    ax.plot(record.position, record.forces[:, 1], "r-", linewidth=0.7, label="y2 (sensor B)")
-    top = float(np.abs(record.forces).max()) * 1.15 or 1.0
-    for j in record.joints:
-        ax.axvline(j, color="0.6", linewidth=1.0, linestyle=":")
-    for d in record.deposits:
-        ax.axvspan(d[contact.COL_POSITION] - 0.03, d[contact.COL_POSITION] + 0.03, color="tab:brown", alpha=0.3)
-    for leak in record.leaks:
-        x = leak[contact.COL_POSITION]
-        ax.axvspan(x - 0.05, x + 0.05, color="tab:blue", alpha=0.25)
-        ax.annotate(f"leak {leak[contact.COL_SIZE] * 1e3:.1f} mm\nphi {math.degrees(leak[contact.COL_PHI]):.0f} deg",
-                    (x, top * 0.92), ha="center", va="top", fontsize=8, color="tab:blue")
-    for a in record.alarms:
-        marker, colour = ("v", "tab:green") if a["alarm_matched"] else ("x", "tab:red")
-        ax.plot([a["alarm_position"]], [top * 0.7], marker, color=colour, markersize=9)
-    ax.plot([], [], "v", color="tab:green", label="alarm (true leak)")
-    ax.plot([], [], "x", color="tab:red", label="alarm (false)")
-    ax.plot([], [], color="tab:blue", alpha=0.4, linewidth=8, label="leak")
-    ax.plot([], [], color="tab:brown", alpha=0.4, linewidth=8, label="deposit")
-    ax.plot([], [], color="0.6", linestyle=":", label="joint")
-    ax.set_xlabel("position along the pipe (m)")
-    ax.set_ylabel("sensor force (N)")
-    ax.set_ylim(-top, top)
+    grid = fig.add_gridspec(2 if len(leaks) else 1, max(len(leaks), 1), height_ratios=(1.3, 1)[: 1 + bool(len(leaks))])
+    ax = fig.add_subplot(grid[0, :])
+    _draw_pass(ax, record, None)
     ax.set_title(title)
     ax.legend(loc="lower right", fontsize=8, ncol=4)
+    for k, leak in enumerate(leaks):
+        zoom = fig.add_subplot(grid[1, k])
+        x = leak[contact.COL_POSITION]
+        _draw_pass(zoom, record, (x - 0.4, x + 0.4))
+        zoom.set_title(f"leak at {x:.2f} m: {leak[contact.COL_SIZE] * 1e3:.1f} mm, "
+                       f"phi {math.degrees(leak[contact.COL_PHI]):.0f} deg", fontsize=9)
     fig.tight_layout()
     path = Path(path)
     with atomic_open(path, "wb") as handle:
         fig.savefig(handle, format="png")
     return path
+
+
+def _draw_pass(ax, record: InspectionRecord, window: tuple[float, float] | None) -> None:
+    keep = slice(None) if window is None else (record.position >= window[0]) & (record.position <= window[1])
+    position, forces = record.position[keep], record.forces[keep]
+    ax.plot(position, forces[:, 0], "k--", linewidth=0.7, label="y1 (sensor A)")
+    ax.plot(position, forces[:, 1], "r-", linewidth=0.7, label="y2 (sensor B)")
+    top = float(np.abs(forces).max()) * 1.2 if forces.size else 1.0
+    for j in record.joints:
+        ax.axvline(j, color="0.6", linewidth=1.0, linestyle=":")
+    for d in record.deposits:
+        ax.axvspan(d[contact.COL_POSITION] - 0.03, d[contact.COL_POSITION] + 0.03, color="tab:brown", alpha=0.3)
+    for leak in record.leaks:
+        ax.axvspan(leak[contact.COL_POSITION] - 0.05, leak[contact.COL_POSITION] + 0.05, color="tab:blue",
+                   alpha=0.25)
+    for a in record.alarms:
+        marker, colour = ("v", "tab:green") if a["alarm_matched"] else ("x", "tab:red")
+        ax.plot([a["alarm_position"]], [top * 0.8], marker, color=colour, markersize=9)
+    if window is None:
+        ax.plot([], [], "v", color="tab:green", label="alarm (true leak)")
+        ax.plot([], [], "x", color="tab:red", label="alarm (false)")
+        ax.plot([], [], color="tab:blue", alpha=0.4, linewidth=8, label="leak")
+        ax.plot([], [], color="tab:brown", alpha=0.4, linewidth=8, label="deposit")
+        ax.plot([], [], color="0.6", linestyle=":", label="joint")
+        ax.set_ylabel("sensor force (N)")
+    else:
+        ax.set_xlim(*window)
+    ax.set_xlabel("position along the pipe (m)")
+    ax.set_ylim(-top, top)
 
 
 def main(argv: list[str] | None = None) -> int:
