@@ -11,7 +11,7 @@ from conftest import SMALL
 
 
 def test_inspection_records_the_pass_and_reports_every_leak(tmp_path):
-    record = run_inspection(0.5, seed=3, **SMALL)
+    record = run_inspection(0.8, seed=3, **SMALL)
     assert record.position[0] < 0.05 and record.position[-1] >= 4.0 - 1e-9
     assert np.all(np.diff(record.position) >= 0)  # constant forward command
     table = detection_table(record, tolerance=0.15)
