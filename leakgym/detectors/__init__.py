@@ -1,5 +1,6 @@
 """Leak detectors that run inside the environments: the protocol and the model-based baseline."""
 
+from .matched_filter import MatchedFilterDetector, TraceScan, scan_trace
 from .protocol import DetectorOutput, LeakDetector, check_detector
 
-__all__ = ["DetectorOutput", "LeakDetector", "check_detector"]
+__all__ = ["DetectorOutput", "LeakDetector", "check_detector", "MatchedFilterDetector", "TraceScan", "scan_trace"]

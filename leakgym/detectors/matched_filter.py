@@ -1,0 +1,574 @@
+"""The model-based leak detector: a generalised-likelihood-ratio matched filter on the drum model.
+
+Signal model
+------------
+By the linear model (Eq. 19-23) a leak at angle ``phi`` whose tangential force is
+``F_z(t) = a p(t - t_0)`` (pulse ``p`` of unit peak, see :mod:`.response`) makes the two
+sensors read, over a window of W samples flattened to a vector ``y`` of length 2W,
+
+.. math::
+
+    y = c_1 g_1(\\ell) + c_2 g_2(\\ell) + o_1 e_1 + o_2 e_2 + n, \\qquad
+    c_1 = -a R \\sin\\phi, \\quad c_2 = a R \\cos\\phi,
+
+where ``g_1(l), g_2(l)`` are the responses to a unit-peak pulse of torque about x and y
+(Eq. 7) for an event at lag ``l`` in the window, ``e_1, e_2`` are per-channel offsets (sensor
+drift and tare, nuisance parameters) and ``n`` is pipe noise with covariance ``Sigma``.
+The pulse shape depends on the speed, which the robot knows, so the templates come from a
+bank over a geometric grid of speed bins (the window's mean ``|v|`` picks the bin; the sign
+of ``v`` flips ``p``: friction opposes travel).
+
+Statistic
+---------
+For each candidate lag the generalised likelihood-ratio test (GLRT) fits ``(c_1, c_2)`` and
+the offsets by generalised least squares. With ``U`` an orthonormal basis of the complement
+of the offsets (the statistic is invariant to them), ``L L^T = U^T Sigma U`` and
+``W_h = L^{-1} U^T``, the whitened templates are ``G~ = W_h [g_1, g_2]`` and
+
+.. math::
+
+    F = \\tilde G^T \\tilde G, \\quad \\hat c = F^{-1} \\tilde G^T W_h y, \\quad
+    T(\\ell) = \\hat c^T F \\hat c,
+
+the energy of the whitened data explained by the leak (chi-squared with 2 degrees of
+freedom under no leak if the noise is Gaussian with covariance ``Sigma``). With ``F = R^T
+R`` (``R`` upper triangular) the bank stores ``Q = R^{-T} \\tilde G^T W_h`` per bin and lag,
+so that ``q = Q y`` gives ``T = |q|^2`` and ``c_hat = R^{-1} q``: a call costs one matrix
+product per speed bin present. The window's statistic is the maximum over its candidate
+lags; its argmax gives ``lag``, ``phi = atan2(-c_1, c_2)`` and ``size = |c| / R`` (the peak
+``|F_z|``, N).
+
+Roughness and vibration grow with speed, so the noise level changes across a speed bin
+(by about +-15 % in the statistic at the bin edges, enough to move a tail probability
+several-fold). Each bin therefore also stores a local noise-scale law ``rho_b(v) =
+exp(alpha_b + beta_b ln(v / v_b))``, fitted to ``E[T] / 2 = tr(Q^T Q Sigma_j) / (2 band)``
+over the calibration robots of the bin and its two neighbours (``beta`` is 1 to 2.7), and
+the statistic used below is ``T / rho_b(|v|)``.
+
+Lags
+----
+The environment calls the detector once per control step (S new samples) with the newest
+W. Each call tests a band of ``S + 2 * lag_margin`` consecutive lags, so successive calls
+test every event time (the margin covers small band moves when the speed bin changes). The
+whitened template energy ``tr F`` (the mean SNR^2 over phi, up to ``a^2 R^2 / 2``) is nearly
+flat in the lag while the pulse fits in the window, so the band sits nearest the window
+centre among the bands within 15 % of the best one; pulses longer than the window (slow
+speeds) push it to an edge, where the pulse's rise or fall is in view.
+
+Calibration and threshold
+-------------------------
+``Sigma`` is estimated per speed bin from simulated leak-free pipe (``BatchSimulator`` with
+no leaks, joints or deposits, the noise and sensor model of the given params, robots spread
+log-uniformly across each bin, fixed seed) as the block-Toeplitz matrix of the biased
+cross-covariance estimate; the calibration traces get white noise of std ``noise_floor``
+added first, so that a noise-free simulation still has a well-posed test. Calls are then emulated on the same traces (a
+window every S samples) and the upper tail of the per-call statistic is fitted per bin:
+empirical below the top ``tail_fraction``, exponential (peaks over threshold) above, which
+extrapolates to the small per-call probabilities a false-alarm rate per km needs. The
+exponential scale (about 2, as for a chi-squared with 2 degrees of freedom) is the mean
+excess pooled over the bin and two neighbours on each side, which cuts its sampling error.
+
+The score maps the statistic to a distance scale common to all speeds:
+
+.. math::
+
+    \\text{score} = \\max\\left(0,\\; \\ln \\frac{\\ell(v)}{S_b(T)\\, \\ell_{ref}}\\right), \\quad
+    \\ell(v) = |v| S T_s, \\quad \\ell_{ref} = v_{max} S T_s,
+
+where ``S_b(T)`` is the calibrated chance that a leak-free call in the window's speed bin
+reaches ``T``, so ``ell(v) / S_b(T)`` is the mean distance of leak-free pipe between calls
+that strong, measured in calls at full speed. The threshold for ``false_alarms_per_km``
+alarms per km is ``ln(1000 m / (false_alarms_per_km * ell_ref))`` (about 10.6 for one per km
+with the defaults), at every speed. In the exponential tail the score grows like ``T /
+sigma`` (``sigma`` about 2), i.e. like a log-likelihood ratio. The calibration counts every
+call above the threshold; the environment merges consecutive ones into one alarm, so its
+false-alarm rate is at most the target (up to the tail-fit error).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+import scipy.linalg
+
+from ..simulator import SimulatorParams
+from ..validation import ConfigError, require_int, require_positive
+from .calibration import (ExponentialTail, block_toeplitz, block_toeplitz_inner, cross_covariance,
+                          fit_exponential_tail, pooled_scales, simulate_leak_free, tail_excesses)
+from .inputs import check_window_batch
+from .protocol import DetectorOutput
+from .response import event_responses
+
+
+# A band of lags may keep this fraction less whitened energy than the best band.
+_BAND_ENERGY_TOLERANCE = 0.15
+# The exponential tail's scale pools the excesses of this many speed bins on each side.
+_TAIL_POOL_RADIUS = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class FilterBank:
+    """The calibrated GLRT bank of one detector configuration (read-only arrays).
+
+    Attributes
+    ----------
+    edges : (B + 1,) float64
+        Speed-bin edges, m/s (geometric).
+    speeds : (B,) float64
+        Bin centres (geometric means), the speeds of the templates, m/s.
+    lag_start : (B,) int64
+        First candidate lag of each bin's band.
+    band : int
+        Candidate lags per call.
+    gain : (B, 2W, 2 * band) float64
+        ``Q = R K`` of every band lag, with ``F = R^T R`` (``R`` upper triangular):
+        ``q = (y @ gain[b]).reshape(band, 2)`` gives ``T = |q|^2`` and ``c_hat = R^-1 q``.
+    root : (B, band, 3) float64
+        ``R_00, R_01, R_11`` per lag.
+    noise_slope : (B, 2) float64
+        ``(alpha, beta)`` of the noise scale ``rho_b(v) = exp(alpha + beta ln(v / v_b))``.
+    tails : tuple of ExponentialTail
+        Leak-free survival of the per-call statistic, per bin.
+    lever_arm : float
+        ``R``, m.
+    ref_step : float
+        ``ell_ref = v_max S T_s``, m.
+    """
+
+    edges: np.ndarray
+    speeds: np.ndarray
+    lag_start: np.ndarray
+    band: int
+    gain: np.ndarray
+    root: np.ndarray
+    noise_slope: np.ndarray
+    tails: tuple[ExponentialTail, ...]
+    lever_arm: float
+    ref_step: float
+
+    @property
+    def window_samples(self) -> int:
+        return self.gain.shape[1] // 2
+
+    def bin_of(self, abs_speed: np.ndarray) -> np.ndarray:
+        """Speed bin of each ``|v|`` (clipped to the grid)."""
+        return np.clip(np.searchsorted(self.edges, abs_speed, side="right") - 1, 0, self.speeds.size - 1)
+
+    def statistics(self, y: np.ndarray, bins: np.ndarray):
+        """GLRT statistic, ``c_hat`` and lag index of the best band lag for each flattened window.
+
+        Parameters
+        ----------
+        y : (N, 2W) float64
+        bins : (N,) int
+
+        Returns
+        -------
+        stat : (N,) float64, c : (N, 2) float64 (for ``|v|`` templates), best : (N,) int64
+            (index in the band).
+        """
+        n = y.shape[0]
+        band = self.band
+        uniform = n == 0 or bins.min() == bins.max()
+        if uniform:
+            order, sorted_bins = None, bins
+            c = (y @ self.gain[bins[0]]) if n else np.empty((0, 2 * band))
+        else:
+            # One contiguous matrix product per speed bin present, on the rows sorted by bin.
+            order = np.argsort(bins, kind="stable")
+            sorted_bins = bins[order]
+            ys = y[order]
+            bounds = np.searchsorted(sorted_bins, np.arange(self.speeds.size + 1))
+            c = np.empty((n, 2 * band))
+            for b in np.flatnonzero(np.diff(bounds)):
+                np.matmul(ys[bounds[b]:bounds[b + 1]], self.gain[b], out=c[bounds[b]:bounds[b + 1]])
+        q = c.reshape(n, band, 2)
+        t = q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1]  # T = c^T F c = |R c|^2
+        k = np.argmax(t, axis=1)
+        pick = np.arange(n)
+        stat, q_best = t[pick, k], q[pick, k]
+        r = self.root[sorted_bins, k]  # c_hat = R^-1 q at the best lag
+        c1 = q_best[:, 1] / r[:, 2]
+        c_best = np.stack([(q_best[:, 0] - r[:, 1] * c1) / r[:, 0], c1], axis=1)
+        if order is not None:
+            inverse = np.empty_like(order)
+            inverse[order] = pick
+            stat, c_best, k = stat[inverse], c_best[inverse], k[inverse]
+        return stat, c_best, k
+
+    def normalise(self, stat: np.ndarray, abs_speed: np.ndarray, bins: np.ndarray) -> np.ndarray:
+        """``T / rho_b(|v|)``: the statistic at the bin's design noise level (|v| held to the bin)."""
+        v = np.clip(abs_speed, self.edges[bins], self.edges[bins + 1])
+        alpha, beta = self.noise_slope[bins, 0], self.noise_slope[bins, 1]
+        return stat * np.exp(-alpha - beta * np.log(v / self.speeds[bins]))
+
+    @functools.cached_property
+    def _tail_tables(self):
+        knots = np.stack([t.knots for t in self.tails])
+        levels = self.tails[0].log_survival
+        scale = np.asarray([t.scale for t in self.tails])
+        return knots, levels, scale
+
+    def neg_log_survival(self, stat: np.ndarray, bins: np.ndarray) -> np.ndarray:
+        """``-ln S_b(T)`` per window (vectorised :meth:`ExponentialTail.neg_log_survival`)."""
+        knots, levels, scale = self._tail_tables
+        row = knots[bins]  # (N, K)
+        size = levels.size
+        i = np.clip(np.sum(stat[:, None] >= row, axis=1) - 1, 0, size - 2)
+        pick = np.arange(stat.size)
+        lo, hi = row[pick, i], row[pick, i + 1]
+        body = levels[i] + (levels[i + 1] - levels[i]) * np.clip((stat - lo) / (hi - lo), 0.0, 1.0)
+        top = row[:, -1]
+        return np.where(stat > top, levels[-1] + (stat - top) / scale[bins], body)
+
+
+def _offset_complement(window: int) -> np.ndarray:
+    """Orthonormal basis U (2W, 2W - 2) of the vectors orthogonal to both channel offsets."""
+    offsets = np.zeros((2 * window, 2))
+    offsets[0::2, 0] = offsets[1::2, 1] = 1.0
+    return scipy.linalg.null_space(offsets.T)
+
+
+def _template_matrix(responses: np.ndarray, window: int) -> np.ndarray:
+    """Templates of every lag: (2W, W, 2) with ``[2 i + ch, l, axis] = r[i - l, ch, axis]``.
+
+    ``responses`` is one bin of :func:`.response.event_responses` with half length W - 1.
+    """
+    i = np.arange(window)
+    idx = i[:, None] - i[None, :] + (window - 1)  # (i, l)
+    g = responses[idx]  # (i, l, ch, axis)
+    return g.transpose(0, 2, 1, 3).reshape(2 * window, window, 2)
+
+
+def _design_bin(sigma: np.ndarray, templates: np.ndarray, basis: np.ndarray, band: int):
+    """Whitening, lag band, gains and Fisher matrices of one speed bin (noise covariance
+    ``sigma`` of a flattened window)."""
+    reduced = basis.T @ sigma @ basis
+    reduced += np.eye(reduced.shape[0]) * 1e-9 * np.trace(reduced) / reduced.shape[0]
+    chol = scipy.linalg.cholesky(reduced, lower=True)
+    whiten = scipy.linalg.solve_triangular(chol, basis.T, lower=True)  # W_h, (2W - 2, 2W)
+    window = templates.shape[1]
+    gt = (whiten @ templates.reshape(2 * window, 2 * window)).reshape(-1, window, 2)
+    fisher = np.einsum("kla,klb->lab", gt, gt)  # (W, 2, 2)
+    energy = np.trace(fisher, axis1=1, axis2=2)
+    sums = np.convolve(energy, np.ones(band), mode="valid")  # band starting at each lag
+    # The whitened energy is nearly flat in the lag while the pulse fits in the window, so
+    # take the band nearest the window centre among those close to the best (bands then
+    # stay put across speed bins); slow pulses that overfill the window push it to an edge.
+    good = np.flatnonzero(sums >= (1.0 - _BAND_ENERGY_TOLERANCE) * sums.max())
+    start = int(good[np.argmin(np.abs(good + 0.5 * band - 0.5 * window))])
+    lags = slice(start, start + band)
+    # F = R^T R per lag; Q = R K = R^-T G~^T W_h, so |Q y|^2 = T and R^-1 Q y = c_hat.
+    f = fisher[lags]
+    r00 = np.sqrt(f[:, 0, 0])
+    r01 = f[:, 0, 1] / r00
+    r11 = np.sqrt(f[:, 1, 1] - r01 * r01)
+    inv_rt = np.zeros((band, 2, 2))
+    inv_rt[:, 0, 0], inv_rt[:, 1, 1] = 1.0 / r00, 1.0 / r11
+    inv_rt[:, 1, 0] = -r01 / (r00 * r11)
+    q = inv_rt @ np.einsum("kla,kn->lan", gt[:, lags], whiten)  # (band, 2, 2W)
+    return start, q.reshape(band * 2, 2 * window).T, np.stack([r00, r01, r11], axis=1)
+
+
+def _noise_slope(gain: np.ndarray, covs: np.ndarray, log_speed: np.ndarray) -> np.ndarray:
+    """Fit ``ln rho = alpha + beta ln(v / v_b)`` to the noise scale of robots near a bin.
+
+    ``rho_j = mean_l E[T_l] / 2 = tr(Q^T Q Sigma_j) / (2 band)`` is the mean statistic on
+    noise of covariance ``Sigma_j`` (cross-covariances ``covs[j]``) relative to the design
+    covariance, where it is 1.
+    """
+    band = gain.shape[1] // 2
+    rho = block_toeplitz_inner(gain @ gain.T / (2.0 * band), covs)
+    design = np.stack([np.ones_like(log_speed), log_speed], axis=1)
+    return np.linalg.lstsq(design, np.log(rho), rcond=None)[0]
+
+
+def _call_windows(traces: np.ndarray, window: int, stride: int) -> np.ndarray:
+    """Flattened windows ending every ``stride`` samples, as the environment passes them."""
+    r, t, _ = traces.shape
+    ends = np.arange(window - 1, t, stride)
+    view = np.lib.stride_tricks.sliding_window_view(traces, window, axis=1)  # (R, T-W+1, 2, W)
+    picked = view[:, ends - window + 1]  # (R, calls, 2, W)
+    return np.ascontiguousarray(picked.transpose(0, 1, 3, 2)).reshape(-1, 2 * window)
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array = np.ascontiguousarray(array)
+    array.setflags(write=False)
+    return array
+
+
+@functools.lru_cache(maxsize=8)
+def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int, min_speed: float,
+                   lag_margin: int, nominal_diameter: float, noise_floor: float,
+                   calibration_samples: int, robots_per_bin: int, tail_fraction: float,
+                   seed: int) -> FilterBank:
+    """Build and calibrate the GLRT bank (cached: the arguments are hashable, params frozen).
+
+    See the module docstring for the procedure. ``calibration_samples`` leak-free samples
+    are simulated per speed bin, split over ``robots_per_bin`` robots.
+    """
+    w = window_samples
+    steps = params.timing.samples_per_control_step
+    ts = params.timing.sample_period_s
+    band = steps + 2 * lag_margin
+    edges = np.geomspace(min_speed, params.robot.max_speed, speed_bins + 1)
+    centres = np.sqrt(edges[:-1] * edges[1:])
+    responses = event_responses(params.drum, params.contact, ts, centres, w - 1, nominal_diameter)
+    rng = np.random.default_rng(seed)
+    # Robots stratified log-uniformly across each bin, so the noise model covers the bin.
+    frac = (np.arange(robots_per_bin) + 0.5) / robots_per_bin
+    speeds = np.exp(np.log(edges[:-1, None]) + frac[None, :] * np.diff(np.log(edges))[:, None])
+    per_robot = -(-calibration_samples // robots_per_bin)
+    traces = simulate_leak_free(params, speeds.ravel(), per_robot, rng)
+    traces = traces + noise_floor * rng.standard_normal(traces.shape)
+    traces = traces.reshape(speed_bins, robots_per_bin, per_robot, 2)
+    basis = _offset_complement(w)
+    segment = max(4 * w, 512)
+    # Per-robot noise cross-covariances; a bin's is their mean (the pooled estimate).
+    robot_cov = np.stack([[cross_covariance(traces[b, j:j + 1], w, segment) for j in range(robots_per_bin)]
+                          for b in range(speed_bins)])
+    starts, gains, roots, slopes = [], [], [], []
+    for b in range(speed_bins):
+        start, gain, root = _design_bin(block_toeplitz(robot_cov[b].mean(axis=0)),
+                                          _template_matrix(responses[b], w), basis, band)
+        near = slice(max(0, b - 1), b + 2)
+        slopes.append(_noise_slope(gain, robot_cov[near].reshape(-1, w, 2, 2),
+                                   np.log(speeds[near].ravel() / centres[b])))
+        starts.append(start)
+        gains.append(gain)
+        roots.append(root)
+    bank = FilterBank(
+        edges=_frozen(edges), speeds=_frozen(centres), lag_start=_frozen(np.asarray(starts, dtype=np.int64)),
+        band=band, gain=_frozen(np.stack(gains)), root=_frozen(np.stack(roots)),
+        noise_slope=_frozen(np.asarray(slopes)), tails=(),
+        lever_arm=float(params.drum.membrane_radius), ref_step=float(params.robot.max_speed * steps * ts),
+    )
+    # Emulated calls on the same leak-free traces: the per-call statistic's tail per bin.
+    stats = []
+    for b in range(speed_bins):
+        y = _call_windows(traces[b], w, steps)
+        calls = y.shape[0] // robots_per_bin
+        bins = np.full(y.shape[0], b)
+        stat = bank.statistics(y, bins)[0]
+        stats.append(bank.normalise(stat, np.repeat(speeds[b], calls), bins))
+    scales = pooled_scales([tail_excesses(t, tail_fraction)[1] for t in stats], _TAIL_POOL_RADIUS)
+    tails = tuple(fit_exponential_tail(t, tail_fraction, scale) for t, scale in zip(stats, scales))
+    return dataclasses.replace(bank, tails=tails)
+
+
+class MatchedFilterDetector:
+    """Model-based leak detector: GLRT matched filter over a speed-binned template bank.
+
+    See the module docstring for the model, the statistic, the lag bands and the
+    calibration. Meets :class:`leakgym.detectors.LeakDetector`.
+
+    Parameters
+    ----------
+    params : SimulatorParams, optional
+        The simulation the detector runs in (drum, contact law, noise, sensor, timing).
+        Defaults to ``SimulatorParams()``.
+    window_samples : int
+        Samples per window W (at the sensor rate); at least ``samples_per_control_step +
+        2 * lag_margin + 8``.
+    false_alarms_per_km : float
+        Target rate of leak-free calls above the threshold, per km travelled, at any speed.
+    speed_bins : int
+        Number of geometric speed bins between ``min_speed`` and ``robot.max_speed``.
+    min_speed : float
+        Slowest template speed, m/s; slower windows use the slowest bin.
+    lag_margin : int
+        Extra candidate lags on each side of the S per call.
+    nominal_diameter_mm : float
+        Hole diameter of the template pulse shape, mm.
+    noise_floor : float
+        Standard deviation of the white noise the detector assumes at least, N.
+    calibration_samples : int
+        Leak-free samples simulated per speed bin.
+    calibration_seed : int
+        Seed of the calibration run.
+    tail_fraction : float
+        Fraction of calibration calls treated as the exponential tail.
+
+    Attributes
+    ----------
+    window_samples : int
+    threshold : float
+        ``ln(1000 / (false_alarms_per_km * v_max S T_s))``.
+    bank : FilterBank
+    """
+
+    def __init__(self, params: SimulatorParams | None = None, window_samples: int = 128,
+                 false_alarms_per_km: float = 1.0, *, speed_bins: int = 24, min_speed: float = 0.05,
+                 lag_margin: int = 2, nominal_diameter_mm: float = 2.0, noise_floor: float = 1e-3,
+                 calibration_samples: int = 60_000, calibration_seed: int = 0,
+                 tail_fraction: float = 0.05) -> None:
+        name = type(self).__name__
+        if params is None:
+            params = SimulatorParams()
+        if not isinstance(params, SimulatorParams):
+            raise ConfigError(f"{name}.params must be a SimulatorParams, got {type(params).__name__}")
+        steps = params.timing.samples_per_control_step
+        lag_margin = require_int(f"{name}.lag_margin", lag_margin, minimum=0)
+        window_samples = require_int(f"{name}.window_samples", window_samples,
+                                     minimum=steps + 2 * lag_margin + 8)
+        speed_bins = require_int(f"{name}.speed_bins", speed_bins, minimum=1)
+        min_speed = require_positive(f"{name}.min_speed", min_speed)
+        if min_speed >= params.robot.max_speed:
+            raise ConfigError(f"{name}.min_speed={min_speed!r} must be below robot.max_speed="
+                              f"{params.robot.max_speed!r}")
+        nominal_diameter_mm = require_positive(f"{name}.nominal_diameter_mm", nominal_diameter_mm)
+        noise_floor = require_positive(f"{name}.noise_floor", noise_floor)
+        calibration_samples = require_int(f"{name}.calibration_samples", calibration_samples,
+                                          minimum=20 * window_samples)
+        calibration_seed = require_int(f"{name}.calibration_seed", calibration_seed, minimum=0)
+        tail_fraction = require_positive(f"{name}.tail_fraction", tail_fraction)
+        if tail_fraction >= 0.5:
+            raise ConfigError(f"{name}.tail_fraction must be in (0, 0.5), got {tail_fraction!r}")
+        false_alarms_per_km = require_positive(f"{name}.false_alarms_per_km", false_alarms_per_km)
+        ref_step = params.robot.max_speed * steps * params.timing.sample_period_s
+        if false_alarms_per_km * ref_step >= 1000.0:
+            raise ConfigError(f"{name}.false_alarms_per_km={false_alarms_per_km!r} must be below "
+                              f"{1000.0 / ref_step:.6g} (one alarm per call at full speed)")
+        self.params = params
+        self.window_samples = window_samples
+        self.false_alarms_per_km = false_alarms_per_km
+        self.bank = calibrate_bank(params, window_samples, speed_bins, min_speed, lag_margin,
+                                   nominal_diameter_mm * 1e-3, noise_floor, calibration_samples,
+                                   4, tail_fraction, calibration_seed)
+        self.threshold = float(math.log(1000.0 / (false_alarms_per_km * ref_step)))
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(window_samples={self.window_samples}, "
+                f"false_alarms_per_km={self.false_alarms_per_km!r}, threshold={self.threshold:.3f})")
+
+    def analyse(self, forces: np.ndarray, speed: np.ndarray, pressure: np.ndarray) -> dict[str, np.ndarray]:
+        """Score windows and return the intermediate quantities as well.
+
+        Returns
+        -------
+        dict of (N,) arrays
+            ``statistic`` (the GLRT ``T`` of the best lag), ``c1``, ``c2`` (signed for the
+            direction of travel), ``bin`` (speed bin), and the :class:`DetectorOutput` fields
+            ``score``, ``phi``, ``size``, ``lag``.
+        """
+        forces, speed, _ = check_window_batch(self.window_samples, forces, speed, pressure)
+        bank = self.bank
+        n = forces.shape[0]
+        mean_speed = speed.mean(axis=1)
+        sign = np.where(mean_speed < 0.0, -1.0, 1.0)
+        abs_speed = np.abs(mean_speed)
+        bins = bank.bin_of(abs_speed)
+        raw, c, best = bank.statistics(forces.reshape(n, -1), bins)
+        stat = bank.normalise(raw, abs_speed, bins)
+        c = c * sign[:, None]  # the bank's templates are for travel in +z
+        # ln(ell(v) / ell_ref) = ln(|v| / v_max), with |v| held to the bank's speed range.
+        travel = np.log(np.clip(abs_speed, bank.edges[0], bank.edges[-1]) / bank.edges[-1])
+        score = bank.neg_log_survival(stat, bins) + travel
+        return dict(
+            statistic=stat, c1=c[:, 0], c2=c[:, 1], bin=bins,
+            score=np.maximum(score, 0.0),
+            phi=np.arctan2(-c[:, 0], c[:, 1]) % (2.0 * np.pi),
+            size=np.hypot(c[:, 0], c[:, 1]) / bank.lever_arm,
+            lag=bank.lag_start[bins] + best,
+        )
+
+    def score_windows(self, forces: np.ndarray, speed: np.ndarray, pressure: np.ndarray) -> DetectorOutput:
+        """Score a batch of windows (see :class:`leakgym.detectors.LeakDetector`).
+
+        Parameters
+        ----------
+        forces : (N, window_samples, 2) float64
+            Sensor readings, N, oldest sample first.
+        speed : (N, window_samples) float64
+            Robot speed per sample, m/s; the window's mean picks the template bin and its
+            sign the direction.
+        pressure : (N,) float64
+            Line pressure, Pa (not needed: the size is reported as a force).
+
+        Returns
+        -------
+        DetectorOutput
+        """
+        out = self.analyse(forces, speed, pressure)
+        phi = out["phi"]
+        phi = np.where(phi >= 2.0 * np.pi, 0.0, phi)
+        return DetectorOutput(score=out["score"], phi=phi, size=out["size"], lag=out["lag"].astype(np.int64))
+
+
+@dataclasses.dataclass(frozen=True)
+class TraceScan:
+    """Detector outputs along one long trace, one entry per emulated call.
+
+    Attributes
+    ----------
+    end : (K,) int64
+        Index of the newest sample of each window.
+    event : (K,) int64
+        Sample index of the estimated event, ``end - W + 1 + lag``.
+    score, phi, size : (K,) float64
+        As in :class:`~leakgym.detectors.DetectorOutput`.
+    """
+
+    end: np.ndarray
+    event: np.ndarray
+    score: np.ndarray
+    phi: np.ndarray
+    size: np.ndarray
+
+    def alarms(self, threshold: float) -> np.ndarray:
+        """Calls that would raise alarms: the strongest call of each run of consecutive calls
+        at or above ``threshold`` (the environment's alarm logic without its hold limit)."""
+        above = np.append(self.score >= threshold, False)
+        starts = np.flatnonzero(above[:-1] & ~np.concatenate([[False], above[:-2]]))
+        stops = np.flatnonzero(above[:-1] & ~above[1:]) + 1
+        return np.asarray([a + int(np.argmax(self.score[a:b])) for a, b in zip(starts, stops)], dtype=np.int64)
+
+
+def scan_trace(detector: MatchedFilterDetector, forces: np.ndarray, speed: np.ndarray, pressure: float,
+               stride: int | None = None, chunk: int = 4096) -> TraceScan:
+    """Score a whole trace offline as the environment would, one window every ``stride`` samples.
+
+    Parameters
+    ----------
+    detector : MatchedFilterDetector
+    forces : (T, 2) float64
+        Sensor readings, N.
+    speed : (T,) float64
+        Robot speed per sample, m/s.
+    pressure : float
+        Line pressure, Pa.
+    stride : int, optional
+        Samples between windows; defaults to the control step ``samples_per_control_step``
+        (each event time is then tested once, as in the environment).
+    chunk : int
+        Windows scored per batch.
+
+    Returns
+    -------
+    TraceScan
+    """
+    forces = np.asarray(forces, dtype=np.float64)
+    speed = np.asarray(speed, dtype=np.float64)
+    w = detector.window_samples
+    if forces.ndim != 2 or forces.shape[1] != 2 or forces.shape[0] < w:
+        raise ValueError(f"forces must have shape (T, 2) with T >= {w}, got {forces.shape}")
+    if speed.shape != forces.shape[:1]:
+        raise ValueError(f"speed must have shape ({forces.shape[0]},), got {speed.shape}")
+    stride = detector.params.timing.samples_per_control_step if stride is None else \
+        require_int("stride", stride, minimum=1)
+    ends = np.arange(w - 1, forces.shape[0], stride)
+    f_view = np.lib.stride_tricks.sliding_window_view(forces, w, axis=0)  # (T - W + 1, 2, W)
+    v_view = np.lib.stride_tricks.sliding_window_view(speed, w)
+    parts = []
+    for first in range(0, ends.size, chunk):
+        rows = ends[first:first + chunk] - w + 1
+        out = detector.score_windows(f_view[rows].transpose(0, 2, 1), v_view[rows],
+                                     np.full(rows.size, float(pressure)))
+        parts.append(out)
+    cat = {name: np.concatenate([getattr(p, name) for p in parts]) for name in ("score", "phi", "size", "lag")}
+    return TraceScan(end=ends, event=ends - w + 1 + cat["lag"], score=cat["score"], phi=cat["phi"],
+                     size=cat["size"])
