@@ -15,8 +15,6 @@ from typing import Any, Mapping
 import yaml
 
 from ..physics.drum_params import DrumParams
-from ..physics.model_params import ContactParams, NoiseParams, RobotParams, SensorParams, TimingParams
-from ..scenario import ScenarioParams
 from ..simulator import SimulatorParams
 from ..validation import ConfigError, from_dict, require_int, require_nonnegative, require_positive
 
@@ -107,24 +105,18 @@ class EpisodeParams:
 
 
 @dataclass(frozen=True)
-class InspectionConfig:
-    """Complete configuration of ``PipeInspection-v0`` (detector aside)."""
+class InspectionConfig(SimulatorParams):
+    """Complete configuration of ``PipeInspection-v0`` (detector aside): the simulation's
+    parameters plus the task's reward, observation and episode settings."""
 
-    drum: DrumParams = field(default_factory=DrumParams.paper)
-    contact: ContactParams = field(default_factory=ContactParams)
-    noise: NoiseParams = field(default_factory=NoiseParams)
-    sensor: SensorParams = field(default_factory=SensorParams)
-    robot: RobotParams = field(default_factory=RobotParams)
-    timing: TimingParams = field(default_factory=TimingParams)
-    scenario: ScenarioParams = field(default_factory=ScenarioParams)
     reward: RewardParams = field(default_factory=RewardParams)
     observation: ObservationParams = field(default_factory=ObservationParams)
     episode: EpisodeParams = field(default_factory=EpisodeParams)
 
     @property
     def simulator(self) -> SimulatorParams:
-        return SimulatorParams(drum=self.drum, contact=self.contact, noise=self.noise, sensor=self.sensor,
-                               robot=self.robot, timing=self.timing, scenario=self.scenario)
+        """The simulation part alone (what detectors calibrate against)."""
+        return SimulatorParams(**{f.name: getattr(self, f.name) for f in dataclasses.fields(SimulatorParams)})
 
 
 SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario", "reward", "observation",
