@@ -107,6 +107,8 @@ from .response import event_responses
 _BAND_ENERGY_TOLERANCE = 0.15
 # The exponential tail's scale pools the excesses of this many speed bins on each side.
 _TAIL_POOL_RADIUS = 2
+# Hole diameters (m) of the extra pulse shapes the censored fit of clipped windows tries.
+_REFIT_DIAMETERS = (4e-3, 8e-3)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,11 +125,24 @@ class FilterBank:
         First candidate lag of each bin's band.
     band : int
         Candidate lags per call.
+    step : int
+        Samples per control step ``S``: :meth:`refine` searches this far beyond the band.
     gain : (B, 2W, 2 * band) float64
         ``Q = R K`` of every band lag, with ``F = R^T R`` (``R`` upper triangular):
         ``q = (y @ gain[b]).reshape(band, 2)`` gives ``T = |q|^2`` and ``c_hat = R^-1 q``.
     root : (B, band, 3) float64
         ``R_00, R_01, R_11`` per lag.
+    full_gain, full_root : (B, 2W, 2W), (B, W, 3) float64
+        ``Q`` and ``R`` of every lag of the window (for :meth:`refine`).
+    responses : (B, D, 2W - 1, 2, 2) float64
+        Sensor responses to unit-peak pulses (:func:`.response.event_responses`) of the
+        hole diameters ``diameters`` (the first is the nominal one), for
+        :meth:`censored_fit`.
+    diameters : (D,) float64
+        m.
+    clip : (float, float) or None
+        Readings at or beyond these bounds are clipped by the force sensor (compression-only
+        reading, saturation); None without FSR effects.
     noise_slope : (B, 2) float64
         ``(alpha, beta)`` of the noise scale ``rho_b(v) = exp(alpha + beta ln(v / v_b))``.
     tails : tuple of ExponentialTail
@@ -142,8 +157,14 @@ class FilterBank:
     speeds: np.ndarray
     lag_start: np.ndarray
     band: int
+    step: int
     gain: np.ndarray
     root: np.ndarray
+    full_gain: np.ndarray
+    full_root: np.ndarray
+    responses: np.ndarray
+    diameters: np.ndarray
+    clip: tuple[float, float] | None
     noise_slope: np.ndarray
     tails: tuple[ExponentialTail, ...]
     lever_arm: float
@@ -157,25 +178,34 @@ class FilterBank:
         """Speed bin of each ``|v|`` (clipped to the grid)."""
         return np.clip(np.searchsorted(self.edges, abs_speed, side="right") - 1, 0, self.speeds.size - 1)
 
-    def statistics(self, y: np.ndarray, bins: np.ndarray):
+    def refine_range(self, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lags ``[lo, hi)`` :meth:`refine` searches: the band and ``step`` lags each side."""
+        lo = np.maximum(self.lag_start[bins] - self.step, 0)
+        hi = np.minimum(self.lag_start[bins] + self.band + self.step, self.window_samples)
+        return lo, hi
+
+    def statistics(self, y: np.ndarray, bins: np.ndarray, all_lags: bool = False):
         """GLRT statistic, ``c_hat`` and lag index of the best band lag for each flattened window.
 
         Parameters
         ----------
         y : (N, 2W) float64
         bins : (N,) int
+        all_lags : bool
+            Search the lags of :meth:`refine_range` instead of the band.
 
         Returns
         -------
         stat : (N,) float64, c : (N, 2) float64 (for ``|v|`` templates), best : (N,) int64
-            (index in the band).
+            (index in the band, or the lag with ``all_lags``).
         """
         n = y.shape[0]
-        band = self.band
+        gains, roots = (self.full_gain, self.full_root) if all_lags else (self.gain, self.root)
+        band = roots.shape[1]
         uniform = n == 0 or bins.min() == bins.max()
         if uniform:
             order, sorted_bins = None, bins
-            c = (y @ self.gain[bins[0]]) if n else np.empty((0, 2 * band))
+            c = (y @ gains[bins[0]]) if n else np.empty((0, 2 * band))
         else:
             # One contiguous matrix product per speed bin present, on the rows sorted by bin.
             order = np.argsort(bins, kind="stable")
@@ -184,13 +214,17 @@ class FilterBank:
             bounds = np.searchsorted(sorted_bins, np.arange(self.speeds.size + 1))
             c = np.empty((n, 2 * band))
             for b in np.flatnonzero(np.diff(bounds)):
-                np.matmul(ys[bounds[b]:bounds[b + 1]], self.gain[b], out=c[bounds[b]:bounds[b + 1]])
+                np.matmul(ys[bounds[b]:bounds[b + 1]], gains[b], out=c[bounds[b]:bounds[b + 1]])
         q = c.reshape(n, band, 2)
         t = q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1]  # T = c^T F c = |R c|^2
+        if all_lags:
+            lo, hi = self.refine_range(sorted_bins)
+            lags = np.arange(band)[None, :]
+            t = np.where((lags >= lo[:, None]) & (lags < hi[:, None]), t, -np.inf)
         k = np.argmax(t, axis=1)
         pick = np.arange(n)
         stat, q_best = t[pick, k], q[pick, k]
-        r = self.root[sorted_bins, k]  # c_hat = R^-1 q at the best lag
+        r = roots[sorted_bins, k]  # c_hat = R^-1 q at the best lag
         c1 = q_best[:, 1] / r[:, 2]
         c_best = np.stack([(q_best[:, 0] - r[:, 1] * c1) / r[:, 0], c1], axis=1)
         if order is not None:
@@ -198,6 +232,141 @@ class FilterBank:
             inverse[order] = pick
             stat, c_best, k = stat[inverse], c_best[inverse], k[inverse]
         return stat, c_best, k
+
+    def clipped(self, y: np.ndarray) -> np.ndarray:
+        """(N, 2W) bool: the readings a force sensor clipped (none without FSR effects)."""
+        if self.clip is None:
+            return np.zeros(y.shape, dtype=bool)
+        return (y <= self.clip[0]) | (y >= self.clip[1])
+
+    def refine(self, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray):
+        """``c_hat`` and lag of strong windows, searched over a control step beyond the band.
+
+        The score of a call only tests its band of lags (so that calls do not compete for
+        one event and the false-alarm calibration holds), but a strong event just outside
+        the band still scores high through a mismatched template, with a wrong angle. For
+        windows at or above the threshold the estimates therefore come from the best lag of
+        the band widened by ``step`` on each side (:meth:`refine_range`), by the same GLRT,
+        and for windows with clipped readings from :meth:`censored_fit`. (Wider is worse: a
+        slow pulse longer than the window then also fits, with the opposite sign, as an
+        event near the other end.) The score is left as it is.
+
+        Returns
+        -------
+        c : (N, 2) float64, lag : (N,) int64
+        """
+        _, c, lag = self.statistics(y, bins, all_lags=True)
+        cut = np.flatnonzero(clipped.any(axis=1))
+        if cut.size:
+            c[cut], lag[cut] = self.censored_fit(y[cut], bins[cut], clipped[cut])
+        return c, lag
+
+    def censored_fit(self, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray, candidates: int = 4,
+                     iterations: int = 4):
+        """Censored least-squares ``c_hat`` and lag of windows with clipped readings.
+
+        A large leak pushes a sensor below its preload (or into saturation), where the FSR
+        reads the bound and nothing more (``leakgym.physics.noise.fsr_reading``), and the
+        linear fit can then point ``phi`` the wrong way. Such windows (their SNR is huge, so
+        whitening does not matter, but the pulse shape does) are refitted by ordinary least
+        squares on ``[g_1, g_2, e_1, e_2]`` for every pulse diameter of the bank and every
+        lag of :meth:`refine_range`, treating a clipped reading as a bound. The fit's censored residual is
+
+        .. math:: J = \\sum_{free} r^2 + \\sum_{clipped} \\max(0, \\pm r)^2
+
+        (a clipped reading only counts where the fit crosses its bound). Every (diameter,
+        lag) is first fitted on the free readings alone, by a few matrix products over the
+        lag-shifted templates; the ``candidates`` best by ``J`` are then refitted by
+        active-set passes in which a clipped reading enters the fit (at the bound, which is
+        what it reads) while the fit crosses it, and the best of those wins.
+
+        Returns
+        -------
+        c : (N, 2) float64, lag : (N,) int64
+        """
+        n, d = y.shape
+        w = d // 2
+        n_diam = self.diameters.size
+        low_all = clipped & (y <= self.clip[0])
+        c_out = np.empty((n, 2))
+        lag_out = np.empty(n, dtype=np.int64)
+        channel = np.tile([0, 1], w)
+        lag_of = np.tile(np.arange(w), n_diam)  # lag of each (diameter, lag) fit
+        for b in np.unique(bins):
+            rows = np.flatnonzero(bins == b)
+            lo, hi = self.refine_range(bins[rows])
+            g, gg = self._shifted_templates(int(b))
+            g_flat = g.reshape(d, -1)
+            free = ~clipped[rows]
+            a = free.astype(np.float64)
+            ya = a * y[rows]
+            m = n_diam * w
+            normal = np.zeros((rows.size, m, 4, 4))
+            rhs = np.empty((rows.size, m, 4))
+            prod = (a @ gg).reshape(rows.size, m, 3)
+            normal[..., 0, 0], normal[..., 1, 1] = prod[..., 0], prod[..., 2]
+            normal[..., 0, 1] = normal[..., 1, 0] = prod[..., 1]
+            rhs[..., :2] = (ya @ g_flat).reshape(rows.size, m, 2)
+            for ch in range(2):
+                on = a * (channel == ch)
+                cross = (on @ g_flat).reshape(rows.size, m, 2)
+                normal[..., :2, 2 + ch] = normal[..., 2 + ch, :2] = cross
+                normal[..., 2 + ch, 2 + ch] = on.sum(axis=1)[:, None]
+                rhs[..., 2 + ch] = ya[:, channel == ch].sum(axis=1)[:, None]
+            normal += np.eye(4) * 1e-12 * np.trace(normal, axis1=2, axis2=3)[..., None, None]
+            beta = np.linalg.solve(normal, rhs[..., None])[..., 0]  # (R, M, 4)
+            cost = np.einsum("ri,ri->r", ya, ya)[:, None] - np.einsum("rmi,rmi->rm", beta, rhs)
+            for j, row in enumerate(rows):
+                cut = np.flatnonzero(clipped[row])
+                # Fit at the clipped readings, every (diameter, lag): (k, M).
+                fit = np.einsum("kmi,mi->km", g[cut].reshape(cut.size, m, 2), beta[j, :, :2])
+                fit += beta[j][:, 2 + channel[cut]].T
+                over = np.where(low_all[row, cut][:, None], np.maximum(fit - y[row, cut][:, None], 0.0),
+                                np.maximum(y[row, cut][:, None] - fit, 0.0))
+                total = cost[j] + np.einsum("km,km->m", over, over)
+                total = np.where((lag_of >= lo[j]) & (lag_of < hi[j]), total, np.inf)
+                best = np.argsort(total)[:candidates]
+                c_out[row], lag_out[row] = self._active_set(y[row], clipped[row], low_all[row],
+                                                            g.reshape(d, m, 2)[:, best], best % w, iterations)
+        return c_out, lag_out
+
+    def _shifted_templates(self, b: int):
+        """Templates of every (diameter, lag) of bin ``b`` as (2W, D, W, 2), and the products
+        ``g_0 g_0, g_0 g_1, g_1 g_1`` as (2W, D W 3); the last few bins used are kept."""
+        cache = self.__dict__.setdefault("_shifted_cache", {})
+        if b not in cache:
+            w = self.window_samples
+            i = np.arange(w)
+            r = self.responses[b][:, i[:, None] - i[None, :] + (w - 1)]  # (D, i, l, ch, axis)
+            g = np.ascontiguousarray(r.transpose(1, 3, 0, 2, 4)).reshape(2 * w, self.diameters.size, w, 2)
+            gg = (g[..., [0, 0, 1]] * g[..., [0, 1, 1]]).reshape(2 * w, -1)
+            if len(cache) >= 4:
+                cache.pop(next(iter(cache)))
+            cache[b] = (g, gg)
+        return cache[b]
+
+    @staticmethod
+    def _active_set(y, clipped, low, templates, lags, iterations):
+        """Active-set censored fits of a few candidate templates (2W, K, 2); the best one's
+        ``(c, lag)``."""
+        d, k, _ = templates.shape
+        design = np.zeros((k, d, 4))
+        design[..., :2] = templates.transpose(1, 0, 2)
+        design[:, 0::2, 2] = design[:, 1::2, 3] = 1.0
+        high = clipped & ~low
+        active = np.broadcast_to(~clipped, (k, d))
+        for _ in range(iterations):
+            weighted = design * active[..., None]
+            normal = np.swapaxes(weighted, 1, 2) @ design
+            normal += np.eye(4) * 1e-12 * np.trace(normal, axis1=1, axis2=2)[:, None, None]
+            beta = np.linalg.solve(normal, (np.swapaxes(weighted, 1, 2) @ y)[..., None])[..., 0]
+            fit = np.einsum("kri,ki->kr", design, beta)
+            # A clipped reading binds where the fit says the sensor should have read it.
+            active = ~clipped | (low & (fit > y)) | (high & (fit < y))
+        r = y - fit
+        r = np.where(low, np.minimum(r, 0.0), np.where(high, np.maximum(r, 0.0), r))
+        best = int(np.argmin(np.einsum("kr,kr->k", r, r)))
+        return beta[best, :2], lags[best]
 
     def normalise(self, stat: np.ndarray, abs_speed: np.ndarray, bins: np.ndarray) -> np.ndarray:
         """``T / rho_b(|v|)``: the statistic at the bin's design noise level (|v| held to the bin)."""
@@ -243,9 +412,9 @@ def _template_matrix(responses: np.ndarray, window: int) -> np.ndarray:
     return g.transpose(0, 2, 1, 3).reshape(2 * window, window, 2)
 
 
-def _design_bin(sigma: np.ndarray, templates: np.ndarray, basis: np.ndarray, band: int):
-    """Whitening, lag band, gains and Fisher matrices of one speed bin (noise covariance
-    ``sigma`` of a flattened window)."""
+def _design_bin(sigma: np.ndarray, templates: np.ndarray, basis: np.ndarray, band: int) -> dict:
+    """Whitening, lag band, gains ``Q`` and Fisher roots ``R`` of every lag of one speed bin
+    (noise covariance ``sigma`` of a flattened window, templates (2W, W, 2))."""
     reduced = basis.T @ sigma @ basis
     reduced += np.eye(reduced.shape[0]) * 1e-9 * np.trace(reduced) / reduced.shape[0]
     chol = scipy.linalg.cholesky(reduced, lower=True)
@@ -260,17 +429,17 @@ def _design_bin(sigma: np.ndarray, templates: np.ndarray, basis: np.ndarray, ban
     # stay put across speed bins); slow pulses that overfill the window push it to an edge.
     good = np.flatnonzero(sums >= (1.0 - _BAND_ENERGY_TOLERANCE) * sums.max())
     start = int(good[np.argmin(np.abs(good + 0.5 * band - 0.5 * window))])
-    lags = slice(start, start + band)
     # F = R^T R per lag; Q = R K = R^-T G~^T W_h, so |Q y|^2 = T and R^-1 Q y = c_hat.
-    f = fisher[lags]
-    r00 = np.sqrt(f[:, 0, 0])
-    r01 = f[:, 0, 1] / r00
-    r11 = np.sqrt(f[:, 1, 1] - r01 * r01)
-    inv_rt = np.zeros((band, 2, 2))
+    tiny = 1e-12 * energy.max()
+    r00 = np.sqrt(np.maximum(fisher[:, 0, 0], tiny))
+    r01 = fisher[:, 0, 1] / r00
+    r11 = np.sqrt(np.maximum(fisher[:, 1, 1] - r01 * r01, tiny))
+    inv_rt = np.zeros((window, 2, 2))
     inv_rt[:, 0, 0], inv_rt[:, 1, 1] = 1.0 / r00, 1.0 / r11
     inv_rt[:, 1, 0] = -r01 / (r00 * r11)
-    q = inv_rt @ np.einsum("kla,kn->lan", gt[:, lags], whiten)  # (band, 2, 2W)
-    return start, q.reshape(band * 2, 2 * window).T, np.stack([r00, r01, r11], axis=1)
+    q = inv_rt @ np.einsum("kla,kn->lan", gt, whiten)  # (W, 2, 2W)
+    return dict(start=start, gain=q.reshape(2 * window, 2 * window).T,
+                root=np.stack([r00, r01, r11], axis=1))
 
 
 def _noise_slope(gain: np.ndarray, covs: np.ndarray, log_speed: np.ndarray) -> np.ndarray:
@@ -295,6 +464,16 @@ def _call_windows(traces: np.ndarray, window: int, stride: int) -> np.ndarray:
     return np.ascontiguousarray(picked.transpose(0, 1, 3, 2)).reshape(-1, 2 * window)
 
 
+def _clip_bounds(sensor) -> tuple[float, float] | None:
+    """Readings at which the FSR model (``noise.fsr_reading``) clips, with half an LSB to spare."""
+    if not sensor.fsr_effects:
+        return None
+    lsb = sensor.adc_lsb
+    top = round(sensor.saturation / lsb) * lsb if lsb > 0.0 else sensor.saturation
+    spare = 0.5 * lsb + 1e-9
+    return (-sensor.preload + spare, top - sensor.preload - spare)
+
+
 def _frozen(array: np.ndarray) -> np.ndarray:
     array = np.ascontiguousarray(array)
     array.setflags(write=False)
@@ -317,7 +496,9 @@ def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int
     band = steps + 2 * lag_margin
     edges = np.geomspace(min_speed, params.robot.max_speed, speed_bins + 1)
     centres = np.sqrt(edges[:-1] * edges[1:])
-    responses = event_responses(params.drum, params.contact, ts, centres, w - 1, nominal_diameter)
+    diameters = np.asarray((nominal_diameter,) + tuple(d for d in _REFIT_DIAMETERS if d != nominal_diameter))
+    responses = np.stack([event_responses(params.drum, params.contact, ts, centres, w - 1, d) for d in diameters],
+                         axis=1)  # (B, D, 2W - 1, 2, 2)
     rng = np.random.default_rng(seed)
     # Robots stratified log-uniformly across each bin, so the noise model covers the bin.
     frac = (np.arange(robots_per_bin) + 0.5) / robots_per_bin
@@ -331,19 +512,24 @@ def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int
     # Per-robot noise cross-covariances; a bin's is their mean (the pooled estimate).
     robot_cov = np.stack([[cross_covariance(traces[b, j:j + 1], w, segment) for j in range(robots_per_bin)]
                           for b in range(speed_bins)])
-    starts, gains, roots, slopes = [], [], [], []
+    designs = [_design_bin(block_toeplitz(robot_cov[b].mean(axis=0)), _template_matrix(responses[b, 0], w),
+                           basis, band) for b in range(speed_bins)]
+    starts = np.asarray([d["start"] for d in designs], dtype=np.int64)
+    full_gain = np.stack([d["gain"] for d in designs])
+    full_root = np.stack([d["root"] for d in designs])
+    cols = 2 * starts[:, None] + np.arange(2 * band)[None, :]  # the band lags' columns
+    gain = np.take_along_axis(full_gain, cols[:, None, :], axis=2)
+    root = np.take_along_axis(full_root, (starts[:, None] + np.arange(band))[:, :, None], axis=1)
+    slopes = []
     for b in range(speed_bins):
-        start, gain, root = _design_bin(block_toeplitz(robot_cov[b].mean(axis=0)),
-                                          _template_matrix(responses[b], w), basis, band)
         near = slice(max(0, b - 1), b + 2)
-        slopes.append(_noise_slope(gain, robot_cov[near].reshape(-1, w, 2, 2),
+        slopes.append(_noise_slope(gain[b], robot_cov[near].reshape(-1, w, 2, 2),
                                    np.log(speeds[near].ravel() / centres[b])))
-        starts.append(start)
-        gains.append(gain)
-        roots.append(root)
     bank = FilterBank(
-        edges=_frozen(edges), speeds=_frozen(centres), lag_start=_frozen(np.asarray(starts, dtype=np.int64)),
-        band=band, gain=_frozen(np.stack(gains)), root=_frozen(np.stack(roots)),
+        edges=_frozen(edges), speeds=_frozen(centres), lag_start=_frozen(starts),
+        band=band, step=steps, gain=_frozen(gain), root=_frozen(root), full_gain=_frozen(full_gain),
+        full_root=_frozen(full_root), responses=_frozen(responses), diameters=_frozen(diameters),
+        clip=_clip_bounds(params.sensor),
         noise_slope=_frozen(np.asarray(slopes)), tails=(),
         lever_arm=float(params.drum.membrane_radius), ref_step=float(params.robot.max_speed * steps * ts),
     )
@@ -451,9 +637,10 @@ class MatchedFilterDetector:
         Returns
         -------
         dict of (N,) arrays
-            ``statistic`` (the GLRT ``T`` of the best lag), ``c1``, ``c2`` (signed for the
-            direction of travel), ``bin`` (speed bin), and the :class:`DetectorOutput` fields
-            ``score``, ``phi``, ``size``, ``lag``.
+            ``statistic`` (the normalised GLRT ``T`` of the best band lag), ``c1``, ``c2``
+            (signed for the direction of travel), ``bin`` (speed bin), ``refined`` (estimates
+            searched over every lag, see :meth:`FilterBank.refine`), and the
+            :class:`DetectorOutput` fields ``score``, ``phi``, ``size``, ``lag``.
         """
         forces, speed, _ = check_window_batch(self.window_samples, forces, speed, pressure)
         bank = self.bank
@@ -462,18 +649,25 @@ class MatchedFilterDetector:
         sign = np.where(mean_speed < 0.0, -1.0, 1.0)
         abs_speed = np.abs(mean_speed)
         bins = bank.bin_of(abs_speed)
-        raw, c, best = bank.statistics(forces.reshape(n, -1), bins)
+        y = forces.reshape(n, 2 * self.window_samples)
+        raw, c, best = bank.statistics(y, bins)
+        lag = bank.lag_start[bins] + best
         stat = bank.normalise(raw, abs_speed, bins)
-        c = c * sign[:, None]  # the bank's templates are for travel in +z
         # ln(ell(v) / ell_ref) = ln(|v| / v_max), with |v| held to the bank's speed range.
         travel = np.log(np.clip(abs_speed, bank.edges[0], bank.edges[-1]) / bank.edges[-1])
-        score = bank.neg_log_survival(stat, bins) + travel
+        score = np.maximum(bank.neg_log_survival(stat, bins) + travel, 0.0)
+        # Strong windows (and any with clipped readings): estimates from every lag.
+        clipped = bank.clipped(y)
+        strong = np.flatnonzero((score >= self.threshold) | clipped.any(axis=1))
+        if strong.size:
+            c[strong], lag[strong] = bank.refine(y[strong], bins[strong], clipped[strong])
+        c = c * sign[:, None]  # the bank's templates are for travel in +z
         return dict(
-            statistic=stat, c1=c[:, 0], c2=c[:, 1], bin=bins,
-            score=np.maximum(score, 0.0),
+            statistic=stat, c1=c[:, 0], c2=c[:, 1], bin=bins, refined=np.isin(np.arange(n), strong),
+            score=score,
             phi=np.arctan2(-c[:, 0], c[:, 1]) % (2.0 * np.pi),
             size=np.hypot(c[:, 0], c[:, 1]) / bank.lever_arm,
-            lag=bank.lag_start[bins] + best,
+            lag=lag,
         )
 
     def score_windows(self, forces: np.ndarray, speed: np.ndarray, pressure: np.ndarray) -> DetectorOutput:

@@ -1,0 +1,223 @@
+"""MatchedFilterDetector: protocol, templates, noise-free accuracy, false alarms, detection."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from leakgym.detectors import (DetectorOutput, LeakDetector, MatchedFilterDetector, TraceScan, check_detector,
+                               scan_trace)
+from leakgym.detectors.calibration import fit_exponential_tail, simulate_leak_free
+from leakgym.detectors.matched_filter import _call_windows
+from leakgym.detectors.response import event_responses
+from leakgym.physics.contact import FEATURE_LEAK
+from leakgym.physics.model_params import NoiseParams, SensorParams
+from leakgym.scenario import BAR, ScenarioParams, feature_row
+from leakgym.simulator import BatchSimulator, SimulatorParams
+from leakgym.validation import ConfigError
+
+ONE_LEAK = ScenarioParams(leak_count_range=(1, 1), joints=False, deposits=False)
+NOISY = SimulatorParams(scenario=ONE_LEAK)
+QUIET = SimulatorParams(noise=NoiseParams.off(), sensor=SensorParams(fsr_effects=False),
+                        scenario=dataclasses.replace(ONE_LEAK, drum_variation=0.0))
+LEAK_AT = 3.0
+
+
+@pytest.fixture(scope="module")
+def noisy():
+    return MatchedFilterDetector(NOISY)
+
+
+@pytest.fixture(scope="module")
+def quiet():
+    return MatchedFilterDetector(QUIET)
+
+
+def single_leak_passes(params, speed, phis, diameter, pressure, rng, run_up=0.6):
+    """One robot per angle driving at constant ``speed`` across a leak at ``LEAK_AT``."""
+    samples = int(round(2 * run_up / abs(speed) * 1000))
+    samples -= samples % params.timing.samples_per_control_step
+    sim = BatchSimulator(params, len(phis), samples_per_step=samples)
+    for i, phi in enumerate(phis):
+        base = params.sample_scenario(rng)
+        features = np.zeros_like(base.features)
+        features[0] = feature_row(FEATURE_LEAK, LEAK_AT, float(phi), diameter, pressure,
+                                  params.contact.band_length, params.contact.approach_length)
+        scenario = dataclasses.replace(base, features=features, pressure=pressure)
+        sim.load(i, scenario, position=LEAK_AT - math.copysign(run_up, speed), speed=speed)
+    return sim.step(np.full(len(phis), speed / params.robot.max_speed))
+
+
+def angle_error(a, b):
+    return np.abs((np.asarray(a) - np.asarray(b) + np.pi) % (2 * np.pi) - np.pi)
+
+
+def test_meets_protocol(noisy):
+    check_detector(noisy)
+    assert isinstance(noisy, LeakDetector)
+    assert noisy.threshold > 0.0
+    rng = np.random.default_rng(0)
+    n, w = 37, noisy.window_samples
+    speed = np.repeat(rng.uniform(-1.3, 1.3, (n, 1)), w, axis=1)
+    speed[0] = 0.0  # standing still
+    out = noisy.score_windows(0.02 * rng.standard_normal((n, w, 2)), speed, np.full(n, 2 * BAR))
+    assert isinstance(out, DetectorOutput)
+    for name, dtype in (("score", np.float64), ("phi", np.float64), ("size", np.float64), ("lag", np.int64)):
+        value = getattr(out, name)
+        assert value.shape == (n,) and value.dtype == dtype, name
+        assert np.all(np.isfinite(value)), name
+    assert np.all((out.phi >= 0.0) & (out.phi < 2 * np.pi))
+    assert np.all((out.lag >= 0) & (out.lag < w))
+    assert np.all(out.score >= 0.0) and np.all(out.size >= 0.0)
+    empty = noisy.score_windows(np.zeros((0, w, 2)), np.zeros((0, w)), np.zeros(0))
+    assert empty.score.shape == (0,) and empty.lag.dtype == np.int64
+
+
+def test_templates_match_simulated_passes():
+    """y = c1 g1 + c2 g2 (Eq. 19-23, 7) reproduces the nonlinear simulation of a leak."""
+    rng = np.random.default_rng(1)
+    r = QUIET.drum.membrane_radius
+    for speed in (0.2, 1.0, -0.5):
+        phi = 2.0
+        out = single_leak_passes(QUIET, speed, [phi], 2e-3, 2 * BAR, rng)
+        y, position, fz = out.forces[0], out.kinematics[0, :, 0], out.truth[0, :, 0]
+        k0 = int(np.argmin(np.abs(position - LEAK_AT)))
+        half = 150
+        g = event_responses(QUIET.drum, QUIET.contact, QUIET.timing.sample_period_s, np.array([abs(speed)]),
+                            half)[0] * math.copysign(1.0, speed)
+        a = np.abs(fz).max()
+        predicted = -a * r * math.sin(phi) * g[..., 0] + a * r * math.cos(phi) * g[..., 1]
+        measured = y[k0 - half:k0 + half + 1]
+        assert np.abs(measured - predicted).max() < 0.01 * np.abs(measured).max()
+
+
+@pytest.mark.parametrize("speed", [0.15, 0.5, 1.1, -0.5])
+def test_noise_free_leak_angle_position_and_size(quiet, speed):
+    phis = np.arange(8) * np.pi / 4 + 0.3
+    out = single_leak_passes(QUIET, speed, phis, 2e-3, 2 * BAR, np.random.default_rng(2))
+    for i, phi in enumerate(phis):
+        scan = scan_trace(quiet, out.forces[i], out.kinematics[i, :, 1], 2 * BAR)
+        k = int(np.argmax(scan.score))
+        assert scan.score[k] > quiet.threshold
+        assert np.degrees(angle_error(scan.phi[k], phi)) < 3.0
+        assert abs(out.kinematics[i, scan.event[k], 0] - LEAK_AT) < 0.01
+        peak = np.abs(out.truth[i, :, 0]).max()
+        assert scan.size[k] == pytest.approx(peak, rel=0.1)
+        # One alarm per pass.
+        assert scan.alarms(quiet.threshold).size == 1
+
+
+def test_reversing_flips_the_template_not_the_angle(quiet):
+    """The same leak passed backwards: friction flips, and phi is still right."""
+    phis = [1.0, 4.0]
+    rng = np.random.default_rng(3)
+    forward = single_leak_passes(QUIET, 0.4, phis, 2e-3, 3 * BAR, rng)
+    backward = single_leak_passes(QUIET, -0.4, phis, 2e-3, 3 * BAR, rng)
+    for out in (forward, backward):
+        for i, phi in enumerate(phis):
+            scan = scan_trace(quiet, out.forces[i], out.kinematics[i, :, 1], 3 * BAR)
+            assert np.degrees(angle_error(scan.phi[np.argmax(scan.score)], phi)) < 3.0
+    # Read as if travelling forwards, the reversed pass points the other way.
+    scan = scan_trace(quiet, backward.forces[0], -backward.kinematics[0, :, 1], 3 * BAR)
+    assert np.degrees(angle_error(scan.phi[np.argmax(scan.score)], phis[0] + np.pi)) < 3.0
+
+
+def leak_free_rate(detector, speeds, samples, rng):
+    """Calls at or above threshold per km on leak-free noisy pipe."""
+    traces = simulate_leak_free(NOISY, speeds, samples, rng)
+    w = detector.window_samples
+    hits = 0
+    for trace, v in zip(traces, speeds):
+        y = _call_windows(trace[None], w, NOISY.timing.samples_per_control_step).reshape(-1, w, 2)
+        out = detector.score_windows(y, np.full(y.shape[:2], v), np.full(y.shape[0], 2 * BAR))
+        hits += int(np.sum(out.score >= detector.threshold))
+    km = np.sum(np.abs(speeds)) * samples * NOISY.timing.sample_period_s / 1000.0
+    return hits / km
+
+
+def test_false_alarm_rate_near_target():
+    """Independent leak-free pipe at speeds between the bins' centres: the measured rate is
+    within a factor 3 of the target in the empirical body, and between a fifth and three times
+    it in the extrapolated tail."""
+    rng = np.random.default_rng(4)
+    body = MatchedFilterDetector(NOISY, false_alarms_per_km=300.0)
+    speeds = np.array([0.23, -0.23, 0.31, 0.31, 0.66, -0.66, 0.97, 0.97])
+    rate = leak_free_rate(body, speeds, 50_000, rng)
+    assert 100.0 < rate < 900.0, rate
+    tail = MatchedFilterDetector(NOISY, false_alarms_per_km=10.0)
+    rate = leak_free_rate(tail, np.array([0.9, 1.0, -1.05, 1.2]), 500_000, rng)
+    assert 10.0 / 5 < rate < 30.0, rate  # the exponential tail errs on the safe side
+
+
+def test_detects_3mm_leak_at_3_bar(noisy):
+    rng = np.random.default_rng(5)
+    phis = rng.uniform(0.0, 2 * np.pi, 10)
+    out = single_leak_passes(NOISY, 0.5, phis, 3e-3, 3 * BAR, rng)
+    for i, phi in enumerate(phis):
+        scan = scan_trace(noisy, out.forces[i], out.kinematics[i, :, 1], 3 * BAR)
+        alarms = scan.alarms(noisy.threshold)
+        where = out.kinematics[i, scan.event[alarms], 0]
+        near = alarms[np.abs(where - LEAK_AT) < 0.05]
+        assert near.size >= 1, f"leak at phi={phi:.2f} missed"
+        best = near[np.argmax(scan.score[near])]
+        assert np.degrees(angle_error(scan.phi[best], phi)) < 10.0
+
+
+def test_threshold_follows_target_and_calibration_is_cached(noisy):
+    other = MatchedFilterDetector(NOISY, false_alarms_per_km=10.0)
+    assert other.bank is noisy.bank
+    assert other.threshold == pytest.approx(noisy.threshold - math.log(10.0))
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(window_samples=16), "window_samples"),
+    (dict(window_samples=128.0), "window_samples"),
+    (dict(false_alarms_per_km=0.0), "false_alarms_per_km"),
+    (dict(false_alarms_per_km=1e9), "false_alarms_per_km"),
+    (dict(false_alarms_per_km=float("nan")), "false_alarms_per_km"),
+    (dict(speed_bins=0), "speed_bins"),
+    (dict(min_speed=-0.1), "min_speed"),
+    (dict(min_speed=5.0), "min_speed"),
+    (dict(lag_margin=-1), "lag_margin"),
+    (dict(nominal_diameter_mm=0.0), "nominal_diameter_mm"),
+    (dict(noise_floor=0.0), "noise_floor"),
+    (dict(calibration_samples=10), "calibration_samples"),
+    (dict(calibration_seed=-3), "calibration_seed"),
+    (dict(tail_fraction=0.7), "tail_fraction"),
+    (dict(params="default"), "params"),
+])
+def test_bad_constructor_input_names_the_field(kwargs, field):
+    with pytest.raises(ConfigError, match=field):
+        MatchedFilterDetector(**kwargs)
+
+
+def test_bad_window_input_names_the_argument(noisy):
+    w = noisy.window_samples
+    good = (np.zeros((2, w, 2)), np.ones((2, w)), np.ones(2))
+    for index, bad, name in ((0, np.zeros((2, w, 3)), "forces"), (1, np.ones((2, w + 1)), "speed"),
+                             (2, np.ones(3), "pressure"), (1, np.full((2, w), np.nan), "speed"),
+                             (2, -np.ones(2), "pressure")):
+        args = list(good)
+        args[index] = bad
+        with pytest.raises(ValueError, match=name):
+            noisy.score_windows(*args)
+
+
+def test_exponential_tail_extrapolates():
+    rng = np.random.default_rng(6)
+    values = rng.exponential(2.0, 20_000)
+    tail = fit_exponential_tail(values, 0.05)
+    assert tail.scale == pytest.approx(2.0, rel=0.1)
+    # -ln S(t) = t / 2 for an exponential of scale 2, far beyond the sample too.
+    assert tail.neg_log_survival(np.array([30.0]))[0] == pytest.approx(15.0, rel=0.1)
+    assert tail.quantile(15.0) == pytest.approx(30.0, rel=0.1)
+    assert tail.neg_log_survival(np.array([-1.0]))[0] == 0.0
+
+
+def test_trace_scan_alarms_take_each_runs_peak():
+    score = np.array([0.0, 2.0, 5.0, 3.0, 0.0, 4.0, 0.5, 6.0])
+    scan = TraceScan(end=np.arange(8), event=np.arange(8), score=score, phi=np.zeros(8), size=np.zeros(8))
+    assert scan.alarms(1.0).tolist() == [2, 5, 7]
