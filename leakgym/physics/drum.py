@@ -52,8 +52,18 @@ def drum_acceleration(
     ``c_theta`` and ``c_psi`` are optional gimbal bearing damping (beyond the paper).
     Works elementwise on floats or broadcastable arrays.
     """
-    st, ct = np.sin(theta), np.cos(theta)
-    sp, cp = np.sin(psi), np.cos(psi)
+    return drum_acceleration_trig(
+        np.sin(theta), np.cos(theta), np.sin(psi), np.cos(psi), theta_dot, psi_dot, torque_x, torque_y,
+        k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, inertia_xx, inertia_yy, c_theta, c_psi,
+    )
+
+
+@register_jitable
+def drum_acceleration_trig(
+    st, ct, sp, cp, theta_dot, psi_dot, torque_x, torque_y,
+    k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, inertia_xx, inertia_yy, c_theta, c_psi,
+):
+    """``drum_acceleration`` given ``sin/cos`` of theta and psi (the integrator reuses them)."""
     u, v, w, x = cp, sp * st, cp * st, -sp  # Eq. 5 coefficients of cos(kappa), sin(kappa)
     p = cp * ct * theta_dot - sp * st * psi_dot  # Eq. 6, coefficient of sin(kappa) in zdot
     q = -cp * psi_dot  # Eq. 6, coefficient of cos(kappa) in zdot

@@ -25,7 +25,7 @@ import numpy as np
 from . import contact
 from . import model_params as mp
 from .contact import bump_normal_force, friction_sign, leak_normal_force
-from .drum import drum_acceleration, sensor_pair
+from .drum import drum_acceleration_trig, sensor_pair
 from .noise import counter_normals, fsr_reading, roughness_intensity
 
 _jit = numba.njit(cache=True)
@@ -89,9 +89,30 @@ def candidate_range(features, position, margin):
 
 
 @_jit
-def _derivative(x0, x1, x2, x3, tx, ty, p):
-    return drum_acceleration(x0, x1, x2, x3, tx, ty, p[0], p[1], p[2], p[3], p[4], p[5],
-                             p[6], p[7], p[8], p[9])
+def _derivative(st, ct, sp, cp, x1, x3, tx, ty, p):
+    return drum_acceleration_trig(st, ct, sp, cp, x1, x3, tx, ty, p[0], p[1], p[2], p[3], p[4], p[5],
+                                  p[6], p[7], p[8], p[9])
+
+
+# Below this step the angle-addition shift is exact to rounding (the first omitted Taylor
+# terms are < 1e-18 relative).
+_SHIFT_MAX = 0.05
+
+
+@_jit
+def _shifted(angle, s, c, d):
+    """``(sin(angle + d), cos(angle + d))`` from ``s = sin(angle)``, ``c = cos(angle)``.
+
+    RK4's intermediate stages move the angles by ``O(h * omega)``, far below ``_SHIFT_MAX``;
+    angle addition with Taylor series of ``sin d`` and ``cos d`` then gives the same values
+    as calling sin and cos again, at a fraction of the cost. Large steps fall back to libm.
+    """
+    if abs(d) >= _SHIFT_MAX:
+        return math.sin(angle + d), math.cos(angle + d)
+    d2 = d * d
+    sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))))
+    cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
+    return s * cd + c * sd, c * cd - s * sd
 
 
 @_jit
@@ -100,6 +121,29 @@ def _stage_torque(features, first, last, position, speed, lever, noise_x, noise_
         return noise_x, noise_y
     _, _, arm_x, arm_y = feature_forces(features, first, last, position, speed, model)
     return noise_x + lever * arm_x, noise_y + lever * arm_y
+
+
+@_jit
+def _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, lever, noise_x, noise_y, model, p):
+    """One classic RK4 step of Eq. 12; the contact torque moves with the robot within it."""
+    st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
+    tx, ty = _stage_torque(features, first, last, s, v, lever, noise_x, noise_y, model)
+    k1a, k1b = _derivative(st, ct, sp, cp, thd, psd, tx, ty, p)
+    st2, ct2 = _shifted(th, st, ct, 0.5 * h * thd)
+    sp2, cp2 = _shifted(ps, sp, cp, 0.5 * h * psd)
+    tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, lever, noise_x, noise_y, model)
+    k2a, k2b = _derivative(st2, ct2, sp2, cp2, thd + 0.5 * h * k1a, psd + 0.5 * h * k1b, tx, ty, p)
+    st3, ct3 = _shifted(th, st, ct, 0.5 * h * (thd + 0.5 * h * k1a))
+    sp3, cp3 = _shifted(ps, sp, cp, 0.5 * h * (psd + 0.5 * h * k1b))
+    k3a, k3b = _derivative(st3, ct3, sp3, cp3, thd + 0.5 * h * k2a, psd + 0.5 * h * k2b, tx, ty, p)
+    st4, ct4 = _shifted(th, st, ct, h * (thd + 0.5 * h * k2a))
+    sp4, cp4 = _shifted(ps, sp, cp, h * (psd + 0.5 * h * k2b))
+    tx, ty = _stage_torque(features, first, last, s + h * v, v, lever, noise_x, noise_y, model)
+    k4a, k4b = _derivative(st4, ct4, sp4, cp4, thd + h * k3a, psd + h * k3b, tx, ty, p)
+    return (th + h * (thd + h * (k1a + k2a + k3a) / 6.0),
+            thd + h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0,
+            ps + h * (psd + h * (k1b + k2b + k3b) / 6.0),
+            psd + h * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0)
 
 
 @_jit
@@ -141,23 +185,8 @@ def _advance_one(drum_state, robot, counter, key, p, features, command, model,
         for _ in range(n_sub):
             # Speed loop: first-order lag towards the command, acceleration-limited.
             accel = min(max((target - v) / tau, -a_max), a_max)
-            # Classic RK4 on Eq. 12; the contact torque moves with the robot within the step.
-            tx, ty = _stage_torque(features, first, last, s, v, lever, noise_x, noise_y, model)
-            k1a, k1b = _derivative(th, thd, ps, psd, tx, ty, p)
-            tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, lever, noise_x, noise_y, model)
-            k2a, k2b = _derivative(th + 0.5 * h * thd, thd + 0.5 * h * k1a,
-                                   ps + 0.5 * h * psd, psd + 0.5 * h * k1b, tx, ty, p)
-            k3a, k3b = _derivative(th + 0.5 * h * (thd + 0.5 * h * k1a), thd + 0.5 * h * k2a,
-                                   ps + 0.5 * h * (psd + 0.5 * h * k1b), psd + 0.5 * h * k2b,
-                                   tx, ty, p)
-            tx, ty = _stage_torque(features, first, last, s + h * v, v, lever, noise_x, noise_y, model)
-            k4a, k4b = _derivative(th + h * (thd + 0.5 * h * k2a), thd + h * k3a,
-                                   ps + h * (psd + 0.5 * h * k2b), psd + h * k3b, tx, ty, p)
-            th_next = th + h * (thd + h * (k1a + k2a + k3a) / 6.0)
-            ps_next = ps + h * (psd + h * (k1b + k2b + k3b) / 6.0)
-            thd += h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0
-            psd += h * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0
-            th, ps = th_next, ps_next
+            th, thd, ps, psd = _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, lever,
+                                            noise_x, noise_y, model, p)
             phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
             s += h * v
             v += h * accel
