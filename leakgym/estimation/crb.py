@@ -1,10 +1,10 @@
-"""Cramér-Rao lower bounds for the leak angle and force, and for a sinusoid's phase and amplitude.
+r"""Cramér-Rao lower bounds for the leak angle and force, and for a sinusoid's phase and amplitude.
 
 For a signal ``mu(theta)`` observed in white Gaussian noise of standard deviation ``sigma``
 per sample, the Fisher information is
 
-.. math:: J_{ij}(\\theta) = \\frac{1}{\\sigma^2} \\sum_k
-          \\frac{\\partial \\mu_k}{\\partial \\theta_i} \\frac{\\partial \\mu_k}{\\partial \\theta_j},
+.. math:: J_{ij}(\theta) = \frac{1}{\sigma^2} \sum_k
+          \frac{\partial \mu_k}{\partial \theta_i} \frac{\partial \mu_k}{\partial \theta_j},
 
 and any unbiased estimator has ``cov(theta_hat) >= J^{-1}``. ``numerical_fisher`` evaluates
 ``J`` with central finite differences of any batched signal model. With nuisance parameters
@@ -39,10 +39,10 @@ from .passes import pressure_for_peak_force, simulate_passes
 
 
 def numerical_fisher(model: Callable[[np.ndarray], np.ndarray], theta, noise_std, steps) -> np.ndarray:
-    """Fisher information of a batched signal model in white Gaussian noise, by central differences.
+    r"""Fisher information of a batched signal model in white Gaussian noise, by central differences.
 
-    .. math:: \\frac{\\partial \\mu}{\\partial \\theta_i} \\approx
-              \\frac{\\mu(\\theta + h_i e_i) - \\mu(\\theta - h_i e_i)}{2 h_i}
+    .. math:: \frac{\partial \mu}{\partial \theta_i} \approx
+              \frac{\mu(\theta + h_i e_i) - \mu(\theta - h_i e_i)}{2 h_i}
 
     Parameters
     ----------
@@ -117,14 +117,14 @@ def sinusoid_signal(n: int, frequency: float, thetas: np.ndarray) -> np.ndarray:
 
 def sinusoid_crb(n: int, amplitude, noise_std, frequency: float | None = None, phase=0.0,
                  step: float = 1e-4) -> SinusoidBound:
-    """Cramér-Rao bound for the phase and amplitude of a sinusoid of known frequency.
+    r"""Cramér-Rao bound for the phase and amplitude of a sinusoid of known frequency.
 
     ``y_k = A cos(2 pi f k + phase) + w_k``, ``w_k ~ N(0, sigma^2)``, ``k = 0..n-1``. On the DFT
     grid (``f = m / n``, ``0 < m < n / 2``) the Fisher matrix is exactly diagonal and
     (Rife & Boorstyn 1974, known frequency)
 
-    .. math:: \\operatorname{var}(\\hat\\phi) \\ge \\frac{2 \\sigma^2}{N A^2},\\qquad
-              \\operatorname{var}(\\hat A) \\ge \\frac{2 \\sigma^2}{N};
+    .. math:: \operatorname{var}(\hat\phi) \ge \frac{2 \sigma^2}{N A^2},\qquad
+              \operatorname{var}(\hat A) \ge \frac{2 \sigma^2}{N};
 
     off the grid the closed form holds asymptotically. The same bound is also computed by
     :func:`numerical_fisher` on the signal model, so the two can be compared.

@@ -1,4 +1,4 @@
-"""Input reconstruction: the leak torque d(t) from the two force traces, by Kalman smoothing.
+r"""Input reconstruction: the leak torque d(t) from the two force traces, by Kalman smoothing.
 
 The paper leaves input reconstruction as future work (Sec. IV-B, V; Hou & Patton 1998). The
 linear drum model (Eq. 19-23), ``xdot = A x + B d``, ``y = C x``, is input observable for the

@@ -1,4 +1,4 @@
-"""Batched linear Gaussian state estimation: exact discretisation, Kalman filter and RTS smoother.
+r"""Batched linear Gaussian state estimation: exact discretisation, Kalman filter and RTS smoother.
 
 The models here are linear time-invariant with data-independent noise, so the covariance
 recursion (Riccati equation) and with it every Kalman and smoother gain depends only on the
@@ -11,8 +11,8 @@ Model (continuous time, sampled every ``dt``):
 
 .. math::
 
-    \\dot z = A_c z + G w,\\quad E[w(t) w(s)^T] = Q_c \\delta(t - s), \\qquad
-    y_k = H z_k + v_k,\\quad v_k \\sim N(0, R)
+    \dot z = A_c z + G w,\quad E[w(t) w(s)^T] = Q_c \delta(t - s), \qquad
+    y_k = H z_k + v_k,\quad v_k \sim N(0, R)
 
 with the exact discretisation ``z_{k+1} = F z_k + w_k``, ``F = exp(A_c dt)``,
 ``w_k ~ N(0, Q)``, ``Q = int_0^dt exp(A_c s) G Q_c G^T exp(A_c^T s) ds`` (Van Loan 1978).
@@ -32,12 +32,12 @@ def _sym(m: np.ndarray) -> np.ndarray:
 
 
 def van_loan(a: np.ndarray, noise_density: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact discretisation ``(F, Q)`` of ``zdot = A z + w`` with white ``w`` of density ``W``.
+    r"""Exact discretisation ``(F, Q)`` of ``zdot = A z + w`` with white ``w`` of density ``W``.
 
     .. math::
 
-        \exp\left(\begin{bmatrix} -A & W \\ 0 & A^T \end{bmatrix} dt\right)
-        = \begin{bmatrix} \cdot & M_{12} \\ 0 & M_{22} \end{bmatrix},
+        \exp\left(\begin{bmatrix} -A & W \ 0 & A^T \end{bmatrix} dt\right)
+        = \begin{bmatrix} \cdot & M_{12} \ 0 & M_{22} \end{bmatrix},
         \qquad F = M_{22}^T,\quad Q = F M_{12}
 
     Parameters
@@ -95,7 +95,7 @@ class SmootherGains:
 
 def smoother_gains(f: np.ndarray, q: np.ndarray, h: np.ndarray, r: np.ndarray,
                    p0: np.ndarray, samples: int) -> SmootherGains:
-    """Run the Riccati recursion once and return every gain of the filter and the smoother.
+    r"""Run the Riccati recursion once and return every gain of the filter and the smoother.
 
     Filter (Joseph form, for symmetric positive covariances in floating point):
 
@@ -159,7 +159,7 @@ def smoother_gains(f: np.ndarray, q: np.ndarray, h: np.ndarray, r: np.ndarray,
 
 def run_smoother(gains: SmootherGains, y: np.ndarray, keep: slice = slice(None),
                  smooth: bool = True, model: int = 0) -> np.ndarray:
-    """Smoothed (or filtered) state estimates of N windows, with precomputed gains.
+    r"""Smoothed (or filtered) state estimates of N windows, with precomputed gains.
 
     Prior mean zero. Per sample (row vectors, batched over N):
 
