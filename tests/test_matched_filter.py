@@ -166,6 +166,26 @@ def test_detects_3mm_leak_at_3_bar(noisy):
         assert np.degrees(angle_error(scan.phi[best], phi)) < 10.0
 
 
+def test_large_leak_that_clips_the_sensors_keeps_its_angle(noisy):
+    """An 8 mm hole at 3 bar tilts the drum by about 25 degrees and drives both FSRs below
+    their preload (compression-only readings) for much of the pass: the censored refit still
+    finds phi, and the size within a factor 2 (it errs high at low speed, where most of the
+    pulse is clipped)."""
+    rng = np.random.default_rng(7)
+    phis = rng.uniform(0.0, 2 * np.pi, 6)
+    errors = []
+    for speed in (0.25, 0.9):
+        out = single_leak_passes(NOISY, speed, phis, 8e-3, 3 * BAR, rng)
+        assert np.any(out.forces <= -NOISY.sensor.preload)
+        for i, phi in enumerate(phis):
+            scan = scan_trace(noisy, out.forces[i], out.kinematics[i, :, 1], 3 * BAR)
+            k = int(np.argmax(scan.score))
+            assert abs(out.kinematics[i, scan.event[k], 0] - LEAK_AT) < 0.05
+            errors.append(np.degrees(angle_error(scan.phi[k], phi)))
+            assert 0.7 < scan.size[k] / np.abs(out.truth[i, :, 0]).max() < 2.0
+    assert max(errors) < 20.0 and np.median(errors) < 8.0, errors
+
+
 def test_threshold_follows_target_and_calibration_is_cached(noisy):
     other = MatchedFilterDetector(NOISY, false_alarms_per_km=10.0)
     assert other.bank is noisy.bank

@@ -45,6 +45,17 @@ exp(alpha_b + beta_b ln(v / v_b))``, fitted to ``E[T] / 2 = tr(Q^T Q Sigma_j) / 
 over the calibration robots of the bin and its two neighbours (``beta`` is 1 to 2.7), and
 the statistic used below is ``T / rho_b(|v|)``.
 
+Estimates of strong windows
+---------------------------
+The score only tests the call's band of lags, but a strong event just outside it still
+scores high through a mismatched template, with a wrong angle. For windows at or above the
+threshold, ``phi``, ``size`` and ``lag`` therefore come from the best lag of the band
+widened by one control step on each side. Large leaks push a sensor below its preload,
+where the force-sensing resistor reads nothing more (compression only), so windows with
+clipped readings are refitted by a censored least-squares fit over a small bank of pulse
+shapes (hole diameters 2, 4 and 8 mm) in which a clipped reading only counts where the
+fit crosses its bound (``FilterBank.censored_fit``). The score is never changed.
+
 Lags
 ----
 The environment calls the detector once per control step (S new samples) with the newest
@@ -94,6 +105,7 @@ import math
 import numpy as np
 import scipy.linalg
 
+from ..scenario import ScenarioParams
 from ..simulator import SimulatorParams
 from ..validation import ConfigError, require_int, require_positive
 from .calibration import (ExponentialTail, block_toeplitz, block_toeplitz_inner, cross_covariance,
@@ -111,7 +123,7 @@ _TAIL_POOL_RADIUS = 2
 _REFIT_DIAMETERS = (4e-3, 8e-3)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class FilterBank:
     """The calibrated GLRT bank of one detector configuration (read-only arrays).
 
@@ -125,15 +137,18 @@ class FilterBank:
         First candidate lag of each bin's band.
     band : int
         Candidate lags per call.
-    step : int
-        Samples per control step ``S``: :meth:`refine` searches this far beyond the band.
+    wide_start : (B,) int64
+        First lag of the wider search of :meth:`refine`: ``wide`` lags covering the band and
+        up to one control step ``S`` on each side.
+    wide : int
+        Lags of that search, ``min(W, band + 2 S)``.
     gain : (B, 2W, 2 * band) float64
         ``Q = R K`` of every band lag, with ``F = R^T R`` (``R`` upper triangular):
         ``q = (y @ gain[b]).reshape(band, 2)`` gives ``T = |q|^2`` and ``c_hat = R^-1 q``.
     root : (B, band, 3) float64
         ``R_00, R_01, R_11`` per lag.
-    full_gain, full_root : (B, 2W, 2W), (B, W, 3) float64
-        ``Q`` and ``R`` of every lag of the window (for :meth:`refine`).
+    wide_gain, wide_root : (B, 2W, 2 * wide), (B, wide, 3) float64
+        ``Q`` and ``R`` of the lags of the wider search (for :meth:`refine`).
     responses : (B, D, 2W - 1, 2, 2) float64
         Sensor responses to unit-peak pulses (:func:`.response.event_responses`) of the
         hole diameters ``diameters`` (the first is the nominal one), for
@@ -157,11 +172,12 @@ class FilterBank:
     speeds: np.ndarray
     lag_start: np.ndarray
     band: int
-    step: int
+    wide_start: np.ndarray
+    wide: int
     gain: np.ndarray
     root: np.ndarray
-    full_gain: np.ndarray
-    full_root: np.ndarray
+    wide_gain: np.ndarray
+    wide_root: np.ndarray
     responses: np.ndarray
     diameters: np.ndarray
     clip: tuple[float, float] | None
@@ -178,29 +194,23 @@ class FilterBank:
         """Speed bin of each ``|v|`` (clipped to the grid)."""
         return np.clip(np.searchsorted(self.edges, abs_speed, side="right") - 1, 0, self.speeds.size - 1)
 
-    def refine_range(self, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Lags ``[lo, hi)`` :meth:`refine` searches: the band and ``step`` lags each side."""
-        lo = np.maximum(self.lag_start[bins] - self.step, 0)
-        hi = np.minimum(self.lag_start[bins] + self.band + self.step, self.window_samples)
-        return lo, hi
-
-    def statistics(self, y: np.ndarray, bins: np.ndarray, all_lags: bool = False):
+    def statistics(self, y: np.ndarray, bins: np.ndarray, wide: bool = False):
         """GLRT statistic, ``c_hat`` and lag index of the best band lag for each flattened window.
 
         Parameters
         ----------
         y : (N, 2W) float64
         bins : (N,) int
-        all_lags : bool
-            Search the lags of :meth:`refine_range` instead of the band.
+        wide : bool
+            Search the wider lag range of :meth:`refine` instead of the band.
 
         Returns
         -------
         stat : (N,) float64, c : (N, 2) float64 (for ``|v|`` templates), best : (N,) int64
-            (index in the band, or the lag with ``all_lags``).
+            (index in the band, or in the wider range).
         """
         n = y.shape[0]
-        gains, roots = (self.full_gain, self.full_root) if all_lags else (self.gain, self.root)
+        gains, roots = (self.wide_gain, self.wide_root) if wide else (self.gain, self.root)
         band = roots.shape[1]
         uniform = n == 0 or bins.min() == bins.max()
         if uniform:
@@ -217,10 +227,6 @@ class FilterBank:
                 np.matmul(ys[bounds[b]:bounds[b + 1]], gains[b], out=c[bounds[b]:bounds[b + 1]])
         q = c.reshape(n, band, 2)
         t = q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1]  # T = c^T F c = |R c|^2
-        if all_lags:
-            lo, hi = self.refine_range(sorted_bins)
-            lags = np.arange(band)[None, :]
-            t = np.where((lags >= lo[:, None]) & (lags < hi[:, None]), t, -np.inf)
         k = np.argmax(t, axis=1)
         pick = np.arange(n)
         stat, q_best = t[pick, k], q[pick, k]
@@ -246,7 +252,7 @@ class FilterBank:
         one event and the false-alarm calibration holds), but a strong event just outside
         the band still scores high through a mismatched template, with a wrong angle. For
         windows at or above the threshold the estimates therefore come from the best lag of
-        the band widened by ``step`` on each side (:meth:`refine_range`), by the same GLRT,
+        the band widened by up to a control step on each side (``wide_start``), by the same GLRT,
         and for windows with clipped readings from :meth:`censored_fit`. (Wider is worse: a
         slow pulse longer than the window then also fits, with the opposite sign, as an
         event near the other end.) The score is left as it is.
@@ -255,7 +261,8 @@ class FilterBank:
         -------
         c : (N, 2) float64, lag : (N,) int64
         """
-        _, c, lag = self.statistics(y, bins, all_lags=True)
+        _, c, k = self.statistics(y, bins, wide=True)
+        lag = self.wide_start[bins] + k
         cut = np.flatnonzero(clipped.any(axis=1))
         if cut.size:
             c[cut], lag[cut] = self.censored_fit(y[cut], bins[cut], clipped[cut])
@@ -270,7 +277,7 @@ class FilterBank:
         linear fit can then point ``phi`` the wrong way. Such windows (their SNR is huge, so
         whitening does not matter, but the pulse shape does) are refitted by ordinary least
         squares on ``[g_1, g_2, e_1, e_2]`` for every pulse diameter of the bank and every
-        lag of :meth:`refine_range`, treating a clipped reading as a bound. The fit's censored residual is
+        lag of the wider search, treating a clipped reading as a bound. The fit's censored residual is
 
         .. math:: J = \\sum_{free} r^2 + \\sum_{clipped} \\max(0, \\pm r)^2
 
@@ -291,16 +298,14 @@ class FilterBank:
         c_out = np.empty((n, 2))
         lag_out = np.empty(n, dtype=np.int64)
         channel = np.tile([0, 1], w)
-        lag_of = np.tile(np.arange(w), n_diam)  # lag of each (diameter, lag) fit
         for b in np.unique(bins):
             rows = np.flatnonzero(bins == b)
-            lo, hi = self.refine_range(bins[rows])
             g, gg = self._shifted_templates(int(b))
             g_flat = g.reshape(d, -1)
             free = ~clipped[rows]
             a = free.astype(np.float64)
             ya = a * y[rows]
-            m = n_diam * w
+            m = n_diam * self.wide
             normal = np.zeros((rows.size, m, 4, 4))
             rhs = np.empty((rows.size, m, 4))
             prod = (a @ gg).reshape(rows.size, m, 3)
@@ -324,21 +329,22 @@ class FilterBank:
                 over = np.where(low_all[row, cut][:, None], np.maximum(fit - y[row, cut][:, None], 0.0),
                                 np.maximum(y[row, cut][:, None] - fit, 0.0))
                 total = cost[j] + np.einsum("km,km->m", over, over)
-                total = np.where((lag_of >= lo[j]) & (lag_of < hi[j]), total, np.inf)
                 best = np.argsort(total)[:candidates]
                 c_out[row], lag_out[row] = self._active_set(y[row], clipped[row], low_all[row],
-                                                            g.reshape(d, m, 2)[:, best], best % w, iterations)
+                                                            g.reshape(d, m, 2)[:, best],
+                                                            self.wide_start[b] + best % self.wide, iterations)
         return c_out, lag_out
 
     def _shifted_templates(self, b: int):
-        """Templates of every (diameter, lag) of bin ``b`` as (2W, D, W, 2), and the products
-        ``g_0 g_0, g_0 g_1, g_1 g_1`` as (2W, D W 3); the last few bins used are kept."""
+        """Templates of every (diameter, lag) of bin ``b``'s wider search as (2W, D, wide, 2),
+        and the products ``g_0 g_0, g_0 g_1, g_1 g_1`` as (2W, D wide 3); the last few bins
+        used are kept."""
         cache = self.__dict__.setdefault("_shifted_cache", {})
         if b not in cache:
             w = self.window_samples
-            i = np.arange(w)
-            r = self.responses[b][:, i[:, None] - i[None, :] + (w - 1)]  # (D, i, l, ch, axis)
-            g = np.ascontiguousarray(r.transpose(1, 3, 0, 2, 4)).reshape(2 * w, self.diameters.size, w, 2)
+            lags = self.wide_start[b] + np.arange(self.wide)
+            r = self.responses[b][:, np.arange(w)[:, None] - lags[None, :] + (w - 1)]  # (D, i, l, ch, axis)
+            g = np.ascontiguousarray(r.transpose(1, 3, 0, 2, 4)).reshape(2 * w, self.diameters.size, self.wide, 2)
             gg = (g[..., [0, 0, 1]] * g[..., [0, 1, 1]]).reshape(2 * w, -1)
             if len(cache) >= 4:
                 cache.pop(next(iter(cache)))
@@ -517,9 +523,17 @@ def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int
     starts = np.asarray([d["start"] for d in designs], dtype=np.int64)
     full_gain = np.stack([d["gain"] for d in designs])
     full_root = np.stack([d["root"] for d in designs])
-    cols = 2 * starts[:, None] + np.arange(2 * band)[None, :]  # the band lags' columns
-    gain = np.take_along_axis(full_gain, cols[:, None, :], axis=2)
-    root = np.take_along_axis(full_root, (starts[:, None] + np.arange(band))[:, :, None], axis=1)
+
+    def lag_columns(first, count):  # Q and R of lags first .. first + count - 1, per bin
+        lags = first[:, None] + np.arange(count)[None, :]
+        cols = (2 * lags[:, :, None] + np.arange(2)).reshape(speed_bins, -1)
+        return (np.take_along_axis(full_gain, cols[:, None, :], axis=2),
+                np.take_along_axis(full_root, lags[:, :, None], axis=1))
+
+    gain, root = lag_columns(starts, band)
+    wide = min(w, band + 2 * steps)
+    wide_start = np.clip(starts - steps, 0, w - wide)
+    wide_gain, wide_root = lag_columns(wide_start, wide)
     slopes = []
     for b in range(speed_bins):
         near = slice(max(0, b - 1), b + 2)
@@ -527,8 +541,8 @@ def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int
                                    np.log(speeds[near].ravel() / centres[b])))
     bank = FilterBank(
         edges=_frozen(edges), speeds=_frozen(centres), lag_start=_frozen(starts),
-        band=band, step=steps, gain=_frozen(gain), root=_frozen(root), full_gain=_frozen(full_gain),
-        full_root=_frozen(full_root), responses=_frozen(responses), diameters=_frozen(diameters),
+        band=band, wide_start=_frozen(wide_start), wide=wide, gain=_frozen(gain), root=_frozen(root),
+        wide_gain=_frozen(wide_gain), wide_root=_frozen(wide_root), responses=_frozen(responses), diameters=_frozen(diameters),
         clip=_clip_bounds(params.sensor),
         noise_slope=_frozen(np.asarray(slopes)), tails=(),
         lever_arm=float(params.drum.membrane_radius), ref_step=float(params.robot.max_speed * steps * ts),
@@ -621,8 +635,14 @@ class MatchedFilterDetector:
                               f"{1000.0 / ref_step:.6g} (one alarm per call at full speed)")
         self.params = params
         self.window_samples = window_samples
+        # Only what shapes the leak-free noise enters the calibration (and its cache key).
+        quiet = dataclasses.replace(ScenarioParams(), leak_count_range=(0, 0), joints=False, deposits=False,
+                                    drum_variation=params.scenario.drum_variation)
+        calibration_params = SimulatorParams(drum=params.drum, contact=params.contact, noise=params.noise,
+                                             sensor=params.sensor, robot=params.robot, timing=params.timing,
+                                             scenario=quiet)
         self.false_alarms_per_km = false_alarms_per_km
-        self.bank = calibrate_bank(params, window_samples, speed_bins, min_speed, lag_margin,
+        self.bank = calibrate_bank(calibration_params, window_samples, speed_bins, min_speed, lag_margin,
                                    nominal_diameter_mm * 1e-3, noise_floor, calibration_samples,
                                    4, tail_fraction, calibration_seed)
         self.threshold = float(math.log(1000.0 / (false_alarms_per_km * ref_step)))
