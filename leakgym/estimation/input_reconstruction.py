@@ -213,7 +213,6 @@ class InputReconstructor:
                                 {"window_samples": window_samples, "method": method, **options})
         self.window_samples = self.config.window_samples
         self._gains: SmootherGains | None = None
-        self._lock = threading.Lock()
         self._second_order = self.config.input_model == "second_order"
         self._torque = slice(4, 6)
         self._size = 10 if self._second_order else 8
@@ -288,14 +287,20 @@ class InputReconstructor:
 
     @property
     def gains(self) -> SmootherGains:
-        """Filter and smoother gains of every speed bin (computed on first use)."""
-        with self._lock:
-            if self._gains is None:
-                ac, density, h, r, p0 = (np.stack(m) for m in
-                                         zip(*(self.design(self.bin_speed(i)) for i in range(self._n_bins))))
-                f, q = van_loan(ac, density, self._dt)  # exact discretisation at the sensor rate
-                self._gains = smoother_gains(f, q, h, r, p0, self.window_samples)
-            return self._gains
+        """Filter and smoother gains of every speed bin (computed on first use, cached per
+        params and model settings in the process)."""
+        if self._gains is None:
+            c = self.config
+            key = (self.params, c.window_samples, c.input_model, c.input_bandwidth, c.input_variance_scale,
+                   c.reference_diameter_mm, c.reference_pressure_bar, c.offset_time_s, c.speed_resolution)
+            with _CACHE_LOCK:
+                if key not in _GAINS:
+                    models = (self.design(self.bin_speed(i)) for i in range(self._n_bins))
+                    ac, density, h, r, p0 = (np.stack(m) for m in zip(*models))
+                    f, q = van_loan(ac, density, self._dt)  # exact discretisation at the sensor rate
+                    _GAINS[key] = smoother_gains(f, q, h, r, p0, self.window_samples)
+                self._gains = _GAINS[key]
+        return self._gains
 
     # -- estimation ----------------------------------------------------------------------
     def bin_of(self, speed: np.ndarray) -> np.ndarray:
@@ -440,6 +445,7 @@ class Calibration:
 
 
 _CALIBRATIONS: dict = {}
+_GAINS: dict = {}
 _CACHE_LOCK = threading.Lock()
 
 
