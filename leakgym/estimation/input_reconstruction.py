@@ -44,12 +44,19 @@ plus half the hole) the spatial impulse is
 .. math:: S(t) = \sum_{k = t - n_{lead}}^{t + n_{trail}} u_k\, |v_k|\, T
           \approx F_{z,peak} R\, L_S\, [-\sin\phi, \cos\phi],
 
-with ``L_S = int_support F_n ds / max F_n`` of the reference leak (``int A ds = A_hole l_c``
-for any hole that fits the band, so ``L_S`` hardly depends on the diameter). At the peak
-``t* = argmax |S(t)|``: ``lag = t*``; ``phi = atan2(-S_1, S_2)`` in [0, 2 pi), the leak's
-angle whatever the direction of travel; ``fz = |S(t*)| / (R L_S)``, the peak ``|F_z|`` in N;
-``score = |S(t*)| / s_0(|v|)``, with ``s_0`` the spread of the same statistic on leak-free
-windows at that speed (fitted during calibration), so one threshold serves all speeds.
+less, when sensor offsets are expected (drift on), ``n_S`` times the mean of ``u |v| T``
+outside the support (``n_S`` samples long), where the true torque is zero: with offsets free
+to absorb a window-constant level, the Gaussian prior otherwise spreads part of a pulse over
+the whole window as a negative baseline (measured: a bias of about the support's share of
+the window, and a loss of sensitivity at low speed). ``L_S = int_support F_n ds / max F_n``
+of the reference leak (``int A ds = A_hole l_c`` for any hole that fits the band, so ``L_S``
+hardly depends on the diameter).
+
+At the peak ``t* = argmax |S(t)|``: ``lag = t*``; ``phi = atan2(-S_1, S_2)`` in [0, 2 pi),
+the leak's angle whatever the direction of travel; ``fz = |S(t*)| / (R L_S)``, the peak
+``|F_z|`` in N; ``score = |S(t*)| / s_0(|v|)``, where ``s_0`` is the level that leak-free
+windows at that speed exceed with the target false-alarm probability (calibrated on
+simulated pipe), so one threshold, about 1, serves all speeds.
 """
 
 from __future__ import annotations
@@ -105,6 +112,9 @@ class ReconstructionConfig:
         a uniform random time in ``[0, offset_time_s]``.
     approach_lengths : float
         Suction decay lengths ahead of the band included in the pulse support.
+    baseline : bool, optional
+        Subtract from ``S`` the mean torque outside the support (see the module docstring).
+        Default: when ``params.noise.drift`` is on, i.e. when sensor offsets are expected.
     min_baseline_samples : int
         Fewest samples outside the support for which its baseline is subtracted.
     speed_resolution : float
@@ -130,6 +140,7 @@ class ReconstructionConfig:
     reference_pressure_bar: float | None = None
     offset_time_s: float = 120.0
     approach_lengths: float = 1.0
+    baseline: bool | None = None
     min_baseline_samples: int = 16
     speed_resolution: float = 0.02
     false_alarm_probability: float = 1e-3
@@ -149,6 +160,8 @@ class ReconstructionConfig:
             require_positive(name, getattr(self, name))
         require_nonnegative("approach_lengths", self.approach_lengths)
         require_int("min_baseline_samples", self.min_baseline_samples, minimum=1)
+        if self.baseline is not None and not isinstance(self.baseline, bool):
+            raise ConfigError(f"baseline must be true, false or null, got {self.baseline!r}")
         for name in ("reference_pressure_bar", "threshold"):
             if getattr(self, name) is not None:
                 require_positive(name, getattr(self, name))
@@ -333,10 +346,15 @@ class InputReconstructor:
         bins = self.bin_of(speed)
         gains = self.gains
         t = np.arange(w)
+        baseline = self.config.baseline
+        if baseline is None:
+            baseline = self.params.noise.drift and self.params.noise.drift_std_per_sqrt_s > 0.0
         for index in np.unique(bins):
             rows = np.flatnonzero(bins == index)
             lead, trail = self.support_samples(int(index))
             hi, lo = np.minimum(t + trail + 1, w), np.maximum(t - lead, 0)
+            use_baseline = baseline & (w - (hi - lo) >= self.config.min_baseline_samples)
+            share = (hi - lo) / np.maximum(w - (hi - lo), 1)
             for start in range(0, rows.size, self.config.chunk_size):
                 part = rows[start:start + self.config.chunk_size]
                 d_hat = run_smoother(gains, forces[part], self._torque, self.config.method == "kalman",
@@ -347,12 +365,11 @@ class InputReconstructor:
                 sign = contact.friction_sign(v, self.params.contact.smoothing_speed)
                 cum = np.zeros((w + 1, part.size, 2))
                 np.cumsum(d_hat * (sign * np.abs(v) * self._dt)[..., None], axis=0, out=cum[1:])
-                inside = cum[hi] - cum[lo]  # (W, n, 2)
+                window_sum = cum[hi] - cum[lo]  # S(t), (W, n, 2)
                 # Less the baseline: the mean of u outside the support, where the true torque
-                # is zero (a Gaussian prior spreads part of a pulse over the whole window).
-                outside = (hi - lo)[:, None, None] * (cum[w] - inside) / np.maximum(w - (hi - lo), 1)[:, None, None]
-                window_sum = inside - np.where((w - (hi - lo) >= self.config.min_baseline_samples)[:, None, None],
-                                               outside, 0.0)  # S(t), (W, n, 2)
+                # is zero, times the support's length.
+                baseline_sum = (cum[w] - window_sum) * (share * use_baseline)[:, None, None]
+                window_sum -= baseline_sum
                 best = np.argmax(window_sum[..., 0] ** 2 + window_sum[..., 1] ** 2, axis=0)
                 peak[part] = window_sum[best, np.arange(part.size)]
                 lag[part] = best
