@@ -150,6 +150,9 @@ def test_meets_the_detector_protocol(reconstructor):
         assert field.shape == (5,) and field.dtype == np.float64 and np.all(np.isfinite(field))
     assert out.lag.dtype == np.int64 and np.all((out.lag >= 0) & (out.lag < W))
     assert isinstance(reconstructor.threshold, float) and reconstructor.threshold > 0.0
+    # A robot at rest feels no friction force (Eq. 2 smoothed at v = 0): no evidence.
+    still = reconstructor.score_windows(forces, np.zeros((5, W)), np.full(5, 2e5))
+    assert np.all(still.score == 0.0) and np.all(np.isfinite(still.phi))
     # Deterministic: the same windows give the same outputs.
     again = reconstructor.score_windows(forces, np.full((5, W), 0.4), np.full(5, 2e5))
     np.testing.assert_array_equal(out.score, again.score)

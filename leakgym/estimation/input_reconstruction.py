@@ -185,7 +185,8 @@ class ReconstructionOutput:
     fz : (N,) float64
         Peak ``|F_z|`` of the pulse, N.
     score : (N,) float64
-        Detection statistic (pulse impulse over its leak-free spread at that speed).
+        Detection statistic: the pulse's impulse over the level leak-free windows exceed
+        at that speed with the target false-alarm probability.
     lag : (N,) int64
         Index in the window of the sample when the band centre was over the hole.
     """
@@ -214,7 +215,8 @@ class InputReconstructor:
     Notes
     -----
     The threshold and the score normalisation come from a leak-free calibration, simulated
-    on first use (about a second) and cached per (params, config) in the process.
+    on first use (1-3 s of CPU) and cached per (params, config) in the process; the gains
+    likewise (well under a second).
     """
 
     def __init__(self, params: SimulatorParams | None = None, window_samples: int = 128,
@@ -452,13 +454,12 @@ class Calibration:
     speeds: np.ndarray
 
     def spread(self, abs_speed: np.ndarray) -> np.ndarray:
-        """``s_0(|v|)``, N m^2: log-log interpolation of the group levels, extended linearly
-        beyond the end groups."""
-        x = np.log(np.maximum(abs_speed, 1e-300))
+        """``s_0(|v|)``, N m^2: log-log interpolation of the group levels, held below the
+        slowest group and extended linearly above the fastest (up to ``max_speed``)."""
         xs, ys = np.log(self.group_speeds), np.log(self.group_levels)
-        below = ys[0] + (x - xs[0]) * (ys[1] - ys[0]) / (xs[1] - xs[0])
+        x = np.log(np.maximum(abs_speed, self.group_speeds[0]))
         above = ys[-1] + (x - xs[-1]) * (ys[-1] - ys[-2]) / (xs[-1] - xs[-2])
-        return np.exp(np.where(x < xs[0], below, np.where(x > xs[-1], above, np.interp(x, xs, ys))))
+        return np.exp(np.where(x > xs[-1], above, np.interp(x, xs, ys)))
 
 
 _CALIBRATIONS: dict = {}
