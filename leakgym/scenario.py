@@ -60,7 +60,7 @@ class ScenarioParams:
     joints: bool = True
     joint_spacing: float = 6.0
     joint_jitter: float = 0.2
-    joint_force_range: tuple[float, float] = (0.05, 0.4)
+    joint_force_range: tuple[float, float] = (0.01, 0.05)
     joint_length_range: tuple[float, float] = (0.004, 0.02)
     leak_count_range: tuple[int, int] = (0, 3)
     leak_diameter_mm_range: tuple[float, float] = (1.0, 8.0)

@@ -43,7 +43,7 @@ scenario:
   joints: true
   joint_spacing: 6.0
   joint_jitter: 0.2
-  joint_force_range: [0.05, 0.4]
+  joint_force_range: [0.01, 0.05]
   joint_length_range: [0.004, 0.02]
   leak_count_range: [0, 3]
   leak_diameter_mm_range: [1.0, 8.0]
