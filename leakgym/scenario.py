@@ -65,8 +65,8 @@ class ScenarioParams:
     leak_count_range: tuple[int, int] = (0, 3)
     leak_diameter_mm_range: tuple[float, float] = (1.0, 8.0)
     pressure_bar_range: tuple[float, float] = (1.0, 6.0)
-    leak_near_joint_probability: float = 0.6
-    leak_joint_spread: float = 0.5
+    leak_near_joint_probability: float = 0.85
+    leak_joint_spread: float = 0.3
     deposits: bool = True
     deposit_count_range: tuple[int, int] = (0, 3)
     deposit_force_range: tuple[float, float] = (0.05, 0.5)

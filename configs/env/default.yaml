@@ -48,8 +48,8 @@ scenario:
   leak_count_range: [0, 3]
   leak_diameter_mm_range: [1.0, 8.0]
   pressure_bar_range: [1.0, 6.0]
-  leak_near_joint_probability: 0.6
-  leak_joint_spread: 0.5
+  leak_near_joint_probability: 0.85
+  leak_joint_spread: 0.3
   deposits: true
   deposit_count_range: [0, 3]
   deposit_force_range: [0.05, 0.5]
