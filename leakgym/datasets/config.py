@@ -86,9 +86,6 @@ class SplitSpec:
         Number of traces.
     noise_scale : float
         Every pipe and sensor noise magnitude times this (``NoiseParams.scaled``).
-    clean_twin : bool
-        Also simulate each trace noise-free and store its signal energy (``clean_energy``),
-        from which the evaluation computes the SNR.
     sampling : mapping
         Overrides of the dataset's ``sampling`` keys.
     simulator : mapping
@@ -97,7 +94,6 @@ class SplitSpec:
 
     traces: int
     noise_scale: float = 1.0
-    clean_twin: bool = False
     sampling: Mapping[str, Any] = field(default_factory=dict)
     simulator: Mapping[str, Any] = field(default_factory=dict)
 
@@ -203,7 +199,7 @@ class DatasetConfig:
             "window_samples": self.window_samples, "calls_per_trace": self.calls_per_trace,
             "preroll_samples": self.preroll_samples, "batch_size": self.batch_size,
             "simulator": _plain(self.simulator), "sampling": to_dict(self.sampling),
-            "splits": {name: {"traces": s.traces, "noise_scale": s.noise_scale, "clean_twin": s.clean_twin,
+            "splits": {name: {"traces": s.traces, "noise_scale": s.noise_scale,
                               "sampling": _plain(s.sampling), "simulator": _plain(s.simulator)}
                        for name, s in self.splits.items()},
         }
@@ -219,19 +215,12 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def dataset_config(config: str | os.PathLike | Mapping[str, Any] | DatasetConfig | None = None,
-                   **overrides: Any) -> DatasetConfig:
-    """Build a :class:`DatasetConfig` from a YAML path, a mapping or defaults, then overrides.
-
-    ``splits`` entries are mappings of :class:`SplitSpec` fields; a bare integer is read as
-    ``{"traces": n}``.
-    """
+def read_mapping(config: str | os.PathLike | Mapping[str, Any] | None, what: str,
+                 overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """A config mapping from a YAML path, a mapping or None (empty), with nested ``overrides``
+    merged in key by key."""
     from ..envs.config import _merge, load_yaml
 
-    if isinstance(config, DatasetConfig):
-        if not overrides:
-            return config
-        config = config.to_dict()
     if config is None:
         data: dict[str, Any] = {}
     elif isinstance(config, (str, os.PathLike)):
@@ -239,8 +228,22 @@ def dataset_config(config: str | os.PathLike | Mapping[str, Any] | DatasetConfig
     elif isinstance(config, Mapping):
         data = dict(config)
     else:
-        raise ConfigError(f"dataset config must be a YAML path or a mapping, got {type(config).__name__}")
-    data = _merge(data, overrides)
+        raise ConfigError(f"{what} must be a YAML path or a mapping, got {type(config).__name__}")
+    return _merge(data, overrides) if overrides else data
+
+
+def dataset_config(config: str | os.PathLike | Mapping[str, Any] | DatasetConfig | None = None,
+                   **overrides: Any) -> DatasetConfig:
+    """Build a :class:`DatasetConfig` from a YAML path, a mapping or defaults, then overrides.
+
+    ``splits`` entries are mappings of :class:`SplitSpec` fields; a bare integer is read as
+    ``{"traces": n}``.
+    """
+    if isinstance(config, DatasetConfig):
+        if not overrides:
+            return config
+        config = config.to_dict()
+    data = read_mapping(config, "dataset config", overrides)
     splits = data.get("splits", {})
     if not isinstance(splits, Mapping):
         raise ConfigError(f"splits must be a mapping of split name to settings, got {splits!r}")

@@ -35,7 +35,6 @@ import numpy as np
 from .. import __version__
 from ..physics.contact import FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
 from ..physics.drum_params import LUMPED_FIELDS, LumpedDrum
-from ..physics.model_params import NoiseParams
 from ..scenario import BAR, Scenario, feature_row
 from ..simulator import BatchSimulator, SimulatorParams
 from ..validation import ConfigError, require_int, to_dict
@@ -66,12 +65,6 @@ FIELDS: dict[str, tuple[str, tuple, str, str]] = {
     "confounder_size": ("float32", (), "m", "axial length of the joint bead or deposit (NaN otherwise)"),
     "confounder_load": ("float32", (), "N", "peak normal force of the joint bead or deposit (NaN otherwise)"),
 }
-CLEAN_FIELD = ("clean_energy", ("float64", (), "N^2", "sum over the trace of y1^2 + y2^2 of the same trace "
-                                                      "simulated noise-free (clean_twin splits only)"))
-
-
-def split_fields(clean_twin: bool) -> dict[str, tuple[str, tuple, str, str]]:
-    return {**FIELDS, **({CLEAN_FIELD[0]: CLEAN_FIELD[1]} if clean_twin else {})}
 
 
 def _batch_rng(seed: int, split: str, batch: int) -> np.random.Generator:
@@ -118,13 +111,13 @@ def _scenario(draw: dict, i: int, feature: np.ndarray | None) -> Scenario:
 
 
 def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int,
-                   rng: np.random.Generator, clean_twin: bool = False) -> dict[str, np.ndarray]:
-    """Simulate ``n`` traces and return their fields (see ``FIELDS``), plus ``raw`` extras.
+                   rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Simulate ``n`` traces and return their fields (see ``FIELDS``), plus extras.
 
     Returns
     -------
     dict
-        Every field of ``split_fields(clean_twin)``, and ``feature_position`` (m),
+        Every field of ``FIELDS``, and ``feature_position`` (m),
         ``position`` (n, L) (m) and ``truth`` (n, L, 2) (N), which are not stored but let
         tests check the labels against the simulator.
     """
@@ -163,25 +156,18 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
     changing = kind == KIND_SPEED_CHANGE
     vmax = params.robot.max_speed
 
-    def run(sim_params: SimulatorParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        sim = BatchSimulator(sim_params, n, samples_per_step=s)
-        for i, scenario in enumerate(scenarios):
-            sim.load(i, scenario, position=START_POSITION, speed=float(speed[i]))
-        forces = np.empty((n, length, 2))
-        kin = np.empty((n, length, 2))
-        truth = np.empty((n, length, 2))
-        for step in range(steps):
-            command = np.where(changing & (step >= change_step), new_speed, speed) / vmax
-            out = sim.step(command)
-            start = step * s - preroll  # trace index of this step's first sample
-            lo = max(start, 0)
-            if start + s > 0:
-                forces[:, lo:start + s] = out.forces[:, lo - start:]
-                kin[:, lo:start + s] = out.kinematics[:, lo - start:]
-                truth[:, lo:start + s] = out.truth[:, lo - start:]
-        return forces, kin, truth
-
-    forces, kin, truth = run(params)
+    sim = BatchSimulator(params, n, samples_per_step=s)
+    for i, scenario in enumerate(scenarios):
+        sim.load(i, scenario, position=START_POSITION, speed=float(speed[i]))
+    forces, kin, truth = (np.empty((n, length, 2)) for _ in range(3))
+    for step in range(steps):
+        out = sim.step(np.where(changing & (step >= change_step), new_speed, speed) / vmax)
+        start = step * s - preroll  # trace index of this step's first sample
+        lo = max(start, 0)
+        if start + s > 0:
+            forces[:, lo:start + s] = out.forces[:, lo - start:]
+            kin[:, lo:start + s] = out.kinematics[:, lo - start:]
+            truth[:, lo:start + s] = out.truth[:, lo - start:]
     has_feature = np.isin(kind, (KIND_LEAK, KIND_JOINT, KIND_DEPOSIT))
     nearest = np.argmin(np.abs(kin[..., 0] - x_feature[:, None]), axis=1)
     leak = kind == KIND_LEAK
@@ -196,12 +182,6 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
         confounder_size=confounder_size.astype(np.float32), confounder_load=confounder_load.astype(np.float32),
         feature_position=np.where(has_feature, x_feature, np.nan), position=kin[..., 0], truth=truth,
     )
-    if clean_twin:
-        quiet = SimulatorParams(**{**{f: getattr(params, f) for f in ("drum", "contact", "sensor", "robot",
-                                                                       "timing", "scenario")},
-                                   "noise": NoiseParams.off()})
-        clean, _, _ = run(quiet)
-        out["clean_energy"] = np.sum(clean**2, axis=(1, 2))
     return out
 
 
@@ -247,7 +227,7 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
         for split, spec in config.splits.items():
             params, sampling = config.split_params(split)
             length = config.trace_samples(split)
-            fields = split_fields(spec.clean_twin)
+            fields = FIELDS
             (staging / split).mkdir()
             writers = {}
             try:
@@ -260,7 +240,7 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
                 while written < spec.traces:
                     n = min(config.batch_size, spec.traces - written)
                     bar.set_postfix_str(split)
-                    data = simulate_batch(params, sampling, config, n, _batch_rng(seed, split, batch), spec.clean_twin)
+                    data = simulate_batch(params, sampling, config, n, _batch_rng(seed, split, batch))
                     for name, writer in writers.items():
                         writer.append(data[name])
                     written += n

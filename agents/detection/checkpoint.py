@@ -1,0 +1,109 @@
+"""Classifier checkpoints: atomic saving and strict, pickle-free loading.
+
+A checkpoint is a ``torch.save`` of a plain dict (tensors, numbers, strings, lists, dicts):
+
+* ``format`` (``FORMAT``), ``leakgym_version``;
+* ``config``: the :class:`~.config.ClassifierConfig` as a dict; ``model``: its ModelParams;
+* ``normalisation``: the input and target statistics (also in the model's buffers);
+* ``detector``: ``window_samples``, ``sample_rate_hz``, ``stride``, ``threshold`` (score
+  units) and the false-alarm rate it was set for;
+* ``dataset``: path, seed and manifest checksum of the training data;
+* ``state_dict``: the weights; ``training``: optimiser, scheduler and generator states, epoch,
+  history (what ``--resume`` needs).
+
+It is written to a temporary file and moved into place (``leakgym.io.atomic_open``) and read
+with ``torch.load(weights_only=True)``, which refuses any pickled object that is not plain
+data. Every failure (unreadable or truncated file, a pickle with code in it, a foreign
+format, another leakgym version, weights that do not fit the stored architecture) raises
+:class:`CheckpointError` saying which; no half-loaded model is ever returned.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import torch
+
+from leakgym import __version__
+from leakgym.io import atomic_open
+from leakgym.validation import ConfigError, from_dict
+
+from .model import NORMALISATION_KEYS, LeakNet, ModelParams
+
+FORMAT = "leakgym.leaknet/1"
+REQUIRED = ("format", "leakgym_version", "config", "model", "normalisation", "detector", "state_dict")
+DETECTOR_KEYS = ("window_samples", "sample_rate_hz", "stride", "threshold")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file is unreadable, unsafe, of another format or version, or inconsistent."""
+
+
+def save_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> None:
+    """Write ``payload`` (with ``format`` and ``leakgym_version`` added) atomically."""
+    data = {"format": FORMAT, "leakgym_version": __version__, **payload}
+    missing = [key for key in REQUIRED if key not in data]
+    if missing:
+        raise ValueError(f"checkpoint payload lacks {missing}")
+    with atomic_open(path, "wb") as handle:
+        torch.save(data, handle)
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Load and validate a checkpoint's dict (weights not yet put in a model)."""
+    path = Path(path)
+    name = os.fspath(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {name!r} does not exist")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise CheckpointError(f"checkpoint {name!r} was refused: it holds objects that are not plain data, "
+                              f"and loading it would run code (torch.load weights_only=True): "
+                              f"{str(exc).splitlines()[0]}") from None
+    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile, KeyError) as exc:
+        raise CheckpointError(f"checkpoint {name!r} is corrupt or not a torch checkpoint "
+                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise CheckpointError(f"checkpoint {name!r} is not a {FORMAT} checkpoint (format={found!r})")
+    if data.get("leakgym_version") != __version__:
+        raise CheckpointError(f"checkpoint {name!r} was written by leakgym {data.get('leakgym_version')!r}, "
+                              f"this is leakgym {__version__!r}; retrain it with this version")
+    missing = [key for key in REQUIRED if key not in data]
+    if missing:
+        raise CheckpointError(f"checkpoint {name!r} lacks {', '.join(missing)}")
+    detector = data["detector"]
+    if not isinstance(detector, dict) or any(key not in detector for key in DETECTOR_KEYS):
+        raise CheckpointError(f"checkpoint {name!r}: 'detector' must hold {DETECTOR_KEYS}")
+    return data
+
+
+def model_from_checkpoint(data: Mapping[str, Any], name: str = "checkpoint") -> LeakNet:
+    """A fresh :class:`LeakNet` in eval mode carrying the checkpoint's weights (all or nothing)."""
+    try:
+        params = from_dict(ModelParams, data["model"], prefix="model.")
+        window = int(data["detector"]["window_samples"])
+        model = LeakNet(window, params)
+        stats = data["normalisation"]
+        missing = [key for key in NORMALISATION_KEYS if key not in stats]
+        if missing:
+            raise CheckpointError(f"normalisation lacks {missing}")
+        model.load_state_dict(data["state_dict"], strict=True)
+    except (ConfigError, RuntimeError, KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{name}: the weights do not fit the stored architecture or are incomplete "
+                              f"({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
+    for key in NORMALISATION_KEYS:
+        if not torch.allclose(getattr(model, key).flatten(), torch.as_tensor(stats[key], dtype=torch.float32).flatten()):
+            raise CheckpointError(f"{name}: normalisation {key} disagrees with the model's buffers")
+    return model.eval()
+
+
+def load_model(path: str | os.PathLike) -> tuple[LeakNet, dict[str, Any]]:
+    """``(model, checkpoint dict)`` for the checkpoint at ``path``."""
+    data = read_checkpoint(path)
+    return model_from_checkpoint(data, name=f"checkpoint {os.fspath(path)!r}"), data

@@ -1,0 +1,120 @@
+"""``TorchDetector``: a trained LeakNet checkpoint behind the environment's detector protocol.
+
+It meets :class:`leakgym.detectors.LeakDetector`, so it plugs into ``PipeInspection-v0``
+with one argument (``gym.make("leakgym/PipeInspection-v0", detector="runs/x/best.pt")`` or
+``detector={"checkpoint": ..., "threshold": ...}``) and scores the whole batch of a vector
+env in one forward pass.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+from leakgym.detectors.protocol import DetectorOutput
+from leakgym.validation import ConfigError, require_finite, require_int
+
+from .checkpoint import CheckpointError, load_model
+from .model import LeakNet, run_model
+
+
+class TorchDetector:
+    """A learned leak detector.
+
+    Parameters
+    ----------
+    model : LeakNet
+        In eval mode, with its normalisation buffers set.
+    threshold : float
+        Alarm when ``score >= threshold``; the score is ``softplus(logit) = -log(1 - p)``.
+    sample_rate_hz : float
+        Sensor rate the model was trained at.
+    device : str
+        Torch device of the forward pass.
+    batch_size : int
+        Windows per forward pass (larger batches are split).
+    info : dict, optional
+        What the checkpoint says about itself (config, dataset, metrics).
+
+    Attributes
+    ----------
+    window_samples : int
+    threshold : float
+    """
+
+    def __init__(self, model: LeakNet, threshold: float, sample_rate_hz: float, device: str = "cpu",
+                 batch_size: int = 4096, info: dict[str, Any] | None = None) -> None:
+        self.threshold = require_finite("TorchDetector.threshold", threshold)
+        self.window_samples = int(model.window_samples)
+        self.sample_rate_hz = float(sample_rate_hz)
+        self.batch_size = require_int("TorchDetector.batch_size", batch_size, minimum=1)
+        try:
+            self.device = torch.device(device)
+        except (RuntimeError, TypeError) as exc:
+            raise ConfigError(f"TorchDetector.device={device!r} is not a torch device: {exc}") from None
+        self.model = model.to(self.device).eval()
+        self.info = dict(info or {})
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, params=None, threshold: float | None = None,
+                        device: str = "cpu", batch_size: int = 4096) -> "TorchDetector":
+        """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
+
+        Parameters
+        ----------
+        path : path
+        params : SimulatorParams, optional
+            The simulation the detector will run in; its sensor rate must be the training one.
+        threshold : float, optional
+            Overrides the checkpoint's threshold (set on validation negatives).
+        device, batch_size
+            As for the constructor.
+        """
+        model, data = load_model(path)
+        stored = data["detector"]
+        rate = float(stored["sample_rate_hz"])
+        if params is not None and not math.isclose(params.timing.sample_rate_hz, rate):
+            raise ConfigError(f"checkpoint {os.fspath(path)!r} was trained at {rate} Hz but the simulation samples "
+                              f"at timing.sample_rate_hz={params.timing.sample_rate_hz}")
+        if threshold is None:
+            threshold = float(stored["threshold"])
+            if not math.isfinite(threshold):
+                raise CheckpointError(f"checkpoint {os.fspath(path)!r} has no alarm threshold (last.pt holds the "
+                                      "training state); use best.pt or pass threshold=")
+        info = {key: data.get(key) for key in ("config", "dataset", "metrics", "detector")}
+        info["path"] = os.fspath(path)
+        return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info)
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
+                f"path={self.info.get('path')!r})")
+
+    def _check(self, forces, speed, pressure):
+        forces = np.asarray(forces)
+        w = self.window_samples
+        if forces.ndim != 3 or forces.shape[1:] != (w, 2):
+            raise ValueError(f"forces must have shape (N, {w}, 2), got {forces.shape}")
+        n = forces.shape[0]
+        speed = np.asarray(speed)
+        if speed.shape != (n, w):
+            raise ValueError(f"speed must have shape ({n}, {w}), got {speed.shape}")
+        pressure = np.asarray(pressure)
+        if pressure.shape != (n,):
+            raise ValueError(f"pressure must have shape ({n},), got {pressure.shape}")
+        return forces, speed, pressure
+
+    def predict(self, forces, speed, pressure) -> dict[str, np.ndarray]:
+        """All outputs: ``score``, ``probability``, ``logit``, ``phi`` (rad), ``fz`` (N),
+        ``diameter`` (m) and ``lag`` (samples, fractional), each (N,) float64."""
+        forces, speed, pressure = self._check(forces, speed, pressure)
+        return run_model(self.model, forces, speed, pressure, self.batch_size)
+
+    def score_windows(self, forces, speed, pressure) -> DetectorOutput:
+        """The detector protocol: score, phi, size (peak ``|F_z|``, N) and lag per window."""
+        out = self.predict(forces, speed, pressure)
+        lag = np.clip(np.rint(out["lag"]), 0, self.window_samples - 1).astype(np.int64)
+        return DetectorOutput(score=out["score"], phi=out["phi"], size=out["fz"], lag=lag)

@@ -1,0 +1,472 @@
+"""Evaluation of a LeakNet checkpoint beside the baselines and the Cramér-Rao bound.
+
+Every method is run the way the environment runs a detector: on each of a trace's ``C``
+successive calls (W-sample windows ``S`` samples apart). Per trace the strongest call gives
+the method's event score, and its phi, size and lag (the environment raises one alarm at the
+peak of consecutive above-threshold calls). On these event-level outputs:
+
+* detection: ROC-AUC (leak traces against leak-free ones), detection rate at fixed
+  false-positive rates per trace, and, at each method's own threshold, the detection rate
+  and the false-positive rate per negative kind (the confusion breakdown);
+* false alarms per km: each detector drives ``PipeInspection-v0``'s native vector env at
+  constant speed through leak-free sections with the default joints and deposits;
+* estimation on all leak traces: phi MAE and RMSE (deg) overall and by diameter, pressure
+  and speed bins; ``|F_z|`` error as the RMS of ``ln(F_z_hat / F_z)``; diameter (LeakNet);
+  the event position error;
+* the subset of leaks of at least 2 mm at 2 bar or more (the targets);
+* the idealised split (white sensor noise only): phi error against the Cramér-Rao bound of
+  :mod:`leakgym.estimation.crb` (numerical Fisher information of the simulator's noise-free
+  window, computed for the window each method used), binned by that window's SNR
+  ``sum |mu|^2 / sigma^2``; efficiency = bound RMS / RMSE;
+* inference windows per second (batched, this machine, the configured torch threads).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from leakgym import __version__
+from leakgym.datasets import KIND_NAMES, TraceSplit, load_dataset
+from leakgym.io import atomic_open, atomic_write_json
+from leakgym.validation import ConfigError, require_int, require_nonnegative, require_positive
+
+from .detector import TorchDetector
+from .metrics import (angle_error, detection_rate_at, error_summary, roc_auc, roc_curve)
+
+MODEL = "leaknet"
+BASELINES = ("matched_filter", "input_reconstruction")
+FIXED_RATES = (0.1, 0.01, 0.001)
+DIAMETER_BINS_MM = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+PRESSURE_BINS_BAR = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+SUBSET = {"min_diameter_mm": 2.0, "min_pressure_bar": 2.0}
+
+
+@dataclass(frozen=True)
+class EvaluationOptions:
+    """What to evaluate (see ``train.py evaluate-detector --help``)."""
+
+    splits: tuple[str, ...] = ("test", "ood")
+    ideal_split: str = "ideal"
+    max_traces: int = 0
+    crb_traces: int = 600
+    km_distance: float = 2000.0
+    km_speed: float = 0.5
+    km_envs: int = 32
+    baselines: tuple[str, ...] = BASELINES
+    seed: int = 0
+    plots: bool = True
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        require_int("max_traces", self.max_traces, minimum=0)
+        require_int("crb_traces", self.crb_traces, minimum=0)
+        require_nonnegative("km_distance", self.km_distance)
+        require_positive("km_speed", self.km_speed)
+        require_int("km_envs", self.km_envs, minimum=1)
+        require_int("seed", self.seed, minimum=0)
+        unknown = sorted(set(self.baselines) - set(BASELINES))
+        if unknown:
+            raise ConfigError(f"baselines: unknown {unknown}; valid: {list(BASELINES)}")
+
+
+def build_methods(detector: TorchDetector, params, window: int, baselines) -> tuple[dict[str, Any], dict[str, str]]:
+    """The detectors to compare (name -> object meeting the detector protocol) and the
+    baselines that could not be built (name -> reason)."""
+    methods: dict[str, Any] = {MODEL: detector}
+    missing: dict[str, str] = {}
+    for name in baselines:
+        try:
+            if name == "matched_filter":
+                from leakgym.detectors.matched_filter import MatchedFilterDetector
+
+                methods[name] = MatchedFilterDetector(params, window_samples=window)
+            else:
+                from leakgym.estimation.input_reconstruction import InputReconstructor
+
+                methods[name] = InputReconstructor(params, window_samples=window)
+        except ImportError as exc:
+            missing[name] = f"not importable: {exc}"
+    return methods, missing
+
+
+def score_calls(method, split: TraceSplit, rows: np.ndarray, chunk: int = 4096) -> dict[str, np.ndarray]:
+    """Outputs of ``method`` on every call of the traces ``rows``: (n, C) arrays ``score``,
+    ``phi``, ``size``, ``lag`` (and ``diameter`` for LeakNet), plus ``seconds`` spent scoring."""
+    c = split.calls
+    out: dict[str, list] = {}
+    seconds = 0.0
+    for start in range(0, rows.size, chunk):
+        r = rows[start:start + chunk]
+        rr, kk = np.repeat(r, c), np.tile(np.arange(c), r.size)
+        forces, speed = split.windows(rr, kk)
+        pressure = np.asarray(split["pressure"][rr], dtype=np.float64)
+        forces, speed = forces.astype(np.float64), speed.astype(np.float64)
+        t0 = time.perf_counter()
+        if isinstance(method, TorchDetector):
+            pred = method.predict(forces, speed, pressure)
+            res = {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
+                   "diameter": pred["diameter"]}
+        else:
+            o = method.score_windows(forces, speed, pressure)
+            res = {"score": o.score, "phi": o.phi, "size": o.size, "lag": o.lag}
+        seconds += time.perf_counter() - t0
+        for key, value in res.items():
+            out.setdefault(key, []).append(np.asarray(value, dtype=np.float64).reshape(r.size, c))
+    result = {key: np.concatenate(value) for key, value in out.items()}
+    result["seconds"] = seconds
+    return result
+
+
+def events(calls: Mapping[str, np.ndarray], stride: int) -> dict[str, np.ndarray]:
+    """Event-level outputs: the strongest call of each trace, its estimates, and its index;
+    ``lag`` is converted to the trace's sample index (``lag + call S``)."""
+    best = np.argmax(calls["score"], axis=1)
+    pick = np.arange(best.size)
+    out = {key: value[pick, best] for key, value in calls.items() if isinstance(value, np.ndarray)}
+    out["call"] = best
+    out["event_sample"] = out["lag"] + best * stride
+    return out
+
+
+def _binned_phi(err: np.ndarray, values: np.ndarray, edges) -> list[dict[str, Any]]:
+    out = []
+    edges = list(edges)
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (values >= lo) & (values <= hi if hi == edges[-1] else values < hi)
+        out.append({"range": [lo, hi], **error_summary(err[sel])})
+    return out
+
+
+def _size_errors(estimate: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    ok = np.isfinite(estimate) & (estimate > 0) & (truth > 0)
+    if not ok.any():
+        return {"n": 0, "log_rmse": float("nan"), "median_rel_error": float("nan")}
+    ratio = estimate[ok] / truth[ok]
+    return {"n": int(ok.sum()), "log_rmse": float(np.sqrt(np.mean(np.log(ratio) ** 2))),
+            "median_rel_error": float(np.median(np.abs(ratio - 1.0)))}
+
+
+def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarray], threshold: float,
+                  speed_range, sample_rate_hz: float) -> dict[str, Any]:
+    """Detection and estimation metrics of one method's event outputs on one split."""
+    leak = np.asarray(split["leak"][rows])
+    kind = np.asarray(split["kind"][rows])
+    score = ev["score"]
+    pos, neg = score[leak], score[~leak]
+    diameter_mm = np.asarray(split["diameter"][rows], dtype=np.float64) * 1e3
+    pressure_bar = np.asarray(split["pressure"][rows], dtype=np.float64) / 1e5
+    abs_speed = np.abs(np.asarray(split["speed"][rows][:, 0], dtype=np.float64))
+    subset = leak & (diameter_mm >= SUBSET["min_diameter_mm"]) & (pressure_bar >= SUBSET["min_pressure_bar"])
+    err = angle_error(ev["phi"], np.asarray(split["phi"][rows], dtype=np.float64))
+    fpr, tpr, _ = roc_curve(pos, neg)
+    rates = {}
+    for rate in FIXED_RATES:
+        dr, thr = detection_rate_at(pos, neg, rate)
+        rates[str(rate)] = {"detection_rate": dr, "threshold": thr}
+    confusion = {"detection_rate": float(np.mean(pos >= threshold)) if pos.size else float("nan")}
+    for k, name in enumerate(KIND_NAMES[1:], start=1):
+        sel = kind == k
+        confusion[f"false_positive_rate_{name}"] = float(np.mean(score[sel] >= threshold)) if sel.any() else float("nan")
+        confusion[f"count_{name}"] = int(sel.sum())
+    confusion["false_positive_rate"] = float(np.mean(neg >= threshold)) if neg.size else float("nan")
+    fz = np.asarray(split["fz_peak"][rows], dtype=np.float64)
+    position_error = np.abs(ev["event_sample"] - np.asarray(split["event_sample"][rows])) * abs_speed / sample_rate_hz
+    speed_edges = np.linspace(speed_range[0], speed_range[1], 6)
+    out = {
+        "traces": int(rows.size), "leaks": int(leak.sum()),
+        "roc_auc": roc_auc(pos, neg), "detection_rate_at_false_positive_rate": rates,
+        "at_threshold": {"threshold": threshold, **confusion},
+        "phi": {"all": error_summary(err[leak]),
+                "by_diameter_mm": _binned_phi(err[leak], diameter_mm[leak], DIAMETER_BINS_MM),
+                "by_pressure_bar": _binned_phi(err[leak], pressure_bar[leak], PRESSURE_BINS_BAR),
+                "by_speed_m_s": _binned_phi(err[leak], abs_speed[leak], speed_edges.round(4))},
+        "fz": {"all": _size_errors(ev["size"][leak], fz[leak]), "subset": _size_errors(ev["size"][subset], fz[subset])},
+        "position_error_m": {"mae": float(np.mean(position_error[leak])) if leak.any() else float("nan"),
+                             "median": float(np.median(position_error[leak])) if leak.any() else float("nan")},
+        "subset": {**SUBSET, "leaks": int(subset.sum()), "roc_auc": roc_auc(score[subset], neg),
+                   "phi": error_summary(err[subset])},
+        "_roc": (fpr, tpr),
+    }
+    if "diameter" in ev:
+        d_hat = ev["diameter"] * 1e3
+        out["diameter"] = {**_size_errors(d_hat[leak], diameter_mm[leak]),
+                           "mae_mm": float(np.mean(np.abs(d_hat[leak] - diameter_mm[leak]))) if leak.any() else
+                           float("nan")}
+    return out
+
+
+def false_alarms_per_km(detector, sections: Mapping[str, Any], distance: float, speed: float, n_envs: int,
+                        seed: int, progress: bool = False) -> dict[str, float]:
+    """Drive ``n_envs`` robots at constant ``speed`` through leak-free sections (the default
+    joints and deposits) of ``PipeInspection-v0``'s vector env until they have covered
+    ``distance`` m together; every alarm is false. Returns alarms, km and alarms per km."""
+    from tqdm.auto import tqdm
+
+    from leakgym.envs.config import _merge
+    from leakgym.envs.vector import PipeInspectionVectorEnv
+
+    config = _merge(dict(sections), {"scenario": {"leak_count_range": [0, 0]}})
+    env = PipeInspectionVectorEnv(n_envs, config=config, detector=detector)
+    vmax = env.config.robot.max_speed
+    if speed > vmax:
+        raise ConfigError(f"km_speed={speed!r} exceeds robot.max_speed={vmax!r}")
+    dt = env.config.timing.control_period_s
+    action = np.full((n_envs, 1), speed / vmax, dtype=np.float32)
+    env.reset(seed=seed)
+    alarms, travelled = 0, 0.0
+    bar = tqdm(total=distance, unit="m", desc="false alarms/km", disable=not progress, leave=False)
+    try:
+        while travelled < distance:
+            _, _, _, _, info = env.step(action)
+            active = info["_alarm"]
+            alarms += int(np.sum(info["alarm"][active]))
+            step = float(np.sum(np.abs(info["speed"][active]))) * dt
+            travelled += step
+            bar.update(step)
+    finally:
+        bar.close()
+        env.close()
+    km = travelled / 1000.0
+    return {"alarms": alarms, "km": km, "false_alarms_per_km": alarms / km, "speed_m_s": speed}
+
+
+def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarray], params, window: int
+                  ) -> dict[str, Any]:
+    """phi error against the Cramér-Rao bound of the window each trace's strongest call saw."""
+    from leakgym.estimation.crb import efficiency_by_snr, leak_fisher
+
+    lag = np.rint(ev["event_sample"] - ev["call"] * split.stride).astype(np.int64)
+    true_lag = np.asarray(split["event_sample"][rows], dtype=np.int64) - ev["call"] * split.stride
+    keep = (true_lag >= 0) & (true_lag < window) & np.asarray(split["leak"][rows])
+    rows, true_lag = rows[keep], true_lag[keep]
+    phi = np.asarray(split["phi"][rows], dtype=np.float64)
+    bound = leak_fisher(params, phi, np.asarray(split["fz_peak"][rows], dtype=np.float64),
+                        np.asarray(split["speed"][rows][:, 0], dtype=np.float64),
+                        np.asarray(split["diameter"][rows], dtype=np.float64),
+                        window_samples=window, event_sample=true_lag)
+    err = angle_error(ev["phi"][keep], phi)
+    snr_db = 10.0 * np.log10(bound.snr)
+    lo, hi = np.floor(np.percentile(snr_db, 2) / 3.0) * 3.0, np.ceil(np.percentile(snr_db, 98) / 3.0) * 3.0
+    edges = np.arange(lo, hi + 3.0, 3.0)
+    bins = efficiency_by_snr(bound.snr, bound.phi_std_rad, err, edges)
+    median = float(np.median(snr_db))
+    mid = int(np.clip(np.searchsorted(edges, median, side="right") - 1, 0, edges.size - 2))
+    table = [{"snr_db": [float(edges[i]), float(edges[i + 1])], "n": int(bins.count[i]),
+              "rmse_deg": float(np.degrees(bins.rmse[i])), "bound_rmse_deg": float(np.degrees(bins.bound_rms[i])),
+              "efficiency": float(bins.efficiency[i])} for i in range(edges.size - 1)]
+    return {"traces": int(rows.size), "median_snr_db": median, "bins": table, "mid_snr": table[mid],
+            "phi": error_summary(err), "bound_rmse_deg": float(np.degrees(np.sqrt(np.mean(bound.phi_std_rad**2)))),
+            "_points": (snr_db, np.degrees(err), np.degrees(bound.phi_std_rad))}
+
+
+def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, out_dir: str | os.PathLike,
+                      options: EvaluationOptions = EvaluationOptions()) -> dict[str, Any]:
+    """Evaluate ``checkpoint`` and the baselines on the dataset at ``data``; write
+    ``out_dir/metrics.json`` and the PNG plots. Returns the metrics."""
+    from tqdm.auto import tqdm
+
+    out_dir = Path(out_dir)
+    dataset = load_dataset(data)
+    config = dataset.config
+    params = config.simulator_params(None)
+    detector = TorchDetector.from_checkpoint(checkpoint, params=params)
+    window = detector.window_samples
+    if window != dataset.window_samples:
+        raise ConfigError(f"checkpoint windows are {window} samples but the dataset's are {dataset.window_samples}")
+    methods, missing = build_methods(detector, params, window, options.baselines)
+    metrics: dict[str, Any] = {
+        "leakgym_version": __version__, "checkpoint": os.fspath(checkpoint), "data": os.fspath(data),
+        "threads": int(__import__("torch").get_num_threads()),
+        "thresholds": {name: float(m.threshold) for name, m in methods.items()},
+        "unavailable_baselines": missing, "splits": {}, "inference": {}, "false_alarms_per_km": {},
+        "training": {key: (detector.info.get("metrics") or {}).get(key) for key in ("epoch", "elapsed_s")},
+    }
+    plots: dict[str, Any] = {"roc": {}, "examples": None, "sample_rate_hz": dataset.sample_rate_hz}
+    for split_name in options.splits:
+        if split_name not in dataset.split_names:
+            metrics["splits"][split_name] = {"skipped": "not in the dataset"}
+            continue
+        split = dataset.split(split_name)
+        rows = np.arange(len(split) if options.max_traces == 0 else min(options.max_traces, len(split)))
+        speed_range = dataset.config.split_params(split_name)[1].speed_range
+        block = {"methods": {}}
+        for name, method in tqdm(methods.items(), desc=f"{split_name}", disable=not options.progress, leave=False):
+            calls = score_calls(method, split, rows)
+            ev = events(calls, split.stride)
+            m = split_metrics(split, rows, ev, float(method.threshold), speed_range, dataset.sample_rate_hz)
+            plots["roc"].setdefault(split_name, {})[name] = m.pop("_roc")
+            block["methods"][name] = m
+            if name not in metrics["inference"]:
+                n_windows = rows.size * split.calls
+                metrics["inference"][name] = {"windows": int(n_windows), "seconds": calls["seconds"],
+                                              "windows_per_s": n_windows / max(calls["seconds"], 1e-12),
+                                              "split": split_name}
+            if split_name == options.splits[0]:
+                plots.setdefault("events", {})[name] = ev
+                plots["examples"] = (split, rows)
+        metrics["splits"][split_name] = block
+    if options.ideal_split in dataset.split_names and options.crb_traces > 0:
+        split = dataset.split(options.ideal_split)
+        ideal_params = dataset.config.simulator_params(options.ideal_split)
+        leaks = np.flatnonzero(np.asarray(split["leak"]))
+        rng = np.random.default_rng(options.seed)
+        rows = np.sort(rng.choice(leaks, size=min(options.crb_traces, leaks.size), replace=False))
+        block = {"methods": {}, "noise_std_N": ideal_params.noise.sensor_noise_std}
+        for name, method in tqdm(methods.items(), desc="ideal", disable=not options.progress, leave=False):
+            ev = events(score_calls(method, split, rows), split.stride)
+            m = ideal_metrics(split, rows, ev, ideal_params, window)
+            plots.setdefault("ideal", {})[name] = m.pop("_points")
+            block["methods"][name] = m
+        metrics["ideal"] = block
+    if options.km_distance > 0:
+        sections = dict(config.simulator)
+        for name, method in methods.items():
+            metrics["false_alarms_per_km"][name] = false_alarms_per_km(
+                method, sections, options.km_distance, options.km_speed, options.km_envs, options.seed,
+                options.progress)
+    for split_name, block in metrics["splits"].items():
+        for name, m in block.get("methods", {}).items():
+            if name in metrics["false_alarms_per_km"]:
+                m["false_alarms_per_km"] = metrics["false_alarms_per_km"][name]["false_alarms_per_km"]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if options.plots:
+        metrics["plots"] = write_plots(out_dir, plots, metrics, detector)
+    atomic_write_json(out_dir / "metrics.json", _json_safe(metrics))
+    return metrics
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return _json_safe(value.item())
+    return value
+
+
+# -- plots ---------------------------------------------------------------------------------
+def _figure(width: float, height: float):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=110, layout="constrained")
+
+
+def _save(fig, path: Path) -> str:
+    with atomic_open(path, "wb") as handle:
+        fig.savefig(handle, format="png")
+    return path.name
+
+
+COLOURS = {MODEL: "tab:blue", "matched_filter": "tab:orange", "input_reconstruction": "tab:green"}
+
+
+def write_plots(out_dir: Path, plots: Mapping[str, Any], metrics: Mapping[str, Any], detector) -> list[str]:
+    """ROC curves, phi error against SNR with the bound, the confusion breakdown by negative
+    kind, and Fig. 5-style example traces. Returns the file names."""
+    written = []
+    roc = plots.get("roc", {})
+    if roc:
+        fig = _figure(5.0 * len(roc), 4.2)
+        axes = fig.subplots(1, len(roc), squeeze=False)[0]
+        for ax, (split_name, curves) in zip(axes, roc.items()):
+            for name, (fpr, tpr) in curves.items():
+                auc = metrics["splits"][split_name]["methods"][name]["roc_auc"]
+                ax.plot(np.maximum(fpr, 1e-4), tpr, color=COLOURS.get(name), label=f"{name} (AUC {auc:.3f})")
+            ax.set_xscale("log")
+            ax.set_xlim(1e-4, 1.0)
+            ax.set_xlabel("false-positive rate per trace")
+            ax.set_ylabel("detection rate")
+            ax.set_title(f"ROC, {split_name} split")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(loc="lower right", fontsize=8)
+        written.append(_save(fig, out_dir / "roc.png"))
+    ideal = plots.get("ideal")
+    if ideal:
+        fig = _figure(6.0, 4.5)
+        ax = fig.subplots()
+        for name, m in metrics["ideal"]["methods"].items():
+            table = [b for b in m["bins"] if b["n"] >= 10]
+            centres = [0.5 * sum(b["snr_db"]) for b in table]
+            ax.plot(centres, [b["rmse_deg"] for b in table], "o-", color=COLOURS.get(name), label=f"{name} RMSE")
+            if name == MODEL:
+                ax.plot(centres, [b["bound_rmse_deg"] for b in table], "k--", label="Cramér-Rao bound")
+            snr, err, _ = ideal[name]
+            ax.scatter(snr, np.maximum(err, 1e-2), s=3, alpha=0.15, color=COLOURS.get(name))
+        ax.set_yscale("log")
+        ax.set_xlabel("window SNR, dB (noise-free energy / sigma^2)")
+        ax.set_ylabel("phi error, deg")
+        ax.set_title("phi error against SNR, white sensor noise only")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+        written.append(_save(fig, out_dir / "phi_error_vs_snr.png"))
+    first_name = next((k for k, b in metrics["splits"].items() if "methods" in b), None)
+    if first_name:
+        first = metrics["splits"][first_name]
+        names = list(first["methods"])
+        kinds = list(KIND_NAMES[1:])
+        fig = _figure(7.5, 4.2)
+        ax = fig.subplots()
+        width = 0.8 / len(names)
+        for i, name in enumerate(names):
+            at = first["methods"][name]["at_threshold"]
+            values = [at["detection_rate"]] + [at[f"false_positive_rate_{k}"] for k in kinds]
+            ax.bar(np.arange(len(values)) + (i - (len(names) - 1) / 2) * width, values, width,
+                   color=COLOURS.get(name), label=name)
+        ax.set_xticks(np.arange(len(kinds) + 1), ["leak\n(detected)"] + [f"{k}\n(false alarm)" for k in kinds])
+        ax.set_ylabel("fraction of traces above the method's threshold")
+        ax.set_title(f"Confusion by kind, {first_name} split")
+        ax.grid(True, axis="y", alpha=0.3)
+        ax.legend(fontsize=8)
+        written.append(_save(fig, out_dir / "confusion_by_kind.png"))
+    if plots.get("examples") is not None and plots.get("events"):
+        written.append(_example_traces(out_dir, plots, detector))
+    return written
+
+
+def _example_traces(out_dir: Path, plots: Mapping[str, Any], detector) -> str:
+    """Fig. 5-style panels: the two sensor traces of leaks at four angles, with estimates."""
+    split, rows = plots["examples"]
+    ev = plots["events"]
+    leak = np.asarray(split["leak"][rows])
+    d = np.asarray(split["diameter"][rows], dtype=np.float64)
+    phi = np.asarray(split["phi"][rows], dtype=np.float64)
+    candidates = np.flatnonzero(leak & (d >= 3e-3))
+    if candidates.size == 0:
+        candidates = np.flatnonzero(leak)
+    fig = _figure(10.0, 6.5)
+    axes = fig.subplots(2, 2, sharex=True).ravel()
+    fs = float(plots["sample_rate_hz"])
+    for ax, target in zip(axes, np.radians([0.0, 90.0, 180.0, 270.0])):
+        if candidates.size == 0:
+            break
+        i = candidates[np.argmin(angle_error(phi[candidates], target))]
+        row = rows[i]
+        forces = np.asarray(split["forces"][row], dtype=np.float64)
+        t = np.arange(forces.shape[0]) / fs * 1e3
+        ax.plot(t, forces[:, 0], label="y1 (sensor A)", color="tab:red")
+        ax.plot(t, forces[:, 1], label="y2 (sensor B)", color="tab:purple")
+        true_event = int(split["event_sample"][row])
+        ax.axvline(true_event / fs * 1e3, color="k", lw=1, label="leak under membrane")
+        text = [f"true: phi {np.degrees(phi[i]):.0f} deg, d {d[i] * 1e3:.1f} mm, "
+                f"|Fz| {float(split['fz_peak'][row]):.2f} N, v {float(split['speed'][row][0]):.2f} m/s"]
+        for name, e in ev.items():
+            ax.axvline(e["event_sample"][i] / fs * 1e3, color=COLOURS.get(name), lw=1, ls="--")
+            text.append(f"{name}: phi {np.degrees(e['phi'][i]):.0f} deg, |Fz| {e['size'][i]:.2f} N")
+        ax.set_title("\n".join(text), fontsize=7)
+        ax.set_ylabel("force, N")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7, loc="upper left")
+    for ax in axes[2:]:
+        ax.set_xlabel("time in trace, ms (dashed: estimated event, per method colour)")
+    return _save(fig, out_dir / "example_traces.png")

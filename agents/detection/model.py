@@ -1,0 +1,311 @@
+"""The leak classifier/regressor: a conditioned 1-D convolutional network with four heads.
+
+Input transform (inside the network, so training and inference cannot disagree)
+-------------------------------------------------------------------------------
+For a window of forces ``y`` (W, 2), speeds ``v`` (W) and line pressure ``p``:
+
+.. math::
+
+    \\sigma = \\operatorname{sign}(\\bar v), \\qquad
+    x_c(t) = \\sigma\\,(y_c(t) - \\bar y_c) / s_c, \\qquad
+    x_3(t) = \\sigma\\,(v(t) - \\bar v) / s_v
+
+Subtracting the window mean makes the network blind to sensor drift and tare offsets (in the
+environment the drift random walk reaches several times the noise level over an episode).
+Multiplying by ``sign(v)`` undoes the flip of the friction force on reversal (Eq. 2: the
+leak torque of Eq. 7 changes sign with the direction of travel, its time course does not),
+so one set of weights serves both directions and the angle head estimates ``phi`` directly.
+The conditioning vector is ``c = ((|v_bar|, sigma (v_W - v_1), p) - mu) / s``; ``s_c``,
+``s_v``, ``mu`` and ``s`` are training-set statistics stored in the model's buffers.
+
+Network
+-------
+Strided ``Conv1d - BatchNorm - ReLU`` blocks; the first has a stride of 4, a learned
+decimation: the drum (resonances near 25 Hz, Table I) passes little above ~100 Hz, so the
+1 kHz samples are heavily oversampled, and this keeps the network small enough for 50k+
+windows/s on two CPU cores. The features are flattened (the lag is positional) and passed,
+with ``c``, through a two-layer MLP to ``z``. The heads read ``[z, c]``:
+
+* ``logit``: leak present;
+* ``angle``: ``a = (a_c, a_s)``, read as ``phi_hat = atan2(a_s, a_c)`` with concentration
+  ``kappa = |a|``. By the linear model (Eq. 19-23) the least-squares torque estimate at a
+  given lag and speed is a *linear* function of the window, ``c = K y`` with
+  ``phi = atan2(-c_1, c_2)`` (the matched filter's estimate). So ``a`` has a gated linear
+  path: ``G`` linear maps ``P_g`` of the first block's (still linear, pre-normalisation)
+  features ``u``, mixed by a softmax gate computed from ``z`` (which lag, which speed),
+  ``a = sum_g softmax(w(z))_g P_g u + a_z(z)``; precise angles then need no precise
+  nonlinear arithmetic;
+* ``size``: mean and log-variance of the standardised ``(log |F_z|, log d)``, from
+  ``[z, c, log |a|]``: ``c`` carries the pressure (``F_z = mu p A_covered`` of Eq. 1-2 ties
+  force, diameter and pressure) and ``|a|`` the amplitude of the torque estimate;
+* ``lag``: the event's lag in the window divided by W.
+
+Losses
+------
+Binary cross-entropy on the logit. On leak windows only: the von Mises negative
+log-likelihood of ``phi`` in its natural parameters ``a = kappa (cos mu, sin mu)``,
+
+.. math:: \ell_\phi = |a| - a \cdot (\cos\phi, \sin\phi) + \log I_0^e(|a|)
+          = \kappa (1 - \cos(\mu - \phi)) + \log I_0(\kappa) - \kappa,
+
+(``I_0^e`` the scaled Bessel function), which is smooth and periodic in ``phi`` (no seam at
+``0 / 2 pi``) and, minimised over ``kappa``, behaves like ``log |mu - phi|``: clear leaks
+are fitted to their own precision instead of being swamped by hopeless faint ones; the
+Gaussian negative log-likelihood of the standardised sizes; the squared error of the lag
+fraction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from leakgym.validation import ConfigError, require_int, require_nonnegative
+
+N_COND = 3  # |v_bar|, signed speed change, pressure
+N_INPUT = 3  # two force channels and the speed deviation
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Architecture of :class:`LeakNet`.
+
+    Parameters
+    ----------
+    channels : tuple of int
+        Output channels of each convolution block.
+    kernel_sizes : tuple of int
+        Kernel length of each block (odd).
+    strides : tuple of int
+        Stride of each block.
+    hidden : int
+        Width of the MLP after the convolutions.
+    gates : int
+        Linear maps ``G`` of the gated linear angle path.
+    """
+
+    channels: tuple[int, ...] = (24, 32, 48)
+    kernel_sizes: tuple[int, ...] = (9, 5, 3)
+    strides: tuple[int, ...] = (4, 2, 2)
+    hidden: int = 96
+    gates: int = 16
+
+    def __post_init__(self) -> None:
+        n = len(self.channels)
+        if n == 0:
+            raise ConfigError("ModelParams.channels must list at least one block")
+        for name in ("kernel_sizes", "strides"):
+            if len(getattr(self, name)) != n:
+                raise ConfigError(f"ModelParams.{name} must have {n} entries (one per block), got "
+                                  f"{list(getattr(self, name))}")
+        for i in range(n):
+            require_int(f"ModelParams.channels[{i}]", self.channels[i], minimum=1)
+            k = require_int(f"ModelParams.kernel_sizes[{i}]", self.kernel_sizes[i], minimum=1)
+            if k % 2 == 0:
+                raise ConfigError(f"ModelParams.kernel_sizes[{i}] must be odd, got {k}")
+            require_int(f"ModelParams.strides[{i}]", self.strides[i], minimum=1)
+        require_int("ModelParams.hidden", self.hidden, minimum=1)
+        require_int("ModelParams.gates", self.gates, minimum=1)
+
+
+def conv_length(window: int, params: ModelParams) -> int:
+    """Length of the sequence after the convolution blocks."""
+    length = window
+    for k, s in zip(params.kernel_sizes, params.strides):
+        length = (length + 2 * (k // 2) - k) // s + 1
+    return length
+
+
+class _Block(nn.Module):
+    def __init__(self, c_in: int, c_out: int, kernel: int, stride: int) -> None:
+        super().__init__()
+        self.conv = nn.Conv1d(c_in, c_out, kernel, stride=stride, padding=kernel // 2, bias=False)
+        self.norm = nn.BatchNorm1d(c_out)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.relu(self.norm(self.conv(x)), inplace=True)
+
+
+class LeakNet(nn.Module):
+    """See the module docstring. ``forward(forces, speed, pressure)`` returns a dict of heads.
+
+    Parameters
+    ----------
+    window_samples : int
+    params : ModelParams
+    """
+
+    def __init__(self, window_samples: int, params: ModelParams = ModelParams()) -> None:
+        super().__init__()
+        self.window_samples = require_int("window_samples", window_samples, minimum=1)
+        self.params = params
+        blocks = []
+        c_in = N_INPUT
+        for c_out, k, s in zip(params.channels, params.kernel_sizes, params.strides):
+            blocks.append(_Block(c_in, c_out, k, s))
+            c_in = c_out
+        self.blocks = nn.ModuleList(blocks)
+        flat = c_in * conv_length(window_samples, params)
+        self.mlp = nn.Sequential(nn.Linear(flat + N_COND, params.hidden), nn.ReLU(inplace=True),
+                                 nn.Linear(params.hidden, params.hidden), nn.ReLU(inplace=True))
+        # One linear map for the heads on [z, c]: logit | angle (2) | lag | gate logits (G).
+        self.heads = nn.Linear(params.hidden + N_COND, 4 + params.gates)
+        first = params.channels[0] * conv_length(window_samples, dataclasses.replace(
+            params, channels=params.channels[:1], kernel_sizes=params.kernel_sizes[:1], strides=params.strides[:1]))
+        self.linear_angle = nn.Linear(first, 2 * params.gates, bias=False)
+        # Size: mean and log-variance of the standardised (log |F_z|, log d), from [z, c, log|a|].
+        self.size_head = nn.Linear(params.hidden + N_COND + 1, 4)
+        # Normalisation statistics (set from the training data by ``set_normalisation``).
+        self.register_buffer("force_scale", torch.ones(2))
+        self.register_buffer("speed_scale", torch.ones(1))
+        self.register_buffer("cond_mean", torch.zeros(N_COND))
+        self.register_buffer("cond_std", torch.ones(N_COND))
+        self.register_buffer("size_mean", torch.zeros(2))
+        self.register_buffer("size_std", torch.ones(2))
+
+    # -- normalisation -----------------------------------------------------------------
+    def set_normalisation(self, stats: Mapping[str, list]) -> None:
+        for name in NORMALISATION_KEYS:
+            value = torch.as_tensor(stats[name], dtype=torch.float32).reshape(getattr(self, name).shape)
+            if not torch.all(torch.isfinite(value)):
+                raise ValueError(f"normalisation {name}={value.tolist()} is not finite")
+            getattr(self, name).copy_(value)
+
+    def normalisation(self) -> dict[str, list[float]]:
+        return {name: getattr(self, name).tolist() for name in NORMALISATION_KEYS}
+
+    # -- forward -----------------------------------------------------------------------
+    @staticmethod
+    def raw_inputs(forces: torch.Tensor, speed: torch.Tensor, pressure: torch.Tensor):
+        """The un-normalised input transform: ``(x (B, 3, W), cond (B, 3))`` (module docstring)."""
+        mean_speed = speed.mean(dim=1)
+        sign = torch.where(mean_speed < 0, -1.0, 1.0).to(forces.dtype)
+        centred = (forces - forces.mean(dim=1, keepdim=True)) * sign[:, None, None]
+        dv = (speed - mean_speed[:, None]) * sign[:, None]
+        x = torch.cat([centred.transpose(1, 2), dv[:, None, :]], dim=1)
+        cond = torch.stack([mean_speed.abs(), sign * (speed[:, -1] - speed[:, 0]), pressure], dim=1)
+        return x, cond
+
+    def forward(self, forces: torch.Tensor, speed: torch.Tensor, pressure: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Heads for windows ``forces`` (B, W, 2) N, ``speed`` (B, W) m/s and ``pressure`` (B,) Pa."""
+        x, cond = self.raw_inputs(forces, speed, pressure)
+        scale = torch.cat([self.force_scale, self.speed_scale])
+        h = x / scale[None, :, None]
+        c = (cond - self.cond_mean) / self.cond_std
+        u = self.blocks[0].conv(h)  # linear in the window: the gated angle path reads it
+        h = F.relu(self.blocks[0].norm(u))
+        for block in self.blocks[1:]:
+            h = block(h)
+        z = self.mlp(torch.cat([h.flatten(1), c], dim=1))
+        zc = torch.cat([z, c], dim=1)
+        out = self.heads(zc)
+        gate = torch.softmax(out[:, 4:], dim=1)
+        linear = self.linear_angle(u.flatten(1)).view(-1, self.params.gates, 2)
+        angle = out[:, 1:3] + torch.einsum("bg,bgk->bk", gate, linear)
+        kappa = torch.linalg.vector_norm(angle, dim=1, keepdim=True)
+        size = self.size_head(torch.cat([zc, torch.log(kappa + 1e-6)], dim=1))
+        return {"logit": out[:, 0], "angle": angle, "size": size[:, :2], "size_log_var": size[:, 2:],
+                "lag": out[:, 3]}
+
+    # -- reading the heads -------------------------------------------------------------
+    def decode(self, heads: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Physical estimates: probability, phi (rad, [0, 2 pi)), |F_z| (N), diameter (m), lag."""
+        angle = heads["angle"]
+        size = heads["size"] * self.size_std + self.size_mean
+        return {
+            "logit": heads["logit"],
+            "probability": torch.sigmoid(heads["logit"]),
+            "phi": torch.remainder(torch.atan2(angle[:, 1], angle[:, 0]), 2.0 * math.pi),
+            "phi_concentration": torch.linalg.vector_norm(angle, dim=1),
+            "fz": torch.exp(size[:, 0]),
+            "diameter": torch.exp(size[:, 1]),
+            "lag": heads["lag"] * self.window_samples,
+        }
+
+
+NORMALISATION_KEYS = ("force_scale", "speed_scale", "cond_mean", "cond_std", "size_mean", "size_std")
+
+
+def angular_loss(angle: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+    """von Mises negative log-likelihood (up to ``log 2 pi``) of ``phi`` per row, from the
+    angle head ``a = kappa (cos mu, sin mu)``: ``|a| - a . (cos phi, sin phi) + log I0e(|a|)``.
+    Periodic and smooth in ``phi``: no seam at ``0 / 2 pi``."""
+    kappa = torch.sqrt((angle**2).sum(dim=1) + 1e-12)
+    return kappa - (angle[:, 0] * torch.cos(phi) + angle[:, 1] * torch.sin(phi)) + torch.log(torch.special.i0e(kappa))
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Weights of the loss terms (detection has weight 1)."""
+
+    angle: float = 1.0
+    size: float = 0.2
+    lag: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("angle", "size", "lag"):
+            require_nonnegative(f"LossWeights.{name}", getattr(self, name))
+
+
+def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor],
+               weights: LossWeights) -> dict[str, torch.Tensor]:
+    """Per-term mean losses and their weighted ``total``.
+
+    ``batch`` holds ``leak`` (B,) float 0/1, and for leak rows ``phi`` (rad), ``fz`` (N),
+    ``diameter`` (m) and ``lag`` (samples); non-leak rows may hold anything (NaN included).
+    """
+    leak = batch["leak"]
+    detection = F.binary_cross_entropy_with_logits(heads["logit"], leak)
+    positive = leak > 0.5
+    zero = heads["logit"].sum() * 0.0
+    if positive.any():
+        angle = angular_loss(heads["angle"][positive], batch["phi"][positive]).mean()
+        target = torch.stack([torch.log(batch["fz"][positive]), torch.log(batch["diameter"][positive])], dim=1)
+        log_var = heads["size_log_var"][positive].clamp(-12.0, 6.0)
+        residual = heads["size"][positive] - (target - model.size_mean) / model.size_std
+        size = 0.5 * (residual**2 * torch.exp(-log_var) + log_var).mean()
+        lag = ((heads["lag"][positive] - batch["lag"][positive] / model.window_samples) ** 2).mean()
+    else:
+        angle = size = lag = zero
+    total = detection + weights.angle * angle + weights.size * size + weights.lag * lag
+    return {"total": total, "detection": detection, "angle": angle, "size": size, "lag": lag}
+
+
+def detection_score(logit: torch.Tensor) -> torch.Tensor:
+    """The detector score ``log(1 + e^logit) = -log(1 - p)``: positive, monotone in the
+    leak probability ``p``, and about the log-likelihood ratio for confident windows."""
+    return F.softplus(logit)
+
+
+def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096) -> dict[str, "np.ndarray"]:
+    """Decoded outputs (see :meth:`LeakNet.decode`) plus ``score`` for arrays of windows, in
+    chunks of ``batch_size`` without gradients, on the model's device; float64 NumPy out."""
+    import numpy as np
+
+    forces = torch.as_tensor(np.asarray(forces), dtype=torch.float32)
+    speed = torch.as_tensor(np.asarray(speed), dtype=torch.float32)
+    pressure = torch.as_tensor(np.asarray(pressure), dtype=torch.float32)
+    device = model.force_scale.device
+    outputs: dict[str, list] = {}
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.inference_mode():
+            for start in range(0, forces.shape[0], batch_size):
+                sl = slice(start, start + batch_size)
+                decoded = model.decode(model(forces[sl].to(device), speed[sl].to(device), pressure[sl].to(device)))
+                decoded["score"] = detection_score(decoded["logit"])
+                for key, value in decoded.items():
+                    outputs.setdefault(key, []).append(value.cpu().numpy())
+    finally:
+        model.train(was_training)
+    keys = ("logit", "probability", "phi", "phi_concentration", "fz", "diameter", "lag", "score")
+    if not outputs:
+        return {key: np.zeros(0) for key in keys}
+    return {key: np.concatenate(outputs[key]).astype(np.float64) for key in keys}

@@ -1,0 +1,390 @@
+"""Training of the leak classifier/regressor: epochs of detector-call windows, validation,
+early stopping, the false-alarm threshold, checkpoints and resume.
+
+Each epoch draws, from every training trace, one detector call (a W-sample window, see
+:mod:`leakgym.datasets.generate`): for a leak trace one whose lag lies in
+``training.positive_lag_range``, for a leak-free trace any call. So the windows a model sees
+move across epochs like the environment's calls do. The draws and the weight initialisation
+come from torch generators seeded by ``config.seed``; with the same thread count a run is
+deterministic on the CPU, and ``--resume`` from ``last.pt`` continues it exactly (the
+optimiser, scheduler and generator states are in the checkpoint).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import torch
+
+from leakgym import __version__
+from leakgym.datasets import TraceSplit, load_dataset
+from leakgym.io import atomic_write_json, sha256_file
+from leakgym.validation import ConfigError, to_dict
+
+from .checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from .config import ClassifierConfig, classifier_config
+from .metrics import angle_error, roc_auc, threshold_for_rate
+from .model import LeakNet, detection_score, loss_terms, run_model
+
+LOG_EPS = 1e-6  # floor of |F_z| (N) inside the log target: a leak passed at speed can seal badly
+
+
+@dataclass
+class TraceTensors:
+    """One split's traces as CPU tensors, and the detector-call layout."""
+
+    forces: torch.Tensor  # (N, L, 2) float32
+    speed: torch.Tensor  # (N, L) float32
+    pressure: torch.Tensor  # (N,)
+    leak: torch.Tensor  # (N,) float32 0/1
+    phi: torch.Tensor
+    fz: torch.Tensor
+    diameter: torch.Tensor
+    event: torch.Tensor  # (N,) int64, -1 without a feature
+    window: int
+    stride: int
+    calls: int
+
+    @classmethod
+    def from_split(cls, split: TraceSplit, max_traces: int = 0) -> "TraceTensors":
+        n = len(split) if max_traces <= 0 else min(max_traces, len(split))
+
+        def get(name, dtype=torch.float32):
+            return torch.from_numpy(np.array(split[name][:n])).to(dtype)
+
+        return cls(forces=get("forces"), speed=get("speed"), pressure=get("pressure"), leak=get("leak"),
+                   phi=get("phi"), fz=get("fz_peak").clamp_min(LOG_EPS), diameter=get("diameter"),
+                   event=get("event_sample", torch.int64), window=split.window_samples, stride=split.stride,
+                   calls=split.calls)
+
+    def __len__(self) -> int:
+        return int(self.leak.shape[0])
+
+    def call_range(self, lag_range: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per trace the first and last eligible call (``first > last``: none)."""
+        lo, hi = lag_range
+        positive = self.leak > 0.5
+        # lag = event - k S in [lo, hi]  <=>  k in [ceil((event - hi) / S), floor((event - lo) / S)]
+        first = torch.div(self.event - hi + self.stride - 1, self.stride, rounding_mode="floor").clamp_min(0)
+        last = torch.div(self.event - lo, self.stride, rounding_mode="floor").clamp_max(self.calls - 1)
+        first = torch.where(positive, first, torch.zeros_like(first))
+        last = torch.where(positive, last, torch.full_like(last, self.calls - 1))
+        return first, last
+
+    def draw_calls(self, generator: torch.Generator, lag_range: tuple[int, int],
+                   out_of_band_fraction: float = 0.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One call per trace: ``(rows, calls, target)``.
+
+        A leak-free trace gives any call (target 0). A leak trace gives, with probability
+        ``out_of_band_fraction``, a call whose window holds the leak at a lag outside
+        ``lag_range`` (target 0: the detector should fire when the leak is well placed, so
+        that the strongest of successive calls locates it), else a call with the lag in the
+        band (target 1). Traces without a fitting call are dropped.
+        """
+        first, last = self.call_range(lag_range)
+        u = torch.rand(len(self), generator=generator, dtype=torch.float64)
+        pick_out = torch.rand(len(self), generator=generator, dtype=torch.float64) < out_of_band_fraction
+        span = (last - first + 1).clamp_min(1)
+        calls = first + torch.minimum((u * span).long(), span - 1)
+        positive = self.leak > 0.5
+        # Calls holding the leak at all: lag = event - k S in [0, W).
+        k_min = torch.div(self.event - self.window + self.stride, self.stride, rounding_mode="floor").clamp_min(0)
+        k_max = torch.div(self.event, self.stride, rounding_mode="floor").clamp_max(self.calls - 1)
+        before = (first - k_min).clamp_min(0)
+        after = (k_max - last).clamp_min(0)
+        outside = before + after
+        use_out = positive & pick_out & (outside > 0)
+        j = torch.minimum((u * outside.clamp_min(1)).long(), (outside - 1).clamp_min(0))
+        out_calls = torch.where(j < before, k_min + j, last + 1 + (j - before))
+        calls = torch.where(use_out, out_calls, calls)
+        target = (positive & ~use_out).to(torch.float32)
+        rows = torch.nonzero((last >= first) | use_out).squeeze(1)
+        return rows, calls[rows], target[rows]
+
+    def all_calls(self, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every call of the traces ``rows``."""
+        k = torch.arange(self.calls)
+        return rows.repeat_interleave(self.calls), k.repeat(rows.numel())
+
+    def batch(self, rows: torch.Tensor, calls: torch.Tensor, target: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Windows and labels; ``leak`` is ``target`` if given (see ``draw_calls``)."""
+        idx = calls[:, None] * self.stride + torch.arange(self.window)[None, :]
+        r = rows[:, None]
+        return dict(forces=self.forces[r, idx], speed=self.speed[r, idx], pressure=self.pressure[rows],
+                    leak=self.leak[rows] if target is None else target, phi=self.phi[rows], fz=self.fz[rows],
+                    diameter=self.diameter[rows], lag=(self.event[rows] - calls * self.stride).to(torch.float32))
+
+
+def normalisation_stats(tensors: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,
+                        target: torch.Tensor) -> dict[str, list]:
+    """Input and target statistics of training windows (see :mod:`.model`)."""
+    b = tensors.batch(rows, calls, target)
+    x, cond = LeakNet.raw_inputs(b["forces"], b["speed"], b["pressure"])
+    force_scale = x[:, :2].std(dim=(0, 2)).clamp_min(1e-6)
+    speed_scale = x[:, 2].std().clamp_min(1e-3).reshape(1)
+    positive = b["leak"] > 0.5
+    if positive.sum() < 2:
+        raise ConfigError("the training split needs at least two leak windows")
+    size = torch.stack([torch.log(b["fz"][positive]), torch.log(b["diameter"][positive])], dim=1)
+    return {"force_scale": force_scale.tolist(), "speed_scale": speed_scale.tolist(),
+            "cond_mean": cond.mean(0).tolist(), "cond_std": cond.std(0).clamp_min(1e-6).tolist(),
+            "size_mean": size.mean(0).tolist(), "size_std": size.std(0).clamp_min(1e-6).tolist()}
+
+
+def _schedule(total_steps: int, warmup_fraction: float) -> Callable[[int], float]:
+    warmup = max(1, int(round(warmup_fraction * total_steps)))
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        progress = min(1.0, (step - warmup) / max(1, total_steps - warmup))
+        return 0.5 * (1.0 + math.cos(math.pi * progress))
+
+    return factor
+
+
+def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,
+                     target: torch.Tensor, config: ClassifierConfig) -> dict[str, float]:
+    """Validation loss terms, window ROC-AUC and phi MAE (deg) on fixed windows."""
+    sums: dict[str, float] = {}
+    n_pos = 0
+    scores, leaks, phi_err = [], [], []
+    model.eval()
+    with torch.inference_mode():
+        for start in range(0, rows.numel(), 4096):
+            b = tensors.batch(rows[start:start + 4096], calls[start:start + 4096], target[start:start + 4096])
+            heads = model(b["forces"], b["speed"], b["pressure"])
+            terms = loss_terms(model, heads, b, config.training.loss)
+            m = b["leak"].numel()
+            p = int((b["leak"] > 0.5).sum())
+            for key, value in terms.items():
+                weight = m if key == "detection" else p
+                sums[key] = sums.get(key, 0.0) + float(value) * weight
+            n_pos += p
+            decoded = model.decode(heads)
+            scores.append(detection_score(heads["logit"]).numpy())
+            leaks.append(b["leak"].numpy() > 0.5)
+            pos = b["leak"] > 0.5
+            phi_err.append(angle_error(decoded["phi"][pos].numpy(), b["phi"][pos].numpy()))
+    model.train()
+    n = rows.numel()
+    out = {key: value / (n if key == "detection" else max(n_pos, 1)) for key, value in sums.items() if key != "total"}
+    w = config.training.loss
+    out["loss"] = out["detection"] + w.angle * out["angle"] + w.size * out["size"] + w.lag * out["lag"]
+    s, lk = np.concatenate(scores), np.concatenate(leaks)
+    out["auc"] = roc_auc(s[lk], s[~lk])
+    out["phi_mae_deg"] = float(np.degrees(np.concatenate(phi_err).mean())) if n_pos else float("nan")
+    return out
+
+
+class _TensorBoard:
+    """TensorBoard scalars if ``torch.utils.tensorboard`` imports (tensorboard is optional)."""
+
+    def __init__(self, directory: Path, enabled: bool) -> None:
+        self.writer = None
+        self.reason = "disabled in the config"
+        if enabled:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError as exc:
+                self.reason = f"tensorboard is not installed ({exc}); pip install tensorboard to enable it"
+            else:
+                self.writer = SummaryWriter(log_dir=os.fspath(directory))
+                self.reason = ""
+
+    def scalars(self, step: int, values: Mapping[str, float], prefix: str) -> None:
+        if self.writer is not None:
+            for key, value in values.items():
+                if isinstance(value, (int, float)) and math.isfinite(value):
+                    self.writer.add_scalar(f"{prefix}/{key}", value, step)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _dataset_info(data: Path, manifest: Mapping[str, Any]) -> dict[str, Any]:
+    return {"path": os.fspath(data), "seed": manifest["seed"], "manifest_sha256": sha256_file(data / "manifest.json"),
+            "leakgym_version": manifest["leakgym_version"]}
+
+
+def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.PathLike, data: str | os.PathLike,
+                     out_dir: str | os.PathLike, resume: str | os.PathLike | None = None, progress: bool = True,
+                     on_epoch_end: Callable[[int, dict], None] | None = None) -> dict[str, Any]:
+    """Train a :class:`~.model.LeakNet` on the dataset at ``data``; write checkpoints to ``out_dir``.
+
+    Writes ``out_dir/last.pt`` after every epoch, ``out_dir/best.pt`` whenever the validation
+    loss improves (with the threshold for ``training.threshold_false_alarm_rate`` set on the
+    validation negatives), ``history.json`` and, at the end, ``summary.json``.
+
+    Parameters
+    ----------
+    config : ClassifierConfig, mapping or YAML path
+    data : path
+        A dataset directory from :func:`leakgym.datasets.generate_dataset`.
+    out_dir : path
+    resume : path, optional
+        A ``last.pt`` to continue from (same model architecture and dataset layout).
+    progress : bool
+        Show tqdm progress bars.
+    on_epoch_end : callable, optional
+        ``on_epoch_end(epoch, metrics)`` after each epoch's checkpoint is written.
+
+    Returns
+    -------
+    dict
+        The summary (also in ``summary.json``).
+    """
+    from tqdm.auto import tqdm
+
+    config = classifier_config(config)
+    tc = config.training
+    torch.set_num_threads(config.threads)
+    data, out_dir = Path(data), Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dataset = load_dataset(data)
+    for split in (tc.train_split, tc.val_split):
+        if split not in dataset.split_names:
+            raise ConfigError(f"training.{'train' if split == tc.train_split else 'val'}_split={split!r} is not a "
+                              f"split of {os.fspath(data)!r} (splits: {dataset.split_names})")
+    train = TraceTensors.from_split(dataset.split(tc.train_split), tc.max_train_traces)
+    val = TraceTensors.from_split(dataset.split(tc.val_split), tc.max_val_traces)
+    window, stride = train.window, train.stride
+    if tc.positive_lag_range[1] >= window:
+        raise ConfigError(f"training.positive_lag_range={list(tc.positive_lag_range)} must lie inside the "
+                          f"{window}-sample window")
+    if tc.positive_lag_range[1] - tc.positive_lag_range[0] + 1 < stride:
+        raise ConfigError(f"training.positive_lag_range={list(tc.positive_lag_range)} is narrower than the "
+                          f"{stride}-sample control step, so some leaks are never in it")
+    generator = torch.Generator().manual_seed(config.seed)
+    band, oob = tc.positive_lag_range, tc.out_of_band_fraction
+    val_draw = val.draw_calls(torch.Generator().manual_seed(config.seed + 1), band, oob)
+    stats_draw = train.draw_calls(torch.Generator().manual_seed(config.seed + 2), band, oob)
+    with torch.random.fork_rng(devices=[]):  # weight init draws from torch's global RNG: keep it local
+        torch.manual_seed(config.seed)
+        model = LeakNet(window, config.model)
+    model.set_normalisation(normalisation_stats(train, *stats_draw))
+    optimizer = torch.optim.AdamW(model.parameters(), lr=tc.learning_rate, weight_decay=tc.weight_decay)
+    steps_per_epoch = -(-len(train) // tc.batch_size)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, _schedule(tc.epochs * steps_per_epoch,
+                                                                       tc.warmup_fraction))
+    state = {"epoch": 0, "best_loss": math.inf, "best_epoch": 0, "stale": 0, "history": [], "elapsed_s": 0.0}
+    if resume is not None:
+        ckpt = read_checkpoint(resume)
+        if ckpt["model"] != to_dict(config.model):
+            raise CheckpointError(f"--resume {os.fspath(resume)!r}: its model {ckpt['model']} differs from the "
+                                  f"config's {to_dict(config.model)}")
+        if ckpt["detector"]["window_samples"] != window or "training" not in ckpt:
+            raise CheckpointError(f"--resume {os.fspath(resume)!r} does not match this dataset's {window}-sample "
+                                  "windows or holds no training state (resume from last.pt)")
+        model.load_state_dict(ckpt["state_dict"])
+        optimizer.load_state_dict(ckpt["training"]["optimizer"])
+        scheduler.load_state_dict(ckpt["training"]["scheduler"])
+        generator.set_state(ckpt["training"]["generator"])
+        state.update({k: ckpt["training"][k] for k in state})
+    board = _TensorBoard(out_dir / "tensorboard", config.tensorboard)
+    if board.reason and config.tensorboard and progress:
+        print(f"note: TensorBoard logging off: {board.reason}")
+    base = {"config": config.to_dict(), "model": to_dict(config.model),
+            "dataset": _dataset_info(data, dataset.manifest)}
+    detector_info = {"window_samples": window, "sample_rate_hz": dataset.sample_rate_hz, "stride": stride,
+                     "positive_lag_range": list(tc.positive_lag_range)}
+    started = time.perf_counter() - state["elapsed_s"]
+    neg_rows = torch.nonzero(val.leak < 0.5).squeeze(1)
+    try:
+        while state["epoch"] < tc.epochs and state["stale"] < tc.patience:
+            epoch = state["epoch"] + 1
+            model.train()
+            rows, calls, target = train.draw_calls(generator, band, oob)
+            order = torch.randperm(rows.numel(), generator=generator)
+            rows, calls, target = rows[order], calls[order], target[order]
+            running, count = 0.0, 0
+            bar = tqdm(range(0, rows.numel(), tc.batch_size), desc=f"epoch {epoch}/{tc.epochs}", unit="batch",
+                       disable=not progress, leave=False)
+            for start in bar:
+                sl = slice(start, start + tc.batch_size)
+                b = train.batch(rows[sl], calls[sl], target[sl])
+                heads = model(b["forces"], b["speed"], b["pressure"])
+                terms = loss_terms(model, heads, b, tc.loss)
+                optimizer.zero_grad(set_to_none=True)
+                terms["total"].backward()
+                optimizer.step()
+                scheduler.step()
+                running += float(terms["total"].detach()) * b["leak"].numel()
+                count += b["leak"].numel()
+                if progress:
+                    bar.set_postfix(loss=f"{running / count:.4f}")
+            bar.close()
+            metrics = {"epoch": epoch, "train_loss": running / max(count, 1),
+                       "learning_rate": scheduler.get_last_lr()[0]}
+            metrics.update({f"val_{k}": v for k, v in evaluate_windows(model, val, *val_draw, config).items()})
+            state["elapsed_s"] = time.perf_counter() - started
+            metrics["elapsed_s"] = state["elapsed_s"]
+            improved = metrics["val_loss"] < state["best_loss"]
+            state["epoch"] = epoch
+            if improved:
+                state.update(best_loss=metrics["val_loss"], best_epoch=epoch, stale=0)
+            else:
+                state["stale"] += 1
+            state["history"].append(metrics)
+            board.scalars(epoch, metrics, "epoch")
+            training_state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+                              "generator": generator.get_state(), **{k: state[k] for k in state}}
+            payload = {**base, "normalisation": model.normalisation(), "state_dict": model.state_dict(),
+                       "training": training_state}
+            if improved:
+                threshold = _threshold(model, val, neg_rows, tc.threshold_false_alarm_rate)
+                save_checkpoint(out_dir / "best.pt", {**payload, "detector": {**detector_info, **threshold},
+                                                      "metrics": metrics})
+            save_checkpoint(out_dir / "last.pt", {**payload, "detector": {**detector_info, "threshold": math.inf,
+                                                                          "false_alarm_rate": None},
+                                                  "metrics": metrics})
+            atomic_write_json(out_dir / "history.json", _json_safe(state["history"]))
+            if progress:
+                print(f"epoch {epoch}: train {metrics['train_loss']:.4f}  val {metrics['val_loss']:.4f}  "
+                      f"AUC {metrics['val_auc']:.4f}  phi MAE {metrics['val_phi_mae_deg']:.2f} deg"
+                      f"{'  *' if improved else ''}  ({metrics['elapsed_s']:.0f} s)")
+            if on_epoch_end is not None:
+                on_epoch_end(epoch, metrics)
+            if tc.time_limit_s and state["elapsed_s"] >= tc.time_limit_s:
+                break
+    finally:
+        board.close()
+    summary = {"leakgym_version": __version__, "epochs": state["epoch"], "best_epoch": state["best_epoch"],
+               "best_val_loss": state["best_loss"], "train_time_s": state["elapsed_s"],
+               "train_traces": len(train), "val_traces": len(val), "threads": config.threads,
+               "best": state["history"][state["best_epoch"] - 1] if state["best_epoch"] else None,
+               "checkpoint": os.fspath(out_dir / "best.pt")}
+    atomic_write_json(out_dir / "summary.json", _json_safe(summary))
+    return summary
+
+
+def _threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: float) -> dict[str, float]:
+    """Threshold for ``rate`` false alarms per window on every call of the validation negatives."""
+    if neg_rows.numel() == 0:
+        raise ConfigError("the validation split has no leak-free traces to set the threshold on")
+    rows, calls = val.all_calls(neg_rows)
+    scores = []
+    for start in range(0, rows.numel(), 8192):
+        b = val.batch(rows[start:start + 8192], calls[start:start + 8192])
+        scores.append(run_model(model, b["forces"], b["speed"], b["pressure"])["score"])
+    scores = np.concatenate(scores)
+    return {"threshold": threshold_for_rate(scores, rate), "false_alarm_rate": rate,
+            "threshold_windows": int(scores.size)}
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN and infinities as None (JSON has no NaN)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value

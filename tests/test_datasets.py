@@ -1,0 +1,242 @@
+"""Window datasets: labels against the simulator, determinism, chunked writing, the manifest,
+interrupted runs and strict configs."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from leakgym.datasets import (KIND_NAMES, DatasetError, dataset_config, generate_dataset, load_dataset,
+                              simulate_batch, verify_dataset)
+from leakgym.datasets.storage import NpyAppender
+from leakgym.envs.config import load_yaml
+from leakgym.physics.contact import FEATURE_LEAK
+from leakgym.scenario import Scenario, feature_row
+from leakgym.simulator import BatchSimulator
+from leakgym.validation import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "configs" / "dataset" / "tiny.yaml"
+LEAK, CLEAN, JOINT, DEPOSIT, SPEED_CHANGE = range(5)
+
+
+def tiny(splits=None, **overrides):
+    """The tiny config, with its splits replaced by ``splits`` if given."""
+    data = load_yaml(TINY)
+    if splits is not None:
+        data["splits"] = splits
+    return dataset_config(data, **overrides)
+
+
+def small_config():
+    return tiny({"train": 120, "val": 40})
+
+
+def file_digests(directory: Path) -> dict[str, str]:
+    return {p.relative_to(directory).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(directory.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def batch():
+    config = dataset_config(TINY)
+    params, sampling = config.split_params("train")
+    return config, params, simulate_batch(params, sampling, config, 96, np.random.default_rng(3))
+
+
+def test_labels_match_the_simulators_truth(batch):
+    config, params, data = batch
+    kind, n = data["kind"], data["kind"].size
+    assert set(np.unique(kind)) == set(range(len(KIND_NAMES)))  # every kind drawn
+    trace = config.trace_samples("train")
+    assert data["forces"].shape == (n, trace, 2) and data["speed"].shape == (n, trace)
+    leak_fz, other_fz = np.abs(data["truth"][..., 0]), np.abs(data["truth"][..., 1])
+    has_feature = np.isin(kind, (LEAK, JOINT, DEPOSIT))
+    # The event sample is where the simulator's own position passes the feature.
+    nearest = np.argmin(np.abs(data["position"] - data["feature_position"][:, None]), axis=1)
+    np.testing.assert_array_equal(data["event_sample"][has_feature], nearest[has_feature])
+    assert np.all(data["event_sample"][~has_feature] == -1)
+    step = params.timing.samples_per_control_step
+    assert np.all(data["event_sample"][has_feature] >= config.window_samples - step)
+    assert np.all(data["event_sample"][has_feature] < config.window_samples)
+    # Leak traces: the leak force is present and peaks at the label; nothing else pushes.
+    leak = kind == LEAK
+    np.testing.assert_array_equal(data["leak"], leak)
+    np.testing.assert_allclose(data["fz_peak"][leak], leak_fz[leak].max(axis=1), rtol=1e-6)
+    assert np.all(data["fz_peak"][leak] > 0) and np.all(other_fz[leak] == 0)
+    bumps = np.isin(kind, (JOINT, DEPOSIT))
+    assert np.all(data["other_fz_peak"][bumps] > 0) and np.all(leak_fz[bumps] == 0)
+    quiet = np.isin(kind, (CLEAN, SPEED_CHANGE))
+    assert np.all(leak_fz[quiet] == 0) and np.all(other_fz[quiet] == 0)
+    # Leak parameters within the scenario ranges; NaN where there is no leak.
+    sc = params.scenario
+    d_mm = data["diameter"][leak] * 1e3
+    assert np.all((d_mm >= sc.leak_diameter_mm_range[0] * 0.999) & (d_mm <= sc.leak_diameter_mm_range[1] * 1.001))
+    p_bar = data["pressure"] / 1e5
+    assert np.all((p_bar >= sc.pressure_bar_range[0] * 0.999) & (p_bar <= sc.pressure_bar_range[1] * 1.001))
+    assert np.all((data["phi"][leak] >= 0) & (data["phi"][leak] < 2 * np.pi))
+    assert np.all(np.isnan(data["phi"][~leak])) and np.all(np.isnan(data["diameter"][~leak]))
+    # Speeds: constant (and of the labelled direction) except for the speed changes.
+    speed = data["speed"]
+    constant = kind != SPEED_CHANGE
+    np.testing.assert_allclose(speed[constant], speed[constant][:, :1].repeat(trace, axis=1), atol=1e-6)
+    assert np.all(np.sign(speed[:, 0]) == data["direction"])
+    assert np.all(np.ptp(speed[kind == SPEED_CHANGE], axis=1) > 1e-3)
+    lo, hi = config.split_params("train")[1].speed_range
+    assert np.all((np.abs(speed[constant][:, 0]) >= lo - 1e-6) & (np.abs(speed[constant][:, 0]) <= hi + 1e-6))
+
+
+def test_leak_traces_are_reproduced_from_their_labels():
+    """Noise off and a nominal drum: re-simulating a leak from the stored labels alone (angle,
+    diameter, pressure, speed, event sample) with a fresh BatchSimulator gives the trace."""
+    config = dataset_config(TINY, simulator={"noise": {"sensor_white": False, "roughness": False,
+                                                       "vibration": False, "drift": False},
+                                             "scenario": {"drum_variation": 0.0}},
+                            sampling={"leak_fraction": 1.0})
+    params, sampling = config.split_params("train")
+    data = simulate_batch(params, sampling, config, 6, np.random.default_rng(11))
+    trace, pre = config.trace_samples("train"), 400
+    band, approach = params.contact.band_length, params.contact.approach_length
+    sim = BatchSimulator(params, 6, samples_per_step=pre + trace)
+    start = 1.0
+    for i in range(6):
+        v = float(data["speed"][i, 0])
+        # Where a robot started at `start` is at sample pre + event (positions after each sample).
+        x = start + v * (pre + int(data["event_sample"][i]) + 1) / params.timing.sample_rate_hz
+        row = feature_row(FEATURE_LEAK, x, float(data["phi"][i]), float(data["diameter"][i]),
+                          float(data["pressure"][i]), band, approach)
+        sim.load(i, Scenario(row[None], np.zeros(0), float(data["pressure"][i]), params.drum.lumped(), 0, 0.0, 9.0),
+                 position=start, speed=v)
+    out = sim.step(data["speed"][:, 0] / params.robot.max_speed)
+    forces = out.forces[:, pre:]
+    reference = np.abs(out.truth[:, pre:, 0]).max(axis=1)
+    # Sub-sample placement differs by at most half a sample: the peaks agree to a few percent.
+    np.testing.assert_allclose(data["fz_peak"], reference, rtol=0.05)
+    for i in range(6):
+        a, b = data["forces"][i].ravel(), forces[i].ravel()
+        assert np.corrcoef(a, b)[0, 1] > 0.99
+        assert np.abs(a - b).max() < 0.1 * np.abs(b).max()
+
+
+def test_same_seed_same_bytes_and_other_seed_differs(tmp_path):
+    config = small_config()
+    generate_dataset(config, tmp_path / "a", seed=5, progress=False)
+    generate_dataset(config, tmp_path / "b", seed=5, progress=False)
+    generate_dataset(config, tmp_path / "c", seed=6, progress=False)
+    a, b, c = (file_digests(tmp_path / name) for name in "abc")
+    assert a == b and "manifest.json" in a and len(a) == 1 + 2 * 13
+    assert a["train/forces.npy"] != c["train/forces.npy"]
+    # A split's bytes do not depend on which other splits the dataset has.
+    generate_dataset(tiny({"val": 40}), tmp_path / "d", seed=5, progress=False)
+    assert file_digests(tmp_path / "d")["val/forces.npy"] == a["val/forces.npy"]
+
+
+def test_chunks_are_appended_and_the_files_load_memory_mapped(tmp_path):
+    config = tiny({"train": 100}, batch_size=32)
+    seen = []
+    generate_dataset(config, tmp_path / "d", seed=1, progress=False, callback=lambda *a: seen.append(a))
+    assert seen == [("train", 32, 100), ("train", 64, 100), ("train", 96, 100), ("train", 100, 100)]
+    ds = load_dataset(tmp_path / "d", verify=True)
+    split = ds.split("train")
+    assert isinstance(split["forces"], np.memmap) and len(split) == 100
+    manifest = ds.manifest
+    assert manifest["seed"] == 1 and manifest["fields"]["forces"]["unit"] == "N"
+    assert manifest["splits"]["train"]["kind_counts"] == {
+        name: int(np.sum(split["kind"] == k)) for k, name in enumerate(KIND_NAMES)}
+    # A call window is the trace slice the environment would pass.
+    rows, calls = np.array([3, 7]), np.array([0, 2])
+    forces, speed = split.windows(rows, calls)
+    s, w = split.stride, split.window_samples
+    np.testing.assert_array_equal(forces[1], split["forces"][7, 2 * s: 2 * s + w])
+    np.testing.assert_array_equal(speed[0], split["speed"][3, :w])
+    lag = split.call_lag(2)
+    events = np.asarray(split["event_sample"])
+    assert np.all(lag[events >= 0] == events[events >= 0] - 2 * s) and np.all(lag[events < 0] == -1)
+
+
+def test_npy_appender_writes_what_numpy_reads(tmp_path):
+    rng = np.random.default_rng(0)
+    chunks = [rng.standard_normal((n, 3, 2)).astype(np.float32) for n in (4, 1, 5)]
+    writer = NpyAppender(tmp_path / "x.npy", np.float32, (10, 3, 2))
+    for chunk in chunks:
+        writer.append(chunk)
+    digest = writer.close()
+    loaded = np.load(tmp_path / "x.npy", allow_pickle=False)
+    np.testing.assert_array_equal(loaded, np.concatenate(chunks))
+    assert digest == hashlib.sha256((tmp_path / "x.npy").read_bytes()).hexdigest()
+    short = NpyAppender(tmp_path / "y.npy", np.float32, (10, 3, 2))
+    short.append(chunks[0])
+    with pytest.raises(ValueError, match="4 rows written, 10 expected"):
+        short.close()
+
+
+def test_checksums_catch_a_changed_or_missing_file(tmp_path):
+    generate_dataset(small_config(), tmp_path / "d", seed=0, progress=False)
+    verify_dataset(tmp_path / "d")
+    target = tmp_path / "d" / "val" / "phi.npy"
+    data = bytearray(target.read_bytes())
+    data[-1] ^= 0xFF
+    target.write_bytes(bytes(data))
+    with pytest.raises(DatasetError, match=r"val/phi\.npy.*fails its checksum"):
+        verify_dataset(tmp_path / "d")
+    target.unlink()
+    with pytest.raises(DatasetError, match=r"phi\.npy.*missing"):
+        verify_dataset(tmp_path / "d")
+
+
+def test_an_interrupted_run_leaves_nothing_that_looks_complete(tmp_path):
+    config = tiny({"train": 100, "val": 40}, batch_size=32)
+
+    def interrupt(split, written, total):
+        if written >= 64:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        generate_dataset(config, tmp_path / "d", seed=0, progress=False, callback=interrupt)
+    assert list(tmp_path.iterdir()) == []
+    # Replacing an existing dataset: a failed run keeps the old one intact.
+    generate_dataset(small_config(), tmp_path / "d", seed=0, progress=False)
+    before = file_digests(tmp_path / "d")
+    with pytest.raises(KeyboardInterrupt):
+        generate_dataset(config, tmp_path / "d", seed=9, progress=False, overwrite=True, callback=interrupt)
+    assert file_digests(tmp_path / "d") == before and [p.name for p in tmp_path.iterdir()] == ["d"]
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        generate_dataset(small_config(), tmp_path / "d", seed=0, progress=False)
+    # A directory without a manifest is not a dataset.
+    (tmp_path / "e").mkdir()
+    with pytest.raises(DatasetError, match="no manifest.json"):
+        load_dataset(tmp_path / "e")
+
+
+@pytest.mark.parametrize("override, message", [
+    ({"sampling": {"leak_fraction": 1.5}}, r"leak_fraction must be in \[0, 1\]"),
+    ({"sampling": {"leak_fractoin": 0.5}}, r"unknown key\(s\) sampling\.leak_fractoin"),
+    ({"window_samples": "128"}, r"window_samples must be an integer"),
+    ({"simulator": {"noize": {}}}, r"simulator\.noize"),
+    ({"splits": {"test": {"traces": 10, "sampling": {"speed_range": [0.5, 2.0]}}}}, r"exceeds robot\.max_speed"),
+    ({"splits": {"test": {"traces": 10, "simulator": {"noise": {"sensor_noise_std": -1.0}}}}},
+     r"split 'test'.*sensor_noise_std must be >= 0"),
+    ({"splits": {"test": {"tracs": 10}}}, r"splits\.test\.traces is required"),
+])
+def test_bad_config_names_the_field(override, message):
+    with pytest.raises(ConfigError, match=message):
+        dataset_config(TINY, **override)
+
+
+def test_split_settings_override_the_common_ones():
+    config = dataset_config(TINY)
+    ood, _ = config.split_params("ood")
+    base, _ = config.split_params("train")
+    assert ood.noise.sensor_noise_std == pytest.approx(2.0 * base.noise.sensor_noise_std)
+    assert ood.scenario.drum_variation == 0.12 and base.scenario.drum_variation == 0.03
+    ideal, sampling = config.split_params("ideal")
+    assert ideal.noise.sensor_white and not (ideal.noise.roughness or ideal.noise.vibration or ideal.noise.drift)
+    assert sampling.kind_probabilities[0] == 1.0
+    # The manifest's config rebuilds the same config.
+    assert dataset_config(json.loads(json.dumps(config.to_dict()))) == config
+    assert dataclasses.replace(config) == config
