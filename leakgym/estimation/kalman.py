@@ -197,15 +197,19 @@ def run_smoother(gains: SmootherGains, y: np.ndarray, keep: slice = slice(None),
     pred = np.empty((samples + 1, n_windows, pp.shape[1]))
     pred[0] = 0.0
     for k in range(samples):
-        pred[k + 1] = pred[k] @ pp[k] + from_data[k]
-    filtered = pred[:samples] @ up + ys @ np.swapaxes(gains.gains[model], 1, 2)
+        np.matmul(pred[k], pp[k], out=pred[k + 1])
+        pred[k + 1] += from_data[k]
+    filtered = pred[:samples] @ up
+    filtered += ys @ np.swapaxes(gains.gains[model], 1, 2)
     if not smooth:
         return np.ascontiguousarray(filtered[..., keep])
     width = len(range(pp.shape[1])[keep])
     out = np.empty((samples, n_windows, width))
-    state = filtered[samples - 1]
+    state, scratch = filtered[samples - 1].copy(), np.empty_like(filtered[0])
     out[samples - 1] = state[:, keep]
     for k in range(samples - 2, -1, -1):
-        state = filtered[k] + (state - pred[k + 1]) @ cs[k]
+        state -= pred[k + 1]
+        np.matmul(state, cs[k], out=scratch)
+        np.add(scratch, filtered[k], out=state)
         out[k] = state[:, keep]
     return out
