@@ -104,14 +104,14 @@ def test_noise_free_leaks_give_angle_force_and_time_in_both_directions(reconstru
                         pressure=np.full(phi.size, 3e5))
     out = reconstructor.estimate(w.forces, w.speed, np.full(phi.size, 3e5))
     peak = np.abs(w.leak_fz).max(axis=1)  # the simulator's own tangential force, N
-    assert np.degrees(np.abs(angle_error(out.phi, phi))).max() < 2.0
-    np.testing.assert_allclose(out.fz, peak, rtol=0.10)
+    assert np.degrees(np.abs(angle_error(out.phi, phi))).max() < 0.5
+    np.testing.assert_allclose(out.fz, peak, rtol=0.05)
     assert np.abs(out.lag - EVENT).max() <= 3
     assert np.all((out.phi >= 0.0) & (out.phi < 2.0 * math.pi))
     # The torque itself: Eq. 7 applied to the simulator's force, as the kernel applies it.
     true = w.leak_fz[..., None] * PARAMS.drum.membrane_radius * np.stack([-np.sin(phi), np.cos(phi)], 1)[:, None]
     error = np.sqrt(((out.torque - true) ** 2).sum(axis=(1, 2)) / (true**2).sum(axis=(1, 2)))
-    assert error.max() < 0.3 and error.mean() < 0.15
+    assert error.max() < 0.25 and error.mean() < 0.15
 
 
 def test_the_causal_filter_also_recovers_the_angle():
@@ -132,9 +132,9 @@ def test_default_noise_still_gives_the_angle_of_a_3mm_3bar_leak(reconstructor):
     forces = w.forces + _drift_offsets(rng, phi.size)[:, None, :]
     out = reconstructor.estimate(forces, w.speed, np.full(phi.size, 3e5))
     rms = math.degrees(math.sqrt(np.mean(angle_error(out.phi, phi) ** 2)))
-    assert rms < 4.0
+    assert rms < 3.0
     peak = np.abs(w.leak_fz).max(axis=1)
-    assert math.sqrt(np.mean((out.fz / peak - 1.0) ** 2)) < 0.15
+    assert math.sqrt(np.mean((out.fz / peak - 1.0) ** 2)) < 0.1
     assert np.all(out.score >= reconstructor.threshold)
 
 
