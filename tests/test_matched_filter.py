@@ -72,6 +72,7 @@ def test_meets_protocol(noisy):
     assert np.all((out.phi >= 0.0) & (out.phi < 2 * np.pi))
     assert np.all((out.lag >= 0) & (out.lag < w))
     assert np.all(out.score >= 0.0) and np.all(out.size >= 0.0)
+    assert out.score[0] == 0.0  # no score while (nearly) standing
     empty = noisy.score_windows(np.zeros((0, w, 2)), np.zeros((0, w)), np.zeros(0))
     assert empty.score.shape == (0,) and empty.lag.dtype == np.int64
 

@@ -341,11 +341,9 @@ class FilterBank:
         used are kept."""
         cache = self.__dict__.setdefault("_shifted_cache", {})
         if b not in cache:
-            w = self.window_samples
             lags = self.wide_start[b] + np.arange(self.wide)
-            r = self.responses[b][:, np.arange(w)[:, None] - lags[None, :] + (w - 1)]  # (D, i, l, ch, axis)
-            g = np.ascontiguousarray(r.transpose(1, 3, 0, 2, 4)).reshape(2 * w, self.diameters.size, self.wide, 2)
-            gg = (g[..., [0, 0, 1]] * g[..., [0, 1, 1]]).reshape(2 * w, -1)
+            g = np.stack([_template_matrix(r, self.window_samples, lags) for r in self.responses[b]], axis=1)
+            gg = (g[..., [0, 0, 1]] * g[..., [0, 1, 1]]).reshape(g.shape[0], -1)
             if len(cache) >= 4:
                 cache.pop(next(iter(cache)))
             cache[b] = (g, gg)
@@ -407,15 +405,17 @@ def _offset_complement(window: int) -> np.ndarray:
     return scipy.linalg.null_space(offsets.T)
 
 
-def _template_matrix(responses: np.ndarray, window: int) -> np.ndarray:
-    """Templates of every lag: (2W, W, 2) with ``[2 i + ch, l, axis] = r[i - l, ch, axis]``.
+def _template_matrix(responses: np.ndarray, window: int, lags: np.ndarray | None = None) -> np.ndarray:
+    """Templates of ``lags`` (default: all W): (2W, L, 2) with ``[2 i + ch, l, axis] =
+    r[i - lags[l], ch, axis]``.
 
-    ``responses`` is one bin of :func:`.response.event_responses` with half length W - 1.
+    ``responses`` is one bin and diameter of :func:`.response.event_responses` with half
+    length W - 1.
     """
-    i = np.arange(window)
-    idx = i[:, None] - i[None, :] + (window - 1)  # (i, l)
+    lags = np.arange(window) if lags is None else lags
+    idx = np.arange(window)[:, None] - lags[None, :] + (window - 1)  # (i, l)
     g = responses[idx]  # (i, l, ch, axis)
-    return g.transpose(0, 2, 1, 3).reshape(2 * window, window, 2)
+    return g.transpose(0, 2, 1, 3).reshape(2 * window, lags.size, 2)
 
 
 def _design_bin(sigma: np.ndarray, templates: np.ndarray, basis: np.ndarray, band: int) -> dict:
@@ -598,7 +598,18 @@ class MatchedFilterDetector:
     window_samples : int
     threshold : float
         ``ln(1000 / (false_alarms_per_km * v_max S T_s))``.
+    standstill_speed : float
+        ``2 v_eps`` (``contact.smoothing_speed``), m/s: a window in which ``|v|`` falls below
+        it at any sample scores 0. Below it friction has not saturated and the pulse model
+        does not hold (a stop, a reversal, the start of an episode, where the environment's
+        window is also still zero-filled).
     bank : FilterBank
+
+    Notes
+    -----
+    The noise-scale law ``rho_b`` is evaluated at the largest ``|v|`` in the window (noise
+    follows the current speed; under acceleration this is the conservative choice), the
+    speed bin and the direction at the window's mean velocity.
     """
 
     def __init__(self, params: SimulatorParams | None = None, window_samples: int = 128,
@@ -646,6 +657,7 @@ class MatchedFilterDetector:
                                    nominal_diameter_mm * 1e-3, noise_floor, calibration_samples,
                                    4, tail_fraction, calibration_seed)
         self.threshold = float(math.log(1000.0 / (false_alarms_per_km * ref_step)))
+        self.standstill_speed = 2.0 * params.contact.smoothing_speed
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(window_samples={self.window_samples}, "
@@ -672,10 +684,12 @@ class MatchedFilterDetector:
         y = forces.reshape(n, 2 * self.window_samples)
         raw, c, best = bank.statistics(y, bins)
         lag = bank.lag_start[bins] + best
-        stat = bank.normalise(raw, abs_speed, bins)
+        stat = bank.normalise(raw, np.abs(speed).max(axis=1), bins)
         # ln(ell(v) / ell_ref) = ln(|v| / v_max), with |v| held to the bank's speed range.
         travel = np.log(np.clip(abs_speed, bank.edges[0], bank.edges[-1]) / bank.edges[-1])
         score = np.maximum(bank.neg_log_survival(stat, bins) + travel, 0.0)
+        # Windows in which the robot (nearly) stands at some sample score 0 (see the class notes).
+        score[np.abs(speed).min(axis=1) < self.standstill_speed] = 0.0
         # Strong windows (and any with clipped readings): estimates from every lag.
         clipped = bank.clipped(y)
         strong = np.flatnonzero((score >= self.threshold) | clipped.any(axis=1))
