@@ -120,8 +120,8 @@ def test_the_causal_filter_also_recovers_the_angle():
                         pressure=np.full(phi.size, 3e5))
     out = InputReconstructor(PARAMS, method="filter", threshold=1.0).estimate(
         w.forces, w.speed, np.full(phi.size, 3e5))
-    assert np.degrees(np.abs(angle_error(out.phi, phi))).max() < 3.0
-    np.testing.assert_allclose(out.fz, np.abs(w.leak_fz).max(axis=1), rtol=0.2)
+    assert np.degrees(np.abs(angle_error(out.phi, phi))).max() < 1.0
+    np.testing.assert_allclose(out.fz, np.abs(w.leak_fz).max(axis=1), rtol=0.1)
 
 
 def test_default_noise_still_gives_the_angle_of_a_3mm_3bar_leak(reconstructor):
