@@ -1,11 +1,14 @@
 """Controlled simulator runs for estimation work: windows of one leak pass at constant speed.
 
+It also evaluates the core force law (Eq. 1-2) for a leak's pulse shape (``leak_force_shape``),
+which sets the reconstructor's reference pulse and the pressure behind a requested peak force.
+
 Calibration of the reconstructor (leak-free windows), the Cramér-Rao bound (noise-free
 windows under parameter perturbations) and the tests all need the same thing: the actual
 batched simulator (``leakgym.simulator.BatchSimulator``), a pipe with at most one leak, a robot
 held at constant speed, and a window of ``W`` sensor samples cut so that the membrane centre is
 over the hole at a chosen sample. This module builds those scenarios with the core's own
-``Scenario`` and ``feature_row`` and runs them; it computes no physics itself.
+``Scenario`` and ``feature_row`` and runs them; it re-derives no physics.
 """
 
 from __future__ import annotations
