@@ -23,7 +23,8 @@ def check_window_batch(window_samples: int, forces, speed, pressure) -> tuple[np
     if pressure.shape != (n,):
         raise ValueError(f"pressure must have shape ({n},), got {pressure.shape}")
     for name, value in (("forces", forces), ("speed", speed), ("pressure", pressure)):
-        if not np.isfinite(value).all():
+        # One reduction first (finite inputs of physical size cannot overflow the sum).
+        if not np.isfinite(value.sum()) and not np.isfinite(value).all():
             where = tuple(int(i) for i in np.argwhere(~np.isfinite(value))[0])
             raise ValueError(f"{name}{list(where)} = {value[where]!r} is not finite")
     if np.any(pressure < 0.0):

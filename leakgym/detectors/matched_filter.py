@@ -239,10 +239,10 @@ class FilterBank:
             stat, c_best, k = stat[inverse], c_best[inverse], k[inverse]
         return stat, c_best, k
 
-    def clipped(self, y: np.ndarray) -> np.ndarray:
-        """(N, 2W) bool: the readings a force sensor clipped (none without FSR effects)."""
-        if self.clip is None:
-            return np.zeros(y.shape, dtype=bool)
+    def clipped(self, y: np.ndarray) -> np.ndarray | None:
+        """(N, 2W) bool: the readings a force sensor clipped; None if there are none."""
+        if self.clip is None or y.size == 0 or (y.min() > self.clip[0] and y.max() < self.clip[1]):
+            return None
         return (y <= self.clip[0]) | (y >= self.clip[1])
 
     def refine(self, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray):
@@ -680,21 +680,26 @@ class MatchedFilterDetector:
         mean_speed = speed.mean(axis=1)
         sign = np.where(mean_speed < 0.0, -1.0, 1.0)
         abs_speed = np.abs(mean_speed)
+        speed_abs = np.abs(speed)
         bins = bank.bin_of(abs_speed)
         y = forces.reshape(n, 2 * self.window_samples)
         raw, c, best = bank.statistics(y, bins)
         lag = bank.lag_start[bins] + best
-        stat = bank.normalise(raw, np.abs(speed).max(axis=1), bins)
+        stat = bank.normalise(raw, speed_abs.max(axis=1), bins)
         # ln(ell(v) / ell_ref) = ln(|v| / v_max), with |v| held to the bank's speed range.
         travel = np.log(np.clip(abs_speed, bank.edges[0], bank.edges[-1]) / bank.edges[-1])
         score = np.maximum(bank.neg_log_survival(stat, bins) + travel, 0.0)
         # Windows in which the robot (nearly) stands at some sample score 0 (see the class notes).
-        score[np.abs(speed).min(axis=1) < self.standstill_speed] = 0.0
-        # Strong windows (and any with clipped readings): estimates from every lag.
+        score[speed_abs.min(axis=1) < self.standstill_speed] = 0.0
+        # Strong windows (and any with clipped readings): estimates from a wider lag search.
         clipped = bank.clipped(y)
-        strong = np.flatnonzero((score >= self.threshold) | clipped.any(axis=1))
+        strong = score >= self.threshold
+        if clipped is not None:
+            strong |= clipped.any(axis=1)
+        strong = np.flatnonzero(strong)
         if strong.size:
-            c[strong], lag[strong] = bank.refine(y[strong], bins[strong], clipped[strong])
+            cut = np.zeros((strong.size, y.shape[1]), dtype=bool) if clipped is None else clipped[strong]
+            c[strong], lag[strong] = bank.refine(y[strong], bins[strong], cut)
         c = c * sign[:, None]  # the bank's templates are for travel in +z
         return dict(
             statistic=stat, c1=c[:, 0], c2=c[:, 1], bin=bins, refined=np.isin(np.arange(n), strong),
