@@ -9,7 +9,7 @@ from ..simulator import SimulatorParams
 from ..validation import ConfigError
 from .protocol import check_detector
 
-DETECTOR_NAMES = ("matched_filter",)
+DETECTOR_NAMES = ("matched_filter", "input_reconstruction")
 
 
 def make_detector(spec: Any, params: SimulatorParams):
@@ -18,7 +18,8 @@ def make_detector(spec: Any, params: SimulatorParams):
     Parameters
     ----------
     spec : None, str, mapping or detector object
-        ``None`` or ``"matched_filter"``: the model-based baseline with default settings.
+        ``None`` or ``"matched_filter"``: the model-based baseline with default settings;
+        ``"input_reconstruction"``: the Kalman input-reconstruction detector.
         A path to a ``.pt`` checkpoint: a trained :class:`agents.detection.TorchDetector`.
         A mapping ``{"kind": "matched_filter", ...kwargs}`` or ``{"checkpoint": path, ...}``.
         Any object meeting :class:`~leakgym.detectors.LeakDetector` is used as it is.
@@ -42,6 +43,10 @@ def make_detector(spec: Any, params: SimulatorParams):
             from .matched_filter import MatchedFilterDetector
 
             return MatchedFilterDetector(params, **options)
+        if kind == "input_reconstruction":
+            from ..estimation import InputReconstructor
+
+            return InputReconstructor(params, **options)
         raise ConfigError(f"detector.kind={kind!r} is unknown; valid: {DETECTOR_NAMES} or a checkpoint")
     check_detector(spec)
     return spec
