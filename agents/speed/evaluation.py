@@ -1,0 +1,432 @@
+"""Evaluate a trained speed policy against every baseline on the same held-out sections.
+
+Each policy (the trained one, the constant-speed grid, the heuristic) plays one episode per
+seed ``seed, seed + 1, ..., seed + episodes - 1``, batched in one inspection core
+(:mod:`.rollout`), with the environment configuration and detector stored in the policy
+checkpoint (or another detector). Figures per policy, each with a 95 % bootstrap interval
+over episodes (the same resamples for every policy):
+
+* ``return``: mean undiscounted episode return;
+* ``recall``: leaks found / leaks present, :math:`\\sum_e f_e / \\sum_e n_e`;
+* ``false_alarms_per_km``: false alarms per km of pipe inspected;
+* ``phi_mae_deg``: mean absolute angle error of the found leaks, degrees;
+* ``effective_speed``: pipe inspected per second of mission time,
+  :math:`\\sum_e d_e / \\sum_e T_e` (m/s), with :math:`d_e` the farthest position reached;
+* ``time_per_leak_s``: mission time per leak found, :math:`\\sum_e T_e / \\sum_e f_e`.
+
+Pareto dominance over the constant-speed front is judged two ways: against the
+constant speed with the best return (recall no lower, effective speed at least 1.2 times
+higher), and against the front interpolated linearly at the policy's own effective speed
+(recall higher with non-overlapping intervals).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+
+import leakgym
+from leakgym.detectors.factory import make_detector
+from leakgym.envs.config import build_config
+from leakgym.envs.core import InspectionCore
+from leakgym.io import atomic_open, atomic_write_json
+from leakgym.validation import ConfigError, require_int
+
+from .baselines import ConstantSpeedPolicy, baseline_policies
+from .checkpoint import CheckpointError, ObservationNormalizer, load_model, read_meta
+from .rollout import EpisodeResults, EpisodeTrace, run_episodes
+
+METRICS = ("return", "recall", "false_alarms_per_km", "phi_mae_deg", "effective_speed", "time_per_leak_s")
+METRIC_LABELS = {"return": "return", "recall": "recall", "false_alarms_per_km": "FA/km",
+                 "phi_mae_deg": "phi MAE deg", "effective_speed": "eff. speed m/s",
+                 "time_per_leak_s": "s per leak"}
+SPEEDUP = 1.2
+CONFIDENCE = 0.95
+BOOTSTRAP = 2000
+
+
+class SB3Policy:
+    """A trained SB3 model behind the baselines' ``predict`` interface (normalised obs,
+    deterministic actions)."""
+
+    def __init__(self, model, normalizer: ObservationNormalizer, name: str) -> None:
+        self.model = model
+        self.normalizer = normalizer
+        self.name = name
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        action, _ = self.model.predict(self.normalizer(np.asarray(observation)), deterministic=True)
+        return action, None
+
+
+def resolve_policy_path(policy: str | os.PathLike, best: bool = False) -> Path:
+    """A run directory's final model (or ``best_model.zip`` with ``best``), or a zip itself."""
+    from .training import ENV_NAME
+
+    path = Path(policy)
+    if path.is_dir():
+        candidate = path / ("best_model.zip" if best else f"{ENV_NAME}.zip")
+        if not candidate.is_file():
+            raise CheckpointError(f"run directory {os.fspath(path)!r} has no {candidate.name}")
+        return candidate
+    if not path.is_file():
+        raise CheckpointError(f"policy {os.fspath(path)!r} is neither a run directory nor a model zip")
+    return path
+
+
+# -- metrics -----------------------------------------------------------------------------
+def _ratio(num: np.ndarray, den: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """sum(num[idx]) / sum(den[idx]) for each resample row of ``idx`` (NaN where 0 / 0)."""
+    n, d = num[idx].sum(axis=-1), den[idx].sum(axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(d > 0, n / np.where(d > 0, d, 1.0), np.nan)
+
+
+def metric_samples(results: EpisodeResults, idx: np.ndarray) -> dict[str, np.ndarray]:
+    """Every metric for each row of episode indices ``idx`` (shape (..., E))."""
+    errors = np.nan_to_num(results.phi_errors, nan=0.0).sum(axis=1)
+    counts = np.isfinite(results.phi_errors).sum(axis=1)
+    km = results.distance / 1000.0
+    return {
+        "return": results.episode_return[idx].mean(axis=-1),
+        "recall": _ratio(results.leaks_found, results.leaks_total, idx),
+        "false_alarms_per_km": _ratio(results.false_alarms, km, idx),
+        "phi_mae_deg": np.degrees(_ratio(errors, counts, idx)),
+        "effective_speed": _ratio(results.distance, results.mission_time, idx),
+        "time_per_leak_s": _ratio(results.mission_time, results.leaks_found, idx),
+    }
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def summarize(results: EpisodeResults, resamples: np.ndarray) -> dict[str, Any]:
+    """Point estimates with percentile bootstrap intervals, plus episode counts."""
+    everything = np.arange(results.seeds.size)
+    point = metric_samples(results, everything)
+    boot = metric_samples(results, resamples)
+    alpha = (1.0 - CONFIDENCE) / 2.0
+    out: dict[str, Any] = {}
+    for key in METRICS:
+        samples = boot[key][np.isfinite(boot[key])]
+        low, high = (np.quantile(samples, [alpha, 1.0 - alpha]) if samples.size else (np.nan, np.nan))
+        out[key] = {"value": _finite_or_none(point[key]), "ci_low": _finite_or_none(low),
+                    "ci_high": _finite_or_none(high)}
+    out["counts"] = {
+        "episodes": int(results.seeds.size), "leaks_total": int(results.leaks_total.sum()),
+        "leaks_found": int(results.leaks_found.sum()), "false_alarms": int(results.false_alarms.sum()),
+        "completed_sections": int(results.terminated.sum()), "reversals": int(results.reversals.sum()),
+        "rechecks": int(results.rechecks.sum()), "pipe_m": float(results.distance.sum()),
+        "mission_time_s": float(results.mission_time.sum()),
+    }
+    return out
+
+
+def _front_recall(speeds: np.ndarray, recalls: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Constant-speed recall interpolated linearly in effective speed (NaN outside the front)."""
+    order = np.argsort(speeds, axis=-1)
+    s = np.take_along_axis(speeds, order, axis=-1)
+    r = np.take_along_axis(recalls, order, axis=-1)
+    out = np.full(np.shape(at), np.nan)
+    for i in np.ndindex(np.shape(at)):
+        si, ri = s[i], r[i]
+        if si[0] <= at[i] <= si[-1]:
+            out[i] = np.interp(at[i], si, ri)
+    return out
+
+
+def dominance(results: dict[str, EpisodeResults], constants: Sequence[str], candidate: str,
+              resamples: np.ndarray) -> dict[str, Any]:
+    """Does ``candidate`` dominate the constant-speed front? (see the module docstring)"""
+    everything = np.arange(results[candidate].seeds.size)
+    point = {name: metric_samples(results[name], everything) for name in (*constants, candidate)}
+    best = max(constants, key=lambda name: point[name]["return"])
+    mine = point[candidate]
+    speed_ratio = mine["effective_speed"] / point[best]["effective_speed"]
+    criterion_speed = bool(mine["recall"] >= point[best]["recall"] and speed_ratio >= SPEEDUP)
+    boot = {name: metric_samples(results[name], resamples) for name in (*constants, candidate)}
+    front_speeds = np.stack([boot[name]["effective_speed"] for name in constants], axis=-1)
+    front_recalls = np.stack([boot[name]["recall"] for name in constants], axis=-1)
+    at = np.full(resamples.shape[0], mine["effective_speed"])
+    front = _front_recall(front_speeds, front_recalls, at)
+    front_point = _front_recall(np.array([point[n]["effective_speed"] for n in constants]),
+                                np.array([point[n]["recall"] for n in constants]),
+                                np.asarray(mine["effective_speed"]))
+    alpha = (1.0 - CONFIDENCE) / 2.0
+    own = boot[candidate]["recall"]
+    own_ci = np.nanquantile(own, [alpha, 1.0 - alpha])
+    finite = np.isfinite(front)
+    front_ci = np.nanquantile(front, [alpha, 1.0 - alpha]) if finite.mean() > 0.5 else np.array([np.nan, np.nan])
+    criterion_recall = bool(np.isfinite(front_ci).all() and own_ci[0] > front_ci[1])
+    return {
+        "best_constant": best,
+        "best_constant_return": float(point[best]["return"]),
+        "best_constant_recall": float(point[best]["recall"]),
+        "best_constant_effective_speed": float(point[best]["effective_speed"]),
+        "recall": float(mine["recall"]),
+        "effective_speed": float(mine["effective_speed"]),
+        "speed_ratio_vs_best_constant": float(speed_ratio),
+        "criterion_speed": criterion_speed,
+        "front_recall_at_same_speed": _finite_or_none(float(front_point)),
+        "front_recall_ci": [_finite_or_none(v) for v in front_ci],
+        "recall_ci": [_finite_or_none(v) for v in own_ci],
+        "criterion_recall": criterion_recall,
+        "dominates": criterion_speed or criterion_recall,
+    }
+
+
+# -- output ------------------------------------------------------------------------------
+def format_table(summary: dict[str, dict[str, Any]]) -> str:
+    """A fixed-width table: one row per policy, value [ci_low, ci_high] per metric."""
+    def cell(m: dict[str, Any], digits: int) -> str:
+        if m["value"] is None:
+            return "n/a"
+        low = "n/a" if m["ci_low"] is None else f"{m['ci_low']:.{digits}f}"
+        high = "n/a" if m["ci_high"] is None else f"{m['ci_high']:.{digits}f}"
+        return f"{m['value']:.{digits}f} [{low}, {high}]"
+
+    digits = {"return": 2, "recall": 3, "false_alarms_per_km": 1, "phi_mae_deg": 1, "effective_speed": 3,
+              "time_per_leak_s": 1}
+    rows = [["policy", *[METRIC_LABELS[k] for k in METRICS]]]
+    for name, stats in summary.items():
+        rows.append([name, *[cell(stats[k], digits[k]) for k in METRICS]])
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _figure(width: float, height: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=110)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save_png(fig, path: Path) -> None:
+    with atomic_open(path, "wb") as handle:
+        fig.savefig(handle, format="png")
+
+
+def pareto_figure(summary: dict[str, dict[str, Any]], constants: Sequence[str], path: Path) -> None:
+    """Recall against effective speed with 95 % intervals: the constant-speed front, the
+    heuristic and the trained policy."""
+    fig = _figure(6.4, 4.6)
+    ax = fig.add_subplot(1, 1, 1)
+
+    def point(name):
+        s, r = summary[name]["effective_speed"], summary[name]["recall"]
+        return (s["value"], r["value"], [[s["value"] - s["ci_low"]], [s["ci_high"] - s["value"]]],
+                [[r["value"] - r["ci_low"]], [r["ci_high"] - r["value"]]])
+
+    xs = [summary[n]["effective_speed"]["value"] for n in constants]
+    ys = [summary[n]["recall"]["value"] for n in constants]
+    order = np.argsort(xs)
+    ax.plot(np.asarray(xs)[order], np.asarray(ys)[order], "-", color="0.6", zorder=1, label="constant-speed front")
+    for name in summary:
+        x, y, xerr, yerr = point(name)
+        if name in constants:
+            style = dict(fmt="o", color="0.35", markersize=5)
+            ax.annotate(name.replace("constant ", ""), (x, y), textcoords="offset points", xytext=(4, 4),
+                        fontsize=7, color="0.35")
+        elif name == "heuristic":
+            style = dict(fmt="s", color="tab:orange", markersize=7, label="heuristic")
+        else:
+            style = dict(fmt="*", color="tab:blue", markersize=12, label=name)
+        ax.errorbar(x, y, xerr=xerr, yerr=yerr, capsize=2, zorder=3, **style)
+    ax.set_xlabel("effective inspection speed (m of pipe per s of mission time)")
+    ax.set_ylabel("recall (leaks found / leaks present)")
+    ax.set_title("Recall against effective speed (95 % bootstrap intervals)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    _save_png(fig, path)
+
+
+def reversal_steps(speed: np.ndarray, dead_band: float = 0.02) -> np.ndarray:
+    """Steps where the direction of travel changes, with a dead band (m/s) so that jitter
+    around standstill is not counted."""
+    direction = 0
+    out = []
+    for k, v in enumerate(speed):
+        new = 1 if v > dead_band else (-1 if v < -dead_band else direction)
+        if direction and new != direction:
+            out.append(k)
+        direction = new
+    return np.asarray(out, dtype=np.int64)
+
+
+def episode_figure(trace: EpisodeTrace, name: str, seed: int, path: Path) -> None:
+    """Position, speed, force and detector traces of one episode, with the leaks, joints,
+    alarms (found / false) and reversals marked."""
+    a = trace.arrays()
+    t = a["time"]
+    fig = _figure(8.0, 8.0)
+    axes = fig.subplots(4, 1, sharex=True, gridspec_kw=dict(height_ratios=(2.0, 1.2, 1.5, 1.0)))
+    pos_ax, speed_ax, force_ax, score_ax = axes
+    pos_ax.plot(t, a["position"], color="tab:blue", label="position")
+    for j in trace.joints:
+        pos_ax.axhline(j, color="0.6", linestyle=":", linewidth=1)
+    for x, found in zip(trace.leak_position, trace.leak_found):
+        pos_ax.axhline(x, color="tab:green" if found else "tab:red", linewidth=1.2, alpha=0.8)
+    matched = a["alarm_matched"]
+    if matched.size:
+        pos_ax.plot(a["alarm_time"][matched], a["alarm_position"][matched], "^", color="tab:green",
+                    markersize=8, label="alarm (leak found or re-check)")
+        pos_ax.plot(a["alarm_time"][~matched], a["alarm_position"][~matched], "x", color="tab:red",
+                    markersize=8, label="false alarm")
+    flips = reversal_steps(a["speed"])
+    if flips.size:
+        pos_ax.plot(t[flips], a["position"][flips], "o", mfc="none", color="k", markersize=7, label="reversal")
+        for ax in (speed_ax, force_ax):
+            for k in flips:
+                ax.axvline(t[k], color="k", linewidth=0.6, alpha=0.4)
+    pos_ax.plot([], [], color="tab:green", label="leak (found)")
+    pos_ax.plot([], [], color="tab:red", label="leak (missed)")
+    pos_ax.plot([], [], color="0.6", linestyle=":", label="joint")
+    pos_ax.set_ylabel("position (m)")
+    pos_ax.legend(loc="upper left", fontsize=7, ncol=2)
+    pos_ax.set_title(f"{name}: episode seed {seed}", fontsize=10)
+    speed_ax.plot(t, a["speed"], color="tab:blue", label="speed")
+    speed_ax.axhline(0.0, color="0.5", linewidth=0.8)
+    speed_ax.set_ylabel("speed (m/s)")
+    ts = np.arange(a["forces"].shape[0]) * trace.sample_period_s + trace.sample_period_s
+    force_ax.plot(ts, a["forces"][:, 0], color="k", linewidth=0.6, label="y1 (A)")
+    force_ax.plot(ts, a["forces"][:, 1], color="tab:red", linewidth=0.6, alpha=0.8, label="y2 (B)")
+    force_ax.set_ylabel("sensor force (N)")
+    force_ax.legend(loc="upper right", fontsize=7)
+    score_ax.plot(t, a["score"], color="tab:purple")
+    score_ax.axhline(1.0, color="tab:red", linestyle="--", linewidth=0.8)
+    score_ax.set_ylabel("score / threshold")
+    score_ax.set_xlabel("mission time (s)")
+    fig.align_ylabels(axes)
+    fig.tight_layout()
+    _save_png(fig, path)
+
+
+def save_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    """An animated GIF of rgb_array frames (Pillow, which matplotlib depends on)."""
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    with atomic_open(path, "wb") as handle:
+        images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
+                       duration=int(round(1000.0 / fps)), loop=0)
+
+
+def example_seed(config, seeds: np.ndarray) -> int:
+    """Index of the first section with a leak (for the example-episode figure)."""
+    for i, s in enumerate(seeds):
+        if config.simulator.sample_scenario(seeding.np_random(int(s))[0]).leaks.shape[0] > 0:
+            return i
+    return 0
+
+
+# -- entry point -------------------------------------------------------------------------
+def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, out_dir: str | os.PathLike,
+                      detector: Any = None, *, render: bool = False, best: bool = False, progress: bool = True,
+                      commands: Sequence[float] | None = None, render_every: int = 10) -> dict[str, Any]:
+    """Run the policy and every baseline on seeds ``seed .. seed + episodes - 1``; write the
+    JSON report and the figures to ``out_dir`` and return the report.
+
+    Parameters
+    ----------
+    policy_path : path
+        A run directory (its final model, or ``best_model.zip`` with ``best``) or a model zip.
+    episodes, seed : int
+    out_dir : path
+    detector : optional
+        Detector spec replacing the checkpoint's (``"matched_filter"`` or a ``.pt`` path).
+    render : bool
+        Also save the example episode as an animated GIF of rgb_array frames.
+    commands : sequence of float, optional
+        Normalised speeds of the constant-speed grid.
+    render_every : int
+        Control steps between rendered frames.
+
+    Returns
+    -------
+    dict
+        The report written to ``out_dir/evaluation.json``.
+    """
+    episodes = require_int("episodes", episodes, minimum=1)
+    seed = require_int("seed", seed, minimum=0)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = resolve_policy_path(policy_path, best)
+    meta = read_meta(path)
+    try:
+        config = build_config(meta["env_config"])
+    except (ConfigError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} holds an environment config this "
+                              f"leakgym cannot build: {exc}") from None
+    spec = meta.get("detector", "matched_filter") if detector is None else detector
+    det = make_detector(spec, config.simulator)
+    low, high = InspectionCore(1, config, det).observation_bounds()
+    model, meta = load_model(path, spaces.Box(low, high, dtype=np.float32))
+    name = str(meta.get("algo", "policy")).upper()
+    policies = [SB3Policy(model, ObservationNormalizer(meta.get("normalization")), name),
+                *baseline_policies(config, commands)]
+    constants = [p.name for p in policies if isinstance(p, ConstantSpeedPolicy)]
+    seeds = np.arange(seed, seed + episodes)
+    trace_row = example_seed(config, seeds)
+    results: dict[str, EpisodeResults] = {}
+    trace = None
+    for policy in policies:
+        is_main = policy is policies[0]
+        results[policy.name], policy_trace = run_episodes(
+            config, det, policy, seeds, trace_row=trace_row if is_main else None,
+            render_every=render_every if (render and is_main) else 0, progress=progress, desc=policy.name)
+        if is_main:
+            trace = policy_trace
+    resamples = np.random.default_rng(seed).integers(0, episodes, size=(BOOTSTRAP, episodes))
+    summary = {n: summarize(r, resamples) for n, r in results.items()}
+    figures = {"pareto": "pareto.png", "example_episode": "example_episode.png"}
+    pareto_figure(summary, constants, out / figures["pareto"])
+    episode_figure(trace, name, int(seeds[trace_row]), out / figures["example_episode"])
+    if render:
+        figures["render"] = "example_episode.gif"
+        save_gif(trace.frames, out / figures["render"], fps=1.0 / (render_every * config.timing.control_period_s))
+    report = {
+        "leakgym_version": leakgym.__version__,
+        "policy": os.fspath(path), "algo": meta.get("algo"), "policy_timesteps": meta.get("num_timesteps"),
+        "detector": spec if isinstance(spec, str) else repr(spec),
+        "episodes": episodes, "seeds": [int(seeds[0]), int(seeds[-1])],
+        "confidence": CONFIDENCE, "bootstrap_resamples": BOOTSTRAP,
+        "policies": summary,
+        "dominance": {n: dominance(results, constants, n, resamples) for n in (name, "heuristic")},
+        "example_episode_seed": int(seeds[trace_row]),
+        "figures": figures,
+    }
+    atomic_write_json(out / "evaluation.json", report)
+    return report
+
+
+def dominance_lines(report: dict[str, Any]) -> list[str]:
+    """Human-readable verdicts of the dominance checks."""
+    lines = []
+    for name, d in report["dominance"].items():
+        ci = d["front_recall_ci"]
+        front = "n/a" if d["front_recall_at_same_speed"] is None else (
+            f"{d['front_recall_at_same_speed']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]" if None not in ci
+            else f"{d['front_recall_at_same_speed']:.3f}")
+        lines.append(
+            f"{name}: recall {d['recall']:.3f} [{d['recall_ci'][0]:.3f}, {d['recall_ci'][1]:.3f}] at "
+            f"{d['effective_speed']:.3f} m/s; best constant ({d['best_constant']}, return "
+            f"{d['best_constant_return']:.2f}): recall {d['best_constant_recall']:.3f} at "
+            f"{d['best_constant_effective_speed']:.3f} m/s, speed ratio {d['speed_ratio_vs_best_constant']:.2f} "
+            f"-> {'yes' if d['criterion_speed'] else 'no'}; constant front at the same speed: recall {front} "
+            f"-> {'yes' if d['criterion_recall'] else 'no'}; dominates: {'YES' if d['dominates'] else 'no'}")
+    return lines
+
+
+__all__ = ["METRICS", "SB3Policy", "dominance", "evaluate_policies", "format_table", "resolve_policy_path"]

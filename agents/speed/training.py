@@ -1,0 +1,658 @@
+"""Train a stable-baselines3 speed policy (PPO or SAC) on PipeInspection-v0 through the SB3 adapter.
+
+Configuration
+-------------
+YAML in the rl-zoo3 style: one block keyed by the environment id, holding ``algo``,
+``n_envs``, ``n_timesteps``, ``policy``, ``policy_kwargs``, ``normalize``, ``env_kwargs``
+(``detector`` plus any ``PipeInspection-v0`` config section) and the algorithm's
+hyperparameters at the same level, as rl-zoo3 writes them::
+
+    leakgym/PipeInspection-v0:
+      algo: ppo
+      n_envs: 16
+      n_timesteps: 2000000
+      policy: MlpPolicy
+      policy_kwargs: {net_arch: [64, 64], activation_fn: tanh}
+      normalize: {norm_obs: true, norm_reward: true}
+      env_kwargs: {detector: matched_filter}
+      learning_rate: 3.0e-4
+      ...
+
+Command-line overrides (``--set n_timesteps=200000``, ``--set env_kwargs.detector=x.pt``)
+are YAML values at dotted paths. Unknown keys, wrong types and bad values raise
+:class:`~leakgym.validation.ConfigError` naming the field.
+
+Run directory (rl-zoo3 layout)
+------------------------------
+::
+
+    RUN/leakgym-PipeInspection-v0.zip        final model
+    RUN/best_model.zip                       best mean evaluation return so far
+    RUN/evaluations.npz                      EvalCallback's timesteps, results, ep_lengths
+    RUN/rl_model_<N>_steps.zip               periodic checkpoints (+ rl_model_vecnormalize_<N>_steps.pkl)
+    RUN/leakgym-PipeInspection-v0/config.yml the resolved config (loadable with --config)
+    RUN/leakgym-PipeInspection-v0/args.yml   the command and its arguments
+    RUN/leakgym-PipeInspection-v0/vecnormalize.pkl
+    RUN/progress.csv                         SB3's training log
+    RUN/run.json                             status, timesteps, wall time, env-steps/s, version
+
+Every zip is written atomically and carries leakgym's metadata and its own normalisation
+statistics (:mod:`.checkpoint`); the ``.pkl`` files are for rl-zoo3 tools only and are
+never read back. Frequencies (``eval_freq``, ``save_freq``) are in env-steps, summed over
+the ``n_envs`` sub-environments (SB3's callbacks count calls, so they are divided by
+``n_envs``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import math
+import os
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+import leakgym
+from leakgym.envs import ENV_IDS
+from leakgym.envs.config import build_config, load_yaml
+from leakgym.envs.core import SCALAR_FEATURES
+from leakgym.io import atomic_open, atomic_write_json
+from leakgym.validation import ConfigError, from_dict, require_int, require_positive, require_range, to_dict
+
+from .checkpoint import (algorithm_class, load_model, normalization_meta, read_meta, restore_normalization,
+                         save_model)
+
+ENV_ID = ENV_IDS[0]
+ENV_NAME = ENV_ID.replace("/", "-")  # rl-zoo3's file-system name of the env id
+ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
+# Seeds of training and evaluation-during-training sections; held-out evaluation uses seeds
+# below TRAIN_SEED_BASE, so a trained policy never saw its test sections.
+TRAIN_SEED_BASE = 1_000_000
+EVAL_SEED_BASE = 2_000_000
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "policy"
+
+
+# -- configuration ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class PPOParams:
+    """PPO hyperparameters (SB3's names and meanings; ``n_steps`` per sub-env)."""
+
+    learning_rate: float = 3e-4
+    n_steps: int = 512
+    batch_size: int = 512
+    n_epochs: int = 5
+    gamma: float = 0.999
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float | None = None
+    normalize_advantage: bool = True
+    use_sde: bool = False
+    sde_sample_freq: int = -1
+
+    def __post_init__(self) -> None:
+        require_positive("learning_rate", self.learning_rate)
+        require_int("n_steps", self.n_steps, minimum=2)
+        require_int("batch_size", self.batch_size, minimum=2)
+        require_int("n_epochs", self.n_epochs, minimum=1)
+        require_range("gamma", self.gamma, 0.0, 1.0)
+        require_range("gae_lambda", self.gae_lambda, 0.0, 1.0)
+        require_positive("clip_range", self.clip_range)
+        require_range("ent_coef", self.ent_coef, 0.0, 1.0)
+        require_positive("vf_coef", self.vf_coef)
+        require_positive("max_grad_norm", self.max_grad_norm)
+        if self.target_kl is not None:
+            require_positive("target_kl", self.target_kl)
+
+
+@dataclass(frozen=True)
+class SACParams:
+    """SAC hyperparameters (SB3's names; ``ent_coef`` a number or ``"auto"``)."""
+
+    learning_rate: float = 3e-4
+    buffer_size: int = 200_000
+    learning_starts: int = 10_000
+    batch_size: int = 256
+    tau: float = 0.005
+    gamma: float = 0.999
+    train_freq: int = 1
+    gradient_steps: int = 1
+    ent_coef: str | float = "auto"
+    target_update_interval: int = 1
+    use_sde: bool = False
+
+    def __post_init__(self) -> None:
+        require_positive("learning_rate", self.learning_rate)
+        require_int("buffer_size", self.buffer_size, minimum=1)
+        require_int("learning_starts", self.learning_starts, minimum=0)
+        require_int("batch_size", self.batch_size, minimum=1)
+        require_range("tau", self.tau, 0.0, 1.0)
+        require_range("gamma", self.gamma, 0.0, 1.0)
+        require_int("train_freq", self.train_freq, minimum=1)
+        require_int("gradient_steps", self.gradient_steps, minimum=-1)
+        require_int("target_update_interval", self.target_update_interval, minimum=1)
+        if isinstance(self.ent_coef, str):
+            if not (self.ent_coef == "auto" or self.ent_coef.startswith("auto_")):
+                raise ConfigError(f"ent_coef must be a number, 'auto' or 'auto_<init>', got {self.ent_coef!r}")
+        else:
+            require_positive("ent_coef", self.ent_coef)
+
+
+HYPERPARAMS = {"ppo": PPOParams, "sac": SACParams}
+
+
+@dataclass(frozen=True)
+class PolicyKwargs:
+    """``policy_kwargs``: hidden layer sizes (shared by actor and critic), activation name,
+    initial log-std of the Gaussian actions (None: the algorithm's default) and (PPO only)
+    orthogonal initialisation."""
+
+    net_arch: tuple[int, ...] = (64, 64)
+    activation_fn: str = "tanh"
+    log_std_init: float | None = None
+    ortho_init: bool = True
+
+    def __post_init__(self) -> None:
+        for i, width in enumerate(self.net_arch):
+            require_int(f"policy_kwargs.net_arch[{i}]", width, minimum=1)
+        if self.activation_fn not in ACTIVATIONS:
+            raise ConfigError(f"policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got {self.activation_fn!r}")
+
+    def for_sb3(self, algo: str) -> dict[str, Any]:
+        import torch.nn as nn
+
+        activation = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
+        out: dict[str, Any] = dict(net_arch=list(self.net_arch), activation_fn=activation[self.activation_fn])
+        if self.log_std_init is not None:
+            out["log_std_init"] = self.log_std_init
+        if algo == "ppo":
+            out["ortho_init"] = self.ortho_init
+        return out
+
+
+@dataclass(frozen=True)
+class NormalizeParams:
+    """``normalize``: SB3 ``VecNormalize`` settings (``enabled: false`` or ``normalize: false``
+    to train on raw observations and rewards)."""
+
+    enabled: bool = True
+    norm_obs: bool = True
+    norm_reward: bool = True
+    clip_obs: float = 10.0
+    clip_reward: float = 10.0
+
+    def __post_init__(self) -> None:
+        require_positive("normalize.clip_obs", self.clip_obs)
+        require_positive("normalize.clip_reward", self.clip_reward)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A resolved training configuration (see the module docstring).
+
+    Parameters
+    ----------
+    algo : {"ppo", "sac"}
+    n_envs : int
+        Sub-environments of the SB3 adapter (robots stepped together).
+    n_timesteps : int
+        Total env-steps (summed over sub-envs).
+    policy : str
+        SB3 policy name.
+    policy_kwargs : PolicyKwargs
+    normalize : NormalizeParams
+    env_kwargs : dict
+        ``detector`` and ``PipeInspection-v0`` config sections (validated by ``build_config``).
+    eval_freq, save_freq : int
+        Evaluation and checkpoint periods in env-steps (0 disables).
+    n_eval_episodes : int
+        Episodes per evaluation (run batched, the same sections every time).
+    initial_command : float
+        Initial mean speed command of the policy (the bias of its action head; SB3 starts at
+        0, a robot that does not move and so never sees a leak or the end of the pipe).
+    seed : int
+    device : str
+    torch_threads : int
+    hyperparams : PPOParams or SACParams
+    """
+
+    algo: str = "ppo"
+    n_envs: int = 16
+    n_timesteps: int = 1_000_000
+    policy: str = "MlpPolicy"
+    policy_kwargs: PolicyKwargs = field(default_factory=PolicyKwargs)
+    normalize: NormalizeParams = field(default_factory=NormalizeParams)
+    env_kwargs: dict = field(default_factory=dict)
+    eval_freq: int = 100_000
+    n_eval_episodes: int = 16
+    save_freq: int = 200_000
+    initial_command: float = 0.0
+    seed: int = 0
+    device: str = "cpu"
+    torch_threads: int = 1
+    hyperparams: PPOParams | SACParams = field(default_factory=PPOParams)
+
+    def to_block(self) -> dict[str, Any]:
+        """The rl-zoo3-style block (flat hyperparameters) that reproduces this config."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "hyperparams":
+                out.update(to_dict(value))
+            else:
+                out[f.name] = to_dict(value) if dataclasses.is_dataclass(value) else value
+        return _plain(out)
+
+
+COMMON_KEYS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name != "hyperparams")
+ENV_KWARGS_KEYS = ("config", "detector")
+
+
+def _plain(value: Any) -> Any:
+    """YAML/JSON-friendly copy: tuples to lists, numpy scalars to Python."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``"a.b=value"`` -> (["a", "b"], YAML value)."""
+    if "=" not in text:
+        raise ConfigError(f"override {text!r} must look like key=value (for example n_timesteps=200000)")
+    key, raw = text.split("=", 1)
+    path = key.strip().split(".")
+    if not all(path):
+        raise ConfigError(f"override {text!r} has an empty key")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"override {text!r}: the value is not valid YAML: {exc}") from None
+    return path, value
+
+
+def apply_overrides(block: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Set each ``key.path=value`` in a copy of ``block`` (nested mappings are created)."""
+    block = _deepcopy(block)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = block
+        for depth, key in enumerate(path[:-1]):
+            child = node.get(key)
+            if child is None:
+                child = node[key] = {}
+            if not isinstance(child, dict):
+                where = ".".join(path[: depth + 1])
+                raise ConfigError(f"override {text!r}: {where} is {child!r}, not a mapping")
+            node = child
+        node[path[-1]] = value
+    return block
+
+
+def _deepcopy(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: _deepcopy(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_deepcopy(v) for v in value]
+    return value
+
+
+def _env_block(data: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The block of the one environment id in an rl-zoo3-style mapping."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source} must be a mapping keyed by the env id {ENV_ID!r}")
+    unknown = sorted(set(data) - {ENV_ID})
+    if unknown:
+        raise ConfigError(f"{source}: unknown env id(s) {', '.join(map(repr, unknown))}; the config must be "
+                          f"keyed by {ENV_ID!r}")
+    if ENV_ID not in data:
+        raise ConfigError(f"{source} has no block for {ENV_ID!r}")
+    block = data[ENV_ID]
+    if block is None:
+        return {}
+    if not isinstance(block, Mapping):
+        raise ConfigError(f"{source}: {ENV_ID} must be a mapping of hyperparameters, got {block!r}")
+    return _deepcopy(dict(block))
+
+
+def check_env_kwargs(env_kwargs: Any):
+    """Validate ``env_kwargs`` (detector aside) and return the environment's ``InspectionConfig``."""
+    if not isinstance(env_kwargs, Mapping):
+        raise ConfigError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
+    kwargs = dict(env_kwargs)
+    detector = kwargs.pop("detector", None)
+    if detector is not None and not isinstance(detector, (str, Mapping)):
+        raise ConfigError(f"env_kwargs.detector must be 'matched_filter', a .pt checkpoint path or a mapping, "
+                          f"got {detector!r}")
+    if isinstance(detector, str) and detector != "matched_filter" and not detector.endswith(".pt"):
+        raise ConfigError(f"env_kwargs.detector={detector!r} is neither 'matched_filter' nor a .pt checkpoint")
+    config = kwargs.pop("config", None)
+    try:
+        return build_config(config, **kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"env_kwargs: {exc}") from None
+
+
+def build_train_config(block: Mapping[str, Any]) -> TrainConfig:
+    """Strictly build a :class:`TrainConfig` from a flat rl-zoo3-style block."""
+    block = dict(block)
+    algo = block.get("algo", "ppo")
+    if algo not in HYPERPARAMS:
+        raise ConfigError(f"algo must be one of {', '.join(HYPERPARAMS)}, got {algo!r}")
+    hyper_cls = HYPERPARAMS[algo]
+    hyper_keys = {f.name for f in dataclasses.fields(hyper_cls)}
+    unknown = sorted(set(block) - set(COMMON_KEYS) - hyper_keys)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {', '.join(unknown)} for algo={algo}; valid keys: "
+                          f"{', '.join(sorted(set(COMMON_KEYS) | hyper_keys))}")
+    hyper = from_dict(hyper_cls, {k: block.pop(k) for k in list(block) if k in hyper_keys})
+    normalize = block.get("normalize", True)
+    if isinstance(normalize, bool):
+        block["normalize"] = {"enabled": normalize}
+    elif not isinstance(normalize, Mapping):
+        raise ConfigError(f"normalize must be true, false or a mapping of VecNormalize settings, got {normalize!r}")
+    env_kwargs = block.get("env_kwargs") or {}
+    check_env_kwargs(env_kwargs)
+    block["env_kwargs"] = env_kwargs
+    cfg = from_dict(TrainConfig, block)
+    cfg = dataclasses.replace(cfg, hyperparams=hyper, env_kwargs=_plain(dict(env_kwargs)))
+    require_int("n_envs", cfg.n_envs, minimum=1)
+    require_int("n_timesteps", cfg.n_timesteps, minimum=1)
+    require_int("eval_freq", cfg.eval_freq, minimum=0)
+    require_int("save_freq", cfg.save_freq, minimum=0)
+    require_int("n_eval_episodes", cfg.n_eval_episodes, minimum=1)
+    require_int("seed", cfg.seed, minimum=0)
+    require_int("torch_threads", cfg.torch_threads, minimum=1)
+    require_range("initial_command", cfg.initial_command, -0.99, 0.99)
+    if cfg.policy not in algorithm_class(algo).policy_aliases:
+        raise ConfigError(f"policy={cfg.policy!r} is not a policy of {algo}; valid: "
+                          f"{', '.join(algorithm_class(algo).policy_aliases)}")
+    if cfg.device != "cpu" and not cfg.device.startswith("cuda") and cfg.device != "auto":
+        raise ConfigError(f"device must be 'cpu', 'cuda[:i]' or 'auto', got {cfg.device!r}")
+    if algo == "ppo":
+        rollout = cfg.n_envs * cfg.hyperparams.n_steps
+        if cfg.hyperparams.batch_size > rollout:
+            raise ConfigError(f"batch_size={cfg.hyperparams.batch_size} exceeds n_envs * n_steps = {rollout}")
+    return cfg
+
+
+def load_train_config(config: str | os.PathLike | Mapping[str, Any] | None = None,
+                      overrides: Sequence[str] = ()) -> TrainConfig:
+    """Read an rl-zoo3-style YAML file (or mapping), apply ``key=value`` overrides, validate.
+
+    ``config=None`` uses ``configs/policy/ppo.yaml``.
+    """
+    if config is None:
+        config = CONFIG_DIR / "ppo.yaml"
+    if isinstance(config, (str, os.PathLike)):
+        source = os.fspath(config)
+        data = load_yaml(config)
+    elif isinstance(config, Mapping):
+        source, data = "config", dict(config)
+    else:
+        raise ConfigError(f"config must be a YAML path or a mapping, got {type(config).__name__}")
+    block = apply_overrides(_env_block(data, source), overrides)
+    return build_train_config(block)
+
+
+# -- environments ----------------------------------------------------------------------
+def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, detector: Any = None):
+    """The SB3 adapter for ``cfg.env_kwargs``, wrapped in ``VecMonitor`` and (if enabled)
+    ``VecNormalize`` (``training=False``: frozen statistics, raw rewards)."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from leakgym.sb3 import PipeInspectionSB3VecEnv
+
+    kwargs = dict(cfg.env_kwargs)
+    spec = kwargs.pop("detector", None) if detector is None else detector
+    kwargs.pop("detector", None)
+    config = build_config(kwargs.pop("config", None), **kwargs)
+    env = VecMonitor(PipeInspectionSB3VecEnv(n_envs, config=config, detector=spec, seed=seed))
+    norm = cfg.normalize
+    if norm.enabled:
+        env = VecNormalize(env, training=training, norm_obs=norm.norm_obs,
+                           norm_reward=norm.norm_reward and training, clip_obs=norm.clip_obs,
+                           clip_reward=norm.clip_reward, gamma=cfg.hyperparams.gamma)
+    return env
+
+
+def _adapter(env):
+    while hasattr(env, "venv"):
+        env = env.venv
+    return env
+
+
+def policy_meta(model, cfg: TrainConfig, env, status: str) -> dict[str, Any]:
+    """The ``leakgym_meta`` stored in every zip of a run."""
+    adapter = _adapter(env)
+    return _plain(dict(
+        leakgym_version=leakgym.__version__, env_id=ENV_ID, algo=cfg.algo, policy=cfg.policy,
+        observation_shape=list(adapter.observation_space.shape), action_shape=list(adapter.action_space.shape),
+        scalar_features=list(SCALAR_FEATURES), env_config=to_dict(adapter.config),
+        detector=cfg.env_kwargs.get("detector", "matched_filter"), hyperparams=to_dict(cfg.hyperparams),
+        train_config=cfg.to_block(), normalization=normalization_meta(model.get_vec_normalize_env()),
+        num_timesteps=int(model.num_timesteps), status=status,
+    ))
+
+
+def set_initial_command(model, algo: str, command: float) -> None:
+    """Bias the policy's action head so its initial mean command is ``command``."""
+    import torch
+
+    with torch.no_grad():
+        if algo == "ppo":
+            model.policy.action_net.bias.fill_(command)  # Gaussian mean, clipped to [-1, 1]
+        else:
+            model.policy.actor.mu.bias.fill_(math.atanh(command))  # SAC squashes with tanh
+
+
+# -- callbacks -------------------------------------------------------------------------
+def _callbacks(cfg: TrainConfig, run_dir: Path, eval_env, best_so_far: float):
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+
+    class AtomicCheckpointCallback(CheckpointCallback):
+        """SB3's periodic checkpoint, written atomically with leakgym metadata."""
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.save_freq == 0:
+                _save_checkpoint(self.model, cfg, run_dir, "checkpoint")
+            return True
+
+    class SeededEvalCallback(EvalCallback):
+        """SB3's evaluation on the same sections every time (the eval env is re-seeded), with
+        ``evaluations.npz`` and ``best_model.zip`` replaced atomically."""
+
+        def _on_step(self) -> bool:
+            due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+            if due:
+                self.eval_env.seed(EVAL_SEED_BASE + 1000 * cfg.seed)
+            best = self.best_mean_reward
+            result = super()._on_step()
+            if due:
+                os.replace(Path(self.log_path).with_suffix(".npz"), run_dir / "evaluations.npz")
+                if self.best_mean_reward > best:
+                    save_model(self.model, run_dir / "best_model.zip",
+                               policy_meta(self.model, cfg, self.training_env, "best"))
+                    _write_run_json(run_dir, best_mean_reward=float(self.best_mean_reward),
+                                    best_timesteps=int(self.num_timesteps))
+            return result
+
+    callbacks = []
+    if cfg.save_freq:
+        callbacks.append(AtomicCheckpointCallback(max(cfg.save_freq // cfg.n_envs, 1), os.fspath(run_dir)))
+    if cfg.eval_freq:
+        staging = run_dir / ".evaluations"
+        evaluate = SeededEvalCallback(eval_env, n_eval_episodes=cfg.n_eval_episodes,
+                                      eval_freq=max(cfg.eval_freq // cfg.n_envs, 1), log_path=os.fspath(staging),
+                                      best_model_save_path=None, deterministic=True, verbose=1)
+        evaluate.best_mean_reward = best_so_far
+        previous = run_dir / "evaluations.npz"
+        if previous.is_file() and best_so_far > -math.inf:  # a resumed run keeps its history
+            with np.load(previous, allow_pickle=False) as data:
+                evaluate.evaluations_timesteps = data["timesteps"].tolist()
+                evaluate.evaluations_results = data["results"].tolist()
+                evaluate.evaluations_length = data["ep_lengths"].tolist()
+        callbacks.append(evaluate)
+    return CallbackList(callbacks)
+
+
+def _save_checkpoint(model, cfg: TrainConfig, run_dir: Path, status: str) -> Path:
+    """``rl_model_<N>_steps.zip`` (+ rl-zoo3's ``rl_model_vecnormalize_<N>_steps.pkl``)."""
+    steps = int(model.num_timesteps)
+    path = save_model(model, run_dir / f"rl_model_{steps}_steps.zip",
+                      policy_meta(model, cfg, model.get_env(), status))
+    _save_vecnormalize_pkl(model, run_dir / f"rl_model_vecnormalize_{steps}_steps.pkl")
+    return path
+
+
+def _save_vecnormalize_pkl(model, path: Path) -> None:
+    vec_normalize = model.get_vec_normalize_env()
+    if vec_normalize is None:
+        return
+    venv, vec_normalize.venv = vec_normalize.venv, None  # SB3 pickles the wrapper; not the envs
+    try:
+        with atomic_open(path, "wb") as handle:
+            import pickle
+
+            pickle.dump(vec_normalize, handle)
+    finally:
+        vec_normalize.venv = venv
+
+
+def _read_run_json(run_dir: Path) -> dict[str, Any]:
+    import json
+
+    path = run_dir / "run.json"
+    if not path.is_file():
+        return {}
+    with open(path, encoding="utf-8") as handle:
+        return json.load(handle)
+
+
+def _write_run_json(run_dir: Path, **fields: Any) -> None:
+    data = _read_run_json(run_dir)
+    data.update(_plain(fields))
+    atomic_write_json(run_dir / "run.json", data)
+
+
+def _write_config_files(run_dir: Path, cfg: TrainConfig, argv: Sequence[str] | None) -> None:
+    params = run_dir / ENV_NAME
+    params.mkdir(parents=True, exist_ok=True)
+    with atomic_open(params / "config.yml", "w") as handle:
+        yaml.safe_dump({ENV_ID: cfg.to_block()}, handle, sort_keys=False)
+    command = "python train.py policy " + " ".join(shlex.quote(a) for a in argv) if argv is not None else None
+    with atomic_open(params / "args.yml", "w") as handle:
+        yaml.safe_dump(_plain(dict(command=command, argv=list(argv) if argv is not None else None,
+                                   python=sys.executable, leakgym_version=leakgym.__version__)),
+                       handle, sort_keys=False)
+
+
+# -- training ----------------------------------------------------------------------------
+def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: str | os.PathLike,
+                 overrides: Sequence[str] = (), seed: int | None = None, progress: bool = True,
+                 resume: str | os.PathLike | None = None, argv: Sequence[str] | None = None) -> Path:
+    """Train a speed policy and write the run directory; returns the final model's path.
+
+    Parameters
+    ----------
+    config : path, mapping or None
+        rl-zoo3-style YAML or mapping (None: ``configs/policy/ppo.yaml``; with ``resume`` and
+        None, the config stored in the checkpoint).
+    out_dir : path
+        Run directory (created).
+    overrides : sequence of str
+        ``key.path=value`` overrides.
+    seed : int, optional
+        Overrides the config's ``seed``.
+    progress : bool
+        Show SB3's progress bar.
+    resume : path, optional
+        Continue from this checkpoint zip up to ``n_timesteps`` in total.
+    argv : sequence of str, optional
+        The command line, recorded in ``args.yml``.
+
+    Returns
+    -------
+    Path
+        ``out_dir/leakgym-PipeInspection-v0.zip``. On Ctrl-C the current model is saved as a
+        checkpoint and as this file, ``run.json`` says ``interrupted``, and
+        :class:`KeyboardInterrupt` is raised again for the caller.
+    """
+    import torch
+    from stable_baselines3.common.logger import configure
+
+    overrides = list(overrides)
+    if seed is not None:
+        overrides.append(f"seed={int(seed)}")
+    resume_meta = read_meta(resume) if resume is not None else None
+    if config is None and resume_meta is not None:
+        config = {ENV_ID: resume_meta["train_config"]}
+    cfg = load_train_config(config, overrides)
+    run_dir = Path(out_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.torch_threads)
+    algo_cls = algorithm_class(cfg.algo)
+    start_steps = int(resume_meta["num_timesteps"]) if resume_meta else 0
+    env = make_env(cfg, cfg.n_envs, TRAIN_SEED_BASE + 1000 * cfg.seed + start_steps, training=True)
+    eval_env = make_env(cfg, cfg.n_eval_episodes, EVAL_SEED_BASE + 1000 * cfg.seed, training=False,
+                        detector=_adapter(env).detector) if cfg.eval_freq else None
+    tensorboard = importlib.util.find_spec("tensorboard") is not None
+    if resume is not None:
+        model, _ = load_model(resume, _adapter(env).observation_space, env=env, device=cfg.device)
+        if cfg.normalize.enabled and resume_meta.get("normalization"):
+            restore_normalization(model.get_vec_normalize_env(), resume_meta["normalization"])
+        model.set_random_seed(cfg.seed + start_steps)
+    else:
+        model = algo_cls(cfg.policy, env, seed=cfg.seed, device=cfg.device,
+                         policy_kwargs=cfg.policy_kwargs.for_sb3(cfg.algo), verbose=0,
+                         **dataclasses.asdict(cfg.hyperparams))
+        set_initial_command(model, cfg.algo, cfg.initial_command)
+    log_dir = run_dir if resume is None else run_dir / f"resumed_{start_steps}_steps"
+    model.set_logger(configure(os.fspath(log_dir), ["csv"] + (["tensorboard"] if tensorboard else [])))
+    _write_config_files(run_dir, cfg, argv)
+    previous = _read_run_json(run_dir)
+    best = float(previous.get("best_mean_reward", -math.inf)) if resume is not None else -math.inf
+    callbacks = _callbacks(cfg, run_dir, eval_env, best)
+    _write_run_json(run_dir, status="running", leakgym_version=leakgym.__version__, algo=cfg.algo,
+                    n_timesteps=cfg.n_timesteps, resumed_from=os.fspath(resume) if resume else None,
+                    tensorboard=tensorboard)
+    remaining = cfg.n_timesteps - start_steps
+    started = time.perf_counter()
+    final = run_dir / f"{ENV_NAME}.zip"
+    interrupted = False
+    try:
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress,
+                        reset_num_timesteps=resume is None)
+    except KeyboardInterrupt:
+        interrupted = True
+    wall = time.perf_counter() - started
+    status = "interrupted" if interrupted else "completed"
+    if interrupted:
+        checkpoint = _save_checkpoint(model, cfg, run_dir, status)
+    save_model(model, final, policy_meta(model, cfg, env, status))
+    if cfg.normalize.enabled:
+        _save_vecnormalize_pkl(model, run_dir / ENV_NAME / "vecnormalize.pkl")
+    done = int(model.num_timesteps) - start_steps
+    _write_run_json(run_dir, status=status, num_timesteps=int(model.num_timesteps), wall_time_s=wall,
+                    env_steps_per_s=done / wall if wall > 0 else None,
+                    last_checkpoint=os.fspath(checkpoint) if interrupted else None)
+    staging = run_dir / ".evaluations"
+    if staging.is_dir() and not any(staging.iterdir()):
+        staging.rmdir()
+    env.close()
+    if interrupted:
+        raise KeyboardInterrupt(os.fspath(checkpoint))
+    return final
