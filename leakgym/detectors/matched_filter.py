@@ -8,12 +8,15 @@ sensors read, over a window of W samples flattened to a vector ``y`` of length 2
 
 .. math::
 
-    y = c_1 g_1(\\ell) + c_2 g_2(\\ell) + o_1 e_1 + o_2 e_2 + n, \\qquad
+    y = c_1 g_1(\\ell) + c_2 g_2(\\ell) + o_1 e_1 + o_2 e_2 + \\Phi x_0 + n, \\qquad
     c_1 = -a R \\sin\\phi, \\quad c_2 = a R \\cos\\phi,
 
 where ``g_1(l), g_2(l)`` are the responses to a unit-peak pulse of torque about x and y
-(Eq. 7) for an event at lag ``l`` in the window, ``e_1, e_2`` are per-channel offsets (sensor
-drift and tare, nuisance parameters) and ``n`` is pipe noise with covariance ``Sigma``.
+(Eq. 7) for an event at lag ``l`` in the window, and ``n`` is pipe noise with covariance
+``Sigma``. Two nuisance terms carry what the window cannot know: per-channel offsets
+``e_1, e_2`` (sensor drift and tare) and the drum's free response ``Phi x_0`` (rows ``C A_d^i``)
+to its unknown state ``x_0`` at the window start, which is how earlier events (a strong
+leak that has just passed, a joint) still ring in the window.
 The pulse shape depends on the speed, which the robot knows, so the templates come from a
 bank over a geometric grid of speed bins (the window's mean ``|v|`` picks the bin; the sign
 of ``v`` flips ``p``: friction opposes travel).
@@ -21,8 +24,8 @@ of ``v`` flips ``p``: friction opposes travel).
 Statistic
 ---------
 For each candidate lag the generalised likelihood-ratio test (GLRT) fits ``(c_1, c_2)`` and
-the offsets by generalised least squares. With ``U`` an orthonormal basis of the complement
-of the offsets (the statistic is invariant to them), ``L L^T = U^T Sigma U`` and
+the nuisance by generalised least squares. With ``U`` an orthonormal basis of the complement
+of the nuisance signals (the statistic is invariant to them), ``L L^T = U^T Sigma U`` and
 ``W_h = L^{-1} U^T``, the whitened templates are ``G~ = W_h [g_1, g_2]`` and
 
 .. math::
@@ -105,6 +108,8 @@ import math
 import numpy as np
 import scipy.linalg
 
+from ..physics.drum_params import DrumParams
+from ..physics.linear import linear_model
 from ..scenario import ScenarioParams
 from ..simulator import SimulatorParams
 from ..validation import ConfigError, require_int, require_positive
@@ -119,6 +124,8 @@ from .response import event_responses
 _BAND_ENERGY_TOLERANCE = 0.15
 # The exponential tail's scale pools the excesses of this many speed bins on each side.
 _TAIL_POOL_RADIUS = 2
+# Project out the drum's free response to its state at the window start (see the docstring).
+_FREE_RESPONSE_NUISANCE = True
 # Hole diameters (m) of the extra pulse shapes the censored fit of clipped windows tries.
 _REFIT_DIAMETERS = (4e-3, 8e-3)
 
@@ -398,11 +405,23 @@ class FilterBank:
         return np.where(stat > top, levels[-1] + (stat - top) / scale[bins], body)
 
 
-def _offset_complement(window: int) -> np.ndarray:
-    """Orthonormal basis U (2W, 2W - 2) of the vectors orthogonal to both channel offsets."""
-    offsets = np.zeros((2 * window, 2))
-    offsets[0::2, 0] = offsets[1::2, 1] = 1.0
-    return scipy.linalg.null_space(offsets.T)
+def _nuisance_complement(window: int, drum: DrumParams | None = None, sample_period: float = 0.0) -> np.ndarray:
+    """Orthonormal basis U (2W, 2W - k) of the vectors orthogonal to the nuisance signals:
+    both channel offsets and, with ``drum``, the drum's free responses ``C A_d^i x_0`` to an
+    unknown state ``x_0`` at the window start (Eq. 19-23, the ringing of earlier events)."""
+    columns = np.zeros((2 * window, 2))
+    columns[0::2, 0] = columns[1::2, 1] = 1.0
+    if drum is not None:
+        a, b, c = linear_model(drum)
+        ad = scipy.linalg.expm(a * sample_period)
+        free = np.empty((window, c.shape[0], a.shape[0]))
+        state = np.eye(a.shape[0])
+        for i in range(window):
+            free[i] = c @ state
+            state = ad @ state
+        free = free.reshape(2 * window, a.shape[0])
+        columns = np.hstack([columns, free / np.linalg.norm(free, axis=0)])
+    return scipy.linalg.null_space(columns.T)
 
 
 def _template_matrix(responses: np.ndarray, window: int, lags: np.ndarray | None = None) -> np.ndarray:
@@ -513,7 +532,7 @@ def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int
     traces = simulate_leak_free(params, speeds.ravel(), per_robot, rng)
     traces = traces + noise_floor * rng.standard_normal(traces.shape)
     traces = traces.reshape(speed_bins, robots_per_bin, per_robot, 2)
-    basis = _offset_complement(w)
+    basis = _nuisance_complement(w, params.drum if _FREE_RESPONSE_NUISANCE else None, ts)
     segment = max(4 * w, 512)
     # Per-robot noise cross-covariances; a bin's is their mean (the pooled estimate).
     robot_cov = np.stack([[cross_covariance(traces[b, j:j + 1], w, segment) for j in range(robots_per_bin)]
@@ -671,7 +690,7 @@ class MatchedFilterDetector:
         dict of (N,) arrays
             ``statistic`` (the normalised GLRT ``T`` of the best band lag), ``c1``, ``c2``
             (signed for the direction of travel), ``bin`` (speed bin), ``refined`` (estimates
-            searched over every lag, see :meth:`FilterBank.refine`), and the
+            from the wider lag search of :meth:`FilterBank.refine`), and the
             :class:`DetectorOutput` fields ``score``, ``phi``, ``size``, ``lag``.
         """
         forces, speed, _ = check_window_batch(self.window_samples, forces, speed, pressure)
