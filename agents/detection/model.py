@@ -1,4 +1,4 @@
-"""The leak classifier/regressor: a conditioned 1-D convolutional network with four heads.
+r"""The leak classifier/regressor: a conditioned 1-D convolutional network with four heads.
 
 Input transform (inside the network, so training and inference cannot disagree)
 -------------------------------------------------------------------------------
@@ -6,9 +6,9 @@ For a window of forces ``y`` (W, 2), speeds ``v`` (W) and line pressure ``p``:
 
 .. math::
 
-    \\sigma = \\operatorname{sign}(\\bar v), \\qquad
-    x_c(t) = \\sigma\\,(y_c(t) - \\bar y_c) / s_c, \\qquad
-    x_3(t) = \\sigma\\,(v(t) - \\bar v) / s_v
+    \sigma = \operatorname{sign}(\bar v), \qquad
+    x_c(t) = \sigma\,(y_c(t) - \bar y_c) / s_c, \qquad
+    x_3(t) = \sigma\,(v(t) - \bar v) / s_v
 
 Subtracting the window mean makes the network blind to sensor drift and tare offsets (in the
 environment the drift random walk reaches several times the noise level over an episode).
@@ -30,11 +30,15 @@ with ``c``, through a two-layer MLP to ``z``. The heads read ``[z, c]``:
 * ``angle``: ``a = (a_c, a_s)``, read as ``phi_hat = atan2(a_s, a_c)`` with concentration
   ``kappa = |a|``. By the linear model (Eq. 19-23) the least-squares torque estimate at a
   given lag and speed is a *linear* function of the window, ``c = K y`` with
-  ``phi = atan2(-c_1, c_2)`` (the matched filter's estimate). So ``a`` has a gated linear
-  path: ``G`` linear maps ``P_g`` of the first block's (still linear, pre-normalisation)
-  features ``u``, mixed by a softmax gate computed from ``z`` (which lag, which speed),
-  ``a = sum_g softmax(w(z))_g P_g u + a_z(z)``; precise angles then need no precise
-  nonlinear arithmetic;
+  ``phi = atan2(-c_1, c_2)`` (the matched filter's estimate), and shifting the lag shifts
+  the template. So ``a`` has a linear template path: a linear decimation ``D`` of the two
+  force channels (stride 4), then ``K`` learned pairs of templates ``T_k`` correlated with
+  it at every position ``p`` (a convolution), read out by attention weights over
+  (template, position) computed from ``z`` (which speed, which lag),
+
+  .. math:: a = \sum_{k, p} \operatorname{softmax}(w(z))_{k p}\, (T_k \star D x)_p + a_z(z);
+
+  precise angles then need no precise nonlinear arithmetic;
 * ``size``: mean and log-variance of the standardised ``(log |F_z|, log d)``, from
   ``[z, c, log |a|]``: ``c`` carries the pressure (``F_z = mu p A_covered`` of Eq. 1-2 ties
   force, diameter and pressure) and ``|a|`` the amplitude of the torque estimate;
@@ -57,7 +61,6 @@ fraction.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Mapping
@@ -70,6 +73,7 @@ from leakgym.validation import ConfigError, require_int, require_nonnegative
 
 N_COND = 3  # |v_bar|, signed speed change, pressure
 N_INPUT = 3  # two force channels and the speed deviation
+LINEAR_CHANNELS = 4  # channels of the linear decimation of the forces (angle path)
 
 
 @dataclass(frozen=True)
@@ -86,15 +90,18 @@ class ModelParams:
         Stride of each block.
     hidden : int
         Width of the MLP after the convolutions.
-    gates : int
-        Linear maps ``G`` of the gated linear angle path.
+    templates : int
+        Template pairs ``K`` of the linear angle path.
+    template_taps : int
+        Length of each template in decimated samples (4 sensor samples each; odd).
     """
 
     channels: tuple[int, ...] = (24, 32, 48)
     kernel_sizes: tuple[int, ...] = (9, 5, 3)
     strides: tuple[int, ...] = (4, 2, 2)
     hidden: int = 96
-    gates: int = 16
+    templates: int = 3
+    template_taps: int = 25
 
     def __post_init__(self) -> None:
         n = len(self.channels)
@@ -111,7 +118,10 @@ class ModelParams:
                 raise ConfigError(f"ModelParams.kernel_sizes[{i}] must be odd, got {k}")
             require_int(f"ModelParams.strides[{i}]", self.strides[i], minimum=1)
         require_int("ModelParams.hidden", self.hidden, minimum=1)
-        require_int("ModelParams.gates", self.gates, minimum=1)
+        require_int("ModelParams.templates", self.templates, minimum=1)
+        taps = require_int("ModelParams.template_taps", self.template_taps, minimum=1)
+        if taps % 2 == 0:
+            raise ConfigError(f"ModelParams.template_taps must be odd, got {taps}")
 
 
 def conv_length(window: int, params: ModelParams) -> int:
@@ -154,11 +164,13 @@ class LeakNet(nn.Module):
         flat = c_in * conv_length(window_samples, params)
         self.mlp = nn.Sequential(nn.Linear(flat + N_COND, params.hidden), nn.ReLU(inplace=True),
                                  nn.Linear(params.hidden, params.hidden), nn.ReLU(inplace=True))
-        # One linear map for the heads on [z, c]: logit | angle (2) | lag | gate logits (G).
-        self.heads = nn.Linear(params.hidden + N_COND, 4 + params.gates)
-        first = params.channels[0] * conv_length(window_samples, dataclasses.replace(
-            params, channels=params.channels[:1], kernel_sizes=params.kernel_sizes[:1], strides=params.strides[:1]))
-        self.linear_angle = nn.Linear(first, 2 * params.gates, bias=False)
+        # Linear template path: decimation of the forces, then K template pairs at every position.
+        self.decimate = nn.Conv1d(2, LINEAR_CHANNELS, 9, stride=4, padding=4, bias=False)
+        self.templates = nn.Conv1d(LINEAR_CHANNELS, 2 * params.templates, params.template_taps,
+                                   padding=params.template_taps // 2, bias=False)
+        self.positions = (window_samples - 1) // 4 + 1
+        # One linear map for the heads on [z, c]: logit | angle (2) | lag | attention logits (K P).
+        self.heads = nn.Linear(params.hidden + N_COND, 4 + params.templates * self.positions)
         # Size: mean and log-variance of the standardised (log |F_z|, log d), from [z, c, log|a|].
         self.size_head = nn.Linear(params.hidden + N_COND + 1, 4)
         # Normalisation statistics (set from the training data by ``set_normalisation``).
@@ -198,16 +210,15 @@ class LeakNet(nn.Module):
         scale = torch.cat([self.force_scale, self.speed_scale])
         h = x / scale[None, :, None]
         c = (cond - self.cond_mean) / self.cond_std
-        u = self.blocks[0].conv(h)  # linear in the window: the gated angle path reads it
-        h = F.relu(self.blocks[0].norm(u))
-        for block in self.blocks[1:]:
+        matched = self.templates(self.decimate(h[:, :2]))  # linear in the forces: (B, 2K, P)
+        for block in self.blocks:
             h = block(h)
         z = self.mlp(torch.cat([h.flatten(1), c], dim=1))
         zc = torch.cat([z, c], dim=1)
         out = self.heads(zc)
-        gate = torch.softmax(out[:, 4:], dim=1)
-        linear = self.linear_angle(u.flatten(1)).view(-1, self.params.gates, 2)
-        angle = out[:, 1:3] + torch.einsum("bg,bgk->bk", gate, linear)
+        attention = torch.softmax(out[:, 4:], dim=1).view(-1, self.params.templates, 1, self.positions)
+        linear = (matched.view(-1, self.params.templates, 2, self.positions) * attention).sum(dim=(1, 3))
+        angle = out[:, 1:3] + linear
         kappa = torch.linalg.vector_norm(angle, dim=1, keepdim=True)
         size = self.size_head(torch.cat([zc, torch.log(kappa + 1e-6)], dim=1))
         return {"logit": out[:, 0], "angle": angle, "size": size[:, :2], "size_log_var": size[:, 2:],
@@ -257,12 +268,14 @@ def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping
                weights: LossWeights) -> dict[str, torch.Tensor]:
     """Per-term mean losses and their weighted ``total``.
 
-    ``batch`` holds ``leak`` (B,) float 0/1, and for leak rows ``phi`` (rad), ``fz`` (N),
-    ``diameter`` (m) and ``lag`` (samples); non-leak rows may hold anything (NaN included).
+    ``batch`` holds the detection target ``leak`` (B,) float 0/1 and, optionally, ``present``
+    (B,) 0/1, the rows whose window holds a leak to estimate (default: ``leak``); for those,
+    ``phi`` (rad), ``fz`` (N), ``diameter`` (m) and ``lag`` (samples). Other rows may hold
+    anything there (NaN included).
     """
     leak = batch["leak"]
     detection = F.binary_cross_entropy_with_logits(heads["logit"], leak)
-    positive = leak > 0.5
+    positive = batch.get("present", leak) > 0.5
     zero = heads["logit"].sum() * 0.0
     if positive.any():
         angle = angular_loss(heads["angle"][positive], batch["phi"][positive]).mean()

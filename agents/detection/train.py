@@ -113,12 +113,16 @@ class TraceTensors:
         return rows.repeat_interleave(self.calls), k.repeat(rows.numel())
 
     def batch(self, rows: torch.Tensor, calls: torch.Tensor, target: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Windows and labels; ``leak`` is ``target`` if given (see ``draw_calls``)."""
+        """Windows and labels. ``leak`` (the detection target) is ``target`` if given (see
+        ``draw_calls``); ``present`` marks windows that hold a leak at any lag in ``[0, W)``,
+        on which the angle, size and lag are trained whatever the detection target."""
         idx = calls[:, None] * self.stride + torch.arange(self.window)[None, :]
         r = rows[:, None]
+        lag = self.event[rows] - calls * self.stride
+        present = (self.leak[rows] > 0.5) & (lag >= 0) & (lag < self.window)
         return dict(forces=self.forces[r, idx], speed=self.speed[r, idx], pressure=self.pressure[rows],
-                    leak=self.leak[rows] if target is None else target, phi=self.phi[rows], fz=self.fz[rows],
-                    diameter=self.diameter[rows], lag=(self.event[rows] - calls * self.stride).to(torch.float32))
+                    leak=self.leak[rows] if target is None else target, present=present.to(torch.float32),
+                    phi=self.phi[rows], fz=self.fz[rows], diameter=self.diameter[rows], lag=lag.to(torch.float32))
 
 
 def normalisation_stats(tensors: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,
@@ -128,7 +132,7 @@ def normalisation_stats(tensors: TraceTensors, rows: torch.Tensor, calls: torch.
     x, cond = LeakNet.raw_inputs(b["forces"], b["speed"], b["pressure"])
     force_scale = x[:, :2].std(dim=(0, 2)).clamp_min(1e-6)
     speed_scale = x[:, 2].std().clamp_min(1e-3).reshape(1)
-    positive = b["leak"] > 0.5
+    positive = b["present"] > 0.5
     if positive.sum() < 2:
         raise ConfigError("the training split needs at least two leak windows")
     size = torch.stack([torch.log(b["fz"][positive]), torch.log(b["diameter"][positive])], dim=1)
@@ -162,7 +166,7 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
             heads = model(b["forces"], b["speed"], b["pressure"])
             terms = loss_terms(model, heads, b, config.training.loss)
             m = b["leak"].numel()
-            p = int((b["leak"] > 0.5).sum())
+            p = int((b["present"] > 0.5).sum())
             for key, value in terms.items():
                 weight = m if key == "detection" else p
                 sums[key] = sums.get(key, 0.0) + float(value) * weight
@@ -170,7 +174,7 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
             decoded = model.decode(heads)
             scores.append(detection_score(heads["logit"]).numpy())
             leaks.append(b["leak"].numpy() > 0.5)
-            pos = b["leak"] > 0.5
+            pos = b["leak"] > 0.5  # phi MAE on the well-placed leak windows
             phi_err.append(angle_error(decoded["phi"][pos].numpy(), b["phi"][pos].numpy()))
     model.train()
     n = rows.numel()
@@ -179,7 +183,8 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
     out["loss"] = out["detection"] + w.angle * out["angle"] + w.size * out["size"] + w.lag * out["lag"]
     s, lk = np.concatenate(scores), np.concatenate(leaks)
     out["auc"] = roc_auc(s[lk], s[~lk])
-    out["phi_mae_deg"] = float(np.degrees(np.concatenate(phi_err).mean())) if n_pos else float("nan")
+    errors = np.concatenate(phi_err)
+    out["phi_mae_deg"] = float(np.degrees(errors.mean())) if errors.size else float("nan")
     return out
 
 

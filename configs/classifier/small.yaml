@@ -7,7 +7,8 @@ model:
   kernel_sizes: [9, 5, 3]
   strides: [4, 2, 2]       # stride 4 first: a learned decimation of the 1 kHz samples
   hidden: 96
-  gates: 16               # linear maps of the gated linear angle path
+  templates: 3             # template pairs of the linear angle path
+  template_taps: 25        # template length, decimated samples (4 sensor samples each)
 training:
   epochs: 12
   batch_size: 512

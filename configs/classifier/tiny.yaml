@@ -1,13 +1,14 @@
 # Tiny LeakNet for the tests and smoke runs on data from configs/dataset/tiny.yaml (seconds).
 seed: 0
-threads: 2
+threads: 1                 # tiny tensors run fastest on one thread
 tensorboard: false
 model:
   channels: [8, 8]
   kernel_sizes: [9, 5]
   strides: [4, 2]
   hidden: 16
-  gates: 2
+  templates: 2
+  template_taps: 9
 training:
   epochs: 2
   batch_size: 64

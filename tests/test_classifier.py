@@ -1,0 +1,270 @@
+"""LeakNet: head shapes, input invariances, the seam-free angular loss, overfitting a tiny
+batch, deterministic training and exact resume, and checkpoints that load or refuse."""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agents.detection.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
+from agents.detection.config import classifier_config, parse_overrides
+from agents.detection.model import LeakNet, LossWeights, ModelParams, angular_loss, loss_terms, run_model
+from agents.detection.train import train_classifier
+from leakgym import __version__
+from leakgym.datasets import dataset_config, generate_dataset, simulate_batch
+from leakgym.validation import ConfigError, to_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY_DATA = ROOT / "configs" / "dataset" / "tiny.yaml"
+TINY_MODEL = ROOT / "configs" / "classifier" / "tiny.yaml"
+PARAMS = ModelParams(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16, templates=2, template_taps=9)
+
+
+def windows(n: int, seed: int = 0, call: int = 1, **sampling):
+    """``n`` tiny-config windows of call ``call`` (by default one that holds each leak at a lag
+    of 24-43 of its 64 samples) with the leak labels of their traces."""
+    config = dataset_config(TINY_DATA, sampling=sampling)
+    params, samp = config.split_params("train")
+    data = simulate_batch(params, samp, config, n, np.random.default_rng(seed))
+    w, s = config.window_samples, params.timing.samples_per_control_step
+    lag = (data["event_sample"] - call * s).astype(np.float32)
+    cut = slice(call * s, call * s + w)
+    return {"forces": torch.from_numpy(data["forces"][:, cut].copy()), "speed": torch.from_numpy(data["speed"][:, cut].copy()),
+            "pressure": torch.from_numpy(data["pressure"]), "leak": torch.from_numpy(data["leak"].astype(np.float32)),
+            "phi": torch.from_numpy(data["phi"]), "fz": torch.from_numpy(np.maximum(data["fz_peak"], 1e-6)),
+            "diameter": torch.from_numpy(data["diameter"]), "lag": torch.from_numpy(lag)}
+
+
+STATS = {"force_scale": [0.2, 0.3], "speed_scale": [0.05], "cond_mean": [0.6, 0.0, 3.5e5],
+         "cond_std": [0.3, 0.01, 1.4e5], "size_mean": [-1.0, -6.0], "size_std": [1.0, 0.5]}
+
+
+def fresh_model(window: int = 64, seed: int = 0) -> LeakNet:
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = LeakNet(window, PARAMS).eval()
+    model.set_normalisation(STATS)
+    return model
+
+
+def test_heads_have_the_right_shapes_and_ranges():
+    model = fresh_model()
+    b = windows(12)
+    heads = model(b["forces"], b["speed"], b["pressure"])
+    assert heads["logit"].shape == (12,) and heads["angle"].shape == (12, 2)
+    assert heads["size"].shape == (12, 2) and heads["size_log_var"].shape == (12, 2) and heads["lag"].shape == (12,)
+    decoded = model.decode(heads)
+    assert torch.all((decoded["phi"] >= 0) & (decoded["phi"] < 2 * math.pi))
+    assert torch.all(decoded["fz"] > 0) and torch.all(decoded["diameter"] > 0)
+    assert torch.all((decoded["probability"] > 0) & (decoded["probability"] < 1))
+    out = run_model(model, b["forces"].numpy(), b["speed"].numpy(), b["pressure"].numpy(), batch_size=5)
+    assert set(out) >= {"score", "phi", "fz", "diameter", "lag"} and out["score"].shape == (12,)
+    assert np.all(out["score"] > 0)  # softplus score: positive, as the environment's threshold needs
+
+
+def test_outputs_ignore_offsets_and_reversal_flips_only_the_sign():
+    """Per-channel offsets (sensor drift) change nothing; negating forces and speed (the same
+    leak passed in reverse) gives the same estimates."""
+    model = fresh_model()
+    b = windows(8)
+    base = model.decode(model(b["forces"], b["speed"], b["pressure"]))
+    shifted = model.decode(model(b["forces"] + torch.tensor([0.07, -0.03]), b["speed"], b["pressure"]))
+    reversed_ = model.decode(model(-b["forces"], -b["speed"], b["pressure"]))
+    for key in ("logit", "phi", "fz", "lag"):
+        torch.testing.assert_close(shifted[key], base[key], atol=2e-4, rtol=2e-4)
+        torch.testing.assert_close(reversed_[key], base[key], atol=1e-5, rtol=1e-5)
+
+
+def test_angular_loss_has_no_seam_at_two_pi():
+    eps = 0.01
+    # The same angular error, straddling 0 = 2 pi or not: the same loss and gradient.
+    for kappa in (0.5, 5.0, 50.0):
+        a = kappa * torch.tensor([[math.cos(eps), math.sin(eps)]], requires_grad=True)
+        loss_wrap = angular_loss(a, torch.tensor([2 * math.pi - eps]))
+        (g_wrap,) = torch.autograd.grad(loss_wrap.sum(), a)
+        b = kappa * torch.tensor([[math.cos(3 * eps), math.sin(3 * eps)]], requires_grad=True)
+        loss_plain = angular_loss(b, torch.tensor([eps]))
+        torch.testing.assert_close(loss_wrap, loss_plain)
+        rotate = torch.tensor([[math.cos(2 * eps), -math.sin(2 * eps)], [math.sin(2 * eps), math.cos(2 * eps)]])
+        (g_plain,) = torch.autograd.grad(loss_plain.sum(), b)
+        torch.testing.assert_close(g_wrap @ rotate.T, g_plain, atol=1e-6, rtol=1e-5)
+    # It is the von Mises negative log-likelihood: minimum at the truth, max opposite.
+    phi = torch.linspace(0, 2 * math.pi, 73)[:-1]
+    a = 3.0 * torch.stack([torch.cos(phi), torch.sin(phi)], 1)
+    losses = angular_loss(a, torch.full((72,), 0.0))
+    assert int(torch.argmin(losses)) == 0 and int(torch.argmax(losses)) == 36
+    expected = -3.0 * torch.cos(phi) + math.log(torch.special.i0(torch.tensor(3.0)))
+    torch.testing.assert_close(losses, expected, atol=1e-5, rtol=1e-5)
+    # A naive squared error on the angle does have the seam this loss avoids.
+    naive = (torch.tensor(eps) - torch.tensor(2 * math.pi - eps)) ** 2
+    assert naive > 100 * (2 * eps) ** 2
+
+
+@pytest.fixture
+def one_thread():
+    """Tiny tensors run fastest on one thread (and a busy machine punishes two)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_a_tiny_model_overfits_a_tiny_batch(one_thread):
+    b = windows(48, seed=4)
+    model = fresh_model()
+    model.train()
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
+    for _ in range(400):
+        terms = loss_terms(model, model(b["forces"], b["speed"], b["pressure"]), b, LossWeights(angle=0.2, size=0.2))
+        optimizer.zero_grad()
+        terms["total"].backward()
+        optimizer.step()
+    model.eval()
+    with torch.no_grad():
+        decoded = model.decode(model(b["forces"], b["speed"], b["pressure"]))
+    leak = b["leak"] > 0.5
+    assert torch.all((decoded["probability"] > 0.5) == leak)
+    error = torch.abs(torch.remainder(decoded["phi"][leak] - b["phi"][leak] + math.pi, 2 * math.pi) - math.pi)
+    assert float(torch.rad2deg(error).mean()) < 5.0
+    assert float(torch.abs(torch.log(decoded["fz"][leak] / b["fz"][leak])).mean()) < 0.2
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "tiny"
+    generate_dataset(TINY_DATA, path, seed=0, progress=False)
+    return path
+
+
+def state_equal(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_training_is_deterministic_and_resume_continues_exactly(tiny_data, tmp_path):
+    config = classifier_config(TINY_MODEL, {"training": {"epochs": 3, "patience": 5}})
+    summary = train_classifier(config, tiny_data, tmp_path / "a", progress=False)
+    train_classifier(config, tiny_data, tmp_path / "b", progress=False)
+    a, b = read_checkpoint(tmp_path / "a" / "last.pt"), read_checkpoint(tmp_path / "b" / "last.pt")
+    assert summary["epochs"] == 3 and state_equal(a["state_dict"], b["state_dict"])
+
+    def stop_after_first(epoch, metrics):
+        if epoch == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_classifier(config, tiny_data, tmp_path / "c", progress=False, on_epoch_end=stop_after_first)
+    assert read_checkpoint(tmp_path / "c" / "last.pt")["training"]["epoch"] == 1
+    train_classifier(config, tiny_data, tmp_path / "c", resume=tmp_path / "c" / "last.pt", progress=False)
+    c = read_checkpoint(tmp_path / "c" / "last.pt")
+    assert c["training"]["epoch"] == 3 and state_equal(a["state_dict"], c["state_dict"])
+    # best.pt carries what the detector needs, set on the validation negatives.
+    best = read_checkpoint(tmp_path / "a" / "best.pt")
+    assert best["detector"]["window_samples"] == 64 and math.isfinite(best["detector"]["threshold"])
+    assert best["detector"]["false_alarm_rate"] == config.training.threshold_false_alarm_rate
+    assert best["config"] == config.to_dict() and best["leakgym_version"] == __version__
+    assert set(best["normalisation"]) >= {"force_scale", "cond_mean", "size_mean"}
+    with pytest.raises(CheckpointError, match="model .* differs"):
+        other = classifier_config(TINY_MODEL, {"model": {"hidden": 8}})
+        train_classifier(other, tiny_data, tmp_path / "d", resume=tmp_path / "a" / "last.pt", progress=False)
+
+
+def payload(model: LeakNet) -> dict:
+    return {"config": {}, "model": to_dict(model.params), "normalisation": model.normalisation(),
+            "detector": {"window_samples": model.window_samples, "sample_rate_hz": 1000.0, "stride": 20,
+                         "threshold": 1.5}, "state_dict": model.state_dict()}
+
+
+def test_checkpoint_round_trip_gives_equal_outputs(tmp_path):
+    model = fresh_model(seed=3)
+    save_checkpoint(tmp_path / "m.pt", payload(model))
+    loaded, data = load_model(tmp_path / "m.pt")
+    b = windows(10)
+    expected = model.decode(model(b["forces"], b["speed"], b["pressure"]))
+    got = loaded.decode(loaded(b["forces"], b["speed"], b["pressure"]))
+    for key in expected:
+        assert torch.equal(expected[key], got[key])
+    assert not loaded.training and data["detector"]["threshold"] == 1.5
+    assert [p.name for p in tmp_path.iterdir()] == ["m.pt"]  # no temporary file left behind
+
+
+class Payload:
+    """Runs a command when unpickled."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_corrupt_foreign_and_malicious_checkpoints_are_refused(tmp_path):
+    model = fresh_model()
+    good = tmp_path / "good.pt"
+    save_checkpoint(good, payload(model))
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[:1000])
+    with pytest.raises(CheckpointError, match="corrupt or not a torch checkpoint"):
+        read_checkpoint(truncated)
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        read_checkpoint(garbage)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        read_checkpoint(tmp_path / "missing.pt")
+    # Another leakgym version.
+    old = tmp_path / "old.pt"
+    data = torch.load(good, weights_only=True)
+    data["leakgym_version"] = "0.0.1"
+    torch.save(data, old)
+    with pytest.raises(CheckpointError, match=r"written by leakgym '0\.0\.1'.*retrain"):
+        read_checkpoint(old)
+    # A torch file that is not ours.
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    with pytest.raises(CheckpointError, match="not a leakgym.leaknet/1 checkpoint"):
+        read_checkpoint(foreign)
+    # Weights that do not fit the architecture it names: nothing half-loaded comes back.
+    wrong = tmp_path / "wrong.pt"
+    bad = payload(model)
+    bad["model"] = {**bad["model"], "hidden": 32}
+    save_checkpoint(wrong, bad)
+    with pytest.raises(CheckpointError, match="do not fit the stored architecture"):
+        load_model(wrong)
+    # A pickle that would run code.
+    marker = tmp_path / "pwned"
+    evil = tmp_path / "evil.pt"
+    torch.save({**payload(model), "format": "leakgym.leaknet/1", "leakgym_version": __version__,
+                "extra": Payload(marker)}, evil)
+    with pytest.raises(CheckpointError, match="refused.*not plain data"):
+        read_checkpoint(evil)
+    plain = tmp_path / "evil.pkl"
+    plain.write_bytes(pickle.dumps(Payload(marker), protocol=2))
+    with pytest.raises(CheckpointError):
+        read_checkpoint(plain)
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("override, message", [
+    ({"training": {"epoch": 3}}, r"unknown key\(s\) training\.epoch"),
+    ({"training": {"learning_rate": -1.0}}, r"learning_rate must be > 0"),
+    ({"model": {"kernel_sizes": [8, 5]}}, r"kernel_sizes\[0\] must be odd"),
+    ({"model": {"strides": [4]}}, r"strides must have 2 entries"),
+    ({"training": {"out_of_band_fraction": 1.0}}, r"out_of_band_fraction must be in \[0, 1\)"),
+    ({"training": {"loss": {"angle": -1}}}, r"LossWeights\.angle must be >= 0"),
+])
+def test_bad_classifier_config_names_the_field(override, message):
+    with pytest.raises(ConfigError, match=message):
+        classifier_config(TINY_MODEL, override)
+
+
+def test_set_overrides_parse_as_yaml():
+    assert parse_overrides(["training.epochs=5", "model.channels=[4, 4]", "tensorboard=false"]) == {
+        "training": {"epochs": 5}, "model": {"channels": [4, 4]}, "tensorboard": False}
+    with pytest.raises(ConfigError, match="key=value"):
+        parse_overrides(["training.epochs"])
