@@ -31,9 +31,6 @@ def noisy():
     return MatchedFilterDetector(NOISY)
 
 
-@pytest.fixture(scope="module")
-def quiet():
-    return MatchedFilterDetector(QUIET)
 
 
 def single_leak_passes(params, speed, phis, diameter, pressure, rng, run_up=0.6):
@@ -96,22 +93,24 @@ def test_templates_match_simulated_passes():
 
 
 @pytest.mark.parametrize("speed", [0.15, 0.5, 1.1, -0.5])
-def test_noise_free_leak_angle_position_and_size(quiet, speed):
+def test_noise_free_leak_angle_position_and_size(noisy, speed):
+    """Noise-free passes, scored by the default detector (calibrated on noisy pipe: without
+    noise its estimates do not depend on the noise model)."""
     phis = np.arange(8) * np.pi / 4 + 0.3
-    out = single_leak_passes(QUIET, speed, phis, 2e-3, 2 * BAR, np.random.default_rng(2))
+    out = single_leak_passes(QUIET, speed, phis, 2e-3, 3 * BAR, np.random.default_rng(2))
     for i, phi in enumerate(phis):
-        scan = scan_trace(quiet, out.forces[i], out.kinematics[i, :, 1], 2 * BAR)
+        scan = scan_trace(noisy, out.forces[i], out.kinematics[i, :, 1], 3 * BAR)
         k = int(np.argmax(scan.score))
-        assert scan.score[k] > quiet.threshold
+        assert scan.score[k] > noisy.threshold
         assert np.degrees(angle_error(scan.phi[k], phi)) < 3.0
         assert abs(out.kinematics[i, scan.event[k], 0] - LEAK_AT) < 0.01
         peak = np.abs(out.truth[i, :, 0]).max()
         assert scan.size[k] == pytest.approx(peak, rel=0.1)
         # One alarm per pass.
-        assert scan.alarms(quiet.threshold).size == 1
+        assert scan.alarms(noisy.threshold).size == 1
 
 
-def test_reversing_flips_the_template_not_the_angle(quiet):
+def test_reversing_flips_the_template_not_the_angle(noisy):
     """The same leak passed backwards: friction flips, and phi is still right."""
     phis = [1.0, 4.0]
     rng = np.random.default_rng(3)
@@ -119,11 +118,25 @@ def test_reversing_flips_the_template_not_the_angle(quiet):
     backward = single_leak_passes(QUIET, -0.4, phis, 2e-3, 3 * BAR, rng)
     for out in (forward, backward):
         for i, phi in enumerate(phis):
-            scan = scan_trace(quiet, out.forces[i], out.kinematics[i, :, 1], 3 * BAR)
+            scan = scan_trace(noisy, out.forces[i], out.kinematics[i, :, 1], 3 * BAR)
             assert np.degrees(angle_error(scan.phi[np.argmax(scan.score)], phi)) < 3.0
     # Read as if travelling forwards, the reversed pass points the other way.
-    scan = scan_trace(quiet, backward.forces[0], -backward.kinematics[0, :, 1], 3 * BAR)
+    scan = scan_trace(noisy, backward.forces[0], -backward.kinematics[0, :, 1], 3 * BAR)
     assert np.degrees(angle_error(scan.phi[np.argmax(scan.score)], phis[0] + np.pi)) < 3.0
+
+
+def test_noise_free_calibration_falls_back_on_the_noise_floor():
+    """With every noise source off the calibration still has the white ``noise_floor``."""
+    detector = MatchedFilterDetector(QUIET, speed_bins=6, calibration_samples=5_000)
+    assert np.isfinite(detector.threshold)
+    assert all(tail.scale > 0.5 for tail in detector.bank.tails)
+    out = single_leak_passes(QUIET, 0.6, [2.5], 2e-3, 2 * BAR, np.random.default_rng(8))
+    scan = scan_trace(detector, out.forces[0], out.kinematics[0, :, 1], 2 * BAR)
+    k = int(np.argmax(scan.score))
+    assert scan.score[k] > detector.threshold
+    assert np.degrees(angle_error(scan.phi[k], 2.5)) < 3.0
+    quiet_pipe = simulate_leak_free(QUIET, np.array([0.6]), 5_000, np.random.default_rng(9))
+    assert scan_trace(detector, quiet_pipe[0], np.full(5_000, 0.6), 2 * BAR).score.max() == 0.0
 
 
 def leak_free_rate(detector, speeds, samples, rng):
