@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import os
 
-from leakgym.detectors import DetectorOutput
+# As train.py does: one BLAS thread, so BLAS does not fight numba's threads for 2 cores.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from leakgym.detectors import DetectorOutput  # noqa: E402
 
 
 class EnergyDetector:
