@@ -1,0 +1,174 @@
+"""The quickstart pipeline: inspection, dataset, classifier, speed policy, evaluation, summary.
+
+``python train.py`` (no arguments) runs every stage on small configs shipped in
+``configs/`` and writes everything under ``runs/quickstart/``:
+
+1. a constant-speed inspection with the matched filter (detections vs ground truth, figure);
+2. a window dataset from the batched simulator;
+3. the torch classifier/regressor trained on it;
+4. the classifier evaluated against the matched filter, the input reconstruction and the
+   Cramér–Rao bound;
+5. a PPO speed policy trained with the classifier in the loop;
+6. the policy evaluated against constant-speed and heuristic baselines on held-out seeds;
+
+then prints one summary table and where the report and figures are.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Which shipped configs a pipeline run uses, and how long its evaluations are."""
+
+    dataset: str
+    classifier: str
+    policy: str
+    policy_episodes: int
+    false_alarm_distance: float  # m of leak-free pipe for the false-alarms-per-km figure
+    policy_overrides: tuple[str, ...] = ()
+
+
+PROFILES = {
+    # The README quickstart: about ten minutes on a 2-core machine.
+    "small": Profile("dataset/small.yaml", "classifier/small.yaml", "policy/small.yaml", 30, 2000.0),
+    # A minute-long smoke run of every stage (the CLI test uses it).
+    "tiny": Profile("dataset/tiny.yaml", "classifier/tiny.yaml", "policy/tiny.yaml", 4, 100.0),
+}
+
+
+def _config(relative: str) -> Path:
+    path = CONFIGS / relative
+    if not path.is_file():
+        raise FileNotFoundError(f"quickstart config {path} is missing; run from a leakgym checkout")
+    return path
+
+
+def _stage(index: int, total: int, title: str) -> float:
+    print(f"\n[{index}/{total}] {title}", flush=True)
+    return time.perf_counter()
+
+
+def _done(start: float) -> None:
+    print(f"      done in {time.perf_counter() - start:.0f} s", flush=True)
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
+
+
+def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = True) -> dict[str, Any]:
+    """Run every stage into ``out`` and return the summary (also written as summary.json)."""
+    from leakgym.datasets import generate_dataset
+    from leakgym.inspection import detection_table, plot_inspection, run_inspection
+    from leakgym.io import atomic_write_json
+
+    from .detection.evaluate import EvaluationOptions, evaluate_detector
+    from .detection.train import train_classifier
+    from .speed.evaluation import evaluate_policies, format_table
+    from .speed.training import train_policy
+
+    out.mkdir(parents=True, exist_ok=True)
+    total, summary = 6, {"profile": profile.__dict__, "seed": seed}
+
+    start = _stage(1, total, "constant-speed inspection with the matched-filter detector")
+    record = run_inspection(0.4, seed)
+    print(detection_table(record, 0.15))
+    figure = plot_inspection(record, out / "inspection.png", f"constant speed 0.52 m/s, seed {seed}")
+    info = record.final_info
+    summary["inspection"] = {"leaks_found": info["leaks_found"], "leaks_total": info["leaks_total"],
+                             "false_alarms": info["false_alarms"], "figure": str(figure)}
+    _done(start)
+
+    start = _stage(2, total, "window dataset from the batched simulator")
+    data_dir = out / "data"
+    generate_dataset(_config(profile.dataset), data_dir, seed=seed, progress=progress, overwrite=True)
+    _done(start)
+
+    start = _stage(3, total, "torch classifier/regressor")
+    clf_dir = out / "classifier"
+    train_classifier(_config(profile.classifier), data_dir, clf_dir, progress=progress)
+    checkpoint = clf_dir / "best.pt"
+    _done(start)
+
+    start = _stage(4, total, "classifier vs matched filter, input reconstruction and the Cramér-Rao bound")
+    metrics = evaluate_detector(checkpoint, data_dir, clf_dir / "eval",
+                                EvaluationOptions(km_distance=profile.false_alarm_distance, progress=progress))
+    summary["detection"] = _detection_summary(metrics)
+    _done(start)
+
+    start = _stage(5, total, "PPO speed policy with the classifier in the loop")
+    overrides = (f"env_kwargs.detector={checkpoint}", *profile.policy_overrides)
+    model_path = train_policy(_config(profile.policy), out / "policy", overrides=overrides, seed=seed,
+                              progress=progress)
+    _done(start)
+
+    start = _stage(6, total, f"policy vs baselines on {profile.policy_episodes} held-out seeds")
+    report = evaluate_policies(model_path, profile.policy_episodes, 1000 + seed, out / "evaluation",
+                               detector=str(checkpoint), progress=progress)
+    summary["policies"] = report["summary"]
+    _done(start)
+
+    print("\n=== Summary ===")
+    print(f"Inspection (seed {seed}): found {info['leaks_found']}/{info['leaks_total']} leaks, "
+          f"{info['false_alarms']} false alarms")
+    print("\nLeak detection on the test split (windows):")
+    print(f"  {'method':<22} {'ROC-AUC':>8} {'phi MAE deg':>12} {'windows/s':>11}")
+    for name, row in summary["detection"].items():
+        print(f"  {name:<22} {_fmt(row['roc_auc']):>8} {_fmt(row['phi_mae_deg'], 1):>12} "
+              f"{_fmt(row['windows_per_s'], 0):>11}")
+    print("\nSpeed policies (mean [95% CI]):")
+    print(format_table(report["summary"]))
+    summary["outputs"] = {
+        "inspection figure": str(figure),
+        "detector metrics": str(clf_dir / "eval" / "metrics.json"),
+        "detector plots": str(clf_dir / "eval"),
+        "policy run": str(out / "policy"),
+        "policy report": str(out / "evaluation"),
+    }
+    atomic_write_json(out / "summary.json", summary)
+    print("\nOutputs:")
+    for what, where in summary["outputs"].items():
+        print(f"  {what:<18} {where}")
+    print(f"  {'summary':<18} {out / 'summary.json'}")
+    return summary
+
+
+def _detection_summary(metrics: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """ROC-AUC, phi MAE and throughput per method on the test split."""
+    test = metrics["splits"].get("test", {}).get("methods", {})
+    rows = {}
+    for name, m in test.items():
+        phi = m.get("phi") or {}
+        rows[name] = {"roc_auc": m.get("roc_auc"), "phi_mae_deg": phi.get("mae_deg"),
+                      "windows_per_s": (metrics["inference"].get(name) or {}).get("windows_per_s")}
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="train.py [quickstart]",
+        description="Run the whole leakgym pipeline on small configs: inspection, dataset, classifier, "
+                    "classifier evaluation, PPO speed policy with the classifier in the loop, policy "
+                    "evaluation against baselines, and a summary table.")
+    parser.add_argument("--out", default="runs/quickstart", help="output directory (default runs/quickstart)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every stage (default 0)")
+    parser.add_argument("--profile", choices=sorted(PROFILES), default="small",
+                        help="'small' (default, ~10 min) or 'tiny' (a smoke run of every stage)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    run_pipeline(Path(args.out), PROFILES[args.profile], args.seed, progress=not args.no_progress)
+    print(f"\nquickstart finished in {(time.perf_counter() - start) / 60:.1f} min")
+    return 0
