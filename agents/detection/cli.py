@@ -121,6 +121,7 @@ def evaluate_main(argv: list[str]) -> int:
                         help="metres of leak-free pipe driven in the environment per detector for false alarms/km "
                              "(default 2000; 0 skips)")
     parser.add_argument("--km-speed", type=float, default=0.5, help="constant speed for that drive, m/s")
+    parser.add_argument("--km-envs", type=int, default=32, help="robots driven together for it (default 32)")
     parser.add_argument("--baselines", default="matched_filter,input_reconstruction",
                         help="comma-separated baselines (matched_filter, input_reconstruction; '' for none)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the environment drive")
@@ -136,7 +137,7 @@ def evaluate_main(argv: list[str]) -> int:
         options = EvaluationOptions(
             splits=tuple(s for s in args.splits.split(",") if s), ideal_split=args.ideal_split,
             max_traces=args.max_traces, crb_traces=args.crb_traces, km_distance=args.km_distance,
-            km_speed=args.km_speed, baselines=tuple(s for s in args.baselines.split(",") if s), seed=args.seed,
+            km_speed=args.km_speed, km_envs=args.km_envs, baselines=tuple(s for s in args.baselines.split(",") if s), seed=args.seed,
             plots=not args.no_plots, progress=not args.no_progress)
         started = time.perf_counter()
         metrics = evaluate_detector(args.checkpoint, args.data, args.out, options)

@@ -274,6 +274,7 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
     from tqdm.auto import tqdm
 
     out_dir = Path(out_dir)
+    TorchDetector.from_checkpoint(checkpoint, threshold=0.0)  # a bad checkpoint fails before any work
     dataset = load_dataset(data)
     config = dataset.config
     params = config.simulator_params(None)

@@ -1,0 +1,131 @@
+"""TorchDetector: the detector protocol, and a checkpoint plugged into PipeInspection-v0 and its
+native vector env with one argument."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import leakgym  # noqa: F401  (registers the environments)
+from agents.detection import CheckpointError, TorchDetector
+from agents.detection.checkpoint import save_checkpoint
+from agents.detection.model import LeakNet, ModelParams
+from leakgym.detectors import DetectorOutput, LeakDetector
+from leakgym.envs.vector import PipeInspectionVectorEnv
+from leakgym.physics.model_params import TimingParams
+from leakgym.simulator import SimulatorParams
+from leakgym.validation import ConfigError, to_dict
+
+WINDOW = 64
+ENV_ID = "leakgym/PipeInspection-v0"
+STATS = {"force_scale": [0.05, 0.05], "speed_scale": [0.05], "cond_mean": [0.6, 0.0, 3.5e5],
+         "cond_std": [0.3, 0.01, 1.4e5], "size_mean": [-1.0, -6.0], "size_std": [1.0, 0.5]}
+
+
+def write_checkpoint(path, threshold: float = 0.7) -> None:
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        model = LeakNet(WINDOW, ModelParams(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16,
+                                            templates=2, template_taps=9))
+    model.set_normalisation(STATS)
+    save_checkpoint(path, {"config": {}, "model": to_dict(model.params), "normalisation": model.normalisation(),
+                           "detector": {"window_samples": WINDOW, "sample_rate_hz": 1000.0, "stride": 20,
+                                        "threshold": threshold},
+                           "state_dict": model.state_dict()})
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ckpt") / "best.pt"
+    write_checkpoint(path)
+    return path
+
+
+def random_windows(n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    return (0.05 * rng.standard_normal((n, WINDOW, 2)), np.full((n, WINDOW), 0.5) * rng.choice([-1, 1], (n, 1)),
+            rng.uniform(1e5, 6e5, n))
+
+
+def test_meets_the_detector_protocol_batched(checkpoint):
+    detector = TorchDetector.from_checkpoint(checkpoint, batch_size=7)
+    assert isinstance(detector, LeakDetector) and detector.window_samples == WINDOW and detector.threshold == 0.7
+    forces, speed, pressure = random_windows(20)
+    out = detector.score_windows(forces, speed, pressure)
+    assert isinstance(out, DetectorOutput)
+    for field in (out.score, out.phi, out.size, out.lag):
+        assert field.shape == (20,)
+    assert out.lag.dtype == np.int64 and np.all((out.lag >= 0) & (out.lag < WINDOW))
+    assert np.all((out.phi >= 0) & (out.phi < 2 * math.pi)) and np.all(out.size > 0) and np.all(out.score > 0)
+    # Chunking the batch changes nothing; each window is scored on its own.
+    whole = TorchDetector.from_checkpoint(checkpoint, batch_size=4096).score_windows(forces, speed, pressure)
+    np.testing.assert_allclose(whole.score, out.score, rtol=1e-6)
+    single = detector.score_windows(forces[3:4], speed[3:4], pressure[3:4])
+    np.testing.assert_allclose(single.score, out.score[3:4], rtol=1e-6)
+    with pytest.raises(ValueError, match=r"forces must have shape \(N, 64, 2\)"):
+        detector.score_windows(forces[:, :10], speed, pressure)
+    with pytest.raises(ValueError, match="pressure must have shape"):
+        detector.score_windows(forces, speed, pressure[:3])
+
+
+def test_checkpoint_plugs_into_the_single_env(checkpoint):
+    env = gym.make(ENV_ID, detector=str(checkpoint))
+    detector = env.unwrapped.detector
+    assert isinstance(detector, TorchDetector)
+    obs, _ = env.reset(seed=3)
+    core = env.unwrapped.core
+    for _ in range(40):
+        obs, reward, terminated, truncated, info = env.step(np.array([0.6], dtype=np.float32))
+        assert env.observation_space.contains(obs)
+        # The env's score is the detector's on the newest window it holds.
+        again = detector.score_windows(core.forces[:, -WINDOW:], core.speeds[:, -WINDOW:], core.sim.pressure)
+        assert info["detector_score"] == pytest.approx(float(again.score[0]), rel=1e-6)
+        assert not (terminated or truncated)
+    env.close()
+    # A config mapping works too, with its options (here a threshold).
+    env = gym.make(ENV_ID, detector={"checkpoint": str(checkpoint), "threshold": 0.25})
+    assert env.unwrapped.detector.threshold == 0.25
+    env.close()
+
+
+def test_vector_env_scores_all_robots_in_one_call_and_matches_single_envs(checkpoint):
+    envs = gym.make_vec(ENV_ID, num_envs=3, detector=str(checkpoint))
+    base = envs.unwrapped if hasattr(envs, "unwrapped") else envs
+    assert isinstance(base, PipeInspectionVectorEnv)
+    calls = []
+    original = base.detector.score_windows
+
+    def spy(forces, speed, pressure):
+        calls.append(forces.shape)
+        return original(forces, speed, pressure)
+
+    base.detector.score_windows = spy
+    envs.reset(seed=11)
+    singles = [gym.make(ENV_ID, detector=str(checkpoint)) for _ in range(3)]
+    for i, env in enumerate(singles):
+        env.reset(seed=11 + i)
+    rng = np.random.default_rng(0)
+    for _ in range(25):
+        actions = rng.uniform(0.2, 1.0, (3, 1)).astype(np.float32)
+        _, _, _, _, infos = envs.step(actions)
+        expected = [env.step(actions[i])[4]["detector_score"] for i, env in enumerate(singles)]
+        np.testing.assert_allclose(infos["detector_score"], expected, rtol=1e-5)
+    assert len(calls) == 25 and all(shape == (3, WINDOW, 2) for shape in calls)
+    envs.close()
+
+
+def test_mismatches_are_refused(checkpoint, tmp_path):
+    params = SimulatorParams(timing=TimingParams(sample_rate_hz=500.0, substep_s=1e-3))
+    with pytest.raises(ConfigError, match=r"trained at 1000.0 Hz.*sample_rate_hz=500"):
+        TorchDetector.from_checkpoint(checkpoint, params=params)
+    last = tmp_path / "last.pt"
+    write_checkpoint(last, threshold=math.inf)
+    with pytest.raises(CheckpointError, match="no alarm threshold"):
+        TorchDetector.from_checkpoint(last)
+    assert TorchDetector.from_checkpoint(last, threshold=2.0).threshold == 2.0
+    with pytest.raises(ConfigError, match="neither a detector name"):
+        gym.make(ENV_ID, detector=str(tmp_path / "weights.bin"))
