@@ -70,6 +70,12 @@ class ConstantSpeedPolicy:
 class HeuristicParams:
     """Settings of :class:`HeuristicPolicy`. Commands are normalised speeds (x ``v_max``).
 
+    The defaults were chosen on training sections (seeds 5000-5059, never used for
+    evaluation) for return with the default environment and the matched filter. Re-checks
+    rarely pay there: most sub-threshold responses at cruise speed come from deposits, whose
+    slow second pass then raises a false alarm, so the default only re-checks responses
+    within 10 % of the threshold.
+
     Parameters
     ----------
     cruise_command : float
@@ -96,10 +102,10 @@ class HeuristicParams:
         A spot within this distance of one already re-checked is not re-checked again, m.
     """
 
-    cruise_command: float = 1.0
-    joint_command: float = 0.3
-    joint_zone_m: float = 1.0
-    recheck_min_score: float = 0.6
+    cruise_command: float = 0.8
+    joint_command: float = 0.4
+    joint_zone_m: float = 1.1
+    recheck_min_score: float = 0.9
     reverse_command: float = -0.6
     recheck_command: float = 0.3
     decision_m: float = 0.2

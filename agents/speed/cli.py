@@ -105,6 +105,8 @@ def evaluate_parser() -> argparse.ArgumentParser:
                              "policy's training detector)")
     parser.add_argument("--best", action="store_true", help="use best_model.zip of a run directory")
     parser.add_argument("--render", action="store_true", help="also save the example episode as a GIF")
+    parser.add_argument("--render-every", type=int, default=10, metavar="STEPS",
+                        help="control steps (20 ms) between GIF frames (default 10)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     return parser
 
@@ -119,7 +121,8 @@ def evaluate_main(argv: list[str]) -> int:
         out = Path(args.out) if args.out else path.parent / f"eval_{args.seed}_{args.episodes}"
         started = time.perf_counter()
         report = evaluate_policies(path, args.episodes, args.seed, out, detector=args.detector,
-                                   render=args.render, progress=not args.no_progress)
+                                   render=args.render, progress=not args.no_progress,
+                                   render_every=args.render_every)
     except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -359,6 +359,7 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
         The report written to ``out_dir/evaluation.json``.
     """
     episodes = require_int("episodes", episodes, minimum=1)
+    render_every = require_int("render_every", render_every, minimum=1)
     seed = require_int("seed", seed, minimum=0)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

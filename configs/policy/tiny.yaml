@@ -8,7 +8,7 @@ leakgym/PipeInspection-v0:
     net_arch: [16]
   normalize: true
   env_kwargs:
-    detector: matched_filter
+    detector: {kind: matched_filter, calibration_samples: 6000, speed_bins: 6}  # quick calibration
     scenario: {section_length: 4.0, joint_spacing: 2.0, start_margin: 0.5, min_feature_gap: 0.3}
     episode: {max_time_s: 8.0}
   n_steps: 128
