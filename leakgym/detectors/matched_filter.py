@@ -130,6 +130,17 @@ _FREE_RESPONSE_NUISANCE = True
 _REFIT_DIAMETERS = (4e-3, 8e-3)
 
 
+def _ridge_solve(normal: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve stacked 4x4 normal equations with a tiny ridge; stacks that stay singular (a
+    channel with every reading clipped has a zero row) get the pseudo-inverse solution."""
+    ridge = 1e-12 * np.trace(normal, axis1=-2, axis2=-1) + 1e-300
+    normal = normal + np.eye(normal.shape[-1]) * ridge[..., None, None]
+    try:
+        return np.linalg.solve(normal, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return (np.linalg.pinv(normal) @ rhs[..., None])[..., 0]
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class FilterBank:
     """The calibrated GLRT bank of one detector configuration (read-only arrays).
@@ -325,8 +336,7 @@ class FilterBank:
                 normal[..., :2, 2 + ch] = normal[..., 2 + ch, :2] = cross
                 normal[..., 2 + ch, 2 + ch] = on.sum(axis=1)[:, None]
                 rhs[..., 2 + ch] = ya[:, channel == ch].sum(axis=1)[:, None]
-            normal += np.eye(4) * 1e-12 * np.trace(normal, axis1=2, axis2=3)[..., None, None]
-            beta = np.linalg.solve(normal, rhs[..., None])[..., 0]  # (R, M, 4)
+            beta = _ridge_solve(normal, rhs)  # (R, M, 4)
             cost = np.einsum("ri,ri->r", ya, ya)[:, None] - np.einsum("rmi,rmi->rm", beta, rhs)
             for j, row in enumerate(rows):
                 cut = np.flatnonzero(clipped[row])
@@ -369,8 +379,7 @@ class FilterBank:
         for _ in range(iterations):
             weighted = design * active[..., None]
             normal = np.swapaxes(weighted, 1, 2) @ design
-            normal += np.eye(4) * 1e-12 * np.trace(normal, axis1=1, axis2=2)[:, None, None]
-            beta = np.linalg.solve(normal, (np.swapaxes(weighted, 1, 2) @ y)[..., None])[..., 0]
+            beta = _ridge_solve(normal, np.swapaxes(weighted, 1, 2) @ y)
             fit = np.einsum("kri,ki->kr", design, beta)
             # A clipped reading binds where the fit says the sensor should have read it.
             active = ~clipped | (low & (fit > y)) | (high & (fit < y))
