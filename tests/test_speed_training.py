@@ -175,3 +175,17 @@ def test_loading_never_unpickles(tiny_run, monkeypatch):
     out, final = tiny_run
     model, _ = load_model(final, _obs_space(read_meta(final)))
     assert model.num_timesteps == 2048
+
+
+def test_sac_trains_and_reloads(tmp_path):
+    final = train_policy(CONFIGS / "sac.yaml", tmp_path / "sac", progress=False, overrides=[
+        "n_envs=2", "n_timesteps=256", "learning_starts=128", "buffer_size=1000", "batch_size=32",
+        "eval_freq=0", "save_freq=0", "policy_kwargs.net_arch=[16]",
+        "env_kwargs.detector={kind: matched_filter, calibration_samples: 6000, speed_bins: 6}",
+        "env_kwargs.scenario={section_length: 4.0, joint_spacing: 2.0, start_margin: 0.5, min_feature_gap: 0.3}",
+        "env_kwargs.episode.max_time_s=4.0"])
+    meta = read_meta(final)
+    assert meta["algo"] == "sac" and meta["num_timesteps"] == 256
+    model, _ = load_model(final, _obs_space(meta))
+    actions, _ = model.predict(np.zeros((3, meta["observation_shape"][0]), dtype=np.float32), deterministic=True)
+    assert actions.shape == (3, 1) and np.all(np.abs(actions) <= 1.0)

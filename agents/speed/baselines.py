@@ -220,8 +220,10 @@ class HeuristicPolicy:
         return command.astype(np.float32)[:, None], None
 
 
-def constant_speed_grid(config: InspectionConfig, commands=(0.1, 0.15, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0)):
-    """One :class:`ConstantSpeedPolicy` per normalised command."""
+def constant_speed_grid(config: InspectionConfig, commands=(0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)):
+    """One :class:`ConstantSpeedPolicy` per normalised command (the default grid is denser
+    where recall falls off, and its slowest speed still covers the default section within
+    the time limit)."""
     return [ConstantSpeedPolicy(c, config.robot.max_speed) for c in commands]
 
 
