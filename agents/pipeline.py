@@ -117,7 +117,7 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
     start = _stage(6, total, f"policy vs baselines on {profile.policy_episodes} held-out seeds")
     report = evaluate_policies(model_path, profile.policy_episodes, 1000 + seed, out / "evaluation",
                                detector=str(checkpoint), progress=progress)
-    summary["policies"] = report["summary"]
+    summary["policies"] = report["policies"]
     _done(start)
 
     print("\n=== Summary ===")
@@ -129,7 +129,7 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
         print(f"  {name:<22} {_fmt(row['roc_auc']):>8} {_fmt(row['phi_mae_deg'], 1):>12} "
               f"{_fmt(row['windows_per_s'], 0):>11}")
     print("\nSpeed policies (mean [95% CI]):")
-    print(format_table(report["summary"]))
+    print(format_table(report["policies"]))
     summary["outputs"] = {
         "inspection figure": str(figure),
         "detector metrics": str(clf_dir / "eval" / "metrics.json"),
@@ -150,7 +150,7 @@ def _detection_summary(metrics: dict[str, Any]) -> dict[str, dict[str, Any]]:
     test = metrics["splits"].get("test", {}).get("methods", {})
     rows = {}
     for name, m in test.items():
-        phi = m.get("phi") or {}
+        phi = (m.get("phi") or {}).get("all") or {}
         rows[name] = {"roc_auc": m.get("roc_auc"), "phi_mae_deg": phi.get("mae_deg"),
                       "windows_per_s": (metrics["inference"].get(name) or {}).get("windows_per_s")}
     return rows

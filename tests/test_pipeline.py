@@ -1,0 +1,27 @@
+"""The quickstart pipeline (the README's main command) runs end to end on the tiny profile."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_quickstart_tiny_profile_end_to_end(tmp_path):
+    out = tmp_path / "qs"
+    result = subprocess.run([sys.executable, str(ROOT / "train.py"), "--profile", "tiny", "--out", str(out),
+                             "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    for stage in range(1, 7):
+        assert f"[{stage}/6]" in result.stdout
+    assert "=== Summary ===" in result.stdout and "heuristic" in result.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["detection"]) >= {"leaknet", "matched_filter", "input_reconstruction"}
+    assert "PPO" in summary["policies"] and "heuristic" in summary["policies"]
+    for path in summary["outputs"].values():
+        assert Path(path).exists(), path
+    assert (out / "classifier" / "best.pt").is_file()
+    assert (out / "inspection.png").read_bytes()[:4] == b"\x89PNG"
