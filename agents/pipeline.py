@@ -71,7 +71,7 @@ def _fmt(value: Any, digits: int = 3) -> str:
 def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = True) -> dict[str, Any]:
     """Run every stage into ``out`` and return the summary (also written as summary.json)."""
     from leakgym.datasets import generate_dataset
-    from leakgym.inspection import detection_table, plot_inspection, run_inspection
+    from leakgym.inspection import detection_table, first_seed_with_leaks, plot_inspection, run_inspection
     from leakgym.io import atomic_write_json
 
     from .detection.evaluate import EvaluationOptions, evaluate_detector
@@ -83,9 +83,10 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
     total, summary = 6, {"profile": profile.__dict__, "seed": seed}
 
     start = _stage(1, total, "constant-speed inspection with the matched-filter detector")
-    record = run_inspection(0.4, seed)
+    section = first_seed_with_leaks(seed)
+    record = run_inspection(0.4, section)
     print(detection_table(record, 0.15))
-    figure = plot_inspection(record, out / "inspection.png", f"constant speed 0.52 m/s, seed {seed}")
+    figure = plot_inspection(record, out / "inspection.png", f"constant speed 0.52 m/s, section seed {section}")
     info = record.final_info
     summary["inspection"] = {"leaks_found": info["leaks_found"], "leaks_total": info["leaks_total"],
                              "false_alarms": info["false_alarms"], "figure": str(figure)}
@@ -121,7 +122,7 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
     _done(start)
 
     print("\n=== Summary ===")
-    print(f"Inspection (seed {seed}): found {info['leaks_found']}/{info['leaks_total']} leaks, "
+    print(f"Inspection (section seed {section}): found {info['leaks_found']}/{info['leaks_total']} leaks, "
           f"{info['false_alarms']} false alarms")
     print("\nLeak detection on the test split (windows):")
     print(f"  {'method':<22} {'ROC-AUC':>8} {'phi MAE deg':>12} {'windows/s':>11}")

@@ -66,6 +66,18 @@ def run_inspection(speed_command: float = 0.5, seed: int = 0, detector=None, con
     )
 
 
+def first_seed_with_leaks(seed: int, config=None, limit: int = 100, **sections) -> int:
+    """The first scenario seed from ``seed`` on whose section holds at least one leak (a
+    demonstration should show detections; about one section in four has none)."""
+    from .envs.config import build_config
+
+    params = build_config(config, **sections).simulator
+    for candidate in range(seed, seed + limit):
+        if params.sample_scenario(np.random.default_rng(candidate)).leaks.shape[0]:
+            return candidate
+    raise ValueError(f"no section with a leak among seeds {seed}..{seed + limit - 1}")
+
+
 def detection_table(record: InspectionRecord, tolerance: float) -> str:
     """Text table: each true leak with the alarm that found it, then the false alarms."""
     lines = ["true leaks:",

@@ -1,9 +1,10 @@
 # PipeInspection-v0 with every default written out: copy this file and edit what you need.
 # Units are SI unless a key says otherwise (_mm, _bar, _s, _deg, _hz). Unknown keys are errors.
+# tests/test_configs.py keeps this file equal to the code's defaults.
 drum: paper            # Table I calibration (DrumParams.paper()); or a mapping of overrides
 contact:
   friction_coefficient: 0.5
-  band_length: 0.010
+  band_length: 0.01
   smoothing_speed: 0.01
   approach_suction: true
   approach_gain: 0.1
