@@ -35,14 +35,15 @@ class Profile:
     policy: str
     policy_episodes: int
     false_alarm_distance: float  # m of leak-free pipe for the false-alarms-per-km figure
+    crb_traces: int  # idealised-split traces compared with the Cramér-Rao bound
     policy_overrides: tuple[str, ...] = ()
 
 
 PROFILES = {
     # The README quickstart: about ten minutes on a 2-core machine.
-    "small": Profile("dataset/small.yaml", "classifier/small.yaml", "policy/small.yaml", 30, 2000.0),
+    "small": Profile("dataset/small.yaml", "classifier/small.yaml", "policy/small.yaml", 30, 400.0, 200),
     # A minute-long smoke run of every stage (the CLI test uses it).
-    "tiny": Profile("dataset/tiny.yaml", "classifier/tiny.yaml", "policy/tiny.yaml", 4, 100.0),
+    "tiny": Profile("dataset/tiny.yaml", "classifier/tiny.yaml", "policy/tiny.yaml", 4, 100.0, 50),
 }
 
 
@@ -105,7 +106,8 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
 
     start = _stage(4, total, "classifier vs matched filter, input reconstruction and the Cramér-Rao bound")
     metrics = evaluate_detector(checkpoint, data_dir, clf_dir / "eval",
-                                EvaluationOptions(km_distance=profile.false_alarm_distance, progress=progress))
+                                EvaluationOptions(km_distance=profile.false_alarm_distance,
+                                                  crb_traces=profile.crb_traces, progress=progress))
     summary["detection"] = _detection_summary(metrics)
     _done(start)
 
