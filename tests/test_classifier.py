@@ -117,11 +117,14 @@ def one_thread():
 
 def test_a_tiny_model_overfits_a_tiny_batch(one_thread):
     b = windows(48, seed=4)
-    model = fresh_model()
-    model.train()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        model = LeakNet(64, ModelParams(channels=(16, 16), kernel_sizes=(9, 5), strides=(4, 2), hidden=32,
+                                        templates=2, template_taps=9))
+    model.set_normalisation(STATS)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
-    for _ in range(400):
-        terms = loss_terms(model, model(b["forces"], b["speed"], b["pressure"]), b, LossWeights(angle=0.2, size=0.2))
+    for _ in range(500):
+        terms = loss_terms(model, model(b["forces"], b["speed"], b["pressure"]), b, LossWeights(angle=0.2, size=0.5))
         optimizer.zero_grad()
         terms["total"].backward()
         optimizer.step()
@@ -133,6 +136,7 @@ def test_a_tiny_model_overfits_a_tiny_batch(one_thread):
     error = torch.abs(torch.remainder(decoded["phi"][leak] - b["phi"][leak] + math.pi, 2 * math.pi) - math.pi)
     assert float(torch.rad2deg(error).mean()) < 5.0
     assert float(torch.abs(torch.log(decoded["fz"][leak] / b["fz"][leak])).mean()) < 0.2
+    assert float(torch.abs(decoded["lag"][leak] - b["lag"][leak]).mean()) < 5.0
 
 
 @pytest.fixture(scope="module")

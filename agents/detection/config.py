@@ -53,7 +53,7 @@ class TrainingParams:
         The detector's threshold is the score exceeded by this fraction of the validation
         negatives' windows (every call of every leak-free trace).
     time_limit_s : float
-        Stop after the epoch that passes this wall time (0: no limit).
+        Stop after an epoch when one more like it would pass this wall time (0: no limit).
     loss : LossWeights
     """
 

@@ -27,18 +27,21 @@ windows/s on two CPU cores. The features are flattened (the lag is positional) a
 with ``c``, through a two-layer MLP to ``z``. The heads read ``[z, c]``:
 
 * ``logit``: leak present;
-* ``angle``: ``a = (a_c, a_s)``, read as ``phi_hat = atan2(a_s, a_c)`` with concentration
-  ``kappa = |a|``. By the linear model (Eq. 19-23) the least-squares torque estimate at a
+* ``angle``: ``a = (a_c, a_s) = kappa (cos phi_hat, sin phi_hat)``, read as
+  ``phi_hat = atan2(a_s, a_c)`` with concentration ``kappa = |a|``. By the linear model (Eq. 19-23) the least-squares torque estimate at a
   given lag and speed is a *linear* function of the window, ``c = K y`` with
   ``phi = atan2(-c_1, c_2)`` (the matched filter's estimate), and shifting the lag shifts
-  the template. So ``a`` has a linear template path: a linear decimation ``D`` of the two
-  force channels (stride 4), then ``K`` learned pairs of templates ``T_k`` correlated with
-  it at every position ``p`` (a convolution), read out by attention weights over
-  (template, position) computed from ``z`` (which speed, which lag),
+  the template, and the template depends on the (known) speed. So ``a`` has a linear
+  template path, a learned matched filter: a linear decimation ``D`` of the two force
+  channels (stride 4); a template pair ``T(v) = sum_j h_j(log |v|) T_j`` interpolated
+  (hat functions) between learned templates at ``J`` anchor speeds; its correlation with
+  ``D x`` at every position ``p``; and attention weights over the positions computed from
+  ``z`` (which lag):
 
-  .. math:: a = \sum_{k, p} \operatorname{softmax}(w(z))_{k p}\, (T_k \star D x)_p + a_z(z);
+  .. math:: a = e^{s} \Big( \sum_p \operatorname{softmax}(w(z))_p\, (T(v) \star D x)_p + a_z(z) \Big),
 
-  precise angles then need no precise nonlinear arithmetic;
+  with a learned global log-scale ``s`` (so that the concentration ``|a|`` of a clear leak can
+  reach its 1e3-1e4 quickly); precise angles then need no precise nonlinear arithmetic;
 * ``size``: mean and log-variance of the standardised ``(log |F_z|, log d)``, from
   ``[z, c, log |a|]``: ``c`` carries the pressure (``F_z = mu p A_covered`` of Eq. 1-2 ties
   force, diameter and pressure) and ``|a|`` the amplitude of the torque estimate;
@@ -46,16 +49,16 @@ with ``c``, through a two-layer MLP to ``z``. The heads read ``[z, c]``:
 
 Losses
 ------
-Binary cross-entropy on the logit. On leak windows only: the von Mises negative
-log-likelihood of ``phi`` in its natural parameters ``a = kappa (cos mu, sin mu)``,
+Binary cross-entropy on the logit. On every window holding a leak (at any lag): the von
+Mises negative log-likelihood of ``phi`` in its natural parameters ``a = kappa (cos mu, sin mu)``,
 
 .. math:: \ell_\phi = |a| - a \cdot (\cos\phi, \sin\phi) + \log I_0^e(|a|)
-          = \kappa (1 - \cos(\mu - \phi)) + \log I_0(\kappa) - \kappa,
+          = \kappa (1 - \cos(\mu - \phi)) + \log I_0(\kappa) - \kappa
 
-(``I_0^e`` the scaled Bessel function), which is smooth and periodic in ``phi`` (no seam at
-``0 / 2 pi``) and, minimised over ``kappa``, behaves like ``log |mu - phi|``: clear leaks
-are fitted to their own precision instead of being swamped by hopeless faint ones; the
-Gaussian negative log-likelihood of the standardised sizes; the squared error of the lag
+(``I_0^e`` the scaled Bessel function), smooth and periodic in ``phi``: no seam at
+``0 / 2 pi``. Minimised over ``kappa`` it behaves like ``log |mu - phi|``, so clear leaks are
+fitted to their own precision instead of being swamped by hopeless faint ones. Then the
+Gaussian negative log-likelihood of the standardised sizes and the squared error of the lag
 fraction.
 """
 
@@ -91,17 +94,20 @@ class ModelParams:
     hidden : int
         Width of the MLP after the convolutions.
     templates : int
-        Template pairs ``K`` of the linear angle path.
+        Anchor speeds ``J`` of the linear angle path's templates (log-spaced).
     template_taps : int
         Length of each template in decimated samples (4 sensor samples each; odd).
+    template_speed_range : (float, float)
+        Slowest and fastest anchor speed, m/s.
     """
 
     channels: tuple[int, ...] = (24, 32, 48)
     kernel_sizes: tuple[int, ...] = (9, 5, 3)
     strides: tuple[int, ...] = (4, 2, 2)
     hidden: int = 96
-    templates: int = 3
+    templates: int = 8
     template_taps: int = 25
+    template_speed_range: tuple[float, float] = (0.1, 1.3)
 
     def __post_init__(self) -> None:
         n = len(self.channels)
@@ -122,6 +128,10 @@ class ModelParams:
         taps = require_int("ModelParams.template_taps", self.template_taps, minimum=1)
         if taps % 2 == 0:
             raise ConfigError(f"ModelParams.template_taps must be odd, got {taps}")
+        lo, hi = self.template_speed_range
+        if not 0.0 < lo < hi:
+            raise ConfigError(f"ModelParams.template_speed_range must be 0 < low < high, got "
+                              f"{list(self.template_speed_range)}")
 
 
 def conv_length(window: int, params: ModelParams) -> int:
@@ -166,11 +176,16 @@ class LeakNet(nn.Module):
                                  nn.Linear(params.hidden, params.hidden), nn.ReLU(inplace=True))
         # Linear template path: decimation of the forces, then K template pairs at every position.
         self.decimate = nn.Conv1d(2, LINEAR_CHANNELS, 9, stride=4, padding=4, bias=False)
-        self.templates = nn.Conv1d(LINEAR_CHANNELS, 2 * params.templates, params.template_taps,
-                                   padding=params.template_taps // 2, bias=False)
+        taps = params.template_taps
+        self.templates = nn.Parameter(torch.randn(params.templates, 2, LINEAR_CHANNELS, taps)
+                                      / math.sqrt(LINEAR_CHANNELS * taps))
+        lo, hi = params.template_speed_range
+        self.register_buffer("anchors", torch.linspace(math.log(lo), math.log(hi), params.templates),
+                             persistent=False)
+        self.angle_log_scale = nn.Parameter(torch.zeros(()))
         self.positions = (window_samples - 1) // 4 + 1
-        # One linear map for the heads on [z, c]: logit | angle (2) | lag | attention logits (K P).
-        self.heads = nn.Linear(params.hidden + N_COND, 4 + params.templates * self.positions)
+        # One linear map for the heads on [z, c]: logit | angle (2) | lag | attention logits (P).
+        self.heads = nn.Linear(params.hidden + N_COND, 4 + self.positions)
         # Size: mean and log-variance of the standardised (log |F_z|, log d), from [z, c, log|a|].
         self.size_head = nn.Linear(params.hidden + N_COND + 1, 4)
         # Normalisation statistics (set from the training data by ``set_normalisation``).
@@ -210,19 +225,35 @@ class LeakNet(nn.Module):
         scale = torch.cat([self.force_scale, self.speed_scale])
         h = x / scale[None, :, None]
         c = (cond - self.cond_mean) / self.cond_std
-        matched = self.templates(self.decimate(h[:, :2]))  # linear in the forces: (B, 2K, P)
+        matched = self.matched_filter(self.decimate(h[:, :2]), cond[:, 0])  # linear in the forces
         for block in self.blocks:
             h = block(h)
         z = self.mlp(torch.cat([h.flatten(1), c], dim=1))
         zc = torch.cat([z, c], dim=1)
         out = self.heads(zc)
-        attention = torch.softmax(out[:, 4:], dim=1).view(-1, self.params.templates, 1, self.positions)
-        linear = (matched.view(-1, self.params.templates, 2, self.positions) * attention).sum(dim=(1, 3))
-        angle = out[:, 1:3] + linear
-        kappa = torch.linalg.vector_norm(angle, dim=1, keepdim=True)
-        size = self.size_head(torch.cat([zc, torch.log(kappa + 1e-6)], dim=1))
+        attention = torch.softmax(out[:, 4:], dim=1)
+        linear = torch.einsum("bop,bp->bo", matched, attention)
+        angle = torch.exp(self.angle_log_scale) * (out[:, 1:3] + linear)
+        kappa = torch.sqrt((angle**2).sum(dim=1, keepdim=True) + 1e-12)
+        size = self.size_head(torch.cat([zc, torch.log(kappa)], dim=1))
         return {"logit": out[:, 0], "angle": angle, "size": size[:, :2], "size_log_var": size[:, 2:],
                 "lag": out[:, 3]}
+
+    def matched_filter(self, decimated: torch.Tensor, abs_speed: torch.Tensor) -> torch.Tensor:
+        """Correlation ``(B, 2, P)`` of the decimated forces with each window's template pair
+        ``T(v)``, hat-interpolated in ``log |v|`` between the anchor templates."""
+        j = self.anchors.numel()
+        if j == 1:
+            weights = torch.ones(abs_speed.shape[0], 1, dtype=decimated.dtype, device=decimated.device)
+        else:
+            step = self.anchors[1] - self.anchors[0]
+            position = (torch.log(abs_speed.clamp_min(1e-3)) - self.anchors[0]) / step
+            position = position.clamp(0.0, j - 1.0)
+            weights = (1.0 - (position[:, None] - torch.arange(j, device=decimated.device)).abs()).clamp_min(0.0)
+        template = torch.einsum("bj,joct->boct", weights, self.templates)
+        pad = self.params.template_taps // 2
+        patches = F.pad(decimated, (pad, pad)).unfold(2, self.params.template_taps, 1)  # (B, C, P, taps)
+        return torch.einsum("bcpt,boct->bop", patches, template)
 
     # -- reading the heads -------------------------------------------------------------
     def decode(self, heads: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -233,9 +264,9 @@ class LeakNet(nn.Module):
             "logit": heads["logit"],
             "probability": torch.sigmoid(heads["logit"]),
             "phi": torch.remainder(torch.atan2(angle[:, 1], angle[:, 0]), 2.0 * math.pi),
-            "phi_concentration": torch.linalg.vector_norm(angle, dim=1),
             "fz": torch.exp(size[:, 0]),
             "diameter": torch.exp(size[:, 1]),
+            "phi_concentration": torch.linalg.vector_norm(angle, dim=1),
             "lag": heads["lag"] * self.window_samples,
         }
 

@@ -357,7 +357,9 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                       f"{'  *' if improved else ''}  ({metrics['elapsed_s']:.0f} s)")
             if on_epoch_end is not None:
                 on_epoch_end(epoch, metrics)
-            if tc.time_limit_s and state["elapsed_s"] >= tc.time_limit_s:
+            # Stop when another epoch like the last one would pass the time limit.
+            epoch_s = state["elapsed_s"] - (state["history"][-2]["elapsed_s"] if len(state["history"]) > 1 else 0.0)
+            if tc.time_limit_s and state["elapsed_s"] + epoch_s > tc.time_limit_s:
                 break
     finally:
         board.close()

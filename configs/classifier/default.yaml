@@ -7,7 +7,7 @@ model:
   kernel_sizes: [9, 5, 3]
   strides: [4, 2, 2]       # stride 4 first: a learned decimation of the 1 kHz samples
   hidden: 96
-  templates: 3             # template pairs of the linear angle path
+  templates: 8             # anchor speeds of the linear angle path's templates
   template_taps: 25        # template length, decimated samples (4 sensor samples each)
 training:
   epochs: 30
@@ -19,5 +19,5 @@ training:
   positive_lag_range: [8, 72]
   out_of_band_fraction: 0.3          # leak calls outside the band, trained as "not here"
   threshold_false_alarm_rate: 0.001   # per window, on every call of the validation negatives
-  time_limit_s: 1140                  # stop after the epoch that passes 19 min
+  time_limit_s: 1170                  # no epoch that would end past 19.5 min
   loss: {angle: 1.0, size: 0.2, lag: 1.0}
