@@ -113,15 +113,20 @@ def bench_ppo(n_envs: int, timesteps: int) -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
+    from leakgym.detectors.factory import make_detector
     from leakgym.sb3 import PipeInspectionSB3VecEnv
 
+    # One detector for every env, calibrated before the clock starts (both sides share it).
+    detector = make_detector(None, SimulatorParams())
     print(f"\n## SB3 PPO training fps ({n_envs} envs, {timesteps} steps, n_steps=128)")
     print("| vec env | env-steps/s | ratio |")
     print("|---|---:|---:|")
     rates = {}
     for name, factory in (
-        ("PipeInspectionSB3VecEnv (batched core)", lambda: PipeInspectionSB3VecEnv(n_envs, seed=0)),
-        ("DummyVecEnv of single envs", lambda: DummyVecEnv([lambda: gym.make("leakgym/PipeInspection-v0")] * n_envs)),
+        ("PipeInspectionSB3VecEnv (batched core)",
+         lambda: PipeInspectionSB3VecEnv(n_envs, seed=0, detector=detector)),
+        ("DummyVecEnv of single envs",
+         lambda: DummyVecEnv([lambda: gym.make("leakgym/PipeInspection-v0", detector=detector)] * n_envs)),
     ):
         env = factory()
         model = PPO("MlpPolicy", env, n_steps=128, batch_size=512, seed=0, device="cpu")
