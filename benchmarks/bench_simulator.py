@@ -19,7 +19,7 @@ import numpy as np
 
 from leakgym.physics import kernel
 from leakgym.physics.drum import drum_acceleration
-from leakgym.physics.model_params import NoiseParams, SensorParams
+from leakgym.physics.model_params import NoiseParams, SensorParams, TimingParams
 from leakgym.scenario import ScenarioParams
 from leakgym.simulator import BatchSimulator, SimulatorParams
 
@@ -41,7 +41,7 @@ def python_rk4_loop(n_envs: int, substeps: int, params) -> None:
     lumped = params.lumped()
     p = [float(getattr(lumped, f)[0]) for f in ("k_ss", "k_sc", "k_cc", "b_ss", "b_sc", "b_cc", "inertia_xx",
                                                  "inertia_yy", "bearing_damping_theta", "bearing_damping_psi")]
-    h = 5e-4
+    h = TimingParams().substep_s
     for _ in range(n_envs):
         th, thd, ps, psd = 0.01, 0.0, -0.01, 0.0
         for _ in range(substeps):
@@ -70,7 +70,7 @@ def loaded_simulator(params: SimulatorParams, n: int, samples: int) -> BatchSimu
 
 
 def bench_substeps(sizes, seconds: float) -> None:
-    print("\n## Drum substeps/s (float64 RK4, 5e-4 s substep), compiled batch vs per-env Python loop")
+    print(f"\n## Drum substeps/s (float64 RK4, {TimingParams().substep_s:g} s substep), compiled batch vs per-env Python loop")
     print("| N | compiled, drum only | compiled, full model (contact, noise, FSR) | Python RK4 loop | speed-up (drum only) |")
     print("|---:|---:|---:|---:|---:|")
     loop_rate = 20 * 200 / timed(lambda: python_rk4_loop(20, 200, BARE.drum), seconds)

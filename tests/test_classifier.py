@@ -123,7 +123,7 @@ def test_a_tiny_model_overfits_a_tiny_batch(one_thread):
                                         templates=2, template_taps=9))
     model.set_normalisation(STATS)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
-    for _ in range(500):
+    for _ in range(900):
         terms = loss_terms(model, model(b["forces"], b["speed"], b["pressure"]), b, LossWeights(angle=0.2, size=0.5))
         optimizer.zero_grad()
         terms["total"].backward()

@@ -36,7 +36,7 @@ robot:
   speed_time_constant_s: 0.15
   max_acceleration: 2.0
 timing:
-  substep_s: 0.0005
+  substep_s: 0.001
   sample_rate_hz: 1000.0
   samples_per_control_step: 20
 scenario:

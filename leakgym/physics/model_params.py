@@ -41,7 +41,7 @@ class TimingParams:
         Sensor samples per environment step (20 at 1 kHz is a 20 ms control step).
     """
 
-    substep_s: float = 5e-4
+    substep_s: float = 1e-3
     sample_rate_hz: float = 1000.0
     samples_per_control_step: int = 20
 
