@@ -130,8 +130,9 @@ def bench_ppo(n_envs: int, timesteps: int) -> None:
     ):
         env = factory()
         model = PPO("MlpPolicy", env, n_steps=128, batch_size=512, seed=0, device="cpu")
+        model.learn(128 * n_envs)  # warm-up: torch and numba first-call costs stay off the clock
         start = time.perf_counter()
-        model.learn(timesteps)
+        model.learn(timesteps, reset_num_timesteps=False)
         rates[name] = timesteps / (time.perf_counter() - start)
     base = rates["DummyVecEnv of single envs"]
     for name, rate in rates.items():
