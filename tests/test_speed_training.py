@@ -189,3 +189,30 @@ def test_sac_trains_and_reloads(tmp_path):
     model, _ = load_model(final, _obs_space(meta))
     actions, _ = model.predict(np.zeros((3, meta["observation_shape"][0]), dtype=np.float32), deterministic=True)
     assert actions.shape == (3, 1) and np.all(np.abs(actions) <= 1.0)
+
+
+def test_pretraining_clones_the_heuristic(tmp_path):
+    from agents.speed.baselines import HeuristicPolicy
+    from agents.speed.evaluation import SB3Policy
+    from agents.speed.rollout import run_episodes
+    from leakgym.detectors.factory import make_detector
+    from leakgym.envs.config import build_config
+
+    final = train_policy(CONFIGS / "tiny.yaml", tmp_path / "bc", progress=False, overrides=[
+        "pretrain_episodes=6", "pretrain_epochs=40", "n_timesteps=1", "eval_freq=0", "save_freq=0",
+        "policy_kwargs.net_arch=[64, 64]", "learning_rate=1e-6"])
+    model, meta = load_model(final, _obs_space(read_meta(final)))
+    config = build_config(meta["env_config"])
+    detector = make_detector(meta["detector"], config.simulator)
+    clone = SB3Policy(model, ObservationNormalizer(meta["normalization"]), "bc")
+    teacher = HeuristicPolicy(config)
+    gaps = []
+
+    def compare(obs, actions, reward, active, done):
+        mine, _ = clone.predict(obs)
+        gaps.append(np.abs(mine[active, 0] - np.asarray(actions)[active]))
+
+    # Unseen sections, driven by the teacher: the clone's commands follow the teacher's.
+    run_episodes(config, detector, teacher, range(7000, 7004), on_step=compare)
+    gaps = np.concatenate(gaps)
+    assert np.median(gaps) < 0.05 and np.mean(gaps) < 0.15

@@ -23,9 +23,9 @@ from leakgym.envs.core import SCALAR_FEATURES
 from leakgym.validation import ConfigError, require_positive, require_range
 
 CRUISE, REVERSING, REPASSING = 0, 1, 2
-# Control steps of steady cruising before responses count (the detector window and the drum
-# settle after a speed change).
-_SETTLE_STEPS = 10
+# Seconds of steady cruising before responses count (the detector window and the drum settle
+# after a speed change).
+_SETTLE_S = 0.2
 
 
 def feature_index(window_samples: int) -> dict[str, int]:
@@ -151,6 +151,7 @@ class HeuristicPolicy:
         self.section_length = config.scenario.section_length
         self.joint_spacing = config.scenario.joint_spacing
         self.max_rechecks = max_rechecks
+        self.settle_steps = max(1, int(np.ceil(_SETTLE_S / config.timing.control_period_s - 1e-9)))
         self._n = 0
 
     def reset(self, n: int) -> None:
@@ -194,7 +195,7 @@ class HeuristicPolicy:
         steady_now = (self.mode == CRUISE) & ~near_joint & (
             np.abs(obs[:, col["speed"]] - p.cruise_command) < 0.05)
         self.steady = np.where(steady_now, self.steady + 1, 0)
-        update = (self.steady >= _SETTLE_STEPS) & (score > self.peak_score)
+        update = (self.steady >= self.settle_steps) & (score > self.peak_score)
         self.peak_score = np.where(update, score, self.peak_score)
         self.peak_position = np.where(update, position, self.peak_position)
         # An alarm there already answers the question; so does a response too weak to chase.

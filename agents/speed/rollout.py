@@ -94,8 +94,8 @@ def seed_rngs(seeds) -> list[np.random.Generator]:
 
 
 def run_episodes(config: InspectionConfig, detector, policy, seeds, *, trace_row: int | None = None,
-                 render_every: int = 0, progress: bool = False, desc: str = "") -> tuple[EpisodeResults,
-                                                                                      EpisodeTrace | None]:
+                 render_every: int = 0, progress: bool = False, desc: str = "",
+                 on_step=None) -> tuple[EpisodeResults, EpisodeTrace | None]:
     """Play one episode per seed with ``policy`` (anything with SB3's ``predict``), batched.
 
     Parameters
@@ -111,6 +111,9 @@ def run_episodes(config: InspectionConfig, detector, policy, seeds, *, trace_row
         With ``trace_row``, keep an rgb_array frame of it every this many steps (0: none).
     progress : bool
         Show a progress bar over control steps.
+    on_step : callable, optional
+        Called every step as ``on_step(obs, actions, reward, active, done)`` with the
+        observations the actions were chosen from; ``active`` marks the robots that stepped.
 
     Returns
     -------
@@ -142,7 +145,9 @@ def run_episodes(config: InspectionConfig, detector, policy, seeds, *, trace_row
         actions, _ = policy.predict(obs, episode_start=episode_start, deterministic=True)
         episode_start[:] = False
         actions = np.where(active, np.asarray(actions, dtype=np.float64).reshape(n), 0.0)
-        _, terminated, truncated, info = core.step(actions, active)
+        reward, terminated, truncated, info = core.step(actions, active)
+        if on_step is not None:
+            on_step(obs, actions, reward, active.copy(), terminated | truncated)
         steps += active
         distance = np.where(active, np.maximum(distance, info["position"]), distance)
         if trace is not None and active[trace_row]:

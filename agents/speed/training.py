@@ -219,6 +219,10 @@ class TrainConfig:
     initial_command : float
         Initial mean speed command of the policy (the bias of its action head; SB3 starts at
         0, a robot that does not move and so never sees a leak or the end of the pipe).
+    pretrain_episodes, pretrain_epochs : int
+        PPO only: before reinforcement learning, clone the hand-written heuristic from this
+        many demonstration episodes (0: no pretraining) for this many epochs, and fit the
+        critic to the demonstrations' returns (see :func:`pretrain_from_heuristic`).
     seed : int
     device : str
     torch_threads : int
@@ -236,6 +240,8 @@ class TrainConfig:
     n_eval_episodes: int = 16
     save_freq: int = 200_000
     initial_command: float = 0.0
+    pretrain_episodes: int = 0
+    pretrain_epochs: int = 30
     seed: int = 0
     device: str = "cpu"
     torch_threads: int = 1
@@ -382,6 +388,10 @@ def build_train_config(block: Mapping[str, Any]) -> TrainConfig:
     require_int("seed", cfg.seed, minimum=0)
     require_int("torch_threads", cfg.torch_threads, minimum=1)
     require_range("initial_command", cfg.initial_command, -0.99, 0.99)
+    require_int("pretrain_episodes", cfg.pretrain_episodes, minimum=0)
+    require_int("pretrain_epochs", cfg.pretrain_epochs, minimum=1)
+    if cfg.pretrain_episodes and algo != "ppo":
+        raise ConfigError(f"pretrain_episodes needs algo=ppo, got algo={algo}")
     if cfg.policy not in algorithm_class(algo).policy_aliases:
         raise ConfigError(f"policy={cfg.policy!r} is not a policy of {algo}; valid: "
                           f"{', '.join(algorithm_class(algo).policy_aliases)}")
@@ -462,6 +472,99 @@ def set_initial_command(model, algo: str, command: float) -> None:
             model.policy.action_net.bias.fill_(command)  # Gaussian mean, clipped to [-1, 1]
         else:
             model.policy.actor.mu.bias.fill_(math.atanh(command))  # SAC squashes with tanh
+
+
+PRETRAIN_SEED_BASE = 3_000_000
+
+
+def pretrain_from_heuristic(model, cfg: TrainConfig, env, progress: bool = False) -> dict[str, float]:
+    r"""Behaviour-clone :class:`~agents.speed.baselines.HeuristicPolicy` into a PPO model.
+
+    The heuristic plays ``cfg.pretrain_episodes`` sections (seeds from 3e6, disjoint from
+    training and evaluation). Their observations set the ``VecNormalize`` statistics; the
+    actor's mean is fitted to the heuristic's commands and the critic to the demonstrations'
+    discounted returns-to-go (rewards scaled as ``VecNormalize`` will scale them), by
+    minimising
+
+    .. math:: \frac{1}{n}\sum_t (\mu_\theta(o_t) - a_t)^2 + (V_\phi(o_t) - G_t)^2,
+              \quad G_t = \sum_{k \ge 0} \gamma^k \tilde r_{t+k}.
+
+    Reinforcement learning then starts from an adaptive policy and a critic that already
+    values it. Returns the final losses.
+    """
+    import torch
+
+    from .baselines import HeuristicPolicy
+    from .rollout import run_episodes
+
+    adapter = _adapter(env)
+    episodes = cfg.pretrain_episodes
+    gamma = cfg.hyperparams.gamma
+    steps: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def record(obs, actions, reward, active, done):
+        steps.append((obs.copy(), np.asarray(actions, dtype=np.float64).reshape(-1), reward.copy(), active, done))
+
+    seeds = PRETRAIN_SEED_BASE + 1000 * cfg.seed + np.arange(episodes)
+    run_episodes(adapter.config, adapter.detector, HeuristicPolicy(adapter.config), seeds, on_step=record,
+                 progress=progress, desc="heuristic demonstrations")
+    obs = np.stack([s[0] for s in steps])  # (T, E, D)
+    act = np.stack([s[1] for s in steps])
+    rew = np.stack([s[2] for s in steps])
+    active = np.stack([s[3] for s in steps])
+    # Returns-to-go per episode (rewards after an episode's end are zero: it is inactive).
+    returns = np.zeros_like(rew)
+    running = np.zeros(episodes)
+    for t in range(rew.shape[0] - 1, -1, -1):
+        running = rew[t] + gamma * running * active[t]
+        returns[t] = running
+    # The reward scale VecNormalize uses: the std of the running discounted return.
+    forward = np.zeros(episodes)
+    discounted = []
+    for t in range(rew.shape[0]):
+        forward = forward * gamma + rew[t]
+        discounted.append(forward[active[t]].copy())
+    discounted = np.concatenate(discounted)
+    o, a, g = obs[active], act[active], returns[active]
+    vec_normalize = model.get_vec_normalize_env()
+    if vec_normalize is not None:
+        if vec_normalize.norm_obs:
+            vec_normalize.obs_rms.mean = o.mean(axis=0).astype(np.float64)
+            vec_normalize.obs_rms.var = o.var(axis=0).astype(np.float64)
+            vec_normalize.obs_rms.count = float(o.shape[0])
+        vec_normalize.ret_rms.mean = np.float64(discounted.mean())
+        vec_normalize.ret_rms.var = np.float64(discounted.var())
+        vec_normalize.ret_rms.count = float(discounted.size)
+        o = vec_normalize.normalize_obs(o.astype(np.float32))
+        if vec_normalize.norm_reward:
+            g = g / np.sqrt(vec_normalize.ret_rms.var + vec_normalize.epsilon)
+    policy = model.policy
+    device = policy.device
+    o_t = torch.as_tensor(o, dtype=torch.float32, device=device)
+    a_t = torch.as_tensor(a, dtype=torch.float32, device=device)[:, None]
+    g_t = torch.as_tensor(g, dtype=torch.float32, device=device)[:, None]
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(cfg.seed)
+    n = o_t.shape[0]
+    batch = min(1024, n)
+    losses = {"actor": float("nan"), "critic": float("nan")}
+    for _ in range(cfg.pretrain_epochs):
+        order = torch.randperm(n, generator=generator)
+        for start in range(0, n, batch):
+            idx = order[start:start + batch]
+            features = policy.extract_features(o_t[idx])
+            if isinstance(features, tuple):  # separate actor and critic feature extractors
+                latent_pi, latent_vf = policy.mlp_extractor.forward_actor(features[0]), \
+                    policy.mlp_extractor.forward_critic(features[1])
+            else:
+                latent_pi, latent_vf = policy.mlp_extractor(features)
+            actor = torch.mean((policy.action_net(latent_pi) - a_t[idx]) ** 2)
+            critic = torch.mean((policy.value_net(latent_vf) - g_t[idx]) ** 2)
+            optimizer.zero_grad()
+            (actor + critic).backward()
+            optimizer.step()
+            losses = {"actor": actor.item(), "critic": critic.item()}
+    return losses
 
 
 # -- callbacks -------------------------------------------------------------------------
@@ -625,6 +728,8 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
                          policy_kwargs=cfg.policy_kwargs.for_sb3(cfg.algo), verbose=0,
                          **dataclasses.asdict(cfg.hyperparams))
         set_initial_command(model, cfg.algo, cfg.initial_command)
+        if cfg.pretrain_episodes:
+            pretrain_from_heuristic(model, cfg, env, progress=progress)
     log_dir = run_dir if resume is None else run_dir / f"resumed_{start_steps}_steps"
     model.set_logger(configure(os.fspath(log_dir), ["csv"] + (["tensorboard"] if tensorboard else [])))
     _write_config_files(run_dir, cfg, argv)
