@@ -4,8 +4,8 @@ Run after training and evaluating (see the README):
 
     python benchmarks/bench_detection_eval.py --run runs/default --ideal-run runs/ideal
 
-It measures the batched CPU inference rate of ``RUN/best.pt`` afresh (``--threads`` torch
-threads, batches of ``--batch`` windows), reads ``RUN/summary.json`` (training time) and
+It measures the batched CPU inference rate of ``RUN/best.pt`` afresh (for each of ``--threads``
+torch thread counts, batches of ``--batch`` windows; the best is reported), reads ``RUN/summary.json`` (training time) and
 ``RUN/eval/metrics.json`` (from ``train.py evaluate-detector``), and, if given, the
 idealised run's ``eval/metrics.json`` (efficiency against the Cramér-Rao bound), and prints
 one table of measured value, target and verdict. The targets are held here, not in timed
@@ -56,14 +56,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run", required=True, help="run directory of the default config (best.pt, summary.json, eval/)")
     parser.add_argument("--ideal-run", default=None, help="run directory of the idealised config (eval/metrics.json)")
     parser.add_argument("--small-run", default=None, help="run directory of the quickstart config")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--batch", type=int, default=4096)
+    parser.add_argument("--threads", default="1,2", help="torch thread counts to measure (the best is reported)")
+    parser.add_argument("--batch", type=int, default=2048)
     parser.add_argument("--windows", type=int, default=200_000)
     args = parser.parse_args(argv)
     run = Path(args.run)
-    rate, cpu = inference_rate(run / "best.pt", args.threads, args.batch, args.windows)
-    rows = [("CPU inference, windows/s (batched)", f"{rate:,.0f} ({cpu:.2f} cpu-s per 1e5)", ">= 50,000",
-             verdict(rate >= 50_000))]
+    measured = {int(t): inference_rate(run / "best.pt", int(t), args.batch, args.windows)
+                for t in args.threads.split(",")}
+    threads = max(measured, key=lambda t: measured[t][0])
+    rate, cpu = measured[threads]
+    rows = [(f"CPU inference, windows/s (batched, {threads} thread(s))", f"{rate:,.0f} ({cpu:.2f} cpu-s per 1e5)",
+             ">= 50,000", verdict(rate >= 50_000))]
     summary = json.loads((run / "summary.json").read_text())
     minutes = summary["train_time_s"] / 60.0
     rows.append(("training time, default config", f"{minutes:.1f} min ({summary['epochs']} epochs)", "<= 20 min",
@@ -109,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
                      f"phi MAE {s_test['leaknet']['phi']['all']['mae_deg']:.2f}", "~2 min, beats MF", verdict(beats)))
     load = os.getloadavg()
     print(f"learned leak detection against its targets ({os.cpu_count()} CPUs, load average "
-          f"{load[0]:.1f}/{load[1]:.1f}/{load[2]:.1f}; {args.threads} torch threads)")
+          f"{load[0]:.1f}/{load[1]:.1f}/{load[2]:.1f}; inference by torch threads: "
+          + ", ".join(f"{t}: {r:,.0f}/s" for t, (r, _) in measured.items()) + ")")
     width = max(len(r[0]) for r in rows)
     for name, value, target, ok in rows:
         print(f"{name:{width}s}  {value:>34s}  {target:>12s}  {ok}")

@@ -47,7 +47,7 @@ class TorchDetector:
     """
 
     def __init__(self, model: LeakNet, threshold: float, sample_rate_hz: float, device: str = "cpu",
-                 batch_size: int = 4096, info: dict[str, Any] | None = None) -> None:
+                 batch_size: int = 2048, info: dict[str, Any] | None = None) -> None:
         self.threshold = require_finite("TorchDetector.threshold", threshold)
         self.window_samples = int(model.window_samples)
         self.sample_rate_hz = float(sample_rate_hz)
@@ -61,7 +61,7 @@ class TorchDetector:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, params=None, threshold: float | None = None,
-                        device: str = "cpu", batch_size: int = 4096) -> "TorchDetector":
+                        device: str = "cpu", batch_size: int = 2048) -> "TorchDetector":
         """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
 
         Parameters

@@ -250,10 +250,11 @@ class LeakNet(nn.Module):
             position = (torch.log(abs_speed.clamp_min(1e-3)) - self.anchors[0]) / step
             position = position.clamp(0.0, j - 1.0)
             weights = (1.0 - (position[:, None] - torch.arange(j, device=decimated.device)).abs()).clamp_min(0.0)
-        template = torch.einsum("bj,joct->boct", weights, self.templates)
-        pad = self.params.template_taps // 2
-        patches = F.pad(decimated, (pad, pad)).unfold(2, self.params.template_taps, 1)  # (B, C, P, taps)
-        return torch.einsum("bcpt,boct->bop", patches, template)
+        # By linearity, correlating with every anchor template and mixing the results equals
+        # correlating with the mixed template, and one shared convolution is much cheaper.
+        j, _, c, taps = self.templates.shape
+        each = F.conv1d(decimated, self.templates.reshape(j * 2, c, taps), padding=taps // 2)
+        return torch.einsum("bjop,bj->bop", each.view(-1, j, 2, each.shape[-1]), weights)
 
     # -- reading the heads -------------------------------------------------------------
     def decode(self, heads: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
