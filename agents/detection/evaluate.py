@@ -23,7 +23,6 @@ peak of consecutive above-threshold calls). On these event-level outputs:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import time

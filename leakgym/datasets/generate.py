@@ -38,7 +38,7 @@ from ..physics.drum_params import LUMPED_FIELDS, LumpedDrum
 from ..scenario import BAR, Scenario, feature_row
 from ..simulator import BatchSimulator, SimulatorParams
 from ..validation import ConfigError, require_int, to_dict
-from .config import (KIND_CLEAN, KIND_DEPOSIT, KIND_JOINT, KIND_LEAK, KIND_NAMES, KIND_SPEED_CHANGE,
+from .config import (KIND_DEPOSIT, KIND_JOINT, KIND_LEAK, KIND_NAMES, KIND_SPEED_CHANGE,
                      DatasetConfig, SamplingParams, dataset_config)
 from .storage import FORMAT, NpyAppender, staging_directory, write_manifest
 
