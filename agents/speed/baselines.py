@@ -100,6 +100,8 @@ class HeuristicParams:
         How far past the response the slow pass lasts, m.
     exclusion_m : float
         A spot within this distance of one already re-checked is not re-checked again, m.
+    rechecks : bool
+        Re-check at all (without, the policy is a memoryless function of the observation).
     """
 
     cruise_command: float = 0.8
@@ -112,6 +114,7 @@ class HeuristicParams:
     backup_m: float = 0.3
     pass_m: float = 0.3
     exclusion_m: float = 0.6
+    rechecks: bool = True
 
     def __post_init__(self) -> None:
         for name in ("cruise_command", "joint_command", "recheck_command"):
@@ -204,7 +207,7 @@ class HeuristicPolicy:
                                    0.0, self.peak_score)
         seen = np.any(np.abs(self.checked - self.peak_position[:, None]) < p.exclusion_m, axis=1)
         ready = (self.mode == CRUISE) & passed & (self.peak_score >= p.recheck_min_score)
-        start = ready & ~seen & (self.checked_count < self.max_rechecks)
+        start = ready & ~seen & (self.checked_count < self.max_rechecks) & p.rechecks
         rows = np.flatnonzero(start)
         self.mode[rows] = REVERSING
         self.target[rows] = self.peak_position[rows]

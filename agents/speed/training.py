@@ -150,22 +150,49 @@ class SACParams:
 HYPERPARAMS = {"ppo": PPOParams, "sac": SACParams}
 
 
+FEATURES = ("all", "scalars")
+
+
+def _scalar_features_class():
+    """SB3 features extractor that keeps the scalar features and drops the force windows."""
+    import torch
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    class ScalarFeatures(BaseFeaturesExtractor):
+        """The last ``len(SCALAR_FEATURES)`` entries of the observation: speed, detector
+        outputs, pipe map, progress, ... (see ``leakgym.envs.core.SCALAR_FEATURES``)."""
+
+        def __init__(self, observation_space) -> None:
+            super().__init__(observation_space, features_dim=len(SCALAR_FEATURES))
+
+        def forward(self, observations: torch.Tensor) -> torch.Tensor:
+            return observations[..., -len(SCALAR_FEATURES):]
+
+    return ScalarFeatures
+
+
 @dataclass(frozen=True)
 class PolicyKwargs:
     """``policy_kwargs``: hidden layer sizes (shared by actor and critic), activation name,
-    initial log-std of the Gaussian actions (None: the algorithm's default) and (PPO only)
-    orthogonal initialisation."""
+    initial log-std of the Gaussian actions (None: the algorithm's default), (PPO only)
+    orthogonal initialisation, and which observation entries the networks read:
+    ``features: all`` (force windows and scalars) or ``scalars`` (the detector's outputs,
+    the pipe map and the robot state only; the detector in the loop already condenses the
+    force windows)."""
 
     net_arch: tuple[int, ...] = (64, 64)
     activation_fn: str = "tanh"
     log_std_init: float | None = None
     ortho_init: bool = True
+    features: str = "all"
 
     def __post_init__(self) -> None:
         for i, width in enumerate(self.net_arch):
             require_int(f"policy_kwargs.net_arch[{i}]", width, minimum=1)
         if self.activation_fn not in ACTIVATIONS:
             raise ConfigError(f"policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got {self.activation_fn!r}")
+        if self.features not in FEATURES:
+            raise ConfigError(f"policy_kwargs.features must be one of {FEATURES}, got {self.features!r}")
 
     def for_sb3(self, algo: str) -> dict[str, Any]:
         import torch.nn as nn
@@ -176,6 +203,8 @@ class PolicyKwargs:
             out["log_std_init"] = self.log_std_init
         if algo == "ppo":
             out["ortho_init"] = self.ortho_init
+        if self.features == "scalars":
+            out["features_extractor_class"] = _scalar_features_class()
         return out
 
 
@@ -475,13 +504,17 @@ def set_initial_command(model, algo: str, command: float) -> None:
 
 
 PRETRAIN_SEED_BASE = 3_000_000
+PRETRAIN_NOISE = 0.3  # std of the command noise while collecting demonstrations
 
 
 def pretrain_from_heuristic(model, cfg: TrainConfig, env, progress: bool = False) -> dict[str, float]:
     r"""Behaviour-clone :class:`~agents.speed.baselines.HeuristicPolicy` into a PPO model.
 
-    The heuristic plays ``cfg.pretrain_episodes`` sections (seeds from 3e6, disjoint from
-    training and evaluation). Their observations set the ``VecNormalize`` statistics; the
+    The heuristic, without re-checks (their mode is internal state that a policy of the
+    current observation cannot clone), drives ``cfg.pretrain_episodes`` sections (seeds from
+    3e6, disjoint from training and evaluation) with noise added to its commands; the labels
+    are its clean commands (noise injection against the clone copying the last command it
+    sees in the observation). Their observations set the ``VecNormalize`` statistics; the
     actor's mean is fitted to the heuristic's commands and the critic to the demonstrations'
     discounted returns-to-go (rewards scaled as ``VecNormalize`` will scale them), by
     minimising
@@ -494,7 +527,7 @@ def pretrain_from_heuristic(model, cfg: TrainConfig, env, progress: bool = False
     """
     import torch
 
-    from .baselines import HeuristicPolicy
+    from .baselines import HeuristicParams, HeuristicPolicy
     from .rollout import run_episodes
 
     adapter = _adapter(env)
@@ -506,7 +539,23 @@ def pretrain_from_heuristic(model, cfg: TrainConfig, env, progress: bool = False
         steps.append((obs.copy(), np.asarray(actions, dtype=np.float64).reshape(-1), reward.copy(), active, done))
 
     seeds = PRETRAIN_SEED_BASE + 1000 * cfg.seed + np.arange(episodes)
-    run_episodes(adapter.config, adapter.detector, HeuristicPolicy(adapter.config), seeds, on_step=record,
+    teacher = HeuristicPolicy(adapter.config, HeuristicParams(rechecks=False))
+    noise_rng = np.random.default_rng(cfg.seed)
+
+    class NoisyTeacher:
+        """The teacher's commands plus white noise: the observation holds the last command,
+        and without the noise a clone learns to repeat it instead of reading the pipe map."""
+
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            action, _ = teacher.predict(observation)
+            noise = PRETRAIN_NOISE * noise_rng.standard_normal(action.shape)
+            return np.clip(action + noise, -1.0, 1.0).astype(np.float32), None
+
+    def record(obs, actions, reward, active, done):
+        label, _ = teacher.predict(obs)  # memoryless teacher: the clean command for obs
+        steps.append((obs.copy(), label[:, 0].astype(np.float64), reward.copy(), active, done))
+
+    run_episodes(adapter.config, adapter.detector, NoisyTeacher(), seeds, on_step=record,
                  progress=progress, desc="heuristic demonstrations")
     obs = np.stack([s[0] for s in steps])  # (T, E, D)
     act = np.stack([s[1] for s in steps])
