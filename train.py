@@ -10,7 +10,7 @@ import sys
 for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from leakgym.cli import main  # noqa: E402
+from leakgym_agents.cli import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+from leakgym.progname import program_name
+from leakgym.shipped import config_path
 
 
 @dataclass(frozen=True)
@@ -48,10 +49,7 @@ PROFILES = {
 
 
 def _config(relative: str) -> Path:
-    path = CONFIGS / relative
-    if not path.is_file():
-        raise FileNotFoundError(f"quickstart config {path} is missing; run from a leakgym checkout")
-    return path
+    return config_path(relative)
 
 
 def _stage(index: int, total: int, title: str) -> float:
@@ -72,7 +70,12 @@ def _fmt(value: Any, digits: int = 3) -> str:
 def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = True) -> dict[str, Any]:
     """Run every stage into ``out`` and return the summary (also written as summary.json)."""
     from leakgym.datasets import generate_dataset
-    from leakgym.inspection import detection_table, first_seed_with_leaks, plot_inspection, run_inspection
+    from leakgym.inspection import (
+        detection_table,
+        first_seed_with_leaks,
+        plot_inspection,
+        run_inspection,
+    )
     from leakgym.io import atomic_write_json
 
     from .detection.evaluate import EvaluationOptions, evaluate_detector
@@ -161,7 +164,7 @@ def _detection_summary(metrics: dict[str, Any]) -> dict[str, dict[str, Any]]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="train.py [quickstart]",
+        prog=program_name("[quickstart]"),
         description="Run the whole leakgym pipeline on small configs: inspection, dataset, classifier, "
                     "classifier evaluation, PPO speed policy with the classifier in the loop, policy "
                     "evaluation against baselines, and a summary table.")

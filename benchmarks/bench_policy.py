@@ -37,7 +37,7 @@ def throughput(timesteps: int, n_envs: int) -> dict[str, float]:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     import leakgym  # noqa: F401  (registers the env)
-    from agents.speed.training import load_train_config, set_initial_command
+    from leakgym_agents.speed.training import load_train_config, set_initial_command
     from leakgym.detectors.factory import make_detector
     from leakgym.envs.config import build_config
     from leakgym.sb3 import PipeInspectionSB3VecEnv
@@ -77,8 +77,8 @@ def throughput(timesteps: int, n_envs: int) -> dict[str, float]:
 
 
 def pareto(run: str | None, config: str | None, episodes: int, seed: int) -> dict:
-    from agents.speed.evaluation import dominance_lines, evaluate_policies, format_table
-    from agents.speed.training import train_policy
+    from leakgym_agents.speed.evaluation import dominance_lines, evaluate_policies, format_table
+    from leakgym_agents.speed.training import train_policy
 
     if run is None:
         out = ROOT / "runs" / "bench_policy" / "ppo_default"

@@ -19,6 +19,7 @@ from .envs.config import build_config
 from .envs.pipe_inspection import PipeInspectionEnv
 from .io import atomic_open
 from .physics import contact
+from .progname import program_name
 
 
 @dataclass
@@ -178,7 +179,7 @@ def _draw_pass(ax, record: InspectionRecord, window: tuple[float, float] | None)
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="train.py inspect",
+        prog=program_name("inspect"),
         description="Simulate one inspection pass at constant speed with a detector in the loop; "
                     "print detections against the ground truth and write a figure of the traces.")
     parser.add_argument("--speed", type=float, default=0.4,

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 import torch
 
-from agents.detection.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
-from agents.detection.config import classifier_config, parse_overrides
-from agents.detection.model import LeakNet, LossWeights, ModelParams, angular_loss, loss_terms, run_model
-from agents.detection.train import train_classifier
+from leakgym.learned.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
+from leakgym_agents.detection.config import classifier_config, parse_overrides
+from leakgym.learned.model import LeakNet, ModelParams, run_model
+from leakgym_agents.detection.losses import LossWeights, angular_loss, loss_terms
+from leakgym_agents.detection.train import train_classifier
 from leakgym import __version__
 from leakgym.datasets import dataset_config, generate_dataset, simulate_batch
 from leakgym.validation import ConfigError, to_dict

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.detection.evaluate import events, ideal_metrics
-from leakgym.cli import main
+from leakgym_agents.detection.evaluate import events, ideal_metrics
+from leakgym_agents.cli import main
 from leakgym.datasets import generate_dataset, load_dataset
 from leakgym.estimation.crb import phi_fz_crb
 

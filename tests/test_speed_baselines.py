@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.speed.baselines import (ConstantSpeedPolicy, HeuristicParams, HeuristicPolicy, baseline_policies,
+from leakgym_agents.speed.baselines import (ConstantSpeedPolicy, HeuristicParams, HeuristicPolicy, baseline_policies,
                                     constant_speed_grid, feature_index)
-from agents.speed.rollout import run_episodes, seed_rngs
+from leakgym_agents.speed.rollout import run_episodes, seed_rngs
 from leakgym.detectors.factory import make_detector
 from leakgym.envs.config import build_config
 from leakgym.envs.core import SCALAR_FEATURES, InspectionCore

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 import yaml
 
-from agents.speed.checkpoint import META_KEY, load_model, read_meta
-from agents.speed.cli import evaluate_main, policy_main
-from agents.speed.evaluation import METRICS, evaluate_policies
-from agents.speed.training import ENV_ID, ENV_NAME, load_train_config
+from leakgym_agents.speed.checkpoint import META_KEY, load_model, read_meta
+from leakgym_agents.speed.cli import evaluate_main, policy_main
+from leakgym_agents.speed.evaluation import METRICS, evaluate_policies
+from leakgym_agents.speed.training import ENV_ID, ENV_NAME, load_train_config
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "configs" / "policy" / "tiny.yaml"

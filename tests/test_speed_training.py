@@ -12,9 +12,9 @@ import pytest
 from gymnasium import spaces
 
 import leakgym
-from agents.speed import checkpoint
-from agents.speed.checkpoint import CheckpointError, ObservationNormalizer, load_model, read_meta
-from agents.speed.training import (ENV_ID, ENV_NAME, PPOParams, SACParams, TrainConfig, load_train_config,
+from leakgym_agents.speed import checkpoint
+from leakgym_agents.speed.checkpoint import CheckpointError, ObservationNormalizer, load_model, read_meta
+from leakgym_agents.speed.training import (ENV_ID, ENV_NAME, PPOParams, SACParams, TrainConfig, load_train_config,
                                    parse_override, train_policy)
 from leakgym.envs.core import SCALAR_FEATURES
 from leakgym.validation import ConfigError
@@ -192,9 +192,9 @@ def test_sac_trains_and_reloads(tmp_path):
 
 
 def test_pretraining_clones_the_heuristic(tmp_path):
-    from agents.speed.baselines import HeuristicPolicy
-    from agents.speed.evaluation import SB3Policy
-    from agents.speed.rollout import run_episodes
+    from leakgym_agents.speed.baselines import HeuristicPolicy
+    from leakgym_agents.speed.evaluation import SB3Policy
+    from leakgym_agents.speed.rollout import run_episodes
     from leakgym.detectors.factory import make_detector
     from leakgym.envs.config import build_config
 

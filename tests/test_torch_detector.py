@@ -11,9 +11,9 @@ import pytest
 import torch
 
 import leakgym  # noqa: F401  (registers the environments)
-from agents.detection import CheckpointError, TorchDetector
-from agents.detection.checkpoint import save_checkpoint
-from agents.detection.model import LeakNet, ModelParams
+from leakgym_agents.detection import CheckpointError, TorchDetector
+from leakgym.learned.checkpoint import save_checkpoint
+from leakgym.learned.model import LeakNet, ModelParams
 from leakgym.detectors import DetectorOutput, LeakDetector
 from leakgym.envs.vector import PipeInspectionVectorEnv
 from leakgym.physics.model_params import TimingParams

@@ -1,7 +1,9 @@
-"""Learned leak detection: the LeakNet classifier/regressor, its training, checkpoints, the
-``TorchDetector`` the environments run, and the evaluation against the baselines and the bound."""
+"""Learned leak detection: LeakNet training and its evaluation against the baselines and the bound.
 
-from .checkpoint import CheckpointError
-from .detector import TorchDetector
+The inference side (the model, its checkpoints and ``TorchDetector``) lives in
+``leakgym.learned`` so that environments can run a trained model without this package.
+"""
+
+from leakgym.learned import CheckpointError, TorchDetector
 
 __all__ = ["CheckpointError", "TorchDetector"]

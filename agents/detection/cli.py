@@ -10,6 +10,7 @@ import argparse
 import sys
 import time
 
+from leakgym.progname import program_name
 from leakgym.validation import ConfigError
 
 
@@ -21,7 +22,7 @@ def _fail(parser: argparse.ArgumentParser, exc: Exception) -> int:
 def dataset_main(argv: list[str]) -> int:
     """Generate a trace dataset (see ``leakgym.datasets``)."""
     parser = argparse.ArgumentParser(
-        prog="train.py dataset",
+        prog=program_name("dataset"),
         description="Generate a window dataset for learned leak detection from the batched simulator: a "
                     "directory of memory-mappable .npy arrays plus manifest.json (seed, config, version, fields "
                     "and units, SHA-256 checksums). Written in chunks into a hidden temporary directory and "
@@ -64,7 +65,7 @@ def dataset_main(argv: list[str]) -> int:
 def classifier_main(argv: list[str]) -> int:
     """Train the torch leak classifier/regressor."""
     parser = argparse.ArgumentParser(
-        prog="train.py classifier",
+        prog=program_name("classifier"),
         description="Train the 1-D convolutional leak classifier/regressor (detection logit, phi as (cos, sin), "
                     "log |F_z| and log diameter, lag) on a dataset from 'train.py dataset'. Writes OUT/best.pt "
                     "(lowest validation loss, with the false-alarm threshold), OUT/last.pt (for --resume), "
@@ -81,8 +82,8 @@ def classifier_main(argv: list[str]) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-epoch lines")
     args = parser.parse_args(argv)
     from leakgym.datasets import DatasetError
+    from leakgym.learned import CheckpointError
 
-    from .checkpoint import CheckpointError
     from .config import classifier_config, parse_overrides
     from .train import train_classifier
 
@@ -101,7 +102,7 @@ def classifier_main(argv: list[str]) -> int:
 def evaluate_main(argv: list[str]) -> int:
     """Evaluate a checkpoint against the baselines and the Cramer-Rao bound."""
     parser = argparse.ArgumentParser(
-        prog="train.py evaluate-detector",
+        prog=program_name("evaluate-detector"),
         description="Evaluate a classifier checkpoint side by side with the matched-filter/GLRT detector and the "
                     "model-based input reconstruction on the dataset's test, out-of-distribution and idealised "
                     "splits: ROC-AUC, detection rate at fixed false-alarm rates, false alarms per km (in the "
@@ -129,8 +130,8 @@ def evaluate_main(argv: list[str]) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     from leakgym.datasets import DatasetError
+    from leakgym.learned import CheckpointError
 
-    from .checkpoint import CheckpointError
     from .evaluate import EvaluationOptions, evaluate_detector
 
     try:

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
-import yaml
+from leakgym.learned.model import ModelParams
+from leakgym.overrides import parse_overrides  # noqa: F401  (re-exported)
+from leakgym.validation import ConfigError, from_dict, require_int, require_nonnegative, require_positive, to_dict
 
-from leakgym.validation import (ConfigError, from_dict, require_int, require_nonnegative, require_positive,
-                                to_dict)
-
-from .model import LossWeights, ModelParams
+from .losses import LossWeights
 
 
 @dataclass(frozen=True)
@@ -125,29 +124,6 @@ class ClassifierConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return to_dict(self)
-
-
-def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """``["training.epochs=5", "model.hidden=64"]`` -> nested mapping (values parsed as YAML)."""
-    out: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r} must look like key=value (for example training.epochs=5)")
-        key, text = item.split("=", 1)
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"--set {item!r}: the value is not valid YAML: {exc}") from None
-        node = out
-        parts = key.strip().split(".")
-        if not all(parts):
-            raise ConfigError(f"--set {item!r}: empty key component")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"--set {item!r} conflicts with another --set for {part!r}")
-        node[parts[-1]] = value
-    return out
 
 
 def classifier_config(config: str | os.PathLike | Mapping[str, Any] | ClassifierConfig | None = None,

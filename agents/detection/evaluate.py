@@ -35,10 +35,10 @@ import numpy as np
 from leakgym import __version__
 from leakgym.datasets import KIND_NAMES, TraceSplit, load_dataset
 from leakgym.io import atomic_open, atomic_write_json
+from leakgym.learned import TorchDetector
 from leakgym.validation import ConfigError, require_int, require_nonnegative, require_positive
 
-from .detector import TorchDetector
-from .metrics import (angle_error, detection_rate_at, error_summary, roc_auc, roc_curve)
+from .metrics import angle_error, detection_rate_at, error_summary, roc_auc, roc_curve
 
 MODEL = "leaknet"
 BASELINES = ("matched_filter", "input_reconstruction")
@@ -207,10 +207,9 @@ def false_alarms_per_km(detector, sections: Mapping[str, Any], distance: float, 
     """Drive ``n_envs`` robots at constant ``speed`` through leak-free sections (the default
     joints and deposits) of ``PipeInspection-v0``'s vector env until they have covered
     ``distance`` m together; every alarm is false. Returns alarms, km and alarms per km."""
-    from tqdm.auto import tqdm
-
     from leakgym.envs.config import _merge
     from leakgym.envs.vector import PipeInspectionVectorEnv
+    from leakgym.progress import progress_bar
 
     config = _merge(dict(sections), {"scenario": {"leak_count_range": [0, 0]}})
     env = PipeInspectionVectorEnv(n_envs, config=config, detector=detector)
@@ -221,7 +220,7 @@ def false_alarms_per_km(detector, sections: Mapping[str, Any], distance: float, 
     action = np.full((n_envs, 1), speed / vmax, dtype=np.float32)
     env.reset(seed=seed)
     alarms, travelled = 0, 0.0
-    bar = tqdm(total=distance, unit="m", desc="false alarms/km", disable=not progress, leave=False)
+    bar = progress_bar(distance, desc="false alarms/km", unit="m", enabled=progress, leave=False, every=0.25)
     try:
         while travelled < distance:
             _, _, _, _, info = env.step(action)
@@ -270,7 +269,7 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
                       options: EvaluationOptions = EvaluationOptions()) -> dict[str, Any]:
     """Evaluate ``checkpoint`` and the baselines on the dataset at ``data``; write
     ``out_dir/metrics.json`` and the PNG plots. Returns the metrics."""
-    from tqdm.auto import tqdm
+    from leakgym.progress import is_terminal
 
     out_dir = Path(out_dir)
     TorchDetector.from_checkpoint(checkpoint, threshold=0.0)  # a bad checkpoint fails before any work
@@ -298,7 +297,7 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
         rows = np.arange(len(split) if options.max_traces == 0 else min(options.max_traces, len(split)))
         speed_range = dataset.config.split_params(split_name)[1].speed_range
         block = {"methods": {}}
-        for name, method in tqdm(methods.items(), desc=f"{split_name}", disable=not options.progress, leave=False):
+        for name, method in _each(methods, split_name, options.progress and is_terminal()):
             calls = score_calls(method, split, rows)
             ev = events(calls, split.stride)
             m = split_metrics(split, rows, ev, float(method.threshold), speed_range, dataset.sample_rate_hz)
@@ -320,7 +319,7 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
         rng = np.random.default_rng(options.seed)
         rows = np.sort(rng.choice(leaks, size=min(options.crb_traces, leaks.size), replace=False))
         block = {"methods": {}, "noise_std_N": ideal_params.noise.sensor_noise_std}
-        for name, method in tqdm(methods.items(), desc="ideal", disable=not options.progress, leave=False):
+        for name, method in _each(methods, "ideal", options.progress and is_terminal()):
             ev = events(score_calls(method, split, rows), split.stride)
             m = ideal_metrics(split, rows, ev, ideal_params, window)
             plots.setdefault("ideal", {})[name] = m.pop("_points")
@@ -470,3 +469,10 @@ def _example_traces(out_dir: Path, plots: Mapping[str, Any], detector) -> str:
     for ax in axes[2:]:
         ax.set_xlabel("time in trace, ms (dashed: estimated event, per method colour)")
     return _save(fig, out_dir / "example_traces.png")
+
+
+def _each(methods: Mapping[str, Any], desc: str, enabled: bool):
+    """``methods.items()`` with a bar over the methods (on a terminal only)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(methods.items(), desc=desc, disable=not enabled, leave=False)

@@ -25,12 +25,13 @@ import torch
 from leakgym import __version__
 from leakgym.datasets import TraceSplit, load_dataset
 from leakgym.io import atomic_write_json, sha256_file
+from leakgym.learned.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from leakgym.learned.model import LeakNet, detection_score, run_model
 from leakgym.validation import ConfigError, to_dict
 
-from .checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from .config import ClassifierConfig, classifier_config
+from .losses import loss_terms
 from .metrics import angle_error, roc_auc, threshold_for_rate
-from .model import LeakNet, detection_score, loss_terms, run_model
 
 LOG_EPS = 1e-6  # floor of |F_z| (N) inside the log target: a leak passed at speed can seal badly
 
@@ -246,7 +247,7 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     dict
         The summary (also in ``summary.json``).
     """
-    from tqdm.auto import tqdm
+    from leakgym.progress import is_terminal, progress_bar
 
     config = classifier_config(config)
     tc = config.training
@@ -310,9 +311,11 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
             order = torch.randperm(rows.numel(), generator=generator)
             rows, calls, target = rows[order], calls[order], target[order]
             running, count = 0.0, 0
-            bar = tqdm(range(0, rows.numel(), tc.batch_size), desc=f"epoch {epoch}/{tc.epochs}", unit="batch",
-                       disable=not progress, leave=False)
-            for start in bar:
+            starts = range(0, rows.numel(), tc.batch_size)
+            # a batch bar only on a terminal: in a log the per-epoch line says enough
+            bar = progress_bar(len(starts), desc=f"epoch {epoch}/{tc.epochs}", unit="batch",
+                               enabled=progress and is_terminal(), leave=False)
+            for start in starts:
                 sl = slice(start, start + tc.batch_size)
                 b = train.batch(rows[sl], calls[sl], target[sl])
                 heads = model(b["forces"], b["speed"], b["pressure"])
@@ -323,8 +326,9 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                 scheduler.step()
                 running += float(terms["total"].detach()) * b["leak"].numel()
                 count += b["leak"].numel()
+                bar.update(1)
                 if progress:
-                    bar.set_postfix(loss=f"{running / count:.4f}")
+                    bar.set_postfix_str(f"loss={running / count:.4f}")
             bar.close()
             metrics = {"epoch": epoch, "train_loss": running / max(count, 1),
                        "learning_rate": scheduler.get_last_lr()[0]}

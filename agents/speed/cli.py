@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from leakgym.progname import program_name
 from leakgym.validation import ConfigError
 
 from .checkpoint import CheckpointError
@@ -25,7 +26,7 @@ def _next_run_dir(root: Path, algo: str) -> Path:
 
 def policy_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="train.py policy",
+        prog=program_name("policy"),
         description="Train a stable-baselines3 speed policy (PPO by default, SAC by config) on "
                     "leakgym/PipeInspection-v0 through the batched SB3 adapter. Writes an rl-zoo3-style "
                     "run directory: final model, best_model.zip, evaluations.npz, periodic checkpoints, "
@@ -87,7 +88,7 @@ def policy_main(argv: list[str]) -> int:
 
 def evaluate_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="train.py evaluate",
+        prog=program_name("evaluate"),
         description="Run a trained speed policy and every baseline (constant speeds, the heuristic) on the "
                     "same held-out sections. Writes evaluation.json (return, recall, false alarms per km, "
                     "phi MAE, effective speed, time per leak, each with a 95%% bootstrap interval, and the "
@@ -113,7 +114,12 @@ def evaluate_parser() -> argparse.ArgumentParser:
 
 def evaluate_main(argv: list[str]) -> int:
     """``train.py evaluate``: evaluate a policy against the baselines; 0, or 2 on bad input."""
-    from .evaluation import dominance_lines, evaluate_policies, format_table, resolve_policy_path
+    from .evaluation import (
+        dominance_lines,
+        evaluate_policies,
+        format_table,
+        resolve_policy_path,
+    )
 
     args = evaluate_parser().parse_args(argv)
     try:

@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from gymnasium.utils import seeding
-from tqdm.auto import tqdm
 
 from leakgym.envs.config import InspectionConfig
 from leakgym.envs.core import InspectionCore
 from leakgym.envs.render import render_frame
+from leakgym.progress import progress_bar
 
 
 @dataclass
@@ -138,7 +138,7 @@ def run_episodes(config: InspectionConfig, detector, policy, seeds, *, trace_row
                              threshold=float(detector.threshold),
                              sample_period_s=config.timing.sample_period_s)
     max_steps = int(np.ceil(config.episode.max_time_s / config.timing.control_period_s)) + 1
-    bar = tqdm(total=max_steps, desc=desc or "episodes", disable=not progress, leave=False, unit="step")
+    bar = progress_bar(max_steps, desc=desc or "episodes", unit="step", enabled=progress, leave=False, every=0.25)
     s = config.timing.samples_per_control_step
     while active.any():
         obs = core.observe()

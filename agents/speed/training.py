@@ -64,10 +64,11 @@ from leakgym.envs import ENV_IDS
 from leakgym.envs.config import build_config, load_yaml
 from leakgym.envs.core import SCALAR_FEATURES
 from leakgym.io import atomic_open, atomic_write_json
+from leakgym.overrides import apply_overrides, parse_override, plain_copy  # noqa: F401  (re-exported)
+from leakgym.shipped import config_path
 from leakgym.validation import ConfigError, from_dict, require_int, require_positive, require_range, to_dict
 
-from .checkpoint import (algorithm_class, load_model, normalization_meta, read_meta, restore_normalization,
-                         save_model)
+from .checkpoint import algorithm_class, load_model, normalization_meta, read_meta, restore_normalization, save_model
 
 ENV_ID = ENV_IDS[0]
 ENV_NAME = ENV_ID.replace("/", "-")  # rl-zoo3's file-system name of the env id
@@ -76,7 +77,6 @@ ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 # below TRAIN_SEED_BASE, so a trained policy never saw its test sections.
 TRAIN_SEED_BASE = 1_000_000
 EVAL_SEED_BASE = 2_000_000
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "policy"
 
 
 # -- configuration ---------------------------------------------------------------------
@@ -303,53 +303,6 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def parse_override(text: str) -> tuple[list[str], Any]:
-    """``"a.b=value"`` -> (["a", "b"], YAML value)."""
-    if "=" not in text:
-        raise ConfigError(f"override {text!r} must look like key=value (for example n_timesteps=200000)")
-    key, raw = text.split("=", 1)
-    path = key.strip().split(".")
-    if not all(path):
-        raise ConfigError(f"override {text!r} has an empty key")
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"override {text!r}: the value is not valid YAML: {exc}") from None
-    if isinstance(value, str):
-        # YAML 1.1 reads 1e-3 (no dot) as a string; on the command line it means a number.
-        try:
-            value = float(value) if value.strip().lower() not in ("nan", "inf", "-inf", "+inf") else value
-        except ValueError:
-            pass
-    return path, value
-
-
-def apply_overrides(block: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    """Set each ``key.path=value`` in a copy of ``block`` (nested mappings are created)."""
-    block = _deepcopy(block)
-    for text in overrides:
-        path, value = parse_override(text)
-        node = block
-        for depth, key in enumerate(path[:-1]):
-            child = node.get(key)
-            if child is None:
-                child = node[key] = {}
-            if not isinstance(child, dict):
-                where = ".".join(path[: depth + 1])
-                raise ConfigError(f"override {text!r}: {where} is {child!r}, not a mapping")
-            node = child
-        node[path[-1]] = value
-    return block
-
-
-def _deepcopy(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {k: _deepcopy(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_deepcopy(v) for v in value]
-    return value
-
-
 def _env_block(data: Mapping[str, Any], source: str) -> dict[str, Any]:
     """The block of the one environment id in an rl-zoo3-style mapping."""
     if not isinstance(data, Mapping):
@@ -365,7 +318,7 @@ def _env_block(data: Mapping[str, Any], source: str) -> dict[str, Any]:
         return {}
     if not isinstance(block, Mapping):
         raise ConfigError(f"{source}: {ENV_ID} must be a mapping of hyperparameters, got {block!r}")
-    return _deepcopy(dict(block))
+    return plain_copy(dict(block))
 
 
 def check_env_kwargs(env_kwargs: Any):
@@ -440,7 +393,7 @@ def load_train_config(config: str | os.PathLike | Mapping[str, Any] | None = Non
     ``config=None`` uses ``configs/policy/ppo.yaml``.
     """
     if config is None:
-        config = CONFIG_DIR / "ppo.yaml"
+        config = config_path("policy/ppo.yaml")
     if isinstance(config, (str, os.PathLike)):
         source = os.fspath(config)
         data = load_yaml(config)
@@ -508,7 +461,7 @@ PRETRAIN_NOISE = 0.3  # std of the command noise while collecting demonstrations
 
 
 def pretrain_from_heuristic(model, cfg: TrainConfig, env, progress: bool = False) -> dict[str, float]:
-    r"""Behaviour-clone :class:`~agents.speed.baselines.HeuristicPolicy` into a PPO model.
+    r"""Behaviour-clone :class:`~leakgym_agents.speed.baselines.HeuristicPolicy` into a PPO model.
 
     The heuristic, without re-checks (their mode is internal state that a policy of the
     current observation cannot clone), drives ``cfg.pretrain_episodes`` sections (seeds from
@@ -617,8 +570,33 @@ def pretrain_from_heuristic(model, cfg: TrainConfig, env, progress: bool = False
 
 
 # -- callbacks -------------------------------------------------------------------------
+def _progress_callback(total_steps: int):
+    """Env-steps done, as a bar on a terminal or a line every 10 % in a log (SB3's own
+    ``progress_bar=True`` needs rich and redraws into log files)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from leakgym.progress import progress_bar
+
+    class ProgressCallback(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.bar = progress_bar(total_steps, desc="training", unit="step")
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.training_env.num_envs)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return ProgressCallback()
+
+
 def _callbacks(cfg: TrainConfig, run_dir: Path, eval_env, best_so_far: float):
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import (
+        CallbackList,
+        CheckpointCallback,
+        EvalCallback,
+    )
 
     class AtomicCheckpointCallback(CheckpointCallback):
         """SB3's periodic checkpoint, written atomically with leakgym metadata."""
@@ -794,8 +772,9 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
     interrupted = False
     try:
         if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress,
-                        reset_num_timesteps=resume is None)
+            if progress:
+                callbacks = [callbacks, _progress_callback(remaining)]
+            model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=resume is None)
     except KeyboardInterrupt:
         interrupted = True
     wall = time.perf_counter() - started

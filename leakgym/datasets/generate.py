@@ -38,8 +38,8 @@ from ..physics.drum_params import LUMPED_FIELDS, LumpedDrum
 from ..scenario import BAR, Scenario, feature_row
 from ..simulator import BatchSimulator, SimulatorParams
 from ..validation import ConfigError, require_int, to_dict
-from .config import (KIND_DEPOSIT, KIND_JOINT, KIND_LEAK, KIND_NAMES, KIND_SPEED_CHANGE,
-                     DatasetConfig, SamplingParams, dataset_config)
+from .config import (KIND_DEPOSIT, KIND_JOINT, KIND_LEAK, KIND_NAMES, KIND_SPEED_CHANGE, DatasetConfig, SamplingParams,
+                     dataset_config)
 from .storage import FORMAT, NpyAppender, staging_directory, write_manifest
 
 START_POSITION = 2.0  # m; far enough from the section start for a reversing robot
@@ -210,7 +210,7 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
         The manifest (also written to ``out_dir/manifest.json``), plus the run's wall time
         under the key ``"_elapsed_s"`` (not stored: the files must not depend on it).
     """
-    from tqdm.auto import tqdm
+    from ..progress import progress_bar
 
     config = dataset_config(config)
     check_consistent_rates(config)
@@ -223,7 +223,7 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
         "kinds": list(KIND_NAMES), "fields": {}, "splits": {},
     }
     with staging_directory(out_dir, overwrite) as staging, \
-            tqdm(total=total, unit="trace", disable=not progress, desc="dataset") as bar:
+            progress_bar(total, desc="dataset", unit="trace", enabled=progress) as bar:
         for split, spec in config.splits.items():
             params, sampling = config.split_params(split)
             length = config.trace_samples(split)

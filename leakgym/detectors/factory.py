@@ -20,7 +20,7 @@ def make_detector(spec: Any, params: SimulatorParams):
     spec : None, str, mapping or detector object
         ``None`` or ``"matched_filter"``: the model-based baseline with default settings;
         ``"input_reconstruction"``: the Kalman input-reconstruction detector.
-        A path to a ``.pt`` checkpoint: a trained :class:`agents.detection.TorchDetector`.
+        A path to a ``.pt`` checkpoint: a trained :class:`leakgym.learned.TorchDetector`.
         A mapping ``{"kind": "matched_filter", ...kwargs}`` or ``{"checkpoint": path, ...}``.
         Any object meeting :class:`~leakgym.detectors.LeakDetector` is used as it is.
     params : SimulatorParams
@@ -35,7 +35,7 @@ def make_detector(spec: Any, params: SimulatorParams):
     if isinstance(spec, Mapping):
         options = dict(spec)
         if "checkpoint" in options:
-            from agents.detection import TorchDetector  # late: the learned detector lives in agents/
+            from ..learned import TorchDetector  # late: it imports torch
 
             return TorchDetector.from_checkpoint(options.pop("checkpoint"), params=params, **options)
         kind = options.pop("kind", "matched_filter")

@@ -3,7 +3,7 @@
 A detector scores fixed-length windows of both force channels, batched over robots. The
 environment calls it once per control step with the most recent ``window_samples`` samples
 and turns threshold crossings into alarms (see ``leakgym.envs.core``). The model-based
-matched filter (``MatchedFilterDetector``) and the learned ``agents.TorchDetector`` both
+matched filter (``MatchedFilterDetector``) and the learned ``leakgym.learned.TorchDetector`` both
 meet it; so does any object with these attributes.
 """
 

@@ -124,8 +124,15 @@ SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario",
 
 
 def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a YAML mapping, with errors that name the file."""
+    """Read a YAML mapping, with errors that name the file.
+
+    A missing ``configs/<kind>/<name>.yaml`` falls back to the copy shipped in the package
+    (:func:`leakgym.shipped.resolve_config`), so the README's paths work outside a checkout.
+    """
+    from ..shipped import resolve_config
+
     try:
+        path = resolve_config(path)
         with open(path, encoding="utf-8") as handle:
             data = yaml.safe_load(handle)
     except FileNotFoundError:

@@ -68,11 +68,12 @@ import math
 from dataclasses import dataclass
 from typing import Mapping
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from leakgym.validation import ConfigError, require_int, require_nonnegative
+from ..validation import ConfigError, require_int
 
 N_COND = 3  # |v_bar|, signed speed change, pressure
 N_INPUT = 3  # two force channels and the speed deviation
@@ -275,53 +276,6 @@ class LeakNet(nn.Module):
 NORMALISATION_KEYS = ("force_scale", "speed_scale", "cond_mean", "cond_std", "size_mean", "size_std")
 
 
-def angular_loss(angle: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
-    """von Mises negative log-likelihood (up to ``log 2 pi``) of ``phi`` per row, from the
-    angle head ``a = kappa (cos mu, sin mu)``: ``|a| - a . (cos phi, sin phi) + log I0e(|a|)``.
-    Periodic and smooth in ``phi``: no seam at ``0 / 2 pi``."""
-    kappa = torch.sqrt((angle**2).sum(dim=1) + 1e-12)
-    return kappa - (angle[:, 0] * torch.cos(phi) + angle[:, 1] * torch.sin(phi)) + torch.log(torch.special.i0e(kappa))
-
-
-@dataclass(frozen=True)
-class LossWeights:
-    """Weights of the loss terms (detection has weight 1)."""
-
-    angle: float = 1.0
-    size: float = 0.2
-    lag: float = 1.0
-
-    def __post_init__(self) -> None:
-        for name in ("angle", "size", "lag"):
-            require_nonnegative(f"LossWeights.{name}", getattr(self, name))
-
-
-def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor],
-               weights: LossWeights) -> dict[str, torch.Tensor]:
-    """Per-term mean losses and their weighted ``total``.
-
-    ``batch`` holds the detection target ``leak`` (B,) float 0/1 and, optionally, ``present``
-    (B,) 0/1, the rows whose window holds a leak to estimate (default: ``leak``); for those,
-    ``phi`` (rad), ``fz`` (N), ``diameter`` (m) and ``lag`` (samples). Other rows may hold
-    anything there (NaN included).
-    """
-    leak = batch["leak"]
-    detection = F.binary_cross_entropy_with_logits(heads["logit"], leak)
-    positive = batch.get("present", leak) > 0.5
-    zero = heads["logit"].sum() * 0.0
-    if positive.any():
-        angle = angular_loss(heads["angle"][positive], batch["phi"][positive]).mean()
-        target = torch.stack([torch.log(batch["fz"][positive]), torch.log(batch["diameter"][positive])], dim=1)
-        log_var = heads["size_log_var"][positive].clamp(-12.0, 6.0)
-        residual = heads["size"][positive] - (target - model.size_mean) / model.size_std
-        size = 0.5 * (residual**2 * torch.exp(-log_var) + log_var).mean()
-        lag = ((heads["lag"][positive] - batch["lag"][positive] / model.window_samples) ** 2).mean()
-    else:
-        angle = size = lag = zero
-    total = detection + weights.angle * angle + weights.size * size + weights.lag * lag
-    return {"total": total, "detection": detection, "angle": angle, "size": size, "lag": lag}
-
-
 def detection_score(logit: torch.Tensor) -> torch.Tensor:
     """The detector score ``log(1 + e^logit) = -log(1 - p)``: positive, monotone in the
     leak probability ``p``, and about the log-likelihood ratio for confident windows."""
@@ -331,7 +285,6 @@ def detection_score(logit: torch.Tensor) -> torch.Tensor:
 def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096) -> dict[str, "np.ndarray"]:
     """Decoded outputs (see :meth:`LeakNet.decode`) plus ``score`` for arrays of windows, in
     chunks of ``batch_size`` without gradients, on the model's device; float64 NumPy out."""
-    import numpy as np
 
     forces = torch.as_tensor(np.asarray(forces), dtype=torch.float32)
     speed = torch.as_tensor(np.asarray(speed), dtype=torch.float32)

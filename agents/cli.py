@@ -10,16 +10,18 @@ import argparse
 import importlib
 import sys
 
+from leakgym.progname import program_name
+
 # name -> (module:function taking argv, one-line summary)
 COMMANDS = {
-    "quickstart": ("agents.pipeline:main", "the whole pipeline on a small config (the default command)"),
+    "quickstart": ("leakgym_agents.pipeline:main", "the whole pipeline on a small config (the default command)"),
     "inspect": ("leakgym.inspection:main", "one constant-speed inspection with the baseline detector"),
-    "dataset": ("agents.detection.cli:dataset_main", "generate a window dataset from the simulator"),
-    "classifier": ("agents.detection.cli:classifier_main", "train the torch leak classifier/regressor"),
-    "evaluate-detector": ("agents.detection.cli:evaluate_main",
+    "dataset": ("leakgym_agents.detection.cli:dataset_main", "generate a window dataset from the simulator"),
+    "classifier": ("leakgym_agents.detection.cli:classifier_main", "train the torch leak classifier/regressor"),
+    "evaluate-detector": ("leakgym_agents.detection.cli:evaluate_main",
                           "evaluate a classifier checkpoint against the baselines and the bound"),
-    "policy": ("agents.speed.cli:policy_main", "train a stable-baselines3 speed policy"),
-    "evaluate": ("agents.speed.cli:evaluate_main", "evaluate a speed policy against the baselines"),
+    "policy": ("leakgym_agents.speed.cli:policy_main", "train a stable-baselines3 speed policy"),
+    "evaluate": ("leakgym_agents.speed.cli:evaluate_main", "evaluate a speed policy against the baselines"),
     "paper": ("leakgym.paper:main", "reproductions of the paper (Table I, Fig. 5, observability)"),
 }
 
@@ -30,11 +32,12 @@ def _resolve(target: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    prog = program_name()
     parser = argparse.ArgumentParser(
-        prog="train.py",
+        prog=prog,
         description="leakgym: train and evaluate leak detectors and speed policies for the in-pipe "
                     "robotic leak detector. With no command, runs the quickstart pipeline.",
-        epilog="Run 'train.py COMMAND --help' for a command's options.",
+        epilog=f"Run '{prog} COMMAND --help' for a command's options.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, summary) in COMMANDS.items():

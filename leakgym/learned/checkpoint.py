@@ -28,10 +28,9 @@ from typing import Any, Mapping
 
 import torch
 
-from leakgym import __version__
-from leakgym.io import atomic_open
-from leakgym.validation import ConfigError, from_dict
-
+from .. import __version__
+from ..io import atomic_open
+from ..validation import ConfigError, from_dict
 from .model import NORMALISATION_KEYS, LeakNet, ModelParams
 
 FORMAT = "leakgym.leaknet/1"

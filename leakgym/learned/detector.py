@@ -15,9 +15,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from leakgym.detectors.protocol import DetectorOutput
-from leakgym.validation import ConfigError, require_finite, require_int
-
+from ..detectors.protocol import DetectorOutput
+from ..validation import ConfigError, require_finite, require_int
 from .checkpoint import CheckpointError, load_model
 from .model import LeakNet, run_model
 

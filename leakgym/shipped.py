@@ -1,0 +1,57 @@
+"""Files shipped inside the package: the configs (``configs/``) and the pretrained models.
+
+The top-level ``configs/`` of the repository is the one source: ``leakgym/configs`` is a
+link to it, so an editable install reads the checkout's files and a wheel carries the same
+files as package data. Nothing here depends on the current directory.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+CONFIG_KINDS = ("classifier", "dataset", "env", "policy")
+
+
+def config_dir() -> Path:
+    """The folder holding the shipped configs (``env/``, ``dataset/``, ``classifier/``, ``policy/``)."""
+    return Path(__file__).resolve().parent / "configs"
+
+
+def config_path(relative: str | os.PathLike) -> Path:
+    """The shipped config ``relative`` (for example ``"dataset/small.yaml"``).
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming the file and the shipped configs that do exist.
+    """
+    path = config_dir() / relative
+    if not path.is_file():
+        available = ", ".join(shipped_configs()) or "none"
+        raise FileNotFoundError(f"shipped config {os.fspath(relative)!r} does not exist; shipped: {available}")
+    return path
+
+
+def shipped_configs() -> list[str]:
+    """Every shipped config, as ``kind/name.yaml`` paths relative to :func:`config_dir`."""
+    root = config_dir()
+    return sorted(str(p.relative_to(root)) for p in root.glob("*/*.yaml"))
+
+
+def resolve_config(path: str | os.PathLike) -> Path:
+    """A config path as a user wrote it: an existing file wins; otherwise a path of the form
+    ``configs/<kind>/<name>.yaml`` (or ``<kind>/<name>.yaml``) names the shipped copy, so
+    the README's commands also work outside a checkout."""
+    given = Path(path)
+    if given.is_file():
+        return given
+    parts = given.parts
+    if parts and parts[0] == "configs":
+        parts = parts[1:]
+    if len(parts) == 2 and parts[0] in CONFIG_KINDS:
+        candidate = config_dir() / parts[0] / parts[1]
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(f"config file {os.fspath(path)!r} does not exist (shipped configs: "
+                            f"{', '.join(shipped_configs())})")
