@@ -156,12 +156,32 @@ def _merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
     return merged
 
 
+# Environment behaviour versions, the Gymnasium way: a change that alters results is a new
+# version, and each version's settings are a shipped overlay on the dataclass defaults
+# (which are v0's and never change), so old results stay reproducible.
+ENV_VERSIONS = ("v0", "v1")
+LATEST_VERSION = "v1"
+
+
+def version_overrides(version: str) -> dict[str, Any]:
+    """The settings by which ``version`` differs from the defaults (``configs/env/<version>.yaml``)."""
+    if version not in ENV_VERSIONS:
+        raise ConfigError(f"version={version!r} is unknown; valid: {', '.join(ENV_VERSIONS)}")
+    if version == "v0":
+        return {}
+    from ..shipped import config_path
+
+    return load_yaml(config_path(f"env/{version}.yaml"))
+
+
 def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfig | None = None,
-                 **sections: Any) -> InspectionConfig:
-    """Build an :class:`InspectionConfig` from a YAML path or mapping, then section overrides.
+                 *, version: str = "v0", **sections: Any) -> InspectionConfig:
+    """Build an :class:`InspectionConfig`: the ``version``'s settings, then a YAML path or
+    mapping, then keyword section overrides, each merged key by key over the last.
 
     ``drum`` may be the string ``"paper"`` (the default calibration) or a mapping of
-    overrides to it. Keyword sections override the file key by key.
+    overrides to it. ``version`` is ``"v0"`` (the dataclass defaults) or ``"v1"``; the
+    registered ``leakgym/PipeInspection-vN`` passes its own.
     """
     if isinstance(config, InspectionConfig) and not sections:
         return config
@@ -175,6 +195,7 @@ def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfi
         data = dict(config)
     else:
         raise ConfigError(f"config must be a YAML path or a mapping, got {type(config).__name__}")
+    data = _merge(version_overrides(version), data)
     data = _merge(data, {k: v for k, v in sections.items() if v is not None})
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
