@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-CONFIG_KINDS = ("classifier", "dataset", "env", "policy")
+CONFIG_KINDS = ("classifier", "dataset", "env", "policy", "rl_zoo3")
 
 
 def config_dir() -> Path:

@@ -112,6 +112,7 @@ from ..physics.drum_params import DrumParams
 from ..physics.linear import linear_model
 from ..scenario import ScenarioParams
 from ..simulator import SimulatorParams
+from ..threads import single_threaded_blas
 from ..validation import ConfigError, require_int, require_positive
 from .calibration import (ExponentialTail, block_toeplitz, block_toeplitz_inner, cross_covariance,
                           fit_exponential_tail, pooled_scales, simulate_leak_free, tail_excesses)
@@ -754,7 +755,8 @@ class MatchedFilterDetector:
         -------
         DetectorOutput
         """
-        out = self.analyse(forces, speed, pressure)
+        with single_threaded_blas(len(forces)):
+            out = self.analyse(forces, speed, pressure)
         phi = out["phi"]
         phi = np.where(phi >= 2.0 * np.pi, 0.0, phi)
         return DetectorOutput(score=out["score"], phi=phi, size=out["size"], lag=out["lag"].astype(np.int64))

@@ -75,6 +75,7 @@ from ..physics import contact
 from ..physics.drum_params import LumpedDrum
 from ..physics.linear import linear_model
 from ..simulator import SimulatorParams
+from ..threads import single_threaded_blas
 from ..validation import ConfigError, from_dict, require_int, require_nonnegative, require_positive, require_range
 from .kalman import SmootherGains, run_smoother, smoother_gains, van_loan
 from .passes import leak_force_shape, simulate_passes
@@ -405,7 +406,8 @@ class InputReconstructor:
     # -- detector protocol ---------------------------------------------------------------
     def score_windows(self, forces, speed, pressure) -> DetectorOutput:
         """The :class:`~leakgym.detectors.LeakDetector` interface (``size`` = peak |F_z|, N)."""
-        out = self.estimate(forces, speed, pressure)
+        with single_threaded_blas(len(forces)):
+            out = self.estimate(forces, speed, pressure)
         return DetectorOutput(out.score, out.phi, out.fz, out.lag)
 
     @property
