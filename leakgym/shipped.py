@@ -55,3 +55,24 @@ def resolve_config(path: str | os.PathLike) -> Path:
             return candidate
     raise FileNotFoundError(f"config file {os.fspath(path)!r} does not exist (shipped configs: "
                             f"{', '.join(shipped_configs())})")
+
+
+# The trained models that ship in the package (``leakgym/pretrained/``); each file's
+# reproduction command is in ``leakgym/pretrained/README.md``.
+PRETRAINED = {"classifier": "leaknet.pt", "policy": "ppo.zip"}
+
+
+def pretrained_path(kind: str) -> Path:
+    """The shipped trained ``kind`` (``"classifier"`` or ``"policy"``).
+
+    Raises
+    ------
+    FileNotFoundError
+        If this installation carries no such file (a source tree that has not shipped one yet).
+    """
+    if kind not in PRETRAINED:
+        raise ValueError(f"pretrained kind={kind!r} is unknown; valid: {', '.join(PRETRAINED)}")
+    path = Path(__file__).resolve().parent / "pretrained" / PRETRAINED[kind]
+    if not path.is_file():
+        raise FileNotFoundError(f"this leakgym installation ships no pretrained {kind} ({path} is missing)")
+    return path

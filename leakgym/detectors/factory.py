@@ -9,7 +9,7 @@ from ..simulator import SimulatorParams
 from ..validation import ConfigError
 from .protocol import check_detector
 
-DETECTOR_NAMES = ("matched_filter", "input_reconstruction")
+DETECTOR_NAMES = ("matched_filter", "input_reconstruction", "pretrained")
 
 
 def make_detector(spec: Any, params: SimulatorParams):
@@ -19,14 +19,23 @@ def make_detector(spec: Any, params: SimulatorParams):
     ----------
     spec : None, str, mapping or detector object
         ``None`` or ``"matched_filter"``: the model-based baseline with default settings;
-        ``"input_reconstruction"``: the Kalman input-reconstruction detector.
+        ``"input_reconstruction"``: the Kalman input-reconstruction detector;
+        ``"pretrained"``: the LeakNet classifier shipped in the package
+        (:func:`leakgym.shipped.pretrained_path`).
         A path to a ``.pt`` checkpoint: a trained :class:`leakgym.learned.TorchDetector`.
         A mapping ``{"kind": "matched_filter", ...kwargs}`` or ``{"checkpoint": path, ...}``.
         Any object meeting :class:`~leakgym.detectors.LeakDetector` is used as it is.
     params : SimulatorParams
         The simulation the detector will see (sensor rate, drum, noise).
     """
-    if spec is None or isinstance(spec, str) and spec in DETECTOR_NAMES:
+    if spec == "pretrained":
+        from ..shipped import pretrained_path
+
+        try:
+            spec = {"checkpoint": os.fspath(pretrained_path("classifier"))}
+        except FileNotFoundError as exc:
+            raise ConfigError(f"detector='pretrained': {exc}") from None
+    elif spec is None or isinstance(spec, str) and spec in DETECTOR_NAMES:
         spec = {"kind": spec or "matched_filter"}
     elif isinstance(spec, (str, os.PathLike)):
         if not os.fspath(spec).endswith(".pt"):
