@@ -22,6 +22,7 @@ COMMANDS = {
                           "evaluate a classifier checkpoint against the baselines and the bound"),
     "policy": ("leakgym_agents.speed.cli:policy_main", "train a stable-baselines3 speed policy"),
     "evaluate": ("leakgym_agents.speed.cli:evaluate_main", "evaluate a speed policy against the baselines"),
+    "sweep": ("leakgym_agents.sweep:main", "many policy trials (seeds, grid, Optuna) on Ray or locally, aggregated"),
     "paper": ("leakgym.paper:main", "reproductions of the paper (Table I, Fig. 5, observability)"),
 }
 

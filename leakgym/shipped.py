@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-CONFIG_KINDS = ("classifier", "dataset", "env", "policy", "rl_zoo3")
+CONFIG_KINDS = ("classifier", "dataset", "env", "policy", "rl_zoo3", "sweep")
 
 
 def config_dir() -> Path:

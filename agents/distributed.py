@@ -1,0 +1,139 @@
+"""Run independent tasks on Ray (a local instance or a cluster) or on a local process pool.
+
+leakgym schedules nothing itself: with Ray installed, each task is a Ray task with
+``max_retries`` (a worker that dies is retried by Ray); without it, the same functions run
+in a ``concurrent.futures`` process pool, retried the same number of times when a worker
+process dies. Both return the results in task order, so a caller's output cannot depend on
+the backend or on which worker finished first.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import importlib.util
+import os
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+from leakgym.validation import ConfigError
+
+BACKENDS = ("auto", "ray", "local")
+
+
+@dataclass(frozen=True)
+class Backend:
+    """Where tasks run.
+
+    Parameters
+    ----------
+    kind : str
+        ``"auto"`` (Ray if installed, else local), ``"ray"`` or ``"local"``.
+    address : str or None
+        A Ray cluster (``"auto"``, ``"ray://host:port"``); None starts a local Ray instance
+        with ``workers`` CPUs.
+    workers : int
+        Parallel tasks (local pool size, or the local Ray instance's CPUs); 0 means
+        ``os.cpu_count()``.
+    max_retries : int
+        Retries of a task whose worker dies.
+    """
+
+    kind: str = "auto"
+    address: str | None = None
+    workers: int = 0
+    max_retries: int = 2
+
+    def __post_init__(self) -> None:
+        if self.kind not in BACKENDS:
+            raise ConfigError(f"backend={self.kind!r} is unknown; valid: {', '.join(BACKENDS)}")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 0:
+            raise ConfigError(f"workers must be a non-negative int, got {self.workers!r}")
+        if isinstance(self.max_retries, bool) or not isinstance(self.max_retries, int) or self.max_retries < 0:
+            raise ConfigError(f"max_retries must be a non-negative int, got {self.max_retries!r}")
+        if self.kind == "local" and self.address:
+            raise ConfigError(f"address={self.address!r} needs the Ray backend, not backend='local'")
+        if self.kind == "ray" and not ray_available():
+            raise ConfigError("backend='ray' needs Ray: pip install -e \".[distributed]\"")
+
+    @property
+    def resolved(self) -> str:
+        """``"ray"`` or ``"local"``."""
+        if self.kind == "auto":
+            return "ray" if (ray_available() or self.address) else "local"
+        return self.kind
+
+    @property
+    def parallelism(self) -> int:
+        return self.workers or os.cpu_count() or 1
+
+
+def ray_available() -> bool:
+    return importlib.util.find_spec("ray") is not None
+
+
+def init_ray(backend: Backend):
+    """Connect to ``backend.address``, or start a local instance (idempotent)."""
+    import ray
+
+    if not ray.is_initialized():
+        if backend.address:
+            ray.init(address=backend.address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=backend.parallelism, include_dashboard=False, log_to_driver=False)
+    return ray
+
+
+def run_tasks(function: Callable[..., Any], tasks: Sequence[tuple], backend: Backend,
+              on_done: Callable[[int, Any], None] | None = None) -> list[Any]:
+    """``[function(*task) for task in tasks]``, in parallel on ``backend``, in task order.
+
+    ``function`` must be importable by name (a module-level function) so that workers can
+    load it. ``on_done(index, result)`` is called in the caller's process as each finishes.
+    """
+    if not tasks:
+        return []
+    if backend.resolved == "ray":
+        return _run_ray(function, tasks, backend, on_done)
+    return _run_local(function, tasks, backend, on_done)
+
+
+def _run_ray(function, tasks, backend: Backend, on_done) -> list[Any]:
+    ray = init_ray(backend)
+    remote = ray.remote(max_retries=backend.max_retries, retry_exceptions=False)(function)
+    refs = [remote.remote(*task) for task in tasks]
+    index = {ref: i for i, ref in enumerate(refs)}
+    results: list[Any] = [None] * len(refs)
+    pending = list(refs)
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        i = index[done[0]]
+        results[i] = ray.get(done[0])
+        if on_done is not None:
+            on_done(i, results[i])
+    return results
+
+
+def _run_local(function, tasks, backend: Backend, on_done) -> list[Any]:
+    results: list[Any] = [None] * len(tasks)
+    remaining = {i: backend.max_retries for i in range(len(tasks))}
+    todo = list(range(len(tasks)))
+    while todo:
+        broken: list[int] = []
+        with concurrent.futures.ProcessPoolExecutor(max_workers=min(backend.parallelism, len(todo))) as pool:
+            futures = {pool.submit(function, *tasks[i]): i for i in todo}
+            for future in concurrent.futures.as_completed(futures):
+                i = futures[future]
+                try:
+                    results[i] = future.result()
+                except concurrent.futures.process.BrokenProcessPool:
+                    # a worker died (killed, out of memory): every task still in the pool is lost
+                    if remaining[i] == 0:
+                        raise RuntimeError(f"task {i} failed: its worker process died "
+                                           f"{backend.max_retries + 1} times") from None
+                    remaining[i] -= 1
+                    broken.append(i)
+                    continue
+                if on_done is not None:
+                    on_done(i, results[i])
+        todo = broken
+    return results
