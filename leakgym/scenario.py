@@ -14,6 +14,7 @@ import numpy as np
 
 from .physics import contact
 from .physics.contact import FEATURE_COLUMNS, FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
+from .physics import model_params as mp
 from .physics.drum_params import DrumParams, LumpedDrum
 from .validation import (ConfigError, require_int, require_interval, require_nonnegative,
                          require_positive, require_range)
@@ -54,6 +55,20 @@ class ScenarioParams:
         No feature closer than this to either end of the section, m.
     drum_variation : float
         Relative (log-normal) spread of every drum parameter per episode.
+    leak_at_joint_fraction : float
+        Share of leaks that sit *at* a joint: on its bead, centred on it to within half the
+        bead's length, exempt from ``min_feature_gap`` to that joint. The rest are placed
+        as above.
+    friction_coefficient_range : (float, float) or None
+        Coulomb coefficient ``mu`` of the section, uniform; ``None`` keeps
+        ``ContactParams.friction_coefficient`` in every section.
+    seal_time_variation : float
+        Log-normal spread of the membrane's seal time constant per section (dwell seal model).
+    sensor_gain_variation : float
+        Extra log-normal spread of each FSR's gain per section, on top of ``drum_variation``'s.
+
+    The last three are drawn after everything else, and only when set, so a section that
+    does not use them draws exactly what it drew before they existed.
     """
 
     section_length: float = 24.0
@@ -74,6 +89,10 @@ class ScenarioParams:
     min_feature_gap: float = 0.4
     start_margin: float = 1.0
     drum_variation: float = 0.03
+    leak_at_joint_fraction: float = 0.0
+    friction_coefficient_range: tuple[float, float] | None = None
+    seal_time_variation: float = 0.0
+    sensor_gain_variation: float = 0.0
 
     def __post_init__(self) -> None:
         require_positive("ScenarioParams.section_length", self.section_length)
@@ -95,6 +114,12 @@ class ScenarioParams:
         require_nonnegative("ScenarioParams.min_feature_gap", self.min_feature_gap)
         require_nonnegative("ScenarioParams.start_margin", self.start_margin)
         require_range("ScenarioParams.drum_variation", self.drum_variation, 0.0, 0.5)
+        require_range("ScenarioParams.leak_at_joint_fraction", self.leak_at_joint_fraction, 0.0, 1.0)
+        if self.friction_coefficient_range is not None:
+            object.__setattr__(self, "friction_coefficient_range", require_interval(
+                "ScenarioParams.friction_coefficient_range", self.friction_coefficient_range, positive=True))
+        require_range("ScenarioParams.seal_time_variation", self.seal_time_variation, 0.0, 2.0)
+        require_range("ScenarioParams.sensor_gain_variation", self.sensor_gain_variation, 0.0, 0.5)
         for name in ("joints", "deposits"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"ScenarioParams.{name} must be true or false, got {getattr(self, name)!r}")
@@ -134,6 +159,9 @@ class Scenario:
         Initial vibration phase, rad.
     section_length : float
         m.
+    section : (SECTION_SIZE,) float64 or None
+        Per-section physics (``model_params.SECTION_FIELDS``: mu, seal time factor, sensor
+        gains); ``None`` means the nominal values.
     """
 
     features: np.ndarray
@@ -143,6 +171,7 @@ class Scenario:
     noise_key: int
     vibration_phase: float
     section_length: float
+    section: np.ndarray | None = None
 
     def _rows(self, kind: int) -> np.ndarray:
         return self.features[self.features[:, contact.COL_KIND] == kind]
@@ -191,15 +220,42 @@ def _free_position(rng: np.random.Generator, taken: list[float], low: float, hig
     return None
 
 
+def draws_section_physics(params: ScenarioParams) -> bool:
+    """Whether sections draw their own physics (``draw_section_physics``)."""
+    return (params.friction_coefficient_range is not None or params.seal_time_variation > 0.0
+            or params.sensor_gain_variation > 0.0)
+
+
+def draw_section_physics(params: ScenarioParams, rng: np.random.Generator, n: int,
+                         friction_coefficient: float) -> np.ndarray:
+    """Per-section physics rows (``model_params.SECTION_FIELDS``) for ``n`` sections.
+
+    ``mu`` is uniform over ``friction_coefficient_range`` (or ``friction_coefficient``), the
+    seal time factor ``exp(seal_time_variation N(0, 1))`` and each sensor's extra gain
+    ``exp(sensor_gain_variation N(0, 1))``. Draws only the parts that are switched on.
+    """
+    out = np.ones((n, mp.SECTION_SIZE))
+    out[:, mp.S_MU] = friction_coefficient
+    if params.friction_coefficient_range is not None:
+        out[:, mp.S_MU] = rng.uniform(*params.friction_coefficient_range, n)
+    if params.seal_time_variation > 0.0:
+        out[:, mp.S_SEAL_TIME] = np.exp(params.seal_time_variation * rng.standard_normal(n))
+    if params.sensor_gain_variation > 0.0:
+        out[:, mp.S_GAIN_1:mp.S_GAIN_2 + 1] = np.exp(params.sensor_gain_variation * rng.standard_normal((n, 2)))
+    return out
+
+
 def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: DrumParams,
-                    band_length: float, approach_length: float) -> Scenario:
-    """Draw one pipe section. ``band_length`` and ``approach_length`` set each feature's reach."""
+                    band_length: float, approach_length: float, friction_coefficient: float = 0.5) -> Scenario:
+    """Draw one pipe section. ``band_length`` and ``approach_length`` set each feature's reach;
+    ``friction_coefficient`` is the nominal ``mu`` (used when the section draws none)."""
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     length = params.section_length
     low, high = params.start_margin, length - params.start_margin
     rows: list[np.ndarray] = []
     joints: list[float] = []
+    beads: list[float] = []
     if params.joints:
         for k in range(params.max_joints):
             x = (k + 0.5) * params.joint_spacing + params.joint_jitter * rng.uniform(-1.0, 1.0)
@@ -209,16 +265,24 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
                     FEATURE_JOINT, x, rng.uniform(0.0, 2.0 * math.pi),
                     rng.uniform(*params.joint_length_range), rng.uniform(*params.joint_force_range),
                     band_length, approach_length))
+                beads.append(float(rows[-1][contact.COL_SIZE]))
     pressure = rng.uniform(*params.pressure_bar_range) * BAR
     taken: list[float] = []
     n_leaks = int(rng.integers(params.leak_count_range[0], params.leak_count_range[1] + 1))
     log_d = np.log(np.asarray(params.leak_diameter_mm_range) * 1e-3)
     for _ in range(n_leaks):
-        near = joints and rng.uniform() < params.leak_near_joint_probability
-        centre = float(joints[int(rng.integers(len(joints)))]) if near else None
-        # Leaks keep clear of the joint bead itself so each alarm has one true cause.
-        x = _free_position(rng, taken + joints, low, high, params.min_feature_gap, centre,
-                           params.leak_joint_spread)
+        x = None
+        if joints and params.leak_at_joint_fraction > 0.0 and rng.uniform() < params.leak_at_joint_fraction:
+            # A leak at a joint (the hardest case: the bead's pulse overlaps the leak's).
+            j = int(rng.integers(len(joints)))
+            x = _free_position(rng, taken, low, high, params.min_feature_gap, joints[j], 0.25 * beads[j])
+            x = None if x is None or abs(x - joints[j]) > 0.5 * beads[j] else x
+        else:
+            near = joints and rng.uniform() < params.leak_near_joint_probability
+            centre = float(joints[int(rng.integers(len(joints)))]) if near else None
+            # Leaks keep clear of the joint bead itself so each alarm has one true cause.
+            x = _free_position(rng, taken + joints, low, high, params.min_feature_gap, centre,
+                               params.leak_joint_spread)
         if x is None:
             continue
         taken.append(x)
@@ -241,5 +305,7 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
     drum_batch = LumpedDrum.randomized(drum, 1, rng, params.drum_variation)
     noise_key = int(rng.integers(0, 2**63, dtype=np.int64))
     phase = float(rng.uniform(0.0, 2.0 * math.pi))
+    section = (draw_section_physics(params, rng, 1, friction_coefficient)[0] if draws_section_physics(params)
+               else None)
     return Scenario(features, np.asarray(joints, dtype=np.float64), float(pressure), drum_batch,
-                    noise_key, phase, float(length))
+                    noise_key, phase, float(length), section)

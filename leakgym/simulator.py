@@ -15,6 +15,7 @@ import numpy as np
 from .physics import kernel
 from .physics.contact import FEATURE_COLUMNS
 from .physics.drum_params import LUMPED_FIELDS, DrumParams
+from .physics import model_params as mp
 from .physics.model_params import (ContactParams, NoiseParams, RobotParams, SensorParams,
                                    TimingParams, pack_model)
 from .scenario import Scenario, ScenarioParams, sample_scenario
@@ -42,12 +43,18 @@ class SimulatorParams:
                                   f"got {type(getattr(self, name)).__name__}")
 
     def packed_model(self) -> np.ndarray:
-        return pack_model(self.contact, self.noise, self.sensor, self.robot, self.timing)
+        return pack_model(self.contact, self.noise, self.sensor, self.robot, self.timing, drum=self.drum)
 
     def sample_scenario(self, rng: np.random.Generator) -> Scenario:
         """Draw one episode's scenario from ``rng``."""
         return sample_scenario(self.scenario, rng, self.drum, self.contact.band_length,
-                               self.contact.approach_length)
+                               self.contact.approach_length, self.contact.friction_coefficient)
+
+    def nominal_section(self) -> np.ndarray:
+        """The per-section physics row of a section that draws none (``SECTION_FIELDS``)."""
+        row = np.ones(mp.SECTION_SIZE)
+        row[mp.S_MU] = self.contact.friction_coefficient
+        return row
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,7 @@ class BatchSimulator:
         self.counters = np.zeros(n, dtype=np.int64)
         self.keys = np.zeros(n, dtype=np.uint64)
         self.drum_table = np.zeros((n, len(LUMPED_FIELDS)))
+        self.section_table = np.tile(params.nominal_section(), (n, 1))
         self.features = np.zeros((n, f, FEATURE_COLUMNS))
         self.pressure = np.zeros(n)
         self.section_length = np.zeros(n)
@@ -104,9 +112,16 @@ class BatchSimulator:
         self.robot_state[index, kernel.R_POSITION] = position
         self.robot_state[index, kernel.R_SPEED] = speed
         self.robot_state[index, kernel.R_VIB_PHASE] = scenario.vibration_phase
+        # The membrane slid into place at the starting speed (Dahl state), and the FSRs sit
+        # on their preload, reached by loading (hysteresis state +1).
+        self.robot_state[index, kernel.R_PRESLIDE] = float(np.sign(speed))
+        self.robot_state[index, kernel.R_HYST_1:kernel.R_HYST_2 + 1] = 1.0
+        self.robot_state[index, kernel.R_FORCE_1:kernel.R_FORCE_2 + 1] = self.params.sensor.preload
         self.counters[index] = 0
         self.keys[index] = np.uint64(scenario.noise_key)
         self.drum_table[index] = scenario.drum.packed()[0]
+        self.section_table[index] = (self.params.nominal_section() if scenario.section is None
+                                     else scenario.section)
         self.features[index] = 0.0
         self.features[index, : scenario.features.shape[0]] = scenario.features
         self.pressure[index] = scenario.pressure
@@ -123,7 +138,7 @@ class BatchSimulator:
         alloc = np.empty if active.all() else np.zeros
         forces, kinematics, truth = alloc(shape), alloc(shape), alloc(shape)
         kernel.advance_batch(self.drum_state, self.robot_state, self.counters, self.keys,
-                             self.drum_table, self.features, commands, self.model, active,
+                             self.drum_table, self.section_table, self.features, commands, self.model, active,
                              forces, kinematics, truth)
         self.time[active] += self.samples_per_step * self.params.timing.sample_period_s
         return StepOutput(forces, kinematics, truth)

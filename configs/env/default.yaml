@@ -13,6 +13,21 @@ contact:
   seal_speed_ref: 1.0
   seal_diameter_ref_mm: 2.0
   bump_impact_per_speed: 0.5
+  friction_model: tanh          # tanh (v0) or dahl (presliding state: a stopped robot holds its force)
+  presliding_length: 0.0005
+  static_friction_ratio: 1.2
+  seal_model: speed             # speed (v0) or dwell (dwell time vs a pressure-dependent time constant)
+  seal_time_constant_s: 0.0025
+  seal_pressure_ref_bar: 2.0
+  seal_pressure_exponent: 1.0
+  end_stop: false
+  end_stop_tilt_deg: 6.0
+  end_stop_stiffness: 20.0
+  end_stop_damping: 0.02
+  compression_only_springs: false
+  membrane_detach: false
+  detach_start_deg: 3.0
+  detach_end_deg: 5.0
 noise:
   sensor_white: true
   sensor_noise_std: 0.01
@@ -26,11 +41,22 @@ noise:
   vibration_hz_per_speed: 30.0
   drift: true
   drift_std_per_sqrt_s: 0.005
+  roughness_model: temporal     # temporal (v0) or spatial (correlation length in m)
+  roughness_correlation_length: 0.005
+  stick_slip: false
+  stick_slip_torque_std: 0.0005
+  stick_slip_speed: 0.05
 sensor:
   fsr_effects: true
   preload: 2.0
   saturation: 20.0
   adc_lsb: 0.002
+  hysteresis: false
+  hysteresis_fraction: 0.1
+  hysteresis_force_scale: 1.0
+  nonlinear: false
+  fsr_half_force: 10.0
+  fsr_exponent: 1.0
 robot:
   max_speed: 1.3
   speed_time_constant_s: 0.15
@@ -58,6 +84,10 @@ scenario:
   min_feature_gap: 0.4
   start_margin: 1.0
   drum_variation: 0.03
+  leak_at_joint_fraction: 0.0
+  friction_coefficient_range: null
+  seal_time_variation: 0.0
+  sensor_gain_variation: 0.0
 reward:
   time_cost_per_s: 0.25
   found_reward: 10.0

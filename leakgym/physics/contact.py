@@ -14,6 +14,8 @@ signed against the direction of travel (Eq. 2 with Coulomb friction, smoothed at
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba.extending import register_jitable
 
@@ -79,6 +81,14 @@ def leak_normal_force(offset, speed, diameter, pressure, band_length, approach_g
     times its full strength, decaying with the gap over ``approach_length`` (a modelling
     choice; set ``approach_gain = 0`` to remove it).
     """
+    return (pressure * leak_suction_area(offset, speed, diameter, band_length, approach_gain, approach_length)
+            * seal_efficiency(speed, diameter, seal_speed_ref, seal_diameter_ref))
+
+
+@register_jitable
+def leak_suction_area(offset, speed, diameter, band_length, approach_gain, approach_length):
+    """Effective area on which the line pressure pulls the membrane (covered part plus the
+    approach suction of ``leak_normal_force``), m^2; ``F = dp * area * eta``."""
     area = covered_hole_area(offset, diameter, band_length)
     radius = 0.5 * diameter
     half = 0.5 * band_length
@@ -89,7 +99,38 @@ def leak_normal_force(offset, speed, diameter, pressure, band_length, approach_g
     unreached = 0.25 * np.pi * diameter * diameter - circle_cumulative_area(half - ahead, radius)
     gap = np.maximum(ahead - half - radius, 0.0)
     approach = approach_gain * unreached * np.exp(-gap / approach_length)
-    return pressure * (area + approach) * seal_efficiency(speed, diameter, seal_speed_ref, seal_diameter_ref)
+    return area + approach
+
+
+@register_jitable
+def dwell_seal_efficiency(speed, diameter, pressure, time_constant_ref, pressure_ref, exponent):
+    """Seal efficiency from the dwell time of the hole under the membrane (v1).
+
+    The membrane closes onto the hole as a first-order process with time constant
+    ``tau_m = tau_ref (p_ref / dp)^n`` (a larger pressure difference pulls it in faster),
+    and the hole stays under it for ``t_d = d / |v|``:
+
+    .. math:: \eta = 1 - \exp(-t_d / \tau_m), \qquad \eta = 1 \text{ at rest}
+    """
+    tau = time_constant_ref * (pressure_ref / max(pressure, 1e-9)) ** exponent
+    travel = abs(speed) * tau
+    if travel <= 0.0:
+        return 1.0
+    return 1.0 - math.exp(-diameter / travel)
+
+
+@register_jitable
+def presliding_update(state, speed, dt, presliding_length):
+    """Advance the Dahl presliding state ``q`` (the friction sign) over ``dt`` at ``speed``.
+
+    ``dq/dt = (v - |v| q) / l_p`` integrated exactly for constant ``v``:
+    ``q <- s + (q - s) exp(-|v| dt / l_p)``, ``s = sign(v)``. At rest ``q`` is frozen, so
+    the friction force (and the drum's deflection) is held.
+    """
+    if speed == 0.0:
+        return state
+    target = 1.0 if speed > 0.0 else -1.0
+    return target + (state - target) * math.exp(-abs(speed) * dt / presliding_length)
 
 
 @register_jitable

@@ -24,15 +24,21 @@ import numpy as np
 
 from . import contact
 from . import model_params as mp
-from .contact import bump_normal_force, friction_sign, leak_normal_force
+from .contact import (bump_normal_force, dwell_seal_efficiency, friction_sign, leak_normal_force,
+                      leak_suction_area, presliding_update)
 from .drum import drum_acceleration_trig, sensor_pair
-from .noise import counter_normals, fsr_reading, roughness_intensity
+from .envelope import contact_fraction, end_stop_torque, slack_spring_torque
+from .noise import (counter_normals, fsr_reading, fsr_reading_v1, hysteresis_update, roughness_intensity,
+                    spatial_ou_decay, stick_slip_intensity)
 
 _jit = numba.njit(cache=True)
 
-# Columns of the per-detector robot/noise state.
-R_POSITION, R_SPEED, R_VIB_PHASE, R_ROUGH_X, R_ROUGH_Y, R_DRIFT_1, R_DRIFT_2 = range(7)
-ROBOT_STATE_SIZE = 7
+# Columns of the per-detector robot/noise state. The v1 effects add the Dahl presliding
+# state, the FSR hysteresis states and the sensors' last total forces. With the spatial
+# roughness model, R_ROUGH_X/Y hold the unit-variance wall field instead of the torque.
+(R_POSITION, R_SPEED, R_VIB_PHASE, R_ROUGH_X, R_ROUGH_Y, R_DRIFT_1, R_DRIFT_2,
+ R_PRESLIDE, R_HYST_1, R_HYST_2, R_FORCE_1, R_FORCE_2) = range(12)
+ROBOT_STATE_SIZE = 12
 # Columns of the per-sample outputs.
 K_POSITION, K_SPEED = 0, 1
 T_LEAK_FZ, T_OTHER_FZ = 0, 1
@@ -40,12 +46,18 @@ T_LEAK_FZ, T_OTHER_FZ = 0, 1
 _STREAM_ROUGH = np.uint64(1)
 _STREAM_WHITE = np.uint64(2)
 _STREAM_DRIFT = np.uint64(3)
+_STREAM_STICK = np.uint64(4)
 
 
 @_jit
-def feature_forces(features, first, last, position, speed, model):
+def feature_forces(features, first, last, position, speed, sign, mu, seal_time, model):
     """Tangential forces of one detector's features ``first..last-1``: ``(leak F_z, other
-    F_z, M_x / R, M_y / R)``, with ``M`` from Eq. 7."""
+    F_z, M_x / R, M_y / R)``, with ``M`` from Eq. 7.
+
+    ``sign`` is the friction sign (``tanh(v / v_eps)`` or the Dahl state), ``mu`` the
+    section's Coulomb coefficient and ``seal_time`` its membrane time constant at the
+    reference pressure (dwell seal model only).
+    """
     leak_fz = 0.0
     other_fz = 0.0
     arm_x = 0.0
@@ -54,19 +66,25 @@ def feature_forces(features, first, last, position, speed, model):
         offset = position - features[f, contact.COL_POSITION]
         if abs(offset) >= features[f, contact.COL_REACH]:
             continue
-        sign = friction_sign(speed, model[mp.M_VEPS])
         if features[f, contact.COL_KIND] == contact.FEATURE_LEAK:
-            normal = leak_normal_force(
-                offset, speed, features[f, contact.COL_SIZE], features[f, contact.COL_LOAD],
-                model[mp.M_BAND], model[mp.M_APPROACH_GAIN], model[mp.M_APPROACH_LENGTH],
-                model[mp.M_SEAL_SPEED], model[mp.M_SEAL_DIAMETER],
-            )
-            fz = sign * model[mp.M_MU] * normal  # Eq. 2 with Coulomb friction
+            diameter, pressure = features[f, contact.COL_SIZE], features[f, contact.COL_LOAD]
+            if model[mp.M_SEAL_DWELL] > 0.0:
+                normal = (pressure * leak_suction_area(offset, speed, diameter, model[mp.M_BAND],
+                                                       model[mp.M_APPROACH_GAIN], model[mp.M_APPROACH_LENGTH])
+                          * dwell_seal_efficiency(speed, diameter, pressure, seal_time, model[mp.M_SEAL_P_REF],
+                                                  model[mp.M_SEAL_P_EXP]))
+            else:
+                normal = leak_normal_force(
+                    offset, speed, diameter, pressure,
+                    model[mp.M_BAND], model[mp.M_APPROACH_GAIN], model[mp.M_APPROACH_LENGTH],
+                    model[mp.M_SEAL_SPEED], model[mp.M_SEAL_DIAMETER],
+                )
+            fz = sign * mu * normal  # Eq. 2 with Coulomb friction
             leak_fz += fz
         else:
             normal = bump_normal_force(offset, features[f, contact.COL_SIZE],
                                        features[f, contact.COL_LOAD], model[mp.M_BAND])
-            fz = sign * model[mp.M_MU] * normal * (1.0 + model[mp.M_BUMP_IMPACT] * abs(speed))
+            fz = sign * mu * normal * (1.0 + model[mp.M_BUMP_IMPACT] * abs(speed))
             other_fz += fz
         arm_x -= fz * features[f, contact.COL_SIN_PHI]  # Eq. 7 divided by R
         arm_y += fz * features[f, contact.COL_COS_PHI]
@@ -116,30 +134,70 @@ def _shifted(angle, s, c, d):
 
 
 @_jit
-def _stage_torque(features, first, last, position, speed, lever, noise_x, noise_y, model):
-    if first >= last:
-        return noise_x, noise_y
-    _, _, arm_x, arm_y = feature_forces(features, first, last, position, speed, model)
-    return noise_x + lever * arm_x, noise_y + lever * arm_y
+def _wall_fraction(th, ps, model):
+    """Fraction of the membrane still on the wall (1 unless ``membrane_detach`` is on)."""
+    if model[mp.M_DETACH] > 0.0:
+        return contact_fraction(math.sqrt(th * th + ps * ps), model[mp.M_DETACH_START], model[mp.M_DETACH_END])
+    return 1.0
 
 
 @_jit
-def _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, lever, noise_x, noise_y, model, p):
-    """One classic RK4 step of Eq. 12; the contact torque moves with the robot within it."""
+def _stage_torque(features, first, last, position, speed, sign, mu, seal_time, lever, noise_x, noise_y,
+                  th, thd, ps, psd, st, ct, sp, cp, model, p):
+    """External torque of Eq. 12 at one RK4 stage: noise, wall features (Eq. 7) and the
+    envelope (end stop, lifted springs), the last two at the stage's drum state."""
+    tx, ty = noise_x, noise_y
+    if first < last:
+        _, _, arm_x, arm_y = feature_forces(features, first, last, position, speed, sign, mu, seal_time, model)
+        if model[mp.M_DETACH] > 0.0:
+            fraction = _wall_fraction(th, ps, model)
+            arm_x *= fraction
+            arm_y *= fraction
+        tx = noise_x + lever * arm_x
+        ty = noise_y + lever * arm_y
+    if model[mp.M_STOP] > 0.0:
+        mx, my = end_stop_torque(th, thd, ps, psd, model[mp.M_STOP_TILT], model[mp.M_STOP_K], model[mp.M_STOP_C])
+        tx += mx
+        ty += my
+    if model[mp.M_SLACK] > 0.0:
+        scale = (p[0] + p[2]) / model[mp.M_SLACK_K_REF]  # this drum's k_ss + k_cc over the nominal
+        mx, my = slack_spring_torque(st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS:],
+                                     int(model[mp.M_N_SPRINGS]), scale)
+        tx += mx
+        ty += my
+    return tx, ty
+
+
+@_jit
+def _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, sign, mu, seal_time, lever,
+                 noise_x, noise_y, model, p):
+    """One classic RK4 step of Eq. 12; the contact torque moves with the robot within it, and
+    the state-dependent (envelope) torques follow the stage states."""
+    state_dependent = model[mp.M_STOP] > 0.0 or model[mp.M_SLACK] > 0.0 or model[mp.M_DETACH] > 0.0
     st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
-    tx, ty = _stage_torque(features, first, last, s, v, lever, noise_x, noise_y, model)
+    tx, ty = _stage_torque(features, first, last, s, v, sign, mu, seal_time, lever, noise_x, noise_y,
+                           th, thd, ps, psd, st, ct, sp, cp, model, p)
     k1a, k1b = _derivative(st, ct, sp, cp, thd, psd, tx, ty, p)
+    th2, thd2, ps2, psd2 = th + 0.5 * h * thd, thd + 0.5 * h * k1a, ps + 0.5 * h * psd, psd + 0.5 * h * k1b
     st2, ct2 = _shifted(th, st, ct, 0.5 * h * thd)
     sp2, cp2 = _shifted(ps, sp, cp, 0.5 * h * psd)
-    tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, lever, noise_x, noise_y, model)
-    k2a, k2b = _derivative(st2, ct2, sp2, cp2, thd + 0.5 * h * k1a, psd + 0.5 * h * k1b, tx, ty, p)
-    st3, ct3 = _shifted(th, st, ct, 0.5 * h * (thd + 0.5 * h * k1a))
-    sp3, cp3 = _shifted(ps, sp, cp, 0.5 * h * (psd + 0.5 * h * k1b))
-    k3a, k3b = _derivative(st3, ct3, sp3, cp3, thd + 0.5 * h * k2a, psd + 0.5 * h * k2b, tx, ty, p)
-    st4, ct4 = _shifted(th, st, ct, h * (thd + 0.5 * h * k2a))
-    sp4, cp4 = _shifted(ps, sp, cp, h * (psd + 0.5 * h * k2b))
-    tx, ty = _stage_torque(features, first, last, s + h * v, v, lever, noise_x, noise_y, model)
-    k4a, k4b = _derivative(st4, ct4, sp4, cp4, thd + h * k3a, psd + h * k3b, tx, ty, p)
+    tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, sign, mu, seal_time, lever, noise_x,
+                           noise_y, th2, thd2, ps2, psd2, st2, ct2, sp2, cp2, model, p)
+    k2a, k2b = _derivative(st2, ct2, sp2, cp2, thd2, psd2, tx, ty, p)
+    st3, ct3 = _shifted(th, st, ct, 0.5 * h * thd2)
+    sp3, cp3 = _shifted(ps, sp, cp, 0.5 * h * psd2)
+    thd3, psd3 = thd + 0.5 * h * k2a, psd + 0.5 * h * k2b
+    if state_dependent:  # otherwise stage 3 has stage 2's position and torque
+        tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, sign, mu, seal_time, lever, noise_x,
+                               noise_y, th + 0.5 * h * thd2, thd3, ps + 0.5 * h * psd2, psd3,
+                               st3, ct3, sp3, cp3, model, p)
+    k3a, k3b = _derivative(st3, ct3, sp3, cp3, thd3, psd3, tx, ty, p)
+    st4, ct4 = _shifted(th, st, ct, h * thd3)
+    sp4, cp4 = _shifted(ps, sp, cp, h * psd3)
+    thd4, psd4 = thd + h * k3a, psd + h * k3b
+    tx, ty = _stage_torque(features, first, last, s + h * v, v, sign, mu, seal_time, lever, noise_x, noise_y,
+                           th + h * thd3, thd4, ps + h * psd3, psd4, st4, ct4, sp4, cp4, model, p)
+    k4a, k4b = _derivative(st4, ct4, sp4, cp4, thd4, psd4, tx, ty, p)
     return (th + h * (thd + h * (k1a + k2a + k3a) / 6.0),
             thd + h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0,
             ps + h * (psd + h * (k1b + k2b + k3b) / 6.0),
@@ -147,7 +205,28 @@ def _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, lever, noise_
 
 
 @_jit
-def _advance_one(drum_state, robot, counter, key, p, features, command, model,
+def _read_sensor(y, drift, white, hyst, previous, model):
+    """One sensor's reading after Eq. 13: ``(reading, hysteresis state, total force)``.
+
+    v0's FSR model (``fsr_reading``) unless hysteresis or the nonlinear curve is on."""
+    if model[mp.M_HYST] > 0.0 or model[mp.M_NONLINEAR] > 0.0:
+        preload = model[mp.M_PRELOAD]
+        total = min(max(y + preload + drift, 0.0), model[mp.M_SATURATION])
+        if model[mp.M_HYST] > 0.0:
+            hyst = hysteresis_update(hyst, total, previous, model[mp.M_HYST_SCALE])
+        tare = preload * (1.0 - 0.5 * model[mp.M_HYST])  # the rest reading (state +1 after the preload)
+        reading, total = fsr_reading_v1(y, drift, white, preload, model[mp.M_SATURATION], model[mp.M_LSB],
+                                        model[mp.M_HYST], hyst, tare, model[mp.M_FSR_HALF], model[mp.M_FSR_EXP],
+                                        model[mp.M_NONLINEAR])
+        return reading, hyst, total
+    y = y + drift + white
+    if model[mp.M_FSR] > 0.0:
+        y = fsr_reading(y, model[mp.M_PRELOAD], model[mp.M_SATURATION], model[mp.M_LSB])
+    return y, hyst, previous
+
+
+@_jit
+def _advance_one(drum_state, robot, counter, key, p, section, features, command, model,
                  forces_out, kinematics_out, truth_out):
     h = model[mp.M_SUBSTEP]
     n_sub = int(model[mp.M_SUBSTEPS_PER_SAMPLE])
@@ -157,11 +236,18 @@ def _advance_one(drum_state, robot, counter, key, p, features, command, model,
     target = command * model[mp.M_MAX_SPEED]
     tau = model[mp.M_SPEED_TAU]
     a_max = model[mp.M_MAX_ACCEL]
+    mu = section[mp.S_MU]
+    seal_time = model[mp.M_SEAL_TAU] * section[mp.S_SEAL_TIME]
+    gain_1, gain_2 = section[mp.S_GAIN_1], section[mp.S_GAIN_2]
+    dahl = model[mp.M_DAHL] > 0.0
     th, thd, ps, psd = drum_state[0], drum_state[1], drum_state[2], drum_state[3]
     s, v = robot[R_POSITION], robot[R_SPEED]
     phase = robot[R_VIB_PHASE]
     rough_x, rough_y = robot[R_ROUGH_X], robot[R_ROUGH_Y]
     drift_1, drift_2 = robot[R_DRIFT_1], robot[R_DRIFT_2]
+    q = robot[R_PRESLIDE]
+    hyst_1, hyst_2 = robot[R_HYST_1], robot[R_HYST_2]
+    force_1, force_2 = robot[R_FORCE_1], robot[R_FORCE_2]
     # Travel bound over one sample, with slack for acceleration during it.
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
     for j in range(n_samples):
@@ -174,20 +260,36 @@ def _advance_one(drum_state, robot, counter, key, p, features, command, model,
             xi_x, xi_y = counter_normals(key, c, _STREAM_ROUGH)
             rough_std = roughness_intensity(v, model[mp.M_ROUGH_STD], model[mp.M_ROUGH_REF_SPEED],
                                             model[mp.M_ROUGH_EXP])
-            rough_x = rough_x * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_x
-            rough_y = rough_y * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_y
-            noise_x += rough_x
-            noise_y += rough_y
+            if model[mp.M_ROUGH_SPATIAL] > 0.0:
+                # A unit field of the wall, sampled every |v| T_s metres; the torque is sigma(v) u.
+                decay, innovation = spatial_ou_decay(abs(v) * model[mp.M_SAMPLE_PERIOD], model[mp.M_ROUGH_LENGTH])
+                rough_x = rough_x * decay + innovation * xi_x
+                rough_y = rough_y * decay + innovation * xi_y
+                noise_x += rough_std * rough_x
+                noise_y += rough_std * rough_y
+            else:
+                rough_x = rough_x * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_x
+                rough_y = rough_y * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_y
+                noise_x += rough_x
+                noise_y += rough_y
         if model[mp.M_VIB_TORQUE] > 0.0:
             vib = model[mp.M_VIB_TORQUE] * abs(v)
             noise_x += vib * math.sin(phase)
             noise_y += vib * math.cos(phase)
+        if model[mp.M_STICK_STD] > 0.0:
+            ss_x, ss_y = counter_normals(key, c, _STREAM_STICK)
+            stick = stick_slip_intensity(v, model[mp.M_STICK_STD], model[mp.M_STICK_SPEED])
+            noise_x += stick * ss_x
+            noise_y += stick * ss_y
         for _ in range(n_sub):
             # Speed loop: first-order lag towards the command, acceleration-limited.
             accel = min(max((target - v) / tau, -a_max), a_max)
-            th, thd, ps, psd = _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, lever,
-                                            noise_x, noise_y, model, p)
+            sign = q if dahl else friction_sign(v, model[mp.M_VEPS])
+            th, thd, ps, psd = _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, sign, mu, seal_time,
+                                            lever, noise_x, noise_y, model, p)
             phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
+            if dahl:
+                q = presliding_update(q, v, h, model[mp.M_PRESLIDING])
             s += h * v
             v += h * accel
             if s < 0.0:  # the section starts at a wall: the robot cannot back out of it
@@ -195,21 +297,27 @@ def _advance_one(drum_state, robot, counter, key, p, features, command, model,
                 v = max(v, 0.0)
         phase = phase % (2.0 * math.pi)
         y1, y2 = sensor_pair(th, ps, p[10], p[11], p[12], p[13])  # Eq. 13
+        y1 *= gain_1  # the FSRs' part-to-part gain spread (1 unless drawn)
+        y2 *= gain_2
         if model[mp.M_DRIFT_STEP] > 0.0:
             d1, d2 = counter_normals(key, c, _STREAM_DRIFT)
             drift_1 += model[mp.M_DRIFT_STEP] * d1
             drift_2 += model[mp.M_DRIFT_STEP] * d2
-        y1 += drift_1
-        y2 += drift_2
+        white_1 = 0.0
+        white_2 = 0.0
         if model[mp.M_WHITE_STD] > 0.0:
             w1, w2 = counter_normals(key, c, _STREAM_WHITE)
-            y1 += model[mp.M_WHITE_STD] * w1
-            y2 += model[mp.M_WHITE_STD] * w2
-        if model[mp.M_FSR] > 0.0:
-            y1 = fsr_reading(y1, model[mp.M_PRELOAD], model[mp.M_SATURATION], model[mp.M_LSB])
-            y2 = fsr_reading(y2, model[mp.M_PRELOAD], model[mp.M_SATURATION], model[mp.M_LSB])
+            white_1 = model[mp.M_WHITE_STD] * w1
+            white_2 = model[mp.M_WHITE_STD] * w2
+        y1, hyst_1, force_1 = _read_sensor(y1, drift_1, white_1, hyst_1, force_1, model)
+        y2, hyst_2, force_2 = _read_sensor(y2, drift_2, white_2, hyst_2, force_2, model)
         first, last = candidate_range(features, s, 0.0)
-        leak_fz, other_fz, _, _ = feature_forces(features, first, last, s, v, model)
+        sign = q if dahl else friction_sign(v, model[mp.M_VEPS])
+        leak_fz, other_fz, _, _ = feature_forces(features, first, last, s, v, sign, mu, seal_time, model)
+        if model[mp.M_DETACH] > 0.0:
+            fraction = _wall_fraction(th, ps, model)
+            leak_fz *= fraction
+            other_fz *= fraction
         forces_out[j, 0] = y1
         forces_out[j, 1] = y2
         kinematics_out[j, K_POSITION] = s
@@ -220,12 +328,15 @@ def _advance_one(drum_state, robot, counter, key, p, features, command, model,
     robot[R_POSITION], robot[R_SPEED], robot[R_VIB_PHASE] = s, v, phase
     robot[R_ROUGH_X], robot[R_ROUGH_Y] = rough_x, rough_y
     robot[R_DRIFT_1], robot[R_DRIFT_2] = drift_1, drift_2
+    robot[R_PRESLIDE] = q
+    robot[R_HYST_1], robot[R_HYST_2] = hyst_1, hyst_2
+    robot[R_FORCE_1], robot[R_FORCE_2] = force_1, force_2
     return counter + n_samples
 
 
 @numba.njit(parallel=True, cache=True)
-def advance_batch_parallel(drum_state, robot_state, counters, keys, drum_table, features, commands,
-                           model, active, forces_out, kinematics_out, truth_out):
+def advance_batch_parallel(drum_state, robot_state, counters, keys, drum_table, section_table, features,
+                           commands, model, active, forces_out, kinematics_out, truth_out):
     """Advance every active detector by ``forces_out.shape[1]`` sensor samples, in place,
     spread over threads.
 
@@ -241,6 +352,8 @@ def advance_batch_parallel(drum_state, robot_state, counters, keys, drum_table, 
         Per-episode noise keys.
     drum_table : (N, 15) float64
         ``LumpedDrum.packed()``.
+    section_table : (N, SECTION_SIZE) float64
+        Per-section physics (``model_params.SECTION_FIELDS``): mu, seal time factor, sensor gains.
     features : (N, F, FEATURE_COLUMNS) float64
         Scenario features (leaks, joints, deposits), kind 0 after the last.
     commands : (N,) float64
@@ -255,30 +368,30 @@ def advance_batch_parallel(drum_state, robot_state, counters, keys, drum_table, 
     for i in numba.prange(drum_state.shape[0]):
         if active[i]:
             counters[i] = _advance_one(drum_state[i], robot_state[i], counters[i], keys[i], drum_table[i],
-                                       features[i], commands[i], model, forces_out[i], kinematics_out[i],
-                                       truth_out[i])
+                                       section_table[i], features[i], commands[i], model, forces_out[i],
+                                       kinematics_out[i], truth_out[i])
 
 
 @numba.njit(cache=True)
-def advance_batch_serial(drum_state, robot_state, counters, keys, drum_table, features, commands,
-                         model, active, forces_out, kinematics_out, truth_out):
+def advance_batch_serial(drum_state, robot_state, counters, keys, drum_table, section_table, features,
+                         commands, model, active, forces_out, kinematics_out, truth_out):
     """``advance_batch_parallel`` on the calling thread. A separate function, not the same one
     compiled twice: numba's cache keys on the function, and two variants would collide."""
     for i in range(drum_state.shape[0]):
         if active[i]:
             counters[i] = _advance_one(drum_state[i], robot_state[i], counters[i], keys[i], drum_table[i],
-                                       features[i], commands[i], model, forces_out[i], kinematics_out[i],
-                                       truth_out[i])
+                                       section_table[i], features[i], commands[i], model, forces_out[i],
+                                       kinematics_out[i], truth_out[i])
 
 
 # Threads pay off for large batches; for a few robots, waking them costs more than the work.
 PARALLEL_MIN_BATCH = 256
 
 
-def advance_batch(drum_state, robot_state, counters, keys, drum_table, features, commands, model, active,
-                  forces_out, kinematics_out, truth_out):
+def advance_batch(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands, model,
+                  active, forces_out, kinematics_out, truth_out):
     """Advance the batch in place (arguments as ``advance_batch_parallel``), threaded when it
     has at least ``PARALLEL_MIN_BATCH`` robots."""
     kernel = advance_batch_parallel if drum_state.shape[0] >= PARALLEL_MIN_BATCH else advance_batch_serial
-    kernel(drum_state, robot_state, counters, keys, drum_table, features, commands, model, active,
+    kernel(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands, model, active,
            forces_out, kinematics_out, truth_out)

@@ -85,20 +85,51 @@ def observability_matrix(a: np.ndarray, c: np.ndarray) -> np.ndarray:
     return controllability_matrix(a.T, c.T).T
 
 
-def _full_rank(matrix: np.ndarray, n: int) -> bool:
-    # Scale-aware tolerance: the matrix mixes 1/I (~1e4) with k r (~26) entries.
-    scaled = matrix / np.maximum(np.abs(matrix).max(axis=1, keepdims=True), 1e-300)
-    return int(np.linalg.matrix_rank(scaled, tol=1e-9)) == n
+# Rank threshold on sigma_min / sigma_max of a physically scaled Kalman matrix. Rounding
+# residue sits near 1e-17 relative; genuinely independent directions of the prototype sit
+# above 1e-4 (one sensor seeing both close modes, 159 and 147 rad/s, gives 3e-4).
+RANK_RTOL = 1e-9
+
+
+def _time_scale(a: np.ndarray) -> float:
+    """The system's characteristic rate, ``max |eig(A)|`` (rad/s; ``wn`` for the drum); 1 for ``A = 0``."""
+    rate = float(np.abs(np.linalg.eigvals(a)).max()) if a.size else 0.0
+    return rate if rate > 0.0 else 1.0
+
+
+def _full_rank(blocks, n: int) -> bool:
+    """Whether the Kalman matrix made of ``blocks`` (``M A^k``, ``k = 0..n-1``) has rank ``n``.
+
+    Physical scaling: block ``k`` is divided by ``omega^k``, with ``omega`` the system's
+    characteristic rate. That is measuring time in units of ``1 / omega``, which makes the
+    rate and angle entries commensurate without looking at the entries themselves. The
+    rank then counts the singular values above ``RANK_RTOL * sigma_max``. Scaling each row
+    or column by its own largest entry (as an earlier version did) turns rounding residue
+    such as ``k r cos(pi / 2) = 1.6e-15`` into order-one entries.
+    """
+    matrix = np.hstack(blocks)
+    sigma = np.linalg.svd(matrix, compute_uv=False)
+    return bool(sigma.size >= n and sigma[n - 1] > RANK_RTOL * sigma[0])
+
+
+def _scaled_powers(a: np.ndarray, m: np.ndarray) -> list[np.ndarray]:
+    """``[M, (A / omega) M, ..., (A / omega)^{n-1} M]`` for a column block ``M``."""
+    scaled = a / _time_scale(a)
+    blocks, block = [], m
+    for _ in range(a.shape[0]):
+        blocks.append(block)
+        block = scaled @ block
+    return blocks
 
 
 def is_controllable(a: np.ndarray, b: np.ndarray) -> bool:
-    """Kalman rank test: ``rank [B, AB, ...] = n``."""
-    return _full_rank(controllability_matrix(a, b), a.shape[0])
+    """Kalman rank test: ``rank [B, AB, ...] = n`` (singular values, time-scaled)."""
+    return _full_rank(_scaled_powers(a, b), a.shape[0])
 
 
 def is_observable(a: np.ndarray, c: np.ndarray) -> bool:
-    """Kalman rank test: ``rank [C; CA; ...] = n``."""
-    return _full_rank(observability_matrix(a, c).T, a.shape[0])
+    """Kalman rank test: ``rank [C; CA; ...] = n`` (singular values, time-scaled)."""
+    return _full_rank(_scaled_powers(a.T, c.T), a.shape[0])
 
 
 def is_input_observable(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | None = None) -> bool:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .noise import ou_decay
-from ..validation import ConfigError, require_int, require_nonnegative, require_positive
+from ..validation import ConfigError, require_int, require_nonnegative, require_positive, require_range
 
 
 def _validate(obj, positive=(), nonnegative=()) -> None:
@@ -90,6 +90,18 @@ class RobotParams:
         _validate(self, positive=("max_speed", "speed_time_constant_s", "max_acceleration"))
 
 
+FRICTION_MODELS = ("tanh", "dahl")
+SEAL_MODELS = ("speed", "dwell")
+ROUGHNESS_MODELS = ("temporal", "spatial")
+# Per-section physics (drawn per scenario, one row per robot in the kernel): Coulomb
+# coefficient, factor on the seal time constant, and the two sensors' extra gain factors.
+SECTION_FIELDS = ("friction_coefficient", "seal_time_factor", "sensor1_gain", "sensor2_gain")
+S_MU, S_SEAL_TIME, S_GAIN_1, S_GAIN_2 = range(4)
+SECTION_SIZE = 4
+# Largest spring count the compression-only spring model packs into the kernel's vector.
+MAX_ENVELOPE_SPRINGS = 8
+
+
 @dataclass(frozen=True)
 class ContactParams:
     """Membrane-wall contact: Eq. 1-2 plus leakgym's seal and approach choices.
@@ -113,6 +125,36 @@ class ContactParams:
         ``v_s`` (m/s) at the reference hole diameter (mm).
     bump_impact_per_speed : float
         Joints and deposits push harder at speed: force factor ``1 + c |v|``, s/m.
+    friction_model : {"tanh", "dahl"}
+        ``"tanh"``: friction sign ``tanh(v / v_eps)`` (v0). ``"dahl"``: a presliding (Dahl)
+        state ``q`` with ``dq/dx = sign(dx) - q`` per ``presliding_length``: friction follows
+        the travelled distance, not the speed, so a robot that stops keeps its last friction
+        force (the drum stays deflected) and a reversal turns it over ``~2 presliding_length``.
+    presliding_length : float
+        Distance over which the Dahl state turns over, m.
+    static_friction_ratio : float
+        ``mu_s / mu`` of the membrane on the wall; only used to state and check the holding
+        envelope (a held force never exceeds ``mu F <= mu_s F``), not in the dynamics.
+    seal_model : {"speed", "dwell"}
+        ``"speed"``: ``eta = 1 / (1 + (|v| / v_s)^2)`` (v0). ``"dwell"``: the membrane seals
+        with a first-order time constant ``tau_m`` while the hole dwells under it for
+        ``t_d = d / |v|``: ``eta = 1 - exp(-t_d / tau_m)``, with
+        ``tau_m = seal_time_constant_s (seal_pressure_ref_bar / dp) ** seal_pressure_exponent``.
+    seal_time_constant_s, seal_pressure_ref_bar, seal_pressure_exponent : float
+        ``tau_m`` at the reference pressure (s), that pressure (bar) and its exponent.
+    end_stop : bool
+        A stiff one-sided stop past the tilt ``end_stop_tilt_deg`` (``sqrt(theta^2 + psi^2)``).
+    end_stop_tilt_deg, end_stop_stiffness, end_stop_damping : float
+        Stop angle (deg), stiffness (N m/rad) and contact damping (N m s/rad).
+    compression_only_springs : bool
+        A spring lifts off its seat when its extension exceeds its preload (the sensor
+        preload ``SensorParams.preload``, since each sensor sits behind a spring): it then
+        pushes with zero force instead of a negative one.
+    membrane_detach : bool
+        The membrane leaves the wall as the drum tilts: every wall force (leaks, joints,
+        deposits) is scaled by ``1 - smoothstep((tilt - start) / (end - start))``.
+    detach_start_deg, detach_end_deg : float
+        Tilts at which the membrane starts to leave and has left the wall, deg.
     """
 
     friction_coefficient: float = 0.5
@@ -125,14 +167,42 @@ class ContactParams:
     seal_speed_ref: float = 1.0
     seal_diameter_ref_mm: float = 2.0
     bump_impact_per_speed: float = 0.5
+    friction_model: str = "tanh"
+    presliding_length: float = 5.0e-4
+    static_friction_ratio: float = 1.2
+    seal_model: str = "speed"
+    seal_time_constant_s: float = 2.5e-3
+    seal_pressure_ref_bar: float = 2.0
+    seal_pressure_exponent: float = 1.0
+    end_stop: bool = False
+    end_stop_tilt_deg: float = 6.0
+    end_stop_stiffness: float = 20.0
+    end_stop_damping: float = 0.02
+    compression_only_springs: bool = False
+    membrane_detach: bool = False
+    detach_start_deg: float = 3.0
+    detach_end_deg: float = 5.0
 
     def __post_init__(self) -> None:
         _validate(
             self,
             positive=("friction_coefficient", "band_length", "smoothing_speed", "approach_length",
-                      "seal_speed_ref", "seal_diameter_ref_mm"),
-            nonnegative=("approach_gain", "bump_impact_per_speed"),
+                      "seal_speed_ref", "seal_diameter_ref_mm", "presliding_length", "seal_time_constant_s",
+                      "seal_pressure_ref_bar", "end_stop_tilt_deg", "end_stop_stiffness",
+                      "detach_start_deg"),
+            nonnegative=("approach_gain", "bump_impact_per_speed", "seal_pressure_exponent",
+                         "end_stop_damping"),
         )
+        for name, options in (("friction_model", FRICTION_MODELS), ("seal_model", SEAL_MODELS)):
+            if getattr(self, name) not in options:
+                raise ConfigError(f"ContactParams.{name}={getattr(self, name)!r} is unknown; "
+                                  f"valid: {', '.join(options)}")
+        if self.static_friction_ratio < 1.0:
+            raise ConfigError(f"ContactParams.static_friction_ratio={self.static_friction_ratio!r} "
+                              "must be >= 1 (static friction is at least the sliding friction)")
+        if self.detach_end_deg <= self.detach_start_deg:
+            raise ConfigError(f"ContactParams.detach_end_deg={self.detach_end_deg!r} must exceed "
+                              f"detach_start_deg={self.detach_start_deg!r}")
 
 
 @dataclass(frozen=True)
@@ -152,6 +222,19 @@ class NoiseParams:
         frequency ``vibration_hz_per_speed * |v|`` (Hz per m/s), random phase per episode.
     drift : bool
         Random-walk sensor offset, ``drift_std_per_sqrt_s`` N per sqrt(s).
+    roughness_model : {"temporal", "spatial"}
+        ``"temporal"`` (v0): the Ornstein-Uhlenbeck process runs in time with
+        ``roughness_correlation_time_s``. ``"spatial"``: it runs in the travelled distance with
+        ``roughness_correlation_length`` (m), so the correlation time is ``length / |v|``; the
+        torque is ``sigma(v) u(s)`` with ``u`` a unit-variance field of the wall.
+    roughness_correlation_length : float
+        Correlation length of the wall's roughness field, m ("spatial" only).
+    stick_slip : bool
+        Membrane stick-slip at low speed: a white (per sample) torque on both axes with std
+        ``stick_slip_torque_std (|v| / v_c) exp(1 - |v| / v_c)``, largest at
+        ``v_c = stick_slip_speed`` and zero at rest.
+    stick_slip_torque_std, stick_slip_speed : float
+        Peak std (N m) and the speed of the peak (m/s).
     """
 
     sensor_white: bool = True
@@ -166,19 +249,29 @@ class NoiseParams:
     vibration_hz_per_speed: float = 30.0
     drift: bool = True
     drift_std_per_sqrt_s: float = 0.005
+    roughness_model: str = "temporal"
+    roughness_correlation_length: float = 0.005
+    stick_slip: bool = False
+    stick_slip_torque_std: float = 5.0e-4
+    stick_slip_speed: float = 0.05
 
     def __post_init__(self) -> None:
         _validate(
             self,
-            positive=("roughness_ref_speed", "roughness_correlation_time_s"),
+            positive=("roughness_ref_speed", "roughness_correlation_time_s", "roughness_correlation_length",
+                      "stick_slip_speed"),
             nonnegative=("sensor_noise_std", "roughness_std_at_ref", "roughness_exponent",
-                         "vibration_torque_per_speed", "vibration_hz_per_speed", "drift_std_per_sqrt_s"),
+                         "vibration_torque_per_speed", "vibration_hz_per_speed", "drift_std_per_sqrt_s",
+                         "stick_slip_torque_std"),
         )
+        if self.roughness_model not in ROUGHNESS_MODELS:
+            raise ConfigError(f"NoiseParams.roughness_model={self.roughness_model!r} is unknown; "
+                              f"valid: {', '.join(ROUGHNESS_MODELS)}")
 
     @classmethod
     def off(cls) -> "NoiseParams":
         """All noise sources switched off."""
-        return cls(sensor_white=False, roughness=False, vibration=False, drift=False)
+        return cls(sensor_white=False, roughness=False, vibration=False, drift=False, stick_slip=False)
 
     def scaled(self, factor: float) -> "NoiseParams":
         """A copy with every noise magnitude multiplied by ``factor``."""
@@ -191,6 +284,7 @@ class NoiseParams:
             roughness_std_at_ref=self.roughness_std_at_ref * factor,
             vibration_torque_per_speed=self.vibration_torque_per_speed * factor,
             drift_std_per_sqrt_s=self.drift_std_per_sqrt_s * factor,
+            stick_slip_torque_std=self.stick_slip_torque_std * factor,
         )
 
 
@@ -208,15 +302,41 @@ class SensorParams:
         Largest force the sensor reports, N.
     adc_lsb : float
         ADC quantisation step, N (0 disables quantisation).
+    hysteresis : bool
+        Rate-independent (Duhem/Dahl-type) hysteresis of the FSR: the reading of the total
+        force ``F`` is ``c(F) (1 - h m / 2)``, with ``m`` turning towards ``sign(dF)`` as
+        ``dm = (sign(dF) - m) |dF| / hysteresis_force_scale``. A saturated loop is
+        ``h c(F)`` wide (unloading reads higher), ``h = hysteresis_fraction``.
+    hysteresis_fraction, hysteresis_force_scale : float
+        ``h`` and the force change over which ``m`` turns over, N.
+    nonlinear : bool
+        The FSR's conductance ``G = G_h (F / fsr_half_force) ** fsr_exponent`` read through
+        a voltage divider, ``V = x / (1 + x)`` with ``x = G / G_h``, and converted back to
+        newtons with the slope at the preload:
+        ``c(F) = P + (V(F) - V(P)) / V'(P)``.
+    fsr_half_force, fsr_exponent : float
+        Force at which the FSR's resistance equals the divider resistor (``V = 1/2``), N,
+        and the exponent of the conductance-force law.
+
+    With ``hysteresis`` or ``nonlinear`` on, drift (creep) acts on the force, the curve and
+    hysteresis on the result, and the white noise (electronics) after them.
     """
 
     fsr_effects: bool = True
     preload: float = 2.0
     saturation: float = 20.0
     adc_lsb: float = 0.002
+    hysteresis: bool = False
+    hysteresis_fraction: float = 0.10
+    hysteresis_force_scale: float = 1.0
+    nonlinear: bool = False
+    fsr_half_force: float = 10.0
+    fsr_exponent: float = 1.0
 
     def __post_init__(self) -> None:
-        _validate(self, positive=("saturation",), nonnegative=("preload", "adc_lsb"))
+        _validate(self, positive=("saturation", "hysteresis_force_scale", "fsr_half_force", "fsr_exponent"),
+                  nonnegative=("preload", "adc_lsb"))
+        require_range("SensorParams.hysteresis_fraction", self.hysteresis_fraction, 0.0, 1.0)
         if self.preload >= self.saturation:
             raise ConfigError(
                 f"SensorParams.preload={self.preload!r} must be below saturation={self.saturation!r}"
@@ -232,15 +352,26 @@ class SensorParams:
     M_WHITE_STD, M_ROUGH_STD, M_ROUGH_REF_SPEED, M_ROUGH_EXP, M_ROUGH_DECAY, M_ROUGH_INNOV,
     M_VIB_TORQUE, M_VIB_HZ, M_DRIFT_STEP,
     M_FSR, M_PRELOAD, M_SATURATION, M_LSB,
-    M_SIZE,
-) = range(28)
+    # v1 effects (zero = off, which is v0's behaviour).
+    M_DAHL, M_PRESLIDING, M_SEAL_DWELL, M_SEAL_TAU, M_SEAL_P_REF, M_SEAL_P_EXP,
+    M_STOP, M_STOP_TILT, M_STOP_K, M_STOP_C,
+    M_SLACK, M_SLACK_K_REF, M_N_SPRINGS,
+    M_DETACH, M_DETACH_START, M_DETACH_END,
+    M_ROUGH_SPATIAL, M_ROUGH_LENGTH, M_SAMPLE_PERIOD,
+    M_STICK_STD, M_STICK_SPEED,
+    M_HYST, M_HYST_SCALE, M_NONLINEAR, M_FSR_HALF, M_FSR_EXP,
+    M_SPRINGS,  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum
+) = range(54)
+M_SIZE = M_SPRINGS + 4 * MAX_ENVELOPE_SPRINGS
 
 
 def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
-               robot: RobotParams, timing: TimingParams) -> np.ndarray:
+               robot: RobotParams, timing: TimingParams, drum=None) -> np.ndarray:
     """Flatten the model parameters into the float64 vector the kernel reads.
 
     Switched-off parts are packed as zero magnitudes, so the kernel has no flags to test.
+    ``drum`` (a :class:`~leakgym.physics.drum_params.DrumParams`) supplies the nominal spring
+    layout for ``compression_only_springs``; it is required only then.
     """
     out = np.zeros(M_SIZE)
     dt_sample = timing.sample_period_s
@@ -273,4 +404,40 @@ def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
     out[M_PRELOAD] = sensor.preload
     out[M_SATURATION] = sensor.saturation
     out[M_LSB] = sensor.adc_lsb
+    # v1 effects.
+    out[M_DAHL] = 1.0 if contact.friction_model == "dahl" else 0.0
+    out[M_PRESLIDING] = contact.presliding_length
+    out[M_SEAL_DWELL] = 1.0 if (contact.seal_model == "dwell" and contact.seal_loss) else 0.0
+    out[M_SEAL_TAU] = contact.seal_time_constant_s
+    out[M_SEAL_P_REF] = contact.seal_pressure_ref_bar * 1e5
+    out[M_SEAL_P_EXP] = contact.seal_pressure_exponent
+    out[M_STOP] = 1.0 if contact.end_stop else 0.0
+    out[M_STOP_TILT] = math.radians(contact.end_stop_tilt_deg)
+    out[M_STOP_K] = contact.end_stop_stiffness
+    out[M_STOP_C] = contact.end_stop_damping
+    out[M_DETACH] = 1.0 if contact.membrane_detach else 0.0
+    out[M_DETACH_START] = math.radians(contact.detach_start_deg)
+    out[M_DETACH_END] = math.radians(contact.detach_end_deg)
+    out[M_ROUGH_SPATIAL] = 1.0 if noise.roughness_model == "spatial" else 0.0
+    out[M_ROUGH_LENGTH] = noise.roughness_correlation_length
+    out[M_SAMPLE_PERIOD] = dt_sample
+    out[M_STICK_STD] = noise.stick_slip_torque_std if noise.stick_slip else 0.0
+    out[M_STICK_SPEED] = noise.stick_slip_speed
+    out[M_HYST] = sensor.hysteresis_fraction if (sensor.hysteresis and sensor.fsr_effects) else 0.0
+    out[M_HYST_SCALE] = sensor.hysteresis_force_scale
+    out[M_NONLINEAR] = 1.0 if (sensor.nonlinear and sensor.fsr_effects) else 0.0
+    out[M_FSR_HALF] = sensor.fsr_half_force
+    out[M_FSR_EXP] = sensor.fsr_exponent
+    if contact.compression_only_springs:
+        if drum is None:
+            raise ConfigError("ContactParams.compression_only_springs needs the drum's spring layout "
+                              "(pack_model(..., drum=DrumParams))")
+        if drum.n_springs > MAX_ENVELOPE_SPRINGS:
+            raise ConfigError(f"ContactParams.compression_only_springs supports at most "
+                              f"{MAX_ENVELOPE_SPRINGS} springs, the drum has {drum.n_springs}")
+        out[M_SLACK] = 1.0
+        out[M_SLACK_K_REF] = drum.k_ss + drum.k_cc
+        out[M_N_SPRINGS] = drum.n_springs
+        for i, (kappa, r, k) in enumerate(zip(drum.spring_angles_rad, drum.spring_radii, drum.spring_stiffness)):
+            out[M_SPRINGS + 4 * i: M_SPRINGS + 4 * i + 4] = (math.sin(kappa), math.cos(kappa), r, k)
     return out

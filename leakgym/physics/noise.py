@@ -11,6 +11,8 @@ see bit-identical noise, in any batch layout and on any number of threads.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba.extending import register_jitable
 
@@ -73,3 +75,67 @@ def fsr_reading(force, preload, saturation, lsb):
     if lsb > 0.0:
         total = np.round(total / lsb) * lsb
     return total - preload
+
+
+@register_jitable
+def spatial_ou_decay(distance, correlation_length):
+    """Decay and innovation scale of an Ornstein-Uhlenbeck field over a travelled ``distance``.
+
+    The wall's roughness is a field ``u(s)`` of the axial position with autocorrelation
+    ``exp(-|ds| / L)``; a robot that moves ``|v| T_s`` per sample sees
+    ``u <- a u + sqrt(1 - a^2) xi`` with ``a = exp(-|v| T_s / L)`` (correlation time ``L / |v|``).
+    """
+    a = math.exp(-distance / correlation_length)
+    return a, math.sqrt(max(1.0 - a * a, 0.0))
+
+
+@register_jitable
+def stick_slip_intensity(speed, peak_std, peak_speed):
+    """Std of the membrane's stick-slip torque, N m: ``sigma (|v|/v_c) exp(1 - |v|/v_c)``
+    (zero at rest, largest at ``v_c``, fading at speed)."""
+    x = abs(speed) / peak_speed
+    return peak_std * x * math.exp(1.0 - x)
+
+
+@register_jitable
+def fsr_curve(force, preload, half_force, exponent, nonlinear):
+    """The FSR's reading of a total compression ``force`` (N), in newtons after a linear
+    calibration at the preload: ``P + (V(F) - V(P)) / V'(P)`` with the voltage-divider
+    output ``V = x / (1 + x)``, ``x = (F / F_h)^n``. ``nonlinear = 0`` gives ``F``."""
+    if nonlinear <= 0.0:
+        return force
+    x = (max(force, 0.0) / half_force) ** exponent
+    xp = (max(preload, 1e-12) / half_force) ** exponent
+    v, vp = x / (1.0 + x), xp / (1.0 + xp)
+    slope = exponent * xp / max(preload, 1e-12) / ((1.0 + xp) * (1.0 + xp))  # dV/dF at P
+    return preload + (v - vp) / slope
+
+
+@register_jitable
+def hysteresis_update(state, force, previous_force, force_scale):
+    """Advance the FSR's hysteresis state ``m`` in [-1, 1] after the force moved from
+    ``previous_force`` to ``force``: ``m <- s + (m - s) exp(-|dF| / F_m)``, ``s = sign(dF)``
+    (exact for a monotone change; rate-independent)."""
+    change = force - previous_force
+    if change == 0.0:
+        return state
+    target = 1.0 if change > 0.0 else -1.0
+    return target + (state - target) * math.exp(-abs(change) / force_scale)
+
+
+@register_jitable
+def fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, state, tare,
+                   half_force, exponent, nonlinear):
+    """The v1 FSR: ``(reading, total force)`` for a spring force ``force`` (Eq. 13, N).
+
+    The sensor is compressed by ``F = clip(force + preload + drift, 0, saturation)`` (drift
+    is creep of the element); it reports ``c(F) (1 - hysteresis state / 2)`` (``fsr_curve``),
+    plus the electronics' ``white`` noise, quantised by the ADC to ``lsb``, minus ``tare``
+    (the reading at rest). ``state`` is the hysteresis state after this sample's force.
+    """
+    total = min(max(force + preload + drift, 0.0), saturation)
+    reading = fsr_curve(total, preload, half_force, exponent, nonlinear) * (1.0 - 0.5 * hysteresis * state)
+    reading = max(reading + white, 0.0)
+    if lsb > 0.0:
+        reading = np.round(reading / lsb) * lsb
+    return reading - tare, total
