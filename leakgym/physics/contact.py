@@ -110,7 +110,7 @@ def dwell_seal_efficiency(speed, diameter, pressure, time_constant_ref, pressure
     ``tau_m = tau_ref (p_ref / dp)^n`` (a larger pressure difference pulls it in faster),
     and the hole stays under it for ``t_d = d / |v|``:
 
-    .. math:: \eta = 1 - \exp(-t_d / \tau_m), \qquad \eta = 1 \text{ at rest}
+    .. math:: \\eta = 1 - \\exp(-t_d / \\tau_m), \\qquad \\eta = 1 \\text{ at rest}
     """
     tau = time_constant_ref * (pressure_ref / max(pressure, 1e-9)) ** exponent
     travel = abs(speed) * tau
