@@ -113,9 +113,8 @@ class BatchSimulator:
         self.robot_state[index, kernel.R_SPEED] = speed
         self.robot_state[index, kernel.R_VIB_PHASE] = scenario.vibration_phase
         # The membrane slid into place at the starting speed (Dahl state), and the FSRs sit
-        # on their preload, reached by loading (hysteresis state +1).
+        # on their preload, tared in the middle of their hysteresis loop (state 0).
         self.robot_state[index, kernel.R_PRESLIDE] = float(np.sign(speed))
-        self.robot_state[index, kernel.R_HYST_1:kernel.R_HYST_2 + 1] = 1.0
         self.robot_state[index, kernel.R_FORCE_1:kernel.R_FORCE_2 + 1] = self.params.sensor.preload
         self.counters[index] = 0
         self.keys[index] = np.uint64(scenario.noise_key)

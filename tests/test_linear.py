@@ -180,3 +180,31 @@ def test_unobservable_sensor_angles_are_refused(beta):
     a, b, c = linear_model(p)
     assert not is_input_observable(a, b, c)
     assert is_observable(a, c)  # distinct modes: still state-observable (see the rule analysis)
+
+
+@pytest.mark.parametrize("alpha", [0.0, math.pi / 2])
+def test_single_sensor_on_an_axis_is_not_observable(alpha):
+    """A sensor at alpha = 0 sees psi only, at alpha = pi/2 theta only; the two axes are
+    decoupled (K_sc = B_sc = 0), so the other axis is unobservable. The raw Kalman matrix
+    has singular values down to ~1e-14 against ~1e7: rounding residue (k r cos(pi/2) =
+    1.6e-15), which a per-column normalisation would blow up into a full rank."""
+    from leakgym.physics.linear import observability_matrix
+
+    p = DrumParams.paper(sensor_angles_rad=(alpha, alpha + 1.0))
+    a, b, c = linear_model(p)
+    sigma = np.linalg.svd(observability_matrix(a, c[:1]), compute_uv=False)
+    assert sigma[2] / sigma[0] < 1e-15  # rank 2 in exact arithmetic
+    assert not is_observable(a, c[:1])
+    assert is_observable(a, c)  # the pair (alpha, alpha + 1) sees both axes
+    # The same layout but with coupled axes (an extra spring off the symmetric pattern):
+    # one sensor on an axis sees both modes again.
+    coupled = generic_drum().replace(sensor_angles_rad=(alpha, alpha + 1.0))
+    a, b, c = linear_model(coupled)
+    assert is_observable(a, c[:1])
+
+
+def test_controllability_rank_uses_singular_values():
+    a, b, c = linear_model(DrumParams.paper())
+    assert is_controllable(a, b)
+    assert not is_controllable(a, b[:, :1])  # a torque about x alone cannot move psi (decoupled)
+    assert is_controllable(a, b[:, :1] + b[:, 1:])  # a diagonal torque reaches both modes

@@ -165,36 +165,41 @@ def test_dwell_seal_law():
 # -- FSR -------------------------------------------------------------------------------------
 
 
-def _fsr_loop(forces, h, scale, nonlinear, preload=2.0):
-    """Readings of the v1 FSR for the spring forces ``forces - preload`` (hysteresis state
-    starting at +1 on the preload, as after loading)."""
-    state, previous, out = 1.0, preload, []
-    tare = preload * (1 - 0.5 * h)
+def _fsr_loop(forces, sensor, nonlinear, preload=2.0):
+    """Untared readings of the v1 FSR for the total forces ``forces`` (hysteresis state
+    starting at 0, the middle of the loop, as the kernel tares it)."""
+    state, previous, out = 0.0, preload, []
     for total in forces:
-        state = hysteresis_update(state, total, previous, scale)
+        state = hysteresis_update(state, total, previous, sensor.hysteresis_log_scale, sensor.hysteresis_force_floor)
         previous = total
-        reading, _ = fsr_reading_v1(total - preload, 0.0, 0.0, preload, 20.0, 0.0, h, state, tare,
-                                    10.0, 1.0, nonlinear)
-        out.append(reading + tare)  # the untared reading
+        reading, _ = fsr_reading_v1(total - preload, 0.0, 0.0, preload, 20.0, 0.0, sensor.hysteresis_fraction,
+                                    state, 0.0, 10.0, 1.0, nonlinear)
+        out.append(reading)
     return np.asarray(out)
 
 
 @pytest.mark.parametrize("nonlinear", [0.0, 1.0])
 def test_hysteresis_loop_has_the_stated_width(nonlinear):
-    """A saturated loop (1 -> 18 -> 1 N) is h c(F) wide: unloading reads c(F)(1 + h/2),
-    loading c(F)(1 - h/2)."""
-    h, scale = V1.sensor.hysteresis_fraction, V1.sensor.hysteresis_force_scale
+    """A saturated loop (0.2 -> 20 -> 0.2 N, turning points a factor > 6 either side of the
+    force read) is h c(F) wide: unloading reads c(F)(1 + h/2), loading c(F)(1 - h/2)."""
+    sensor = V1.sensor
+    h = sensor.hysteresis_fraction
     assert h == 0.10
-    up = np.linspace(1.0, 18.0, 1701)
+    up = np.geomspace(0.2, 20.0, 4001)
     forces = np.concatenate([up, up[::-1]])
-    reading = _fsr_loop(forces, h, scale, nonlinear)
-    at = int(np.argmin(np.abs(up - 10.0)))
+    reading = _fsr_loop(forces, sensor, nonlinear)
+    at = int(np.argmin(np.abs(up - 2.5)))
     rising, falling = reading[at], reading[len(forces) - 1 - at]
-    curve = fsr_curve(10.0, 2.0, 10.0, 1.0, nonlinear)
-    assert falling - rising == pytest.approx(h * curve, rel=1e-3)
+    curve = fsr_curve(up[at], 2.0, 10.0, 1.0, nonlinear)
+    assert falling - rising == pytest.approx(h * curve, rel=1e-2)
     assert rising == pytest.approx(curve * (1 - h / 2), rel=1e-3)
+    # The reading is monotone in the force on each branch, turning points included (the
+    # divider curve calibrated at 2 N reads 0 below about 0.35 N: the ADC floor).
+    live = reading > 0
+    rise, fall = np.diff(reading[:len(up)]), np.diff(reading[len(up):])
+    assert np.all(rise[live[1:len(up)]] > 0) and np.all(fall[live[len(up) + 1:]] < 0)
     # Rate independence: the same path sampled 10x more coarsely gives the same loop.
-    coarse = _fsr_loop(forces[::10], h, scale, nonlinear)
+    coarse = _fsr_loop(forces[::10], sensor, nonlinear)
     np.testing.assert_allclose(coarse, reading[::10], rtol=2e-3)
 
 

@@ -53,7 +53,8 @@ sensor:
   adc_lsb: 0.002
   hysteresis: false
   hysteresis_fraction: 0.1
-  hysteresis_force_scale: 1.0
+  hysteresis_log_scale: 0.35
+  hysteresis_force_floor: 0.1
   nonlinear: false
   fsr_half_force: 10.0
   fsr_exponent: 1.0

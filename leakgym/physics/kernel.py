@@ -213,8 +213,8 @@ def _read_sensor(y, drift, white, hyst, previous, model):
         preload = model[mp.M_PRELOAD]
         total = min(max(y + preload + drift, 0.0), model[mp.M_SATURATION])
         if model[mp.M_HYST] > 0.0:
-            hyst = hysteresis_update(hyst, total, previous, model[mp.M_HYST_SCALE])
-        tare = preload * (1.0 - 0.5 * model[mp.M_HYST])  # the rest reading (state +1 after the preload)
+            hyst = hysteresis_update(hyst, total, previous, model[mp.M_HYST_SCALE], model[mp.M_HYST_FLOOR])
+        tare = preload  # the rest reading, tared in the middle of the loop (state 0)
         reading, total = fsr_reading_v1(y, drift, white, preload, model[mp.M_SATURATION], model[mp.M_LSB],
                                         model[mp.M_HYST], hyst, tare, model[mp.M_FSR_HALF], model[mp.M_FSR_EXP],
                                         model[mp.M_NONLINEAR])

@@ -304,11 +304,13 @@ class SensorParams:
         ADC quantisation step, N (0 disables quantisation).
     hysteresis : bool
         Rate-independent (Duhem/Dahl-type) hysteresis of the FSR: the reading of the total
-        force ``F`` is ``c(F) (1 - h m / 2)``, with ``m`` turning towards ``sign(dF)`` as
-        ``dm = (sign(dF) - m) |dF| / hysteresis_force_scale``. A saturated loop is
-        ``h c(F)`` wide (unloading reads higher), ``h = hysteresis_fraction``.
-    hysteresis_fraction, hysteresis_force_scale : float
-        ``h`` and the force change over which ``m`` turns over, N.
+        force ``F`` is ``c(F) (1 - h m / 2)``, with ``m`` turning towards ``sign(dF)`` over a
+        relative force change, ``dm = (sign(dF) - m) |d ln(F + F_0)| / rho``. A saturated
+        loop is ``h c(F)`` wide (unloading reads higher), ``h = hysteresis_fraction``; the
+        sensor is tared in the middle of its loop (``m = 0``).
+    hysteresis_fraction, hysteresis_log_scale, hysteresis_force_floor : float
+        ``h``, ``rho`` (the relative force change over which ``m`` turns over; ``rho > h``
+        keeps the reading monotone) and ``F_0`` (N).
     nonlinear : bool
         The FSR's conductance ``G = G_h (F / fsr_half_force) ** fsr_exponent`` read through
         a voltage divider, ``V = x / (1 + x)`` with ``x = G / G_h``, and converted back to
@@ -328,13 +330,15 @@ class SensorParams:
     adc_lsb: float = 0.002
     hysteresis: bool = False
     hysteresis_fraction: float = 0.10
-    hysteresis_force_scale: float = 1.0
+    hysteresis_log_scale: float = 0.35
+    hysteresis_force_floor: float = 0.1
     nonlinear: bool = False
     fsr_half_force: float = 10.0
     fsr_exponent: float = 1.0
 
     def __post_init__(self) -> None:
-        _validate(self, positive=("saturation", "hysteresis_force_scale", "fsr_half_force", "fsr_exponent"),
+        _validate(self, positive=("saturation", "hysteresis_log_scale", "hysteresis_force_floor", "fsr_half_force",
+                            "fsr_exponent"),
                   nonnegative=("preload", "adc_lsb"))
         require_range("SensorParams.hysteresis_fraction", self.hysteresis_fraction, 0.0, 1.0)
         if self.preload >= self.saturation:
@@ -359,9 +363,9 @@ class SensorParams:
     M_DETACH, M_DETACH_START, M_DETACH_END,
     M_ROUGH_SPATIAL, M_ROUGH_LENGTH, M_SAMPLE_PERIOD,
     M_STICK_STD, M_STICK_SPEED,
-    M_HYST, M_HYST_SCALE, M_NONLINEAR, M_FSR_HALF, M_FSR_EXP,
+    M_HYST, M_HYST_SCALE, M_HYST_FLOOR, M_NONLINEAR, M_FSR_HALF, M_FSR_EXP,
     M_SPRINGS,  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum
-) = range(54)
+) = range(55)
 M_SIZE = M_SPRINGS + 4 * MAX_ENVELOPE_SPRINGS
 
 
@@ -424,7 +428,8 @@ def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
     out[M_STICK_STD] = noise.stick_slip_torque_std if noise.stick_slip else 0.0
     out[M_STICK_SPEED] = noise.stick_slip_speed
     out[M_HYST] = sensor.hysteresis_fraction if (sensor.hysteresis and sensor.fsr_effects) else 0.0
-    out[M_HYST_SCALE] = sensor.hysteresis_force_scale
+    out[M_HYST_SCALE] = sensor.hysteresis_log_scale
+    out[M_HYST_FLOOR] = sensor.hysteresis_force_floor
     out[M_NONLINEAR] = 1.0 if (sensor.nonlinear and sensor.fsr_effects) else 0.0
     out[M_FSR_HALF] = sensor.fsr_half_force
     out[M_FSR_EXP] = sensor.fsr_exponent

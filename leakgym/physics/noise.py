@@ -112,15 +112,20 @@ def fsr_curve(force, preload, half_force, exponent, nonlinear):
 
 
 @register_jitable
-def hysteresis_update(state, force, previous_force, force_scale):
-    """Advance the FSR's hysteresis state ``m`` in [-1, 1] after the force moved from
-    ``previous_force`` to ``force``: ``m <- s + (m - s) exp(-|dF| / F_m)``, ``s = sign(dF)``
-    (exact for a monotone change; rate-independent)."""
-    change = force - previous_force
-    if change == 0.0:
+def hysteresis_update(state, force, previous_force, log_scale, force_floor):
+    """Advance the FSR's hysteresis state ``m`` in [-1, 1] after its total force moved from
+    ``previous_force`` to ``force`` (N).
+
+    ``m`` turns towards ``s = sign(dF)`` over a *relative* change of the force,
+    ``dm = (s - m) |d ln(F + F_0)| / rho``, integrated exactly for a monotone change:
+    ``m <- s + (m - s) exp(-|ln((F + F_0) / (F_prev + F_0))| / rho)``. Rate-independent, and
+    with ``rho > h`` the reading stays monotone in the force at every turning point.
+    """
+    if force == previous_force:
         return state
-    target = 1.0 if change > 0.0 else -1.0
-    return target + (state - target) * math.exp(-abs(change) / force_scale)
+    target = 1.0 if force > previous_force else -1.0
+    step = abs(math.log((force + force_floor) / (previous_force + force_floor)))
+    return target + (state - target) * math.exp(-step / log_scale)
 
 
 @register_jitable
