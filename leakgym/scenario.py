@@ -275,8 +275,8 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
         if joints and params.leak_at_joint_fraction > 0.0 and rng.uniform() < params.leak_at_joint_fraction:
             # A leak at a joint (the hardest case: the bead's pulse overlaps the leak's).
             j = int(rng.integers(len(joints)))
-            x = _free_position(rng, taken, low, high, params.min_feature_gap, joints[j], 0.25 * beads[j])
-            x = None if x is None or abs(x - joints[j]) > 0.5 * beads[j] else x
+            x = _free_position(rng, taken, max(low, joints[j] - 0.5 * beads[j]),
+                               min(high, joints[j] + 0.5 * beads[j]), params.min_feature_gap)
         else:
             near = joints and rng.uniform() < params.leak_near_joint_probability
             centre = float(joints[int(rng.integers(len(joints)))]) if near else None
