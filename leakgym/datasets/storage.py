@@ -13,6 +13,14 @@ Arrays are written chunk by chunk into a temporary sibling directory: the ``.npy
 written, so memory does not grow with the dataset. The manifest is written last and the
 directory is renamed into place only then; an interrupted run leaves at most a hidden
 ``.NAME.*.partial`` directory without a manifest, never a directory that looks complete.
+The partial directory records its writer's PID, host and start; the next run for the same
+``NAME`` removes it once that writer is known dead (never on a guess).
+
+Reading checks what it reads (:class:`TraceDataset`): the manifest against its own
+SHA-256, every array's header and size when the dataset is opened (cheap), and every
+array's SHA-256 when its split is first used (a full read, about 1 GB/s, which training
+and evaluation pay anyway when they read the split), so a flipped byte is an error naming
+the file, not silently different data.
 """
 
 from __future__ import annotations
@@ -21,7 +29,10 @@ import contextlib
 import hashlib
 import io
 import json
+import logging
 import os
+import re
+import shlex
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -30,11 +41,16 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from ..io import atomic_write_json, load_npy, sha256_file
+from ..io import (OutputError, atomic_write_json, canonical_json, current_umask, describe_owner, failpoint,
+                  load_npy, output_lock, owner_record, owner_state, read_owner, sha256_file, write_failure)
 from ..validation import ConfigError
 
+log = logging.getLogger("leakgym.datasets")
+
 MANIFEST = "manifest.json"
+MANIFEST_CHECKSUM = "manifest_sha256"
 FORMAT = "leakgym.traces/1"
+VERIFY_MODES = ("on_use", "all", "none")
 
 
 class DatasetError(ValueError):
@@ -76,6 +92,7 @@ class NpyAppender:
             raise ValueError(f"{self.path.name}: more than {self.shape[0]} rows appended")
         self._write(chunk.tobytes())
         self.rows += chunk.shape[0]
+        failpoint("npy.append", self.path.name)
 
     def close(self) -> str:
         """Flush and fsync; return the SHA-256 of the whole file."""
@@ -91,71 +108,214 @@ class NpyAppender:
             self.handle.close()
 
 
+OWNER = ".owner.json"  # in a partial directory: who is writing it
+
+
+def _siblings(out_dir: Path, suffix: str) -> list[Path]:
+    """Hidden ``.NAME.<random>.<suffix>`` directories beside ``out_dir`` (ours, by name)."""
+    pattern = re.compile(rf"^\.{re.escape(out_dir.name)}\.[A-Za-z0-9_]{{8}}\.{suffix}$")
+    with contextlib.suppress(OSError):
+        return sorted(p for p in out_dir.parent.iterdir() if pattern.match(p.name) and p.is_dir())
+    return []
+
+
+def clean_stale_partials(out_dir: str | os.PathLike) -> list[Path]:
+    """Remove the partial directories of ``out_dir`` whose writer is dead; report the others.
+
+    A partial directory (``.NAME.<random>.partial``, or ``.NAME.<random>.old`` holding the
+    previous dataset during a replace) records its writer (:func:`leakgym.io.owner_record`).
+    It is removed only if that writer is known dead (:func:`leakgym.io.owner_state`); one
+    without a readable record, or from another host, is reported as a warning with the
+    command that removes it. A ``.old`` directory whose replace was cut short before the new
+    dataset was moved in (``out_dir`` missing) is moved back to ``out_dir``, not removed.
+
+    Returns the directories removed or restored.
+    """
+    out_dir = Path(out_dir)
+    done = []
+    for suffix in ("partial", "old"):
+        for folder in _siblings(out_dir, suffix):
+            record = read_owner(folder / OWNER)
+            state = owner_state(record)
+            if state == "dead":
+                previous = folder / "data"
+                if suffix == "old" and not out_dir.exists() and (previous / MANIFEST).is_file():
+                    os.replace(previous, out_dir)
+                    log.warning("restored the dataset %s from %s: the run replacing it (%s) died before the new "
+                                "one was moved in", os.fspath(out_dir), os.fspath(folder), describe_owner(record))
+                else:
+                    log.warning("removed the stale partial directory %s (left by %s, which no longer runs)",
+                                os.fspath(folder), describe_owner(record))
+                shutil.rmtree(folder, ignore_errors=True)
+                done.append(folder)
+            elif state == "unknown":
+                log.warning("partial directory %s was left by %s, which cannot be checked from here; if no run is "
+                            "writing it, remove it with: rm -rf %s", os.fspath(folder), describe_owner(record),
+                            shlex.quote(os.fspath(folder)))
+            else:
+                log.warning("partial directory %s belongs to a running process (%s)", os.fspath(folder),
+                            describe_owner(record))
+    return done
+
+
+def _make_private_dir(parent: Path, prefix: str, suffix: str) -> Path:
+    """A fresh hidden directory with the umask's permissions and this process's owner record."""
+    folder = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=parent))
+    os.chmod(folder, 0o777 & ~current_umask())  # mkdtemp makes 0700
+    (folder / OWNER).write_text(json.dumps(owner_record()), encoding="utf-8")
+    return folder
+
+
 @contextlib.contextmanager
 def staging_directory(out_dir: Path, overwrite: bool) -> Iterator[Path]:
     """A hidden temporary sibling of ``out_dir`` that becomes ``out_dir`` on success.
 
-    The caller writes everything (manifest last) into the yielded directory. On an
-    exception it is removed; on success it is renamed to ``out_dir`` (an existing
-    ``out_dir`` is replaced only if ``overwrite``).
+    The caller writes everything (manifest last) into the yielded directory. While it does,
+    ``out_dir`` is locked (:func:`leakgym.io.output_lock`): a second run for the same
+    directory fails at once. Stale partial directories of dead runs are cleaned first
+    (:func:`clean_stale_partials`). On an exception the staging directory is removed (an
+    ``OSError`` such as a full disk becomes :class:`~leakgym.io.OutputError` naming
+    ``out_dir``); on success it is renamed to ``out_dir`` (an existing ``out_dir`` is
+    replaced only if ``overwrite``). The result has the umask's permissions.
     """
     out_dir = Path(out_dir)
-    if out_dir.exists() and not overwrite:
-        raise FileExistsError(f"{os.fspath(out_dir)!r} exists; choose another --out or pass --overwrite")
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".partial", dir=out_dir.parent))
-    try:
-        yield staging
-        if not (staging / MANIFEST).is_file():
-            raise RuntimeError("internal error: the dataset has no manifest")
-        old = None
-        if out_dir.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".old", dir=out_dir.parent))
-            os.replace(out_dir, old / "data")
-        os.replace(staging, out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
+    with output_lock(out_dir, command="dataset"):
+        clean_stale_partials(out_dir)
+        if out_dir.exists() and not overwrite:
+            raise FileExistsError(f"{os.fspath(out_dir)!r} exists; choose another --out or pass --overwrite")
+        try:
+            staging = _make_private_dir(out_dir.parent, f".{out_dir.name}.", ".partial")
+        except OSError as exc:
+            raise write_failure(out_dir, exc, "nothing was written") from exc
+        try:
+            yield staging
+            if not (staging / MANIFEST).is_file():
+                raise RuntimeError("internal error: the dataset has no manifest")
+            os.unlink(staging / OWNER)
+            old = None
+            if out_dir.exists():
+                old = _make_private_dir(out_dir.parent, f".{out_dir.name}.", ".old")
+                os.replace(out_dir, old / "data")
+                failpoint("dataset.swap", out_dir.name)
+            os.replace(staging, out_dir)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        except BaseException as exc:
+            shutil.rmtree(staging, ignore_errors=True)
+            if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+                kept = (f"the dataset at {os.fspath(out_dir)!r} was left as it was" if out_dir.exists()
+                        else "nothing was written there")
+                raise write_failure(out_dir, exc, f"{kept} and the partial output was removed") from exc
+            raise
 
 
 def write_manifest(directory: Path, manifest: Mapping[str, Any]) -> None:
-    atomic_write_json(Path(directory) / MANIFEST, dict(manifest))
+    """Write ``manifest.json`` with its own checksum (``manifest_sha256``, over the rest)."""
+    body = {k: v for k, v in manifest.items() if k != MANIFEST_CHECKSUM}
+    atomic_write_json(Path(directory) / MANIFEST, {**body, MANIFEST_CHECKSUM: hashlib.sha256(
+        canonical_json(body)).hexdigest()})
+
+
+def _interrupted_replace_hint(path: Path) -> str:
+    for folder in _siblings(path, "old"):
+        if (folder / "data" / MANIFEST).is_file():
+            return (f"; a replace of it was interrupted and the previous dataset is in {os.fspath(folder / 'data')!r} "
+                    f"(rerun the dataset command for {os.fspath(path)!r} to restore it)")
+    return ""
 
 
 def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
-    """The manifest of the dataset at ``path``, checked for format."""
+    """The manifest of the dataset at ``path``, checked for format and its own checksum."""
     path = Path(path)
     file = path / MANIFEST
     if not path.is_dir():
-        raise DatasetError(f"dataset {os.fspath(path)!r} does not exist (or is not a directory)")
+        raise DatasetError(f"dataset {os.fspath(path)!r} does not exist (or is not a directory)"
+                           f"{_interrupted_replace_hint(path)}")
     if not file.is_file():
         raise DatasetError(f"{os.fspath(path)!r} has no {MANIFEST}: it is not a dataset or its generation "
                            "did not finish")
     try:
         manifest = json.loads(file.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
-        raise DatasetError(f"{os.fspath(file)!r} is not readable JSON: {exc}") from None
+        raise DatasetError(f"{os.fspath(file)!r} is not readable JSON (corrupt or truncated): {exc}") from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise DatasetError(f"{os.fspath(file)!r} is not a {FORMAT} manifest "
                            f"(format={manifest.get('format') if isinstance(manifest, dict) else None!r})")
+    stored = manifest.pop(MANIFEST_CHECKSUM, None)
+    if not isinstance(stored, str):
+        raise DatasetError(f"{os.fspath(file)!r} has no {MANIFEST_CHECKSUM} (written by an older leakgym, or "
+                           "damaged); regenerate the dataset")
+    try:
+        actual = hashlib.sha256(canonical_json(manifest)).hexdigest()
+    except ValueError as exc:
+        raise DatasetError(f"{os.fspath(file)!r} holds values that are not JSON: {exc}") from None
+    if actual != stored:
+        raise DatasetError(f"{os.fspath(file)!r} fails its checksum (its content was changed or damaged): "
+                           f"sha256 {actual} != stored {stored}")
+    try:
+        for split, info in manifest["splits"].items():
+            for name, entry in info["files"].items():
+                if not (isinstance(entry["path"], str) and isinstance(entry["sha256"], str)
+                        and isinstance(entry["dtype"], str) and isinstance(entry["shape"], list)):
+                    raise TypeError(f"split {split!r} field {name!r}")
+                info["layout"]["window_samples"], info["layout"]["stride"], info["layout"]["calls"]
+        manifest["layout"]["window_samples"], manifest["layout"]["sample_rate_hz"]
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise DatasetError(f"{os.fspath(file)!r} lacks an entry or has one of the wrong type ({exc})") from None
     return manifest
 
 
+def check_array_file(path: Path, entry: Mapping[str, Any]) -> None:
+    """Cheap structural check of one ``.npy`` file against its manifest entry: readable
+    header, the manifest's dtype and shape, and exactly the size they imply (a truncated or
+    extended file is caught without reading the data)."""
+    name = os.fspath(path)
+    if not path.is_file():
+        raise DatasetError(f"dataset file {name!r} is missing")
+    try:
+        with open(path, "rb") as handle:
+            version = np.lib.format.read_magic(handle)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(handle)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(handle)
+            else:
+                raise ValueError(f"unsupported .npy version {version}")
+            offset = handle.tell()
+    except (OSError, ValueError, SyntaxError, TypeError) as exc:
+        raise DatasetError(f"dataset file {name!r} has no valid .npy header (corrupt or not an array): "
+                           f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    if list(shape) != list(entry["shape"]) or str(dtype) != entry["dtype"] or fortran or dtype.hasobject:
+        raise DatasetError(f"dataset file {name!r} holds shape {tuple(shape)} dtype {dtype}"
+                           f"{' (Fortran order)' if fortran else ''}, the manifest says {tuple(entry['shape'])} "
+                           f"{entry['dtype']}")
+    expected = offset + int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    size = path.stat().st_size
+    if size != expected:
+        raise DatasetError(f"dataset file {name!r} is {'truncated' if size < expected else 'too long'}: "
+                           f"{size} bytes, its header and the manifest say {expected}")
+
+
+def _check_checksum(path: Path, entry: Mapping[str, Any], where: str) -> None:
+    digest = sha256_file(path)
+    if digest != entry["sha256"]:
+        raise DatasetError(f"dataset file {os.fspath(path)!r} ({where}) fails its checksum: its bytes were "
+                           f"changed or damaged (sha256 {digest} != manifest {entry['sha256']})")
+
+
 def verify_dataset(path: str | os.PathLike) -> None:
-    """Check every array of the dataset against the manifest's SHA-256; raise naming the file."""
+    """Check every array of the dataset (header, size, SHA-256) against the manifest; raise naming the file."""
     path = Path(path)
     manifest = read_manifest(path)
     for split, info in manifest["splits"].items():
         for name, entry in info["files"].items():
             file = path / entry["path"]
-            if not file.is_file():
-                raise DatasetError(f"dataset file {os.fspath(file)!r} (split {split!r}, field {name!r}) is missing")
-            digest = sha256_file(file)
-            if digest != entry["sha256"]:
-                raise DatasetError(f"dataset file {os.fspath(file)!r} (split {split!r}, field {name!r}) fails "
-                                   f"its checksum: sha256 {digest} != manifest {entry['sha256']}")
+            where = f"split {split!r}, field {name!r}"
+            try:
+                check_array_file(file, entry)
+            except DatasetError as exc:
+                raise DatasetError(f"{exc} ({where})") from None
+            _check_checksum(file, entry, where)
 
 
 @dataclass(frozen=True)
@@ -215,15 +375,37 @@ class TraceDataset:
     Parameters
     ----------
     path : path
-    verify : bool
-        Check every file's SHA-256 against the manifest first.
+    verify : {"on_use", "all", "none"} or bool
+        Every file's header and size are always checked against the manifest on opening.
+        ``"on_use"`` (default): a split's SHA-256 checksums are checked the first time the
+        split is opened; ``"all"`` (or True): every file's, now; ``"none"`` (or False): none.
+
+    Raises
+    ------
+    DatasetError
+        Naming the file and what is wrong with it (missing, truncated, another shape,
+        failed checksum, ...).
     """
 
-    def __init__(self, path: str | os.PathLike, verify: bool = False) -> None:
+    def __init__(self, path: str | os.PathLike, verify: bool | str = "on_use") -> None:
         self.path = Path(path)
+        if verify is True:
+            verify = "all"
+        elif verify is False:
+            verify = "none"
+        if verify not in VERIFY_MODES:
+            raise ValueError(f"verify must be True, False or one of {VERIFY_MODES}, got {verify!r}")
+        self.verify = verify
         self.manifest = read_manifest(self.path)
-        if verify:
+        for split, info in self.manifest["splits"].items():
+            for field, entry in info["files"].items():
+                try:
+                    check_array_file(self.path / entry["path"], entry)
+                except DatasetError as exc:
+                    raise DatasetError(f"{exc} (split {split!r}, field {field!r})") from None
+        if verify == "all":
             verify_dataset(self.path)
+        self._checked = set(self.manifest["splits"]) if verify != "on_use" else set()
         self._splits: dict[str, TraceSplit] = {}
 
     @property
@@ -253,6 +435,8 @@ class TraceDataset:
             arrays = {}
             for field, entry in info["files"].items():
                 file = self.path / entry["path"]
+                if name not in self._checked:
+                    _check_checksum(file, entry, f"split {name!r}, field {field!r}")
                 try:
                     array = load_npy(file, mmap=True)
                 except (OSError, ValueError) as exc:
@@ -264,6 +448,7 @@ class TraceDataset:
             layout = info["layout"]
             self._splits[name] = TraceSplit(name, arrays, int(layout["window_samples"]), int(layout["stride"]),
                                             int(layout["calls"]))
+            self._checked.add(name)
         return self._splits[name]
 
     def simulator_params(self, split: str):
@@ -271,7 +456,7 @@ class TraceDataset:
         return self.config.simulator_params(split)
 
 
-def load_dataset(path: str | os.PathLike, verify: bool = False) -> TraceDataset:
+def load_dataset(path: str | os.PathLike, verify: bool | str = "on_use") -> TraceDataset:
     """Open the dataset directory at ``path`` (see :class:`TraceDataset`)."""
     try:
         return TraceDataset(path, verify=verify)
