@@ -55,7 +55,11 @@ def main(argv: list[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
         build_parser().error(f"unknown command {name!r}; choose from {', '.join(COMMANDS)}")
-    result = _resolve(COMMANDS[name][0])(rest)
+    try:
+        result = _resolve(COMMANDS[name][0])(rest)
+    except OSError as exc:  # a full disk, a busy output, a missing file: the message says which
+        print(f"{program_name(name)}: error: {exc}", file=sys.stderr)
+        return 1
     return int(result or 0)
 
 

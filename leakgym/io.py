@@ -20,7 +20,9 @@ import contextlib
 import errno
 import fcntl
 import fnmatch
+import functools
 import hashlib
+import inspect
 import io
 import json
 import logging
@@ -30,8 +32,10 @@ import signal
 import socket
 import tempfile
 import time
+import zipfile
+import zlib
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator, TypeVar
 
 import numpy as np
 
@@ -282,7 +286,26 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
     return digest.hexdigest()
 
 
+def zip_damage(path: str | os.PathLike) -> str | None:
+    """What is wrong with the zip archive at ``path`` (None: every entry reads back and matches
+    its CRC-32). ``torch.save`` files and stable-baselines3 models are zips, and neither
+    ``torch.load`` nor SB3 checks the CRCs, so a flipped byte would otherwise load silently."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except zipfile.BadZipFile as exc:
+        return f"not a readable zip archive ({exc})"
+    except (OSError, EOFError, ValueError, zlib.error, NotImplementedError) as exc:
+        return f"a damaged zip archive ({type(exc).__name__}: {exc})"
+    if bad is not None:
+        return f"damaged: its entry {bad!r} fails its CRC-32 check"
+    return None
+
+
 # -- one writer per output ----------------------------------------------------------------
+_held: set[str] = set()
+
+
 @contextlib.contextmanager
 def output_lock(path: str | os.PathLike, command: str = "") -> Iterator[Path]:
     """Hold an exclusive lock on the output ``path`` (a file or directory, existing or not).
@@ -298,6 +321,10 @@ def output_lock(path: str | os.PathLike, command: str = "") -> Iterator[Path]:
     """
     path = Path(path)
     lock = path.parent / f".{path.name}.lock"
+    key = os.fspath(lock.absolute())
+    if key in _held:  # re-entrant within a process (flock would refuse our own second open)
+        yield lock
+        return
     while True:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -320,11 +347,34 @@ def output_lock(path: str | os.PathLike, command: str = "") -> Iterator[Path]:
             if (st.st_dev, st.st_ino) == (now.st_dev, now.st_ino):
                 break
         os.close(fd)
+    _held.add(key)
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps({**owner_record(), "command": command}).encode(), 0)
         yield lock
     finally:
+        _held.discard(key)
         with contextlib.suppress(FileNotFoundError):
             os.unlink(lock)
         os.close(fd)  # releases the flock
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def locks_output(argument: str, command: str) -> Callable[[F], F]:
+    """Decorator: run the function under :func:`output_lock` on its output-path ``argument``,
+    so two commands writing the same output never interleave (the second fails at once)."""
+
+    def decorate(function: F) -> F:
+        signature = inspect.signature(function)
+
+        @functools.wraps(function)
+        def locked(*args: Any, **kwargs: Any) -> Any:
+            out = signature.bind(*args, **kwargs).arguments[argument]
+            with output_lock(out, command=command):
+                return function(*args, **kwargs)
+
+        return locked  # type: ignore[return-value]
+
+    return decorate

@@ -34,7 +34,7 @@ import numpy as np
 
 from leakgym import __version__
 from leakgym.datasets import KIND_NAMES, TraceSplit, load_dataset
-from leakgym.io import atomic_open, atomic_write_json
+from leakgym.io import atomic_open, atomic_write_json, locks_output
 from leakgym.learned import TorchDetector
 from leakgym.validation import ConfigError, require_int, require_nonnegative, require_positive
 
@@ -265,6 +265,7 @@ def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
             "_points": (snr_db, np.degrees(err), np.degrees(bound.phi_std_rad))}
 
 
+@locks_output("out_dir", command="evaluate-detector")
 def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, out_dir: str | os.PathLike,
                       options: EvaluationOptions = EvaluationOptions()) -> dict[str, Any]:
     """Evaluate ``checkpoint`` and the baselines on the dataset at ``data``; write

@@ -24,7 +24,7 @@ import torch
 
 from leakgym import __version__
 from leakgym.datasets import TraceSplit, load_dataset
-from leakgym.io import atomic_write_json, sha256_file
+from leakgym.io import atomic_write_json, locks_output, sha256_file
 from leakgym.learned.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from leakgym.learned.model import LeakNet, detection_score, run_model
 from leakgym.validation import ConfigError, to_dict
@@ -220,6 +220,7 @@ def _dataset_info(data: Path, manifest: Mapping[str, Any]) -> dict[str, Any]:
             "leakgym_version": manifest["leakgym_version"]}
 
 
+@locks_output("out_dir", command="classifier")
 def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.PathLike, data: str | os.PathLike,
                      out_dir: str | os.PathLike, resume: str | os.PathLike | None = None, progress: bool = True,
                      on_epoch_end: Callable[[int, dict], None] | None = None) -> dict[str, Any]:

@@ -16,6 +16,7 @@ rebuilt from the metadata (``custom_objects``), so nothing in the file is unpick
 from __future__ import annotations
 
 import json
+import math
 import os
 import zipfile
 from pathlib import Path
@@ -26,7 +27,7 @@ from gymnasium import spaces
 
 import leakgym
 from leakgym.envs.core import SCALAR_FEATURES
-from leakgym.io import atomic_open
+from leakgym.io import atomic_open, zip_damage
 
 META_KEY = "leakgym_meta"
 
@@ -117,6 +118,11 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} does not exist")
+    damage = zip_damage(path)  # SB3 and torch.load do not check the CRCs: a flipped byte would load
+    if damage is not None:
+        if damage.startswith("not a readable zip"):
+            damage = f"not a zip file (corrupt or truncated): {damage}"
+        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} is {damage}")
     try:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data"))
@@ -153,6 +159,36 @@ def check_meta(meta: dict[str, Any], observation_size: int, path: str | os.PathL
     if tuple(meta.get("scalar_features", ())) != SCALAR_FEATURES:
         raise CheckpointError(f"{where} was trained on the scalar features {meta.get('scalar_features')}, "
                               f"the environment has {list(SCALAR_FEATURES)}")
+    check_normalization(meta.get("normalization"), observation_size, where)
+
+
+def check_normalization(stats: Any, observation_size: int, where: str = "policy checkpoint") -> None:
+    """Refuse VecNormalize statistics that are not what :func:`normalization_meta` writes:
+    finite means, non-negative variances and positive counts of the right lengths."""
+    if stats is None:
+        return
+    try:
+        if not isinstance(stats, dict):
+            raise TypeError("not a mapping")
+        for key in ("clip_obs", "clip_reward", "gamma", "epsilon", "ret_mean", "ret_var", "ret_count"):
+            value = float(stats[key])
+            if not math.isfinite(value) or (key != "ret_mean" and value < 0):
+                raise ValueError(f"{key}={value}")
+        if float(stats["ret_count"]) <= 0:
+            raise ValueError(f"ret_count={stats['ret_count']}")
+        if stats.get("norm_obs"):
+            mean = np.asarray(stats["obs_mean"], dtype=np.float64)
+            var = np.asarray(stats["obs_var"], dtype=np.float64)
+            if mean.shape != (observation_size,) or var.shape != (observation_size,):
+                raise ValueError(f"obs_mean/obs_var have shapes {mean.shape}/{var.shape}, the observation "
+                                 f"({observation_size},)")
+            if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(var)) and np.all(var >= 0)):
+                raise ValueError("obs_mean/obs_var hold non-finite or negative values")
+            if not float(stats["obs_count"]) > 0:
+                raise ValueError(f"obs_count={stats['obs_count']}")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{where}: its VecNormalize statistics are invalid ({type(exc).__name__}: {exc})") \
+            from None
 
 
 def _custom_objects(meta: dict[str, Any], algo, observation_space, action_space) -> dict[str, Any]:

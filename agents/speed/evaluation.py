@@ -35,7 +35,7 @@ import leakgym
 from leakgym.detectors.factory import make_detector
 from leakgym.envs.config import build_config
 from leakgym.envs.core import InspectionCore
-from leakgym.io import atomic_open, atomic_write_json
+from leakgym.io import atomic_open, atomic_write_json, locks_output
 from leakgym.validation import ConfigError, require_int
 
 from .baselines import ConstantSpeedPolicy, baseline_policies
@@ -332,6 +332,7 @@ def example_seed(config, seeds: np.ndarray) -> int:
 
 
 # -- entry point -------------------------------------------------------------------------
+@locks_output("out_dir", command="evaluate")
 def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, out_dir: str | os.PathLike,
                       detector: Any = None, *, render: bool = False, best: bool = False, progress: bool = True,
                       commands: Sequence[float] | None = None, render_every: int = 10) -> dict[str, Any]:

@@ -63,7 +63,7 @@ import leakgym
 from leakgym.envs import ENV_IDS
 from leakgym.envs.config import build_config, load_yaml
 from leakgym.envs.core import SCALAR_FEATURES
-from leakgym.io import atomic_open, atomic_write_json
+from leakgym.io import atomic_open, atomic_write_json, locks_output
 from leakgym.overrides import apply_overrides, parse_override, plain_copy  # noqa: F401  (re-exported)
 from leakgym.shipped import config_path
 from leakgym.validation import ConfigError, from_dict, require_int, require_positive, require_range, to_dict
@@ -696,6 +696,7 @@ def _write_config_files(run_dir: Path, cfg: TrainConfig, argv: Sequence[str] | N
 
 
 # -- training ----------------------------------------------------------------------------
+@locks_output("out_dir", command="policy")
 def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: str | os.PathLike,
                  overrides: Sequence[str] = (), seed: int | None = None, progress: bool = True,
                  resume: str | os.PathLike | None = None, argv: Sequence[str] | None = None) -> Path:

@@ -139,6 +139,10 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
         raise ConfigError(f"config file {os.fspath(path)!r} does not exist") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"config file {os.fspath(path)!r} is not valid YAML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {os.fspath(path)!r} is not UTF-8 text (corrupt or binary?): {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {os.fspath(path)!r} cannot be read: {exc.strerror or exc}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

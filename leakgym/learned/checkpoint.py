@@ -13,7 +13,8 @@ A checkpoint is a ``torch.save`` of a plain dict (tensors, numbers, strings, lis
 
 It is written to a temporary file and moved into place (``leakgym.io.atomic_open``) and read
 with ``torch.load(weights_only=True)``, which refuses any pickled object that is not plain
-data. Every failure (unreadable or truncated file, a pickle with code in it, a foreign
+data, after every entry of the zip archive is checked against its CRC-32 (``torch.load``
+does not check them). Every failure (unreadable, truncated or damaged file, a pickle with code in it, a foreign
 format, another leakgym version, weights that do not fit the stored architecture) raises
 :class:`CheckpointError` saying which; no half-loaded model is ever returned.
 """
@@ -29,7 +30,7 @@ from typing import Any, Mapping
 import torch
 
 from .. import __version__
-from ..io import atomic_open
+from ..io import atomic_open, zip_damage
 from ..validation import ConfigError, from_dict
 from .model import NORMALISATION_KEYS, LeakNet, ModelParams
 
@@ -58,6 +59,9 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     name = os.fspath(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {name!r} does not exist")
+    damage = zip_damage(path)  # torch.load does not check the CRCs: a flipped byte would load
+    if damage is not None:
+        raise CheckpointError(f"checkpoint {name!r} is corrupt or not a torch checkpoint: {damage}")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
