@@ -282,7 +282,7 @@ def check_array_file(path: Path, entry: Mapping[str, Any]) -> None:
             else:
                 raise ValueError(f"unsupported .npy version {version}")
             offset = handle.tell()
-    except (OSError, ValueError, SyntaxError, TypeError) as exc:
+    except Exception as exc:  # numpy parses the header with ast/tokenize: anything can come out
         raise DatasetError(f"dataset file {name!r} has no valid .npy header (corrupt or not an array): "
                            f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
     if list(shape) != list(entry["shape"]) or str(dtype) != entry["dtype"] or fortran or dtype.hasobject:
