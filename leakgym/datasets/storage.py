@@ -191,13 +191,14 @@ def staging_directory(out_dir: Path, overwrite: bool) -> Iterator[Path]:
             yield staging
             if not (staging / MANIFEST).is_file():
                 raise RuntimeError("internal error: the dataset has no manifest")
-            os.unlink(staging / OWNER)
             old = None
             if out_dir.exists():
                 old = _make_private_dir(out_dir.parent, f".{out_dir.name}.", ".old")
                 os.replace(out_dir, old / "data")
                 failpoint("dataset.swap", out_dir.name)
             os.replace(staging, out_dir)
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(out_dir / OWNER)  # the record belongs to the partial directory only
             if old is not None:
                 shutil.rmtree(old, ignore_errors=True)
         except BaseException as exc:
