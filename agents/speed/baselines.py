@@ -1,8 +1,9 @@
 """Reference speed policies: constant speeds over a grid, and a hand-written adaptive heuristic.
 
-Both act on the observation vector of ``PipeInspection-v0`` (layout in
-:data:`leakgym.envs.core.SCALAR_FEATURES`) and expose stable-baselines3's ``predict``
+All act on the observation vector of ``PipeInspection-v0``/``-v1`` (features found by name,
+:func:`leakgym.envs.layout.observation_columns`) and expose stable-baselines3's ``predict``
 signature, so evaluation drives them exactly like a trained model, batched over robots.
+The privileged :class:`OraclePolicy` also reads the true leak positions from the core.
 
 The heuristic is the obvious hand policy for the task:
 
@@ -20,6 +21,7 @@ import numpy as np
 
 from leakgym.envs.config import InspectionConfig
 from leakgym.envs.core import SCALAR_FEATURES
+from leakgym.envs.layout import observation_columns, observation_size
 from leakgym.validation import ConfigError, require_positive, require_range
 
 CRUISE, REVERSING, REPASSING = 0, 1, 2
@@ -149,12 +151,18 @@ class HeuristicPolicy:
     def __init__(self, config: InspectionConfig, params: HeuristicParams | None = None,
                  max_rechecks: int = 32) -> None:
         self.params = params or HeuristicParams()
-        self.index = feature_index(config.observation.window_samples)
-        self.size = 2 * config.observation.window_samples + len(SCALAR_FEATURES)
+        self.index = observation_columns(config)
+        missing = [k for k in ("progress", "next_joint_distance", "last_joint_distance", "detector_score", "speed")
+                   if k not in self.index]
+        if missing:
+            raise ConfigError(f"HeuristicPolicy needs the observation features {missing}; observation.mode="
+                              f"{config.observation.mode!r} has none")
+        self.size = observation_size(config)
         self.section_length = config.scenario.section_length
         self.joint_spacing = config.scenario.joint_spacing
         self.max_rechecks = max_rechecks
-        self.settle_steps = max(1, int(np.ceil(_SETTLE_S / config.timing.control_period_s - 1e-9)))
+        decision_s = config.timing.control_period_s * config.decision_steps
+        self.settle_steps = max(1, int(np.ceil(_SETTLE_S / decision_s - 1e-9)))
         self._n = 0
 
     def reset(self, n: int) -> None:
@@ -224,6 +232,67 @@ class HeuristicPolicy:
         return command.astype(np.float32)[:, None], None
 
 
+@dataclass(frozen=True)
+class OracleParams:
+    """Settings of :class:`OraclePolicy` (normalised commands).
+
+    Parameters
+    ----------
+    cruise_command : float
+        Speed away from leaks (top speed).
+    finding_command : float
+        Speed from ``before_m`` ahead of each leak to ``after_m`` past it.
+    before_m, after_m : float
+        Extent of the slow zone around each leak, m (``before_m`` includes the braking
+        distance from top speed: 1.3 m/s to 0.5 m/s at 2 m/s^2 takes about 0.35 m).
+    """
+
+    cruise_command: float = 1.0
+    finding_command: float = 0.4
+    before_m: float = 0.6
+    after_m: float = 0.4
+
+    def __post_init__(self) -> None:
+        for name in ("cruise_command", "finding_command"):
+            value = require_range(f"OracleParams.{name}", getattr(self, name), 0.0, 1.0)
+            if value == 0.0:
+                raise ConfigError(f"OracleParams.{name} must be > 0, got {value!r}")
+        require_positive("OracleParams.before_m", self.before_m)
+        require_positive("OracleParams.after_m", self.after_m)
+
+
+class OraclePolicy:
+    """Privileged upper bound: knows where every leak is (a real robot does not).
+
+    It drives at ``cruise_command`` except within ``[leak - before_m, leak + after_m]`` of a
+    leak, where it drives at ``finding_command`` (the speed that finds leaks best; see
+    :class:`OracleParams`). It never reverses. The rollout hands it the inspection core
+    through :meth:`attach` (``run_episodes`` does this for any policy with that method);
+    it reads only the true leak positions and the robot positions from it.
+    """
+
+    name = "oracle"
+    privileged = True
+
+    def __init__(self, config: InspectionConfig, params: OracleParams | None = None) -> None:
+        self.params = params or OracleParams()
+        self.core = None
+
+    def attach(self, core) -> None:
+        self.core = core
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        if self.core is None:
+            raise RuntimeError("OraclePolicy needs attach(core) before predict (run_episodes does it)")
+        p = self.params
+        position = self.core.sim.position[:, None]
+        leaks = self.core.leak_position
+        with np.errstate(invalid="ignore"):
+            near = (position >= leaks - p.before_m) & (position <= leaks + p.after_m)
+        command = np.where(near.any(axis=1), p.finding_command, p.cruise_command)
+        return command.astype(np.float32)[:, None], None
+
+
 def constant_speed_grid(config: InspectionConfig, commands=(0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)):
     """One :class:`ConstantSpeedPolicy` per normalised command (the default grid is denser
     where recall falls off, and its slowest speed still covers the default section within
@@ -237,5 +306,5 @@ def baseline_policies(config: InspectionConfig, commands=None, heuristic: Heuris
     return [*grid, HeuristicPolicy(config, heuristic)]
 
 
-__all__ = ["ConstantSpeedPolicy", "HeuristicParams", "HeuristicPolicy", "baseline_policies",
+__all__ = ["ConstantSpeedPolicy", "HeuristicParams", "HeuristicPolicy", "OracleParams", "OraclePolicy", "baseline_policies",
            "constant_speed_grid", "feature_index"]

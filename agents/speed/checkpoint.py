@@ -150,9 +150,24 @@ def check_meta(meta: dict[str, Any], observation_size: int, path: str | os.PathL
     if tuple(meta.get("action_shape", ())) != (1,):
         raise CheckpointError(f"{where} has action shape {tuple(meta.get('action_shape', ()))}, the "
                               "environment's is (1,)")
-    if tuple(meta.get("scalar_features", ())) != SCALAR_FEATURES:
+    expected = expected_features(meta)
+    if list(meta.get("scalar_features", ())) != expected:
         raise CheckpointError(f"{where} was trained on the scalar features {meta.get('scalar_features')}, "
-                              f"the environment has {list(SCALAR_FEATURES)}")
+                              f"its environment now has {expected}")
+
+
+def expected_features(meta: dict[str, Any]) -> list[str]:
+    """The scalar features this leakgym gives a policy of the checkpoint's environment."""
+    from leakgym.envs.config import build_config
+    from leakgym.envs.layout import feature_names
+
+    from .residual import RESIDUAL_FEATURE
+
+    try:
+        config = build_config(meta["env_config"])
+    except Exception:  # an unbuildable config is reported by the caller that builds the env
+        return list(SCALAR_FEATURES) + ([RESIDUAL_FEATURE] if meta.get("residual") else [])
+    return list(feature_names(config)) + ([RESIDUAL_FEATURE] if meta.get("residual") else [])
 
 
 def _custom_objects(meta: dict[str, Any], algo, observation_space, action_space) -> dict[str, Any]:

@@ -10,9 +10,15 @@ over episodes (the same resamples for every policy):
 * ``recall``: leaks found / leaks present, :math:`\\sum_e f_e / \\sum_e n_e`;
 * ``false_alarms_per_km``: false alarms per km of pipe inspected;
 * ``phi_mae_deg``: mean absolute angle error of the found leaks, degrees;
-* ``effective_speed``: pipe inspected per second of mission time,
+* ``effective_speed_m_s``: pipe inspected per second of mission time,
   :math:`\\sum_e d_e / \\sum_e T_e` (m/s), with :math:`d_e` the farthest position reached;
-* ``time_per_leak_s``: mission time per leak found, :math:`\\sum_e T_e / \\sum_e f_e`.
+* ``seconds_per_leak``: mission time per leak found, :math:`\\sum_e T_e / \\sum_e f_e`.
+
+Each is reported as ``{"mean", "low", "high"}`` (the point estimate over all episodes and
+the interval); these names are the report's interface. The privileged oracle
+(:class:`~.baselines.OraclePolicy`) bounds what speed control can reach with the detector
+in the loop; ``oracle_gap_closed`` places each policy between the heuristic (0) and the
+oracle (1) by return, :math:`(R - R_h) / (R_o - R_h)`, with its interval.
 
 Pareto dominance over the constant-speed front is judged two ways: against the
 constant speed with the best return (recall no lower, effective speed at least 1.2 times
@@ -38,14 +44,15 @@ from leakgym.envs.core import InspectionCore
 from leakgym.io import atomic_open, atomic_write_json
 from leakgym.validation import ConfigError, require_int
 
-from .baselines import ConstantSpeedPolicy, baseline_policies
+from .baselines import ConstantSpeedPolicy, HeuristicPolicy, OracleParams, OraclePolicy, baseline_policies
 from .checkpoint import CheckpointError, ObservationNormalizer, load_model, read_meta
+from .residual import ResidualPolicy, augmented_space
 from .rollout import EpisodeResults, EpisodeTrace, run_episodes
 
-METRICS = ("return", "recall", "false_alarms_per_km", "phi_mae_deg", "effective_speed", "time_per_leak_s")
+METRICS = ("return", "recall", "effective_speed_m_s", "false_alarms_per_km", "phi_mae_deg", "seconds_per_leak")
 METRIC_LABELS = {"return": "return", "recall": "recall", "false_alarms_per_km": "FA/km",
-                 "phi_mae_deg": "phi MAE deg", "effective_speed": "eff. speed m/s",
-                 "time_per_leak_s": "s per leak"}
+                 "phi_mae_deg": "phi MAE deg", "effective_speed_m_s": "eff. speed m/s",
+                 "seconds_per_leak": "s per leak"}
 SPEEDUP = 1.2
 CONFIDENCE = 0.95
 BOOTSTRAP = 2000
@@ -67,14 +74,17 @@ class SB3Policy:
 
 def resolve_policy_path(policy: str | os.PathLike, best: bool = False) -> Path:
     """A run directory's final model (or ``best_model.zip`` with ``best``), or a zip itself."""
-    from .training import ENV_NAME
+    from leakgym.envs import ENV_IDS
+
+    from .training import env_name
 
     path = Path(policy)
     if path.is_dir():
-        candidate = path / ("best_model.zip" if best else f"{ENV_NAME}.zip")
-        if not candidate.is_file():
-            raise CheckpointError(f"run directory {os.fspath(path)!r} has no {candidate.name}")
-        return candidate
+        names = ["best_model.zip"] if best else [f"{env_name(i)}.zip" for i in ENV_IDS]
+        for name in names:
+            if (path / name).is_file():
+                return path / name
+        raise CheckpointError(f"run directory {os.fspath(path)!r} has no {' or '.join(names)}")
     if not path.is_file():
         raise CheckpointError(f"policy {os.fspath(path)!r} is neither a run directory nor a model zip")
     return path
@@ -98,8 +108,8 @@ def metric_samples(results: EpisodeResults, idx: np.ndarray) -> dict[str, np.nda
         "recall": _ratio(results.leaks_found, results.leaks_total, idx),
         "false_alarms_per_km": _ratio(results.false_alarms, km, idx),
         "phi_mae_deg": np.degrees(_ratio(errors, counts, idx)),
-        "effective_speed": _ratio(results.distance, results.mission_time, idx),
-        "time_per_leak_s": _ratio(results.mission_time, results.leaks_found, idx),
+        "effective_speed_m_s": _ratio(results.distance, results.mission_time, idx),
+        "seconds_per_leak": _ratio(results.mission_time, results.leaks_found, idx),
     }
 
 
@@ -117,8 +127,8 @@ def summarize(results: EpisodeResults, resamples: np.ndarray) -> dict[str, Any]:
     for key in METRICS:
         samples = boot[key][np.isfinite(boot[key])]
         low, high = (np.quantile(samples, [alpha, 1.0 - alpha]) if samples.size else (np.nan, np.nan))
-        out[key] = {"value": _finite_or_none(point[key]), "ci_low": _finite_or_none(low),
-                    "ci_high": _finite_or_none(high)}
+        out[key] = {"mean": _finite_or_none(point[key]), "low": _finite_or_none(low),
+                    "high": _finite_or_none(high)}
     out["counts"] = {
         "episodes": int(results.seeds.size), "leaks_total": int(results.leaks_total.sum()),
         "leaks_found": int(results.leaks_found.sum()), "false_alarms": int(results.false_alarms.sum()),
@@ -149,16 +159,22 @@ def dominance(results: dict[str, EpisodeResults], constants: Sequence[str], cand
     point = {name: metric_samples(results[name], everything) for name in (*constants, candidate)}
     best = max(constants, key=lambda name: point[name]["return"])
     mine = point[candidate]
-    speed_ratio = mine["effective_speed"] / point[best]["effective_speed"]
+    speed_ratio = mine["effective_speed_m_s"] / point[best]["effective_speed_m_s"]
     criterion_speed = bool(mine["recall"] >= point[best]["recall"] and speed_ratio >= SPEEDUP)
     boot = {name: metric_samples(results[name], resamples) for name in (*constants, candidate)}
-    front_speeds = np.stack([boot[name]["effective_speed"] for name in constants], axis=-1)
+    front_speeds = np.stack([boot[name]["effective_speed_m_s"] for name in constants], axis=-1)
     front_recalls = np.stack([boot[name]["recall"] for name in constants], axis=-1)
-    at = np.full(resamples.shape[0], mine["effective_speed"])
+    at = np.full(resamples.shape[0], mine["effective_speed_m_s"])
     front = _front_recall(front_speeds, front_recalls, at)
-    front_point = _front_recall(np.array([point[n]["effective_speed"] for n in constants]),
+    front_point = _front_recall(np.array([point[n]["effective_speed_m_s"] for n in constants]),
                                 np.array([point[n]["recall"] for n in constants]),
-                                np.asarray(mine["effective_speed"]))
+                                np.asarray(mine["effective_speed_m_s"]))
+    # The issue's criterion: against the fastest constant speed whose recall is no lower
+    # than the candidate's (or, if none reaches it, the constant speed of highest recall).
+    reach = [n for n in constants if point[n]["recall"] >= mine["recall"]]
+    ref = (max(reach, key=lambda n: point[n]["effective_speed_m_s"]) if reach
+           else max(constants, key=lambda n: point[n]["recall"]))
+    ratio_ref = mine["effective_speed_m_s"] / point[ref]["effective_speed_m_s"]
     alpha = (1.0 - CONFIDENCE) / 2.0
     own = boot[candidate]["recall"]
     own_ci = np.nanquantile(own, [alpha, 1.0 - alpha])
@@ -169,31 +185,70 @@ def dominance(results: dict[str, EpisodeResults], constants: Sequence[str], cand
         "best_constant": best,
         "best_constant_return": float(point[best]["return"]),
         "best_constant_recall": float(point[best]["recall"]),
-        "best_constant_effective_speed": float(point[best]["effective_speed"]),
+        "best_constant_effective_speed": float(point[best]["effective_speed_m_s"]),
         "recall": float(mine["recall"]),
-        "effective_speed": float(mine["effective_speed"]),
+        "effective_speed": float(mine["effective_speed_m_s"]),
         "speed_ratio_vs_best_constant": float(speed_ratio),
         "criterion_speed": criterion_speed,
         "front_recall_at_same_speed": _finite_or_none(float(front_point)),
         "front_recall_ci": [_finite_or_none(v) for v in front_ci],
         "recall_ci": [_finite_or_none(v) for v in own_ci],
         "criterion_recall": criterion_recall,
-        "dominates": criterion_speed or criterion_recall,
+        "front_reference": ref,
+        "front_reference_recall": float(point[ref]["recall"]),
+        "front_reference_effective_speed": float(point[ref]["effective_speed_m_s"]),
+        "speed_ratio_vs_front_reference": float(ratio_ref),
+        "dominates": bool(ratio_ref >= SPEEDUP),
     }
+
+
+def versus(results: dict[str, EpisodeResults], candidate: str, other: str, resamples: np.ndarray) -> dict[str, Any]:
+    """Target 2 against ``other`` (the heuristic): mean return at or above its, and a (speed,
+    recall) point it does not dominate; with the return difference's interval (paired: the
+    same sections)."""
+    everything = np.arange(results[candidate].seeds.size)
+    me, it = metric_samples(results[candidate], everything), metric_samples(results[other], everything)
+    diff = results[candidate].episode_return - results[other].episode_return
+    boot = diff[resamples].mean(axis=-1)
+    alpha = (1.0 - CONFIDENCE) / 2.0
+    low, high = np.quantile(boot, [alpha, 1.0 - alpha])
+    dominated = bool(it["effective_speed_m_s"] >= me["effective_speed_m_s"] and it["recall"] >= me["recall"]
+                     and (it["effective_speed_m_s"] > me["effective_speed_m_s"] or it["recall"] > me["recall"]))
+    return {"other": other, "return_difference": {"mean": float(diff.mean()), "low": float(low), "high": float(high)},
+            "return_at_least": bool(me["return"] >= it["return"]), "point_dominated": dominated,
+            "met": bool(me["return"] >= it["return"] and not dominated)}
+
+
+def oracle_gap(results: dict[str, EpisodeResults], resamples: np.ndarray, low_name: str = "heuristic",
+               high_name: str = "oracle") -> dict[str, dict[str, float | None]]:
+    """Each policy's place between the heuristic (0) and the oracle (1) by mean return."""
+    lo, hi = results[low_name].episode_return, results[high_name].episode_return
+    out = {}
+    alpha = (1.0 - CONFIDENCE) / 2.0
+    for name, r in results.items():
+        point = (r.episode_return.mean() - lo.mean()) / (hi.mean() - lo.mean())
+        num = (r.episode_return - lo)[resamples].mean(axis=-1)
+        den = (hi - lo)[resamples].mean(axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            boot = num / den
+        boot = boot[np.isfinite(boot)]
+        ci = np.quantile(boot, [alpha, 1.0 - alpha]) if boot.size else (np.nan, np.nan)
+        out[name] = {"mean": _finite_or_none(point), "low": _finite_or_none(ci[0]), "high": _finite_or_none(ci[1])}
+    return out
 
 
 # -- output ------------------------------------------------------------------------------
 def format_table(summary: dict[str, dict[str, Any]]) -> str:
     """A fixed-width table: one row per policy, value [ci_low, ci_high] per metric."""
     def cell(m: dict[str, Any], digits: int) -> str:
-        if m["value"] is None:
+        if m["mean"] is None:
             return "n/a"
-        low = "n/a" if m["ci_low"] is None else f"{m['ci_low']:.{digits}f}"
-        high = "n/a" if m["ci_high"] is None else f"{m['ci_high']:.{digits}f}"
-        return f"{m['value']:.{digits}f} [{low}, {high}]"
+        low = "n/a" if m["low"] is None else f"{m['low']:.{digits}f}"
+        high = "n/a" if m["high"] is None else f"{m['high']:.{digits}f}"
+        return f"{m['mean']:.{digits}f} [{low}, {high}]"
 
-    digits = {"return": 2, "recall": 3, "false_alarms_per_km": 1, "phi_mae_deg": 1, "effective_speed": 3,
-              "time_per_leak_s": 1}
+    digits = {"return": 2, "recall": 3, "false_alarms_per_km": 1, "phi_mae_deg": 1, "effective_speed_m_s": 3,
+              "seconds_per_leak": 1}
     rows = [["policy", *[METRIC_LABELS[k] for k in METRICS]]]
     for name, stats in summary.items():
         rows.append([name, *[cell(stats[k], digits[k]) for k in METRICS]])
@@ -224,12 +279,12 @@ def pareto_figure(summary: dict[str, dict[str, Any]], constants: Sequence[str], 
     ax = fig.add_subplot(1, 1, 1)
 
     def point(name):
-        s, r = summary[name]["effective_speed"], summary[name]["recall"]
-        return (s["value"], r["value"], [[s["value"] - s["ci_low"]], [s["ci_high"] - s["value"]]],
-                [[r["value"] - r["ci_low"]], [r["ci_high"] - r["value"]]])
+        s, r = summary[name]["effective_speed_m_s"], summary[name]["recall"]
+        return (s["mean"], r["mean"], [[s["mean"] - s["low"]], [s["high"] - s["mean"]]],
+                [[r["mean"] - r["low"]], [r["high"] - r["mean"]]])
 
-    xs = [summary[n]["effective_speed"]["value"] for n in constants]
-    ys = [summary[n]["recall"]["value"] for n in constants]
+    xs = [summary[n]["effective_speed_m_s"]["mean"] for n in constants]
+    ys = [summary[n]["recall"]["mean"] for n in constants]
     order = np.argsort(xs)
     ax.plot(np.asarray(xs)[order], np.asarray(ys)[order], "-", color="0.6", zorder=1, label="constant-speed front")
     for name in summary:
@@ -240,6 +295,8 @@ def pareto_figure(summary: dict[str, dict[str, Any]], constants: Sequence[str], 
                         fontsize=7, color="0.35")
         elif name == "heuristic":
             style = dict(fmt="s", color="tab:orange", markersize=7, label="heuristic")
+        elif name == "oracle":
+            style = dict(fmt="D", color="tab:green", markersize=6, label="oracle (knows the leaks)")
         else:
             style = dict(fmt="*", color="tab:blue", markersize=12, label=name)
         ax.errorbar(x, y, xerr=xerr, yerr=yerr, capsize=2, zorder=3, **style)
@@ -334,7 +391,8 @@ def example_seed(config, seeds: np.ndarray) -> int:
 # -- entry point -------------------------------------------------------------------------
 def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, out_dir: str | os.PathLike,
                       detector: Any = None, *, render: bool = False, best: bool = False, progress: bool = True,
-                      commands: Sequence[float] | None = None, render_every: int = 10) -> dict[str, Any]:
+                      commands: Sequence[float] | None = None, render_every: int = 10,
+                      oracle: OracleParams | None = None) -> dict[str, Any]:
     """Run the policy and every baseline on seeds ``seed .. seed + episodes - 1``; write the
     JSON report and the figures to ``out_dir`` and return the report.
 
@@ -373,10 +431,16 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
     spec = meta.get("detector", "matched_filter") if detector is None else detector
     det = make_detector(spec, config.simulator)
     low, high = InspectionCore(1, config, det).observation_bounds()
-    model, meta = load_model(path, spaces.Box(low, high, dtype=np.float32))
-    name = str(meta.get("algo", "policy")).upper()
-    policies = [SB3Policy(model, ObservationNormalizer(meta.get("normalization")), name),
-                *baseline_policies(config, commands)]
+    space = spaces.Box(low, high, dtype=np.float32)
+    residual = bool(meta.get("residual", False))
+    if residual:
+        space = augmented_space(space)
+    model, meta = load_model(path, space)
+    name = str(meta.get("algo", "policy")).upper() + (" (residual)" if residual else "")
+    normalizer = ObservationNormalizer(meta.get("normalization"))
+    trained = (ResidualPolicy(model, normalizer, HeuristicPolicy(config), name) if residual
+               else SB3Policy(model, normalizer, name))
+    policies = [trained, *baseline_policies(config, commands), OraclePolicy(config, oracle)]
     constants = [p.name for p in policies if isinstance(p, ConstantSpeedPolicy)]
     seeds = np.arange(seed, seed + episodes)
     trace_row = example_seed(config, seeds)
@@ -405,6 +469,8 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
         "confidence": CONFIDENCE, "bootstrap_resamples": BOOTSTRAP,
         "policies": summary,
         "dominance": {n: dominance(results, constants, n, resamples) for n in (name, "heuristic")},
+        "versus_heuristic": versus(results, name, "heuristic", resamples),
+        "oracle_gap_closed": oracle_gap(results, resamples),
         "example_episode_seed": int(seeds[trace_row]),
         "figures": figures,
     }
@@ -413,20 +479,26 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
 
 
 def dominance_lines(report: dict[str, Any]) -> list[str]:
-    """Human-readable verdicts of the dominance checks."""
+    """Human-readable verdicts of the targets: the constant-speed front, the heuristic, the oracle gap."""
     lines = []
     for name, d in report["dominance"].items():
-        ci = d["front_recall_ci"]
-        front = "n/a" if d["front_recall_at_same_speed"] is None else (
-            f"{d['front_recall_at_same_speed']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]" if None not in ci
-            else f"{d['front_recall_at_same_speed']:.3f}")
         lines.append(
             f"{name}: recall {d['recall']:.3f} [{d['recall_ci'][0]:.3f}, {d['recall_ci'][1]:.3f}] at "
-            f"{d['effective_speed']:.3f} m/s; best constant ({d['best_constant']}, return "
-            f"{d['best_constant_return']:.2f}): recall {d['best_constant_recall']:.3f} at "
-            f"{d['best_constant_effective_speed']:.3f} m/s, speed ratio {d['speed_ratio_vs_best_constant']:.2f} "
-            f"-> {'yes' if d['criterion_speed'] else 'no'}; constant front at the same speed: recall {front} "
-            f"-> {'yes' if d['criterion_recall'] else 'no'}; dominates: {'YES' if d['dominates'] else 'no'}")
+            f"{d['effective_speed']:.3f} m/s; fastest constant speed with recall >= it: {d['front_reference']} "
+            f"(recall {d['front_reference_recall']:.3f} at {d['front_reference_effective_speed']:.3f} m/s), speed "
+            f"ratio {d['speed_ratio_vs_front_reference']:.2f} (target >= {SPEEDUP}) -> dominates the front: "
+            f"{'YES' if d['dominates'] else 'no'}")
+    v = report.get("versus_heuristic")
+    if v:
+        rd = v["return_difference"]
+        lines.append(f"return minus the heuristic's: {rd['mean']:+.2f} [{rd['low']:+.2f}, {rd['high']:+.2f}]; "
+                     f"(speed, recall) dominated by the heuristic's: {'yes' if v['point_dominated'] else 'no'} "
+                     f"-> target met: {'YES' if v['met'] else 'no'}")
+    gap = report.get("oracle_gap_closed")
+    if gap:
+        parts = [f"{n} {g['mean']:.2f}" for n, g in gap.items() if g["mean"] is not None
+                 and not n.startswith("constant")]
+        lines.append("fraction of the heuristic-to-oracle return gap closed: " + ", ".join(parts))
     return lines
 
 

@@ -125,6 +125,8 @@ def run_episodes(config: InspectionConfig, detector, policy, seeds, *, trace_row
         raise ValueError("seeds must not be empty")
     core = InspectionCore(n, config, detector)
     core.reset_rows(np.arange(n), seed_rngs(seeds))
+    if hasattr(policy, "attach"):  # privileged policies (the oracle) read the core's ground truth
+        policy.attach(core)
     active = np.ones(n, dtype=bool)
     episode_start = np.ones(n, dtype=bool)
     distance = np.zeros(n)
@@ -137,9 +139,10 @@ def run_episodes(config: InspectionConfig, detector, policy, seeds, *, trace_row
                              section_length=float(core.sim.section_length[trace_row]),
                              threshold=float(detector.threshold),
                              sample_period_s=config.timing.sample_period_s)
-    max_steps = int(np.ceil(config.episode.max_time_s / config.timing.control_period_s)) + 1
+    max_steps = int(np.ceil(config.episode.max_time_s / (config.timing.control_period_s
+                                                           * config.decision_steps))) + 1
     bar = progress_bar(max_steps, desc=desc or "episodes", unit="step", enabled=progress, leave=False, every=0.25)
-    s = config.timing.samples_per_control_step
+    s = min(config.timing.samples_per_control_step * config.decision_steps, core.buffer_len)
     while active.any():
         obs = core.observe()
         actions, _ = policy.predict(obs, episode_start=episode_start, deterministic=True)

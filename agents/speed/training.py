@@ -63,6 +63,7 @@ import leakgym
 from leakgym.envs import ENV_IDS
 from leakgym.envs.config import build_config, load_yaml
 from leakgym.envs.core import SCALAR_FEATURES
+from leakgym.envs.layout import feature_names
 from leakgym.io import atomic_open, atomic_write_json
 from leakgym.overrides import apply_overrides, parse_override, plain_copy  # noqa: F401  (re-exported)
 from leakgym.shipped import config_path
@@ -72,6 +73,16 @@ from .checkpoint import algorithm_class, load_model, normalization_meta, read_me
 
 ENV_ID = ENV_IDS[0]
 ENV_NAME = ENV_ID.replace("/", "-")  # rl-zoo3's file-system name of the env id
+
+
+def env_name(env_id: str) -> str:
+    """rl-zoo3's file-system name of an env id."""
+    return env_id.replace("/", "-")
+
+
+def env_version(env_id: str) -> str:
+    """``"v1"`` for ``leakgym/PipeInspection-v1``."""
+    return env_id.rsplit("-", 1)[1]
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 # Seeds of training and evaluation-during-training sections; held-out evaluation uses seeds
 # below TRAIN_SEED_BASE, so a trained policy never saw its test sections.
@@ -248,6 +259,10 @@ class TrainConfig:
     initial_command : float
         Initial mean speed command of the policy (the bias of its action head; SB3 starts at
         0, a robot that does not move and so never sees a leak or the end of the pipe).
+    residual : bool
+        PPO only: the action is a correction added to the hand-written heuristic's command
+        (:mod:`.residual`), and the action head starts at zero, so training starts at the
+        heuristic (``initial_command`` is then unused).
     pretrain_episodes, pretrain_epochs : int
         PPO only: before reinforcement learning, clone the hand-written heuristic from this
         many demonstration episodes (0: no pretraining) for this many epochs, and fit the
@@ -269,18 +284,27 @@ class TrainConfig:
     n_eval_episodes: int = 16
     save_freq: int = 200_000
     initial_command: float = 0.0
+    residual: bool = False
     pretrain_episodes: int = 0
     pretrain_epochs: int = 30
     seed: int = 0
     device: str = "cpu"
     torch_threads: int = 1
     hyperparams: PPOParams | SACParams = field(default_factory=PPOParams)
+    env_id: str = ENV_ID
+
+    @property
+    def env_name(self) -> str:
+        return env_name(self.env_id)
 
     def to_block(self) -> dict[str, Any]:
-        """The rl-zoo3-style block (flat hyperparameters) that reproduces this config."""
+        """The rl-zoo3-style block (flat hyperparameters) that reproduces this config (the env
+        id is its key, not in it)."""
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
+            if f.name == "env_id":
+                continue
             if f.name == "hyperparams":
                 out.update(to_dict(value))
             else:
@@ -288,7 +312,7 @@ class TrainConfig:
         return _plain(out)
 
 
-COMMON_KEYS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name != "hyperparams")
+COMMON_KEYS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("hyperparams", "env_id"))
 ENV_KWARGS_KEYS = ("config", "detector")
 
 
@@ -303,25 +327,28 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _env_block(data: Mapping[str, Any], source: str) -> dict[str, Any]:
-    """The block of the one environment id in an rl-zoo3-style mapping."""
+def _env_block(data: Mapping[str, Any], source: str) -> tuple[str, dict[str, Any]]:
+    """The env id and its block in an rl-zoo3-style mapping (exactly one of ``ENV_IDS``)."""
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{source} must be a mapping keyed by the env id {ENV_ID!r}")
-    unknown = sorted(set(data) - {ENV_ID})
+        raise ConfigError(f"{source} must be a mapping keyed by an env id, one of {list(ENV_IDS)}")
+    unknown = sorted(set(data) - set(ENV_IDS))
     if unknown:
         raise ConfigError(f"{source}: unknown env id(s) {', '.join(map(repr, unknown))}; the config must be "
-                          f"keyed by {ENV_ID!r}")
-    if ENV_ID not in data:
-        raise ConfigError(f"{source} has no block for {ENV_ID!r}")
-    block = data[ENV_ID]
+                          f"keyed by one of {list(ENV_IDS)}")
+    ids = [k for k in ENV_IDS if k in data]
+    if len(ids) != 1:
+        raise ConfigError(f"{source} must hold exactly one block, keyed by one of {list(ENV_IDS)}; got "
+                          f"{ids or 'none'}")
+    env_id = ids[0]
+    block = data[env_id]
     if block is None:
-        return {}
+        return env_id, {}
     if not isinstance(block, Mapping):
-        raise ConfigError(f"{source}: {ENV_ID} must be a mapping of hyperparameters, got {block!r}")
-    return plain_copy(dict(block))
+        raise ConfigError(f"{source}: {env_id} must be a mapping of hyperparameters, got {block!r}")
+    return env_id, plain_copy(dict(block))
 
 
-def check_env_kwargs(env_kwargs: Any):
+def check_env_kwargs(env_kwargs: Any, env_id: str = ENV_ID):
     """Validate ``env_kwargs`` (detector aside) and return the environment's ``InspectionConfig``."""
     if not isinstance(env_kwargs, Mapping):
         raise ConfigError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
@@ -334,13 +361,13 @@ def check_env_kwargs(env_kwargs: Any):
         raise ConfigError(f"env_kwargs.detector={detector!r} is neither 'matched_filter' nor a .pt checkpoint")
     config = kwargs.pop("config", None)
     try:
-        return build_config(config, **kwargs)
+        return build_config(config, version=env_version(env_id), **kwargs)
     except ConfigError as exc:
         raise ConfigError(f"env_kwargs: {exc}") from None
 
 
-def build_train_config(block: Mapping[str, Any]) -> TrainConfig:
-    """Strictly build a :class:`TrainConfig` from a flat rl-zoo3-style block."""
+def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainConfig:
+    """Strictly build a :class:`TrainConfig` from a flat rl-zoo3-style block for ``env_id``."""
     block = dict(block)
     algo = block.get("algo", "ppo")
     if algo not in HYPERPARAMS:
@@ -358,10 +385,19 @@ def build_train_config(block: Mapping[str, Any]) -> TrainConfig:
     elif not isinstance(normalize, Mapping):
         raise ConfigError(f"normalize must be true, false or a mapping of VecNormalize settings, got {normalize!r}")
     env_kwargs = block.get("env_kwargs") or {}
-    check_env_kwargs(env_kwargs)
+    env_config = check_env_kwargs(env_kwargs, env_id)
     block["env_kwargs"] = env_kwargs
     cfg = from_dict(TrainConfig, block)
-    cfg = dataclasses.replace(cfg, hyperparams=hyper, env_kwargs=_plain(dict(env_kwargs)))
+    cfg = dataclasses.replace(cfg, hyperparams=hyper, env_kwargs=_plain(dict(env_kwargs)), env_id=env_id)
+    if cfg.residual and algo != "ppo":
+        raise ConfigError(f"residual needs algo=ppo, got algo={algo}")
+    if cfg.residual and cfg.pretrain_episodes:
+        raise ConfigError("residual and pretrain_episodes exclude each other (a residual policy starts at "
+                          "the heuristic already)")
+    if cfg.policy_kwargs.features == "scalars" and tuple(feature_names(env_config)) != SCALAR_FEATURES:
+        raise ConfigError("policy_kwargs.features=scalars needs the v0 observation layout (mode both, no "
+                          "history or pass features); with observation.mode=features the observation is "
+                          "scalars already: use features=all")
     require_int("n_envs", cfg.n_envs, minimum=1)
     require_int("n_timesteps", cfg.n_timesteps, minimum=1)
     require_int("eval_freq", cfg.eval_freq, minimum=0)
@@ -401,8 +437,9 @@ def load_train_config(config: str | os.PathLike | Mapping[str, Any] | None = Non
         source, data = "config", dict(config)
     else:
         raise ConfigError(f"config must be a YAML path or a mapping, got {type(config).__name__}")
-    block = apply_overrides(_env_block(data, source), overrides)
-    return build_train_config(block)
+    env_id, block = _env_block(data, source)
+    block = apply_overrides(block, overrides)
+    return build_train_config(block, env_id)
 
 
 # -- environments ----------------------------------------------------------------------
@@ -416,8 +453,14 @@ def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, detector:
     kwargs = dict(cfg.env_kwargs)
     spec = kwargs.pop("detector", None) if detector is None else detector
     kwargs.pop("detector", None)
-    config = build_config(kwargs.pop("config", None), **kwargs)
-    env = VecMonitor(PipeInspectionSB3VecEnv(n_envs, config=config, detector=spec, seed=seed))
+    config = build_config(kwargs.pop("config", None), version=env_version(cfg.env_id), **kwargs)
+    env = PipeInspectionSB3VecEnv(n_envs, config=config, detector=spec, seed=seed)
+    if cfg.residual:
+        from .baselines import HeuristicPolicy
+        from .residual import ResidualVecEnv
+
+        env = ResidualVecEnv(env, HeuristicPolicy(config))
+    env = VecMonitor(env)
     norm = cfg.normalize
     if norm.enabled:
         env = VecNormalize(env, training=training, norm_obs=norm.norm_obs,
@@ -432,13 +475,21 @@ def _adapter(env):
     return env
 
 
+def observation_features(config, residual: bool) -> list[str]:
+    """Names of the scalar entries of a policy's observation (the residual command last)."""
+    from .residual import RESIDUAL_FEATURE
+
+    return list(feature_names(config)) + ([RESIDUAL_FEATURE] if residual else [])
+
+
 def policy_meta(model, cfg: TrainConfig, env, status: str) -> dict[str, Any]:
     """The ``leakgym_meta`` stored in every zip of a run."""
     adapter = _adapter(env)
     return _plain(dict(
-        leakgym_version=leakgym.__version__, env_id=ENV_ID, algo=cfg.algo, policy=cfg.policy,
-        observation_shape=list(adapter.observation_space.shape), action_shape=list(adapter.action_space.shape),
-        scalar_features=list(SCALAR_FEATURES), env_config=to_dict(adapter.config),
+        leakgym_version=leakgym.__version__, env_id=cfg.env_id, algo=cfg.algo, policy=cfg.policy,
+        observation_shape=[adapter.observation_space.shape[0] + int(cfg.residual)],
+        action_shape=list(adapter.action_space.shape), residual=cfg.residual,
+        scalar_features=observation_features(adapter.config, cfg.residual), env_config=to_dict(adapter.config),
         detector=cfg.env_kwargs.get("detector", "matched_filter"), hyperparams=to_dict(cfg.hyperparams),
         train_config=cfg.to_block(), normalization=normalization_meta(model.get_vec_normalize_env()),
         num_timesteps=int(model.num_timesteps), status=status,
@@ -684,10 +735,10 @@ def _write_run_json(run_dir: Path, **fields: Any) -> None:
 
 
 def _write_config_files(run_dir: Path, cfg: TrainConfig, argv: Sequence[str] | None) -> None:
-    params = run_dir / ENV_NAME
+    params = run_dir / cfg.env_name
     params.mkdir(parents=True, exist_ok=True)
     with atomic_open(params / "config.yml", "w") as handle:
-        yaml.safe_dump({ENV_ID: cfg.to_block()}, handle, sort_keys=False)
+        yaml.safe_dump({cfg.env_id: cfg.to_block()}, handle, sort_keys=False)
     command = "python train.py policy " + " ".join(shlex.quote(a) for a in argv) if argv is not None else None
     with atomic_open(params / "args.yml", "w") as handle:
         yaml.safe_dump(_plain(dict(command=command, argv=list(argv) if argv is not None else None,
@@ -734,7 +785,7 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
         overrides.append(f"seed={int(seed)}")
     resume_meta = read_meta(resume) if resume is not None else None
     if config is None and resume_meta is not None:
-        config = {ENV_ID: resume_meta["train_config"]}
+        config = {resume_meta.get("env_id", ENV_ID): resume_meta["train_config"]}
     cfg = load_train_config(config, overrides)
     run_dir = Path(out_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -746,7 +797,7 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
                         detector=_adapter(env).detector) if cfg.eval_freq else None
     tensorboard = importlib.util.find_spec("tensorboard") is not None
     if resume is not None:
-        model, _ = load_model(resume, _adapter(env).observation_space, env=env, device=cfg.device)
+        model, _ = load_model(resume, env.observation_space, env=env, device=cfg.device)
         if cfg.normalize.enabled and resume_meta.get("normalization"):
             restore_normalization(model.get_vec_normalize_env(), resume_meta["normalization"])
         model.set_random_seed(cfg.seed + start_steps)
@@ -754,7 +805,12 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
         model = algo_cls(cfg.policy, env, seed=cfg.seed, device=cfg.device,
                          policy_kwargs=cfg.policy_kwargs.for_sb3(cfg.algo), verbose=0,
                          **dataclasses.asdict(cfg.hyperparams))
-        set_initial_command(model, cfg.algo, cfg.initial_command)
+        if cfg.residual:
+            from .residual import zero_action_head
+
+            zero_action_head(model)
+        else:
+            set_initial_command(model, cfg.algo, cfg.initial_command)
         if cfg.pretrain_episodes:
             pretrain_from_heuristic(model, cfg, env, progress=progress)
     log_dir = run_dir if resume is None else run_dir / f"resumed_{start_steps}_steps"
@@ -768,7 +824,7 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
                     tensorboard=tensorboard)
     remaining = cfg.n_timesteps - start_steps
     started = time.perf_counter()
-    final = run_dir / f"{ENV_NAME}.zip"
+    final = run_dir / f"{cfg.env_name}.zip"
     interrupted = False
     try:
         if remaining > 0:
@@ -783,7 +839,7 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
         checkpoint = _save_checkpoint(model, cfg, run_dir, status)
     save_model(model, final, policy_meta(model, cfg, env, status))
     if cfg.normalize.enabled:
-        _save_vecnormalize_pkl(model, run_dir / ENV_NAME / "vecnormalize.pkl")
+        _save_vecnormalize_pkl(model, run_dir / cfg.env_name / "vecnormalize.pkl")
     done = int(model.num_timesteps) - start_steps
     _write_run_json(run_dir, status=status, num_timesteps=int(model.num_timesteps), wall_time_s=wall,
                     env_steps_per_s=done / wall if wall > 0 else None,

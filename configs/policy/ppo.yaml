@@ -1,31 +1,36 @@
-# Default PPO speed policy for PipeInspection-v0 (rl-zoo3 style: hyperparameters keyed by env id).
-# Train: python train.py policy --config configs/policy/ppo.yaml [--set key=value ...]
-# Frequencies are in env-steps summed over the n_envs robots; every key is checked.
-leakgym/PipeInspection-v0:
+# Default PPO speed policy (rl-zoo3 style: hyperparameters keyed by env id).
+# Train:    python train.py policy --config configs/policy/ppo.yaml [--set key=value ...]
+# Evaluate: python train.py evaluate --policy RUN --episodes 200 --seed 20000
+# Residual PPO over the hand-written heuristic (agents/speed/residual.py): the action is a
+# correction added to the heuristic's command, starting at zero. Env-steps are decisions of
+# PipeInspection-v1 (0.1 s each: 5 control steps); every key is checked.
+# Found with: benchmarks/sweep_decision_period.py (decision period) and the runs in
+# benchmarks/README_policy.md (hyperparameters).
+leakgym/PipeInspection-v1:
   algo: ppo
-  n_envs: 16
-  n_timesteps: 2000000
+  n_envs: 32
+  n_timesteps: 400000            # decisions: 2M control steps, 40 000 s of simulated inspection
   policy: MlpPolicy
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: tanh
-    log_std_init: -1.0
+    log_std_init: -2.0
   normalize:
     norm_obs: true
     norm_reward: true
   env_kwargs:
     detector: matched_filter      # or a classifier checkpoint: runs/classifier/best.pt
-  learning_rate: 3.0e-4
-  n_steps: 512
-  batch_size: 1024
+  residual: true
+  learning_rate: 1.0e-4
+  n_steps: 256
+  batch_size: 2048
   n_epochs: 5
-  gamma: 0.999
+  gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
-  eval_freq: 200000
-  n_eval_episodes: 16
+  eval_freq: 100000
+  n_eval_episodes: 32
   save_freq: 200000
-  initial_command: 0.6           # start by driving at 0.6 v_max
   seed: 0
   torch_threads: 1

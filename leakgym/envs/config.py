@@ -19,6 +19,10 @@ from ..simulator import SimulatorParams
 from ..validation import ConfigError, from_dict, require_int, require_nonnegative, require_positive
 
 
+MISS_TIMINGS = ("episode_end", "passed")
+OBSERVATION_MODES = ("both", "features", "traces")
+
+
 @dataclass(frozen=True)
 class RewardParams:
     """Reward terms (each reported separately in ``info``).
@@ -35,7 +39,18 @@ class RewardParams:
     false_alarm_penalty : float
         Per alarm matched to no leak.
     missed_penalty : float
-        Per leak never found, charged when the episode ends (terminated or truncated).
+        Per leak never found.
+    miss_timing : {"episode_end", "passed"}
+        When the miss is charged. ``"episode_end"`` (v0): at the episode's end, per leak
+        never found. ``"passed"`` (v1): as soon as the robot is more than
+        ``episode.match_tolerance + miss_margin_m`` past a leak not yet found; a later alarm
+        that finds it refunds the charge, and the episode's end charges the leaks never
+        passed. Either way an episode's total is the same (each leak never found costs
+        ``missed_penalty`` once), so returns stay comparable; only the timing differs.
+    miss_margin_m : float
+        Extra distance past the match tolerance before a passed leak is charged, m (the
+        alarm of a leak is raised after its response has left the detector window, up to
+        ``episode.alarm_hold_max_s`` later; charging earlier would charge and refund it).
     """
 
     time_cost_per_s: float = 0.25
@@ -44,12 +59,16 @@ class RewardParams:
     phi_accuracy_scale_deg: float = 20.0
     false_alarm_penalty: float = 4.0
     missed_penalty: float = 10.0
+    miss_timing: str = "episode_end"
+    miss_margin_m: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("time_cost_per_s", "found_reward", "phi_accuracy_reward", "false_alarm_penalty",
-                     "missed_penalty"):
+                     "missed_penalty", "miss_margin_m"):
             require_nonnegative(f"RewardParams.{name}", getattr(self, name))
         require_positive("RewardParams.phi_accuracy_scale_deg", self.phi_accuracy_scale_deg)
+        if self.miss_timing not in MISS_TIMINGS:
+            raise ConfigError(f"RewardParams.miss_timing must be one of {MISS_TIMINGS}, got {self.miss_timing!r}")
 
 
 @dataclass(frozen=True)
@@ -66,15 +85,46 @@ class ObservationParams:
         Clip of the scaled forces.
     recent_peak_memory_s : float
         How long the strongest recent detector response is remembered, s.
+    mode : {"both", "traces", "features"}
+        ``"both"`` (v0): the force windows, then the scalar features. ``"traces"``: the
+        force windows only. ``"features"`` (v1): the scalar features only (a detector in
+        the loop already condenses the windows; to a speed policy they are mostly noise).
+    history_bins : int
+        Score history over position (0: none, as v0): the strongest detector response
+        (score / threshold, [0, 4]) located in each of the ``2 * history_bins + 1`` bins
+        of ``history_bin_m`` centred on the robot's bin, behind first. A response is
+        binned where the detector places it, so the spots ahead hold what an earlier pass
+        saw (after a reversal).
+    history_bin_m : float
+        Width of the score-history and pass-count bins, m.
+    pass_features : bool
+        Add how often the robot has entered the bin ``pass_lookahead_m`` ahead and the one
+        as far behind (count / 4, [0, 1]): 1 pass is the first one, 3 means it was
+        re-checked (forward, back, forward again).
+    pass_lookahead_m : float
+        Distance of those two spots from the robot, m.
     """
 
     window_samples: int = 100
     force_scale: float = 0.5
     force_clip: float = 20.0
     recent_peak_memory_s: float = 1.5
+    mode: str = "both"
+    history_bins: int = 0
+    history_bin_m: float = 0.1
+    pass_features: bool = False
+    pass_lookahead_m: float = 0.3
 
     def __post_init__(self) -> None:
         require_int("ObservationParams.window_samples", self.window_samples, minimum=1)
+        if self.mode not in OBSERVATION_MODES:
+            raise ConfigError(f"ObservationParams.mode must be one of {OBSERVATION_MODES}, got {self.mode!r}")
+        require_int("ObservationParams.history_bins", self.history_bins, minimum=0)
+        require_positive("ObservationParams.history_bin_m", self.history_bin_m)
+        require_positive("ObservationParams.pass_lookahead_m", self.pass_lookahead_m)
+        if self.mode == "traces" and (self.history_bins or self.pass_features):
+            raise ConfigError("ObservationParams.mode='traces' has no features: history_bins must be 0 and "
+                              "pass_features false")
         require_positive("ObservationParams.force_scale", self.force_scale)
         require_positive("ObservationParams.force_clip", self.force_clip)
         require_positive("ObservationParams.recent_peak_memory_s", self.recent_peak_memory_s)
@@ -92,16 +142,26 @@ class EpisodeParams:
         An alarm within this axial distance of a true leak finds it, m.
     alarm_hold_max_s : float
         An above-threshold response lasting longer than this raises its alarm anyway, s.
+    decision_period_s : float or None
+        Time between the agent's decisions, s: each ``step`` holds the action for this many
+        seconds of control steps (action repeat inside the core; the detector still scores
+        every control step, and alarms and rewards accumulate over the repeat). ``None``
+        (v0): one control step (``timing.control_period_s``). Must be a whole multiple of
+        the control period. (It lives here, not in ``timing``: ``timing`` is the
+        simulator's time grid, this is the task's.)
     """
 
     max_time_s: float = 120.0
     match_tolerance: float = 0.15
     alarm_hold_max_s: float = 0.5
+    decision_period_s: float | None = None
 
     def __post_init__(self) -> None:
         require_positive("EpisodeParams.max_time_s", self.max_time_s)
         require_positive("EpisodeParams.match_tolerance", self.match_tolerance)
         require_positive("EpisodeParams.alarm_hold_max_s", self.alarm_hold_max_s)
+        if self.decision_period_s is not None:
+            require_positive("EpisodeParams.decision_period_s", self.decision_period_s)
 
 
 @dataclass(frozen=True)
@@ -112,6 +172,23 @@ class InspectionConfig(SimulatorParams):
     reward: RewardParams = field(default_factory=RewardParams)
     observation: ObservationParams = field(default_factory=ObservationParams)
     episode: EpisodeParams = field(default_factory=EpisodeParams)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.decision_steps  # validates episode.decision_period_s against the control period
+
+    @property
+    def decision_steps(self) -> int:
+        """Control steps per decision (``episode.decision_period_s / timing.control_period_s``)."""
+        period = self.episode.decision_period_s
+        control = self.timing.control_period_s
+        if period is None:
+            return 1
+        ratio = period / control
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ConfigError(f"episode.decision_period_s={period!r} must be a whole multiple of the control "
+                              f"period timing.control_period_s={control!r}")
+        return int(round(ratio))
 
     @property
     def simulator(self) -> SimulatorParams:

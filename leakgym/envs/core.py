@@ -13,6 +13,13 @@ position). When the score falls below the threshold again, or after
 ``episode.match_tolerance`` of a leak not yet found finds it (nearest first); one near an
 already-found leak is a re-check (neither rewarded nor penalised); any other alarm is a
 false alarm.
+
+Decisions
+---------
+``step`` holds the action for ``config.decision_steps`` control steps
+(``episode.decision_period_s``; one in v0). Every control step runs the simulator, the
+detector and the alarm logic; rewards and counters accumulate over the repeat, and a robot
+whose episode ends mid-repeat stops there.
 """
 
 from __future__ import annotations
@@ -25,30 +32,12 @@ from ..detectors.protocol import check_detector
 from ..physics import contact
 from ..simulator import BatchSimulator
 from .config import InspectionConfig
+from .layout import (PASSES_SCALE, SCALAR_BOUNDS, SCALAR_FEATURES, SCORE_HISTORY_MAX,  # noqa: F401 (re-exported)
+                     feature_names, observation_bounds, observation_size)
 
-# Scalar observation features after the two force windows, in order.
-SCALAR_FEATURES = (
-    "speed",               # v / v_max, in [-1, 1]
-    "last_command",        # previous normalised action, in [-1, 1]
-    "detector_score",      # score / threshold, clipped to [0, 4]
-    "detector_cos_phi",    # cos(phi_hat), scaled by min(1, score / threshold)
-    "detector_sin_phi",    # sin(phi_hat), scaled likewise
-    "recent_peak_score",   # strongest score / threshold in the recent memory, clipped to [0, 4]
-    "recent_peak_offset",  # (position - position of that peak) / 1 m, clipped to [-1, 1]
-    "next_joint_distance",  # (next joint ahead - position) / joint spacing, clipped to [0, 1]
-    "last_joint_distance",  # (position - last joint behind) / joint spacing, clipped to [0, 1]
-    "progress",            # position / section length, in [0, 1]
-    "time_fraction",       # mission time / time limit, in [0, 1]
-    "alarms",              # alarms raised so far / 5, clipped to [0, 1]
-    "pressure",            # line pressure / 6 bar, clipped to [0, 2]
-)
-SCALAR_BOUNDS = {
-    "speed": (-1.0, 1.0), "last_command": (-1.0, 1.0), "detector_score": (0.0, 4.0),
-    "detector_cos_phi": (-1.0, 1.0), "detector_sin_phi": (-1.0, 1.0), "recent_peak_score": (0.0, 4.0),
-    "recent_peak_offset": (-1.0, 1.0), "next_joint_distance": (0.0, 1.0), "last_joint_distance": (0.0, 1.0),
-    "progress": (0.0, 1.0), "time_fraction": (0.0, 1.0), "alarms": (0.0, 1.0), "pressure": (0.0, 2.0),
-}
 REWARD_TERMS = ("reward_time", "reward_found", "reward_false_alarm", "reward_missed")
+# Info keys summed over a decision's control steps.
+_SUMMED = (*REWARD_TERMS, "missed")
 # Info keys that exist only for robots that raised an alarm this step (NaN elsewhere).
 ALARM_KEYS = ("alarm_position", "alarm_phi", "alarm_size", "alarm_phi_error")
 _SIX_BAR = 6.0e5
@@ -84,7 +73,19 @@ class InspectionCore:
         self.buffer_len = max(self.obs_window, self.det_window)
         self.max_leaks = max(config.scenario.leak_count_range[1], 1)
         self.max_joints = max(config.scenario.max_joints, 1)
-        self.observation_size = 2 * self.obs_window + len(SCALAR_FEATURES)
+        self.observation_size = observation_size(config)
+        self.decision_steps = config.decision_steps
+        self.feature_names = feature_names(config)
+        obs_cfg = config.observation
+        self.history_bins = obs_cfg.history_bins
+        self.track_grid = obs_cfg.history_bins > 0 or obs_cfg.pass_features
+        self.bin_m = obs_cfg.history_bin_m
+        self.n_bins = int(math.ceil(config.scenario.section_length / self.bin_m)) + 1 if self.track_grid else 1
+        # Per robot and position bin: strongest response located there, and entries into it.
+        self.score_grid = np.zeros((n, self.n_bins))
+        self.pass_grid = np.zeros((n, self.n_bins), dtype=np.int64)
+        self.current_bin = np.zeros(n, dtype=np.int64)
+        self.miss_charged = np.zeros((n, self.max_leaks), dtype=bool)
         self.forces = np.zeros((n, self.buffer_len, 2))
         self.positions = np.zeros((n, self.buffer_len))
         self.speeds = np.zeros((n, self.buffer_len))
@@ -136,7 +137,12 @@ class InspectionCore:
         self.recent_peak_time[rows] = -np.inf
         self.armed[rows] = False
         self.leak_found[rows] = False
+        self.miss_charged[rows] = False
         self.leak_phi_error[rows] = np.nan
+        self.score_grid[rows] = 0.0
+        self.pass_grid[rows] = 0
+        self.current_bin[rows] = 0
+        self.pass_grid[rows, 0] = 1
         for counter in (self.alarm_count, self.false_alarms, self.rechecks, self.reversals):
             counter[rows] = 0
         self.started[rows] = True
@@ -152,20 +158,52 @@ class InspectionCore:
             raise ValueError(f"action must be finite, got {actions.tolist()}")
         return np.clip(actions, -1.0, 1.0)
 
+    def _bin(self, position: np.ndarray) -> np.ndarray:
+        """Position bin of the score/pass grids (positions off the section clip to its ends)."""
+        return np.clip(np.floor(position / self.bin_m).astype(np.int64), 0, self.n_bins - 1)
+
     def step(self, actions, active=None):
-        """Advance the active robots one control step.
+        """Advance the active robots one decision: ``decision_steps`` control steps.
 
         Returns
         -------
         reward : (N,) float64
+            Summed over the decision's control steps.
         terminated, truncated : (N,) bool
-        info : dict of (N,) arrays, including each reward term.
+        info : dict of (N,) arrays, including each reward term (summed). ``alarm`` says
+            whether any alarm was raised during the decision; the ``alarm_*`` keys describe
+            the last one; the other keys are those of each robot's last control step.
         """
         if active is None:
             active = np.ones(self.n, dtype=bool)
         if not np.all(self.started[active]):
             raise RuntimeError("step() called before reset(): call reset() to start an episode")
         commands = self.check_action(actions)
+        if self.decision_steps == 1:
+            return self._control_step(commands, active)
+        live = np.array(active, dtype=bool)
+        reward, terminated, truncated, info = self._control_step(commands, live)
+        for _ in range(self.decision_steps - 1):
+            live = live & ~(terminated | truncated)
+            if not live.any():
+                break
+            r, term, trunc, step_info = self._control_step(commands, live)
+            reward = reward + r
+            terminated, truncated = terminated | term, truncated | trunc
+            alarm = step_info["alarm"]
+            for key, value in step_info.items():
+                if key in _SUMMED:
+                    info[key] = info[key] + value
+                elif key == "alarm":
+                    info[key] = info[key] | value
+                elif key in ALARM_KEYS or key == "alarm_matched":
+                    info[key] = np.where(alarm, value, info[key])
+                else:
+                    info[key] = np.where(live, value, info[key])
+        return reward, terminated, truncated, info
+
+    def _control_step(self, commands: np.ndarray, active: np.ndarray):
+        """Advance the active robots one control step (``commands`` already checked)."""
         cfg, rew, ep = self.config, self.config.reward, self.config.episode
         previous_speed = self.sim.speed
         out = self.sim.step(commands, active)
@@ -184,6 +222,14 @@ class InspectionCore:
         event_position = self.positions[np.arange(self.n), self.buffer_len - self.det_window + lag]
         threshold = float(self.detector.threshold)
         self.score = score
+        if self.track_grid:
+            rel = np.clip(score / threshold, 0.0, SCORE_HISTORY_MAX)
+            where = self._bin(event_position)
+            self.score_grid[rows, where[rows]] = np.maximum(self.score_grid[rows, where[rows]], rel[rows])
+            now = self._bin(self.sim.position)
+            moved = rows[now[rows] != self.current_bin[rows]]
+            self.pass_grid[moved, now[moved]] += 1
+            self.current_bin[rows] = now[rows]
         self.phi_hat = np.asarray(detection.phi, dtype=np.float64) % (2.0 * np.pi)
         # Remember the strongest recent response, above threshold or not (for re-checks).
         memory_over = time - self.recent_peak_time > cfg.observation.recent_peak_memory_s
@@ -212,7 +258,10 @@ class InspectionCore:
         done = terminated | truncated
         missed = np.where(done, self.leak_count - self.leak_found.sum(axis=1), 0)
         reward_time = np.where(active, -rew.time_cost_per_s * self.dt, 0.0)
-        reward_missed = -rew.missed_penalty * missed
+        if rew.miss_timing == "episode_end":
+            reward_missed = -rew.missed_penalty * missed
+        else:
+            reward_missed = rew.missed_penalty * self._timed_misses(position, active, done)
         reward = reward_time + info["reward_found"] + info["reward_false_alarm"] + reward_missed
         self.episode_return += reward
         speed = self.sim.speed
@@ -227,6 +276,25 @@ class InspectionCore:
             missed=missed.astype(np.int64), episode_return=self.episode_return.copy(),
         )
         return reward, terminated, truncated, info
+
+    def _timed_misses(self, position: np.ndarray, active: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Refunds minus charges of ``reward.miss_timing = "passed"``, in units of the penalty.
+
+        A leak not found is charged once the robot is ``match_tolerance + miss_margin_m``
+        past it; finding a charged leak refunds it; at the episode's end every leak still
+        neither found nor charged is charged. So each leak never found is charged exactly
+        once and each leak found nets zero, as with ``"episode_end"``.
+        """
+        present = ~np.isnan(self.leak_position)
+        reach = self.leak_position + self.config.episode.match_tolerance + self.config.reward.miss_margin_m
+        with np.errstate(invalid="ignore"):
+            passed = present & (position[:, None] > reach)
+        charge = active[:, None] & present & ~self.leak_found & ~self.miss_charged & (passed | done[:, None])
+        refund = active[:, None] & self.leak_found & self.miss_charged
+        self.miss_charged = (self.miss_charged | charge) & ~refund
+        net = refund.sum(axis=1) - charge.sum(axis=1)
+        self.miss_charged[done] = False
+        return net.astype(np.float64)
 
     def _alarms(self, raise_alarm: np.ndarray) -> dict[str, np.ndarray]:
         rew, tol = self.config.reward, self.config.episode.match_tolerance
@@ -262,10 +330,7 @@ class InspectionCore:
 
     # -- observations -----------------------------------------------------------------
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        clip = self.config.observation.force_clip
-        low = np.concatenate([np.full(2 * self.obs_window, -clip), [SCALAR_BOUNDS[k][0] for k in SCALAR_FEATURES]])
-        high = np.concatenate([np.full(2 * self.obs_window, clip), [SCALAR_BOUNDS[k][1] for k in SCALAR_FEATURES]])
-        return low.astype(np.float32), high.astype(np.float32)
+        return observation_bounds(self.config)
 
     def observe(self) -> np.ndarray:
         """Fresh (N, observation_size) float32 observations of every robot."""
@@ -297,5 +362,23 @@ class InspectionCore:
             np.clip(self.alarm_count / 5.0, 0.0, 1.0),
             np.clip(self.sim.pressure / _SIX_BAR, 0.0, 2.0),
         ], axis=1)
-        obs = np.concatenate([window[:, :, 0], window[:, :, 1], scalars], axis=1)
+        mode = obs_cfg.mode
+        if mode == "traces":
+            return np.concatenate([window[:, :, 0], window[:, :, 1]], axis=1).astype(np.float32)
+        parts = [scalars]
+        rows = np.arange(self.n)[:, None]
+        if self.history_bins:
+            idx = self.current_bin[:, None] + np.arange(-self.history_bins, self.history_bins + 1)
+            inside = (idx >= 0) & (idx < self.n_bins)
+            parts.append(np.where(inside, self.score_grid[rows, np.clip(idx, 0, self.n_bins - 1)], 0.0))
+        if obs_cfg.pass_features:
+            spots = position[:, None] + np.array([-1.0, 1.0]) * obs_cfg.pass_lookahead_m
+            idx = np.floor(spots / self.bin_m).astype(np.int64)
+            inside = (idx >= 0) & (idx < self.n_bins)
+            count = np.where(inside, self.pass_grid[rows, np.clip(idx, 0, self.n_bins - 1)], 0)
+            parts.append(np.clip(count / PASSES_SCALE, 0.0, 1.0))
+        if mode == "features":
+            obs = np.concatenate(parts, axis=1)
+        else:
+            obs = np.concatenate([window[:, :, 0], window[:, :, 1], *parts], axis=1)
         return obs.astype(np.float32)
