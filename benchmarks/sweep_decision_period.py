@@ -6,8 +6,8 @@ training (>= 1e6) and from the held-out evaluation seeds used in the README):
 * the heuristic, three constant speeds and the oracle (return, recall, effective speed,
   false alarms), with the matched filter in the loop;
 * residual PPO trained with ``configs/policy/ppo.yaml`` for the same number of *control
-  steps* (so the same simulated time) at each period: training wall time, control
-  steps/s, and the trained policy's figures.
+  steps* (so the same simulated time) at each period, with gamma scaled to the same
+  horizon in seconds: training wall time, control steps/s, and the trained policy's figures.
 
 Run (heavy: under the shared lock):
     flock /tmp/leakgym-heavy.lock python benchmarks/sweep_decision_period.py \\
@@ -75,7 +75,9 @@ def main() -> None:
                 started = time.perf_counter()
                 path = train_policy(args.config, tmp, progress=False, overrides=[
                     f"n_timesteps={decisions}", "eval_freq=0", "save_freq=0",
-                    f"env_kwargs.episode.decision_period_s={period}"])
+                    f"env_kwargs.episode.decision_period_s={period}",
+                    # the same discount horizon in seconds (0.99 per 0.1 s decision) at every period
+                    f"gamma={0.99 ** (period / 0.1):.6f}"])
                 wall = time.perf_counter() - started
                 meta = read_meta(path)
                 from leakgym.envs.core import InspectionCore
