@@ -11,8 +11,13 @@
     constant-speed front: (a) recall no lower than the best-return constant speed's at
     >= 1.2x its effective speed, or (b) recall above the front at the same effective speed
     with non-overlapping 95 % intervals.
+``python benchmarks/bench_policy.py scaling [--n-envs-list 16 32 64 128]``
+    The default (v1, residual) PPO config's training rate through the real training stack
+    (``make_env``: adapter, residual wrapper, VecMonitor, VecNormalize) for several
+    ``n_envs``, and v0's one-decision-per-control-step for reference: decisions/s and
+    simulated 20 ms control steps/s (the budget that matters: simulated inspection time).
 ``python benchmarks/bench_policy.py all``
-    Both.
+    throughput and pareto.
 """
 
 from __future__ import annotations
@@ -76,6 +81,38 @@ def throughput(timesteps: int, n_envs: int) -> dict[str, float]:
     return out
 
 
+def scaling(timesteps: int, n_envs_list, config: str | None) -> list[dict]:
+    """Training rate of the default config at several ``n_envs`` (see the module docstring)."""
+    import dataclasses
+    import os
+
+    import torch
+    from stable_baselines3 import PPO
+
+    from leakgym_agents.speed.residual import zero_action_head
+    from leakgym_agents.speed.training import load_train_config, make_env
+
+    torch.set_num_threads(1)
+    rows = []
+    cases = [(n, []) for n in n_envs_list] + [(16, ["env_kwargs.episode.decision_period_s=0.02"])]
+    for n_envs, extra in cases:
+        cfg = load_train_config(config or ROOT / "configs" / "policy" / "ppo.yaml", [f"n_envs={n_envs}", *extra])
+        env = make_env(cfg, n_envs, 0, training=True)
+        model = PPO(cfg.policy, env, seed=0, verbose=0, policy_kwargs=cfg.policy_kwargs.for_sb3("ppo"),
+                    **dataclasses.asdict(cfg.hyperparams))
+        zero_action_head(model)
+        model.learn(cfg.hyperparams.n_steps * n_envs)  # warm-up: one rollout and update
+        start = time.perf_counter()
+        model.learn(timesteps, reset_num_timesteps=False)
+        wall = time.perf_counter() - start
+        k = env.get_attr("config")[0].decision_steps
+        rows.append(dict(n_envs=n_envs, decision_steps=k, decisions_per_s=timesteps / wall,
+                         control_steps_per_s=timesteps * k / wall, load=os.getloadavg()[0]))
+        print(json.dumps(rows[-1]), flush=True)
+        env.close()
+    return rows
+
+
 def pareto(run: str | None, config: str | None, episodes: int, seed: int) -> dict:
     from leakgym_agents.speed.evaluation import dominance_lines, evaluate_policies, format_table
     from leakgym_agents.speed.training import train_policy
@@ -103,13 +140,14 @@ def pareto(run: str | None, config: str | None, episodes: int, seed: int) -> dic
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=("throughput", "pareto", "all"))
+    parser.add_argument("what", choices=("throughput", "scaling", "pareto", "all"))
+    parser.add_argument("--n-envs-list", type=int, nargs="+", default=[16, 32, 64, 128])
     parser.add_argument("--timesteps", type=int, default=65536, help="PPO env-steps timed per env kind")
     parser.add_argument("--n-envs", type=int, default=16)
     parser.add_argument("--run", default=None, help="evaluate this run directory instead of training")
     parser.add_argument("--config", default=None, help="training config (default configs/policy/ppo.yaml)")
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=20000)
     args = parser.parse_args(argv)
     if args.what in ("throughput", "all"):
         rates = throughput(args.timesteps, args.n_envs)
@@ -119,6 +157,8 @@ def main(argv=None) -> int:
             print(f"  {name.ljust(width)}  {rate:10.0f}")
         ratio = rates["SB3 adapter (batched core): PPO training"] / rates["DummyVecEnv of single envs: PPO training"]
         print(f"  PPO training speed-up of the adapter over DummyVecEnv: {ratio:.2f}x")
+    if args.what == "scaling":
+        scaling(args.timesteps, args.n_envs_list, args.config)
     if args.what in ("pareto", "all"):
         pareto(args.run, args.config, args.episodes, args.seed)
     return 0

@@ -108,17 +108,23 @@ def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
 
 
 def _check_report(report, max_speed):
-    assert set(report["policies"]) >= {"PPO", "heuristic"} and len(report["policies"]) >= 4
+    assert set(report["policies"]) >= {"PPO", "heuristic", "oracle"} and len(report["policies"]) >= 5
     for name, stats in report["policies"].items():
+        # The report's interface: these six metrics, each with mean, low and high.
+        assert set(METRICS) == {"return", "recall", "effective_speed_m_s", "false_alarms_per_km", "phi_mae_deg",
+                                "seconds_per_leak"}
         for key in METRICS:
             m = stats[key]
-            if m["value"] is not None and m["ci_low"] is not None:
-                assert m["ci_low"] - 1e-9 <= m["value"] <= m["ci_high"] + 1e-9, (name, key, m)
-        assert 0.0 <= stats["recall"]["value"] <= 1.0
-        assert 0.0 < stats["effective_speed"]["value"] <= max_speed
-        assert stats["false_alarms_per_km"]["value"] >= 0.0
+            assert set(m) == {"mean", "low", "high"}
+            if m["mean"] is not None and m["low"] is not None:
+                assert m["low"] - 1e-9 <= m["mean"] <= m["high"] + 1e-9, (name, key, m)
+        assert 0.0 <= stats["recall"]["mean"] <= 1.0
+        assert 0.0 < stats["effective_speed_m_s"]["mean"] <= max_speed
+        assert stats["false_alarms_per_km"]["mean"] >= 0.0
         assert stats["counts"]["episodes"] == 3
     assert set(report["dominance"]) == {"PPO", "heuristic"}
+    gap = report["oracle_gap_closed"]
+    assert gap["heuristic"]["mean"] == pytest.approx(0.0) and gap["oracle"]["mean"] == pytest.approx(1.0)
 
 
 def test_evaluate_writes_report_figures_and_is_deterministic(run_dir, tmp_path):

@@ -219,6 +219,32 @@ def versus(results: dict[str, EpisodeResults], candidate: str, other: str, resam
             "met": bool(me["return"] >= it["return"] and not dominated)}
 
 
+def reward_consistency(summary: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Does the return rank policies as "more leaks found per hour, with few false alarms"
+    does? For every pair where one policy is at least as good on recall, effective speed
+    and false alarms per km, and better on one, its mean return should be the higher; the
+    pairs where it is not are listed (an empty list: the reward weights agree)."""
+    names = list(summary)
+    value = {n: {k: summary[n][k]["mean"] for k in ("return", "recall", "effective_speed_m_s", "false_alarms_per_km")}
+             for n in names}
+    violations, pairs = [], 0
+    for a in names:
+        for b in names:
+            va, vb = value[a], value[b]
+            if a == b or None in va.values() or None in vb.values():
+                continue
+            ge = (va["recall"] >= vb["recall"] and va["effective_speed_m_s"] >= vb["effective_speed_m_s"]
+                  and va["false_alarms_per_km"] <= vb["false_alarms_per_km"])
+            strict = (va["recall"] > vb["recall"] or va["effective_speed_m_s"] > vb["effective_speed_m_s"]
+                      or va["false_alarms_per_km"] < vb["false_alarms_per_km"])
+            if ge and strict:
+                pairs += 1
+                if va["return"] < vb["return"]:
+                    violations.append({"better": a, "worse": b, "return_better": va["return"],
+                                       "return_worse": vb["return"]})
+    return {"dominating_pairs": pairs, "violations": violations}
+
+
 def oracle_gap(results: dict[str, EpisodeResults], resamples: np.ndarray, low_name: str = "heuristic",
                high_name: str = "oracle") -> dict[str, dict[str, float | None]]:
     """Each policy's place between the heuristic (0) and the oracle (1) by mean return."""
@@ -436,7 +462,7 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
     if residual:
         space = augmented_space(space)
     model, meta = load_model(path, space)
-    name = str(meta.get("algo", "policy")).upper() + (" (residual)" if residual else "")
+    name = str(meta.get("algo", "policy")).upper()  # report key stays "PPO"; "residual" says which kind
     normalizer = ObservationNormalizer(meta.get("normalization"))
     trained = (ResidualPolicy(model, normalizer, HeuristicPolicy(config), name) if residual
                else SB3Policy(model, normalizer, name))
@@ -463,7 +489,8 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
         save_gif(trace.frames, out / figures["render"], fps=1.0 / (render_every * config.timing.control_period_s))
     report = {
         "leakgym_version": leakgym.__version__,
-        "policy": os.fspath(path), "algo": meta.get("algo"), "policy_timesteps": meta.get("num_timesteps"),
+        "policy": os.fspath(path), "algo": meta.get("algo"), "residual": residual,
+        "policy_timesteps": meta.get("num_timesteps"),
         "detector": spec if isinstance(spec, str) else repr(spec),
         "episodes": episodes, "seeds": [int(seeds[0]), int(seeds[-1])],
         "confidence": CONFIDENCE, "bootstrap_resamples": BOOTSTRAP,
@@ -471,6 +498,7 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
         "dominance": {n: dominance(results, constants, n, resamples) for n in (name, "heuristic")},
         "versus_heuristic": versus(results, name, "heuristic", resamples),
         "oracle_gap_closed": oracle_gap(results, resamples),
+        "reward_consistency": reward_consistency(summary),
         "example_episode_seed": int(seeds[trace_row]),
         "figures": figures,
     }
@@ -499,6 +527,11 @@ def dominance_lines(report: dict[str, Any]) -> list[str]:
         parts = [f"{n} {g['mean']:.2f}" for n, g in gap.items() if g["mean"] is not None
                  and not n.startswith("constant")]
         lines.append("fraction of the heuristic-to-oracle return gap closed: " + ", ".join(parts))
+    rc = report.get("reward_consistency")
+    if rc:
+        bad = ", ".join(f"{v['better']} > {v['worse']}" for v in rc["violations"]) or "none"
+        lines.append(f"reward consistency: {rc['dominating_pairs']} pairs where one policy is better on recall, "
+                     f"speed and false alarms; return disagrees on: {bad}")
     return lines
 
 

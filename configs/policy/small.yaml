@@ -1,31 +1,32 @@
 # Small PPO speed policy for the quickstart (a few minutes on 2 cores).
 # Train: python train.py policy --config configs/policy/small.yaml [--set key=value ...]
-# Frequencies are in env-steps summed over the n_envs robots; every key is checked.
-leakgym/PipeInspection-v0:
+# Residual PPO over the heuristic on PipeInspection-v1 (as configs/policy/ppo.yaml, half the
+# budget). Env-steps are decisions (0.1 s each); every key is checked.
+leakgym/PipeInspection-v1:
   algo: ppo
-  n_envs: 16
-  n_timesteps: 500000
+  n_envs: 32
+  n_timesteps: 200000            # decisions: 1M control steps
   policy: MlpPolicy
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: tanh
-    log_std_init: -1.0
+    log_std_init: -2.0
   normalize:
     norm_obs: true
     norm_reward: true
   env_kwargs:
     detector: matched_filter      # or a classifier checkpoint: runs/classifier/best.pt
-  learning_rate: 3.0e-4
-  n_steps: 512
-  batch_size: 1024
+  residual: true
+  learning_rate: 1.0e-4
+  n_steps: 256
+  batch_size: 2048
   n_epochs: 5
-  gamma: 0.999
+  gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   eval_freq: 100000
   n_eval_episodes: 16
-  save_freq: 250000
-  initial_command: 0.6           # start by driving at 0.6 v_max
+  save_freq: 100000
   seed: 0
   torch_threads: 1

@@ -1,4 +1,4 @@
-"""``leakgym/PipeInspection-v0``: the single Gymnasium environment, a thin shell over the core."""
+"""``leakgym/PipeInspection-v0`` / ``-v1``: the single Gymnasium environment, a thin shell over the core."""
 
 from __future__ import annotations
 
@@ -70,6 +70,32 @@ class PipeInspectionEnv(gym.Env):
     | ``reward_missed`` | at episode end, per leak never found | -10 |
 
     A repeated alarm at a leak already found is a re-check: neither rewarded nor penalised.
+
+    ## Version 1 (``leakgym/PipeInspection-v1``, ``configs/env/v1.yaml``)
+
+    v1 changes the task's timing, observation and reward timing (each a config field whose
+    default is v0's):
+
+    | setting | v0 | v1 | effect |
+    |---|---|---|---|
+    | ``episode.decision_period_s`` | None (20 ms) | 0.1 s | one ``step`` = 5 control steps with the same command; the detector still scores every 20 ms, alarms and rewards accumulate over the repeat, and an episode can end mid-repeat |
+    | ``observation.mode`` | ``both`` | ``features`` | ``both``: force windows then scalars; ``features``: scalars only; ``traces``: windows only |
+    | ``observation.history_bins`` | 0 | 3 | score history over position: ``score_history_-3 .. +3``, the strongest score / threshold ([0, 4]) located in each 0.1 m bin around the robot, behind first |
+    | ``observation.pass_features`` | false | true | ``passes_behind``, ``passes_ahead``: entries into the bin 0.3 m behind / ahead, / 4, [0, 1] (3 entries: the spot was re-checked) |
+    | ``reward.miss_timing`` | ``episode_end`` | ``passed`` | the -10 of a missed leak is charged when the robot is 0.15 + 0.5 m past it, refunded if a later pass finds it; the episode total is v0's |
+
+    v1's observation is ``Box(float32)`` of size 22: the 13 scalars above (same order and
+    bounds, indices 0-12), then the 7 score-history bins (13-19), then the 2 pass counts
+    (20, 21). The decision period was chosen by ``benchmarks/sweep_decision_period.py``:
+
+    | decision period | heuristic return | residual PPO return (1M control steps) | PPO control steps/s |
+    |---|---|---|---|
+    | 0.02 s | 5.93 | SWEEP_002 | SWEEP_002_RATE |
+    | 0.06 s | SWEEP_H006 | SWEEP_006 | SWEEP_006_RATE |
+    | 0.1 s | 5.15 | 5.78 | 15 200 |
+    | 0.2 s | SWEEP_H02 | SWEEP_02 | SWEEP_02_RATE |
+
+    (100 tuning sections, seeds 6000-6099, matched filter; 2-core machine under load.)
 
     ## Starting State
 
