@@ -50,7 +50,7 @@ def test_untrained_residual_policy_is_the_heuristic(detector):
     b, _ = run_episodes(config, detector, HeuristicPolicy(config), seeds)
     np.testing.assert_array_equal(a.episode_return, b.episode_return)
     np.testing.assert_array_equal(a.mission_time, b.mission_time)
-    assert config.decision_steps == 5 and config.observation.mode == "features"
+    assert config.decision_steps == 3 and config.observation.mode == "features"
 
 
 def test_oracle_slows_exactly_in_the_leak_zones(detector):

@@ -81,7 +81,7 @@ def test_decision_period_must_be_a_multiple_of_the_control_period():
         build_config(episode={"decision_period_s": 0.03})
     with pytest.raises(ConfigError, match="decision_period_s"):
         build_config(episode={"decision_period_s": -0.1})
-    assert build_config(version="v1").decision_steps == 5
+    assert build_config(version="v1").decision_steps == 3
     assert build_config().decision_steps == 1
 
 

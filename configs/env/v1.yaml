@@ -5,7 +5,7 @@
 
 # -- task sections (speed-policy issue 8): decisions, observation, reward timing ----------
 episode:
-  decision_period_s: 0.1     # one decision per 5 control steps (sweep: benchmarks/sweep_decision_period.py)
+  decision_period_s: 0.06    # one decision per 3 control steps (sweep: benchmarks/sweep_decision_period.py)
 observation:
   mode: features             # scalar features only (the detector condenses the force windows)
   history_bins: 3            # score history over position: 7 bins of 0.1 m centred on the robot

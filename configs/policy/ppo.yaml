@@ -3,13 +3,13 @@
 # Evaluate: python train.py evaluate --policy RUN --episodes 200 --seed 20000
 # Residual PPO over the hand-written heuristic (agents/speed/residual.py): the action is a
 # correction added to the heuristic's command, starting at zero. Env-steps are decisions of
-# PipeInspection-v1 (0.1 s each: 5 control steps); every key is checked.
+# PipeInspection-v1 (0.06 s each: 3 control steps); every key is checked.
 # Found with: benchmarks/sweep_decision_period.py (decision period) and the runs in
 # benchmarks/README_policy.md (hyperparameters).
 leakgym/PipeInspection-v1:
   algo: ppo
   n_envs: 32
-  n_timesteps: 400000            # decisions: 2M control steps, 40 000 s of simulated inspection
+  n_timesteps: 666667            # decisions: 2M control steps, 40 000 s of simulated inspection
   policy: MlpPolicy
   policy_kwargs:
     net_arch: [64, 64]
@@ -21,11 +21,11 @@ leakgym/PipeInspection-v1:
   env_kwargs:
     detector: matched_filter      # or a classifier checkpoint: runs/classifier/best.pt
   residual: true
-  learning_rate: 1.0e-4
+  learning_rate: 3.0e-4
   n_steps: 256
   batch_size: 2048
   n_epochs: 5
-  gamma: 0.99
+  gamma: 0.994                  # 0.99 per 0.1 s: a discount horizon of about 10 s
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0

@@ -1,11 +1,11 @@
 # Small PPO speed policy for the quickstart (a few minutes on 2 cores).
 # Train: python train.py policy --config configs/policy/small.yaml [--set key=value ...]
 # Residual PPO over the heuristic on PipeInspection-v1 (as configs/policy/ppo.yaml, half the
-# budget). Env-steps are decisions (0.1 s each); every key is checked.
+# budget). Env-steps are decisions (0.06 s each); every key is checked.
 leakgym/PipeInspection-v1:
   algo: ppo
   n_envs: 32
-  n_timesteps: 200000            # decisions: 1M control steps
+  n_timesteps: 333334            # decisions: 1M control steps
   policy: MlpPolicy
   policy_kwargs:
     net_arch: [64, 64]
@@ -17,11 +17,11 @@ leakgym/PipeInspection-v1:
   env_kwargs:
     detector: matched_filter      # or a classifier checkpoint: runs/classifier/best.pt
   residual: true
-  learning_rate: 1.0e-4
+  learning_rate: 3.0e-4
   n_steps: 256
   batch_size: 2048
   n_epochs: 5
-  gamma: 0.99
+  gamma: 0.994                  # 0.99 per 0.1 s: a discount horizon of about 10 s
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0

@@ -78,7 +78,7 @@ class PipeInspectionEnv(gym.Env):
 
     | setting | v0 | v1 | effect |
     |---|---|---|---|
-    | ``episode.decision_period_s`` | None (20 ms) | 0.1 s | one ``step`` = 5 control steps with the same command; the detector still scores every 20 ms, alarms and rewards accumulate over the repeat, and an episode can end mid-repeat |
+    | ``episode.decision_period_s`` | None (20 ms) | 0.06 s | one ``step`` = 3 control steps with the same command; the detector still scores every 20 ms, alarms and rewards accumulate over the repeat, and an episode can end mid-repeat |
     | ``observation.mode`` | ``both`` | ``features`` | ``both``: force windows then scalars; ``features``: scalars only; ``traces``: windows only |
     | ``observation.history_bins`` | 0 | 3 | score history over position: ``score_history_-3 .. +3``, the strongest score / threshold ([0, 4]) located in each 0.1 m bin around the robot, behind first |
     | ``observation.pass_features`` | false | true | ``passes_behind``, ``passes_ahead``: entries into the bin 0.3 m behind / ahead, / 4, [0, 1] (3 entries: the spot was re-checked) |
@@ -88,13 +88,18 @@ class PipeInspectionEnv(gym.Env):
     bounds, indices 0-12), then the 7 score-history bins (13-19), then the 2 pass counts
     (20, 21). The decision period was chosen by ``benchmarks/sweep_decision_period.py``:
 
-    | decision period | heuristic return | residual PPO return (1M control steps) | PPO control steps/s |
+    | decision period | heuristic return | residual PPO return | PPO training, control steps/s |
     |---|---|---|---|
-    | 0.02 s | 5.93 | SWEEP_002 | SWEEP_002_RATE |
-    | 0.06 s | SWEEP_H006 | SWEEP_006 | SWEEP_006_RATE |
+    | 0.02 s (v0) | 5.93 | 7.30 | 11 400 |
+    | **0.06 s (v1)** | **6.06** | 6.44 | 20 000 |
     | 0.1 s | 5.15 | 5.78 | 15 200 |
-    | 0.2 s | SWEEP_H02 | SWEEP_02 | SWEEP_02_RATE |
+    | 0.2 s | 5.06 | 6.21 | 18 200 |
 
+    Residual PPO: ``configs/policy/ppo.yaml`` as of the sweep (learning rate 1e-4), 1M control
+    steps at every period, gamma scaled to the same horizon in seconds, one training seed.
+    0.06 s keeps the heuristic at its best (slower decisions make its re-checks and joint
+    zones coarse) at the highest training rate; one-seed PPO returns vary by about +-0.7
+    between runs, so the PPO column does not separate 0.02 s from 0.06 s.
     (100 tuning sections, seeds 6000-6099, matched filter; 2-core machine under load.)
 
     ## Starting State
