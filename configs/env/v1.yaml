@@ -23,3 +23,15 @@ scenario:
   friction_coefficient_range: [0.3, 0.8] # mu per section, uniform
   seal_time_variation: 0.3               # log-normal spread of the seal time constant
   sensor_gain_variation: 0.052           # with drum_variation's 3 %: 6 % FSR part-to-part spread
+
+# -- task sections (speed-policy issue 8): decisions, observation, reward timing ----------
+episode:
+  decision_period_s: 0.06    # one decision per 3 control steps (sweep: benchmarks/sweep_decision_period.py)
+observation:
+  mode: features             # scalar features only (the detector condenses the force windows)
+  history_bins: 3            # score history over position: 7 bins of 0.1 m centred on the robot
+  history_bin_m: 0.1
+  pass_features: true        # entries into the spots 0.3 m behind and ahead (re-checked or not)
+reward:
+  miss_timing: passed        # charge a miss when the leak is passed, refund it if found later
+  miss_margin_m: 0.5

@@ -1,4 +1,4 @@
-"""``leakgym/PipeInspection-v0``: the single Gymnasium environment, a thin shell over the core."""
+"""``leakgym/PipeInspection-v0`` / ``-v1``: the single Gymnasium environment, a thin shell over the core."""
 
 from __future__ import annotations
 
@@ -70,6 +70,37 @@ class PipeInspectionEnv(gym.Env):
     | ``reward_missed`` | at episode end, per leak never found | -10 |
 
     A repeated alarm at a leak already found is a re-check: neither rewarded nor penalised.
+
+    ## Version 1 (``leakgym/PipeInspection-v1``, ``configs/env/v1.yaml``)
+
+    v1 changes the task's timing, observation and reward timing (each a config field whose
+    default is v0's):
+
+    | setting | v0 | v1 | effect |
+    |---|---|---|---|
+    | ``episode.decision_period_s`` | None (20 ms) | 0.06 s | one ``step`` = 3 control steps with the same command; the detector still scores every 20 ms, alarms and rewards accumulate over the repeat, and an episode can end mid-repeat |
+    | ``observation.mode`` | ``both`` | ``features`` | ``both``: force windows then scalars; ``features``: scalars only; ``traces``: windows only |
+    | ``observation.history_bins`` | 0 | 3 | score history over position: ``score_history_-3 .. +3``, the strongest score / threshold ([0, 4]) located in each 0.1 m bin around the robot, behind first |
+    | ``observation.pass_features`` | false | true | ``passes_behind``, ``passes_ahead``: entries into the bin 0.3 m behind / ahead, / 4, [0, 1] (3 entries: the spot was re-checked) |
+    | ``reward.miss_timing`` | ``episode_end`` | ``passed`` | the -10 of a missed leak is charged when the robot is 0.15 + 0.5 m past it, refunded if a later pass finds it; the episode total is v0's |
+
+    v1's observation is ``Box(float32)`` of size 22: the 13 scalars above (same order and
+    bounds, indices 0-12), then the 7 score-history bins (13-19), then the 2 pass counts
+    (20, 21). The decision period was chosen by ``benchmarks/sweep_decision_period.py``:
+
+    | decision period | heuristic return | residual PPO return | PPO training, control steps/s |
+    |---|---|---|---|
+    | 0.02 s (v0) | 5.93 | 7.30 | 11 400 |
+    | **0.06 s (v1)** | **6.06** | 6.44 | 20 000 |
+    | 0.1 s | 5.15 | 5.78 | 15 200 |
+    | 0.2 s | 5.06 | 6.21 | 18 200 |
+
+    Residual PPO: ``configs/policy/ppo.yaml`` as of the sweep (learning rate 1e-4), 1M control
+    steps at every period, gamma scaled to the same horizon in seconds, one training seed.
+    0.06 s keeps the heuristic at its best (slower decisions make its re-checks and joint
+    zones coarse) at the highest training rate; one-seed PPO returns vary by about +-0.7
+    between runs, so the PPO column does not separate 0.02 s from 0.06 s.
+    (100 tuning sections, seeds 6000-6099, matched filter; 2-core machine under load.)
 
     ## Starting State
 
