@@ -1,6 +1,7 @@
 # Small window dataset for the README quickstart (python train.py dataset --config THIS --out data/small).
 # Each trace holds calls_per_trace successive detector windows (one per 20 ms control step), as the
 # environment passes them; see leakgym/datasets/generate.py.
+env_version: v0            # simulator settings start from this environment version (v0, v1), then `simulator`
 window_samples: 128        # W, samples at 1 kHz
 calls_per_trace: 7         # C: a trace is W + (C - 1) * 20 = 248 samples
 preroll_samples: 192       # dropped before each trace so drum and noise are in steady state
@@ -15,6 +16,9 @@ sampling:
   joint_weight: 0.3
   deposit_weight: 0.3
   speed_change_weight: 0.2
+  # Speed profiles of every trace (any kind): a speed policy jitters, accelerates at the drive's
+  # limit, stops and reverses (leakgym/datasets/profiles.py); weights of the families.
+  profiles: {constant: 0.4, jitter: 0.3, accelerate: 0.1, stop: 0.1, reversal: 0.1}
 splits:
   train: 40000
   val: 6000
@@ -29,8 +33,12 @@ splits:
   # against the Cramer-Rao bound).
   ideal:
     traces: 3000
-    sampling: {leak_fraction: 1.0}
+    sampling: {leak_fraction: 1.0, profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator:
       noise: {roughness: false, vibration: false, drift: false}
       sensor: {fsr_effects: false}
       scenario: {drum_variation: 0.0}
+  # Policy-driven speeds only: jitter, accelerations, stops, reversals (no constant speeds).
+  policy:
+    traces: 4000
+    sampling: {profiles: {constant: 0.0, jitter: 1.0, accelerate: 1.0, stop: 1.0, reversal: 1.0}}

@@ -1,4 +1,5 @@
 # Tiny dataset for the tests and smoke runs (seconds): short windows, few traces.
+env_version: v0            # simulator settings start from this environment version (v0, v1), then `simulator`
 window_samples: 64
 calls_per_trace: 4         # traces of 64 + 3 * 20 = 124 samples
 preroll_samples: 56
@@ -8,6 +9,9 @@ sampling:
   leak_fraction: 0.5
   speed_range: [0.3, 1.1]
   reverse_fraction: 0.25
+  # Speed profiles of every trace (any kind): a speed policy jitters, accelerates at the drive's
+  # limit, stops and reverses (leakgym/datasets/profiles.py); weights of the families.
+  profiles: {constant: 0.4, jitter: 0.3, accelerate: 0.1, stop: 0.1, reversal: 0.1}
 splits:
   train: 400
   val: 160
@@ -19,8 +23,12 @@ splits:
     simulator: {scenario: {drum_variation: 0.12}}
   ideal:
     traces: 40
-    sampling: {leak_fraction: 1.0}
+    sampling: {leak_fraction: 1.0, profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator:
       noise: {roughness: false, vibration: false, drift: false}
       sensor: {fsr_effects: false}
       scenario: {drum_variation: 0.0}
+  # Policy-driven speeds only: jitter, accelerations, stops, reversals (no constant speeds).
+  policy:
+    traces: 80
+    sampling: {profiles: {constant: 0.0, jitter: 1.0, accelerate: 1.0, stop: 1.0, reversal: 1.0}}

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from ..validation import ConfigError, from_dict, require_int, require_interval, require_nonnegative, to_dict
+from .profiles import SpeedProfileParams
 
 # Window kinds: 0 is a leak, the others are the negatives (each a deliberate confounder).
 KIND_NAMES = ("leak", "clean", "joint", "deposit", "speed_change")
@@ -43,6 +44,10 @@ class SamplingParams:
         speed change (a new speed command inside the trace, possibly a reversal).
     speed_change_reverse_fraction : float
         Share of speed changes whose new command reverses the direction of travel.
+    profiles : SpeedProfileParams
+        The speed-profile families every trace (any kind) draws from: constant speed, command
+        jitter, accelerations, stops, reversals (:mod:`.profiles`). The default is constant
+        speeds only, as before.
     """
 
     leak_fraction: float = 0.5
@@ -53,6 +58,7 @@ class SamplingParams:
     deposit_weight: float = 0.3
     speed_change_weight: float = 0.2
     speed_change_reverse_fraction: float = 0.3
+    profiles: SpeedProfileParams = field(default_factory=SpeedProfileParams)
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -126,6 +132,11 @@ class DatasetConfig:
         Environment-style simulator sections (see the module docstring).
     sampling : SamplingParams
     splits : mapping of str to SplitSpec
+    env_version : str
+        The environment version whose simulator settings the dataset starts from
+        (``leakgym.envs.config.version_overrides``: ``"v0"`` is the dataclass defaults); the
+        ``simulator`` sections and each split's overrides apply on top of them, so the same
+        config regenerates its data for a newer physics by changing this one key.
     """
 
     window_samples: int = 128
@@ -135,8 +146,14 @@ class DatasetConfig:
     simulator: Mapping[str, Any] = field(default_factory=dict)
     sampling: SamplingParams = field(default_factory=SamplingParams)
     splits: Mapping[str, SplitSpec] = field(default_factory=dict)
+    env_version: str = "v0"
 
     def __post_init__(self) -> None:
+        from ..envs.config import ENV_VERSIONS
+
+        if self.env_version not in ENV_VERSIONS:
+            raise ConfigError(f"DatasetConfig.env_version={self.env_version!r} is unknown; valid: "
+                              f"{', '.join(ENV_VERSIONS)}")
         require_int("DatasetConfig.window_samples", self.window_samples, minimum=8)
         require_int("DatasetConfig.calls_per_trace", self.calls_per_trace, minimum=1)
         require_int("DatasetConfig.preroll_samples", self.preroll_samples, minimum=0)
@@ -166,7 +183,7 @@ class DatasetConfig:
                 raise ConfigError(f"unknown simulator section(s) "
                                   f"{', '.join(f'splits.{split}.simulator.{k}' for k in unknown)}")
             sections = _merge(sections, spec.simulator)
-        params = build_config(sections).simulator
+        params = build_config(sections, version=self.env_version).simulator
         if spec is not None and spec.noise_scale != 1.0:
             params = dataclasses.replace(params, noise=params.noise.scaled(spec.noise_scale))
         return params
@@ -175,7 +192,10 @@ class DatasetConfig:
         """``(SimulatorParams, SamplingParams)`` of ``split``, validated."""
         spec = self.splits[split]
         try:
-            sampling = from_dict(SamplingParams, {**to_dict(self.sampling), **dict(spec.sampling)},
+            from ..envs.config import _merge
+
+            # Key by key, so a split can change one profile weight and keep the others.
+            sampling = from_dict(SamplingParams, _merge(to_dict(self.sampling), _plain(spec.sampling)),
                                  prefix=f"splits.{split}.sampling.")
             params = self.simulator_params(split)
         except ConfigError as exc:
@@ -196,7 +216,7 @@ class DatasetConfig:
     def to_dict(self) -> dict[str, Any]:
         """The config as plain JSON-able data (what the manifest stores)."""
         return {
-            "window_samples": self.window_samples, "calls_per_trace": self.calls_per_trace,
+            "env_version": self.env_version, "window_samples": self.window_samples, "calls_per_trace": self.calls_per_trace,
             "preroll_samples": self.preroll_samples, "batch_size": self.batch_size,
             "simulator": _plain(self.simulator), "sampling": to_dict(self.sampling),
             "splits": {name: {"traces": s.traces, "noise_scale": s.noise_scale,

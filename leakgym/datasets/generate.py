@@ -1,9 +1,10 @@
 """Dataset generation: draw traces from the batched simulator and write them chunk by chunk.
 
-Each trace is one robot of a :class:`~leakgym.simulator.BatchSimulator` batch, driven at a
-constant speed past at most one feature placed for it (a leak, a joint bead or a deposit),
-or past clean pipe, or through a change of speed command. The simulator does all the
-physics; this module only places features, picks commands and cuts the outputs.
+Each trace is one robot of a :class:`~leakgym.simulator.BatchSimulator` batch, driven with
+one of the speed profiles of :mod:`.profiles` (a constant speed, command jitter, an
+acceleration, a stop, a reversal) past at most one feature placed for it (a leak, a joint
+bead or a deposit), or past clean pipe, or through a change of speed command. The simulator
+does all the physics; this module only places features, picks commands and cuts the outputs.
 
 Geometry of a trace
 -------------------
@@ -16,9 +17,11 @@ position after each sample, ``s_j = x_0 + v (j + 1) T_s``, so a feature placed a
 
 passes the membrane centre at trace sample ``e``: it enters the newest end of call 0's
 window at a uniformly random phase of the control step and then moves through every later
-call, ``S`` samples earlier each time, as it does in the environment. The stored label
-``event_sample`` is not this formula but is read back from the simulator's own kinematics
-output (the sample whose position is nearest ``x_f``).
+call, ``S`` samples earlier each time, as it does in the environment. For the other
+speed profiles the feature goes where the drive's speed loop puts the robot at that sample
+(:func:`.profiles.kinematics`). The stored label ``event_sample`` is not this formula but is
+read back from the simulator's own kinematics output (the sample whose position is nearest
+``x_f``).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from ..simulator import BatchSimulator, SimulatorParams
 from ..validation import ConfigError, require_int, to_dict
 from .config import (KIND_DEPOSIT, KIND_JOINT, KIND_LEAK, KIND_NAMES, KIND_SPEED_CHANGE, DatasetConfig, SamplingParams,
                      dataset_config)
+from .profiles import PROFILE_CONSTANT, command_schedule, draw_profiles, kinematics
 from .storage import FORMAT, NpyAppender, staging_directory, write_manifest
 
 START_POSITION = 2.0  # m; far enough from the section start for a reversing robot
@@ -53,6 +57,8 @@ FIELDS: dict[str, tuple[str, tuple, str, str]] = {
     "pressure": ("float32", (), "Pa", "line pressure (known to the robot)"),
     "direction": ("int8", (), "1", "+1 travelling forward, -1 reversing (sign of the speed at the start)"),
     "kind": ("uint8", (), "1", "0 leak, 1 clean pipe, 2 joint, 3 deposit, 4 speed change"),
+    "profile": ("uint8", (), "1", "speed profile: 0 constant, 1 jitter, 2 accelerate, 3 stop, 4 reversal "
+                                  "(leakgym.datasets.profiles)"),
     "leak": ("bool", (), "1", "a leak passes under the membrane in the trace"),
     "event_sample": ("int16", (), "sample", "trace sample at which the leak/joint/deposit centre is under the "
                                             "membrane centre, from the simulator's kinematics (-1: no feature); "
@@ -76,9 +82,11 @@ def _uniform(rng: np.random.Generator, bounds, n: int) -> np.ndarray:
     return rng.uniform(bounds[0], bounds[1], n)
 
 
-def draw_batch(params: SimulatorParams, sampling: SamplingParams, n: int, rng: np.random.Generator) -> dict:
-    """Draw the random settings of ``n`` traces (every quantity for every row, so the draws
-    consumed do not depend on the kinds drawn)."""
+def draw_batch(params: SimulatorParams, sampling: SamplingParams, n: int, rng: np.random.Generator,
+               steps: int = 1) -> dict:
+    """Draw the random settings of ``n`` traces over ``steps`` control steps (every quantity
+    for every row, so the draws consumed do not depend on the kinds drawn). The speed
+    profiles are drawn last, so the other draws are those of datasets made before them."""
     sc = params.scenario
     kind = rng.choice(len(KIND_NAMES), size=n, p=np.asarray(sampling.kind_probabilities))
     direction = np.where(rng.uniform(size=n) < sampling.reverse_fraction, -1, 1).astype(np.int8)
@@ -99,6 +107,7 @@ def draw_batch(params: SimulatorParams, sampling: SamplingParams, n: int, rng: n
         noise_key=rng.integers(0, 2**63, n, dtype=np.int64),
         vibration_phase=rng.uniform(0.0, 2.0 * math.pi, n),
     )
+    out.update(draw_profiles(sampling.profiles, sampling.speed_range, n, steps, rng))
     return out
 
 
@@ -126,10 +135,30 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
     steps = -(-(config.preroll_samples + length) // s)  # preroll rounded up to whole control steps
     preroll = steps * s - length
     ts = params.timing.sample_period_s
-    d = draw_batch(params, sampling, n, rng)
+    d = draw_batch(params, sampling, n, rng, steps)
     kind, speed = d["kind"], d["speed"]
     event = w - 1 - d["phase_u"]
     x_feature = START_POSITION + speed * (preroll + event + 1 + d["delta"]) * ts
+    vmax = params.robot.max_speed
+    first_step = preroll // s
+    commands = command_schedule(d, speed, steps, first_step, vmax)
+    varying = d["profile"] != PROFILE_CONSTANT
+    if varying.any():
+        rows = np.flatnonzero(varying)
+        timing, robot = params.timing, params.robot
+        pos, vel = kinematics(START_POSITION, speed[rows], commands[rows], s, timing.substeps_per_sample,
+                              timing.substep_s, robot.speed_time_constant_s, robot.max_acceleration)
+        # A feature passed at (nearly) standstill makes no pulse (friction has not built up):
+        # move its event to the robot's next sample at speed, else its last one before.
+        moving = np.abs(vel[:, preroll:]) >= max(2.0 * params.contact.smoothing_speed, 0.5 * sampling.speed_range[0])
+        e = event[rows]
+        later = moving & (np.arange(length)[None, :] >= e[:, None])
+        earlier = moving & (np.arange(length)[None, :] < e[:, None])
+        e = np.where(moving[np.arange(rows.size), e], e,
+                     np.where(later.any(axis=1), np.argmax(later, axis=1),
+                              np.where(earlier.any(axis=1), length - 1 - np.argmax(earlier[:, ::-1], axis=1), e)))
+        at, r = preroll + e, np.arange(rows.size)
+        x_feature[rows] = pos[r, at] + d["delta"][rows] * vel[r, at] * ts
     band, approach = params.contact.band_length, params.contact.approach_length
     nan = np.full(n, np.nan)
     confounder_size = np.where(kind == KIND_JOINT, d["joint_size"], np.where(kind == KIND_DEPOSIT,
@@ -149,19 +178,17 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
             row = None
         scenarios.append(_scenario(d, i, row))
     # Speed changes: a new command at a step inside the trace (never in the preroll).
-    first_step = preroll // s
     change_step = first_step + np.minimum((d["change_fraction"] * (steps - first_step)).astype(np.int64),
                                           steps - first_step - 1)
     new_speed = np.where(d["change_reverse"], -np.sign(speed), np.sign(speed)) * d["change_speed"]
     changing = kind == KIND_SPEED_CHANGE
-    vmax = params.robot.max_speed
 
     sim = BatchSimulator(params, n, samples_per_step=s)
     for i, scenario in enumerate(scenarios):
         sim.load(i, scenario, position=START_POSITION, speed=float(speed[i]))
     forces, kin, truth = (np.empty((n, length, 2)) for _ in range(3))
     for step in range(steps):
-        out = sim.step(np.where(changing & (step >= change_step), new_speed, speed) / vmax)
+        out = sim.step(np.where(changing & (step >= change_step), new_speed, commands[:, step]) / vmax)
         start = step * s - preroll  # trace index of this step's first sample
         lo = max(start, 0)
         if start + s > 0:
@@ -173,7 +200,8 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
     leak = kind == KIND_LEAK
     out: dict[str, np.ndarray] = dict(
         forces=forces.astype(np.float32), speed=kin[..., 1].astype(np.float32),
-        pressure=d["pressure"].astype(np.float32), direction=d["direction"], kind=kind, leak=leak,
+        pressure=d["pressure"].astype(np.float32), direction=d["direction"], kind=kind,
+        profile=d["profile"], leak=leak,
         event_sample=np.where(has_feature, nearest, -1).astype(np.int16),
         phi=np.where(leak, d["phi"], np.nan).astype(np.float32),
         diameter=np.where(leak, d["diameter"], np.nan).astype(np.float32),
