@@ -42,9 +42,12 @@ def file_digests(directory: Path) -> dict[str, str]:
             for p in sorted(directory.rglob("*")) if p.is_file()}
 
 
+CONSTANT = {"constant": 1.0, "jitter": 0.0, "accelerate": 0.0, "stop": 0.0, "reversal": 0.0}
+
+
 @pytest.fixture(scope="module")
 def batch():
-    config = dataset_config(TINY)
+    config = dataset_config(TINY, sampling={"profiles": CONSTANT})
     params, sampling = config.split_params("train")
     return config, params, simulate_batch(params, sampling, config, 96, np.random.default_rng(3))
 
@@ -97,7 +100,7 @@ def test_leak_traces_are_reproduced_from_their_labels():
     config = dataset_config(TINY, simulator={"noise": {"sensor_white": False, "roughness": False,
                                                        "vibration": False, "drift": False},
                                              "scenario": {"drum_variation": 0.0}},
-                            sampling={"leak_fraction": 1.0})
+                            sampling={"leak_fraction": 1.0, "profiles": CONSTANT})
     params, sampling = config.split_params("train")
     data = simulate_batch(params, sampling, config, 6, np.random.default_rng(11))
     trace, pre = config.trace_samples("train"), 400
@@ -240,3 +243,77 @@ def test_split_settings_override_the_common_ones():
     # The manifest's config rebuilds the same config.
     assert dataset_config(json.loads(json.dumps(config.to_dict()))) == config
     assert dataclasses.replace(config) == config
+
+
+POLICY = {"constant": 0.0, "jitter": 1.0, "accelerate": 1.0, "stop": 1.0, "reversal": 1.0}
+
+
+def test_speed_profiles_follow_the_drive_and_place_the_features():
+    """Policy-like profiles: the NumPy speed loop that places the features reproduces the
+    simulator's kinematics, each family's commands have its shape, and every feature is
+    passed where the simulator's own position says, at speed."""
+    from leakgym.datasets.generate import START_POSITION
+    from leakgym.datasets.profiles import (PROFILE_ACCELERATE, PROFILE_JITTER, PROFILE_NAMES, PROFILE_REVERSAL,
+                                           PROFILE_STOP, kinematics)
+
+    config = dataset_config(TINY, sampling={"profiles": POLICY})
+    params, sampling = config.split_params("train")
+    data = simulate_batch(params, sampling, config, 120, np.random.default_rng(5))
+    profile, commands, pre = data["profile"], data["commands"], data["preroll"]
+    assert set(np.unique(profile)) == set(range(1, len(PROFILE_NAMES)))
+    t, r = params.timing, params.robot
+    pos, vel = kinematics(START_POSITION, data["start_speed"], commands,
+                          t.samples_per_control_step, t.substeps_per_sample, t.substep_s, r.speed_time_constant_s,
+                          r.max_acceleration)
+    np.testing.assert_allclose(pos[:, pre:], data["position"], atol=1e-9)
+    np.testing.assert_allclose(vel[:, pre:], data["speed"], atol=1e-6)
+    # The drive's limit holds, and the accelerations reach it.
+    accel = np.diff(data["speed"], axis=1) * t.sample_rate_hz
+    assert np.abs(accel).max() <= r.max_acceleration * (1 + 1e-4)
+    assert np.abs(accel[profile == PROFILE_ACCELERATE]).max() > 0.99 * r.max_acceleration
+    assert np.all(np.abs(commands) <= r.max_speed)
+    v0 = data["start_speed"][:, None]
+    jitter = profile == PROFILE_JITTER
+    assert np.all(np.abs(commands[jitter] - v0[jitter]).max(axis=1) > 0)
+    stop = (profile == PROFILE_STOP) & (data["kind"] != SPEED_CHANGE)
+    zeros = commands[stop] == 0
+    assert np.all(zeros.any(axis=1)) and np.all(zeros.sum(axis=1) <= sampling.profiles.stop_steps[1])
+    assert np.all(np.where(zeros, v0[stop], commands[stop]) == v0[stop])  # back to v_0 after the stop
+    rev = (profile == PROFILE_REVERSAL) & (data["kind"] != SPEED_CHANGE)
+    assert np.all(np.sign(commands[rev][:, -1]) == -np.sign(v0[rev][:, 0]))
+    has_feature = data["event_sample"] >= 0
+    nearest = np.argmin(np.abs(data["position"] - data["feature_position"][:, None]), axis=1)
+    np.testing.assert_array_equal(data["event_sample"][has_feature], nearest[has_feature])
+    gap = np.abs(data["position"][has_feature, data["event_sample"][has_feature]] - data["feature_position"][has_feature])
+    assert gap.max() < 1.5e-3  # within a sample's travel at the fastest speed
+    leak = data["leak"]
+    at_event = np.abs(data["speed"][leak, data["event_sample"][leak]])
+    assert np.all(at_event >= 0.5 * sampling.speed_range[0]) and np.all(data["fz_peak"][leak] > 0)
+
+
+def test_jitter_holds_each_value_for_its_steps():
+    from leakgym.datasets.profiles import SpeedProfileParams, command_schedule, draw_profiles
+
+    params = SpeedProfileParams(constant=0.0, jitter=1.0, jitter_hold_steps=(3, 3), jitter_std=(0.1, 0.1))
+    draw = draw_profiles(params, (0.5, 0.5), 200, 40, np.random.default_rng(0))
+    commands = command_schedule(draw, np.full(200, 0.5), 40, 10, 1.3)
+    changes = np.diff(commands, axis=1) != 0
+    for row, phase in zip(changes, np.floor(draw["jitter_phase"] * 3).astype(int)):
+        steps = np.flatnonzero(row) + 1  # first step of each new value
+        assert np.all((steps + phase) % 3 == 0)
+    assert abs(np.std(commands - 0.5) - 0.1) < 0.01
+
+
+def test_env_version_sets_the_simulator_under_the_datasets_own_sections(monkeypatch):
+    import leakgym.envs.config as env_config
+
+    overlay = {"noise": {"sensor_noise_std": 0.05, "drift": False}}
+    monkeypatch.setattr(env_config, "version_overrides",
+                        lambda version: overlay if version == "v1" else {})
+    config = dataset_config(TINY, env_version="v1", simulator={"noise": {"sensor_noise_std": 0.02}})
+    params = config.simulator_params("train")
+    assert params.noise.sensor_noise_std == 0.02 and params.noise.drift is False
+    base = dataset_config(TINY).simulator_params("train")
+    assert base.noise.drift is True and config.to_dict()["env_version"] == "v1"
+    with pytest.raises(ConfigError, match="env_version"):
+        dataset_config(TINY, env_version="v9")

@@ -113,8 +113,8 @@ def evaluate_main(argv: list[str]) -> int:
     parser.add_argument("--checkpoint", required=True, help="classifier checkpoint (best.pt)")
     parser.add_argument("--data", required=True, help="dataset directory")
     parser.add_argument("--out", required=True, help="directory for metrics.json and the plots")
-    parser.add_argument("--splits", default="test,ood", help="comma-separated splits for the detection metrics "
-                                                             "(default test,ood; missing ones are skipped)")
+    parser.add_argument("--splits", default="test,ood,policy", help="comma-separated splits for the detection metrics "
+                                                             "(default test,ood,policy; missing ones are skipped)")
     parser.add_argument("--ideal-split", default="ideal", help="split for phi against the bound (default ideal)")
     parser.add_argument("--max-traces", type=int, default=0, help="use at most this many traces per split (0: all)")
     parser.add_argument("--crb-traces", type=int, default=600, help="ideal traces whose bound is computed (default 600)")

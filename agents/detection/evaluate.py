@@ -52,7 +52,7 @@ SUBSET = {"min_diameter_mm": 2.0, "min_pressure_bar": 2.0}
 class EvaluationOptions:
     """What to evaluate (see ``train.py evaluate-detector --help``)."""
 
-    splits: tuple[str, ...] = ("test", "ood")
+    splits: tuple[str, ...] = ("test", "ood", "policy")
     ideal_split: str = "ideal"
     max_traces: int = 0
     crb_traces: int = 600

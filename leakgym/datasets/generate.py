@@ -127,8 +127,9 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
     -------
     dict
         Every field of ``FIELDS``, and ``feature_position`` (m),
-        ``position`` (n, L) (m) and ``truth`` (n, L, 2) (N), which are not stored but let
-        tests check the labels against the simulator.
+        ``position`` (n, L) (m), ``truth`` (n, L, 2) (N), the signed speed ``commands``
+        (n, steps) (m/s), the ``start_speed`` (m/s) and the ``preroll`` (samples), which are not stored but let tests
+        check the labels against the simulator.
     """
     w, s = config.window_samples, params.timing.samples_per_control_step
     length = w + (config.calls_per_trace - 1) * s
@@ -209,6 +210,8 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
         other_fz_peak=np.abs(truth[..., 1]).max(axis=1).astype(np.float32),
         confounder_size=confounder_size.astype(np.float32), confounder_load=confounder_load.astype(np.float32),
         feature_position=np.where(has_feature, x_feature, np.nan), position=kin[..., 0], truth=truth,
+        commands=np.where(changing[:, None] & (np.arange(steps)[None, :] >= change_step[:, None]),
+                          new_speed[:, None], commands), start_speed=speed, preroll=preroll,
     )
     return out
 
