@@ -273,3 +273,34 @@ def test_set_overrides_parse_as_yaml():
         "training": {"epochs": 5}, "model": {"channels": [4, 4]}, "tensorboard": False}
     with pytest.raises(ConfigError, match="key=value"):
         parse_overrides(["training.epochs"])
+
+
+def test_drawn_calls_lie_in_the_trace_and_hold_the_leak_where_labelled():
+    """Every event position a speed profile can give (early, in the band, late, past every
+    call's band): the drawn calls exist, positives hold the leak in the band, out-of-band
+    leak calls hold it outside the band, and leak-free traces give any call."""
+    from leakgym_agents.detection.train import TraceTensors
+
+    window, stride, calls = 64, 20, 4
+    length = window + (calls - 1) * stride
+    event = torch.arange(0, length)
+    n = event.numel()
+    leak = torch.ones(n)
+    leak[::5] = 0.0
+    event = torch.where(leak > 0.5, event, torch.full_like(event, -1))
+    zeros = torch.zeros(n)
+    tensors = TraceTensors(forces=torch.zeros(n, length, 2), speed=torch.ones(n, length), pressure=zeros, leak=leak,
+                           phi=zeros, fz=zeros + 1.0, diameter=zeros + 1e-3, event=event, window=window,
+                           stride=stride, calls=calls)
+    band = (4, 40)
+    for seed in range(20):
+        rows, k, target = tensors.draw_calls(torch.Generator().manual_seed(seed), band, out_of_band_fraction=0.5)
+        assert torch.all((k >= 0) & (k < calls))
+        lag = event[rows] - k * stride
+        pos = target > 0.5
+        assert torch.all((lag[pos] >= band[0]) & (lag[pos] <= band[1]))
+        out = (leak[rows] > 0.5) & ~pos
+        assert torch.all((lag[out] >= 0) & (lag[out] < window)) and torch.all((lag[out] < band[0]) | (lag[out] > band[1]))
+        assert torch.all(leak[rows][pos] > 0.5)
+        batch = tensors.batch(rows, k, target)
+        assert batch["forces"].shape == (rows.numel(), window, 2)

@@ -95,14 +95,17 @@ class TraceTensors:
         calls = first + torch.minimum((u * span).long(), span - 1)
         positive = self.leak > 0.5
         # Calls holding the leak at all: lag = event - k S in [0, W).
+        # (Under a policy-like speed profile the event may sit late in the trace, so the band
+        # can be empty and every call that holds the leak lie before it.)
         k_min = torch.div(self.event - self.window + self.stride, self.stride, rounding_mode="floor").clamp_min(0)
         k_max = torch.div(self.event, self.stride, rounding_mode="floor").clamp_max(self.calls - 1)
-        before = (first - k_min).clamp_min(0)
-        after = (k_max - last).clamp_min(0)
+        before = (torch.minimum(first, k_max + 1) - k_min).clamp_min(0)
+        after_start = torch.maximum(last + 1, k_min)
+        after = (k_max - after_start + 1).clamp_min(0)
         outside = before + after
         use_out = positive & pick_out & (outside > 0)
         j = torch.minimum((u * outside.clamp_min(1)).long(), (outside - 1).clamp_min(0))
-        out_calls = torch.where(j < before, k_min + j, last + 1 + (j - before))
+        out_calls = torch.where(j < before, k_min + j, after_start + (j - before))
         calls = torch.where(use_out, out_calls, calls)
         target = (positive & ~use_out).to(torch.float32)
         rows = torch.nonzero((last >= first) | use_out).squeeze(1)
