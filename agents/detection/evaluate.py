@@ -203,15 +203,15 @@ def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
 
 
 def false_alarms_per_km(detector, sections: Mapping[str, Any], distance: float, speed: float, n_envs: int,
-                        seed: int, progress: bool = False) -> dict[str, float]:
+                        seed: int, progress: bool = False, version: str = "v0") -> dict[str, float]:
     """Drive ``n_envs`` robots at constant ``speed`` through leak-free sections (the default
-    joints and deposits) of ``PipeInspection-v0``'s vector env until they have covered
+    joints and deposits) of the ``version`` environment's vector env until they have covered
     ``distance`` m together; every alarm is false. Returns alarms, km and alarms per km."""
-    from leakgym.envs.config import _merge
+    from leakgym.envs.config import _merge, build_config
     from leakgym.envs.vector import PipeInspectionVectorEnv
     from leakgym.progress import progress_bar
 
-    config = _merge(dict(sections), {"scenario": {"leak_count_range": [0, 0]}})
+    config = build_config(_merge(dict(sections), {"scenario": {"leak_count_range": [0, 0]}}), version=version)
     env = PipeInspectionVectorEnv(n_envs, config=config, detector=detector)
     vmax = env.config.robot.max_speed
     if speed > vmax:
@@ -330,7 +330,7 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
         for name, method in methods.items():
             metrics["false_alarms_per_km"][name] = false_alarms_per_km(
                 method, sections, options.km_distance, options.km_speed, options.km_envs, options.seed,
-                options.progress)
+                options.progress, version=config.env_version)
     for split_name, block in metrics["splits"].items():
         for name, m in block.get("methods", {}).items():
             if name in metrics["false_alarms_per_km"]:
