@@ -26,7 +26,7 @@ STATS = {"force_scale": [0.05, 0.05], "speed_scale": [0.05], "cond_mean": [0.6, 
          "cond_std": [0.3, 0.01, 1.4e5], "size_mean": [-1.0, -6.0], "size_std": [1.0, 0.5]}
 
 
-def write_checkpoint(path, threshold: float = 0.7) -> None:
+def write_checkpoint(path, threshold: float = 0.7, **detector) -> None:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(0)
         model = LeakNet(WINDOW, ModelParams(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16,
@@ -34,7 +34,7 @@ def write_checkpoint(path, threshold: float = 0.7) -> None:
     model.set_normalisation(STATS)
     save_checkpoint(path, {"config": {}, "model": to_dict(model.params), "normalisation": model.normalisation(),
                            "detector": {"window_samples": WINDOW, "sample_rate_hz": 1000.0, "stride": 20,
-                                        "threshold": threshold},
+                                        "threshold": threshold, **detector},
                            "state_dict": model.state_dict()})
 
 
@@ -129,3 +129,35 @@ def test_mismatches_are_refused(checkpoint, tmp_path):
     assert TorchDetector.from_checkpoint(last, threshold=2.0).threshold == 2.0
     with pytest.raises(ConfigError, match="neither a detector name"):
         gym.make(ENV_ID, detector=str(tmp_path / "weights.bin"))
+
+
+def test_temperature_scaling_recovers_the_concentration_and_intervals_cover():
+    """Angles drawn from von Mises laws of known concentrations: the fitted temperature undoes
+    a deliberate 3x overconfidence, and the 90 % intervals of the true laws cover 90 %."""
+    from leakgym.learned.calibration import fit_temperature, interval_half_width
+
+    rng = np.random.default_rng(0)
+    kappa = np.exp(rng.uniform(-1.0, 8.0, 40000))
+    phi = rng.uniform(0.0, 2 * np.pi, kappa.size)
+    error = rng.vonmises(0.0, kappa)
+    assert abs(fit_temperature(3.0 * kappa, phi + error, phi) - 1 / 3) < 0.01
+    width = interval_half_width(kappa, 0.9)
+    assert abs(np.mean(np.abs(error) <= width) - 0.9) < 0.006
+    # Large concentrations: the normal limit 1.645 / sqrt(kappa); none: 90 % of the circle.
+    np.testing.assert_allclose(interval_half_width([1e4, 1e5]), 1.6448536 / np.sqrt([1e4, 1e5]), rtol=1e-3)
+    assert abs(interval_half_width(1e-6) - 0.9 * np.pi) < 1e-2
+
+
+def test_the_checkpoints_temperature_scales_the_concentration(checkpoint, tmp_path):
+    plain = TorchDetector.from_checkpoint(checkpoint)
+    path = tmp_path / "scaled.pt"
+    write_checkpoint(path, phi_concentration_scale=0.25)
+    scaled = TorchDetector.from_checkpoint(path)
+    windows = random_windows(16)
+    a, b = plain.predict(*windows), scaled.predict(*windows)
+    np.testing.assert_allclose(b["phi_concentration"], 0.25 * a["phi_concentration"], rtol=1e-12)
+    assert np.all(b["phi_half_width_90"] >= a["phi_half_width_90"])
+    np.testing.assert_array_equal(a["phi"], b["phi"])
+    write_checkpoint(path, phi_concentration_scale=-1.0)
+    with pytest.raises(CheckpointError, match="phi_concentration_scale"):
+        TorchDetector.from_checkpoint(path)

@@ -112,7 +112,7 @@ def score_calls(method, split: TraceSplit, rows: np.ndarray, chunk: int = 4096) 
         if isinstance(method, TorchDetector):
             pred = method.predict(forces, speed, pressure)
             res = {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
-                   "diameter": pred["diameter"]}
+                   "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
         else:
             o = method.score_windows(forces, speed, pressure)
             res = {"score": o.score, "phi": o.phi, "size": o.size, "lag": o.lag}
@@ -194,6 +194,16 @@ def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
                    "phi": error_summary(err[subset])},
         "_roc": (fpr, tpr),
     }
+    if "phi_half_width_90" in ev:
+        covered = err <= ev["phi_half_width_90"]
+        out["phi_interval_90"] = {
+            "coverage": float(np.mean(covered[leak])) if leak.any() else float("nan"),
+            "median_half_width_deg": float(np.degrees(np.median(ev["phi_half_width_90"][leak]))) if leak.any()
+            else float("nan"),
+            "by_diameter_mm": [{"range": [lo, hi], "n": int(sel.sum()),
+                                "coverage": float(np.mean(covered[sel])) if sel.any() else float("nan")}
+                               for lo, hi in zip(DIAMETER_BINS_MM[:-1], DIAMETER_BINS_MM[1:])
+                               for sel in [leak & (diameter_mm >= lo) & (diameter_mm < hi)]]}
     if "diameter" in ev:
         d_hat = ev["diameter"] * 1e3
         out["diameter"] = {**_size_errors(d_hat[leak], diameter_mm[leak]),

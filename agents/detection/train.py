@@ -25,6 +25,7 @@ import torch
 from leakgym import __version__
 from leakgym.datasets import TraceSplit, load_dataset
 from leakgym.io import atomic_write_json, sha256_file
+from leakgym.learned.calibration import fit_temperature
 from leakgym.learned.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from leakgym.learned.model import LeakNet, detection_score, run_model
 from leakgym.validation import ConfigError, to_dict
@@ -352,6 +353,8 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                        "training": training_state}
             if improved:
                 threshold = _threshold(model, val, neg_rows, tc.threshold_false_alarm_rate)
+                threshold["phi_concentration_scale"] = _temperature(model, val, *val_draw)
+                metrics["phi_concentration_scale"] = threshold["phi_concentration_scale"]
                 save_checkpoint(out_dir / "best.pt", {**payload, "detector": {**detector_info, **threshold},
                                                       "metrics": metrics})
             save_checkpoint(out_dir / "last.pt", {**payload, "detector": {**detector_info, "threshold": math.inf,
@@ -391,6 +394,24 @@ def _threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: 
     scores = np.concatenate(scores)
     return {"threshold": threshold_for_rate(scores, rate), "false_alarm_rate": rate,
             "threshold_windows": int(scores.size)}
+
+
+def _temperature(model: LeakNet, val: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,
+                 target: torch.Tensor) -> float:
+    """Temperature ``tau`` of the angle concentration (:mod:`leakgym.learned.calibration`),
+    fitted on the validation windows holding a leak in the detection band."""
+    keep = target > 0.5
+    rows, calls = rows[keep], calls[keep]
+    kappa, phi_hat, phi = [], [], []
+    for start in range(0, rows.numel(), 8192):
+        b = val.batch(rows[start:start + 8192], calls[start:start + 8192])
+        out = run_model(model, b["forces"], b["speed"], b["pressure"])
+        kappa.append(out["phi_concentration"])
+        phi_hat.append(out["phi"])
+        phi.append(b["phi"].numpy())
+    if not kappa:
+        return 1.0
+    return fit_temperature(np.concatenate(kappa), np.concatenate(phi_hat), np.concatenate(phi))
 
 
 def _json_safe(value: Any) -> Any:

@@ -16,7 +16,8 @@ import numpy as np
 import torch
 
 from ..detectors.protocol import DetectorOutput
-from ..validation import ConfigError, require_finite, require_int
+from ..validation import ConfigError, require_finite, require_int, require_positive
+from .calibration import interval_half_width
 from .checkpoint import CheckpointError, load_model
 from .model import LeakNet, run_model
 
@@ -38,6 +39,9 @@ class TorchDetector:
         Windows per forward pass (larger batches are split).
     info : dict, optional
         What the checkpoint says about itself (config, dataset, metrics).
+    phi_concentration_scale : float
+        Temperature ``tau`` of the angle head's concentration, fitted on validation
+        (:mod:`.calibration`); 1 for checkpoints without one.
 
     Attributes
     ----------
@@ -46,8 +50,11 @@ class TorchDetector:
     """
 
     def __init__(self, model: LeakNet, threshold: float, sample_rate_hz: float, device: str = "cpu",
-                 batch_size: int = 2048, info: dict[str, Any] | None = None) -> None:
+                 batch_size: int = 2048, info: dict[str, Any] | None = None,
+                 phi_concentration_scale: float = 1.0) -> None:
         self.threshold = require_finite("TorchDetector.threshold", threshold)
+        self.phi_concentration_scale = require_positive("TorchDetector.phi_concentration_scale",
+                                                        phi_concentration_scale)
         self.window_samples = int(model.window_samples)
         self.sample_rate_hz = float(sample_rate_hz)
         self.batch_size = require_int("TorchDetector.batch_size", batch_size, minimum=1)
@@ -86,7 +93,12 @@ class TorchDetector:
                                       "training state); use best.pt or pass threshold=")
         info = {key: data.get(key) for key in ("config", "dataset", "metrics", "detector")}
         info["path"] = os.fspath(path)
-        return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info)
+        scale = stored.get("phi_concentration_scale", 1.0)
+        if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+            raise CheckpointError(f"checkpoint {os.fspath(path)!r}: detector.phi_concentration_scale={scale!r} "
+                                  "is not a positive number")
+        return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info,
+                   phi_concentration_scale=float(scale))
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
@@ -108,9 +120,13 @@ class TorchDetector:
 
     def predict(self, forces, speed, pressure) -> dict[str, np.ndarray]:
         """All outputs: ``score``, ``probability``, ``logit``, ``phi`` (rad), ``fz`` (N),
-        ``diameter`` (m) and ``lag`` (samples, fractional), each (N,) float64."""
+        ``diameter`` (m), ``lag`` (samples, fractional), the calibrated ``phi_concentration``
+        and ``phi_half_width_90`` (rad: ``phi`` +- it is the 90 % interval), each (N,) float64."""
         forces, speed, pressure = self._check(forces, speed, pressure)
-        return run_model(self.model, forces, speed, pressure, self.batch_size)
+        out = run_model(self.model, forces, speed, pressure, self.batch_size)
+        out["phi_concentration"] = out["phi_concentration"] * self.phi_concentration_scale
+        out["phi_half_width_90"] = interval_half_width(out["phi_concentration"], 0.9)
+        return out
 
     def score_windows(self, forces, speed, pressure) -> DetectorOutput:
         """The detector protocol: score, phi, size (peak ``|F_z|``, N) and lag per window."""
