@@ -85,6 +85,35 @@ def main(argv: list[str] | None = None) -> int:
     rows.append(("ROC-AUC, leaks >= 2 mm at >= 2 bar", f"{sub['roc_auc']:.4f}", ">= 0.99", verdict(sub["roc_auc"] >= 0.99)))
     rows.append(("phi MAE deg, leaks >= 2 mm at >= 2 bar", f"{sub['phi']['mae_deg']:.2f}", "<= 5",
                  verdict(sub["phi"]["mae_deg"] <= 5.0)))
+    if mf:
+        for m_bin, f_bin in zip(model["phi"]["by_diameter_mm"], mf["phi"]["by_diameter_mm"]):
+            lo, hi = m_bin["range"]
+            if lo >= 1.5 and m_bin["n"]:
+                rows.append((f"test phi MAE deg, {lo:g}-{hi:g} mm: model / MF",
+                             f"{m_bin['mae_deg']:.2f} / {f_bin['mae_deg']:.2f}", "model <= MF",
+                             verdict(m_bin["mae_deg"] <= f_bin["mae_deg"])))
+    interval = model.get("phi_interval_90")
+    if interval:
+        for b in interval["by_diameter_mm"]:
+            lo, hi = b["range"]
+            if lo >= 2.0 and b["n"]:
+                rows.append((f"90% phi interval coverage, {lo:g}-{hi:g} mm", f"{b['coverage']:.3f} (n {b['n']})",
+                             "0.85-0.95", verdict(0.85 <= b["coverage"] <= 0.95)))
+    for split in ("ood", "policy"):
+        block = metrics["splits"].get(split, {}).get("methods", {})
+        if "leaknet" not in block:
+            continue
+        s_model, s_mf = block["leaknet"]["subset"], block.get("matched_filter", {}).get("subset")
+        rows.append((f"{split} split ROC-AUC, >= 2 mm at >= 2 bar: model / MF",
+                     f"{s_model['roc_auc']:.4f} / {s_mf['roc_auc']:.4f}" if s_mf else f"{s_model['roc_auc']:.4f} / -",
+                     "model >= MF", verdict(None if s_mf is None else s_model["roc_auc"] >= s_mf["roc_auc"])))
+        rows.append((f"{split} split phi MAE deg, >= 2 mm at >= 2 bar: model / MF",
+                     f"{s_model['phi']['mae_deg']:.2f} / {s_mf['phi']['mae_deg']:.2f}" if s_mf
+                     else f"{s_model['phi']['mae_deg']:.2f} / -", "model <= MF",
+                     verdict(None if s_mf is None else s_model["phi"]["mae_deg"] <= s_mf["phi"]["mae_deg"])))
+        rows.append((f"{split} split ROC-AUC (all leaks): model / MF",
+                     f"{block['leaknet']['roc_auc']:.4f} / {block['matched_filter']['roc_auc']:.4f}"
+                     if "matched_filter" in block else f"{block['leaknet']['roc_auc']:.4f} / -", "(reported)", ""))
     if "input_reconstruction" in test:
         ir = test["input_reconstruction"]
         rows.append(("test ROC-AUC / phi MAE, input reconstruction", f"{ir['roc_auc']:.4f} / "

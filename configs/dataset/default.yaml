@@ -22,12 +22,16 @@ sampling:
 splits:
   train: 160000
   val: 16000
-  test: 16000
+  # Constant speeds only, as the earlier datasets' test split (comparable figures); the policy
+  # split below holds the policy-driven speeds.
+  test:
+    traces: 16000
+    sampling: {profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
   # Out of distribution: drum spread 4x the training one, noise doubled, speeds never trained on.
   ood:
     traces: 16000
     noise_scale: 2.0
-    sampling: {speed_range: [1.1, 1.3]}
+    sampling: {speed_range: [1.1, 1.3], profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator: {scenario: {drum_variation: 0.12}}
   # Idealised: white sensor noise only, nominal drum, no FSR effects; leaks only (phi error
   # against the Cramer-Rao bound).

@@ -15,11 +15,15 @@ sampling:
 splits:
   train: 400
   val: 160
-  test: 160
+  # Constant speeds only, as the earlier datasets' test split (comparable figures); the policy
+  # split below holds the policy-driven speeds.
+  test:
+    traces: 160
+    sampling: {profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
   ood:
     traces: 80
     noise_scale: 2.0
-    sampling: {speed_range: [1.1, 1.3]}
+    sampling: {speed_range: [1.1, 1.3], profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator: {scenario: {drum_variation: 0.12}}
   ideal:
     traces: 40
