@@ -52,7 +52,7 @@ SUBSET = {"min_diameter_mm": 2.0, "min_pressure_bar": 2.0}
 class EvaluationOptions:
     """What to evaluate (see ``train.py evaluate-detector --help``)."""
 
-    splits: tuple[str, ...] = ("test", "ood")
+    splits: tuple[str, ...] = ("test", "ood", "policy")
     ideal_split: str = "ideal"
     max_traces: int = 0
     crb_traces: int = 600
@@ -112,7 +112,7 @@ def score_calls(method, split: TraceSplit, rows: np.ndarray, chunk: int = 4096) 
         if isinstance(method, TorchDetector):
             pred = method.predict(forces, speed, pressure)
             res = {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
-                   "diameter": pred["diameter"]}
+                   "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
         else:
             o = method.score_windows(forces, speed, pressure)
             res = {"score": o.score, "phi": o.phi, "size": o.size, "lag": o.lag}
@@ -194,6 +194,16 @@ def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
                    "phi": error_summary(err[subset])},
         "_roc": (fpr, tpr),
     }
+    if "phi_half_width_90" in ev:
+        covered = err <= ev["phi_half_width_90"]
+        out["phi_interval_90"] = {
+            "coverage": float(np.mean(covered[leak])) if leak.any() else float("nan"),
+            "median_half_width_deg": float(np.degrees(np.median(ev["phi_half_width_90"][leak]))) if leak.any()
+            else float("nan"),
+            "by_diameter_mm": [{"range": [lo, hi], "n": int(sel.sum()),
+                                "coverage": float(np.mean(covered[sel])) if sel.any() else float("nan")}
+                               for lo, hi in zip(DIAMETER_BINS_MM[:-1], DIAMETER_BINS_MM[1:])
+                               for sel in [leak & (diameter_mm >= lo) & (diameter_mm < hi)]]}
     if "diameter" in ev:
         d_hat = ev["diameter"] * 1e3
         out["diameter"] = {**_size_errors(d_hat[leak], diameter_mm[leak]),
@@ -203,15 +213,15 @@ def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
 
 
 def false_alarms_per_km(detector, sections: Mapping[str, Any], distance: float, speed: float, n_envs: int,
-                        seed: int, progress: bool = False) -> dict[str, float]:
+                        seed: int, progress: bool = False, version: str = "v0") -> dict[str, float]:
     """Drive ``n_envs`` robots at constant ``speed`` through leak-free sections (the default
-    joints and deposits) of ``PipeInspection-v0``'s vector env until they have covered
+    joints and deposits) of the ``version`` environment's vector env until they have covered
     ``distance`` m together; every alarm is false. Returns alarms, km and alarms per km."""
-    from leakgym.envs.config import _merge
+    from leakgym.envs.config import _merge, build_config
     from leakgym.envs.vector import PipeInspectionVectorEnv
     from leakgym.progress import progress_bar
 
-    config = _merge(dict(sections), {"scenario": {"leak_count_range": [0, 0]}})
+    config = build_config(_merge(dict(sections), {"scenario": {"leak_count_range": [0, 0]}}), version=version)
     env = PipeInspectionVectorEnv(n_envs, config=config, detector=detector)
     vmax = env.config.robot.max_speed
     if speed > vmax:
@@ -331,7 +341,7 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
         for name, method in methods.items():
             metrics["false_alarms_per_km"][name] = false_alarms_per_km(
                 method, sections, options.km_distance, options.km_speed, options.km_envs, options.seed,
-                options.progress)
+                options.progress, version=config.env_version)
     for split_name, block in metrics["splits"].items():
         for name, m in block.get("methods", {}).items():
             if name in metrics["false_alarms_per_km"]:

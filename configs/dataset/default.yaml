@@ -1,6 +1,7 @@
 # Window dataset for the learned leak detector (python train.py dataset --config THIS --out data/default).
 # Each trace holds calls_per_trace successive detector windows (one per 20 ms control step), as the
 # environment passes them; see leakgym/datasets/generate.py.
+env_version: v0            # simulator settings start from this environment version (v0, v1), then `simulator`
 window_samples: 128        # W, samples at 1 kHz
 calls_per_trace: 7         # C: a trace is W + (C - 1) * 20 = 248 samples
 preroll_samples: 192       # dropped before each trace so drum and noise are in steady state
@@ -15,22 +16,33 @@ sampling:
   joint_weight: 0.3
   deposit_weight: 0.3
   speed_change_weight: 0.2
+  # Speed profiles of every trace (any kind): a speed policy jitters, accelerates at the drive's
+  # limit, stops and reverses (leakgym/datasets/profiles.py); weights of the families.
+  profiles: {constant: 0.4, jitter: 0.3, accelerate: 0.1, stop: 0.1, reversal: 0.1}
 splits:
   train: 160000
   val: 16000
-  test: 16000
+  # Constant speeds only, as the earlier datasets' test split (comparable figures); the policy
+  # split below holds the policy-driven speeds.
+  test:
+    traces: 16000
+    sampling: {profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
   # Out of distribution: drum spread 4x the training one, noise doubled, speeds never trained on.
   ood:
     traces: 16000
     noise_scale: 2.0
-    sampling: {speed_range: [1.1, 1.3]}
+    sampling: {speed_range: [1.1, 1.3], profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator: {scenario: {drum_variation: 0.12}}
   # Idealised: white sensor noise only, nominal drum, no FSR effects; leaks only (phi error
   # against the Cramer-Rao bound).
   ideal:
     traces: 8000
-    sampling: {leak_fraction: 1.0}
+    sampling: {leak_fraction: 1.0, profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator:
       noise: {roughness: false, vibration: false, drift: false}
       sensor: {fsr_effects: false}
       scenario: {drum_variation: 0.0}
+  # Policy-driven speeds only: jitter, accelerations, stops, reversals (no constant speeds).
+  policy:
+    traces: 16000
+    sampling: {profiles: {constant: 0.0, jitter: 1.0, accelerate: 1.0, stop: 1.0, reversal: 1.0}}
