@@ -22,12 +22,13 @@ import yaml
 
 from leakgym.io import atomic_open
 
-from .training import ENV_ID, TrainConfig, load_train_config
+from .training import COMMON_KEYS, TrainConfig, load_train_config
 
 ACTIVATION_CLASSES = {"tanh": "nn.Tanh", "relu": "nn.ReLU", "elu": "nn.ELU", "leaky_relu": "nn.LeakyReLU"}
-# What leakgym's trainer does that rl-zoo3 does not: listed in the file's header.
-LEAKGYM_ONLY = ("seed", "device", "torch_threads", "eval_freq", "n_eval_episodes", "save_freq", "initial_command",
-                "pretrain_episodes", "pretrain_epochs")
+CARRIED = ("algo", "n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_kwargs")
+# What leakgym's trainer does that rl-zoo3 does not (residual policies, warm starts, ...):
+# listed in each file's header so that nobody mistakes the two runs for the same.
+LEAKGYM_ONLY = tuple(key for key in COMMON_KEYS if key not in CARRIED)
 
 
 def zoo_hyperparams(cfg: TrainConfig) -> dict[str, Any]:
@@ -60,10 +61,10 @@ def zoo_file_text(config: str | os.PathLike) -> str:
     header = (f"# rl-zoo3 hyperparameters made from configs/policy/{name} by\n"
               f"#   python -m leakgym_agents.speed.zoo configs/policy/{name}\n"
               "# (tests/test_rl_zoo3.py keeps it equal to a fresh export). Use:\n"
-              f"#   python -m rl_zoo3.train --algo {cfg.algo} --env {ENV_ID} --gym-packages leakgym "
+              f"#   python -m rl_zoo3.train --algo {cfg.algo} --env {cfg.env_id} --gym-packages leakgym "
               f"-conf configs/rl_zoo3/{name}\n"
               "# Not carried over (leakgym's trainer only): " + ", ".join(LEAKGYM_ONLY) + ".\n")
-    return header + yaml.safe_dump({ENV_ID: zoo_hyperparams(cfg)}, sort_keys=False)
+    return header + yaml.safe_dump({cfg.env_id: zoo_hyperparams(cfg)}, sort_keys=False)
 
 
 def main(argv: list[str] | None = None) -> int:
