@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import importlib.util
+import multiprocessing
 import os
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
@@ -18,6 +19,9 @@ from typing import Any, Callable, Sequence
 from leakgym.validation import ConfigError
 
 BACKENDS = ("auto", "ray", "local")
+# Each task is one process's work: its own thread pools would only oversubscribe the cores.
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1"}
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,10 @@ class Backend:
         return self.workers or os.cpu_count() or 1
 
 
+def _worker_setup(env: dict[str, str]) -> None:
+    os.environ.update(env)
+
+
 def ray_available() -> bool:
     return importlib.util.find_spec("ray") is not None
 
@@ -79,7 +87,8 @@ def init_ray(backend: Backend):
         if backend.address:
             ray.init(address=backend.address, log_to_driver=False)
         else:
-            ray.init(num_cpus=backend.parallelism, include_dashboard=False, log_to_driver=False)
+            ray.init(num_cpus=backend.parallelism, include_dashboard=False, log_to_driver=False,
+                     runtime_env={"env_vars": dict(WORKER_ENV)})
     return ray
 
 
@@ -113,13 +122,39 @@ def _run_ray(function, tasks, backend: Backend, on_done) -> list[Any]:
     return results
 
 
-def _run_local(function, tasks, backend: Backend, on_done) -> list[Any]:
-    results: list[Any] = [None] * len(tasks)
-    remaining = {i: backend.max_retries for i in range(len(tasks))}
-    todo = list(range(len(tasks)))
-    while todo:
-        broken: list[int] = []
-        with concurrent.futures.ProcessPoolExecutor(max_workers=min(backend.parallelism, len(todo))) as pool:
+def _run_local(function, tasks, backend: Backend, on_done, pool: "LocalPool | None" = None) -> list[Any]:
+    owned = pool is None
+    pool = pool or LocalPool(backend.parallelism)
+    try:
+        return pool.run(function, tasks, backend.max_retries, on_done)
+    finally:
+        if owned:
+            pool.close()
+
+
+class LocalPool:
+    """A process pool kept across calls (workers keep their compiled kernels), rebuilt after
+    a worker dies; the lost tasks are retried up to ``max_retries`` times each."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self._executor: concurrent.futures.ProcessPoolExecutor | None = None
+
+    def _pool(self) -> concurrent.futures.ProcessPoolExecutor:
+        if self._executor is None:
+            # spawn, not fork: the parent's numba and BLAS thread pools are not fork-safe
+            self._executor = concurrent.futures.ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_setup, initargs=(WORKER_ENV,))
+        return self._executor
+
+    def run(self, function, tasks, max_retries: int, on_done=None) -> list[Any]:
+        results: list[Any] = [None] * len(tasks)
+        remaining = {i: max_retries for i in range(len(tasks))}
+        todo = list(range(len(tasks)))
+        while todo:
+            broken: list[int] = []
+            pool = self._pool()
             futures = {pool.submit(function, *tasks[i]): i for i in todo}
             for future in concurrent.futures.as_completed(futures):
                 i = futures[future]
@@ -129,11 +164,32 @@ def _run_local(function, tasks, backend: Backend, on_done) -> list[Any]:
                     # a worker died (killed, out of memory): every task still in the pool is lost
                     if remaining[i] == 0:
                         raise RuntimeError(f"task {i} failed: its worker process died "
-                                           f"{backend.max_retries + 1} times") from None
+                                           f"{max_retries + 1} times") from None
                     remaining[i] -= 1
                     broken.append(i)
                     continue
                 if on_done is not None:
                     on_done(i, results[i])
-        todo = broken
-    return results
+            if broken:
+                self.close()
+            todo = sorted(broken)
+        return results
+
+    def close(self) -> None:
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+
+def batch_mapper(backend: Backend) -> Callable[[Callable[..., Any], list[tuple]], list[Any]]:
+    """A ``map_batches(function, tasks)`` for :func:`leakgym.datasets.generate_dataset`: one
+    pool (or Ray instance) for every call, so workers compile the kernel once."""
+    pool = LocalPool(backend.parallelism) if backend.resolved == "local" else None
+
+    def map_batches(function: Callable[..., Any], tasks: list[tuple]) -> list[Any]:
+        if pool is None:
+            return run_tasks(function, tasks, backend)
+        return _run_local(function, tasks, backend, None, pool)
+
+    map_batches.close = pool.close if pool is not None else (lambda: None)  # type: ignore[attr-defined]
+    return map_batches

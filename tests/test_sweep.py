@@ -13,7 +13,7 @@ import pytest
 from leakgym.validation import ConfigError
 from leakgym_agents.distributed import Backend, ray_available, run_tasks
 from leakgym_agents.sweep import grid_trials, load_sweep_config, run_sweep
-from leakgym_agents.sweep_stats import aggregate, bootstrap_interval, iqm
+from leakgym_agents.sweep_stats import bootstrap_interval, iqm
 
 ROOT = Path(__file__).resolve().parent.parent
 BACKENDS = ["local"] + (["ray"] if ray_available() else [])

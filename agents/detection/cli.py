@@ -38,6 +38,12 @@ def dataset_main(argv: list[str]) -> int:
                                                                  "complete")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--verify", action="store_true", help="re-read every file and check its checksum after")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="parallel simulation tasks (default 1; 0 = every core); the files are byte-identical "
+                             "to a one-process run")
+    parser.add_argument("--backend", choices=("auto", "ray", "local"), default="auto",
+                        help="with --workers: auto (Ray if installed, else a local process pool), ray or local")
+    parser.add_argument("--address", default=None, help="Ray cluster address (auto or ray://host:port)")
     args = parser.parse_args(argv)
     from leakgym.datasets import dataset_config, generate_dataset, verify_dataset
 
@@ -45,8 +51,17 @@ def dataset_main(argv: list[str]) -> int:
 
     try:
         config = dataset_config(args.config, **parse_overrides(args.set))
-        manifest = generate_dataset(config, args.out, seed=args.seed, progress=not args.no_progress,
-                                    overwrite=args.overwrite)
+        map_batches = None
+        if args.workers != 1 or args.address:
+            from ..distributed import Backend, batch_mapper
+
+            map_batches = batch_mapper(Backend(kind=args.backend, address=args.address, workers=args.workers))
+        try:
+            manifest = generate_dataset(config, args.out, seed=args.seed, progress=not args.no_progress,
+                                        overwrite=args.overwrite, map_batches=map_batches)
+        finally:
+            if map_batches is not None:
+                map_batches.close()
         if args.verify:
             verify_dataset(args.out)
     except (ConfigError, FileExistsError, ValueError) as exc:

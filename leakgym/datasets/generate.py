@@ -31,7 +31,7 @@ import os
 import time
 import zlib
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -117,6 +117,17 @@ def _scenario(draw: dict, i: int, feature: np.ndarray | None) -> Scenario:
     return Scenario(features=features, joint_positions=np.zeros(0), pressure=float(draw["pressure"][i]),
                     drum=drum, noise_key=int(draw["noise_key"][i]),
                     vibration_phase=float(draw["vibration_phase"][i]), section_length=SECTION_LENGTH)
+
+
+# How many batches a parallel ``map_batches`` holds at once (bounds the memory in flight).
+BATCHES_IN_FLIGHT = 8
+
+
+def simulate_task(params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int, seed: int,
+                  split: str, batch: int) -> dict[str, np.ndarray]:
+    """Batch ``batch`` of ``split`` (:func:`simulate_batch` on its own random stream): the unit
+    of work that ``map_batches`` may run in another process."""
+    return simulate_batch(params, sampling, config, n, _batch_rng(seed, split, batch))
 
 
 def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int,
@@ -218,7 +229,8 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
 
 def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLike, out_dir: str | os.PathLike,
                      seed: int, progress: bool = True, overwrite: bool = False,
-                     callback: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+                     callback: Callable[[str, int, int], None] | None = None,
+                     map_batches: Callable[[Callable, list[tuple]], Iterable[dict]] | None = None) -> dict[str, Any]:
     """Generate every split of ``config`` into the dataset directory ``out_dir``.
 
     Parameters
@@ -234,6 +246,10 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
         Replace an existing ``out_dir`` (only once the new dataset is complete).
     callback : callable, optional
         ``callback(split, traces_written, split_traces)`` after each chunk is written.
+    map_batches : callable, optional
+        ``map_batches(simulate_task, tasks)`` returning the results in task order, to run the
+        batches elsewhere (``train.py dataset --workers K`` passes a Ray or process-pool map).
+        The files are byte-identical to a one-process run whatever it is.
 
     Returns
     -------
@@ -267,18 +283,24 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
                     writers[name] = NpyAppender(staging / split / f"{name}.npy", dtype, full)
                     manifest["fields"][name] = {"dtype": dtype, "shape": ["N", *shape], "unit": unit,
                                                 "description": description}
-                written, batch = 0, 0
-                while written < spec.traces:
-                    n = min(config.batch_size, spec.traces - written)
-                    bar.set_postfix_str(split)
-                    data = simulate_batch(params, sampling, config, n, _batch_rng(seed, split, batch))
-                    for name, writer in writers.items():
-                        writer.append(data[name])
-                    written += n
-                    batch += 1
-                    bar.update(n)
-                    if callback is not None:
-                        callback(split, written, spec.traces)
+                sizes = [min(config.batch_size, spec.traces - start) for start in range(0, spec.traces,
+                                                                                         config.batch_size)]
+                tasks = [(params, sampling, config, n, seed, split, batch) for batch, n in enumerate(sizes)]
+                written = 0
+                bar.set_postfix_str(split)
+                # Batches are independent streams (_batch_rng), so they may run anywhere in any
+                # order; appending them in batch order keeps the bytes of a one-process run.
+                for start in range(0, len(tasks), BATCHES_IN_FLIGHT):
+                    wave = tasks[start:start + BATCHES_IN_FLIGHT]
+                    results = (map_batches(simulate_task, wave) if map_batches is not None
+                               else (simulate_task(*task) for task in wave))
+                    for (_, _, _, n, *_), data in zip(wave, results):
+                        for name, writer in writers.items():
+                            writer.append(data[name])
+                        written += n
+                        bar.update(n)
+                        if callback is not None:
+                            callback(split, written, spec.traces)
                 files = {}
                 for name, writer in writers.items():
                     digest = writer.close()
