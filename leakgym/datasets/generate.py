@@ -35,7 +35,7 @@ import numpy as np
 from .. import __version__
 from ..physics.contact import FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
 from ..physics.drum_params import LUMPED_FIELDS, LumpedDrum
-from ..scenario import BAR, Scenario, feature_row
+from ..scenario import BAR, Scenario, draw_section_physics, feature_row
 from ..simulator import BatchSimulator, SimulatorParams
 from ..validation import ConfigError, require_int, to_dict
 from .config import (KIND_DEPOSIT, KIND_JOINT, KIND_LEAK, KIND_NAMES, KIND_SPEED_CHANGE, DatasetConfig, SamplingParams,
@@ -98,6 +98,8 @@ def draw_batch(params: SimulatorParams, sampling: SamplingParams, n: int, rng: n
         drum=LumpedDrum.randomized(params.drum, n, rng, sc.drum_variation).packed(),
         noise_key=rng.integers(0, 2**63, n, dtype=np.int64),
         vibration_phase=rng.uniform(0.0, 2.0 * math.pi, n),
+        # Per-section physics (v1: mu, seal time, FSR gains); draws nothing when v0.
+        section=draw_section_physics(sc, rng, n, params.contact.friction_coefficient),
     )
     return out
 
@@ -107,7 +109,8 @@ def _scenario(draw: dict, i: int, feature: np.ndarray | None) -> Scenario:
     features = np.zeros((1, 8)) if feature is None else feature[None, :]
     return Scenario(features=features, joint_positions=np.zeros(0), pressure=float(draw["pressure"][i]),
                     drum=drum, noise_key=int(draw["noise_key"][i]),
-                    vibration_phase=float(draw["vibration_phase"][i]), section_length=SECTION_LENGTH)
+                    vibration_phase=float(draw["vibration_phase"][i]), section_length=SECTION_LENGTH,
+                    section=draw["section"][i])
 
 
 def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int,
