@@ -389,3 +389,42 @@ def test_outputs_respect_the_umask(umask, file_mode, dir_mode, tmp_path):
     for path in [tmp_path / "data", *paths]:
         mode = path.stat().st_mode & 0o777
         assert mode == (dir_mode if path.is_dir() else file_mode), f"{path}: {oct(mode)}"
+
+
+# -- environments: a refused action changes nothing ------------------------------------------
+@pytest.mark.parametrize("mode", ["next_step", "same_step", "disabled", "sb3"])
+def test_a_refused_action_right_after_an_episode_end_changes_nothing(mode, small_kwargs):
+    """The contract: NaN/inf actions raise ValueError and leave the env as it was, also when
+    an autoreset is due (the native env in NEXT_STEP mode used to reset before refusing)."""
+    from gymnasium.vector import AutoresetMode
+
+    from leakgym.envs.vector import PipeInspectionVectorEnv
+    from leakgym.sb3 import PipeInspectionSB3VecEnv
+
+    def make():
+        if mode == "sb3":
+            env = PipeInspectionSB3VecEnv(3, seed=5, **small_kwargs)
+            return env, env.reset
+        env = PipeInspectionVectorEnv(3, autoreset_mode=AutoresetMode[mode.upper()], **small_kwargs)
+        return env, lambda: env.reset(seed=5)[0]
+
+    (a, reset_a), (b, reset_b) = make(), make()
+    reset_a(), reset_b()
+    action = np.full((3, 1), 0.7, dtype=np.float32)
+    bad = action.copy()
+    bad[1, 0] = np.nan
+    refused = 0
+    for _ in range(1500):
+        out_a, out_b = a.step(action), b.step(action)
+        assert np.array_equal(out_a[0], out_b[0]) and np.array_equal(out_a[1], out_b[1])
+        done = out_a[2] if mode == "sb3" else out_a[2] | out_a[3]
+        if done.any():
+            for wrong in (bad, np.full((3, 1), np.inf, dtype=np.float32)):
+                with pytest.raises(ValueError, match="finite"):
+                    a.step(wrong)
+                refused += 1
+            if mode == "disabled":
+                a.reset(options={"reset_mask": done}), b.reset(options={"reset_mask": done})
+            if refused >= 4:
+                break
+    assert refused >= 4

@@ -121,6 +121,7 @@ class PipeInspectionVectorEnv(VectorEnv):
 
     def step(self, actions):
         core = self._core
+        core.check_action(actions)  # refuse NaN/inf before anything changes (the autoreset below)
         resetting = self._needs_reset.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(
             self.num_envs, dtype=bool)
         if self.autoreset_mode == AutoresetMode.DISABLED and self._needs_reset.any():
