@@ -230,3 +230,24 @@ def test_policy_and_evaluation_killed_then_resumed_and_rerun(tmp_path):
             for a, b in zip(model.policy.state_dict().values(), reference.policy.state_dict().values()):
                 assert np.array_equal(a.numpy(), b.numpy())
     assert refused > 30
+
+
+def test_two_commands_writing_the_same_dataset_never_interleave(tmp_path):
+    """Started together: one wins; the other fails at once saying who holds the output (or,
+    if it started after the winner finished, replaces it whole with --overwrite)."""
+    out = tmp_path / "data"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    env.pop(FAILPOINTS_ENV, None)
+    children = [subprocess.Popen([sys.executable, os.fspath(TRAIN), "dataset", "--config", os.fspath(TINY_DATA),
+                                  "--out", os.fspath(out), "--seed", str(seed), "--overwrite", "--no-progress"],
+                                 env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                 for seed in (1, 2)]
+    results = [(child.pid, *child.communicate(timeout=300), child.returncode) for child in children]
+    codes = sorted(code for *_, code in results)
+    assert codes in ([0, 0], [0, 1]), results
+    for pid, _, err, code in results:
+        if code == 1:
+            winner = next(p for p, *_, c in results if c == 0)
+            assert f"is being written by another run (pid {winner}" in err and "Traceback" not in err
+    verify_dataset(out)  # every array matches the one manifest: nothing from the other run
+    assert read_manifest(out)["seed"] in (1, 2) and hidden_leftovers(tmp_path) == []
