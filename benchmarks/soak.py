@@ -22,7 +22,8 @@ same seed takes only the valid calls, and its observations and rewards must equa
 first one's bit for bit: a refused step that changed any state would show there.
 
 Reported per target: env-steps, refused steps, non-finite and out-of-space values, twin
-mismatches, RSS at the start and the end (``/proc/self/status``), and the throughput of the
+mismatches, RSS at the start, after the first 10 % of the steps and at the end
+(``/proc/self/status``; growth after the first 10 % would be a leak), and the throughput of the
 soaked env's own calls (env-steps/s). The exit status is 1 if any check failed.
 """
 
@@ -62,6 +63,7 @@ class Report:
     twin_mismatches: int = 0
     first_problem: str = ""
     rss_start_mib: float = 0.0
+    rss_warm_mib: float = float("nan")  # after the first 10 % of the steps (one-time allocations done)
     rss_end_mib: float = 0.0
     seconds: float = 0.0
     env_steps_per_s: float = 0.0
@@ -152,6 +154,8 @@ def soak_native(mode: str, steps: int, num_envs: int, seed: int, invalid: float,
         out = envs[0].step(actions)
         soaked += time.perf_counter() - started
         report.env_steps += num_envs
+        if report.env_steps >= steps // 10 and report.rss_warm_mib != report.rss_warm_mib:
+            report.rss_warm_mib = rss_mib()
         o, reward, terminated, truncated, infos = out
         check_obs(report, o, low, high, "observation")
         if not np.all(np.isfinite(reward)):
@@ -223,6 +227,8 @@ def soak_sb3(steps: int, num_envs: int, seed: int, invalid: float, reset_rate: f
         o, reward, done, infos = envs[0].step(actions)
         soaked += time.perf_counter() - started
         report.env_steps += num_envs
+        if report.env_steps >= steps // 10 and report.rss_warm_mib != report.rss_warm_mib:
+            report.rss_warm_mib = rss_mib()
         check_obs(report, o, low, high, "observation")
         if not np.all(np.isfinite(reward)):
             report.nonfinite_reward += int((~np.isfinite(reward)).sum())
@@ -291,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
               f"resets {report.resets:>4d}  episodes {report.episodes_finished:>6d}  "
               f"non-finite {report.nonfinite_obs + report.nonfinite_reward}  outside space {report.outside_space}  "
               f"twin mismatches {report.twin_mismatches}  RSS {report.rss_start_mib:.0f} -> "
-              f"{report.rss_end_mib:.0f} MiB  {report.env_steps_per_s:,.0f} env-steps/s"
+              f"{report.rss_warm_mib:.0f} (10 %) -> {report.rss_end_mib:.0f} MiB  {report.env_steps_per_s:,.0f} env-steps/s"
               + (f"\n  FAILED: {report.first_problem}" if report.failures else ""), flush=True)
     print(f"load average {os.getloadavg()[0]:.2f}")
     if args.json:
