@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import fcntl
 import fnmatch
 import functools
 import hashlib
@@ -319,6 +318,8 @@ def output_lock(path: str | os.PathLike, command: str = "") -> Iterator[Path]:
     OutputBusyError
         If another process holds it; the message names that process.
     """
+    import fcntl  # POSIX only: imported here so that leakgym.io itself imports anywhere
+
     path = Path(path)
     lock = path.parent / f".{path.name}.lock"
     key = os.fspath(lock.absolute())
