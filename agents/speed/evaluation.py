@@ -353,9 +353,36 @@ def episode_figure(trace: EpisodeTrace, name: str, seed: int, path: Path) -> Non
     alarms (found / false) and reversals marked."""
     a = trace.arrays()
     t = a["time"]
-    fig = _figure(8.0, 8.0)
-    axes = fig.subplots(4, 1, sharex=True, gridspec_kw=dict(height_ratios=(2.0, 1.2, 1.5, 1.0)))
-    pos_ax, speed_ax, force_ax, score_ax = axes
+    fig = _figure(8.0, 11.0)
+    grid = fig.add_gridspec(5, 1, height_ratios=(2.0, 2.0, 1.2, 1.5, 1.0))
+    map_ax = fig.add_subplot(grid[0])
+    pos_ax = fig.add_subplot(grid[1])
+    speed_ax, force_ax, score_ax = (fig.add_subplot(grid[i], sharex=pos_ax) for i in (2, 3, 4))
+    axes = [map_ax, pos_ax, speed_ax, force_ax, score_ax]
+    # Speed against position: what the policy does where (joints, leaks, alarms, reversals).
+    map_ax.plot(a["position"], a["speed"], color="tab:blue", linewidth=1.0, label="speed")
+    for j in trace.joints:
+        map_ax.axvline(j, color="0.6", linestyle=":", linewidth=1)
+    for x, found in zip(trace.leak_position, trace.leak_found):
+        map_ax.axvline(x, color="tab:green" if found else "tab:red", linewidth=1.4, alpha=0.8)
+    if a["alarm_time"].size:
+        at_speed = np.interp(a["alarm_time"], t, a["speed"])
+        m = a["alarm_matched"]
+        map_ax.plot(a["alarm_position"][m], at_speed[m], "^", color="tab:green", markersize=8, label="alarm at a leak")
+        map_ax.plot(a["alarm_position"][~m], at_speed[~m], "x", color="tab:red", markersize=8, label="false alarm")
+    turns = reversal_steps(a["speed"])
+    if turns.size:
+        map_ax.plot(a["position"][turns], a["speed"][turns], "o", mfc="none", color="k", markersize=7,
+                    label="reversal")
+    map_ax.axhline(0.0, color="0.5", linewidth=0.8)
+    map_ax.plot([], [], color="tab:green", label="leak (found)")
+    map_ax.plot([], [], color="tab:red", label="leak (missed)")
+    map_ax.plot([], [], color="0.6", linestyle=":", label="joint")
+    map_ax.set_xlabel("position along the section (m)")
+    map_ax.set_ylabel("speed (m/s)")
+    map_ax.set_xlim(0.0, trace.section_length)
+    map_ax.legend(loc="lower right", fontsize=7, ncol=3)
+    map_ax.set_title(f"{name}: episode seed {seed}, speed against position", fontsize=10)
     pos_ax.plot(t, a["position"], color="tab:blue", label="position")
     for j in trace.joints:
         pos_ax.axhline(j, color="0.6", linestyle=":", linewidth=1)
@@ -378,7 +405,7 @@ def episode_figure(trace: EpisodeTrace, name: str, seed: int, path: Path) -> Non
     pos_ax.plot([], [], color="0.6", linestyle=":", label="joint")
     pos_ax.set_ylabel("position (m)")
     pos_ax.legend(loc="upper left", fontsize=7, ncol=2)
-    pos_ax.set_title(f"{name}: episode seed {seed}", fontsize=10)
+    pos_ax.set_title("position, speed, forces and detector score against time", fontsize=10)
     speed_ax.plot(t, a["speed"], color="tab:blue", label="speed")
     speed_ax.axhline(0.0, color="0.5", linewidth=0.8)
     speed_ax.set_ylabel("speed (m/s)")
