@@ -123,8 +123,8 @@ def test_v1_observation_space_and_bounds_hold():
         assert (low[i], high[i]) == feature_bounds(name)
     obs = drive(core, 15, seed=5)
     assert np.all(obs >= low) and np.all(obs <= high)
-    for k in range(32):  # forward 0.8 s, back 0.8 s: the spots ahead were entered before
-        core.step(np.full(4, 0.6 if k % 16 < 8 else -0.6))
+    for k in range(64):  # forward ~1 s, back ~1 s: the spots ahead were entered before
+        core.step(np.full(4, 0.6 if k % 32 < 16 else -0.6))
         obs = np.concatenate([obs, core.observe()[None]])
     assert np.all(obs >= low) and np.all(obs <= high)
     assert obs[..., names.index("passes_ahead")].max() > 0  # reversals happened and were counted
@@ -249,3 +249,33 @@ def test_timed_and_end_of_episode_totals_agree_on_random_drives(seed):
             live &= ~(term | trunc)
         returns[timing] = core.episode_return.copy()
     np.testing.assert_allclose(returns["passed"], returns["episode_end"], atol=1e-9)
+
+
+def test_v1_env_passes_the_checkers_and_vector_matches_single():
+    import warnings
+
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    from leakgym.sb3 import PipeInspectionSB3VecEnv
+
+    env = gym.make("leakgym/PipeInspection-v1", **SMALL)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+    assert env.observation_space.shape == (22,)
+    venv = gym.make_vec("leakgym/PipeInspection-v1", num_envs=2, **SMALL)
+    adapter = PipeInspectionSB3VecEnv(2, version="v1", seed=3, **SMALL)
+    assert venv.unwrapped.config == env.unwrapped.config == adapter.config
+    obs_v, _ = venv.reset(seed=3)
+    np.testing.assert_array_equal(adapter.reset(), obs_v)
+    obs_s, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(obs_s, obs_v[1])
+    for k in range(40):
+        action = np.full((2, 1), 0.5 if k % 10 < 7 else -0.5, dtype=np.float32)
+        obs_v, r_v, *_ = venv.step(action)
+        obs_a, r_a, _, _ = adapter.step(action)
+        obs_s, r_s, *_ = env.step(action[1])
+        np.testing.assert_array_equal(obs_a, obs_v)
+        np.testing.assert_array_equal(obs_s, obs_v[1])
+        assert r_s == r_v[1]
