@@ -175,6 +175,13 @@ def dominance(results: dict[str, EpisodeResults], constants: Sequence[str], cand
     ref = (max(reach, key=lambda n: point[n]["effective_speed_m_s"]) if reach
            else max(constants, key=lambda n: point[n]["recall"]))
     ratio_ref = mine["effective_speed_m_s"] / point[ref]["effective_speed_m_s"]
+    # The same against the front interpolated in recall: the constant-speed effective speed
+    # that would give the candidate's recall (recall falls with speed along the front).
+    speeds = np.array([point[n]["effective_speed_m_s"] for n in constants])
+    recalls = np.array([point[n]["recall"] for n in constants])
+    order = np.argsort(recalls)
+    front_speed = (float(np.interp(mine["recall"], recalls[order], speeds[order]))
+                   if recalls.min() <= mine["recall"] <= recalls.max() else float("nan"))
     alpha = (1.0 - CONFIDENCE) / 2.0
     own = boot[candidate]["recall"]
     own_ci = np.nanquantile(own, [alpha, 1.0 - alpha])
@@ -198,6 +205,9 @@ def dominance(results: dict[str, EpisodeResults], constants: Sequence[str], cand
         "front_reference_recall": float(point[ref]["recall"]),
         "front_reference_effective_speed": float(point[ref]["effective_speed_m_s"]),
         "speed_ratio_vs_front_reference": float(ratio_ref),
+        "front_speed_at_recall": _finite_or_none(front_speed),
+        "speed_ratio_vs_interpolated_front": _finite_or_none(mine["effective_speed_m_s"] / front_speed),
+        "speed_ratio_vs_best_return_constant": float(speed_ratio),
         "dominates": bool(ratio_ref >= SPEEDUP),
     }
 
@@ -533,6 +543,10 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
     return report
 
 
+def _fmt_ratio(value) -> str:
+    return "n/a" if value is None else f"{value:.2f}"
+
+
 def dominance_lines(report: dict[str, Any]) -> list[str]:
     """Human-readable verdicts of the targets: the constant-speed front, the heuristic, the oracle gap."""
     lines = []
@@ -542,7 +556,9 @@ def dominance_lines(report: dict[str, Any]) -> list[str]:
             f"{d['effective_speed']:.3f} m/s; fastest constant speed with recall >= it: {d['front_reference']} "
             f"(recall {d['front_reference_recall']:.3f} at {d['front_reference_effective_speed']:.3f} m/s), speed "
             f"ratio {d['speed_ratio_vs_front_reference']:.2f} (target >= {SPEEDUP}) -> dominates the front: "
-            f"{'YES' if d['dominates'] else 'no'}")
+            f"{'YES' if d['dominates'] else 'no'}; speed ratio against the front interpolated at its recall "
+            f"{_fmt_ratio(d.get('speed_ratio_vs_interpolated_front'))}, against the best-return constant speed "
+            f"({d['best_constant']}) {d['speed_ratio_vs_best_constant']:.2f}")
     v = report.get("versus_heuristic")
     if v:
         rd = v["return_difference"]
