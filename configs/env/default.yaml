@@ -65,12 +65,20 @@ reward:
   phi_accuracy_scale_deg: 20.0
   false_alarm_penalty: 4.0
   missed_penalty: 10.0
+  miss_timing: episode_end
+  miss_margin_m: 0.5
 observation:
   window_samples: 100
   force_scale: 0.5
   force_clip: 20.0
   recent_peak_memory_s: 1.5
+  mode: both
+  history_bins: 0
+  history_bin_m: 0.1
+  pass_features: false
+  pass_lookahead_m: 0.3
 episode:
   max_time_s: 120.0
   match_tolerance: 0.15
   alarm_hold_max_s: 0.5
+  decision_period_s: null
