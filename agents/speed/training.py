@@ -1,8 +1,9 @@
-"""Train a stable-baselines3 speed policy (PPO or SAC) on PipeInspection-v0 through the SB3 adapter.
+"""Train a stable-baselines3 speed policy (PPO or SAC) on PipeInspection-v0 or -v1 through the SB3 adapter.
 
 Configuration
 -------------
-YAML in the rl-zoo3 style: one block keyed by the environment id, holding ``algo``,
+YAML in the rl-zoo3 style: one block keyed by the environment id (``leakgym/PipeInspection-v0``
+or ``-v1``: the env is built with that version's settings), holding ``algo``,
 ``n_envs``, ``n_timesteps``, ``policy``, ``policy_kwargs``, ``normalize``, ``env_kwargs``
 (``detector`` plus any ``PipeInspection-v0`` config section) and the algorithm's
 hyperparameters at the same level, as rl-zoo3 writes them::
@@ -17,6 +18,10 @@ hyperparameters at the same level, as rl-zoo3 writes them::
       env_kwargs: {detector: matched_filter}
       learning_rate: 3.0e-4
       ...
+
+With ``residual: true`` (PPO) the policy's action is a correction added to the heuristic's
+command (:mod:`.residual`). ``n_timesteps`` and the frequencies count decisions (a v1
+decision is ``episode.decision_period_s`` = 0.06 s, three 20 ms control steps).
 
 Command-line overrides (``--set n_timesteps=200000``, ``--set env_kwargs.detector=x.pt``)
 are YAML values at dotted paths. Unknown keys, wrong types and bad values raise
