@@ -96,7 +96,8 @@ def evaluate_parser() -> argparse.ArgumentParser:
         epilog="Example: python train.py evaluate --policy runs/policy/ppo/leakgym-PipeInspection-v0_1 "
                "--episodes 100 --seed 1000",
     )
-    parser.add_argument("--policy", required=True, help="run directory or model zip")
+    parser.add_argument("--policy", required=True,
+                        help="run directory, model zip, or 'pretrained' (the default policy shipped in the package)")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
     parser.add_argument("--seed", type=int, default=1000,
                         help="first held-out section seed (default 1000; training uses seeds >= 1e6)")
@@ -124,7 +125,8 @@ def evaluate_main(argv: list[str]) -> int:
     args = evaluate_parser().parse_args(argv)
     try:
         path = resolve_policy_path(args.policy, args.best)
-        out = Path(args.out) if args.out else path.parent / f"eval_{args.seed}_{args.episodes}"
+        default = (Path("runs") / "pretrained" if args.policy == "pretrained" else path.parent)
+        out = Path(args.out) if args.out else default / f"eval_{args.seed}_{args.episodes}"
         started = time.perf_counter()
         report = evaluate_policies(path, args.episodes, args.seed, out, detector=args.detector,
                                    render=args.render, progress=not args.no_progress,

@@ -72,11 +72,19 @@ class SB3Policy:
 
 
 def resolve_policy_path(policy: str | os.PathLike, best: bool = False) -> Path:
-    """A run directory's final model (or ``best_model.zip`` with ``best``), or a zip itself."""
+    """A run directory's final model (or ``best_model.zip`` with ``best``), a zip itself, or
+    ``"pretrained"``: the default policy shipped in the package."""
     from leakgym.envs import ENV_IDS
 
     from .training import env_name
 
+    if os.fspath(policy) == "pretrained":
+        from leakgym.shipped import pretrained_path
+
+        try:
+            return pretrained_path("policy")
+        except FileNotFoundError as exc:
+            raise CheckpointError(str(exc)) from None
     path = Path(policy)
     if path.is_dir():
         names = ["best_model.zip"] if best else [f"{env_name(i)}.zip" for i in ENV_IDS]

@@ -68,6 +68,7 @@ import leakgym
 from leakgym.envs import ENV_IDS
 from leakgym.envs.config import build_config, load_yaml
 from leakgym.envs.core import SCALAR_FEATURES
+from leakgym.detectors.factory import DETECTOR_NAMES
 from leakgym.envs.layout import feature_names
 from leakgym.io import atomic_open, atomic_write_json, locks_output
 from leakgym.overrides import apply_overrides, parse_override, plain_copy  # noqa: F401  (re-exported)
@@ -360,10 +361,11 @@ def check_env_kwargs(env_kwargs: Any, env_id: str = ENV_ID):
     kwargs = dict(env_kwargs)
     detector = kwargs.pop("detector", None)
     if detector is not None and not isinstance(detector, (str, Mapping)):
-        raise ConfigError(f"env_kwargs.detector must be 'matched_filter', a .pt checkpoint path or a mapping, "
-                          f"got {detector!r}")
-    if isinstance(detector, str) and detector != "matched_filter" and not detector.endswith(".pt"):
-        raise ConfigError(f"env_kwargs.detector={detector!r} is neither 'matched_filter' nor a .pt checkpoint")
+        raise ConfigError(f"env_kwargs.detector must be one of {DETECTOR_NAMES}, a .pt checkpoint path or a "
+                          f"mapping, got {detector!r}")
+    if isinstance(detector, str) and detector not in DETECTOR_NAMES and not detector.endswith(".pt"):
+        raise ConfigError(f"env_kwargs.detector={detector!r} is neither one of {DETECTOR_NAMES} nor a .pt "
+                          "checkpoint")
     config = kwargs.pop("config", None)
     try:
         return build_config(config, version=env_version(env_id), **kwargs)
