@@ -19,7 +19,8 @@ Perturbations (normalised commands, ``v = command x v_max``; phases random per r
         --checkpoint runs/default/best.pt --matched-filter --sections 100
 
 Figures depend only on the seeds, not on the machine (the rollout is deterministic); the
-wall time and load are printed.
+wall time and load are printed. The column ``FA`` is the count of false alarms behind the
+rate: a ratio of a few counts is dominated by Poisson noise, so use enough sections.
 """
 
 from __future__ import annotations
@@ -115,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
                  "env_version": args.env_version, "results": {}}
     print(f"{args.sections} sections from seed {args.seed}, {args.env_version}; load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    print(f"{'detector':18s} {'policy':10s} {'perturbation':11s} {'recall':>7s} {'FA/km':>8s} {'speed':>6s}"
+    print(f"{'detector':18s} {'policy':10s} {'perturbation':11s} {'recall':>7s} {'FA/km':>8s} {'FA':>5s} {'speed':>6s}"
           f" {'d recall':>9s} {'FA ratio':>8s}  verdict")
     all_met = True
     for det_name, spec in detectors.items():
@@ -139,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
                     m.update(recall_drop=drop, false_alarm_ratio=ratio, met=ok)
                     tail = f" {drop:+9.3f} {ratio:8.2f}  {'met' if ok else 'NOT met'}"
                 print(f"{det_name:18s} {policy:10s} {kind:11s} {m['recall']:7.3f} {m['false_alarms_per_km']:8.1f} "
-                      f"{m['speed']:6.3f}{tail}", flush=True)
+                      f"{m['false_alarms']:5d} {m['speed']:6.3f}{tail}", flush=True)
     out["wall_s"] = time.perf_counter() - started
     out["load_average_end"] = os.getloadavg()
     print(f"wall {out['wall_s']:.0f} s; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from leakgym.datasets import (KIND_NAMES, DatasetError, dataset_config, generate_dataset, load_dataset,
+from leakgym.datasets import (FIELDS, KIND_NAMES, DatasetError, dataset_config, generate_dataset, load_dataset,
                               simulate_batch, verify_dataset)
 from leakgym.datasets.storage import NpyAppender
 from leakgym.envs.config import load_yaml
@@ -132,7 +132,7 @@ def test_same_seed_same_bytes_and_other_seed_differs(tmp_path):
     generate_dataset(config, tmp_path / "b", seed=5, progress=False)
     generate_dataset(config, tmp_path / "c", seed=6, progress=False)
     a, b, c = (file_digests(tmp_path / name) for name in "abc")
-    assert a == b and "manifest.json" in a and len(a) == 1 + 2 * 13
+    assert a == b and "manifest.json" in a and len(a) == 1 + 2 * len(FIELDS)
     assert a["train/forces.npy"] != c["train/forces.npy"]
     # A split's bytes do not depend on which other splits the dataset has.
     generate_dataset(tiny({"val": 40}), tmp_path / "d", seed=5, progress=False)
