@@ -29,8 +29,10 @@ PARAMS = ModelParams(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidde
 
 def windows(n: int, seed: int = 0, call: int = 1, **sampling):
     """``n`` tiny-config windows of call ``call`` (by default one that holds each leak at a lag
-    of 24-43 of its 64 samples) with the leak labels of their traces."""
-    config = dataset_config(TINY_DATA, sampling=sampling)
+    of 24-43 of its 64 samples) with the leak labels of their traces; constant speeds unless
+    ``sampling`` asks for other profiles."""
+    constant = {"constant": 1.0, "jitter": 0.0, "accelerate": 0.0, "stop": 0.0, "reversal": 0.0}
+    config = dataset_config(TINY_DATA, sampling={"profiles": constant, **sampling})
     params, samp = config.split_params("train")
     data = simulate_batch(params, samp, config, n, np.random.default_rng(seed))
     w, s = config.window_samples, params.timing.samples_per_control_step

@@ -15,11 +15,7 @@ sampling:
 splits:
   train: 400
   val: 160
-  # Constant speeds only, as the earlier datasets' test split (comparable figures); the policy
-  # split below holds the policy-driven speeds.
-  test:
-    traces: 160
-    sampling: {profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
+  test: 160
   ood:
     traces: 80
     noise_scale: 2.0
