@@ -161,3 +161,16 @@ def test_the_checkpoints_temperature_scales_the_concentration(checkpoint, tmp_pa
     write_checkpoint(path, phi_concentration_scale=-1.0)
     with pytest.raises(CheckpointError, match="phi_concentration_scale"):
         TorchDetector.from_checkpoint(path)
+
+
+def test_windows_touching_a_standstill_score_zero(checkpoint, tmp_path):
+    path = tmp_path / "guarded.pt"
+    write_checkpoint(path, threshold=-1.0, standstill_speed=0.02)
+    plain, guarded = TorchDetector.from_checkpoint(checkpoint), TorchDetector.from_checkpoint(path)
+    assert plain.standstill_speed == 0.0 and guarded.standstill_speed == 0.02
+    forces, speed, pressure = random_windows(6)
+    speed[:3, 10] = 0.01 * np.sign(speed[:3, 0])  # three windows pass (nearly) through a stop
+    a, b = plain.predict(forces, speed, pressure), guarded.predict(forces, speed, pressure)
+    assert np.all(b["score"][:3] == 0.0) and np.all(a["score"][:3] > 0.0)
+    np.testing.assert_array_equal(a["score"][3:], b["score"][3:])
+    np.testing.assert_array_equal(a["phi"], b["phi"])

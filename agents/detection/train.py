@@ -304,7 +304,9 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     base = {"config": config.to_dict(), "model": to_dict(config.model),
             "dataset": _dataset_info(data, dataset.manifest)}
     detector_info = {"window_samples": window, "sample_rate_hz": dataset.sample_rate_hz, "stride": stride,
-                     "positive_lag_range": list(tc.positive_lag_range)}
+                     "positive_lag_range": list(tc.positive_lag_range),
+                     # windows touching a standstill score 0 (TorchDetector), as in the matched filter
+                     "standstill_speed": 2.0 * dataset.config.simulator_params(None).contact.smoothing_speed}
     started = time.perf_counter() - state["elapsed_s"]
     neg_rows = torch.nonzero(val.leak < 0.5).squeeze(1)
     try:
@@ -352,7 +354,8 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
             payload = {**base, "normalisation": model.normalisation(), "state_dict": model.state_dict(),
                        "training": training_state}
             if improved:
-                threshold = _threshold(model, val, neg_rows, tc.threshold_false_alarm_rate)
+                threshold = _threshold(model, val, neg_rows, tc.threshold_false_alarm_rate,
+                                       detector_info["standstill_speed"])
                 threshold["phi_concentration_scale"] = _temperature(model, val, *val_draw)
                 metrics["phi_concentration_scale"] = threshold["phi_concentration_scale"]
                 save_checkpoint(out_dir / "best.pt", {**payload, "detector": {**detector_info, **threshold},
@@ -382,15 +385,19 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     return summary
 
 
-def _threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: float) -> dict[str, float]:
-    """Threshold for ``rate`` false alarms per window on every call of the validation negatives."""
+def _threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: float,
+               standstill_speed: float = 0.0) -> dict[str, float]:
+    """Threshold for ``rate`` false alarms per window on every call of the validation negatives
+    (scored as ``TorchDetector`` scores them: 0 where the window touches a standstill)."""
     if neg_rows.numel() == 0:
         raise ConfigError("the validation split has no leak-free traces to set the threshold on")
     rows, calls = val.all_calls(neg_rows)
     scores = []
     for start in range(0, rows.numel(), 8192):
         b = val.batch(rows[start:start + 8192], calls[start:start + 8192])
-        scores.append(run_model(model, b["forces"], b["speed"], b["pressure"])["score"])
+        score = run_model(model, b["forces"], b["speed"], b["pressure"])["score"]
+        score[b["speed"].abs().amin(dim=1).numpy() < standstill_speed] = 0.0
+        scores.append(score)
     scores = np.concatenate(scores)
     return {"threshold": threshold_for_rate(scores, rate), "false_alarm_rate": rate,
             "threshold_windows": int(scores.size)}

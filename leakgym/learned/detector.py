@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..detectors.protocol import DetectorOutput
-from ..validation import ConfigError, require_finite, require_int, require_positive
+from ..validation import ConfigError, require_finite, require_int, require_nonnegative, require_positive
 from .calibration import interval_half_width
 from .checkpoint import CheckpointError, load_model
 from .model import LeakNet, run_model
@@ -42,6 +42,12 @@ class TorchDetector:
     phi_concentration_scale : float
         Temperature ``tau`` of the angle head's concentration, fitted on validation
         (:mod:`.calibration`); 1 for checkpoints without one.
+    standstill_speed : float
+        A window in which ``|v|`` falls below this (m/s) at any sample scores 0, as in the
+        matched filter: around a stop or a reversal friction has not saturated, the leak
+        pulse is not formed, and the drum's response to the friction flip is what a network
+        would otherwise score (the reversals of a speed policy). Training writes ``2 v_eps``
+        (``contact.smoothing_speed``) into the checkpoint; 0 (off) for checkpoints without it.
 
     Attributes
     ----------
@@ -51,10 +57,11 @@ class TorchDetector:
 
     def __init__(self, model: LeakNet, threshold: float, sample_rate_hz: float, device: str = "cpu",
                  batch_size: int = 2048, info: dict[str, Any] | None = None,
-                 phi_concentration_scale: float = 1.0) -> None:
+                 phi_concentration_scale: float = 1.0, standstill_speed: float = 0.0) -> None:
         self.threshold = require_finite("TorchDetector.threshold", threshold)
         self.phi_concentration_scale = require_positive("TorchDetector.phi_concentration_scale",
                                                         phi_concentration_scale)
+        self.standstill_speed = require_nonnegative("TorchDetector.standstill_speed", standstill_speed)
         self.window_samples = int(model.window_samples)
         self.sample_rate_hz = float(sample_rate_hz)
         self.batch_size = require_int("TorchDetector.batch_size", batch_size, minimum=1)
@@ -67,7 +74,8 @@ class TorchDetector:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, params=None, threshold: float | None = None,
-                        device: str = "cpu", batch_size: int = 2048) -> "TorchDetector":
+                        device: str = "cpu", batch_size: int = 2048,
+                        standstill_speed: float | None = None) -> "TorchDetector":
         """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
 
         Parameters
@@ -79,6 +87,8 @@ class TorchDetector:
             Overrides the checkpoint's threshold (set on validation negatives).
         device, batch_size
             As for the constructor.
+        standstill_speed : float, optional
+            Overrides the checkpoint's (see the constructor).
         """
         model, data = load_model(path)
         stored = data["detector"]
@@ -97,8 +107,14 @@ class TorchDetector:
         if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
             raise CheckpointError(f"checkpoint {os.fspath(path)!r}: detector.phi_concentration_scale={scale!r} "
                                   "is not a positive number")
+        if standstill_speed is None:
+            standstill_speed = stored.get("standstill_speed", 0.0)
+            if not (isinstance(standstill_speed, (int, float)) and math.isfinite(standstill_speed)
+                    and standstill_speed >= 0):
+                raise CheckpointError(f"checkpoint {os.fspath(path)!r}: detector.standstill_speed="
+                                      f"{standstill_speed!r} is not a non-negative number")
         return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info,
-                   phi_concentration_scale=float(scale))
+                   phi_concentration_scale=float(scale), standstill_speed=float(standstill_speed))
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
@@ -126,6 +142,8 @@ class TorchDetector:
         out = run_model(self.model, forces, speed, pressure, self.batch_size)
         out["phi_concentration"] = out["phi_concentration"] * self.phi_concentration_scale
         out["phi_half_width_90"] = interval_half_width(out["phi_concentration"], 0.9)
+        if self.standstill_speed > 0.0 and out["score"].size:
+            out["score"][np.abs(speed).min(axis=1) < self.standstill_speed] = 0.0
         return out
 
     def score_windows(self, forces, speed, pressure) -> DetectorOutput:
