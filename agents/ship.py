@@ -1,0 +1,71 @@
+"""Copy trained models into the package (``leakgym/pretrained/``), stripped of training state.
+
+    python -m leakgym_agents.ship classifier runs/classifier_v1/best.pt
+    python -m leakgym_agents.ship policy runs/policy/ppo_v1_pretrained/leakgym-PipeInspection-v1.zip
+
+The classifier loses its optimiser, scheduler and generator states (what ``--resume``
+needs, not inference) and keeps its config, normalisation, threshold and metrics; the
+dataset path is reduced to the folder name, so no machine's paths ship. The policy zip is
+checked to load against its environment's spaces and copied as it is. Each file's command
+is in ``leakgym/pretrained/README.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+from pathlib import Path
+
+from leakgym.io import atomic_open
+from leakgym.learned.checkpoint import read_checkpoint, save_checkpoint
+from leakgym.shipped import PRETRAINED
+
+TARGET = Path(__file__).resolve().parent.parent / "leakgym" / "pretrained"
+
+
+def ship_classifier(source: str | os.PathLike, target_dir: Path = TARGET) -> Path:
+    data = read_checkpoint(source)  # validates format, version and weights
+    data.pop("training", None)
+    data.pop("format", None)
+    data.pop("leakgym_version", None)
+    if isinstance(data.get("dataset"), dict) and data["dataset"].get("path"):
+        data["dataset"] = {**data["dataset"], "path": Path(data["dataset"]["path"]).name}
+    target = target_dir / PRETRAINED["classifier"]
+    save_checkpoint(target, data)
+    return target
+
+
+def ship_policy(source: str | os.PathLike, target_dir: Path = TARGET) -> Path:
+    import numpy as np
+    from gymnasium import spaces
+
+    from leakgym.detectors.factory import make_detector
+    from leakgym.envs.config import build_config
+    from leakgym.envs.core import InspectionCore
+
+    from .speed.checkpoint import load_model, read_meta
+
+    meta = read_meta(source)
+    config = build_config(meta["env_config"])
+    low, high = InspectionCore(1, config, make_detector("matched_filter", config.simulator)).observation_bounds()
+    load_model(source, spaces.Box(low, high, dtype=np.float32))  # refuses anything that would not load
+    target = target_dir / PRETRAINED["policy"]
+    with open(source, "rb") as src, atomic_open(target, "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    return target
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m leakgym_agents.ship", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("kind", choices=sorted(PRETRAINED))
+    parser.add_argument("source", help="best.pt of a classifier run, or a policy zip")
+    args = parser.parse_args(argv)
+    target = (ship_classifier if args.kind == "classifier" else ship_policy)(args.source)
+    print(f"wrote {target} ({target.stat().st_size / 1024:.0f} KiB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
