@@ -45,11 +45,13 @@ def ship_policy(source: str | os.PathLike, target_dir: Path = TARGET) -> Path:
     from leakgym.envs.core import InspectionCore
 
     from .speed.checkpoint import load_model, read_meta
+    from .speed.residual import augmented_space
 
     meta = read_meta(source)
     config = build_config(meta["env_config"])
     low, high = InspectionCore(1, config, make_detector("matched_filter", config.simulator)).observation_bounds()
-    load_model(source, spaces.Box(low, high, dtype=np.float32))  # refuses anything that would not load
+    space = spaces.Box(low, high, dtype=np.float32)
+    load_model(source, augmented_space(space) if meta.get("residual") else space)  # refuses what would not load
     target = target_dir / PRETRAINED["policy"]
     with open(source, "rb") as src, atomic_open(target, "wb") as dst:
         shutil.copyfileobj(src, dst)

@@ -13,6 +13,7 @@ from leakgym.learned import TorchDetector
 from leakgym.shipped import pretrained_path
 from leakgym_agents.speed.checkpoint import load_model, read_meta
 from leakgym_agents.speed.evaluation import evaluate_policies
+from leakgym_agents.speed.residual import augmented_space
 
 
 def test_shipped_classifier_is_the_pretrained_detector_of_v1():
@@ -33,8 +34,10 @@ def test_shipped_policy_loads_with_the_environments_spaces():
     meta = read_meta(path)
     assert meta["env_id"] == "leakgym/PipeInspection-v1" and meta.get("detector") == "pretrained"
     env = gym.make("leakgym/PipeInspection-v1", detector="pretrained")
-    model, _ = load_model(path, env.observation_space)
+    space = augmented_space(env.observation_space) if meta.get("residual") else env.observation_space
+    model, _ = load_model(path, space)
     assert model.action_space.shape == env.action_space.shape == (1,)
+    assert model.observation_space.shape == space.shape
 
 
 def test_shipped_policy_beats_the_worst_constant_speed(tmp_path):
