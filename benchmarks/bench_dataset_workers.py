@@ -62,6 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| {k} workers | {many:.2f} | {args.traces / many:,.0f} |")
     print(f"speed-up {speedup:.2f}x; byte-identical: {same}; serial share {serial:.3f} "
           f"({serial * one / batches * 1e3:.1f} ms per batch of overhead)")
+    if serial >= 1.0:
+        print("no speed-up to project from: one process already keeps every core busy here "
+              "(the compiled kernel is parallel over robots)")
+        return 0 if same else 1
     for workers in (4, 8, 16):
         print(f"projected at {workers} workers: {1.0 / (serial + (1.0 - serial) / workers):.1f}x")
     return 0 if same else 1
