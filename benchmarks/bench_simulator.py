@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import gc
 import math
+import os
 import resource
 import sys
 import time
@@ -22,6 +23,16 @@ from leakgym.physics.drum import drum_acceleration
 from leakgym.physics.model_params import NoiseParams, SensorParams, TimingParams
 from leakgym.scenario import ScenarioParams
 from leakgym.simulator import BatchSimulator, SimulatorParams
+
+
+VERSION = "v0"  # --version: the environment version whose physics and task are measured
+
+
+def full_params() -> SimulatorParams:
+    """The full simulation model of ``VERSION`` (contact, noise, FSR and, for v1, the envelope)."""
+    from leakgym.envs.config import build_config
+
+    return build_config(version=VERSION).simulator
 
 
 def timed(fn, min_seconds: float) -> float:
@@ -77,7 +88,7 @@ def bench_substeps(sizes, seconds: float) -> None:
     for n in sizes:
         samples = max(2, 100_000 // n)  # ~ 200k substeps per call keeps the call overhead small
         rates = []
-        for params in (BARE, SimulatorParams()):
+        for params in (BARE, full_params()):
             sim = loaded_simulator(params, n, samples)
             commands = np.full(n, 0.5)
             substeps = n * samples * params.timing.substeps_per_sample
@@ -95,12 +106,12 @@ def bench_vector_env(sizes, seconds: float) -> None:
     print("| N | native VectorEnv | SyncVectorEnv of single envs | ratio |")
     print("|---:|---:|---:|---:|")
     for n in sizes:
-        native = PipeInspectionVectorEnv(n)
+        native = PipeInspectionVectorEnv(n, version=VERSION)
         native.reset(seed=0)
         actions = np.full((n, 1), 0.6, dtype=np.float32)
         native_rate = n / timed(lambda: native.step(actions), seconds)
         if n <= 256:
-            sync = gym.vector.SyncVectorEnv([lambda: PipeInspectionEnv() for _ in range(n)])
+            sync = gym.vector.SyncVectorEnv([lambda: PipeInspectionEnv(version=VERSION) for _ in range(n)])
             sync.reset(seed=0)
             sync_rate = n / timed(lambda: sync.step(actions), seconds)
             print(f"| {n} | {native_rate:,.0f} | {sync_rate:,.0f} | {native_rate / sync_rate:.1f}x |")
@@ -117,16 +128,16 @@ def bench_ppo(n_envs: int, timesteps: int) -> None:
     from leakgym.sb3 import PipeInspectionSB3VecEnv
 
     # One detector for every env, calibrated before the clock starts (both sides share it).
-    detector = make_detector(None, SimulatorParams())
+    detector = make_detector(None, full_params())
     print(f"\n## SB3 PPO training fps ({n_envs} envs, {timesteps} steps, n_steps=128)")
     print("| vec env | env-steps/s | ratio |")
     print("|---|---:|---:|")
     rates = {}
     for name, factory in (
         ("PipeInspectionSB3VecEnv (batched core)",
-         lambda: PipeInspectionSB3VecEnv(n_envs, seed=0, detector=detector)),
+         lambda: PipeInspectionSB3VecEnv(n_envs, seed=0, detector=detector, version=VERSION)),
         ("DummyVecEnv of single envs",
-         lambda: DummyVecEnv([lambda: gym.make("leakgym/PipeInspection-v0", detector=detector)] * n_envs)),
+         lambda: DummyVecEnv([lambda: gym.make(f"leakgym/PipeInspection-{VERSION}", detector=detector)] * n_envs)),
     ):
         env = factory()
         model = PPO("MlpPolicy", env, n_steps=128, batch_size=512, seed=0, device="cpu")
@@ -146,7 +157,7 @@ def bench_memory(steps_list) -> None:
     print("| env-steps per sub-env | peak traced memory during stepping |")
     print("|---:|---:|")
     for steps in steps_list:
-        env = PipeInspectionVectorEnv(64, episode={"max_time_s": 10_000.0},
+        env = PipeInspectionVectorEnv(64, version=VERSION, episode={"max_time_s": 10_000.0},
                                       scenario={"section_length": 10_000.0})
         env.reset(seed=0)
         actions = np.full((64, 1), 0.05, dtype=np.float32)
@@ -163,7 +174,7 @@ def bench_long_rollout(total_steps: int, n: int) -> None:
     from leakgym.envs import PipeInspectionVectorEnv
 
     print(f"\n## Randomised rollout: {total_steps:,} env-steps over N = {n}")
-    env = PipeInspectionVectorEnv(n)
+    env = PipeInspectionVectorEnv(n, version=VERSION)
     obs, _ = env.reset(seed=123)
     rng = np.random.default_rng(0)
     space = env.single_observation_space
@@ -185,12 +196,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short timings, smaller sizes")
     parser.add_argument("--only", choices=("substeps", "vector", "ppo", "memory", "rollout"), default=None)
+    parser.add_argument("--version", choices=("v0", "v1"), default="v1",
+                        help="environment version whose physics and task are measured (default v1)")
     args = parser.parse_args()
+    global VERSION
+    VERSION = args.version
     seconds = 0.5 if args.quick else 2.0
     import numba
 
-    print(f"# leakgym benchmark (numba {numba.__version__}, {numba.get_num_threads()} threads, "
-          f"parallel kernel from N >= {kernel.PARALLEL_MIN_BATCH})")
+    load = os.getloadavg()
+    print(f"# leakgym benchmark, PipeInspection-{VERSION} (numba {numba.__version__}, {numba.get_num_threads()} "
+          f"threads, parallel kernel from N >= {kernel.PARALLEL_MIN_BATCH}; load average {load[0]:.2f})")
     runs = {
         "substeps": lambda: bench_substeps((1, 64, 1024, 4096, 16384), seconds),
         "vector": lambda: bench_vector_env((64, 1024) if not args.quick else (64,), seconds),

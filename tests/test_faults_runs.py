@@ -251,3 +251,21 @@ def test_two_commands_writing_the_same_dataset_never_interleave(tmp_path):
             assert f"is being written by another run (pid {winner}" in err and "Traceback" not in err
     verify_dataset(out)  # every array matches the one manifest: nothing from the other run
     assert read_manifest(out)["seed"] in (1, 2) and hidden_leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("kind", ["classifier", "policy"])
+def test_training_killed_early_then_rerun_from_scratch(kind, dataset, tmp_path):
+    """Killed before any checkpoint exists (the first one half-written): the same command run
+    again completes, and no leftovers remain."""
+    out = tmp_path / "run"
+    if kind == "classifier":
+        args = ["classifier", "--config", TINY_CLASSIFIER, "--data", dataset, "--out", out, "--no-progress",
+                "--set", "training.epochs=2"]
+        command(args, "atomic.opened:last.pt@1")
+        assert not (out / "last.pt").exists()
+    else:
+        args = ["policy", "--config", TINY_POLICY, "--out", out, "--no-progress"]
+        command(args, "atomic.opened:rl_model_1024_steps.zip@1")
+        assert not list(out.glob("rl_model_*_steps.zip"))
+    command(args)
+    assert hidden_leftovers(out) == [] and check_complete(out) >= 3
