@@ -78,3 +78,13 @@ def test_a_worker_killed_mid_shard_is_retried_and_the_dataset_verifies(kind, ref
     assert (tmp_path / "marker").is_file()
     verify_dataset(tmp_path / "data")
     assert _files(tmp_path / "data") == reference
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _stop_ray_after_module():
+    """Leave no Ray instance running for the tests after this module."""
+    yield
+    if ray_available():
+        import ray
+
+        ray.shutdown()

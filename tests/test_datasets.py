@@ -97,9 +97,11 @@ def test_labels_match_the_simulators_truth(batch):
 def test_leak_traces_are_reproduced_from_their_labels():
     """Noise off and a nominal drum: re-simulating a leak from the stored labels alone (angle,
     diameter, pressure, speed, event sample) with a fresh BatchSimulator gives the trace."""
-    config = dataset_config(TINY, simulator={"noise": {"sensor_white": False, "roughness": False,
-                                                       "vibration": False, "drift": False},
-                                             "scenario": {"drum_variation": 0.0}},
+    # v0 physics: the reference below loads plain scenarios (no per-section v1 friction and seal)
+    config = dataset_config(TINY, env_version="v0",
+                            simulator={"noise": {"sensor_white": False, "roughness": False,
+                                                 "vibration": False, "drift": False},
+                                       "scenario": {"drum_variation": 0.0}},
                             sampling={"leak_fraction": 1.0, "profiles": CONSTANT})
     params, sampling = config.split_params("train")
     data = simulate_batch(params, sampling, config, 6, np.random.default_rng(11))
@@ -313,7 +315,7 @@ def test_env_version_sets_the_simulator_under_the_datasets_own_sections(monkeypa
     config = dataset_config(TINY, env_version="v1", simulator={"noise": {"sensor_noise_std": 0.02}})
     params = config.simulator_params("train")
     assert params.noise.sensor_noise_std == 0.02 and params.noise.drift is False
-    base = dataset_config(TINY).simulator_params("train")
+    base = dataset_config(TINY, env_version="v0").simulator_params("train")
     assert base.noise.drift is True and config.to_dict()["env_version"] == "v1"
     with pytest.raises(ConfigError, match="env_version"):
         dataset_config(TINY, env_version="v9")

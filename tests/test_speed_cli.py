@@ -76,24 +76,30 @@ def test_resume_continues_from_a_checkpoint(run_dir, tmp_path):
 
 def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
     out = tmp_path / "interrupted"
+    # Output to files, not pipes: an unread pipe that fills would stall the child.
+    logs = {name: open(tmp_path / f"{name}.txt", "w+") for name in ("stdout", "stderr")}
     proc = subprocess.Popen([sys.executable, "train.py", "policy", "--config", os.fspath(TINY), "--out",
                              os.fspath(out), "--no-progress", "--set", "n_timesteps=100000000",
                              "--set", "eval_freq=0", "--set", "save_freq=0"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+                            cwd=ROOT, stdout=logs["stdout"], stderr=logs["stderr"], text=True, env=_env())
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # a cold start compiles the kernels first
         # Wait until PPO has logged its first update, then interrupt.
         while time.monotonic() < deadline and proc.poll() is None:
             csv = out / "progress.csv"
             if csv.is_file() and len(csv.read_text().splitlines()) >= 3:
                 break
             time.sleep(0.5)
-        assert proc.poll() is None, proc.communicate()[1]
+        assert proc.poll() is None, (tmp_path / "stderr.txt").read_text()[-3000:]
+        assert (out / "progress.csv").is_file(), "no PPO update logged in 300 s"
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
+        proc.wait(timeout=180)
     finally:
         if proc.poll() is None:
             proc.kill()
+        for handle in logs.values():
+            handle.close()
+    stderr = (tmp_path / "stderr.txt").read_text()
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "checkpoint saved" in stderr
     run = json.loads((out / "run.json").read_text())

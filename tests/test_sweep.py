@@ -108,3 +108,13 @@ def test_ray_and_local_backends_give_the_same_results(tiny_sweeps):
     local = json.loads((folders["local"] / "summary.json").read_text())
     ray = json.loads((folders["ray"] / "summary.json").read_text())
     assert ray["configs"]["default"]["metrics"] == local["configs"]["default"]["metrics"]
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _stop_ray_after_module():
+    """Leave no Ray instance running for the tests after this module."""
+    yield
+    if ray_available():
+        import ray
+
+        ray.shutdown()
