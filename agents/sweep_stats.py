@@ -111,7 +111,7 @@ def seeds_figure(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]
     from leakgym.io import atomic_open
 
     keys = list(summary["configs"])
-    fig, ax = plt.subplots(figsize=(7.0, 0.6 + 0.5 * len(keys)), dpi=120)
+    fig, ax = plt.subplots(figsize=(7.0, 1.6 + 0.5 * len(keys)), dpi=120)
     for row, key in enumerate(keys):
         entry = summary["configs"][key]
         block = entry["metrics"]["return"]
@@ -129,7 +129,8 @@ def seeds_figure(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]
     ax.set_xlabel("mean return on the held-out sections")
     ax.set_title("Seed spread per config")
     ax.grid(axis="x", alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    ax.set_ylim(-0.6, len(keys) + 0.4)  # headroom for the legend above the rows
+    ax.legend(loc="upper center", ncol=3, fontsize=8, frameon=False)
     fig.tight_layout()
     with atomic_open(path, "wb") as handle:
         fig.savefig(handle, format="png")
