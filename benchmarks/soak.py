@@ -92,6 +92,20 @@ def check_obs(report: Report, obs: np.ndarray, low: np.ndarray, high: np.ndarray
                        f"{sorted(set(np.nonzero(outside)[-1].tolist()))[:8]}")
 
 
+def step_invalid(env, actions, report) -> None:
+    """Step ``env`` with NaN/inf ``actions``: the contract is a ValueError that changes nothing."""
+    try:
+        env.step(actions)
+    except ValueError:
+        report.refused += 1
+    except Exception as exc:  # noqa: BLE001 - anything else breaks the contract
+        report.wrong_error += 1
+        report.problem(f"invalid action raised {type(exc).__name__}: {exc}")
+    else:
+        report.invalid_accepted += 1
+        report.problem("an action with NaN/inf was accepted")
+
+
 def invalid_actions(rng: np.random.Generator, actions: np.ndarray) -> np.ndarray:
     bad = actions.copy()
     rows = rng.random(bad.shape[0]) < 0.3
@@ -138,17 +152,7 @@ def soak_native(mode: str, steps: int, num_envs: int, seed: int, invalid: float,
         # Half the steps right after an episode end are invalid: the autoreset is due then.
         if schedule.random() < invalid or just_done and schedule.random() < 0.5:
             just_done = False
-            bad = invalid_actions(schedule, actions)
-            try:
-                envs[0].step(bad)
-            except ValueError:
-                report.refused += 1
-            except Exception as exc:  # noqa: BLE001 - the contract is ValueError
-                report.wrong_error += 1
-                report.problem(f"invalid action raised {type(exc).__name__}: {exc}")
-            else:
-                report.invalid_accepted += 1
-                report.problem("an action with NaN/inf was accepted")
+            step_invalid(envs[0], invalid_actions(schedule, actions), report)
             continue
         started = time.perf_counter()
         out = envs[0].step(actions)
@@ -212,16 +216,7 @@ def soak_sb3(steps: int, num_envs: int, seed: int, invalid: float, reset_rate: f
         actions = schedule.uniform(-1.5, 1.5, (num_envs, 1)).astype(np.float32)
         if schedule.random() < invalid or just_done and schedule.random() < 0.5:
             just_done = False
-            try:
-                envs[0].step(invalid_actions(schedule, actions))
-            except ValueError:
-                report.refused += 1
-            except Exception as exc:  # noqa: BLE001
-                report.wrong_error += 1
-                report.problem(f"invalid action raised {type(exc).__name__}: {exc}")
-            else:
-                report.invalid_accepted += 1
-                report.problem("an action with NaN/inf was accepted")
+            step_invalid(envs[0], invalid_actions(schedule, actions), report)
             continue
         started = time.perf_counter()
         o, reward, done, infos = envs[0].step(actions)
