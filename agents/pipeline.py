@@ -45,6 +45,8 @@ PROFILES = {
     "small": Profile("dataset/small.yaml", "classifier/small.yaml", "policy/small.yaml", 30, 400.0, 200),
     # A minute-long smoke run of every stage (the CLI test uses it).
     "tiny": Profile("dataset/tiny.yaml", "classifier/tiny.yaml", "policy/tiny.yaml", 4, 100.0, 50),
+    # The quickstart as it was on PipeInspection-v0, before v1: reruns the earlier figures.
+    "v0": Profile("dataset/v0_small.yaml", "classifier/small.yaml", "policy/v0_small.yaml", 30, 400.0, 200),
 }
 
 
@@ -171,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="runs/quickstart", help="output directory (default runs/quickstart)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every stage (default 0)")
     parser.add_argument("--profile", choices=sorted(PROFILES), default="small",
-                        help="'small' (default, ~10 min) or 'tiny' (a smoke run of every stage)")
+                        help="'small' (default, ~5 min), 'tiny' (a smoke run of every stage) or 'v0' "
+                             "(the quickstart on PipeInspection-v0, as before v1: reruns the earlier figures)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     start = time.perf_counter()

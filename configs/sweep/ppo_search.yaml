@@ -9,6 +9,7 @@ search:
     learning_rate: [loguniform, 1.0e-4, 1.0e-3]
     ent_coef: [loguniform, 1.0e-5, 1.0e-2]
     gae_lambda: [uniform, 0.9, 0.99]
+    gamma: [uniform, 0.99, 0.998]
 evaluation:
   episodes: 100
   seed: 6000
