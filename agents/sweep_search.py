@@ -61,7 +61,10 @@ def _search_local(cfg, out, previous, remaining, log) -> None:
     import optuna
 
     distributions = {k: _optuna_distribution(spec) for k, spec in cfg.search.space.items()}
-    study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=cfg.seeds[0]))
+    # The sampler's seed moves on with every finished trial: a resumed search would otherwise
+    # draw its first points again, and find them finished.
+    sampler = optuna.samplers.TPESampler(seed=cfg.seeds[0] + len(previous))
+    study = optuna.create_study(direction="maximize", sampler=sampler)
     for params, result in previous:
         study.add_trial(optuna.trial.create_trial(params=params, distributions=distributions,
                                                   value=_score(cfg, result)))
@@ -100,9 +103,12 @@ def _search_ray(cfg, out, backend, previous, remaining) -> None:
     from ray.tune.search.optuna import OptunaSearch
 
     metric = cfg.search.metric
-    searcher = OptunaSearch(metric=metric, mode="max", seed=cfg.seeds[0],
-                            points_to_evaluate=[p for p, _ in previous] or None,
-                            evaluated_rewards=[_score(cfg, r) for _, r in previous] or None)
+    # Finished trials are enqueued as trials again: each returns its stored result at once, and
+    # Tune tells the sampler. They count towards num_samples, so the search still ends at
+    # ``trials`` in all (passing them as evaluated_rewards made Tune rerun them as well, and
+    # ran that many trials too few).
+    searcher = OptunaSearch(metric=metric, mode="max", seed=cfg.seeds[0] + len(previous),
+                            points_to_evaluate=[p for p, _ in previous] or None)
     out_abs = out.resolve()
 
     def trainable(params: dict[str, Any]) -> dict[str, float]:
@@ -112,7 +118,7 @@ def _search_ray(cfg, out, backend, previous, remaining) -> None:
     tuner = tune.Tuner(
         tune.with_resources(trainable, {"cpu": 1}),
         param_space={k: _tune_space(spec) for k, spec in cfg.search.space.items()},
-        tune_config=tune.TuneConfig(search_alg=searcher, num_samples=remaining,
+        tune_config=tune.TuneConfig(search_alg=searcher, num_samples=len(previous) + remaining,
                                     max_concurrent_trials=backend.parallelism),
         run_config=tune.RunConfig(storage_path=os.fspath(out_abs / "tune"), name="search", verbose=0,
                                   failure_config=tune.FailureConfig(max_failures=backend.max_retries)),

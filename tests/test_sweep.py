@@ -118,3 +118,25 @@ def _stop_ray_after_module():
         import ray
 
         ray.shutdown()
+
+
+@pytest.mark.parametrize("kind", BACKENDS)
+def test_search_resumes_to_exactly_its_trial_count(kind, tmp_path):
+    """An Optuna search of 1 trial, then the same search asked for 2: one new trial runs, the
+    finished one is kept as it was, and the sampler's trials lie inside the space."""
+    path = tmp_path / "search.yaml"
+    text = ((ROOT / "configs" / "sweep" / "tiny.yaml").read_text().replace("seeds: [0, 1]", "seeds: [0]")
+            + "search:\n  trials: {n}\n  metric: return\n  space:\n    learning_rate: [loguniform, 1.0e-4, 1.0e-3]\n")
+    path.write_text(text.format(n=1))
+    backend = Backend(kind=kind, workers=1, max_retries=0)
+    run_sweep(load_sweep_config(path), tmp_path / "out", backend, log=lambda *_: None)
+    first = {p: p.stat().st_mtime_ns for p in (tmp_path / "out").glob("trials/*/result.json")}
+    assert len(first) == 1
+    path.write_text(text.format(n=2))
+    lines: list[str] = []
+    run_sweep(load_sweep_config(path), tmp_path / "out", backend, log=lines.append)
+    results = sorted((tmp_path / "out").glob("trials/*/result.json"))
+    assert len(results) == 2
+    assert all(p.stat().st_mtime_ns == first[p] for p in first)
+    rates = [json.loads(p.read_text())["search_params"]["learning_rate"] for p in results]
+    assert all(1e-4 <= r <= 1e-3 for r in rates) and rates[0] != rates[1]

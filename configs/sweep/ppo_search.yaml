@@ -3,7 +3,7 @@
 policy_config: configs/policy/ppo.yaml
 seeds: [0]
 search:
-  trials: 12
+  trials: 8
   metric: return
   space:
     learning_rate: [loguniform, 1.0e-4, 1.0e-3]
