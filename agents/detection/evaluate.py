@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -34,6 +33,7 @@ import numpy as np
 
 from leakgym import __version__
 from leakgym.datasets import KIND_NAMES, TraceSplit, load_dataset
+from leakgym.detectors.scan import score_batches, window_outputs
 from leakgym.io import atomic_open, atomic_write_json, locks_output
 from leakgym.learned import TorchDetector
 from leakgym.validation import ConfigError, require_int, require_nonnegative, require_positive
@@ -96,30 +96,30 @@ def build_methods(detector: TorchDetector, params, window: int, baselines) -> tu
     return methods, missing
 
 
+def _leaknet_outputs(detector: TorchDetector, forces, speed, pressure) -> dict[str, np.ndarray]:
+    """LeakNet's protocol fields plus its diameter and 90 % angle interval."""
+    pred = detector.predict(forces, speed, pressure)
+    return {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
+            "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
+
+
 def score_calls(method, split: TraceSplit, rows: np.ndarray, chunk: int = 4096) -> dict[str, np.ndarray]:
     """Outputs of ``method`` on every call of the traces ``rows``: (n, C) arrays ``score``,
-    ``phi``, ``size``, ``lag`` (and ``diameter`` for LeakNet), plus ``seconds`` spent scoring."""
+    ``phi``, ``size``, ``lag`` (and ``diameter`` for LeakNet), plus ``seconds`` spent scoring.
+
+    The calls of ``chunk`` traces are scored per batch (:func:`leakgym.detectors.scan.score_batches`).
+    """
     c = split.calls
-    out: dict[str, list] = {}
-    seconds = 0.0
-    for start in range(0, rows.size, chunk):
-        r = rows[start:start + chunk]
-        rr, kk = np.repeat(r, c), np.tile(np.arange(c), r.size)
+
+    def windows(index):
+        rr, kk = rows[index // c], index % c
         forces, speed = split.windows(rr, kk)
         pressure = np.asarray(split["pressure"][rr], dtype=np.float64)
-        forces, speed = forces.astype(np.float64), speed.astype(np.float64)
-        t0 = time.perf_counter()
-        if isinstance(method, TorchDetector):
-            pred = method.predict(forces, speed, pressure)
-            res = {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
-                   "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
-        else:
-            o = method.score_windows(forces, speed, pressure)
-            res = {"score": o.score, "phi": o.phi, "size": o.size, "lag": o.lag}
-        seconds += time.perf_counter() - t0
-        for key, value in res.items():
-            out.setdefault(key, []).append(np.asarray(value, dtype=np.float64).reshape(r.size, c))
-    result = {key: np.concatenate(value) for key, value in out.items()}
+        return forces.astype(np.float64), speed.astype(np.float64), pressure
+
+    outputs = _leaknet_outputs if isinstance(method, TorchDetector) else window_outputs
+    out, seconds = score_batches(method, rows.size * c, windows, chunk * c, outputs)
+    result = {key: np.asarray(value, dtype=np.float64).reshape(rows.size, c) for key, value in out.items()}
     result["seconds"] = seconds
     return result
 

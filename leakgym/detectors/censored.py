@@ -1,0 +1,134 @@
+"""Censored least-squares fit of windows whose readings a force sensor clipped.
+
+A large leak pushes a sensor below its preload (compression-only reading) or into
+saturation; the linear GLRT of :class:`.filter_bank.FilterBank` then points ``phi`` the
+wrong way. This module refits such windows over the bank's pulse shapes and wider lag
+search, treating each clipped reading as a bound (``docs/matched_filter.md``, "Estimates of
+strong windows").
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .templates import template_matrix
+
+if TYPE_CHECKING:
+    from .filter_bank import FilterBank
+
+
+def ridge_solve(normal: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve stacked 4x4 normal equations with a tiny ridge; stacks that stay singular (a
+    channel with every reading clipped has a zero row) get the pseudo-inverse solution."""
+    ridge = 1e-12 * np.trace(normal, axis1=-2, axis2=-1) + 1e-300
+    normal = normal + np.eye(normal.shape[-1]) * ridge[..., None, None]
+    try:
+        return np.linalg.solve(normal, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return (np.linalg.pinv(normal) @ rhs[..., None])[..., 0]
+
+
+def censored_fit(bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray, candidates: int = 4,
+                 iterations: int = 4):
+    """Censored least-squares ``c_hat`` and lag of windows with clipped readings.
+
+    A large leak pushes a sensor below its preload (or into saturation), where the FSR
+    reads the bound and nothing more (``leakgym.physics.noise.fsr_reading``), and the
+    linear fit can then point ``phi`` the wrong way. Such windows (their SNR is huge, so
+    whitening does not matter, but the pulse shape does) are refitted by ordinary least
+    squares on ``[g_1, g_2, e_1, e_2]`` for every pulse diameter of the bank and every
+    lag of the wider search, treating a clipped reading as a bound. The fit's censored residual is
+
+    .. math:: J = \\sum_{free} r^2 + \\sum_{clipped} \\max(0, \\pm r)^2
+
+    (a clipped reading only counts where the fit crosses its bound). Every (diameter,
+    lag) is first fitted on the free readings alone, by a few matrix products over the
+    lag-shifted templates; the ``candidates`` best by ``J`` are then refitted by
+    active-set passes in which a clipped reading enters the fit (at the bound, which is
+    what it reads) while the fit crosses it, and the best of those wins.
+
+    Returns
+    -------
+    c : (N, 2) float64, lag : (N,) int64
+    """
+    n, d = y.shape
+    w = d // 2
+    n_diam = bank.diameters.size
+    low_all = clipped & (y <= bank.clip[0])
+    c_out = np.empty((n, 2))
+    lag_out = np.empty(n, dtype=np.int64)
+    channel = np.tile([0, 1], w)
+    for b in np.unique(bins):
+        rows = np.flatnonzero(bins == b)
+        g, gg = shifted_templates(bank, int(b))
+        g_flat = g.reshape(d, -1)
+        free = ~clipped[rows]
+        a = free.astype(np.float64)
+        ya = a * y[rows]
+        m = n_diam * bank.wide
+        normal = np.zeros((rows.size, m, 4, 4))
+        rhs = np.empty((rows.size, m, 4))
+        prod = (a @ gg).reshape(rows.size, m, 3)
+        normal[..., 0, 0], normal[..., 1, 1] = prod[..., 0], prod[..., 2]
+        normal[..., 0, 1] = normal[..., 1, 0] = prod[..., 1]
+        rhs[..., :2] = (ya @ g_flat).reshape(rows.size, m, 2)
+        for ch in range(2):
+            on = a * (channel == ch)
+            cross = (on @ g_flat).reshape(rows.size, m, 2)
+            normal[..., :2, 2 + ch] = normal[..., 2 + ch, :2] = cross
+            normal[..., 2 + ch, 2 + ch] = on.sum(axis=1)[:, None]
+            rhs[..., 2 + ch] = ya[:, channel == ch].sum(axis=1)[:, None]
+        beta = ridge_solve(normal, rhs)  # (R, M, 4)
+        cost = np.einsum("ri,ri->r", ya, ya)[:, None] - np.einsum("rmi,rmi->rm", beta, rhs)
+        for j, row in enumerate(rows):
+            cut = np.flatnonzero(clipped[row])
+            # Fit at the clipped readings, every (diameter, lag): (k, M).
+            fit = np.einsum("kmi,mi->km", g[cut].reshape(cut.size, m, 2), beta[j, :, :2])
+            fit += beta[j][:, 2 + channel[cut]].T
+            over = np.where(low_all[row, cut][:, None], np.maximum(fit - y[row, cut][:, None], 0.0),
+                            np.maximum(y[row, cut][:, None] - fit, 0.0))
+            total = cost[j] + np.einsum("km,km->m", over, over)
+            best = np.argsort(total)[:candidates]
+            c_out[row], lag_out[row] = active_set(y[row], clipped[row], low_all[row],
+                                                    g.reshape(d, m, 2)[:, best],
+                                                    bank.wide_start[b] + best % bank.wide, iterations)
+    return c_out, lag_out
+
+
+def shifted_templates(bank: FilterBank, b: int):
+    """Templates of every (diameter, lag) of bin ``b``'s wider search as (2W, D, wide, 2),
+    and the products ``g_0 g_0, g_0 g_1, g_1 g_1`` as (2W, D wide 3); the last few bins
+    used are kept."""
+    cache = bank.__dict__.setdefault("_shifted_cache", {})
+    if b not in cache:
+        lags = bank.wide_start[b] + np.arange(bank.wide)
+        g = np.stack([template_matrix(r, bank.window_samples, lags) for r in bank.responses[b]], axis=1)
+        gg = (g[..., [0, 0, 1]] * g[..., [0, 1, 1]]).reshape(g.shape[0], -1)
+        if len(cache) >= 4:
+            cache.pop(next(iter(cache)))
+        cache[b] = (g, gg)
+    return cache[b]
+
+
+def active_set(y, clipped, low, templates, lags, iterations):
+    """Active-set censored fits of a few candidate templates (2W, K, 2); the best one's
+    ``(c, lag)``."""
+    d, k, _ = templates.shape
+    design = np.zeros((k, d, 4))
+    design[..., :2] = templates.transpose(1, 0, 2)
+    design[:, 0::2, 2] = design[:, 1::2, 3] = 1.0
+    high = clipped & ~low
+    active = np.broadcast_to(~clipped, (k, d))
+    for _ in range(iterations):
+        weighted = design * active[..., None]
+        normal = np.swapaxes(weighted, 1, 2) @ design
+        beta = ridge_solve(normal, np.swapaxes(weighted, 1, 2) @ y)
+        fit = np.einsum("kri,ki->kr", design, beta)
+        # A clipped reading binds where the fit says the sensor should have read it.
+        active = ~clipped | (low & (fit > y)) | (high & (fit < y))
+    r = y - fit
+    r = np.where(low, np.minimum(r, 0.0), np.where(high, np.maximum(r, 0.0), r))
+    best = int(np.argmin(np.einsum("kr,kr->k", r, r)))
+    return beta[best, :2], lags[best]

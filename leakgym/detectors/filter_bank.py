@@ -1,0 +1,198 @@
+"""The calibrated GLRT filter bank: per-window statistic, estimates and leak-free tail.
+
+A :class:`FilterBank` holds the read-only gains of one detector configuration (built by
+:func:`.bank_calibration.calibrate_bank`) and scores flattened windows with them; see
+``docs/matched_filter.md`` for the statistic it computes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+
+from .calibration import ExponentialTail
+from .censored import censored_fit
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FilterBank:
+    """The calibrated GLRT bank of one detector configuration (read-only arrays).
+
+    Attributes
+    ----------
+    edges : (B + 1,) float64
+        Speed-bin edges, m/s (geometric).
+    speeds : (B,) float64
+        Bin centres (geometric means), the speeds of the templates, m/s.
+    lag_start : (B,) int64
+        First candidate lag of each bin's band.
+    band : int
+        Candidate lags per call.
+    wide_start : (B,) int64
+        First lag of the wider search of :meth:`refine`: ``wide`` lags covering the band and
+        up to one control step ``S`` on each side.
+    wide : int
+        Lags of that search, ``min(W, band + 2 S)``.
+    gain : (B, 2W, 2 * band) float64
+        ``Q = R K`` of every band lag, with ``F = R^T R`` (``R`` upper triangular):
+        ``q = (y @ gain[b]).reshape(band, 2)`` gives ``T = |q|^2`` and ``c_hat = R^-1 q``.
+    root : (B, band, 3) float64
+        ``R_00, R_01, R_11`` per lag.
+    wide_gain, wide_root : (B, 2W, 2 * wide), (B, wide, 3) float64
+        ``Q`` and ``R`` of the lags of the wider search (for :meth:`refine`).
+    responses : (B, D, 2W - 1, 2, 2) float64
+        Sensor responses to unit-peak pulses (:func:`.response.event_responses`) of the
+        hole diameters ``diameters`` (the first is the nominal one), for
+        :meth:`censored_fit`.
+    diameters : (D,) float64
+        m.
+    clip : (float, float) or None
+        Readings at or beyond these bounds are clipped by the force sensor (compression-only
+        reading, saturation); None without FSR effects.
+    noise_slope : (B, 2) float64
+        ``(alpha, beta)`` of the noise scale ``rho_b(v) = exp(alpha + beta ln(v / v_b))``.
+    tails : tuple of ExponentialTail
+        Leak-free survival of the per-call statistic, per bin.
+    lever_arm : float
+        ``R``, m.
+    ref_step : float
+        ``ell_ref = v_max S T_s``, m.
+    """
+
+    edges: np.ndarray
+    speeds: np.ndarray
+    lag_start: np.ndarray
+    band: int
+    wide_start: np.ndarray
+    wide: int
+    gain: np.ndarray
+    root: np.ndarray
+    wide_gain: np.ndarray
+    wide_root: np.ndarray
+    responses: np.ndarray
+    diameters: np.ndarray
+    clip: tuple[float, float] | None
+    noise_slope: np.ndarray
+    tails: tuple[ExponentialTail, ...]
+    lever_arm: float
+    ref_step: float
+
+    @property
+    def window_samples(self) -> int:
+        return self.gain.shape[1] // 2
+
+    def bin_of(self, abs_speed: np.ndarray) -> np.ndarray:
+        """Speed bin of each ``|v|`` (clipped to the grid)."""
+        return np.clip(np.searchsorted(self.edges, abs_speed, side="right") - 1, 0, self.speeds.size - 1)
+
+    def statistics(self, y: np.ndarray, bins: np.ndarray, wide: bool = False):
+        """GLRT statistic, ``c_hat`` and lag index of the best band lag for each flattened window.
+
+        Parameters
+        ----------
+        y : (N, 2W) float64
+        bins : (N,) int
+        wide : bool
+            Search the wider lag range of :meth:`refine` instead of the band.
+
+        Returns
+        -------
+        stat : (N,) float64, c : (N, 2) float64 (for ``|v|`` templates), best : (N,) int64
+            (index in the band, or in the wider range).
+        """
+        n = y.shape[0]
+        gains, roots = (self.wide_gain, self.wide_root) if wide else (self.gain, self.root)
+        band = roots.shape[1]
+        uniform = n == 0 or bins.min() == bins.max()
+        if uniform:
+            order, sorted_bins = None, bins
+            c = (y @ gains[bins[0]]) if n else np.empty((0, 2 * band))
+        else:
+            # One contiguous matrix product per speed bin present, on the rows sorted by bin.
+            order = np.argsort(bins, kind="stable")
+            sorted_bins = bins[order]
+            ys = y[order]
+            bounds = np.searchsorted(sorted_bins, np.arange(self.speeds.size + 1))
+            c = np.empty((n, 2 * band))
+            for b in np.flatnonzero(np.diff(bounds)):
+                np.matmul(ys[bounds[b]:bounds[b + 1]], gains[b], out=c[bounds[b]:bounds[b + 1]])
+        q = c.reshape(n, band, 2)
+        t = q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1]  # T = c^T F c = |R c|^2
+        k = np.argmax(t, axis=1)
+        pick = np.arange(n)
+        stat, q_best = t[pick, k], q[pick, k]
+        r = roots[sorted_bins, k]  # c_hat = R^-1 q at the best lag
+        c1 = q_best[:, 1] / r[:, 2]
+        c_best = np.stack([(q_best[:, 0] - r[:, 1] * c1) / r[:, 0], c1], axis=1)
+        if order is not None:
+            inverse = np.empty_like(order)
+            inverse[order] = pick
+            stat, c_best, k = stat[inverse], c_best[inverse], k[inverse]
+        return stat, c_best, k
+
+    def clipped(self, y: np.ndarray) -> np.ndarray | None:
+        """(N, 2W) bool: the readings a force sensor clipped; None if there are none."""
+        if self.clip is None or y.size == 0 or (y.min() > self.clip[0] and y.max() < self.clip[1]):
+            return None
+        return (y <= self.clip[0]) | (y >= self.clip[1])
+
+    def refine(self, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray):
+        """``c_hat`` and lag of strong windows, searched over a control step beyond the band.
+
+        The score of a call only tests its band of lags (so that calls do not compete for
+        one event and the false-alarm calibration holds), but a strong event just outside
+        the band still scores high through a mismatched template, with a wrong angle. For
+        windows at or above the threshold the estimates therefore come from the best lag of
+        the band widened by up to a control step on each side (``wide_start``), by the same GLRT,
+        and for windows with clipped readings from :meth:`censored_fit`. (Wider is worse: a
+        slow pulse longer than the window then also fits, with the opposite sign, as an
+        event near the other end.) The score is left as it is.
+
+        Returns
+        -------
+        c : (N, 2) float64, lag : (N,) int64
+        """
+        _, c, k = self.statistics(y, bins, wide=True)
+        lag = self.wide_start[bins] + k
+        cut = np.flatnonzero(clipped.any(axis=1))
+        if cut.size:
+            c[cut], lag[cut] = self.censored_fit(y[cut], bins[cut], clipped[cut])
+        return c, lag
+
+    def censored_fit(self, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray, candidates: int = 4,
+                     iterations: int = 4):
+        """Censored least-squares ``c_hat`` and lag of windows with clipped readings (see
+        :func:`.censored.censored_fit`).
+
+        Returns
+        -------
+        c : (N, 2) float64, lag : (N,) int64
+        """
+        return censored_fit(self, y, bins, clipped, candidates, iterations)
+
+    def normalise(self, stat: np.ndarray, abs_speed: np.ndarray, bins: np.ndarray) -> np.ndarray:
+        """``T / rho_b(|v|)``: the statistic at the bin's design noise level (|v| held to the bin)."""
+        v = np.clip(abs_speed, self.edges[bins], self.edges[bins + 1])
+        alpha, beta = self.noise_slope[bins, 0], self.noise_slope[bins, 1]
+        return stat * np.exp(-alpha - beta * np.log(v / self.speeds[bins]))
+
+    @functools.cached_property
+    def _tail_tables(self):
+        knots = np.stack([t.knots for t in self.tails])
+        levels = self.tails[0].log_survival
+        scale = np.asarray([t.scale for t in self.tails])
+        return knots, levels, scale
+
+    def neg_log_survival(self, stat: np.ndarray, bins: np.ndarray) -> np.ndarray:
+        """``-ln S_b(T)`` per window (vectorised :meth:`ExponentialTail.neg_log_survival`)."""
+        knots, levels, scale = self._tail_tables
+        row = knots[bins]  # (N, K)
+        size = levels.size
+        i = np.clip(np.sum(stat[:, None] >= row, axis=1) - 1, 0, size - 2)
+        pick = np.arange(stat.size)
+        lo, hi = row[pick, i], row[pick, i + 1]
+        body = levels[i] + (levels[i + 1] - levels[i]) * np.clip((stat - lo) / (hi - lo), 0.0, 1.0)
+        top = row[:, -1]
+        return np.where(stat > top, levels[-1] + (stat - top) / scale[bins], body)
