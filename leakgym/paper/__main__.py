@@ -1,0 +1,7 @@
+"""``python -m leakgym.paper``: see :mod:`leakgym.paper.cli`."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
