@@ -103,15 +103,11 @@ def format_markdown(summary: Mapping[str, Any]) -> str:
 
 def seeds_figure(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]], path) -> None:
     """Each config's per-seed returns (dots) with the IQM and its CI (bar), and the heuristic."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from leakgym.io import atomic_open
+    from leakgym.figures import new_figure, save_png
 
     keys = list(summary["configs"])
-    fig, ax = plt.subplots(figsize=(7.0, 1.6 + 0.5 * len(keys)), dpi=120)
+    fig = new_figure(7.0, 1.6 + 0.5 * len(keys), dpi=120)
+    ax = fig.subplots()
     for row, key in enumerate(keys):
         entry = summary["configs"][key]
         block = entry["metrics"]["return"]
@@ -132,6 +128,4 @@ def seeds_figure(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]
     ax.set_ylim(-0.6, len(keys) + 0.4)  # headroom for the legend above the rows
     ax.legend(loc="upper center", ncol=3, fontsize=8, frameon=False)
     fig.tight_layout()
-    with atomic_open(path, "wb") as handle:
-        fig.savefig(handle, format="png")
-    plt.close(fig)
+    save_png(fig, path)

@@ -4,7 +4,27 @@
 ``gym.make("leakgym:leakgym/PipeInspection-v0")`` works without the import.
 """
 
-__version__ = "0.1.0"
+
+def _version() -> str:
+    """The installed distribution's version (pyproject.toml is its one source); a source tree
+    that is not installed reads pyproject.toml beside the package."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("leakgym")
+    except metadata.PackageNotFoundError:
+        import pathlib
+
+        try:
+            import tomllib
+
+            with open(pathlib.Path(__file__).resolve().parent.parent / "pyproject.toml", "rb") as handle:
+                return str(tomllib.load(handle)["project"]["version"])
+        except (ImportError, OSError, KeyError, ValueError):  # tomllib.TOMLDecodeError is a ValueError
+            return "0+unknown"
+
+
+__version__ = _version()
 
 from .physics import DrumParams, LumpedDrum  # noqa: E402
 from .simulator import BatchSimulator, SimulatorParams  # noqa: E402

@@ -17,7 +17,7 @@ import numpy as np
 
 from .envs.config import build_config
 from .envs.pipe_inspection import PipeInspectionEnv
-from .io import atomic_open
+from .figures import new_figure, save_png
 from .physics import contact
 from .progname import program_name
 
@@ -124,12 +124,8 @@ def _nearest_feature(record: InspectionRecord, position: float) -> str:
 def plot_inspection(record: InspectionRecord, path: str | Path, title: str = "") -> Path:
     """Write the force traces along the pipe with leaks, joints, deposits and alarms marked:
     the whole section on top, and a zoom of +-0.4 m around each leak below it."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     leaks = record.leaks[:4]
-    fig = Figure(figsize=(13, 7.5 if len(leaks) else 5), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = new_figure(13, 7.5 if len(leaks) else 5, dpi=100)
     grid = fig.add_gridspec(2 if len(leaks) else 1, max(len(leaks), 1), height_ratios=(1.3, 1)[: 1 + bool(len(leaks))])
     ax = fig.add_subplot(grid[0, :])
     _draw_pass(ax, record, None)
@@ -143,8 +139,7 @@ def plot_inspection(record: InspectionRecord, path: str | Path, title: str = "")
                        f"phi {math.degrees(leak[contact.COL_PHI]):.0f} deg", fontsize=9)
     fig.tight_layout()
     path = Path(path)
-    with atomic_open(path, "wb") as handle:
-        fig.savefig(handle, format="png")
+    save_png(fig, path)
     return path
 
 

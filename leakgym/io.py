@@ -25,6 +25,7 @@ import inspect
 import io
 import json
 import logging
+import math
 import os
 import re
 import signal
@@ -41,6 +42,11 @@ import numpy as np
 log = logging.getLogger("leakgym")
 
 FAILPOINTS_ENV = "LEAKGYM_FAILPOINTS"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint (a classifier's or a policy's) is missing, unreadable, unsafe, of another
+    format or version, or does not match the environment it is loaded for."""
 
 
 class OutputError(OSError):
@@ -253,6 +259,20 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def json_safe(value: Any) -> Any:
+    """A copy of nested dicts, lists and tuples for :func:`atomic_write_json` with NaN and
+    infinities as None (JSON has no NaN) and numpy scalars as Python ones."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
 
 
 def canonical_json(obj: Any) -> bytes:

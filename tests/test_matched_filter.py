@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from leakgym.angles import angle_error
 from leakgym.detectors import (DetectorOutput, LeakDetector, MatchedFilterDetector, TraceScan, check_detector,
                                scan_trace)
 from leakgym.detectors.calibration import fit_exponential_tail, simulate_leak_free
@@ -46,10 +47,6 @@ def single_leak_passes(params, speed, phis, diameter, pressure, rng, run_up=0.6)
         scenario = dataclasses.replace(base, features=features, pressure=pressure)
         sim.load(i, scenario, position=LEAK_AT - math.copysign(run_up, speed), speed=speed)
     return sim.step(np.full(len(phis), speed / params.robot.max_speed))
-
-
-def angle_error(a, b):
-    return np.abs((np.asarray(a) - np.asarray(b) + np.pi) % (2 * np.pi) - np.pi)
 
 
 def test_meets_protocol(noisy):

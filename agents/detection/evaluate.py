@@ -23,7 +23,6 @@ peak of consecutive above-threshold calls). On these event-level outputs:
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +33,8 @@ import numpy as np
 from leakgym import __version__
 from leakgym.datasets import KIND_NAMES, TraceSplit, load_dataset
 from leakgym.detectors.scan import score_batches, window_outputs
-from leakgym.io import atomic_open, atomic_write_json, locks_output
+from leakgym.figures import new_figure, save_png
+from leakgym.io import atomic_write_json, json_safe, locks_output
 from leakgym.learned import TorchDetector
 from leakgym.validation import ConfigError, require_int, require_nonnegative, require_positive
 
@@ -349,33 +349,13 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
     out_dir.mkdir(parents=True, exist_ok=True)
     if options.plots:
         metrics["plots"] = write_plots(out_dir, plots, metrics, detector)
-    atomic_write_json(out_dir / "metrics.json", _json_safe(metrics))
+    atomic_write_json(out_dir / "metrics.json", json_safe(metrics))
     return metrics
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, np.generic):
-        return _json_safe(value.item())
-    return value
 
 
 # -- plots ---------------------------------------------------------------------------------
 def _figure(width: float, height: float):
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=(width, height), dpi=110, layout="constrained")
-
-
-def _save(fig, path: Path) -> str:
-    with atomic_open(path, "wb") as handle:
-        fig.savefig(handle, format="png")
-    return path.name
+    return new_figure(width, height, dpi=110, layout="constrained")
 
 
 COLOURS = {MODEL: "tab:blue", "matched_filter": "tab:orange", "input_reconstruction": "tab:green"}
@@ -400,7 +380,7 @@ def write_plots(out_dir: Path, plots: Mapping[str, Any], metrics: Mapping[str, A
             ax.set_title(f"ROC, {split_name} split")
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(loc="lower right", fontsize=8)
-        written.append(_save(fig, out_dir / "roc.png"))
+        written.append(save_png(fig, out_dir / "roc.png").name)
     ideal = plots.get("ideal")
     if ideal:
         fig = _figure(6.0, 4.5)
@@ -419,7 +399,7 @@ def write_plots(out_dir: Path, plots: Mapping[str, Any], metrics: Mapping[str, A
         ax.set_title("phi error against SNR, white sensor noise only")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-        written.append(_save(fig, out_dir / "phi_error_vs_snr.png"))
+        written.append(save_png(fig, out_dir / "phi_error_vs_snr.png").name)
     first_name = next((k for k, b in metrics["splits"].items() if "methods" in b), None)
     if first_name:
         first = metrics["splits"][first_name]
@@ -438,7 +418,7 @@ def write_plots(out_dir: Path, plots: Mapping[str, Any], metrics: Mapping[str, A
         ax.set_title(f"Confusion by kind, {first_name} split")
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=8)
-        written.append(_save(fig, out_dir / "confusion_by_kind.png"))
+        written.append(save_png(fig, out_dir / "confusion_by_kind.png").name)
     if plots.get("examples") is not None and plots.get("events"):
         written.append(_example_traces(out_dir, plots, detector))
     return written
@@ -479,7 +459,7 @@ def _example_traces(out_dir: Path, plots: Mapping[str, Any], detector) -> str:
     axes[0].legend(fontsize=7, loc="upper left")
     for ax in axes[2:]:
         ax.set_xlabel("time in trace, ms (dashed: estimated event, per method colour)")
-    return _save(fig, out_dir / "example_traces.png")
+    return save_png(fig, out_dir / "example_traces.png").name
 
 
 def _each(methods: Mapping[str, Any], desc: str, enabled: bool):

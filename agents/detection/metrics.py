@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.stats
 
+from leakgym.angles import angle_error  # noqa: F401  (re-exported: the evaluation imports it from here)
+
 
 def roc_auc(scores_pos: np.ndarray, scores_neg: np.ndarray) -> float:
     """Area under the ROC curve, the Mann-Whitney statistic with ties counted half.
@@ -55,11 +57,6 @@ def detection_rate_at(scores_pos: np.ndarray, scores_neg: np.ndarray, rate: floa
     """``(true-positive rate, threshold)`` at a false-positive rate of at most ``rate``."""
     threshold = threshold_for_rate(scores_neg, rate)
     return float(np.mean(np.asarray(scores_pos) >= threshold)), threshold
-
-
-def angle_error(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """Wrapped absolute angle difference, rad, in [0, pi]."""
-    return np.abs((np.asarray(estimate) - np.asarray(truth) + np.pi) % (2.0 * np.pi) - np.pi)
 
 
 def error_summary(errors_rad: np.ndarray) -> dict[str, float]:

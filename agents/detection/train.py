@@ -25,6 +25,7 @@ import torch
 from leakgym import __version__
 from leakgym.datasets import TraceSplit, load_dataset
 from leakgym.io import atomic_write_json, locks_output, sha256_file
+from leakgym.io import json_safe as _json_safe
 from leakgym.learned.calibration import fit_temperature
 from leakgym.learned.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from leakgym.learned.model import LeakNet, detection_score, run_model
@@ -420,14 +421,3 @@ def _temperature(model: LeakNet, val: TraceTensors, rows: torch.Tensor, calls: t
     if not kappa:
         return 1.0
     return fit_temperature(np.concatenate(kappa), np.concatenate(phi_hat), np.concatenate(phi))
-
-
-def _json_safe(value: Any) -> Any:
-    """NaN and infinities as None (JSON has no NaN)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_json_safe(v) for v in value]
-    return value

@@ -27,13 +27,9 @@ from gymnasium import spaces
 
 import leakgym
 from leakgym.envs.core import SCALAR_FEATURES
-from leakgym.io import atomic_open, zip_damage
+from leakgym.io import CheckpointError, atomic_open, zip_damage
 
 META_KEY = "leakgym_meta"
-
-
-class CheckpointError(ValueError):
-    """A policy checkpoint is missing, corrupt, or does not match this leakgym or environment."""
 
 
 def algorithm_class(name: str):

@@ -41,6 +41,7 @@ import leakgym
 from leakgym.detectors.factory import make_detector
 from leakgym.envs.config import build_config
 from leakgym.envs.core import InspectionCore
+from leakgym.figures import new_figure, save_png
 from leakgym.io import atomic_open, atomic_write_json, locks_output
 from leakgym.validation import ConfigError, require_int
 
@@ -167,24 +168,10 @@ def format_table(summary: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _figure(width: float, height: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=110)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save_png(fig, path: Path) -> None:
-    with atomic_open(path, "wb") as handle:
-        fig.savefig(handle, format="png")
-
-
 def pareto_figure(summary: dict[str, dict[str, Any]], constants: Sequence[str], path: Path) -> None:
     """Recall against effective speed with 95 % intervals: the constant-speed front, the
     heuristic and the trained policy."""
-    fig = _figure(6.4, 4.6)
+    fig = new_figure(6.4, 4.6, dpi=110)
     ax = fig.add_subplot(1, 1, 1)
 
     def point(name):
@@ -215,7 +202,7 @@ def pareto_figure(summary: dict[str, dict[str, Any]], constants: Sequence[str], 
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
-    _save_png(fig, path)
+    save_png(fig, path)
 
 
 def reversal_steps(speed: np.ndarray, dead_band: float = 0.02) -> np.ndarray:
@@ -236,7 +223,7 @@ def episode_figure(trace: EpisodeTrace, name: str, seed: int, path: Path) -> Non
     alarms (found / false) and reversals marked."""
     a = trace.arrays()
     t = a["time"]
-    fig = _figure(8.0, 11.0)
+    fig = new_figure(8.0, 11.0, dpi=110)
     grid = fig.add_gridspec(5, 1, height_ratios=(2.0, 2.0, 1.2, 1.5, 1.0))
     map_ax = fig.add_subplot(grid[0])
     pos_ax = fig.add_subplot(grid[1])
@@ -303,7 +290,7 @@ def episode_figure(trace: EpisodeTrace, name: str, seed: int, path: Path) -> Non
     score_ax.set_xlabel("mission time (s)")
     fig.align_ylabels(axes)
     fig.tight_layout()
-    _save_png(fig, path)
+    save_png(fig, path)
 
 
 def save_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:

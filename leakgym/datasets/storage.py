@@ -1,6 +1,6 @@
 """Dataset storage: chunk-appended ``.npy`` files, the manifest, loading and verification.
 
-A dataset is a directory (DESIGN.md Sec. 5)::
+A dataset is a directory (its write and verification guarantees: ``docs/reliability.md``)::
 
     NAME/
       manifest.json          seed, config, leakgym version, fields with units, checksums

@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from ..angles import angle_error
 from ..detectors.protocol import check_detector
 from ..physics import contact
 from ..simulator import BatchSimulator
@@ -41,11 +42,6 @@ _SUMMED = (*REWARD_TERMS, "missed")
 # Info keys that exist only for robots that raised an alarm this step (NaN elsewhere).
 ALARM_KEYS = ("alarm_position", "alarm_phi", "alarm_size", "alarm_phi_error")
 _SIX_BAR = 6.0e5
-
-
-def angle_error(a, b):
-    """Absolute wrapped difference of two angles, rad, in [0, pi]."""
-    return np.abs((np.asarray(a) - np.asarray(b) + np.pi) % (2.0 * np.pi) - np.pi)
 
 
 class InspectionCore:

@@ -32,6 +32,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..angles import signed_angle_error as angle_error  # noqa: F401  (re-exported by leakgym.estimation)
 from ..physics.model_params import NoiseParams
 from ..simulator import SimulatorParams
 from ..validation import ConfigError, require_int, require_positive
@@ -287,11 +288,6 @@ def efficiency(bound_std, estimator_rmse) -> np.ndarray:
         raise ConfigError("bound_std and estimator_rmse must be >= 0")
     with np.errstate(divide="ignore", invalid="ignore"):
         return bound_std / estimator_rmse
-
-
-def angle_error(estimate, truth) -> np.ndarray:
-    """Wrapped difference ``estimate - truth`` in (-pi, pi], rad."""
-    return np.angle(np.exp(1j * (np.asarray(estimate, dtype=np.float64) - np.asarray(truth, dtype=np.float64))))
 
 
 @dataclass(frozen=True)

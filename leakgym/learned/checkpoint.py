@@ -30,17 +30,13 @@ from typing import Any, Mapping
 import torch
 
 from .. import __version__
-from ..io import atomic_open, zip_damage
+from ..io import CheckpointError, atomic_open, zip_damage
 from ..validation import ConfigError, from_dict
 from .model import NORMALISATION_KEYS, LeakNet, ModelParams
 
 FORMAT = "leakgym.leaknet/1"
 REQUIRED = ("format", "leakgym_version", "config", "model", "normalisation", "detector", "state_dict")
 DETECTOR_KEYS = ("window_samples", "sample_rate_hz", "stride", "threshold")
-
-
-class CheckpointError(ValueError):
-    """A checkpoint file is unreadable, unsafe, of another format or version, or inconsistent."""
 
 
 def save_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> None:

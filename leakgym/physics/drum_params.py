@@ -144,7 +144,7 @@ class DrumParams:
     # -- calibration -------------------------------------------------------------------
     @classmethod
     def paper(cls, **overrides) -> "DrumParams":
-        """The prototype calibrated to Table I (DESIGN.md Sec. 1).
+        """The prototype calibrated to Table I (``docs/physics.md``, Sec. 4).
 
         Inertias follow from the identified natural frequencies,
         ``I_xx = K_ss / wn1^2`` and ``I_yy = K_cc / wn2^2``. Four identical dashpots cannot
