@@ -1,4 +1,4 @@
-"""Shared fixtures: small, fast environment configurations and a cheap test detector."""
+"""Shared fixtures: small, fast environment configurations and cheap test detectors."""
 
 from __future__ import annotations
 
@@ -31,6 +31,18 @@ class EnergyDetector:
         return DetectorOutput(score, phi, np.sqrt(score) * 0.02, peak.astype(np.int64))
 
 
+class QuietDetector:
+    """A protocol-conforming detector that never responds (score 0 everywhere), for tests of
+    the observation layout and the training plumbing that need no detection."""
+
+    window_samples = 32
+    threshold = 1.0
+
+    def score_windows(self, forces, speed, pressure):
+        n = forces.shape[0]
+        return DetectorOutput(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64))
+
+
 # A short section with a leak-rich scenario, so episodes end within a few hundred steps.
 SMALL = dict(
     scenario={"section_length": 4.0, "joint_spacing": 2.0, "start_margin": 0.5, "min_feature_gap": 0.3,
@@ -42,6 +54,11 @@ SMALL = dict(
 @pytest.fixture
 def energy_detector():
     return EnergyDetector()
+
+
+@pytest.fixture
+def quiet_detector():
+    return QuietDetector()
 
 
 @pytest.fixture

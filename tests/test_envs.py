@@ -118,6 +118,7 @@ def test_vector_env_matches_sync_vector_env_of_single_envs(mode):
     np.testing.assert_array_equal(obs_n, obs_r)
     actions = random_actions(1, steps, n)
     ends = 0
+    seen_terminated = seen_truncated = False
     for a in actions:
         out_n = native.step(a)
         out_r = reference.step(a)
@@ -130,6 +131,8 @@ def test_vector_env_matches_sync_vector_env_of_single_envs(mode):
             np.testing.assert_array_equal(info_n[key][mask], info_r[key][mask])
         done = out_n[2] | out_n[3]
         ends += int(done.sum())
+        seen_terminated |= bool(out_n[2].any())
+        seen_truncated |= bool(out_n[3].any())
         if mode == AutoresetMode.SAME_STEP and done.any():
             for i in np.flatnonzero(done):
                 np.testing.assert_array_equal(info_n["final_obs"][i], info_r["final_obs"][i])
@@ -140,6 +143,7 @@ def test_vector_env_matches_sync_vector_env_of_single_envs(mode):
     assert ends >= n  # every sub-env finished at least one episode, so autoreset was exercised
     # Both kinds of ending happened across the run.
     assert native.core.sim.time.max() > 0
+    assert seen_terminated and seen_truncated
 
 
 def test_vector_subenvs_differ_and_terminated_truncated_are_separate():
@@ -182,7 +186,13 @@ def test_pickle_round_trip_continues_identically(small_kwargs):
         assert a[1:4] == b[1:4]
     venv = PipeInspectionVectorEnv(2, **SMALL)  # default detector pickles too
     venv.reset(seed=0)
-    pickle.loads(pickle.dumps(venv)).step(np.zeros((2, 1), dtype=np.float32))
+    venv.step(np.full((2, 1), 0.5, dtype=np.float32))
+    venv_clone = pickle.loads(pickle.dumps(venv))
+    for a in random_actions(3, 40, 2):
+        out, out_clone = venv.step(a), venv_clone.step(a)
+        for x, y in zip(out[:4], out_clone[:4]):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(out[4]["detector_score"], out_clone[4]["detector_score"])
 
 
 def test_reversing_flips_the_friction_torque():
@@ -284,20 +294,117 @@ class TestBadInput:
             PipeInspectionEnv(detector=object())
 
 
-def test_rewards_and_info_terms_add_up():
+def expected_return(config, steps: int, dt: float, alarms, leak_position, leak_phi) -> tuple[float, int, int]:
+    """The episode's return recomputed from the reward settings and the alarm log alone:
+    each alarm is matched to the nearest leak not yet found within the match tolerance
+    (found: reward plus the angle bonus), else a re-check if a found leak is that near (0),
+    else a false alarm; each leak never found costs the miss penalty. Returns the return,
+    the leaks found and the false alarms."""
+    rew, tol = config.reward, config.episode.match_tolerance
+    total = -rew.time_cost_per_s * dt * steps
+    found = np.zeros(leak_position.size, dtype=bool)
+    false_alarms = 0
+    for position, phi in alarms:
+        distance = np.abs(leak_position - position)
+        open_near = np.flatnonzero(~found & (distance <= tol))
+        if open_near.size:
+            k = open_near[np.argmin(distance[open_near])]
+            found[k] = True
+            error = abs((phi - leak_phi[k] + np.pi) % (2.0 * np.pi) - np.pi) / np.radians(rew.phi_accuracy_scale_deg)
+            total += rew.found_reward + rew.phi_accuracy_reward * np.exp(-error**2)
+        elif np.any(distance <= tol):
+            pass  # a re-check of a found leak: neither rewarded nor penalised
+        else:
+            false_alarms += 1
+            total -= rew.false_alarm_penalty
+    total -= rew.missed_penalty * (leak_position.size - found.sum())
+    return total, int(found.sum()), false_alarms
+
+
+@pytest.mark.parametrize("seed", [4, 1])
+def test_rewards_and_info_terms_add_up(seed):
     env = PipeInspectionEnv(**SMALL, detector=EnergyDetector())
-    env.reset(seed=4)
+    env.reset(seed=seed)
     total = 0.0
+    steps = 0
+    alarms = []
     while True:
         _, reward, terminated, truncated, info = env.step(np.array([0.4], dtype=np.float32))
+        steps += 1
         parts = sum(info[k] for k in ("reward_time", "reward_found", "reward_false_alarm", "reward_missed"))
         assert reward == pytest.approx(parts, abs=1e-12)
         total += reward
+        if info["alarm"]:
+            alarms.append((info["alarm_position"], info["alarm_phi"]))
         if terminated or truncated:
             break
     assert info["episode_return"] == pytest.approx(total)
     assert info["leaks_found"] + info["missed"] == info["leaks_total"]
+    # Against a return recomputed independently from the config and the alarms raised.
+    count = int(env.core.leak_count[0])
+    expected, found, false_alarms = expected_return(env.config, steps, env.core.dt, alarms,
+                                                    env.core.leak_position[0, :count], env.core.leak_phi[0, :count])
+    assert len(alarms) >= 2 and found >= 1 and false_alarms >= 1  # alarms fired, of both kinds
+    assert total == pytest.approx(expected, abs=1e-9)
+    assert (info["leaks_found"], info["false_alarms"], info["alarms"]) == (found, false_alarms, len(alarms))
 
 
 def test_version_is_exposed():
     assert isinstance(leakgym.__version__, str)
+    # One source: the installed distribution's metadata, which pyproject.toml sets.
+    import tomllib
+    from importlib import metadata
+    from pathlib import Path
+
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    with open(pyproject, "rb") as handle:
+        assert leakgym.__version__ == metadata.version("leakgym") == tomllib.load(handle)["project"]["version"]
+
+
+@pytest.mark.filterwarnings("ignore:.*out of date")
+@pytest.mark.parametrize("version", ["v0", "v1"])
+def test_registered_ids_build_their_version(version):
+    from leakgym.envs import ENV_IDS, build_config
+
+    env_id = f"leakgym/PipeInspection-{version}"
+    assert env_id in ENV_IDS
+    spec = gym.spec(env_id)
+    assert spec.entry_point == "leakgym.envs.pipe_inspection:PipeInspectionEnv"
+    assert spec.vector_entry_point == "leakgym.envs.vector:PipeInspectionVectorEnv"
+    assert spec.kwargs == {"version": version}
+    env = gym.make(env_id, detector=EnergyDetector())
+    assert env.unwrapped.config == build_config(version=version)
+
+
+def test_v1_differs_from_v0_exactly_as_its_overlay_says():
+    """v1 = the v0 defaults + configs/env/v1.yaml: every key of the overlay takes its value
+    in v1, and no field outside the overlay differs."""
+    import dataclasses
+    from pathlib import Path
+
+    import yaml
+
+    from leakgym.envs import build_config
+
+    overlay = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs" / "env" / "v1.yaml").read_text())
+    v0, v1 = build_config(version="v0"), build_config(version="v1")
+
+    def plain(value):
+        return list(value) if isinstance(value, tuple) else value
+
+    differing = set()
+    for section in dataclasses.fields(v0):
+        a, b = getattr(v0, section.name), getattr(v1, section.name)
+        if not dataclasses.is_dataclass(a):
+            continue
+        for f in dataclasses.fields(a):
+            if plain(getattr(a, f.name)) != plain(getattr(b, f.name)):
+                differing.add((section.name, f.name))
+    listed = {(section, key) for section, block in overlay.items() for key in block}
+    assert differing <= listed
+    for section, key in listed:
+        assert plain(getattr(getattr(v1, section), key)) == overlay[section][key], (section, key)
+    # The documented switches of v1 (docs/physics.md, "The v1 physical envelope"; the task changes).
+    assert {("contact", "friction_model"), ("contact", "end_stop"), ("sensor", "hysteresis"),
+            ("noise", "roughness_model"), ("reward", "miss_timing"), ("episode", "decision_period_s"),
+            ("observation", "mode")} <= differing

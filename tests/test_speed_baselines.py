@@ -14,18 +14,7 @@ from leakgym.envs.config import build_config
 from leakgym.envs.core import SCALAR_FEATURES, InspectionCore
 from leakgym.validation import ConfigError
 
-
-class _NullDetector:
-    """Protocol-conforming detector that never responds (layout tests need no physics)."""
-
-    window_samples = 32
-    threshold = 1.0
-
-    def score_windows(self, forces, speed, pressure):
-        from leakgym.detectors import DetectorOutput
-
-        n = forces.shape[0]
-        return DetectorOutput(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64))
+from conftest import QuietDetector
 
 
 def _blank(config, n=1, **features):
@@ -39,7 +28,7 @@ def _blank(config, n=1, **features):
 
 def test_feature_index_matches_core_observation():
     config = build_config(None, observation={"window_samples": 40})
-    core = InspectionCore(2, config, _NullDetector())
+    core = InspectionCore(2, config, QuietDetector())
     core.reset_rows(np.arange(2), seed_rngs([3, 4]))
     for _ in range(60):
         core.step(np.array([0.5, 0.8]))

@@ -19,6 +19,8 @@ from leakgym_agents.speed.training import (ENV_ID, ENV_NAME, PPOParams, SACParam
 from leakgym.envs.core import SCALAR_FEATURES
 from leakgym.validation import ConfigError
 
+from conftest import QuietDetector
+
 CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "policy"
 
 
@@ -106,7 +108,7 @@ def test_checkpoint_carries_metadata_and_its_normalisation(tiny_run):
     import gymnasium as gym
 
     space = _obs_space(meta)
-    dummy = DummyVecEnv([lambda: gym.make("leakgym/PipeInspection-v0", detector=_Quiet())])
+    dummy = DummyVecEnv([lambda: gym.make("leakgym/PipeInspection-v0", detector=QuietDetector())])
     vec = VecNormalize(dummy, training=False)
     checkpoint.restore_normalization(vec, meta["normalization"])
     rng = np.random.default_rng(0)
@@ -114,17 +116,6 @@ def test_checkpoint_carries_metadata_and_its_normalisation(tiny_run):
     np.testing.assert_allclose(ObservationNormalizer(meta["normalization"])(obs), vec.normalize_obs(obs), rtol=1e-6)
     actions, _ = model.predict(obs, deterministic=True)
     assert actions.shape == (5, 1) and np.all(np.abs(actions) <= 1.0)
-
-
-class _Quiet:
-    window_samples = 32
-    threshold = 1.0
-
-    def score_windows(self, forces, speed, pressure):
-        from leakgym.detectors import DetectorOutput
-
-        n = forces.shape[0]
-        return DetectorOutput(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64))
 
 
 def _rewrite_meta(src: Path, dst: Path, **changes) -> None:
