@@ -10,7 +10,8 @@ and threshold) is in ``docs/matched_filter.md``.
 The parts live beside this module: the bank and its statistic (:mod:`.filter_bank`), the
 censored fit of clipped windows (:mod:`.censored`), template design (:mod:`.templates`),
 the bank's calibration (:mod:`.bank_calibration`) and the offline trace scan
-(:mod:`.scan`); their public names are re-exported here.
+(:mod:`.scan`). ``FilterBank``, ``calibrate_bank``, ``TraceScan`` and ``scan_trace`` are
+re-exported here, where they used to live.
 """
 
 from __future__ import annotations
