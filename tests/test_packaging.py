@@ -86,7 +86,7 @@ def test_wheel_in_a_fresh_venv_runs_from_another_folder(tmp_path):
     env["MPLBACKEND"] = "Agg"
     check = subprocess.run([str(python), "-c", (
         "import warnings; warnings.simplefilter('ignore')\n"
-        "import gymnasium as gym, leakgym, leakgym_agents\n"
+        "import gymnasium as gym, leakgym, leakgym_agents, leakgym.paper\n"
         "from gymnasium.utils.env_checker import check_env\n"
         "env = gym.make('leakgym/PipeInspection-v1'); check_env(env.unwrapped)\n"
         "print(leakgym.__file__)\n")], capture_output=True, text=True, cwd=elsewhere, env=env, timeout=300)
