@@ -23,9 +23,7 @@ peak of consecutive above-threshold calls). On these event-level outputs:
 
 from __future__ import annotations
 
-import math
 import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -34,7 +32,9 @@ import numpy as np
 
 from leakgym import __version__
 from leakgym.datasets import KIND_NAMES, TraceSplit, load_dataset
-from leakgym.io import atomic_open, atomic_write_json, locks_output
+from leakgym.detectors.scan import score_batches, window_outputs
+from leakgym.figures import new_figure, save_png
+from leakgym.io import atomic_write_json, json_safe, locks_output
 from leakgym.learned import TorchDetector
 from leakgym.validation import ConfigError, require_int, require_nonnegative, require_positive
 
@@ -96,30 +96,30 @@ def build_methods(detector: TorchDetector, params, window: int, baselines) -> tu
     return methods, missing
 
 
+def _leaknet_outputs(detector: TorchDetector, forces, speed, pressure) -> dict[str, np.ndarray]:
+    """LeakNet's protocol fields plus its diameter and 90 % angle interval."""
+    pred = detector.predict(forces, speed, pressure)
+    return {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
+            "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
+
+
 def score_calls(method, split: TraceSplit, rows: np.ndarray, chunk: int = 4096) -> dict[str, np.ndarray]:
     """Outputs of ``method`` on every call of the traces ``rows``: (n, C) arrays ``score``,
-    ``phi``, ``size``, ``lag`` (and ``diameter`` for LeakNet), plus ``seconds`` spent scoring."""
+    ``phi``, ``size``, ``lag`` (and ``diameter`` for LeakNet), plus ``seconds`` spent scoring.
+
+    The calls of ``chunk`` traces are scored per batch (:func:`leakgym.detectors.scan.score_batches`).
+    """
     c = split.calls
-    out: dict[str, list] = {}
-    seconds = 0.0
-    for start in range(0, rows.size, chunk):
-        r = rows[start:start + chunk]
-        rr, kk = np.repeat(r, c), np.tile(np.arange(c), r.size)
+
+    def windows(index):
+        rr, kk = rows[index // c], index % c
         forces, speed = split.windows(rr, kk)
         pressure = np.asarray(split["pressure"][rr], dtype=np.float64)
-        forces, speed = forces.astype(np.float64), speed.astype(np.float64)
-        t0 = time.perf_counter()
-        if isinstance(method, TorchDetector):
-            pred = method.predict(forces, speed, pressure)
-            res = {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
-                   "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
-        else:
-            o = method.score_windows(forces, speed, pressure)
-            res = {"score": o.score, "phi": o.phi, "size": o.size, "lag": o.lag}
-        seconds += time.perf_counter() - t0
-        for key, value in res.items():
-            out.setdefault(key, []).append(np.asarray(value, dtype=np.float64).reshape(r.size, c))
-    result = {key: np.concatenate(value) for key, value in out.items()}
+        return forces.astype(np.float64), speed.astype(np.float64), pressure
+
+    outputs = _leaknet_outputs if isinstance(method, TorchDetector) else window_outputs
+    out, seconds = score_batches(method, rows.size * c, windows, chunk * c, outputs)
+    result = {key: np.asarray(value, dtype=np.float64).reshape(rows.size, c) for key, value in out.items()}
     result["seconds"] = seconds
     return result
 
@@ -349,33 +349,13 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
     out_dir.mkdir(parents=True, exist_ok=True)
     if options.plots:
         metrics["plots"] = write_plots(out_dir, plots, metrics, detector)
-    atomic_write_json(out_dir / "metrics.json", _json_safe(metrics))
+    atomic_write_json(out_dir / "metrics.json", json_safe(metrics))
     return metrics
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, np.generic):
-        return _json_safe(value.item())
-    return value
 
 
 # -- plots ---------------------------------------------------------------------------------
 def _figure(width: float, height: float):
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=(width, height), dpi=110, layout="constrained")
-
-
-def _save(fig, path: Path) -> str:
-    with atomic_open(path, "wb") as handle:
-        fig.savefig(handle, format="png")
-    return path.name
+    return new_figure(width, height, dpi=110, layout="constrained")
 
 
 COLOURS = {MODEL: "tab:blue", "matched_filter": "tab:orange", "input_reconstruction": "tab:green"}
@@ -400,7 +380,7 @@ def write_plots(out_dir: Path, plots: Mapping[str, Any], metrics: Mapping[str, A
             ax.set_title(f"ROC, {split_name} split")
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(loc="lower right", fontsize=8)
-        written.append(_save(fig, out_dir / "roc.png"))
+        written.append(save_png(fig, out_dir / "roc.png").name)
     ideal = plots.get("ideal")
     if ideal:
         fig = _figure(6.0, 4.5)
@@ -419,7 +399,7 @@ def write_plots(out_dir: Path, plots: Mapping[str, Any], metrics: Mapping[str, A
         ax.set_title("phi error against SNR, white sensor noise only")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-        written.append(_save(fig, out_dir / "phi_error_vs_snr.png"))
+        written.append(save_png(fig, out_dir / "phi_error_vs_snr.png").name)
     first_name = next((k for k, b in metrics["splits"].items() if "methods" in b), None)
     if first_name:
         first = metrics["splits"][first_name]
@@ -438,7 +418,7 @@ def write_plots(out_dir: Path, plots: Mapping[str, Any], metrics: Mapping[str, A
         ax.set_title(f"Confusion by kind, {first_name} split")
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=8)
-        written.append(_save(fig, out_dir / "confusion_by_kind.png"))
+        written.append(save_png(fig, out_dir / "confusion_by_kind.png").name)
     if plots.get("examples") is not None and plots.get("events"):
         written.append(_example_traces(out_dir, plots, detector))
     return written
@@ -479,7 +459,7 @@ def _example_traces(out_dir: Path, plots: Mapping[str, Any], detector) -> str:
     axes[0].legend(fontsize=7, loc="upper left")
     for ax in axes[2:]:
         ax.set_xlabel("time in trace, ms (dashed: estimated event, per method colour)")
-    return _save(fig, out_dir / "example_traces.png")
+    return save_png(fig, out_dir / "example_traces.png").name
 
 
 def _each(methods: Mapping[str, Any], desc: str, enabled: bool):
