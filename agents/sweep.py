@@ -111,8 +111,7 @@ class Trial:
 
 
 def load_sweep_config(path: str | os.PathLike, overrides: Sequence[str] = ()) -> SweepConfig:
-    from leakgym.envs.config import load_yaml
-    from leakgym.overrides import apply_overrides
+    from leakgym.config import apply_overrides, load_yaml
 
     return from_dict(SweepConfig, apply_overrides(load_yaml(path), overrides))
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from leakgym.learned.model import ModelParams
-from leakgym.overrides import parse_overrides  # noqa: F401  (re-exported)
-from leakgym.validation import ConfigError, from_dict, require_int, require_nonnegative, require_positive, to_dict
+from leakgym.config import (ConfigError, from_dict, parse_overrides, read_mapping,  # noqa: F401  (parse_overrides re-exported)
+                            require_int, require_nonnegative, require_positive, to_dict)
 
 from .losses import LossWeights
 
@@ -129,8 +129,6 @@ class ClassifierConfig:
 def classifier_config(config: str | os.PathLike | Mapping[str, Any] | ClassifierConfig | None = None,
                       overrides: Mapping[str, Any] | None = None) -> ClassifierConfig:
     """Build a :class:`ClassifierConfig` from a YAML path or mapping plus nested overrides."""
-    from leakgym.datasets.config import read_mapping
-
     if isinstance(config, ClassifierConfig):
         config = config.to_dict()
     return from_dict(ClassifierConfig, read_mapping(config, "classifier config", overrides))

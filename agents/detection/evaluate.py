@@ -217,11 +217,12 @@ def false_alarms_per_km(detector, sections: Mapping[str, Any], distance: float, 
     """Drive ``n_envs`` robots at constant ``speed`` through leak-free sections (the default
     joints and deposits) of the ``version`` environment's vector env until they have covered
     ``distance`` m together; every alarm is false. Returns alarms, km and alarms per km."""
-    from leakgym.envs.config import _merge, build_config
+    from leakgym.config import merge
+    from leakgym.envs.config import build_config
     from leakgym.envs.vector import PipeInspectionVectorEnv
     from leakgym.progress import progress_bar
 
-    config = build_config(_merge(dict(sections), {"scenario": {"leak_count_range": [0, 0]}}), version=version)
+    config = build_config(merge(dict(sections), {"scenario": {"leak_count_range": [0, 0]}}), version=version)
     env = PipeInspectionVectorEnv(n_envs, config=config, detector=detector)
     vmax = env.config.robot.max_speed
     if speed > vmax:

@@ -12,12 +12,12 @@ from its ``scenario`` section.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from ..validation import ConfigError, from_dict, require_int, require_interval, require_nonnegative, to_dict
+from ..config import (ConfigError, from_dict, merge, read_mapping, require_int, require_interval,  # noqa: F401  (read_mapping re-exported)
+                      require_nonnegative, to_dict, to_plain)
 from .profiles import SpeedProfileParams
 
 # Window kinds: 0 is a leak, the others are the negatives (each a deliberate confounder).
@@ -173,7 +173,7 @@ class DatasetConfig:
     # -- derived -----------------------------------------------------------------------
     def simulator_params(self, split: str | None = None):
         """The :class:`~leakgym.simulator.SimulatorParams` of ``split`` (or the common one)."""
-        from ..envs.config import _merge, build_config
+        from ..envs.config import build_config
 
         sections = dict(self.simulator)
         spec = self.splits[split] if split is not None else None
@@ -182,7 +182,7 @@ class DatasetConfig:
             if unknown:
                 raise ConfigError(f"unknown simulator section(s) "
                                   f"{', '.join(f'splits.{split}.simulator.{k}' for k in unknown)}")
-            sections = _merge(sections, spec.simulator)
+            sections = merge(sections, spec.simulator)
         params = build_config(sections, version=self.env_version).simulator
         if spec is not None and spec.noise_scale != 1.0:
             params = dataclasses.replace(params, noise=params.noise.scaled(spec.noise_scale))
@@ -192,10 +192,8 @@ class DatasetConfig:
         """``(SimulatorParams, SamplingParams)`` of ``split``, validated."""
         spec = self.splits[split]
         try:
-            from ..envs.config import _merge
-
             # Key by key, so a split can change one profile weight and keep the others.
-            sampling = from_dict(SamplingParams, _merge(to_dict(self.sampling), _plain(spec.sampling)),
+            sampling = from_dict(SamplingParams, merge(to_dict(self.sampling), _plain(spec.sampling)),
                                  prefix=f"splits.{split}.sampling.")
             params = self.simulator_params(split)
         except ConfigError as exc:
@@ -226,30 +224,7 @@ class DatasetConfig:
 
 
 def _plain(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ConfigError(f"config value {value!r} is not finite")
-    return value
-
-
-def read_mapping(config: str | os.PathLike | Mapping[str, Any] | None, what: str,
-                 overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """A config mapping from a YAML path, a mapping or None (empty), with nested ``overrides``
-    merged in key by key."""
-    from ..envs.config import _merge, load_yaml
-
-    if config is None:
-        data: dict[str, Any] = {}
-    elif isinstance(config, (str, os.PathLike)):
-        data = load_yaml(config)
-    elif isinstance(config, Mapping):
-        data = dict(config)
-    else:
-        raise ConfigError(f"{what} must be a YAML path or a mapping, got {type(config).__name__}")
-    return _merge(data, overrides) if overrides else data
+    return to_plain(value, finite=True)
 
 
 def dataset_config(config: str | os.PathLike | Mapping[str, Any] | DatasetConfig | None = None,

@@ -12,6 +12,27 @@ from .protocol import check_detector
 DETECTOR_NAMES = ("matched_filter", "input_reconstruction", "pretrained")
 
 
+def detector_spec(spec: Any) -> Any:
+    """``spec`` as :func:`make_detector` reads it, checked but not built: a name or a path
+    becomes a mapping (``{"kind": ...}`` or ``{"checkpoint": ...}``), a mapping is copied,
+    a detector object is returned as it is. A name, path or ``kind`` that
+    :func:`make_detector` refuses raises :class:`ConfigError` here (so a config is refused
+    before any detector is built)."""
+    if spec is None or isinstance(spec, str) and spec in DETECTOR_NAMES:
+        return {"kind": spec or "matched_filter"}
+    if isinstance(spec, (str, os.PathLike)):
+        if not os.fspath(spec).endswith(".pt"):
+            raise ConfigError(f"detector={spec!r} is neither a detector name {DETECTOR_NAMES} nor a .pt checkpoint")
+        return {"checkpoint": os.fspath(spec)}
+    if isinstance(spec, Mapping):
+        options = dict(spec)
+        kind = options.get("kind", "matched_filter")
+        if "checkpoint" not in options and kind not in DETECTOR_NAMES:
+            raise ConfigError(f"detector.kind={kind!r} is unknown; valid: {DETECTOR_NAMES} or a checkpoint")
+        return options
+    return spec
+
+
 def make_detector(spec: Any, params: SimulatorParams):
     """Build the detector an environment runs in the loop.
 
@@ -21,28 +42,25 @@ def make_detector(spec: Any, params: SimulatorParams):
         ``None`` or ``"matched_filter"``: the model-based baseline with default settings;
         ``"input_reconstruction"``: the Kalman input-reconstruction detector;
         ``"pretrained"``: the LeakNet classifier shipped in the package
-        (:func:`leakgym.shipped.pretrained_path`).
+        (:func:`leakgym.shipped.pretrained_path`). :func:`detector_spec` checks a spec
+        without building it.
         A path to a ``.pt`` checkpoint: a trained :class:`leakgym.learned.TorchDetector`.
         A mapping ``{"kind": "matched_filter", ...kwargs}`` or ``{"checkpoint": path, ...}``.
         Any object meeting :class:`~leakgym.detectors.LeakDetector` is used as it is.
     params : SimulatorParams
         The simulation the detector will see (sensor rate, drum, noise).
     """
-    if spec == "pretrained":
-        from ..shipped import pretrained_path
-
-        try:
-            spec = {"checkpoint": os.fspath(pretrained_path("classifier"))}
-        except FileNotFoundError as exc:
-            raise ConfigError(f"detector='pretrained': {exc}") from None
-    elif spec is None or isinstance(spec, str) and spec in DETECTOR_NAMES:
-        spec = {"kind": spec or "matched_filter"}
-    elif isinstance(spec, (str, os.PathLike)):
-        if not os.fspath(spec).endswith(".pt"):
-            raise ConfigError(f"detector={spec!r} is neither a detector name {DETECTOR_NAMES} nor a .pt checkpoint")
-        spec = {"checkpoint": os.fspath(spec)}
+    spec = detector_spec(spec)
     if isinstance(spec, Mapping):
         options = dict(spec)
+        if options.get("kind") == "pretrained" and "checkpoint" not in options:
+            from ..shipped import pretrained_path
+
+            del options["kind"]
+            try:
+                options["checkpoint"] = os.fspath(pretrained_path("classifier"))
+            except FileNotFoundError as exc:
+                raise ConfigError(f"detector='pretrained': {exc}") from None
         if "checkpoint" in options:
             from ..learned import TorchDetector  # late: it imports torch
 
@@ -52,10 +70,8 @@ def make_detector(spec: Any, params: SimulatorParams):
             from .matched_filter import MatchedFilterDetector
 
             return MatchedFilterDetector(params, **options)
-        if kind == "input_reconstruction":
-            from ..estimation import InputReconstructor
+        from ..estimation import InputReconstructor
 
-            return InputReconstructor(params, **options)
-        raise ConfigError(f"detector.kind={kind!r} is unknown; valid: {DETECTOR_NAMES} or a checkpoint")
+        return InputReconstructor(params, **options)
     check_detector(spec)
     return spec

@@ -12,11 +12,9 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-import yaml
-
 from ..physics.drum_params import DrumParams
 from ..simulator import SimulatorParams
-from ..validation import ConfigError, from_dict, require_int, require_nonnegative, require_positive
+from ..config import ConfigError, from_dict, load_yaml, merge, read_mapping, require_int, require_nonnegative, require_positive, to_dict
 
 
 MISS_TIMINGS = ("episode_end", "passed")
@@ -200,43 +198,6 @@ SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario",
             "episode")
 
 
-def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a YAML mapping, with errors that name the file.
-
-    A missing ``configs/<kind>/<name>.yaml`` falls back to the copy shipped in the package
-    (:func:`leakgym.shipped.resolve_config`), so the README's paths work outside a checkout.
-    """
-    from ..shipped import resolve_config
-
-    try:
-        path = resolve_config(path)
-        with open(path, encoding="utf-8") as handle:
-            data = yaml.safe_load(handle)
-    except FileNotFoundError:
-        raise ConfigError(f"config file {os.fspath(path)!r} does not exist") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"config file {os.fspath(path)!r} is not valid YAML: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"config file {os.fspath(path)!r} is not UTF-8 text (corrupt or binary?): {exc}") from None
-    except OSError as exc:
-        raise ConfigError(f"config file {os.fspath(path)!r} cannot be read: {exc.strerror or exc}") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"config file {os.fspath(path)!r} must hold a mapping, got {type(data).__name__}")
-    return data
-
-
-def _merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
-    merged = dict(base)
-    for key, value in override.items():
-        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
-            merged[key] = _merge(dict(merged[key]), value)
-        else:
-            merged[key] = value
-    return merged
-
-
 # Environment behaviour versions, the Gymnasium way: a change that alters results is a new
 # version, and each version's settings are a shipped overlay on the dataclass defaults
 # (which are v0's and never change), so old results stay reproducible.
@@ -268,16 +229,8 @@ def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfi
         return config
     if isinstance(config, InspectionConfig):
         raise ConfigError("pass either an InspectionConfig or section overrides, not both")
-    if config is None:
-        data: dict[str, Any] = {}
-    elif isinstance(config, (str, os.PathLike)):
-        data = load_yaml(config)
-    elif isinstance(config, Mapping):
-        data = dict(config)
-    else:
-        raise ConfigError(f"config must be a YAML path or a mapping, got {type(config).__name__}")
-    data = _merge(version_overrides(version), data)
-    data = _merge(data, {k: v for k, v in sections.items() if v is not None})
+    data = merge(version_overrides(version), read_mapping(config, "config"))
+    data = merge(data, {k: v for k, v in sections.items() if v is not None})
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise ConfigError(f"unknown config section(s) {', '.join(unknown)}; valid: {', '.join(SECTIONS)}")
@@ -294,6 +247,4 @@ def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfi
 
 
 def _paper_dict() -> dict[str, Any]:
-    from ..validation import to_dict
-
     return to_dict(DrumParams.paper())

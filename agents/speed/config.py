@@ -1,0 +1,407 @@
+"""The speed-policy training config: rl-zoo3-style YAML read strictly into a :class:`TrainConfig`.
+
+Configuration
+-------------
+YAML in the rl-zoo3 style: one block keyed by the environment id (``leakgym/PipeInspection-v0``
+or ``-v1``: the env is built with that version's settings), holding ``algo``,
+``n_envs``, ``n_timesteps``, ``policy``, ``policy_kwargs``, ``normalize``, ``env_kwargs``
+(``detector`` plus any ``PipeInspection-v0`` config section) and the algorithm's
+hyperparameters at the same level, as rl-zoo3 writes them::
+
+    leakgym/PipeInspection-v0:
+      algo: ppo
+      n_envs: 16
+      n_timesteps: 2000000
+      policy: MlpPolicy
+      policy_kwargs: {net_arch: [64, 64], activation_fn: tanh}
+      normalize: {norm_obs: true, norm_reward: true}
+      env_kwargs: {detector: matched_filter}
+      learning_rate: 3.0e-4
+      ...
+
+With ``residual: true`` (PPO) the policy's action is a correction added to the heuristic's
+command (:mod:`.residual`). ``n_timesteps`` and the frequencies count decisions (a v1
+decision is ``episode.decision_period_s`` = 0.06 s, three 20 ms control steps).
+
+Command-line overrides (``--set n_timesteps=200000``, ``--set env_kwargs.detector=x.pt``)
+are YAML values at dotted paths. Unknown keys, wrong types and bad values raise
+:class:`~leakgym.validation.ConfigError` naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+from leakgym.config import (ConfigError, apply_overrides, from_dict, load_yaml, plain_copy, require_int,
+                            require_positive, require_range, to_dict, to_plain)
+from leakgym.detectors.factory import detector_spec
+from leakgym.envs import ENV_IDS
+from leakgym.envs.config import build_config
+from leakgym.envs.core import SCALAR_FEATURES
+from leakgym.envs.layout import feature_names
+from leakgym.shipped import config_path
+
+from .checkpoint import algorithm_class
+
+ENV_ID = ENV_IDS[0]
+ENV_NAME = ENV_ID.replace("/", "-")  # rl-zoo3's file-system name of the env id
+
+
+def env_name(env_id: str) -> str:
+    """rl-zoo3's file-system name of an env id."""
+    return env_id.replace("/", "-")
+
+
+def env_version(env_id: str) -> str:
+    """``"v1"`` for ``leakgym/PipeInspection-v1``."""
+    return env_id.rsplit("-", 1)[1]
+ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
+# Seeds of training and evaluation-during-training sections; held-out evaluation uses seeds
+# below TRAIN_SEED_BASE, so a trained policy never saw its test sections.
+TRAIN_SEED_BASE = 1_000_000
+EVAL_SEED_BASE = 2_000_000
+
+
+# -- configuration ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class PPOParams:
+    """PPO hyperparameters (SB3's names and meanings; ``n_steps`` per sub-env)."""
+
+    learning_rate: float = 3e-4
+    n_steps: int = 512
+    batch_size: int = 512
+    n_epochs: int = 5
+    gamma: float = 0.999
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float | None = None
+    normalize_advantage: bool = True
+    use_sde: bool = False
+    sde_sample_freq: int = -1
+
+    def __post_init__(self) -> None:
+        require_positive("learning_rate", self.learning_rate)
+        require_int("n_steps", self.n_steps, minimum=2)
+        require_int("batch_size", self.batch_size, minimum=2)
+        require_int("n_epochs", self.n_epochs, minimum=1)
+        require_range("gamma", self.gamma, 0.0, 1.0)
+        require_range("gae_lambda", self.gae_lambda, 0.0, 1.0)
+        require_positive("clip_range", self.clip_range)
+        require_range("ent_coef", self.ent_coef, 0.0, 1.0)
+        require_positive("vf_coef", self.vf_coef)
+        require_positive("max_grad_norm", self.max_grad_norm)
+        if self.target_kl is not None:
+            require_positive("target_kl", self.target_kl)
+
+
+@dataclass(frozen=True)
+class SACParams:
+    """SAC hyperparameters (SB3's names; ``ent_coef`` a number or ``"auto"``)."""
+
+    learning_rate: float = 3e-4
+    buffer_size: int = 200_000
+    learning_starts: int = 10_000
+    batch_size: int = 256
+    tau: float = 0.005
+    gamma: float = 0.999
+    train_freq: int = 1
+    gradient_steps: int = 1
+    ent_coef: str | float = "auto"
+    target_update_interval: int = 1
+    use_sde: bool = False
+
+    def __post_init__(self) -> None:
+        require_positive("learning_rate", self.learning_rate)
+        require_int("buffer_size", self.buffer_size, minimum=1)
+        require_int("learning_starts", self.learning_starts, minimum=0)
+        require_int("batch_size", self.batch_size, minimum=1)
+        require_range("tau", self.tau, 0.0, 1.0)
+        require_range("gamma", self.gamma, 0.0, 1.0)
+        require_int("train_freq", self.train_freq, minimum=1)
+        require_int("gradient_steps", self.gradient_steps, minimum=-1)
+        require_int("target_update_interval", self.target_update_interval, minimum=1)
+        if isinstance(self.ent_coef, str):
+            if not (self.ent_coef == "auto" or self.ent_coef.startswith("auto_")):
+                raise ConfigError(f"ent_coef must be a number, 'auto' or 'auto_<init>', got {self.ent_coef!r}")
+        else:
+            require_positive("ent_coef", self.ent_coef)
+
+
+HYPERPARAMS = {"ppo": PPOParams, "sac": SACParams}
+
+
+FEATURES = ("all", "scalars")
+
+
+def _scalar_features_class():
+    """SB3 features extractor that keeps the scalar features and drops the force windows."""
+    import torch
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    class ScalarFeatures(BaseFeaturesExtractor):
+        """The last ``len(SCALAR_FEATURES)`` entries of the observation: speed, detector
+        outputs, pipe map, progress, ... (see ``leakgym.envs.core.SCALAR_FEATURES``)."""
+
+        def __init__(self, observation_space) -> None:
+            super().__init__(observation_space, features_dim=len(SCALAR_FEATURES))
+
+        def forward(self, observations: torch.Tensor) -> torch.Tensor:
+            return observations[..., -len(SCALAR_FEATURES):]
+
+    return ScalarFeatures
+
+
+@dataclass(frozen=True)
+class PolicyKwargs:
+    """``policy_kwargs``: hidden layer sizes (shared by actor and critic), activation name,
+    initial log-std of the Gaussian actions (None: the algorithm's default), (PPO only)
+    orthogonal initialisation, and which observation entries the networks read:
+    ``features: all`` (force windows and scalars) or ``scalars`` (the detector's outputs,
+    the pipe map and the robot state only; the detector in the loop already condenses the
+    force windows)."""
+
+    net_arch: tuple[int, ...] = (64, 64)
+    activation_fn: str = "tanh"
+    log_std_init: float | None = None
+    ortho_init: bool = True
+    features: str = "all"
+
+    def __post_init__(self) -> None:
+        for i, width in enumerate(self.net_arch):
+            require_int(f"policy_kwargs.net_arch[{i}]", width, minimum=1)
+        if self.activation_fn not in ACTIVATIONS:
+            raise ConfigError(f"policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got {self.activation_fn!r}")
+        if self.features not in FEATURES:
+            raise ConfigError(f"policy_kwargs.features must be one of {FEATURES}, got {self.features!r}")
+
+    def for_sb3(self, algo: str) -> dict[str, Any]:
+        import torch.nn as nn
+
+        activation = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
+        out: dict[str, Any] = dict(net_arch=list(self.net_arch), activation_fn=activation[self.activation_fn])
+        if self.log_std_init is not None:
+            out["log_std_init"] = self.log_std_init
+        if algo == "ppo":
+            out["ortho_init"] = self.ortho_init
+        if self.features == "scalars":
+            out["features_extractor_class"] = _scalar_features_class()
+        return out
+
+
+@dataclass(frozen=True)
+class NormalizeParams:
+    """``normalize``: SB3 ``VecNormalize`` settings (``enabled: false`` or ``normalize: false``
+    to train on raw observations and rewards)."""
+
+    enabled: bool = True
+    norm_obs: bool = True
+    norm_reward: bool = True
+    clip_obs: float = 10.0
+    clip_reward: float = 10.0
+
+    def __post_init__(self) -> None:
+        require_positive("normalize.clip_obs", self.clip_obs)
+        require_positive("normalize.clip_reward", self.clip_reward)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A resolved training configuration (see the module docstring).
+
+    Parameters
+    ----------
+    algo : {"ppo", "sac"}
+    n_envs : int
+        Sub-environments of the SB3 adapter (robots stepped together).
+    n_timesteps : int
+        Total env-steps (summed over sub-envs).
+    policy : str
+        SB3 policy name.
+    policy_kwargs : PolicyKwargs
+    normalize : NormalizeParams
+    env_kwargs : dict
+        ``detector`` and ``PipeInspection-v0`` config sections (validated by ``build_config``).
+    eval_freq, save_freq : int
+        Evaluation and checkpoint periods in env-steps (0 disables).
+    n_eval_episodes : int
+        Episodes per evaluation (run batched, the same sections every time).
+    initial_command : float
+        Initial mean speed command of the policy (the bias of its action head; SB3 starts at
+        0, a robot that does not move and so never sees a leak or the end of the pipe).
+    residual : bool
+        PPO only: the action is a correction added to the hand-written heuristic's command
+        (:mod:`.residual`), and the action head starts at zero, so training starts at the
+        heuristic (``initial_command`` is then unused).
+    pretrain_episodes, pretrain_epochs : int
+        PPO only: before reinforcement learning, clone the hand-written heuristic from this
+        many demonstration episodes (0: no pretraining) for this many epochs, and fit the
+        critic to the demonstrations' returns (see :func:`pretrain_from_heuristic`).
+    seed : int
+    device : str
+    torch_threads : int
+    hyperparams : PPOParams or SACParams
+    """
+
+    algo: str = "ppo"
+    n_envs: int = 16
+    n_timesteps: int = 1_000_000
+    policy: str = "MlpPolicy"
+    policy_kwargs: PolicyKwargs = field(default_factory=PolicyKwargs)
+    normalize: NormalizeParams = field(default_factory=NormalizeParams)
+    env_kwargs: dict = field(default_factory=dict)
+    eval_freq: int = 100_000
+    n_eval_episodes: int = 16
+    save_freq: int = 200_000
+    initial_command: float = 0.0
+    residual: bool = False
+    pretrain_episodes: int = 0
+    pretrain_epochs: int = 30
+    seed: int = 0
+    device: str = "cpu"
+    torch_threads: int = 1
+    hyperparams: PPOParams | SACParams = field(default_factory=PPOParams)
+    env_id: str = ENV_ID
+
+    @property
+    def env_name(self) -> str:
+        return env_name(self.env_id)
+
+    def to_block(self) -> dict[str, Any]:
+        """The rl-zoo3-style block (flat hyperparameters) that reproduces this config (the env
+        id is its key, not in it)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "env_id":
+                continue
+            if f.name == "hyperparams":
+                out.update(to_dict(value))
+            else:
+                out[f.name] = to_dict(value) if dataclasses.is_dataclass(value) else value
+        return to_plain(out)
+
+
+COMMON_KEYS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("hyperparams", "env_id"))
+ENV_KWARGS_KEYS = ("config", "detector")
+
+def _env_block(data: Mapping[str, Any], source: str) -> tuple[str, dict[str, Any]]:
+    """The env id and its block in an rl-zoo3-style mapping (exactly one of ``ENV_IDS``)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source} must be a mapping keyed by an env id, one of {list(ENV_IDS)}")
+    unknown = sorted(set(data) - set(ENV_IDS))
+    if unknown:
+        raise ConfigError(f"{source}: unknown env id(s) {', '.join(map(repr, unknown))}; the config must be "
+                          f"keyed by one of {list(ENV_IDS)}")
+    ids = [k for k in ENV_IDS if k in data]
+    if len(ids) != 1:
+        raise ConfigError(f"{source} must hold exactly one block, keyed by one of {list(ENV_IDS)}; got "
+                          f"{ids or 'none'}")
+    env_id = ids[0]
+    block = data[env_id]
+    if block is None:
+        return env_id, {}
+    if not isinstance(block, Mapping):
+        raise ConfigError(f"{source}: {env_id} must be a mapping of hyperparameters, got {block!r}")
+    return env_id, plain_copy(dict(block))
+
+
+def check_env_kwargs(env_kwargs: Any, env_id: str = ENV_ID):
+    """Validate ``env_kwargs`` (detector aside) and return the environment's ``InspectionConfig``."""
+    if not isinstance(env_kwargs, Mapping):
+        raise ConfigError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
+    kwargs = dict(env_kwargs)
+    detector = kwargs.pop("detector", None)
+    if detector is not None and not isinstance(detector, (str, Mapping)):
+        raise ConfigError(f"env_kwargs.detector must be a detector name, a .pt checkpoint path or a mapping, "
+                          f"got {detector!r}")
+    try:
+        detector_spec(detector)  # what make_detector accepts, checked without building it
+    except ConfigError as exc:
+        raise ConfigError(f"env_kwargs.{exc}") from None
+    config = kwargs.pop("config", None)
+    try:
+        return build_config(config, version=env_version(env_id), **kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"env_kwargs: {exc}") from None
+
+
+def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainConfig:
+    """Strictly build a :class:`TrainConfig` from a flat rl-zoo3-style block for ``env_id``."""
+    block = dict(block)
+    algo = block.get("algo", "ppo")
+    if algo not in HYPERPARAMS:
+        raise ConfigError(f"algo must be one of {', '.join(HYPERPARAMS)}, got {algo!r}")
+    hyper_cls = HYPERPARAMS[algo]
+    hyper_keys = {f.name for f in dataclasses.fields(hyper_cls)}
+    unknown = sorted(set(block) - set(COMMON_KEYS) - hyper_keys)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {', '.join(unknown)} for algo={algo}; valid keys: "
+                          f"{', '.join(sorted(set(COMMON_KEYS) | hyper_keys))}")
+    hyper = from_dict(hyper_cls, {k: block.pop(k) for k in list(block) if k in hyper_keys})
+    normalize = block.get("normalize", True)
+    if isinstance(normalize, bool):
+        block["normalize"] = {"enabled": normalize}
+    elif not isinstance(normalize, Mapping):
+        raise ConfigError(f"normalize must be true, false or a mapping of VecNormalize settings, got {normalize!r}")
+    env_kwargs = block.get("env_kwargs") or {}
+    env_config = check_env_kwargs(env_kwargs, env_id)
+    block["env_kwargs"] = env_kwargs
+    cfg = from_dict(TrainConfig, block)
+    cfg = dataclasses.replace(cfg, hyperparams=hyper, env_kwargs=to_plain(dict(env_kwargs)), env_id=env_id)
+    if cfg.residual and algo != "ppo":
+        raise ConfigError(f"residual needs algo=ppo, got algo={algo}")
+    if cfg.residual and cfg.pretrain_episodes:
+        raise ConfigError("residual and pretrain_episodes exclude each other (a residual policy starts at "
+                          "the heuristic already)")
+    if cfg.policy_kwargs.features == "scalars" and tuple(feature_names(env_config)) != SCALAR_FEATURES:
+        raise ConfigError("policy_kwargs.features=scalars needs the v0 observation layout (mode both, no "
+                          "history or pass features); with observation.mode=features the observation is "
+                          "scalars already: use features=all")
+    require_int("n_envs", cfg.n_envs, minimum=1)
+    require_int("n_timesteps", cfg.n_timesteps, minimum=0)  # 0: initialisation (and pretraining) only
+    require_int("eval_freq", cfg.eval_freq, minimum=0)
+    require_int("save_freq", cfg.save_freq, minimum=0)
+    require_int("n_eval_episodes", cfg.n_eval_episodes, minimum=1)
+    require_int("seed", cfg.seed, minimum=0)
+    require_int("torch_threads", cfg.torch_threads, minimum=1)
+    require_range("initial_command", cfg.initial_command, -0.99, 0.99)
+    require_int("pretrain_episodes", cfg.pretrain_episodes, minimum=0)
+    require_int("pretrain_epochs", cfg.pretrain_epochs, minimum=1)
+    if cfg.pretrain_episodes and algo != "ppo":
+        raise ConfigError(f"pretrain_episodes needs algo=ppo, got algo={algo}")
+    if cfg.policy not in algorithm_class(algo).policy_aliases:
+        raise ConfigError(f"policy={cfg.policy!r} is not a policy of {algo}; valid: "
+                          f"{', '.join(algorithm_class(algo).policy_aliases)}")
+    if cfg.device != "cpu" and not cfg.device.startswith("cuda") and cfg.device != "auto":
+        raise ConfigError(f"device must be 'cpu', 'cuda[:i]' or 'auto', got {cfg.device!r}")
+    if algo == "ppo":
+        rollout = cfg.n_envs * cfg.hyperparams.n_steps
+        if cfg.hyperparams.batch_size > rollout:
+            raise ConfigError(f"batch_size={cfg.hyperparams.batch_size} exceeds n_envs * n_steps = {rollout}")
+    return cfg
+
+
+def load_train_config(config: str | os.PathLike | Mapping[str, Any] | None = None,
+                      overrides: Sequence[str] = ()) -> TrainConfig:
+    """Read an rl-zoo3-style YAML file (or mapping), apply ``key=value`` overrides, validate.
+
+    ``config=None`` uses ``configs/policy/ppo.yaml``.
+    """
+    if config is None:
+        config = config_path("policy/ppo.yaml")
+    if isinstance(config, (str, os.PathLike)):
+        source = os.fspath(config)
+        data = load_yaml(config)
+    elif isinstance(config, Mapping):
+        source, data = "config", dict(config)
+    else:
+        raise ConfigError(f"config must be a YAML path or a mapping, got {type(config).__name__}")
+    env_id, block = _env_block(data, source)
+    block = apply_overrides(block, overrides)
+    return build_train_config(block, env_id)

@@ -1,0 +1,41 @@
+"""The training environments of a speed policy: the SB3 adapter of a :class:`TrainConfig`, monitored and normalised."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from leakgym.envs.config import build_config
+
+from .config import TrainConfig, env_version
+
+
+def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, detector: Any = None):
+    """The SB3 adapter for ``cfg.env_kwargs``, wrapped in ``VecMonitor`` and (if enabled)
+    ``VecNormalize`` (``training=False``: frozen statistics, raw rewards)."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from leakgym.sb3 import PipeInspectionSB3VecEnv
+
+    kwargs = dict(cfg.env_kwargs)
+    spec = kwargs.pop("detector", None) if detector is None else detector
+    kwargs.pop("detector", None)
+    config = build_config(kwargs.pop("config", None), version=env_version(cfg.env_id), **kwargs)
+    env = PipeInspectionSB3VecEnv(n_envs, config=config, detector=spec, seed=seed)
+    if cfg.residual:
+        from .baselines import HeuristicPolicy
+        from .residual import ResidualVecEnv
+
+        env = ResidualVecEnv(env, HeuristicPolicy(config))
+    env = VecMonitor(env)
+    norm = cfg.normalize
+    if norm.enabled:
+        env = VecNormalize(env, training=training, norm_obs=norm.norm_obs,
+                           norm_reward=norm.norm_reward and training, clip_obs=norm.clip_obs,
+                           clip_reward=norm.clip_reward, gamma=cfg.hyperparams.gamma)
+    return env
+
+
+def _adapter(env):
+    while hasattr(env, "venv"):
+        env = env.venv
+    return env
