@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from leakgym.learned.model import ModelParams
-from leakgym.config import (ConfigError, from_dict, parse_overrides, read_mapping,  # noqa: F401  (parse_overrides re-exported)
-                            require_int, require_nonnegative, require_positive, to_dict)
+from leakgym.config import (NONNEGATIVE, POSITIVE, checked, from_dict, in_range, int_pair, integer,
+                            parse_overrides, read_mapping, to_dict, validate)  # noqa: F401  (parse_overrides re-exported)
 
 from .losses import LossWeights
 
@@ -56,41 +56,24 @@ class TrainingParams:
     loss : LossWeights
     """
 
-    epochs: int = 30
-    batch_size: int = 512
-    learning_rate: float = 3e-3
-    warmup_fraction: float = 0.03
-    weight_decay: float = 1e-4
-    patience: int = 5
-    positive_lag_range: tuple[int, int] = (8, 72)
-    out_of_band_fraction: float = 0.3
-    max_train_traces: int = 0
-    max_val_traces: int = 0
+    epochs: int = checked(30, integer(minimum=1))
+    batch_size: int = checked(512, integer(minimum=2))
+    learning_rate: float = checked(3e-3, POSITIVE)
+    warmup_fraction: float = checked(0.03, in_range(0, 1, high_open=True))
+    weight_decay: float = checked(1e-4, NONNEGATIVE)
+    patience: int = checked(5, integer(minimum=1))
+    positive_lag_range: tuple[int, int] = checked((8, 72), int_pair(minimum=0))
+    out_of_band_fraction: float = checked(0.3, in_range(0, 1, high_open=True))
+    max_train_traces: int = checked(0, integer(minimum=0))
+    max_val_traces: int = checked(0, integer(minimum=0))
     train_split: str = "train"
     val_split: str = "val"
-    threshold_false_alarm_rate: float = 1e-3
-    time_limit_s: float = 0.0
+    threshold_false_alarm_rate: float = checked(1e-3, in_range(0, 1, low_open=True, high_open=True))
+    time_limit_s: float = checked(0.0, NONNEGATIVE)
     loss: LossWeights = field(default_factory=LossWeights)
 
     def __post_init__(self) -> None:
-        name = type(self).__name__
-        require_int(f"{name}.epochs", self.epochs, minimum=1)
-        require_int(f"{name}.batch_size", self.batch_size, minimum=2)
-        require_positive(f"{name}.learning_rate", self.learning_rate)
-        require_nonnegative(f"{name}.weight_decay", self.weight_decay)
-        if not 0.0 <= require_nonnegative(f"{name}.warmup_fraction", self.warmup_fraction) < 1.0:
-            raise ConfigError(f"{name}.warmup_fraction must be in [0, 1), got {self.warmup_fraction!r}")
-        require_int(f"{name}.patience", self.patience, minimum=1)
-        lo = require_int(f"{name}.positive_lag_range[0]", self.positive_lag_range[0], minimum=0)
-        require_int(f"{name}.positive_lag_range[1]", self.positive_lag_range[1], minimum=lo)
-        if not 0.0 <= require_nonnegative(f"{name}.out_of_band_fraction", self.out_of_band_fraction) < 1.0:
-            raise ConfigError(f"{name}.out_of_band_fraction must be in [0, 1), got {self.out_of_band_fraction!r}")
-        require_int(f"{name}.max_train_traces", self.max_train_traces, minimum=0)
-        require_int(f"{name}.max_val_traces", self.max_val_traces, minimum=0)
-        rate = require_positive(f"{name}.threshold_false_alarm_rate", self.threshold_false_alarm_rate)
-        if rate >= 1.0:
-            raise ConfigError(f"{name}.threshold_false_alarm_rate must be below 1, got {rate!r}")
-        require_nonnegative(f"{name}.time_limit_s", self.time_limit_s)
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -110,17 +93,14 @@ class ClassifierConfig:
     training : TrainingParams
     """
 
-    seed: int = 0
-    threads: int = 2
+    seed: int = checked(0, integer(minimum=0))
+    threads: int = checked(2, integer(minimum=1))
     tensorboard: bool = True
     model: ModelParams = field(default_factory=ModelParams)
     training: TrainingParams = field(default_factory=TrainingParams)
 
     def __post_init__(self) -> None:
-        require_int("ClassifierConfig.seed", self.seed, minimum=0)
-        require_int("ClassifierConfig.threads", self.threads, minimum=1)
-        if not isinstance(self.tensorboard, bool):
-            raise ConfigError(f"ClassifierConfig.tensorboard must be true or false, got {self.tensorboard!r}")
+        validate(self)
 
     def to_dict(self) -> dict[str, Any]:
         return to_dict(self)

@@ -9,7 +9,7 @@ import torch
 from torch.nn import functional as F
 
 from leakgym.learned.model import LeakNet
-from leakgym.validation import require_nonnegative
+from leakgym.config import NONNEGATIVE, checked, validate
 
 
 def angular_loss(angle: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
@@ -24,13 +24,12 @@ def angular_loss(angle: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
 class LossWeights:
     """Weights of the loss terms (detection has weight 1)."""
 
-    angle: float = 1.0
-    size: float = 0.2
-    lag: float = 1.0
+    angle: float = checked(1.0, NONNEGATIVE)
+    size: float = checked(0.2, NONNEGATIVE)
+    lag: float = checked(1.0, NONNEGATIVE)
 
     def __post_init__(self) -> None:
-        for name in ("angle", "size", "lag"):
-            require_nonnegative(f"LossWeights.{name}", getattr(self, name))
+        validate(self)
 
 
 def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor],

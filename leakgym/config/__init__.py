@@ -15,6 +15,8 @@ everywhere:
 from .build import from_dict, to_dict
 from .checks import (
     FINITE,
+    FRACTION,
+    MAPPING,
     NONNEGATIVE,
     OPTIONAL_POSITIVE,
     POSITIVE,
@@ -31,6 +33,7 @@ from .checks import (
     require_finite,
     require_int,
     require_int_pair,
+    require_mapping,
     require_interval,
     require_nonnegative,
     require_one_of,
@@ -43,9 +46,9 @@ from .overrides import apply_overrides, parse_override, parse_overrides
 from .plain import merge, plain_copy, to_plain
 
 __all__ = [
-    "FINITE", "NONNEGATIVE", "OPTIONAL_POSITIVE", "POSITIVE", "Check", "ConfigError", "apply_overrides",
+    "FINITE", "FRACTION", "MAPPING", "NONNEGATIVE", "OPTIONAL_POSITIVE", "POSITIVE", "Check", "ConfigError", "apply_overrides",
     "checked", "each", "from_dict", "in_range", "int_pair", "integer", "interval", "load_yaml", "merge",
     "one_of", "parse_override", "parse_overrides", "plain_copy", "read_mapping", "require_bool",
-    "require_finite", "require_int", "require_int_pair", "require_interval", "require_nonnegative",
+    "require_finite", "require_int", "require_int_pair", "require_mapping", "require_interval", "require_nonnegative",
     "require_one_of", "require_positive", "require_range", "to_dict", "to_plain", "validate",
 ]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 
 class ConfigError(ValueError):
@@ -55,12 +55,14 @@ def require_nonnegative(name: str, value: Any) -> float:
     return value
 
 
-def require_range(name: str, value: Any, low: float, high: float, *, high_open: bool = False) -> float:
-    """Return ``value`` as float, or raise if it is outside ``[low, high]`` (``[low, high)``
-    with ``high_open``)."""
+def require_range(name: str, value: Any, low: float, high: float, *, low_open: bool = False,
+                  high_open: bool = False) -> float:
+    """Return ``value`` as float, or raise if it is outside the interval ``[low, high]``
+    (open at an end with ``low_open`` / ``high_open``)."""
     value = require_finite(name, value)
-    if not (low <= value < high if high_open else low <= value <= high):
-        raise ConfigError(f"{name} must be in [{low}, {high}{')' if high_open else ']'}, got {value!r}")
+    if value < low or value > high or (low_open and value == low) or (high_open and value == high):
+        raise ConfigError(f"{name} must be in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}, "
+                          f"got {value!r}")
     return value
 
 
@@ -100,6 +102,13 @@ def require_one_of(name: str, value: Any, options: Sequence[Any]) -> Any:
     return value
 
 
+def require_mapping(name: str, value: Any) -> Mapping[str, Any]:
+    """Return ``value`` if it is a mapping, or raise naming ``name``."""
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{name} must be a mapping, got {value!r}")
+    return value
+
+
 def require_bool(name: str, value: Any) -> bool:
     """Return ``value`` if it is a bool, or raise naming ``name``."""
     if not isinstance(value, bool):
@@ -123,11 +132,13 @@ FINITE = Check(require_finite)
 POSITIVE = Check(require_positive)
 NONNEGATIVE = Check(require_nonnegative)
 OPTIONAL_POSITIVE = Check(require_positive, optional=True)
+MAPPING = Check(require_mapping)
+FRACTION = Check(lambda name, value: require_range(name, value, 0, 1))  # in [0, 1]
 
 
-def in_range(low: float, high: float, *, high_open: bool = False) -> Check:
-    """The value lies in ``[low, high]`` (``[low, high)`` with ``high_open``)."""
-    return Check(lambda name, value: require_range(name, value, low, high, high_open=high_open))
+def in_range(low: float, high: float, *, low_open: bool = False, high_open: bool = False) -> Check:
+    """The value lies in ``[low, high]`` (open at an end with ``low_open`` / ``high_open``)."""
+    return Check(lambda name, value: require_range(name, value, low, high, low_open=low_open, high_open=high_open))
 
 
 def integer(minimum: int | None = None) -> Check:

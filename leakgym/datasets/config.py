@@ -16,8 +16,9 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from ..config import (ConfigError, from_dict, merge, read_mapping, require_int, require_interval,  # noqa: F401  (read_mapping re-exported)
-                      require_nonnegative, to_dict, to_plain)
+from ..config import (FRACTION, MAPPING, NONNEGATIVE, ConfigError, checked, from_dict, integer, interval, merge, one_of,
+                      read_mapping, to_dict, to_plain, validate)  # noqa: F401  (read_mapping re-exported)
+from ..envs.config import ENV_VERSIONS
 from .profiles import SpeedProfileParams
 
 # Window kinds: 0 is a leak, the others are the negatives (each a deliberate confounder).
@@ -50,27 +51,20 @@ class SamplingParams:
         speeds only, as before.
     """
 
-    leak_fraction: float = 0.5
-    speed_range: tuple[float, float] = (0.1, 1.1)
-    reverse_fraction: float = 0.25
-    clean_weight: float = 0.2
-    joint_weight: float = 0.3
-    deposit_weight: float = 0.3
-    speed_change_weight: float = 0.2
-    speed_change_reverse_fraction: float = 0.3
+    leak_fraction: float = checked(0.5, FRACTION)
+    speed_range: tuple[float, float] = checked((0.1, 1.1), interval(positive=True))
+    reverse_fraction: float = checked(0.25, FRACTION)
+    clean_weight: float = checked(0.2, NONNEGATIVE)
+    joint_weight: float = checked(0.3, NONNEGATIVE)
+    deposit_weight: float = checked(0.3, NONNEGATIVE)
+    speed_change_weight: float = checked(0.2, NONNEGATIVE)
+    speed_change_reverse_fraction: float = checked(0.3, FRACTION)
     profiles: SpeedProfileParams = field(default_factory=SpeedProfileParams)
 
     def __post_init__(self) -> None:
-        name = type(self).__name__
-        for key in ("leak_fraction", "reverse_fraction", "speed_change_reverse_fraction"):
-            value = require_nonnegative(f"{name}.{key}", getattr(self, key))
-            if value > 1.0:
-                raise ConfigError(f"{name}.{key} must be in [0, 1], got {value!r}")
-        object.__setattr__(self, "speed_range",
-                           require_interval(f"{name}.speed_range", self.speed_range, positive=True))
-        weights = [require_nonnegative(f"{name}.{k}_weight", getattr(self, f"{k}_weight")) for k in NEGATIVE_KINDS]
-        if self.leak_fraction < 1.0 and sum(weights) <= 0.0:
-            raise ConfigError(f"{name}: the negative kind weights are all zero but leak_fraction="
+        validate(self)
+        if self.leak_fraction < 1.0 and sum(getattr(self, f"{k}_weight") for k in NEGATIVE_KINDS) <= 0.0:
+            raise ConfigError(f"{type(self).__name__}: the negative kind weights are all zero but leak_fraction="
                               f"{self.leak_fraction!r} < 1 asks for negatives")
 
     @property
@@ -98,17 +92,13 @@ class SplitSpec:
         Overrides of the dataset's ``simulator`` sections, key by key.
     """
 
-    traces: int
-    noise_scale: float = 1.0
-    sampling: Mapping[str, Any] = field(default_factory=dict)
-    simulator: Mapping[str, Any] = field(default_factory=dict)
+    traces: int = checked(check=integer(minimum=1))
+    noise_scale: float = checked(1.0, NONNEGATIVE)
+    sampling: Mapping[str, Any] = checked(default_factory=dict, check=MAPPING)
+    simulator: Mapping[str, Any] = checked(default_factory=dict, check=MAPPING)
 
     def __post_init__(self) -> None:
-        require_int("SplitSpec.traces", self.traces, minimum=1)
-        require_nonnegative("SplitSpec.noise_scale", self.noise_scale)
-        for key in ("sampling", "simulator"):
-            if not isinstance(getattr(self, key), Mapping):
-                raise ConfigError(f"SplitSpec.{key} must be a mapping, got {getattr(self, key)!r}")
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -139,25 +129,17 @@ class DatasetConfig:
         config regenerates its data for a newer physics by changing this one key.
     """
 
-    window_samples: int = 128
-    calls_per_trace: int = 7
-    preroll_samples: int = 192
-    batch_size: int = 4096
+    window_samples: int = checked(128, integer(minimum=8))
+    calls_per_trace: int = checked(7, integer(minimum=1))
+    preroll_samples: int = checked(192, integer(minimum=0))
+    batch_size: int = checked(4096, integer(minimum=1))
     simulator: Mapping[str, Any] = field(default_factory=dict)
     sampling: SamplingParams = field(default_factory=SamplingParams)
     splits: Mapping[str, SplitSpec] = field(default_factory=dict)
-    env_version: str = "v0"
+    env_version: str = checked("v0", one_of(ENV_VERSIONS))
 
     def __post_init__(self) -> None:
-        from ..envs.config import ENV_VERSIONS
-
-        if self.env_version not in ENV_VERSIONS:
-            raise ConfigError(f"DatasetConfig.env_version={self.env_version!r} is unknown; valid: "
-                              f"{', '.join(ENV_VERSIONS)}")
-        require_int("DatasetConfig.window_samples", self.window_samples, minimum=8)
-        require_int("DatasetConfig.calls_per_trace", self.calls_per_trace, minimum=1)
-        require_int("DatasetConfig.preroll_samples", self.preroll_samples, minimum=0)
-        require_int("DatasetConfig.batch_size", self.batch_size, minimum=1)
+        validate(self)
         if not self.splits:
             raise ConfigError("DatasetConfig.splits must name at least one split")
         for name in self.splits:

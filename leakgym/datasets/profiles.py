@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..validation import ConfigError, require_int, require_interval, require_nonnegative
+from ..config import NONNEGATIVE, ConfigError, checked, int_pair, interval, validate
 
 PROFILE_NAMES = ("constant", "jitter", "accelerate", "stop", "reversal")
 PROFILE_CONSTANT, PROFILE_JITTER, PROFILE_ACCELERATE, PROFILE_STOP, PROFILE_REVERSAL = range(len(PROFILE_NAMES))
@@ -65,31 +65,23 @@ class SpeedProfileParams:
         Inclusive range of the control steps ``n_stop`` of a stop.
     """
 
-    constant: float = 1.0
-    jitter: float = 0.0
-    accelerate: float = 0.0
-    stop: float = 0.0
-    reversal: float = 0.0
-    jitter_std: tuple[float, float] = (0.03, 0.2)
-    jitter_hold_steps: tuple[int, int] = (1, 10)
-    stop_steps: tuple[int, int] = (2, 20)
+    constant: float = checked(1.0, NONNEGATIVE)
+    jitter: float = checked(0.0, NONNEGATIVE)
+    accelerate: float = checked(0.0, NONNEGATIVE)
+    stop: float = checked(0.0, NONNEGATIVE)
+    reversal: float = checked(0.0, NONNEGATIVE)
+    jitter_std: tuple[float, float] = checked((0.03, 0.2), interval())
+    jitter_hold_steps: tuple[int, int] = checked((1, 10), int_pair(minimum=1))
+    stop_steps: tuple[int, int] = checked((2, 20), int_pair(minimum=1))
 
     def __post_init__(self) -> None:
+        validate(self)
         name = type(self).__name__
-        weights = [require_nonnegative(f"{name}.{k}", getattr(self, k)) for k in PROFILE_NAMES]
+        weights = [getattr(self, k) for k in PROFILE_NAMES]
         if sum(weights) <= 0.0:
             raise ConfigError(f"{name}: the family weights {dict(zip(PROFILE_NAMES, weights))} are all zero")
-        lo, hi = require_interval(f"{name}.jitter_std", self.jitter_std)
-        if lo < 0.0:
+        if self.jitter_std[0] < 0.0:
             raise ConfigError(f"{name}.jitter_std must be >= 0, got {list(self.jitter_std)}")
-        object.__setattr__(self, "jitter_std", (lo, hi))
-        for key in ("jitter_hold_steps", "stop_steps"):
-            pair = getattr(self, key)
-            if not isinstance(pair, (tuple, list)) or len(pair) != 2:
-                raise ConfigError(f"{name}.{key} must be a pair [low, high], got {pair!r}")
-            low = require_int(f"{name}.{key}[0]", pair[0], minimum=1)
-            high = require_int(f"{name}.{key}[1]", pair[1], minimum=low)
-            object.__setattr__(self, key, (low, high))
 
     @property
     def probabilities(self) -> np.ndarray:

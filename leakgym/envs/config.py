@@ -14,7 +14,8 @@ from typing import Any, Mapping
 
 from ..physics.drum_params import DrumParams
 from ..simulator import SimulatorParams
-from ..config import ConfigError, from_dict, load_yaml, merge, read_mapping, require_int, require_nonnegative, require_positive, to_dict
+from ..config import (NONNEGATIVE, OPTIONAL_POSITIVE, POSITIVE, ConfigError, checked, from_dict, integer, load_yaml,
+                      merge, one_of, read_mapping, to_dict, validate)
 
 
 MISS_TIMINGS = ("episode_end", "passed")
@@ -51,22 +52,17 @@ class RewardParams:
         ``episode.alarm_hold_max_s`` later; charging earlier would charge and refund it).
     """
 
-    time_cost_per_s: float = 0.25
-    found_reward: float = 10.0
-    phi_accuracy_reward: float = 5.0
-    phi_accuracy_scale_deg: float = 20.0
-    false_alarm_penalty: float = 4.0
-    missed_penalty: float = 10.0
-    miss_timing: str = "episode_end"
-    miss_margin_m: float = 0.5
+    time_cost_per_s: float = checked(0.25, NONNEGATIVE)
+    found_reward: float = checked(10.0, NONNEGATIVE)
+    phi_accuracy_reward: float = checked(5.0, NONNEGATIVE)
+    phi_accuracy_scale_deg: float = checked(20.0, POSITIVE)
+    false_alarm_penalty: float = checked(4.0, NONNEGATIVE)
+    missed_penalty: float = checked(10.0, NONNEGATIVE)
+    miss_timing: str = checked("episode_end", one_of(MISS_TIMINGS))
+    miss_margin_m: float = checked(0.5, NONNEGATIVE)
 
     def __post_init__(self) -> None:
-        for name in ("time_cost_per_s", "found_reward", "phi_accuracy_reward", "false_alarm_penalty",
-                     "missed_penalty", "miss_margin_m"):
-            require_nonnegative(f"RewardParams.{name}", getattr(self, name))
-        require_positive("RewardParams.phi_accuracy_scale_deg", self.phi_accuracy_scale_deg)
-        if self.miss_timing not in MISS_TIMINGS:
-            raise ConfigError(f"RewardParams.miss_timing must be one of {MISS_TIMINGS}, got {self.miss_timing!r}")
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -103,29 +99,21 @@ class ObservationParams:
         Distance of those two spots from the robot, m.
     """
 
-    window_samples: int = 100
-    force_scale: float = 0.5
-    force_clip: float = 20.0
-    recent_peak_memory_s: float = 1.5
-    mode: str = "both"
-    history_bins: int = 0
-    history_bin_m: float = 0.1
+    window_samples: int = checked(100, integer(minimum=1))
+    force_scale: float = checked(0.5, POSITIVE)
+    force_clip: float = checked(20.0, POSITIVE)
+    recent_peak_memory_s: float = checked(1.5, POSITIVE)
+    mode: str = checked("both", one_of(OBSERVATION_MODES))
+    history_bins: int = checked(0, integer(minimum=0))
+    history_bin_m: float = checked(0.1, POSITIVE)
     pass_features: bool = False
-    pass_lookahead_m: float = 0.3
+    pass_lookahead_m: float = checked(0.3, POSITIVE)
 
     def __post_init__(self) -> None:
-        require_int("ObservationParams.window_samples", self.window_samples, minimum=1)
-        if self.mode not in OBSERVATION_MODES:
-            raise ConfigError(f"ObservationParams.mode must be one of {OBSERVATION_MODES}, got {self.mode!r}")
-        require_int("ObservationParams.history_bins", self.history_bins, minimum=0)
-        require_positive("ObservationParams.history_bin_m", self.history_bin_m)
-        require_positive("ObservationParams.pass_lookahead_m", self.pass_lookahead_m)
+        validate(self)
         if self.mode == "traces" and (self.history_bins or self.pass_features):
             raise ConfigError("ObservationParams.mode='traces' has no features: history_bins must be 0 and "
                               "pass_features false")
-        require_positive("ObservationParams.force_scale", self.force_scale)
-        require_positive("ObservationParams.force_clip", self.force_clip)
-        require_positive("ObservationParams.recent_peak_memory_s", self.recent_peak_memory_s)
 
 
 @dataclass(frozen=True)
@@ -149,17 +137,13 @@ class EpisodeParams:
         simulator's time grid, this is the task's.)
     """
 
-    max_time_s: float = 120.0
-    match_tolerance: float = 0.15
-    alarm_hold_max_s: float = 0.5
-    decision_period_s: float | None = None
+    max_time_s: float = checked(120.0, POSITIVE)
+    match_tolerance: float = checked(0.15, POSITIVE)
+    alarm_hold_max_s: float = checked(0.5, POSITIVE)
+    decision_period_s: float | None = checked(None, OPTIONAL_POSITIVE)
 
     def __post_init__(self) -> None:
-        require_positive("EpisodeParams.max_time_s", self.max_time_s)
-        require_positive("EpisodeParams.match_tolerance", self.match_tolerance)
-        require_positive("EpisodeParams.alarm_hold_max_s", self.alarm_hold_max_s)
-        if self.decision_period_s is not None:
-            require_positive("EpisodeParams.decision_period_s", self.decision_period_s)
+        validate(self)
 
 
 @dataclass(frozen=True)
