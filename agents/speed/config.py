@@ -35,8 +35,9 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
-from leakgym.config import (ConfigError, apply_overrides, from_dict, load_yaml, plain_copy, require_int,
-                            require_positive, require_range, to_dict, to_plain)
+from leakgym.config import (FRACTION, OPTIONAL_POSITIVE, POSITIVE, Check, ConfigError, apply_overrides, checked, each,
+                            from_dict, in_range, integer, load_yaml, one_of, plain_copy, require_one_of,
+                            require_positive, to_dict, to_plain, validate)
 from leakgym.detectors.factory import detector_spec
 from leakgym.envs import ENV_IDS
 from leakgym.envs.config import build_config
@@ -70,67 +71,52 @@ EVAL_SEED_BASE = 2_000_000
 class PPOParams:
     """PPO hyperparameters (SB3's names and meanings; ``n_steps`` per sub-env)."""
 
-    learning_rate: float = 3e-4
-    n_steps: int = 512
-    batch_size: int = 512
-    n_epochs: int = 5
-    gamma: float = 0.999
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    target_kl: float | None = None
+    learning_rate: float = checked(3e-4, POSITIVE)
+    n_steps: int = checked(512, integer(minimum=2))
+    batch_size: int = checked(512, integer(minimum=2))
+    n_epochs: int = checked(5, integer(minimum=1))
+    gamma: float = checked(0.999, FRACTION)
+    gae_lambda: float = checked(0.95, FRACTION)
+    clip_range: float = checked(0.2, POSITIVE)
+    ent_coef: float = checked(0.0, FRACTION)
+    vf_coef: float = checked(0.5, POSITIVE)
+    max_grad_norm: float = checked(0.5, POSITIVE)
+    target_kl: float | None = checked(None, OPTIONAL_POSITIVE)
     normalize_advantage: bool = True
     use_sde: bool = False
     sde_sample_freq: int = -1
 
     def __post_init__(self) -> None:
-        require_positive("learning_rate", self.learning_rate)
-        require_int("n_steps", self.n_steps, minimum=2)
-        require_int("batch_size", self.batch_size, minimum=2)
-        require_int("n_epochs", self.n_epochs, minimum=1)
-        require_range("gamma", self.gamma, 0.0, 1.0)
-        require_range("gae_lambda", self.gae_lambda, 0.0, 1.0)
-        require_positive("clip_range", self.clip_range)
-        require_range("ent_coef", self.ent_coef, 0.0, 1.0)
-        require_positive("vf_coef", self.vf_coef)
-        require_positive("max_grad_norm", self.max_grad_norm)
-        if self.target_kl is not None:
-            require_positive("target_kl", self.target_kl)
+        validate(self)
+
+
+def _sac_ent_coef(name: str, value: Any) -> Any:
+    """A number > 0, ``"auto"`` or ``"auto_<init>"`` (SB3's learned entropy coefficient)."""
+    if isinstance(value, str):
+        if not (value == "auto" or value.startswith("auto_")):
+            raise ConfigError(f"{name} must be a number, 'auto' or 'auto_<init>', got {value!r}")
+        return value
+    return require_positive(name, value)
 
 
 @dataclass(frozen=True)
 class SACParams:
     """SAC hyperparameters (SB3's names; ``ent_coef`` a number or ``"auto"``)."""
 
-    learning_rate: float = 3e-4
-    buffer_size: int = 200_000
-    learning_starts: int = 10_000
-    batch_size: int = 256
-    tau: float = 0.005
-    gamma: float = 0.999
-    train_freq: int = 1
-    gradient_steps: int = 1
-    ent_coef: str | float = "auto"
-    target_update_interval: int = 1
+    learning_rate: float = checked(3e-4, POSITIVE)
+    buffer_size: int = checked(200_000, integer(minimum=1))
+    learning_starts: int = checked(10_000, integer(minimum=0))
+    batch_size: int = checked(256, integer(minimum=1))
+    tau: float = checked(0.005, FRACTION)
+    gamma: float = checked(0.999, FRACTION)
+    train_freq: int = checked(1, integer(minimum=1))
+    gradient_steps: int = checked(1, integer(minimum=-1))
+    ent_coef: str | float = checked("auto", Check(_sac_ent_coef))
+    target_update_interval: int = checked(1, integer(minimum=1))
     use_sde: bool = False
 
     def __post_init__(self) -> None:
-        require_positive("learning_rate", self.learning_rate)
-        require_int("buffer_size", self.buffer_size, minimum=1)
-        require_int("learning_starts", self.learning_starts, minimum=0)
-        require_int("batch_size", self.batch_size, minimum=1)
-        require_range("tau", self.tau, 0.0, 1.0)
-        require_range("gamma", self.gamma, 0.0, 1.0)
-        require_int("train_freq", self.train_freq, minimum=1)
-        require_int("gradient_steps", self.gradient_steps, minimum=-1)
-        require_int("target_update_interval", self.target_update_interval, minimum=1)
-        if isinstance(self.ent_coef, str):
-            if not (self.ent_coef == "auto" or self.ent_coef.startswith("auto_")):
-                raise ConfigError(f"ent_coef must be a number, 'auto' or 'auto_<init>', got {self.ent_coef!r}")
-        else:
-            require_positive("ent_coef", self.ent_coef)
+        validate(self)
 
 
 HYPERPARAMS = {"ppo": PPOParams, "sac": SACParams}
@@ -166,19 +152,14 @@ class PolicyKwargs:
     the pipe map and the robot state only; the detector in the loop already condenses the
     force windows)."""
 
-    net_arch: tuple[int, ...] = (64, 64)
-    activation_fn: str = "tanh"
+    net_arch: tuple[int, ...] = checked((64, 64), each(integer(minimum=1)))
+    activation_fn: str = checked("tanh", one_of(ACTIVATIONS))
     log_std_init: float | None = None
     ortho_init: bool = True
-    features: str = "all"
+    features: str = checked("all", one_of(FEATURES))
 
     def __post_init__(self) -> None:
-        for i, width in enumerate(self.net_arch):
-            require_int(f"policy_kwargs.net_arch[{i}]", width, minimum=1)
-        if self.activation_fn not in ACTIVATIONS:
-            raise ConfigError(f"policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got {self.activation_fn!r}")
-        if self.features not in FEATURES:
-            raise ConfigError(f"policy_kwargs.features must be one of {FEATURES}, got {self.features!r}")
+        validate(self)
 
     def for_sb3(self, algo: str) -> dict[str, Any]:
         import torch.nn as nn
@@ -202,12 +183,18 @@ class NormalizeParams:
     enabled: bool = True
     norm_obs: bool = True
     norm_reward: bool = True
-    clip_obs: float = 10.0
-    clip_reward: float = 10.0
+    clip_obs: float = checked(10.0, POSITIVE)
+    clip_reward: float = checked(10.0, POSITIVE)
 
     def __post_init__(self) -> None:
-        require_positive("normalize.clip_obs", self.clip_obs)
-        require_positive("normalize.clip_reward", self.clip_reward)
+        validate(self)
+
+
+def _device(name: str, value: Any) -> str:
+    """A torch device SB3 accepts: ``"cpu"``, ``"cuda[:i]"`` or ``"auto"``."""
+    if not isinstance(value, str) or not (value in ("cpu", "auto") or value.startswith("cuda")):
+        raise ConfigError(f"{name} must be 'cpu', 'cuda[:i]' or 'auto', got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -248,25 +235,28 @@ class TrainConfig:
     hyperparams : PPOParams or SACParams
     """
 
-    algo: str = "ppo"
-    n_envs: int = 16
-    n_timesteps: int = 1_000_000
+    algo: str = checked("ppo", one_of(tuple(HYPERPARAMS)))
+    n_envs: int = checked(16, integer(minimum=1))
+    n_timesteps: int = checked(1_000_000, integer(minimum=0))  # 0: initialisation (and pretraining) only
     policy: str = "MlpPolicy"
     policy_kwargs: PolicyKwargs = field(default_factory=PolicyKwargs)
     normalize: NormalizeParams = field(default_factory=NormalizeParams)
     env_kwargs: dict = field(default_factory=dict)
-    eval_freq: int = 100_000
-    n_eval_episodes: int = 16
-    save_freq: int = 200_000
-    initial_command: float = 0.0
+    eval_freq: int = checked(100_000, integer(minimum=0))
+    n_eval_episodes: int = checked(16, integer(minimum=1))
+    save_freq: int = checked(200_000, integer(minimum=0))
+    initial_command: float = checked(0.0, in_range(-0.99, 0.99))
     residual: bool = False
-    pretrain_episodes: int = 0
-    pretrain_epochs: int = 30
-    seed: int = 0
-    device: str = "cpu"
-    torch_threads: int = 1
+    pretrain_episodes: int = checked(0, integer(minimum=0))
+    pretrain_epochs: int = checked(30, integer(minimum=1))
+    seed: int = checked(0, integer(minimum=0))
+    device: str = checked("cpu", Check(_device))
+    torch_threads: int = checked(1, integer(minimum=1))
     hyperparams: PPOParams | SACParams = field(default_factory=PPOParams)
-    env_id: str = ENV_ID
+    env_id: str = checked(ENV_ID, one_of(ENV_IDS))
+
+    def __post_init__(self) -> None:
+        validate(self)
 
     @property
     def env_name(self) -> str:
@@ -334,9 +324,7 @@ def check_env_kwargs(env_kwargs: Any, env_id: str = ENV_ID):
 def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainConfig:
     """Strictly build a :class:`TrainConfig` from a flat rl-zoo3-style block for ``env_id``."""
     block = dict(block)
-    algo = block.get("algo", "ppo")
-    if algo not in HYPERPARAMS:
-        raise ConfigError(f"algo must be one of {', '.join(HYPERPARAMS)}, got {algo!r}")
+    algo = require_one_of("TrainConfig.algo", block.get("algo", "ppo"), tuple(HYPERPARAMS))
     hyper_cls = HYPERPARAMS[algo]
     hyper_keys = {f.name for f in dataclasses.fields(hyper_cls)}
     unknown = sorted(set(block) - set(COMMON_KEYS) - hyper_keys)
@@ -363,23 +351,11 @@ def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainC
         raise ConfigError("policy_kwargs.features=scalars needs the v0 observation layout (mode both, no "
                           "history or pass features); with observation.mode=features the observation is "
                           "scalars already: use features=all")
-    require_int("n_envs", cfg.n_envs, minimum=1)
-    require_int("n_timesteps", cfg.n_timesteps, minimum=0)  # 0: initialisation (and pretraining) only
-    require_int("eval_freq", cfg.eval_freq, minimum=0)
-    require_int("save_freq", cfg.save_freq, minimum=0)
-    require_int("n_eval_episodes", cfg.n_eval_episodes, minimum=1)
-    require_int("seed", cfg.seed, minimum=0)
-    require_int("torch_threads", cfg.torch_threads, minimum=1)
-    require_range("initial_command", cfg.initial_command, -0.99, 0.99)
-    require_int("pretrain_episodes", cfg.pretrain_episodes, minimum=0)
-    require_int("pretrain_epochs", cfg.pretrain_epochs, minimum=1)
     if cfg.pretrain_episodes and algo != "ppo":
         raise ConfigError(f"pretrain_episodes needs algo=ppo, got algo={algo}")
     if cfg.policy not in algorithm_class(algo).policy_aliases:
         raise ConfigError(f"policy={cfg.policy!r} is not a policy of {algo}; valid: "
                           f"{', '.join(algorithm_class(algo).policy_aliases)}")
-    if cfg.device != "cpu" and not cfg.device.startswith("cuda") and cfg.device != "auto":
-        raise ConfigError(f"device must be 'cpu', 'cuda[:i]' or 'auto', got {cfg.device!r}")
     if algo == "ppo":
         rollout = cfg.n_envs * cfg.hyperparams.n_steps
         if cfg.hyperparams.batch_size > rollout:
