@@ -16,8 +16,8 @@ from .physics import contact
 from .physics.contact import FEATURE_COLUMNS, FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
 from .physics import model_params as mp
 from .physics.drum_params import DrumParams, LumpedDrum
-from .validation import (ConfigError, require_int, require_interval, require_nonnegative,
-                         require_positive, require_range)
+from .config import (FRACTION, NONNEGATIVE, POSITIVE, ConfigError, checked, in_range, int_pair, interval,
+                     validate)
 
 BAR = 1.0e5  # Pa
 
@@ -71,58 +71,31 @@ class ScenarioParams:
     does not use them draws exactly what it drew before they existed.
     """
 
-    section_length: float = 24.0
+    section_length: float = checked(24.0, POSITIVE)
     joints: bool = True
-    joint_spacing: float = 6.0
-    joint_jitter: float = 0.2
-    joint_force_range: tuple[float, float] = (0.01, 0.05)
-    joint_length_range: tuple[float, float] = (0.004, 0.02)
-    leak_count_range: tuple[int, int] = (0, 3)
-    leak_diameter_mm_range: tuple[float, float] = (1.0, 8.0)
-    pressure_bar_range: tuple[float, float] = (1.0, 6.0)
-    leak_near_joint_probability: float = 0.85
-    leak_joint_spread: float = 0.3
+    joint_spacing: float = checked(6.0, POSITIVE)
+    joint_jitter: float = checked(0.2, NONNEGATIVE)
+    joint_force_range: tuple[float, float] = checked((0.01, 0.05), interval(positive=True))
+    joint_length_range: tuple[float, float] = checked((0.004, 0.02), interval(positive=True))
+    leak_count_range: tuple[int, int] = checked((0, 3), int_pair(minimum=0))
+    leak_diameter_mm_range: tuple[float, float] = checked((1.0, 8.0), interval(positive=True))
+    pressure_bar_range: tuple[float, float] = checked((1.0, 6.0), interval(positive=True))
+    leak_near_joint_probability: float = checked(0.85, FRACTION)
+    leak_joint_spread: float = checked(0.3, POSITIVE)
     deposits: bool = True
-    deposit_count_range: tuple[int, int] = (0, 3)
-    deposit_force_range: tuple[float, float] = (0.05, 0.5)
-    deposit_length_range: tuple[float, float] = (0.005, 0.05)
-    min_feature_gap: float = 0.4
-    start_margin: float = 1.0
-    drum_variation: float = 0.03
-    leak_at_joint_fraction: float = 0.0
-    friction_coefficient_range: tuple[float, float] | None = None
-    seal_time_variation: float = 0.0
-    sensor_gain_variation: float = 0.0
+    deposit_count_range: tuple[int, int] = checked((0, 3), int_pair(minimum=0))
+    deposit_force_range: tuple[float, float] = checked((0.05, 0.5), interval(positive=True))
+    deposit_length_range: tuple[float, float] = checked((0.005, 0.05), interval(positive=True))
+    min_feature_gap: float = checked(0.4, NONNEGATIVE)
+    start_margin: float = checked(1.0, NONNEGATIVE)
+    drum_variation: float = checked(0.03, in_range(0, 0.5))
+    leak_at_joint_fraction: float = checked(0.0, FRACTION)
+    friction_coefficient_range: tuple[float, float] | None = checked(None, interval(positive=True, optional=True))
+    seal_time_variation: float = checked(0.0, in_range(0, 2))
+    sensor_gain_variation: float = checked(0.0, in_range(0, 0.5))
 
     def __post_init__(self) -> None:
-        require_positive("ScenarioParams.section_length", self.section_length)
-        require_positive("ScenarioParams.joint_spacing", self.joint_spacing)
-        require_nonnegative("ScenarioParams.joint_jitter", self.joint_jitter)
-        for name in ("joint_force_range", "joint_length_range", "leak_diameter_mm_range",
-                     "pressure_bar_range", "deposit_force_range", "deposit_length_range"):
-            object.__setattr__(self, name, require_interval(f"ScenarioParams.{name}", getattr(self, name),
-                                                            positive=True))
-        for name in ("leak_count_range", "deposit_count_range"):
-            value = getattr(self, name)
-            if not isinstance(value, (tuple, list)) or len(value) != 2:
-                raise ConfigError(f"ScenarioParams.{name} must be a pair [low, high], got {value!r}")
-            low = require_int(f"ScenarioParams.{name}[0]", value[0], minimum=0)
-            high = require_int(f"ScenarioParams.{name}[1]", value[1], minimum=low)
-            object.__setattr__(self, name, (low, high))
-        require_range("ScenarioParams.leak_near_joint_probability", self.leak_near_joint_probability, 0.0, 1.0)
-        require_positive("ScenarioParams.leak_joint_spread", self.leak_joint_spread)
-        require_nonnegative("ScenarioParams.min_feature_gap", self.min_feature_gap)
-        require_nonnegative("ScenarioParams.start_margin", self.start_margin)
-        require_range("ScenarioParams.drum_variation", self.drum_variation, 0.0, 0.5)
-        require_range("ScenarioParams.leak_at_joint_fraction", self.leak_at_joint_fraction, 0.0, 1.0)
-        if self.friction_coefficient_range is not None:
-            object.__setattr__(self, "friction_coefficient_range", require_interval(
-                "ScenarioParams.friction_coefficient_range", self.friction_coefficient_range, positive=True))
-        require_range("ScenarioParams.seal_time_variation", self.seal_time_variation, 0.0, 2.0)
-        require_range("ScenarioParams.sensor_gain_variation", self.sensor_gain_variation, 0.0, 0.5)
-        for name in ("joints", "deposits"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"ScenarioParams.{name} must be true or false, got {getattr(self, name)!r}")
+        validate(self)
         if 2.0 * self.start_margin >= self.section_length:
             raise ConfigError(
                 f"ScenarioParams.start_margin={self.start_margin!r} leaves no room in "

@@ -39,6 +39,7 @@ from .checks import (
     require_one_of,
     require_positive,
     require_range,
+    stored,
     validate,
 )
 from .files import load_yaml, read_mapping
@@ -50,5 +51,5 @@ __all__ = [
     "checked", "each", "from_dict", "in_range", "int_pair", "integer", "interval", "load_yaml", "merge",
     "one_of", "parse_override", "parse_overrides", "plain_copy", "read_mapping", "require_bool",
     "require_finite", "require_int", "require_int_pair", "require_mapping", "require_interval", "require_nonnegative",
-    "require_one_of", "require_positive", "require_range", "to_dict", "to_plain", "validate",
+    "require_one_of", "require_positive", "require_range", "stored", "to_dict", "to_plain", "validate",
 ]

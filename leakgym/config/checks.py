@@ -136,6 +136,11 @@ MAPPING = Check(require_mapping)
 FRACTION = Check(lambda name, value: require_range(name, value, 0, 1))  # in [0, 1]
 
 
+def stored(check: Check) -> Check:
+    """``check``, with the value it returns stored back (a number as float, say)."""
+    return Check(check.test, store=True, optional=check.optional)
+
+
 def in_range(low: float, high: float, *, low_open: bool = False, high_open: bool = False) -> Check:
     """The value lies in ``[low, high]`` (open at an end with ``low_open`` / ``high_open``)."""
     return Check(lambda name, value: require_range(name, value, low, high, low_open=low_open, high_open=high_open))

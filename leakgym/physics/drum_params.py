@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..validation import ConfigError, require_finite, require_nonnegative, require_positive
+from ..config import (NONNEGATIVE, POSITIVE, Check, ConfigError, checked, require_finite, require_nonnegative,
+                      require_positive, stored, validate)
 
 # Table I of the paper and the prototype's published geometry (Sec. III-B, IV-A).
 PAPER_SPRING_STIFFNESS = 1.49e3  # N/m (1.49 N/mm)
@@ -54,6 +55,13 @@ def _as_tuple(name: str, values, n: int | None = None) -> tuple[float, ...]:
     if n is not None and len(values) != n:
         raise ConfigError(f"{name} must have {n} entries (one per spring), got {len(values)}: {values!r}")
     return tuple(require_finite(f"{name}[{i}]", v) for i, v in enumerate(values))
+
+
+def _sensor_angles(name: str, values) -> tuple[float, float]:
+    sensors = _as_tuple(name, values)
+    if len(sensors) != 2:
+        raise ConfigError(f"{name} must have 2 entries (alpha, beta), got {sensors!r}")
+    return sensors
 
 
 @dataclass(frozen=True)
@@ -90,41 +98,30 @@ class DrumParams:
         If true (default), sensor angles that make the linear model unobservable are refused.
     """
 
-    spring_angles_rad: tuple[float, ...] = PAPER_SPRING_ANGLES
+    spring_angles_rad: tuple[float, ...] = checked(PAPER_SPRING_ANGLES, Check(_as_tuple, store=True))
     spring_radii: tuple[float, ...] = (PAPER_SPRING_RADIUS_M,) * 4
     spring_stiffness: tuple[float, ...] = (PAPER_SPRING_STIFFNESS,) * 4
     spring_damping: tuple[float, ...] = (0.0,) * 4
-    inertia_xx: float = 1.0
-    inertia_yy: float = 1.0
-    bearing_damping_theta: float = 0.0
-    bearing_damping_psi: float = 0.0
-    sensor_angles_rad: tuple[float, ...] = PAPER_SENSOR_ANGLES
-    sensor_radius: float = PAPER_SPRING_RADIUS_M
-    sensor_stiffness: float = PAPER_SPRING_STIFFNESS
-    membrane_radius: float = DEFAULT_MEMBRANE_RADIUS_M
+    inertia_xx: float = checked(1.0, stored(POSITIVE))
+    inertia_yy: float = checked(1.0, stored(POSITIVE))
+    bearing_damping_theta: float = checked(0.0, stored(NONNEGATIVE))
+    bearing_damping_psi: float = checked(0.0, stored(NONNEGATIVE))
+    sensor_angles_rad: tuple[float, ...] = checked(PAPER_SENSOR_ANGLES, Check(_sensor_angles, store=True))
+    sensor_radius: float = checked(PAPER_SPRING_RADIUS_M, stored(POSITIVE))
+    sensor_stiffness: float = checked(PAPER_SPRING_STIFFNESS, stored(POSITIVE))
+    membrane_radius: float = checked(DEFAULT_MEMBRANE_RADIUS_M, stored(POSITIVE))
     require_observable: bool = True
 
     def __post_init__(self) -> None:
-        angles = _as_tuple("spring_angles_rad", self.spring_angles_rad)
-        n = len(angles)
-        object.__setattr__(self, "spring_angles_rad", angles)
-        for name, check in (
+        validate(self)
+        angles = self.spring_angles_rad
+        for name, check in (  # one entry per spring: their count is the angles'
             ("spring_radii", require_positive),
             ("spring_stiffness", require_positive),
             ("spring_damping", require_nonnegative),
         ):
-            values = _as_tuple(name, getattr(self, name), n)
-            object.__setattr__(self, name, tuple(check(f"{name}[{i}]", v) for i, v in enumerate(values)))
-        sensors = _as_tuple("sensor_angles_rad", self.sensor_angles_rad)
-        if len(sensors) != 2:
-            raise ConfigError(f"sensor_angles_rad must have 2 entries (alpha, beta), got {sensors!r}")
-        object.__setattr__(self, "sensor_angles_rad", sensors)
-        for name in ("inertia_xx", "inertia_yy", "sensor_radius", "sensor_stiffness", "membrane_radius"):
-            object.__setattr__(self, name, require_positive(name, getattr(self, name)))
-        for name in ("bearing_damping_theta", "bearing_damping_psi"):
-            object.__setattr__(self, name, require_nonnegative(name, getattr(self, name)))
-        if not isinstance(self.require_observable, bool):
-            raise ConfigError(f"require_observable must be true or false, got {self.require_observable!r}")
+            values = _as_tuple(f"DrumParams.{name}", getattr(self, name), len(angles))
+            object.__setattr__(self, name, tuple(check(f"DrumParams.{name}[{i}]", v) for i, v in enumerate(values)))
         if self.k_ss * self.k_cc - self.k_sc**2 <= 1e-12 * (self.k_ss + self.k_cc) ** 2:
             raise ConfigError(
                 f"spring_angles_rad={angles!r} give a singular stiffness matrix: the drum has no "
@@ -136,7 +133,7 @@ class DrumParams:
             a, b, c = linear_model(self)
             if not (is_observable(a, c) and is_input_observable(a, b, c)):
                 raise ConfigError(
-                    f"sensor_angles_rad={sensors!r} make the leak torque unobservable from the two "
+                    f"sensor_angles_rad={self.sensor_angles_rad!r} make the leak torque unobservable from the two "
                     "sensors (the Observability Rule needs beta != alpha + m*pi); pass "
                     "require_observable=False to allow it"
                 )

@@ -7,24 +7,13 @@ boolean flag. ``pack_model`` flattens them into the float vector the compiled ke
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from .noise import ou_decay
-from ..validation import ConfigError, require_int, require_nonnegative, require_positive, require_range
-
-
-def _validate(obj, positive=(), nonnegative=()) -> None:
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        if f.type in ("bool", bool):
-            if not isinstance(value, bool):
-                raise ConfigError(f"{type(obj).__name__}.{f.name} must be true or false, got {value!r}")
-        elif f.name in positive:
-            require_positive(f"{type(obj).__name__}.{f.name}", value)
-        elif f.name in nonnegative:
-            require_nonnegative(f"{type(obj).__name__}.{f.name}", value)
+from ..config import (FRACTION, NONNEGATIVE, POSITIVE, ConfigError, checked, integer, one_of, require_nonnegative,
+                      validate)
 
 
 @dataclass(frozen=True)
@@ -41,13 +30,12 @@ class TimingParams:
         Sensor samples per environment step (20 at 1 kHz is a 20 ms control step).
     """
 
-    substep_s: float = 1e-3
-    sample_rate_hz: float = 1000.0
-    samples_per_control_step: int = 20
+    substep_s: float = checked(1e-3, POSITIVE)
+    sample_rate_hz: float = checked(1000.0, POSITIVE)
+    samples_per_control_step: int = checked(20, integer(minimum=1))
 
     def __post_init__(self) -> None:
-        _validate(self, positive=("substep_s", "sample_rate_hz"))
-        require_int("TimingParams.samples_per_control_step", self.samples_per_control_step, minimum=1)
+        validate(self)
         ratio = 1.0 / (self.sample_rate_hz * self.substep_s)
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ConfigError(
@@ -82,12 +70,12 @@ class RobotParams:
         Bound on |dv/dt|, m/s^2.
     """
 
-    max_speed: float = 1.3
-    speed_time_constant_s: float = 0.15
-    max_acceleration: float = 2.0
+    max_speed: float = checked(1.3, POSITIVE)
+    speed_time_constant_s: float = checked(0.15, POSITIVE)
+    max_acceleration: float = checked(2.0, POSITIVE)
 
     def __post_init__(self) -> None:
-        _validate(self, positive=("max_speed", "speed_time_constant_s", "max_acceleration"))
+        validate(self)
 
 
 FRICTION_MODELS = ("tanh", "dahl")
@@ -157,46 +145,34 @@ class ContactParams:
         Tilts at which the membrane starts to leave and has left the wall, deg.
     """
 
-    friction_coefficient: float = 0.5
-    band_length: float = 0.010
-    smoothing_speed: float = 0.01
+    friction_coefficient: float = checked(0.5, POSITIVE)
+    band_length: float = checked(0.010, POSITIVE)
+    smoothing_speed: float = checked(0.01, POSITIVE)
     approach_suction: bool = True
-    approach_gain: float = 0.1
-    approach_length: float = 0.005
+    approach_gain: float = checked(0.1, NONNEGATIVE)
+    approach_length: float = checked(0.005, POSITIVE)
     seal_loss: bool = True
-    seal_speed_ref: float = 1.0
-    seal_diameter_ref_mm: float = 2.0
-    bump_impact_per_speed: float = 0.5
-    friction_model: str = "tanh"
-    presliding_length: float = 5.0e-4
+    seal_speed_ref: float = checked(1.0, POSITIVE)
+    seal_diameter_ref_mm: float = checked(2.0, POSITIVE)
+    bump_impact_per_speed: float = checked(0.5, NONNEGATIVE)
+    friction_model: str = checked("tanh", one_of(FRICTION_MODELS))
+    presliding_length: float = checked(5.0e-4, POSITIVE)
     static_friction_ratio: float = 1.2
-    seal_model: str = "speed"
-    seal_time_constant_s: float = 2.5e-3
-    seal_pressure_ref_bar: float = 2.0
-    seal_pressure_exponent: float = 1.0
+    seal_model: str = checked("speed", one_of(SEAL_MODELS))
+    seal_time_constant_s: float = checked(2.5e-3, POSITIVE)
+    seal_pressure_ref_bar: float = checked(2.0, POSITIVE)
+    seal_pressure_exponent: float = checked(1.0, NONNEGATIVE)
     end_stop: bool = False
-    end_stop_tilt_deg: float = 6.0
-    end_stop_stiffness: float = 20.0
-    end_stop_damping: float = 0.02
+    end_stop_tilt_deg: float = checked(6.0, POSITIVE)
+    end_stop_stiffness: float = checked(20.0, POSITIVE)
+    end_stop_damping: float = checked(0.02, NONNEGATIVE)
     compression_only_springs: bool = False
     membrane_detach: bool = False
-    detach_start_deg: float = 3.0
+    detach_start_deg: float = checked(3.0, POSITIVE)
     detach_end_deg: float = 5.0
 
     def __post_init__(self) -> None:
-        _validate(
-            self,
-            positive=("friction_coefficient", "band_length", "smoothing_speed", "approach_length",
-                      "seal_speed_ref", "seal_diameter_ref_mm", "presliding_length", "seal_time_constant_s",
-                      "seal_pressure_ref_bar", "end_stop_tilt_deg", "end_stop_stiffness",
-                      "detach_start_deg"),
-            nonnegative=("approach_gain", "bump_impact_per_speed", "seal_pressure_exponent",
-                         "end_stop_damping"),
-        )
-        for name, options in (("friction_model", FRICTION_MODELS), ("seal_model", SEAL_MODELS)):
-            if getattr(self, name) not in options:
-                raise ConfigError(f"ContactParams.{name}={getattr(self, name)!r} is unknown; "
-                                  f"valid: {', '.join(options)}")
+        validate(self)
         if self.static_friction_ratio < 1.0:
             raise ConfigError(f"ContactParams.static_friction_ratio={self.static_friction_ratio!r} "
                               "must be >= 1 (static friction is at least the sliding friction)")
@@ -238,35 +214,25 @@ class NoiseParams:
     """
 
     sensor_white: bool = True
-    sensor_noise_std: float = 0.01
+    sensor_noise_std: float = checked(0.01, NONNEGATIVE)
     roughness: bool = True
-    roughness_std_at_ref: float = 2.0e-3
-    roughness_ref_speed: float = 1.0
-    roughness_exponent: float = 1.0
-    roughness_correlation_time_s: float = 2.0e-3
+    roughness_std_at_ref: float = checked(2.0e-3, NONNEGATIVE)
+    roughness_ref_speed: float = checked(1.0, POSITIVE)
+    roughness_exponent: float = checked(1.0, NONNEGATIVE)
+    roughness_correlation_time_s: float = checked(2.0e-3, POSITIVE)
     vibration: bool = True
-    vibration_torque_per_speed: float = 1.0e-3
-    vibration_hz_per_speed: float = 30.0
+    vibration_torque_per_speed: float = checked(1.0e-3, NONNEGATIVE)
+    vibration_hz_per_speed: float = checked(30.0, NONNEGATIVE)
     drift: bool = True
-    drift_std_per_sqrt_s: float = 0.005
-    roughness_model: str = "temporal"
-    roughness_correlation_length: float = 0.005
+    drift_std_per_sqrt_s: float = checked(0.005, NONNEGATIVE)
+    roughness_model: str = checked("temporal", one_of(ROUGHNESS_MODELS))
+    roughness_correlation_length: float = checked(0.005, POSITIVE)
     stick_slip: bool = False
-    stick_slip_torque_std: float = 5.0e-4
-    stick_slip_speed: float = 0.05
+    stick_slip_torque_std: float = checked(5.0e-4, NONNEGATIVE)
+    stick_slip_speed: float = checked(0.05, POSITIVE)
 
     def __post_init__(self) -> None:
-        _validate(
-            self,
-            positive=("roughness_ref_speed", "roughness_correlation_time_s", "roughness_correlation_length",
-                      "stick_slip_speed"),
-            nonnegative=("sensor_noise_std", "roughness_std_at_ref", "roughness_exponent",
-                         "vibration_torque_per_speed", "vibration_hz_per_speed", "drift_std_per_sqrt_s",
-                         "stick_slip_torque_std"),
-        )
-        if self.roughness_model not in ROUGHNESS_MODELS:
-            raise ConfigError(f"NoiseParams.roughness_model={self.roughness_model!r} is unknown; "
-                              f"valid: {', '.join(ROUGHNESS_MODELS)}")
+        validate(self)
 
     @classmethod
     def off(cls) -> "NoiseParams":
@@ -325,22 +291,19 @@ class SensorParams:
     """
 
     fsr_effects: bool = True
-    preload: float = 2.0
-    saturation: float = 20.0
-    adc_lsb: float = 0.002
+    preload: float = checked(2.0, NONNEGATIVE)
+    saturation: float = checked(20.0, POSITIVE)
+    adc_lsb: float = checked(0.002, NONNEGATIVE)
     hysteresis: bool = False
-    hysteresis_fraction: float = 0.10
-    hysteresis_log_scale: float = 0.35
-    hysteresis_force_floor: float = 0.1
+    hysteresis_fraction: float = checked(0.10, FRACTION)
+    hysteresis_log_scale: float = checked(0.35, POSITIVE)
+    hysteresis_force_floor: float = checked(0.1, POSITIVE)
     nonlinear: bool = False
-    fsr_half_force: float = 10.0
-    fsr_exponent: float = 1.0
+    fsr_half_force: float = checked(10.0, POSITIVE)
+    fsr_exponent: float = checked(1.0, POSITIVE)
 
     def __post_init__(self) -> None:
-        _validate(self, positive=("saturation", "hysteresis_log_scale", "hysteresis_force_floor", "fsr_half_force",
-                            "fsr_exponent"),
-                  nonnegative=("preload", "adc_lsb"))
-        require_range("SensorParams.hysteresis_fraction", self.hysteresis_fraction, 0.0, 1.0)
+        validate(self)
         if self.preload >= self.saturation:
             raise ConfigError(
                 f"SensorParams.preload={self.preload!r} must be below saturation={self.saturation!r}"
