@@ -16,7 +16,7 @@ import os
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from leakgym.validation import ConfigError
+from leakgym.config import ConfigError, checked, integer, one_of, validate
 
 BACKENDS = ("auto", "ray", "local")
 # Each task is one process's work: its own thread pools would only oversubscribe the cores.
@@ -42,18 +42,13 @@ class Backend:
         Retries of a task whose worker dies.
     """
 
-    kind: str = "auto"
+    kind: str = checked("auto", one_of(BACKENDS))
     address: str | None = None
-    workers: int = 0
-    max_retries: int = 2
+    workers: int = checked(0, integer(minimum=0))
+    max_retries: int = checked(2, integer(minimum=0))
 
     def __post_init__(self) -> None:
-        if self.kind not in BACKENDS:
-            raise ConfigError(f"backend={self.kind!r} is unknown; valid: {', '.join(BACKENDS)}")
-        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 0:
-            raise ConfigError(f"workers must be a non-negative int, got {self.workers!r}")
-        if isinstance(self.max_retries, bool) or not isinstance(self.max_retries, int) or self.max_retries < 0:
-            raise ConfigError(f"max_retries must be a non-negative int, got {self.max_retries!r}")
+        validate(self)
         if self.kind == "local" and self.address:
             raise ConfigError(f"address={self.address!r} needs the Ray backend, not backend='local'")
         if self.kind == "ray" and not ray_available():

@@ -29,7 +29,7 @@ from typing import Any, Mapping, Sequence
 
 from leakgym.io import atomic_write_json
 from leakgym.progname import program_name
-from leakgym.validation import ConfigError, from_dict, require_int
+from leakgym.config import ConfigError, checked, each, from_dict, integer, validate
 
 from .distributed import Backend, run_tasks
 from .sweep_stats import aggregate, format_markdown, seeds_figure
@@ -41,12 +41,11 @@ SPACE_KINDS = ("uniform", "loguniform", "int", "choice")
 class EvaluationParams:
     """Held-out evaluation of every trial: ``episodes`` sections from seed ``seed`` on."""
 
-    episodes: int = 200
-    seed: int = 5000
+    episodes: int = checked(200, integer(minimum=1))
+    seed: int = checked(5000, integer(minimum=0))
 
     def __post_init__(self) -> None:
-        require_int("evaluation.episodes", self.episodes, minimum=1)
-        require_int("evaluation.seed", self.seed, minimum=0)
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -54,12 +53,12 @@ class SearchParams:
     """An Optuna search over ``space`` (``key: [kind, ...]``), ``trials`` configs, each
     trained with the sweep's first seed, maximising the policy's mean ``metric``."""
 
-    trials: int = 8
+    trials: int = checked(8, integer(minimum=1))
     metric: str = "return"
     space: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        require_int("search.trials", self.trials, minimum=1)
+        validate(self)
         if not self.space:
             raise ConfigError("search.space must name at least one key, e.g. {learning_rate: [loguniform, 1e-4, 1e-3]}")
         for key, spec in self.space.items():
@@ -74,7 +73,7 @@ class SweepConfig:
     """What a sweep runs (``configs/sweep/*.yaml``; every key is checked)."""
 
     policy_config: str = "configs/policy/ppo.yaml"
-    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    seeds: tuple[int, ...] = checked((0, 1, 2, 3, 4), each(integer(minimum=0)))
     overrides: tuple[str, ...] = ()
     grid: dict = field(default_factory=dict)
     search: SearchParams | None = None
@@ -83,9 +82,8 @@ class SweepConfig:
 
     def __post_init__(self) -> None:
         if not self.seeds:
-            raise ConfigError("seeds must list at least one seed")
-        for i, seed in enumerate(self.seeds):
-            require_int(f"seeds[{i}]", seed, minimum=0)
+            raise ConfigError("SweepConfig.seeds must list at least one seed")
+        validate(self)
         for key, values in self.grid.items():
             if not isinstance(values, (list, tuple)) or not values:
                 raise ConfigError(f"grid.{key}={values!r} must be a non-empty list of values")

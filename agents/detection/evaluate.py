@@ -36,7 +36,7 @@ from leakgym import __version__
 from leakgym.datasets import KIND_NAMES, TraceSplit, load_dataset
 from leakgym.io import atomic_open, atomic_write_json, locks_output
 from leakgym.learned import TorchDetector
-from leakgym.validation import ConfigError, require_int, require_nonnegative, require_positive
+from leakgym.config import NONNEGATIVE, POSITIVE, ConfigError, checked, integer, validate
 
 from .metrics import angle_error, detection_rate_at, error_summary, roc_auc, roc_curve
 
@@ -54,23 +54,18 @@ class EvaluationOptions:
 
     splits: tuple[str, ...] = ("test", "ood", "policy")
     ideal_split: str = "ideal"
-    max_traces: int = 0
-    crb_traces: int = 600
-    km_distance: float = 2000.0
-    km_speed: float = 0.5
-    km_envs: int = 32
+    max_traces: int = checked(0, integer(minimum=0))
+    crb_traces: int = checked(600, integer(minimum=0))
+    km_distance: float = checked(2000.0, NONNEGATIVE)
+    km_speed: float = checked(0.5, POSITIVE)
+    km_envs: int = checked(32, integer(minimum=1))
     baselines: tuple[str, ...] = BASELINES
-    seed: int = 0
+    seed: int = checked(0, integer(minimum=0))
     plots: bool = True
     progress: bool = True
 
     def __post_init__(self) -> None:
-        require_int("max_traces", self.max_traces, minimum=0)
-        require_int("crb_traces", self.crb_traces, minimum=0)
-        require_nonnegative("km_distance", self.km_distance)
-        require_positive("km_speed", self.km_speed)
-        require_int("km_envs", self.km_envs, minimum=1)
-        require_int("seed", self.seed, minimum=0)
+        validate(self)
         unknown = sorted(set(self.baselines) - set(BASELINES))
         if unknown:
             raise ConfigError(f"baselines: unknown {unknown}; valid: {list(BASELINES)}")

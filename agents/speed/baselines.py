@@ -22,7 +22,7 @@ import numpy as np
 from leakgym.envs.config import InspectionConfig
 from leakgym.envs.core import SCALAR_FEATURES
 from leakgym.envs.layout import observation_columns, observation_size
-from leakgym.validation import ConfigError, require_positive, require_range
+from leakgym.config import FRACTION, POSITIVE, ConfigError, checked, in_range, require_positive, require_range, validate
 
 CRUISE, REVERSING, REPASSING = 0, 1, 2
 # Seconds of steady cruising before responses count (the detector window and the drum settle
@@ -106,29 +106,20 @@ class HeuristicParams:
         Re-check at all (without, the policy is a memoryless function of the observation).
     """
 
-    cruise_command: float = 0.8
-    joint_command: float = 0.4
-    joint_zone_m: float = 1.1
-    recheck_min_score: float = 0.9
-    reverse_command: float = -0.6
-    recheck_command: float = 0.3
-    decision_m: float = 0.2
-    backup_m: float = 0.3
-    pass_m: float = 0.3
-    exclusion_m: float = 0.6
+    cruise_command: float = checked(0.8, in_range(0, 1, low_open=True))
+    joint_command: float = checked(0.4, in_range(0, 1, low_open=True))
+    joint_zone_m: float = checked(1.1, POSITIVE)
+    recheck_min_score: float = checked(0.9, FRACTION)
+    reverse_command: float = checked(-0.6, in_range(-1, 0, high_open=True))
+    recheck_command: float = checked(0.3, in_range(0, 1, low_open=True))
+    decision_m: float = checked(0.2, POSITIVE)
+    backup_m: float = checked(0.3, POSITIVE)
+    pass_m: float = checked(0.3, POSITIVE)
+    exclusion_m: float = checked(0.6, POSITIVE)
     rechecks: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("cruise_command", "joint_command", "recheck_command"):
-            value = require_range(f"HeuristicParams.{name}", getattr(self, name), 0.0, 1.0)
-            if value == 0.0:
-                raise ConfigError(f"HeuristicParams.{name} must be > 0, got {value!r}")
-        reverse = require_range("HeuristicParams.reverse_command", self.reverse_command, -1.0, 0.0)
-        if reverse == 0.0:
-            raise ConfigError("HeuristicParams.reverse_command must be < 0, got 0.0")
-        require_range("HeuristicParams.recheck_min_score", self.recheck_min_score, 0.0, 1.0)
-        for name in ("joint_zone_m", "decision_m", "backup_m", "pass_m", "exclusion_m"):
-            require_positive(f"HeuristicParams.{name}", getattr(self, name))
+        validate(self)
 
 
 class HeuristicPolicy:
@@ -247,18 +238,13 @@ class OracleParams:
         distance from top speed: 1.3 m/s to 0.5 m/s at 2 m/s^2 takes about 0.35 m).
     """
 
-    cruise_command: float = 1.0
-    finding_command: float = 0.4
-    before_m: float = 0.6
-    after_m: float = 0.4
+    cruise_command: float = checked(1.0, in_range(0, 1, low_open=True))
+    finding_command: float = checked(0.4, in_range(0, 1, low_open=True))
+    before_m: float = checked(0.6, POSITIVE)
+    after_m: float = checked(0.4, POSITIVE)
 
     def __post_init__(self) -> None:
-        for name in ("cruise_command", "finding_command"):
-            value = require_range(f"OracleParams.{name}", getattr(self, name), 0.0, 1.0)
-            if value == 0.0:
-                raise ConfigError(f"OracleParams.{name} must be > 0, got {value!r}")
-        require_positive("OracleParams.before_m", self.before_m)
-        require_positive("OracleParams.after_m", self.after_m)
+        validate(self)
 
 
 class OraclePolicy:

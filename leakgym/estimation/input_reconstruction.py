@@ -76,7 +76,8 @@ from ..physics.drum_params import LumpedDrum
 from ..physics.linear import linear_model
 from ..simulator import SimulatorParams
 from ..threads import single_threaded_blas
-from ..validation import ConfigError, from_dict, require_int, require_nonnegative, require_positive, require_range
+from ..config import (NONNEGATIVE, OPTIONAL_POSITIVE, POSITIVE, Check, ConfigError, checked, from_dict, in_range, integer,
+                      one_of, require_bool, validate)
 from .kalman import SmootherGains, run_smoother, smoother_gains, van_loan
 from .passes import leak_force_shape, simulate_passes
 
@@ -132,44 +133,26 @@ class ReconstructionConfig:
         Windows per batch inside ``estimate`` (bounds the memory).
     """
 
-    window_samples: int = 128
-    method: str = "kalman"
-    input_model: str = "second_order"
-    input_bandwidth: float = 0.3
-    input_variance_scale: float = 3.0
-    reference_diameter_mm: float = 2.0
-    reference_pressure_bar: float | None = None
-    offset_time_s: float = 120.0
-    approach_lengths: float = 1.0
-    baseline: bool | None = None
-    min_baseline_samples: int = 16
-    speed_resolution: float = 0.02
-    false_alarm_probability: float = 1e-3
-    threshold: float | None = None
-    calibration_windows: int = 8192
-    calibration_seed: int = 0
-    chunk_size: int = 4096
+    window_samples: int = checked(128, integer(minimum=8))
+    method: str = checked("kalman", one_of(METHODS))
+    input_model: str = checked("second_order", one_of(INPUT_MODELS))
+    input_bandwidth: float = checked(0.3, POSITIVE)
+    input_variance_scale: float = checked(3.0, POSITIVE)
+    reference_diameter_mm: float = checked(2.0, POSITIVE)
+    reference_pressure_bar: float | None = checked(None, OPTIONAL_POSITIVE)
+    offset_time_s: float = checked(120.0, POSITIVE)
+    approach_lengths: float = checked(1.0, NONNEGATIVE)
+    baseline: bool | None = checked(None, Check(require_bool, optional=True))
+    min_baseline_samples: int = checked(16, integer(minimum=1))
+    speed_resolution: float = checked(0.02, POSITIVE)
+    false_alarm_probability: float = checked(1e-3, in_range(1e-12, 0.5))
+    threshold: float | None = checked(None, OPTIONAL_POSITIVE)
+    calibration_windows: int = checked(8192, integer(minimum=256))
+    calibration_seed: int = checked(0, integer(minimum=0))
+    chunk_size: int = checked(4096, integer(minimum=1))
 
     def __post_init__(self) -> None:
-        require_int("window_samples", self.window_samples, minimum=8)
-        if self.method not in METHODS:
-            raise ConfigError(f"method={self.method!r} is unknown; valid: {METHODS}")
-        if self.input_model not in INPUT_MODELS:
-            raise ConfigError(f"input_model={self.input_model!r} is unknown; valid: {INPUT_MODELS}")
-        for name in ("input_bandwidth", "input_variance_scale", "reference_diameter_mm", "offset_time_s",
-                     "speed_resolution"):
-            require_positive(name, getattr(self, name))
-        require_nonnegative("approach_lengths", self.approach_lengths)
-        require_int("min_baseline_samples", self.min_baseline_samples, minimum=1)
-        if self.baseline is not None and not isinstance(self.baseline, bool):
-            raise ConfigError(f"baseline must be true, false or null, got {self.baseline!r}")
-        for name in ("reference_pressure_bar", "threshold"):
-            if getattr(self, name) is not None:
-                require_positive(name, getattr(self, name))
-        require_range("false_alarm_probability", self.false_alarm_probability, 1e-12, 0.5)
-        require_int("calibration_windows", self.calibration_windows, minimum=256)
-        require_int("calibration_seed", self.calibration_seed, minimum=0)
-        require_int("chunk_size", self.chunk_size, minimum=1)
+        validate(self)
 
 
 @dataclass(frozen=True)

@@ -73,11 +73,18 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..validation import ConfigError, require_int
+from ..config import Check, ConfigError, checked, each, integer, require_int, validate
 
 N_COND = 3  # |v_bar|, signed speed change, pressure
 N_INPUT = 3  # two force channels and the speed deviation
 LINEAR_CHANNELS = 4  # channels of the linear decimation of the forces (angle path)
+
+
+def _odd(name: str, value) -> int:
+    value = require_int(name, value, minimum=1)
+    if value % 2 == 0:
+        raise ConfigError(f"{name} must be odd, got {value}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -102,12 +109,12 @@ class ModelParams:
         Slowest and fastest anchor speed, m/s.
     """
 
-    channels: tuple[int, ...] = (24, 32, 48)
-    kernel_sizes: tuple[int, ...] = (9, 5, 3)
-    strides: tuple[int, ...] = (4, 2, 2)
-    hidden: int = 96
-    templates: int = 8
-    template_taps: int = 25
+    channels: tuple[int, ...] = checked((24, 32, 48), each(integer(minimum=1)))
+    kernel_sizes: tuple[int, ...] = checked((9, 5, 3), each(Check(_odd)))
+    strides: tuple[int, ...] = checked((4, 2, 2), each(integer(minimum=1)))
+    hidden: int = checked(96, integer(minimum=1))
+    templates: int = checked(8, integer(minimum=1))
+    template_taps: int = checked(25, Check(_odd))
     template_speed_range: tuple[float, float] = (0.1, 1.3)
 
     def __post_init__(self) -> None:
@@ -118,17 +125,7 @@ class ModelParams:
             if len(getattr(self, name)) != n:
                 raise ConfigError(f"ModelParams.{name} must have {n} entries (one per block), got "
                                   f"{list(getattr(self, name))}")
-        for i in range(n):
-            require_int(f"ModelParams.channels[{i}]", self.channels[i], minimum=1)
-            k = require_int(f"ModelParams.kernel_sizes[{i}]", self.kernel_sizes[i], minimum=1)
-            if k % 2 == 0:
-                raise ConfigError(f"ModelParams.kernel_sizes[{i}] must be odd, got {k}")
-            require_int(f"ModelParams.strides[{i}]", self.strides[i], minimum=1)
-        require_int("ModelParams.hidden", self.hidden, minimum=1)
-        require_int("ModelParams.templates", self.templates, minimum=1)
-        taps = require_int("ModelParams.template_taps", self.template_taps, minimum=1)
-        if taps % 2 == 0:
-            raise ConfigError(f"ModelParams.template_taps must be odd, got {taps}")
+        validate(self)
         lo, hi = self.template_speed_range
         if not 0.0 < lo < hi:
             raise ConfigError(f"ModelParams.template_speed_range must be 0 < low < high, got "
