@@ -29,6 +29,7 @@ from .checks import (
     integer,
     interval,
     one_of,
+    optional,
     require_bool,
     require_finite,
     require_int,
@@ -49,7 +50,7 @@ from .plain import merge, plain_copy, to_plain
 __all__ = [
     "FINITE", "FRACTION", "MAPPING", "NONNEGATIVE", "OPTIONAL_POSITIVE", "POSITIVE", "Check", "ConfigError", "apply_overrides",
     "checked", "each", "from_dict", "in_range", "int_pair", "integer", "interval", "load_yaml", "merge",
-    "one_of", "parse_override", "parse_overrides", "plain_copy", "read_mapping", "require_bool",
+    "one_of", "optional", "parse_override", "parse_overrides", "plain_copy", "read_mapping", "require_bool",
     "require_finite", "require_int", "require_int_pair", "require_mapping", "require_interval", "require_nonnegative",
     "require_one_of", "require_positive", "require_range", "stored", "to_dict", "to_plain", "validate",
 ]

@@ -131,9 +131,14 @@ class Check:
 FINITE = Check(require_finite)
 POSITIVE = Check(require_positive)
 NONNEGATIVE = Check(require_nonnegative)
-OPTIONAL_POSITIVE = Check(require_positive, optional=True)
+OPTIONAL_POSITIVE = Check(require_positive, optional=True)  # None, or a number > 0
 MAPPING = Check(require_mapping)
 FRACTION = Check(lambda name, value: require_range(name, value, 0, 1))  # in [0, 1]
+
+
+def optional(check: Check) -> Check:
+    """``check``, with ``None`` also accepted."""
+    return Check(check.test, store=check.store, optional=True)
 
 
 def stored(check: Check) -> Check:
