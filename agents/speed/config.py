@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 from leakgym.config import (FRACTION, OPTIONAL_POSITIVE, POSITIVE, Check, ConfigError, apply_overrides, checked, each,
-                            from_dict, in_range, integer, load_yaml, one_of, plain_copy, require_one_of,
+                            from_dict, in_range, integer, one_of, plain_copy, read_mapping, require_one_of,
                             require_positive, to_dict, to_plain, validate)
 from leakgym.detectors.factory import detector_spec
 from leakgym.envs import ENV_IDS
@@ -371,13 +371,7 @@ def load_train_config(config: str | os.PathLike | Mapping[str, Any] | None = Non
     """
     if config is None:
         config = config_path("policy/ppo.yaml")
-    if isinstance(config, (str, os.PathLike)):
-        source = os.fspath(config)
-        data = load_yaml(config)
-    elif isinstance(config, Mapping):
-        source, data = "config", dict(config)
-    else:
-        raise ConfigError(f"config must be a YAML path or a mapping, got {type(config).__name__}")
-    env_id, block = _env_block(data, source)
+    source = os.fspath(config) if isinstance(config, (str, os.PathLike)) else "config"
+    env_id, block = _env_block(read_mapping(config, "config"), source)
     block = apply_overrides(block, overrides)
     return build_train_config(block, env_id)
