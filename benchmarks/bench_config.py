@@ -1,4 +1,4 @@
-"""Time to build the configs (env v0/v1, a dataset config, a classifier config, a policy config).
+"""Time to build configs (the env at v0 and v1, a dataset config with its splits), for comparing trees.
 
 Config construction runs every declared field check (``leakgym.config.validate``); this
 measures it, for comparing a change of the config system with the commit before it:
