@@ -4,9 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from leakgym.envs.config import build_config
-
-from .config import TrainConfig, env_version
+from .config import TrainConfig, check_env_kwargs
 
 
 def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, detector: Any = None):
@@ -16,10 +14,8 @@ def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, detector:
 
     from leakgym.sb3 import PipeInspectionSB3VecEnv
 
-    kwargs = dict(cfg.env_kwargs)
-    spec = kwargs.pop("detector", None) if detector is None else detector
-    kwargs.pop("detector", None)
-    config = build_config(kwargs.pop("config", None), version=env_version(cfg.env_id), **kwargs)
+    config = check_env_kwargs(cfg.env_kwargs, cfg.env_id)
+    spec = cfg.env_kwargs.get("detector") if detector is None else detector
     env = PipeInspectionSB3VecEnv(n_envs, config=config, detector=spec, seed=seed)
     if cfg.residual:
         from .baselines import HeuristicPolicy
