@@ -12,12 +12,13 @@ from its ``scenario`` section.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from ..validation import ConfigError, from_dict, require_int, require_interval, require_nonnegative, to_dict
+from ..config import (FRACTION, MAPPING, NONNEGATIVE, ConfigError, checked, from_dict, integer, interval, merge, one_of,
+                      read_mapping, to_dict, to_plain, validate)  # noqa: F401  (read_mapping re-exported)
+from ..envs.config import ENV_VERSIONS
 from .profiles import SpeedProfileParams
 
 # Window kinds: 0 is a leak, the others are the negatives (each a deliberate confounder).
@@ -50,27 +51,20 @@ class SamplingParams:
         speeds only, as before.
     """
 
-    leak_fraction: float = 0.5
-    speed_range: tuple[float, float] = (0.1, 1.1)
-    reverse_fraction: float = 0.25
-    clean_weight: float = 0.2
-    joint_weight: float = 0.3
-    deposit_weight: float = 0.3
-    speed_change_weight: float = 0.2
-    speed_change_reverse_fraction: float = 0.3
+    leak_fraction: float = checked(0.5, FRACTION)
+    speed_range: tuple[float, float] = checked((0.1, 1.1), interval(positive=True))
+    reverse_fraction: float = checked(0.25, FRACTION)
+    clean_weight: float = checked(0.2, NONNEGATIVE)
+    joint_weight: float = checked(0.3, NONNEGATIVE)
+    deposit_weight: float = checked(0.3, NONNEGATIVE)
+    speed_change_weight: float = checked(0.2, NONNEGATIVE)
+    speed_change_reverse_fraction: float = checked(0.3, FRACTION)
     profiles: SpeedProfileParams = field(default_factory=SpeedProfileParams)
 
     def __post_init__(self) -> None:
-        name = type(self).__name__
-        for key in ("leak_fraction", "reverse_fraction", "speed_change_reverse_fraction"):
-            value = require_nonnegative(f"{name}.{key}", getattr(self, key))
-            if value > 1.0:
-                raise ConfigError(f"{name}.{key} must be in [0, 1], got {value!r}")
-        object.__setattr__(self, "speed_range",
-                           require_interval(f"{name}.speed_range", self.speed_range, positive=True))
-        weights = [require_nonnegative(f"{name}.{k}_weight", getattr(self, f"{k}_weight")) for k in NEGATIVE_KINDS]
-        if self.leak_fraction < 1.0 and sum(weights) <= 0.0:
-            raise ConfigError(f"{name}: the negative kind weights are all zero but leak_fraction="
+        validate(self)
+        if self.leak_fraction < 1.0 and sum(getattr(self, f"{k}_weight") for k in NEGATIVE_KINDS) <= 0.0:
+            raise ConfigError(f"{type(self).__name__}: the negative kind weights are all zero but leak_fraction="
                               f"{self.leak_fraction!r} < 1 asks for negatives")
 
     @property
@@ -98,17 +92,13 @@ class SplitSpec:
         Overrides of the dataset's ``simulator`` sections, key by key.
     """
 
-    traces: int
-    noise_scale: float = 1.0
-    sampling: Mapping[str, Any] = field(default_factory=dict)
-    simulator: Mapping[str, Any] = field(default_factory=dict)
+    traces: int = checked(check=integer(minimum=1))
+    noise_scale: float = checked(1.0, NONNEGATIVE)
+    sampling: Mapping[str, Any] = checked(default_factory=dict, check=MAPPING)
+    simulator: Mapping[str, Any] = checked(default_factory=dict, check=MAPPING)
 
     def __post_init__(self) -> None:
-        require_int("SplitSpec.traces", self.traces, minimum=1)
-        require_nonnegative("SplitSpec.noise_scale", self.noise_scale)
-        for key in ("sampling", "simulator"):
-            if not isinstance(getattr(self, key), Mapping):
-                raise ConfigError(f"SplitSpec.{key} must be a mapping, got {getattr(self, key)!r}")
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -139,25 +129,17 @@ class DatasetConfig:
         config regenerates its data for a newer physics by changing this one key.
     """
 
-    window_samples: int = 128
-    calls_per_trace: int = 7
-    preroll_samples: int = 192
-    batch_size: int = 4096
+    window_samples: int = checked(128, integer(minimum=8))
+    calls_per_trace: int = checked(7, integer(minimum=1))
+    preroll_samples: int = checked(192, integer(minimum=0))
+    batch_size: int = checked(4096, integer(minimum=1))
     simulator: Mapping[str, Any] = field(default_factory=dict)
     sampling: SamplingParams = field(default_factory=SamplingParams)
     splits: Mapping[str, SplitSpec] = field(default_factory=dict)
-    env_version: str = "v0"
+    env_version: str = checked("v0", one_of(ENV_VERSIONS))
 
     def __post_init__(self) -> None:
-        from ..envs.config import ENV_VERSIONS
-
-        if self.env_version not in ENV_VERSIONS:
-            raise ConfigError(f"DatasetConfig.env_version={self.env_version!r} is unknown; valid: "
-                              f"{', '.join(ENV_VERSIONS)}")
-        require_int("DatasetConfig.window_samples", self.window_samples, minimum=8)
-        require_int("DatasetConfig.calls_per_trace", self.calls_per_trace, minimum=1)
-        require_int("DatasetConfig.preroll_samples", self.preroll_samples, minimum=0)
-        require_int("DatasetConfig.batch_size", self.batch_size, minimum=1)
+        validate(self)
         if not self.splits:
             raise ConfigError("DatasetConfig.splits must name at least one split")
         for name in self.splits:
@@ -173,7 +155,7 @@ class DatasetConfig:
     # -- derived -----------------------------------------------------------------------
     def simulator_params(self, split: str | None = None):
         """The :class:`~leakgym.simulator.SimulatorParams` of ``split`` (or the common one)."""
-        from ..envs.config import _merge, build_config
+        from ..envs.config import build_config
 
         sections = dict(self.simulator)
         spec = self.splits[split] if split is not None else None
@@ -182,7 +164,7 @@ class DatasetConfig:
             if unknown:
                 raise ConfigError(f"unknown simulator section(s) "
                                   f"{', '.join(f'splits.{split}.simulator.{k}' for k in unknown)}")
-            sections = _merge(sections, spec.simulator)
+            sections = merge(sections, spec.simulator)
         params = build_config(sections, version=self.env_version).simulator
         if spec is not None and spec.noise_scale != 1.0:
             params = dataclasses.replace(params, noise=params.noise.scaled(spec.noise_scale))
@@ -192,10 +174,8 @@ class DatasetConfig:
         """``(SimulatorParams, SamplingParams)`` of ``split``, validated."""
         spec = self.splits[split]
         try:
-            from ..envs.config import _merge
-
             # Key by key, so a split can change one profile weight and keep the others.
-            sampling = from_dict(SamplingParams, _merge(to_dict(self.sampling), _plain(spec.sampling)),
+            sampling = from_dict(SamplingParams, merge(to_dict(self.sampling), _plain(spec.sampling)),
                                  prefix=f"splits.{split}.sampling.")
             params = self.simulator_params(split)
         except ConfigError as exc:
@@ -226,30 +206,7 @@ class DatasetConfig:
 
 
 def _plain(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ConfigError(f"config value {value!r} is not finite")
-    return value
-
-
-def read_mapping(config: str | os.PathLike | Mapping[str, Any] | None, what: str,
-                 overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """A config mapping from a YAML path, a mapping or None (empty), with nested ``overrides``
-    merged in key by key."""
-    from ..envs.config import _merge, load_yaml
-
-    if config is None:
-        data: dict[str, Any] = {}
-    elif isinstance(config, (str, os.PathLike)):
-        data = load_yaml(config)
-    elif isinstance(config, Mapping):
-        data = dict(config)
-    else:
-        raise ConfigError(f"{what} must be a YAML path or a mapping, got {type(config).__name__}")
-    return _merge(data, overrides) if overrides else data
+    return to_plain(value, finite=True)
 
 
 def dataset_config(config: str | os.PathLike | Mapping[str, Any] | DatasetConfig | None = None,
