@@ -1,0 +1,95 @@
+"""The episode state of N inspection robots: one dataclass of batched arrays, row per robot.
+
+Each field declares its shape, dtype and fresh value once, in its ``metadata``; building a
+state and resetting rows of it both walk :func:`dataclasses.fields`, so a new field is
+reset with the others by construction (the model is gymnax's ``EnvState``). The simulator's
+own state (drum, robot, noise) lives in :class:`leakgym.simulator.BatchSimulator`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+
+def _array(*shape: str | int, fill=0.0, dtype=np.float64):
+    """A state field: an ``(N, *shape)`` array of ``dtype`` that holds ``fill`` when fresh.
+
+    ``shape`` entries are ints or the size names of :meth:`InspectionState.fresh`."""
+    return field(metadata={"shape": shape, "fill": fill, "dtype": dtype})
+
+
+@dataclass(eq=False)
+class InspectionState:
+    """Per-robot episode state of :class:`~leakgym.envs.core.InspectionCore`.
+
+    Every field is an array whose first axis is the robot; the others are named in its
+    metadata: ``buffer`` (samples kept for the observation and the detector), ``leaks``
+    (most leaks a scenario can hold), ``joints`` and ``bins`` (position bins of the score
+    and pass grids).
+    """
+
+    # Per position bin: strongest response located there, and entries into it.
+    score_grid: np.ndarray = _array("bins")
+    pass_grid: np.ndarray = _array("bins", fill=0, dtype=np.int64)
+    current_bin: np.ndarray = _array(fill=0, dtype=np.int64)
+    # Rolling windows of the newest sensor samples.
+    forces: np.ndarray = _array("buffer", 2)  # sensor readings, N
+    positions: np.ndarray = _array("buffer")  # m
+    speeds: np.ndarray = _array("buffer")  # m/s
+    last_command: np.ndarray = _array()
+    # The detector's newest output.
+    score: np.ndarray = _array()
+    phi_hat: np.ndarray = _array()
+    # Alarm state machine: armed since ``armed_time``, tracking the peak.
+    armed: np.ndarray = _array(fill=False, dtype=bool)
+    armed_time: np.ndarray = _array()
+    peak_score: np.ndarray = _array()
+    peak_phi: np.ndarray = _array()
+    peak_size: np.ndarray = _array()
+    peak_position: np.ndarray = _array()
+    # Strongest recent response, above threshold or not (for re-checks).
+    recent_peak_score: np.ndarray = _array()
+    recent_peak_position: np.ndarray = _array()
+    recent_peak_time: np.ndarray = _array(fill=-math.inf)
+    # The scenario's leaks (NaN position past ``leak_count``) and what was found of them.
+    leak_position: np.ndarray = _array("leaks", fill=math.nan)
+    leak_phi: np.ndarray = _array("leaks")
+    leak_found: np.ndarray = _array("leaks", fill=False, dtype=bool)
+    leak_phi_error: np.ndarray = _array("leaks", fill=math.nan)
+    leak_count: np.ndarray = _array(fill=0, dtype=np.int64)
+    miss_charged: np.ndarray = _array("leaks", fill=False, dtype=bool)
+    joints: np.ndarray = _array("joints", fill=math.nan)
+    # Episode counters.
+    alarm_count: np.ndarray = _array(fill=0, dtype=np.int64)
+    false_alarms: np.ndarray = _array(fill=0, dtype=np.int64)
+    rechecks: np.ndarray = _array(fill=0, dtype=np.int64)
+    reversals: np.ndarray = _array(fill=0, dtype=np.int64)
+    episode_return: np.ndarray = _array()
+    started: np.ndarray = _array(fill=False, dtype=bool)
+
+    @classmethod
+    def fresh(cls, n: int, *, buffer: int, leaks: int, joints: int, bins: int) -> "InspectionState":
+        """A state of ``n`` robots with every field at its fresh value."""
+        sizes = dict(buffer=buffer, leaks=leaks, joints=joints, bins=bins)
+        arrays = {}
+        for f in fields(cls):
+            shape = (n, *(sizes[d] if isinstance(d, str) else d for d in f.metadata["shape"]))
+            arrays[f.name] = np.full(shape, f.metadata["fill"], dtype=f.metadata["dtype"])
+        return cls(**arrays)
+
+    @property
+    def n(self) -> int:
+        return int(self.started.shape[0])
+
+    def clear_rows(self, rows) -> None:
+        """Put every field of ``rows`` back to its fresh value, in place."""
+        rows = np.asarray(rows, dtype=np.int64)
+        for f in fields(self):
+            getattr(self, f.name)[rows] = f.metadata["fill"]
+
+    def copy(self) -> "InspectionState":
+        """An independent copy (every array copied)."""
+        return type(self)(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
