@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..validation import ConfigError, require_finite, require_nonnegative, require_positive
+from .packing import column_indices
 
 # Table I of the paper and the prototype's published geometry (Sec. III-B, IV-A).
 PAPER_SPRING_STIFFNESS = 1.49e3  # N/m (1.49 N/mm)
@@ -42,6 +43,8 @@ LUMPED_FIELDS = (
     "sensor1_sin_gain", "sensor1_cos_gain", "sensor2_sin_gain", "sensor2_cos_gain",
     "lever_arm",
 )
+# Column of each field in that table, D_K_SS = 0 ... D_LEVER_ARM = 14, and D_SIZE = 15.
+globals().update(column_indices("D", LUMPED_FIELDS))
 
 
 def _as_tuple(name: str, values, n: int | None = None) -> tuple[float, ...]:

@@ -23,6 +23,7 @@ import numba
 import numpy as np
 
 from . import contact
+from . import drum_params as dp
 from . import model_params as mp
 from .contact import (bump_normal_force, dwell_seal_efficiency, friction_sign, leak_normal_force,
                       leak_suction_area, presliding_update)
@@ -108,8 +109,9 @@ def candidate_range(features, position, margin):
 
 @_jit
 def _derivative(st, ct, sp, cp, x1, x3, tx, ty, p):
-    return drum_acceleration_trig(st, ct, sp, cp, x1, x3, tx, ty, p[0], p[1], p[2], p[3], p[4], p[5],
-                                  p[6], p[7], p[8], p[9])
+    return drum_acceleration_trig(st, ct, sp, cp, x1, x3, tx, ty, p[dp.D_K_SS], p[dp.D_K_SC], p[dp.D_K_CC],
+                                  p[dp.D_B_SS], p[dp.D_B_SC], p[dp.D_B_CC], p[dp.D_INERTIA_XX],
+                                  p[dp.D_INERTIA_YY], p[dp.D_BEARING_DAMPING_THETA], p[dp.D_BEARING_DAMPING_PSI])
 
 
 # Below this step the angle-addition shift is exact to rounding (the first omitted Taylor
@@ -160,7 +162,7 @@ def _stage_torque(features, first, last, position, speed, sign, mu, seal_time, l
         tx += mx
         ty += my
     if model[mp.M_SLACK] > 0.0:
-        scale = (p[0] + p[2]) / model[mp.M_SLACK_K_REF]  # this drum's k_ss + k_cc over the nominal
+        scale = (p[dp.D_K_SS] + p[dp.D_K_CC]) / model[mp.M_SLACK_K_REF]  # this drum's k_ss + k_cc over the nominal
         mx, my = slack_spring_torque(st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS:],
                                      int(model[mp.M_N_SPRINGS]), scale)
         tx += mx
@@ -232,7 +234,7 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
     n_sub = int(model[mp.M_SUBSTEPS_PER_SAMPLE])
     n_samples = forces_out.shape[0]
     dt_sample = h * n_sub
-    lever = p[14]
+    lever = p[dp.D_LEVER_ARM]
     target = command * model[mp.M_MAX_SPEED]
     tau = model[mp.M_SPEED_TAU]
     a_max = model[mp.M_MAX_ACCEL]
@@ -296,7 +298,8 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
                 s = 0.0
                 v = max(v, 0.0)
         phase = phase % (2.0 * math.pi)
-        y1, y2 = sensor_pair(th, ps, p[10], p[11], p[12], p[13])  # Eq. 13
+        y1, y2 = sensor_pair(th, ps, p[dp.D_SENSOR1_SIN_GAIN], p[dp.D_SENSOR1_COS_GAIN],
+                             p[dp.D_SENSOR2_SIN_GAIN], p[dp.D_SENSOR2_COS_GAIN])  # Eq. 13
         y1 *= gain_1  # the FSRs' part-to-part gain spread (1 unless drawn)
         y2 *= gain_2
         if model[mp.M_DRIFT_STEP] > 0.0:
@@ -350,8 +353,8 @@ def advance_batch_parallel(drum_state, robot_state, counters, keys, drum_table, 
         Per-episode sample counters of the counter-based noise.
     keys : (N,) uint64
         Per-episode noise keys.
-    drum_table : (N, 15) float64
-        ``LumpedDrum.packed()``.
+    drum_table : (N, D_SIZE) float64
+        ``LumpedDrum.packed()``, columns ``drum_params.D_*``.
     section_table : (N, SECTION_SIZE) float64
         Per-section physics (``model_params.SECTION_FIELDS``): mu, seal time factor, sensor gains.
     features : (N, F, FEATURE_COLUMNS) float64
@@ -359,7 +362,7 @@ def advance_batch_parallel(drum_state, robot_state, counters, keys, drum_table, 
     commands : (N,) float64
         Normalised speed commands in [-1, 1].
     model : (M_SIZE,) float64
-        ``pack_model(...)``.
+        ``pack_model(...)``, columns ``model_params.M_*``.
     active : (N,) bool
         Detectors to advance; the others are left untouched.
     forces_out, kinematics_out, truth_out : (N, S, 2) float64, written

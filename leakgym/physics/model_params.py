@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .noise import ou_decay
+from .packing import column_indices, pack
 from ..validation import ConfigError, require_int, require_nonnegative, require_positive, require_range
 
 
@@ -347,26 +348,29 @@ class SensorParams:
             )
 
 
-# Indices into the packed model vector read by the kernel.
-(
-    M_SUBSTEP, M_SUBSTEPS_PER_SAMPLE, M_SAMPLES_PER_STEP,
-    M_MAX_SPEED, M_SPEED_TAU, M_MAX_ACCEL,
-    M_MU, M_BAND, M_VEPS, M_APPROACH_GAIN, M_APPROACH_LENGTH, M_SEAL_SPEED,
-    M_SEAL_DIAMETER, M_BUMP_IMPACT,
-    M_WHITE_STD, M_ROUGH_STD, M_ROUGH_REF_SPEED, M_ROUGH_EXP, M_ROUGH_DECAY, M_ROUGH_INNOV,
-    M_VIB_TORQUE, M_VIB_HZ, M_DRIFT_STEP,
-    M_FSR, M_PRELOAD, M_SATURATION, M_LSB,
+# Fields of the packed model vector read by the kernel, in column order. Each gives a
+# module constant ``M_<NAME>`` (its column) via ``packing.column_indices``; ``pack_model``
+# fills them by name. Switched-off effects are packed as zeros (zero = off = v0).
+MODEL_FIELDS = (
+    "substep", "substeps_per_sample", "samples_per_step",
+    "max_speed", "speed_tau", "max_accel",
+    "mu", "band", "veps", "approach_gain", "approach_length", "seal_speed",
+    "seal_diameter", "bump_impact",
+    "white_std", "rough_std", "rough_ref_speed", "rough_exp", "rough_decay", "rough_innov",
+    "vib_torque", "vib_hz", "drift_step",
+    "fsr", "preload", "saturation", "lsb",
     # v1 effects (zero = off, which is v0's behaviour).
-    M_DAHL, M_PRESLIDING, M_SEAL_DWELL, M_SEAL_TAU, M_SEAL_P_REF, M_SEAL_P_EXP,
-    M_STOP, M_STOP_TILT, M_STOP_K, M_STOP_C,
-    M_SLACK, M_SLACK_K_REF, M_N_SPRINGS,
-    M_DETACH, M_DETACH_START, M_DETACH_END,
-    M_ROUGH_SPATIAL, M_ROUGH_LENGTH, M_SAMPLE_PERIOD,
-    M_STICK_STD, M_STICK_SPEED,
-    M_HYST, M_HYST_SCALE, M_HYST_FLOOR, M_NONLINEAR, M_FSR_HALF, M_FSR_EXP,
-    M_SPRINGS,  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum
-) = range(55)
-M_SIZE = M_SPRINGS + 4 * MAX_ENVELOPE_SPRINGS
+    "dahl", "presliding", "seal_dwell", "seal_tau", "seal_p_ref", "seal_p_exp",
+    "stop", "stop_tilt", "stop_k", "stop_c",
+    "slack", "slack_k_ref", "n_springs",
+    "detach", "detach_start", "detach_end",
+    "rough_spatial", "rough_length", "sample_period",
+    "stick_std", "stick_speed",
+    "hyst", "hyst_scale", "hyst_floor", "nonlinear", "fsr_half", "fsr_exp",
+    "springs",  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum
+)
+MODEL_WIDTHS = {"springs": 4 * MAX_ENVELOPE_SPRINGS}
+globals().update(column_indices("M", MODEL_FIELDS, MODEL_WIDTHS))  # M_SUBSTEP = 0, ..., M_SIZE
 
 
 def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
@@ -377,62 +381,62 @@ def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
     ``drum`` (a :class:`~leakgym.physics.drum_params.DrumParams`) supplies the nominal spring
     layout for ``compression_only_springs``; it is required only then.
     """
-    out = np.zeros(M_SIZE)
+    values = dict(slack=0.0, slack_k_ref=0.0, n_springs=0.0, springs=0.0)  # compression-only springs off
     dt_sample = timing.sample_period_s
     decay, innovation = ou_decay(dt_sample, noise.roughness_correlation_time_s)
-    out[M_SUBSTEP] = timing.substep_s
-    out[M_SUBSTEPS_PER_SAMPLE] = timing.substeps_per_sample
-    out[M_SAMPLES_PER_STEP] = timing.samples_per_control_step
-    out[M_MAX_SPEED] = robot.max_speed
-    out[M_SPEED_TAU] = robot.speed_time_constant_s
-    out[M_MAX_ACCEL] = robot.max_acceleration
-    out[M_MU] = contact.friction_coefficient
-    out[M_BAND] = contact.band_length
-    out[M_VEPS] = contact.smoothing_speed
-    out[M_APPROACH_GAIN] = contact.approach_gain if contact.approach_suction else 0.0
-    out[M_APPROACH_LENGTH] = contact.approach_length
+    values["substep"] = timing.substep_s
+    values["substeps_per_sample"] = timing.substeps_per_sample
+    values["samples_per_step"] = timing.samples_per_control_step
+    values["max_speed"] = robot.max_speed
+    values["speed_tau"] = robot.speed_time_constant_s
+    values["max_accel"] = robot.max_acceleration
+    values["mu"] = contact.friction_coefficient
+    values["band"] = contact.band_length
+    values["veps"] = contact.smoothing_speed
+    values["approach_gain"] = contact.approach_gain if contact.approach_suction else 0.0
+    values["approach_length"] = contact.approach_length
     # An infinite seal speed makes the seal efficiency exactly 1 (seal loss off).
-    out[M_SEAL_SPEED] = contact.seal_speed_ref if contact.seal_loss else math.inf
-    out[M_SEAL_DIAMETER] = contact.seal_diameter_ref_mm * 1e-3
-    out[M_BUMP_IMPACT] = contact.bump_impact_per_speed
-    out[M_WHITE_STD] = noise.sensor_noise_std if noise.sensor_white else 0.0
-    out[M_ROUGH_STD] = noise.roughness_std_at_ref if noise.roughness else 0.0
-    out[M_ROUGH_REF_SPEED] = noise.roughness_ref_speed
-    out[M_ROUGH_EXP] = noise.roughness_exponent
-    out[M_ROUGH_DECAY] = decay
-    out[M_ROUGH_INNOV] = innovation
-    out[M_VIB_TORQUE] = noise.vibration_torque_per_speed if noise.vibration else 0.0
-    out[M_VIB_HZ] = noise.vibration_hz_per_speed
-    out[M_DRIFT_STEP] = noise.drift_std_per_sqrt_s * math.sqrt(dt_sample) if noise.drift else 0.0
-    out[M_FSR] = 1.0 if sensor.fsr_effects else 0.0
-    out[M_PRELOAD] = sensor.preload
-    out[M_SATURATION] = sensor.saturation
-    out[M_LSB] = sensor.adc_lsb
+    values["seal_speed"] = contact.seal_speed_ref if contact.seal_loss else math.inf
+    values["seal_diameter"] = contact.seal_diameter_ref_mm * 1e-3
+    values["bump_impact"] = contact.bump_impact_per_speed
+    values["white_std"] = noise.sensor_noise_std if noise.sensor_white else 0.0
+    values["rough_std"] = noise.roughness_std_at_ref if noise.roughness else 0.0
+    values["rough_ref_speed"] = noise.roughness_ref_speed
+    values["rough_exp"] = noise.roughness_exponent
+    values["rough_decay"] = decay
+    values["rough_innov"] = innovation
+    values["vib_torque"] = noise.vibration_torque_per_speed if noise.vibration else 0.0
+    values["vib_hz"] = noise.vibration_hz_per_speed
+    values["drift_step"] = noise.drift_std_per_sqrt_s * math.sqrt(dt_sample) if noise.drift else 0.0
+    values["fsr"] = 1.0 if sensor.fsr_effects else 0.0
+    values["preload"] = sensor.preload
+    values["saturation"] = sensor.saturation
+    values["lsb"] = sensor.adc_lsb
     # v1 effects.
-    out[M_DAHL] = 1.0 if contact.friction_model == "dahl" else 0.0
-    out[M_PRESLIDING] = contact.presliding_length
-    out[M_SEAL_DWELL] = 1.0 if (contact.seal_model == "dwell" and contact.seal_loss) else 0.0
-    out[M_SEAL_TAU] = contact.seal_time_constant_s
-    out[M_SEAL_P_REF] = contact.seal_pressure_ref_bar * 1e5
-    out[M_SEAL_P_EXP] = contact.seal_pressure_exponent
-    out[M_STOP] = 1.0 if contact.end_stop else 0.0
-    out[M_STOP_TILT] = math.radians(contact.end_stop_tilt_deg)
-    out[M_STOP_K] = contact.end_stop_stiffness
-    out[M_STOP_C] = contact.end_stop_damping
-    out[M_DETACH] = 1.0 if contact.membrane_detach else 0.0
-    out[M_DETACH_START] = math.radians(contact.detach_start_deg)
-    out[M_DETACH_END] = math.radians(contact.detach_end_deg)
-    out[M_ROUGH_SPATIAL] = 1.0 if noise.roughness_model == "spatial" else 0.0
-    out[M_ROUGH_LENGTH] = noise.roughness_correlation_length
-    out[M_SAMPLE_PERIOD] = dt_sample
-    out[M_STICK_STD] = noise.stick_slip_torque_std if noise.stick_slip else 0.0
-    out[M_STICK_SPEED] = noise.stick_slip_speed
-    out[M_HYST] = sensor.hysteresis_fraction if (sensor.hysteresis and sensor.fsr_effects) else 0.0
-    out[M_HYST_SCALE] = sensor.hysteresis_log_scale
-    out[M_HYST_FLOOR] = sensor.hysteresis_force_floor
-    out[M_NONLINEAR] = 1.0 if (sensor.nonlinear and sensor.fsr_effects) else 0.0
-    out[M_FSR_HALF] = sensor.fsr_half_force
-    out[M_FSR_EXP] = sensor.fsr_exponent
+    values["dahl"] = 1.0 if contact.friction_model == "dahl" else 0.0
+    values["presliding"] = contact.presliding_length
+    values["seal_dwell"] = 1.0 if (contact.seal_model == "dwell" and contact.seal_loss) else 0.0
+    values["seal_tau"] = contact.seal_time_constant_s
+    values["seal_p_ref"] = contact.seal_pressure_ref_bar * 1e5
+    values["seal_p_exp"] = contact.seal_pressure_exponent
+    values["stop"] = 1.0 if contact.end_stop else 0.0
+    values["stop_tilt"] = math.radians(contact.end_stop_tilt_deg)
+    values["stop_k"] = contact.end_stop_stiffness
+    values["stop_c"] = contact.end_stop_damping
+    values["detach"] = 1.0 if contact.membrane_detach else 0.0
+    values["detach_start"] = math.radians(contact.detach_start_deg)
+    values["detach_end"] = math.radians(contact.detach_end_deg)
+    values["rough_spatial"] = 1.0 if noise.roughness_model == "spatial" else 0.0
+    values["rough_length"] = noise.roughness_correlation_length
+    values["sample_period"] = dt_sample
+    values["stick_std"] = noise.stick_slip_torque_std if noise.stick_slip else 0.0
+    values["stick_speed"] = noise.stick_slip_speed
+    values["hyst"] = sensor.hysteresis_fraction if (sensor.hysteresis and sensor.fsr_effects) else 0.0
+    values["hyst_scale"] = sensor.hysteresis_log_scale
+    values["hyst_floor"] = sensor.hysteresis_force_floor
+    values["nonlinear"] = 1.0 if (sensor.nonlinear and sensor.fsr_effects) else 0.0
+    values["fsr_half"] = sensor.fsr_half_force
+    values["fsr_exp"] = sensor.fsr_exponent
     if contact.compression_only_springs:
         if drum is None:
             raise ConfigError("ContactParams.compression_only_springs needs the drum's spring layout "
@@ -440,9 +444,11 @@ def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
         if drum.n_springs > MAX_ENVELOPE_SPRINGS:
             raise ConfigError(f"ContactParams.compression_only_springs supports at most "
                               f"{MAX_ENVELOPE_SPRINGS} springs, the drum has {drum.n_springs}")
-        out[M_SLACK] = 1.0
-        out[M_SLACK_K_REF] = drum.k_ss + drum.k_cc
-        out[M_N_SPRINGS] = drum.n_springs
+        values["slack"] = 1.0
+        values["slack_k_ref"] = drum.k_ss + drum.k_cc
+        values["n_springs"] = drum.n_springs
+        springs = np.zeros((MAX_ENVELOPE_SPRINGS, 4))
         for i, (kappa, r, k) in enumerate(zip(drum.spring_angles_rad, drum.spring_radii, drum.spring_stiffness)):
-            out[M_SPRINGS + 4 * i: M_SPRINGS + 4 * i + 4] = (math.sin(kappa), math.cos(kappa), r, k)
-    return out
+            springs[i] = (math.sin(kappa), math.cos(kappa), r, k)
+        values["springs"] = springs.ravel()
+    return pack(MODEL_FIELDS, values, MODEL_WIDTHS)
