@@ -59,3 +59,25 @@ def test_pack_refuses_missing_or_unknown_fields():
     with pytest.raises(KeyError, match="unknown: \\['c'\\]"):
         pack(names, dict(a=1, b=2, wide=0.0, c=3), widths)
 
+
+def test_contact_force_arguments_are_shared_and_honour_the_switches():
+    from leakgym.detectors.response import leak_pulse
+    from leakgym.estimation.passes import leak_force_shape
+    from leakgym.simulator import SimulatorParams
+
+    contact = mp.ContactParams()
+    vector = mp.pack_model(contact, mp.NoiseParams(), mp.SensorParams(), mp.RobotParams(), mp.TimingParams())
+    columns = (mp.M_BAND, mp.M_APPROACH_GAIN, mp.M_APPROACH_LENGTH, mp.M_SEAL_SPEED, mp.M_SEAL_DIAMETER)
+    assert tuple(vector[list(columns)]) == contact.leak_force_args()
+    off = mp.ContactParams(seal_loss=False, approach_suction=False).leak_force_args()
+    assert off[1] == 0.0 and off[3] == math.inf
+    # Seal loss lowers the peak force at speed (the estimation copy follows the switch) ...
+    params = SimulatorParams()
+    sealed = leak_force_shape(params, 1.0e-3, 0.8)[0]
+    unsealed = leak_force_shape(dataclasses.replace(params, contact=mp.ContactParams(seal_loss=False)), 1.0e-3, 0.8)[0]
+    assert sealed < 0.9 * unsealed
+    # ... while the peak-normalised template pulse does not depend on it: at constant speed the
+    # seal efficiency is a constant factor, which the normalisation divides out.
+    time = np.linspace(-0.02, 0.02, 401)
+    np.testing.assert_allclose(leak_pulse(time, 0.8, mp.ContactParams(seal_loss=False), 1.0e-3),
+                               leak_pulse(time, 0.8, contact, 1.0e-3), rtol=1e-13, atol=1e-15)

@@ -71,10 +71,8 @@ def fine_impulse_response(drum: DrumParams, dt: float, steps: int) -> np.ndarray
 
 def leak_pulse(time: np.ndarray, speed: float, contact: ContactParams, diameter: float) -> np.ndarray:
     """Peak-normalised tangential-force pulse ``p(t)`` of a leak passed at ``t = 0`` (signed)."""
-    gain = contact.approach_gain if contact.approach_suction else 0.0
     normal = leak_normal_force(speed * np.asarray(time, dtype=np.float64), speed, diameter, 1.0,
-                               contact.band_length, gain, contact.approach_length,
-                               contact.seal_speed_ref, contact.seal_diameter_ref_mm * 1e-3)
+                               *contact.leak_force_args())
     # The kernel drops a feature beyond its reach (``contact.feature_reach``); so does p.
     normal = np.where(np.abs(speed * np.asarray(time)) < pulse_reach(contact, diameter), normal, 0.0)
     peak = float(np.max(normal))

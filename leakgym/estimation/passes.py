@@ -13,7 +13,6 @@ over the hole at a chosen sample. This module builds those scenarios with the co
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,10 +81,7 @@ def leak_force_shape(params: SimulatorParams, diameter: float, speed: float, bef
     reach = float(contact.feature_reach(np.asarray(FEATURE_LEAK), diameter, c.band_length, c.approach_length))
     # Forward travel: the offset s - x_leak grows with time and is negative while approaching.
     offset = np.linspace(-reach, reach, 8001)
-    normal = contact.leak_normal_force(offset, abs(speed), diameter, 1.0, c.band_length,
-                                       c.approach_gain if c.approach_suction else 0.0, c.approach_length,
-                                       c.seal_speed_ref if c.seal_loss else math.inf,
-                                       c.seal_diameter_ref_mm * 1e-3)
+    normal = contact.leak_normal_force(offset, abs(speed), diameter, 1.0, *c.leak_force_args())
     peak = float(np.max(normal))
     span = (offset >= -(reach if before is None else before)) & (offset <= (reach if after is None else after))
     return peak, float(np.trapezoid(np.where(span, normal, 0.0), offset) / peak)

@@ -205,6 +205,19 @@ class ContactParams:
             raise ConfigError(f"ContactParams.detach_end_deg={self.detach_end_deg!r} must exceed "
                               f"detach_start_deg={self.detach_start_deg!r}")
 
+    def leak_force_args(self) -> tuple[float, float, float, float, float]:
+        """The contact arguments of :func:`~leakgym.physics.contact.leak_normal_force` that
+        follow ``(offset, speed, diameter, pressure)``, SI, with the switches applied.
+
+        Returns
+        -------
+        band_length, approach_gain, approach_length, seal_speed_ref, seal_diameter_ref : float
+            ``approach_gain`` is 0 without ``approach_suction``; ``seal_speed_ref`` is
+            infinite without ``seal_loss``, which makes the seal efficiency exactly 1.
+        """
+        return (self.band_length, self.approach_gain if self.approach_suction else 0.0, self.approach_length,
+                self.seal_speed_ref if self.seal_loss else math.inf, self.seal_diameter_ref_mm * 1e-3)
+
 
 @dataclass(frozen=True)
 class NoiseParams:
@@ -391,13 +404,9 @@ def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
     values["speed_tau"] = robot.speed_time_constant_s
     values["max_accel"] = robot.max_acceleration
     values["mu"] = contact.friction_coefficient
-    values["band"] = contact.band_length
     values["veps"] = contact.smoothing_speed
-    values["approach_gain"] = contact.approach_gain if contact.approach_suction else 0.0
-    values["approach_length"] = contact.approach_length
-    # An infinite seal speed makes the seal efficiency exactly 1 (seal loss off).
-    values["seal_speed"] = contact.seal_speed_ref if contact.seal_loss else math.inf
-    values["seal_diameter"] = contact.seal_diameter_ref_mm * 1e-3
+    (values["band"], values["approach_gain"], values["approach_length"], values["seal_speed"],
+     values["seal_diameter"]) = contact.leak_force_args()
     values["bump_impact"] = contact.bump_impact_per_speed
     values["white_std"] = noise.sensor_noise_std if noise.sensor_white else 0.0
     values["rough_std"] = noise.roughness_std_at_ref if noise.roughness else 0.0
