@@ -14,12 +14,10 @@ import time
 from typing import Any, Sequence
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from .detectors.factory import make_detector
-from .envs.config import build_config
+from .envs.build import build_env_parts
 from .envs.core import ALARM_KEYS, InspectionCore
 from .envs.pipe_inspection import check_seed
 from .envs.render import render_frame
@@ -46,17 +44,12 @@ class PipeInspectionSB3VecEnv(VecEnv):
 
     def __init__(self, num_envs: int = 1, config: Any = None, detector: Any = None,
                  render_mode: str | None = None, seed: int | None = None, **sections: Any) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode={render_mode!r} is not supported; use 'rgb_array' or None")
-        self.config = build_config(config, **sections)
-        self.detector = make_detector(detector, self.config.simulator)
-        self._core = InspectionCore(int(num_envs), self.config, self.detector)
-        low, high = self._core.observation_bounds()
+        parts = build_env_parts(num_envs, config, detector, render_mode, **sections)
+        self.config = parts.config
+        self.detector = parts.detector
+        self._core = parts.core
         self.render_mode = render_mode
-        super().__init__(int(num_envs), spaces.Box(low, high, dtype=np.float32),
-                         spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32))
+        super().__init__(int(num_envs), parts.observation_space, parts.action_space)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
         self._actions: np.ndarray | None = None
         self._lengths = np.zeros(self.num_envs, dtype=np.int64)

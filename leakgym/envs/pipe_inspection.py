@@ -6,10 +6,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from ..detectors.factory import make_detector
-from .config import InspectionConfig, build_config
+from .build import RENDER_MODES, build_env_parts
+from .config import InspectionConfig
 from .core import ALARM_KEYS, InspectionCore
 from .render import render_frame
 
@@ -135,20 +134,17 @@ class PipeInspectionEnv(gym.Env):
     ``reversals``, ``missed``, ``episode_return``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 50}
 
     def __init__(self, config: Any = None, detector: Any = None, render_mode: str | None = None,
                  **sections: Any) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r} is not supported; use one of "
-                             f"{self.metadata['render_modes']} or None")
-        self.config: InspectionConfig = build_config(config, **sections)
-        self.detector = make_detector(detector, self.config.simulator)
-        self._core = InspectionCore(1, self.config, self.detector)
+        parts = build_env_parts(1, config, detector, render_mode, **sections)
+        self.config: InspectionConfig = parts.config
+        self.detector = parts.detector
+        self._core = parts.core
         self.render_mode = render_mode
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        low, high = self._core.observation_bounds()
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = parts.action_space
+        self.observation_space = parts.observation_space
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.timing.control_period_s))}
 
     @property

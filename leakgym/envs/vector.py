@@ -12,13 +12,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..detectors.factory import make_detector
-from .config import build_config
+from .build import RENDER_MODES, build_env_parts
 from .core import ALARM_KEYS, InspectionCore
 from .pipe_inspection import PipeInspectionEnv, check_seed
 from .render import render_frame
@@ -52,25 +50,21 @@ class PipeInspectionVectorEnv(VectorEnv):
     Infos are a dict of arrays of length ``num_envs``, each with a ``_key`` mask.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {"render_modes": list(RENDER_MODES), "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, config: Any = None, detector: Any = None,
                  render_mode: str | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  **sections: Any) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r} is not supported; use 'rgb_array' or None")
+        parts = build_env_parts(num_envs, config, detector, render_mode, **sections)
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.num_envs = int(num_envs)
-        self.config = build_config(config, **sections)
-        self.detector = make_detector(detector, self.config.simulator)
-        self._core = InspectionCore(self.num_envs, self.config, self.detector)
+        self.config = parts.config
+        self.detector = parts.detector
+        self._core = parts.core
         self.render_mode = render_mode
-        low, high = self._core.observation_bounds()
-        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.single_observation_space = parts.observation_space
+        self.single_action_space = parts.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
