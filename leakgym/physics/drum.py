@@ -93,7 +93,13 @@ def leak_torque(tangential_force, phi, lever_arm):
 
     .. math:: M_x = -F_z R \\sin\\phi,\\qquad M_y = F_z R \\cos\\phi
     """
-    return -tangential_force * lever_arm * np.sin(phi), tangential_force * lever_arm * np.cos(phi)
+    return leak_torque_trig(tangential_force, np.sin(phi), np.cos(phi), lever_arm)
+
+
+@register_jitable
+def leak_torque_trig(tangential_force, sin_phi, cos_phi, lever_arm):
+    """``leak_torque`` given ``sin/cos`` of phi (the kernel keeps them per feature)."""
+    return -tangential_force * lever_arm * sin_phi, tangential_force * lever_arm * cos_phi
 
 
 def _check_batch(name: str, array, width: int) -> np.ndarray:

@@ -27,7 +27,7 @@ from . import drum_params as dp
 from . import model_params as mp
 from .contact import (bump_normal_force, dwell_seal_efficiency, friction_sign, leak_normal_force,
                       leak_suction_area, presliding_update)
-from .drum import drum_acceleration_trig, sensor_pair
+from .drum import drum_acceleration_trig, leak_torque_trig, sensor_pair
 from .envelope import contact_fraction, end_stop_torque, slack_spring_torque
 from .noise import (counter_normals, fsr_reading, fsr_reading_v1, hysteresis_update, roughness_intensity,
                     spatial_ou_decay, stick_slip_intensity)
@@ -87,8 +87,10 @@ def feature_forces(features, first, last, position, speed, sign, mu, seal_time, 
                                        features[f, contact.COL_LOAD], model[mp.M_BAND])
             fz = sign * mu * normal * (1.0 + model[mp.M_BUMP_IMPACT] * abs(speed))
             other_fz += fz
-        arm_x -= fz * features[f, contact.COL_SIN_PHI]  # Eq. 7 divided by R
-        arm_y += fz * features[f, contact.COL_COS_PHI]
+        # Eq. 7 per unit lever arm; the caller scales the sum by R once.
+        mx, my = leak_torque_trig(fz, features[f, contact.COL_SIN_PHI], features[f, contact.COL_COS_PHI], 1.0)
+        arm_x += mx
+        arm_y += my
     return leak_fz, other_fz, arm_x, arm_y
 
 
