@@ -60,6 +60,13 @@ class InspectionCore:
     config : InspectionConfig
     detector : LeakDetector
         Any object meeting :class:`leakgym.detectors.LeakDetector`, scoring (N, W, 2) batches.
+
+    Attributes
+    ----------
+    state : InspectionState
+        The episode state, one row per robot; each of its fields is also an attribute of
+        the core (``core.leak_found`` is ``core.state.leak_found``). ``sim`` holds the
+        simulator's own state.
     """
 
     def __init__(self, n: int, config: InspectionConfig, detector) -> None:
