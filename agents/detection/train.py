@@ -52,6 +52,7 @@ class TraceTensors:
     window: int
     stride: int
     calls: int
+    mf: torch.Tensor | None = None  # (N, C, N_MF) float32: the matched filter's inputs of every call
 
     @classmethod
     def from_split(cls, split: TraceSplit, max_traces: int = 0) -> "TraceTensors":
@@ -67,6 +68,16 @@ class TraceTensors:
 
     def __len__(self) -> int:
         return int(self.leak.shape[0])
+
+    def attach_matched_filter(self, inputs, chunk: int = 16384) -> None:
+        """Compute the matched filter's inputs (:class:`leakgym.learned.mf_inputs.MatchedFilterInputs`)
+        of every call of every trace once, for a model with ``mf_inputs``."""
+        rows, calls = self.all_calls(torch.arange(len(self)))
+        parts = []
+        for start in range(0, rows.numel(), chunk):
+            b = self.batch(rows[start:start + chunk], calls[start:start + chunk])
+            parts.append(torch.from_numpy(inputs(b["forces"].numpy(), b["speed"].numpy())))
+        self.mf = torch.cat(parts).reshape(len(self), self.calls, -1)
 
     def call_range(self, lag_range: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
         """Per trace the first and last eligible call (``first > last``: none)."""
@@ -125,9 +136,12 @@ class TraceTensors:
         r = rows[:, None]
         lag = self.event[rows] - calls * self.stride
         present = (self.leak[rows] > 0.5) & (lag >= 0) & (lag < self.window)
-        return dict(forces=self.forces[r, idx], speed=self.speed[r, idx], pressure=self.pressure[rows],
-                    leak=self.leak[rows] if target is None else target, present=present.to(torch.float32),
-                    phi=self.phi[rows], fz=self.fz[rows], diameter=self.diameter[rows], lag=lag.to(torch.float32))
+        out = dict(forces=self.forces[r, idx], speed=self.speed[r, idx], pressure=self.pressure[rows],
+                   leak=self.leak[rows] if target is None else target, present=present.to(torch.float32),
+                   phi=self.phi[rows], fz=self.fz[rows], diameter=self.diameter[rows], lag=lag.to(torch.float32))
+        if self.mf is not None:
+            out["mf"] = self.mf[rows, calls]
+        return out
 
 
 def normalisation_stats(tensors: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,
@@ -141,9 +155,12 @@ def normalisation_stats(tensors: TraceTensors, rows: torch.Tensor, calls: torch.
     if positive.sum() < 2:
         raise ConfigError("the training split needs at least two leak windows")
     size = torch.stack([torch.log(b["fz"][positive]), torch.log(b["diameter"][positive])], dim=1)
-    return {"force_scale": force_scale.tolist(), "speed_scale": speed_scale.tolist(),
-            "cond_mean": cond.mean(0).tolist(), "cond_std": cond.std(0).clamp_min(1e-6).tolist(),
-            "size_mean": size.mean(0).tolist(), "size_std": size.std(0).clamp_min(1e-6).tolist()}
+    stats = {"force_scale": force_scale.tolist(), "speed_scale": speed_scale.tolist(),
+             "cond_mean": cond.mean(0).tolist(), "cond_std": cond.std(0).clamp_min(1e-6).tolist(),
+             "size_mean": size.mean(0).tolist(), "size_std": size.std(0).clamp_min(1e-6).tolist()}
+    if "mf" in b:
+        stats.update(mf_mean=b["mf"].mean(0).tolist(), mf_std=b["mf"].std(0).clamp_min(1e-6).tolist())
+    return stats
 
 
 def _schedule(total_steps: int, warmup_fraction: float) -> Callable[[int], float]:
@@ -168,7 +185,7 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
     with torch.inference_mode():
         for start in range(0, rows.numel(), 4096):
             b = tensors.batch(rows[start:start + 4096], calls[start:start + 4096], target[start:start + 4096])
-            heads = model(b["forces"], b["speed"], b["pressure"])
+            heads = model(b["forces"], b["speed"], b["pressure"], b.get("mf"))
             terms = loss_terms(model, heads, b, config.training.loss)
             m = b["leak"].numel()
             p = int((b["present"] > 0.5).sum())
@@ -273,6 +290,16 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     if tc.positive_lag_range[1] - tc.positive_lag_range[0] + 1 < stride:
         raise ConfigError(f"training.positive_lag_range={list(tc.positive_lag_range)} is narrower than the "
                           f"{stride}-sample control step, so some leaks are never in it")
+    mf_spec = None
+    if config.model.mf_inputs:
+        from leakgym.learned.mf_inputs import MatchedFilterInputs
+
+        # The filter calibrated on the training split's simulation; the checkpoint stores its
+        # settings so that TorchDetector rebuilds it and computes the same inputs online.
+        inputs = MatchedFilterInputs(dataset.config.split_params(tc.train_split)[0], window)
+        train.attach_matched_filter(inputs)
+        val.attach_matched_filter(inputs)
+        mf_spec = inputs.spec()
     generator = torch.Generator().manual_seed(config.seed)
     band, oob = tc.positive_lag_range, tc.out_of_band_fraction
     val_draw = val.draw_calls(torch.Generator().manual_seed(config.seed + 1), band, oob)
@@ -308,6 +335,8 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                      "positive_lag_range": list(tc.positive_lag_range),
                      # windows touching a standstill score 0 (TorchDetector), as in the matched filter
                      "standstill_speed": 2.0 * dataset.config.simulator_params(None).contact.smoothing_speed}
+    if mf_spec is not None:
+        detector_info["matched_filter"] = mf_spec
     started = time.perf_counter() - state["elapsed_s"]
     neg_rows = torch.nonzero(val.leak < 0.5).squeeze(1)
     try:
@@ -325,7 +354,7 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
             for start in starts:
                 sl = slice(start, start + tc.batch_size)
                 b = train.batch(rows[sl], calls[sl], target[sl])
-                heads = model(b["forces"], b["speed"], b["pressure"])
+                heads = model(b["forces"], b["speed"], b["pressure"], b.get("mf"))
                 terms = loss_terms(model, heads, b, tc.loss)
                 optimizer.zero_grad(set_to_none=True)
                 terms["total"].backward()
@@ -396,7 +425,7 @@ def _threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: 
     scores = []
     for start in range(0, rows.numel(), 8192):
         b = val.batch(rows[start:start + 8192], calls[start:start + 8192])
-        score = run_model(model, b["forces"], b["speed"], b["pressure"])["score"]
+        score = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))["score"]
         score[b["speed"].abs().amin(dim=1).numpy() < standstill_speed] = 0.0
         scores.append(score)
     scores = np.concatenate(scores)
@@ -413,7 +442,7 @@ def _temperature(model: LeakNet, val: TraceTensors, rows: torch.Tensor, calls: t
     kappa, phi_hat, phi = [], [], []
     for start in range(0, rows.numel(), 8192):
         b = val.batch(rows[start:start + 8192], calls[start:start + 8192])
-        out = run_model(model, b["forces"], b["speed"], b["pressure"])
+        out = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))
         kappa.append(out["phi_concentration"])
         phi_hat.append(out["phi"])
         phi.append(b["phi"].numpy())

@@ -32,7 +32,7 @@ import torch
 from .. import __version__
 from ..io import atomic_open, zip_damage
 from ..validation import ConfigError, from_dict
-from .model import NORMALISATION_KEYS, LeakNet, ModelParams
+from .model import LeakNet, ModelParams
 
 FORMAT = "leakgym.leaknet/1"
 REQUIRED = ("format", "leakgym_version", "config", "model", "normalisation", "detector", "state_dict")
@@ -93,14 +93,14 @@ def model_from_checkpoint(data: Mapping[str, Any], name: str = "checkpoint") -> 
         window = int(data["detector"]["window_samples"])
         model = LeakNet(window, params)
         stats = data["normalisation"]
-        missing = [key for key in NORMALISATION_KEYS if key not in stats]
+        missing = [key for key in model.normalisation_keys if key not in stats]
         if missing:
             raise CheckpointError(f"normalisation lacks {missing}")
         model.load_state_dict(data["state_dict"], strict=True)
     except (ConfigError, RuntimeError, KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{name}: the weights do not fit the stored architecture or are incomplete "
                               f"({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
-    for key in NORMALISATION_KEYS:
+    for key in model.normalisation_keys:
         if not torch.allclose(getattr(model, key).flatten(), torch.as_tensor(stats[key], dtype=torch.float32).flatten()):
             raise CheckpointError(f"{name}: normalisation {key} disagrees with the model's buffers")
     return model.eval()

@@ -19,6 +19,7 @@ from ..detectors.protocol import DetectorOutput
 from ..validation import ConfigError, require_finite, require_int, require_nonnegative, require_positive
 from .calibration import interval_half_width
 from .checkpoint import CheckpointError, load_model
+from .mf_inputs import MatchedFilterInputs
 from .model import LeakNet, run_model
 
 
@@ -48,6 +49,9 @@ class TorchDetector:
         pulse is not formed, and the drum's response to the friction flip is what a network
         would otherwise score (the reversals of a speed policy). Training writes ``2 v_eps``
         (``contact.smoothing_speed``) into the checkpoint; 0 (off) for checkpoints without it.
+    mf_inputs : MatchedFilterInputs, optional
+        The matched filter whose outputs the model reads (required for a model built with
+        ``ModelParams.mf_inputs``; :meth:`from_checkpoint` rebuilds the training one).
 
     Attributes
     ----------
@@ -57,7 +61,8 @@ class TorchDetector:
 
     def __init__(self, model: LeakNet, threshold: float, sample_rate_hz: float, device: str = "cpu",
                  batch_size: int = 2048, info: dict[str, Any] | None = None,
-                 phi_concentration_scale: float = 1.0, standstill_speed: float = 0.0) -> None:
+                 phi_concentration_scale: float = 1.0, standstill_speed: float = 0.0,
+                 mf_inputs: MatchedFilterInputs | None = None) -> None:
         self.threshold = require_finite("TorchDetector.threshold", threshold)
         self.phi_concentration_scale = require_positive("TorchDetector.phi_concentration_scale",
                                                         phi_concentration_scale)
@@ -70,6 +75,12 @@ class TorchDetector:
         except (RuntimeError, TypeError) as exc:
             raise ConfigError(f"TorchDetector.device={device!r} is not a torch device: {exc}") from None
         self.model = model.to(self.device).eval()
+        if model.params.mf_inputs and mf_inputs is None:
+            raise ConfigError("this LeakNet reads the matched filter's outputs: pass mf_inputs")
+        if mf_inputs is not None and mf_inputs.window_samples != self.window_samples:
+            raise ConfigError(f"mf_inputs.window_samples={mf_inputs.window_samples} differs from the model's "
+                              f"{self.window_samples}")
+        self.mf_inputs = mf_inputs if model.params.mf_inputs else None
         self.info = dict(info or {})
 
     @classmethod
@@ -113,8 +124,17 @@ class TorchDetector:
                     and standstill_speed >= 0):
                 raise CheckpointError(f"checkpoint {os.fspath(path)!r}: detector.standstill_speed="
                                       f"{standstill_speed!r} is not a non-negative number")
+        mf_inputs = None
+        if model.params.mf_inputs:
+            # The filter calibrated on the training data's simulation: the inputs it was trained on.
+            try:
+                mf_inputs = MatchedFilterInputs.from_spec(stored["matched_filter"])
+            except (KeyError, TypeError, ValueError, ConfigError) as exc:
+                raise CheckpointError(f"checkpoint {os.fspath(path)!r}: its model reads the matched filter's "
+                                      f"outputs but detector.matched_filter is unusable ({exc})") from None
         return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info,
-                   phi_concentration_scale=float(scale), standstill_speed=float(standstill_speed))
+                   phi_concentration_scale=float(scale), standstill_speed=float(standstill_speed),
+                   mf_inputs=mf_inputs)
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
@@ -139,7 +159,8 @@ class TorchDetector:
         ``diameter`` (m), ``lag`` (samples, fractional), the calibrated ``phi_concentration``
         and ``phi_half_width_90`` (rad: ``phi`` +- it is the 90 % interval), each (N,) float64."""
         forces, speed, pressure = self._check(forces, speed, pressure)
-        out = run_model(self.model, forces, speed, pressure, self.batch_size)
+        mf = None if self.mf_inputs is None else self.mf_inputs(forces, speed)
+        out = run_model(self.model, forces, speed, pressure, self.batch_size, mf=mf)
         out["phi_concentration"] = out["phi_concentration"] * self.phi_concentration_scale
         out["phi_half_width_90"] = interval_half_width(out["phi_concentration"], 0.9)
         if self.standstill_speed > 0.0 and out["score"].size:

@@ -47,6 +47,21 @@ with ``c``, through a two-layer MLP to ``z``. The heads read ``[z, c]``:
   force, diameter and pressure) and ``|a|`` the amplitude of the torque estimate;
 * ``lag``: the event's lag in the window divided by W.
 
+Matched-filter inputs (``ModelParams.mf_inputs``)
+-------------------------------------------------
+The model can also read the GLRT matched filter's outputs ``m`` of the window
+(:mod:`.mf_inputs`: its score, statistics, angle, force and lag), standardised by training
+statistics and appended to ``c`` wherever ``c`` enters (the MLP, the heads, the size head),
+so the detection head sees the filter's calibrated score. The angle head adds the filter's
+estimate in von Mises natural parameters, weighted by a learned per-window gate ``g(z, c, m)``
+(one more output of the head map, initialised to 0):
+
+.. math:: a = a_{net} + e^{g}\, T_w\, (\cos\hat\phi_{MF}, \sin\hat\phi_{MF}),
+
+the product of the two likelihoods: ``T_w`` (the filter's noise-normalised statistic at its
+best lag) is about the filter's own angle concentration, so at initialisation a clear leak's
+angle is the filter's, and the network learns where to trust it and what to correct.
+
 Losses
 ------
 Binary cross-entropy on the logit. On every window holding a leak (at any lag): the von
@@ -74,6 +89,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from ..validation import ConfigError, require_int
+from .mf_inputs import COL_COS, COL_LOG_STAT_WIDE, COL_SIN, N_MF
 
 N_COND = 3  # |v_bar|, signed speed change, pressure
 N_INPUT = 3  # two force channels and the speed deviation
@@ -100,6 +116,10 @@ class ModelParams:
         Length of each template in decimated samples (4 sensor samples each; odd).
     template_speed_range : (float, float)
         Slowest and fastest anchor speed, m/s.
+    mf_inputs : bool
+        Read the matched filter's per-window outputs (:mod:`.mf_inputs`) as well and learn
+        the correction to them (see "Matched-filter inputs" in the module docstring). False
+        keeps the architecture (and every checkpoint) of the model without them.
     """
 
     channels: tuple[int, ...] = (24, 32, 48)
@@ -109,6 +129,7 @@ class ModelParams:
     templates: int = 8
     template_taps: int = 25
     template_speed_range: tuple[float, float] = (0.1, 1.3)
+    mf_inputs: bool = False
 
     def __post_init__(self) -> None:
         n = len(self.channels)
@@ -133,6 +154,8 @@ class ModelParams:
         if not 0.0 < lo < hi:
             raise ConfigError(f"ModelParams.template_speed_range must be 0 < low < high, got "
                               f"{list(self.template_speed_range)}")
+        if not isinstance(self.mf_inputs, bool):
+            raise ConfigError(f"ModelParams.mf_inputs must be true or false, got {self.mf_inputs!r}")
 
 
 def conv_length(window: int, params: ModelParams) -> int:
@@ -173,7 +196,8 @@ class LeakNet(nn.Module):
             c_in = c_out
         self.blocks = nn.ModuleList(blocks)
         flat = c_in * conv_length(window_samples, params)
-        self.mlp = nn.Sequential(nn.Linear(flat + N_COND, params.hidden), nn.ReLU(inplace=True),
+        n_cond = N_COND + (N_MF if params.mf_inputs else 0)  # width of c (with the filter's inputs)
+        self.mlp = nn.Sequential(nn.Linear(flat + n_cond, params.hidden), nn.ReLU(inplace=True),
                                  nn.Linear(params.hidden, params.hidden), nn.ReLU(inplace=True))
         # Linear template path: decimation of the forces, then K template pairs at every position.
         self.decimate = nn.Conv1d(2, LINEAR_CHANNELS, 9, stride=4, padding=4, bias=False)
@@ -185,10 +209,15 @@ class LeakNet(nn.Module):
                              persistent=False)
         self.angle_log_scale = nn.Parameter(torch.zeros(()))
         self.positions = (window_samples - 1) // 4 + 1
-        # One linear map for the heads on [z, c]: logit | angle (2) | lag | attention logits (P).
-        self.heads = nn.Linear(params.hidden + N_COND, 4 + self.positions)
+        # One linear map for the heads on [z, c]: logit | angle (2) | lag | attention logits (P)
+        # | with mf_inputs, the gate g of the filter's angle (initialised to 0: weight 1).
+        self.heads = nn.Linear(params.hidden + n_cond, 4 + self.positions + int(params.mf_inputs))
+        if params.mf_inputs:
+            with torch.no_grad():
+                self.heads.weight[-1].zero_()
+                self.heads.bias[-1].zero_()
         # Size: mean and log-variance of the standardised (log |F_z|, log d), from [z, c, log|a|].
-        self.size_head = nn.Linear(params.hidden + N_COND + 1, 4)
+        self.size_head = nn.Linear(params.hidden + n_cond + 1, 4)
         # Normalisation statistics (set from the training data by ``set_normalisation``).
         self.register_buffer("force_scale", torch.ones(2))
         self.register_buffer("speed_scale", torch.ones(1))
@@ -196,17 +225,25 @@ class LeakNet(nn.Module):
         self.register_buffer("cond_std", torch.ones(N_COND))
         self.register_buffer("size_mean", torch.zeros(2))
         self.register_buffer("size_std", torch.ones(2))
+        if params.mf_inputs:
+            self.register_buffer("mf_mean", torch.zeros(N_MF))
+            self.register_buffer("mf_std", torch.ones(N_MF))
 
     # -- normalisation -----------------------------------------------------------------
+    @property
+    def normalisation_keys(self) -> tuple[str, ...]:
+        """The buffers :meth:`set_normalisation` sets (and a checkpoint stores)."""
+        return NORMALISATION_KEYS + (MF_NORMALISATION_KEYS if self.params.mf_inputs else ())
+
     def set_normalisation(self, stats: Mapping[str, list]) -> None:
-        for name in NORMALISATION_KEYS:
+        for name in self.normalisation_keys:
             value = torch.as_tensor(stats[name], dtype=torch.float32).reshape(getattr(self, name).shape)
             if not torch.all(torch.isfinite(value)):
                 raise ValueError(f"normalisation {name}={value.tolist()} is not finite")
             getattr(self, name).copy_(value)
 
     def normalisation(self) -> dict[str, list[float]]:
-        return {name: getattr(self, name).tolist() for name in NORMALISATION_KEYS}
+        return {name: getattr(self, name).tolist() for name in self.normalisation_keys}
 
     # -- forward -----------------------------------------------------------------------
     @staticmethod
@@ -220,21 +257,32 @@ class LeakNet(nn.Module):
         cond = torch.stack([mean_speed.abs(), sign * (speed[:, -1] - speed[:, 0]), pressure], dim=1)
         return x, cond
 
-    def forward(self, forces: torch.Tensor, speed: torch.Tensor, pressure: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Heads for windows ``forces`` (B, W, 2) N, ``speed`` (B, W) m/s and ``pressure`` (B,) Pa."""
+    def forward(self, forces: torch.Tensor, speed: torch.Tensor, pressure: torch.Tensor,
+                mf: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Heads for windows ``forces`` (B, W, 2) N, ``speed`` (B, W) m/s and ``pressure`` (B,) Pa;
+        with ``params.mf_inputs`` also the matched filter's inputs ``mf`` (B, N_MF) of the same
+        windows (:class:`.mf_inputs.MatchedFilterInputs`)."""
         x, cond = self.raw_inputs(forces, speed, pressure)
         scale = torch.cat([self.force_scale, self.speed_scale])
         h = x / scale[None, :, None]
         c = (cond - self.cond_mean) / self.cond_std
+        if self.params.mf_inputs:
+            if mf is None or mf.shape != (forces.shape[0], N_MF):
+                raise ValueError(f"this LeakNet reads the matched filter's inputs: mf must have shape "
+                                 f"({forces.shape[0]}, {N_MF}), got {None if mf is None else tuple(mf.shape)}")
+            c = torch.cat([c, (mf - self.mf_mean) / self.mf_std], dim=1)
         matched = self.matched_filter(self.decimate(h[:, :2]), cond[:, 0])  # linear in the forces
         for block in self.blocks:
             h = block(h)
         z = self.mlp(torch.cat([h.flatten(1), c], dim=1))
         zc = torch.cat([z, c], dim=1)
         out = self.heads(zc)
-        attention = torch.softmax(out[:, 4:], dim=1)
+        attention = torch.softmax(out[:, 4:4 + self.positions], dim=1)
         linear = torch.einsum("bop,bp->bo", matched, attention)
         angle = torch.exp(self.angle_log_scale) * (out[:, 1:3] + linear)
+        if self.params.mf_inputs:  # + e^g T_w (cos, sin) of the filter's angle
+            weight = torch.exp(out[:, -1].clamp(-12.0, 4.0)) * torch.expm1(mf[:, COL_LOG_STAT_WIDE]).clamp_min(0.0)
+            angle = angle + weight[:, None] * mf[:, [COL_COS, COL_SIN]]
         kappa = torch.sqrt((angle**2).sum(dim=1, keepdim=True) + 1e-12)
         size = self.size_head(torch.cat([zc, torch.log(kappa)], dim=1))
         return {"logit": out[:, 0], "angle": angle, "size": size[:, :2], "size_log_var": size[:, 2:],
@@ -274,6 +322,7 @@ class LeakNet(nn.Module):
 
 
 NORMALISATION_KEYS = ("force_scale", "speed_scale", "cond_mean", "cond_std", "size_mean", "size_std")
+MF_NORMALISATION_KEYS = ("mf_mean", "mf_std")  # only with ModelParams.mf_inputs
 
 
 def detection_score(logit: torch.Tensor) -> torch.Tensor:
@@ -282,13 +331,15 @@ def detection_score(logit: torch.Tensor) -> torch.Tensor:
     return F.softplus(logit)
 
 
-def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096) -> dict[str, "np.ndarray"]:
+def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, mf=None) -> dict[str, "np.ndarray"]:
     """Decoded outputs (see :meth:`LeakNet.decode`) plus ``score`` for arrays of windows, in
-    chunks of ``batch_size`` without gradients, on the model's device; float64 NumPy out."""
+    chunks of ``batch_size`` without gradients, on the model's device; float64 NumPy out.
+    ``mf``: the matched filter's inputs (N, N_MF) of the windows, for a model that reads them."""
 
     forces = torch.as_tensor(np.asarray(forces), dtype=torch.float32)
     speed = torch.as_tensor(np.asarray(speed), dtype=torch.float32)
     pressure = torch.as_tensor(np.asarray(pressure), dtype=torch.float32)
+    mf = None if mf is None else torch.as_tensor(np.asarray(mf), dtype=torch.float32)
     device = model.force_scale.device
     outputs: dict[str, list] = {}
     was_training = model.training
@@ -297,7 +348,9 @@ def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096) -
         with torch.inference_mode():
             for start in range(0, forces.shape[0], batch_size):
                 sl = slice(start, start + batch_size)
-                decoded = model.decode(model(forces[sl].to(device), speed[sl].to(device), pressure[sl].to(device)))
+                extra = None if mf is None else mf[sl].to(device)
+                decoded = model.decode(model(forces[sl].to(device), speed[sl].to(device), pressure[sl].to(device),
+                                             extra))
                 decoded["score"] = detection_score(decoded["logit"])
                 for key, value in decoded.items():
                     outputs.setdefault(key, []).append(value.cpu().numpy())

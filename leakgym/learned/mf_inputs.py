@@ -1,0 +1,108 @@
+r"""The matched filter's per-window outputs as extra inputs of LeakNet (``model.mf_inputs``).
+
+The GLRT matched filter (:mod:`leakgym.detectors.matched_filter`) is the efficient estimator
+where the linear drum model holds. A LeakNet built with ``ModelParams.mf_inputs`` reads its
+outputs beside the raw window and learns the correction (:mod:`.model`), so where the linear
+model holds it starts at the filter's accuracy. Per window, with the bank's speed bin ``b``:
+
+* ``score``: the filter's calibrated detection score on its band of lags (0 where the window
+  touches a standstill), exactly as the detector reports it;
+* ``log1p(T_band)``: the noise-normalised GLRT statistic ``T / rho_b(|v|)`` of the band;
+* ``log1p(T_wide)``, ``cos phi_w``, ``sin phi_w``, ``log(|F_z|_w)``, ``lag_w / W``: the
+  statistic, angle, peak force and lag at the best lag of the filter's wider search (the band
+  and a control step on each side, :meth:`FilterBank.refine` without the censored refit of
+  clipped readings), which is where the filter takes the estimates of strong windows from.
+
+``T_wide`` is about the concentration of the filter's angle: with ``c_hat ~ N(c, F^{-1})``
+and a near-isotropic ``F`` the angle error has variance ``1 / T``, so ``T_wide (cos phi_w,
+sin phi_w)`` is the filter's estimate in the natural parameters of a von Mises, the form of
+LeakNet's angle head.
+
+The features are computed from the checkpoint's own filter, calibrated on the training
+data's simulator settings (stored in the checkpoint), so the environment sees the inputs the
+network was trained on. Cost: two matrix products per speed bin present, no refit.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..simulator import SimulatorParams
+from ..threads import single_threaded_blas
+from ..validation import from_dict, to_dict
+
+MF_FEATURES = ("score", "log_stat_band", "log_stat_wide", "cos_phi", "sin_phi", "log_fz", "lag_fraction")
+N_MF = len(MF_FEATURES)
+COL_SCORE, COL_LOG_STAT_WIDE, COL_COS, COL_SIN = 0, 2, 3, 4
+_FZ_FLOOR = 1e-3  # N, inside the log
+
+
+class MatchedFilterInputs:
+    """Computes the ``(N, N_MF)`` matched-filter inputs of windows (see the module docstring).
+
+    Parameters
+    ----------
+    params : SimulatorParams
+        The simulation the filter is calibrated for (the training data's).
+    window_samples : int
+    """
+
+    def __init__(self, params: SimulatorParams, window_samples: int) -> None:
+        from ..detectors import MatchedFilterDetector
+
+        self.params = params
+        self.window_samples = int(window_samples)
+        self.detector = MatchedFilterDetector(params, window_samples=self.window_samples)
+
+    def spec(self) -> dict[str, Any]:
+        """What a checkpoint stores to rebuild the same inputs (:meth:`from_spec`)."""
+        return {"params": to_dict(self.params), "window_samples": self.window_samples,
+                "features": list(MF_FEATURES)}
+
+    @classmethod
+    def from_spec(cls, spec: Mapping[str, Any]) -> "MatchedFilterInputs":
+        if list(spec.get("features", [])) != list(MF_FEATURES):
+            raise ValueError(f"matched-filter inputs {spec.get('features')} differ from this version's "
+                             f"{list(MF_FEATURES)}")
+        return cls(from_dict(SimulatorParams, spec["params"], prefix="matched_filter.params."),
+                   int(spec["window_samples"]))
+
+    def __call__(self, forces, speed) -> np.ndarray:
+        """Inputs ``(N, N_MF)`` float32 for ``forces`` (N, W, 2) N and ``speed`` (N, W) m/s."""
+        forces = np.asarray(forces, dtype=np.float64)
+        speed = np.asarray(speed, dtype=np.float64)
+        n, w = forces.shape[0], self.window_samples
+        if forces.shape[1:] != (w, 2) or speed.shape != (n, w):
+            raise ValueError(f"forces must be (N, {w}, 2) and speed (N, {w}), got {forces.shape}, {speed.shape}")
+        out = np.zeros((n, N_MF), dtype=np.float32)
+        if n == 0:
+            return out
+        bank, det = self.detector.bank, self.detector
+        mean_speed = speed.mean(axis=1)
+        sign = np.where(mean_speed < 0.0, -1.0, 1.0)
+        abs_speed = np.abs(mean_speed)
+        speed_abs = np.abs(speed)
+        top_speed = speed_abs.max(axis=1)
+        bins = bank.bin_of(abs_speed)
+        y = forces.reshape(n, 2 * w)
+        with single_threaded_blas(n):
+            raw, _, _ = bank.statistics(y, bins)
+            raw_wide, c, k = bank.statistics(y, bins, wide=True)
+        stat = bank.normalise(raw, top_speed, bins)
+        stat_wide = bank.normalise(raw_wide, top_speed, bins)
+        # As MatchedFilterDetector.analyse: ln(ell(v) / ell_ref) = ln(|v| / v_max).
+        travel = np.log(np.clip(abs_speed, bank.edges[0], bank.edges[-1]) / bank.edges[-1])
+        score = np.maximum(bank.neg_log_survival(stat, bins) + travel, 0.0)
+        score[speed_abs.min(axis=1) < det.standstill_speed] = 0.0
+        c = c * sign[:, None]  # the bank's templates are for travel in +z
+        phi = np.arctan2(-c[:, 0], c[:, 1])
+        out[:, 0] = score
+        out[:, 1] = np.log1p(stat)
+        out[:, 2] = np.log1p(stat_wide)
+        out[:, 3] = np.cos(phi)
+        out[:, 4] = np.sin(phi)
+        out[:, 5] = np.log(np.hypot(c[:, 0], c[:, 1]) / bank.lever_arm + _FZ_FLOOR)
+        out[:, 6] = (bank.wide_start[bins] + k) / w
+        return out
