@@ -92,6 +92,13 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append((f"test phi MAE deg, {lo:g}-{hi:g} mm: model / MF",
                              f"{m_bin['mae_deg']:.2f} / {f_bin['mae_deg']:.2f}", "model <= MF",
                              verdict(m_bin["mae_deg"] <= f_bin["mae_deg"])))
+        for key, unit in (("by_speed_m_s", "m/s"), ("by_pressure_bar", "bar")):
+            for m_bin, f_bin in zip(model["phi"][key], mf["phi"][key]):
+                lo, hi = m_bin["range"]
+                if m_bin["n"]:
+                    rows.append((f"test phi MAE deg, {lo:g}-{hi:g} {unit}: model / MF",
+                                 f"{m_bin['mae_deg']:.2f} / {f_bin['mae_deg']:.2f}", "model <= MF",
+                                 verdict(m_bin["mae_deg"] <= f_bin["mae_deg"])))
     interval = model.get("phi_interval_90")
     if interval:
         for b in interval["by_diameter_mm"]:
@@ -122,6 +129,18 @@ def main(argv: list[str] | None = None) -> int:
     if fa:
         rows.append(("false alarms per km (env, leak-free)", " / ".join(f"{k} {v['false_alarms_per_km']:.2f}"
                                                                          for k, v in fa.items()), "(reported)", ""))
+    ideal_bins = metrics.get("ideal", {}).get("methods", {})
+    for name in ("leaknet", "matched_filter"):
+        for b in ideal_bins.get(name, {}).get("by_bound_deg", []):
+            lo, hi = b["bound_deg"]
+            if lo >= 0.5 and hi <= 5.0 and b["n"]:
+                rows.append((f"white noise: {name} phi RMSE / bound, bound {lo:g}-{hi:g} deg",
+                             f"{b['rmse_deg'] / b['bound_rmse_deg']:.2f}x (n {b['n']})", "<= 1.41x",
+                             verdict(b["rmse_deg"] <= 1.41 * b["bound_rmse_deg"])))
+    from leakgym_agents.detection.report import detection_table
+
+    table = run / "eval" / "detection_table.md"
+    table.write_text(detection_table(metrics, inference_rate=rate, train_minutes=minutes))
     if args.ideal_run:
         ideal = json.loads((Path(args.ideal_run) / "eval" / "metrics.json").read_text())["ideal"]["methods"]["leaknet"]
         mid = ideal["mid_snr"]
@@ -146,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     width = max(len(r[0]) for r in rows)
     for name, value, target, ok in rows:
         print(f"{name:{width}s}  {value:>34s}  {target:>12s}  {ok}")
+    print(f"README detection table (markdown): {table}")
     return 0
 
 

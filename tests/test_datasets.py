@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -319,3 +320,35 @@ def test_env_version_sets_the_simulator_under_the_datasets_own_sections(monkeypa
     assert base.noise.drift is True and config.to_dict()["env_version"] == "v1"
     with pytest.raises(ConfigError, match="env_version"):
         dataset_config(TINY, env_version="v9")
+
+
+def test_leaks_at_joints_take_the_env_share_and_leave_the_other_traces_as_they_were():
+    """``sampling.leaks_at_joints`` puts scenario.leak_at_joint_fraction of the leaks on a joint's
+    bead (within half its length, and the bead shows in the truth's other-feature force);
+    every other trace is byte-identical to the data without it (the extra draws come last)."""
+    config = dataset_config(TINY, sampling={"profiles": CONSTANT, "leaks_at_joints": True})
+    params, sampling = config.split_params("train")
+    assert sampling.leaks_at_joints and params.scenario.leak_at_joint_fraction == pytest.approx(0.3)
+    n = 600
+    on = simulate_batch(params, sampling, config, n, np.random.default_rng(11))
+    off = simulate_batch(params, dataclasses.replace(sampling, leaks_at_joints=False), config, n,
+                         np.random.default_rng(11))
+    leak = on["leak"]
+    at = np.isfinite(on["joint_position"])
+    assert not np.any(at & ~leak) and np.all(np.isnan(off["joint_position"]))
+    share = at[leak].mean()
+    sd = math.sqrt(0.3 * 0.7 / leak.sum())
+    assert abs(share - 0.3) < 4 * sd, (share, leak.sum())
+    # Within the joint zone: the leak sits within half the bead's length of the joint's centre.
+    gap = np.abs(on["joint_position"][at] - on["feature_position"][at])
+    assert np.all(gap <= 0.5 * on["confounder_size"][at] + 1e-12)
+    assert np.all(np.isnan(on["confounder_size"][leak & ~at]))
+    # The bead is simulated: the truth's joint/deposit force is nonzero only where it is.
+    assert np.all(on["other_fz_peak"][at] > 0) and np.all(off["other_fz_peak"][leak] == 0)
+    same = ~at
+    for name in FIELDS:
+        a, b = on[name][same], off[name][same]
+        assert np.array_equal(a, b, equal_nan=True), name
+    # The leak itself is unchanged; only the bead's force is added to its traces.
+    assert np.array_equal(on["fz_peak"][at], off["fz_peak"][at])
+    assert not np.array_equal(on["forces"][at], off["forces"][at])

@@ -45,6 +45,11 @@ BASELINES = ("matched_filter", "input_reconstruction")
 FIXED_RATES = (0.1, 0.01, 0.001)
 DIAMETER_BINS_MM = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 PRESSURE_BINS_BAR = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+# Edges the data's ranges are cut at (bin_edges): the diameter bins start at its smallest leak.
+DIAMETER_CUTS_MM = (0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+PRESSURE_CUTS_BAR = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+# Idealised split: bins of the Cramer-Rao bound on phi (deg); the target bins are 0.5-5 deg.
+BOUND_BINS_DEG = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 180.0)
 SUBSET = {"min_diameter_mm": 2.0, "min_pressure_bar": 2.0}
 
 
@@ -153,9 +158,26 @@ def _size_errors(estimate: np.ndarray, truth: np.ndarray) -> dict[str, float]:
             "median_rel_error": float(np.median(np.abs(ratio - 1.0)))}
 
 
+def bin_edges(low: float, high: float, cuts) -> tuple[float, ...]:
+    """Bin edges over the data's range ``[low, high]``: its ends and the ``cuts`` inside it."""
+    inner = [float(c) for c in cuts if low < c < high]
+    return (float(low), *inner, float(high))
+
+
+def split_bins(config, split_name: str) -> dict[str, tuple[float, ...]]:
+    """Diameter (mm) and pressure (bar) bin edges of a dataset split, from its scenario's
+    leak-size and pressure ranges (the v1 leaks start at 0.5 mm, v0's at 1 mm)."""
+    sc = config.split_params(split_name)[0].scenario
+    return {"diameter_mm": bin_edges(*sc.leak_diameter_mm_range, DIAMETER_CUTS_MM),
+            "pressure_bar": bin_edges(*sc.pressure_bar_range, PRESSURE_CUTS_BAR)}
+
+
 def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarray], threshold: float,
-                  speed_range, sample_rate_hz: float) -> dict[str, Any]:
-    """Detection and estimation metrics of one method's event outputs on one split."""
+                  speed_range, sample_rate_hz: float, diameter_edges=DIAMETER_BINS_MM,
+                  pressure_edges=PRESSURE_BINS_BAR) -> dict[str, Any]:
+    """Detection and estimation metrics of one method's event outputs on one split (phi by
+    diameter, pressure and speed bins: ``diameter_edges`` mm, ``pressure_edges`` bar and five
+    bins over ``speed_range``)."""
     leak = np.asarray(split["leak"][rows])
     kind = np.asarray(split["kind"][rows])
     score = ev["score"]
@@ -184,8 +206,8 @@ def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
         "roc_auc": roc_auc(pos, neg), "detection_rate_at_false_positive_rate": rates,
         "at_threshold": {"threshold": threshold, **confusion},
         "phi": {"all": error_summary(err[leak]),
-                "by_diameter_mm": _binned_phi(err[leak], diameter_mm[leak], DIAMETER_BINS_MM),
-                "by_pressure_bar": _binned_phi(err[leak], pressure_bar[leak], PRESSURE_BINS_BAR),
+                "by_diameter_mm": _binned_phi(err[leak], diameter_mm[leak], diameter_edges),
+                "by_pressure_bar": _binned_phi(err[leak], pressure_bar[leak], pressure_edges),
                 "by_speed_m_s": _binned_phi(err[leak], abs_speed[leak], speed_edges.round(4))},
         "fz": {"all": _size_errors(ev["size"][leak], fz[leak]), "subset": _size_errors(ev["size"][subset], fz[subset])},
         "position_error_m": {"mae": float(np.mean(position_error[leak])) if leak.any() else float("nan"),
@@ -202,7 +224,7 @@ def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
             else float("nan"),
             "by_diameter_mm": [{"range": [lo, hi], "n": int(sel.sum()),
                                 "coverage": float(np.mean(covered[sel])) if sel.any() else float("nan")}
-                               for lo, hi in zip(DIAMETER_BINS_MM[:-1], DIAMETER_BINS_MM[1:])
+                               for lo, hi in zip(diameter_edges[:-1], diameter_edges[1:])
                                for sel in [leak & (diameter_mm >= lo) & (diameter_mm < hi)]]}
     if "diameter" in ev:
         d_hat = ev["diameter"] * 1e3
@@ -271,8 +293,25 @@ def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
               "rmse_deg": float(np.degrees(bins.rmse[i])), "bound_rmse_deg": float(np.degrees(bins.bound_rms[i])),
               "efficiency": float(bins.efficiency[i])} for i in range(edges.size - 1)]
     return {"traces": int(rows.size), "median_snr_db": median, "bins": table, "mid_snr": table[mid],
+            "by_bound_deg": bound_bins(np.degrees(bound.phi_std_rad), np.degrees(err)),
             "phi": error_summary(err), "bound_rmse_deg": float(np.degrees(np.sqrt(np.mean(bound.phi_std_rad**2)))),
             "_points": (snr_db, np.degrees(err), np.degrees(bound.phi_std_rad))}
+
+
+def bound_bins(bound_deg: np.ndarray, err_deg: np.ndarray, edges=BOUND_BINS_DEG) -> list[dict[str, Any]]:
+    """phi RMSE against the Cramér-Rao bound, per bin of the bound (deg). ``efficiency`` is
+    ``bound_rms / rmse`` (as :func:`leakgym.estimation.crb.efficiency`), ``variance_efficiency``
+    its square, the ratio of variances (0.5: RMSE 1.41x the bound)."""
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (bound_deg >= lo) & (bound_deg < hi)
+        n = int(sel.sum())
+        rmse = float(np.sqrt(np.mean(err_deg[sel] ** 2))) if n else float("nan")
+        bound_rms = float(np.sqrt(np.mean(bound_deg[sel] ** 2))) if n else float("nan")
+        eff = bound_rms / rmse if n and rmse > 0 else float("nan")
+        out.append({"bound_deg": [float(lo), float(hi)], "n": n, "rmse_deg": rmse, "bound_rmse_deg": bound_rms,
+                    "efficiency": eff, "variance_efficiency": eff**2})
+    return out
 
 
 @locks_output("out_dir", command="evaluate-detector")
@@ -311,7 +350,8 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
         for name, method in _each(methods, split_name, options.progress and is_terminal()):
             calls = score_calls(method, split, rows)
             ev = events(calls, split.stride)
-            m = split_metrics(split, rows, ev, float(method.threshold), speed_range, dataset.sample_rate_hz)
+            m = split_metrics(split, rows, ev, float(method.threshold), speed_range, dataset.sample_rate_hz,
+                              **_edges(split_bins(dataset.config, split_name)))
             plots["roc"].setdefault(split_name, {})[name] = m.pop("_roc")
             block["methods"][name] = m
             if name not in metrics["inference"]:
@@ -351,6 +391,10 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
         metrics["plots"] = write_plots(out_dir, plots, metrics, detector)
     atomic_write_json(out_dir / "metrics.json", _json_safe(metrics))
     return metrics
+
+
+def _edges(bins: Mapping[str, tuple]) -> dict[str, tuple]:
+    return {"diameter_edges": bins["diameter_mm"], "pressure_edges": bins["pressure_bar"]}
 
 
 def _json_safe(value: Any) -> Any:

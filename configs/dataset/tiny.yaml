@@ -12,6 +12,7 @@ sampling:
   # Speed profiles of every trace (any kind): a speed policy jitters, accelerates at the drive's
   # limit, stops and reverses (leakgym/datasets/profiles.py); weights of the families.
   profiles: {constant: 0.4, jitter: 0.3, accelerate: 0.1, stop: 0.1, reversal: 0.1}
+  leaks_at_joints: true    # scenario.leak_at_joint_fraction (v1: 30 %) of the leaks sit on a joint's bead
 splits:
   train: 400
   val: 160

@@ -48,6 +48,11 @@ class SamplingParams:
         The speed-profile families every trace (any kind) draws from: constant speed, command
         jitter, accelerations, stops, reversals (:mod:`.profiles`). The default is constant
         speeds only, as before.
+    leaks_at_joints : bool
+        Put the share ``scenario.leak_at_joint_fraction`` of the leak traces at a joint, as the
+        environment places its leaks: the trace then also holds a joint bead centred within
+        half its length of the leak (``confounder_size`` and ``confounder_load`` give the
+        bead). False (the default, the datasets made before): no leak sits at a joint.
     """
 
     leak_fraction: float = 0.5
@@ -59,9 +64,12 @@ class SamplingParams:
     speed_change_weight: float = 0.2
     speed_change_reverse_fraction: float = 0.3
     profiles: SpeedProfileParams = field(default_factory=SpeedProfileParams)
+    leaks_at_joints: bool = False
 
     def __post_init__(self) -> None:
         name = type(self).__name__
+        if not isinstance(self.leaks_at_joints, bool):
+            raise ConfigError(f"{name}.leaks_at_joints must be true or false, got {self.leaks_at_joints!r}")
         for key in ("leak_fraction", "reverse_fraction", "speed_change_reverse_fraction"):
             value = require_nonnegative(f"{name}.{key}", getattr(self, key))
             if value > 1.0:

@@ -68,8 +68,10 @@ FIELDS: dict[str, tuple[str, tuple, str, str]] = {
     "fz_peak": ("float32", (), "N", "peak |F_z| of the leak's tangential force over the trace, from the "
                                     "simulator's truth output (0 without a leak)"),
     "other_fz_peak": ("float32", (), "N", "peak |F_z| of joints and deposits over the trace (truth output)"),
-    "confounder_size": ("float32", (), "m", "axial length of the joint bead or deposit (NaN otherwise)"),
-    "confounder_load": ("float32", (), "N", "peak normal force of the joint bead or deposit (NaN otherwise)"),
+    "confounder_size": ("float32", (), "m", "axial length of the joint bead or deposit, or of the joint a leak "
+                                            "sits at (NaN otherwise)"),
+    "confounder_load": ("float32", (), "N", "peak normal force of the joint bead or deposit, or of the joint a "
+                                            "leak sits at (NaN otherwise)"),
 }
 
 
@@ -110,12 +112,15 @@ def draw_batch(params: SimulatorParams, sampling: SamplingParams, n: int, rng: n
         section=draw_section_physics(sc, rng, n, params.contact.friction_coefficient),
     )
     out.update(draw_profiles(sampling.profiles, sampling.speed_range, n, steps, rng))
+    if sampling.leaks_at_joints:  # drawn after everything else: the other draws stay as they were
+        out.update(at_joint=rng.uniform(size=n) < sc.leak_at_joint_fraction,
+                   joint_offset=rng.uniform(-0.5, 0.5, n), joint_phi=rng.uniform(0.0, 2.0 * math.pi, n))
     return out
 
 
 def _scenario(draw: dict, i: int, feature: np.ndarray | None) -> Scenario:
     drum = LumpedDrum(**{name: draw["drum"][i:i + 1, j] for j, name in enumerate(LUMPED_FIELDS)})
-    features = np.zeros((1, 8)) if feature is None else feature[None, :]
+    features = np.zeros((1, 8)) if feature is None else np.atleast_2d(feature)
     return Scenario(features=features, joint_positions=np.zeros(0), pressure=float(draw["pressure"][i]),
                     drum=drum, noise_key=int(draw["noise_key"][i]),
                     vibration_phase=float(draw["vibration_phase"][i]), section_length=SECTION_LENGTH,
@@ -140,7 +145,8 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
     Returns
     -------
     dict
-        Every field of ``FIELDS``, and ``feature_position`` (m),
+        Every field of ``FIELDS``, and ``feature_position`` (m), ``joint_position`` (m, the
+        joint a leak sits at; NaN for the others),
         ``position`` (n, L) (m), ``truth`` (n, L, 2) (N), the signed speed ``commands``
         (n, steps) (m/s), the ``start_speed`` (m/s) and the ``preroll`` (samples), which are not stored but let tests
         check the labels against the simulator.
@@ -180,12 +186,22 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
                                                                              d["deposit_size"], nan))
     confounder_load = np.where(kind == KIND_JOINT, d["joint_load"], np.where(kind == KIND_DEPOSIT,
                                                                              d["deposit_load"], nan))
+    # Leaks at a joint (sampling.leaks_at_joints): the joint's bead is centred within half
+    # its length of the leak, as in the environment (leakgym.scenario.draw_scenario).
+    at_joint = d["at_joint"] & (kind == KIND_LEAK) if "at_joint" in d else np.zeros(n, dtype=bool)
+    joint_position = np.full(n, np.nan)
+    confounder_size = np.where(at_joint, d["joint_size"], confounder_size)
+    confounder_load = np.where(at_joint, d["joint_load"], confounder_load)
     scenarios = []
     for i in range(n):
         k = int(kind[i])
         if k == KIND_LEAK:
             row = feature_row(FEATURE_LEAK, x_feature[i], d["phi"][i], d["diameter"][i], d["pressure"][i],
                               band, approach)
+            if at_joint[i]:
+                joint_position[i] = x_feature[i] + d["joint_offset"][i] * d["joint_size"][i]  # size: bead length
+                row = np.stack([row, feature_row(FEATURE_JOINT, joint_position[i], d["joint_phi"][i],
+                                                 d["joint_size"][i], d["joint_load"][i], band, approach)])
         elif k in (KIND_JOINT, KIND_DEPOSIT):
             row = feature_row(FEATURE_JOINT if k == KIND_JOINT else FEATURE_DEPOSIT, x_feature[i], d["phi"][i],
                               confounder_size[i], confounder_load[i], band, approach)
@@ -224,6 +240,7 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
         other_fz_peak=np.abs(truth[..., 1]).max(axis=1).astype(np.float32),
         confounder_size=confounder_size.astype(np.float32), confounder_load=confounder_load.astype(np.float32),
         feature_position=np.where(has_feature, x_feature, np.nan), position=kin[..., 0], truth=truth,
+        joint_position=joint_position,
         commands=np.where(changing[:, None] & (np.arange(steps)[None, :] >= change_step[:, None]),
                           new_speed[:, None], commands), start_speed=speed, preroll=preroll,
     )
