@@ -45,7 +45,9 @@ def test_dataset_classifier_evaluate_end_to_end(tmp_path):
     test = metrics["splits"]["test"]["methods"]["leaknet"]
     assert 0.0 <= test["roc_auc"] <= 1.0 and set(test["detection_rate_at_false_positive_rate"]) == {"0.1", "0.01",
                                                                                                      "0.001"}
-    assert {"mae_deg", "rmse_deg"} <= set(test["phi"]["all"]) and len(test["phi"]["by_diameter_mm"]) == 6
+    assert {"mae_deg", "rmse_deg"} <= set(test["phi"]["all"])
+    # Diameter bins start at the data's smallest leak (v1: 0.5-3 mm).
+    assert [b["range"] for b in test["phi"]["by_diameter_mm"]] == [[0.5, 1.0], [1.0, 1.5], [1.5, 2.0], [2.0, 3.0]]
     assert "false_positive_rate_deposit" in test["at_threshold"] and "log_rmse" in test["fz"]["all"]
     assert test["false_alarms_per_km"] == metrics["false_alarms_per_km"]["leaknet"]["false_alarms_per_km"]
     assert metrics["false_alarms_per_km"]["leaknet"]["km"] >= 0.02

@@ -46,7 +46,7 @@ FIXED_RATES = (0.1, 0.01, 0.001)
 DIAMETER_BINS_MM = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 PRESSURE_BINS_BAR = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
 # Edges the data's ranges are cut at (bin_edges): the diameter bins start at its smallest leak.
-DIAMETER_CUTS_MM = (0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+DIAMETER_CUTS_MM = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 PRESSURE_CUTS_BAR = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
 # Idealised split: bins of the Cramer-Rao bound on phi (deg); the target bins are 0.5-5 deg.
 BOUND_BINS_DEG = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 180.0)

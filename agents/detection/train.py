@@ -296,7 +296,8 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
 
         # The filter calibrated on the training split's simulation; the checkpoint stores its
         # settings so that TorchDetector rebuilds it and computes the same inputs online.
-        inputs = MatchedFilterInputs(dataset.config.split_params(tc.train_split)[0], window)
+        inputs = MatchedFilterInputs(dataset.config.split_params(tc.train_split)[0], window,
+                                     config.model.mf_calibration_samples)
         train.attach_matched_filter(inputs)
         val.attach_matched_filter(inputs)
         mf_spec = inputs.spec()

@@ -47,19 +47,23 @@ class MatchedFilterInputs:
     params : SimulatorParams
         The simulation the filter is calibrated for (the training data's).
     window_samples : int
+    calibration_samples : int
+        Leak-free samples per speed bin of the filter's calibration.
     """
 
-    def __init__(self, params: SimulatorParams, window_samples: int) -> None:
+    def __init__(self, params: SimulatorParams, window_samples: int, calibration_samples: int = 60_000) -> None:
         from ..detectors import MatchedFilterDetector
 
         self.params = params
         self.window_samples = int(window_samples)
-        self.detector = MatchedFilterDetector(params, window_samples=self.window_samples)
+        self.calibration_samples = int(calibration_samples)
+        self.detector = MatchedFilterDetector(params, window_samples=self.window_samples,
+                                              calibration_samples=self.calibration_samples)
 
     def spec(self) -> dict[str, Any]:
         """What a checkpoint stores to rebuild the same inputs (:meth:`from_spec`)."""
         return {"params": to_dict(self.params), "window_samples": self.window_samples,
-                "features": list(MF_FEATURES)}
+                "calibration_samples": self.calibration_samples, "features": list(MF_FEATURES)}
 
     @classmethod
     def from_spec(cls, spec: Mapping[str, Any]) -> "MatchedFilterInputs":
@@ -67,7 +71,7 @@ class MatchedFilterInputs:
             raise ValueError(f"matched-filter inputs {spec.get('features')} differ from this version's "
                              f"{list(MF_FEATURES)}")
         return cls(from_dict(SimulatorParams, spec["params"], prefix="matched_filter.params."),
-                   int(spec["window_samples"]))
+                   int(spec["window_samples"]), int(spec.get("calibration_samples", 60_000)))
 
     def __call__(self, forces, speed) -> np.ndarray:
         """Inputs ``(N, N_MF)`` float32 for ``forces`` (N, W, 2) N and ``speed`` (N, W) m/s."""

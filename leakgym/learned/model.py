@@ -120,6 +120,9 @@ class ModelParams:
         Read the matched filter's per-window outputs (:mod:`.mf_inputs`) as well and learn
         the correction to them (see "Matched-filter inputs" in the module docstring). False
         keeps the architecture (and every checkpoint) of the model without them.
+    mf_calibration_samples : int
+        Leak-free samples per speed bin that the inputs' matched filter is calibrated on
+        (``MatchedFilterDetector.calibration_samples``).
     """
 
     channels: tuple[int, ...] = (24, 32, 48)
@@ -130,6 +133,7 @@ class ModelParams:
     template_taps: int = 25
     template_speed_range: tuple[float, float] = (0.1, 1.3)
     mf_inputs: bool = False
+    mf_calibration_samples: int = 60_000
 
     def __post_init__(self) -> None:
         n = len(self.channels)
@@ -156,6 +160,7 @@ class ModelParams:
                               f"{list(self.template_speed_range)}")
         if not isinstance(self.mf_inputs, bool):
             raise ConfigError(f"ModelParams.mf_inputs must be true or false, got {self.mf_inputs!r}")
+        require_int("ModelParams.mf_calibration_samples", self.mf_calibration_samples, minimum=1)
 
 
 def conv_length(window: int, params: ModelParams) -> int:
