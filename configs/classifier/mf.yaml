@@ -18,7 +18,7 @@ training:
   warmup_fraction: 0.03
   weight_decay: 0.0001
   patience: 5
-  positive_lag_range: [8, 72]
+  positive_lag_range: [40, 88]        # inside the matched filter's wide lag search (32-95), so its inputs fit the call
   out_of_band_fraction: 0.3          # leak calls outside the band, trained as "not here"
   threshold_false_alarm_rate: 0.001   # per window, on every call of the validation negatives
   time_limit_s: 1170                  # no epoch that would end past 19.5 min
