@@ -276,6 +276,7 @@ def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
     lag = np.rint(ev["event_sample"] - ev["call"] * split.stride).astype(np.int64)
     true_lag = np.asarray(split["event_sample"][rows], dtype=np.int64) - ev["call"] * split.stride
     keep = (true_lag >= 0) & (true_lag < window) & np.asarray(split["leak"][rows])
+    keep &= ~np.isfinite(np.asarray(split["confounder_size"][rows]))  # the bound models a leak alone, not at a joint
     rows, true_lag = rows[keep], true_lag[keep]
     phi = np.asarray(split["phi"][rows], dtype=np.float64)
     bound = leak_fisher(params, phi, np.asarray(split["fz_peak"][rows], dtype=np.float64),

@@ -38,7 +38,8 @@ splits:
   # against the Cramer-Rao bound).
   ideal:
     traces: 8000
-    sampling: {leak_fraction: 1.0, profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
+    sampling: {leak_fraction: 1.0, leaks_at_joints: false,  # the bound models the leak alone
+               profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator:
       noise: {roughness: false, vibration: false, drift: false}
       sensor: {fsr_effects: false}
