@@ -9,7 +9,11 @@ torch thread counts, batches of ``--batch`` windows; the best is reported), read
 ``RUN/eval/metrics.json`` (from ``train.py evaluate-detector``), and, if given, the
 idealised run's ``eval/metrics.json`` (efficiency against the Cramér-Rao bound), and prints
 one table of measured value, target and verdict. The targets are held here, not in timed
-tests: wall times depend on the machine and its load, which is printed.
+tests: wall times depend on the machine and its load, which is printed. It also writes the
+README's detection table (LeakNet against the matched filter, phi MAE by diameter bin from
+the data's smallest leak, by speed and by pressure bin, and the white-noise RMSE against the
+Cramér-Rao bound per bin of the bound) as markdown to ``RUN/eval/detection_table.md``
+(``leakgym_agents.detection.report``).
 """
 
 from __future__ import annotations
