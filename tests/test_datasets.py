@@ -48,7 +48,8 @@ CONSTANT = {"constant": 1.0, "jitter": 0.0, "accelerate": 0.0, "stop": 0.0, "rev
 
 @pytest.fixture(scope="module")
 def batch():
-    config = dataset_config(TINY, sampling={"profiles": CONSTANT})
+    # No leaks at joints here (each trace holds one feature): test_leaks_at_joints_... covers them.
+    config = dataset_config(TINY, sampling={"profiles": CONSTANT, "leaks_at_joints": False})
     params, sampling = config.split_params("train")
     return config, params, simulate_batch(params, sampling, config, 96, np.random.default_rng(3))
 
