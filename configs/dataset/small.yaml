@@ -19,6 +19,7 @@ sampling:
   # Speed profiles of every trace (any kind): a speed policy jitters, accelerates at the drive's
   # limit, stops and reverses (leakgym/datasets/profiles.py); weights of the families.
   profiles: {constant: 0.4, jitter: 0.3, accelerate: 0.1, stop: 0.1, reversal: 0.1}
+  leaks_at_joints: true    # scenario.leak_at_joint_fraction (v1: 30 %) of the leaks sit on a joint's bead
 splits:
   train: 40000
   val: 6000
@@ -37,7 +38,8 @@ splits:
   # against the Cramer-Rao bound).
   ideal:
     traces: 3000
-    sampling: {leak_fraction: 1.0, profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
+    sampling: {leak_fraction: 1.0, leaks_at_joints: false,  # the bound models the leak alone
+               profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator:
       noise: {roughness: false, vibration: false, drift: false}
       sensor: {fsr_effects: false}

@@ -49,6 +49,11 @@ class SamplingParams:
         The speed-profile families every trace (any kind) draws from: constant speed, command
         jitter, accelerations, stops, reversals (:mod:`.profiles`). The default is constant
         speeds only, as before.
+    leaks_at_joints : bool
+        Put the share ``scenario.leak_at_joint_fraction`` of the leak traces at a joint, as the
+        environment places its leaks: the trace then also holds a joint bead centred within
+        half its length of the leak (``confounder_size`` and ``confounder_load`` give the
+        bead). False (the default, the datasets made before): no leak sits at a joint.
     """
 
     leak_fraction: float = checked(0.5, FRACTION)
@@ -60,6 +65,7 @@ class SamplingParams:
     speed_change_weight: float = checked(0.2, NONNEGATIVE)
     speed_change_reverse_fraction: float = checked(0.3, FRACTION)
     profiles: SpeedProfileParams = field(default_factory=SpeedProfileParams)
+    leaks_at_joints: bool = False
 
     def __post_init__(self) -> None:
         validate(self)
