@@ -4,8 +4,10 @@
 # Residual PPO over the hand-written heuristic (agents/speed/residual.py): the action is a
 # correction added to the heuristic's command, starting at zero. Env-steps are decisions of
 # PipeInspection-v1 (0.06 s each: 3 control steps); every key is checked.
-# Found with: benchmarks/sweep_decision_period.py (decision period), then an 8-trial Optuna
-# search: python train.py sweep --config configs/sweep/ppo_search.yaml (benchmarks/README_policy.md).
+# Found with: benchmarks/sweep_decision_period.py (decision period) and the runs in
+# benchmarks/README_policy.md (hyperparameters). An 8-trial Optuna search
+# (python train.py sweep --config configs/sweep/ppo_search.yaml) was run on v1; its best trial
+# did not hold up on held-out sections, so these values stay (README_policy.md, section 0).
 leakgym/PipeInspection-v1:
   algo: ppo
   n_envs: 32
@@ -21,14 +23,14 @@ leakgym/PipeInspection-v1:
   env_kwargs:
     detector: matched_filter      # or a classifier checkpoint: runs/classifier/best.pt
   residual: true
-  learning_rate: 2.65e-4         # Optuna search (configs/sweep/ppo_search.yaml), best of 8 trials
+  learning_rate: 3.0e-4
   n_steps: 256
   batch_size: 2048
   n_epochs: 5
-  gamma: 0.9971                 # search; 0.995 per 0.1 s: a discount horizon of about 20 s
-  gae_lambda: 0.939              # search
+  gamma: 0.994                  # 0.99 per 0.1 s: a discount horizon of about 10 s
+  gae_lambda: 0.95
   clip_range: 0.2
-  ent_coef: 8.66e-4              # search
+  ent_coef: 0.0
   eval_freq: 100000
   n_eval_episodes: 32
   save_freq: 200000

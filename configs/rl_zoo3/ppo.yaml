@@ -16,14 +16,14 @@ leakgym/PipeInspection-v1:
     clip_reward: 10.0
   env_kwargs:
     detector: matched_filter
-  learning_rate: 0.000265
+  learning_rate: 0.0003
   n_steps: 256
   batch_size: 2048
   n_epochs: 5
-  gamma: 0.9971
-  gae_lambda: 0.939
+  gamma: 0.994
+  gae_lambda: 0.95
   clip_range: 0.2
-  ent_coef: 0.000866
+  ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
   target_kl: null
