@@ -356,7 +356,14 @@ def output_lock(path: str | os.PathLike, command: str = "") -> Iterator[Path]:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
+            # The holder writes its record just after taking the lock: give it a moment,
+            # so the message can name it.
             other = read_owner(lock)
+            for _ in range(50):
+                if other is not None:
+                    break
+                time.sleep(0.02)
+                other = read_owner(lock)
             raise OutputBusyError(errno.EBUSY, f"{os.fspath(path)!r} is being written by another run "
                                                f"({describe_owner(other)}"
                                                f"{', ' + other['command'] if other and other.get('command') else ''}"
