@@ -269,7 +269,6 @@ def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
     """phi error against the Cramér-Rao bound of the window each trace's strongest call saw."""
     from leakgym.estimation.crb import efficiency_by_snr, leak_fisher
 
-    lag = np.rint(ev["event_sample"] - ev["call"] * split.stride).astype(np.int64)
     true_lag = np.asarray(split["event_sample"][rows], dtype=np.int64) - ev["call"] * split.stride
     keep = (true_lag >= 0) & (true_lag < window) & np.asarray(split["leak"][rows])
     keep &= ~np.isfinite(np.asarray(split["confounder_size"][rows]))  # the bound models a leak alone, not at a joint

@@ -125,7 +125,6 @@ def command_schedule(draw: dict, speed: np.ndarray, steps: int, first_step: int,
     max_speed : float
         ``robot.max_speed``: commands are held to ``[-max_speed, max_speed]``.
     """
-    n = speed.size
     k = np.arange(steps)[None, :]
     profile = draw["profile"][:, None]
     normals = draw["jitter_normals"]
