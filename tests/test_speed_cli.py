@@ -81,7 +81,10 @@ def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
     proc = subprocess.Popen([sys.executable, "train.py", "policy", "--config", os.fspath(TINY), "--out",
                              os.fspath(out), "--no-progress", "--set", "n_timesteps=100000000",
                              "--set", "eval_freq=0", "--set", "save_freq=0"],
-                            cwd=ROOT, stdout=logs["stdout"], stderr=logs["stderr"], text=True, env=_env())
+                            cwd=ROOT, stdout=logs["stdout"], stderr=logs["stderr"], text=True, env=_env(),
+                            # A terminal's Ctrl-C reaches a process whose SIGINT is at its default;
+                            # under a background launcher (nohup, &) it starts ignored.
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 300  # a cold start compiles the kernels first
         # Wait until PPO has logged its first update, then interrupt.
