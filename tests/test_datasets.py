@@ -353,3 +353,29 @@ def test_leaks_at_joints_take_the_env_share_and_leave_the_other_traces_as_they_w
     # The leak itself is unchanged; only the bead's force is added to its traces.
     assert np.array_equal(on["fz_peak"][at], off["fz_peak"][at])
     assert not np.array_equal(on["forces"][at], off["forces"][at])
+
+
+def test_noise_scale_range_scales_each_batch_and_keeps_the_draws(tmp_path):
+    # Batches of 40 traces: three batches, three noise factors; the draws (labels) stay those of
+    # the split without randomisation, and a batch's forces equal those of a fixed-scale split.
+    plain = tiny({"train": 120}, batch_size=40)
+    randomised = tiny({"train": {"traces": 120, "noise_scale_range": [0.5, 2.0]}}, batch_size=40)
+    generate_dataset(plain, tmp_path / "plain", seed=5, progress=False)
+    generate_dataset(randomised, tmp_path / "rand", seed=5, progress=False)
+    a, b = load_dataset(tmp_path / "plain").split("train"), load_dataset(tmp_path / "rand").split("train")
+    for name in ("kind", "phi", "diameter", "speed", "pressure"):  # (fz_peak feels the roughness)
+        np.testing.assert_array_equal(np.asarray(a[name]), np.asarray(b[name]))
+    scales = json.loads((tmp_path / "rand" / "manifest.json").read_text())["splits"]["train"]["batch_noise_scales"]
+    assert len(scales) == 3 and all(0.5 <= s <= 2.0 for s in scales) and len(set(scales)) == 3
+    second = tiny({"train": {"traces": 120, "noise_scale": scales[1]}}, batch_size=40)
+    generate_dataset(second, tmp_path / "fixed", seed=5, progress=False)
+    fixed = load_dataset(tmp_path / "fixed").split("train")
+    rows = slice(40, 80)
+    np.testing.assert_array_equal(np.asarray(fixed["forces"][rows]), np.asarray(b["forces"][rows]))
+    assert not np.array_equal(np.asarray(a["forces"][rows]), np.asarray(b["forces"][rows]))
+    # The manifest's config rebuilds the same config; both settings at once are refused.
+    assert dataset_config(json.loads(json.dumps(randomised.to_dict()))) == randomised
+    with pytest.raises(ConfigError, match="noise_scale_range"):
+        tiny({"train": {"traces": 10, "noise_scale": 2.0, "noise_scale_range": [0.5, 2.0]}})
+    with pytest.raises(ConfigError, match="noise_scale_range"):
+        tiny({"train": {"traces": 10, "noise_scale_range": [2.0, 0.5]}})

@@ -21,8 +21,10 @@ sampling:
   profiles: {constant: 0.4, jitter: 0.3, accelerate: 0.1, stop: 0.1, reversal: 0.1}
   leaks_at_joints: true    # scenario.leak_at_joint_fraction (v1: 30 %) of the leaks sit on a joint's bead
 splits:
-  train: 160000
-  val: 16000
+  # Domain randomisation of the noise: each batch of 4096 traces scales every noise source by
+  # a factor drawn log-uniform in [0.6, 1.6] (the OOD split's 2x stays outside it).
+  train: {traces: 160000, noise_scale_range: [0.6, 1.6]}
+  val: {traces: 16000, noise_scale_range: [0.6, 1.6]}
   # Constant speeds only, as the earlier datasets' test split (comparable figures); the policy
   # split below holds the policy-driven speeds.
   test:

@@ -92,6 +92,10 @@ class SplitSpec:
         Number of traces.
     noise_scale : float
         Every pipe and sensor noise magnitude times this (``NoiseParams.scaled``).
+    noise_scale_range : (float, float), optional
+        Domain randomisation of the noise: each batch of ``batch_size`` traces draws its own
+        factor, log-uniform in this range, on its own random stream (so the traces' draws are
+        those of a split without it). Replaces ``noise_scale``; default: one factor.
     sampling : mapping
         Overrides of the dataset's ``sampling`` keys.
     simulator : mapping
@@ -100,11 +104,15 @@ class SplitSpec:
 
     traces: int = checked(check=integer(minimum=1))
     noise_scale: float = checked(1.0, NONNEGATIVE)
+    noise_scale_range: tuple[float, float] | None = checked(None, interval(positive=True, optional=True))
     sampling: Mapping[str, Any] = checked(default_factory=dict, check=MAPPING)
     simulator: Mapping[str, Any] = checked(default_factory=dict, check=MAPPING)
 
     def __post_init__(self) -> None:
         validate(self)
+        if self.noise_scale_range is not None and self.noise_scale != 1.0:
+            raise ConfigError(f"SplitSpec: give noise_scale or noise_scale_range, not both "
+                              f"(got {self.noise_scale!r} and {list(self.noise_scale_range)!r})")
 
 
 @dataclass(frozen=True)
@@ -206,6 +214,8 @@ class DatasetConfig:
             "preroll_samples": self.preroll_samples, "batch_size": self.batch_size,
             "simulator": _plain(self.simulator), "sampling": to_dict(self.sampling),
             "splits": {name: {"traces": s.traces, "noise_scale": s.noise_scale,
+                              **({} if s.noise_scale_range is None else
+                                 {"noise_scale_range": list(s.noise_scale_range)}),
                               "sampling": _plain(s.sampling), "simulator": _plain(s.simulator)}
                        for name, s in self.splits.items()},
         }

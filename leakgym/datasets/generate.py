@@ -26,6 +26,8 @@ read back from the simulator's own kinematics output (the sample whose position 
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import os
 import time
@@ -78,6 +80,15 @@ FIELDS: dict[str, tuple[str, tuple, str, str]] = {
 def _batch_rng(seed: int, split: str, batch: int) -> np.random.Generator:
     """Independent stream per (seed, split, batch): a split's bytes do not depend on the others."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(zlib.crc32(split.encode()), batch)))
+
+
+def batch_noise_scales(bounds, seed: int, split: str, batches: int) -> np.ndarray | None:
+    """Each batch's noise factor, log-uniform in ``bounds`` (None: no randomisation), drawn on a
+    stream of its own so the batches' trace draws stay those of ``_batch_rng``."""
+    if bounds is None:
+        return None
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(zlib.crc32(split.encode()), batches, 1)))
+    return np.exp(rng.uniform(np.log(bounds[0]), np.log(bounds[1]), batches))
 
 
 def _uniform(rng: np.random.Generator, bounds, n: int) -> np.ndarray:
@@ -305,7 +316,9 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
                                                 "description": description}
                 sizes = [min(config.batch_size, spec.traces - start) for start in range(0, spec.traces,
                                                                                          config.batch_size)]
-                tasks = [(params, sampling, config, n, seed, split, batch) for batch, n in enumerate(sizes)]
+                scales = batch_noise_scales(spec.noise_scale_range, seed, split, len(sizes))
+                tasks = [(params if scales is None else dataclasses.replace(params, noise=params.noise.scaled(scales[b])),
+                          sampling, config, n, seed, split, b) for b, n in enumerate(sizes)]
                 written = 0
                 bar.set_postfix_str(split)
                 # Batches are independent streams (_batch_rng), so they may run anywhere in any
@@ -340,6 +353,7 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
                 "layout": {"window_samples": config.window_samples, "stride": params.timing.samples_per_control_step,
                            "calls": config.calls_per_trace, "trace_samples": length},
                 "simulator": to_dict(params),
+                **({} if scales is None else {"batch_noise_scales": [float(x) for x in scales]}),
             }
         any_params = config.simulator_params(None)
         manifest["layout"] = {"window_samples": config.window_samples, "calls": config.calls_per_trace,
