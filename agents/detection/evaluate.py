@@ -51,6 +51,9 @@ PRESSURE_CUTS_BAR = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
 # Idealised split: bins of the Cramer-Rao bound on phi (deg); the target bins are 0.5-5 deg.
 BOUND_BINS_DEG = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 180.0)
 SUBSET = {"min_diameter_mm": 2.0, "min_pressure_bar": 2.0}
+# The speed and pressure bins again over the leaks from this diameter up, where the diameter
+# bins' targets start (below it both detectors are near chance, and the bins measure luck).
+BINNED_FROM_DIAMETER_MM = 1.5
 
 
 @dataclass(frozen=True)
@@ -182,6 +185,7 @@ def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
     abs_speed = np.abs(np.asarray(split["speed"][rows][:, 0], dtype=np.float64))
     subset = leak & (diameter_mm >= SUBSET["min_diameter_mm"]) & (pressure_bar >= SUBSET["min_pressure_bar"])
     err = angle_error(ev["phi"], np.asarray(split["phi"][rows], dtype=np.float64))
+    large = leak & (diameter_mm >= BINNED_FROM_DIAMETER_MM)
     fpr, tpr, _ = roc_curve(pos, neg)
     rates = {}
     for rate in FIXED_RATES:
@@ -203,7 +207,10 @@ def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
         "phi": {"all": error_summary(err[leak]),
                 "by_diameter_mm": _binned_phi(err[leak], diameter_mm[leak], diameter_edges),
                 "by_pressure_bar": _binned_phi(err[leak], pressure_bar[leak], pressure_edges),
-                "by_speed_m_s": _binned_phi(err[leak], abs_speed[leak], speed_edges.round(4))},
+                "by_speed_m_s": _binned_phi(err[leak], abs_speed[leak], speed_edges.round(4)),
+                "from_diameter": {"min_diameter_mm": BINNED_FROM_DIAMETER_MM,
+                                  "by_speed_m_s": _binned_phi(err[large], abs_speed[large], speed_edges.round(4)),
+                                  "by_pressure_bar": _binned_phi(err[large], pressure_bar[large], pressure_edges)}},
         "fz": {"all": _size_errors(ev["size"][leak], fz[leak]), "subset": _size_errors(ev["size"][subset], fz[subset])},
         "position_error_m": {"mae": float(np.mean(position_error[leak])) if leak.any() else float("nan"),
                              "median": float(np.median(position_error[leak])) if leak.any() else float("nan")},

@@ -60,6 +60,15 @@ def detection_table(metrics: Mapping[str, Any], inference_rate: float | None = N
                 if mb["n"]:
                     add(f"phi MAE, {name} {_range(mb['range'], unit)} (n {mb['n']})",
                         _pair(mb["mae_deg"], bb.get("mae_deg"), 2, "°", higher_better=False))
+        large_m, large_f = m["phi"].get("from_diameter"), f.get("phi", {}).get("from_diameter", {})
+        if large_m:
+            low = f"{large_m['min_diameter_mm']:g} mm"
+            for key, unit, name in (("by_speed_m_s", "m/s", "speed"), ("by_pressure_bar", "bar", "pressure")):
+                fb = large_f.get(key, [{}] * len(large_m[key]))
+                for mb, bb in zip(large_m[key], fb):
+                    if mb["n"]:
+                        add(f"phi MAE, leaks >= {low}, {name} {_range(mb['range'], unit)} (n {mb['n']})",
+                            _pair(mb["mae_deg"], bb.get("mae_deg"), 2, "°", higher_better=False))
         interval = m.get("phi_interval_90")
         if interval:
             cov = [f"{_range(b['range'], 'mm')}: {b['coverage']:.3f}" for b in interval["by_diameter_mm"] if b["n"]]

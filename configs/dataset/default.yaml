@@ -22,9 +22,9 @@ sampling:
   leaks_at_joints: true    # scenario.leak_at_joint_fraction (v1: 30 %) of the leaks sit on a joint's bead
 splits:
   # Domain randomisation of the noise: each batch of 4096 traces scales every noise source by
-  # a factor drawn log-uniform in [0.6, 1.6] (the OOD split's 2x stays outside it).
-  train: {traces: 160000, noise_scale_range: [0.6, 1.6]}
-  val: {traces: 16000, noise_scale_range: [0.6, 1.6]}
+  # a factor drawn log-uniform in [0.5, 2.2].
+  train: {traces: 160000, noise_scale_range: [0.5, 2.2]}
+  val: {traces: 16000, noise_scale_range: [0.5, 2.2]}
   # Constant speeds only, as the earlier datasets' test split (comparable figures); the policy
   # split below holds the policy-driven speeds.
   test:
