@@ -1,5 +1,10 @@
-# OOD ablation (benchmarks/ood_ablation.sh): the default dataset's sampling, with the OOD
-# split's three shifts (speeds 1.1-1.3 m/s, noise 2x, drum spread 4x) one at a time and together.
+# OOD ablation: the default dataset's sampling, with the OOD split's three shifts (speeds
+# 1.1-1.3 m/s, noise 2x, drum spread 4x) one at a time and together, 8000 traces each:
+#   python train.py dataset --config benchmarks/configs/ood_ablation.yaml --out data/ood_ablation
+#   python train.py evaluate-detector --checkpoint leakgym/pretrained/leaknet.pt --data data/ood_ablation \
+#       --out runs/ood_ablation --splits in_dist,ood_speed,ood_noise,ood_drum,ood --crb-traces 0 \
+#       --km-distance 0 --baselines matched_filter --no-plots
+# Figures: benchmarks/results/final_v1/ood_ablation.json.
 env_version: v1
 window_samples: 128
 calls_per_trace: 7

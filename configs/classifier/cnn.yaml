@@ -1,5 +1,5 @@
-# LeakNet reading the matched filter's outputs (model.mf_inputs), on data/default
-# (python train.py classifier --config THIS --data data/default --out runs/mf).
+# LeakNet from the forces alone, without the matched filter's inputs (the default before
+# 2026-12-15; python train.py classifier --config THIS --data data/default --out runs/cnn).
 seed: 0
 threads: 2                 # the reference machine has 2 cores
 tensorboard: true          # used only if the tensorboard package is installed
@@ -10,7 +10,6 @@ model:
   hidden: 96
   templates: 8             # anchor speeds of the linear angle path's templates
   template_taps: 25        # template length, decimated samples (4 sensor samples each)
-  mf_inputs: true          # + the GLRT matched filter's score, angle, force and lag per window (learned correction)
 training:
   epochs: 30
   batch_size: 512
@@ -18,7 +17,7 @@ training:
   warmup_fraction: 0.03
   weight_decay: 0.0001
   patience: 5
-  positive_lag_range: [40, 88]        # inside the matched filter's wide lag search (32-95), so its inputs fit the call
+  positive_lag_range: [8, 72]
   out_of_band_fraction: 0.3          # leak calls outside the band, trained as "not here"
   threshold_false_alarm_rate: 0.001   # per window, on every call of the validation negatives
   time_limit_s: 1170                  # no epoch that would end past 19.5 min
