@@ -82,8 +82,14 @@ def sensor_pair(theta, psi, gain1_sin, gain1_cos, gain2_sin, gain2_cos):
 
     .. math:: y_j = k r (c_\\psi s_\\theta s_{a_j} - s_\\psi c_{a_j})
     """
-    w = np.cos(psi) * np.sin(theta)
-    x = -np.sin(psi)
+    return sensor_pair_trig(np.sin(theta), np.sin(psi), np.cos(psi), gain1_sin, gain1_cos, gain2_sin, gain2_cos)
+
+
+@register_jitable
+def sensor_pair_trig(st, sp, cp, gain1_sin, gain1_cos, gain2_sin, gain2_cos):
+    """``sensor_pair`` given ``sin theta, sin psi, cos psi`` (the integrator reuses them)."""
+    w = cp * st
+    x = -sp
     return gain1_sin * w + gain1_cos * x, gain2_sin * w + gain2_cos * x
 
 

@@ -27,12 +27,15 @@ from . import drum_params as dp
 from . import model_params as mp
 from .contact import (bump_normal_force, dwell_seal_efficiency, friction_sign, leak_normal_force,
                       leak_suction_area, presliding_update)
-from .drum import drum_acceleration_trig, leak_torque_trig, sensor_pair
+from .drum import drum_acceleration_trig, leak_torque_trig, sensor_pair_trig
 from .envelope import contact_fraction, end_stop_torque, slack_spring_torque
-from .noise import (counter_normals, fsr_reading, fsr_reading_v1, hysteresis_update, roughness_intensity,
-                    spatial_ou_decay, stick_slip_intensity)
+from .noise import (calibrated_fsr_reading_v1, counter_normals, fsr_calibration, fsr_reading, hysteresis_update,
+                    roughness_intensity, spatial_ou_decay, stick_slip_intensity)
 
 _jit = numba.njit(cache=True)
+# Helpers of the substep loop, inlined by numba: LLVM leaves calls with this many arguments
+# (each array is a dozen) out of line, and the calls cost more than the arithmetic.
+_inline = numba.njit(cache=True, inline="always")
 
 # Columns of the per-detector robot/noise state. The v1 effects add the Dahl presliding
 # state, the FSR hysteresis states and the sensors' last total forces. With the spatial
@@ -145,7 +148,7 @@ def _wall_fraction(th, ps, model):
     return 1.0
 
 
-@_jit
+@_inline
 def _stage_torque(features, first, last, position, speed, sign, mu, seal_time, lever, noise_x, noise_y,
                   th, thd, ps, psd, st, ct, sp, cp, model, p):
     """External torque of Eq. 12 at one RK4 stage: noise, wall features (Eq. 7) and the
@@ -172,13 +175,13 @@ def _stage_torque(features, first, last, position, speed, sign, mu, seal_time, l
     return tx, ty
 
 
-@_jit
-def _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, sign, mu, seal_time, lever,
+@_inline
+def _rk4_substep(th, thd, ps, psd, st, ct, sp, cp, s, v, h, features, first, last, sign, mu, seal_time, lever,
                  noise_x, noise_y, model, p):
-    """One classic RK4 step of Eq. 12; the contact torque moves with the robot within it, and
-    the state-dependent (envelope) torques follow the stage states."""
+    """One classic RK4 step of Eq. 12 from ``(th, thd, ps, psd)``, with ``st, ct, sp, cp`` the
+    sines and cosines of ``th`` and ``ps``; the contact torque moves with the robot within it,
+    and the state-dependent (envelope) torques follow the stage states."""
     state_dependent = model[mp.M_STOP] > 0.0 or model[mp.M_SLACK] > 0.0 or model[mp.M_DETACH] > 0.0
-    st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
     tx, ty = _stage_torque(features, first, last, s, v, sign, mu, seal_time, lever, noise_x, noise_y,
                            th, thd, ps, psd, st, ct, sp, cp, model, p)
     k1a, k1b = _derivative(st, ct, sp, cp, thd, psd, tx, ty, p)
@@ -208,25 +211,38 @@ def _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, sign, mu, sea
             psd + h * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0)
 
 
-@_jit
-def _read_sensor(y, drift, white, hyst, previous, model):
+@_inline
+def _read_sensor(y, drift, white, hyst, previous, model, vp, slope):
     """One sensor's reading after Eq. 13: ``(reading, hysteresis state, total force)``.
 
-    v0's FSR model (``fsr_reading``) unless hysteresis or the nonlinear curve is on."""
+    v0's FSR model (``fsr_reading``) unless hysteresis or the nonlinear curve is on;
+    ``(vp, slope)`` is the FSR curve's ``fsr_calibration``."""
     if model[mp.M_HYST] > 0.0 or model[mp.M_NONLINEAR] > 0.0:
         preload = model[mp.M_PRELOAD]
         total = min(max(y + preload + drift, 0.0), model[mp.M_SATURATION])
         if model[mp.M_HYST] > 0.0:
             hyst = hysteresis_update(hyst, total, previous, model[mp.M_HYST_SCALE], model[mp.M_HYST_FLOOR])
         tare = preload  # the rest reading, tared in the middle of the loop (state 0)
-        reading, total = fsr_reading_v1(y, drift, white, preload, model[mp.M_SATURATION], model[mp.M_LSB],
-                                        model[mp.M_HYST], hyst, tare, model[mp.M_FSR_HALF], model[mp.M_FSR_EXP],
-                                        model[mp.M_NONLINEAR])
+        reading, total = calibrated_fsr_reading_v1(y, drift, white, preload, model[mp.M_SATURATION],
+                                                   model[mp.M_LSB], model[mp.M_HYST], hyst, tare,
+                                                   model[mp.M_FSR_HALF], model[mp.M_FSR_EXP], model[mp.M_NONLINEAR],
+                                                   vp, slope)
         return reading, hyst, total
     y = y + drift + white
     if model[mp.M_FSR] > 0.0:
         y = fsr_reading(y, model[mp.M_PRELOAD], model[mp.M_SATURATION], model[mp.M_LSB])
     return y, hyst, previous
+
+
+@_jit
+def _sign(q, v, dahl, first, last, v_eps):
+    """The friction sign: the Dahl state ``q``, else ``tanh(v / v_eps)`` when a feature is in
+    range ``first..last-1`` (with none it multiplies nothing, and is not computed)."""
+    if dahl:
+        return q
+    if first < last:
+        return friction_sign(v, v_eps)
+    return 0.0
 
 
 @_jit
@@ -252,6 +268,10 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
     q = robot[R_PRESLIDE]
     hyst_1, hyst_2 = robot[R_HYST_1], robot[R_HYST_2]
     force_1, force_2 = robot[R_FORCE_1], robot[R_FORCE_2]
+    fsr_vp, fsr_slope = fsr_calibration(model[mp.M_PRELOAD], model[mp.M_FSR_HALF], model[mp.M_FSR_EXP])
+    v_eps = model[mp.M_VEPS]
+    # sin/cos of the drum angles, carried from each substep to the sensors and the next substep.
+    st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
     # Travel bound over one sample, with slack for acceleration during it.
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
     for j in range(n_samples):
@@ -288,9 +308,10 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
         for _ in range(n_sub):
             # Speed loop: first-order lag towards the command, acceleration-limited.
             accel = min(max((target - v) / tau, -a_max), a_max)
-            sign = q if dahl else friction_sign(v, model[mp.M_VEPS])
-            th, thd, ps, psd = _rk4_substep(th, thd, ps, psd, s, v, h, features, first, last, sign, mu, seal_time,
-                                            lever, noise_x, noise_y, model, p)
+            sign = _sign(q, v, dahl, first, last, v_eps)
+            th, thd, ps, psd = _rk4_substep(th, thd, ps, psd, st, ct, sp, cp, s, v, h, features, first, last, sign,
+                                            mu, seal_time, lever, noise_x, noise_y, model, p)
+            st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
             phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
             if dahl:
                 q = presliding_update(q, v, h, model[mp.M_PRESLIDING])
@@ -300,8 +321,8 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
                 s = 0.0
                 v = max(v, 0.0)
         phase = phase % (2.0 * math.pi)
-        y1, y2 = sensor_pair(th, ps, p[dp.D_SENSOR1_SIN_GAIN], p[dp.D_SENSOR1_COS_GAIN],
-                             p[dp.D_SENSOR2_SIN_GAIN], p[dp.D_SENSOR2_COS_GAIN])  # Eq. 13
+        y1, y2 = sensor_pair_trig(st, sp, cp, p[dp.D_SENSOR1_SIN_GAIN], p[dp.D_SENSOR1_COS_GAIN],
+                                  p[dp.D_SENSOR2_SIN_GAIN], p[dp.D_SENSOR2_COS_GAIN])  # Eq. 13
         y1 *= gain_1  # the FSRs' part-to-part gain spread (1 unless drawn)
         y2 *= gain_2
         if model[mp.M_DRIFT_STEP] > 0.0:
@@ -314,10 +335,10 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             w1, w2 = counter_normals(key, c, _STREAM_WHITE)
             white_1 = model[mp.M_WHITE_STD] * w1
             white_2 = model[mp.M_WHITE_STD] * w2
-        y1, hyst_1, force_1 = _read_sensor(y1, drift_1, white_1, hyst_1, force_1, model)
-        y2, hyst_2, force_2 = _read_sensor(y2, drift_2, white_2, hyst_2, force_2, model)
+        y1, hyst_1, force_1 = _read_sensor(y1, drift_1, white_1, hyst_1, force_1, model, fsr_vp, fsr_slope)
+        y2, hyst_2, force_2 = _read_sensor(y2, drift_2, white_2, hyst_2, force_2, model, fsr_vp, fsr_slope)
         first, last = candidate_range(features, s, 0.0)
-        sign = q if dahl else friction_sign(v, model[mp.M_VEPS])
+        sign = _sign(q, v, dahl, first, last, v_eps)
         leak_fz, other_fz, _, _ = feature_forces(features, first, last, s, v, sign, mu, seal_time, model)
         if model[mp.M_DETACH] > 0.0:
             fraction = _wall_fraction(th, ps, model)

@@ -104,10 +104,25 @@ def fsr_curve(force, preload, half_force, exponent, nonlinear):
     output ``V = x / (1 + x)``, ``x = (F / F_h)^n``. ``nonlinear = 0`` gives ``F``."""
     if nonlinear <= 0.0:
         return force
-    x = (max(force, 0.0) / half_force) ** exponent
+    vp, slope = fsr_calibration(preload, half_force, exponent)
+    return calibrated_fsr_curve(force, preload, half_force, exponent, vp, slope)
+
+
+@register_jitable
+def fsr_calibration(preload, half_force, exponent):
+    """``(V(P), V'(P))``: the divider output at the preload and its slope there, the
+    constants of ``fsr_curve``'s linear calibration (the kernel computes them once)."""
     xp = (max(preload, 1e-12) / half_force) ** exponent
-    v, vp = x / (1.0 + x), xp / (1.0 + xp)
+    vp = xp / (1.0 + xp)
     slope = exponent * xp / max(preload, 1e-12) / ((1.0 + xp) * (1.0 + xp))  # dV/dF at P
+    return vp, slope
+
+
+@register_jitable
+def calibrated_fsr_curve(force, preload, half_force, exponent, vp, slope):
+    """``fsr_curve`` (nonlinear) given ``(vp, slope) = fsr_calibration(preload, half_force, exponent)``."""
+    x = (max(force, 0.0) / half_force) ** exponent
+    v = x / (1.0 + x)
     return preload + (v - vp) / slope
 
 
@@ -138,8 +153,18 @@ def fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, st
     plus the electronics' ``white`` noise, quantised by the ADC to ``lsb``, minus ``tare``
     (the reading at rest). ``state`` is the hysteresis state after this sample's force.
     """
+    vp, slope = fsr_calibration(preload, half_force, exponent)
+    return calibrated_fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, state, tare,
+                                     half_force, exponent, nonlinear, vp, slope)
+
+
+@register_jitable
+def calibrated_fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, state, tare,
+                              half_force, exponent, nonlinear, vp, slope):
+    """``fsr_reading_v1`` given ``(vp, slope) = fsr_calibration(preload, half_force, exponent)``."""
     total = min(max(force + preload + drift, 0.0), saturation)
-    reading = fsr_curve(total, preload, half_force, exponent, nonlinear) * (1.0 - 0.5 * hysteresis * state)
+    curve = calibrated_fsr_curve(total, preload, half_force, exponent, vp, slope) if nonlinear > 0.0 else total
+    reading = curve * (1.0 - 0.5 * hysteresis * state)
     reading = max(reading + white, 0.0)
     if lsb > 0.0:
         reading = np.round(reading / lsb) * lsb
