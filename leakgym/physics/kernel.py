@@ -339,7 +339,9 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
         y2, hyst_2, force_2 = _read_sensor(y2, drift_2, white_2, hyst_2, force_2, model, fsr_vp, fsr_slope)
         first, last = candidate_range(features, s, 0.0)
         sign = _sign(q, v, dahl, first, last, v_eps)
-        leak_fz, other_fz, _, _ = feature_forces(features, first, last, s, v, sign, mu, seal_time, model)
+        leak_fz, other_fz = 0.0, 0.0
+        if first < last:
+            leak_fz, other_fz, _, _ = feature_forces(features, first, last, s, v, sign, mu, seal_time, model)
         if model[mp.M_DETACH] > 0.0:
             fraction = _wall_fraction(th, ps, model)
             leak_fz *= fraction
