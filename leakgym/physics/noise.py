@@ -60,6 +60,8 @@ def ou_decay(dt, correlation_time):
 @register_jitable
 def roughness_intensity(speed, std_at_ref, ref_speed, exponent):
     """Standard deviation of the wall-roughness torque at ``speed``, N m: grows as |v|^p."""
+    if exponent == 1.0:  # x ** 1 is x exactly; this skips a pow call per sample (v0's law)
+        return std_at_ref * (np.abs(speed) / ref_speed)
     return std_at_ref * (np.abs(speed) / ref_speed) ** exponent
 
 
