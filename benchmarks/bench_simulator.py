@@ -192,10 +192,103 @@ def bench_long_rollout(total_steps: int, n: int) -> None:
         sys.exit(1)
 
 
+class _Stopwatch:
+    """Seconds spent in the simulator and in the detector of one env, by wrapping both calls."""
+
+    def __init__(self, env) -> None:
+        self.sim = self.detector = 0.0
+        core = env.core
+        step, score = core.sim.step, core.detector.score_windows
+
+        def timed_step(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return step(*args, **kwargs)
+            finally:
+                self.sim += time.perf_counter() - start
+
+        def timed_score(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return score(*args, **kwargs)
+            finally:
+                self.detector += time.perf_counter() - start
+
+        core.sim.step = timed_step
+        core.detector.score_windows = timed_score
+
+
+def _timed_steps(env, n: int, seconds: float, rng: np.random.Generator) -> tuple[float, str, int]:
+    """Seconds per ``env.step`` under random speed commands (after a warm-up step), the
+    shares of the simulator, the detector and the rest in them (table cells), and the
+    number of episodes that ended during them."""
+    actions = rng.uniform(0.2, 1.0, size=(n, 1)).astype(np.float32)
+    env.step(actions)
+    watch = _Stopwatch(env)
+    calls, ended, start = 0, 0, time.perf_counter()
+    while True:
+        actions = rng.uniform(0.2, 1.0, size=(n, 1)).astype(np.float32)
+        _, _, terminated, truncated, _ = env.step(actions)
+        ended += int(np.count_nonzero(terminated | truncated))
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            sim, det = watch.sim / elapsed, watch.detector / elapsed
+            split = f"{100 * sim:.0f} % | {100 * det:.0f} % | {100 * max(1.0 - sim - det, 0.0):.0f} %"
+            return elapsed / calls, split, ended
+
+
+def bench_scaling(sizes, seconds: float) -> None:
+    """How the cost of a native vector-env step grows with N, with the episode length and
+    with the number of pipe features per section (random commands in [0.2, 1])."""
+    from leakgym.envs import PipeInspectionVectorEnv
+
+    print("\n## Scaling with N (native vector env, matched filter, random commands)")
+    print("| N | env-steps/s | us per env-step | simulator | detector | rest (episode logic, obs, resets) |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    for n in sizes:
+        env = PipeInspectionVectorEnv(n, version=VERSION)
+        env.reset(seed=0)
+        per_step, split, _ = _timed_steps(env, n, seconds, np.random.default_rng(0))
+        print(f"| {n} | {n / per_step:,.0f} | {1e6 * per_step / n:.2f} | {split} |")
+        del env
+        gc.collect()
+
+    n = 256
+    print(f"\n## Scaling with the episode length (N = {n}; section length and time limit scaled together)")
+    print("| section length | time limit | episodes ended while timed | env-steps/s | us per env-step | simulator | detector | rest |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for length in (4.0, 16.0, 64.0, 256.0):
+        env = PipeInspectionVectorEnv(n, version=VERSION, scenario={"section_length": length},
+                                      episode={"max_time_s": 10.0 * length})
+        env.reset(seed=0)
+        per_step, split, ended = _timed_steps(env, n, seconds, np.random.default_rng(0))
+        print(f"| {length:g} m | {10 * length:g} s | {ended} | {n / per_step:,.0f} | {1e6 * per_step / n:.2f} | "
+              f"{split} |")
+
+    print(f"\n## Scaling with the pipe features per section (24 m sections, joints every d m)")
+    print("| joint spacing | features per section (max) | drum substeps/s, full model, N = 1024 | "
+          f"env-steps/s, N = {n} |")
+    print("|---:|---:|---:|---:|")
+    from leakgym.envs.config import build_config
+
+    for spacing in (6.0, 1.5, 0.375, 0.1):
+        params = build_config(version=VERSION, scenario={"joint_spacing": spacing}).simulator
+        samples = 100
+        sim = loaded_simulator(params, 1024, samples)
+        commands = np.full(1024, 0.5)
+        rate = 1024 * samples * params.timing.substeps_per_sample / timed(lambda: sim.step(commands), seconds)
+        env = PipeInspectionVectorEnv(n, version=VERSION, scenario={"joint_spacing": spacing})
+        env.reset(seed=0)
+        per_step, _, _ = _timed_steps(env, n, seconds, np.random.default_rng(0))
+        print(f"| {spacing:g} m | {params.scenario.max_features} | {rate / 1e6:.2f} M | {n / per_step:,.0f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short timings, smaller sizes")
-    parser.add_argument("--only", choices=("substeps", "vector", "ppo", "memory", "rollout"), default=None)
+    parser.add_argument("--only", choices=("substeps", "vector", "scaling", "ppo", "memory", "rollout"), nargs="+",
+                        default=None, help="run only these measurements (in the order of the full run)")
     parser.add_argument("--version", choices=("v0", "v1"), default="v1",
                         help="environment version whose physics and task are measured (default v1)")
     args = parser.parse_args()
@@ -210,12 +303,14 @@ def main() -> None:
     runs = {
         "substeps": lambda: bench_substeps((1, 64, 1024, 4096, 16384), seconds),
         "vector": lambda: bench_vector_env((64, 1024) if not args.quick else (64,), seconds),
+        "scaling": lambda: bench_scaling((1, 4, 16, 64, 256, 1024, 4096, 16384) if not args.quick
+                                         else (1, 16, 256, 4096), seconds),
         "ppo": lambda: bench_ppo(16 if args.quick else 64, 8192 if args.quick else 32768),
         "memory": lambda: bench_memory((250, 1000, 4000) if not args.quick else (200, 800)),
         "rollout": lambda: bench_long_rollout(100_000 if args.quick else 1_000_000, 1024),
     }
     for name, run in runs.items():
-        if args.only in (None, name):
+        if args.only is None or name in args.only:
             run()
 
 

@@ -98,13 +98,47 @@ def feature_forces(features, first, last, position, speed, sign, mu, seal_time, 
 
 
 @_jit
-def candidate_range(features, position, margin):
-    """Index range of the (position-sorted) features that can act within ``margin`` of
-    ``position``; the scan per sample keeps the per-stage work to the few nearby rows."""
-    first = features.shape[0]
-    last = 0
+def feature_summary(features):
+    """``(count, largest reach, sorted)`` of one detector's feature table: the rows before
+    the first of kind 0, the largest ``COL_REACH`` among them, and whether their positions
+    are non-decreasing (as ``sample_scenario`` writes them)."""
+    count = features.shape[0]
+    reach = 0.0
+    ordered = True
     for f in range(features.shape[0]):
         if features[f, contact.COL_KIND] == contact.FEATURE_NONE:
+            count = f
+            break
+        reach = max(reach, features[f, contact.COL_REACH])
+        if f > 0 and features[f, contact.COL_POSITION] < features[f - 1, contact.COL_POSITION]:
+            ordered = False
+    return count, reach, ordered
+
+
+@_jit
+def candidate_range(features, position, margin, count, reach, ordered):
+    """Index range of the features that can act within ``margin`` of ``position``; the scan
+    per sample keeps the per-stage work to the few nearby rows.
+
+    ``count, reach, ordered`` are ``feature_summary(features)``. On position-sorted rows
+    only those within ``reach + margin`` of ``position`` can qualify: a bisection skips
+    those behind and the scan stops at the first one beyond, so the cost does not grow with
+    the length of the table; unsorted rows are all scanned.
+    """
+    first = features.shape[0]
+    last = 0
+    start = 0
+    bound = reach + margin
+    if ordered:
+        hi = count
+        while start < hi:  # first row with position - x_f < reach + margin
+            mid = (start + hi) // 2
+            if position - features[mid, contact.COL_POSITION] >= bound:
+                start = mid + 1
+            else:
+                hi = mid
+    for f in range(start, count):
+        if ordered and features[f, contact.COL_POSITION] - position >= bound:
             break
         if abs(position - features[f, contact.COL_POSITION]) < features[f, contact.COL_REACH] + margin:
             first = min(first, f)
@@ -272,11 +306,12 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
     v_eps = model[mp.M_VEPS]
     # sin/cos of the drum angles, carried from each substep to the sensors and the next substep.
     st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
+    n_features, max_reach, ordered = feature_summary(features)
     # Travel bound over one sample, with slack for acceleration during it.
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
     for j in range(n_samples):
         c = np.uint64(counter + j)
-        first, last = candidate_range(features, s, margin)
+        first, last = candidate_range(features, s, margin, n_features, max_reach, ordered)
         # Sample-held noise torques: band-limited roughness and speed-locked vibration.
         noise_x = 0.0
         noise_y = 0.0
@@ -337,7 +372,7 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             white_2 = model[mp.M_WHITE_STD] * w2
         y1, hyst_1, force_1 = _read_sensor(y1, drift_1, white_1, hyst_1, force_1, model, fsr_vp, fsr_slope)
         y2, hyst_2, force_2 = _read_sensor(y2, drift_2, white_2, hyst_2, force_2, model, fsr_vp, fsr_slope)
-        first, last = candidate_range(features, s, 0.0)
+        first, last = candidate_range(features, s, 0.0, n_features, max_reach, ordered)
         sign = _sign(q, v, dahl, first, last, v_eps)
         leak_fz, other_fz = 0.0, 0.0
         if first < last:
