@@ -196,26 +196,30 @@ class _Stopwatch:
     """Seconds spent in the simulator and in the detector of one env, by wrapping both calls."""
 
     def __init__(self, env) -> None:
-        self.sim = self.detector = 0.0
+        self.seconds = {"sim": 0.0, "detector": 0.0}
         core = env.core
-        step, score = core.sim.step, core.detector.score_windows
+        self._restore = [(core.sim, "step", core.sim.__dict__.get("step")),
+                         (core.detector, "score_windows", core.detector.__dict__.get("score_windows"))]
+        core.sim.step = self._timed("sim", core.sim.step)
+        core.detector.score_windows = self._timed("detector", core.detector.score_windows)
 
-        def timed_step(*args, **kwargs):
+    def close(self) -> None:
+        """Unwrap the calls (the detector may be shared with other envs)."""
+        for owner, name, before in self._restore:
+            if before is None:
+                delattr(owner, name)
+            else:
+                setattr(owner, name, before)
+
+    def _timed(self, name, fn):
+        def call(*args, **kwargs):
             start = time.perf_counter()
             try:
-                return step(*args, **kwargs)
+                return fn(*args, **kwargs)
             finally:
-                self.sim += time.perf_counter() - start
+                self.seconds[name] += time.perf_counter() - start
 
-        def timed_score(*args, **kwargs):
-            start = time.perf_counter()
-            try:
-                return score(*args, **kwargs)
-            finally:
-                self.detector += time.perf_counter() - start
-
-        core.sim.step = timed_step
-        core.detector.score_windows = timed_score
+        return call
 
 
 def _timed_steps(env, n: int, seconds: float, rng: np.random.Generator) -> tuple[float, str, int]:
@@ -233,7 +237,8 @@ def _timed_steps(env, n: int, seconds: float, rng: np.random.Generator) -> tuple
         calls += 1
         elapsed = time.perf_counter() - start
         if elapsed >= seconds:
-            sim, det = watch.sim / elapsed, watch.detector / elapsed
+            watch.close()
+            sim, det = watch.seconds["sim"] / elapsed, watch.seconds["detector"] / elapsed
             split = f"{100 * sim:.0f} % | {100 * det:.0f} % | {100 * max(1.0 - sim - det, 0.0):.0f} %"
             return elapsed / calls, split, ended
 

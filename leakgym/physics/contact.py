@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba.extending import register_jitable
 
+from .exact import power
+
 # Feature kinds in the scenario table.
 FEATURE_NONE = 0
 FEATURE_LEAK = 1
@@ -112,7 +114,7 @@ def dwell_seal_efficiency(speed, diameter, pressure, time_constant_ref, pressure
 
     .. math:: \\eta = 1 - \\exp(-t_d / \\tau_m), \\qquad \\eta = 1 \\text{ at rest}
     """
-    tau = time_constant_ref * (pressure_ref / max(pressure, 1e-9)) ** exponent
+    tau = time_constant_ref * power(pressure_ref / max(pressure, 1e-9), exponent)
     travel = abs(speed) * tau
     if travel <= 0.0:
         return 1.0

@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numba.extending import register_jitable
 
+from .exact import power
+
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
@@ -60,9 +62,7 @@ def ou_decay(dt, correlation_time):
 @register_jitable
 def roughness_intensity(speed, std_at_ref, ref_speed, exponent):
     """Standard deviation of the wall-roughness torque at ``speed``, N m: grows as |v|^p."""
-    if exponent == 1.0:  # x ** 1 is x exactly; this skips a pow call per sample (v0's law)
-        return std_at_ref * (np.abs(speed) / ref_speed)
-    return std_at_ref * (np.abs(speed) / ref_speed) ** exponent
+    return std_at_ref * power(np.abs(speed) / ref_speed, exponent)
 
 
 @register_jitable
@@ -123,7 +123,7 @@ def fsr_calibration(preload, half_force, exponent):
 @register_jitable
 def calibrated_fsr_curve(force, preload, half_force, exponent, vp, slope):
     """``fsr_curve`` (nonlinear) given ``(vp, slope) = fsr_calibration(preload, half_force, exponent)``."""
-    x = (max(force, 0.0) / half_force) ** exponent
+    x = power(max(force, 0.0) / half_force, exponent)
     v = x / (1.0 + x)
     return preload + (v - vp) / slope
 
