@@ -303,8 +303,20 @@ class InspectionCore:
         """Fresh (N, observation_size) float32 observations of every robot."""
         cfg, st = self.config, self.state
         obs_cfg = cfg.observation
-        window = st.forces[:, -self.obs_window:] / obs_cfg.force_scale
-        window = np.clip(window, -obs_cfg.force_clip, obs_cfg.force_clip)
+        mode = obs_cfg.mode
+        # Written straight into the float32 array (the same values as concatenating float64
+        # parts and casting, with fewer passes over the traces).
+        obs = np.empty((self.n, self.observation_size), dtype=np.float32)
+        w = self.obs_window
+        traces = 0 if mode == "features" else 2 * w
+        if traces:
+            scaled = np.empty((self.n, w))
+            for channel in range(2):
+                np.divide(st.forces[:, -w:, channel], obs_cfg.force_scale, out=scaled)
+                np.clip(scaled, -obs_cfg.force_clip, obs_cfg.force_clip, out=scaled)
+                obs[:, channel * w:(channel + 1) * w] = scaled
+            if mode == "traces":
+                return obs
         position = self.sim.position
         threshold = float(self.detector.threshold)
         relative = np.clip(st.score / threshold, 0.0, 4.0)
@@ -329,9 +341,6 @@ class InspectionCore:
             np.clip(st.alarm_count / 5.0, 0.0, 1.0),
             np.clip(self.sim.pressure / _SIX_BAR, 0.0, 2.0),
         ], axis=1)
-        mode = obs_cfg.mode
-        if mode == "traces":
-            return np.concatenate([window[:, :, 0], window[:, :, 1]], axis=1).astype(np.float32)
         parts = [scalars]
         rows = np.arange(self.n)[:, None]
         if self.history_bins:
@@ -344,11 +353,12 @@ class InspectionCore:
             inside = (idx >= 0) & (idx < self.n_bins)
             count = np.where(inside, st.pass_grid[rows, np.clip(idx, 0, self.n_bins - 1)], 0)
             parts.append(np.clip(count / PASSES_SCALE, 0.0, 1.0))
-        if mode == "features":
-            obs = np.concatenate(parts, axis=1)
-        else:
-            obs = np.concatenate([window[:, :, 0], window[:, :, 1], *parts], axis=1)
-        return obs.astype(np.float32)
+        column = traces
+        for part in parts:
+            obs[:, column:column + part.shape[1]] = part
+            column += part.shape[1]
+        assert column == self.observation_size
+        return obs
 
 
 def _state_field(name: str) -> property:
