@@ -151,6 +151,7 @@ class InspectionCore:
             reward = reward + r
             terminated, truncated = terminated | term, truncated | trunc
             alarm = step_info["alarm"]
+            everyone = bool(live.all())
             for key, value in step_info.items():
                 if key in _SUMMED:
                     info[key] = info[key] + value
@@ -159,7 +160,7 @@ class InspectionCore:
                 elif key in ALARM_KEYS or key == "alarm_matched":
                     info[key] = np.where(alarm, value, info[key])
                 else:
-                    info[key] = np.where(live, value, info[key])
+                    info[key] = value if everyone else np.where(live, value, info[key])
         return reward, terminated, truncated, info
 
     def _control_step(self, commands: np.ndarray, active: np.ndarray):
