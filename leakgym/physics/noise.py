@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numba.extending import register_jitable
 
+from .exact import power
+
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
@@ -60,7 +62,7 @@ def ou_decay(dt, correlation_time):
 @register_jitable
 def roughness_intensity(speed, std_at_ref, ref_speed, exponent):
     """Standard deviation of the wall-roughness torque at ``speed``, N m: grows as |v|^p."""
-    return std_at_ref * (np.abs(speed) / ref_speed) ** exponent
+    return std_at_ref * power(np.abs(speed) / ref_speed, exponent)
 
 
 @register_jitable
@@ -104,10 +106,25 @@ def fsr_curve(force, preload, half_force, exponent, nonlinear):
     output ``V = x / (1 + x)``, ``x = (F / F_h)^n``. ``nonlinear = 0`` gives ``F``."""
     if nonlinear <= 0.0:
         return force
-    x = (max(force, 0.0) / half_force) ** exponent
+    vp, slope = fsr_calibration(preload, half_force, exponent)
+    return calibrated_fsr_curve(force, preload, half_force, exponent, vp, slope)
+
+
+@register_jitable
+def fsr_calibration(preload, half_force, exponent):
+    """``(V(P), V'(P))``: the divider output at the preload and its slope there, the
+    constants of ``fsr_curve``'s linear calibration (the kernel computes them once)."""
     xp = (max(preload, 1e-12) / half_force) ** exponent
-    v, vp = x / (1.0 + x), xp / (1.0 + xp)
+    vp = xp / (1.0 + xp)
     slope = exponent * xp / max(preload, 1e-12) / ((1.0 + xp) * (1.0 + xp))  # dV/dF at P
+    return vp, slope
+
+
+@register_jitable
+def calibrated_fsr_curve(force, preload, half_force, exponent, vp, slope):
+    """``fsr_curve`` (nonlinear) given ``(vp, slope) = fsr_calibration(preload, half_force, exponent)``."""
+    x = power(max(force, 0.0) / half_force, exponent)
+    v = x / (1.0 + x)
     return preload + (v - vp) / slope
 
 
@@ -138,8 +155,18 @@ def fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, st
     plus the electronics' ``white`` noise, quantised by the ADC to ``lsb``, minus ``tare``
     (the reading at rest). ``state`` is the hysteresis state after this sample's force.
     """
+    vp, slope = fsr_calibration(preload, half_force, exponent)
+    return calibrated_fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, state, tare,
+                                     half_force, exponent, nonlinear, vp, slope)
+
+
+@register_jitable
+def calibrated_fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, state, tare,
+                              half_force, exponent, nonlinear, vp, slope):
+    """``fsr_reading_v1`` given ``(vp, slope) = fsr_calibration(preload, half_force, exponent)``."""
     total = min(max(force + preload + drift, 0.0), saturation)
-    reading = fsr_curve(total, preload, half_force, exponent, nonlinear) * (1.0 - 0.5 * hysteresis * state)
+    curve = calibrated_fsr_curve(total, preload, half_force, exponent, vp, slope) if nonlinear > 0.0 else total
+    reading = curve * (1.0 - 0.5 * hysteresis * state)
     reading = max(reading + white, 0.0)
     if lsb > 0.0:
         reading = np.round(reading / lsb) * lsb
