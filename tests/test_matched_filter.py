@@ -252,3 +252,29 @@ def test_trace_scan_alarms_take_each_runs_peak():
     score = np.array([0.0, 2.0, 5.0, 3.0, 0.0, 4.0, 0.5, 6.0])
     scan = TraceScan(end=np.arange(8), event=np.arange(8), score=score, phi=np.zeros(8), size=np.zeros(8))
     assert scan.alarms(1.0).tolist() == [2, 5, 7]
+
+
+def test_the_bank_does_not_depend_on_the_blas_thread_count():
+    # Multi-threaded BLAS rounds its solves differently; the calibration pins BLAS to one thread
+    # so that every score downstream is the same on any machine and with any thread setting.
+    from threadpoolctl import threadpool_limits
+
+    from leakgym.detectors.bank_calibration import calibrate_bank
+
+    banks = []
+    for threads in (1, 2):
+        calibrate_bank.cache_clear()
+        with threadpool_limits(limits=threads, user_api="blas"):
+            banks.append(MatchedFilterDetector(NOISY, calibration_samples=20_000).bank)
+    calibrate_bank.cache_clear()
+    def leaves(value):  # every number of a bank, in order (arrays, tuples, nested dataclasses)
+        if dataclasses.is_dataclass(value):
+            return [x for f in dataclasses.fields(value) for x in leaves(getattr(value, f.name))]
+        if isinstance(value, (tuple, list)):
+            return [x for v in value for x in leaves(v)]
+        return [np.asarray(value)] if value is not None else []
+
+    a, b = leaves(banks[0]), leaves(banks[1])
+    assert len(a) == len(b) > 20
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)

@@ -14,6 +14,7 @@ import functools
 import numpy as np
 
 from ..simulator import SimulatorParams
+from ..threads import single_threaded_blas
 from .calibration import (block_toeplitz, cross_covariance, fit_exponential_tail, pooled_scales, simulate_leak_free,
                           tail_excesses)
 from .filter_bank import FilterBank
@@ -61,8 +62,17 @@ def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int
     """Build and calibrate the GLRT bank (cached: the arguments are hashable, params frozen).
 
     See ``docs/matched_filter.md`` ("Calibration and threshold") for the procedure. ``calibration_samples`` leak-free samples
-    are simulated per speed bin, split over ``robots_per_bin`` robots.
+    are simulated per speed bin, split over ``robots_per_bin`` robots. BLAS runs on one thread
+    here: its multi-threaded solves round differently, and the bank (so every score and alarm
+    downstream) would otherwise depend on the machine's thread count.
     """
+    with single_threaded_blas():
+        return _calibrate(params, window_samples, speed_bins, min_speed, lag_margin, nominal_diameter, noise_floor,
+                          calibration_samples, robots_per_bin, tail_fraction, seed)
+
+
+def _calibrate(params, window_samples, speed_bins, min_speed, lag_margin, nominal_diameter, noise_floor,
+               calibration_samples, robots_per_bin, tail_fraction, seed) -> FilterBank:
     w = window_samples
     steps = params.timing.samples_per_control_step
     ts = params.timing.sample_period_s
