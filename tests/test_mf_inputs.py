@@ -57,13 +57,18 @@ def test_inputs_are_the_filters_score_and_its_wide_search_estimates(windows):
     np.testing.assert_array_equal(again(forces, speed), features)
 
 
-def test_a_model_without_the_inputs_keeps_its_architecture_and_the_shipped_checkpoint_loads():
+def test_a_model_without_the_inputs_keeps_its_architecture_and_both_shipped_checkpoints_load():
     plain = LeakNet(128, ModelParams())
     assert not any(k.startswith("mf_") for k in plain.state_dict())
     assert plain.heads.out_features == 4 + plain.positions
-    model, data = load_model(pretrained_path("classifier"))
+    # The forces-only LeakNet shipped before (kept beside the current one) loads unchanged.
+    previous = pretrained_path("classifier").parent / "leaknet-20261214-cnn.pt"
+    model, data = load_model(previous)
     assert not model.params.mf_inputs and model.state_dict().keys() == plain.state_dict().keys()
-    assert TorchDetector.from_checkpoint(pretrained_path("classifier")).mf_inputs is None
+    assert TorchDetector.from_checkpoint(previous).mf_inputs is None
+    # The current one reads the matched filter's inputs.
+    current, _ = load_model(pretrained_path("classifier"))
+    assert current.params.mf_inputs and TorchDetector.from_checkpoint(pretrained_path("classifier")).mf_inputs is not None
     with_mf = LeakNet(128, ModelParams(mf_inputs=True))
     with pytest.raises(ValueError, match="mf must have shape"):
         with_mf(torch.zeros(2, 128, 2), torch.ones(2, 128), torch.ones(2))
