@@ -27,9 +27,10 @@ splits:
     sampling: {leak_fraction: 1.0, leaks_at_joints: false,  # the bound models the leak alone
                profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator:
-      noise: {roughness: false, vibration: false, drift: false}
+      noise: {roughness: false, vibration: false, drift: false, stick_slip: false}
       sensor: {fsr_effects: false}
-      scenario: {drum_variation: 0.0}
+      scenario: {drum_variation: 0.0, friction_coefficient_range: null, seal_time_variation: 0.0,
+                 sensor_gain_variation: 0.0}  # nominal: none of v1's per-section draws
   # Policy-driven speeds only: jitter, accelerations, stops, reversals (no constant speeds).
   policy:
     traces: 80
