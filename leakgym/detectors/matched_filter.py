@@ -67,6 +67,12 @@ class MatchedFilterDetector:
         Seed of the calibration run.
     tail_fraction : float
         Fraction of calibration calls treated as the exponential tail.
+    refine_ml : bool
+        Refit ``phi``, ``size`` and ``lag`` of strong windows without clipped readings by the
+        local maximum-likelihood fit of :class:`.ml_refine.MLRefiner` (the window's own speed,
+        a continuous event time, a bank of hole diameters, white noise), started from the
+        filter's lag. Off by default: the estimates are then the bank's, as before. The score
+        is never changed.
 
     Attributes
     ----------
@@ -91,7 +97,7 @@ class MatchedFilterDetector:
                  false_alarms_per_km: float = 1.0, *, speed_bins: int = 24, min_speed: float = 0.05,
                  lag_margin: int = 2, nominal_diameter_mm: float = 2.0, noise_floor: float = 1e-3,
                  calibration_samples: int = 60_000, calibration_seed: int = 0,
-                 tail_fraction: float = 0.05) -> None:
+                 tail_fraction: float = 0.05, refine_ml: bool = False) -> None:
         name = type(self).__name__
         if params is None:
             params = SimulatorParams()
@@ -133,6 +139,11 @@ class MatchedFilterDetector:
                                    4, tail_fraction, calibration_seed)
         self.threshold = float(math.log(1000.0 / (false_alarms_per_km * ref_step)))
         self.standstill_speed = 2.0 * params.contact.smoothing_speed
+        self.refiner = None
+        if refine_ml:
+            from .ml_refine import MLRefiner
+
+            self.refiner = MLRefiner(params, window_samples)
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(window_samples={self.window_samples}, "
@@ -176,12 +187,18 @@ class MatchedFilterDetector:
             cut = np.zeros((strong.size, y.shape[1]), dtype=bool) if clipped is None else clipped[strong]
             c[strong], lag[strong] = bank.refine(y[strong], bins[strong], cut)
         c = c * sign[:, None]  # the bank's templates are for travel in +z
+        phi = np.arctan2(-c[:, 0], c[:, 1]) % (2.0 * np.pi)
+        size = np.hypot(c[:, 0], c[:, 1]) / bank.lever_arm
+        if self.refiner is not None and strong.size:
+            # The ML refit of strong windows; clipped ones keep the censored fit.
+            fit = strong if clipped is None else strong[~clipped[strong].any(axis=1)]
+            if fit.size:
+                ml = self.refiner(forces[fit], speed[fit], lag[fit].astype(np.float64))
+                phi[fit], size[fit] = ml["phi"], ml["size"]
+                lag[fit] = np.clip(np.rint(ml["lag"]), 0, self.window_samples - 1).astype(lag.dtype)
         return dict(
             statistic=stat, c1=c[:, 0], c2=c[:, 1], bin=bins, refined=np.isin(np.arange(n), strong),
-            score=score,
-            phi=np.arctan2(-c[:, 0], c[:, 1]) % (2.0 * np.pi),
-            size=np.hypot(c[:, 0], c[:, 1]) / bank.lever_arm,
-            lag=lag,
+            score=score, phi=phi, size=size, lag=lag,
         )
 
     def score_windows(self, forces: np.ndarray, speed: np.ndarray, pressure: np.ndarray) -> DetectorOutput:

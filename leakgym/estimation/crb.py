@@ -242,13 +242,22 @@ def leak_fisher(params: SimulatorParams, phi, fz_peak, speed, diameter, noise_st
     window_samples = require_int("window_samples", window_samples, minimum=8)
     event = np.broadcast_to(np.asarray(window_samples // 2 if event_sample is None else event_sample), (p,))
     pressure = pressure_for_peak_force(params, fz_peak, diameter, speed)
+    # d ln(dp) / d ln(F_z) above and below F_z: 1 with the speed seal law; with the dwell law
+    # the seal tightens with dp, so the pressure of the perturbed forces is solved for too.
+    slopes = np.ones((2, p))
+    if params.contact.seal_model == "dwell" and params.contact.seal_loss:
+        for k, factor in enumerate((1.0 + force_step, 1.0 - force_step)):
+            slopes[k] = (np.log(pressure_for_peak_force(params, fz_peak * factor, diameter, speed) / pressure)
+                         / math.log(factor))
     quiet = clean_params(params)
     dt = params.timing.sample_period_s
 
     def simulate(rows: np.ndarray, thetas: np.ndarray) -> np.ndarray:
         # Parameters per row: [phi, F_z (N), passing-time delay (s)].
+        ratio = thetas[:, 1] / fz_peak[rows]
+        slope = np.where(ratio >= 1.0, slopes[0, rows], slopes[1, rows])
         windows = simulate_passes(quiet, speed[rows], window_samples, phi=thetas[:, 0], diameter=diameter[rows],
-                                  pressure=pressure[rows] * thetas[:, 1] / fz_peak[rows],
+                                  pressure=pressure[rows] * ratio ** slope,
                                   event_sample=event[rows], event_shift_s=thetas[:, 2], settle_samples=0)
         return windows.forces.reshape(len(rows), -1)
 

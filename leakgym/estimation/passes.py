@@ -13,6 +13,8 @@ over the hole at a chosen sample. This module builds those scenarios with the co
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,15 +92,34 @@ def leak_force_shape(params: SimulatorParams, diameter: float, speed: float, bef
 def pressure_for_peak_force(params: SimulatorParams, fz_peak, diameter, speed) -> np.ndarray:
     """Line pressure (Pa) at which a leak of ``diameter`` passed at ``speed`` peaks at ``fz_peak``.
 
-    ``F_z,peak = mu max_s F_n(s) = mu dp max_s A(s) eta`` (Eq. 1-2), so
-    ``dp = F_z,peak / (mu max_s A eta)``.
+    ``F_z,peak = mu max_s F_n(s) = mu dp max_s A(s) eta`` (Eq. 1-2). With the speed seal law
+    (v0) ``eta`` does not depend on ``dp``, so ``dp = F_z,peak / (mu max_s A eta)``. With the
+    dwell seal law (v1, ``contact.seal_model = "dwell"``) the kernel uses
+    ``eta = 1 - exp(-(d / |v|) / tau_m(dp))`` instead, which grows with ``dp``; ``dp eta(dp)``
+    is increasing, and is solved for by bisection in ``ln dp``.
     """
     fz_peak, diameter, speed = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64)
                                                      for v in (fz_peak, diameter, speed)))
     out = np.empty(fz_peak.shape)
-    mu = params.contact.friction_coefficient
+    c = params.contact
+    mu = c.friction_coefficient
+    dwell = c.seal_model == "dwell" and c.seal_loss
+    # The suction area with eta = 1 (the seal law is applied below).
+    unsealed = dataclasses.replace(params, contact=dataclasses.replace(c, seal_loss=False)) if dwell else params
     for i in np.ndindex(fz_peak.shape):
-        out[i] = fz_peak[i] / (mu * leak_force_shape(params, float(diameter[i]), float(speed[i]))[0])
+        area = leak_force_shape(unsealed, float(diameter[i]), float(speed[i]))[0]
+        if not dwell:
+            out[i] = fz_peak[i] / (mu * area)
+            continue
+        target = fz_peak[i] / (mu * area)  # = dp eta(dp)
+        lo, hi = math.log(max(target, 1e-12)), math.log(max(target, 1e-12)) + 40.0  # eta <= 1: dp >= target
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            dp = math.exp(mid)
+            eta = contact.dwell_seal_efficiency(float(speed[i]), float(diameter[i]), dp, c.seal_time_constant_s,
+                                                c.seal_pressure_ref_bar * 1e5, c.seal_pressure_exponent)
+            lo, hi = (mid, hi) if dp * eta < target else (lo, mid)
+        out[i] = math.exp(0.5 * (lo + hi))
     return out
 
 
