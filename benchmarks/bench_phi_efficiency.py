@@ -139,7 +139,8 @@ def bin_table(bound_deg: np.ndarray, err_deg: np.ndarray, edges=BOUND_BINS_DEG) 
     return out
 
 
-def build_methods(names, params, common, window: int, checkpoint: str | None) -> dict:
+def build_methods(names, params, common, window: int, checkpoint: str | None,
+                  refine_threshold: float | None = None, refine_search: float = 12.0) -> dict:
     from leakgym.detectors.matched_filter import MatchedFilterDetector
 
     methods = {}
@@ -155,7 +156,8 @@ def build_methods(names, params, common, window: int, checkpoint: str | None) ->
 
             if checkpoint is None:
                 continue
-            extra = {"refine_ml": True} if name == "leaknet_refined" else {}
+            extra = ({"refine_ml": True, "refine_threshold": refine_threshold, "refine_search": refine_search}
+                     if name == "leaknet_refined" else {})
             methods[name] = TorchDetector.from_checkpoint(checkpoint, params=params, **extra)
         else:
             raise SystemExit(f"unknown method {name!r}")
@@ -173,6 +175,10 @@ def main(argv=None) -> None:
     parser.add_argument("--noise-std", type=float, default=None, help="override sensor_noise_std, N")
     parser.add_argument("--methods", default="mf_common,mf_ideal,mf_refined,leaknet,leaknet_refined")
     parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--refine-threshold", type=float, default=None,
+                        help="LeakNet score from which its estimates are refitted (default: its threshold)")
+    parser.add_argument("--refine-search", type=float, default=12.0,
+                        help="samples LeakNet's refit searches on each side of its lag")
     parser.add_argument("--known-time", action="store_true", help="ratio to the known-passing-time bound")
     parser.add_argument("--json", default=None, help="write the tables here")
     args = parser.parse_args(argv)
@@ -192,7 +198,8 @@ def main(argv=None) -> None:
               f"(noise {params.noise.sensor_noise_std} N, gains {params.scenario.sensor_gain_variation}, "
               f"mu range {params.scenario.friction_coefficient_range}, "
               f"seal spread {params.scenario.seal_time_variation}, stick-slip {params.noise.stick_slip})")
-        methods = build_methods(args.methods.split(","), params, common, window, args.checkpoint)
+        methods = build_methods(args.methods.split(","), params, common, window, args.checkpoint,
+                                args.refine_threshold, args.refine_search)
         block = {}
         for name, method in methods.items():
             ev = strongest_calls(method, data, window, stride, calls)

@@ -282,16 +282,39 @@ def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
     snr_db = 10.0 * np.log10(bound.snr)
     lo, hi = np.floor(np.percentile(snr_db, 2) / 3.0) * 3.0, np.ceil(np.percentile(snr_db, 98) / 3.0) * 3.0
     edges = np.arange(lo, hi + 3.0, 3.0)
-    bins = efficiency_by_snr(bound.snr, bound.phi_std_rad, err, edges)
+    # The estimators know the speed and pressure but not when the hole passes (nor F_z).
+    bins = efficiency_by_snr(bound.snr, bound.phi_std_unknown_time_rad, err, edges)
     median = float(np.median(snr_db))
     mid = int(np.clip(np.searchsorted(edges, median, side="right") - 1, 0, edges.size - 2))
     table = [{"snr_db": [float(edges[i]), float(edges[i + 1])], "n": int(bins.count[i]),
               "rmse_deg": float(np.degrees(bins.rmse[i])), "bound_rmse_deg": float(np.degrees(bins.bound_rms[i])),
               "efficiency": float(bins.efficiency[i])} for i in range(edges.size - 1)]
     return {"traces": int(rows.size), "median_snr_db": median, "bins": table, "mid_snr": table[mid],
-            "by_bound_deg": bound_bins(np.degrees(bound.phi_std_rad), np.degrees(err)),
-            "phi": error_summary(err), "bound_rmse_deg": float(np.degrees(np.sqrt(np.mean(bound.phi_std_rad**2)))),
-            "_points": (snr_db, np.degrees(err), np.degrees(bound.phi_std_rad))}
+            "by_bound_deg": bound_bins(np.degrees(bound.phi_std_unknown_time_rad), np.degrees(err)),
+            "phi": error_summary(err),
+            "bound_rmse_deg": float(np.degrees(np.sqrt(np.mean(bound.phi_std_unknown_time_rad**2)))),
+            "_points": (snr_db, np.degrees(err), np.degrees(bound.phi_std_unknown_time_rad))}
+
+
+def refined_ideal_metrics(checkpoint, split: TraceSplit, rows: np.ndarray, params, window: int) -> dict[str, Any]:
+    """:func:`ideal_metrics` of the estimators refined by local maximum likelihood
+    (:mod:`leakgym.detectors.ml_refine`), for the same traces: the matched filter calibrated on
+    the idealised split's own (white) noise, without (``matched_filter_white``) and with
+    (``matched_filter_ml``) the refit of its strong windows, and LeakNet with every window
+    refitted from its lag (``leaknet_ml``, ``refine_threshold=0``: its threshold is set for
+    pipe noise, and faint leaks in white noise fall below it)."""
+    from leakgym.detectors.matched_filter import MatchedFilterDetector
+
+    methods = {"matched_filter_white": MatchedFilterDetector(params, window_samples=window),
+               "matched_filter_ml": MatchedFilterDetector(params, window_samples=window, refine_ml=True),
+               "leaknet_ml": TorchDetector.from_checkpoint(checkpoint, params=params, refine_ml=True,
+                                                           refine_threshold=0.0)}
+    out = {}
+    for name, method in methods.items():
+        m = ideal_metrics(split, rows, events(score_calls(method, split, rows), split.stride), params, window)
+        m.pop("_points")
+        out[name] = m
+    return out
 
 
 def bound_bins(bound_deg: np.ndarray, err_deg: np.ndarray, edges=BOUND_BINS_DEG) -> list[dict[str, Any]]:
@@ -371,6 +394,7 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
             m = ideal_metrics(split, rows, ev, ideal_params, window)
             plots.setdefault("ideal", {})[name] = m.pop("_points")
             block["methods"][name] = m
+        block["refined"] = refined_ideal_metrics(checkpoint, split, rows, ideal_params, window)
         metrics["ideal"] = block
     if options.km_distance > 0:
         sections = dict(config.simulator)

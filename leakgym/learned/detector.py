@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..detectors.ml_refine import MLRefiner
 from ..detectors.protocol import DetectorOutput
 from ..validation import ConfigError, require_finite, require_int, require_nonnegative, require_positive
 from .calibration import interval_half_width
@@ -52,6 +53,14 @@ class TorchDetector:
     mf_inputs : MatchedFilterInputs, optional
         The matched filter whose outputs the model reads (required for a model built with
         ``ModelParams.mf_inputs``; :meth:`from_checkpoint` rebuilds the training one).
+    refiner : MLRefiner, optional
+        If given, ``phi``, ``fz`` and ``lag`` of windows scoring at or above the threshold are
+        refitted by this local maximum-likelihood fit (:mod:`leakgym.detectors.ml_refine`),
+        started from the network's lag; the score, diameter and angle interval stay the
+        network's. Default None: the network's estimates, as before.
+    refine_threshold : float, optional
+        Score from which windows are refitted (default: ``threshold``). Each refit costs about
+        a millisecond, so a low level slows scoring wherever many windows reach it.
 
     Attributes
     ----------
@@ -62,7 +71,8 @@ class TorchDetector:
     def __init__(self, model: LeakNet, threshold: float, sample_rate_hz: float, device: str = "cpu",
                  batch_size: int = 2048, info: dict[str, Any] | None = None,
                  phi_concentration_scale: float = 1.0, standstill_speed: float = 0.0,
-                 mf_inputs: MatchedFilterInputs | None = None) -> None:
+                 mf_inputs: MatchedFilterInputs | None = None, refiner: MLRefiner | None = None,
+                 refine_threshold: float | None = None) -> None:
         self.threshold = require_finite("TorchDetector.threshold", threshold)
         self.phi_concentration_scale = require_positive("TorchDetector.phi_concentration_scale",
                                                         phi_concentration_scale)
@@ -81,12 +91,19 @@ class TorchDetector:
             raise ConfigError(f"mf_inputs.window_samples={mf_inputs.window_samples} differs from the model's "
                               f"{self.window_samples}")
         self.mf_inputs = mf_inputs if model.params.mf_inputs else None
+        if refiner is not None and refiner.window_samples != self.window_samples:
+            raise ConfigError(f"refiner.window_samples={refiner.window_samples} differs from the model's "
+                              f"{self.window_samples}")
+        self.refiner = refiner
+        self.refine_threshold = (self.threshold if refine_threshold is None
+                                 else require_finite("TorchDetector.refine_threshold", refine_threshold))
         self.info = dict(info or {})
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, params=None, threshold: float | None = None,
                         device: str = "cpu", batch_size: int = 2048,
-                        standstill_speed: float | None = None) -> "TorchDetector":
+                        standstill_speed: float | None = None, refine_ml: bool = False,
+                        refine_threshold: float | None = None, refine_search: float = 12.0) -> "TorchDetector":
         """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
 
         Parameters
@@ -100,6 +117,15 @@ class TorchDetector:
             As for the constructor.
         standstill_speed : float, optional
             Overrides the checkpoint's (see the constructor).
+        refine_ml : bool
+            Refit the estimates of windows above the threshold (the constructor's ``refiner``),
+            on the drum and contact law of ``params`` (else of the checkpoint's matched filter).
+        refine_threshold : float, optional
+            As for the constructor.
+        refine_search : float
+            Samples searched on each side of the network's lag (its lag is coarser than the
+            matched filter's, and a fit started a pulse-width off can lock onto the
+            opposite-sign lobe).
         """
         model, data = load_model(path)
         stored = data["detector"]
@@ -132,9 +158,16 @@ class TorchDetector:
             except (KeyError, TypeError, ValueError, ConfigError) as exc:
                 raise CheckpointError(f"checkpoint {os.fspath(path)!r}: its model reads the matched filter's "
                                       f"outputs but detector.matched_filter is unusable ({exc})") from None
+        refiner = None
+        if refine_ml:
+            base = params if params is not None else (mf_inputs.params if mf_inputs is not None else None)
+            if base is None:
+                raise ConfigError("TorchDetector.from_checkpoint(refine_ml=True) needs params (the simulation "
+                                  "whose drum model the refit uses)")
+            refiner = MLRefiner(base, model.window_samples, search=refine_search)
         return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info,
                    phi_concentration_scale=float(scale), standstill_speed=float(standstill_speed),
-                   mf_inputs=mf_inputs)
+                   mf_inputs=mf_inputs, refiner=refiner, refine_threshold=refine_threshold)
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
@@ -165,6 +198,11 @@ class TorchDetector:
         out["phi_half_width_90"] = interval_half_width(out["phi_concentration"], 0.9)
         if self.standstill_speed > 0.0 and out["score"].size:
             out["score"][np.abs(speed).min(axis=1) < self.standstill_speed] = 0.0
+        if self.refiner is not None:
+            strong = np.flatnonzero(out["score"] >= self.refine_threshold)
+            if strong.size:
+                ml = self.refiner(forces[strong], speed[strong], out["lag"][strong])
+                out["phi"][strong], out["fz"][strong], out["lag"][strong] = ml["phi"], ml["size"], ml["lag"]
         return out
 
     def score_windows(self, forces, speed, pressure) -> DetectorOutput:
