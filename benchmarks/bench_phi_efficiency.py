@@ -140,7 +140,7 @@ def bin_table(bound_deg: np.ndarray, err_deg: np.ndarray, edges=BOUND_BINS_DEG) 
 
 
 def build_methods(names, params, common, window: int, checkpoint: str | None,
-                  refine_threshold: float | None = None, refine_search: float = 12.0) -> dict:
+                  refine_threshold: float | None = None, refine_search: float = 4.0) -> dict:
     from leakgym.detectors.matched_filter import MatchedFilterDetector
 
     methods = {}
@@ -164,6 +164,36 @@ def build_methods(names, params, common, window: int, checkpoint: str | None,
     return methods
 
 
+def throughput(checkpoint: str, params, windows: int = 100_000, batch: int = 4096, threads: int = 2) -> dict:
+    """Windows/s of the TorchDetector with and without ``refine_ml`` (refit above its own
+    threshold) on leak-free v1 pipe-noise windows: the environment's common case, where the
+    refit costs nothing but the comparison with the threshold."""
+    import torch
+
+    from leakgym.detectors.calibration import simulate_leak_free
+    from leakgym.learned import TorchDetector
+
+    torch.set_num_threads(threads)
+    w = 128
+    rng = np.random.default_rng(0)
+    trace = simulate_leak_free(params, np.array([0.5]), windows + w, rng)[0]
+    forces = np.lib.stride_tricks.sliding_window_view(trace, w, axis=0)[:windows].transpose(0, 2, 1).copy()
+    speed = np.full((windows, w), 0.5)
+    pressure = np.full(windows, 3e5)
+    out = {}
+    for refine in (False, True):
+        det = TorchDetector.from_checkpoint(checkpoint, params=params, batch_size=batch, refine_ml=refine)
+        det.score_windows(forces[:batch], speed[:batch], pressure[:batch])
+        best = 0.0
+        for _ in range(3):
+            t0 = time.perf_counter()
+            res = det.score_windows(forces, speed, pressure)
+            best = max(best, windows / (time.perf_counter() - t0))
+        out["refine_ml" if refine else "plain"] = {"windows_per_s": best,
+                                                   "above_threshold": int(np.sum(res.score >= det.threshold))}
+    return out
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", default="configs/dataset/default.yaml")
@@ -177,11 +207,21 @@ def main(argv=None) -> None:
     parser.add_argument("--checkpoint", default=None)
     parser.add_argument("--refine-threshold", type=float, default=None,
                         help="LeakNet score from which its estimates are refitted (default: its threshold)")
-    parser.add_argument("--refine-search", type=float, default=12.0,
+    parser.add_argument("--refine-search", type=float, default=4.0,
                         help="samples LeakNet's refit searches on each side of its lag")
     parser.add_argument("--known-time", action="store_true", help="ratio to the known-passing-time bound")
     parser.add_argument("--json", default=None, help="write the tables here")
+    parser.add_argument("--throughput", action="store_true",
+                        help="only measure the checkpoint's windows/s with and without the refit (2 threads)")
     args = parser.parse_args(argv)
+    if args.throughput:
+        from leakgym.datasets import dataset_config
+
+        rates = throughput(args.checkpoint, dataset_config(args.config).simulator_params(None))
+        print(f"load average {os.getloadavg()}")
+        for name, r in rates.items():
+            print(f"{name}: {r['windows_per_s']:,.0f} windows/s ({r['above_threshold']} above the threshold)")
+        return
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 

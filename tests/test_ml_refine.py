@@ -161,3 +161,19 @@ def test_ideal_splits_are_nominal_with_white_noise_only(name):
     assert not (noise.roughness or noise.vibration or noise.drift or noise.stick_slip)
     assert noise.sensor_white and noise.sensor_noise_std > 0.0
     assert not params.sensor.fsr_effects
+
+
+def test_window_scan_recovers_from_a_far_starting_lag():
+    rng = np.random.default_rng(7)
+    n = 6
+    speed = rng.uniform(0.3, 1.0, n)
+    phi = rng.uniform(0.0, 2.0 * np.pi, n)
+    event = rng.integers(40, 90, n)
+    w = passes(WHITE, speed, phi, 1.0e-3, 3e5, event)
+    forces = w.forces + 0.002 * rng.standard_normal(w.forces.shape)
+    start = event + np.where(np.arange(n) % 2, 30.0, -30.0)
+    scanned = MLRefiner(WHITE, W, scan_window=True)(forces, w.speed, start)
+    assert np.degrees(angle_error(scanned["phi"], phi)).max() < 1.0
+    np.testing.assert_allclose(scanned["lag"], event, atol=0.5)
+    local = MLRefiner(WHITE, W)(forces, w.speed, start)
+    assert np.abs(local["lag"] - event).min() > 20.0  # a local fit stays near its start

@@ -61,11 +61,16 @@ class MLRefiner:
         is rounded to it).
     cache_size : int
         Speed-grid points whose responses are kept.
+    scan_window : bool
+        Also start from the best whole-sample event time anywhere in the window (and a
+        control step beyond it), found with the middle diameter's pulse; the fit keeps
+        whichever start explains more energy. For starting lags that may be far off (a fit
+        started a pulse-width away can lock onto the opposite-sign lobe).
     """
 
     def __init__(self, params: SimulatorParams, window_samples: int, diameters_mm=DEFAULT_DIAMETERS_MM,
                  oversample: int = 8, search: float = 4.0, offsets: bool = False, speed_step: float = 0.002,
-                 cache_size: int = 64) -> None:
+                 cache_size: int = 64, scan_window: bool = False) -> None:
         name = type(self).__name__
         if not isinstance(params, SimulatorParams):
             raise ConfigError(f"{name}.params must be a SimulatorParams, got {type(params).__name__}")
@@ -80,6 +85,7 @@ class MLRefiner:
         self.offsets = bool(offsets)
         self.speed_step = require_positive(f"{name}.speed_step", speed_step)
         self.cache_size = require_int(f"{name}.cache_size", cache_size, minimum=1)
+        self.scan_window = bool(scan_window)
         self.lever_arm = float(params.drum.membrane_radius)
         self._reach = int(math.ceil(self.search)) + 1  # samples beyond the window a lag may sit
         self._half = self.oversample * (self.window_samples + self._reach)  # fine samples each side
@@ -180,8 +186,17 @@ class MLRefiner:
         y = forces - forces.mean(axis=0) if self.offsets else forces
         start = int(round(np.clip(lag, 1 - self._reach + self.search, w + self._reach - 1 - self.search) * k))
         # Whole samples first, then every 1 / oversample within a sample of the best.
-        _, m0, _ = self._fit(r, y, start + whole, w_idx)
-        m = start + whole[m0] + fine
+        energy, m0, _ = self._fit(r, y, start + whole, w_idx)
+        best = start + whole[m0]
+        if self.scan_window:
+            mid = r.shape[0] // 2
+            span = np.arange(1 - self._reach + int(math.ceil(self.search)),
+                             w + self._reach - int(math.ceil(self.search))) * k
+            _, s0, _ = self._fit(r[mid:mid + 1], y, span, w_idx)
+            other, o0, _ = self._fit(r, y, span[s0] + whole, w_idx)
+            if other.max() > energy.max():
+                best = span[s0] + whole[o0]
+        m = best + fine
         energy, _, c = self._fit(r, y, m, w_idx)
         d_best, m_best = np.unravel_index(int(np.argmax(energy)), energy.shape)
         frac = 0.0

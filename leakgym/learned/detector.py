@@ -103,7 +103,7 @@ class TorchDetector:
     def from_checkpoint(cls, path: str | os.PathLike, params=None, threshold: float | None = None,
                         device: str = "cpu", batch_size: int = 2048,
                         standstill_speed: float | None = None, refine_ml: bool = False,
-                        refine_threshold: float | None = None, refine_search: float = 12.0) -> "TorchDetector":
+                        refine_threshold: float | None = None, refine_search: float = 4.0) -> "TorchDetector":
         """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
 
         Parameters
@@ -123,9 +123,10 @@ class TorchDetector:
         refine_threshold : float, optional
             As for the constructor.
         refine_search : float
-            Samples searched on each side of the network's lag (its lag is coarser than the
-            matched filter's, and a fit started a pulse-width off can lock onto the
-            opposite-sign lobe).
+            Samples searched on each side of the network's lag; the refit also scans the
+            whole window (``MLRefiner(scan_window=True)``): the network's lag is coarser than
+            the matched filter's, and a fit started a pulse-width off can lock onto the
+            opposite-sign lobe.
         """
         model, data = load_model(path)
         stored = data["detector"]
@@ -164,7 +165,7 @@ class TorchDetector:
             if base is None:
                 raise ConfigError("TorchDetector.from_checkpoint(refine_ml=True) needs params (the simulation "
                                   "whose drum model the refit uses)")
-            refiner = MLRefiner(base, model.window_samples, search=refine_search)
+            refiner = MLRefiner(base, model.window_samples, search=refine_search, scan_window=True)
         return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info,
                    phi_concentration_scale=float(scale), standstill_speed=float(standstill_speed),
                    mf_inputs=mf_inputs, refiner=refiner, refine_threshold=refine_threshold)
