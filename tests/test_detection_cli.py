@@ -54,6 +54,8 @@ def test_dataset_classifier_evaluate_end_to_end(tmp_path):
     assert "ood" in metrics["splits"] and metrics["inference"]["leaknet"]["windows_per_s"] > 0
     ideal = metrics["ideal"]["methods"]["leaknet"]
     assert ideal["traces"] > 0 and ideal["bound_rmse_deg"] > 0 and ideal["mid_snr"]["n"] > 0
+    refined = metrics["ideal"]["refined"]
+    assert set(refined) == {"leaknet_ml"} and refined["leaknet_ml"]["traces"] > 0
     for name in ("roc.png", "phi_error_vs_snr.png", "confusion_by_kind.png", "example_traces.png"):
         assert (runs / "eval" / name).read_bytes()[:8] == PNG
 

@@ -296,19 +296,22 @@ def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
             "_points": (snr_db, np.degrees(err), np.degrees(bound.phi_std_unknown_time_rad))}
 
 
-def refined_ideal_metrics(checkpoint, split: TraceSplit, rows: np.ndarray, params, window: int) -> dict[str, Any]:
+def refined_ideal_metrics(checkpoint, split: TraceSplit, rows: np.ndarray, params, window: int,
+                          matched_filter: bool = True) -> dict[str, Any]:
     """:func:`ideal_metrics` of the estimators refined by local maximum likelihood
     (:mod:`leakgym.detectors.ml_refine`), for the same traces: the matched filter calibrated on
     the idealised split's own (white) noise, without (``matched_filter_white``) and with
     (``matched_filter_ml``) the refit of its strong windows, and LeakNet with every window
     refitted from its lag (``leaknet_ml``, ``refine_threshold=0``: its threshold is set for
-    pipe noise, and faint leaks in white noise fall below it)."""
+    pipe noise, and faint leaks in white noise fall below it). The two filters only with
+    ``matched_filter``."""
     from leakgym.detectors.matched_filter import MatchedFilterDetector
 
-    methods = {"matched_filter_white": MatchedFilterDetector(params, window_samples=window),
-               "matched_filter_ml": MatchedFilterDetector(params, window_samples=window, refine_ml=True),
-               "leaknet_ml": TorchDetector.from_checkpoint(checkpoint, params=params, refine_ml=True,
+    methods = {"leaknet_ml": TorchDetector.from_checkpoint(checkpoint, params=params, refine_ml=True,
                                                            refine_threshold=0.0)}
+    if matched_filter:
+        methods["matched_filter_white"] = MatchedFilterDetector(params, window_samples=window)
+        methods["matched_filter_ml"] = MatchedFilterDetector(params, window_samples=window, refine_ml=True)
     out = {}
     for name, method in methods.items():
         m = ideal_metrics(split, rows, events(score_calls(method, split, rows), split.stride), params, window)
@@ -394,7 +397,8 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
             m = ideal_metrics(split, rows, ev, ideal_params, window)
             plots.setdefault("ideal", {})[name] = m.pop("_points")
             block["methods"][name] = m
-        block["refined"] = refined_ideal_metrics(checkpoint, split, rows, ideal_params, window)
+        block["refined"] = refined_ideal_metrics(checkpoint, split, rows, ideal_params, window,
+                                                 "matched_filter" in methods)
         metrics["ideal"] = block
     if options.km_distance > 0:
         sections = dict(config.simulator)
