@@ -104,7 +104,7 @@ def test_evaluation_compares_against_the_cramer_rao_bound(tmp_path):
     phi_std, _ = phi_fz_crb(params, truth, np.asarray(split["fz_peak"][rows], dtype=np.float64),
                             np.asarray(split["speed"][rows][:, 0], dtype=np.float64),
                             np.asarray(split["diameter"][rows], dtype=np.float64),
-                            window_samples=split.window_samples, event_sample=lag)
+                            window_samples=split.window_samples, event_sample=lag, unknown_time=True)
     assert result["traces"] == 8
     expected = math.degrees(math.sqrt(np.mean(phi_std**2)))
     assert result["bound_rmse_deg"] == pytest.approx(expected, rel=1e-9)
