@@ -54,6 +54,8 @@ def test_dataset_classifier_evaluate_end_to_end(tmp_path):
     assert "ood" in metrics["splits"] and metrics["inference"]["leaknet"]["windows_per_s"] > 0
     ideal = metrics["ideal"]["methods"]["leaknet"]
     assert ideal["traces"] > 0 and ideal["bound_rmse_deg"] > 0 and ideal["mid_snr"]["n"] > 0
+    refined = metrics["ideal"]["refined"]
+    assert set(refined) == {"leaknet_ml"} and refined["leaknet_ml"]["traces"] > 0
     for name in ("roc.png", "phi_error_vs_snr.png", "confusion_by_kind.png", "example_traces.png"):
         assert (runs / "eval" / name).read_bytes()[:8] == PNG
 
@@ -102,7 +104,7 @@ def test_evaluation_compares_against_the_cramer_rao_bound(tmp_path):
     phi_std, _ = phi_fz_crb(params, truth, np.asarray(split["fz_peak"][rows], dtype=np.float64),
                             np.asarray(split["speed"][rows][:, 0], dtype=np.float64),
                             np.asarray(split["diameter"][rows], dtype=np.float64),
-                            window_samples=split.window_samples, event_sample=lag)
+                            window_samples=split.window_samples, event_sample=lag, unknown_time=True)
     assert result["traces"] == 8
     expected = math.degrees(math.sqrt(np.mean(phi_std**2)))
     assert result["bound_rmse_deg"] == pytest.approx(expected, rel=1e-9)
