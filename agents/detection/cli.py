@@ -132,7 +132,7 @@ def evaluate_main(argv: list[str]) -> int:
                                                              "(default test,ood,policy; missing ones are skipped)")
     parser.add_argument("--ideal-split", default="ideal", help="split for phi against the bound (default ideal)")
     parser.add_argument("--max-traces", type=int, default=0, help="use at most this many traces per split (0: all)")
-    parser.add_argument("--crb-traces", type=int, default=600, help="ideal traces whose bound is computed (default 600)")
+    parser.add_argument("--crb-traces", type=int, default=1500, help="ideal traces whose bound is computed (default 1500: about 20 in the 2-5 deg bin)")
     parser.add_argument("--km-distance", type=float, default=2000.0,
                         help="metres of leak-free pipe driven in the environment per detector for false alarms/km "
                              "(default 2000; 0 skips)")

@@ -63,7 +63,7 @@ class EvaluationOptions:
     splits: tuple[str, ...] = ("test", "ood", "policy")
     ideal_split: str = "ideal"
     max_traces: int = checked(0, integer(minimum=0))
-    crb_traces: int = checked(600, integer(minimum=0))
+    crb_traces: int = checked(1500, integer(minimum=0))
     km_distance: float = checked(2000.0, NONNEGATIVE)
     km_speed: float = checked(0.5, POSITIVE)
     km_envs: int = checked(32, integer(minimum=1))

@@ -92,6 +92,14 @@ def detection_table(metrics: Mapping[str, Any], inference_rate: float | None = N
                 add(f"white noise only, bound {_range(mb['bound_deg'], 'deg')} (n {mb['n']}): phi RMSE / bound "
                     f"(target <= 1.41 for 0.5-5 deg)",
                     _pair(_ratio(mb), _ratio(bb), 2, "x", higher_better=False))
+    refined = metrics.get("ideal", {}).get("refined", {})
+    if "leaknet_ml" in refined:
+        fb = refined.get("matched_filter_ml", {}).get("by_bound_deg", [{}] * len(refined["leaknet_ml"]["by_bound_deg"]))
+        for mb, bb in zip(refined["leaknet_ml"]["by_bound_deg"], fb):
+            if mb["n"] >= 5:
+                add(f"white noise only, with the maximum-likelihood refit (refine_ml; the filter calibrated on the "
+                    f"white noise), bound {_range(mb['bound_deg'], 'deg')} (n {mb['n']}): phi RMSE / bound",
+                    _pair(_ratio(mb), _ratio(bb), 2, "x", higher_better=False))
     fa = metrics.get("false_alarms_per_km", {})
     if MODEL in fa:
         add("false alarms per km on leak-free pipe (in the environment)",
