@@ -102,28 +102,49 @@ class FilterBank:
         stat : (N,) float64, c : (N, 2) float64 (for ``|v|`` templates), best : (N,) int64
             (index in the band, or in the wider range).
         """
-        n = y.shape[0]
         gains, roots = (self.wide_gain, self.wide_root) if wide else (self.gain, self.root)
-        band = roots.shape[1]
-        uniform = n == 0 or bins.min() == bins.max()
-        if uniform:
-            order, sorted_bins = None, bins
-            c = (y @ gains[bins[0]]) if n else np.empty((0, 2 * band))
-        else:
-            # One contiguous matrix product per speed bin present, on the rows sorted by bin.
-            order = np.argsort(bins, kind="stable")
-            sorted_bins = bins[order]
-            ys = y[order]
-            bounds = np.searchsorted(sorted_bins, np.arange(self.speeds.size + 1))
-            c = np.empty((n, 2 * band))
-            for b in np.flatnonzero(np.diff(bounds)):
-                np.matmul(ys[bounds[b]:bounds[b + 1]], gains[b], out=c[bounds[b]:bounds[b + 1]])
-        q = c.reshape(n, band, 2)
+        q, order, sorted_bins = self._projections(y, bins, gains)
+        return self._best_lag(q, roots, sorted_bins, order)
+
+    def band_and_wide_statistics(self, y: np.ndarray, bins: np.ndarray):
+        """``(statistics(y, bins), statistics(y, bins, wide=True))`` from one matrix product:
+        the band's lags are a contiguous run of the wider search's (the same columns of ``Q``),
+        so the band's projections are a slice of the wide ones."""
+        q, order, sorted_bins = self._projections(y, bins, self.wide_gain)
+        offset = (self.lag_start - self.wide_start)[sorted_bins]
+        lags = offset[:, None] + np.arange(self.band)[None, :]
+        band_q = np.take_along_axis(q, lags[:, :, None], axis=1)
+        return (self._best_lag(band_q, self.root, sorted_bins, order),
+                self._best_lag(q, self.wide_root, sorted_bins, order))
+
+    def _projections(self, y: np.ndarray, bins: np.ndarray, gains: np.ndarray):
+        """``q = y Q_b`` as (N, lags, 2), on the rows sorted by bin when several bins are present
+        (then also the order and the sorted bins; else ``None`` and ``bins``)."""
+        n = y.shape[0]
+        lags = gains.shape[2] // 2
+        if n == 0 or bins.min() == bins.max():
+            c = (y @ gains[bins[0]]) if n else np.empty((0, 2 * lags))
+            return c.reshape(n, lags, 2), None, bins
+        # One contiguous matrix product per speed bin present, on the rows sorted by bin.
+        order = np.argsort(bins, kind="stable")
+        sorted_bins = bins[order]
+        ys = y[order]
+        bounds = np.searchsorted(sorted_bins, np.arange(self.speeds.size + 1))
+        c = np.empty((n, 2 * lags))
+        for b in np.flatnonzero(np.diff(bounds)):
+            np.matmul(ys[bounds[b]:bounds[b + 1]], gains[b], out=c[bounds[b]:bounds[b + 1]])
+        return c.reshape(n, lags, 2), order, sorted_bins
+
+    @staticmethod
+    def _best_lag(q: np.ndarray, roots: np.ndarray, bins: np.ndarray, order: np.ndarray | None):
+        """Statistic, ``c_hat`` and index of the best lag of projections ``q`` (N, lags, 2) of
+        rows in speed bins ``bins``, with the roots (B, lags, 3), back in the callers' row order."""
+        n = q.shape[0]
         t = q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1]  # T = c^T F c = |R c|^2
         k = np.argmax(t, axis=1)
         pick = np.arange(n)
         stat, q_best = t[pick, k], q[pick, k]
-        r = roots[sorted_bins, k]  # c_hat = R^-1 q at the best lag
+        r = roots[bins, k]  # c_hat = R^-1 q at the best lag
         c1 = q_best[:, 1] / r[:, 2]
         c_best = np.stack([(q_best[:, 0] - r[:, 1] * c1) / r[:, 0], c1], axis=1)
         if order is not None:

@@ -20,7 +20,8 @@ LeakNet's angle head.
 
 The features are computed from the checkpoint's own filter, calibrated on the training
 data's simulator settings (stored in the checkpoint), so the environment sees the inputs the
-network was trained on. Cost: two matrix products per speed bin present, no refit.
+network was trained on. Cost: one matrix product per speed bin present (the band's lags are
+part of the wider search's), no refit.
 """
 
 from __future__ import annotations
@@ -92,8 +93,7 @@ class MatchedFilterInputs:
         bins = bank.bin_of(abs_speed)
         y = forces.reshape(n, 2 * w)
         with single_threaded_blas(n):
-            raw, _, _ = bank.statistics(y, bins)
-            raw_wide, c, k = bank.statistics(y, bins, wide=True)
+            (raw, _, _), (raw_wide, c, k) = bank.band_and_wide_statistics(y, bins)
         stat = bank.normalise(raw, top_speed, bins)
         stat_wide = bank.normalise(raw_wide, top_speed, bins)
         # As MatchedFilterDetector.analyse: ln(ell(v) / ell_ref) = ln(|v| / v_max).
