@@ -18,6 +18,17 @@ Perturbations (normalised commands, ``v = command x v_max``; phases random per r
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_detector_speed_robustness.py \\
         --checkpoint runs/default/best.pt --matched-filter --sections 100
 
+Speed-matched reference (``--speed-matched``): a perturbation changes the speeds at which the
+leaks are passed as well as adding accelerations (``accelerate`` on the constant policy
+cruises alternately at 1.04 and 0.26 m/s, and 80 % of the leaks are passed at the fast
+speed), and recall falls with the passing speed for any detector. To separate the two, the
+benchmark records the speed at which each leak is first passed and, from unperturbed
+constant-speed runs over ``--reference-speeds``, the recall ``r(v)`` of leaks passed at ``v``
+(bins of 0.1 m/s). The speed-matched recall of a run is the mean of ``r(v_i)`` over its
+leaks ``i``: what the detector finds, unperturbed, at the same passing speeds. Its excess
+over the recall measured is the part of the drop that the accelerations, stops and
+reversals themselves cause (column ``d matched``; verdict ``matched``).
+
 Figures depend only on the seeds, not on the machine (the rollout is deterministic); the
 wall time and load are printed. The column ``FA`` is the count of false alarms behind the
 rate: a ratio of a few counts is dominated by Poisson noise, so use enough sections.
@@ -68,20 +79,90 @@ class Perturbed:
         return np.clip(action, -1.0, 1.0).astype(np.float32), None
 
 
-def measure(config, detector, policy_name: str, kind: str, seeds) -> dict:
+SPEED_BIN_M_S = 0.1  # bins of the passing speed in the speed-matched reference
+
+
+class PassRecorder:
+    """Wraps a policy and records, for every leak, ``|v|`` when the robot first passes it.
+
+    ``run_episodes`` hands the core to ``attach``; each ``predict`` then sees the robots'
+    positions after the last step, and a leak between the previous and the current position
+    is passed at the current speed (decisions are 60 ms apart: a few cm of travel)."""
+
+    def __init__(self, base) -> None:
+        self.base, self.core, self.previous = base, None, None
+
+    def attach(self, core) -> None:
+        self.core = core
+        if hasattr(self.base, "attach"):
+            self.base.attach(core)
+        st = core.state
+        self.pass_speed = np.full(st.leak_position.shape, np.nan)
+        self.previous = st.positions[:, -1].copy()
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        st = self.core.state
+        position, speed = st.positions[:, -1], np.abs(st.speeds[:, -1])
+        lo, hi = np.minimum(self.previous, position), np.maximum(self.previous, position)
+        leaks = st.leak_position
+        crossed = np.isnan(self.pass_speed) & (leaks >= lo[:, None]) & (leaks <= hi[:, None]) & (hi > lo)[:, None]
+        self.pass_speed = np.where(crossed, speed[:, None], self.pass_speed)
+        self.previous = position.copy()
+        return self.base.predict(obs, episode_start=episode_start, deterministic=deterministic)
+
+    def passes(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(speed, found)`` of every leak of the episodes (speed NaN: never passed)."""
+        st = self.core.state
+        present = np.arange(st.leak_position.shape[1])[None, :] < st.leak_count[:, None]
+        return self.pass_speed[present], st.leak_found[present]
+
+
+def recall_by_speed(speed: np.ndarray, found: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per passing-speed bin of SPEED_BIN_M_S: (leaks, recall) (NaN where a bin is empty)."""
+    index = np.clip((speed[np.isfinite(speed)] / SPEED_BIN_M_S).astype(int), 0, bins - 1)
+    counts = np.bincount(index, minlength=bins)
+    hits = np.bincount(index, weights=found[np.isfinite(speed)].astype(float), minlength=bins)
+    return counts, np.where(counts > 0, hits / np.maximum(counts, 1), np.nan)
+
+
+def speed_matched_recall(speed: np.ndarray, reference: np.ndarray) -> float:
+    """Mean of the reference recall at each leak's passing speed (0 for leaks never passed),
+    interpolated linearly between the centres of the bins the reference visited."""
+    visited = np.flatnonzero(np.isfinite(reference))
+    at = np.interp(np.nan_to_num(speed, nan=0.0), (visited + 0.5) * SPEED_BIN_M_S, reference[visited])
+    return float(np.where(np.isfinite(speed), at, 0.0).sum() / max(speed.size, 1))
+
+
+def measure(config, detector, policy_name: str, kind: str, seeds, command: float = 0.5) -> dict:
     from leakgym_agents.speed.baselines import ConstantSpeedPolicy, HeuristicPolicy
     from leakgym_agents.speed.rollout import run_episodes
 
     vmax = config.simulator.robot.max_speed
-    base = HeuristicPolicy(config) if policy_name == "heuristic" else ConstantSpeedPolicy(0.5, vmax)
+    base = HeuristicPolicy(config) if policy_name == "heuristic" else ConstantSpeedPolicy(command, vmax)
     policy = base if kind == "none" else Perturbed(base, kind, seed=int(seeds[0]),
                                                    control_period_s=config.simulator.timing.control_period_s)
-    results, _ = run_episodes(config, detector, policy, seeds)
+    recorder = PassRecorder(policy)
+    results, _ = run_episodes(config, detector, recorder, seeds)
     km = results.distance.sum() / 1000.0
+    pass_speed, found = recorder.passes()
     return {"recall": float(results.leaks_found.sum() / max(results.leaks_total.sum(), 1)),
             "false_alarms": int(results.false_alarms.sum()), "km": float(km),
             "false_alarms_per_km": float(results.false_alarms.sum() / max(km, 1e-9)),
-            "speed": float(results.distance.sum() / results.mission_time.sum())}
+            "speed": float(results.distance.sum() / results.mission_time.sum()),
+            "_passes": (pass_speed, found)}
+
+
+def reference_recall(config, detector, seeds, commands) -> dict:
+    """Recall by passing speed of unperturbed constant-speed runs at ``commands`` (pooled)."""
+    bins = int(np.ceil(config.simulator.robot.max_speed / SPEED_BIN_M_S)) + 1
+    speeds, found = [], []
+    for command in commands:
+        m = measure(config, detector, "constant", "none", seeds, command=command)
+        speeds.append(m["_passes"][0])
+        found.append(m["_passes"][1])
+    counts, recall = recall_by_speed(np.concatenate(speeds), np.concatenate(found), bins)
+    return {"bin_m_s": SPEED_BIN_M_S, "commands": list(commands), "leaks": counts.tolist(),
+            "recall": recall.tolist(), "_recall": recall}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -94,6 +175,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--perturbations", default=",".join(PERTURBATIONS))
     parser.add_argument("--env-version", default="v0")
     parser.add_argument("--json", default=None, help="also write the figures here")
+    parser.add_argument("--speed-matched", action="store_true",
+                        help="also the speed-matched reference (module docstring): more constant-speed runs")
+    parser.add_argument("--reference-speeds", default="0.1,0.2,0.35,0.5,0.65,0.8,1.0",
+                        help="normalised commands of the reference's constant-speed runs")
     args = parser.parse_args(argv)
     import torch
 
@@ -117,10 +202,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.sections} sections from seed {args.seed}, {args.env_version}; load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"{'detector':18s} {'policy':10s} {'perturbation':11s} {'recall':>7s} {'FA/km':>8s} {'FA':>5s} {'speed':>6s}"
-          f" {'d recall':>9s} {'FA ratio':>8s}  verdict")
+          f" {'d recall':>9s} {'FA ratio':>8s}  verdict" + (f" {'matched':>8s} {'d matched':>9s}  verdict"
+                                                            if args.speed_matched else ""))
     all_met = True
     for det_name, spec in detectors.items():
         detector = make_detector(spec, config.simulator)
+        reference = None
+        if args.speed_matched:
+            commands = [float(x) for x in args.reference_speeds.split(",") if x]
+            reference = reference_recall(config, detector, seeds, commands)
+            out.setdefault("reference", {})[det_name] = {k: v for k, v in reference.items() if not k.startswith("_")}
+            print(f"{det_name}: recall by passing speed ({SPEED_BIN_M_S} m/s bins) "
+                  + " ".join(f"{r:.2f}" if np.isfinite(r) else "-" for r in reference["_recall"]), flush=True)
         for policy in [p for p in args.policies.split(",") if p]:
             ref = None
             for kind in kinds:
@@ -139,6 +232,17 @@ def main(argv: list[str] | None = None) -> int:
                     all_met &= ok
                     m.update(recall_drop=drop, false_alarm_ratio=ratio, met=ok)
                     tail = f" {drop:+9.3f} {ratio:8.2f}  {'met' if ok else 'NOT met'}"
+                if reference is not None:
+                    matched = speed_matched_recall(m["_passes"][0], reference["_recall"])
+                    m["speed_matched_recall"] = matched
+                    if kind != "none":
+                        excess = matched - m["recall"]
+                        ok_matched = excess <= 0.05 and m["false_alarm_ratio"] <= 1.5
+                        m.update(speed_matched_drop=excess, speed_matched_met=ok_matched)
+                        tail += f" {matched:8.3f} {excess:+9.3f}  {'met' if ok_matched else 'NOT met'}"
+                    else:
+                        tail += f"{'':>14s} {matched:8.3f}"
+                m.pop("_passes")
                 print(f"{det_name:18s} {policy:10s} {kind:11s} {m['recall']:7.3f} {m['false_alarms_per_km']:8.1f} "
                       f"{m['false_alarms']:5d} {m['speed']:6.3f}{tail}", flush=True)
     out["wall_s"] = time.perf_counter() - started

@@ -355,27 +355,54 @@ def test_leaks_at_joints_take_the_env_share_and_leave_the_other_traces_as_they_w
     assert not np.array_equal(on["forces"][at], off["forces"][at])
 
 
-def test_noise_scale_range_scales_each_batch_and_keeps_the_draws(tmp_path):
-    # Batches of 40 traces: three batches, three noise factors; the draws (labels) stay those of
-    # the split without randomisation, and a batch's forces equal those of a fixed-scale split.
+def _randomised_and_plain(tmp_path, randomisation: dict):
+    """A 3-batch train split with ``randomisation`` and the same split without: (config,
+    plain split, randomised split, its manifest entry), after checking the labels agree."""
     plain = tiny({"train": 120}, batch_size=40)
-    randomised = tiny({"train": {"traces": 120, "noise_scale_range": [0.5, 2.0]}}, batch_size=40)
+    randomised = tiny({"train": {"traces": 120, **randomisation}}, batch_size=40)
     generate_dataset(plain, tmp_path / "plain", seed=5, progress=False)
     generate_dataset(randomised, tmp_path / "rand", seed=5, progress=False)
     a, b = load_dataset(tmp_path / "plain").split("train"), load_dataset(tmp_path / "rand").split("train")
     for name in ("kind", "phi", "diameter", "speed", "pressure"):  # (fz_peak feels the roughness)
         np.testing.assert_array_equal(np.asarray(a[name]), np.asarray(b[name]))
-    scales = json.loads((tmp_path / "rand" / "manifest.json").read_text())["splits"]["train"]["batch_noise_scales"]
-    assert len(scales) == 3 and all(0.5 <= s <= 2.0 for s in scales) and len(set(scales)) == 3
-    second = tiny({"train": {"traces": 120, "noise_scale": scales[1]}}, batch_size=40)
-    generate_dataset(second, tmp_path / "fixed", seed=5, progress=False)
+    return randomised, a, b, json.loads((tmp_path / "rand" / "manifest.json").read_text())["splits"]["train"]
+
+
+def _assert_second_batch_is(tmp_path, plain, randomised, fixed_spec: dict) -> None:
+    """The randomised split's second batch has the forces of a split fixed at its setting."""
+    generate_dataset(tiny({"train": {"traces": 120, **fixed_spec}}, batch_size=40), tmp_path / "fixed", seed=5,
+                     progress=False)
     fixed = load_dataset(tmp_path / "fixed").split("train")
     rows = slice(40, 80)
-    np.testing.assert_array_equal(np.asarray(fixed["forces"][rows]), np.asarray(b["forces"][rows]))
-    assert not np.array_equal(np.asarray(a["forces"][rows]), np.asarray(b["forces"][rows]))
+    np.testing.assert_array_equal(np.asarray(fixed["forces"][rows]), np.asarray(randomised["forces"][rows]))
+    assert not np.array_equal(np.asarray(plain["forces"][rows]), np.asarray(randomised["forces"][rows]))
+
+
+def test_noise_scale_range_scales_each_batch_and_keeps_the_draws(tmp_path):
+    # Batches of 40 traces: three batches, three noise factors; the draws (labels) stay those of
+    # the split without randomisation, and a batch's forces equal those of a fixed-scale split.
+    randomised, a, b, manifest = _randomised_and_plain(tmp_path, {"noise_scale_range": [0.5, 2.0]})
+    scales = manifest["batch_noise_scales"]
+    assert len(scales) == 3 and all(0.5 <= s <= 2.0 for s in scales) and len(set(scales)) == 3
+    _assert_second_batch_is(tmp_path, a, b, {"noise_scale": scales[1]})
     # The manifest's config rebuilds the same config; both settings at once are refused.
     assert dataset_config(json.loads(json.dumps(randomised.to_dict()))) == randomised
     with pytest.raises(ConfigError, match="noise_scale_range"):
         tiny({"train": {"traces": 10, "noise_scale": 2.0, "noise_scale_range": [0.5, 2.0]}})
     with pytest.raises(ConfigError, match="noise_scale_range"):
         tiny({"train": {"traces": 10, "noise_scale_range": [2.0, 0.5]}})
+
+
+def test_drum_variation_range_draws_each_batch_its_spread_and_keeps_the_draws(tmp_path):
+    # As the noise factor: per-batch spreads on a stream of their own; a batch equals a split
+    # whose scenario has that batch's spread, and the labels are those of the plain split.
+    randomised, a, b, manifest = _randomised_and_plain(tmp_path, {"drum_variation_range": [0.01, 0.2]})
+    spreads = manifest["batch_drum_variations"]
+    assert "batch_noise_scales" not in manifest
+    assert len(spreads) == 3 and all(0.01 <= s <= 0.2 for s in spreads) and len(set(spreads)) == 3
+    _assert_second_batch_is(tmp_path, a, b, {"simulator": {"scenario": {"drum_variation": spreads[1]}}})
+    assert dataset_config(json.loads(json.dumps(randomised.to_dict()))) == randomised
+    with pytest.raises(ConfigError, match="drum_variation_range"):
+        tiny({"train": {"traces": 10, "drum_variation_range": [0.1, 0.9]}})
+    with pytest.raises(ConfigError, match="drum_variation_range"):
+        tiny({"train": {"traces": 10, "drum_variation_range": [0.2, 0.1]}})

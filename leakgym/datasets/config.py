@@ -96,6 +96,11 @@ class SplitSpec:
         Domain randomisation of the noise: each batch of ``batch_size`` traces draws its own
         factor, log-uniform in this range, on its own random stream (so the traces' draws are
         those of a split without it). Replaces ``noise_scale``; default: one factor.
+    drum_variation_range : (float, float), optional
+        Domain randomisation of the drum's manufacturing spread: each batch draws its own
+        ``scenario.drum_variation`` (the log-normal spread of every spring, inertia, damping
+        and sensor gain), log-uniform in this range, on a stream of its own. Replaces the
+        scenario's value; default: that value for every batch.
     sampling : mapping
         Overrides of the dataset's ``sampling`` keys.
     simulator : mapping
@@ -105,6 +110,7 @@ class SplitSpec:
     traces: int = checked(check=integer(minimum=1))
     noise_scale: float = checked(1.0, NONNEGATIVE)
     noise_scale_range: tuple[float, float] | None = checked(None, interval(positive=True, optional=True))
+    drum_variation_range: tuple[float, float] | None = checked(None, interval(positive=True, optional=True))
     sampling: Mapping[str, Any] = checked(default_factory=dict, check=MAPPING)
     simulator: Mapping[str, Any] = checked(default_factory=dict, check=MAPPING)
 
@@ -113,6 +119,9 @@ class SplitSpec:
         if self.noise_scale_range is not None and self.noise_scale != 1.0:
             raise ConfigError(f"SplitSpec: give noise_scale or noise_scale_range, not both "
                               f"(got {self.noise_scale!r} and {list(self.noise_scale_range)!r})")
+        if self.drum_variation_range is not None and self.drum_variation_range[1] > 0.5:
+            raise ConfigError(f"SplitSpec.drum_variation_range must lie in (0, 0.5] (the scenario's "
+                              f"drum_variation range), got {list(self.drum_variation_range)!r}")
 
 
 @dataclass(frozen=True)
@@ -216,6 +225,8 @@ class DatasetConfig:
             "splits": {name: {"traces": s.traces, "noise_scale": s.noise_scale,
                               **({} if s.noise_scale_range is None else
                                  {"noise_scale_range": list(s.noise_scale_range)}),
+                              **({} if s.drum_variation_range is None else
+                                 {"drum_variation_range": list(s.drum_variation_range)}),
                               "sampling": _plain(s.sampling), "simulator": _plain(s.simulator)}
                        for name, s in self.splits.items()},
         }

@@ -82,13 +82,24 @@ def _batch_rng(seed: int, split: str, batch: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(zlib.crc32(split.encode()), batch)))
 
 
-def batch_noise_scales(bounds, seed: int, split: str, batches: int) -> np.ndarray | None:
-    """Each batch's noise factor, log-uniform in ``bounds`` (None: no randomisation), drawn on a
-    stream of its own so the batches' trace draws stay those of ``_batch_rng``."""
+def batch_factors(bounds, seed: int, split: str, batches: int, stream: int = 1) -> np.ndarray | None:
+    """Each batch's factor, log-uniform in ``bounds`` (None: no randomisation), drawn on a
+    stream of its own (``stream`` 1: the noise scale, 2: the drum spread) so the batches' trace
+    draws stay those of ``_batch_rng``."""
     if bounds is None:
         return None
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(zlib.crc32(split.encode()), batches, 1)))
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(zlib.crc32(split.encode()), batches, stream)))
     return np.exp(rng.uniform(np.log(bounds[0]), np.log(bounds[1]), batches))
+
+
+def batch_params(params: SimulatorParams, noise_scale: float | None, drum_variation: float | None) -> SimulatorParams:
+    """``params`` of one batch: its noise factor and drum spread, where randomised."""
+    if noise_scale is not None:
+        params = dataclasses.replace(params, noise=params.noise.scaled(noise_scale))
+    if drum_variation is not None:
+        params = dataclasses.replace(params, scenario=dataclasses.replace(params.scenario,
+                                                                          drum_variation=float(drum_variation)))
+    return params
 
 
 def _uniform(rng: np.random.Generator, bounds, n: int) -> np.ndarray:
@@ -316,8 +327,10 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
                                                 "description": description}
                 sizes = [min(config.batch_size, spec.traces - start) for start in range(0, spec.traces,
                                                                                          config.batch_size)]
-                scales = batch_noise_scales(spec.noise_scale_range, seed, split, len(sizes))
-                tasks = [(params if scales is None else dataclasses.replace(params, noise=params.noise.scaled(scales[b])),
+                scales = batch_factors(spec.noise_scale_range, seed, split, len(sizes), stream=1)
+                spreads = batch_factors(spec.drum_variation_range, seed, split, len(sizes), stream=2)
+                tasks = [(batch_params(params, None if scales is None else scales[b],
+                                       None if spreads is None else spreads[b]),
                           sampling, config, n, seed, split, b) for b, n in enumerate(sizes)]
                 written = 0
                 bar.set_postfix_str(split)
@@ -354,6 +367,7 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
                            "calls": config.calls_per_trace, "trace_samples": length},
                 "simulator": to_dict(params),
                 **({} if scales is None else {"batch_noise_scales": [float(x) for x in scales]}),
+                **({} if spreads is None else {"batch_drum_variations": [float(x) for x in spreads]}),
             }
         any_params = config.simulator_params(None)
         manifest["layout"] = {"window_samples": config.window_samples, "calls": config.calls_per_trace,
