@@ -306,3 +306,31 @@ def test_drawn_calls_lie_in_the_trace_and_hold_the_leak_where_labelled():
         assert torch.all(leak[rows][pos] > 0.5)
         batch = tensors.batch(rows, k, target)
         assert batch["forces"].shape == (rows.numel(), window, 2)
+
+
+def test_speed_envelope_clamps_only_the_conditioning_speed_past_the_fastest_trained(tmp_path):
+    """ModelParams.speed_envelope: windows up to ``speed_max`` give exactly the outputs of the
+    same weights without it; faster ones read ``speed_max`` in the MLP and heads, so a window
+    at 1.5x and at 2x the limit differ only through the template path (zeroed here)."""
+    free = fresh_model(seed=4)
+    envelope = LeakNet(64, ModelParams(**{**to_dict(PARAMS), "speed_envelope": True})).eval()
+    envelope.load_state_dict({**free.state_dict(), "speed_max": torch.tensor([0.5])})
+    assert envelope.normalisation()["speed_max"] == [0.5]
+    b = windows(10)
+    sign = torch.sign(b["speed"].mean(dim=1, keepdim=True))
+    slow = b["speed"] * 0.3 / b["speed"].abs().mean(dim=1, keepdim=True)  # |v_bar| = 0.3 < 0.5
+    a, e = free(b["forces"], slow, b["pressure"]), envelope(b["forces"], slow, b["pressure"])
+    for key in a:
+        assert torch.equal(a[key], e[key])
+    fast = sign * torch.ones_like(b["speed"])  # constant: the speed channel (v - v_bar) is 0
+    assert not torch.equal(free(b["forces"], fast * 0.75, b["pressure"])["logit"],
+                           envelope(b["forces"], fast * 0.75, b["pressure"])["logit"])
+    with torch.no_grad():
+        envelope.templates.zero_()
+    x, y = envelope(b["forces"], fast * 0.75, b["pressure"]), envelope(b["forces"], fast, b["pressure"])
+    for key in x:
+        torch.testing.assert_close(x[key], y[key], rtol=1e-5, atol=1e-6)
+    # The limit travels with the checkpoint.
+    save_checkpoint(tmp_path / "m.pt", payload(envelope))
+    loaded, _ = load_model(tmp_path / "m.pt")
+    assert loaded.params.speed_envelope and float(loaded.speed_max) == 0.5

@@ -161,6 +161,7 @@ def normalisation_stats(tensors: TraceTensors, rows: torch.Tensor, calls: torch.
              "size_mean": size.mean(0).tolist(), "size_std": size.std(0).clamp_min(1e-6).tolist()}
     if "mf" in b:
         stats.update(mf_mean=b["mf"].mean(0).tolist(), mf_std=b["mf"].std(0).clamp_min(1e-6).tolist())
+    stats["speed_max"] = [float(cond[:, 0].max())]  # the fastest window (ModelParams.speed_envelope)
     return stats
 
 

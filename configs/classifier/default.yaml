@@ -11,6 +11,7 @@ model:
   templates: 8             # anchor speeds of the linear angle path's templates
   template_taps: 25        # template length, decimated samples (4 sensor samples each)
   mf_inputs: true          # + the GLRT matched filter's score, angle, force and lag per window (learned correction)
+  speed_envelope: true     # speeds past the fastest training window read as it in the MLP (no extrapolation)
 training:
   epochs: 30
   batch_size: 512

@@ -21,16 +21,18 @@ sampling:
   profiles: {constant: 0.4, jitter: 0.3, accelerate: 0.1, stop: 0.1, reversal: 0.1}
   leaks_at_joints: true    # scenario.leak_at_joint_fraction (v1: 30 %) of the leaks sit on a joint's bead
 splits:
-  # Domain randomisation of the noise: each batch of 4096 traces scales every noise source by
-  # a factor drawn log-uniform in [0.5, 2.2].
-  train: {traces: 160000, noise_scale_range: [0.5, 2.2]}
-  val: {traces: 16000, noise_scale_range: [0.5, 2.2]}
+  # Domain randomisation: each batch of 4096 traces scales every noise source by a factor drawn
+  # log-uniform in [0.5, 2.2], and draws its drum spread (scenario.drum_variation, 3 % in v1)
+  # log-uniform in [1.5 %, 15 %]. The OOD split combines the ends with speeds never trained on.
+  train: {traces: 160000, noise_scale_range: [0.5, 2.2], drum_variation_range: [0.015, 0.15]}
+  val: {traces: 16000, noise_scale_range: [0.5, 2.2], drum_variation_range: [0.015, 0.15]}
   # Constant speeds only, as the earlier datasets' test split (comparable figures); the policy
   # split below holds the policy-driven speeds.
   test:
     traces: 16000
     sampling: {profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
-  # Out of distribution: drum spread 4x the training one, noise doubled, speeds never trained on.
+  # Out of distribution: drum spread 4x the nominal, noise doubled (each inside the training
+  # randomisation, but never together) and speeds never trained on (1.1-1.3 m/s).
   ood:
     traces: 16000
     noise_scale: 2.0

@@ -130,6 +130,12 @@ class ModelParams:
     mf_calibration_samples : int
         Leak-free samples per speed bin that the inputs' matched filter is calibrated on
         (``MatchedFilterDetector.calibration_samples``).
+    speed_envelope : bool
+        Clamp the conditioning speed ``|v_bar|`` at the fastest training window's (the
+        ``speed_max`` buffer). A speed policy may drive faster than the training data's
+        speeds (up to ``robot.max_speed``); the MLP and the heads then read the fastest
+        trained speed instead of extrapolating, while the convolutions and the template path
+        still see the real window and speed. False keeps the checkpoints without it.
     """
 
     channels: tuple[int, ...] = checked((24, 32, 48), each(integer(minimum=1)))
@@ -141,6 +147,7 @@ class ModelParams:
     template_speed_range: tuple[float, float] = (0.1, 1.3)
     mf_inputs: bool = False
     mf_calibration_samples: int = checked(60_000, integer(minimum=1))
+    speed_envelope: bool = False
 
     def __post_init__(self) -> None:
         n = len(self.channels)
@@ -227,12 +234,15 @@ class LeakNet(nn.Module):
         if params.mf_inputs:
             self.register_buffer("mf_mean", torch.zeros(N_MF))
             self.register_buffer("mf_std", torch.ones(N_MF))
+        if params.speed_envelope:
+            self.register_buffer("speed_max", torch.full((1,), math.inf))
 
     # -- normalisation -----------------------------------------------------------------
     @property
     def normalisation_keys(self) -> tuple[str, ...]:
         """The buffers :meth:`set_normalisation` sets (and a checkpoint stores)."""
-        return NORMALISATION_KEYS + (MF_NORMALISATION_KEYS if self.params.mf_inputs else ())
+        return (NORMALISATION_KEYS + (MF_NORMALISATION_KEYS if self.params.mf_inputs else ())
+                + (ENVELOPE_NORMALISATION_KEYS if self.params.speed_envelope else ()))
 
     def set_normalisation(self, stats: Mapping[str, list]) -> None:
         for name in self.normalisation_keys:
@@ -264,7 +274,10 @@ class LeakNet(nn.Module):
         x, cond = self.raw_inputs(forces, speed, pressure)
         scale = torch.cat([self.force_scale, self.speed_scale])
         h = x / scale[None, :, None]
-        c = (cond - self.cond_mean) / self.cond_std
+        conditioning = cond
+        if self.params.speed_envelope:  # read speeds past the training data's as its fastest
+            conditioning = torch.cat([torch.minimum(cond[:, :1], self.speed_max), cond[:, 1:]], dim=1)
+        c = (conditioning - self.cond_mean) / self.cond_std
         if self.params.mf_inputs:
             if mf is None or mf.shape != (forces.shape[0], N_MF):
                 raise ValueError(f"this LeakNet reads the matched filter's inputs: mf must have shape "
@@ -322,6 +335,7 @@ class LeakNet(nn.Module):
 
 NORMALISATION_KEYS = ("force_scale", "speed_scale", "cond_mean", "cond_std", "size_mean", "size_std")
 MF_NORMALISATION_KEYS = ("mf_mean", "mf_std")  # only with ModelParams.mf_inputs
+ENVELOPE_NORMALISATION_KEYS = ("speed_max",)  # only with ModelParams.speed_envelope
 
 
 def detection_score(logit: torch.Tensor) -> torch.Tensor:
