@@ -25,7 +25,10 @@ splits:
   # log-uniform in [0.5, 2.2], and draws its drum spread (scenario.drum_variation, 3 % in v1)
   # log-uniform in [1.5 %, 15 %]. The OOD split combines the ends with speeds never trained on.
   train: {traces: 160000, noise_scale_range: [0.5, 2.2], drum_variation_range: [0.015, 0.15]}
-  val: {traces: 16000, noise_scale_range: [0.5, 2.2], drum_variation_range: [0.015, 0.15]}
+  # The detection threshold and the angle intervals' temperature are fitted on val, so its drum
+  # is the environment's (3 %): with the wide training spread the intervals came out too wide
+  # (90 % intervals covering 97.6 % of the 2-3 mm test leaks).
+  val: {traces: 16000, noise_scale_range: [0.5, 2.2]}
   # Constant speeds only, as the earlier datasets' test split (comparable figures); the policy
   # split below holds the policy-driven speeds.
   test:
