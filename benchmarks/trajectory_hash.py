@@ -7,7 +7,9 @@ A refactor that must keep behaviour bit-identical prints the same hashes before 
 
 Each hash covers the observations, rewards, terminated/truncated flags and every numeric
 info array of 3 sub-envs (seed 7, a short leak-rich section, random speed commands from
-seed 0, the default matched-filter detector), then the final drum state.
+seed 0, the default matched-filter detector), then the final drum state. A second hash per
+version covers the raw simulator (``BatchSimulator``, no detector) over a larger batch on
+feature-dense sections with commands of both signs: every force, kinematics and truth sample.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import numpy as np
 
 import leakgym
 from leakgym.envs import ENV_VERSIONS, PipeInspectionVectorEnv
+from leakgym.envs.config import build_config
+from leakgym.simulator import BatchSimulator
 
 
 def trajectory_hash(version: str, steps: int) -> tuple[str, float, int]:
@@ -43,6 +47,29 @@ def trajectory_hash(version: str, steps: int) -> tuple[str, float, int]:
     return digest.hexdigest(), float(env.core.episode_return.sum()), int(env.core.alarm_count.sum())
 
 
+LARGE_LEAKS = {"leak_diameter_mm_range": [4.0, 10.0], "pressure_bar_range": [5.0, 6.0], "leak_count_range": [4, 6]}
+
+
+def simulator_hash(version: str, steps: int, n: int = 300, **scenario) -> str:
+    """sha256 of every output sample of ``n`` robots (threaded kernel from 256) over ``steps``
+    control steps: dense joints and leaks, speed commands in [-1, 1] with some stops."""
+    params = build_config(version=version, scenario={"section_length": 4.0, "joint_spacing": 0.25,
+                                                     "leak_count_range": [2, 4], **scenario}).simulator
+    sim = BatchSimulator(params, n)
+    rng = np.random.default_rng(1)
+    for i in range(n):
+        sim.load(i, params.sample_scenario(rng), position=rng.uniform(0.0, 3.0), speed=rng.uniform(-0.5, 1.0))
+    digest = hashlib.sha256()
+    for _ in range(steps):
+        commands = np.where(rng.random(n) < 0.1, 0.0, rng.uniform(-1.0, 1.0, n))
+        out = sim.step(commands, active=rng.random(n) < 0.95)
+        for x in (out.forces, out.kinematics, out.truth):
+            digest.update(x.tobytes())
+    for x in (sim.drum_state, sim.robot_state, sim.counters):
+        digest.update(x.tobytes())
+    return digest.hexdigest()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300)
@@ -51,6 +78,10 @@ def main() -> None:
     for version in ENV_VERSIONS:
         digest, total, alarms = trajectory_hash(version, args.steps)
         print(f"{version} {digest} return={total:.6f} alarms={alarms}")
+    for version in ENV_VERSIONS:
+        print(f"{version} simulator {simulator_hash(version, args.steps)}")
+    # Large holes at high pressure drive the drum onto its stop and lift springs (v1's envelope).
+    print(f"v1 simulator, large leaks {simulator_hash('v1', args.steps, **LARGE_LEAKS)}")
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ from . import model_params as mp
 from .contact import (bump_normal_force, dwell_seal_efficiency, friction_sign, leak_normal_force,
                       leak_suction_area, presliding_update)
 from .drum import drum_acceleration_trig, leak_torque_trig, sensor_pair_trig
+from .exact import quotients4
 from .envelope import contact_fraction, end_stop_torque, slack_spring_torque
 from .noise import (calibrated_fsr_reading_v1, counter_normals, fsr_calibration, fsr_reading, hysteresis_update,
                     roughness_intensity, spatial_ou_decay, stick_slip_intensity)
@@ -169,8 +170,12 @@ def _shifted(angle, s, c, d):
     if abs(d) >= _SHIFT_MAX:
         return math.sin(angle + d), math.cos(angle + d)
     d2 = d * d
-    sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))))
-    cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
+    # sd = d (1 - d2/6 (1 - d2/20 (1 - d2/42 (1 - d2/72)))) and
+    # cd = 1 - d2/2 (1 - d2/12 (1 - d2/30 (1 - d2/56 (1 - d2/90)))), the divisions four at a time.
+    q6, q20, q42, q72 = quotients4(d2, 6.0, 20.0, 42.0, 72.0)
+    q12, q30, q56, q90 = quotients4(d2, 12.0, 30.0, 56.0, 90.0)
+    sd = d * (1.0 - q6 * (1.0 - q20 * (1.0 - q42 * (1.0 - q72))))
+    cd = 1.0 - d2 / 2.0 * (1.0 - q12 * (1.0 - q30 * (1.0 - q56 * (1.0 - q90))))
     return s * cd + c * sd, c * cd - s * sd
 
 

@@ -1,0 +1,103 @@
+"""What each v1 effect costs in the compiled kernel: drum substeps/s with one effect off at a time.
+
+Run ``python benchmarks/bench_kernel_features.py`` (``--threads 1`` by default, so the
+figures are per core and less disturbed by other jobs). Every row is the v1 full model
+(``build_config(version="v1").simulator``) with one setting changed, measured in the same
+process, interleaved over ``--rounds`` rounds; the table gives the best round of each.
+To compare two checkouts, run it once per checkout back to back (``PYTHONPATH=...``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from leakgym.envs.config import build_config
+from leakgym.physics.model_params import NoiseParams, SensorParams
+from leakgym.scenario import ScenarioParams
+from leakgym.simulator import BatchSimulator, SimulatorParams
+
+# Each variant: the v1 model with these section overrides (None: another reference model).
+VARIANTS = {
+    "v1 full model": {},
+    "  friction tanh (no Dahl)": {"contact": {"friction_model": "tanh"}},
+    "  seal speed law (no dwell)": {"contact": {"seal_model": "speed"}},
+    "  no end stop": {"contact": {"end_stop": False}},
+    "  no compression-only springs": {"contact": {"compression_only_springs": False}},
+    "  no membrane detach": {"contact": {"membrane_detach": False}},
+    "  no envelope (3 above)": {"contact": {"end_stop": False, "compression_only_springs": False,
+                                            "membrane_detach": False}},
+    "  roughness temporal": {"noise": {"roughness_model": "temporal"}},
+    "  no stick-slip": {"noise": {"stick_slip": False}},
+    "  no FSR hysteresis": {"sensor": {"hysteresis": False}},
+    "  no FSR nonlinearity": {"sensor": {"nonlinear": False}},
+    "  no features (no leaks, joints)": {"scenario": {"joints": False, "deposits": False,
+                                                      "leak_count_range": [0, 0]}},
+    "v0 full model": None,
+    "bare drum": None,
+}
+
+
+def variant_params(name: str) -> SimulatorParams:
+    if name == "v0 full model":
+        return build_config(version="v0").simulator
+    if name == "bare drum":
+        return SimulatorParams(noise=NoiseParams.off(), sensor=SensorParams(fsr_effects=False),
+                               scenario=ScenarioParams(joints=False, deposits=False, leak_count_range=(0, 0)))
+    return build_config(version="v1", **VARIANTS[name]).simulator
+
+
+def loaded(params: SimulatorParams, n: int, samples: int) -> BatchSimulator:
+    sim = BatchSimulator(params, n, samples_per_step=samples)
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        sim.load(i, params.sample_scenario(rng), speed=0.6)
+    return sim
+
+
+def rate(sim: BatchSimulator, seconds: float) -> float:
+    """Drum substeps/s of ``sim.step`` at command 0.5, over at least ``seconds``."""
+    commands = np.full(sim.n, 0.5)
+    sim.step(commands)
+    calls, start = 0, time.perf_counter()
+    while True:
+        sim.step(commands)
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            break
+    return calls * sim.n * sim.samples_per_step * sim.params.timing.substeps_per_sample / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=1024, help="batch size")
+    parser.add_argument("--samples", type=int, default=40, help="sensor samples per call")
+    parser.add_argument("--seconds", type=float, default=0.4, help="time per measurement")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--variants", nargs="+", default=None, help="substrings of the variant names to run")
+    args = parser.parse_args()
+    import numba
+
+    numba.set_num_threads(args.threads)
+    names = [v for v in VARIANTS if args.variants is None or any(s in v for s in args.variants)]
+    sims = {name: loaded(variant_params(name), args.n, args.samples) for name in names}
+    best = dict.fromkeys(names, 0.0)
+    for _ in range(args.rounds):
+        for name in names:
+            best[name] = max(best[name], rate(sims[name], args.seconds))
+    load = os.getloadavg()
+    print(f"# kernel cost per v1 effect: N={args.n}, {args.threads} thread(s), best of {args.rounds}; "
+          f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    print("| model | M drum substeps/s | ns per substep |")
+    print("|---|---:|---:|")
+    for name in names:
+        print(f"| {name} | {best[name] / 1e6:.2f} | {1e9 / best[name]:.1f} |")
+
+
+if __name__ == "__main__":
+    main()

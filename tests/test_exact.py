@@ -1,0 +1,39 @@
+"""The kernel's exact shortcuts return the same bits as the plain operations they replace."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from leakgym.physics.exact import power, quotients4
+
+
+@numba.njit
+def _vector_and_scalar(x, divisors):
+    out = np.empty((x.shape[0], 2, 4))
+    a, b, c, d = divisors[0], divisors[1], divisors[2], divisors[3]
+    for i in range(x.shape[0]):
+        out[i, 0, 0], out[i, 0, 1], out[i, 0, 2], out[i, 0, 3] = quotients4(x[i], a, b, c, d)
+        out[i, 1, 0], out[i, 1, 1], out[i, 1, 2], out[i, 1, 3] = x[i] / a, x[i] / b, x[i] / c, x[i] / d
+    return out
+
+
+def test_quotients4_gives_the_bits_of_four_scalar_divisions():
+    rng = np.random.default_rng(3)
+    # Magnitudes from subnormal to huge, both signs, and the special values.
+    x = rng.standard_normal(20_000) * 10.0 ** rng.uniform(-310, 300, 20_000)
+    x = np.concatenate([x, [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, 1.0]])
+    for divisors in ([6.0, 20.0, 42.0, 72.0], [12.0, 30.0, 56.0, 90.0], rng.uniform(-3, 3, 4), [7.0, -1e-300, 3e300, 1.5]):
+        out = _vector_and_scalar(x, np.asarray(divisors, dtype=np.float64))
+        np.testing.assert_array_equal(out[:, 0].view(np.uint64), out[:, 1].view(np.uint64))
+
+
+def test_power_skips_pow_only_for_exponent_one():
+    @numba.njit
+    def both(x, e):
+        return power(x, e), x ** e
+
+    for x in (0.3, 2.5, 1e-9):
+        for e in (1.0, 0.25, 1.7):
+            got, want = both(x, e)
+            assert got == want
