@@ -15,9 +15,8 @@ import time
 
 import numpy as np
 
+from bench_simulator import BARE, loaded_simulator  # this folder is on sys.path when run as a script
 from leakgym.envs.config import build_config
-from leakgym.physics.model_params import NoiseParams, SensorParams
-from leakgym.scenario import ScenarioParams
 from leakgym.simulator import BatchSimulator, SimulatorParams
 
 # Each variant: the v1 model with these section overrides (None: another reference model).
@@ -45,17 +44,8 @@ def variant_params(name: str) -> SimulatorParams:
     if name == "v0 full model":
         return build_config(version="v0").simulator
     if name == "bare drum":
-        return SimulatorParams(noise=NoiseParams.off(), sensor=SensorParams(fsr_effects=False),
-                               scenario=ScenarioParams(joints=False, deposits=False, leak_count_range=(0, 0)))
+        return BARE
     return build_config(version="v1", **VARIANTS[name]).simulator
-
-
-def loaded(params: SimulatorParams, n: int, samples: int) -> BatchSimulator:
-    sim = BatchSimulator(params, n, samples_per_step=samples)
-    rng = np.random.default_rng(0)
-    for i in range(n):
-        sim.load(i, params.sample_scenario(rng), speed=0.6)
-    return sim
 
 
 def rate(sim: BatchSimulator, seconds: float) -> float:
@@ -85,7 +75,7 @@ def main() -> None:
 
     numba.set_num_threads(args.threads)
     names = [v for v in VARIANTS if args.variants is None or any(s in v for s in args.variants)]
-    sims = {name: loaded(variant_params(name), args.n, args.samples) for name in names}
+    sims = {name: loaded_simulator(variant_params(name), args.n, args.samples) for name in names}
     best = dict.fromkeys(names, 0.0)
     for _ in range(args.rounds):
         for name in names:
