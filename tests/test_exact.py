@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from leakgym.physics.exact import power, quotients4
+from leakgym.physics.exact import divide, power, quotients4
 
 
 @numba.njit
@@ -37,3 +37,21 @@ def test_power_skips_pow_only_for_exponent_one():
         for e in (1.0, 0.25, 1.7):
             got, want = both(x, e)
             assert got == want
+
+
+@numba.njit
+def _pairs(a, b):
+    out = np.empty((a.shape[0], 2, 3))
+    for i in range(a.shape[0]):
+        out[i, 0, 0], out[i, 0, 1] = divide((a[i], b[i]), (b[i], a[i]))
+        out[i, 1, 0], out[i, 1, 1] = a[i] / b[i], b[i] / a[i]
+        out[i, 0, 2], = divide((a[i],), (3.0,))
+        out[i, 1, 2] = a[i] / 3.0
+    return out
+
+
+def test_divide_gives_the_bits_of_scalar_divisions_lane_by_lane():
+    rng = np.random.default_rng(4)
+    a, b = (rng.standard_normal(20_000) * 10.0 ** rng.uniform(-200, 200, 20_000) for _ in range(2))
+    out = _pairs(a, b)
+    np.testing.assert_array_equal(out[:, 0].view(np.uint64), out[:, 1].view(np.uint64))

@@ -17,28 +17,39 @@ def power(x, exponent):
 
 
 @intrinsic
-def quotients4(typingctx, x, a, b, c, d):
-    """``(x / a, x / b, x / c, x / d)`` of float64s as one 4-lane vector division.
+def divide(typingctx, numerators, divisors):
+    """``tuple(n / d for n, d in zip(numerators, divisors))`` of two equal-length tuples of
+    float64 as one vector division.
 
     IEEE division rounds each lane exactly as the scalar division would, so the results are
-    the same bits; the divider takes the four at the cost of about two scalar ones. (Where the
-    CPU has no such vectors, LLVM emits the four scalar divisions.) Unlike numba's scalar
-    division, a zero divisor gives IEEE infinities or NaN instead of raising.
+    the same bits, and the divider takes several lanes at the cost of about one or two scalar
+    divisions. (Where the CPU has no such vectors, LLVM emits the scalar divisions.) Unlike
+    numba's scalar division, a zero divisor gives IEEE infinities or NaN instead of raising.
     """
-    if not all(t == types.float64 for t in (x, a, b, c, d)):
+    if not (isinstance(numerators, types.UniTuple) and isinstance(divisors, types.UniTuple)
+            and numerators.dtype == types.float64 and divisors.dtype == types.float64
+            and numerators.count == divisors.count):
         return None
-    signature = types.UniTuple(types.float64, 4)(types.float64, types.float64, types.float64, types.float64,
-                                                 types.float64)
+    lanes = numerators.count
+    signature = types.UniTuple(types.float64, lanes)(numerators, divisors)
 
     def codegen(context, builder, sig, args):
-        vector = ir.VectorType(ir.DoubleType(), 4)
-        numerator = ir.Constant(vector, ir.Undefined)
-        divisor = ir.Constant(vector, ir.Undefined)
-        for lane, value in enumerate(args[1:]):
-            numerator = builder.insert_element(numerator, args[0], ir.Constant(ir.IntType(32), lane))
-            divisor = builder.insert_element(divisor, value, ir.Constant(ir.IntType(32), lane))
-        quotient = builder.fdiv(numerator, divisor)
-        lanes = [builder.extract_element(quotient, ir.Constant(ir.IntType(32), lane)) for lane in range(4)]
-        return context.make_tuple(builder, sig.return_type, lanes)
+        vector = ir.VectorType(ir.DoubleType(), lanes)
+        operands = []
+        for values in args:
+            packed = ir.Constant(vector, ir.Undefined)
+            for lane in range(lanes):
+                packed = builder.insert_element(packed, builder.extract_value(values, lane),
+                                                ir.Constant(ir.IntType(32), lane))
+            operands.append(packed)
+        quotient = builder.fdiv(*operands)
+        out = [builder.extract_element(quotient, ir.Constant(ir.IntType(32), lane)) for lane in range(lanes)]
+        return context.make_tuple(builder, sig.return_type, out)
 
     return signature, codegen
+
+
+@register_jitable
+def quotients4(x, a, b, c, d):
+    """``(x / a, x / b, x / c, x / d)`` as one vector division (see ``divide``)."""
+    return divide((x, x, x, x), (a, b, c, d))
