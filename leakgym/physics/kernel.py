@@ -187,62 +187,102 @@ def _wall_fraction(th, ps, model):
     return 1.0
 
 
+@_jit
+def _slack_reach(model, p):
+    """``(scale, reach)`` of the compression-only springs for drum ``p``: its stiffness over the
+    nominal one, and the largest ``|scale k_i r_i|`` (0, 0 when the springs are off).
+
+    ``slack_spring_torque``'s spring ``i`` pushes with ``scale k_i r_i (w s_k + x c_k)``, so
+    none can lift (``P + f_i < 0``) while ``reach (|w| + |x|) < P``; the stage skips the sum then.
+    """
+    if model[mp.M_SLACK] <= 0.0:
+        return 0.0, 0.0
+    scale = (p[dp.D_K_SS] + p[dp.D_K_CC]) / model[mp.M_SLACK_K_REF]  # this drum's k_ss + k_cc over the nominal
+    reach = 0.0
+    springs = model[mp.M_SPRINGS:]
+    for i in range(int(model[mp.M_N_SPRINGS])):
+        reach = max(reach, abs(scale * springs[4 * i + 3] * springs[4 * i + 2]))
+    return scale, reach
+
+
+# Relative slack on the spring bound: far above the few roundings in each spring's force.
+_REACH_SLACK = 1.0 + 1e-9
+
+
 @_inline
-def _stage_torque(features, first, last, position, speed, sign, mu, seal_time, lever, noise_x, noise_y,
-                  th, thd, ps, psd, st, ct, sp, cp, model, p):
-    """External torque of Eq. 12 at one RK4 stage: noise, wall features (Eq. 7) and the
-    envelope (end stop, lifted springs), the last two at the stage's drum state."""
+def _stage_torque(arm_x, arm_y, in_range, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model,
+                  slack_scale, slack_reach):
+    """External torque of Eq. 12 at one RK4 stage: noise, the wall features' torque per unit
+    lever arm ``arm_x, arm_y`` (Eq. 7, when ``in_range``) and the envelope (end stop, lifted
+    springs), the last two at the stage's drum state."""
     tx, ty = noise_x, noise_y
-    if first < last:
-        _, _, arm_x, arm_y = feature_forces(features, first, last, position, speed, sign, mu, seal_time, model)
-        if model[mp.M_DETACH] > 0.0:
-            fraction = _wall_fraction(th, ps, model)
+    detach = model[mp.M_DETACH] > 0.0 and in_range
+    tilt = math.sqrt(th * th + ps * ps) if (detach or model[mp.M_STOP] > 0.0) else 0.0
+    if in_range:
+        if detach:
+            fraction = contact_fraction(tilt, model[mp.M_DETACH_START], model[mp.M_DETACH_END])
             arm_x *= fraction
             arm_y *= fraction
         tx = noise_x + lever * arm_x
         ty = noise_y + lever * arm_y
     if model[mp.M_STOP] > 0.0:
-        mx, my = end_stop_torque(th, thd, ps, psd, model[mp.M_STOP_TILT], model[mp.M_STOP_K], model[mp.M_STOP_C])
+        mx, my = 0.0, 0.0  # end_stop_torque's value below the stop tilt
+        if tilt > model[mp.M_STOP_TILT]:
+            mx, my = end_stop_torque(th, thd, ps, psd, model[mp.M_STOP_TILT], model[mp.M_STOP_K], model[mp.M_STOP_C])
         tx += mx
         ty += my
     if model[mp.M_SLACK] > 0.0:
-        scale = (p[dp.D_K_SS] + p[dp.D_K_CC]) / model[mp.M_SLACK_K_REF]  # this drum's k_ss + k_cc over the nominal
-        mx, my = slack_spring_torque(st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS:],
-                                     int(model[mp.M_N_SPRINGS]), scale)
+        mx, my = 0.0, 0.0  # slack_spring_torque's value while no spring can lift
+        if slack_reach * (abs(cp * st) + abs(sp)) * _REACH_SLACK >= model[mp.M_PRELOAD]:
+            mx, my = slack_spring_torque(st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS:],
+                                         int(model[mp.M_N_SPRINGS]), slack_scale)
         tx += mx
         ty += my
     return tx, ty
 
 
 @_inline
+def _arms(features, first, last, position, speed, sign, mu, seal_time, model):
+    """The features' torque per unit lever arm at ``position`` (0, 0 with none in range)."""
+    if first < last:
+        _, _, arm_x, arm_y = feature_forces(features, first, last, position, speed, sign, mu, seal_time, model)
+        return arm_x, arm_y
+    return 0.0, 0.0
+
+
+@_inline
 def _rk4_substep(th, thd, ps, psd, st, ct, sp, cp, s, v, h, features, first, last, sign, mu, seal_time, lever,
-                 noise_x, noise_y, model, p):
+                 noise_x, noise_y, model, slack_scale, slack_reach, p):
     """One classic RK4 step of Eq. 12 from ``(th, thd, ps, psd)``, with ``st, ct, sp, cp`` the
     sines and cosines of ``th`` and ``ps``; the contact torque moves with the robot within it,
-    and the state-dependent (envelope) torques follow the stage states."""
+    and the state-dependent (envelope) torques follow the stage states. Stages 2 and 3 share
+    the robot's position, so they share the features' torque."""
     state_dependent = model[mp.M_STOP] > 0.0 or model[mp.M_SLACK] > 0.0 or model[mp.M_DETACH] > 0.0
-    tx, ty = _stage_torque(features, first, last, s, v, sign, mu, seal_time, lever, noise_x, noise_y,
-                           th, thd, ps, psd, st, ct, sp, cp, model, p)
+    in_range = first < last
+    ax, ay = _arms(features, first, last, s, v, sign, mu, seal_time, model)
+    tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model,
+                           slack_scale, slack_reach)
     k1a, k1b = _derivative(st, ct, sp, cp, thd, psd, tx, ty, p)
     th2, thd2, ps2, psd2 = th + 0.5 * h * thd, thd + 0.5 * h * k1a, ps + 0.5 * h * psd, psd + 0.5 * h * k1b
     st2, ct2 = _shifted(th, st, ct, 0.5 * h * thd)
     sp2, cp2 = _shifted(ps, sp, cp, 0.5 * h * psd)
-    tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, sign, mu, seal_time, lever, noise_x,
-                           noise_y, th2, thd2, ps2, psd2, st2, ct2, sp2, cp2, model, p)
+    ax, ay = _arms(features, first, last, s + 0.5 * h * v, v, sign, mu, seal_time, model)
+    tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th2, thd2, ps2, psd2, st2, ct2, sp2, cp2,
+                           model, slack_scale, slack_reach)
     k2a, k2b = _derivative(st2, ct2, sp2, cp2, thd2, psd2, tx, ty, p)
     st3, ct3 = _shifted(th, st, ct, 0.5 * h * thd2)
     sp3, cp3 = _shifted(ps, sp, cp, 0.5 * h * psd2)
     thd3, psd3 = thd + 0.5 * h * k2a, psd + 0.5 * h * k2b
-    if state_dependent:  # otherwise stage 3 has stage 2's position and torque
-        tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, sign, mu, seal_time, lever, noise_x,
-                               noise_y, th + 0.5 * h * thd2, thd3, ps + 0.5 * h * psd2, psd3,
-                               st3, ct3, sp3, cp3, model, p)
+    if state_dependent:  # otherwise stage 3 has stage 2's torque
+        tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th + 0.5 * h * thd2, thd3,
+                               ps + 0.5 * h * psd2, psd3, st3, ct3, sp3, cp3, model, slack_scale, slack_reach)
     k3a, k3b = _derivative(st3, ct3, sp3, cp3, thd3, psd3, tx, ty, p)
     st4, ct4 = _shifted(th, st, ct, h * thd3)
     sp4, cp4 = _shifted(ps, sp, cp, h * psd3)
     thd4, psd4 = thd + h * k3a, psd + h * k3b
-    tx, ty = _stage_torque(features, first, last, s + h * v, v, sign, mu, seal_time, lever, noise_x, noise_y,
-                           th + h * thd3, thd4, ps + h * psd3, psd4, st4, ct4, sp4, cp4, model, p)
+    ax, ay = _arms(features, first, last, s + h * v, v, sign, mu, seal_time, model)
+    tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th + h * thd3, thd4, ps + h * psd3, psd4,
+                           st4, ct4, sp4, cp4, model, slack_scale, slack_reach)
     k4a, k4b = _derivative(st4, ct4, sp4, cp4, thd4, psd4, tx, ty, p)
     return (th + h * (thd + h * (k1a + k2a + k3a) / 6.0),
             thd + h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0,
@@ -309,6 +349,7 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
     force_1, force_2 = robot[R_FORCE_1], robot[R_FORCE_2]
     fsr_vp, fsr_slope = fsr_calibration(model[mp.M_PRELOAD], model[mp.M_FSR_HALF], model[mp.M_FSR_EXP])
     v_eps = model[mp.M_VEPS]
+    slack_scale, slack_reach = _slack_reach(model, p)
     # sin/cos of the drum angles, carried from each substep to the sensors and the next substep.
     st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
     n_features, max_reach, ordered = feature_summary(features)
@@ -350,7 +391,8 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             accel = min(max((target - v) / tau, -a_max), a_max)
             sign = _sign(q, v, dahl, first, last, v_eps)
             th, thd, ps, psd = _rk4_substep(th, thd, ps, psd, st, ct, sp, cp, s, v, h, features, first, last, sign,
-                                            mu, seal_time, lever, noise_x, noise_y, model, p)
+                                            mu, seal_time, lever, noise_x, noise_y, model, slack_scale,
+                                            slack_reach, p)
             st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
             phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
             if dahl:
