@@ -419,7 +419,8 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             white_2 = model[mp.M_WHITE_STD] * w2
         y1, hyst_1, force_1 = _read_sensor(y1, drift_1, white_1, hyst_1, force_1, model, fsr_vp, fsr_slope)
         y2, hyst_2, force_2 = _read_sensor(y2, drift_2, white_2, hyst_2, force_2, model, fsr_vp, fsr_slope)
-        first, last = candidate_range(features, s, 0.0, n_features, max_reach, ordered)
+        # The sample's candidates cover its end position too (the margin bounds its travel), and
+        # feature_forces skips those out of reach, so the truth needs no second scan.
         sign = _sign(q, v, dahl, first, last, v_eps)
         leak_fz, other_fz = 0.0, 0.0
         if first < last:
