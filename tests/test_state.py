@@ -7,6 +7,7 @@ import dataclasses
 import pickle
 
 import numpy as np
+import pytest
 
 from leakgym.envs import PipeInspectionVectorEnv
 from leakgym.envs.core import InspectionCore
@@ -84,3 +85,22 @@ def test_core_reset_of_a_used_row_equals_a_new_core_reset():
     assert core.started[0] and core.pass_grid[0, 0] == 1 and core.leak_count[0] >= 1
     # The core's attributes are the state's arrays.
     assert core.leak_found is core.state.leak_found
+
+
+@pytest.mark.parametrize("contiguous", [True, False])
+def test_push_samples_shifts_the_windows_of_the_given_rows(contiguous):
+    """The compiled shift gives NumPy's slice assignment, on the rows asked for only."""
+    rng = np.random.default_rng(5)
+    state = InspectionState.fresh(4, buffer=7, leaks=1, joints=1, bins=1)
+    if not contiguous:  # a state restored from strided arrays takes the NumPy path
+        state.forces = np.asfortranarray(state.forces)
+    for name in ("forces", "positions", "speeds"):
+        getattr(state, name)[...] = rng.standard_normal(getattr(state, name).shape)
+    want = state.copy()
+    rows = np.array([0, 2, 3])
+    forces, kinematics = rng.standard_normal((4, 3, 2)), rng.standard_normal((4, 3, 2))
+    for buffer, new in ((want.forces, forces), (want.positions, kinematics[..., 0]), (want.speeds, kinematics[..., 1])):
+        buffer[rows] = np.concatenate([buffer[rows, 3:], new[rows]], axis=1)
+    state.push_samples(rows, forces, kinematics[..., 0], kinematics[..., 1])
+    for name in ("forces", "positions", "speeds"):
+        np.testing.assert_array_equal(getattr(state, name), getattr(want, name))

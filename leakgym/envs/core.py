@@ -168,19 +168,9 @@ class InspectionCore:
         cfg, rew, ep, st = self.config, self.config.reward, self.config.episode, self.state
         previous_speed = self.sim.speed
         out = self.sim.step(commands, active)
-        s = out.forces.shape[1]
         rows = np.flatnonzero(active)
-        # Shift the rolling windows of the active rows by one control step (slices, not a
-        # gather and scatter, when every row is active).
-        every = rows.size == self.n
-        for buffer, new in ((st.forces, out.forces), (st.positions, out.kinematics[..., 0]),
-                            (st.speeds, out.kinematics[..., 1])):
-            if every:
-                buffer[:, :-s] = buffer[:, s:]
-                buffer[:, -s:] = new
-            else:
-                buffer[rows, :-s] = buffer[rows, s:]
-                buffer[rows, -s:] = new[rows]
+        # Shift the rolling windows of the active rows by one control step.
+        st.push_samples(rows, out.forces, out.kinematics[..., 0], out.kinematics[..., 1])
         time = self.sim.time
         detection = self.detector.score_windows(
             st.forces[:, -self.det_window:], st.speeds[:, -self.det_window:], self.sim.pressure)

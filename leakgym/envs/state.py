@@ -11,7 +11,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
+import numba
 import numpy as np
+
+
+@numba.njit(cache=True)
+def _shift_rows(buffer, new, rows):
+    """``buffer[i] = concat(buffer[i, m:], new[i])`` for each ``i`` of ``rows``, in place
+    (``m = new.shape[1]``): one forward copy per row, with no temporary (the overlapping
+    NumPy assignment copies the window twice)."""
+    length, m = buffer.shape[1], new.shape[1]
+    for i in rows:
+        for t in range(length - m):
+            buffer[i, t] = buffer[i, t + m]
+        for t in range(max(m - length, 0), m):  # a window shorter than the step keeps its end
+            buffer[i, length - m + t] = new[i, t]
 
 
 def _array(*shape: str | int, fill=0.0, dtype=np.float64):
@@ -89,6 +103,19 @@ class InspectionState:
         rows = np.asarray(rows, dtype=np.int64)
         for f in fields(self):
             getattr(self, f.name)[rows] = f.metadata["fill"]
+
+    def push_samples(self, rows: np.ndarray, forces: np.ndarray, positions: np.ndarray,
+                     speeds: np.ndarray) -> None:
+        """Shift the rolling windows of ``rows`` by the new samples, in place: ``forces``
+        (N, S, 2), ``positions`` and ``speeds`` (N, S), of which only ``rows`` are read."""
+        for buffer, new in ((self.forces, forces), (self.positions, positions), (self.speeds, speeds)):
+            s = new.shape[1]
+            if buffer.flags.c_contiguous:  # rows of (time, channel) flattened: views, no copies
+                n = buffer.shape[0]
+                _shift_rows(buffer.reshape(n, -1), np.ascontiguousarray(new).reshape(n, -1), rows)
+            else:
+                buffer[rows, :-s] = buffer[rows, s:]
+                buffer[rows, -s:] = new[rows]
 
     def copy(self) -> "InspectionState":
         """An independent copy (every array copied)."""
