@@ -35,6 +35,9 @@ VARIANTS = {
     "  no FSR nonlinearity": {"sensor": {"nonlinear": False}},
     "  no features (no leaks, joints)": {"scenario": {"joints": False, "deposits": False,
                                                       "leak_count_range": [0, 0]}},
+    # Long enough that the robots stay among the features for the whole measurement.
+    "v1 dense features (joints every 0.25 m, a leak per metre)": {
+        "scenario": {"section_length": 100.0, "joint_spacing": 0.25, "leak_count_range": [100, 100]}},
     "v0 full model": None,
     "bare drum": None,
 }
