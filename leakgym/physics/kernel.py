@@ -402,7 +402,8 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             if s < 0.0:  # the section starts at a wall: the robot cannot back out of it
                 s = 0.0
                 v = max(v, 0.0)
-        phase = phase % (2.0 * math.pi)
+        if not 0.0 < phase < 2.0 * math.pi:  # phase % 2 pi (Python's float modulo) is phase itself there
+            phase = phase % (2.0 * math.pi)
         y1, y2 = sensor_pair_trig(st, sp, cp, p[dp.D_SENSOR1_SIN_GAIN], p[dp.D_SENSOR1_COS_GAIN],
                                   p[dp.D_SENSOR2_SIN_GAIN], p[dp.D_SENSOR2_COS_GAIN])  # Eq. 13
         y1 *= gain_1  # the FSRs' part-to-part gain spread (1 unless drawn)
