@@ -1,11 +1,13 @@
-"""The kernel's exact shortcuts return the same bits as the plain operations they replace."""
+"""The kernel's shortcuts return the same bits as the plain computations they replace."""
 
 from __future__ import annotations
 
 import numba
 import numpy as np
 
+from leakgym.physics import contact
 from leakgym.physics.exact import divide, power, quotients4
+from leakgym.physics.kernel import candidate_range, feature_summary
 
 
 @numba.njit
@@ -55,3 +57,20 @@ def test_divide_gives_the_bits_of_scalar_divisions_lane_by_lane():
     a, b = (rng.standard_normal(20_000) * 10.0 ** rng.uniform(-200, 200, 20_000) for _ in range(2))
     out = _pairs(a, b)
     np.testing.assert_array_equal(out[:, 0].view(np.uint64), out[:, 1].view(np.uint64))
+
+
+def test_candidate_range_from_a_hint_matches_the_bisection():
+    """Stepping from any hint finds the bisection's first row, so the range is the same."""
+    rng = np.random.default_rng(6)
+    for count in (0, 1, 5, 40):
+        features = np.zeros((count + 3, contact.FEATURE_COLUMNS))
+        features[:count, contact.COL_KIND] = contact.FEATURE_JOINT
+        features[:count, contact.COL_POSITION] = np.sort(rng.uniform(0.0, 10.0, count))
+        features[:count, contact.COL_REACH] = rng.uniform(0.01, 0.3, count)
+        summary = feature_summary(features)
+        assert summary[2]  # sorted
+        for position in rng.uniform(-1.0, 11.0, 200):
+            margin = rng.uniform(0.0, 0.01)
+            want = candidate_range(features, position, margin, *summary)
+            for hint in (0, count, int(rng.integers(0, count + 1)), want[2]):
+                assert candidate_range(features, position, margin, *summary, hint) == want

@@ -117,34 +117,45 @@ def feature_summary(features):
 
 
 @_jit
-def candidate_range(features, position, margin, count, reach, ordered):
+def candidate_range(features, position, margin, count, reach, ordered, hint=-1):
     """Index range of the features that can act within ``margin`` of ``position``; the scan
-    per sample keeps the per-stage work to the few nearby rows.
+    per sample keeps the per-stage work to the few nearby rows. Returns ``(first, last,
+    start)``, ``start`` being the hint for the next position.
 
     ``count, reach, ordered`` are ``feature_summary(features)``. On position-sorted rows
-    only those within ``reach + margin`` of ``position`` can qualify: a bisection skips
-    those behind and the scan stops at the first one beyond, so the cost does not grow with
-    the length of the table; unsorted rows are all scanned.
+    only those within ``reach + margin`` of ``position`` can qualify: the scan starts at the
+    first row with ``position - x_f < reach + margin`` and stops at the first one beyond, so
+    the cost does not grow with the length of the table; unsorted rows are all scanned. That
+    first row is found by bisection, or, given the previous position's ``start`` as ``hint``
+    (the robot moves a millimetre or so per sample), by stepping from it: the same row, with
+    no unpredictable branches.
     """
     first = features.shape[0]
     last = 0
     start = 0
     bound = reach + margin
     if ordered:
-        hi = count
-        while start < hi:  # first row with position - x_f < reach + margin
-            mid = (start + hi) // 2
-            if position - features[mid, contact.COL_POSITION] >= bound:
-                start = mid + 1
-            else:
-                hi = mid
+        if hint < 0:
+            hi = count
+            while start < hi:  # first row with position - x_f < reach + margin
+                mid = (start + hi) // 2
+                if position - features[mid, contact.COL_POSITION] >= bound:
+                    start = mid + 1
+                else:
+                    hi = mid
+        else:
+            start = min(hint, count)
+            while start > 0 and position - features[start - 1, contact.COL_POSITION] < bound:
+                start -= 1
+            while start < count and position - features[start, contact.COL_POSITION] >= bound:
+                start += 1
     for f in range(start, count):
         if ordered and features[f, contact.COL_POSITION] - position >= bound:
             break
         if abs(position - features[f, contact.COL_POSITION]) < features[f, contact.COL_REACH] + margin:
             first = min(first, f)
             last = f + 1
-    return first, max(first, last)
+    return first, max(first, last), start
 
 
 @_jit
@@ -355,9 +366,10 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
     n_features, max_reach, ordered = feature_summary(features)
     # Travel bound over one sample, with slack for acceleration during it.
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
+    start = -1  # no hint for the first sample: bisect
     for j in range(n_samples):
         c = np.uint64(counter + j)
-        first, last = candidate_range(features, s, margin, n_features, max_reach, ordered)
+        first, last, start = candidate_range(features, s, margin, n_features, max_reach, ordered, start)
         # Sample-held noise torques: band-limited roughness and speed-locked vibration.
         noise_x = 0.0
         noise_y = 0.0
