@@ -6,7 +6,8 @@ same arithmetic whatever the batch size or thread count, so results are bit-iden
 between a single env and any sub-environment of a vector env.
 
 The physics is not rewritten here: the equation functions of ``drum.py``, ``contact.py``
-and ``noise.py`` are compiled as they are and called per detector.
+and ``noise.py`` are compiled as they are and called per detector; ``feature_scan.py``
+finds the wall features near each detector and sums their forces.
 
 Per sensor sample (period ``T_s``) the kernel
 1. draws the sample's noise torques (roughness, vibration), held over the sample;
@@ -22,13 +23,13 @@ import math
 import numba
 import numpy as np
 
-from . import contact
 from . import drum_params as dp
 from . import model_params as mp
-from .contact import (bump_normal_force, dwell_seal_efficiency, friction_sign, leak_normal_force,
-                      leak_suction_area, presliding_update)
-from .drum import drum_acceleration_trig, leak_torque_trig, sensor_pair_trig
+from .contact import friction_sign, presliding_update
+from .drum import drum_acceleration_trig, sensor_pair_trig
 from .envelope import contact_fraction, end_stop_torque, slack_spring_torque
+from .exact import quotients4
+from .feature_scan import candidate_range, feature_forces, feature_summary
 from .noise import (calibrated_fsr_reading_v1, counter_normals, fsr_calibration, fsr_reading, hysteresis_update,
                     roughness_intensity, spatial_ou_decay, stick_slip_intensity)
 
@@ -54,99 +55,6 @@ _STREAM_STICK = np.uint64(4)
 
 
 @_jit
-def feature_forces(features, first, last, position, speed, sign, mu, seal_time, model):
-    """Tangential forces of one detector's features ``first..last-1``: ``(leak F_z, other
-    F_z, M_x / R, M_y / R)``, with ``M`` from Eq. 7.
-
-    ``sign`` is the friction sign (``tanh(v / v_eps)`` or the Dahl state), ``mu`` the
-    section's Coulomb coefficient and ``seal_time`` its membrane time constant at the
-    reference pressure (dwell seal model only).
-    """
-    leak_fz = 0.0
-    other_fz = 0.0
-    arm_x = 0.0
-    arm_y = 0.0
-    for f in range(first, last):
-        offset = position - features[f, contact.COL_POSITION]
-        if abs(offset) >= features[f, contact.COL_REACH]:
-            continue
-        if features[f, contact.COL_KIND] == contact.FEATURE_LEAK:
-            diameter, pressure = features[f, contact.COL_SIZE], features[f, contact.COL_LOAD]
-            if model[mp.M_SEAL_DWELL] > 0.0:
-                normal = (pressure * leak_suction_area(offset, speed, diameter, model[mp.M_BAND],
-                                                       model[mp.M_APPROACH_GAIN], model[mp.M_APPROACH_LENGTH])
-                          * dwell_seal_efficiency(speed, diameter, pressure, seal_time, model[mp.M_SEAL_P_REF],
-                                                  model[mp.M_SEAL_P_EXP]))
-            else:
-                normal = leak_normal_force(
-                    offset, speed, diameter, pressure,
-                    model[mp.M_BAND], model[mp.M_APPROACH_GAIN], model[mp.M_APPROACH_LENGTH],
-                    model[mp.M_SEAL_SPEED], model[mp.M_SEAL_DIAMETER],
-                )
-            fz = sign * mu * normal  # Eq. 2 with Coulomb friction
-            leak_fz += fz
-        else:
-            normal = bump_normal_force(offset, features[f, contact.COL_SIZE],
-                                       features[f, contact.COL_LOAD], model[mp.M_BAND])
-            fz = sign * mu * normal * (1.0 + model[mp.M_BUMP_IMPACT] * abs(speed))
-            other_fz += fz
-        # Eq. 7 per unit lever arm; the caller scales the sum by R once.
-        mx, my = leak_torque_trig(fz, features[f, contact.COL_SIN_PHI], features[f, contact.COL_COS_PHI], 1.0)
-        arm_x += mx
-        arm_y += my
-    return leak_fz, other_fz, arm_x, arm_y
-
-
-@_jit
-def feature_summary(features):
-    """``(count, largest reach, sorted)`` of one detector's feature table: the rows before
-    the first of kind 0, the largest ``COL_REACH`` among them, and whether their positions
-    are non-decreasing (as ``sample_scenario`` writes them)."""
-    count = features.shape[0]
-    reach = 0.0
-    ordered = True
-    for f in range(features.shape[0]):
-        if features[f, contact.COL_KIND] == contact.FEATURE_NONE:
-            count = f
-            break
-        reach = max(reach, features[f, contact.COL_REACH])
-        if f > 0 and features[f, contact.COL_POSITION] < features[f - 1, contact.COL_POSITION]:
-            ordered = False
-    return count, reach, ordered
-
-
-@_jit
-def candidate_range(features, position, margin, count, reach, ordered):
-    """Index range of the features that can act within ``margin`` of ``position``; the scan
-    per sample keeps the per-stage work to the few nearby rows.
-
-    ``count, reach, ordered`` are ``feature_summary(features)``. On position-sorted rows
-    only those within ``reach + margin`` of ``position`` can qualify: a bisection skips
-    those behind and the scan stops at the first one beyond, so the cost does not grow with
-    the length of the table; unsorted rows are all scanned.
-    """
-    first = features.shape[0]
-    last = 0
-    start = 0
-    bound = reach + margin
-    if ordered:
-        hi = count
-        while start < hi:  # first row with position - x_f < reach + margin
-            mid = (start + hi) // 2
-            if position - features[mid, contact.COL_POSITION] >= bound:
-                start = mid + 1
-            else:
-                hi = mid
-    for f in range(start, count):
-        if ordered and features[f, contact.COL_POSITION] - position >= bound:
-            break
-        if abs(position - features[f, contact.COL_POSITION]) < features[f, contact.COL_REACH] + margin:
-            first = min(first, f)
-            last = f + 1
-    return first, max(first, last)
-
-
-@_jit
 def _derivative(st, ct, sp, cp, x1, x3, tx, ty, p):
     return drum_acceleration_trig(st, ct, sp, cp, x1, x3, tx, ty, p[dp.D_K_SS], p[dp.D_K_SC], p[dp.D_K_CC],
                                   p[dp.D_B_SS], p[dp.D_B_SC], p[dp.D_B_CC], p[dp.D_INERTIA_XX],
@@ -169,8 +77,12 @@ def _shifted(angle, s, c, d):
     if abs(d) >= _SHIFT_MAX:
         return math.sin(angle + d), math.cos(angle + d)
     d2 = d * d
-    sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))))
-    cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
+    # sd = d (1 - d2/6 (1 - d2/20 (1 - d2/42 (1 - d2/72)))) and
+    # cd = 1 - d2/2 (1 - d2/12 (1 - d2/30 (1 - d2/56 (1 - d2/90)))), the divisions four at a time.
+    q6, q20, q42, q72 = quotients4(d2, 6.0, 20.0, 42.0, 72.0)
+    q12, q30, q56, q90 = quotients4(d2, 12.0, 30.0, 56.0, 90.0)
+    sd = d * (1.0 - q6 * (1.0 - q20 * (1.0 - q42 * (1.0 - q72))))
+    cd = 1.0 - d2 / 2.0 * (1.0 - q12 * (1.0 - q30 * (1.0 - q56 * (1.0 - q90))))
     return s * cd + c * sd, c * cd - s * sd
 
 
@@ -182,62 +94,102 @@ def _wall_fraction(th, ps, model):
     return 1.0
 
 
+@_jit
+def _slack_reach(model, p):
+    """``(scale, reach)`` of the compression-only springs for drum ``p``: its stiffness over the
+    nominal one, and the largest ``|scale k_i r_i|`` (0, 0 when the springs are off).
+
+    ``slack_spring_torque``'s spring ``i`` pushes with ``scale k_i r_i (w s_k + x c_k)``, so
+    none can lift (``P + f_i < 0``) while ``reach (|w| + |x|) < P``; the stage skips the sum then.
+    """
+    if model[mp.M_SLACK] <= 0.0:
+        return 0.0, 0.0
+    scale = (p[dp.D_K_SS] + p[dp.D_K_CC]) / model[mp.M_SLACK_K_REF]  # this drum's k_ss + k_cc over the nominal
+    reach = 0.0
+    springs = model[mp.M_SPRINGS:]
+    for i in range(int(model[mp.M_N_SPRINGS])):
+        reach = max(reach, abs(scale * springs[4 * i + 3] * springs[4 * i + 2]))
+    return scale, reach
+
+
+# Relative slack on the spring bound: far above the few roundings in each spring's force.
+_REACH_SLACK = 1.0 + 1e-9
+
+
 @_inline
-def _stage_torque(features, first, last, position, speed, sign, mu, seal_time, lever, noise_x, noise_y,
-                  th, thd, ps, psd, st, ct, sp, cp, model, p):
-    """External torque of Eq. 12 at one RK4 stage: noise, wall features (Eq. 7) and the
-    envelope (end stop, lifted springs), the last two at the stage's drum state."""
+def _stage_torque(arm_x, arm_y, in_range, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model,
+                  slack_scale, slack_reach):
+    """External torque of Eq. 12 at one RK4 stage: noise, the wall features' torque per unit
+    lever arm ``arm_x, arm_y`` (Eq. 7, when ``in_range``) and the envelope (end stop, lifted
+    springs), the last two at the stage's drum state."""
     tx, ty = noise_x, noise_y
-    if first < last:
-        _, _, arm_x, arm_y = feature_forces(features, first, last, position, speed, sign, mu, seal_time, model)
-        if model[mp.M_DETACH] > 0.0:
-            fraction = _wall_fraction(th, ps, model)
+    detach = model[mp.M_DETACH] > 0.0 and in_range
+    tilt = math.sqrt(th * th + ps * ps) if (detach or model[mp.M_STOP] > 0.0) else 0.0
+    if in_range:
+        if detach:
+            fraction = contact_fraction(tilt, model[mp.M_DETACH_START], model[mp.M_DETACH_END])
             arm_x *= fraction
             arm_y *= fraction
         tx = noise_x + lever * arm_x
         ty = noise_y + lever * arm_y
     if model[mp.M_STOP] > 0.0:
-        mx, my = end_stop_torque(th, thd, ps, psd, model[mp.M_STOP_TILT], model[mp.M_STOP_K], model[mp.M_STOP_C])
+        mx, my = 0.0, 0.0  # end_stop_torque's value below the stop tilt
+        if tilt > model[mp.M_STOP_TILT]:
+            mx, my = end_stop_torque(th, thd, ps, psd, model[mp.M_STOP_TILT], model[mp.M_STOP_K], model[mp.M_STOP_C])
         tx += mx
         ty += my
     if model[mp.M_SLACK] > 0.0:
-        scale = (p[dp.D_K_SS] + p[dp.D_K_CC]) / model[mp.M_SLACK_K_REF]  # this drum's k_ss + k_cc over the nominal
-        mx, my = slack_spring_torque(st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS:],
-                                     int(model[mp.M_N_SPRINGS]), scale)
+        mx, my = 0.0, 0.0  # slack_spring_torque's value while no spring can lift
+        if slack_reach * (abs(cp * st) + abs(sp)) * _REACH_SLACK >= model[mp.M_PRELOAD]:
+            mx, my = slack_spring_torque(st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS:],
+                                         int(model[mp.M_N_SPRINGS]), slack_scale)
         tx += mx
         ty += my
     return tx, ty
 
 
 @_inline
+def _arms(features, first, last, position, speed, sign, mu, seal_time, model):
+    """The features' torque per unit lever arm at ``position`` (0, 0 with none in range)."""
+    if first < last:
+        _, _, arm_x, arm_y = feature_forces(features, first, last, position, speed, sign, mu, seal_time, model)
+        return arm_x, arm_y
+    return 0.0, 0.0
+
+
+@_inline
 def _rk4_substep(th, thd, ps, psd, st, ct, sp, cp, s, v, h, features, first, last, sign, mu, seal_time, lever,
-                 noise_x, noise_y, model, p):
+                 noise_x, noise_y, model, slack_scale, slack_reach, p):
     """One classic RK4 step of Eq. 12 from ``(th, thd, ps, psd)``, with ``st, ct, sp, cp`` the
     sines and cosines of ``th`` and ``ps``; the contact torque moves with the robot within it,
-    and the state-dependent (envelope) torques follow the stage states."""
+    and the state-dependent (envelope) torques follow the stage states. Stages 2 and 3 share
+    the robot's position, so they share the features' torque."""
     state_dependent = model[mp.M_STOP] > 0.0 or model[mp.M_SLACK] > 0.0 or model[mp.M_DETACH] > 0.0
-    tx, ty = _stage_torque(features, first, last, s, v, sign, mu, seal_time, lever, noise_x, noise_y,
-                           th, thd, ps, psd, st, ct, sp, cp, model, p)
+    in_range = first < last
+    ax, ay = _arms(features, first, last, s, v, sign, mu, seal_time, model)
+    tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model,
+                           slack_scale, slack_reach)
     k1a, k1b = _derivative(st, ct, sp, cp, thd, psd, tx, ty, p)
     th2, thd2, ps2, psd2 = th + 0.5 * h * thd, thd + 0.5 * h * k1a, ps + 0.5 * h * psd, psd + 0.5 * h * k1b
     st2, ct2 = _shifted(th, st, ct, 0.5 * h * thd)
     sp2, cp2 = _shifted(ps, sp, cp, 0.5 * h * psd)
-    tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, sign, mu, seal_time, lever, noise_x,
-                           noise_y, th2, thd2, ps2, psd2, st2, ct2, sp2, cp2, model, p)
+    ax, ay = _arms(features, first, last, s + 0.5 * h * v, v, sign, mu, seal_time, model)
+    tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th2, thd2, ps2, psd2, st2, ct2, sp2, cp2,
+                           model, slack_scale, slack_reach)
     k2a, k2b = _derivative(st2, ct2, sp2, cp2, thd2, psd2, tx, ty, p)
     st3, ct3 = _shifted(th, st, ct, 0.5 * h * thd2)
     sp3, cp3 = _shifted(ps, sp, cp, 0.5 * h * psd2)
     thd3, psd3 = thd + 0.5 * h * k2a, psd + 0.5 * h * k2b
-    if state_dependent:  # otherwise stage 3 has stage 2's position and torque
-        tx, ty = _stage_torque(features, first, last, s + 0.5 * h * v, v, sign, mu, seal_time, lever, noise_x,
-                               noise_y, th + 0.5 * h * thd2, thd3, ps + 0.5 * h * psd2, psd3,
-                               st3, ct3, sp3, cp3, model, p)
+    if state_dependent:  # otherwise stage 3 has stage 2's torque
+        tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th + 0.5 * h * thd2, thd3,
+                               ps + 0.5 * h * psd2, psd3, st3, ct3, sp3, cp3, model, slack_scale, slack_reach)
     k3a, k3b = _derivative(st3, ct3, sp3, cp3, thd3, psd3, tx, ty, p)
     st4, ct4 = _shifted(th, st, ct, h * thd3)
     sp4, cp4 = _shifted(ps, sp, cp, h * psd3)
     thd4, psd4 = thd + h * k3a, psd + h * k3b
-    tx, ty = _stage_torque(features, first, last, s + h * v, v, sign, mu, seal_time, lever, noise_x, noise_y,
-                           th + h * thd3, thd4, ps + h * psd3, psd4, st4, ct4, sp4, cp4, model, p)
+    ax, ay = _arms(features, first, last, s + h * v, v, sign, mu, seal_time, model)
+    tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th + h * thd3, thd4, ps + h * psd3, psd4,
+                           st4, ct4, sp4, cp4, model, slack_scale, slack_reach)
     k4a, k4b = _derivative(st4, ct4, sp4, cp4, thd4, psd4, tx, ty, p)
     return (th + h * (thd + h * (k1a + k2a + k3a) / 6.0),
             thd + h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0,
@@ -304,14 +256,16 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
     force_1, force_2 = robot[R_FORCE_1], robot[R_FORCE_2]
     fsr_vp, fsr_slope = fsr_calibration(model[mp.M_PRELOAD], model[mp.M_FSR_HALF], model[mp.M_FSR_EXP])
     v_eps = model[mp.M_VEPS]
+    slack_scale, slack_reach = _slack_reach(model, p)
     # sin/cos of the drum angles, carried from each substep to the sensors and the next substep.
     st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
     n_features, max_reach, ordered = feature_summary(features)
     # Travel bound over one sample, with slack for acceleration during it.
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
+    start = -1  # no hint for the first sample: bisect
     for j in range(n_samples):
         c = np.uint64(counter + j)
-        first, last = candidate_range(features, s, margin, n_features, max_reach, ordered)
+        first, last, start = candidate_range(features, s, margin, n_features, max_reach, ordered, start)
         # Sample-held noise torques: band-limited roughness and speed-locked vibration.
         noise_x = 0.0
         noise_y = 0.0
@@ -345,7 +299,8 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             accel = min(max((target - v) / tau, -a_max), a_max)
             sign = _sign(q, v, dahl, first, last, v_eps)
             th, thd, ps, psd = _rk4_substep(th, thd, ps, psd, st, ct, sp, cp, s, v, h, features, first, last, sign,
-                                            mu, seal_time, lever, noise_x, noise_y, model, p)
+                                            mu, seal_time, lever, noise_x, noise_y, model, slack_scale,
+                                            slack_reach, p)
             st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
             phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
             if dahl:
@@ -355,7 +310,8 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             if s < 0.0:  # the section starts at a wall: the robot cannot back out of it
                 s = 0.0
                 v = max(v, 0.0)
-        phase = phase % (2.0 * math.pi)
+        if not 0.0 < phase < 2.0 * math.pi:  # phase % 2 pi (Python's float modulo) is phase itself there
+            phase = phase % (2.0 * math.pi)
         y1, y2 = sensor_pair_trig(st, sp, cp, p[dp.D_SENSOR1_SIN_GAIN], p[dp.D_SENSOR1_COS_GAIN],
                                   p[dp.D_SENSOR2_SIN_GAIN], p[dp.D_SENSOR2_COS_GAIN])  # Eq. 13
         y1 *= gain_1  # the FSRs' part-to-part gain spread (1 unless drawn)
@@ -372,7 +328,8 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             white_2 = model[mp.M_WHITE_STD] * w2
         y1, hyst_1, force_1 = _read_sensor(y1, drift_1, white_1, hyst_1, force_1, model, fsr_vp, fsr_slope)
         y2, hyst_2, force_2 = _read_sensor(y2, drift_2, white_2, hyst_2, force_2, model, fsr_vp, fsr_slope)
-        first, last = candidate_range(features, s, 0.0, n_features, max_reach, ordered)
+        # The sample's candidates cover its end position too (the margin bounds its travel), and
+        # feature_forces skips those out of reach, so the truth needs no second scan.
         sign = _sign(q, v, dahl, first, last, v_eps)
         leak_fz, other_fz = 0.0, 0.0
         if first < last:
