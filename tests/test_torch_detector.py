@@ -148,6 +148,28 @@ def test_temperature_scaling_recovers_the_concentration_and_intervals_cover():
     assert abs(interval_half_width(1e-6) - 0.9 * np.pi) < 1e-2
 
 
+def test_power_calibration_recovers_a_concentration_dependent_miscalibration():
+    """A network that claims kappa_true^(1/1.3) / 0.5 (faint windows overconfident, clear ones
+    underconfident): the power law recovers tau = 0.5^1.3 and beta = 1.3, where one
+    temperature cannot, and the calibrated intervals cover 90 % at both ends."""
+    from leakgym.learned.calibration import fit_power_calibration, fit_temperature, interval_half_width
+
+    rng = np.random.default_rng(1)
+    kappa = np.exp(rng.uniform(-1.0, 8.0, 40000))
+    phi = rng.uniform(0.0, 2 * np.pi, kappa.size)
+    error = rng.vonmises(0.0, kappa)
+    claimed = kappa ** (1 / 1.3) / 0.5
+    tau, beta = fit_power_calibration(claimed, phi + error, phi)
+    assert abs(beta - 1.3) < 0.03 and abs(tau / 0.5 ** 1.3 - 1.0) < 0.05
+    covered = np.abs(error) <= interval_half_width(tau * claimed ** beta, 0.9)
+    single = np.abs(error) <= interval_half_width(fit_temperature(claimed, phi + error, phi) * claimed, 0.9)
+    faint, clear = kappa < np.exp(1.0), kappa > np.exp(6.0)
+    for part in (faint, clear):
+        assert abs(covered[part].mean() - 0.9) < 0.02
+    assert max(abs(single[faint].mean() - 0.9), abs(single[clear].mean() - 0.9)) > 0.04
+    assert fit_power_calibration([], [], []) == (1.0, 1.0)
+
+
 def test_the_checkpoints_temperature_scales_the_concentration(checkpoint, tmp_path):
     plain = TorchDetector.from_checkpoint(checkpoint)
     path = tmp_path / "scaled.pt"
@@ -158,6 +180,12 @@ def test_the_checkpoints_temperature_scales_the_concentration(checkpoint, tmp_pa
     np.testing.assert_allclose(b["phi_concentration"], 0.25 * a["phi_concentration"], rtol=1e-12)
     assert np.all(b["phi_half_width_90"] >= a["phi_half_width_90"])
     np.testing.assert_array_equal(a["phi"], b["phi"])
+    write_checkpoint(tmp_path / "power.pt", phi_concentration_scale=0.25, phi_concentration_power=1.5)
+    c = TorchDetector.from_checkpoint(tmp_path / "power.pt").predict(*windows)
+    np.testing.assert_allclose(c["phi_concentration"], 0.25 * a["phi_concentration"] ** 1.5, rtol=1e-12)
+    write_checkpoint(tmp_path / "bad.pt", phi_concentration_power=-1.0)
+    with pytest.raises(CheckpointError, match="phi_concentration_power=-1.0"):
+        TorchDetector.from_checkpoint(tmp_path / "bad.pt")
     write_checkpoint(path, phi_concentration_scale=-1.0)
     with pytest.raises(CheckpointError, match="phi_concentration_scale"):
         TorchDetector.from_checkpoint(path)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from leakgym.learned.model import ModelParams
-from leakgym.config import (NONNEGATIVE, POSITIVE, checked, from_dict, in_range, int_pair, integer,
+from leakgym.config import (NONNEGATIVE, POSITIVE, checked, from_dict, in_range, int_pair, integer, one_of,
                             parse_overrides, read_mapping, to_dict, validate)  # noqa: F401  (parse_overrides re-exported)
 
 from .losses import LossWeights
@@ -53,6 +53,12 @@ class TrainingParams:
         negatives' windows (every call of every leak-free trace).
     time_limit_s : float
         Stop after an epoch when one more like it would pass this wall time (0: no limit).
+    angle_calibration : {"temperature", "power"}
+        How the angle concentration is calibrated on validation
+        (:mod:`leakgym.learned.calibration`): ``"temperature"``, one factor fitted on the
+        windows holding a leak in the band; ``"power"``, ``tau kappa^beta`` fitted on each
+        leak trace's strongest call (where the evaluation and the environment's alarms take
+        their estimates), which calibrates faint and clear leaks at once.
     loss : LossWeights
     """
 
@@ -70,6 +76,7 @@ class TrainingParams:
     val_split: str = "val"
     threshold_false_alarm_rate: float = checked(1e-3, in_range(0, 1, low_open=True, high_open=True))
     time_limit_s: float = checked(0.0, NONNEGATIVE)
+    angle_calibration: str = checked("temperature", one_of(("temperature", "power")))
     loss: LossWeights = field(default_factory=LossWeights)
 
     def __post_init__(self) -> None:

@@ -26,7 +26,7 @@ from leakgym import __version__
 from leakgym.datasets import TraceSplit, load_dataset
 from leakgym.io import atomic_write_json, locks_output, sha256_file
 from leakgym.io import json_safe as _json_safe
-from leakgym.learned.calibration import fit_temperature
+from leakgym.learned.calibration import fit_power_calibration, fit_temperature
 from leakgym.learned.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from leakgym.learned.model import LeakNet, detection_score, run_model
 from leakgym.validation import ConfigError, to_dict
@@ -389,7 +389,12 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
             if improved:
                 threshold = _threshold(model, val, neg_rows, tc.threshold_false_alarm_rate,
                                        detector_info["standstill_speed"])
-                threshold["phi_concentration_scale"] = _temperature(model, val, *val_draw)
+                if tc.angle_calibration == "power":
+                    scale, power = _power_calibration(model, val)
+                    threshold.update(phi_concentration_scale=scale, phi_concentration_power=power)
+                    metrics["phi_concentration_power"] = power
+                else:
+                    threshold["phi_concentration_scale"] = _temperature(model, val, *val_draw)
                 metrics["phi_concentration_scale"] = threshold["phi_concentration_scale"]
                 save_checkpoint(out_dir / "best.pt", {**payload, "detector": {**detector_info, **threshold},
                                                       "metrics": metrics})
@@ -434,6 +439,27 @@ def _threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: 
     scores = np.concatenate(scores)
     return {"threshold": threshold_for_rate(scores, rate), "false_alarm_rate": rate,
             "threshold_windows": int(scores.size)}
+
+
+def _power_calibration(model: LeakNet, val: TraceTensors) -> tuple[float, float]:
+    """``(tau, beta)`` of ``kappa' = tau kappa^beta`` (:func:`leakgym.learned.calibration.
+    fit_power_calibration`), fitted on the strongest call of every validation leak trace:
+    where the evaluation and the environment's alarms take their estimates from."""
+    rows = torch.nonzero(val.leak > 0.5).squeeze(1)
+    calls = val.calls
+    score, kappa, phi_hat = [], [], []
+    for start in range(0, rows.numel(), 2048):
+        r, k = val.all_calls(rows[start:start + 2048])
+        b = val.batch(r, k)
+        out = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))
+        score.append(out["score"].reshape(-1, calls))
+        kappa.append(out["phi_concentration"].reshape(-1, calls))
+        phi_hat.append(out["phi"].reshape(-1, calls))
+    if not score:
+        return 1.0, 1.0
+    score, kappa, phi_hat = np.concatenate(score), np.concatenate(kappa), np.concatenate(phi_hat)
+    pick = np.arange(score.shape[0]), np.argmax(score, axis=1)
+    return fit_power_calibration(kappa[pick], phi_hat[pick], val.phi[rows].numpy())
 
 
 def _temperature(model: LeakNet, val: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,

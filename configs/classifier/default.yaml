@@ -23,4 +23,5 @@ training:
   out_of_band_fraction: 0.3          # leak calls outside the band, trained as "not here"
   threshold_false_alarm_rate: 0.001   # per window, on every call of the validation negatives
   time_limit_s: 1170                  # no epoch that would end past 19.5 min
+  angle_calibration: power           # tau kappa^beta on each validation leak's strongest call (90 % intervals per size)
   loss: {angle: 1.0, size: 0.2, lag: 1.0}

@@ -9,7 +9,10 @@ scaling fits one factor ``tau`` on the validation leak windows,
           + \log I_0^e(\tau\kappa_i)\big],
 
 (the von Mises NLL of the scaled concentration, up to a constant), and the detector reports
-``tau kappa``. The central ``q`` interval of a von Mises is ``phi_hat +- w_q(kappa)`` with
+``tau kappa``. One factor is dominated by the many faint leaks, so a power law
+``kappa' = tau kappa^beta`` (:func:`fit_power_calibration`, the same NLL over
+``(log tau, beta)``) can calibrate the faint and the clear windows at once: with
+``beta != 1`` they take different factors. The central ``q`` interval of a von Mises is ``phi_hat +- w_q(kappa)`` with
 ``P(|Delta| <= w_q) = q`` for ``Delta ~ vonMises(0, kappa)``; :func:`interval_half_width`
 reads ``w_q`` from a table over ``log kappa`` (exact von Mises quantiles from SciPy).
 """
@@ -45,6 +48,30 @@ def fit_temperature(kappa, phi_hat, phi, bounds=(1e-3, 1e3)) -> float:
         best = int(np.argmin(_nll(np.exp(grid), kappa, cos_error)))
         lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
     return float(np.exp(grid[best]))
+
+
+def fit_power_calibration(kappa, phi_hat, phi, beta_bounds=(0.25, 1.5)) -> tuple[float, float]:
+    """``(tau, beta)`` minimising the von Mises NLL of ``phi`` under ``(phi_hat, tau kappa^beta)``.
+
+    Starts from the temperature of :func:`fit_temperature` at ``beta = 1`` and refines both
+    by bounded quasi-Newton steps (the NLL is smooth in ``log tau`` and ``beta``). Returns
+    ``(1.0, 1.0)`` without windows.
+    """
+    from scipy.optimize import minimize
+
+    kappa = np.asarray(kappa, dtype=np.float64).ravel()
+    if kappa.size == 0:
+        return 1.0, 1.0
+    cos_error = np.cos(np.asarray(phi_hat, dtype=np.float64).ravel() - np.asarray(phi, dtype=np.float64).ravel())
+    log_kappa = np.log(np.clip(kappa, 1e-12, None))
+
+    def nll(x: np.ndarray) -> float:
+        return float(_nll(np.ones(1), np.exp(x[0] + x[1] * log_kappa), cos_error)[0])
+
+    start = np.array([math.log(fit_temperature(kappa, phi_hat, phi)), 1.0])
+    result = minimize(nll, start, method="L-BFGS-B", bounds=[(math.log(1e-3), math.log(1e3)), beta_bounds])
+    best = result.x if result.fun <= nll(start) else start
+    return float(np.exp(best[0])), float(best[1])
 
 
 @functools.lru_cache(maxsize=8)

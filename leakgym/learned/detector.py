@@ -44,6 +44,10 @@ class TorchDetector:
     phi_concentration_scale : float
         Temperature ``tau`` of the angle head's concentration, fitted on validation
         (:mod:`.calibration`); 1 for checkpoints without one.
+    phi_concentration_power : float
+        Exponent ``beta`` of the power-law calibration ``tau kappa^beta``
+        (``training.angle_calibration: power``); 1 (plain temperature) for checkpoints
+        without one.
     standstill_speed : float
         A window in which ``|v|`` falls below this (m/s) at any sample scores 0, as in the
         matched filter: around a stop or a reversal friction has not saturated, the leak
@@ -72,10 +76,12 @@ class TorchDetector:
                  batch_size: int = 2048, info: dict[str, Any] | None = None,
                  phi_concentration_scale: float = 1.0, standstill_speed: float = 0.0,
                  mf_inputs: MatchedFilterInputs | None = None, refiner: MLRefiner | None = None,
-                 refine_threshold: float | None = None) -> None:
+                 refine_threshold: float | None = None, phi_concentration_power: float = 1.0) -> None:
         self.threshold = require_finite("TorchDetector.threshold", threshold)
         self.phi_concentration_scale = require_positive("TorchDetector.phi_concentration_scale",
                                                         phi_concentration_scale)
+        self.phi_concentration_power = require_positive("TorchDetector.phi_concentration_power",
+                                                        phi_concentration_power)
         self.standstill_speed = require_nonnegative("TorchDetector.standstill_speed", standstill_speed)
         self.window_samples = int(model.window_samples)
         self.sample_rate_hz = float(sample_rate_hz)
@@ -142,9 +148,11 @@ class TorchDetector:
         info = {key: data.get(key) for key in ("config", "dataset", "metrics", "detector")}
         info["path"] = os.fspath(path)
         scale = stored.get("phi_concentration_scale", 1.0)
-        if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
-            raise CheckpointError(f"checkpoint {os.fspath(path)!r}: detector.phi_concentration_scale={scale!r} "
-                                  "is not a positive number")
+        power = stored.get("phi_concentration_power", 1.0)
+        for name, value in (("phi_concentration_scale", scale), ("phi_concentration_power", power)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise CheckpointError(f"checkpoint {os.fspath(path)!r}: detector.{name}={value!r} "
+                                      "is not a positive number")
         if standstill_speed is None:
             standstill_speed = stored.get("standstill_speed", 0.0)
             if not (isinstance(standstill_speed, (int, float)) and math.isfinite(standstill_speed)
@@ -168,7 +176,8 @@ class TorchDetector:
             refiner = MLRefiner(base, model.window_samples, search=refine_search, scan_window=True)
         return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info,
                    phi_concentration_scale=float(scale), standstill_speed=float(standstill_speed),
-                   mf_inputs=mf_inputs, refiner=refiner, refine_threshold=refine_threshold)
+                   mf_inputs=mf_inputs, refiner=refiner, refine_threshold=refine_threshold,
+                   phi_concentration_power=float(power))
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
@@ -195,7 +204,10 @@ class TorchDetector:
         forces, speed, pressure = self._check(forces, speed, pressure)
         mf = None if self.mf_inputs is None else self.mf_inputs(forces, speed)
         out = run_model(self.model, forces, speed, pressure, self.batch_size, mf=mf)
-        out["phi_concentration"] = out["phi_concentration"] * self.phi_concentration_scale
+        kappa = out["phi_concentration"]
+        if self.phi_concentration_power != 1.0:
+            kappa = np.power(kappa, self.phi_concentration_power)
+        out["phi_concentration"] = kappa * self.phi_concentration_scale
         out["phi_half_width_90"] = interval_half_width(out["phi_concentration"], 0.9)
         if self.standstill_speed > 0.0 and out["score"].size:
             out["score"][np.abs(speed).min(axis=1) < self.standstill_speed] = 0.0
