@@ -265,7 +265,6 @@ def test_corrupt_foreign_and_malicious_checkpoints_are_refused(tmp_path):
     ({"training": {"out_of_band_fraction": 1.0}}, r"out_of_band_fraction must be in \[0, 1\)"),
     ({"training": {"loss": {"angle": -1}}}, r"LossWeights\.angle must be >= 0"),
     ({"training": {"angle_calibration": "platt"}}, r"angle_calibration must be one of"),
-    ({"model": {"mf_gate_min": 5.0}}, r"mf_gate_min must be in \[-12.0, 4.0\], got 5.0"),
 ])
 def test_bad_classifier_config_names_the_field(override, message):
     with pytest.raises(ConfigError, match=message):

@@ -88,7 +88,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..config import Check, ConfigError, checked, each, in_range, integer, require_int, validate
+from ..config import Check, ConfigError, checked, each, integer, require_int, validate
 from .mf_inputs import COL_COS, COL_LOG_STAT_WIDE, COL_SIN, N_MF
 
 N_COND = 3  # |v_bar|, signed speed change, pressure
@@ -130,10 +130,6 @@ class ModelParams:
     mf_calibration_samples : int
         Leak-free samples per speed bin that the inputs' matched filter is calibrated on
         (``MatchedFilterDetector.calibration_samples``).
-    mf_gate_min : float
-        Lower bound of the learned gate ``g`` on the filter's angle (natural log of its
-        weight): 0 keeps the filter's likelihood in every window at its full weight at least,
-        so the network can add to it but not switch it off; -12 (the default) lets it.
     speed_envelope : bool
         Clamp the conditioning speed ``|v_bar|`` at the fastest training window's (the
         ``speed_max`` buffer). A speed policy may drive faster than the training data's
@@ -151,7 +147,6 @@ class ModelParams:
     template_speed_range: tuple[float, float] = (0.1, 1.3)
     mf_inputs: bool = False
     mf_calibration_samples: int = checked(60_000, integer(minimum=1))
-    mf_gate_min: float = checked(-12.0, in_range(-12.0, 4.0))
     speed_envelope: bool = False
 
     def __post_init__(self) -> None:
@@ -298,7 +293,7 @@ class LeakNet(nn.Module):
         linear = torch.einsum("bop,bp->bo", matched, attention)
         angle = torch.exp(self.angle_log_scale) * (out[:, 1:3] + linear)
         if self.params.mf_inputs:  # + e^g T_w (cos, sin) of the filter's angle
-            weight = torch.exp(out[:, -1].clamp(self.params.mf_gate_min, 4.0)) * torch.expm1(mf[:, COL_LOG_STAT_WIDE]).clamp_min(0.0)
+            weight = torch.exp(out[:, -1].clamp(-12.0, 4.0)) * torch.expm1(mf[:, COL_LOG_STAT_WIDE]).clamp_min(0.0)
             angle = angle + weight[:, None] * mf[:, [COL_COS, COL_SIN]]
         kappa = torch.sqrt((angle**2).sum(dim=1, keepdim=True) + 1e-12)
         size = self.size_head(torch.cat([zc, torch.log(kappa)], dim=1))
