@@ -5,7 +5,7 @@ env_version: v1            # simulator settings start from this environment vers
 window_samples: 128        # W, samples at 1 kHz
 calls_per_trace: 7         # C: a trace is W + (C - 1) * 20 = 248 samples
 preroll_samples: 192       # dropped before each trace so drum and noise are in steady state
-batch_size: 4096           # robots simulated together = chunk written at a time
+batch_size: 1024           # robots simulated together = chunk written at a time = one domain draw
 simulator: {}              # environment sections (drum, contact, noise, sensor, robot, timing, scenario):
                            # leak diameter/pressure, joint/deposit ranges and drum spread come from scenario
 sampling:
@@ -21,10 +21,12 @@ sampling:
   profiles: {constant: 0.4, jitter: 0.3, accelerate: 0.1, stop: 0.1, reversal: 0.1}
   leaks_at_joints: true    # scenario.leak_at_joint_fraction (v1: 30 %) of the leaks sit on a joint's bead
 splits:
-  # Domain randomisation: each batch of 4096 traces scales every noise source by a factor drawn
+  # Domain randomisation: each batch of 1024 traces scales every noise source by a factor drawn
   # log-uniform in [0.5, 2.2], and draws its drum spread (scenario.drum_variation, 3 % in v1)
-  # log-uniform in [1.5 %, 15 %]. The OOD split combines the ends with speeds never trained on.
-  train: {traces: 160000, noise_scale_range: [0.5, 2.2], drum_variation_range: [0.015, 0.15]}
+  # log-uniform in [1.5 %, 15 %]: 313 draws of the pair (batches of 4096 and 160k traces gave
+  # 39, and about one near the OOD corner). The OOD split combines the ends with speeds never
+  # trained on.
+  train: {traces: 320000, noise_scale_range: [0.5, 2.2], drum_variation_range: [0.015, 0.15]}
   # The detection threshold and the angle intervals' temperature are fitted on val, so its drum
   # is the environment's (3 %): with the wide training spread the intervals came out too wide
   # (90 % intervals covering 97.6 % of the 2-3 mm test leaks).
@@ -35,9 +37,11 @@ splits:
     traces: 16000
     sampling: {profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
   # Out of distribution: drum spread 4x the nominal, noise doubled (each inside the training
-  # randomisation, but never together) and speeds never trained on (1.1-1.3 m/s).
+  # randomisation, but never together) and speeds never trained on (1.1-1.3 m/s). 64k traces:
+  # with 16k the paired 95 % interval of the phi MAE difference was +-0.8 deg, wider than the
+  # differences between models.
   ood:
-    traces: 16000
+    traces: 64000
     noise_scale: 2.0
     sampling: {speed_range: [1.1, 1.3], profiles: {constant: 1.0, jitter: 0.0, accelerate: 0.0, stop: 0.0, reversal: 0.0}}
     simulator: {scenario: {drum_variation: 0.12}}
