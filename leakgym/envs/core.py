@@ -32,15 +32,16 @@ import numpy as np
 from ..angles import angle_error
 from ..detectors.protocol import check_detector
 from ..physics import contact
+from ..physics.kernel import R_POSITION, R_SPEED
 from ..simulator import BatchSimulator
+from . import episode
 from .config import InspectionConfig
 from .state import InspectionState
 from .layout import (PASSES_SCALE, SCALAR_BOUNDS, SCALAR_FEATURES, SCORE_HISTORY_MAX,  # noqa: F401 (re-exported)
                      feature_names, observation_bounds, observation_size)
 
 REWARD_TERMS = ("reward_time", "reward_found", "reward_false_alarm", "reward_missed")
-# Info keys summed over a decision's control steps.
-_SUMMED = (*REWARD_TERMS, "missed")
+_INFO_LAYOUT = episode.info_layout()
 # Info keys that exist only for robots that raised an alarm this step (NaN elsewhere).
 ALARM_KEYS = ("alarm_position", "alarm_phi", "alarm_size", "alarm_phi_error")
 _SIX_BAR = 6.0e5
@@ -88,6 +89,9 @@ class InspectionCore:
         self.n_bins = int(math.ceil(config.scenario.section_length / self.bin_m)) + 1 if self.track_grid else 1
         self.state = InspectionState.fresh(n, buffer=self.buffer_len, leaks=self.max_leaks,
                                            joints=self.max_joints, bins=self.n_bins)
+        # Scratch of one control step: which rows raise an alarm, and what their alarms earn.
+        self._raise_alarm = np.zeros(n, dtype=bool)
+        self._alarm_outcome = (np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool), np.full(n, np.nan))
 
     # -- episodes ---------------------------------------------------------------------
     def reset_rows(self, rows, rngs) -> None:
@@ -118,10 +122,6 @@ class InspectionCore:
             raise ValueError(f"action must be finite, got {actions.tolist()}")
         return np.clip(actions, -1.0, 1.0)
 
-    def _bin(self, position: np.ndarray) -> np.ndarray:
-        """Position bin of the score/pass grids (positions off the section clip to its ends)."""
-        return np.clip(np.floor(position / self.bin_m).astype(np.int64), 0, self.n_bins - 1)
-
     def step(self, actions, active=None):
         """Advance the active robots one decision: ``decision_steps`` control steps.
 
@@ -134,133 +134,70 @@ class InspectionCore:
             whether any alarm was raised during the decision; the ``alarm_*`` keys describe
             the last one; the other keys are those of each robot's last control step.
         """
+        return self.step_checked(self.check_action(actions), active)
+
+    def step_checked(self, commands: np.ndarray, active=None):
+        """:meth:`step` with ``commands`` already validated by :meth:`check_action`."""
+        started = self.state.started
         if active is None:
             active = np.ones(self.n, dtype=bool)
-        if not np.all(self.state.started[active]):
-            raise RuntimeError("step() called before reset(): call reset() to start an episode")
-        commands = self.check_action(actions)
-        if self.decision_steps == 1:
-            return self._control_step(commands, active)
-        live = np.array(active, dtype=bool)
-        reward, terminated, truncated, info = self._control_step(commands, live)
+            if not started.all():
+                raise RuntimeError("step() called before reset(): call reset() to start an episode")
+        else:
+            active = np.array(active, dtype=bool)  # a copy: the live mask below shrinks in place
+            if not started.all() and not np.all(started[active]):
+                raise RuntimeError("step() called before reset(): call reset() to start an episode")
+        # One fresh block per dtype holds the decision's info; the dict's arrays are its rows.
+        reward, terminated, truncated = np.empty(self.n), np.empty(self.n, dtype=bool), np.empty(self.n, dtype=bool)
+        blocks = episode.blank_info(self.n)
+        self._control_step(commands, active, True, reward, terminated, truncated, blocks)
         for _ in range(self.decision_steps - 1):
-            live = live & ~(terminated | truncated)
-            if not live.any():
+            active &= ~(terminated | truncated)
+            if not active.any():
                 break
-            r, term, trunc, step_info = self._control_step(commands, live)
-            reward = reward + r
-            terminated, truncated = terminated | term, truncated | trunc
-            alarm = step_info["alarm"]
-            everyone = bool(live.all())
-            for key, value in step_info.items():
-                if key in _SUMMED:
-                    info[key] = info[key] + value
-                elif key == "alarm":
-                    info[key] = info[key] | value
-                elif key in ALARM_KEYS or key == "alarm_matched":
-                    info[key] = np.where(alarm, value, info[key])
-                else:
-                    info[key] = value if everyone else np.where(live, value, info[key])
-        return reward, terminated, truncated, info
+            self._control_step(commands, active, False, reward, terminated, truncated, blocks)
+        return reward, terminated, truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
 
-    def _control_step(self, commands: np.ndarray, active: np.ndarray):
-        """Advance the active robots one control step (``commands`` already checked)."""
-        cfg, rew, ep, st = self.config, self.config.reward, self.config.episode, self.state
-        previous_speed = self.sim.speed
-        out = self.sim.step(commands, active)
+    def _control_step(self, commands, active, first, reward, terminated, truncated, blocks) -> None:
+        """Advance the active robots one control step, writing (``first``) or merging its
+        reward, flags and info into the decision's (see :func:`.episode.reward_step`)."""
+        cfg, rew, ep, st, sim = self.config, self.config.reward, self.config.episode, self.state, self.sim
+        previous_speed = sim.robot_state[:, R_SPEED].copy()
+        out = sim.step(commands, active)
         rows = np.flatnonzero(active)
         # Shift the rolling windows of the active rows by one control step.
         st.push_samples(rows, out.forces, out.kinematics[..., 0], out.kinematics[..., 1])
-        time = self.sim.time
         detection = self.detector.score_windows(
-            st.forces[:, -self.det_window:], st.speeds[:, -self.det_window:], self.sim.pressure)
-        score = np.where(active, np.asarray(detection.score, dtype=np.float64), 0.0)
-        lag = np.clip(np.asarray(detection.lag, dtype=np.int64), 0, self.det_window - 1)
-        event_position = st.positions[np.arange(self.n), self.buffer_len - self.det_window + lag]
-        threshold = float(self.detector.threshold)
-        st.score = score
-        if self.track_grid:
-            rel = np.clip(score / threshold, 0.0, SCORE_HISTORY_MAX)
-            where = self._bin(event_position)
-            st.score_grid[rows, where[rows]] = np.maximum(st.score_grid[rows, where[rows]], rel[rows])
-            now = self._bin(self.sim.position)
-            moved = rows[now[rows] != st.current_bin[rows]]
-            st.pass_grid[moved, now[moved]] += 1
-            st.current_bin[rows] = now[rows]
-        st.phi_hat = np.asarray(detection.phi, dtype=np.float64) % (2.0 * np.pi)
-        # Remember the strongest recent response, above threshold or not (for re-checks).
-        memory_over = time - st.recent_peak_time > cfg.observation.recent_peak_memory_s
-        stronger = active & ((score > st.recent_peak_score) | memory_over)
-        st.recent_peak_score = np.where(stronger, score, st.recent_peak_score)
-        st.recent_peak_position = np.where(stronger, event_position, st.recent_peak_position)
-        st.recent_peak_time = np.where(stronger, time, st.recent_peak_time)
-        # Alarm state machine.
-        above = active & (score >= threshold)
-        start = above & ~st.armed
-        better = (above & (score > st.peak_score)) | start
-        st.armed_time = np.where(start, time, st.armed_time)
-        st.peak_score = np.where(better, score, st.peak_score)
-        st.peak_phi = np.where(better, st.phi_hat, st.peak_phi)
-        st.peak_size = np.where(better, np.asarray(detection.size, dtype=np.float64), st.peak_size)
-        st.peak_position = np.where(better, event_position, st.peak_position)
-        st.armed |= start
-        raise_alarm = active & st.armed & (~above | (time - st.armed_time >= ep.alarm_hold_max_s))
-        info = self._alarms(raise_alarm)
-        st.armed &= ~raise_alarm
-        st.peak_score = np.where(raise_alarm, 0.0, st.peak_score)
-        # Rewards and episode end.
-        position = self.sim.position
-        terminated = active & (position >= self.sim.section_length)
-        truncated = active & ~terminated & (time >= ep.max_time_s - 1e-9)
-        done = terminated | truncated
-        missed = np.where(done, st.leak_count - st.leak_found.sum(axis=1), 0)
-        reward_time = np.where(active, -rew.time_cost_per_s * self.dt, 0.0)
-        if rew.miss_timing == "episode_end":
-            reward_missed = -rew.missed_penalty * missed
-        else:
-            reward_missed = rew.missed_penalty * self._timed_misses(position, active, done)
-        reward = reward_time + info["reward_found"] + info["reward_false_alarm"] + reward_missed
-        st.episode_return += reward
-        speed = self.sim.speed
-        st.reversals += active & (np.sign(speed) * np.sign(previous_speed) < 0)
-        st.last_command = np.where(active, commands, st.last_command)
-        info.update(
-            reward_time=reward_time, reward_missed=reward_missed.astype(np.float64),
-            position=position, speed=speed, time=time.copy(), detector_score=score.copy(),
-            detector_phi=st.phi_hat.copy(), leaks_found=st.leak_found.sum(axis=1),
-            leaks_total=st.leak_count.copy(), false_alarms=st.false_alarms.copy(),
-            alarms=st.alarm_count.copy(), rechecks=st.rechecks.copy(), reversals=st.reversals.copy(),
-            missed=missed.astype(np.int64), episode_return=st.episode_return.copy(),
-        )
-        return reward, terminated, truncated, info
+            st.forces[:, -self.det_window:], st.speeds[:, -self.det_window:], sim.pressure)
+        np.remainder(np.asarray(detection.phi, dtype=np.float64), 2.0 * np.pi, out=st.phi_hat)
+        raise_alarm, (found, false, matched, phi_error) = self._raise_alarm, self._alarm_outcome
+        raised = episode.detection_step(
+            active, _float64(detection.score), np.ascontiguousarray(detection.lag, dtype=np.int64),
+            _float64(detection.size), st.phi_hat, sim.time, st.positions, self.buffer_len - self.det_window,
+            self.det_window, float(self.detector.threshold), cfg.observation.recent_peak_memory_s,
+            ep.alarm_hold_max_s, st.score, st.recent_peak_score, st.recent_peak_position, st.recent_peak_time,
+            st.armed, st.armed_time, st.peak_score, st.peak_phi, st.peak_size, st.peak_position,
+            self.track_grid, st.score_grid, st.pass_grid, st.current_bin, sim.robot_state, R_POSITION,
+            self.bin_m, SCORE_HISTORY_MAX, raise_alarm, found, false, matched, phi_error)
+        if raised:
+            self._alarms(np.flatnonzero(raise_alarm))
+        timed = rew.miss_timing != "episode_end"
+        episode.reward_step(
+            first, active, raise_alarm, found, false, matched, phi_error, commands, sim.robot_state,
+            R_POSITION, R_SPEED, previous_speed, sim.section_length, sim.time, ep.max_time_s - 1e-9,
+            -rew.time_cost_per_s * self.dt, timed, rew.missed_penalty, ep.match_tolerance, rew.miss_margin_m,
+            st.score, st.phi_hat, st.armed, st.peak_score, st.peak_phi, st.peak_size, st.peak_position,
+            st.leak_position, st.leak_found, st.leak_count, st.miss_charged, st.episode_return, st.reversals,
+            st.last_command, st.alarm_count, st.false_alarms, st.rechecks, reward, terminated, truncated,
+            *blocks)
 
-    def _timed_misses(self, position: np.ndarray, active: np.ndarray, done: np.ndarray) -> np.ndarray:
-        """Refunds minus charges of ``reward.miss_timing = "passed"``, in units of the penalty.
-
-        A leak not found is charged once the robot is ``match_tolerance + miss_margin_m``
-        past it; finding a charged leak refunds it; at the episode's end every leak still
-        neither found nor charged is charged. So each leak never found is charged exactly
-        once and each leak found nets zero, as with ``"episode_end"``.
-        """
-        st = self.state
-        present = ~np.isnan(st.leak_position)
-        reach = st.leak_position + self.config.episode.match_tolerance + self.config.reward.miss_margin_m
-        with np.errstate(invalid="ignore"):
-            passed = present & (position[:, None] > reach)
-        charge = active[:, None] & present & ~st.leak_found & ~st.miss_charged & (passed | done[:, None])
-        refund = active[:, None] & st.leak_found & st.miss_charged
-        st.miss_charged = (st.miss_charged | charge) & ~refund
-        net = refund.sum(axis=1) - charge.sum(axis=1)
-        st.miss_charged[done] = False
-        return net.astype(np.float64)
-
-    def _alarms(self, raise_alarm: np.ndarray) -> dict[str, np.ndarray]:
+    def _alarms(self, rows: np.ndarray) -> None:
+        """Match the alarms raised in ``rows`` to leaks (see the module notes), into the
+        counters and ``self._alarm_outcome`` (reward found, false-alarm reward, matched,
+        angle error). A Python loop: alarms are rare, and these bits stay NumPy's and libm's."""
         rew, tol, st = self.config.reward, self.config.episode.match_tolerance, self.state
-        found_reward = np.zeros(self.n)
-        false_reward = np.zeros(self.n)
-        matched = np.zeros(self.n, dtype=bool)
-        phi_error = np.full(self.n, np.nan)
-        for row in np.flatnonzero(raise_alarm):
+        found_reward, false_reward, matched, phi_error = self._alarm_outcome
+        for row in rows:
             st.alarm_count[row] += 1
             distance = np.abs(st.leak_position[row] - st.peak_position[row])
             candidates = np.where(~st.leak_found[row] & (distance <= tol), distance, np.inf)
@@ -278,13 +215,6 @@ class InspectionCore:
             else:
                 st.false_alarms[row] += 1
                 false_reward[row] = -rew.false_alarm_penalty
-        return dict(
-            reward_found=found_reward, reward_false_alarm=false_reward, alarm=raise_alarm.copy(),
-            alarm_position=np.where(raise_alarm, st.peak_position, np.nan),
-            alarm_phi=np.where(raise_alarm, st.peak_phi, np.nan),
-            alarm_size=np.where(raise_alarm, st.peak_size, np.nan),
-            alarm_matched=matched, alarm_phi_error=phi_error,
-        )
 
     # -- observations -----------------------------------------------------------------
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -292,64 +222,25 @@ class InspectionCore:
 
     def observe(self) -> np.ndarray:
         """Fresh (N, observation_size) float32 observations of every robot."""
-        cfg, st = self.config, self.state
+        cfg, st, sim = self.config, self.state, self.sim
         obs_cfg = cfg.observation
-        mode = obs_cfg.mode
-        # Written straight into the float32 array (the same values as concatenating float64
-        # parts and casting, with fewer passes over the traces).
         obs = np.empty((self.n, self.observation_size), dtype=np.float32)
-        w = self.obs_window
-        traces = 0 if mode == "features" else 2 * w
-        if traces:
-            scaled = np.empty((self.n, w))
-            for channel in range(2):
-                np.divide(st.forces[:, -w:, channel], obs_cfg.force_scale, out=scaled)
-                np.clip(scaled, -obs_cfg.force_clip, obs_cfg.force_clip, out=scaled)
-                obs[:, channel * w:(channel + 1) * w] = scaled
-            if mode == "traces":
-                return obs
-        position = self.sim.position
-        threshold = float(self.detector.threshold)
-        relative = np.clip(st.score / threshold, 0.0, 4.0)
-        weight = np.minimum(relative, 1.0)
-        spacing = cfg.scenario.joint_spacing
-        ahead = np.where(st.joints > position[:, None], st.joints - position[:, None], np.inf)
-        behind = np.where(st.joints <= position[:, None], position[:, None] - st.joints, np.inf)
-        next_joint = np.clip(np.nan_to_num(ahead.min(axis=1, initial=np.inf), posinf=spacing) / spacing, 0, 1)
-        last_joint = np.clip(np.nan_to_num(behind.min(axis=1, initial=np.inf), posinf=spacing) / spacing, 0, 1)
-        scalars = np.stack([
-            np.clip(self.sim.speed / cfg.robot.max_speed, -1.0, 1.0),
-            st.last_command,
-            relative,
-            weight * np.cos(st.phi_hat),
-            weight * np.sin(st.phi_hat),
-            np.clip(st.recent_peak_score / threshold, 0.0, 4.0),
-            np.clip(position - st.recent_peak_position, -1.0, 1.0),
-            next_joint,
-            last_joint,
-            np.clip(position / self.sim.section_length.clip(min=1e-9), 0.0, 1.0),
-            np.clip(self.sim.time / cfg.episode.max_time_s, 0.0, 1.0),
-            np.clip(st.alarm_count / 5.0, 0.0, 1.0),
-            np.clip(self.sim.pressure / _SIX_BAR, 0.0, 2.0),
-        ], axis=1)
-        parts = [scalars]
-        rows = np.arange(self.n)[:, None]
-        if self.history_bins:
-            idx = st.current_bin[:, None] + np.arange(-self.history_bins, self.history_bins + 1)
-            inside = (idx >= 0) & (idx < self.n_bins)
-            parts.append(np.where(inside, st.score_grid[rows, np.clip(idx, 0, self.n_bins - 1)], 0.0))
-        if obs_cfg.pass_features:
-            spots = position[:, None] + np.array([-1.0, 1.0]) * obs_cfg.pass_lookahead_m
-            idx = np.floor(spots / self.bin_m).astype(np.int64)
-            inside = (idx >= 0) & (idx < self.n_bins)
-            count = np.where(inside, st.pass_grid[rows, np.clip(idx, 0, self.n_bins - 1)], 0)
-            parts.append(np.clip(count / PASSES_SCALE, 0.0, 1.0))
-        column = traces
-        for part in parts:
-            obs[:, column:column + part.shape[1]] = part
-            column += part.shape[1]
-        assert column == self.observation_size
+        features = obs_cfg.mode != "traces"
+        # cos and sin stay NumPy's (the compiled libm ones may round differently).
+        cos_phi, sin_phi = (np.cos(st.phi_hat), np.sin(st.phi_hat)) if features else (st.phi_hat, st.phi_hat)
+        episode.observe_rows(
+            obs, st.forces, 0 if obs_cfg.mode == "features" else self.obs_window, obs_cfg.force_scale,
+            obs_cfg.force_clip, features, sim.robot_state, R_POSITION, R_SPEED, cfg.robot.max_speed,
+            st.last_command, st.score, float(self.detector.threshold), cos_phi, sin_phi, st.recent_peak_score,
+            st.recent_peak_position, st.joints, cfg.scenario.joint_spacing, sim.section_length, sim.time,
+            cfg.episode.max_time_s, st.alarm_count, sim.pressure, _SIX_BAR, self.history_bins, st.score_grid,
+            st.current_bin, obs_cfg.pass_features, obs_cfg.pass_lookahead_m, self.bin_m, st.pass_grid,
+            PASSES_SCALE)
         return obs
+
+
+def _float64(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 def _state_field(name: str) -> property:

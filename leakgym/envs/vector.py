@@ -23,11 +23,14 @@ from .render import render_frame
 
 
 def _with_masks(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
-    """Gymnasium's vector info layout: each key beside a ``_key`` boolean mask."""
+    """Gymnasium's vector info layout: each key beside a ``_key`` boolean mask (each mask its
+    own row of one fresh block: one allocation, not one copy per key)."""
+    masks = np.empty((len(values), mask.shape[0]), dtype=bool)
+    masks[...] = mask
     out: dict[str, np.ndarray] = {}
-    for key, value in values.items():
+    for (key, value), row in zip(values.items(), masks):
         out[key] = value
-        out[f"_{key}"] = mask.copy()
+        out[f"_{key}"] = row
     return out
 
 
@@ -115,23 +118,26 @@ class PipeInspectionVectorEnv(VectorEnv):
 
     def step(self, actions):
         core = self._core
-        core.check_action(actions)  # refuse NaN/inf before anything changes (the autoreset below)
+        commands = core.check_action(actions)  # refuse NaN/inf before anything changes (the autoreset below)
         resetting = self._needs_reset.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(
             self.num_envs, dtype=bool)
         if self.autoreset_mode == AutoresetMode.DISABLED and self._needs_reset.any():
             raise RuntimeError(
                 f"sub-environments {np.flatnonzero(self._needs_reset).tolist()} have finished; with "
                 "autoreset_mode=DISABLED reset them with reset(options={'reset_mask': mask}) first")
-        if resetting.any():
+        any_reset = bool(resetting.any())
+        if any_reset:
             rows = np.flatnonzero(resetting)
             core.reset_rows(rows, [self._rngs[i] for i in rows])
         active = ~resetting
-        reward, terminated, truncated, step_info = core.step(actions, active)
+        reward, terminated, truncated, step_info = core.step_checked(commands, active)
         done = terminated | truncated
         infos = _with_masks(step_info, active)
-        for key in ALARM_KEYS:
-            infos[f"_{key}"] = active & step_info["alarm"]
-        if resetting.any():
+        alarm_masks = np.empty((len(ALARM_KEYS), self.num_envs), dtype=bool)
+        np.logical_and(active, step_info["alarm"], out=alarm_masks)
+        for key, row in zip(ALARM_KEYS, alarm_masks):
+            infos[f"_{key}"] = row
+        if any_reset:
             self._merge_reset_info(infos, resetting)
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
             final_obs = core.observe()
@@ -149,7 +155,8 @@ class PipeInspectionVectorEnv(VectorEnv):
             self._merge_reset_info(infos, done)
         self._needs_reset = done if self.autoreset_mode != AutoresetMode.SAME_STEP else np.zeros(
             self.num_envs, dtype=bool)
-        return core.observe(), reward.astype(np.float64), terminated.copy(), truncated.copy(), infos
+        # The core's reward and flags are fresh arrays of this step: no copies needed.
+        return core.observe(), reward, terminated, truncated, infos
 
     def render(self):
         if self.render_mode != "rgb_array":

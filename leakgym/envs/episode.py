@@ -1,0 +1,303 @@
+"""Compiled per-control-step episode logic of :class:`~leakgym.envs.core.InspectionCore`.
+
+The core's step used to be some hundred NumPy calls on (N,) arrays; at small N their call
+overhead outweighed the arithmetic. The same logic is written here once, row by row, in
+three compiled functions that update the state in place:
+
+* :func:`detection_step`: the detector's newest output into the score and pass grids, the
+  recent-peak memory and the alarm state machine; it marks the rows that raise an alarm;
+* :func:`reward_step`: the alarm reset, episode end, rewards, counters and the step's info,
+  accumulated over a decision's control steps;
+* :func:`observe_rows`: the observation vector.
+
+Matching a raised alarm to a leak stays in Python (``InspectionCore._alarms``): alarms are
+rare, and its ``math.exp`` and NumPy angle arithmetic then keep their exact bits.
+
+Every expression keeps the operation order of the NumPy code it replaces, and no function
+uses fast-math, so results are bit-identical (``benchmarks/trajectory_hash.py``). The scalar
+helpers mirror NumPy's clip, minimum and maximum down to NaN and signed zeros. Transcendental functions
+(``cos``, ``sin``) are left to NumPy, whose SIMD versions may round differently from libm.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+# Rows of the info blocks (see :func:`info_layout`), one (K, N) block per dtype.
+FLOAT_INFO = ("reward_found", "reward_false_alarm", "alarm_position", "alarm_phi", "alarm_size",
+              "alarm_phi_error", "reward_time", "reward_missed", "position", "speed", "time",
+              "detector_score", "detector_phi", "episode_return")
+INT_INFO = ("leaks_found", "leaks_total", "false_alarms", "alarms", "rechecks", "reversals", "missed")
+BOOL_INFO = ("alarm", "alarm_matched")
+# The info dict's key order (that of the NumPy implementation).
+INFO_ORDER = ("reward_found", "reward_false_alarm", "alarm", "alarm_position", "alarm_phi", "alarm_size",
+              "alarm_matched", "alarm_phi_error", "reward_time", "reward_missed", "position", "speed",
+              "time", "detector_score", "detector_phi", "leaks_found", "leaks_total", "false_alarms",
+              "alarms", "rechecks", "reversals", "missed", "episode_return")
+(F_FOUND, F_FALSE, F_ALARM_POSITION, F_ALARM_PHI, F_ALARM_SIZE, F_ALARM_PHI_ERROR, F_TIME_REWARD,
+ F_MISSED_REWARD, F_POSITION, F_SPEED, F_TIME, F_SCORE, F_PHI, F_RETURN) = range(len(FLOAT_INFO))
+I_FOUND, I_TOTAL, I_FALSE, I_ALARMS, I_RECHECKS, I_REVERSALS, I_MISSED = range(len(INT_INFO))
+B_ALARM, B_MATCHED = range(len(BOOL_INFO))
+
+
+def info_layout() -> tuple[tuple[str, int, int], ...]:
+    """``(key, block, row)`` of each info key in :data:`INFO_ORDER`; block 0 float, 1 int, 2 bool."""
+    where = {}
+    for block, names in enumerate((FLOAT_INFO, INT_INFO, BOOL_INFO)):
+        for row, name in enumerate(names):
+            where[name] = (name, block, row)
+    assert set(where) == set(INFO_ORDER)
+    return tuple(where[name] for name in INFO_ORDER)
+
+
+@numba.njit(cache=True, inline="always")
+def _clip(x, lo, hi):
+    """``np.clip`` of one float, as NumPy computes it: NaN and a signed zero at a bound of
+    zero pass through (``np.clip(-0.0, 0.0, 1.0)`` is ``-0.0``)."""
+    x = lo if x < lo else x
+    return hi if x > hi else x
+
+
+@numba.njit(cache=True, inline="always")
+def _maximum(a, b):
+    """``np.maximum`` of two floats: NaN propagates, and of equal values the second."""
+    if a != a:
+        return a
+    return a if a > b else b
+
+
+@numba.njit(cache=True, inline="always")
+def _bin(position, bin_m, n_bins):
+    """``InspectionCore._bin`` of one position (positions off the section clip to its ends)."""
+    b = np.int64(np.floor(position / bin_m))
+    return min(max(b, 0), n_bins - 1)
+
+
+@numba.njit(cache=True)
+def detection_step(active, det_score, det_lag, det_size, phi_hat, time, positions, lag_offset, det_window,
+                   threshold, memory_s, hold_s, score, recent_score, recent_position, recent_time, armed,
+                   armed_time, peak_score, peak_phi, peak_size, peak_position, track_grid, score_grid,
+                   pass_grid, current_bin, robot_state, position_col, bin_m, score_max, raise_alarm,
+                   found_reward, false_reward, matched, phi_error):
+    """The detector's output of one control step into the episode state, in place.
+
+    ``score`` becomes the detector's score on active rows and 0 elsewhere; ``raise_alarm``
+    (out) marks the active rows whose alarm is raised now. Returns their number. The alarms'
+    outcome (``found_reward`` ... ``phi_error``, filled in by ``InspectionCore._alarms``)
+    is reset to no alarm.
+    """
+    n = active.shape[0]
+    n_bins = score_grid.shape[1]
+    raised = 0
+    for i in range(n):
+        on = active[i]
+        s = det_score[i] if on else 0.0
+        score[i] = s
+        lag = min(max(det_lag[i], 0), det_window - 1)
+        event = positions[i, lag_offset + lag]
+        if track_grid and on:
+            where = _bin(event, bin_m, n_bins)
+            rel = _clip(s / threshold, 0.0, score_max)
+            score_grid[i, where] = _maximum(score_grid[i, where], rel)
+            now = _bin(robot_state[i, position_col], bin_m, n_bins)
+            if now != current_bin[i]:
+                pass_grid[i, now] += 1
+            current_bin[i] = now
+        t = time[i]
+        # Remember the strongest recent response, above threshold or not (for re-checks).
+        if on and (s > recent_score[i] or t - recent_time[i] > memory_s):
+            recent_score[i] = s
+            recent_position[i] = event
+            recent_time[i] = t
+        # Alarm state machine.
+        above = on and s >= threshold
+        start = above and not armed[i]
+        if start:
+            armed_time[i] = t
+        if (above and s > peak_score[i]) or start:
+            peak_score[i] = s
+            peak_phi[i] = phi_hat[i]
+            peak_size[i] = det_size[i]
+            peak_position[i] = event
+        if start:
+            armed[i] = True
+        fire = on and armed[i] and (not above or t - armed_time[i] >= hold_s)
+        raise_alarm[i] = fire
+        if fire:
+            raised += 1
+        found_reward[i] = 0.0
+        false_reward[i] = 0.0
+        matched[i] = False
+        phi_error[i] = np.nan
+    return raised
+
+
+@numba.njit(cache=True)
+def reward_step(first, active, raise_alarm, found_reward, false_reward, matched, phi_error, commands,
+                robot_state, position_col, speed_col, previous_speed, section_length, time, end_time,
+                time_reward, timed_misses, missed_penalty, reach_tolerance, reach_margin, score, phi_hat,
+                armed, peak_score, peak_phi, peak_size, peak_position, leak_position, leak_found, leak_count,
+                miss_charged, episode_return, reversals, last_command, alarm_count, false_alarms, rechecks,
+                reward, terminated, truncated, finfo, iinfo, binfo):
+    """Alarm reset, episode end, rewards and counters of one control step, in place.
+
+    The step's reward, flags and info go to ``reward``, ``terminated``, ``truncated`` and the
+    info blocks (rows :data:`FLOAT_INFO`, :data:`INT_INFO`, :data:`BOOL_INFO`): written on
+    the ``first`` control step of a decision, merged into them on the later ones (reward
+    terms summed, ``alarm`` or-ed, the ``alarm_*`` keys of the newest alarm, the others of
+    the rows still live).
+    """
+    n = active.shape[0]
+    leaks = leak_found.shape[1]
+    for i in range(n):
+        on = active[i]
+        fire = raise_alarm[i]
+        if fire:
+            armed[i] = False
+            peak_score[i] = 0.0
+        position = robot_state[i, position_col]
+        speed = robot_state[i, speed_col]
+        term = on and position >= section_length[i]
+        trunc = on and not term and time[i] >= end_time
+        done = term or trunc
+        found = 0
+        for k in range(leaks):
+            if leak_found[i, k]:
+                found += 1
+        missed = leak_count[i] - found if done else 0
+        reward_time = time_reward if on else 0.0
+        if timed_misses:
+            # reward.miss_timing = "passed" (InspectionCore._timed_misses): charge a leak not
+            # found once passed, refund it when found later, charge the rest at the end.
+            net = 0
+            for k in range(leaks):
+                lp = leak_position[i, k]
+                present = not np.isnan(lp)
+                passed = present and position > lp + reach_tolerance + reach_margin
+                charge = on and present and not leak_found[i, k] and not miss_charged[i, k] and (passed or done)
+                refund = on and leak_found[i, k] and miss_charged[i, k]
+                miss_charged[i, k] = (miss_charged[i, k] or charge) and not refund and not done
+                net += (1 if refund else 0) - (1 if charge else 0)
+            reward_missed = missed_penalty * np.float64(net)
+        else:
+            reward_missed = -missed_penalty * np.float64(missed)
+        r = reward_time + found_reward[i] + false_reward[i] + reward_missed
+        episode_return[i] += r
+        if on and ((speed > 0.0 and previous_speed[i] < 0.0) or (speed < 0.0 and previous_speed[i] > 0.0)):
+            reversals[i] += 1
+        if on:
+            last_command[i] = commands[i]
+        if first:
+            reward[i] = r
+            terminated[i] = term
+            truncated[i] = trunc
+            finfo[F_FOUND, i] = found_reward[i]
+            finfo[F_FALSE, i] = false_reward[i]
+            finfo[F_TIME_REWARD, i] = reward_time
+            finfo[F_MISSED_REWARD, i] = reward_missed
+            iinfo[I_MISSED, i] = missed
+            binfo[B_ALARM, i] = fire
+        else:
+            reward[i] += r
+            terminated[i] = terminated[i] or term
+            truncated[i] = truncated[i] or trunc
+            finfo[F_FOUND, i] += found_reward[i]
+            finfo[F_FALSE, i] += false_reward[i]
+            finfo[F_TIME_REWARD, i] += reward_time
+            finfo[F_MISSED_REWARD, i] += reward_missed
+            iinfo[I_MISSED, i] += missed
+            binfo[B_ALARM, i] = binfo[B_ALARM, i] or fire
+        if first or fire:
+            finfo[F_ALARM_POSITION, i] = peak_position[i] if fire else np.nan
+            finfo[F_ALARM_PHI, i] = peak_phi[i] if fire else np.nan
+            finfo[F_ALARM_SIZE, i] = peak_size[i] if fire else np.nan
+            finfo[F_ALARM_PHI_ERROR, i] = phi_error[i]
+            binfo[B_MATCHED, i] = matched[i]
+        if first or on:
+            finfo[F_POSITION, i] = position
+            finfo[F_SPEED, i] = speed
+            finfo[F_TIME, i] = time[i]
+            finfo[F_SCORE, i] = score[i]
+            finfo[F_PHI, i] = phi_hat[i]
+            finfo[F_RETURN, i] = episode_return[i]
+            iinfo[I_FOUND, i] = found
+            iinfo[I_TOTAL, i] = leak_count[i]
+            iinfo[I_FALSE, i] = false_alarms[i]
+            iinfo[I_ALARMS, i] = alarm_count[i]
+            iinfo[I_RECHECKS, i] = rechecks[i]
+            iinfo[I_REVERSALS, i] = reversals[i]
+
+
+@numba.njit(cache=True)
+def observe_rows(obs, forces, window, force_scale, force_clip, features, robot_state, position_col, speed_col,
+                 max_speed, last_command, score, threshold, cos_phi, sin_phi, recent_score, recent_position,
+                 joints, spacing, section_length, time, max_time, alarm_count, pressure, pressure_scale,
+                 history_bins, score_grid, current_bin, pass_features, pass_lookahead, bin_m, pass_grid,
+                 passes_scale):
+    """Write every robot's observation into ``obs`` (N, size) float32 (see ``layout``).
+
+    ``window`` > 0 writes the force windows first (the last ``window`` samples of
+    ``forces``); ``features`` writes the scalar features after them.
+    """
+    n = obs.shape[0]
+    buffer = forces.shape[1]
+    n_bins = score_grid.shape[1]
+    for i in range(n):
+        for channel in range(2):
+            for t in range(window):
+                x = forces[i, buffer - window + t, channel] / force_scale
+                obs[i, channel * window + t] = _clip(x, -force_clip, force_clip)
+        if not features:
+            continue
+        c = 2 * window
+        position = robot_state[i, position_col]
+        relative = _clip(score[i] / threshold, 0.0, 4.0)
+        weight = relative if (relative < 1.0 or relative != relative) else 1.0  # np.minimum
+        ahead = np.inf
+        behind = np.inf
+        for j in range(joints.shape[1]):
+            joint = joints[i, j]
+            if joint > position:
+                ahead = min(ahead, joint - position)
+            if joint <= position:
+                behind = min(behind, position - joint)
+        obs[i, c] = _clip(robot_state[i, speed_col] / max_speed, -1.0, 1.0)
+        obs[i, c + 1] = last_command[i]
+        obs[i, c + 2] = relative
+        obs[i, c + 3] = weight * cos_phi[i]
+        obs[i, c + 4] = weight * sin_phi[i]
+        obs[i, c + 5] = _clip(recent_score[i] / threshold, 0.0, 4.0)
+        obs[i, c + 6] = _clip(position - recent_position[i], -1.0, 1.0)
+        obs[i, c + 7] = _clip((spacing if ahead == np.inf else ahead) / spacing, 0.0, 1.0)
+        obs[i, c + 8] = _clip((spacing if behind == np.inf else behind) / spacing, 0.0, 1.0)
+        length = section_length[i]
+        length = _maximum(length, 1e-9)
+        obs[i, c + 9] = _clip(position / length, 0.0, 1.0)
+        obs[i, c + 10] = _clip(time[i] / max_time, 0.0, 1.0)
+        obs[i, c + 11] = _clip(alarm_count[i] / 5.0, 0.0, 1.0)
+        obs[i, c + 12] = _clip(pressure[i] / pressure_scale, 0.0, 2.0)
+        c += 13
+        if history_bins:
+            for k in range(-history_bins, history_bins + 1):
+                b = current_bin[i] + k
+                obs[i, c] = score_grid[i, b] if b >= 0 and b < n_bins else 0.0
+                c += 1
+        if pass_features:
+            for side in (-pass_lookahead, pass_lookahead):
+                b = np.int64(np.floor((position + side) / bin_m))
+                count = pass_grid[i, b] if b >= 0 and b < n_bins else 0
+                obs[i, c] = _clip(count / passes_scale, 0.0, 1.0)
+                c += 1
+
+
+def blank_info(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fresh (uninitialised) float, int and bool info blocks of ``n`` robots."""
+    return (np.empty((len(FLOAT_INFO), n)), np.empty((len(INT_INFO), n), dtype=np.int64),
+            np.empty((len(BOOL_INFO), n), dtype=bool))
+
+
+__all__ = ["BOOL_INFO", "FLOAT_INFO", "INFO_ORDER", "INT_INFO", "blank_info", "detection_step",
+           "info_layout", "observe_rows", "reward_step", "math"]
