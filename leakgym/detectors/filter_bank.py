@@ -10,10 +10,62 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import numba
 import numpy as np
 
 from .calibration import ExponentialTail
 from .censored import censored_fit
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _best_lag_rows(q, roots, bins, order):
+    """:meth:`FilterBank._best_lag` in one pass (the same operations, row by row): ``T``,
+    ``c_hat`` and index of the best lag of each row, written back in the callers' order
+    (``order`` maps a sorted row to its caller's row; empty for rows already in order)."""
+    n, lags = q.shape[0], q.shape[1]
+    stat, c_best, best = np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.int64)
+    for i in range(n):
+        k, top = 0, -np.inf
+        for j in range(lags):  # np.argmax: the first maximum, or the first NaN
+            t = q[i, j, 0] * q[i, j, 0] + q[i, j, 1] * q[i, j, 1]
+            if t != t:
+                k, top = j, t
+                break
+            if t > top or j == 0:
+                k, top = j, t
+        r = roots[bins[i], k]
+        c1 = q[i, k, 1] / r[2]
+        out = order[i] if order.size else i
+        stat[out] = top
+        c_best[out, 0] = (q[i, k, 0] - r[1] * c1) / r[0]
+        c_best[out, 1] = c1
+        best[out] = k
+    return stat, c_best, best
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _neg_log_survival_rows(stat, bins, knots, levels, scale):
+    """:meth:`FilterBank.neg_log_survival` row by row (the same operations)."""
+    n, size = stat.size, levels.size
+    out = np.empty(n)
+    for i in range(n):
+        b, x = bins[i], stat[i]
+        count = 0
+        for j in range(knots.shape[1]):
+            if x >= knots[b, j]:
+                count += 1
+        m = min(max(count - 1, 0), size - 2)
+        lo, hi = knots[b, m], knots[b, m + 1]
+        u = (x - lo) / (hi - lo)
+        u = 0.0 if u < 0.0 else u  # np.clip(u, 0, 1): NaN passes
+        u = 1.0 if u > 1.0 else u
+        body = levels[m] + (levels[m + 1] - levels[m]) * u
+        top = knots[b, knots.shape[1] - 1]
+        out[i] = levels[size - 1] + (x - top) / scale[b] if x > top else body
+    return out
+
+
+_NO_ORDER = np.empty(0, dtype=np.int64)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -138,24 +190,22 @@ class FilterBank:
     @staticmethod
     def _best_lag(q: np.ndarray, roots: np.ndarray, bins: np.ndarray, order: np.ndarray | None):
         """Statistic, ``c_hat`` and index of the best lag of projections ``q`` (N, lags, 2) of
-        rows in speed bins ``bins``, with the roots (B, lags, 3), back in the callers' row order."""
-        n = q.shape[0]
-        t = q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1]  # T = c^T F c = |R c|^2
-        k = np.argmax(t, axis=1)
-        pick = np.arange(n)
-        stat, q_best = t[pick, k], q[pick, k]
-        r = roots[bins, k]  # c_hat = R^-1 q at the best lag
-        c1 = q_best[:, 1] / r[:, 2]
-        c_best = np.stack([(q_best[:, 0] - r[:, 1] * c1) / r[:, 0], c1], axis=1)
-        if order is not None:
-            inverse = np.empty_like(order)
-            inverse[order] = pick
-            stat, c_best, k = stat[inverse], c_best[inverse], k[inverse]
-        return stat, c_best, k
+        rows in speed bins ``bins``, with the roots (B, lags, 3), back in the callers' row order.
 
-    def clipped(self, y: np.ndarray) -> np.ndarray | None:
-        """(N, 2W) bool: the readings a force sensor clipped; None if there are none."""
-        if self.clip is None or y.size == 0 or (y.min() > self.clip[0] and y.max() < self.clip[1]):
+        ``T = c^T F c = |R c|^2 = |q|^2`` and ``c_hat = R^-1 q`` at the best lag (compiled:
+        at small N the dozen NumPy calls cost more than the arithmetic)."""
+        if q.shape[0] == 0 or q.shape[1] == 0:
+            return np.empty(0), np.empty((0, 2)), np.empty(0, dtype=np.int64)
+        return _best_lag_rows(np.ascontiguousarray(q), roots, np.ascontiguousarray(bins, dtype=np.int64),
+                              _NO_ORDER if order is None else order)
+
+    def clipped(self, y: np.ndarray, value_range: tuple[float, float] | None = None) -> np.ndarray | None:
+        """(N, 2W) bool: the readings a force sensor clipped; None if there are none.
+        ``value_range``: ``(y.min(), y.max())`` if the caller already has it."""
+        if self.clip is None or y.size == 0:
+            return None
+        lo, hi = (y.min(), y.max()) if value_range is None else value_range
+        if lo > self.clip[0] and hi < self.clip[1]:
             return None
         return (y <= self.clip[0]) | (y >= self.clip[1])
 
@@ -201,19 +251,14 @@ class FilterBank:
 
     @functools.cached_property
     def _tail_tables(self):
-        knots = np.stack([t.knots for t in self.tails])
-        levels = self.tails[0].log_survival
-        scale = np.asarray([t.scale for t in self.tails])
+        knots = np.ascontiguousarray(np.stack([t.knots for t in self.tails]), dtype=np.float64)
+        levels = np.ascontiguousarray(self.tails[0].log_survival, dtype=np.float64)
+        scale = np.asarray([t.scale for t in self.tails], dtype=np.float64)
         return knots, levels, scale
 
     def neg_log_survival(self, stat: np.ndarray, bins: np.ndarray) -> np.ndarray:
         """``-ln S_b(T)`` per window (vectorised :meth:`ExponentialTail.neg_log_survival`)."""
         knots, levels, scale = self._tail_tables
-        row = knots[bins]  # (N, K)
-        size = levels.size
-        i = np.clip(np.sum(stat[:, None] >= row, axis=1) - 1, 0, size - 2)
-        pick = np.arange(stat.size)
-        lo, hi = row[pick, i], row[pick, i + 1]
-        body = levels[i] + (levels[i + 1] - levels[i]) * np.clip((stat - lo) / (hi - lo), 0.0, 1.0)
-        top = row[:, -1]
-        return np.where(stat > top, levels[-1] + (stat - top) / scale[bins], body)
+        # Per window: linear in the knots' log-survival levels, exponential past the last knot.
+        return _neg_log_survival_rows(np.ascontiguousarray(stat, dtype=np.float64),
+                                      np.ascontiguousarray(bins, dtype=np.int64), knots, levels, scale)

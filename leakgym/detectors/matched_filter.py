@@ -28,7 +28,7 @@ from ..validation import ConfigError, require_int, require_positive
 from .bank_calibration import calibrate_bank
 from .bank_calibration import call_windows as _call_windows  # noqa: F401  (the old private name)
 from .filter_bank import FilterBank
-from .inputs import check_window_batch
+from .inputs import check_and_scan_windows
 from .protocol import DetectorOutput
 from .scan import TraceScan, scan_trace
 
@@ -160,25 +160,26 @@ class MatchedFilterDetector:
             from the wider lag search of :meth:`FilterBank.refine`), and the
             :class:`DetectorOutput` fields ``score``, ``phi``, ``size``, ``lag``.
         """
-        forces, speed, _ = check_window_batch(self.window_samples, forces, speed, pressure)
+        # The input check's reductions are the force range and each window's |v| range: reused.
+        forces, speed, _, force_range, abs_max, abs_min = check_and_scan_windows(
+            self.window_samples, forces, speed, pressure)
         bank = self.bank
         n = forces.shape[0]
         mean_speed = speed.mean(axis=1)
         sign = np.where(mean_speed < 0.0, -1.0, 1.0)
         abs_speed = np.abs(mean_speed)
-        speed_abs = np.abs(speed)
         bins = bank.bin_of(abs_speed)
         y = forces.reshape(n, 2 * self.window_samples)
         raw, c, best = bank.statistics(y, bins)
         lag = bank.lag_start[bins] + best
-        stat = bank.normalise(raw, speed_abs.max(axis=1), bins)
+        stat = bank.normalise(raw, abs_max, bins)
         # ln(ell(v) / ell_ref) = ln(|v| / v_max), with |v| held to the bank's speed range.
         travel = np.log(np.clip(abs_speed, bank.edges[0], bank.edges[-1]) / bank.edges[-1])
         score = np.maximum(bank.neg_log_survival(stat, bins) + travel, 0.0)
         # Windows in which the robot (nearly) stands at some sample score 0 (see the class notes).
-        score[speed_abs.min(axis=1) < self.standstill_speed] = 0.0
+        score[abs_min < self.standstill_speed] = 0.0
         # Strong windows (and any with clipped readings): estimates from a wider lag search.
-        clipped = bank.clipped(y)
+        clipped = bank.clipped(y, force_range)
         strong = score >= self.threshold
         if clipped is not None:
             strong |= clipped.any(axis=1)
@@ -196,8 +197,10 @@ class MatchedFilterDetector:
                 ml = self.refiner(forces[fit], speed[fit], lag[fit].astype(np.float64))
                 phi[fit], size[fit] = ml["phi"], ml["size"]
                 lag[fit] = np.clip(np.rint(ml["lag"]), 0, self.window_samples - 1).astype(lag.dtype)
+        refined = np.zeros(n, dtype=bool)
+        refined[strong] = True
         return dict(
-            statistic=stat, c1=c[:, 0], c2=c[:, 1], bin=bins, refined=np.isin(np.arange(n), strong),
+            statistic=stat, c1=c[:, 0], c2=c[:, 1], bin=bins, refined=refined,
             score=score, phi=phi, size=size, lag=lag,
         )
 

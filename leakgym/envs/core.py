@@ -20,6 +20,9 @@ Decisions
 (``episode.decision_period_s``; one in v0). Every control step runs the simulator, the
 detector and the alarm logic; rewards and counters accumulate over the repeat, and a robot
 whose episode ends mid-repeat stops there.
+
+The per-row arithmetic of a control step and of the observation runs compiled, in
+:mod:`.episode`; this class keeps the order of the calls and the rare alarm matching.
 """
 
 from __future__ import annotations

@@ -13,15 +13,14 @@ three compiled functions that update the state in place:
 Matching a raised alarm to a leak stays in Python (``InspectionCore._alarms``): alarms are
 rare, and its ``math.exp`` and NumPy angle arithmetic then keep their exact bits.
 
-Every expression keeps the operation order of the NumPy code it replaces, and no function
-uses fast-math, so results are bit-identical (``benchmarks/trajectory_hash.py``). The scalar
-helpers mirror NumPy's clip, minimum and maximum down to NaN and signed zeros. Transcendental functions
+Every expression keeps the operation order of the NumPy code it replaces, no function
+uses fast-math, and division by zero gives inf or NaN as in NumPy (``error_model``), so
+results are bit-identical (``benchmarks/trajectory_hash.py``). The scalar helpers mirror
+NumPy's clip, minimum and maximum down to NaN and signed zeros. Transcendental functions
 (``cos``, ``sin``) are left to NumPy, whose SIMD versions may round differently from libm.
 """
 
 from __future__ import annotations
-
-import math
 
 import numba
 import numpy as np
@@ -53,7 +52,7 @@ def info_layout() -> tuple[tuple[str, int, int], ...]:
     return tuple(where[name] for name in INFO_ORDER)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _clip(x, lo, hi):
     """``np.clip`` of one float, as NumPy computes it: NaN and a signed zero at a bound of
     zero pass through (``np.clip(-0.0, 0.0, 1.0)`` is ``-0.0``)."""
@@ -61,7 +60,7 @@ def _clip(x, lo, hi):
     return hi if x > hi else x
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _maximum(a, b):
     """``np.maximum`` of two floats: NaN propagates, and of equal values the second."""
     if a != a:
@@ -69,14 +68,14 @@ def _maximum(a, b):
     return a if a > b else b
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _bin(position, bin_m, n_bins):
     """``InspectionCore._bin`` of one position (positions off the section clip to its ends)."""
     b = np.int64(np.floor(position / bin_m))
     return min(max(b, 0), n_bins - 1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def detection_step(active, det_score, det_lag, det_size, phi_hat, time, positions, lag_offset, det_window,
                    threshold, memory_s, hold_s, score, recent_score, recent_position, recent_time, armed,
                    armed_time, peak_score, peak_phi, peak_size, peak_position, track_grid, score_grid,
@@ -135,7 +134,7 @@ def detection_step(active, det_score, det_lag, det_size, phi_hat, time, position
     return raised
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def reward_step(first, active, raise_alarm, found_reward, false_reward, matched, phi_error, commands,
                 robot_state, position_col, speed_col, previous_speed, section_length, time, end_time,
                 time_reward, timed_misses, missed_penalty, reach_tolerance, reach_margin, score, phi_hat,
@@ -231,7 +230,7 @@ def reward_step(first, active, raise_alarm, found_reward, false_reward, matched,
             iinfo[I_REVERSALS, i] = reversals[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def observe_rows(obs, forces, window, force_scale, force_clip, features, robot_state, position_col, speed_col,
                  max_speed, last_command, score, threshold, cos_phi, sin_phi, recent_score, recent_position,
                  joints, spacing, section_length, time, max_time, alarm_count, pressure, pressure_scale,
@@ -300,4 +299,4 @@ def blank_info(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 __all__ = ["BOOL_INFO", "FLOAT_INFO", "INFO_ORDER", "INT_INFO", "blank_info", "detection_step",
-           "info_layout", "observe_rows", "reward_step", "math"]
+           "info_layout", "observe_rows", "reward_step"]
