@@ -6,6 +6,7 @@ import numba
 import numpy as np
 
 from leakgym.physics import contact
+from leakgym.physics.borrow import borrowed
 from leakgym.physics.exact import divide, power, quotients4
 from leakgym.physics.kernel import candidate_range, feature_summary
 
@@ -74,3 +75,27 @@ def test_candidate_range_from_a_hint_matches_the_bisection():
             want = candidate_range(features, position, margin, *summary)
             for hint in (0, count, int(rng.integers(0, count + 1)), want[2]):
                 assert candidate_range(features, position, margin, *summary, hint) == want
+
+
+@numba.njit
+def _through_borrowed(a, rows):
+    view = borrowed(a)
+    out = np.empty(rows.shape[0])
+    for k in range(rows.shape[0]):
+        row = view[rows[k]]  # a view of the borrowed array: no count to take either
+        out[k] = row[1]
+        row[0] = -out[k]  # writes reach the original memory
+    return out, view.shape[0], view.shape[1], view.strides[0]
+
+
+def test_borrowed_is_the_same_memory_without_changing_values():
+    a = np.arange(12.0).reshape(4, 3)
+    want_read = a[[0, 2, 3], 1].copy()
+    got, rows, cols, stride = _through_borrowed(a, np.array([0, 2, 3]))
+    np.testing.assert_array_equal(got, want_read)
+    np.testing.assert_array_equal(a[[0, 2, 3], 0], -want_read)
+    assert (rows, cols, stride) == (4, 3, a.strides[0])
+    # A strided (non-contiguous) array keeps its strides.
+    b = np.arange(24.0).reshape(4, 6)[:, ::2]
+    got, rows, cols, stride = _through_borrowed(b, np.array([1]))
+    assert got[0] == b[1, 1] and b[1, 0] == -got[0] and stride == b.strides[0]

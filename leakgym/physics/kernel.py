@@ -25,6 +25,7 @@ import numpy as np
 
 from . import drum_params as dp
 from . import model_params as mp
+from .borrow import borrowed
 from .contact import friction_sign, presliding_update
 from .drum import drum_acceleration_trig, sensor_pair_trig
 from .envelope import contact_fraction, end_stop_torque, slack_spring_torque
@@ -234,6 +235,12 @@ def _sign(q, v, dahl, first, last, v_eps):
 @_jit
 def _advance_one(drum_state, robot, counter, key, p, section, features, command, model,
                  forces_out, kinematics_out, truth_out):
+    # The loops below pass these arrays to inlined helpers: without their reference counts
+    # (``borrow.py``), same data, same results.
+    drum_state, robot, p, section, features = (borrowed(drum_state), borrowed(robot), borrowed(p),
+                                               borrowed(section), borrowed(features))
+    model, forces_out, kinematics_out, truth_out = (borrowed(model), borrowed(forces_out),
+                                                    borrowed(kinematics_out), borrowed(truth_out))
     h = model[mp.M_SUBSTEP]
     n_sub = int(model[mp.M_SUBSTEPS_PER_SAMPLE])
     n_samples = forces_out.shape[0]
