@@ -221,6 +221,34 @@ def _read_sensor(y, drift, white, hyst, previous, model, vp, slope):
     return y, hyst, previous
 
 
+# Columns of ``_call_normals``: the pair of normals of each noise stream.
+N_ROUGH, N_STICK, N_DRIFT, N_WHITE = 0, 2, 4, 6
+
+
+@_jit
+def _call_normals(key, counter, n_samples, model):
+    """The normals of every noise stream the model uses, for samples ``counter ..
+    counter + n_samples - 1`` (columns ``N_*``; unused streams are left unset).
+
+    They depend on the key and counter only, so one loop draws them all before the
+    dynamics: its iterations are independent, and the CPU overlaps their libm calls
+    instead of waiting on each in the sample's dependency chain."""
+    normals = np.empty((n_samples, 8))
+    rough, stick = model[mp.M_ROUGH_STD] > 0.0, model[mp.M_STICK_STD] > 0.0
+    drift, white = model[mp.M_DRIFT_STEP] > 0.0, model[mp.M_WHITE_STD] > 0.0
+    for j in range(n_samples):
+        c = np.uint64(counter + j)
+        if rough:
+            normals[j, N_ROUGH], normals[j, N_ROUGH + 1] = counter_normals(key, c, _STREAM_ROUGH)
+        if stick:
+            normals[j, N_STICK], normals[j, N_STICK + 1] = counter_normals(key, c, _STREAM_STICK)
+        if drift:
+            normals[j, N_DRIFT], normals[j, N_DRIFT + 1] = counter_normals(key, c, _STREAM_DRIFT)
+        if white:
+            normals[j, N_WHITE], normals[j, N_WHITE + 1] = counter_normals(key, c, _STREAM_WHITE)
+    return normals
+
+
 @_jit
 def _sign(q, v, dahl, first, last, v_eps):
     """The friction sign: the Dahl state ``q``, else ``tanh(v / v_eps)`` when a feature is in
@@ -270,14 +298,14 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
     # Travel bound over one sample, with slack for acceleration during it.
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
     start = -1  # no hint for the first sample: bisect
+    normals = _call_normals(key, counter, n_samples, model)
     for j in range(n_samples):
-        c = np.uint64(counter + j)
         first, last, start = candidate_range(features, s, margin, n_features, max_reach, ordered, start)
         # Sample-held noise torques: band-limited roughness and speed-locked vibration.
         noise_x = 0.0
         noise_y = 0.0
         if model[mp.M_ROUGH_STD] > 0.0:
-            xi_x, xi_y = counter_normals(key, c, _STREAM_ROUGH)
+            xi_x, xi_y = normals[j, N_ROUGH], normals[j, N_ROUGH + 1]
             rough_std = roughness_intensity(v, model[mp.M_ROUGH_STD], model[mp.M_ROUGH_REF_SPEED],
                                             model[mp.M_ROUGH_EXP])
             if model[mp.M_ROUGH_SPATIAL] > 0.0:
@@ -297,7 +325,7 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             noise_x += vib * math.sin(phase)
             noise_y += vib * math.cos(phase)
         if model[mp.M_STICK_STD] > 0.0:
-            ss_x, ss_y = counter_normals(key, c, _STREAM_STICK)
+            ss_x, ss_y = normals[j, N_STICK], normals[j, N_STICK + 1]
             stick = stick_slip_intensity(v, model[mp.M_STICK_STD], model[mp.M_STICK_SPEED])
             noise_x += stick * ss_x
             noise_y += stick * ss_y
@@ -324,13 +352,13 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
         y1 *= gain_1  # the FSRs' part-to-part gain spread (1 unless drawn)
         y2 *= gain_2
         if model[mp.M_DRIFT_STEP] > 0.0:
-            d1, d2 = counter_normals(key, c, _STREAM_DRIFT)
+            d1, d2 = normals[j, N_DRIFT], normals[j, N_DRIFT + 1]
             drift_1 += model[mp.M_DRIFT_STEP] * d1
             drift_2 += model[mp.M_DRIFT_STEP] * d2
         white_1 = 0.0
         white_2 = 0.0
         if model[mp.M_WHITE_STD] > 0.0:
-            w1, w2 = counter_normals(key, c, _STREAM_WHITE)
+            w1, w2 = normals[j, N_WHITE], normals[j, N_WHITE + 1]
             white_1 = model[mp.M_WHITE_STD] * w1
             white_2 = model[mp.M_WHITE_STD] * w2
         y1, hyst_1, force_1 = _read_sensor(y1, drift_1, white_1, hyst_1, force_1, model, fsr_vp, fsr_slope)
