@@ -181,6 +181,26 @@ def test_training_is_deterministic_and_resume_continues_exactly(tiny_data, tmp_p
         train_classifier(other, tiny_data, tmp_path / "d", resume=tmp_path / "a" / "last.pt", progress=False)
 
 
+def test_the_weight_average_is_what_best_pt_holds_and_it_resumes_exactly(tiny_data, tmp_path):
+    """training.weight_average_decay: best.pt holds the moving average (its own weights, and
+    what the validation loss was measured on); an interrupted run resumes to the same average."""
+    config = classifier_config(TINY_MODEL, {"training": {"epochs": 3, "patience": 5, "weight_average_decay": 0.9}})
+    summary = train_classifier(config, tiny_data, tmp_path / "a", progress=False)
+    best, last = read_checkpoint(tmp_path / "a" / "best.pt"), read_checkpoint(tmp_path / "a" / "last.pt")
+    average = {k.removeprefix("module."): v for k, v in last["training"]["averaged"].items() if k.startswith("module.")}
+    assert summary["best_epoch"] == 3 and state_equal(best["state_dict"], average)
+    assert not state_equal(best["state_dict"], last["state_dict"])
+
+    def stop_after_first(epoch, metrics):
+        if epoch == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_classifier(config, tiny_data, tmp_path / "c", progress=False, on_epoch_end=stop_after_first)
+    train_classifier(config, tiny_data, tmp_path / "c", resume=tmp_path / "c" / "last.pt", progress=False)
+    assert state_equal(read_checkpoint(tmp_path / "c" / "best.pt")["state_dict"], best["state_dict"])
+
+
 def payload(model: LeakNet) -> dict:
     return {"config": {}, "model": to_dict(model.params), "normalisation": model.normalisation(),
             "detector": {"window_samples": model.window_samples, "sample_rate_hz": 1000.0, "stride": 20,

@@ -110,3 +110,34 @@ def test_the_detector_computes_the_inputs_it_was_trained_on(tmp_path):
                            b["pressure"].numpy().astype(np.float64))
     for key in ("logit", "phi", "fz", "lag"):
         np.testing.assert_allclose(got[key], expected[key], rtol=1e-4, atol=1e-4)
+
+
+def test_the_angle_temperature_scales_the_whole_estimate_without_turning_it():
+    """ModelParams.angle_temperature: at initialisation (t = 0) the model gives exactly the
+    outputs of the same weights without it; a temperature t scales |a| by e^t and keeps phi."""
+    torch.manual_seed(1)
+    small = dict(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16, templates=2, template_taps=9,
+                 mf_inputs=True)
+    plain = LeakNet(64, ModelParams(**small)).eval()
+    tempered = LeakNet(64, ModelParams(**small, angle_temperature=True)).eval()
+    assert tempered.heads.out_features == plain.heads.out_features + 1
+    state = tempered.state_dict()
+    for key, value in plain.state_dict().items():
+        if key.startswith("heads."):
+            state[key][:-1] = value  # the temperature is the last output
+        else:
+            state[key] = value
+    tempered.load_state_dict(state)
+    rng = np.random.default_rng(3)
+    forces = torch.as_tensor(rng.normal(size=(6, 64, 2)), dtype=torch.float32)
+    speed, pressure = torch.full((6, 64), 0.5), torch.full((6,), 3e5)
+    mf = torch.as_tensor(np.abs(rng.normal(size=(6, N_MF))) + 1.0, dtype=torch.float32)
+    with torch.no_grad():
+        base = plain(forces, speed, pressure, mf)
+        same = tempered(forces, speed, pressure, mf)
+        for key in base:
+            torch.testing.assert_close(same[key], base[key], rtol=0, atol=0)
+        tempered.heads.bias[-1] = 0.7
+        hot = tempered(forces, speed, pressure, mf)
+    torch.testing.assert_close(hot["angle"], base["angle"] * math.exp(0.7), rtol=1e-5, atol=0)
+    torch.testing.assert_close(hot["logit"], base["logit"], rtol=0, atol=0)

@@ -59,6 +59,11 @@ class TrainingParams:
         windows holding a leak in the band; ``"power"``, ``tau kappa^beta`` fitted on each
         leak trace's strongest call (where the evaluation and the environment's alarms take
         their estimates), which calibrates faint and clear leaks at once.
+    weight_average_decay : float
+        Validate and save an exponential moving average of the weights (and the batch-norm
+        statistics), ``w_avg <- d w_avg + (1 - d) w`` after every step; 0 saves the weights
+        themselves. An average over the last ~``1 / (1 - d)`` steps is a smoother function
+        than any one step's weights.
     loss : LossWeights
     """
 
@@ -77,6 +82,7 @@ class TrainingParams:
     threshold_false_alarm_rate: float = checked(1e-3, in_range(0, 1, low_open=True, high_open=True))
     time_limit_s: float = checked(0.0, NONNEGATIVE)
     angle_calibration: str = checked("temperature", one_of(("temperature", "power")))
+    weight_average_decay: float = checked(0.0, in_range(0, 1, high_open=True))
     loss: LossWeights = field(default_factory=LossWeights)
 
     def __post_init__(self) -> None:

@@ -311,6 +311,7 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
         torch.manual_seed(config.seed)
         model = LeakNet(window, config.model)
     model.set_normalisation(normalisation_stats(train, *stats_draw))
+    averaged = _weight_average(model, tc.weight_average_decay)
     optimizer = torch.optim.AdamW(model.parameters(), lr=tc.learning_rate, weight_decay=tc.weight_decay)
     steps_per_epoch = -(-len(train) // tc.batch_size)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, _schedule(tc.epochs * steps_per_epoch,
@@ -328,6 +329,8 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
         optimizer.load_state_dict(ckpt["training"]["optimizer"])
         scheduler.load_state_dict(ckpt["training"]["scheduler"])
         generator.set_state(ckpt["training"]["generator"])
+        if averaged is not None:
+            averaged.load_state_dict(ckpt["training"]["averaged"])
         state.update({k: ckpt["training"][k] for k in state})
     board = _TensorBoard(out_dir / "tensorboard", config.tensorboard)
     if board.reason and config.tensorboard and progress:
@@ -363,6 +366,8 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                 terms["total"].backward()
                 optimizer.step()
                 scheduler.step()
+                if averaged is not None:
+                    averaged.update_parameters(model)
                 running += float(terms["total"].detach()) * b["leak"].numel()
                 count += b["leak"].numel()
                 bar.update(1)
@@ -371,7 +376,8 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
             bar.close()
             metrics = {"epoch": epoch, "train_loss": running / max(count, 1),
                        "learning_rate": scheduler.get_last_lr()[0]}
-            metrics.update({f"val_{k}": v for k, v in evaluate_windows(model, val, *val_draw, config).items()})
+            saved = model if averaged is None else averaged.module  # what is validated and saved
+            metrics.update({f"val_{k}": v for k, v in evaluate_windows(saved, val, *val_draw, config).items()})
             state["elapsed_s"] = time.perf_counter() - started
             metrics["elapsed_s"] = state["elapsed_s"]
             improved = metrics["val_loss"] < state["best_loss"]
@@ -384,23 +390,25 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
             board.scalars(epoch, metrics, "epoch")
             training_state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
                               "generator": generator.get_state(), **{k: state[k] for k in state}}
-            payload = {**base, "normalisation": model.normalisation(), "state_dict": model.state_dict(),
-                       "training": training_state}
+            if averaged is not None:
+                training_state["averaged"] = averaged.state_dict()
+            payload = {**base, "normalisation": model.normalisation(), "training": training_state}
             if improved:
-                threshold = _threshold(model, val, neg_rows, tc.threshold_false_alarm_rate,
+                threshold = _threshold(saved, val, neg_rows, tc.threshold_false_alarm_rate,
                                        detector_info["standstill_speed"])
                 if tc.angle_calibration == "power":
-                    scale, power = _power_calibration(model, val)
+                    scale, power = _power_calibration(saved, val)
                     threshold.update(phi_concentration_scale=scale, phi_concentration_power=power)
                     metrics["phi_concentration_power"] = power
                 else:
-                    threshold["phi_concentration_scale"] = _temperature(model, val, *val_draw)
+                    threshold["phi_concentration_scale"] = _temperature(saved, val, *val_draw)
                 metrics["phi_concentration_scale"] = threshold["phi_concentration_scale"]
-                save_checkpoint(out_dir / "best.pt", {**payload, "detector": {**detector_info, **threshold},
-                                                      "metrics": metrics})
-            save_checkpoint(out_dir / "last.pt", {**payload, "detector": {**detector_info, "threshold": math.inf,
-                                                                          "false_alarm_rate": None},
-                                                  "metrics": metrics})
+                save_checkpoint(out_dir / "best.pt", {**payload, "state_dict": saved.state_dict(),
+                                                      "detector": {**detector_info, **threshold}, "metrics": metrics})
+            # last.pt resumes training: the weights themselves (the average is in its training state)
+            save_checkpoint(out_dir / "last.pt", {**payload, "state_dict": model.state_dict(),
+                                                  "detector": {**detector_info, "threshold": math.inf,
+                                                               "false_alarm_rate": None}, "metrics": metrics})
             atomic_write_json(out_dir / "history.json", _json_safe(state["history"]))
             if progress:
                 print(f"epoch {epoch}: train {metrics['train_loss']:.4f}  val {metrics['val_loss']:.4f}  "
@@ -421,6 +429,15 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                "checkpoint": os.fspath(out_dir / "best.pt")}
     atomic_write_json(out_dir / "summary.json", _json_safe(summary))
     return summary
+
+
+def _weight_average(model: LeakNet, decay: float):
+    """An exponential moving average of ``model``'s weights and buffers (None for decay 0)."""
+    if decay == 0.0:
+        return None
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+    return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
 
 
 def _threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: float,

@@ -62,6 +62,19 @@ the product of the two likelihoods: ``T_w`` (the filter's noise-normalised stati
 best lag) is about the filter's own angle concentration, so at initialisation a clear leak's
 angle is the filter's, and the network learns where to trust it and what to correct.
 
+Angle temperature (``ModelParams.angle_temperature``)
+-----------------------------------------------------
+The gate ``g`` is the only per-window knob on the angle's confidence, and it scales the
+filter's term alone. Where the noise is louder than the filter's calibration (``T_w`` inflated
+by noise, not signal), the network lowers ``g`` and the net's correction ``a_net`` then sets the
+direction: off-distribution (noise 2x, drum 4x, faster speeds) the gate of faint leaks fell
+to 0.01-0.07 against 0.8 at the same ``T_w`` on the test split, and their angles were worse
+than the filter's own. A second output ``t`` scales the whole vector,
+
+.. math:: a = e^{t} \big( a_{net} + e^{g}\, T_w\, (\cos\hat\phi_{MF}, \sin\hat\phi_{MF}) \big),
+
+so the network can lower its confidence without turning the estimate towards ``a_net``.
+
 Losses
 ------
 Binary cross-entropy on the logit. On every window holding a leak (at any lag): the von
@@ -136,6 +149,10 @@ class ModelParams:
         speeds (up to ``robot.max_speed``); the MLP and the heads then read the fastest
         trained speed instead of extrapolating, while the convolutions and the template path
         still see the real window and speed. False keeps the checkpoints without it.
+    angle_temperature : bool
+        Multiply the whole angle vector by a learned per-window ``e^t`` (module docstring,
+        "Angle temperature"), so that the network can say "unsure" without changing the
+        direction of its estimate. False keeps the checkpoints without it.
     """
 
     channels: tuple[int, ...] = checked((24, 32, 48), each(integer(minimum=1)))
@@ -148,6 +165,7 @@ class ModelParams:
     mf_inputs: bool = False
     mf_calibration_samples: int = checked(60_000, integer(minimum=1))
     speed_envelope: bool = False
+    angle_temperature: bool = False
 
     def __post_init__(self) -> None:
         n = len(self.channels)
@@ -216,12 +234,17 @@ class LeakNet(nn.Module):
         self.angle_log_scale = nn.Parameter(torch.zeros(()))
         self.positions = (window_samples - 1) // 4 + 1
         # One linear map for the heads on [z, c]: logit | angle (2) | lag | attention logits (P)
-        # | with mf_inputs, the gate g of the filter's angle (initialised to 0: weight 1).
-        self.heads = nn.Linear(params.hidden + n_cond, 4 + self.positions + int(params.mf_inputs))
-        if params.mf_inputs:
-            with torch.no_grad():
-                self.heads.weight[-1].zero_()
-                self.heads.bias[-1].zero_()
+        # | with mf_inputs, the gate g of the filter's angle | with angle_temperature, t (both
+        # initialised to 0: weight 1).
+        self.gate_index = 4 + self.positions if params.mf_inputs else None
+        self.temperature_index = 4 + self.positions + int(params.mf_inputs) if params.angle_temperature else None
+        outputs = 4 + self.positions + int(params.mf_inputs) + int(params.angle_temperature)
+        self.heads = nn.Linear(params.hidden + n_cond, outputs)
+        with torch.no_grad():
+            for index in (self.gate_index, self.temperature_index):
+                if index is not None:
+                    self.heads.weight[index].zero_()
+                    self.heads.bias[index].zero_()
         # Size: mean and log-variance of the standardised (log |F_z|, log d), from [z, c, log|a|].
         self.size_head = nn.Linear(params.hidden + n_cond + 1, 4)
         # Normalisation statistics (set from the training data by ``set_normalisation``).
@@ -293,8 +316,10 @@ class LeakNet(nn.Module):
         linear = torch.einsum("bop,bp->bo", matched, attention)
         angle = torch.exp(self.angle_log_scale) * (out[:, 1:3] + linear)
         if self.params.mf_inputs:  # + e^g T_w (cos, sin) of the filter's angle
-            weight = torch.exp(out[:, -1].clamp(-12.0, 4.0)) * torch.expm1(mf[:, COL_LOG_STAT_WIDE]).clamp_min(0.0)
+            weight = torch.exp(out[:, self.gate_index].clamp(-12.0, 4.0)) * torch.expm1(mf[:, COL_LOG_STAT_WIDE]).clamp_min(0.0)
             angle = angle + weight[:, None] * mf[:, [COL_COS, COL_SIN]]
+        if self.params.angle_temperature:  # e^t (a_net + e^g T_w u): confidence without a turn
+            angle = angle * torch.exp(out[:, self.temperature_index].clamp(-12.0, 4.0))[:, None]
         kappa = torch.sqrt((angle**2).sum(dim=1, keepdim=True) + 1e-12)
         size = self.size_head(torch.cat([zc, torch.log(kappa)], dim=1))
         return {"logit": out[:, 0], "angle": angle, "size": size[:, :2], "size_log_var": size[:, 2:],
