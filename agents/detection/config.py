@@ -13,7 +13,7 @@ from typing import Any, Mapping
 
 from leakgym.learned.model import ModelParams
 from leakgym.config import (NONNEGATIVE, POSITIVE, checked, from_dict, in_range, int_pair, integer, one_of,
-                            parse_overrides, read_mapping, to_dict, validate)  # noqa: F401  (parse_overrides re-exported)
+                            optional, parse_overrides, read_mapping, to_dict, validate)  # noqa: F401  (parse_overrides re-exported)
 
 from .losses import LossWeights
 
@@ -64,6 +64,9 @@ class TrainingParams:
         statistics), ``w_avg <- d w_avg + (1 - d) w`` after every step; 0 saves the weights
         themselves. An average over the last ~``1 / (1 - d)`` steps is a smoother function
         than any one step's weights.
+    centred_lag_range : (int, int), optional
+        For a model with ``ModelParams.centring``: the lags (samples, inclusive) at which a
+        leak counts as centred in its window (the centring head's target).
     loss : LossWeights
     """
 
@@ -83,6 +86,7 @@ class TrainingParams:
     time_limit_s: float = checked(0.0, NONNEGATIVE)
     angle_calibration: str = checked("temperature", one_of(("temperature", "power")))
     weight_average_decay: float = checked(0.0, in_range(0, 1, high_open=True))
+    centred_lag_range: tuple[int, int] | None = checked(None, optional(int_pair(minimum=0)))
     loss: LossWeights = field(default_factory=LossWeights)
 
     def __post_init__(self) -> None:

@@ -27,6 +27,7 @@ class LossWeights:
     angle: float = checked(1.0, NONNEGATIVE)
     size: float = checked(0.2, NONNEGATIVE)
     lag: float = checked(1.0, NONNEGATIVE)
+    centre: float = checked(1.0, NONNEGATIVE)  # only for a model with ModelParams.centring
 
     def __post_init__(self) -> None:
         validate(self)
@@ -38,8 +39,9 @@ def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping
 
     ``batch`` holds the detection target ``leak`` (B,) float 0/1 and, optionally, ``present``
     (B,) 0/1, the rows whose window holds a leak to estimate (default: ``leak``); for those,
-    ``phi`` (rad), ``fz`` (N), ``diameter`` (m) and ``lag`` (samples). Other rows may hold
-    anything there (NaN included).
+    ``phi`` (rad), ``fz`` (N), ``diameter`` (m) and ``lag`` (samples), and, for a model with
+    a centring head, ``centred`` (0/1: the lag is in ``training.centred_lag_range``). Other
+    rows may hold anything there (NaN included).
     """
     leak = batch["leak"]
     detection = F.binary_cross_entropy_with_logits(heads["logit"], leak)
@@ -55,4 +57,9 @@ def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping
     else:
         angle = size = lag = zero
     total = detection + weights.angle * angle + weights.size * size + weights.lag * lag
-    return {"total": total, "detection": detection, "angle": angle, "size": size, "lag": lag}
+    terms = {"total": total, "detection": detection, "angle": angle, "size": size, "lag": lag}
+    if "centre" in heads:
+        centre = (F.binary_cross_entropy_with_logits(heads["centre"][positive], batch["centred"][positive])
+                  if positive.any() else zero)
+        terms.update(centre=centre, total=total + weights.centre * centre)
+    return terms

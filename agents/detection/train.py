@@ -26,14 +26,16 @@ from leakgym import __version__
 from leakgym.datasets import TraceSplit, load_dataset
 from leakgym.io import atomic_write_json, locks_output, sha256_file
 from leakgym.io import json_safe as _json_safe
-from leakgym.learned.calibration import fit_power_calibration, fit_temperature
 from leakgym.learned.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
-from leakgym.learned.model import LeakNet, detection_score, run_model
+from leakgym.learned.model import LeakNet, window_score
 from leakgym.validation import ConfigError, to_dict
 
 from .config import ClassifierConfig, classifier_config
+from .validation_fits import power_calibration as _power_calibration
+from .validation_fits import temperature as _temperature
+from .validation_fits import threshold as _threshold
 from .losses import loss_terms
-from .metrics import angle_error, roc_auc, threshold_for_rate
+from .metrics import angle_error, roc_auc
 
 LOG_EPS = 1e-6  # floor of |F_z| (N) inside the log target: a leak passed at speed can seal badly
 
@@ -186,7 +188,8 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
     model.eval()
     with torch.inference_mode():
         for start in range(0, rows.numel(), 4096):
-            b = tensors.batch(rows[start:start + 4096], calls[start:start + 4096], target[start:start + 4096])
+            b = _with_centred(tensors.batch(rows[start:start + 4096], calls[start:start + 4096],
+                                            target[start:start + 4096]), config.training.centred_lag_range)
             heads = model(b["forces"], b["speed"], b["pressure"], b.get("mf"))
             terms = loss_terms(model, heads, b, config.training.loss)
             m = b["leak"].numel()
@@ -196,7 +199,7 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
                 sums[key] = sums.get(key, 0.0) + float(value) * weight
             n_pos += p
             decoded = model.decode(heads)
-            scores.append(detection_score(heads["logit"]).numpy())
+            scores.append(window_score(heads).numpy())
             leaks.append(b["leak"].numpy() > 0.5)
             pos = b["leak"] > 0.5  # phi MAE on the well-placed leak windows
             phi_err.append(angle_error(decoded["phi"][pos].numpy(), b["phi"][pos].numpy()))
@@ -204,7 +207,8 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
     n = rows.numel()
     out = {key: value / (n if key == "detection" else max(n_pos, 1)) for key, value in sums.items() if key != "total"}
     w = config.training.loss
-    out["loss"] = out["detection"] + w.angle * out["angle"] + w.size * out["size"] + w.lag * out["lag"]
+    out["loss"] = (out["detection"] + w.angle * out["angle"] + w.size * out["size"] + w.lag * out["lag"]
+                   + w.centre * out.get("centre", 0.0))
     s, lk = np.concatenate(scores), np.concatenate(leaks)
     out["auc"] = roc_auc(s[lk], s[~lk])
     errors = np.concatenate(phi_err)
@@ -292,6 +296,8 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     if tc.positive_lag_range[1] - tc.positive_lag_range[0] + 1 < stride:
         raise ConfigError(f"training.positive_lag_range={list(tc.positive_lag_range)} is narrower than the "
                           f"{stride}-sample control step, so some leaks are never in it")
+    if config.model.centring and tc.centred_lag_range is None:
+        raise ConfigError("model.centring needs training.centred_lag_range (the lags of a centred leak), got None")
     mf_spec = None
     if config.model.mf_inputs:
         from leakgym.learned.mf_inputs import MatchedFilterInputs
@@ -359,7 +365,7 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                                enabled=progress and is_terminal(), leave=False)
             for start in starts:
                 sl = slice(start, start + tc.batch_size)
-                b = train.batch(rows[sl], calls[sl], target[sl])
+                b = _with_centred(train.batch(rows[sl], calls[sl], target[sl]), tc.centred_lag_range)
                 heads = model(b["forces"], b["speed"], b["pressure"], b.get("mf"))
                 terms = loss_terms(model, heads, b, tc.loss)
                 optimizer.zero_grad(set_to_none=True)
@@ -431,6 +437,13 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     return summary
 
 
+def _with_centred(batch: dict[str, torch.Tensor], lag_range: tuple[int, int] | None) -> dict[str, torch.Tensor]:
+    """``batch`` plus ``centred`` (the centring head's target) when ``lag_range`` is given."""
+    if lag_range is not None:
+        batch["centred"] = ((batch["lag"] >= lag_range[0]) & (batch["lag"] <= lag_range[1])).to(torch.float32)
+    return batch
+
+
 def _weight_average(model: LeakNet, decay: float):
     """An exponential moving average of ``model``'s weights and buffers (None for decay 0)."""
     if decay == 0.0:
@@ -438,60 +451,3 @@ def _weight_average(model: LeakNet, decay: float):
     from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
     return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
-
-
-def _threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: float,
-               standstill_speed: float = 0.0) -> dict[str, float]:
-    """Threshold for ``rate`` false alarms per window on every call of the validation negatives
-    (scored as ``TorchDetector`` scores them: 0 where the window touches a standstill)."""
-    if neg_rows.numel() == 0:
-        raise ConfigError("the validation split has no leak-free traces to set the threshold on")
-    rows, calls = val.all_calls(neg_rows)
-    scores = []
-    for start in range(0, rows.numel(), 8192):
-        b = val.batch(rows[start:start + 8192], calls[start:start + 8192])
-        score = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))["score"]
-        score[b["speed"].abs().amin(dim=1).numpy() < standstill_speed] = 0.0
-        scores.append(score)
-    scores = np.concatenate(scores)
-    return {"threshold": threshold_for_rate(scores, rate), "false_alarm_rate": rate,
-            "threshold_windows": int(scores.size)}
-
-
-def _power_calibration(model: LeakNet, val: TraceTensors) -> tuple[float, float]:
-    """``(tau, beta)`` of ``kappa' = tau kappa^beta`` (:func:`leakgym.learned.calibration.
-    fit_power_calibration`), fitted on the strongest call of every validation leak trace:
-    where the evaluation and the environment's alarms take their estimates from."""
-    rows = torch.nonzero(val.leak > 0.5).squeeze(1)
-    calls = val.calls
-    score, kappa, phi_hat = [], [], []
-    for start in range(0, rows.numel(), 2048):
-        r, k = val.all_calls(rows[start:start + 2048])
-        b = val.batch(r, k)
-        out = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))
-        score.append(out["score"].reshape(-1, calls))
-        kappa.append(out["phi_concentration"].reshape(-1, calls))
-        phi_hat.append(out["phi"].reshape(-1, calls))
-    if not score:
-        return 1.0, 1.0
-    score, kappa, phi_hat = np.concatenate(score), np.concatenate(kappa), np.concatenate(phi_hat)
-    pick = np.arange(score.shape[0]), np.argmax(score, axis=1)
-    return fit_power_calibration(kappa[pick], phi_hat[pick], val.phi[rows].numpy())
-
-
-def _temperature(model: LeakNet, val: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,
-                 target: torch.Tensor) -> float:
-    """Temperature ``tau`` of the angle concentration (:mod:`leakgym.learned.calibration`),
-    fitted on the validation windows holding a leak in the detection band."""
-    keep = target > 0.5
-    rows, calls = rows[keep], calls[keep]
-    kappa, phi_hat, phi = [], [], []
-    for start in range(0, rows.numel(), 8192):
-        b = val.batch(rows[start:start + 8192], calls[start:start + 8192])
-        out = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))
-        kappa.append(out["phi_concentration"])
-        phi_hat.append(out["phi"])
-        phi.append(b["phi"].numpy())
-    if not kappa:
-        return 1.0
-    return fit_temperature(np.concatenate(kappa), np.concatenate(phi_hat), np.concatenate(phi))

@@ -75,6 +75,16 @@ than the filter's own. A second output ``t`` scales the whole vector,
 
 so the network can lower its confidence without turning the estimate towards ``a_net``.
 
+Centring (``ModelParams.centring``)
+-----------------------------------
+The detection head is trained on a wide band of lags, so two or three successive calls of a
+leak score alike, and for a faint leak the strongest of them, where its estimates are read,
+is often one that holds the leak off-centre. A narrow band fixes that but costs detection (a
+leak seen at a lag just outside it is trained as "no leak"). The centring head keeps the two
+apart: ``c`` is trained only on windows holding a leak, to say whether its lag is in the
+narrow band, and the score ``log(1 + e^logit) + log sigma(c)`` is about the log-probability
+of "a leak, centred here". The threshold is fitted on this score.
+
 Losses
 ------
 Binary cross-entropy on the logit. On every window holding a leak (at any lag): the von
@@ -153,6 +163,12 @@ class ModelParams:
         Multiply the whole angle vector by a learned per-window ``e^t`` (module docstring,
         "Angle temperature"), so that the network can say "unsure" without changing the
         direction of its estimate. False keeps the checkpoints without it.
+    centring : bool
+        A fifth head, the logit ``c`` of "the leak in this window is centred" (trained on the
+        windows holding a leak, ``training.centred_lag_range``); the window's score becomes
+        ``log(1 + e^logit) + log sigma(c)`` (module docstring, "Centring"), so that of the
+        calls holding a leak the centred one scores highest. False keeps the checkpoints
+        without it.
     """
 
     channels: tuple[int, ...] = checked((24, 32, 48), each(integer(minimum=1)))
@@ -166,6 +182,7 @@ class ModelParams:
     mf_calibration_samples: int = checked(60_000, integer(minimum=1))
     speed_envelope: bool = False
     angle_temperature: bool = False
+    centring: bool = False
 
     def __post_init__(self) -> None:
         n = len(self.channels)
@@ -239,6 +256,8 @@ class LeakNet(nn.Module):
         self.gate_index = 4 + self.positions if params.mf_inputs else None
         self.temperature_index = 4 + self.positions + int(params.mf_inputs) if params.angle_temperature else None
         outputs = 4 + self.positions + int(params.mf_inputs) + int(params.angle_temperature)
+        self.centre_index = outputs if params.centring else None  # | with centring, c
+        outputs += int(params.centring)
         self.heads = nn.Linear(params.hidden + n_cond, outputs)
         with torch.no_grad():
             for index in (self.gate_index, self.temperature_index):
@@ -322,8 +341,11 @@ class LeakNet(nn.Module):
             angle = angle * torch.exp(out[:, self.temperature_index].clamp(-12.0, 4.0))[:, None]
         kappa = torch.sqrt((angle**2).sum(dim=1, keepdim=True) + 1e-12)
         size = self.size_head(torch.cat([zc, torch.log(kappa)], dim=1))
-        return {"logit": out[:, 0], "angle": angle, "size": size[:, :2], "size_log_var": size[:, 2:],
-                "lag": out[:, 3]}
+        heads = {"logit": out[:, 0], "angle": angle, "size": size[:, :2], "size_log_var": size[:, 2:],
+                 "lag": out[:, 3]}
+        if self.params.centring:
+            heads["centre"] = out[:, self.centre_index]
+        return heads
 
     def matched_filter(self, decimated: torch.Tensor, abs_speed: torch.Tensor) -> torch.Tensor:
         """Correlation ``(B, 2, P)`` of the decimated forces with each window's template pair
@@ -369,6 +391,15 @@ def detection_score(logit: torch.Tensor) -> torch.Tensor:
     return F.softplus(logit)
 
 
+def window_score(heads: Mapping[str, torch.Tensor]) -> torch.Tensor:
+    """The score a detector thresholds: :func:`detection_score`, plus ``log sigma(c)`` of the
+    centring head where the model has one (``ModelParams.centring``)."""
+    score = detection_score(heads["logit"])
+    if "centre" in heads:
+        score = score + F.logsigmoid(heads["centre"])
+    return score
+
+
 def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, mf=None) -> dict[str, "np.ndarray"]:
     """Decoded outputs (see :meth:`LeakNet.decode`) plus ``score`` for arrays of windows, in
     chunks of ``batch_size`` without gradients, on the model's device; float64 NumPy out.
@@ -387,9 +418,9 @@ def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, m
             for start in range(0, forces.shape[0], batch_size):
                 sl = slice(start, start + batch_size)
                 extra = None if mf is None else mf[sl].to(device)
-                decoded = model.decode(model(forces[sl].to(device), speed[sl].to(device), pressure[sl].to(device),
-                                             extra))
-                decoded["score"] = detection_score(decoded["logit"])
+                heads = model(forces[sl].to(device), speed[sl].to(device), pressure[sl].to(device), extra)
+                decoded = model.decode(heads)
+                decoded["score"] = window_score(heads)
                 for key, value in decoded.items():
                     outputs.setdefault(key, []).append(value.cpu().numpy())
     finally:
