@@ -278,3 +278,31 @@ def test_the_bank_does_not_depend_on_the_blas_thread_count():
     assert len(a) == len(b) > 20
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
+
+
+def test_the_compiled_window_scan_gives_numpys_reductions():
+    """The input check's compiled pass (integer keys of the floats) against NumPy's min and
+    max: random magnitudes, signed zeros, one-signed batches, and non-finite values."""
+    from leakgym.detectors.inputs import _scan_windows
+
+    rng = np.random.default_rng(3)
+    for trial in range(120):
+        n, w = int(rng.integers(1, 30)), int(rng.integers(1, 40))
+        forces = rng.standard_normal((n, w, 2)) * 10.0 ** float(rng.integers(-300, 300))
+        speed = rng.standard_normal((n, w)) * 10.0 ** float(rng.integers(-300, 300))
+        if trial % 3 == 0:
+            forces[rng.random(forces.shape) < 0.3] = 0.0
+            speed[rng.random(speed.shape) < 0.3] = -0.0
+        if trial % 4 == 1:
+            forces = -np.abs(forces) if trial % 8 == 1 else np.abs(forces)
+        force_range, abs_max, abs_min = _scan_windows(forces, speed)
+        assert (force_range[0], force_range[1]) == (forces.min(), forces.max())
+        np.testing.assert_array_equal(abs_max.view(np.int64), np.abs(speed).max(axis=1).view(np.int64))
+        np.testing.assert_array_equal(abs_min.view(np.int64), np.abs(speed).min(axis=1).view(np.int64))
+        for bad in (np.nan, -np.nan, np.inf, -np.inf):
+            spoiled = forces.copy()
+            spoiled.flat[rng.integers(spoiled.size)] = bad
+            assert not np.isfinite(_scan_windows(spoiled, speed)[0]).all()
+            spoiled = speed.copy()
+            spoiled.flat[rng.integers(spoiled.size)] = bad
+            assert not np.isfinite(_scan_windows(forces, spoiled)[1]).all()

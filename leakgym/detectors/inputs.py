@@ -2,7 +2,45 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
+
+# The bits of a float64 below its sign; an |x| at or above ``_INF`` (as int64) is inf or NaN.
+_ABS = np.int64(0x7FFF_FFFF_FFFF_FFFF)
+
+
+@numba.njit(cache=True, inline="always")
+def _ordered(bits):
+    """A float64's bits as an int64 key in the float's order (and back: the map is its own
+    inverse). Integer min and max vectorise; float ones do not without fast-math."""
+    return bits ^ ((bits >> 63) & _ABS)
+
+
+@numba.njit(cache=True)
+def _scan_windows(forces, speed):
+    """``(forces.min(), forces.max())`` and each row's largest and smallest ``|v|``, as
+    NumPy's reductions give them for finite inputs (exact: a min or max does not round).
+    An input with inf or NaN gives a range or an ``|v|`` that is not finite too, which is
+    all the caller tests. The work runs on the integer keys of :func:`_ordered`."""
+    x = forces.reshape(-1).view(np.int64)
+    lo, hi = _ordered(_ABS), _ordered(np.int64(-1))  # the keys of +NaN and -NaN: the extremes
+    for i in range(x.size):
+        k = _ordered(x[i])
+        lo = min(lo, k)
+        hi = max(hi, k)
+    force_range = np.empty(2, dtype=np.int64)
+    force_range[0], force_range[1] = _ordered(lo), _ordered(hi)
+    n, w = speed.shape
+    bits = speed.view(np.int64)
+    abs_max, abs_min = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    for i in range(n):
+        top, bottom = np.int64(0), _ABS
+        for t in range(w):
+            b = bits[i, t] & _ABS  # |v|: non-negative floats order as their bits
+            top = max(top, b)
+            bottom = min(bottom, b)
+        abs_max[i], abs_min[i] = top, bottom
+    return force_range.view(np.float64), abs_max.view(np.float64), abs_min.view(np.float64)
 
 
 def check_window_batch(window_samples: int, forces, speed, pressure) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -20,8 +58,9 @@ def check_and_scan_windows(window_samples: int, forces, speed, pressure):
     ``abs_max`` and ``abs_min`` each window's largest and smallest ``|v|`` (the force range
     is None for an empty batch).
 
-    NumPy's min and max propagate NaN and keep inf, so they double as the finiteness test:
-    one SIMD pass per reduction, which the matched filter then reuses.
+    The min and max propagate NaN and keep inf, so they double as the finiteness test,
+    which the matched filter then reuses: one compiled pass over C-contiguous batches
+    (:func:`_scan_windows`), NumPy's reductions otherwise.
     """
     w = window_samples
     forces = np.asarray(forces, dtype=np.float64)
@@ -34,9 +73,14 @@ def check_and_scan_windows(window_samples: int, forces, speed, pressure):
     pressure = np.asarray(pressure, dtype=np.float64)
     if pressure.shape != (n,):
         raise ValueError(f"pressure must have shape ({n},), got {pressure.shape}")
-    force_range = (forces.min(), forces.max()) if n else None
-    speed_abs = np.abs(speed)
-    abs_max, abs_min = speed_abs.max(axis=1), speed_abs.min(axis=1)
+    if n and w and forces.flags.c_contiguous and speed.flags.c_contiguous:
+        # One compiled pass instead of five NumPy ones (and no |v| temporary).
+        both, abs_max, abs_min = _scan_windows(forces, speed)
+        force_range = (both[0], both[1])
+    else:
+        force_range = (forces.min(), forces.max()) if n else None
+        speed_abs = np.abs(speed)
+        abs_max, abs_min = speed_abs.max(axis=1), speed_abs.min(axis=1)
     finite = {"forces": force_range is None or bool(np.isfinite(force_range[0]) and np.isfinite(force_range[1])),
               "speed": bool(np.isfinite(abs_max).all()),
               # One reduction first (finite inputs of physical size cannot overflow the sum).
