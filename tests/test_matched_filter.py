@@ -306,3 +306,59 @@ def test_the_compiled_window_scan_gives_numpys_reductions():
             spoiled = speed.copy()
             spoiled.flat[rng.integers(spoiled.size)] = bad
             assert not np.isfinite(_scan_windows(forces, spoiled)[1]).all()
+
+
+def _active_set_every_pass(y, clipped, low, templates, lags, iterations):
+    """The censored active-set refit with all its passes (no stop at a fixed point)."""
+    from leakgym.detectors.censored import ridge_solve
+
+    d, k, _ = templates.shape
+    design = np.zeros((k, d, 4))
+    design[..., :2] = templates.transpose(1, 0, 2)
+    design[:, 0::2, 2] = design[:, 1::2, 3] = 1.0
+    high = clipped & ~low
+    active = np.broadcast_to(~clipped, (k, d))
+    for _ in range(iterations):
+        weighted = design * active[..., None]
+        beta = ridge_solve(np.swapaxes(weighted, 1, 2) @ design, np.swapaxes(weighted, 1, 2) @ y)
+        fit = np.einsum("kri,ki->kr", design, beta)
+        active = ~clipped | (low & (fit > y)) | (high & (fit < y))
+    r = y - fit
+    r = np.where(low, np.minimum(r, 0.0), np.where(high, np.maximum(r, 0.0), r))
+    best = int(np.argmin(np.einsum("kr,kr->k", r, r)))
+    return beta[best, :2], lags[best]
+
+
+def test_the_censored_refit_stops_at_a_fixed_point_with_the_same_bits(noisy):
+    """Clipped windows of 8 mm passes: the refit that stops once the binding set repeats
+    gives the bits of all passes, and templates rebuilt after leaving the cache are the same."""
+    from leakgym.detectors import censored
+
+    bank = noisy.bank
+    rng = np.random.default_rng(11)
+    out = single_leak_passes(NOISY, 0.5, rng.uniform(0.0, 2 * np.pi, 4), 8e-3, 3 * BAR, rng)
+    w = noisy.window_samples
+    checked = 0
+    for i in range(out.forces.shape[0]):
+        for end in range(w, out.forces.shape[1], 7):
+            y = out.forces[i, end - w:end].reshape(-1)
+            clipped = (y <= bank.clip[0]) | (y >= bank.clip[1])
+            if not clipped.any():
+                continue
+            b = int(bank.bin_of(np.abs(out.kinematics[i, end - w:end, 1].mean(keepdims=True)))[0])
+            g, _ = censored.shifted_templates(bank, b)
+            m = g.shape[1] * g.shape[2]
+            pick = rng.choice(m, 4, replace=False)
+            args = (y, clipped, clipped & (y <= bank.clip[0]), g.reshape(2 * w, m, 2)[:, pick], pick, 4)
+            c, lag = censored.active_set(*args)
+            c_ref, lag_ref = _active_set_every_pass(*args)
+            np.testing.assert_array_equal(c.view(np.int64), c_ref.view(np.int64))
+            assert lag == lag_ref
+            checked += 1
+    assert checked > 20
+    kept = bank.__dict__["_shifted_cache"]
+    b = next(iter(kept))
+    g, gg = kept.pop(b)
+    g2, gg2 = censored.shifted_templates(bank, b)
+    np.testing.assert_array_equal(g, g2)
+    np.testing.assert_array_equal(gg, gg2)

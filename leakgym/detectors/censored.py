@@ -18,6 +18,11 @@ from .templates import template_matrix
 if TYPE_CHECKING:
     from .filter_bank import FilterBank
 
+# Speed bins whose shifted templates stay cached: robots spread over the speed range refit
+# clipped windows in a dozen bins or more, and four kept (as before) rebuilt them every
+# few calls (about 1 ms each).
+_SHIFTED_CACHE_BINS = 8
+
 
 def ridge_solve(normal: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solve stacked 4x4 normal equations with a tiny ridge; stacks that stay singular (a
@@ -99,16 +104,18 @@ def censored_fit(bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.
 
 def shifted_templates(bank: FilterBank, b: int):
     """Templates of every (diameter, lag) of bin ``b``'s wider search as (2W, D, wide, 2),
-    and the products ``g_0 g_0, g_0 g_1, g_1 g_1`` as (2W, D wide 3); the last few bins
-    used are kept."""
+    and the products ``g_0 g_0, g_0 g_1, g_1 g_1`` as (2W, D wide 3); the
+    ``_SHIFTED_CACHE_BINS`` bins used last are kept (about 2 MB each at W = 128)."""
     cache = bank.__dict__.setdefault("_shifted_cache", {})
-    if b not in cache:
-        lags = bank.wide_start[b] + np.arange(bank.wide)
-        g = np.stack([template_matrix(r, bank.window_samples, lags) for r in bank.responses[b]], axis=1)
-        gg = (g[..., [0, 0, 1]] * g[..., [0, 1, 1]]).reshape(g.shape[0], -1)
-        if len(cache) >= 4:
-            cache.pop(next(iter(cache)))
-        cache[b] = (g, gg)
+    if b in cache:
+        cache[b] = cache.pop(b)  # now the most recently used
+        return cache[b]
+    lags = bank.wide_start[b] + np.arange(bank.wide)
+    g = np.stack([template_matrix(r, bank.window_samples, lags) for r in bank.responses[b]], axis=1)
+    gg = (g[..., [0, 0, 1]] * g[..., [0, 1, 1]]).reshape(g.shape[0], -1)
+    if len(cache) >= _SHIFTED_CACHE_BINS:
+        cache.pop(next(iter(cache)))
+    cache[b] = (g, gg)
     return cache[b]
 
 
@@ -127,7 +134,10 @@ def active_set(y, clipped, low, templates, lags, iterations):
         beta = ridge_solve(normal, np.swapaxes(weighted, 1, 2) @ y)
         fit = np.einsum("kri,ki->kr", design, beta)
         # A clipped reading binds where the fit says the sensor should have read it.
-        active = ~clipped | (low & (fit > y)) | (high & (fit < y))
+        binding = ~clipped | (low & (fit > y)) | (high & (fit < y))
+        if np.array_equal(binding, active):
+            break  # a fixed point: every further pass would refit the same set, bit for bit
+        active = binding
     r = y - fit
     r = np.where(low, np.minimum(r, 0.0), np.where(high, np.maximum(r, 0.0), r))
     best = int(np.argmin(np.einsum("kr,kr->k", r, r)))
