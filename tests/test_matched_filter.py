@@ -331,14 +331,15 @@ def _active_set_every_pass(y, clipped, low, templates, lags, iterations):
 
 def test_the_censored_refit_stops_at_a_fixed_point_with_the_same_bits(noisy):
     """Clipped windows of 8 mm passes: the refit that stops once the binding set repeats
-    gives the bits of all passes, and templates rebuilt after leaving the cache are the same."""
+    gives the bits of all passes, so does the refit of all windows at once, and templates
+    rebuilt after leaving the cache are the same."""
     from leakgym.detectors import censored
 
     bank = noisy.bank
     rng = np.random.default_rng(11)
     out = single_leak_passes(NOISY, 0.5, rng.uniform(0.0, 2 * np.pi, 4), 8e-3, 3 * BAR, rng)
     w = noisy.window_samples
-    checked = 0
+    stacks, refs = [], []
     for i in range(out.forces.shape[0]):
         for end in range(w, out.forces.shape[1], 7):
             y = out.forces[i, end - w:end].reshape(-1)
@@ -354,8 +355,13 @@ def test_the_censored_refit_stops_at_a_fixed_point_with_the_same_bits(noisy):
             c_ref, lag_ref = _active_set_every_pass(*args)
             np.testing.assert_array_equal(c.view(np.int64), c_ref.view(np.int64))
             assert lag == lag_ref
-            checked += 1
-    assert checked > 20
+            stacks.append(args[:5])
+            refs.append((c_ref, lag_ref))
+    assert len(stacks) > 20
+    for rows in (slice(None), slice(3, 4), slice(None, None, 3)):
+        c, lag = censored.active_sets(*(np.stack(a) for a in zip(*stacks[rows])), 4)
+        np.testing.assert_array_equal(c.view(np.int64), np.stack([r[0] for r in refs[rows]]).view(np.int64))
+        np.testing.assert_array_equal(lag, [r[1] for r in refs[rows]])
     kept = bank.__dict__["_shifted_cache"]
     b = next(iter(kept))
     g, gg = kept.pop(b)

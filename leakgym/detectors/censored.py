@@ -24,11 +24,15 @@ if TYPE_CHECKING:
 _SHIFTED_CACHE_BINS = 8
 
 
+def _ridged(normal: np.ndarray) -> np.ndarray:
+    ridge = 1e-12 * np.trace(normal, axis1=-2, axis2=-1) + 1e-300
+    return normal + np.eye(normal.shape[-1]) * ridge[..., None, None]
+
+
 def ridge_solve(normal: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solve stacked 4x4 normal equations with a tiny ridge; stacks that stay singular (a
     channel with every reading clipped has a zero row) get the pseudo-inverse solution."""
-    ridge = 1e-12 * np.trace(normal, axis1=-2, axis2=-1) + 1e-300
-    normal = normal + np.eye(normal.shape[-1]) * ridge[..., None, None]
+    normal = _ridged(normal)
     try:
         return np.linalg.solve(normal, rhs[..., None])[..., 0]
     except np.linalg.LinAlgError:
@@ -65,6 +69,7 @@ def censored_fit(bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.
     c_out = np.empty((n, 2))
     lag_out = np.empty(n, dtype=np.int64)
     channel = np.tile([0, 1], w)
+    picks, templates, lags = [], [], []  # each row's candidates, refitted together below
     for b in np.unique(bins):
         rows = np.flatnonzero(bins == b)
         g, gg = shifted_templates(bank, int(b))
@@ -96,9 +101,14 @@ def censored_fit(bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.
                             np.maximum(y[row, cut][:, None] - fit, 0.0))
             total = cost[j] + np.einsum("km,km->m", over, over)
             best = np.argsort(total)[:candidates]
-            c_out[row], lag_out[row] = active_set(y[row], clipped[row], low_all[row],
-                                                    g.reshape(d, m, 2)[:, best],
-                                                    bank.wide_start[b] + best % bank.wide, iterations)
+            picks.append(row)
+            templates.append(g.reshape(d, m, 2)[:, best])
+            lags.append(bank.wide_start[b] + best % bank.wide)
+    if not picks:
+        return c_out, lag_out
+    picks = np.asarray(picks, dtype=np.int64)
+    c_out[picks], lag_out[picks] = active_sets(y[picks], clipped[picks], low_all[picks], np.stack(templates),
+                                               np.stack(lags), iterations)
     return c_out, lag_out
 
 
@@ -142,3 +152,49 @@ def active_set(y, clipped, low, templates, lags, iterations):
     r = np.where(low, np.minimum(r, 0.0), np.where(high, np.maximum(r, 0.0), r))
     best = int(np.argmin(np.einsum("kr,kr->k", r, r)))
     return beta[best, :2], lags[best]
+
+
+def active_sets(y, clipped, low, templates, lags, iterations):
+    """:func:`active_set` of R windows at once (templates (R, 2W, K, 2), lags (R, K)): the
+    same NumPy routines on stacks of the same inner layout, so each window gets the bits of
+    its own call (matmul and ``solve`` work slice by slice). A window leaves the passes at
+    its fixed point, as there. A singular system anywhere sends every window through
+    :func:`active_set`, whose pseudo-inverse fallback is per window."""
+    count, d, k, _ = templates.shape
+    design = np.zeros((count, k, d, 4))
+    design[..., :2] = templates.transpose(0, 2, 1, 3)
+    design[:, :, 0::2, 2] = design[:, :, 1::2, 3] = 1.0
+    high = clipped & ~low
+    active = np.repeat(~clipped[:, None, :], k, axis=1)
+    beta, fit = np.empty((count, k, 4)), np.empty((count, k, d))
+    live = np.arange(count)
+    for _ in range(iterations):
+        design_l = design[live]
+        weighted_t = np.swapaxes(design_l * active[live][..., None], -1, -2)
+        try:
+            beta_l = np.linalg.solve(_ridged(weighted_t @ design_l),
+                                     weighted_t @ y[live][:, None, :, None])[..., 0]
+        except np.linalg.LinAlgError:
+            return _one_by_one(y, clipped, low, templates, lags, iterations)
+        fit_l = np.einsum("jkri,jki->jkr", design_l, beta_l)
+        y_l = y[live][:, None, :]
+        binding = ~clipped[live][:, None, :] | (low[live][:, None, :] & (fit_l > y_l)) | (
+            high[live][:, None, :] & (fit_l < y_l))
+        beta[live], fit[live] = beta_l, fit_l
+        moved = (binding != active[live]).any(axis=(1, 2))
+        active[live] = binding
+        live = live[moved]
+        if not live.size:
+            break
+    r = y[:, None, :] - fit
+    r = np.where(low[:, None, :], np.minimum(r, 0.0), np.where(high[:, None, :], np.maximum(r, 0.0), r))
+    best = np.argmin(np.einsum("jkr,jkr->jk", r, r), axis=1)
+    rows = np.arange(count)
+    return beta[rows, best, :2], lags[rows, best]
+
+
+def _one_by_one(y, clipped, low, templates, lags, iterations):
+    c, lag = np.empty((y.shape[0], 2)), np.empty(y.shape[0], dtype=np.int64)
+    for i in range(y.shape[0]):
+        c[i], lag[i] = active_set(y[i], clipped[i], low[i], templates[i], lags[i], iterations)
+    return c, lag
