@@ -368,3 +368,18 @@ def test_the_censored_refit_stops_at_a_fixed_point_with_the_same_bits(noisy):
     g2, gg2 = censored.shifted_templates(bank, b)
     np.testing.assert_array_equal(g, g2)
     np.testing.assert_array_equal(gg, gg2)
+
+
+def test_the_clipped_windows_are_those_of_the_readings_mask(noisy):
+    """``clipped_rows`` (one compiled pass) against the (N, 2W) mask of ``clipped``."""
+    bank = noisy.bank
+    rng = np.random.default_rng(5)
+    y = rng.uniform(bank.clip[0] + 1e-9, bank.clip[1] - 1e-9, (40, 2 * noisy.window_samples))
+    assert bank.clipped_rows(y) is None and bank.clipped(y) is None
+    y[3, 7], y[8, 0], y[9, -1], y[20, 11] = bank.clip[0], bank.clip[1], bank.clip[0] - 5.0, np.nextafter(
+        bank.clip[1], np.inf)
+    y[30, 5] = np.nextafter(bank.clip[0], np.inf)  # just inside: not clipped
+    rows = bank.clipped_rows(y)
+    np.testing.assert_array_equal(rows, bank.clipped(y).any(axis=1))
+    np.testing.assert_array_equal(np.flatnonzero(rows), [3, 8, 9, 20])
+    np.testing.assert_array_equal(bank.clip_mask(y), bank.clipped(y))

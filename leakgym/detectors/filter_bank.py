@@ -65,6 +65,19 @@ def _neg_log_survival_rows(stat, bins, knots, levels, scale):
     return out
 
 
+@numba.njit(cache=True)
+def _clipped_rows(y, low, high):
+    """``((y <= low) | (y >= high)).any(axis=1)`` in one pass, without the (N, 2W) mask."""
+    n, d = y.shape
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        hit = False
+        for j in range(d):  # no early exit: the pass vectorises
+            hit |= (y[i, j] <= low) | (y[i, j] >= high)
+        out[i] = hit
+    return out
+
+
 _NO_ORDER = np.empty(0, dtype=np.int64)
 
 
@@ -207,6 +220,22 @@ class FilterBank:
         lo, hi = (y.min(), y.max()) if value_range is None else value_range
         if lo > self.clip[0] and hi < self.clip[1]:
             return None
+        return (y <= self.clip[0]) | (y >= self.clip[1])
+
+    def clipped_rows(self, y: np.ndarray, value_range: tuple[float, float] | None = None) -> np.ndarray | None:
+        """(N,) bool: the windows with a reading the sensor clipped (``clipped(y).any(axis=1)``);
+        None if there are none. The readings of those rows: :meth:`clip_mask`."""
+        if self.clip is None or y.size == 0:
+            return None
+        lo, hi = (y.min(), y.max()) if value_range is None else value_range
+        if lo > self.clip[0] and hi < self.clip[1]:
+            return None
+        return _clipped_rows(np.ascontiguousarray(y, dtype=np.float64), float(self.clip[0]), float(self.clip[1]))
+
+    def clip_mask(self, y: np.ndarray) -> np.ndarray:
+        """(N, 2W) bool: the readings at or beyond the sensor's bounds (all False without them)."""
+        if self.clip is None:
+            return np.zeros(y.shape, dtype=bool)
         return (y <= self.clip[0]) | (y >= self.clip[1])
 
     def refine(self, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray):

@@ -179,20 +179,21 @@ class MatchedFilterDetector:
         # Windows in which the robot (nearly) stands at some sample score 0 (see the class notes).
         score[abs_min < self.standstill_speed] = 0.0
         # Strong windows (and any with clipped readings): estimates from a wider lag search.
-        clipped = bank.clipped(y, force_range)
+        clipped = bank.clipped_rows(y, force_range)
         strong = score >= self.threshold
         if clipped is not None:
-            strong |= clipped.any(axis=1)
+            strong |= clipped
         strong = np.flatnonzero(strong)
         if strong.size:
-            cut = np.zeros((strong.size, y.shape[1]), dtype=bool) if clipped is None else clipped[strong]
-            c[strong], lag[strong] = bank.refine(y[strong], bins[strong], cut)
+            y_strong = y[strong]
+            cut = np.zeros(y_strong.shape, dtype=bool) if clipped is None else bank.clip_mask(y_strong)
+            c[strong], lag[strong] = bank.refine(y_strong, bins[strong], cut)
         c = c * sign[:, None]  # the bank's templates are for travel in +z
         phi = np.arctan2(-c[:, 0], c[:, 1]) % (2.0 * np.pi)
         size = np.hypot(c[:, 0], c[:, 1]) / bank.lever_arm
         if self.refiner is not None and strong.size:
             # The ML refit of strong windows; clipped ones keep the censored fit.
-            fit = strong if clipped is None else strong[~clipped[strong].any(axis=1)]
+            fit = strong if clipped is None else strong[~clipped[strong]]
             if fit.size:
                 ml = self.refiner(forces[fit], speed[fit], lag[fit].astype(np.float64))
                 phi[fit], size[fit] = ml["phi"], ml["size"]
