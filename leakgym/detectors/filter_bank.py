@@ -193,7 +193,7 @@ class FilterBank:
         # One contiguous matrix product per speed bin present, on the rows sorted by bin.
         order = np.argsort(bins, kind="stable")
         sorted_bins = bins[order]
-        ys = y[order]
+        ys = np.take(y, order, axis=0)  # the same rows as y[order], a little faster
         bounds = np.searchsorted(sorted_bins, np.arange(self.speeds.size + 1))
         c = np.empty((n, 2 * lags))
         for b in np.flatnonzero(np.diff(bounds)):
