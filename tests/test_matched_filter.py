@@ -278,3 +278,108 @@ def test_the_bank_does_not_depend_on_the_blas_thread_count():
     assert len(a) == len(b) > 20
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
+
+
+def test_the_compiled_window_scan_gives_numpys_reductions():
+    """The input check's compiled pass (integer keys of the floats) against NumPy's min and
+    max: random magnitudes, signed zeros, one-signed batches, and non-finite values."""
+    from leakgym.detectors.inputs import _scan_windows
+
+    rng = np.random.default_rng(3)
+    for trial in range(120):
+        n, w = int(rng.integers(1, 30)), int(rng.integers(1, 40))
+        forces = rng.standard_normal((n, w, 2)) * 10.0 ** float(rng.integers(-300, 300))
+        speed = rng.standard_normal((n, w)) * 10.0 ** float(rng.integers(-300, 300))
+        if trial % 3 == 0:
+            forces[rng.random(forces.shape) < 0.3] = 0.0
+            speed[rng.random(speed.shape) < 0.3] = -0.0
+        if trial % 4 == 1:
+            forces = -np.abs(forces) if trial % 8 == 1 else np.abs(forces)
+        force_range, abs_max, abs_min = _scan_windows(forces, speed)
+        assert (force_range[0], force_range[1]) == (forces.min(), forces.max())
+        np.testing.assert_array_equal(abs_max.view(np.int64), np.abs(speed).max(axis=1).view(np.int64))
+        np.testing.assert_array_equal(abs_min.view(np.int64), np.abs(speed).min(axis=1).view(np.int64))
+        for bad in (np.nan, -np.nan, np.inf, -np.inf):
+            spoiled = forces.copy()
+            spoiled.flat[rng.integers(spoiled.size)] = bad
+            assert not np.isfinite(_scan_windows(spoiled, speed)[0]).all()
+            spoiled = speed.copy()
+            spoiled.flat[rng.integers(spoiled.size)] = bad
+            assert not np.isfinite(_scan_windows(forces, spoiled)[1]).all()
+
+
+def _active_set_every_pass(y, clipped, low, templates, lags, iterations):
+    """The censored active-set refit with all its passes (no stop at a fixed point)."""
+    from leakgym.detectors.censored import ridge_solve
+
+    d, k, _ = templates.shape
+    design = np.zeros((k, d, 4))
+    design[..., :2] = templates.transpose(1, 0, 2)
+    design[:, 0::2, 2] = design[:, 1::2, 3] = 1.0
+    high = clipped & ~low
+    active = np.broadcast_to(~clipped, (k, d))
+    for _ in range(iterations):
+        weighted = design * active[..., None]
+        beta = ridge_solve(np.swapaxes(weighted, 1, 2) @ design, np.swapaxes(weighted, 1, 2) @ y)
+        fit = np.einsum("kri,ki->kr", design, beta)
+        active = ~clipped | (low & (fit > y)) | (high & (fit < y))
+    r = y - fit
+    r = np.where(low, np.minimum(r, 0.0), np.where(high, np.maximum(r, 0.0), r))
+    best = int(np.argmin(np.einsum("kr,kr->k", r, r)))
+    return beta[best, :2], lags[best]
+
+
+def test_the_censored_refit_stops_at_a_fixed_point_with_the_same_bits(noisy):
+    """Clipped windows of 8 mm passes: the refit that stops once the binding set repeats
+    gives the bits of all passes, so does the refit of all windows at once, and templates
+    rebuilt after leaving the cache are the same."""
+    from leakgym.detectors import censored
+
+    bank = noisy.bank
+    rng = np.random.default_rng(11)
+    out = single_leak_passes(NOISY, 0.5, rng.uniform(0.0, 2 * np.pi, 4), 8e-3, 3 * BAR, rng)
+    w = noisy.window_samples
+    stacks, refs = [], []
+    for i in range(out.forces.shape[0]):
+        for end in range(w, out.forces.shape[1], 7):
+            y = out.forces[i, end - w:end].reshape(-1)
+            clipped = (y <= bank.clip[0]) | (y >= bank.clip[1])
+            if not clipped.any():
+                continue
+            b = int(bank.bin_of(np.abs(out.kinematics[i, end - w:end, 1].mean(keepdims=True)))[0])
+            g, _ = censored.shifted_templates(bank, b)
+            m = g.shape[1] * g.shape[2]
+            pick = rng.choice(m, 4, replace=False)
+            args = (y, clipped, clipped & (y <= bank.clip[0]), g.reshape(2 * w, m, 2)[:, pick], pick, 4)
+            c, lag = censored.active_set(*args)
+            c_ref, lag_ref = _active_set_every_pass(*args)
+            np.testing.assert_array_equal(c.view(np.int64), c_ref.view(np.int64))
+            assert lag == lag_ref
+            stacks.append(args[:5])
+            refs.append((c_ref, lag_ref))
+    assert len(stacks) > 20
+    for rows in (slice(None), slice(3, 4), slice(None, None, 3)):
+        c, lag = censored.active_sets(*(np.stack(a) for a in zip(*stacks[rows])), 4)
+        np.testing.assert_array_equal(c.view(np.int64), np.stack([r[0] for r in refs[rows]]).view(np.int64))
+        np.testing.assert_array_equal(lag, [r[1] for r in refs[rows]])
+    kept = bank.__dict__["_shifted_cache"]
+    b = next(iter(kept))
+    g, gg = kept.pop(b)
+    g2, gg2 = censored.shifted_templates(bank, b)
+    np.testing.assert_array_equal(g, g2)
+    np.testing.assert_array_equal(gg, gg2)
+
+
+def test_the_clipped_windows_are_those_of_the_readings_mask(noisy):
+    """``clipped_rows`` (one compiled pass) against the (N, 2W) mask of ``clipped``."""
+    bank = noisy.bank
+    rng = np.random.default_rng(5)
+    y = rng.uniform(bank.clip[0] + 1e-9, bank.clip[1] - 1e-9, (40, 2 * noisy.window_samples))
+    assert bank.clipped_rows(y) is None and bank.clipped(y) is None
+    y[3, 7], y[8, 0], y[9, -1], y[20, 11] = bank.clip[0], bank.clip[1], bank.clip[0] - 5.0, np.nextafter(
+        bank.clip[1], np.inf)
+    y[30, 5] = np.nextafter(bank.clip[0], np.inf)  # just inside: not clipped
+    rows = bank.clipped_rows(y)
+    np.testing.assert_array_equal(rows, bank.clipped(y).any(axis=1))
+    np.testing.assert_array_equal(np.flatnonzero(rows), [3, 8, 9, 20])
+    np.testing.assert_array_equal(bank.clip_mask(y), bank.clipped(y))
