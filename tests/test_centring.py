@@ -73,6 +73,26 @@ def test_the_centring_loss_is_the_cross_entropy_of_the_windows_holding_a_leak_on
     # the rows without a leak do not enter it, whatever their target
     batch["centred"] = torch.tensor([1.0, 0.0, 1.0, 0.0, 1.0, 0.0])
     torch.testing.assert_close(loss_terms(model, heads, batch, LossWeights(centre=0.5))["centre"], want)
+    # training.centring_windows: all -> every row, as the batch's centre_rows says
+    batch["centre_rows"] = torch.ones(6, dtype=torch.bool)
+    every = F.binary_cross_entropy_with_logits(heads["centre"], batch["centred"])
+    torch.testing.assert_close(loss_terms(model, heads, batch, LossWeights(centre=0.5))["centre"], every)
+
+
+def test_the_centring_target_is_a_leak_at_a_centred_lag_on_the_configured_rows():
+    from leakgym_agents.detection.train import _with_centred
+
+    batch = {"present": torch.tensor([1.0, 1.0, 0.0, 0.0]), "lag": torch.tensor([60.0, 20.0, 60.0, float("nan")])}
+    leak_only = classifier_config(ROOT / "configs" / "classifier" / "tiny.yaml",
+                                  {"training": {"centred_lag_range": [52, 76]}}).training
+    out = _with_centred(dict(batch), leak_only)
+    torch.testing.assert_close(out["centred"], torch.tensor([1.0, 0.0, 0.0, 0.0]))
+    assert out["centre_rows"].tolist() == [True, True, False, False]
+    every = classifier_config(ROOT / "configs" / "classifier" / "tiny.yaml",
+                              {"training": {"centred_lag_range": [52, 76], "centring_windows": "all"}}).training
+    assert _with_centred(dict(batch), every)["centre_rows"].tolist() == [True] * 4
+    with pytest.raises(ConfigError, match="centring_windows"):
+        classifier_config(ROOT / "configs" / "classifier" / "tiny.yaml", {"training": {"centring_windows": "some"}})
 
 
 def test_training_with_centring_needs_the_centred_lags_and_the_detector_scores_as_trained(tmp_path):

@@ -67,6 +67,9 @@ class TrainingParams:
     centred_lag_range : (int, int), optional
         For a model with ``ModelParams.centring``: the lags (samples, inclusive) at which a
         leak counts as centred in its window (the centring head's target).
+    centring_windows : {"leak", "all"}
+        The windows the centring head is trained on: those holding a leak (at any lag), or
+        every window (leak-free ones and those the leak has not reached included, target 0).
     loss : LossWeights
     """
 
@@ -87,6 +90,7 @@ class TrainingParams:
     angle_calibration: str = checked("temperature", one_of(("temperature", "power")))
     weight_average_decay: float = checked(0.0, in_range(0, 1, high_open=True))
     centred_lag_range: tuple[int, int] | None = checked(None, optional(int_pair(minimum=0)))
+    centring_windows: str = checked("leak", one_of(("leak", "all")))
     loss: LossWeights = field(default_factory=LossWeights)
 
     def __post_init__(self) -> None:

@@ -40,7 +40,8 @@ def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping
     ``batch`` holds the detection target ``leak`` (B,) float 0/1 and, optionally, ``present``
     (B,) 0/1, the rows whose window holds a leak to estimate (default: ``leak``); for those,
     ``phi`` (rad), ``fz`` (N), ``diameter`` (m) and ``lag`` (samples), and, for a model with
-    a centring head, ``centred`` (0/1: the lag is in ``training.centred_lag_range``). Other
+    a centring head, ``centred`` (0/1: a leak at a lag in ``training.centred_lag_range``) and
+    ``centre_rows`` (the rows its loss covers; default ``present``). Other
     rows may hold anything there (NaN included).
     """
     leak = batch["leak"]
@@ -59,7 +60,8 @@ def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping
     total = detection + weights.angle * angle + weights.size * size + weights.lag * lag
     terms = {"total": total, "detection": detection, "angle": angle, "size": size, "lag": lag}
     if "centre" in heads:
-        centre = (F.binary_cross_entropy_with_logits(heads["centre"][positive], batch["centred"][positive])
-                  if positive.any() else zero)
+        rows = batch.get("centre_rows", positive)
+        centre = (F.binary_cross_entropy_with_logits(heads["centre"][rows], batch["centred"][rows])
+                  if rows.any() else zero)
         terms.update(centre=centre, total=total + weights.centre * centre)
     return terms

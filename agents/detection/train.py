@@ -189,7 +189,7 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
     with torch.inference_mode():
         for start in range(0, rows.numel(), 4096):
             b = _with_centred(tensors.batch(rows[start:start + 4096], calls[start:start + 4096],
-                                            target[start:start + 4096]), config.training.centred_lag_range)
+                                            target[start:start + 4096]), config.training)
             heads = model(b["forces"], b["speed"], b["pressure"], b.get("mf"))
             terms = loss_terms(model, heads, b, config.training.loss)
             m = b["leak"].numel()
@@ -365,7 +365,7 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                                enabled=progress and is_terminal(), leave=False)
             for start in starts:
                 sl = slice(start, start + tc.batch_size)
-                b = _with_centred(train.batch(rows[sl], calls[sl], target[sl]), tc.centred_lag_range)
+                b = _with_centred(train.batch(rows[sl], calls[sl], target[sl]), tc)
                 heads = model(b["forces"], b["speed"], b["pressure"], b.get("mf"))
                 terms = loss_terms(model, heads, b, tc.loss)
                 optimizer.zero_grad(set_to_none=True)
@@ -437,10 +437,15 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     return summary
 
 
-def _with_centred(batch: dict[str, torch.Tensor], lag_range: tuple[int, int] | None) -> dict[str, torch.Tensor]:
-    """``batch`` plus ``centred`` (the centring head's target) when ``lag_range`` is given."""
-    if lag_range is not None:
-        batch["centred"] = ((batch["lag"] >= lag_range[0]) & (batch["lag"] <= lag_range[1])).to(torch.float32)
+def _with_centred(batch: dict[str, torch.Tensor], tc) -> dict[str, torch.Tensor]:
+    """``batch`` plus the centring head's target ``centred`` (a leak in the window at a lag in
+    ``tc.centred_lag_range``) and the rows it is trained on, ``centre_rows``
+    (``tc.centring_windows``: those holding a leak, or all), when the range is given."""
+    if tc.centred_lag_range is not None:
+        lo, hi = tc.centred_lag_range
+        present = batch["present"] > 0.5
+        batch["centred"] = (present & (batch["lag"] >= lo) & (batch["lag"] <= hi)).to(torch.float32)
+        batch["centre_rows"] = present if tc.centring_windows == "leak" else torch.ones_like(present)
     return batch
 
 
