@@ -14,25 +14,14 @@ import os
 import statistics
 import subprocess
 import sys
+from pathlib import Path
 
-SCRIPT = r"""
-import sys, time, warnings
-import numpy as np, gymnasium as gym
-import leakgym
-warnings.simplefilter("ignore")
-n, k = int(sys.argv[1]), int(sys.argv[2])
-env = gym.make_vec(sys.argv[3], num_envs=n)
-env.reset(seed=0)
-a = np.full((n, 1), 0.5, dtype=np.float32)
-for _ in range(20):
-    env.step(a)
-t = time.perf_counter()
-for _ in range(k):
-    env.step(a)
-print(leakgym.__file__, n * k / (time.perf_counter() - t))
-"""
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # benchmarks/
+from bench_threads import SCRIPT as _RATE_SCRIPT, THREAD_VARS  # noqa: E402  (the same timed loop)
 
-THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+# ... printing which checkout it imported, so that each side can be checked
+SCRIPT = _RATE_SCRIPT.replace("print(n * k", "print(leakgym.__file__, n * k")
+assert SCRIPT != _RATE_SCRIPT, "bench_threads.SCRIPT no longer ends in the print this patches"
 
 
 def rate(checkout: str, envs: int, steps: int, env_id: str) -> float:
