@@ -81,8 +81,9 @@ The detection head is trained on a wide band of lags, so two or three successive
 leak score alike, and for a faint leak the strongest of them, where its estimates are read,
 is often one that holds the leak off-centre. A narrow band fixes that but costs detection (a
 leak seen at a lag just outside it is trained as "no leak"). The centring head keeps the two
-apart: ``c`` is trained only on windows holding a leak, to say whether its lag is in the
-narrow band, and the score ``log(1 + e^logit) + log sigma(c)`` is about the log-probability
+apart: ``c`` is trained on the windows holding a leak (or on every window, with
+``training.centring_windows: all``) to say whether a leak sits at a lag in the narrow band,
+and the score ``log(1 + e^logit) + log sigma(c)`` is about the log-probability
 of "a leak, centred here". The threshold is fitted on this score.
 
 Losses
@@ -164,8 +165,8 @@ class ModelParams:
         "Angle temperature"), so that the network can say "unsure" without changing the
         direction of its estimate. False keeps the checkpoints without it.
     centring : bool
-        A fifth head, the logit ``c`` of "the leak in this window is centred" (trained on the
-        windows holding a leak, ``training.centred_lag_range``); the window's score becomes
+        A fifth head, the logit ``c`` of "the leak in this window is centred" (its lags:
+        ``training.centred_lag_range``; its windows: ``training.centring_windows``); the window's score becomes
         ``log(1 + e^logit) + log sigma(c)`` (module docstring, "Centring"), so that of the
         calls holding a leak the centred one scores highest. False keeps the checkpoints
         without it.
