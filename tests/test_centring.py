@@ -12,7 +12,8 @@ from torch.nn import functional as F
 
 from leakgym.datasets import generate_dataset
 from leakgym.learned import LeakNet, ModelParams, TorchDetector, run_model
-from leakgym.learned.model import detection_score, window_score
+from leakgym.detectors import DetectorOutput
+from leakgym.learned.model import detection_score, window_score, window_scores
 from leakgym.validation import ConfigError
 from leakgym_agents.detection.config import classifier_config
 from leakgym_agents.detection.losses import LossWeights, loss_terms
@@ -112,3 +113,103 @@ def test_training_with_centring_needs_the_centred_lags_and_the_detector_scores_a
     forces, speed, pressure = (t.numpy().astype(np.float64) for t in _windows())
     got = detector.score_windows(forces, speed, pressure).score
     np.testing.assert_allclose(got, run_model(detector.model, forces, speed, pressure)["score"], rtol=1e-5, atol=1e-6)
+
+
+def test_with_centring_use_selection_the_score_stays_the_detection_score_and_the_head_selects():
+    torch.manual_seed(2)
+    model = _model(centring=True, centring_use="selection").eval()
+    forces, speed, pressure = _windows()
+    with torch.no_grad():
+        heads = model(forces, speed, pressure)
+    score, selection = window_scores(heads, "selection")
+    torch.testing.assert_close(score, F.softplus(heads["logit"]), rtol=0, atol=0)
+    torch.testing.assert_close(selection, F.softplus(heads["logit"]) + torch.log(torch.sigmoid(heads["centre"])),
+                               rtol=1e-6, atol=1e-6)
+    both = window_scores(heads, "score")
+    torch.testing.assert_close(both[0], both[1], rtol=0, atol=0)
+    torch.testing.assert_close(both[0], selection, rtol=0, atol=0)
+    out = run_model(model, forces, speed, pressure)
+    np.testing.assert_allclose(out["score"], score.numpy(), rtol=1e-6)
+    np.testing.assert_allclose(out["selection"], selection.numpy(), rtol=1e-6)
+    with pytest.raises(ConfigError, match="centring_use"):
+        ModelParams(**SMALL, centring=True, centring_use="both")
+
+
+def test_the_detector_passes_the_selection_on_and_a_standstill_keeps_only_the_head_term():
+    torch.manual_seed(5)
+    model = _model(centring=True, centring_use="selection").eval()
+    forces, speed, pressure = (t.numpy().astype(np.float64) for t in _windows())
+    speed[2, 10] = 0.0  # a stop inside window 2
+    detector = TorchDetector(model, threshold=0.1, sample_rate_hz=1000.0, standstill_speed=0.05)
+    raw = run_model(model, forces, speed, pressure)
+    out = detector.score_windows(forces, speed, pressure)
+    assert out.score[2] == 0.0 and np.all(out.score[[0, 1, 3, 4, 5]] == raw["score"][[0, 1, 3, 4, 5]])
+    np.testing.assert_allclose(out.selection, out.score + (raw["selection"] - raw["score"]), rtol=0, atol=1e-12)
+    assert np.all(out.selection < out.score)  # log sigma(c) < 0
+    plain = TorchDetector(_model(centring=True).eval(), threshold=0.1, sample_rate_hz=1000.0)
+    assert plain.score_windows(forces, speed, pressure).selection is None  # centring_use: score
+
+
+def test_events_read_the_estimates_at_the_highest_selection_and_keep_the_highest_score():
+    from leakgym_agents.detection.evaluate import events
+
+    calls = {"score": np.array([[1.0, 3.0, 2.0], [0.5, 0.2, 0.1]]), "phi": np.array([[0.1, 0.2, 0.3], [1.1, 1.2, 1.3]]),
+             "lag": np.array([[60.0, 70.0, 80.0], [10.0, 20.0, 30.0]]),
+             "selection": np.array([[0.5, 1.0, 1.5], [-3.0, -1.0, -2.0]])}
+    ev = events(calls, stride=20)
+    assert ev["call"].tolist() == [2, 1] and ev["phi"].tolist() == [0.3, 1.2]
+    assert ev["score"].tolist() == [3.0, 0.5] and ev["event_sample"].tolist() == [120.0, 40.0]
+    del calls["selection"]
+    ev = events(calls, stride=20)
+    assert ev["call"].tolist() == [1, 0] and ev["phi"].tolist() == [0.2, 1.1]
+
+
+class _Recording:
+    """conftest's EnergyDetector, recording its outputs; with ``selecting`` its selection
+    prefers the earliest window of an alarm (it falls with every call)."""
+
+    def __init__(self, selecting: bool):
+        from conftest import EnergyDetector
+
+        self.inner, self.selecting, self.calls = EnergyDetector(), selecting, []
+        self.window_samples, self.threshold = self.inner.window_samples, self.inner.threshold
+
+    def score_windows(self, forces, speed, pressure):
+        out = self.inner.score_windows(forces, speed, pressure)
+        selection = np.full(out.score.shape, -float(len(self.calls))) if self.selecting else None
+        self.calls.append((out.score[0], out.phi[0] % (2 * np.pi), len(self.calls)))
+        return DetectorOutput(out.score, out.phi, out.size, out.lag, selection=selection)
+
+
+def test_an_alarm_reports_the_window_with_the_highest_selection():
+    from conftest import SMALL
+
+    from leakgym.envs import PipeInspectionEnv
+
+    config = dict(SMALL, episode={**SMALL["episode"], "alarm_hold_max_s": 100.0})  # alarms end with the response
+    reported = {}
+    for selecting in (False, True):
+        detector = _Recording(selecting)
+        env = PipeInspectionEnv(**config, detector=detector)
+        env.reset(seed=4)
+        alarms = []
+        while True:
+            _, _, terminated, truncated, info = env.step(np.array([0.4], dtype=np.float32))
+            if info["alarm"]:
+                alarms.append(info["alarm_phi"])
+            if terminated or truncated:
+                break
+        # Independent replay: each run of calls at or above the threshold that ended is one alarm.
+        runs, run = [], []
+        for score, phi, index in detector.calls:
+            if score >= detector.threshold:
+                run.append((score, phi, index))
+            elif run:
+                runs.append(run)
+                run = []
+        assert len(alarms) == len(runs) >= 2
+        for phi, run in zip(alarms, runs):
+            want = run[0][1] if selecting else max(run, key=lambda c: c[0])[1]
+            assert phi == pytest.approx(want, abs=1e-12)
+        reported[selecting] = alarms
+    assert reported[False] != reported[True]

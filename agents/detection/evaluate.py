@@ -102,8 +102,11 @@ def build_methods(detector: TorchDetector, params, window: int, baselines) -> tu
 def _leaknet_outputs(detector: TorchDetector, forces, speed, pressure) -> dict[str, np.ndarray]:
     """LeakNet's protocol fields plus its diameter and 90 % angle interval."""
     pred = detector.predict(forces, speed, pressure)
-    return {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
-            "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
+    out = {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
+           "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
+    if detector.model.params.centring and detector.model.params.centring_use == "selection":
+        out["selection"] = pred["selection"]
+    return out
 
 
 def score_calls(method, split: TraceSplit, rows: np.ndarray, chunk: int = 4096) -> dict[str, np.ndarray]:
@@ -129,10 +132,13 @@ def score_calls(method, split: TraceSplit, rows: np.ndarray, chunk: int = 4096) 
 
 def events(calls: Mapping[str, np.ndarray], stride: int) -> dict[str, np.ndarray]:
     """Event-level outputs: the strongest call of each trace, its estimates, and its index;
-    ``lag`` is converted to the trace's sample index (``lag + call S``)."""
-    best = np.argmax(calls["score"], axis=1)
+    ``lag`` is converted to the trace's sample index (``lag + call S``). Where the method gives
+    a ``selection`` (LeakNet with ``ModelParams.centring_use: selection``), the estimates come
+    from the call with the highest selection and ``score`` is still the highest score."""
+    best = np.argmax(calls.get("selection", calls["score"]), axis=1)
     pick = np.arange(best.size)
     out = {key: value[pick, best] for key, value in calls.items() if isinstance(value, np.ndarray)}
+    out["score"] = np.max(calls["score"], axis=1)
     out["call"] = best
     out["event_sample"] = out["lag"] + best * stride
     return out

@@ -199,7 +199,7 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
                 sums[key] = sums.get(key, 0.0) + float(value) * weight
             n_pos += p
             decoded = model.decode(heads)
-            scores.append(window_score(heads).numpy())
+            scores.append(window_score(heads, model.params.centring_use).numpy())
             leaks.append(b["leak"].numpy() > 0.5)
             pos = b["leak"] > 0.5  # phi MAE on the well-placed leak windows
             phi_err.append(angle_error(decoded["phi"][pos].numpy(), b["phi"][pos].numpy()))

@@ -38,8 +38,9 @@ def threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: f
 
 def power_calibration(model: LeakNet, val: TraceTensors) -> tuple[float, float]:
     """``(tau, beta)`` of ``kappa' = tau kappa^beta`` (:func:`leakgym.learned.calibration.
-    fit_power_calibration`), fitted on the strongest call of every validation leak trace:
-    where the evaluation and the environment's alarms take their estimates from."""
+    fit_power_calibration`), fitted on the strongest call of every validation leak trace (by
+    the selection score, :func:`leakgym.learned.model.window_scores`): where the evaluation and
+    the environment's alarms take their estimates from."""
     rows = torch.nonzero(val.leak > 0.5).squeeze(1)
     calls = val.calls
     score, kappa, phi_hat = [], [], []
@@ -47,7 +48,7 @@ def power_calibration(model: LeakNet, val: TraceTensors) -> tuple[float, float]:
         r, k = val.all_calls(rows[start:start + 2048])
         b = val.batch(r, k)
         out = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))
-        score.append(out["score"].reshape(-1, calls))
+        score.append(out["selection"].reshape(-1, calls))
         kappa.append(out["phi_concentration"].reshape(-1, calls))
         phi_hat.append(out["phi"].reshape(-1, calls))
     if not score:

@@ -31,12 +31,19 @@ class DetectorOutput:
     lag : int64
         Index in the window (0 = oldest sample) of the sample at which the event was under
         the membrane centre; the environment maps it to an axial position.
+    selection : float64 or None
+        Optional: which of an alarm's windows reports it. While an alarm is armed, the
+        environment keeps the estimates of the window with the highest selection (default
+        None: the highest score). LeakNet's centring head sets it
+        (``ModelParams.centring_use: selection``) so that the estimates come from the window
+        in which the leak is centred, while the score alone decides the alarm.
     """
 
     score: np.ndarray
     phi: np.ndarray
     size: np.ndarray
     lag: np.ndarray
+    selection: np.ndarray | None = None
 
 
 @runtime_checkable

@@ -174,8 +174,10 @@ class InspectionCore:
             st.forces[:, -self.det_window:], st.speeds[:, -self.det_window:], sim.pressure)
         np.remainder(np.asarray(detection.phi, dtype=np.float64), 2.0 * np.pi, out=st.phi_hat)
         raise_alarm, (found, false, matched, phi_error) = self._raise_alarm, self._alarm_outcome
+        score = _float64(detection.score)
+        selection = score if getattr(detection, "selection", None) is None else _float64(detection.selection)
         raised = episode.detection_step(
-            active, _float64(detection.score), np.ascontiguousarray(detection.lag, dtype=np.int64),
+            active, score, selection, np.ascontiguousarray(detection.lag, dtype=np.int64),
             _float64(detection.size), st.phi_hat, sim.time, st.positions, self.buffer_len - self.det_window,
             self.det_window, float(self.detector.threshold), cfg.observation.recent_peak_memory_s,
             ep.alarm_hold_max_s, st.score, st.recent_peak_score, st.recent_peak_position, st.recent_peak_time,

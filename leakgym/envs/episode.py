@@ -76,14 +76,16 @@ def _bin(position, bin_m, n_bins):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def detection_step(active, det_score, det_lag, det_size, phi_hat, time, positions, lag_offset, det_window,
+def detection_step(active, det_score, det_selection, det_lag, det_size, phi_hat, time, positions, lag_offset, det_window,
                    threshold, memory_s, hold_s, score, recent_score, recent_position, recent_time, armed,
                    armed_time, peak_score, peak_phi, peak_size, peak_position, track_grid, score_grid,
                    pass_grid, current_bin, robot_state, position_col, bin_m, score_max, raise_alarm,
                    found_reward, false_reward, matched, phi_error):
     """The detector's output of one control step into the episode state, in place.
 
-    ``score`` becomes the detector's score on active rows and 0 elsewhere; ``raise_alarm``
+    ``score`` becomes the detector's score on active rows and 0 elsewhere. An armed alarm
+    keeps the estimates of its window with the highest ``det_selection`` (the score itself
+    for detectors without one), and ``peak_score`` holds that selection. ``raise_alarm``
     (out) marks the active rows whose alarm is raised now. Returns their number. The alarms'
     outcome (``found_reward`` ... ``phi_error``, filled in by ``InspectionCore._alarms``)
     is reset to no alarm.
@@ -116,8 +118,8 @@ def detection_step(active, det_score, det_lag, det_size, phi_hat, time, position
         start = above and not armed[i]
         if start:
             armed_time[i] = t
-        if (above and s > peak_score[i]) or start:
-            peak_score[i] = s
+        if (above and det_selection[i] > peak_score[i]) or start:
+            peak_score[i] = det_selection[i]
             peak_phi[i] = phi_hat[i]
             peak_size[i] = det_size[i]
             peak_position[i] = event

@@ -200,7 +200,10 @@ class TorchDetector:
     def predict(self, forces, speed, pressure) -> dict[str, np.ndarray]:
         """All outputs: ``score``, ``probability``, ``logit``, ``phi`` (rad), ``fz`` (N),
         ``diameter`` (m), ``lag`` (samples, fractional), the calibrated ``phi_concentration``
-        and ``phi_half_width_90`` (rad: ``phi`` +- it is the 90 % interval), each (N,) float64."""
+        and ``phi_half_width_90`` (rad: ``phi`` +- it is the 90 % interval), and ``selection``
+        (the score plus, with ``ModelParams.centring_use: selection``, the centring head's
+        ``log sigma(c)``: of a trace's calls, or of those above the threshold, the estimates are
+        read where it is highest), each (N,) float64."""
         forces, speed, pressure = self._check(forces, speed, pressure)
         mf = None if self.mf_inputs is None else self.mf_inputs(forces, speed)
         out = run_model(self.model, forces, speed, pressure, self.batch_size, mf=mf)
@@ -209,8 +212,10 @@ class TorchDetector:
             kappa = np.power(kappa, self.phi_concentration_power)
         out["phi_concentration"] = kappa * self.phi_concentration_scale
         out["phi_half_width_90"] = interval_half_width(out["phi_concentration"], 0.9)
+        centring = out["selection"] - out["score"]  # log sigma(c) where it selects only, else 0
         if self.standstill_speed > 0.0 and out["score"].size:
             out["score"][np.abs(speed).min(axis=1) < self.standstill_speed] = 0.0
+        out["selection"] = out["score"] + centring
         if self.refiner is not None:
             strong = np.flatnonzero(out["score"] >= self.refine_threshold)
             if strong.size:
@@ -222,4 +227,6 @@ class TorchDetector:
         """The detector protocol: score, phi, size (peak ``|F_z|``, N) and lag per window."""
         out = self.predict(forces, speed, pressure)
         lag = np.clip(np.rint(out["lag"]), 0, self.window_samples - 1).astype(np.int64)
-        return DetectorOutput(score=out["score"], phi=out["phi"], size=out["fz"], lag=lag)
+        selects = self.model.params.centring and self.model.params.centring_use == "selection"
+        return DetectorOutput(score=out["score"], phi=out["phi"], size=out["fz"], lag=lag,
+                              selection=out["selection"] if selects else None)

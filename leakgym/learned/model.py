@@ -83,8 +83,14 @@ is often one that holds the leak off-centre. A narrow band fixes that but costs 
 leak seen at a lag just outside it is trained as "no leak"). The centring head keeps the two
 apart: ``c`` is trained on the windows holding a leak (or on every window, with
 ``training.centring_windows: all``) to say whether a leak sits at a lag in the narrow band,
-and the score ``log(1 + e^logit) + log sigma(c)`` is about the log-probability
-of "a leak, centred here". The threshold is fitted on this score.
+and ``log(1 + e^logit) + log sigma(c)`` is about the log-probability of "a leak, centred
+here". With ``ModelParams.centring_use: score`` that is the score, and the threshold is fitted
+on it. With ``centring_use: selection`` the score stays ``log(1 + e^logit)`` (detection
+unchanged), and the centred log-probability is only the *selection* score: of the calls above
+the threshold (the environment's alarm) or of a trace's calls (the evaluation), the estimates
+are read where it is highest. Folding ``log sigma(c)`` into the score marks down the faint leaks
+whose centring is unsure, and the negatives, on which the head is not trained, keep their score:
+it cost test ROC-AUC (0.840 against 0.870) and false alarms.
 
 Losses
 ------
@@ -112,7 +118,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..config import Check, ConfigError, checked, each, integer, require_int, validate
+from ..config import Check, ConfigError, checked, each, integer, one_of, require_int, validate
 from .mf_inputs import COL_COS, COL_LOG_STAT_WIDE, COL_SIN, N_MF
 
 N_COND = 3  # |v_bar|, signed speed change, pressure
@@ -170,6 +176,11 @@ class ModelParams:
         ``log(1 + e^logit) + log sigma(c)`` (module docstring, "Centring"), so that of the
         calls holding a leak the centred one scores highest. False keeps the checkpoints
         without it.
+    centring_use : {"score", "selection"}
+        Where the centring head's ``log sigma(c)`` goes (module docstring, "Centring"):
+        ``score`` adds it to the thresholded score (the checkpoints made before this option);
+        ``selection`` leaves the score ``log(1 + e^logit)`` and adds it only to the selection
+        score, which picks the call whose estimates are read. No effect without ``centring``.
     """
 
     channels: tuple[int, ...] = checked((24, 32, 48), each(integer(minimum=1)))
@@ -184,6 +195,7 @@ class ModelParams:
     speed_envelope: bool = False
     angle_temperature: bool = False
     centring: bool = False
+    centring_use: str = checked("score", one_of(("score", "selection")))
 
     def __post_init__(self) -> None:
         n = len(self.channels)
@@ -392,17 +404,27 @@ def detection_score(logit: torch.Tensor) -> torch.Tensor:
     return F.softplus(logit)
 
 
-def window_score(heads: Mapping[str, torch.Tensor]) -> torch.Tensor:
-    """The score a detector thresholds: :func:`detection_score`, plus ``log sigma(c)`` of the
-    centring head where the model has one (``ModelParams.centring``)."""
+def window_scores(heads: Mapping[str, torch.Tensor], centring_use: str = "score"
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(score, selection)`` of each window: the score a detector thresholds, and the one
+    whose maximum picks the call where the estimates are read. Both are :func:`detection_score`
+    without a centring head. With one (``ModelParams.centring``), ``log sigma(c)`` is added to
+    both (``centring_use="score"``) or to the selection only (``"selection"``)."""
     score = detection_score(heads["logit"])
-    if "centre" in heads:
-        score = score + F.logsigmoid(heads["centre"])
-    return score
+    if "centre" not in heads:
+        return score, score
+    centred = score + F.logsigmoid(heads["centre"])
+    return (centred, centred) if centring_use == "score" else (score, centred)
+
+
+def window_score(heads: Mapping[str, torch.Tensor], centring_use: str = "score") -> torch.Tensor:
+    """The thresholded score of :func:`window_scores`."""
+    return window_scores(heads, centring_use)[0]
 
 
 def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, mf=None) -> dict[str, "np.ndarray"]:
-    """Decoded outputs (see :meth:`LeakNet.decode`) plus ``score`` for arrays of windows, in
+    """Decoded outputs (see :meth:`LeakNet.decode`) plus ``score`` and ``selection``
+    (:func:`window_scores`) for arrays of windows, in
     chunks of ``batch_size`` without gradients, on the model's device; float64 NumPy out.
     ``mf``: the matched filter's inputs (N, N_MF) of the windows, for a model that reads them."""
 
@@ -421,12 +443,12 @@ def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, m
                 extra = None if mf is None else mf[sl].to(device)
                 heads = model(forces[sl].to(device), speed[sl].to(device), pressure[sl].to(device), extra)
                 decoded = model.decode(heads)
-                decoded["score"] = window_score(heads)
+                decoded["score"], decoded["selection"] = window_scores(heads, model.params.centring_use)
                 for key, value in decoded.items():
                     outputs.setdefault(key, []).append(value.cpu().numpy())
     finally:
         model.train(was_training)
-    keys = ("logit", "probability", "phi", "phi_concentration", "fz", "diameter", "lag", "score")
+    keys = ("logit", "probability", "phi", "phi_concentration", "fz", "diameter", "lag", "score", "selection")
     if not outputs:
         return {key: np.zeros(0) for key in keys}
     return {key: np.concatenate(outputs[key]).astype(np.float64) for key in keys}
