@@ -9,7 +9,8 @@
 # 2.92 deg at 2-3 mm, policy-speed split ROC-AUC 0.984 instead of 0.970 (filter 0.986); but test
 # ROC-AUC 0.840 instead of 0.870 (filter 0.811), 7.5 instead of 1.0 false alarms per km (filter
 # 83), and with the opt-in white-noise refit 1.4-16x the bound in the 0.5-5 deg bins instead of
-# 1.06-1.09x. Not the default for those three.
+# 1.06-1.09x. Not the default for those three: the default (default.yaml) has the same head with
+# model.centring_use: selection, which keeps it out of the score.
 seed: 0
 threads: 2                 # the reference machine has 2 cores
 tensorboard: true          # used only if the tensorboard package is installed

@@ -1,5 +1,8 @@
 # The default LeakNet: it reads the GLRT matched filter's outputs (model.mf_inputs) and learns the
 # correction, on data/default (python train.py classifier --config THIS --data data/default --out runs/default).
+# A centring head picks the call whose estimates are read (the centred one) without touching the score
+# that decides the alarm (model.centring_use: selection). configs/classifier/plain.yaml is the default
+# before it.
 seed: 0
 threads: 2                 # the reference machine has 2 cores
 tensorboard: true          # used only if the tensorboard package is installed
@@ -12,6 +15,9 @@ model:
   template_taps: 25        # template length, decimated samples (4 sensor samples each)
   mf_inputs: true          # + the GLRT matched filter's score, angle, force and lag per window (learned correction)
   speed_envelope: true     # speeds past the fastest training window read as it in the MLP (no extrapolation)
+  angle_temperature: true  # e^t on the whole angle: confidence falls without turning towards the net's correction
+  centring: true           # + a head c: is the leak centred in this window (lags training.centred_lag_range)
+  centring_use: selection  # log sigma(c) picks the call whose estimates are read; the score stays log(1 + e^logit)
 training:
   epochs: 30
   batch_size: 512
@@ -23,5 +29,6 @@ training:
   out_of_band_fraction: 0.3          # leak calls outside the band, trained as "not here"
   threshold_false_alarm_rate: 0.001   # per window, on every call of the validation negatives
   time_limit_s: 1170                  # no epoch that would end past 19.5 min
-  angle_calibration: power           # tau kappa^beta on each validation leak's strongest call (90 % intervals per size)
+  angle_calibration: power           # tau kappa^beta on each validation leak's selected call (90 % intervals per size)
+  centred_lag_range: [52, 76]        # the centring head's "centred" (25 lags, more than the 20-sample step)
   loss: {angle: 1.0, size: 0.2, lag: 1.0}

@@ -1,0 +1,28 @@
+# The default LeakNet before the centring head (shipped as leakgym/pretrained/leaknet-20261215-3.pt):
+# the default config without model.angle_temperature and model.centring, so the estimates are read at
+# the call with the highest score (python train.py classifier --config THIS --data data/default --out runs/plain).
+seed: 0
+threads: 2                 # the reference machine has 2 cores
+tensorboard: true          # used only if the tensorboard package is installed
+model:
+  channels: [24, 32, 48]
+  kernel_sizes: [9, 5, 3]
+  strides: [4, 2, 2]       # stride 4 first: a learned decimation of the 1 kHz samples
+  hidden: 96
+  templates: 8             # anchor speeds of the linear angle path's templates
+  template_taps: 25        # template length, decimated samples (4 sensor samples each)
+  mf_inputs: true          # + the GLRT matched filter's score, angle, force and lag per window (learned correction)
+  speed_envelope: true     # speeds past the fastest training window read as it in the MLP (no extrapolation)
+training:
+  epochs: 30
+  batch_size: 512
+  learning_rate: 0.003
+  warmup_fraction: 0.03
+  weight_decay: 0.0001
+  patience: 5
+  positive_lag_range: [40, 88]        # inside the matched filter's wide lag search (32-95), so its inputs fit the call
+  out_of_band_fraction: 0.3          # leak calls outside the band, trained as "not here"
+  threshold_false_alarm_rate: 0.001   # per window, on every call of the validation negatives
+  time_limit_s: 1170                  # no epoch that would end past 19.5 min
+  angle_calibration: power           # tau kappa^beta on each validation leak's strongest call (90 % intervals per size)
+  loss: {angle: 1.0, size: 0.2, lag: 1.0}
