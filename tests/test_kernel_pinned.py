@@ -1,0 +1,62 @@
+"""The compiled kernel's outputs, bit for bit, against digests pinned from the kernel of main
+at 9497e01, so that a speed-up meant to be bit-identical is checked by the suite (the
+longer ``benchmarks/trajectory_hash.py`` remains the full check).
+
+Dense joints and leaks keep features in range most of the time, commands of both signs and
+some stops, an active mask, N = 300 (the threaded kernel) and N = 7 (the serial one). A
+change that is meant to alter the physics re-pins them: ``python tests/test_kernel_pinned.py``
+prints the digests of the leakgym on the path.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from leakgym.envs.config import build_config
+from leakgym.simulator import BatchSimulator
+
+LARGE_LEAKS = {"leak_diameter_mm_range": [4.0, 10.0], "pressure_bar_range": [5.0, 6.0], "leak_count_range": [4, 6]}
+
+
+def outputs_digest(version: str, n: int, steps: int, **scenario) -> str:
+    params = build_config(version=version, scenario={"section_length": 4.0, "joint_spacing": 0.25,
+                                                     "leak_count_range": [2, 4], **scenario}).simulator
+    sim = BatchSimulator(params, n)
+    rng = np.random.default_rng(3)
+    for i in range(n):
+        sim.load(i, params.sample_scenario(rng), position=rng.uniform(0.0, 3.0), speed=rng.uniform(-0.5, 1.0))
+    digest = hashlib.sha256()
+    for _ in range(steps):
+        commands = np.where(rng.random(n) < 0.1, 0.0, rng.uniform(-1.0, 1.0, n))
+        out = sim.step(commands, active=rng.random(n) < 0.95)
+        for x in (out.forces, out.kinematics, out.truth):
+            digest.update(x.tobytes())
+    for x in (sim.drum_state, sim.robot_state, sim.counters):
+        digest.update(x.tobytes())
+    return digest.hexdigest()[:16]
+
+
+# (version, N, flags): the first 16 hex digits of the reference kernel's digest.
+PINNED = {
+    ("v0", 300, ()): "099abb9a2cb20314",
+    ("v1", 300, ()): "e40bbbbee07a0416",
+    ("v1", 300, ("large",)): "9006041c4ecfb037",
+    ("v0", 7, ()): "764154d8e73fe466",
+    ("v1", 7, ()): "95dd99c10337f2eb",
+}
+
+
+@pytest.mark.parametrize("case", list(PINNED))
+def test_kernel_outputs_are_the_reference_bits(case):
+    version, n, flags = case
+    extra = LARGE_LEAKS if "large" in flags else {}
+    assert outputs_digest(version, n, 40, **extra) == PINNED[case]
+
+
+if __name__ == "__main__":  # print the digests of the leakgym on the path (to pin them)
+    for version, n, flags in PINNED:
+        extra = LARGE_LEAKS if "large" in flags else {}
+        print(f'    ("{version}", {n}, {flags!r}): "{outputs_digest(version, n, 40, **extra)}",')
