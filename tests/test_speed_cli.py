@@ -179,3 +179,42 @@ def test_policy_cli_rejects_unknown_keys(capsys, tmp_path):
     assert policy_main(["--config", os.fspath(tmp_path / "none.yaml"), "--out", os.fspath(tmp_path)]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert ENV_ID in TINY.read_text()
+
+
+def _ctrl_c_inside_compiled_code() -> SystemError:
+    """The exception numba raises when a Ctrl-C lands in Python code it calls (its unpickling
+    of constants): a SystemError caused by the KeyboardInterrupt."""
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as inner:
+            raise SystemError("<function _numba_unpickle> returned a result with an exception set") from inner
+    except SystemError as exc:
+        return exc
+
+
+def test_a_ctrl_c_inside_compiled_code_stops_training_cleanly(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO
+
+    from leakgym_agents.speed.training import ctrl_c_caused, train_policy
+
+    wrapped = _ctrl_c_inside_compiled_code()
+    assert ctrl_c_caused(wrapped) and ctrl_c_caused(KeyboardInterrupt())
+    assert not ctrl_c_caused(SystemError("another failure")) and not ctrl_c_caused(ValueError("x"))
+
+    def learn(self, *args, **kwargs):
+        raise _ctrl_c_inside_compiled_code()
+
+    monkeypatch.setattr(PPO, "learn", learn)
+    with pytest.raises(KeyboardInterrupt) as stop:
+        train_policy(TINY, tmp_path / "run", progress=False)
+    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run["status"] == "interrupted" and Path(str(stop.value)) == Path(run["last_checkpoint"])
+    assert read_meta(run["last_checkpoint"])["status"] == "interrupted"
+
+    def fails(self, *args, **kwargs):
+        raise SystemError("another failure")
+
+    monkeypatch.setattr(PPO, "learn", fails)
+    with pytest.raises(SystemError, match="another failure"):
+        train_policy(TINY, tmp_path / "other", progress=False)

@@ -63,6 +63,19 @@ from .run_dir import (  # noqa: F401  (re-exported)
 )
 
 
+def ctrl_c_caused(exc: BaseException) -> bool:
+    """Whether ``exc`` comes from a Ctrl-C. One that lands in Python code called from compiled
+    numba code (its unpickling of constants) reaches the caller as a ``SystemError`` whose
+    cause is the ``KeyboardInterrupt``."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 @locks_output("out_dir", command="policy")
 def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: str | os.PathLike,
                  overrides: Sequence[str] = (), seed: int | None = None, progress: bool = True,
@@ -149,6 +162,10 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
                 callbacks = [callbacks, _progress_callback(remaining)]
             model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=resume is None)
     except KeyboardInterrupt:
+        interrupted = True
+    except SystemError as exc:
+        if not ctrl_c_caused(exc):
+            raise
         interrupted = True
     wall = time.perf_counter() - started
     status = "interrupted" if interrupted else "completed"
