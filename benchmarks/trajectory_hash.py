@@ -50,13 +50,14 @@ def trajectory_hash(version: str, steps: int) -> tuple[str, float, int]:
 LARGE_LEAKS = {"leak_diameter_mm_range": [4.0, 10.0], "pressure_bar_range": [5.0, 6.0], "leak_count_range": [4, 6]}
 
 
-def simulator_hash(version: str, steps: int, n: int = 300, **scenario) -> str:
+def simulator_hash(version: str, steps: int, n: int = 300, seed: int = 1, **scenario) -> str:
     """sha256 of every output sample of ``n`` robots (threaded kernel from 256) over ``steps``
-    control steps: dense joints and leaks, speed commands in [-1, 1] with some stops."""
+    control steps: dense joints and leaks, speed commands in [-1, 1] with some stops, all
+    drawn from ``seed`` (``tests/test_kernel_pinned.py`` pins short runs of it)."""
     params = build_config(version=version, scenario={"section_length": 4.0, "joint_spacing": 0.25,
                                                      "leak_count_range": [2, 4], **scenario}).simulator
     sim = BatchSimulator(params, n)
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(seed)
     for i in range(n):
         sim.load(i, params.sample_scenario(rng), position=rng.uniform(0.0, 3.0), speed=rng.uniform(-0.5, 1.0))
     digest = hashlib.sha256()

@@ -10,34 +10,22 @@ prints the digests of the leakgym on the path.
 
 from __future__ import annotations
 
-import hashlib
+import importlib.util
 import platform
+from pathlib import Path
 
-import numpy as np
 import pytest
 
-from leakgym.envs.config import build_config
-from leakgym.simulator import BatchSimulator
-
-LARGE_LEAKS = {"leak_diameter_mm_range": [4.0, 10.0], "pressure_bar_range": [5.0, 6.0], "leak_count_range": [4, 6]}
+# The digest is benchmarks/trajectory_hash.py's simulator hash, on short runs.
+_SPEC = importlib.util.spec_from_file_location(
+    "trajectory_hash", Path(__file__).resolve().parents[1] / "benchmarks" / "trajectory_hash.py")
+trajectory_hash = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(trajectory_hash)
+LARGE_LEAKS = trajectory_hash.LARGE_LEAKS
 
 
 def outputs_digest(version: str, n: int, steps: int, **scenario) -> str:
-    params = build_config(version=version, scenario={"section_length": 4.0, "joint_spacing": 0.25,
-                                                     "leak_count_range": [2, 4], **scenario}).simulator
-    sim = BatchSimulator(params, n)
-    rng = np.random.default_rng(3)
-    for i in range(n):
-        sim.load(i, params.sample_scenario(rng), position=rng.uniform(0.0, 3.0), speed=rng.uniform(-0.5, 1.0))
-    digest = hashlib.sha256()
-    for _ in range(steps):
-        commands = np.where(rng.random(n) < 0.1, 0.0, rng.uniform(-1.0, 1.0, n))
-        out = sim.step(commands, active=rng.random(n) < 0.95)
-        for x in (out.forces, out.kinematics, out.truth):
-            digest.update(x.tobytes())
-    for x in (sim.drum_state, sim.robot_state, sim.counters):
-        digest.update(x.tobytes())
-    return digest.hexdigest()[:16]
+    return trajectory_hash.simulator_hash(version, steps, n=n, seed=3, **scenario)[:16]
 
 
 # (version, N, flags): the first 16 hex digits of the reference kernel's digest.
