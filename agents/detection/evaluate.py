@@ -104,7 +104,7 @@ def _leaknet_outputs(detector: TorchDetector, forces, speed, pressure) -> dict[s
     pred = detector.predict(forces, speed, pressure)
     out = {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
            "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
-    if detector.model.params.centring and detector.model.params.centring_use == "selection":
+    if detector.model.params.centring_selects:
         out["selection"] = pred["selection"]
     return out
 

@@ -227,6 +227,5 @@ class TorchDetector:
         """The detector protocol: score, phi, size (peak ``|F_z|``, N) and lag per window."""
         out = self.predict(forces, speed, pressure)
         lag = np.clip(np.rint(out["lag"]), 0, self.window_samples - 1).astype(np.int64)
-        selects = self.model.params.centring and self.model.params.centring_use == "selection"
         return DetectorOutput(score=out["score"], phi=out["phi"], size=out["fz"], lag=lag,
-                              selection=out["selection"] if selects else None)
+                              selection=out["selection"] if self.model.params.centring_selects else None)

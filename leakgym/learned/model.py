@@ -197,6 +197,12 @@ class ModelParams:
     centring: bool = False
     centring_use: str = checked("score", one_of(("score", "selection")))
 
+    @property
+    def centring_selects(self) -> bool:
+        """Whether the centring head picks the call whose estimates are read, apart from the
+        score (``centring`` with ``centring_use: selection``)."""
+        return self.centring and self.centring_use == "selection"
+
     def __post_init__(self) -> None:
         n = len(self.channels)
         if n == 0:
