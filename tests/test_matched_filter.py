@@ -383,3 +383,34 @@ def test_the_clipped_windows_are_those_of_the_readings_mask(noisy):
     np.testing.assert_array_equal(rows, bank.clipped(y).any(axis=1))
     np.testing.assert_array_equal(np.flatnonzero(rows), [3, 8, 9, 20])
     np.testing.assert_array_equal(bank.clip_mask(y), bank.clipped(y))
+
+
+def test_a_windows_outputs_do_not_depend_on_the_rest_of_its_batch_beyond_rounding():
+    """Scoring a batch in two parts gives each window the outputs of the whole batch, up to
+    rounding: the speed bins' matrix products round differently with the number of rows
+    that share them (README, "Reproducibility"), and nothing else couples windows. Windows
+    from a v1 vector env driven at random speeds, so many bins, clipped and strong windows
+    occur."""
+    from leakgym.envs import PipeInspectionVectorEnv
+
+    n = 256
+    env = PipeInspectionVectorEnv(n, version="v1", scenario={"leak_count_range": [2, 4],
+                                                            "leak_diameter_mm_range": [1.0, 8.0]})
+    env.reset(seed=3)
+    core, rng = env.core, np.random.default_rng(4)
+    window = core.det_window
+    strong = 0
+    for step in range(120):
+        env.step(rng.uniform(0.1, 1.0, (n, 1)).astype(np.float32))
+        if step % 8:
+            continue
+        forces, speed = core.state.forces[:, -window:], core.state.speeds[:, -window:]
+        whole = core.detector.score_windows(forces, speed, core.sim.pressure)
+        cut = int(rng.integers(1, n))
+        parts = [core.detector.score_windows(forces[s], speed[s], core.sim.pressure[s])
+                 for s in (slice(None, cut), slice(cut, None))]
+        for name in ("score", "phi", "size", "lag"):
+            joined = np.concatenate([getattr(p, name) for p in parts])
+            np.testing.assert_allclose(joined, getattr(whole, name), rtol=1e-12, atol=1e-12, err_msg=name)
+        strong += int(np.count_nonzero(whole.score >= core.detector.threshold))
+    assert strong > 0  # the refit of strong windows was exercised

@@ -94,3 +94,42 @@ def test_residual_run_trains_and_evaluates_through_the_cli(tmp_path, detector):
     assert report["residual"] is True and {"PPO", "heuristic", "oracle"} <= set(report["policies"])
     assert report["versus_heuristic"]["other"] == "heuristic"
     assert (out / "pareto.png").is_file() and (out / "example_episode.png").is_file()
+
+
+def test_the_residual_penalty_charges_the_square_of_the_correction_in_training_only(detector):
+    from leakgym.sb3 import PipeInspectionSB3VecEnv
+    from leakgym_agents.speed.residual import ResidualVecEnv
+
+    cfg = load_train_config(CONFIG)
+    config = make_env(cfg, 2, 0, training=True, detector=detector).get_attr("config")[0]
+    plain = ResidualVecEnv(PipeInspectionSB3VecEnv(3, config=config, detector=detector, seed=5),
+                           HeuristicPolicy(config))
+    charged = ResidualVecEnv(PipeInspectionSB3VecEnv(3, config=config, detector=detector, seed=5),
+                             HeuristicPolicy(config), penalty=0.25)
+    plain.reset(), charged.reset()
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        delta = rng.uniform(-0.4, 0.4, (3, 1)).astype(np.float32)
+        _, r_plain, _, _ = plain.step(delta)
+        _, r_charged, _, _ = charged.step(delta)
+        expected = r_plain - 0.25 * np.square(delta[:, 0].astype(np.float64))
+        np.testing.assert_allclose(r_charged, expected.astype(r_plain.dtype), rtol=1e-6)
+        assert np.all(r_charged < r_plain)
+    # Only the training env is charged: evaluation returns are the environment's.
+    block = {**BLOCK, "residual_penalty": 0.25}
+    penalised = load_train_config({"leakgym/PipeInspection-v1": block})
+    envs = {training: make_env(penalised, 2, 0, training=training, detector=detector) for training in (True, False)}
+    for training, env in envs.items():
+        inner = env
+        while not isinstance(inner, ResidualVecEnv):
+            inner = inner.venv
+        assert inner.penalty == (0.25 if training else 0.0)
+
+
+def test_a_residual_penalty_needs_a_residual_policy():
+    from leakgym.config import ConfigError
+
+    with pytest.raises(ConfigError, match="residual_penalty=0.1 needs residual"):
+        load_train_config({"leakgym/PipeInspection-v1": {**BLOCK, "residual": False, "residual_penalty": 0.1}})
+    with pytest.raises(ConfigError, match="residual_penalty"):
+        load_train_config({"leakgym/PipeInspection-v1": {**BLOCK, "residual_penalty": -1.0}})

@@ -35,7 +35,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
-from leakgym.config import (FRACTION, OPTIONAL_POSITIVE, POSITIVE, Check, ConfigError, apply_overrides, checked, each,
+from leakgym.config import (FRACTION, NONNEGATIVE, OPTIONAL_POSITIVE, POSITIVE, Check, ConfigError, apply_overrides, checked, each,
                             from_dict, in_range, integer, one_of, plain_copy, read_mapping, require_one_of,
                             require_positive, to_dict, to_plain, validate)
 from leakgym.detectors.factory import detector_spec
@@ -225,6 +225,11 @@ class TrainConfig:
         PPO only: the action is a correction added to the hand-written heuristic's command
         (:mod:`.residual`), and the action head starts at zero, so training starts at the
         heuristic (``initial_command`` is then unused).
+    residual_penalty : float
+        With ``residual``: subtract ``residual_penalty * delta^2`` from each training
+        decision's reward, where ``delta`` is the correction (0: off). It keeps the policy at
+        the heuristic unless deviating pays, which matters where the reward says little
+        about speed (a detector with rare alarms); evaluation returns never include it.
     pretrain_episodes, pretrain_epochs : int
         PPO only: before reinforcement learning, clone the hand-written heuristic from this
         many demonstration episodes (0: no pretraining) for this many epochs, and fit the
@@ -247,6 +252,7 @@ class TrainConfig:
     save_freq: int = checked(200_000, integer(minimum=0))
     initial_command: float = checked(0.0, in_range(-0.99, 0.99))
     residual: bool = False
+    residual_penalty: float = checked(0.0, NONNEGATIVE)
     pretrain_episodes: int = checked(0, integer(minimum=0))
     pretrain_epochs: int = checked(30, integer(minimum=1))
     seed: int = checked(0, integer(minimum=0))
@@ -344,6 +350,8 @@ def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainC
     cfg = dataclasses.replace(cfg, hyperparams=hyper, env_kwargs=to_plain(dict(env_kwargs)), env_id=env_id)
     if cfg.residual and algo != "ppo":
         raise ConfigError(f"residual needs algo=ppo, got algo={algo}")
+    if cfg.residual_penalty and not cfg.residual:
+        raise ConfigError(f"residual_penalty={cfg.residual_penalty} needs residual: true")
     if cfg.residual and cfg.pretrain_episodes:
         raise ConfigError("residual and pretrain_episodes exclude each other (a residual policy starts at "
                           "the heuristic already)")

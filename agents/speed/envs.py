@@ -21,7 +21,7 @@ def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, detector:
         from .baselines import HeuristicPolicy
         from .residual import ResidualVecEnv
 
-        env = ResidualVecEnv(env, HeuristicPolicy(config))
+        env = ResidualVecEnv(env, HeuristicPolicy(config), penalty=cfg.residual_penalty if training else 0.0)
     env = VecMonitor(env)
     norm = cfg.normalize
     if norm.enabled:

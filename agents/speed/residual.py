@@ -52,11 +52,15 @@ class ResidualVecEnv(VecEnvWrapper):
         The SB3 adapter (:class:`leakgym.sb3.PipeInspectionSB3VecEnv`), unnormalised.
     heuristic : HeuristicPolicy
         Built for the adapter's config.
+    penalty : float
+        Subtracted from each reward as ``penalty * delta^2`` (``TrainConfig.residual_penalty``;
+        0: the environment's reward as it is).
     """
 
-    def __init__(self, venv, heuristic: HeuristicPolicy) -> None:
+    def __init__(self, venv, heuristic: HeuristicPolicy, penalty: float = 0.0) -> None:
         super().__init__(venv, observation_space=augmented_space(venv.observation_space))
         self.heuristic = heuristic
+        self.penalty = float(penalty)
         self._command = np.zeros((venv.num_envs, 1), dtype=np.float32)
         self._delta: np.ndarray | None = None
 
@@ -70,10 +74,13 @@ class ResidualVecEnv(VecEnvWrapper):
 
     def step_async(self, actions: np.ndarray) -> None:
         delta = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, 1)
+        self._delta = delta
         self.venv.step_async(np.clip(self._command + delta, -1.0, 1.0))
 
     def step_wait(self):
         raw, reward, done, infos = self.venv.step_wait()
+        if self.penalty:
+            reward = (reward - self.penalty * np.square(self._delta[:, 0].astype(np.float64))).astype(reward.dtype)
         for i in np.flatnonzero(done):
             # The heuristic's next command at the terminal observation is not defined (its
             # episode ended); the last one stands in for it in value bootstrapping.
