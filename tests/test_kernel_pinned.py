@@ -1,9 +1,10 @@
 """The compiled kernel's outputs, bit for bit, against digests pinned from the kernel of main
-at 9497e01, so that a speed-up meant to be bit-identical is checked by the suite (the
-longer ``benchmarks/trajectory_hash.py`` remains the full check).
+at 9497e01 (N = 3: pinned 2026-12-21 from the same kernel), so that a speed-up meant to be
+bit-identical is checked by the suite (the longer ``benchmarks/trajectory_hash.py`` remains
+the full check).
 
 Dense joints and leaks keep features in range most of the time, commands of both signs and
-some stops, an active mask, N = 300 (the threaded kernel) and N = 7 (the serial one). A
+some stops, an active mask, N = 300 and N = 7 (the threaded kernel) and N = 3 (the serial one). A
 change that is meant to alter the physics re-pins them: ``python tests/test_kernel_pinned.py``
 prints the digests of the leakgym on the path.
 """
@@ -35,12 +36,16 @@ PINNED = {
     ("v1", 300, ("large",)): "9006041c4ecfb037",
     ("v0", 7, ()): "764154d8e73fe466",
     ("v1", 7, ()): "95dd99c10337f2eb",
+    ("v0", 3, ()): "e5b23197aace886f",
+    ("v1", 3, ()): "c5a9f51daf5d630f",
 }
 
 
 # Where they were pinned: libm's results (chosen per CPU by glibc) and LLVM's code for the
 # host CPU may differ in the last bit elsewhere, which is not a change of the kernel.
-PINNED_ON = {"cpu": "rocketlake", "machine": "x86_64", "libc": "glibc 2.36", "numba": "0.68.1"}
+# The same digests were verified on each of these platforms (2026-12-21: znver4 as well).
+PINNED_ON = tuple({"cpu": cpu, "machine": "x86_64", "libc": "glibc 2.36", "numba": "0.68.1"}
+                  for cpu in ("rocketlake", "znver4"))
 
 
 def this_platform() -> dict[str, str]:
@@ -54,7 +59,7 @@ def this_platform() -> dict[str, str]:
 @pytest.mark.parametrize("case", list(PINNED))
 def test_kernel_outputs_are_the_reference_bits(case):
     here = this_platform()
-    if here != PINNED_ON:
+    if here not in PINNED_ON:
         pytest.skip(f"digests pinned on {PINNED_ON}, this is {here}: "
                     "`python tests/test_kernel_pinned.py` prints this platform's")
     version, n, flags = case

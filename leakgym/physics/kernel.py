@@ -439,8 +439,11 @@ def advance_batch_serial(drum_state, robot_state, counters, keys, drum_table, se
                                        kinematics_out[i], truth_out[i])
 
 
-# Threads pay off for large batches; for a few robots, waking them costs more than the work.
-PARALLEL_MIN_BATCH = 256
+# Threads pay from a few robots on (each robot's control step is tens of microseconds):
+# measured 2026-12-21 on 2 cores, native env N = 8 / 64 / 128 steps 1.07 / 1.24 / 1.35x
+# faster on v0 and 1.17 / 1.44 / 1.57x on v1 than from 256, and N = 2 no slower. The bits do
+# not depend on it (one robot per iteration).
+PARALLEL_MIN_BATCH = 4
 
 
 def advance_batch(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands, model,
