@@ -2,11 +2,11 @@
 # detector set to the shipped LeakNet and a third of the learning rate.
 # Train:    python train.py policy --config configs/policy/ppo_leaknet.yaml [--set key=value ...]
 # Evaluate: python train.py evaluate --policy RUN --episodes 200 --seed 20000
-# Why the lower rate: over five training seeds on sections 5000-5199, lr 3e-4 put two of five
-# above the heuristic (IQM -9.49 against -9.06) and lr 1e-4 four of five (IQM -8.39; seven of
-# ten over seeds 0-9, IQM -8.25); with the
-# matched filter it is the other way round (four of five at 3e-4, two at 1e-4), so ppo.yaml
-# keeps 3e-4 (README, "Many seeds, sweeps and clusters").
+# Why the lower rate: over training seeds 0-4 on sections 5000-5199, lr 3e-4 put two of five
+# above the heuristic (IQM -9.49 against -9.06) and lr 1e-4 four of five (IQM -8.39; over
+# seeds 0-9, seven of ten, IQM -8.25). With the matched filter it is the other way round
+# (four of five at 3e-4, two at 1e-4), so ppo.yaml keeps 3e-4 (README, "Many seeds, sweeps
+# and clusters").
 leakgym/PipeInspection-v1:
   algo: ppo
   n_envs: 32
