@@ -51,7 +51,7 @@ LARGE_LEAKS = {"leak_diameter_mm_range": [4.0, 10.0], "pressure_bar_range": [5.0
 
 
 def simulator_hash(version: str, steps: int, n: int = 300, seed: int = 1, **scenario) -> str:
-    """sha256 of every output sample of ``n`` robots (threaded kernel from 256) over ``steps``
+    """sha256 of every output sample of ``n`` robots (the threaded kernel) over ``steps``
     control steps: dense joints and leaks, speed commands in [-1, 1] with some stops, all
     drawn from ``seed`` (``tests/test_kernel_pinned.py`` pins short runs of it)."""
     params = build_config(version=version, scenario={"section_length": 4.0, "joint_spacing": 0.25,
