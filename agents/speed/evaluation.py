@@ -38,7 +38,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 import leakgym
-from leakgym.detectors.factory import make_detector
+from leakgym.envs.build import env_detector
 from leakgym.envs.config import build_config
 from leakgym.envs.core import InspectionCore
 from leakgym.figures import new_figure, save_png
@@ -353,7 +353,7 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
         raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} holds an environment config this "
                               f"leakgym cannot build: {exc}") from None
     spec = meta.get("detector", "matched_filter") if detector is None else detector
-    det = make_detector(spec, config.simulator)
+    det = env_detector(spec, config)
     low, high = InspectionCore(1, config, det).observation_bounds()
     space = spaces.Box(low, high, dtype=np.float32)
     residual = bool(meta.get("residual", False))

@@ -80,13 +80,13 @@ def censored_fit(bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.
         m = n_diam * bank.wide
         normal = np.zeros((rows.size, m, 4, 4))
         rhs = np.empty((rows.size, m, 4))
-        prod = (a @ gg).reshape(rows.size, m, 3)
+        prod = bank.matmul(a, gg).reshape(rows.size, m, 3)
         normal[..., 0, 0], normal[..., 1, 1] = prod[..., 0], prod[..., 2]
         normal[..., 0, 1] = normal[..., 1, 0] = prod[..., 1]
-        rhs[..., :2] = (ya @ g_flat).reshape(rows.size, m, 2)
+        rhs[..., :2] = bank.matmul(ya, g_flat).reshape(rows.size, m, 2)
         for ch in range(2):
             on = a * (channel == ch)
-            cross = (on @ g_flat).reshape(rows.size, m, 2)
+            cross = bank.matmul(on, g_flat).reshape(rows.size, m, 2)
             normal[..., :2, 2 + ch] = normal[..., 2 + ch, :2] = cross
             normal[..., 2 + ch, 2 + ch] = on.sum(axis=1)[:, None]
             rhs[..., 2 + ch] = ya[:, channel == ch].sum(axis=1)[:, None]

@@ -33,7 +33,7 @@ def detector_spec(spec: Any) -> Any:
     return spec
 
 
-def make_detector(spec: Any, params: SimulatorParams):
+def make_detector(spec: Any, params: SimulatorParams, *, batch_invariant: bool = False):
     """Build the detector an environment runs in the loop.
 
     Parameters
@@ -49,6 +49,9 @@ def make_detector(spec: Any, params: SimulatorParams):
         Any object meeting :class:`~leakgym.detectors.LeakDetector` is used as it is.
     params : SimulatorParams
         The simulation the detector will see (sensor rate, drum, noise).
+    batch_invariant : bool
+        The environment's ``episode.batch_invariant``: a matched filter built from a spec
+        gets it unless the spec sets it. Other detectors are built as they are.
     """
     spec = detector_spec(spec)
     if isinstance(spec, Mapping):
@@ -69,6 +72,7 @@ def make_detector(spec: Any, params: SimulatorParams):
         if kind == "matched_filter":
             from .matched_filter import MatchedFilterDetector
 
+            options.setdefault("batch_invariant", batch_invariant)
             return MatchedFilterDetector(params, **options)
         from ..estimation import InputReconstructor
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from .calibration import ExponentialTail
 from .censored import censored_fit
+from .products import rows_matmul
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -124,6 +125,9 @@ class FilterBank:
         ``R``, m.
     ref_step : float
         ``ell_ref = v_max S T_s``, m.
+    batch_invariant : bool
+        Every window's products have the bits they have in any batch (:meth:`matmul`); the
+        default keeps the bits of v0/v1, in which a one-row product rounds differently.
     """
 
     edges: np.ndarray
@@ -143,6 +147,14 @@ class FilterBank:
     tails: tuple[ExponentialTail, ...]
     lever_arm: float
     ref_step: float
+    batch_invariant: bool = False
+
+    def matmul(self, a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``a @ b`` of a batch of rows ``a`` (n, K): :func:`.products.rows_matmul` with
+        ``batch_invariant``, else NumPy's ``matmul``."""
+        if self.batch_invariant:
+            return rows_matmul(a, b, out)
+        return np.matmul(a, b) if out is None else np.matmul(a, b, out=out)
 
     @property
     def window_samples(self) -> int:
@@ -188,7 +200,7 @@ class FilterBank:
         n = y.shape[0]
         lags = gains.shape[2] // 2
         if n == 0 or bins.min() == bins.max():
-            c = (y @ gains[bins[0]]) if n else np.empty((0, 2 * lags))
+            c = self.matmul(y, gains[bins[0]]) if n else np.empty((0, 2 * lags))
             return c.reshape(n, lags, 2), None, bins
         # One contiguous matrix product per speed bin present, on the rows sorted by bin.
         order = np.argsort(bins, kind="stable")
@@ -197,7 +209,7 @@ class FilterBank:
         bounds = np.searchsorted(sorted_bins, np.arange(self.speeds.size + 1))
         c = np.empty((n, 2 * lags))
         for b in np.flatnonzero(np.diff(bounds)):
-            np.matmul(ys[bounds[b]:bounds[b + 1]], gains[b], out=c[bounds[b]:bounds[b + 1]])
+            self.matmul(ys[bounds[b]:bounds[b + 1]], gains[b], out=c[bounds[b]:bounds[b + 1]])
         return c.reshape(n, lags, 2), order, sorted_bins
 
     @staticmethod

@@ -97,7 +97,7 @@ class MatchedFilterDetector:
                  false_alarms_per_km: float = 1.0, *, speed_bins: int = 24, min_speed: float = 0.05,
                  lag_margin: int = 2, nominal_diameter_mm: float = 2.0, noise_floor: float = 1e-3,
                  calibration_samples: int = 60_000, calibration_seed: int = 0,
-                 tail_fraction: float = 0.05, refine_ml: bool = False) -> None:
+                 tail_fraction: float = 0.05, refine_ml: bool = False, batch_invariant: bool = False) -> None:
         name = type(self).__name__
         if params is None:
             params = SimulatorParams()
@@ -137,6 +137,11 @@ class MatchedFilterDetector:
         self.bank = calibrate_bank(calibration_params, window_samples, speed_bins, min_speed, lag_margin,
                                    nominal_diameter_mm * 1e-3, noise_floor, calibration_samples,
                                    4, tail_fraction, calibration_seed)
+        if not isinstance(batch_invariant, bool):
+            raise ConfigError(f"{name}.batch_invariant must be true or false, got {batch_invariant!r}")
+        if batch_invariant:
+            self.bank = dataclasses.replace(self.bank, batch_invariant=True)
+        self.batch_invariant = batch_invariant
         self.threshold = float(math.log(1000.0 / (false_alarms_per_km * ref_step)))
         self.standstill_speed = 2.0 * params.contact.smoothing_speed
         self.refiner = None
@@ -146,8 +151,9 @@ class MatchedFilterDetector:
             self.refiner = MLRefiner(params, window_samples)
 
     def __repr__(self) -> str:
+        invariant = ", batch_invariant=True" if self.batch_invariant else ""
         return (f"{type(self).__name__}(window_samples={self.window_samples}, "
-                f"false_alarms_per_km={self.false_alarms_per_km!r}, threshold={self.threshold:.3f})")
+                f"false_alarms_per_km={self.false_alarms_per_km!r}, threshold={self.threshold:.3f}{invariant})")
 
     def analyse(self, forces: np.ndarray, speed: np.ndarray, pressure: np.ndarray) -> dict[str, np.ndarray]:
         """Score windows and return the intermediate quantities as well.

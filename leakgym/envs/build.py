@@ -20,6 +20,13 @@ from .core import InspectionCore
 RENDER_MODES = ("rgb_array",)
 
 
+def env_detector(spec: Any, config: InspectionConfig):
+    """The detector an env of ``config`` runs for ``spec``: ``make_detector`` on the
+    config's simulation, with its ``episode.batch_invariant`` (code that builds a detector
+    once and shares it between envs should build it here)."""
+    return make_detector(spec, config.simulator, batch_invariant=config.episode.batch_invariant)
+
+
 @dataclass(frozen=True)
 class EnvParts:
     """What an env shell is made of.
@@ -51,7 +58,7 @@ def build_env_parts(num_envs: int = 1, config: Any = None, detector: Any = None,
         Robots in the core, a positive int.
     config, detector, **sections
         As for :class:`~leakgym.envs.PipeInspectionEnv`: ``build_config(config, **sections)``
-        and ``make_detector(detector, config.simulator)``.
+        and :func:`env_detector` ``(detector, config)``.
     render_mode : {None, "rgb_array"}
         Only checked here.
     """
@@ -60,7 +67,7 @@ def build_env_parts(num_envs: int = 1, config: Any = None, detector: Any = None,
     if render_mode is not None and render_mode not in RENDER_MODES:
         raise ValueError(f"render_mode={render_mode!r} is not supported; use one of {list(RENDER_MODES)} or None")
     built = build_config(config, **sections)
-    made = make_detector(detector, built.simulator)
+    made = env_detector(detector, built)
     core = InspectionCore(int(num_envs), built, made)
     low, high = core.observation_bounds()
     return EnvParts(config=built, detector=made, core=core,

@@ -135,12 +135,22 @@ class EpisodeParams:
         (v0): one control step (``timing.control_period_s``). Must be a whole multiple of
         the control period. (It lives here, not in ``timing``: ``timing`` is the
         simulator's time grid, this is the task's.)
+    batch_invariant : bool
+        Each robot's results do not depend on the other robots of its batch, bit for bit
+        (v2), so a single env and a sub-env of any vector env play the same episodes with
+        the matched filter the env builds. Two things differ from v0/v1, which keep
+        ``False``: the matched filter computes a one-row product as in a larger batch
+        (:func:`leakgym.detectors.products.rows_matmul`), and a robot whose episode ends
+        within a decision keeps its last detector score for the final observation (with
+        ``False`` the later control steps of the decision reset it to 0 whenever other
+        robots are still running).
     """
 
     max_time_s: float = checked(120.0, POSITIVE)
     match_tolerance: float = checked(0.15, POSITIVE)
     alarm_hold_max_s: float = checked(0.5, POSITIVE)
     decision_period_s: float | None = checked(None, OPTIONAL_POSITIVE)
+    batch_invariant: bool = False
 
     def __post_init__(self) -> None:
         validate(self)
@@ -184,20 +194,23 @@ SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario",
 
 # Environment behaviour versions, the Gymnasium way: a change that alters results is a new
 # version, and each version's settings are a shipped overlay on the dataclass defaults
-# (which are v0's and never change), so old results stay reproducible.
-ENV_VERSIONS = ("v0", "v1")
-LATEST_VERSION = "v1"
+# (which are v0's and never change), so old results stay reproducible. Each version after
+# v1 starts from the one before it: its file holds only what it changes.
+ENV_VERSIONS = ("v0", "v1", "v2")
+LATEST_VERSION = "v2"
 
 
 def version_overrides(version: str) -> dict[str, Any]:
-    """The settings by which ``version`` differs from the defaults (``configs/env/<version>.yaml``)."""
+    """The settings by which ``version`` differs from the defaults: the overlays
+    ``configs/env/v1.yaml`` up to ``configs/env/<version>.yaml``, merged in order."""
     if version not in ENV_VERSIONS:
         raise ConfigError(f"version={version!r} is unknown; valid: {', '.join(ENV_VERSIONS)}")
-    if version == "v0":
-        return {}
     from ..shipped import config_path
 
-    return load_yaml(config_path(f"env/{version}.yaml"))
+    data: dict[str, Any] = {}
+    for step in ENV_VERSIONS[1:ENV_VERSIONS.index(version) + 1]:
+        data = merge(data, load_yaml(config_path(f"env/{step}.yaml")))
+    return data
 
 
 def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfig | None = None,
@@ -206,7 +219,7 @@ def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfi
     mapping, then keyword section overrides, each merged key by key over the last.
 
     ``drum`` may be the string ``"paper"`` (the default calibration) or a mapping of
-    overrides to it. ``version`` is ``"v0"`` (the dataclass defaults) or ``"v1"``; the
+    overrides to it. ``version`` is ``"v0"`` (the dataclass defaults), ``"v1"`` or ``"v2"``; the
     registered ``leakgym/PipeInspection-vN`` passes its own.
     """
     if isinstance(config, InspectionConfig) and not sections:

@@ -180,7 +180,7 @@ class InspectionCore:
             active, score, selection, np.ascontiguousarray(detection.lag, dtype=np.int64),
             _float64(detection.size), st.phi_hat, sim.time, st.positions, self.buffer_len - self.det_window,
             self.det_window, float(self.detector.threshold), cfg.observation.recent_peak_memory_s,
-            ep.alarm_hold_max_s, st.score, st.recent_peak_score, st.recent_peak_position, st.recent_peak_time,
+            ep.alarm_hold_max_s, ep.batch_invariant, st.score, st.recent_peak_score, st.recent_peak_position, st.recent_peak_time,
             st.armed, st.armed_time, st.peak_score, st.peak_phi, st.peak_size, st.peak_position,
             self.track_grid, st.score_grid, st.pass_grid, st.current_bin, sim.robot_state, R_POSITION,
             self.bin_m, SCORE_HISTORY_MAX, raise_alarm, found, false, matched, phi_error)

@@ -77,13 +77,14 @@ def _bin(position, bin_m, n_bins):
 
 @numba.njit(cache=True, error_model="numpy")
 def detection_step(active, det_score, det_selection, det_lag, det_size, phi_hat, time, positions, lag_offset, det_window,
-                   threshold, memory_s, hold_s, score, recent_score, recent_position, recent_time, armed,
+                   threshold, memory_s, hold_s, keep_idle_score, score, recent_score, recent_position, recent_time, armed,
                    armed_time, peak_score, peak_phi, peak_size, peak_position, track_grid, score_grid,
                    pass_grid, current_bin, robot_state, position_col, bin_m, score_max, raise_alarm,
                    found_reward, false_reward, matched, phi_error):
     """The detector's output of one control step into the episode state, in place.
 
-    ``score`` becomes the detector's score on active rows and 0 elsewhere. An armed alarm
+    ``score`` becomes the detector's score on active rows; idle rows keep theirs with
+    ``keep_idle_score`` (``episode.batch_invariant``), else get 0. An armed alarm
     keeps the estimates of its window with the highest ``det_selection`` (the score itself
     for detectors without one), and ``peak_score`` holds that selection. ``raise_alarm``
     (out) marks the active rows whose alarm is raised now. Returns their number. The alarms'
@@ -96,7 +97,8 @@ def detection_step(active, det_score, det_selection, det_lag, det_size, phi_hat,
     for i in range(n):
         on = active[i]
         s = det_score[i] if on else 0.0
-        score[i] = s
+        if on or not keep_idle_score:
+            score[i] = s
         lag = min(max(det_lag[i], 0), det_window - 1)
         event = positions[i, lag_offset + lag]
         if track_grid and on:

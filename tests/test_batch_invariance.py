@@ -1,0 +1,100 @@
+"""PipeInspection-v2's batch invariance: a window, and a robot, get the same bits in any batch.
+
+References are the same computation on other batches: each row alone, against the whole
+batch; a SyncVectorEnv of single envs, against the native vector env (both with the real
+matched filter, which v0/v1 do not make batch-invariant: README, "Reproducibility")."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from gymnasium.vector import SyncVectorEnv
+
+from leakgym.detectors.products import rows_matmul
+from leakgym.envs import PipeInspectionEnv, PipeInspectionVectorEnv
+from leakgym.envs.build import env_detector
+from leakgym.envs.config import build_config
+
+# Leak-rich short sections, large holes among them (clipped windows, the censored refit).
+SCENARIO = {"section_length": 3.0, "joint_spacing": 1.5, "start_margin": 0.4, "min_feature_gap": 0.3,
+            "leak_count_range": [1, 3], "leak_diameter_mm_range": [1.0, 8.0]}
+
+
+@pytest.mark.parametrize("shape", [(256, 48), (256, 128), (256, 768), (256, 512)])
+def test_rows_matmul_gives_a_row_the_bits_of_every_batch(shape):
+    """The detector's product shapes (band and wide gains, the censored fit's templates)."""
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(40, shape[0])), rng.normal(size=shape)
+    whole = rows_matmul(a, b)
+    for start, n in [(0, 1), (7, 1), (3, 2), (5, 3), (0, 9), (11, 29)]:
+        np.testing.assert_array_equal(rows_matmul(a[start:start + n], b), whole[start:start + n])
+    out = np.empty((1, shape[1]))
+    assert rows_matmul(a[4:5], b, out=out) is out
+    np.testing.assert_array_equal(out, whole[4:5])
+
+
+def test_v2_matched_filter_scores_each_window_as_in_its_batch():
+    """Every window of v2 env batches, scored alone, gets the bits of the whole batch (all
+    outputs), with strong and clipped windows among them."""
+    n = 96
+    env = PipeInspectionVectorEnv(n, version="v2", scenario=SCENARIO)
+    detector = env.core.detector
+    assert detector.batch_invariant
+    env.reset(seed=5)
+    core, rng = env.core, np.random.default_rng(6)
+    window = core.det_window
+    strong = clipped = 0
+    for step in range(90):
+        env.step(rng.uniform(0.1, 1.0, (n, 1)).astype(np.float32))
+        if step % 10 != 9:
+            continue
+        forces, speed, pressure = core.state.forces[:, -window:], core.state.speeds[:, -window:], core.sim.pressure
+        whole = detector.analyse(forces, speed, pressure)
+        for i in range(n):
+            alone = detector.analyse(forces[i:i + 1], speed[i:i + 1], pressure[i:i + 1])
+            for name, value in alone.items():
+                assert np.array_equal(value[0], whole[name][i], equal_nan=True), (step, i, name)
+        strong += int(np.count_nonzero(whole["score"] >= detector.threshold))
+        rows = detector.bank.clipped_rows(forces.reshape(n, -1))
+        clipped += 0 if rows is None else int(rows.sum())
+    assert strong > 0 and clipped > 0  # the wide refit and the censored fit were exercised
+
+
+def test_env_detector_passes_the_versions_batch_invariance():
+    assert env_detector(None, build_config(version="v2")).batch_invariant
+    assert not env_detector(None, build_config(version="v1")).batch_invariant
+    assert not env_detector({"kind": "matched_filter", "batch_invariant": False},
+                            build_config(version="v2")).batch_invariant
+
+
+def test_v2_vector_env_matches_single_envs_bit_for_bit_with_the_matched_filter():
+    """A native v2 vector env against a SyncVectorEnv of single v2 envs, one shared matched
+    filter, random commands: every output equal, bit for bit. Episodes end within a decision
+    (v2 decides every 3 control steps) while other robots run on, with a nonzero score in
+    the final observation: the case v1 zeroes."""
+    n, steps = 6, 500
+    kwargs = dict(version="v2", scenario=SCENARIO, episode={"max_time_s": 8.0})
+    native = PipeInspectionVectorEnv(n, **kwargs)
+    detector = native.core.detector
+    reference = SyncVectorEnv([lambda: PipeInspectionEnv(**kwargs, detector=detector) for _ in range(n)])
+    obs_n, _ = native.reset(seed=11)
+    obs_r, _ = reference.reset(seed=11)
+    np.testing.assert_array_equal(obs_n, obs_r)
+    rng = np.random.default_rng(12)
+    actions = np.clip(rng.normal(0.6, 0.5, size=(steps, n, 1)), -1.0, 1.0).astype(np.float32)
+    score_column = native.core.feature_names.index("detector_score")
+    ended_scored = 0
+    for a in actions:
+        out_n, out_r = native.step(a), reference.step(a)
+        for x, y in zip(out_n[:4], out_r[:4]):
+            np.testing.assert_array_equal(x, y)
+        for key in ("detector_score", "detector_phi", "episode_return", "alarm_phi", "alarm_size"):
+            if key not in out_r[4]:  # no single env raised an alarm this step
+                assert np.isnan(out_n[4][key]).all(), key
+                continue
+            mask = out_r[4].get(f"_{key}", np.ones(n, dtype=bool))
+            np.testing.assert_array_equal(out_n[4][key][mask], out_r[4][key][mask])
+        done = out_n[2] | out_n[3]
+        if done.any() and not done.all():
+            ended_scored += int(np.count_nonzero(out_n[0][done, score_column] > 0.0))
+    assert ended_scored > 0
