@@ -260,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--invalid", type=float, default=0.05, help="fraction of steps with NaN/inf actions")
     parser.add_argument("--reset-rate", type=float, default=0.002, help="chance of a random reset per call")
     parser.add_argument("--targets", default=",".join(TARGETS), help=f"comma-separated subset of {TARGETS}")
-    parser.add_argument("--version", default="v0", help="environment version (v0, v1)")
+    parser.add_argument("--version", default="v0", help="environment version (v0, v1, v2)")
     parser.add_argument("--full-sections", action="store_true",
                         help="the version's own pipe sections (long episodes); default: 4 m sections and 8 s "
                              "episodes, so that episodes end (and autoreset runs) every few hundred steps")

@@ -362,7 +362,7 @@ def test_version_is_exposed():
 
 
 @pytest.mark.filterwarnings("ignore:.*out of date")
-@pytest.mark.parametrize("version", ["v0", "v1"])
+@pytest.mark.parametrize("version", ["v0", "v1", "v2"])
 def test_registered_ids_build_their_version(version):
     from leakgym.envs import ENV_IDS, build_config
 
@@ -376,9 +376,8 @@ def test_registered_ids_build_their_version(version):
     assert env.unwrapped.config == build_config(version=version)
 
 
-def test_v1_differs_from_v0_exactly_as_its_overlay_says():
-    """v1 = the v0 defaults + configs/env/v1.yaml: every key of the overlay takes its value
-    in v1, and no field outside the overlay differs."""
+def _overlay_differences(before: str, after: str):
+    """Fields in which ``after`` differs from ``before``, and the keys of ``after``'s overlay."""
     import dataclasses
     from pathlib import Path
 
@@ -386,15 +385,15 @@ def test_v1_differs_from_v0_exactly_as_its_overlay_says():
 
     from leakgym.envs import build_config
 
-    overlay = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs" / "env" / "v1.yaml").read_text())
-    v0, v1 = build_config(version="v0"), build_config(version="v1")
+    overlay = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs" / "env" / f"{after}.yaml").read_text())
+    old, new = build_config(version=before), build_config(version=after)
 
     def plain(value):
         return list(value) if isinstance(value, tuple) else value
 
     differing = set()
-    for section in dataclasses.fields(v0):
-        a, b = getattr(v0, section.name), getattr(v1, section.name)
+    for section in dataclasses.fields(old):
+        a, b = getattr(old, section.name), getattr(new, section.name)
         if not dataclasses.is_dataclass(a):
             continue
         for f in dataclasses.fields(a):
@@ -403,8 +402,21 @@ def test_v1_differs_from_v0_exactly_as_its_overlay_says():
     listed = {(section, key) for section, block in overlay.items() for key in block}
     assert differing <= listed
     for section, key in listed:
-        assert plain(getattr(getattr(v1, section), key)) == overlay[section][key], (section, key)
+        assert plain(getattr(getattr(new, section), key)) == overlay[section][key], (section, key)
+    return differing
+
+
+def test_v1_differs_from_v0_exactly_as_its_overlay_says():
+    """v1 = the v0 defaults + configs/env/v1.yaml: every key of the overlay takes its value
+    in v1, and no field outside the overlay differs."""
+    differing = _overlay_differences("v0", "v1")
     # The documented switches of v1 (docs/physics.md, "The v1 physical envelope"; the task changes).
     assert {("contact", "friction_model"), ("contact", "end_stop"), ("sensor", "hysteresis"),
             ("noise", "roughness_model"), ("reward", "miss_timing"), ("episode", "decision_period_s"),
             ("observation", "mode")} <= differing
+
+
+def test_v2_differs_from_v1_exactly_as_its_overlay_says():
+    """v2 = v1 + configs/env/v2.yaml, which only makes batches invariant (the physics and the
+    task stay v1's)."""
+    assert _overlay_differences("v1", "v2") == {("episode", "batch_invariant")}

@@ -1,4 +1,4 @@
-"""``leakgym/PipeInspection-v0`` / ``-v1``: the single Gymnasium environment, a thin shell over the core."""
+"""``leakgym/PipeInspection-v0`` / ``-v1`` / ``-v2``: the single Gymnasium environment, a thin shell over the core."""
 
 from __future__ import annotations
 
@@ -100,6 +100,14 @@ class PipeInspectionEnv(gym.Env):
     zones coarse) at the highest training rate; one-seed PPO returns vary by about +-0.7
     between runs, so the PPO column does not separate 0.02 s from 0.06 s.
     (100 tuning sections, seeds 6000-6099, matched filter; 2-core machine under load.)
+
+    ## Version 2 (``leakgym/PipeInspection-v2``, ``configs/env/v2.yaml``)
+
+    v2 is v1 with one setting changed; the physics, spaces and rewards are v1's:
+
+    | setting | v0, v1 | v2 | effect |
+    |---|---|---|---|
+    | ``episode.batch_invariant`` | false | true | a single env and sub-env ``i`` of any vector env play the same episodes bit for bit with the matched filter the env builds: a window scored alone gets the bits of a larger batch, and a robot whose episode ends within a decision keeps its last score in its final observation (v1 resets it to 0 while other robots of the batch run on) |
 
     ## Starting State
 
