@@ -13,15 +13,13 @@ from leakgym.validation import ConfigError
 from .checkpoint import CheckpointError
 
 
-def _next_run_dir(root: Path, algo: str) -> Path:
-    """rl-zoo3's ``<root>/<algo>/<env>_<k>`` with the next free ``k``."""
-    from .training import ENV_NAME
-
+def _next_run_dir(root: Path, algo: str, name: str) -> Path:
+    """rl-zoo3's ``<root>/<algo>/<env name>_<k>`` with the next free ``k``."""
     base = root / algo
     k = 1
-    while (base / f"{ENV_NAME}_{k}").exists():
+    while (base / f"{name}_{k}").exists():
         k += 1
-    return base / f"{ENV_NAME}_{k}"
+    return base / f"{name}_{k}"
 
 
 def policy_parser() -> argparse.ArgumentParser:
@@ -43,7 +41,8 @@ def policy_parser() -> argparse.ArgumentParser:
                         help="rl-zoo3-style YAML keyed by the env id (default: configs/policy/ppo.yaml, or "
                              "the checkpoint's config with --resume)")
     parser.add_argument("--out", default=None,
-                        help="run directory (default: runs/policy/<algo>/leakgym-PipeInspection-v0_<k>; "
+                        help="run directory (default: runs/policy/<algo>/<env name>_<k>, e.g. "
+                             "runs/policy/ppo/leakgym-PipeInspection-v1_1; "
                              "with --resume, the checkpoint's directory)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config key (dotted paths, YAML values); repeatable")
@@ -65,8 +64,8 @@ def policy_main(argv: list[str]) -> int:
         elif args.resume is not None:
             out = Path(args.resume).resolve().parent
         else:
-            algo = load_train_config(args.config, args.overrides).algo
-            out = _next_run_dir(Path("runs") / "policy", algo)
+            cfg = load_train_config(args.config, args.overrides)
+            out = _next_run_dir(Path("runs") / "policy", cfg.algo, cfg.env_name)
         print(f"run directory: {out}", flush=True)
         started = time.perf_counter()
         final = train_policy(args.config, out, overrides=args.overrides, seed=args.seed,
@@ -91,10 +90,10 @@ def evaluate_parser() -> argparse.ArgumentParser:
         prog=program_name("evaluate"),
         description="Run a trained speed policy and every baseline (constant speeds, the heuristic) on the "
                     "same held-out sections. Writes evaluation.json (return, recall, false alarms per km, "
-                    "phi MAE, effective speed, time per leak, each with a 95%% bootstrap interval, and the "
+                    "phi MAE, effective speed, time per leak, each with a 95% bootstrap interval, and the "
                     "Pareto-dominance verdict), pareto.png and example_episode.png, and prints a table.",
-        epilog="Example: python train.py evaluate --policy runs/policy/ppo/leakgym-PipeInspection-v0_1 "
-               "--episodes 100 --seed 1000",
+        epilog="Examples: python train.py evaluate --policy pretrained --episodes 200 --seed 20000 (the "
+               "README's held-out figures); python train.py evaluate --policy runs/policy --best",
     )
     parser.add_argument("--policy", required=True,
                         help="run directory, model zip, or 'pretrained' (the default policy shipped in the package)")
