@@ -152,9 +152,7 @@ class FilterBank:
     def matmul(self, a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``a @ b`` of a batch of rows ``a`` (n, K): :func:`.products.rows_matmul` with
         ``batch_invariant``, else NumPy's ``matmul``."""
-        if self.batch_invariant:
-            return rows_matmul(a, b, out)
-        return np.matmul(a, b) if out is None else np.matmul(a, b, out=out)
+        return rows_matmul(a, b, out) if self.batch_invariant else np.matmul(a, b, out=out)
 
     @property
     def window_samples(self) -> int:

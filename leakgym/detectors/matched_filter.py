@@ -141,7 +141,6 @@ class MatchedFilterDetector:
             raise ConfigError(f"{name}.batch_invariant must be true or false, got {batch_invariant!r}")
         if batch_invariant:
             self.bank = dataclasses.replace(self.bank, batch_invariant=True)
-        self.batch_invariant = batch_invariant
         self.threshold = float(math.log(1000.0 / (false_alarms_per_km * ref_step)))
         self.standstill_speed = 2.0 * params.contact.smoothing_speed
         self.refiner = None
@@ -149,6 +148,11 @@ class MatchedFilterDetector:
             from .ml_refine import MLRefiner
 
             self.refiner = MLRefiner(params, window_samples)
+
+    @property
+    def batch_invariant(self) -> bool:
+        """Whether windows are scored batch-invariantly (the bank's setting)."""
+        return self.bank.batch_invariant
 
     def __repr__(self) -> str:
         invariant = ", batch_invariant=True" if self.batch_invariant else ""

@@ -7,7 +7,7 @@ way (a matrix-vector kernel, summing in another order), so its last bit may diff
 single env and a sub-env of a vector env then drift apart, and so does a row that happens
 to be alone in its speed bin. :func:`rows_matmul` computes a one-row product as the first
 row of a two-row one, which costs next to nothing and gives the bits of any larger batch.
-``tests/test_matched_filter.py`` checks this against batches of every size.
+``tests/test_batch_invariance.py`` checks this on the detector's product shapes.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def rows_matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> 
         Written in place when given (as ``np.matmul(a, b, out=out)``).
     """
     if a.shape[0] != 1:
-        return np.matmul(a, b) if out is None else np.matmul(a, b, out=out)
+        return np.matmul(a, b, out=out)
     pair = np.matmul(np.concatenate((a, a)), b)
     if out is None:
         return pair[:1]
