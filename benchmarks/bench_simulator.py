@@ -18,6 +18,7 @@ import tracemalloc
 
 import numpy as np
 
+from leakgym.envs import ENV_VERSIONS
 from leakgym.physics import kernel
 from leakgym.physics.drum import drum_acceleration
 from leakgym.physics.model_params import NoiseParams, SensorParams, TimingParams
@@ -294,7 +295,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="short timings, smaller sizes")
     parser.add_argument("--only", choices=("substeps", "vector", "scaling", "ppo", "memory", "rollout"), nargs="+",
                         default=None, help="run only these measurements (in the order of the full run)")
-    parser.add_argument("--version", choices=("v0", "v1", "v2"), default="v1",
+    parser.add_argument("--version", choices=ENV_VERSIONS, default="v1",
                         help="environment version whose physics and task are measured (default v1)")
     args = parser.parse_args()
     global VERSION

@@ -62,18 +62,20 @@ def test_v2_matched_filter_scores_each_window_as_in_its_batch():
 
 def test_env_detector_passes_the_versions_batch_invariance():
     assert env_detector(None, build_config(version="v2")).batch_invariant
+    assert env_detector(None, build_config(version="v3")).batch_invariant
     assert not env_detector(None, build_config(version="v1")).batch_invariant
     assert not env_detector({"kind": "matched_filter", "batch_invariant": False},
                             build_config(version="v2")).batch_invariant
 
 
-def test_v2_vector_env_matches_single_envs_bit_for_bit_with_the_matched_filter():
-    """A native v2 vector env against a SyncVectorEnv of single v2 envs, one shared matched
+@pytest.mark.parametrize("version", ["v2", "v3"])
+def test_vector_env_matches_single_envs_bit_for_bit_with_the_matched_filter(version):
+    """A native v2 (and v3) vector env against a SyncVectorEnv of single v2 envs, one shared matched
     filter, random commands: every output equal, bit for bit. Episodes end within a decision
     (v2 decides every 3 control steps) while other robots run on, with a nonzero score in
     the final observation: the case v1 zeroes."""
     n, steps = 6, 500
-    kwargs = dict(version="v2", scenario=SCENARIO, episode={"max_time_s": 8.0})
+    kwargs = dict(version=version, scenario=SCENARIO, episode={"max_time_s": 8.0})
     native = PipeInspectionVectorEnv(n, **kwargs)
     detector = native.core.detector
     reference = SyncVectorEnv([lambda: PipeInspectionEnv(**kwargs, detector=detector) for _ in range(n)])

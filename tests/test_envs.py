@@ -362,7 +362,7 @@ def test_version_is_exposed():
 
 
 @pytest.mark.filterwarnings("ignore:.*out of date")
-@pytest.mark.parametrize("version", ["v0", "v1", "v2"])
+@pytest.mark.parametrize("version", ["v0", "v1", "v2", "v3"])
 def test_registered_ids_build_their_version(version):
     from leakgym.envs import ENV_IDS, build_config
 
@@ -420,3 +420,8 @@ def test_v2_differs_from_v1_exactly_as_its_overlay_says():
     """v2 = v1 + configs/env/v2.yaml, which only makes batches invariant (the physics and the
     task stay v1's)."""
     assert _overlay_differences("v1", "v2") == {("episode", "batch_invariant")}
+
+
+def test_v3_differs_from_v2_only_in_its_normal_generator():
+    """v3 = v2 + configs/env/v3.yaml: the ziggurat normals, nothing else."""
+    assert _overlay_differences("v2", "v3") == {("noise", "normal_generator")}

@@ -38,6 +38,10 @@ PINNED = {
     ("v1", 7, ()): "95dd99c10337f2eb",
     ("v0", 3, ()): "e5b23197aace886f",
     ("v1", 3, ()): "c5a9f51daf5d630f",
+    # v3 (ziggurat normals), pinned 2026-12-21 from its first kernel.
+    ("v3", 300, ()): "3ba03b5c5e23469e",
+    ("v3", 7, ()): "6f791d2615aa55b9",
+    ("v3", 3, ()): "bdbda5c116199255",
 }
 
 

@@ -196,8 +196,8 @@ SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario",
 # version, and each version's settings are a shipped overlay on the dataclass defaults
 # (which are v0's and never change), so old results stay reproducible. Each version after
 # v1 starts from the one before it: its file holds only what it changes.
-ENV_VERSIONS = ("v0", "v1", "v2")
-LATEST_VERSION = "v2"
+ENV_VERSIONS = ("v0", "v1", "v2", "v3")
+LATEST_VERSION = "v3"
 
 
 def version_overrides(version: str) -> dict[str, Any]:
@@ -219,7 +219,7 @@ def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfi
     mapping, then keyword section overrides, each merged key by key over the last.
 
     ``drum`` may be the string ``"paper"`` (the default calibration) or a mapping of
-    overrides to it. ``version`` is ``"v0"`` (the dataclass defaults), ``"v1"`` or ``"v2"``; the
+    overrides to it. ``version`` is ``"v0"`` (the dataclass defaults), ``"v1"``, ``"v2"`` or ``"v3"``; the
     registered ``leakgym/PipeInspection-vN`` passes its own.
     """
     if isinstance(config, InspectionConfig) and not sections:

@@ -1,4 +1,4 @@
-"""``leakgym/PipeInspection-v0`` / ``-v1`` / ``-v2``: the single Gymnasium environment, a thin shell over the core."""
+"""``leakgym/PipeInspection-v0`` to ``-v3``: the single Gymnasium environment, a thin shell over the core."""
 
 from __future__ import annotations
 
@@ -108,6 +108,14 @@ class PipeInspectionEnv(gym.Env):
     | setting | v0, v1 | v2 | effect |
     |---|---|---|---|
     | ``episode.batch_invariant`` | false | true | a single env and sub-env ``i`` of any vector env play the same episodes bit for bit with the matched filter the env builds: a window scored alone gets the bits of a larger batch, and a robot whose episode ends within a decision keeps its last score in its final observation (v1 resets it to 0 while other robots of the batch run on) |
+
+    ## Version 3 (``leakgym/PipeInspection-v3``, ``configs/env/v3.yaml``)
+
+    v3 is v2 with one setting changed; the physics, spaces, rewards and batch invariance are v2's:
+
+    | setting | v0-v2 | v3 | effect |
+    |---|---|---|---|
+    | ``noise.normal_generator`` | box_muller | ziggurat | the kernel's noise normals by the ziggurat method (``leakgym.physics.ziggurat``): the same distribution at about half the cost of Box-Muller, other bits |
 
     ## Starting State
 

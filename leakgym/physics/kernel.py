@@ -33,6 +33,7 @@ from .exact import quotients4
 from .feature_scan import candidate_range, feature_forces, feature_summary
 from .noise import (calibrated_fsr_reading_v1, counter_normals, fsr_calibration, fsr_reading, hysteresis_update,
                     roughness_intensity, spatial_ou_decay, stick_slip_intensity)
+from .ziggurat import counter_normals_ziggurat
 
 _jit = numba.njit(cache=True)
 # Helpers of the substep loop, inlined by numba: LLVM leaves calls with this many arguments
@@ -225,10 +226,18 @@ def _read_sensor(y, drift, white, hyst, previous, model, vp, slope):
 N_ROUGH, N_STICK, N_DRIFT, N_WHITE = 0, 2, 4, 6
 
 
+@_inline
+def _pair(key, c, stream, ziggurat):
+    if ziggurat:
+        return counter_normals_ziggurat(key, c, stream)
+    return counter_normals(key, c, stream)
+
+
 @_jit
 def _call_normals(key, counter, n_samples, model):
     """The normals of every noise stream the model uses, for samples ``counter ..
-    counter + n_samples - 1`` (columns ``N_*``; unused streams are left unset).
+    counter + n_samples - 1`` (columns ``N_*``; unused streams are left unset), by
+    Box-Muller or, in v3, by the ziggurat method (``model[M_ZIGGURAT]``).
 
     They depend on the key and counter only, so one loop draws them all before the
     dynamics: its iterations are independent, and the CPU overlaps their libm calls
@@ -236,16 +245,17 @@ def _call_normals(key, counter, n_samples, model):
     normals = np.empty((n_samples, 8))
     rough, stick = model[mp.M_ROUGH_STD] > 0.0, model[mp.M_STICK_STD] > 0.0
     drift, white = model[mp.M_DRIFT_STEP] > 0.0, model[mp.M_WHITE_STD] > 0.0
+    zig = model[mp.M_ZIGGURAT] > 0.0
     for j in range(n_samples):
         c = np.uint64(counter + j)
         if rough:
-            normals[j, N_ROUGH], normals[j, N_ROUGH + 1] = counter_normals(key, c, _STREAM_ROUGH)
+            normals[j, N_ROUGH], normals[j, N_ROUGH + 1] = _pair(key, c, _STREAM_ROUGH, zig)
         if stick:
-            normals[j, N_STICK], normals[j, N_STICK + 1] = counter_normals(key, c, _STREAM_STICK)
+            normals[j, N_STICK], normals[j, N_STICK + 1] = _pair(key, c, _STREAM_STICK, zig)
         if drift:
-            normals[j, N_DRIFT], normals[j, N_DRIFT + 1] = counter_normals(key, c, _STREAM_DRIFT)
+            normals[j, N_DRIFT], normals[j, N_DRIFT + 1] = _pair(key, c, _STREAM_DRIFT, zig)
         if white:
-            normals[j, N_WHITE], normals[j, N_WHITE + 1] = counter_normals(key, c, _STREAM_WHITE)
+            normals[j, N_WHITE], normals[j, N_WHITE + 1] = _pair(key, c, _STREAM_WHITE, zig)
     return normals
 
 

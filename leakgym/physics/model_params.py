@@ -82,6 +82,7 @@ class RobotParams:
 FRICTION_MODELS = ("tanh", "dahl")
 SEAL_MODELS = ("speed", "dwell")
 ROUGHNESS_MODELS = ("temporal", "spatial")
+NORMAL_GENERATORS = ("box_muller", "ziggurat")
 # Per-section physics (drawn per scenario, one row per robot in the kernel): Coulomb
 # coefficient, factor on the seal time constant, and the two sensors' extra gain factors.
 SECTION_FIELDS = ("friction_coefficient", "seal_time_factor", "sensor1_gain", "sensor2_gain")
@@ -225,6 +226,11 @@ class NoiseParams:
         ``v_c = stick_slip_speed`` and zero at rest.
     stick_slip_torque_std, stick_slip_speed : float
         Peak std (N m) and the speed of the peak (m/s).
+    normal_generator : {"box_muller", "ziggurat"}
+        How the kernel turns its counter hashes into standard normals: ``"box_muller"``
+        (v0-v2, :func:`~leakgym.physics.noise.counter_normals`) or ``"ziggurat"`` (v3,
+        :func:`~leakgym.physics.ziggurat.counter_normals_ziggurat`, the same distribution
+        at about half the cost). Different bits, so a different version.
     """
 
     sensor_white: bool = True
@@ -244,6 +250,7 @@ class NoiseParams:
     stick_slip: bool = False
     stick_slip_torque_std: float = checked(5.0e-4, NONNEGATIVE)
     stick_slip_speed: float = checked(0.05, POSITIVE)
+    normal_generator: str = checked("box_muller", one_of(NORMAL_GENERATORS))
 
     def __post_init__(self) -> None:
         validate(self)
@@ -344,6 +351,7 @@ MODEL_FIELDS = (
     "stick_std", "stick_speed",
     "hyst", "hyst_scale", "hyst_floor", "nonlinear", "fsr_half", "fsr_exp",
     "springs",  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum
+    "ziggurat",  # v3: normals by the ziggurat method instead of Box-Muller
 )
 MODEL_WIDTHS = {"springs": 4 * MAX_ENVELOPE_SPRINGS}
 globals().update(column_indices("M", MODEL_FIELDS, MODEL_WIDTHS))  # M_SUBSTEP = 0, ..., M_SIZE
@@ -409,6 +417,7 @@ def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
     values["nonlinear"] = 1.0 if (sensor.nonlinear and sensor.fsr_effects) else 0.0
     values["fsr_half"] = sensor.fsr_half_force
     values["fsr_exp"] = sensor.fsr_exponent
+    values["ziggurat"] = 1.0 if noise.normal_generator == "ziggurat" else 0.0
     if contact.compression_only_springs:
         if drum is None:
             raise ConfigError("ContactParams.compression_only_springs needs the drum's spring layout "
