@@ -350,8 +350,8 @@ MODEL_FIELDS = (
     "rough_spatial", "rough_length", "sample_period",
     "stick_std", "stick_speed",
     "hyst", "hyst_scale", "hyst_floor", "nonlinear", "fsr_half", "fsr_exp",
-    "springs",  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum
     "ziggurat",  # v3: normals by the ziggurat method instead of Box-Muller
+    "springs",  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum (last)
 )
 MODEL_WIDTHS = {"springs": 4 * MAX_ENVELOPE_SPRINGS}
 globals().update(column_indices("M", MODEL_FIELDS, MODEL_WIDTHS))  # M_SUBSTEP = 0, ..., M_SIZE
