@@ -43,12 +43,15 @@ VARIANTS = {
 }
 
 
+VERSION = "v1"  # --version: the model the variants change (v1's physics: v1, v2 or v3)
+
+
 def variant_params(name: str) -> SimulatorParams:
     if name == "v0 full model":
         return build_config(version="v0").simulator
     if name == "bare drum":
         return BARE
-    return build_config(version="v1", **VARIANTS[name]).simulator
+    return build_config(version=VERSION, **VARIANTS[name]).simulator
 
 
 def rate(sim: BatchSimulator, seconds: float) -> float:
@@ -72,8 +75,12 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=0.4, help="time per measurement")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--version", choices=("v1", "v2", "v3"), default="v1",
+                        help="the model the variants change (v3: the ziggurat normals)")
     parser.add_argument("--variants", nargs="+", default=None, help="substrings of the variant names to run")
     args = parser.parse_args()
+    global VERSION
+    VERSION = args.version
     import numba
 
     numba.set_num_threads(args.threads)
@@ -84,7 +91,7 @@ def main() -> None:
         for name in names:
             best[name] = max(best[name], rate(sims[name], args.seconds))
     load = os.getloadavg()
-    print(f"# kernel cost per v1 effect: N={args.n}, {args.threads} thread(s), best of {args.rounds}; "
+    print(f"# kernel cost per v1 effect over {VERSION}: N={args.n}, {args.threads} thread(s), best of {args.rounds}; "
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     print("| model | M drum substeps/s | ns per substep |")
     print("|---|---:|---:|")

@@ -51,6 +51,10 @@ def _rounds(measure: dict, rounds: int) -> dict:
     return rates
 
 
+def _rate(x: float) -> str:
+    return f"{x / 1e6:.2f} M" if x >= 1e6 else f"{x / 1e3:.1f} k"
+
+
 def _print(title: str, unit: str, rates: dict, base: str) -> None:
     print(f"\n## {title} (load average {os.getloadavg()[0]:.2f})")
     print(f"| | median {unit} | best {unit} | median / {base} |")
@@ -58,7 +62,7 @@ def _print(title: str, unit: str, rates: dict, base: str) -> None:
     ref = float(np.median(rates[base]))
     for name, values in rates.items():
         med = float(np.median(values))
-        print(f"| {name} | {med:,.3g} | {max(values):,.3g} | {med / ref:.2f}x |")
+        print(f"| {name} | {_rate(med)} | {_rate(max(values))} | {med / ref:.2f}x |")
 
 
 def bench_normals(rounds: int, count: int) -> None:
