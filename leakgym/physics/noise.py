@@ -35,12 +35,18 @@ def splitmix64(x):
 
 
 @register_jitable
+def counter_base(key, counter, stream):
+    """The hash of ``(key, counter, stream)`` (uint64) that seeds a pair of normals."""
+    return splitmix64(key ^ splitmix64(counter * np.uint64(8) + stream))
+
+
+@register_jitable
 def counter_normals(key, counter, stream):
     """Two independent standard normals for ``(key, counter, stream)`` (Box-Muller).
 
     ``key``, ``counter`` and ``stream`` are uint64. Uniforms are 53-bit, in (0, 1].
     """
-    base = splitmix64(key ^ splitmix64(counter * np.uint64(8) + stream))
+    base = counter_base(key, counter, stream)
     u1 = (np.float64(splitmix64(base) >> _S11) + 1.0) * _INV_2_53
     u2 = np.float64(splitmix64(base + _GOLDEN) >> _S11) * _INV_2_53
     radius = np.sqrt(-2.0 * np.log(u1))

@@ -24,7 +24,7 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from .noise import _GOLDEN, _INV_2_53, _S11, splitmix64
+from .noise import _GOLDEN, _INV_2_53, _S11, counter_base, splitmix64
 
 LAYERS = 256
 _MANTISSA = float(2 ** 52)
@@ -85,7 +85,7 @@ def ziggurat_tables(layers: int = LAYERS):
 ZIGGURAT_R, _K, _W, _F = ziggurat_tables()
 _INV_R = 1.0 / ZIGGURAT_R
 _LOW8, _MASK52 = np.uint64(0xFF), np.uint64(0x000FFFFFFFFFFFFF)
-_S1, _S8, _S9 = np.uint64(1), np.uint64(8), np.uint64(9)
+_S1, _S8 = np.uint64(1), np.uint64(8)
 _TWO_GOLDEN = np.uint64((2 * int(_GOLDEN)) % 2 ** 64)
 
 
@@ -148,5 +148,5 @@ def ziggurat_normal(state):
 def counter_normals_ziggurat(key, counter, stream):
     """Two independent standard normals for ``(key, counter, stream)`` (uint64), by the
     ziggurat method; the same hash as :func:`~leakgym.physics.noise.counter_normals`."""
-    base = splitmix64(key ^ splitmix64(counter * np.uint64(8) + stream))
+    base = counter_base(key, counter, stream)
     return ziggurat_normal(base), ziggurat_normal(base + _GOLDEN)
