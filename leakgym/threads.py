@@ -5,41 +5,100 @@ own threads, which then spin-wait and fight the compiled kernel's threads for th
 (measured: about 1.7x slower env steps at N = 1024 on 2 cores). Users should not have to set
 ``OPENBLAS_NUM_THREADS=1`` for that, so the hot path limits BLAS to one thread around its own
 calls and restores the caller's setting afterwards.
+
+One thread is also what makes a product's rows independent of the batch (a threaded GEMM
+splits the rows among threads, and where the split falls changes a row's kernel), so the
+batch-invariant products (:mod:`leakgym.detectors.products`) always run inside the limit.
+The limit nests: an inner block inside an outer one costs a lock and a counter, not another
+switch.
 """
 
 from __future__ import annotations
 
 import contextlib
 import functools
-from typing import Iterator
+import threading
 
-# Below this batch size OpenBLAS does not thread a GEMM anyway, and the ~25 us of switching
+# Below this batch size OpenBLAS does not thread most of the detector's GEMMs, and a switch
 # would be a visible share of a small step.
 MIN_ROWS = 64
 
+_lock = threading.Lock()
+_holders = 0
+_saved: list = []
+
 
 @functools.lru_cache(maxsize=1)
-def _blas_pools():
+def _blas_controllers() -> tuple:
+    """``(get, set)`` thread-count functions of each BLAS library in the process: the
+    libraries' own symbols where threadpoolctl exposes them (a call costs well under a
+    microsecond), else threadpoolctl's methods."""
     from threadpoolctl import ThreadpoolController
 
-    return ThreadpoolController().select(user_api="blas")
+    pairs = []
+    for controller in ThreadpoolController().select(user_api="blas").lib_controllers:
+        symbol = getattr(controller, "_get_symbol", None)
+        get = symbol("openblas_get_num_threads") if symbol and controller.internal_api == "openblas" else None
+        put = symbol("openblas_set_num_threads") if symbol and controller.internal_api == "openblas" else None
+        if get is None or put is None:
+            get, put = controller.get_num_threads, controller.set_num_threads
+        pairs.append((get, put))
+    return tuple(pairs)
 
 
-@contextlib.contextmanager
-def single_threaded_blas(rows: int = MIN_ROWS) -> Iterator[None]:
-    """Run the block with BLAS limited to one thread when ``rows >= MIN_ROWS``.
+def _acquire() -> None:
+    global _holders, _saved
+    with _lock:
+        if _holders == 0:
+            _saved = []
+            for get, put in _blas_controllers():
+                threads = get()
+                _saved.append(threads)
+                if threads != 1:
+                    put(1)
+        _holders += 1
+
+
+def _release() -> None:
+    global _holders
+    with _lock:
+        _holders -= 1
+        if _holders == 0:
+            for (_, put), threads in zip(_blas_controllers(), _saved):
+                if threads is not None and threads != 1:
+                    put(threads)
+
+
+class _OneThread:
+    """The limit as a plain context manager (a generator-based one costs more than the switch)."""
+
+    __slots__ = ()
+
+    def __enter__(self) -> None:
+        _acquire()
+
+    def __exit__(self, *exc) -> None:
+        _release()
+
+
+_ONE_THREAD = _OneThread()
+_NO_LIMIT = contextlib.nullcontext()
+
+
+def single_threaded_blas(rows: int = MIN_ROWS, always: bool = False):
+    """A context manager that runs its block with BLAS limited to one thread when
+    ``rows >= MIN_ROWS`` or ``always``, and restores the caller's setting after it.
 
     Parameters
     ----------
     rows : int
         The batch size of the work inside; small batches skip the switch.
+    always : bool
+        Limit whatever the batch size (the batch-invariant products need it).
     """
-    if rows < MIN_ROWS:
-        yield
-        return
-    pools = _blas_pools()
-    if not pools.lib_controllers:
-        yield
-        return
-    with pools.limit(limits=1):
-        yield
+    return _ONE_THREAD if always or rows >= MIN_ROWS else _NO_LIMIT
+
+
+def blas_threads() -> list:
+    """The thread count of each BLAS library in the process (``None`` where unknown)."""
+    return [get() for get, _ in _blas_controllers()]

@@ -21,16 +21,45 @@ SCENARIO = {"section_length": 3.0, "joint_spacing": 1.5, "start_margin": 0.4, "m
 
 
 @pytest.mark.parametrize("shape", [(256, 48), (256, 128), (256, 768), (256, 512)])
-def test_rows_matmul_gives_a_row_the_bits_of_every_batch(shape):
-    """The detector's product shapes (band and wide gains, the censored fit's templates)."""
+@pytest.mark.parametrize("blas_threads", [1, 2])
+def test_rows_matmul_gives_a_row_the_bits_of_every_batch(shape, blas_threads):
+    """The detector's product shapes (band and wide gains, the censored fit's templates), at
+    every remainder modulo the row tile and with BLAS threads on (the suite runs with one;
+    rows_matmul must take one itself). Fails on a Haswell-family CPU without the padding."""
+    from threadpoolctl import threadpool_limits
+
     rng = np.random.default_rng(0)
-    a, b = rng.normal(size=(40, shape[0])), rng.normal(size=shape)
-    whole = rows_matmul(a, b)
-    for start, n in [(0, 1), (7, 1), (3, 2), (5, 3), (0, 9), (11, 29)]:
-        np.testing.assert_array_equal(rows_matmul(a[start:start + n], b), whole[start:start + n])
-    out = np.empty((1, shape[1]))
-    assert rows_matmul(a[4:5], b, out=out) is out
-    np.testing.assert_array_equal(out, whole[4:5])
+    a, b = rng.normal(size=(300, shape[0])), rng.normal(size=shape)
+    with threadpool_limits(limits=blas_threads, user_api="blas"):
+        whole = rows_matmul(a, b)
+        for start, n in [(0, 1), (7, 1), (3, 2), (5, 3), (1, 5), (2, 6), (4, 7), (0, 9), (11, 29), (13, 55),
+                         (3, 61), (1, 130), (6, 257)]:
+            np.testing.assert_array_equal(rows_matmul(a[start:start + n], b), whole[start:start + n])
+        out = np.empty((1, shape[1]))
+        assert rows_matmul(a[4:5], b, out=out) is out
+        np.testing.assert_array_equal(out, whole[4:5])
+    np.testing.assert_allclose(whole, a @ b, rtol=1e-12, atol=1e-12)
+    assert rows_matmul(a[:0], b).shape == (0, shape[1])
+
+
+def test_the_blas_limit_nests_and_restores_the_callers_threads():
+    from threadpoolctl import threadpool_limits
+
+    from leakgym.threads import blas_threads, single_threaded_blas
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert set(blas_threads()) == {2}
+        with single_threaded_blas(always=True):
+            with single_threaded_blas(1000):
+                assert set(blas_threads()) == {1}
+            assert set(blas_threads()) == {1}  # the inner exit leaves the outer limit on
+        assert set(blas_threads()) == {2}
+        with single_threaded_blas(3):  # small batches skip the switch
+            assert set(blas_threads()) == {2}
+        with pytest.raises(RuntimeError):
+            with single_threaded_blas(1000):
+                raise RuntimeError
+        assert set(blas_threads()) == {2}
 
 
 def test_v2_matched_filter_scores_each_window_as_in_its_batch():

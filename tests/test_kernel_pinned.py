@@ -45,11 +45,29 @@ PINNED = {
 }
 
 
-# Where they were pinned: libm's results (chosen per CPU by glibc) and LLVM's code for the
-# host CPU may differ in the last bit elsewhere, which is not a change of the kernel.
-# The same digests were verified on each of these platforms (2026-12-21: znver4 as well).
-PINNED_ON = tuple({"cpu": cpu, "machine": "x86_64", "libc": "glibc 2.36", "numba": "0.68.1"}
-                  for cpu in ("rocketlake", "znver4"))
+# Where they were pinned: libm's results (chosen per CPU by glibc), NumPy's SIMD loops (its
+# AVX-512 transcendental kernels round some values differently from the AVX2 and scalar
+# ones) and LLVM's code for the host CPU may differ in the last bit elsewhere, which is not
+# a change of the kernel. So each platform class has its own digests, every one of them
+# computed from the same kernel.
+_AVX512 = tuple({"cpu": cpu, "machine": "x86_64", "libc": "glibc 2.36", "numba": "0.68.1"}
+                for cpu in ("rocketlake", "znver4"))  # verified on both (znver4 on 2026-12-21)
+# AMD Zen 2 (no AVX-512), pinned 2026-12-22 from main at d842053, the kernel of the digests above.
+_ZEN2 = ({"cpu": "znver2", "machine": "x86_64", "libc": "glibc 2.36", "numba": "0.68.1"},)
+PINNED_ZEN2 = {
+    ("v0", 300, ()): "a9869b3a88c65a73",
+    ("v1", 300, ()): "083df85dde9dc591",
+    ("v1", 300, ("large",)): "fac5347c1994cca7",
+    ("v0", 7, ()): "764154d8e73fe466",
+    ("v1", 7, ()): "6d9e521411c1bc3a",
+    ("v0", 3, ()): "e5b23197aace886f",
+    ("v1", 3, ()): "7f6732d20be3782f",
+    ("v3", 300, ()): "77d7861a29c053de",
+    ("v3", 7, ()): "ca26c4f49d919144",
+    ("v3", 3, ()): "16e7f33a795f0f1e",
+}
+PINNED_ON = tuple((platform_, PINNED) for platform_ in _AVX512) + tuple((p, PINNED_ZEN2) for p in _ZEN2)
+assert set(PINNED_ZEN2) == set(PINNED)
 
 
 def this_platform() -> dict[str, str]:
@@ -63,12 +81,13 @@ def this_platform() -> dict[str, str]:
 @pytest.mark.parametrize("case", list(PINNED))
 def test_kernel_outputs_are_the_reference_bits(case):
     here = this_platform()
-    if here not in PINNED_ON:
-        pytest.skip(f"digests pinned on {PINNED_ON}, this is {here}: "
+    digests = next((d for p, d in PINNED_ON if p == here), None)
+    if digests is None:
+        pytest.skip(f"digests pinned on {[p for p, _ in PINNED_ON]}, this is {here}: "
                     "`python tests/test_kernel_pinned.py` prints this platform's")
     version, n, flags = case
     extra = LARGE_LEAKS if "large" in flags else {}
-    assert outputs_digest(version, n, 40, **extra) == PINNED[case]
+    assert outputs_digest(version, n, 40, **extra) == digests[case]
 
 
 if __name__ == "__main__":  # print the digests of the leakgym on the path (to pin them)

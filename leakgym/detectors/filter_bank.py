@@ -127,7 +127,7 @@ class FilterBank:
         ``ell_ref = v_max S T_s``, m.
     batch_invariant : bool
         Every window's products have the bits they have in any batch (:meth:`matmul`); the
-        default keeps the bits of v0/v1, in which a one-row product rounds differently.
+        default keeps the bits of v0/v1, in which a row's bits can depend on its batch.
     """
 
     edges: np.ndarray

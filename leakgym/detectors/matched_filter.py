@@ -232,7 +232,8 @@ class MatchedFilterDetector:
         -------
         DetectorOutput
         """
-        with single_threaded_blas(len(forces)):
+        # The batch-invariant products need one BLAS thread at any batch size (``products``).
+        with single_threaded_blas(len(forces), always=self.batch_invariant):
             out = self.analyse(forces, speed, pressure)
         phi = out["phi"]
         phi = np.where(phi >= 2.0 * np.pi, 0.0, phi)

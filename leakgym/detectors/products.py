@@ -1,18 +1,34 @@
 """Matrix products whose rows do not depend on the batch they are computed in.
 
 A detector scores a batch of windows with one matrix product per speed bin, and a single
-env scores a batch of one. OpenBLAS (through NumPy's ``matmul``) gives every row of an
-(n, K) @ (K, M) product the same bits for any n >= 2, but a one-row product goes another
-way (a matrix-vector kernel, summing in another order), so its last bit may differ. The
-single env and a sub-env of a vector env then drift apart, and so does a row that happens
-to be alone in its speed bin. :func:`rows_matmul` computes a one-row product as the first
-row of a two-row one, which costs next to nothing and gives the bits of any larger batch.
-``tests/test_batch_invariance.py`` checks this on the detector's product shapes.
+env scores a batch of one. The bits of a row of an (n, K) @ (K, M) product from OpenBLAS
+(through NumPy's ``matmul``) can depend on n, for two reasons:
+
+- **Edge rows.** The GEMM kernel computes rows in tiles of its M-unroll; rows left over
+  at the end go through narrower kernels (and a one-row product through a matrix-vector
+  kernel) that sum in another order. The AVX-512 kernels (SkylakeX, Zen 4) give every
+  row the same bits for any n >= 2; the Haswell-family kernels, which AMD Zen 1-3 and
+  Intel CPUs without AVX-512 use, tile rows by 4 and give the leftover ones other bits
+  (measured on Zen 2: 416 of 848 batches of n = 1 to 2048 rows at four offsets differ
+  from the same rows inside a larger batch; 0 with the batch padded to a multiple of 4).
+- **Threads.** A threaded GEMM splits the rows among its threads, and a split that is not
+  a multiple of the tile leaves edge rows in the middle of the batch.
+
+:func:`rows_matmul` therefore computes the whole tiles of a batch as they are, pads the
+last 1-3 rows to one tile of ``ROW_BLOCK`` rows, and runs with BLAS on one thread. A row
+then gets the bits it has in any batch. ``tests/test_batch_invariance.py`` checks this on
+the detector's product shapes, on whatever CPU runs the tests.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from ..threads import single_threaded_blas
+
+# The row tile of OpenBLAS's Haswell-family dgemm kernel (DGEMM_DEFAULT_UNROLL_M = 4); a
+# multiple of it is whole tiles for the AVX-512 kernels' edge handling too.
+ROW_BLOCK = 4
 
 
 def rows_matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -25,13 +41,18 @@ def rows_matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> 
     out : (n, M) float64, optional
         Written in place when given (as ``np.matmul(a, b, out=out)``).
     """
-    if a.shape[0] != 1:
-        return np.matmul(a, b, out=out)
-    pair = np.matmul(np.concatenate((a, a)), b)
+    n = a.shape[0]
     if out is None:
-        return pair[:1]
-    out[...] = pair[:1]
+        out = np.empty((n, b.shape[1]), dtype=np.result_type(a, b))
+    whole = n - n % ROW_BLOCK
+    with single_threaded_blas(always=True):
+        if whole:
+            np.matmul(a[:whole], b, out=out[:whole])
+        if whole < n:
+            tile = np.zeros((ROW_BLOCK, a.shape[1]), dtype=a.dtype)
+            tile[: n - whole] = a[whole:]
+            out[whole:] = np.matmul(tile, b)[: n - whole]
     return out
 
 
-__all__ = ["rows_matmul"]
+__all__ = ["ROW_BLOCK", "rows_matmul"]

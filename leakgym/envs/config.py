@@ -139,8 +139,8 @@ class EpisodeParams:
         Each robot's results do not depend on the other robots of its batch, bit for bit
         (v2), so a single env and a sub-env of any vector env play the same episodes with
         the matched filter the env builds. Two things differ from v0/v1, which keep
-        ``False``: the matched filter computes a one-row product as in a larger batch
-        (:func:`leakgym.detectors.products.rows_matmul`), and a robot whose episode ends
+        ``False``: the matched filter computes each row of its products as in any other
+        batch (:func:`leakgym.detectors.products.rows_matmul`), and a robot whose episode ends
         within a decision keeps its last detector score for the final observation (with
         ``False`` the later control steps of the decision reset it to 0 whenever other
         robots are still running).
