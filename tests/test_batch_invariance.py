@@ -97,15 +97,45 @@ def test_env_detector_passes_the_versions_batch_invariance():
                             build_config(version="v2")).batch_invariant
 
 
-@pytest.mark.parametrize("version", ["v2", "v3"])
-def test_vector_env_matches_single_envs_bit_for_bit_with_the_matched_filter(version):
-    """A native v2 (and v3) vector env against a SyncVectorEnv of single v2 envs, one shared matched
-    filter, random commands: every output equal, bit for bit. Episodes end within a decision
+def test_leaknet_scores_each_window_as_in_its_batch_in_a_batch_invariant_env():
+    """The shipped LeakNet in a v3 env (built batch-invariant from the version): every output
+    of windows scored alone or in small batches equals the whole batch's, bit for bit; and
+    its values are the plain model's up to float32 rounding."""
+    n = 64
+    env = PipeInspectionVectorEnv(n, version="v3", detector="pretrained")
+    detector = env.core.detector
+    assert detector.batch_invariant and detector.mf_inputs.detector.batch_invariant
+    env.reset(seed=0)
+    core, rng = env.core, np.random.default_rng(1)
+    window = core.det_window
+    plain = env_detector("pretrained", build_config(version="v1"))
+    assert not plain.batch_invariant
+    for step in range(24):
+        env.step(rng.uniform(0.1, 1.0, (n, 1)).astype(np.float32))
+        if step % 8 != 7:
+            continue
+        forces, speed, pressure = core.state.forces[:, -window:], core.state.speeds[:, -window:], core.sim.pressure
+        whole = detector.predict(forces, speed, pressure)
+        for start, count in [(i, 1) for i in range(0, n, 5)] + [(3, 5), (17, 33)]:
+            part = detector.predict(forces[start:start + count], speed[start:start + count],
+                                    pressure[start:start + count])
+            for name, value in part.items():
+                assert np.array_equal(value, whole[name][start:start + count], equal_nan=True), (step, start, name)
+        reference = plain.predict(forces, speed, pressure)
+        for name in ("score", "phi_concentration", "fz", "diameter"):
+            np.testing.assert_allclose(whole[name], reference[name], rtol=1e-4, atol=1e-5, err_msg=name)
+
+
+@pytest.mark.parametrize("version,detector", [("v2", None), ("v3", None), ("v3", "pretrained")])
+def test_vector_env_matches_single_envs_bit_for_bit(version, detector):
+    """A native v2 (and v3) vector env against a SyncVectorEnv of single envs of the version, one
+    shared detector (the matched filter, and on v3 the shipped LeakNet too), random commands:
+    every output equal, bit for bit. Episodes end within a decision
     (v2 decides every 3 control steps) while other robots run on, with a nonzero score in
     the final observation: the case v1 zeroes."""
-    n, steps = 6, 500
+    n, steps = 6, 500 if detector is None else 300
     kwargs = dict(version=version, scenario=SCENARIO, episode={"max_time_s": 8.0})
-    native = PipeInspectionVectorEnv(n, **kwargs)
+    native = PipeInspectionVectorEnv(n, **kwargs, detector=detector)
     detector = native.core.detector
     reference = SyncVectorEnv([lambda: PipeInspectionEnv(**kwargs, detector=detector) for _ in range(n)])
     obs_n, _ = native.reset(seed=11)

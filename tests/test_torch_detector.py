@@ -202,3 +202,31 @@ def test_windows_touching_a_standstill_score_zero(checkpoint, tmp_path):
     assert np.all(b["score"][:3] == 0.0) and np.all(a["score"][:3] > 0.0)
     np.testing.assert_array_equal(a["score"][3:], b["score"][3:])
     np.testing.assert_array_equal(a["phi"], b["phi"])
+
+
+def test_batch_invariant_scoring_gives_each_window_its_bits_in_any_batch(checkpoint):
+    """A small checkpoint (no matched-filter inputs): batch-invariant scoring equals itself on
+    every sub-batch, bit for bit, equals plain scoring up to float32 rounding, and leaves the
+    detector's own model untouched (the scoring twin is a copy)."""
+    from torch import nn
+
+    from leakgym.learned.invariance import AlignedLinear
+
+    plain = TorchDetector.from_checkpoint(checkpoint)
+    invariant = TorchDetector.from_checkpoint(checkpoint, batch_invariant=True, batch_size=100)
+    assert invariant.batch_size == 96  # a whole number of 16-row blocks
+    assert not any(isinstance(m, AlignedLinear) for m in invariant.model.modules())
+    assert any(isinstance(m, AlignedLinear) for m in invariant._scoring_model.modules())
+    assert all(m.in_features % 16 == 0 for m in invariant._scoring_model.modules() if isinstance(m, nn.Linear))
+    forces, speed, pressure = random_windows(230, seed=4)
+    whole = invariant.predict(forces, speed, pressure)
+    for start, n in [(0, 1), (5, 1), (3, 2), (7, 15), (9, 17), (100, 130)]:
+        part = invariant.predict(forces[start:start + n], speed[start:start + n], pressure[start:start + n])
+        for key, value in part.items():
+            assert np.array_equal(value, whole[key][start:start + n]), (start, n, key)
+    reference = plain.predict(forces, speed, pressure)
+    for key in ("score", "phi_concentration", "fz", "diameter", "lag"):
+        np.testing.assert_allclose(whole[key], reference[key], rtol=1e-4, atol=1e-6, err_msg=key)
+    assert invariant.predict(forces[:0], speed[:0], pressure[:0])["score"].shape == (0,)
+    with pytest.raises(ConfigError, match="batch_invariant"):
+        TorchDetector.from_checkpoint(checkpoint, batch_invariant="yes")

@@ -50,8 +50,9 @@ def make_detector(spec: Any, params: SimulatorParams, *, batch_invariant: bool =
     params : SimulatorParams
         The simulation the detector will see (sensor rate, drum, noise).
     batch_invariant : bool
-        The environment's ``episode.batch_invariant``: a matched filter built from a spec
-        gets it unless the spec sets it. Other detectors are built as they are.
+        The environment's ``episode.batch_invariant``: a matched filter or a LeakNet
+        checkpoint built from a spec gets it unless the spec sets it. The input
+        reconstructor is built as it is.
     """
     spec = detector_spec(spec)
     if isinstance(spec, Mapping):
@@ -67,6 +68,7 @@ def make_detector(spec: Any, params: SimulatorParams, *, batch_invariant: bool =
         if "checkpoint" in options:
             from ..learned import TorchDetector  # late: it imports torch
 
+            options.setdefault("batch_invariant", batch_invariant)
             return TorchDetector.from_checkpoint(options.pop("checkpoint"), params=params, **options)
         kind = options.pop("kind", "matched_filter")
         if kind == "matched_filter":

@@ -20,6 +20,7 @@ from ..detectors.protocol import DetectorOutput
 from ..validation import ConfigError, require_finite, require_int, require_nonnegative, require_positive
 from .calibration import interval_half_width
 from .checkpoint import CheckpointError, load_model
+from .invariance import ROW_BLOCK, pad_rows, row_invariant_model
 from .mf_inputs import MatchedFilterInputs
 from .model import LeakNet, run_model
 
@@ -65,6 +66,11 @@ class TorchDetector:
     refine_threshold : float, optional
         Score from which windows are refitted (default: ``threshold``). Each refit costs about
         a millisecond, so a low level slows scoring wherever many windows reach it.
+    batch_invariant : bool
+        Give each window the bits it has in any batch (:mod:`.invariance`: padded batches,
+        aligned ``Linear`` inputs, and batch-invariant matched-filter inputs), as the
+        environments of ``episode.batch_invariant`` (v2 and later) need; the values are the
+        same up to rounding. Default False: the bits of earlier versions.
 
     Attributes
     ----------
@@ -76,7 +82,11 @@ class TorchDetector:
                  batch_size: int = 2048, info: dict[str, Any] | None = None,
                  phi_concentration_scale: float = 1.0, standstill_speed: float = 0.0,
                  mf_inputs: MatchedFilterInputs | None = None, refiner: MLRefiner | None = None,
-                 refine_threshold: float | None = None, phi_concentration_power: float = 1.0) -> None:
+                 refine_threshold: float | None = None, phi_concentration_power: float = 1.0,
+                 batch_invariant: bool = False) -> None:
+        if not isinstance(batch_invariant, bool):
+            raise ConfigError(f"TorchDetector.batch_invariant must be true or false, got {batch_invariant!r}")
+        self.batch_invariant = batch_invariant
         self.threshold = require_finite("TorchDetector.threshold", threshold)
         self.phi_concentration_scale = require_positive("TorchDetector.phi_concentration_scale",
                                                         phi_concentration_scale)
@@ -91,8 +101,15 @@ class TorchDetector:
         except (RuntimeError, TypeError) as exc:
             raise ConfigError(f"TorchDetector.device={device!r} is not a torch device: {exc}") from None
         self.model = model.to(self.device).eval()
+        # The network that scores: the model itself, or its row-invariant twin (same weights).
+        self._scoring_model = row_invariant_model(self.model) if batch_invariant else self.model
+        if batch_invariant and self.batch_size % ROW_BLOCK:
+            self.batch_size = max(ROW_BLOCK, self.batch_size - self.batch_size % ROW_BLOCK)
         if model.params.mf_inputs and mf_inputs is None:
             raise ConfigError("this LeakNet reads the matched filter's outputs: pass mf_inputs")
+        if mf_inputs is not None and mf_inputs.detector.batch_invariant != batch_invariant:
+            raise ConfigError(f"mf_inputs.batch_invariant={mf_inputs.detector.batch_invariant} differs from "
+                              f"TorchDetector.batch_invariant={batch_invariant}")
         if mf_inputs is not None and mf_inputs.window_samples != self.window_samples:
             raise ConfigError(f"mf_inputs.window_samples={mf_inputs.window_samples} differs from the model's "
                               f"{self.window_samples}")
@@ -109,7 +126,8 @@ class TorchDetector:
     def from_checkpoint(cls, path: str | os.PathLike, params=None, threshold: float | None = None,
                         device: str = "cpu", batch_size: int = 2048,
                         standstill_speed: float | None = None, refine_ml: bool = False,
-                        refine_threshold: float | None = None, refine_search: float = 4.0) -> "TorchDetector":
+                        refine_threshold: float | None = None, refine_search: float = 4.0,
+                        batch_invariant: bool = False) -> "TorchDetector":
         """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
 
         Parameters
@@ -133,6 +151,8 @@ class TorchDetector:
             whole window (``MLRefiner(scan_window=True)``): the network's lag is coarser than
             the matched filter's, and a fit started a pulse-width off can lock onto the
             opposite-sign lobe.
+        batch_invariant : bool
+            As for the constructor.
         """
         model, data = load_model(path)
         stored = data["detector"]
@@ -163,7 +183,7 @@ class TorchDetector:
         if model.params.mf_inputs:
             # The filter calibrated on the training data's simulation: the inputs it was trained on.
             try:
-                mf_inputs = MatchedFilterInputs.from_spec(stored["matched_filter"])
+                mf_inputs = MatchedFilterInputs.from_spec(stored["matched_filter"], batch_invariant=batch_invariant)
             except (KeyError, TypeError, ValueError, ConfigError) as exc:
                 raise CheckpointError(f"checkpoint {os.fspath(path)!r}: its model reads the matched filter's "
                                       f"outputs but detector.matched_filter is unusable ({exc})") from None
@@ -177,7 +197,7 @@ class TorchDetector:
         return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info,
                    phi_concentration_scale=float(scale), standstill_speed=float(standstill_speed),
                    mf_inputs=mf_inputs, refiner=refiner, refine_threshold=refine_threshold,
-                   phi_concentration_power=float(power))
+                   phi_concentration_power=float(power), batch_invariant=batch_invariant)
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
@@ -206,7 +226,13 @@ class TorchDetector:
         read where it is highest), each (N,) float64."""
         forces, speed, pressure = self._check(forces, speed, pressure)
         mf = None if self.mf_inputs is None else self.mf_inputs(forces, speed)
-        out = run_model(self.model, forces, speed, pressure, self.batch_size, mf=mf)
+        if self.batch_invariant and forces.shape[0]:
+            n = forces.shape[0]
+            out = run_model(self._scoring_model, pad_rows(forces), pad_rows(speed), pad_rows(pressure),
+                            self.batch_size, mf=None if mf is None else pad_rows(mf))
+            out = {key: value[:n] for key, value in out.items()}
+        else:
+            out = run_model(self.model, forces, speed, pressure, self.batch_size, mf=mf)
         kappa = out["phi_concentration"]
         if self.phi_concentration_power != 1.0:
             kappa = np.power(kappa, self.phi_concentration_power)
