@@ -62,6 +62,17 @@ def test_the_blas_limit_nests_and_restores_the_callers_threads():
         assert set(blas_threads()) == {2}
 
 
+def _window_batches(env, steps: int, every: int, seed: int):
+    """Step ``env`` under random forward commands; every ``every`` steps yield the step and
+    the detector's current batch ``(forces, speed, pressure)``."""
+    core, rng, n = env.core, np.random.default_rng(seed), env.num_envs
+    window = core.det_window
+    for step in range(steps):
+        env.step(rng.uniform(0.1, 1.0, (n, 1)).astype(np.float32))
+        if step % every == every - 1:
+            yield step, (core.state.forces[:, -window:], core.state.speeds[:, -window:], core.sim.pressure)
+
+
 def test_v2_matched_filter_scores_each_window_as_in_its_batch():
     """Every window of v2 env batches, scored alone, gets the bits of the whole batch (all
     outputs), with strong and clipped windows among them."""
@@ -70,14 +81,8 @@ def test_v2_matched_filter_scores_each_window_as_in_its_batch():
     detector = env.core.detector
     assert detector.batch_invariant
     env.reset(seed=5)
-    core, rng = env.core, np.random.default_rng(6)
-    window = core.det_window
     strong = clipped = 0
-    for step in range(90):
-        env.step(rng.uniform(0.1, 1.0, (n, 1)).astype(np.float32))
-        if step % 10 != 9:
-            continue
-        forces, speed, pressure = core.state.forces[:, -window:], core.state.speeds[:, -window:], core.sim.pressure
+    for step, (forces, speed, pressure) in _window_batches(env, 90, 10, seed=6):
         whole = detector.analyse(forces, speed, pressure)
         for i in range(n):
             alone = detector.analyse(forces[i:i + 1], speed[i:i + 1], pressure[i:i + 1])
@@ -106,15 +111,9 @@ def test_leaknet_scores_each_window_as_in_its_batch_in_a_batch_invariant_env():
     detector = env.core.detector
     assert detector.batch_invariant and detector.mf_inputs.detector.batch_invariant
     env.reset(seed=0)
-    core, rng = env.core, np.random.default_rng(1)
-    window = core.det_window
     plain = env_detector("pretrained", build_config(version="v1"))
     assert not plain.batch_invariant
-    for step in range(24):
-        env.step(rng.uniform(0.1, 1.0, (n, 1)).astype(np.float32))
-        if step % 8 != 7:
-            continue
-        forces, speed, pressure = core.state.forces[:, -window:], core.state.speeds[:, -window:], core.sim.pressure
+    for step, (forces, speed, pressure) in _window_batches(env, 24, 8, seed=1):
         whole = detector.predict(forces, speed, pressure)
         for start, count in [(i, 1) for i in range(0, n, 5)] + [(3, 5), (17, 33)]:
             part = detector.predict(forces[start:start + count], speed[start:start + count],
