@@ -158,3 +158,24 @@ def test_vector_env_matches_single_envs_bit_for_bit(version, detector):
         if done.any() and not done.all():
             ended_scored += int(np.count_nonzero(out_n[0][done, score_column] > 0.0))
     assert ended_scored > 0
+
+
+def test_input_reconstructor_scores_each_window_as_in_its_batch_in_a_batch_invariant_env():
+    """The Kalman input reconstructor in a v3 env: each window alone, or in a small batch,
+    gets the bits of the whole batch; its calibration (threshold) is the plain one's."""
+    n = 40
+    env = PipeInspectionVectorEnv(n, version="v3", detector="input_reconstruction")
+    detector = env.core.detector
+    assert detector.batch_invariant
+    plain = env_detector({"kind": "input_reconstruction", "batch_invariant": False}, build_config(version="v3"))
+    assert not plain.batch_invariant and plain.threshold == detector.threshold
+    env.reset(seed=2)
+    for step, (forces, speed, pressure) in _window_batches(env, 30, 10, seed=3):
+        whole = detector.score_windows(forces, speed, pressure)
+        for start, count in [(i, 1) for i in range(0, n, 3)] + [(1, 3), (5, 6), (2, 31)]:
+            part = detector.score_windows(forces[start:start + count], speed[start:start + count],
+                                          pressure[start:start + count])
+            for name in ("score", "phi", "size", "lag"):
+                assert np.array_equal(getattr(part, name), getattr(whole, name)[start:start + count]), (step, name)
+        reference = plain.score_windows(forces, speed, pressure)
+        np.testing.assert_allclose(whole.score, reference.score, rtol=1e-9, atol=1e-12)

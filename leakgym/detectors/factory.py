@@ -50,9 +50,9 @@ def make_detector(spec: Any, params: SimulatorParams, *, batch_invariant: bool =
     params : SimulatorParams
         The simulation the detector will see (sensor rate, drum, noise).
     batch_invariant : bool
-        The environment's ``episode.batch_invariant``: a matched filter or a LeakNet
-        checkpoint built from a spec gets it unless the spec sets it. The input
-        reconstructor is built as it is.
+        The environment's ``episode.batch_invariant``: a detector built from a spec (the
+        matched filter, a LeakNet checkpoint, the input reconstructor) gets it unless the
+        spec sets it. A detector object is used as it is.
     """
     spec = detector_spec(spec)
     if isinstance(spec, Mapping):
@@ -78,6 +78,7 @@ def make_detector(spec: Any, params: SimulatorParams, *, batch_invariant: bool =
             return MatchedFilterDetector(params, **options)
         from ..estimation import InputReconstructor
 
+        options.setdefault("batch_invariant", batch_invariant)
         return InputReconstructor(params, **options)
     check_detector(spec)
     return spec

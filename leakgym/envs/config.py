@@ -138,9 +138,10 @@ class EpisodeParams:
     batch_invariant : bool
         Each robot's results do not depend on the other robots of its batch, bit for bit
         (v2), so a single env and a sub-env of any vector env play the same episodes with
-        the matched filter the env builds. Two things differ from v0/v1, which keep
-        ``False``: the matched filter computes each row of its products as in any other
-        batch (:func:`leakgym.detectors.products.rows_matmul`), and a robot whose episode ends
+        the detector the env builds (``make_detector(..., batch_invariant=True)``). Two
+        things differ from v0/v1, which keep ``False``: the detectors compute each window
+        as in any other batch (the matched filter with
+        :func:`leakgym.detectors.products.rows_matmul`), and a robot whose episode ends
         within a decision keeps its last detector score for the final observation (with
         ``False`` the later control steps of the decision reset it to 0 whenever other
         robots are still running).

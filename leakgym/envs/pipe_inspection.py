@@ -107,7 +107,7 @@ class PipeInspectionEnv(gym.Env):
 
     | setting | v0, v1 | v2 | effect |
     |---|---|---|---|
-    | ``episode.batch_invariant`` | false | true | a single env and sub-env ``i`` of any vector env play the same episodes bit for bit with the matched filter the env builds: a window scored alone gets the bits of a larger batch, and a robot whose episode ends within a decision keeps its last score in its final observation (v1 resets it to 0 while other robots of the batch run on) |
+    | ``episode.batch_invariant`` | false | true | a single env and sub-env ``i`` of any vector env play the same episodes bit for bit with the detector the env builds (matched filter, LeakNet, input reconstructor): a window scored alone gets the bits of a larger batch, and a robot whose episode ends within a decision keeps its last score in its final observation (v1 resets it to 0 while other robots of the batch run on) |
 
     ## Version 3 (``leakgym/PipeInspection-v3``, ``configs/env/v3.yaml``)
 

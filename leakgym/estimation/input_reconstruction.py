@@ -70,6 +70,7 @@ import numpy as np
 
 from ..detectors.calibration import fit_exponential_tail
 from ..detectors.inputs import check_window_batch
+from ..detectors.products import ROW_BLOCK
 from ..detectors.protocol import DetectorOutput
 from ..physics import contact
 from ..physics.drum_params import LumpedDrum
@@ -193,6 +194,12 @@ class InputReconstructor:
         Samples per window.
     method : str
         ``"kalman"`` (RTS smoother) or ``"filter"`` (causal Kalman filter).
+    batch_invariant : bool
+        Give each window the bits it has in any batch, as the environments of
+        ``episode.batch_invariant`` (v2 and later) need: the smoother's products then run
+        on batches padded to whole row tiles with BLAS on one thread
+        (:mod:`leakgym.detectors.products`). The same values up to rounding; the leak-free
+        calibration is the same either way.
     **options
         Further fields of :class:`ReconstructionConfig` (unknown keys raise ``ConfigError``).
 
@@ -204,7 +211,10 @@ class InputReconstructor:
     """
 
     def __init__(self, params: SimulatorParams | None = None, window_samples: int = 128,
-                 method: str = "kalman", **options) -> None:
+                 method: str = "kalman", batch_invariant: bool = False, **options) -> None:
+        if not isinstance(batch_invariant, bool):
+            raise ConfigError(f"InputReconstructor.batch_invariant must be true or false, got {batch_invariant!r}")
+        self.batch_invariant = batch_invariant
         self.params = SimulatorParams() if params is None else params
         if not isinstance(self.params, SimulatorParams):
             raise ConfigError(f"params must be a SimulatorParams, got {type(self.params).__name__}")
@@ -313,8 +323,10 @@ class InputReconstructor:
         w = self.window_samples
         return min(math.ceil(self._support[0] / step), w), min(math.ceil(self._support[1] / step), w)
 
-    def reconstruct(self, forces: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Reconstructed torque and its spatial impulse at the peak, for validated windows.
+    def reconstruct(self, forces: np.ndarray, speed: np.ndarray,
+                    batch_invariant: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reconstructed torque and its spatial impulse at the peak, for validated windows
+        (``batch_invariant``: the constructor's unless given).
 
         Returns
         -------
@@ -325,6 +337,11 @@ class InputReconstructor:
         lag : (N,) int64
             ``t*``.
         """
+        invariant = self.batch_invariant if batch_invariant is None else batch_invariant
+        with single_threaded_blas(always=invariant):
+            return self._reconstruct(forces, speed, invariant)
+
+    def _reconstruct(self, forces, speed, invariant: bool):
         n, w, _ = forces.shape
         torque = np.empty((n, w, 2))
         peak = np.empty((n, 2))
@@ -343,8 +360,11 @@ class InputReconstructor:
             share = (hi - lo) / np.maximum(w - (hi - lo), 1)
             for start in range(0, rows.size, self.config.chunk_size):
                 part = rows[start:start + self.config.chunk_size]
-                d_hat = run_smoother(gains, forces[part], self._torque, self.config.method == "kalman",
-                                     model=int(index))  # (W, n, 2)
+                y = forces[part]
+                if invariant and part.size % ROW_BLOCK:  # whole row tiles in every product
+                    y = np.concatenate((y, np.repeat(y[:1], ROW_BLOCK - part.size % ROW_BLOCK, axis=0)))
+                d_hat = run_smoother(gains, y, self._torque, self.config.method == "kalman",
+                                     model=int(index))[:, :part.size]  # (W, n, 2)
                 torque[part] = np.swapaxes(d_hat, 0, 1)
                 v = speed[part].T
                 # Torque as if travelling forwards, times the distance travelled per sample.
@@ -389,7 +409,7 @@ class InputReconstructor:
     # -- detector protocol ---------------------------------------------------------------
     def score_windows(self, forces, speed, pressure) -> DetectorOutput:
         """The :class:`~leakgym.detectors.LeakDetector` interface (``size`` = peak |F_z|, N)."""
-        with single_threaded_blas(len(forces)):
+        with single_threaded_blas(len(forces), always=self.batch_invariant):
             out = self.estimate(forces, speed, pressure)
         return DetectorOutput(out.score, out.phi, out.fz, out.lag)
 
@@ -501,7 +521,8 @@ def calibrate(reconstructor: InputReconstructor) -> Calibration:
     age = rng.uniform(0.0, cfg.offset_time_s, passes)
     offsets = drift * np.sqrt(age)[:, None] * rng.standard_normal((passes, 2))
     forces = windows.forces + np.repeat(offsets, per_pass, axis=0)[:, None, :]
-    _, peak, _ = reconstructor.reconstruct(forces, windows.speed)
+    # The same bits for either flag: the calibration is cached for both.
+    _, peak, _ = reconstructor.reconstruct(forces, windows.speed, batch_invariant=False)
     # A floor: with every noise source off the statistic would be exactly zero.
     raw = np.hypot(peak[:, 0], peak[:, 1]) + 1e-300
     abs_speed = np.abs(windows.speed).mean(axis=1)
