@@ -55,4 +55,18 @@ def rows_matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> 
     return out
 
 
-__all__ = ["ROW_BLOCK", "rows_matmul"]
+def pad_rows(array: np.ndarray, block: int = ROW_BLOCK) -> np.ndarray:
+    """``array`` (n >= 1 rows) with copies of its first row appended up to a multiple of
+    ``block`` rows (at least one block): real inputs, so no padded row can overflow. The
+    batch-invariant detectors pad what they cannot compute row by row this way."""
+    n = array.shape[0]
+    rows = max(block, -(-n // block) * block)
+    if rows == n:
+        return array
+    padded = np.empty((rows,) + array.shape[1:], dtype=array.dtype)
+    padded[:n] = array
+    padded[n:] = array[:1]
+    return padded
+
+
+__all__ = ["ROW_BLOCK", "pad_rows", "rows_matmul"]

@@ -70,7 +70,7 @@ import numpy as np
 
 from ..detectors.calibration import fit_exponential_tail
 from ..detectors.inputs import check_window_batch
-from ..detectors.products import ROW_BLOCK
+from ..detectors.products import pad_rows
 from ..detectors.protocol import DetectorOutput
 from ..physics import contact
 from ..physics.drum_params import LumpedDrum
@@ -360,9 +360,7 @@ class InputReconstructor:
             share = (hi - lo) / np.maximum(w - (hi - lo), 1)
             for start in range(0, rows.size, self.config.chunk_size):
                 part = rows[start:start + self.config.chunk_size]
-                y = forces[part]
-                if invariant and part.size % ROW_BLOCK:  # whole row tiles in every product
-                    y = np.concatenate((y, np.repeat(y[:1], ROW_BLOCK - part.size % ROW_BLOCK, axis=0)))
+                y = pad_rows(forces[part]) if invariant else forces[part]  # whole row tiles in every product
                 d_hat = run_smoother(gains, y, self._torque, self.config.method == "kalman",
                                      model=int(index))[:, :part.size]  # (W, n, 2)
                 torque[part] = np.swapaxes(d_hat, 0, 1)

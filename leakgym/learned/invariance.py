@@ -29,6 +29,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..detectors import products
+
 # Rows per padded batch, and the input width a Linear is padded to a multiple of.
 ROW_BLOCK = 16
 
@@ -61,16 +63,9 @@ def row_invariant_model(model: nn.Module) -> nn.Module:
 
 
 def pad_rows(array: np.ndarray) -> np.ndarray:
-    """``array`` (n >= 1 rows) with copies of its first row appended up to a multiple of
-    ``ROW_BLOCK`` (at least one block): real inputs, so no padded row can overflow."""
-    n = array.shape[0]
-    rows = max(ROW_BLOCK, -(-n // ROW_BLOCK) * ROW_BLOCK)
-    if rows == n:
-        return array
-    padded = np.empty((rows,) + array.shape[1:], dtype=array.dtype)
-    padded[:n] = array
-    padded[n:] = array[:1]
-    return padded
+    """``array`` padded with copies of its first row to whole ``ROW_BLOCK``-row blocks
+    (:func:`leakgym.detectors.products.pad_rows`)."""
+    return products.pad_rows(array, ROW_BLOCK)
 
 
 __all__ = ["ROW_BLOCK", "AlignedLinear", "pad_rows", "row_invariant_model"]
