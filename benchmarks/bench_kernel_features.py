@@ -75,7 +75,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=0.4, help="time per measurement")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--version", choices=("v1", "v2", "v3"), default="v1",
+    parser.add_argument("--version", choices=("v1", "v2", "v3", "v4"), default="v1",
                         help="the model the variants change (v3: the ziggurat normals)")
     parser.add_argument("--variants", nargs="+", default=None, help="substrings of the variant names to run")
     args = parser.parse_args()

@@ -170,10 +170,15 @@ LEAD = 0.01  # m of free travel before the band reaches the deposit
 N_STEPS = 12
 
 
-def _kernel_params(substep_s: float | None = None) -> SimulatorParams:
+# Both kernels: per robot (v0-v3) and robots innermost (v4, ``physics/lanes.py``).
+LAYOUTS = ("per_robot", "robots_innermost")
+
+
+def _kernel_params(substep_s: float | None = None, layout: str = "per_robot") -> SimulatorParams:
     from leakgym.physics.model_params import TimingParams
 
-    timing = TimingParams() if substep_s is None else TimingParams(substep_s=substep_s)
+    timing = TimingParams(kernel_layout=layout) if substep_s is None else TimingParams(substep_s=substep_s,
+                                                                                    kernel_layout=layout)
     return SimulatorParams(noise=NoiseParams.off(), sensor=SensorParams(fsr_effects=False), timing=timing)
 
 
@@ -236,9 +241,9 @@ def reference_run(params: SimulatorParams, t: np.ndarray, start: float, speed: f
     return np.array([reference_sensors(s, drum) for s in states])
 
 
-@pytest.fixture(scope="module")
-def kernel_runs():
-    params = _kernel_params()
+@pytest.fixture(scope="module", params=LAYOUTS)
+def kernel_runs(request):
+    params = _kernel_params(layout=request.param)
     return params, {d: run_kernel(d, params) for d in (1, -1)}
 
 
@@ -257,11 +262,13 @@ def test_kernel_matches_reference(kernel_runs, direction):
     assert err < 1e-3, err
 
 
-def test_kernel_converges_with_substep():
-    """Halving the RK4 substep shrinks the error against the reference by about 16x."""
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_kernel_converges_with_substep(layout):
+    """Halving the RK4 substep shrinks the error against the reference by about 16x (with
+    two substeps per sample at the smaller one)."""
     errors = []
     for h in (1e-3, 5e-4):
-        params = _kernel_params(h)
+        params = _kernel_params(h, layout)
         t, forces, _, start, speed = run_kernel(1, params)
         want = reference_run(params, t, start, speed)
         errors.append(np.linalg.norm(forces - want) / np.linalg.norm(want))

@@ -197,7 +197,7 @@ SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario",
 # version, and each version's settings are a shipped overlay on the dataclass defaults
 # (which are v0's and never change), so old results stay reproducible. Each version after
 # v1 starts from the one before it: its file holds only what it changes.
-ENV_VERSIONS = ("v0", "v1", "v2", "v3")
+ENV_VERSIONS = ("v0", "v1", "v2", "v3", "v4")
 LATEST_VERSION = "v3"
 
 

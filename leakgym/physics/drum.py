@@ -64,6 +64,23 @@ def drum_acceleration_trig(
     k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, inertia_xx, inertia_yy, c_theta, c_psi,
 ):
     """``drum_acceleration`` given ``sin/cos`` of theta and psi (the integrator reuses them)."""
+    net_x, net_y = drum_net_torque(st, ct, sp, cp, theta_dot, psi_dot, torque_x, torque_y,
+                                   k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, c_theta, c_psi)
+    return net_x / inertia_xx, net_y / inertia_yy  # Eq. 12
+
+
+@register_jitable(inline="always")  # inlined before LLVM runs: the robots-innermost loop must see no call
+def drum_net_torque(st, ct, sp, cp, theta_dot, psi_dot, torque_x, torque_y,
+                    k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, c_theta, c_psi):
+    """The right-hand sides of Eq. 12, N m: ``(I_xx theta_ddot, I_yy psi_ddot)``.
+
+    .. math:: M_x - \\sum_i (M_{b,x} + M_{k,x}) - c_\\theta \\dot\\theta, \\qquad
+              M_y - \\sum_i (M_{b,y} + M_{k,y}) - c_\\psi \\dot\\psi
+
+    with the closed-form sums of the module docstring. ``drum_acceleration_trig`` divides
+    them by the inertias; the robots-innermost kernel (``lanes.py``) multiplies by their
+    reciprocals.
+    """
     u, v, w, x = cp, sp * st, cp * st, -sp  # Eq. 5 coefficients of cos(kappa), sin(kappa)
     p = cp * ct * theta_dot - sp * st * psi_dot  # Eq. 6, coefficient of sin(kappa) in zdot
     q = -cp * psi_dot  # Eq. 6, coefficient of cos(kappa) in zdot
@@ -71,9 +88,7 @@ def drum_acceleration_trig(
     spring_y = -(w * v * k_ss + (w * u + x * v) * k_sc + x * u * k_cc)  # sum of Eq. 9
     dash_x = ct * (p * b_ss + q * b_sc)  # sum of Eq. 10
     dash_y = -(p * v * b_ss + (p * u + q * v) * b_sc + q * u * b_cc)  # sum of Eq. 11
-    theta_ddot = (torque_x - spring_x - dash_x - c_theta * theta_dot) / inertia_xx  # Eq. 12
-    psi_ddot = (torque_y - spring_y - dash_y - c_psi * psi_dot) / inertia_yy  # Eq. 12
-    return theta_ddot, psi_ddot
+    return torque_x - spring_x - dash_x - c_theta * theta_dot, torque_y - spring_y - dash_y - c_psi * psi_dot
 
 
 @register_jitable

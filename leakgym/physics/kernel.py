@@ -259,6 +259,42 @@ def _call_normals(key, counter, n_samples, model):
     return normals
 
 
+@_inline
+def noise_torques(normals, j, v, phase, rough_x, rough_y, model):
+    """The pipe's noise torques held over sample ``j``: band-limited roughness (temporal, or
+    a spatial field of the wall sampled every ``|v| T_s`` metres), speed-locked vibration and
+    stick-slip. Returns ``(noise_x, noise_y, rough_x, rough_y)``, the last two the
+    roughness state after the sample."""
+    noise_x = 0.0
+    noise_y = 0.0
+    if model[mp.M_ROUGH_STD] > 0.0:
+        xi_x, xi_y = normals[j, N_ROUGH], normals[j, N_ROUGH + 1]
+        rough_std = roughness_intensity(v, model[mp.M_ROUGH_STD], model[mp.M_ROUGH_REF_SPEED],
+                                        model[mp.M_ROUGH_EXP])
+        if model[mp.M_ROUGH_SPATIAL] > 0.0:
+            # A unit field of the wall, sampled every |v| T_s metres; the torque is sigma(v) u.
+            decay, innovation = spatial_ou_decay(abs(v) * model[mp.M_SAMPLE_PERIOD], model[mp.M_ROUGH_LENGTH])
+            rough_x = rough_x * decay + innovation * xi_x
+            rough_y = rough_y * decay + innovation * xi_y
+            noise_x += rough_std * rough_x
+            noise_y += rough_std * rough_y
+        else:
+            rough_x = rough_x * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_x
+            rough_y = rough_y * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_y
+            noise_x += rough_x
+            noise_y += rough_y
+    if model[mp.M_VIB_TORQUE] > 0.0:
+        vib = model[mp.M_VIB_TORQUE] * abs(v)
+        noise_x += vib * math.sin(phase)
+        noise_y += vib * math.cos(phase)
+    if model[mp.M_STICK_STD] > 0.0:
+        ss_x, ss_y = normals[j, N_STICK], normals[j, N_STICK + 1]
+        stick = stick_slip_intensity(v, model[mp.M_STICK_STD], model[mp.M_STICK_SPEED])
+        noise_x += stick * ss_x
+        noise_y += stick * ss_y
+    return noise_x, noise_y, rough_x, rough_y
+
+
 @_jit
 def _sign(q, v, dahl, first, last, v_eps):
     """The friction sign: the Dahl state ``q``, else ``tanh(v / v_eps)`` when a feature is in
@@ -311,34 +347,7 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
     normals = _call_normals(key, counter, n_samples, model)
     for j in range(n_samples):
         first, last, start = candidate_range(features, s, margin, n_features, max_reach, ordered, start)
-        # Sample-held noise torques: band-limited roughness and speed-locked vibration.
-        noise_x = 0.0
-        noise_y = 0.0
-        if model[mp.M_ROUGH_STD] > 0.0:
-            xi_x, xi_y = normals[j, N_ROUGH], normals[j, N_ROUGH + 1]
-            rough_std = roughness_intensity(v, model[mp.M_ROUGH_STD], model[mp.M_ROUGH_REF_SPEED],
-                                            model[mp.M_ROUGH_EXP])
-            if model[mp.M_ROUGH_SPATIAL] > 0.0:
-                # A unit field of the wall, sampled every |v| T_s metres; the torque is sigma(v) u.
-                decay, innovation = spatial_ou_decay(abs(v) * model[mp.M_SAMPLE_PERIOD], model[mp.M_ROUGH_LENGTH])
-                rough_x = rough_x * decay + innovation * xi_x
-                rough_y = rough_y * decay + innovation * xi_y
-                noise_x += rough_std * rough_x
-                noise_y += rough_std * rough_y
-            else:
-                rough_x = rough_x * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_x
-                rough_y = rough_y * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_y
-                noise_x += rough_x
-                noise_y += rough_y
-        if model[mp.M_VIB_TORQUE] > 0.0:
-            vib = model[mp.M_VIB_TORQUE] * abs(v)
-            noise_x += vib * math.sin(phase)
-            noise_y += vib * math.cos(phase)
-        if model[mp.M_STICK_STD] > 0.0:
-            ss_x, ss_y = normals[j, N_STICK], normals[j, N_STICK + 1]
-            stick = stick_slip_intensity(v, model[mp.M_STICK_STD], model[mp.M_STICK_SPEED])
-            noise_x += stick * ss_x
-            noise_y += stick * ss_y
+        noise_x, noise_y, rough_x, rough_y = noise_torques(normals, j, v, phase, rough_x, rough_y, model)
         for _ in range(n_sub):
             # Speed loop: first-order lag towards the command, acceleration-limited.
             accel = min(max((target - v) / tau, -a_max), a_max)
@@ -459,7 +468,15 @@ PARALLEL_MIN_BATCH = 4
 def advance_batch(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands, model,
                   active, forces_out, kinematics_out, truth_out):
     """Advance the batch in place (arguments as ``advance_batch_parallel``), threaded when it
-    has at least ``PARALLEL_MIN_BATCH`` robots."""
+    has at least ``PARALLEL_MIN_BATCH`` robots, by this module's per-robot kernel or, where the
+    model says so (v4), by the robots-innermost one of ``lanes.py``."""
+    if model[mp.M_LANES] > 0.0:
+        from .lanes import advance_lanes_parallel, advance_lanes_serial  # it imports this module's helpers
+
+        kernel = advance_lanes_parallel if drum_state.shape[0] >= PARALLEL_MIN_BATCH else advance_lanes_serial
+        kernel(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands, model,
+               active, forces_out, kinematics_out, truth_out, numba.get_num_threads())
+        return
     kernel = advance_batch_parallel if drum_state.shape[0] >= PARALLEL_MIN_BATCH else advance_batch_serial
     kernel(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands, model, active,
            forces_out, kinematics_out, truth_out)

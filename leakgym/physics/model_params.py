@@ -17,6 +17,9 @@ from ..config import (FRACTION, NONNEGATIVE, POSITIVE, ConfigError, checked, int
 from .packing import column_indices, pack
 
 
+KERNEL_LAYOUTS = ("per_robot", "robots_innermost")
+
+
 @dataclass(frozen=True)
 class TimingParams:
     """Time grid: integrator substep, sensor sampling and control step.
@@ -29,11 +32,17 @@ class TimingParams:
         Sensor sampling rate, Hz.
     samples_per_control_step : int
         Sensor samples per environment step (20 at 1 kHz is a 20 ms control step).
+    kernel_layout : {"per_robot", "robots_innermost"}
+        How the compiled kernel orders its work: ``"per_robot"`` (v0-v3,
+        ``physics/kernel.py``: each robot's control step in turn) or ``"robots_innermost"``
+        (v4, ``physics/lanes.py``: each RK4 substep for a block of robots at once, vectorised).
+        The same equations; the rounding differs.
     """
 
     substep_s: float = checked(1e-3, POSITIVE)
     sample_rate_hz: float = checked(1000.0, POSITIVE)
     samples_per_control_step: int = checked(20, integer(minimum=1))
+    kernel_layout: str = checked("per_robot", one_of(KERNEL_LAYOUTS))
 
     def __post_init__(self) -> None:
         validate(self)
@@ -351,6 +360,7 @@ MODEL_FIELDS = (
     "stick_std", "stick_speed",
     "hyst", "hyst_scale", "hyst_floor", "nonlinear", "fsr_half", "fsr_exp",
     "ziggurat",  # v3: normals by the ziggurat method instead of Box-Muller
+    "lanes",  # v4: the robots-innermost kernel (physics/lanes.py)
     "springs",  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum (last)
 )
 MODEL_WIDTHS = {"springs": 4 * MAX_ENVELOPE_SPRINGS}
@@ -418,6 +428,7 @@ def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
     values["fsr_half"] = sensor.fsr_half_force
     values["fsr_exp"] = sensor.fsr_exponent
     values["ziggurat"] = 1.0 if noise.normal_generator == "ziggurat" else 0.0
+    values["lanes"] = 1.0 if timing.kernel_layout == "robots_innermost" else 0.0
     if contact.compression_only_springs:
         if drum is None:
             raise ConfigError("ContactParams.compression_only_springs needs the drum's spring layout "
