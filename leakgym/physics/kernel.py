@@ -134,6 +134,13 @@ def _stage_torque(arm_x, arm_y, in_range, lever, noise_x, noise_y, th, thd, ps, 
             arm_y *= fraction
         tx = noise_x + lever * arm_x
         ty = noise_y + lever * arm_y
+    return add_stop_and_springs(tx, ty, tilt, th, thd, ps, psd, st, ct, sp, cp, model, slack_scale, slack_reach)
+
+
+@_inline
+def add_stop_and_springs(tx, ty, tilt, th, thd, ps, psd, st, ct, sp, cp, model, slack_scale, slack_reach):
+    """``(tx, ty)`` plus the end stop's torque at ``tilt`` and the lifted springs' torque,
+    where the model has them (``kernel.py`` and ``lanes.py`` add them in this order)."""
     if model[mp.M_STOP] > 0.0:
         mx, my = 0.0, 0.0  # end_stop_torque's value below the stop tilt
         if tilt > model[mp.M_STOP_TILT]:

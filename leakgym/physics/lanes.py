@@ -35,12 +35,12 @@ from . import model_params as mp
 from .borrow import borrowed
 from .contact import presliding_update
 from .drum import drum_net_torque, sensor_pair_trig
-from .envelope import contact_fraction, end_stop_torque, slack_spring_torque
+from .envelope import contact_fraction
 from .feature_scan import candidate_range, feature_forces, feature_summary
-from .kernel import (_REACH_SLACK, _SHIFT_MAX, N_DRIFT, N_WHITE, N_ROUGH, N_STICK, R_DRIFT_1, R_DRIFT_2,
+from .kernel import (_REACH_SLACK, _SHIFT_MAX, K_POSITION, K_SPEED, N_DRIFT, N_WHITE, R_DRIFT_1, R_DRIFT_2,
                      R_FORCE_1, R_FORCE_2, R_HYST_1, R_HYST_2, R_POSITION, R_PRESLIDE, R_ROUGH_X, R_ROUGH_Y,
-                     R_SPEED, R_VIB_PHASE, K_POSITION, K_SPEED, T_LEAK_FZ, T_OTHER_FZ, _call_normals, noise_torques,
-                     _read_sensor, _sign, _slack_reach, _wall_fraction)
+                     R_SPEED, R_VIB_PHASE, T_LEAK_FZ, T_OTHER_FZ, _call_normals, _read_sensor, _sign, _slack_reach,
+                     _wall_fraction, add_stop_and_springs, noise_torques)
 from .noise import fsr_calibration
 
 _jit = numba.njit(cache=True)
@@ -127,16 +127,7 @@ def _envelope_torque(arm_x, arm_y, lever, noise_x, noise_y, th, thd, ps, psd, st
         fraction = contact_fraction(tilt, model[mp.M_DETACH_START], model[mp.M_DETACH_END])
     tx = noise_x + lever * (arm_x * fraction)
     ty = noise_y + lever * (arm_y * fraction)
-    if model[mp.M_STOP] > 0.0 and tilt > model[mp.M_STOP_TILT]:
-        mx, my = end_stop_torque(th, thd, ps, psd, model[mp.M_STOP_TILT], model[mp.M_STOP_K], model[mp.M_STOP_C])
-        tx += mx
-        ty += my
-    if model[mp.M_SLACK] > 0.0 and reach * (abs(cp * st) + abs(sp)) * _REACH_SLACK >= model[mp.M_PRELOAD]:
-        mx, my = slack_spring_torque(st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS:],
-                                     int(model[mp.M_N_SPRINGS]), scale)
-        tx += mx
-        ty += my
-    return tx, ty
+    return add_stop_and_springs(tx, ty, tilt, th, thd, ps, psd, st, ct, sp, cp, model, scale, reach)
 
 
 @_jit
