@@ -83,6 +83,7 @@ def main() -> None:
         print(f"{version} simulator {simulator_hash(version, args.steps)}")
     # Large holes at high pressure drive the drum onto its stop and lift springs (v1's envelope).
     print(f"v1 simulator, large leaks {simulator_hash('v1', args.steps, **LARGE_LEAKS)}")
+    print(f"v4 simulator, large leaks {simulator_hash('v4', args.steps, **LARGE_LEAKS)}")  # the flagged full path
 
 
 if __name__ == "__main__":

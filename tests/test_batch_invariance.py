@@ -125,7 +125,7 @@ def test_leaknet_scores_each_window_as_in_its_batch_in_a_batch_invariant_env():
             np.testing.assert_allclose(whole[name], reference[name], rtol=1e-4, atol=1e-5, err_msg=name)
 
 
-@pytest.mark.parametrize("version,detector", [("v2", None), ("v3", None), ("v3", "pretrained")])
+@pytest.mark.parametrize("version,detector", [("v2", None), ("v3", None), ("v3", "pretrained"), ("v4", None)])
 def test_vector_env_matches_single_envs_bit_for_bit(version, detector):
     """A native v2 (and v3) vector env against a SyncVectorEnv of single envs of the version, one
     shared detector (the matched filter, and on v3 the shipped LeakNet too), random commands:

@@ -362,7 +362,7 @@ def test_version_is_exposed():
 
 
 @pytest.mark.filterwarnings("ignore:.*out of date")
-@pytest.mark.parametrize("version", ["v0", "v1", "v2", "v3"])
+@pytest.mark.parametrize("version", ["v0", "v1", "v2", "v3", "v4"])
 def test_registered_ids_build_their_version(version):
     from leakgym.envs import ENV_IDS, build_config
 
@@ -425,3 +425,8 @@ def test_v2_differs_from_v1_exactly_as_its_overlay_says():
 def test_v3_differs_from_v2_only_in_its_normal_generator():
     """v3 = v2 + configs/env/v3.yaml: the ziggurat normals, nothing else."""
     assert _overlay_differences("v2", "v3") == {("noise", "normal_generator")}
+
+
+def test_v4_differs_from_v3_only_in_its_kernel_layout():
+    """v4 = v3 + configs/env/v4.yaml: the robots-innermost kernel, nothing else."""
+    assert _overlay_differences("v3", "v4") == {("timing", "kernel_layout")}

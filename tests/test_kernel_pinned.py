@@ -65,9 +65,16 @@ PINNED_ZEN2 = {
     ("v3", 300, ()): "77d7861a29c053de",
     ("v3", 7, ()): "ca26c4f49d919144",
     ("v3", 3, ()): "16e7f33a795f0f1e",
+    # v4 (the robots-innermost kernel, physics/lanes.py), pinned 2026-12-22 from its first kernel.
+    # No AVX-512 machine was at hand that day: those platforms skip these cases until pinned.
+    ("v4", 300, ()): "ac5681581f62c470",
+    ("v4", 300, ("large",)): "5adc78098f9eb016",
+    ("v4", 7, ()): "3ef7d457fa58602d",
+    ("v4", 3, ()): "c09ae1c6040cae8c",
 }
 PINNED_ON = tuple((platform_, PINNED) for platform_ in _AVX512) + tuple((p, PINNED_ZEN2) for p in _ZEN2)
-assert set(PINNED_ZEN2) == set(PINNED)
+assert set(PINNED) <= set(PINNED_ZEN2)
+CASES = list(PINNED_ZEN2)
 
 
 def this_platform() -> dict[str, str]:
@@ -78,12 +85,12 @@ def this_platform() -> dict[str, str]:
             "libc": " ".join(platform.libc_ver()), "numba": numba.__version__}
 
 
-@pytest.mark.parametrize("case", list(PINNED))
+@pytest.mark.parametrize("case", CASES)
 def test_kernel_outputs_are_the_reference_bits(case):
     here = this_platform()
     digests = next((d for p, d in PINNED_ON if p == here), None)
-    if digests is None:
-        pytest.skip(f"digests pinned on {[p for p, _ in PINNED_ON]}, this is {here}: "
+    if digests is None or case not in digests:
+        pytest.skip(f"{case} pinned on {[p for p, d in PINNED_ON if case in d]}, this is {here}: "
                     "`python tests/test_kernel_pinned.py` prints this platform's")
     version, n, flags = case
     extra = LARGE_LEAKS if "large" in flags else {}
@@ -91,6 +98,6 @@ def test_kernel_outputs_are_the_reference_bits(case):
 
 
 if __name__ == "__main__":  # print the digests of the leakgym on the path (to pin them)
-    for version, n, flags in PINNED:
+    for version, n, flags in CASES:
         extra = LARGE_LEAKS if "large" in flags else {}
         print(f'    ("{version}", {n}, {flags!r}): "{outputs_digest(version, n, 40, **extra)}",')

@@ -198,7 +198,7 @@ SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario",
 # (which are v0's and never change), so old results stay reproducible. Each version after
 # v1 starts from the one before it: its file holds only what it changes.
 ENV_VERSIONS = ("v0", "v1", "v2", "v3", "v4")
-LATEST_VERSION = "v3"
+LATEST_VERSION = "v4"
 
 
 def version_overrides(version: str) -> dict[str, Any]:
@@ -220,7 +220,7 @@ def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfi
     mapping, then keyword section overrides, each merged key by key over the last.
 
     ``drum`` may be the string ``"paper"`` (the default calibration) or a mapping of
-    overrides to it. ``version`` is ``"v0"`` (the dataclass defaults), ``"v1"``, ``"v2"`` or ``"v3"``; the
+    overrides to it. ``version`` is ``"v0"`` (the dataclass defaults) or one of ``"v1"`` to ``"v4"``; the
     registered ``leakgym/PipeInspection-vN`` passes its own.
     """
     if isinstance(config, InspectionConfig) and not sections:

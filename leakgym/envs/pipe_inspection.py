@@ -117,6 +117,14 @@ class PipeInspectionEnv(gym.Env):
     |---|---|---|---|
     | ``noise.normal_generator`` | box_muller | ziggurat | the kernel's noise normals by the ziggurat method (``leakgym.physics.ziggurat``): the same distribution at about half the cost of Box-Muller, other bits |
 
+    ## Version 4 (``leakgym/PipeInspection-v4``, ``configs/env/v4.yaml``)
+
+    v4 is v3 with one setting changed; the physics, noise, spaces, rewards and batch invariance are v3's:
+
+    | setting | v0-v3 | v4 | effect |
+    |---|---|---|---|
+    | ``timing.kernel_layout`` | per_robot | robots_innermost | the compiled kernel runs each RK4 substep for a block of robots in one vectorised loop (``leakgym.physics.lanes``): the same equations, rounded differently (reciprocal inertias, sines and cosines by angle addition, anchored to libm every 20 samples); the drum and the readings agree with v3's to within the sensor's resolution |
+
     ## Starting State
 
     The robot rests at the start of the section (position 0, speed 0), drum at rest. Every
