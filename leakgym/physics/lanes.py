@@ -329,6 +329,15 @@ def _sense_one(robot, section, p, model, b, samples, normals, forces_out, truth_
     robot[R_FORCE_1], robot[R_FORCE_2] = force_1, force_2
 
 
+@_inline
+def _copy_rows(to, to_row, source, from_row, rows, n):
+    """Copy robots ``0..n-1`` of ``rows`` rows (a short block copies only its robots, and no
+    temporary is made where ``to`` is ``source``)."""
+    for r in range(rows):
+        for b in range(n):
+            to[_w(to_row + r, b)] = source[_w(from_row + r, b)]
+
+
 @_jit
 def _envelope_tilt2(model):
     """The squared tilt beyond which the envelope may act (inf with neither the end stop nor
@@ -351,7 +360,7 @@ def _advance_block(rows, drum_state, robot_state, counters, keys, drum_table, se
     n_sub = int(model[mp.M_SUBSTEPS_PER_SAMPLE])
     h = model[mp.M_SUBSTEP]
     B = BLOCK_ROBOTS
-    work = np.zeros(WORK_ROWS * B)  # zeros: the unused lanes of a short block stay finite
+    work = np.empty(WORK_ROWS * B)  # every loop stops at robot n: a short block's other lanes are never read
     drive = np.empty(n_samples * n_sub * DRIVE_ROWS * B)
     normals = np.empty((n, n_samples, 8))
     samples = np.empty(n_samples * 8 * B)
@@ -381,13 +390,13 @@ def _advance_block(rows, drum_state, robot_state, counters, keys, drum_table, se
             for b in range(n):
                 if work[_w(W_FLAG, b)] > 0.0:
                     _full_substep(work, drive, t, b, h, model)
-            work[W_TH * B:(W_CP + 1) * B] = work[W_NEXT * B:(W_NEXT + W_CP + 1) * B]
+            _copy_rows(work, W_TH, work, W_NEXT, 8, n)
         for b in range(n):
             if (counters[rows[b]] + j + 1) % ANCHOR_SAMPLES == 0:  # back to libm's sines and cosines
                 th, ps = work[_w(W_TH, b)], work[_w(W_PS, b)]
                 work[_w(W_ST, b)], work[_w(W_CT, b)] = math.sin(th), math.cos(th)
                 work[_w(W_SP, b)], work[_w(W_CP, b)] = math.sin(ps), math.cos(ps)
-        samples[j * 8 * B:(j + 1) * 8 * B] = work[W_TH * B:(W_CP + 1) * B]
+        _copy_rows(samples, 8 * j + W_TH, work, W_TH, 8, n)
     for b in range(n):
         i = rows[b]
         _sense_one(robot_state[i], section_table[i], drum_table[i], model, b, samples, normals, forces_out[i],
