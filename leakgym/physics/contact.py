@@ -129,10 +129,23 @@ def presliding_update(state, speed, dt, presliding_length):
     ``q <- s + (q - s) exp(-|v| dt / l_p)``, ``s = sign(v)``. At rest ``q`` is frozen, so
     the friction force (and the drum's deflection) is held.
     """
+    return presliding_step(state, speed, presliding_decay(speed, dt, presliding_length))
+
+
+@register_jitable
+def presliding_decay(speed, dt, presliding_length):
+    """``exp(-|v| dt / l_p)``, the factor of ``presliding_update`` (a function of the speed
+    alone, so a kernel may keep it while the speed does not change)."""
+    return math.exp(-abs(speed) * dt / presliding_length)
+
+
+@register_jitable
+def presliding_step(state, speed, decay):
+    """``presliding_update`` given its ``presliding_decay``."""
     if speed == 0.0:
         return state
     target = 1.0 if speed > 0.0 else -1.0
-    return target + (state - target) * math.exp(-abs(speed) * dt / presliding_length)
+    return target + (state - target) * decay
 
 
 @register_jitable

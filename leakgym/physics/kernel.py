@@ -267,20 +267,38 @@ def _call_normals(key, counter, n_samples, model):
 
 
 @_inline
+def noise_factors(v, model):
+    """The speed's part of the noise torques: ``(roughness std, spatial decay, spatial
+    innovation, stick-slip std)`` at speed ``v`` (zeros for effects the model lacks)."""
+    rough_std, decay, innovation, stick = 0.0, 0.0, 0.0, 0.0
+    if model[mp.M_ROUGH_STD] > 0.0:
+        rough_std = roughness_intensity(v, model[mp.M_ROUGH_STD], model[mp.M_ROUGH_REF_SPEED], model[mp.M_ROUGH_EXP])
+        if model[mp.M_ROUGH_SPATIAL] > 0.0:
+            decay, innovation = spatial_ou_decay(abs(v) * model[mp.M_SAMPLE_PERIOD], model[mp.M_ROUGH_LENGTH])
+    if model[mp.M_STICK_STD] > 0.0:
+        stick = stick_slip_intensity(v, model[mp.M_STICK_STD], model[mp.M_STICK_SPEED])
+    return rough_std, decay, innovation, stick
+
+
+@_inline
 def noise_torques(normals, j, v, phase, rough_x, rough_y, model):
     """The pipe's noise torques held over sample ``j``: band-limited roughness (temporal, or
     a spatial field of the wall sampled every ``|v| T_s`` metres), speed-locked vibration and
     stick-slip. Returns ``(noise_x, noise_y, rough_x, rough_y)``, the last two the
     roughness state after the sample."""
+    return noise_torques_at(normals, j, v, phase, rough_x, rough_y, noise_factors(v, model), model)
+
+
+@_inline
+def noise_torques_at(normals, j, v, phase, rough_x, rough_y, factors, model):
+    """``noise_torques`` given ``noise_factors(v, model)``."""
+    rough_std, decay, innovation, stick = factors
     noise_x = 0.0
     noise_y = 0.0
     if model[mp.M_ROUGH_STD] > 0.0:
         xi_x, xi_y = normals[j, N_ROUGH], normals[j, N_ROUGH + 1]
-        rough_std = roughness_intensity(v, model[mp.M_ROUGH_STD], model[mp.M_ROUGH_REF_SPEED],
-                                        model[mp.M_ROUGH_EXP])
         if model[mp.M_ROUGH_SPATIAL] > 0.0:
             # A unit field of the wall, sampled every |v| T_s metres; the torque is sigma(v) u.
-            decay, innovation = spatial_ou_decay(abs(v) * model[mp.M_SAMPLE_PERIOD], model[mp.M_ROUGH_LENGTH])
             rough_x = rough_x * decay + innovation * xi_x
             rough_y = rough_y * decay + innovation * xi_y
             noise_x += rough_std * rough_x
@@ -296,7 +314,6 @@ def noise_torques(normals, j, v, phase, rough_x, rough_y, model):
         noise_y += vib * math.cos(phase)
     if model[mp.M_STICK_STD] > 0.0:
         ss_x, ss_y = normals[j, N_STICK], normals[j, N_STICK + 1]
-        stick = stick_slip_intensity(v, model[mp.M_STICK_STD], model[mp.M_STICK_SPEED])
         noise_x += stick * ss_x
         noise_y += stick * ss_y
     return noise_x, noise_y, rough_x, rough_y

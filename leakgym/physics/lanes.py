@@ -33,14 +33,14 @@ import numpy as np
 from . import drum_params as dp
 from . import model_params as mp
 from .borrow import borrowed
-from .contact import presliding_update
+from .contact import presliding_decay, presliding_step
 from .drum import drum_net_torque, sensor_pair_trig
 from .envelope import contact_fraction
 from .feature_scan import candidate_range, feature_forces, feature_summary
 from .kernel import (_REACH_SLACK, _SHIFT_MAX, K_POSITION, K_SPEED, N_DRIFT, N_WHITE, R_DRIFT_1, R_DRIFT_2,
                      R_FORCE_1, R_FORCE_2, R_HYST_1, R_HYST_2, R_POSITION, R_PRESLIDE, R_ROUGH_X, R_ROUGH_Y,
                      R_SPEED, R_VIB_PHASE, T_LEAK_FZ, T_OTHER_FZ, _call_normals, _read_sensor, _sign, _slack_reach,
-                     _wall_fraction, add_stop_and_springs, noise_torques)
+                     _wall_fraction, add_stop_and_springs, noise_factors, noise_torques_at)
 from .noise import fsr_calibration
 
 _jit = numba.njit(cache=True)
@@ -247,11 +247,17 @@ def _drive_one(robot, counter, key, section, features, command, model, b, drive,
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
     start = -1
     drawn = _call_normals(key, counter, n_samples, model)
+    # The speed's noise factors and Dahl decay, kept while the speed stays the same (a NaN
+    # speed forces the first computation).
+    factors, factors_speed = (0.0, 0.0, 0.0, 0.0), np.nan
+    decay, decay_speed = 1.0, np.nan
     for j in range(n_samples):
         for c in range(8):
             normals[b, j, c] = drawn[j, c]
         first, last, start = candidate_range(features, s, margin, n_features, max_reach, ordered, start)
-        noise_x, noise_y, rough_x, rough_y = noise_torques(drawn, j, v, phase, rough_x, rough_y, model)
+        if v != factors_speed:  # functions of the speed alone: recomputed only when it changed
+            factors, factors_speed = noise_factors(v, model), v
+        noise_x, noise_y, rough_x, rough_y = noise_torques_at(drawn, j, v, phase, rough_x, rough_y, factors, model)
         for k in range(n_sub):
             t = j * n_sub + k
             drive[_v(t, V_NOISE_X, b)] = noise_x
@@ -267,7 +273,9 @@ def _drive_one(robot, counter, key, section, features, command, model, b, drive,
                 drive[_v(t, V_ARM0_Y + 2 * stage, b)] = arm_y
             phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
             if dahl:
-                q = presliding_update(q, v, h, model[mp.M_PRESLIDING])
+                if v != decay_speed:
+                    decay, decay_speed = presliding_decay(v, h, model[mp.M_PRESLIDING]), v
+                q = presliding_step(q, v, decay)
             s += h * v
             v += h * accel
             if s < 0.0:  # the section starts at a wall: the robot cannot back out of it
