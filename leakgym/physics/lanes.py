@@ -264,13 +264,12 @@ def _drive_one(robot, counter, key, section, features, command, model, b, drive,
             drive[_v(t, V_NOISE_Y, b)] = noise_y
             accel = min(max((target - v) / tau, -a_max), a_max)
             sign = _sign(q, v, dahl, first, last, v_eps)
-            for stage in range(3):  # at s, s + h v / 2 and s + h v, as kernel.py's stages 1, 2-3 and 4
-                arm_x, arm_y = 0.0, 0.0
-                if first < last:
+            if first < last:  # the drive array starts at zero: no feature in range, no store
+                for stage in range(3):  # at s, s + h v / 2 and s + h v, as kernel.py's stages 1, 2-3 and 4
                     _, _, arm_x, arm_y = feature_forces(features, first, last, s + 0.5 * stage * h * v, v, sign,
                                                         mu, seal_time, model)
-                drive[_v(t, V_ARM0_X + 2 * stage, b)] = arm_x
-                drive[_v(t, V_ARM0_Y + 2 * stage, b)] = arm_y
+                    drive[_v(t, V_ARM0_X + 2 * stage, b)] = arm_x
+                    drive[_v(t, V_ARM0_Y + 2 * stage, b)] = arm_y
             phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
             if dahl:
                 if v != decay_speed:
@@ -369,7 +368,12 @@ def _advance_block(rows, drum_state, robot_state, counters, keys, drum_table, se
     h = model[mp.M_SUBSTEP]
     B = BLOCK_ROBOTS
     work = np.empty(WORK_ROWS * B)  # every loop stops at robot n: a short block's other lanes are never read
+    # The block's robots start at zero, row by row: the drive pass stores the features' torque
+    # only where a feature is in range (its scattered stores, a robot's rows being
+    # BLOCK_ROBOTS apart, cost more than these streaming ones).
     drive = np.empty(n_samples * n_sub * DRIVE_ROWS * B)
+    for row in range(n_samples * n_sub * DRIVE_ROWS):
+        drive[row * B:row * B + n] = 0.0
     normals = np.empty((n, n_samples, 8))
     samples = np.empty(n_samples * 8 * B)
     for b in range(n):
