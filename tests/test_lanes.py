@@ -176,3 +176,27 @@ def test_a_robot_has_the_same_bits_in_any_batch(threads):
         np.testing.assert_array_equal(masked[:, :, 1::2], every[:, :, 1:10:2])
     finally:
         numba.set_num_threads(previous)
+
+
+def test_block_normals_are_the_per_robot_draws():
+    """The vectorised ziggurat of a block (first draws, then the full method for the rejected
+    1.2 %) gives every used column the bits of kernel._call_normals; rejections occur."""
+    from leakgym.physics.kernel import _call_normals
+
+    model = build_config(version="v4").simulator.packed_model()
+    assert model[mp.M_ZIGGURAT] > 0.0
+    n, samples = B - 3, 40
+    rng = np.random.default_rng(7)
+    keys = rng.integers(0, 2 ** 63, size=n + 5, dtype=np.uint64)
+    counters = rng.integers(0, 10 ** 6, size=n + 5)
+    rows = np.arange(5, n + 5)  # not the first robots: the block gathers its own
+    block = lanes._block_normals(rows, keys, counters, samples, model)
+    values = block.reshape(samples, 8, B)[:, :, :n]
+    for b, i in enumerate(rows):
+        np.testing.assert_array_equal(values[:, :, b], _call_normals(keys[i], counters[i], samples, model))
+    # The comparison covered the rejection path: about 1.2 % of first draws miss.
+    fast, rejected = np.empty(samples * 8 * B), np.zeros(samples * 8 * B)
+    for j in range(samples):
+        lanes._ziggurat_fast(fast, rejected, keys[rows], counters[rows], j, np.uint64(1), 0, n)
+    missed = rejected.reshape(samples, 8, B)[:, :2, :n].mean()
+    assert 0.005 < missed < 0.03, missed
