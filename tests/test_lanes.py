@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from leakgym.envs.config import build_config
-from leakgym.physics import lanes
+from leakgym.physics import lane_normals, lanes
 from leakgym.physics import model_params as mp
 from leakgym.simulator import BatchSimulator
 
@@ -190,13 +190,13 @@ def test_block_normals_are_the_per_robot_draws():
     keys = rng.integers(0, 2 ** 63, size=n + 5, dtype=np.uint64)
     counters = rng.integers(0, 10 ** 6, size=n + 5)
     rows = np.arange(5, n + 5)  # not the first robots: the block gathers its own
-    block = lanes._block_normals(rows, keys, counters, samples, model)
+    block = lane_normals.block_normals(rows, keys, counters, samples, model)
     values = block.reshape(samples, 8, B)[:, :, :n]
     for b, i in enumerate(rows):
         np.testing.assert_array_equal(values[:, :, b], _call_normals(keys[i], counters[i], samples, model))
     # The comparison covered the rejection path: about 1.2 % of first draws miss.
     fast, rejected = np.empty(samples * 8 * B), np.zeros(samples * 8 * B)
     for j in range(samples):
-        lanes._ziggurat_fast(fast, rejected, keys[rows], counters[rows], j, np.uint64(1), 0, n)
+        lane_normals._ziggurat_fast(fast, rejected, keys[rows], counters[rows], j, np.uint64(1), 0, n)
     missed = rejected.reshape(samples, 8, B)[:, :2, :n].mean()
     assert 0.005 < missed < 0.03, missed

@@ -6,7 +6,8 @@ Here a control step runs in three passes over a block of robots:
 1. **drive** (per robot, scalar): everything that does not depend on the drum. The speed
    loop, the friction sign, the noise torques and the wall features' torque per unit lever
    arm at each RK4 stage position (Eq. 7) are functions of the robot's motion only, so they
-   are computed for the whole step first, with ``kernel.py``'s own helpers.
+   are computed for the whole step first, with ``kernel.py``'s own helpers; the block's
+   ziggurat normals come first, their first draw vectorised (``lane_normals.py``).
 2. **drum** (robots innermost): Eq. 12 by RK4, one substep for every robot of the block in a
    loop that LLVM vectorises (four robots per AVX2 instruction). The loop has no calls and
    no branches: Eq. 12's inertias are applied as reciprocals, the stage sines and cosines
@@ -37,19 +38,15 @@ from .contact import presliding_decay, presliding_step
 from .drum import drum_net_torque, sensor_pair_trig
 from .envelope import contact_fraction
 from .feature_scan import candidate_range, feature_forces, feature_summary
-from .kernel import (_REACH_SLACK, _SHIFT_MAX, _STREAM_DRIFT, _STREAM_ROUGH, _STREAM_STICK, _STREAM_WHITE, N_ROUGH,
-                     N_STICK, K_POSITION, K_SPEED, N_DRIFT, N_WHITE, R_DRIFT_1, R_DRIFT_2,
+from .kernel import (_REACH_SLACK, _SHIFT_MAX, K_POSITION, K_SPEED, N_DRIFT, N_WHITE, R_DRIFT_1, R_DRIFT_2,
                      R_FORCE_1, R_FORCE_2, R_HYST_1, R_HYST_2, R_POSITION, R_PRESLIDE, R_ROUGH_X, R_ROUGH_Y,
                      R_SPEED, R_VIB_PHASE, T_LEAK_FZ, T_OTHER_FZ, _call_normals, _read_sensor, _sign, _slack_reach,
                      _wall_fraction, add_stop_and_springs, noise_factors, noise_torques_at)
-from .noise import _GOLDEN, counter_base, fsr_calibration, splitmix64
-from .ziggurat import _layer_draw, ziggurat_normal
+from .lane_normals import BLOCK_ROBOTS, block_normal_index, block_normals as draw_block_normals
+from .noise import fsr_calibration
 
 _jit = numba.njit(cache=True)
 _inline = numba.njit(cache=True, inline="always")
-# A loop meant to vectorise: division by zero gives inf or NaN (NumPy's rule) instead of the
-# branch to a Python exception that would keep it scalar.
-_vector_jit = numba.njit(cache=True, error_model="numpy")
 
 # The stage sines and cosines are re-anchored to libm when the robot's sample counter is a
 # multiple of this: 20 angle additions drift by a few 1e-16 each, far below the noise.
@@ -61,11 +58,6 @@ _SIXTH = 1.0 / 6.0
 # A flagged tilt is checked within this relative slack of its squared threshold, far above
 # the roundings of ``sqrt(th^2 + ps^2)``, so no robot that needs the full path skips it.
 _TILT_SLACK = 1.0 - 1e-9
-# Robots per block. The vectorised loop reads and writes rows of one flat work array whose
-# rows are this many robots apart: a constant distance, from which LLVM sees that the rows
-# never overlap (with a run-time row length it gives up on vectorising). A block's work
-# arrays (about 0.7 kB per robot and sample) stay in the L2 cache.
-BLOCK_ROBOTS = 128
 # Rows of a block's work array ``work[row * BLOCK_ROBOTS + b]``: the angle state (sin/cos
 # carried with it), the next substep's state, the full-path flag and the drum table.
 (W_TH, W_THD, W_PS, W_PSD, W_ST, W_CT, W_SP, W_CP) = range(8)
@@ -224,54 +216,6 @@ def _drum_substeps(work, drive, t, n, h, tilt2_max, preload, slack_on):
         work[_w(W_NEXT + W_SP, b)], work[_w(W_NEXT + W_CP, b)] = shifted_fast(sp, cp, dps)
 
 
-@_inline
-def _n(j, c, b):
-    """Index of robot ``b``'s normal ``c`` (``kernel.N_*`` columns) at sample ``j`` in a block's normals."""
-    return np.uint64((j * 8 + c) * BLOCK_ROBOTS + b)
-
-
-@_vector_jit
-def _ziggurat_fast(block_normals, rejected, block_keys, block_counters, j, stream, column, n):
-    """The pair of ``counter_normals_ziggurat`` of ``stream`` at sample ``j`` for robots
-    ``0..n-1``, vectorised: each normal's first word, its layer's look-up and test (the
-    98.8 % path); ``rejected`` marks (with 1) the normals that need the rest of the method."""
-    for b in range(n):
-        base = counter_base(block_keys[b], np.uint64(block_counters[b] + j), stream)
-        x1, accepted_1, _, _ = _layer_draw(splitmix64(base))
-        x2, accepted_2, _, _ = _layer_draw(splitmix64(base + _GOLDEN))
-        block_normals[_n(j, column, b)] = x1
-        block_normals[_n(j, column + 1, b)] = x2
-        rejected[_n(j, column, b)] = 0.0 if accepted_1 else 1.0
-        rejected[_n(j, column + 1, b)] = 0.0 if accepted_2 else 1.0
-
-
-@_jit
-def _block_normals(rows, keys, counters, n_samples, model):
-    """``kernel._call_normals`` (ziggurat) for every robot of the block, columns ``N_*`` at
-    ``_n(j, c, b)``: the vectorised first draw, then ``ziggurat_normal`` again, in full, for
-    the 1.2 % it rejected. The same bits as the per-robot draws."""
-    n = rows.shape[0]
-    block_keys = np.empty(n, dtype=np.uint64)
-    block_counters = np.empty(n, dtype=np.int64)
-    for b in range(n):
-        block_keys[b], block_counters[b] = keys[rows[b]], counters[rows[b]]
-    block_normals = np.empty(n_samples * 8 * BLOCK_ROBOTS)
-    rejected = np.empty(n_samples * 8 * BLOCK_ROBOTS)
-    streams = ((model[mp.M_ROUGH_STD] > 0.0, _STREAM_ROUGH, N_ROUGH), (model[mp.M_STICK_STD] > 0.0, _STREAM_STICK, N_STICK),
-               (model[mp.M_DRIFT_STEP] > 0.0, _STREAM_DRIFT, N_DRIFT), (model[mp.M_WHITE_STD] > 0.0, _STREAM_WHITE, N_WHITE))
-    for used, stream, column in streams:
-        if not used:  # left unset, as _call_normals leaves it
-            continue
-        for j in range(n_samples):
-            _ziggurat_fast(block_normals, rejected, block_keys, block_counters, j, stream, column, n)
-            for b in range(n):
-                for half in range(2):
-                    if rejected[_n(j, column + half, b)] > 0.0:
-                        base = counter_base(block_keys[b], np.uint64(block_counters[b] + j), stream)
-                        block_normals[_n(j, column + half, b)] = ziggurat_normal(base + np.uint64(half) * _GOLDEN)
-    return block_normals
-
-
 @_jit
 def _drive_one(robot, counter, key, section, features, command, model, b, drive, normals, block_normals,
                kinematics_out, truth_out):
@@ -299,11 +243,11 @@ def _drive_one(robot, counter, key, section, features, command, model, b, drive,
     n_features, max_reach, ordered = feature_summary(features)
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
     start = -1
-    if block_normals.shape[0] > 0:  # drawn for the whole block (_block_normals)
+    if block_normals.shape[0] > 0:  # drawn for the whole block (lane_normals.block_normals)
         drawn = np.empty((n_samples, 8))
         for j in range(n_samples):
             for c in range(8):
-                drawn[j, c] = block_normals[_n(j, c, b)]
+                drawn[j, c] = block_normals[block_normal_index(j, c, b)]
     else:
         drawn = _call_normals(key, counter, n_samples, model)
     # The speed's noise factors and Dahl decay, kept while the speed stays the same (a NaN
@@ -435,7 +379,7 @@ def _advance_block(rows, drum_state, robot_state, counters, keys, drum_table, se
         drive[row * B:row * B + n] = 0.0
     normals = np.empty((n, n_samples, 8))
     # v3's ziggurat normals, drawn for the block in a vectorised loop (empty: per robot, Box-Muller).
-    block_normals = _block_normals(rows, keys, counters, n_samples, model) if model[mp.M_ZIGGURAT] > 0.0 \
+    block_normals = draw_block_normals(rows, keys, counters, n_samples, model) if model[mp.M_ZIGGURAT] > 0.0 \
         else np.empty(0)
     samples = np.empty(n_samples * 8 * B)
     for b in range(n):
