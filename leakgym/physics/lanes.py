@@ -243,20 +243,18 @@ def _drive_one(robot, counter, key, section, features, command, model, b, drive,
     n_features, max_reach, ordered = feature_summary(features)
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
     start = -1
+    drawn = normals[b]  # this robot's normals, which the sensor pass reads too
     if block_normals.shape[0] > 0:  # drawn for the whole block (lane_normals.block_normals)
-        drawn = np.empty((n_samples, 8))
         for j in range(n_samples):
             for c in range(8):
                 drawn[j, c] = block_normals[block_normal_index(j, c, b)]
     else:
-        drawn = _call_normals(key, counter, n_samples, model)
+        drawn[:, :] = _call_normals(key, counter, n_samples, model)
     # The speed's noise factors and Dahl decay, kept while the speed stays the same (a NaN
     # speed forces the first computation).
     factors, factors_speed = (0.0, 0.0, 0.0, 0.0), np.nan
     decay, decay_speed = 1.0, np.nan
     for j in range(n_samples):
-        for c in range(8):
-            normals[b, j, c] = drawn[j, c]
         first, last, start = candidate_range(features, s, margin, n_features, max_reach, ordered, start)
         if v != factors_speed:  # functions of the speed alone: recomputed only when it changed
             factors, factors_speed = noise_factors(v, model), v
