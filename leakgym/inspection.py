@@ -1,9 +1,10 @@
 """One simulated inspection pass at constant speed: detections against ground truth, and a plot.
 
-``python train.py inspect`` drives ``PipeInspection-v0`` at a fixed speed command with the
-built-in matched-filter detector (or any detector spec), prints every alarm next to the true
-leaks, and writes a figure of both force traces along the pipe with leaks, joints, deposits
-and alarms marked.
+``python train.py inspect`` drives ``PipeInspection-vN`` (the latest version unless
+``--version`` says otherwise) at a fixed speed command with the built-in matched-filter
+detector (or any detector spec: ``pretrained`` is the shipped LeakNet), prints every alarm
+next to the true leaks, and writes a figure of both force traces along the pipe with leaks,
+joints, deposits and alarms marked.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .envs.config import build_config
+from .detectors.factory import DETECTOR_NAMES
+from .envs.config import ENV_VERSIONS, LATEST_VERSION, build_config
 from .envs.pipe_inspection import PipeInspectionEnv
 from .figures import new_figure, save_png
 from .physics import contact
@@ -179,22 +181,26 @@ def main(argv: list[str] | None = None) -> int:
                     "print detections against the ground truth and write a figure of the traces.")
     parser.add_argument("--speed", type=float, default=0.4,
                         help="normalised speed command in [-1, 1] (x 1.3 m/s); default 0.4 (0.52 m/s)")
-    parser.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
-    parser.add_argument("--config", default=None, help="environment YAML (default: built-in defaults)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="scenario seed (default: the first seed from 0 whose section holds a leak)")
+    parser.add_argument("--version", default=LATEST_VERSION, choices=ENV_VERSIONS,
+                        help=f"environment version whose settings the pass uses (default {LATEST_VERSION})")
+    parser.add_argument("--config", default=None, help="environment YAML merged over the version's settings")
     parser.add_argument("--detector", default=None,
-                        help="'matched_filter' (default) or a classifier checkpoint .pt")
+                        help=f"a detector name {', '.join(DETECTOR_NAMES)} (default matched_filter; "
+                             "pretrained is the shipped LeakNet) or a classifier checkpoint .pt")
     parser.add_argument("--out", default="out/inspection.png", help="figure path (default out/inspection.png)")
     args = parser.parse_args(argv)
-    record = run_inspection(args.speed, args.seed, detector=args.detector, config=args.config)
-    env_cfg = build_config(args.config)
+    env_cfg = build_config(args.config, version=args.version)
+    seed = first_seed_with_leaks(0, env_cfg) if args.seed is None else args.seed
+    record = run_inspection(args.speed, seed, detector=args.detector, config=env_cfg)
     info = record.final_info
     v = args.speed * env_cfg.robot.max_speed
-    print(f"Inspection of a {env_cfg.scenario.section_length:g} m section at {v:.2f} m/s (seed {args.seed}), "
-          f"detector threshold {record.threshold:.3g}")
+    print(f"Inspection of a {env_cfg.scenario.section_length:g} m section at {v:.2f} m/s "
+          f"(PipeInspection-{args.version}, seed {seed}), detector threshold {record.threshold:.3g}")
     print(detection_table(record, env_cfg.episode.match_tolerance))
     print(f"found {info['leaks_found']}/{info['leaks_total']} leaks, {info['false_alarms']} false alarms, "
           f"mission time {info['time']:.1f} s, return {info['episode_return']:.2f}")
-    path = plot_inspection(record, args.out, f"constant speed {v:.2f} m/s, seed {args.seed}")
+    path = plot_inspection(record, args.out, f"constant speed {v:.2f} m/s, seed {seed}")
     print(f"figure: {path}")
     return 0
-

@@ -34,3 +34,20 @@ def test_inspect_cli_prints_and_writes(tmp_path, capsys, monkeypatch):
 def test_bad_speed_is_refused():
     with pytest.raises(ValueError, match="speed_command"):
         run_inspection(0.0)
+
+
+def test_inspect_cli_defaults_to_a_seed_whose_section_holds_a_leak(tmp_path, capsys):
+    import re
+
+    from leakgym.envs.config import build_config
+    from leakgym.inspection import first_seed_with_leaks
+
+    config = tmp_path / "env.yaml"
+    config.write_text("scenario:\n  section_length: 4.0\n  joint_spacing: 2.0\n  start_margin: 0.5\n"
+                      "  min_feature_gap: 0.3\n  leak_count_range: [0, 1]\n")
+    assert main(["--version", "v1", "--config", str(config), "--out", str(tmp_path / "f.png")]) == 0
+    out = capsys.readouterr().out
+    seed = int(re.search(r"PipeInspection-v1, seed (\d+)\)", out).group(1))
+    assert seed == first_seed_with_leaks(0, build_config(str(config), version="v1"))
+    found, total = map(int, re.search(r"found (\d+)/(\d+) leaks", out).groups())
+    assert total == 1 and 0 <= found <= 1

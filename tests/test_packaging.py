@@ -3,14 +3,19 @@
 * ``leakgym`` never imports the training package, nor torch or stable-baselines3 for an
   environment with a model-based detector (checked in a fresh interpreter).
 * The configs shipped in the package are the repository's ``configs/``, byte for byte.
-* A wheel built from this tree, installed in a fresh virtual environment, makes the env and
-  runs ``leakgym --profile tiny`` from an unrelated folder.
+* A wheel built from this tree, installed in a virtual environment of its own, makes the env
+  and runs ``leakgym inspect`` with the shipped LeakNet from an unrelated folder. The wheel
+  goes in with ``--no-deps``, the environment reads the running one's dependencies (a
+  ``.pth`` file), and ``pip check`` holds the wheel's declared requirements against them:
+  installing torch and the rest again took a minute of the suite, and a fresh install of
+  the dependencies is what the README's commands (and CI) run.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import site
 import subprocess
 import sys
 import venv
@@ -65,21 +70,34 @@ def test_readme_config_paths_resolve_outside_a_checkout(tmp_path, monkeypatch):
 
 
 def _venv_python(path: Path) -> Path:
-    venv.EnvBuilder(with_pip=True, clear=True).create(path)
-    return path / "bin" / "python"
+    """A new virtual environment that also sees the running one's packages, after its own.
+    It has no pip of its own (the running one's installs into it with ``--python``): a bundled
+    pip would bring an older setuptools that shadows the one torch requires."""
+    venv.EnvBuilder(with_pip=False, clear=True).create(path)
+    python = path / "bin" / "python"
+    purelib = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+    # Plain directory lines: the running environment's own .pth hooks (its editable
+    # leakgym) are not executed there, so only the wheel provides leakgym.
+    (Path(purelib) / "_running_environment.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+    return python
 
 
 @pytest.mark.timeout(900)
-def test_wheel_in_a_fresh_venv_runs_from_another_folder(tmp_path):
+def test_wheel_in_its_own_venv_runs_from_another_folder(tmp_path):
     wheels = tmp_path / "wheels"
     build = subprocess.run([sys.executable, "-m", "build", "--wheel", "--outdir", str(wheels), str(ROOT)],
                            capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stdout[-2000:] + build.stderr[-2000:]
     wheel = next(wheels.glob("leakgym-*.whl"))
     python = _venv_python(tmp_path / "venv")
-    install = subprocess.run([str(python), "-m", "pip", "install", "-q", "-c", str(ROOT / "constraints.txt"),
-                              str(wheel)], capture_output=True, text=True, timeout=600)
+    pip = [sys.executable, "-m", "pip", "--python", str(python)]
+    install = subprocess.run([*pip, "install", "-q", "--no-deps", str(wheel)],
+                             capture_output=True, text=True, timeout=600)
     assert install.returncode == 0, install.stderr[-3000:]
+    # The wheel's declared requirements are met by what the environment sees.
+    checked = subprocess.run([*pip, "check"], capture_output=True, text=True, timeout=300)
+    assert checked.returncode == 0, checked.stdout[-3000:] + checked.stderr[-2000:]
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
@@ -89,13 +107,18 @@ def test_wheel_in_a_fresh_venv_runs_from_another_folder(tmp_path):
         "import gymnasium as gym, leakgym, leakgym_agents, leakgym.paper\n"
         "from gymnasium.utils.env_checker import check_env\n"
         "env = gym.make('leakgym/PipeInspection-v1'); check_env(env.unwrapped)\n"
-        "print(leakgym.__file__)\n")], capture_output=True, text=True, cwd=elsewhere, env=env, timeout=300)
+        "print(leakgym.__file__); print(leakgym_agents.__file__)\n")], capture_output=True, text=True,
+        cwd=elsewhere, env=env, timeout=300)
     assert check.returncode == 0, check.stderr[-3000:]
-    assert "site-packages" in check.stdout
+    installed = str((tmp_path / "venv").resolve())
+    files = check.stdout.strip().splitlines()[-2:]
+    assert all("site-packages" in f and str(Path(f).resolve()).startswith(installed) for f in files), files
     cli = tmp_path / "venv" / "bin" / "leakgym"
     helped = subprocess.run([str(cli), "--help"], capture_output=True, text=True, cwd=elsewhere, env=env)
     assert helped.returncode == 0 and helped.stdout.startswith("usage: leakgym ")
-    run = subprocess.run([str(cli), "--profile", "tiny", "--out", "qs", "--no-progress"], capture_output=True,
-                         text=True, cwd=elsewhere, env=env, timeout=900)
+    # The shipped LeakNet and the configs from the installed package (the tiny profile runs
+    # from the checkout in test_pipeline.py, and the profiles' configs are the same package data).
+    run = subprocess.run([str(cli), "inspect", "--version", "v1", "--detector", "pretrained", "--out", "pass.png"],
+                         capture_output=True, text=True, cwd=elsewhere, env=env, timeout=900)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
-    assert (elsewhere / "qs" / "summary.json").is_file()
+    assert "PipeInspection-v1" in run.stdout and (elsewhere / "pass.png").stat().st_size > 10_000
