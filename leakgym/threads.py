@@ -19,9 +19,12 @@ import contextlib
 import functools
 import threading
 
-# Below this batch size OpenBLAS does not thread most of the detector's GEMMs, and a switch
-# would be a visible share of a small step.
-MIN_ROWS = 64
+# Every batch is limited. A threshold of 64 rows (until 2026-12-22) assumed that OpenBLAS does
+# not thread smaller products, but it threads a GEMM once m n k passes 262,144 (16 rows of one
+# speed bin against the wide templates) and a GEMV from 9,216 entries, and its idle workers
+# then spin for the cores: v1's native env at N = 48 at one speed stepped 10x slower, and
+# LeakNet at N = 16 4.7x slower (torch's threads starved). The switch costs under 2 us.
+MIN_ROWS = 1
 
 _lock = threading.Lock()
 _holders = 0
@@ -87,12 +90,13 @@ _NO_LIMIT = contextlib.nullcontext()
 
 def single_threaded_blas(rows: int = MIN_ROWS, always: bool = False):
     """A context manager that runs its block with BLAS limited to one thread when
-    ``rows >= MIN_ROWS`` or ``always``, and restores the caller's setting after it.
+    ``rows >= MIN_ROWS`` (any non-empty batch) or ``always``, and restores the caller's
+    setting after it.
 
     Parameters
     ----------
     rows : int
-        The batch size of the work inside; small batches skip the switch.
+        The batch size of the work inside; an empty batch skips the switch.
     always : bool
         Limit whatever the batch size (the batch-invariant products need it).
     """

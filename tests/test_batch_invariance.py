@@ -54,7 +54,10 @@ def test_the_blas_limit_nests_and_restores_the_callers_threads():
                 assert set(blas_threads()) == {1}
             assert set(blas_threads()) == {1}  # the inner exit leaves the outer limit on
         assert set(blas_threads()) == {2}
-        with single_threaded_blas(3):  # small batches skip the switch
+        with single_threaded_blas(3):  # small batches too: OpenBLAS threads them as well
+            assert set(blas_threads()) == {1}
+        assert set(blas_threads()) == {2}
+        with single_threaded_blas(0):  # an empty batch skips the switch
             assert set(blas_threads()) == {2}
         with pytest.raises(RuntimeError):
             with single_threaded_blas(1000):

@@ -441,7 +441,8 @@ def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, m
     device = model.force_scale.device
     outputs: dict[str, list] = {}
     was_training = model.training
-    model.eval()
+    if was_training:  # train() walks every submodule: a fifth of a one-window call
+        model.eval()
     try:
         with torch.inference_mode():
             for start in range(0, forces.shape[0], batch_size):
@@ -453,7 +454,8 @@ def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, m
                 for key, value in decoded.items():
                     outputs.setdefault(key, []).append(value.cpu().numpy())
     finally:
-        model.train(was_training)
+        if was_training:
+            model.train(True)
     keys = ("logit", "probability", "phi", "phi_concentration", "fz", "diameter", "lag", "score", "selection")
     if not outputs:
         return {key: np.zeros(0) for key in keys}
