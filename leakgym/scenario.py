@@ -171,15 +171,22 @@ class Scenario:
 def feature_row(kind: int, position: float, phi: float, size: float, load: float,
                 band_length: float, approach_length: float) -> np.ndarray:
     """One packed feature row (see ``physics.contact`` for the columns)."""
-    row = np.zeros(FEATURE_COLUMNS)
-    row[contact.COL_KIND] = kind
-    row[contact.COL_POSITION] = position
-    row[contact.COL_PHI] = phi
+    return np.asarray(_feature_values(kind, position, phi, size, load, band_length, approach_length))
+
+
+def _feature_values(kind: int, position: float, phi: float, size: float, load: float,
+                    band_length: float, approach_length: float) -> list[float]:
+    """:func:`feature_row` as a list: :func:`sample_scenario` stacks its rows once (a NumPy
+    row each cost a third of a scenario's draw)."""
+    row = [0.0] * FEATURE_COLUMNS
+    row[contact.COL_KIND] = float(kind)
+    row[contact.COL_POSITION] = float(position)
+    row[contact.COL_PHI] = float(phi)
     row[contact.COL_SIN_PHI] = math.sin(phi)
     row[contact.COL_COS_PHI] = math.cos(phi)
-    row[contact.COL_SIZE] = size
-    row[contact.COL_LOAD] = load
-    row[contact.COL_REACH] = float(contact.feature_reach(np.asarray(kind), size, band_length, approach_length))
+    row[contact.COL_SIZE] = float(size)
+    row[contact.COL_LOAD] = float(load)
+    row[contact.COL_REACH] = contact.feature_reach_scalar(int(kind), float(size), band_length, approach_length)
     return row
 
 
@@ -226,7 +233,7 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
         raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     length = params.section_length
     low, high = params.start_margin, length - params.start_margin
-    rows: list[np.ndarray] = []
+    rows: list[list[float]] = []
     joints: list[float] = []
     beads: list[float] = []
     if params.joints:
@@ -234,7 +241,7 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
             x = (k + 0.5) * params.joint_spacing + params.joint_jitter * rng.uniform(-1.0, 1.0)
             if low <= x <= high:
                 joints.append(x)
-                rows.append(feature_row(
+                rows.append(_feature_values(
                     FEATURE_JOINT, x, rng.uniform(0.0, 2.0 * math.pi),
                     rng.uniform(*params.joint_length_range), rng.uniform(*params.joint_force_range),
                     band_length, approach_length))
@@ -259,7 +266,7 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
         if x is None:
             continue
         taken.append(x)
-        rows.append(feature_row(FEATURE_LEAK, x, rng.uniform(0.0, 2.0 * math.pi),
+        rows.append(_feature_values(FEATURE_LEAK, x, rng.uniform(0.0, 2.0 * math.pi),
                                 float(np.exp(rng.uniform(*log_d))), pressure, band_length, approach_length))
     if params.deposits:
         n_deposits = int(rng.integers(params.deposit_count_range[0], params.deposit_count_range[1] + 1))
@@ -268,12 +275,12 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
             if x is None:
                 continue
             taken.append(x)
-            rows.append(feature_row(FEATURE_DEPOSIT, x, rng.uniform(0.0, 2.0 * math.pi),
+            rows.append(_feature_values(FEATURE_DEPOSIT, x, rng.uniform(0.0, 2.0 * math.pi),
                                     rng.uniform(*params.deposit_length_range),
                                     rng.uniform(*params.deposit_force_range), band_length, approach_length))
     features = np.zeros((max(params.max_features, 1), FEATURE_COLUMNS))
     if rows:
-        table = np.stack(rows)
+        table = np.asarray(rows, dtype=np.float64)
         features[: len(rows)] = table[np.argsort(table[:, contact.COL_POSITION])]
     drum_batch = LumpedDrum.randomized(drum, 1, rng, params.drum_variation)
     noise_key = int(rng.integers(0, 2**63, dtype=np.int64))

@@ -167,6 +167,11 @@ def friction_sign(speed, smoothing_speed):
 
 def feature_reach(kind, size, band_length, approach_length):
     """Half-width beyond which a feature exerts no force (leak approach tail cut at 8 lengths)."""
-    leak = 0.5 * (size + band_length) + 8.0 * approach_length
     bump = 0.5 * (size + band_length)
-    return np.where(kind == FEATURE_LEAK, leak, bump)
+    return np.where(kind == FEATURE_LEAK, bump + 8.0 * approach_length, bump)
+
+
+def feature_reach_scalar(kind: int, size: float, band_length: float, approach_length: float) -> float:
+    """:func:`feature_reach` of one feature, in Python floats (the same IEEE operations)."""
+    bump = 0.5 * (size + band_length)
+    return bump + 8.0 * approach_length if kind == FEATURE_LEAK else bump
