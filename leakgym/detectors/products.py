@@ -29,6 +29,9 @@ from ..threads import single_threaded_blas
 # The row tile of OpenBLAS's Haswell-family dgemm kernel (DGEMM_DEFAULT_UNROLL_M = 4); a
 # multiple of it is whole tiles for the AVX-512 kernels' edge handling too.
 ROW_BLOCK = 4
+# Below this many rows a batch that is not whole tiles is copied into one padded product;
+# from it, copying the rows costs about what packing b a second time does.
+PAD_COPY_MAX_ROWS = 64
 
 
 def rows_matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -46,9 +49,19 @@ def rows_matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> 
         out = np.empty((n, b.shape[1]), dtype=np.result_type(a, b))
     whole = n - n % ROW_BLOCK
     with single_threaded_blas(always=True):
-        if whole:
-            np.matmul(a[:whole], b, out=out[:whole])
-        if whole < n:
+        if whole == n:
+            if n:
+                np.matmul(a, b, out=out)
+        elif n < PAD_COPY_MAX_ROWS:
+            # One product of the rows padded to whole tiles: the same bits as the two below
+            # (each row's sums do not depend on the other rows of its tile), with one packing
+            # of b instead of two, which is most of a small product's cost.
+            padded = np.zeros((whole + ROW_BLOCK, a.shape[1]), dtype=a.dtype)
+            padded[:n] = a
+            out[:] = np.matmul(padded, b)[:n]
+        else:
+            if whole:
+                np.matmul(a[:whole], b, out=out[:whole])
             tile = np.zeros((ROW_BLOCK, a.shape[1]), dtype=a.dtype)
             tile[: n - whole] = a[whole:]
             out[whole:] = np.matmul(tile, b)[: n - whole]
