@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import sys
 import threading
 
 # Every batch is limited. A threshold of 64 rows (until 2026-12-22) assumed that OpenBLAS does
@@ -101,6 +102,23 @@ def single_threaded_blas(rows: int = MIN_ROWS, always: bool = False):
         Limit whatever the batch size (the batch-invariant products need it).
     """
     return _ONE_THREAD if always or rows >= MIN_ROWS else _NO_LIMIT
+
+
+@contextlib.contextmanager
+def torch_threads_kept():
+    """Run the block, then give torch (if the process has imported it) back the thread count
+    it had before. The filter bank's calibration runs the compiled kernel's threads inside
+    the BLAS limit, and that left OpenMP's thread count, which torch reads, at the core
+    count (numba 0.68's OpenMP layer, torch 2.13): a user's ``torch.set_num_threads(1)``
+    (the speed policies' ``torch_threads``) was silently undone by building an environment.
+    leakgym does not import torch for this."""
+    torch = sys.modules.get("torch")
+    threads = torch.get_num_threads() if torch is not None else None
+    try:
+        yield
+    finally:
+        if threads is not None and torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
 
 
 def blas_threads() -> list:

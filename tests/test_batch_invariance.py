@@ -182,3 +182,26 @@ def test_input_reconstructor_scores_each_window_as_in_its_batch_in_a_batch_invar
                 assert np.array_equal(getattr(part, name), getattr(whole, name)[start:start + count]), (step, name)
         reference = plain.score_windows(forces, speed, pressure)
         np.testing.assert_allclose(whole.score, reference.score, rtol=1e-9, atol=1e-12)
+
+
+TORCH_THREADS = r"""
+import torch
+torch.set_num_threads(1)
+torch.nn.functional.conv1d(torch.ones(64, 8, 512), torch.ones(8, 8, 9)).sum()  # torch's threads started
+from leakgym.detectors.matched_filter import MatchedFilterDetector
+from leakgym.envs.config import build_config
+MatchedFilterDetector(build_config(version="v1").simulator)
+print(torch.get_num_threads())
+"""
+
+
+def test_calibrating_a_filter_bank_leaves_torchs_thread_count_as_the_user_set_it():
+    """In a fresh interpreter where torch has run an op on its one thread, then a bank is
+    calibrated (the kernel's threads inside the BLAS limit): before the guard
+    (``leakgym.threads.torch_threads_kept``) this printed the core count."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", TORCH_THREADS], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "1"

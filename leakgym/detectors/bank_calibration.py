@@ -14,7 +14,7 @@ import functools
 import numpy as np
 
 from ..simulator import SimulatorParams
-from ..threads import single_threaded_blas
+from ..threads import single_threaded_blas, torch_threads_kept
 from .calibration import (block_toeplitz, cross_covariance, fit_exponential_tail, pooled_scales, simulate_leak_free,
                           tail_excesses)
 from .filter_bank import FilterBank
@@ -66,7 +66,7 @@ def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int
     here: its multi-threaded solves round differently, and the bank (so every score and alarm
     downstream) would otherwise depend on the machine's thread count.
     """
-    with single_threaded_blas():
+    with torch_threads_kept(), single_threaded_blas():
         return _calibrate(params, window_samples, speed_bins, min_speed, lag_margin, nominal_diameter, noise_floor,
                           calibration_samples, robots_per_bin, tail_fraction, seed)
 
