@@ -21,10 +21,11 @@ import sys
 import threading
 
 # Every batch is limited. A threshold of 64 rows (until 2026-12-22) assumed that OpenBLAS does
-# not thread smaller products, but it threads a GEMM once m n k passes 262,144 (16 rows of one
-# speed bin against the wide templates) and a GEMV from 9,216 entries, and its idle workers
-# then spin for the cores: v1's native env at N = 48 at one speed stepped 10x slower, and
-# LeakNet at N = 16 4.7x slower (torch's threads starved). The switch costs under 2 us.
+# not thread smaller products, but it threads them from a size threshold of its own (16 to 48
+# windows of one speed bin against the wide templates were threaded, as measured), and its
+# idle workers then spin for the cores: v1's native env at N = 48 at one speed stepped 12x
+# slower, and LeakNet at N = 16 4-5x slower (torch's threads starved). The switch is two
+# library calls and a lock.
 MIN_ROWS = 1
 
 _lock = threading.Lock()
