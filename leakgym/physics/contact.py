@@ -165,13 +165,20 @@ def friction_sign(speed, smoothing_speed):
     return np.tanh(speed / smoothing_speed)
 
 
+def _reaches(size, band_length, approach_length):
+    """``(bump, leak)`` reach: half the feature plus the band, and for a leak the approach
+    tail cut at 8 lengths beyond it (scalars or arrays alike)."""
+    bump = 0.5 * (size + band_length)
+    return bump, bump + 8.0 * approach_length
+
+
 def feature_reach(kind, size, band_length, approach_length):
     """Half-width beyond which a feature exerts no force (leak approach tail cut at 8 lengths)."""
-    bump = 0.5 * (size + band_length)
-    return np.where(kind == FEATURE_LEAK, bump + 8.0 * approach_length, bump)
+    bump, leak = _reaches(size, band_length, approach_length)
+    return np.where(kind == FEATURE_LEAK, leak, bump)
 
 
 def feature_reach_scalar(kind: int, size: float, band_length: float, approach_length: float) -> float:
     """:func:`feature_reach` of one feature, in Python floats (the same IEEE operations)."""
-    bump = 0.5 * (size + band_length)
-    return bump + 8.0 * approach_length if kind == FEATURE_LEAK else bump
+    bump, leak = _reaches(size, band_length, approach_length)
+    return leak if kind == FEATURE_LEAK else bump
