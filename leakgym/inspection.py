@@ -23,6 +23,10 @@ from .figures import new_figure, save_png
 from .physics import contact
 from .progname import program_name
 
+# The default demonstration section holds a leak at least this wide: from 2 mm both detectors
+# find most leaks at the default speed (README, "Learned detection on v1").
+DEMO_LEAK_MM = 2.0
+
 
 @dataclass
 class InspectionRecord:
@@ -69,16 +73,22 @@ def run_inspection(speed_command: float = 0.5, seed: int = 0, detector=None, con
     )
 
 
-def first_seed_with_leaks(seed: int, config=None, limit: int = 100, **sections) -> int:
-    """The first scenario seed from ``seed`` on whose section holds at least one leak (a
-    demonstration should show detections; about one section in four has none)."""
+def first_seed_with_leaks(seed: int, config=None, limit: int = 100, min_diameter_mm: float = 0.0,
+                         **sections) -> int:
+    """The first scenario seed from ``seed`` on whose section holds at least one leak of at
+    least ``min_diameter_mm`` (a demonstration should show detections; about one section in
+    four has no leak, and leaks under about 1.5 mm are near the detectors' floor)."""
     from .envs.config import build_config
 
+    if not (math.isfinite(min_diameter_mm) and min_diameter_mm >= 0.0):
+        raise ValueError(f"min_diameter_mm must be finite and >= 0, got {min_diameter_mm!r}")
     params = build_config(config, **sections).simulator
     for candidate in range(seed, seed + limit):
-        if params.sample_scenario(np.random.default_rng(candidate)).leaks.shape[0]:
+        leaks = params.sample_scenario(np.random.default_rng(candidate)).leaks
+        if leaks.shape[0] and leaks[:, contact.COL_SIZE].max() * 1e3 >= min_diameter_mm:
             return candidate
-    raise ValueError(f"no section with a leak among seeds {seed}..{seed + limit - 1}")
+    raise ValueError(f"no section with a leak of {min_diameter_mm:g} mm or more among seeds "
+                     f"{seed}..{seed + limit - 1}")
 
 
 def detection_table(record: InspectionRecord, tolerance: float) -> str:
@@ -182,7 +192,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speed", type=float, default=0.4,
                         help="normalised speed command in [-1, 1] (x 1.3 m/s); default 0.4 (0.52 m/s)")
     parser.add_argument("--seed", type=int, default=None,
-                        help="scenario seed (default: the first seed from 0 whose section holds a leak)")
+                        help="scenario seed (default: the first seed from 0 whose section holds a leak of "
+                             "--min-leak-mm or more)")
+    parser.add_argument("--min-leak-mm", type=float, default=DEMO_LEAK_MM,
+                        help=f"without --seed, the smallest leak diameter the chosen section must hold "
+                             f"(default {DEMO_LEAK_MM:g} mm, where both detectors find most leaks; 0: any leak)")
     parser.add_argument("--version", default=LATEST_VERSION, choices=ENV_VERSIONS,
                         help=f"environment version whose settings the pass uses (default {LATEST_VERSION})")
     parser.add_argument("--config", default=None, help="environment YAML merged over the version's settings")
@@ -192,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="out/inspection.png", help="figure path (default out/inspection.png)")
     args = parser.parse_args(argv)
     env_cfg = build_config(args.config, version=args.version)
-    seed = first_seed_with_leaks(0, env_cfg) if args.seed is None else args.seed
+    seed = first_seed_with_leaks(0, env_cfg, min_diameter_mm=args.min_leak_mm) if args.seed is None else args.seed
     record = run_inspection(args.speed, seed, detector=args.detector, config=env_cfg)
     info = record.final_info
     v = args.speed * env_cfg.robot.max_speed
