@@ -19,6 +19,8 @@ from bench_simulator import BARE, loaded_simulator  # this folder is on sys.path
 from leakgym.envs.config import build_config
 from leakgym.simulator import BatchSimulator, SimulatorParams
 
+# The noise model's switches (``NoiseParams``), all off in the rows that say "no noise".
+NOISE_SWITCHES = ("roughness", "vibration", "stick_slip", "drift", "sensor_white")
 # Each variant: the v1 model with these section overrides (None: another reference model).
 VARIANTS = {
     "v1 full model": {},
@@ -30,9 +32,16 @@ VARIANTS = {
     "  no envelope (3 above)": {"contact": {"end_stop": False, "compression_only_springs": False,
                                             "membrane_detach": False}},
     "  roughness temporal": {"noise": {"roughness_model": "temporal"}},
+    "  no roughness": {"noise": {"roughness": False}},
+    "  no vibration": {"noise": {"vibration": False}},
     "  no stick-slip": {"noise": {"stick_slip": False}},
+    "  no drift": {"noise": {"drift": False}},
+    "  no sensor white noise": {"noise": {"sensor_white": False}},
+    "  no noise (the five above)": {"noise": dict.fromkeys(NOISE_SWITCHES, False)},
     "  no FSR hysteresis": {"sensor": {"hysteresis": False}},
     "  no FSR nonlinearity": {"sensor": {"nonlinear": False}},
+    "  no FSR effects": {"sensor": {"fsr_effects": False}},
+    "  no noise, no FSR effects": {"noise": dict.fromkeys(NOISE_SWITCHES, False), "sensor": {"fsr_effects": False}},
     "  no features (no leaks, joints)": {"scenario": {"joints": False, "deposits": False,
                                                       "leak_count_range": [0, 0]}},
     # Long enough that the robots stay among the features for the whole measurement.

@@ -428,11 +428,18 @@ def window_score(heads: Mapping[str, torch.Tensor], centring_use: str = "score")
     return window_scores(heads, centring_use)[0]
 
 
-def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, mf=None) -> dict[str, "np.ndarray"]:
+# run_model's outputs, in the order of a traced inference graph's (:mod:`.traced`).
+OUTPUT_KEYS = ("logit", "probability", "phi", "phi_concentration", "fz", "diameter", "lag", "score", "selection")
+
+
+def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, mf=None,
+              graph=None) -> dict[str, "np.ndarray"]:
     """Decoded outputs (see :meth:`LeakNet.decode`) plus ``score`` and ``selection``
     (:func:`window_scores`) for arrays of windows, in
     chunks of ``batch_size`` without gradients, on the model's device; float64 NumPy out.
-    ``mf``: the matched filter's inputs (N, N_MF) of the windows, for a model that reads them."""
+    ``mf``: the matched filter's inputs (N, N_MF) of the windows, for a model that reads them.
+    ``graph``: ``model``'s traced inference (:func:`.traced.trace_inference`), which computes
+    the same bits with less overhead per call."""
 
     forces = torch.as_tensor(np.asarray(forces), dtype=torch.float32)
     speed = torch.as_tensor(np.asarray(speed), dtype=torch.float32)
@@ -447,16 +454,19 @@ def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, m
         with torch.inference_mode():
             for start in range(0, forces.shape[0], batch_size):
                 sl = slice(start, start + batch_size)
+                inputs = [forces[sl].to(device), speed[sl].to(device), pressure[sl].to(device)]
                 extra = None if mf is None else mf[sl].to(device)
-                heads = model(forces[sl].to(device), speed[sl].to(device), pressure[sl].to(device), extra)
-                decoded = model.decode(heads)
-                decoded["score"], decoded["selection"] = window_scores(heads, model.params.centring_use)
+                if graph is not None:
+                    decoded = dict(zip(OUTPUT_KEYS, graph(*inputs) if extra is None else graph(*inputs, extra)))
+                else:
+                    heads = model(*inputs, extra)
+                    decoded = model.decode(heads)
+                    decoded["score"], decoded["selection"] = window_scores(heads, model.params.centring_use)
                 for key, value in decoded.items():
                     outputs.setdefault(key, []).append(value.cpu().numpy())
     finally:
         if was_training:
             model.train(True)
-    keys = ("logit", "probability", "phi", "phi_concentration", "fz", "diameter", "lag", "score", "selection")
     if not outputs:
-        return {key: np.zeros(0) for key in keys}
-    return {key: np.concatenate(outputs[key]).astype(np.float64) for key in keys}
+        return {key: np.zeros(0) for key in OUTPUT_KEYS}
+    return {key: np.concatenate(outputs[key]).astype(np.float64) for key in OUTPUT_KEYS}

@@ -1,0 +1,74 @@
+"""Benchmark: a LeakNet call through its traced inference graph against the eager model, side by side.
+
+Run ``python benchmarks/bench_leaknet_latency.py`` (``--sizes``, ``--threads``). For each
+batch size it scores the same windows with the shipped LeakNet through
+``TorchDetector``'s traced graph (``traced=True``, the default) and eagerly
+(``traced=False``), in alternating rounds in one process, prints the best round of each
+(ms per call, windows/s) and checks that every output has the same bits. ``--batch-invariant``
+measures the environments' v2-v4 mode (padded batches, aligned layers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+
+def _windows(n: int, rng: np.random.Generator):
+    forces = 2.0 + 0.05 * rng.standard_normal((n, 128, 2))
+    speed = rng.uniform(0.2, 1.2, (n, 1)) + 0.01 * rng.standard_normal((n, 128))
+    return forces, speed, rng.uniform(2e5, 6e5, n)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64, 256, 1024])
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (the environments' default is 1)")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--seconds", type=float, default=0.3, help="time per round and mode")
+    parser.add_argument("--batch-invariant", action="store_true")
+    args = parser.parse_args(argv)
+    import torch
+
+    from leakgym.envs.config import build_config
+    from leakgym.learned import TorchDetector
+    from leakgym.shipped import pretrained_path
+
+    torch.set_num_threads(args.threads)
+    detectors = {}
+    for traced in (True, False):
+        detector = TorchDetector.from_checkpoint(pretrained_path("classifier"),
+                                                 params=build_config(version="v1").simulator,
+                                                 batch_invariant=args.batch_invariant)
+        detector.traced = traced
+        detectors[traced] = detector
+    if detectors[True].inference_graph() is None:
+        print("the traced graph could not be built or checked on this machine: both rows are eager")
+    rng = np.random.default_rng(0)
+    print(f"# LeakNet per call, traced graph against eager; torch {torch.__version__}, {args.threads} thread(s), "
+          f"batch_invariant={args.batch_invariant}; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print("| windows | traced ms | eager ms | eager / traced | traced windows/s | same bits |")
+    print("|---:|---:|---:|---:|---:|---|")
+    for n in args.sizes:
+        inputs = _windows(n, rng)
+        outs = {t: d.predict(*inputs) for t, d in detectors.items()}
+        same = all(np.array_equal(outs[True][k], outs[False][k], equal_nan=True) for k in outs[True])
+        best = dict.fromkeys(detectors, float("inf"))
+        for _ in range(args.rounds):
+            for traced, detector in detectors.items():
+                calls, start = 0, time.perf_counter()
+                while time.perf_counter() - start < args.seconds:
+                    detector.predict(*inputs)
+                    calls += 1
+                best[traced] = min(best[traced], (time.perf_counter() - start) / calls)
+        print(f"| {n} | {best[True] * 1e3:.3f} | {best[False] * 1e3:.3f} | {best[False] / best[True]:.2f}x | "
+              f"{n / best[True]:,.0f} | {'yes' if same else 'NO'} |", flush=True)
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
