@@ -6,7 +6,9 @@ the arithmetic is a small part). :func:`trace_inference` records the forward pas
 decoding and the scores once with ``torch.jit.trace`` and replays them without the
 interpreter. The graph runs the same ATen kernels in the same order, so its outputs have
 the same bits as the eager model's; it is checked against the eager model when it is built,
-on batches of several sizes, and it is not used if any output differs or tracing fails.
+on batches of several sizes, and it is not used if any output differs or tracing fails. It
+runs on TorchScript's simple executor, which applies no optimisation pass to the recorded
+operations.
 
 TorchScript is deprecated in torch 2.13 (its warning is silenced here) but still runs;
 ``run_model`` without a graph is the eager path, and it is what every caller gets when
@@ -26,6 +28,20 @@ from .mf_inputs import N_MF
 # Batch sizes the traced graph is compared on, bit for bit, before it is used: below and at
 # the smallest kernels' blocks, and a ragged larger batch.
 CHECK_ROWS = (1, 7, 16, 37)
+
+
+class _Graph:
+    """The traced module, run by TorchScript's simple executor: no profiling runs (which cost
+    about 30 ms at the start) and no optimisation passes over the recorded operations."""
+
+    __slots__ = ("module",)
+
+    def __init__(self, module) -> None:
+        self.module = module
+
+    def __call__(self, *inputs):
+        with torch.jit.optimized_execution(False):
+            return self.module(*inputs)
 
 
 class _Inference(nn.Module):
@@ -67,11 +83,11 @@ def trace_inference(model: LeakNet):
     wrapper = _Inference(model).eval()
     generator = torch.Generator().manual_seed(0)
     try:
-        with warnings.catch_warnings(), torch.inference_mode():
+        with warnings.catch_warnings(), torch.inference_mode(), torch.jit.optimized_execution(False):
             warnings.simplefilter("ignore")  # TorchScript's deprecation and tracer warnings
-            graph = torch.jit.trace(wrapper, _example(model, 16, generator), check_trace=False, strict=False)
-            # Twice per size: the profiling executor optimises the graph after its first runs.
-            for rows in CHECK_ROWS + CHECK_ROWS:
+            graph = _Graph(torch.jit.trace(wrapper, _example(model, 16, generator), check_trace=False,
+                                           strict=False))
+            for rows in CHECK_ROWS:
                 inputs = _example(model, rows, generator)
                 expected, got = wrapper(*inputs), graph(*inputs)
                 if len(got) != len(expected) or not all(
