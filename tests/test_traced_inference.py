@@ -85,3 +85,14 @@ def test_traced_must_be_a_bool_and_a_pickled_detector_traces_again():
     after = copy.predict(*windows(5, 1))
     assert copy.inference_graph() is not None
     assert all(np.array_equal(before[k], after[k], equal_nan=True) for k in before)
+
+
+def test_an_environments_detector_spec_can_ask_for_the_eager_model():
+    from leakgym.detectors.factory import make_detector
+
+    params = build_config(version="v4").simulator
+    eager = make_detector({"kind": "pretrained", "traced": False}, params, batch_invariant=True)
+    assert eager.traced is False and eager.inference_graph() is None
+    assert make_detector("pretrained", params, batch_invariant=True).inference_graph() is not None
+    with pytest.raises(ConfigError, match=r"TorchDetector\.traced must be true or false, got 1"):
+        make_detector({"kind": "pretrained", "traced": 1}, params)

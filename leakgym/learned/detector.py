@@ -151,7 +151,7 @@ class TorchDetector:
                         device: str = "cpu", batch_size: int = 2048,
                         standstill_speed: float | None = None, refine_ml: bool = False,
                         refine_threshold: float | None = None, refine_search: float = 4.0,
-                        batch_invariant: bool = False) -> "TorchDetector":
+                        batch_invariant: bool = False, traced: bool = True) -> "TorchDetector":
         """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
 
         Parameters
@@ -175,8 +175,9 @@ class TorchDetector:
             whole window (``MLRefiner(scan_window=True)``): the network's lag is coarser than
             the matched filter's, and a fit started a pulse-width off can lock onto the
             opposite-sign lobe.
-        batch_invariant : bool
-            As for the constructor.
+        batch_invariant, traced : bool
+            As for the constructor (an environment's ``detector={"kind": "pretrained",
+            "traced": False}`` scores eagerly).
         """
         model, data = load_model(path)
         stored = data["detector"]
@@ -221,7 +222,7 @@ class TorchDetector:
         return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info,
                    phi_concentration_scale=float(scale), standstill_speed=float(standstill_speed),
                    mf_inputs=mf_inputs, refiner=refiner, refine_threshold=refine_threshold,
-                   phi_concentration_power=float(power), batch_invariant=batch_invariant)
+                   phi_concentration_power=float(power), batch_invariant=batch_invariant, traced=traced)
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
