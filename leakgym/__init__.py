@@ -1,7 +1,7 @@
 """leakgym: simulation, Gymnasium environments and learning for in-pipe robotic leak detection.
 
-``import leakgym`` registers ``leakgym/PipeInspection-v0`` with Gymnasium;
-``gym.make("leakgym:leakgym/PipeInspection-v0")`` works without the import.
+``import leakgym`` registers ``leakgym/PipeInspection-v0`` to ``-v4`` with Gymnasium (use
+``-v4`` for new work); ``gym.make("leakgym:leakgym/PipeInspection-v4")`` works without the import.
 """
 
 

@@ -25,8 +25,9 @@ def _next_run_dir(root: Path, algo: str, name: str) -> Path:
 def policy_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=program_name("policy"),
-        description="Train a stable-baselines3 speed policy (PPO by default, SAC by config) on "
-                    "leakgym/PipeInspection-v0 through the batched SB3 adapter. Writes an rl-zoo3-style "
+        description="Train a stable-baselines3 speed policy (PPO by default, SAC by config) on the "
+                    "config's environment (leakgym/PipeInspection-v1 in the shipped configs) through the "
+                    "batched SB3 adapter. Writes an rl-zoo3-style "
                     "run directory: final model, best_model.zip, evaluations.npz, periodic checkpoints, "
                     "the resolved config and command, and VecNormalize statistics.",
         epilog="Examples:\n"

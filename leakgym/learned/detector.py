@@ -1,7 +1,7 @@
 """``TorchDetector``: a trained LeakNet checkpoint behind the environment's detector protocol.
 
-It meets :class:`leakgym.detectors.LeakDetector`, so it plugs into ``PipeInspection-v0``
-with one argument (``gym.make("leakgym/PipeInspection-v0", detector="runs/x/best.pt")`` or
+It meets :class:`leakgym.detectors.LeakDetector`, so it plugs into every ``PipeInspection-vN``
+with one argument (``gym.make("leakgym/PipeInspection-v4", detector="runs/x/best.pt")`` or
 ``detector={"checkpoint": ..., "threshold": ...}``) and scores the whole batch of a vector
 env in one forward pass.
 """
