@@ -96,3 +96,14 @@ def test_an_environments_detector_spec_can_ask_for_the_eager_model():
     assert make_detector("pretrained", params, batch_invariant=True).inference_graph() is not None
     with pytest.raises(ConfigError, match=r"TorchDetector\.traced must be true or false, got 1"):
         make_detector({"kind": "pretrained", "traced": 1}, params)
+
+
+def test_a_model_left_in_training_mode_still_scores_as_the_eager_model():
+    detector, eager = shipped(False), shipped(False, False)
+    detector.model.train()
+    out = detector.predict(*windows(4, 2))  # run_model scores in eval mode either way
+    assert detector.inference_graph() is None and detector.model.training
+    reference = eager.predict(*windows(4, 2))
+    assert all(np.array_equal(out[k], reference[k], equal_nan=True) for k in out)
+    detector.model.eval()
+    assert detector.inference_graph() is not None

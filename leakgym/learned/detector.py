@@ -143,6 +143,8 @@ class TorchDetector:
         if not self.traced:
             return None
         if not self._graph_built:
+            if self._scoring_model.training:  # traced in eval mode only; run_model evaluates eagerly
+                return None
             self._graph, self._graph_built = trace_inference(self._scoring_model), True
         return self._graph
 
