@@ -15,7 +15,7 @@ import torch
 from leakgym.learned.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
 from leakgym_agents.detection.config import classifier_config, parse_overrides
 from leakgym.learned.model import LeakNet, ModelParams, run_model
-from leakgym_agents.detection.losses import LossWeights, angular_loss, loss_terms
+from leakgym_agents.detection.losses import LossWeights, angular_loss, direction_loss, loss_terms
 from leakgym_agents.detection.train import train_classifier
 from leakgym import __version__
 from leakgym.datasets import dataset_config, generate_dataset, simulate_batch
@@ -107,6 +107,39 @@ def test_angular_loss_has_no_seam_at_two_pi():
     # A naive squared error on the angle does have the seam this loss avoids.
     naive = (torch.tensor(eps) - torch.tensor(2 * math.pi - eps)) ** 2
     assert naive > 100 * (2 * eps) ** 2
+
+
+def test_direction_loss_is_one_minus_the_cosine_of_the_error_whatever_the_concentration():
+    phi = torch.linspace(0, 2 * math.pi, 73)[:-1]
+    for kappa in (1e-3, 1.0, 300.0):
+        a = kappa * torch.stack([torch.cos(phi + 0.4), torch.sin(phi + 0.4)], 1)
+        torch.testing.assert_close(direction_loss(a, phi), torch.full((72,), 1.0 - math.cos(0.4)), atol=1e-5, rtol=0)
+    # its pull on the direction does not fade with kappa, unlike the von Mises term's
+    grads = []
+    for kappa in (0.01, 10.0):
+        mu = torch.tensor(0.3, requires_grad=True)
+
+        def row():
+            return (kappa * torch.stack([torch.cos(mu), torch.sin(mu)]))[None]
+        (g,) = torch.autograd.grad(direction_loss(row(), torch.tensor([0.0])).sum(), mu)
+        (g_vm,) = torch.autograd.grad(angular_loss(row(), torch.tensor([0.0])).sum(), mu)
+        grads.append((float(g), float(g_vm)))
+    assert grads[0][0] == pytest.approx(math.sin(0.3), rel=1e-5) and grads[1][0] == pytest.approx(math.sin(0.3), rel=1e-5)
+    assert grads[1][1] == pytest.approx(1000 * grads[0][1], rel=1e-4)
+    # off by default; with a weight it enters the total, and the report
+    model = fresh_model()
+    b = windows(16, seed=2)
+    with torch.no_grad():
+        heads = model(b["forces"], b["speed"], b["pressure"])
+    plain = loss_terms(model, heads, b, LossWeights())
+    weighted = loss_terms(model, heads, b, LossWeights(direction=0.5))
+    assert "direction" not in plain
+    positive = b["leak"] > 0.5
+    want = direction_loss(heads["angle"][positive], b["phi"][positive]).mean()
+    torch.testing.assert_close(weighted["direction"], want)
+    torch.testing.assert_close(weighted["total"], plain["total"] + 0.5 * want)
+    with pytest.raises(ConfigError, match="direction"):
+        LossWeights(direction=-1.0)
 
 
 @pytest.fixture

@@ -208,7 +208,7 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
     out = {key: value / (n if key == "detection" else max(n_pos, 1)) for key, value in sums.items() if key != "total"}
     w = config.training.loss
     out["loss"] = (out["detection"] + w.angle * out["angle"] + w.size * out["size"] + w.lag * out["lag"]
-                   + w.centre * out.get("centre", 0.0))
+                   + w.centre * out.get("centre", 0.0) + w.direction * out.get("direction", 0.0))
     s, lk = np.concatenate(scores), np.concatenate(leaks)
     out["auc"] = roc_auc(s[lk], s[~lk])
     errors = np.concatenate(phi_err)
