@@ -18,6 +18,8 @@ Perturbations (normalised commands, ``v = command x v_max``; phases random per r
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_detector_speed_robustness.py \\
         --checkpoint runs/default/best.pt --matched-filter --sections 100
 
+``--plot F.png`` draws the recall by passing speed and where each run passes its leaks.
+
 Speed-matched reference (``--speed-matched``): a perturbation changes the speeds at which the
 leaks are passed as well as adding accelerations (``accelerate`` on the constant policy
 cruises alternately at 1.04 and 0.26 m/s, and 80 % of the leaks are passed at the fast
@@ -177,9 +179,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", default=None, help="also write the figures here")
     parser.add_argument("--speed-matched", action="store_true",
                         help="also the speed-matched reference (module docstring): more constant-speed runs")
+    parser.add_argument("--plot", default=None,
+                        help="also draw recall by passing speed (with --speed-matched) and where each run "
+                             "passes its leaks, as a PNG")
     parser.add_argument("--reference-speeds", default="0.1,0.2,0.35,0.5,0.65,0.8,1.0",
                         help="normalised commands of the reference's constant-speed runs")
+    parser.add_argument("--replot", default=None, metavar="JSON",
+                        help="only draw --plot from a --json this benchmark wrote earlier")
     args = parser.parse_args(argv)
+    if args.replot:
+        if not args.plot:
+            parser.error("--replot needs --plot")
+        with open(args.replot) as handle:
+            print(f"figure: {plot_passing_speeds(json.load(handle), args.plot)}")
+        return 0
     import torch
 
     from leakgym.detectors.factory import make_detector
@@ -205,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
           f" {'d recall':>9s} {'FA ratio':>8s}  verdict" + (f" {'matched':>8s} {'d matched':>9s}  verdict"
                                                             if args.speed_matched else ""))
     all_met = True
+    bins = int(np.ceil(config.simulator.robot.max_speed / SPEED_BIN_M_S)) + 1
     for det_name, spec in detectors.items():
         detector = make_detector(spec, config.simulator)
         reference = None
@@ -242,7 +256,8 @@ def main(argv: list[str] | None = None) -> int:
                         tail += f" {matched:8.3f} {excess:+9.3f}  {'met' if ok_matched else 'NOT met'}"
                     else:
                         tail += f"{'':>14s} {matched:8.3f}"
-                m.pop("_passes")
+                counts, by_speed = recall_by_speed(*m.pop("_passes"), bins)
+                m["passes_by_speed"] = {"bin_m_s": SPEED_BIN_M_S, "leaks": counts.tolist(), "recall": by_speed.tolist()}
                 print(f"{det_name:18s} {policy:10s} {kind:11s} {m['recall']:7.3f} {m['false_alarms_per_km']:8.1f} "
                       f"{m['false_alarms']:5d} {m['speed']:6.3f}{tail}", flush=True)
     out["wall_s"] = time.perf_counter() - started
@@ -251,7 +266,46 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(out, handle, indent=1)
+    if args.plot:
+        print(f"figure: {plot_passing_speeds(out, args.plot)}")
     return 0 if all_met else 1
+
+
+def plot_passing_speeds(out: dict, path: str) -> str:
+    """Top: each detector's recall by passing speed on unperturbed constant-speed runs (the
+    speed-matched reference, where measured). Bottom: the share of each run's leaks first
+    passed in each speed bin, per policy and perturbation (first detector's runs)."""
+    from leakgym.figures import new_figure, save_png
+
+    fig = new_figure(7.0, 6.0, dpi=120)
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    for det_name, ref in out.get("reference", {}).items():
+        recall = np.asarray(ref["recall"], dtype=float)
+        centre = (np.arange(recall.size) + 0.5) * ref["bin_m_s"]
+        ok = np.isfinite(recall)
+        top.plot(centre[ok], recall[ok], "o-", label=det_name)
+    top.set_ylabel("recall (unperturbed, constant speed)")
+    top.set_ylim(0, 1)
+    top.grid(alpha=0.3)
+    if out.get("reference"):
+        top.legend(fontsize=8)
+    first_name = next(iter(out["results"]), "")
+    first = out["results"].get(first_name, {})
+    runs = [(policy, kind, m) for policy, by_kind in first.items() for kind, m in by_kind.items()]
+    width = SPEED_BIN_M_S / max(len(runs), 1)
+    for i, (policy, kind, m) in enumerate(runs):
+        leaks = np.asarray(m["passes_by_speed"]["leaks"], dtype=float)
+        share = leaks / max(leaks.sum(), 1.0)
+        left = np.arange(leaks.size) * SPEED_BIN_M_S + i * width
+        bottom.bar(left, share, width=width, align="edge",
+                   label=f"{policy}, {kind}: recall {m['recall']:.3f}")
+    bottom.set_xlabel("speed when the leak is first passed, m/s")
+    bottom.set_ylabel("share of the run's leaks")
+    bottom.grid(alpha=0.3)
+    bottom.legend(fontsize=7, title=f"runs with the {first_name}", title_fontsize=7)
+    fig.suptitle(f"{out['env_version']}, {out['sections']} sections from seed {out['seed']}", fontsize=9)
+    fig.tight_layout()
+    return str(save_png(fig, path))
 
 
 if __name__ == "__main__":
