@@ -362,6 +362,45 @@ def test_drawn_calls_lie_in_the_trace_and_hold_the_leak_where_labelled():
         assert batch["forces"].shape == (rows.numel(), window, 2)
 
 
+def test_a_trace_that_reverses_over_its_leak_is_recrossed_and_gives_no_out_of_band_call():
+    """recrossed_leaks against hand-made kinematics: constant speed (one crossing), a reversal
+    after the leak that comes back over it (two), one that turns before reaching it again
+    (one), a stop on the leak then on (one), and a leak-free trace; skip_recrossed then keeps
+    every out-of-band call but the recrossed trace's, with the same draws otherwise."""
+    from leakgym_agents.detection.train import TraceTensors, recrossed_leaks
+
+    window, stride, calls = 64, 20, 4
+    length = window + (calls - 1) * stride
+    t = torch.arange(length, dtype=torch.float64)
+    constant = torch.full((length,), 0.5)
+    back_over = torch.where(t < 80, 0.5, -0.5)  # leak at 60: passed, then crossed again at 100
+    turns_short = torch.where((t >= 70) & (t < 75), -0.5, 0.5)  # backs up half way to the leak, then on
+    stop_on = torch.where((t >= 60) & (t < 90), 0.0, 0.5)  # stands on the leak, then drives on
+    speed = torch.stack([constant, back_over, turns_short, stop_on, constant]).to(torch.float32)
+    event = torch.tensor([60, 60, 60, 60, -1])
+    leak = torch.tensor([True, True, True, True, False])
+    assert recrossed_leaks(speed, event, leak).tolist() == [False, True, False, False, False]
+
+    n = 200
+    rows_of = torch.arange(n) % 5
+    zeros = torch.zeros(n)
+    tensors = TraceTensors(forces=torch.zeros(n, length, 2), speed=speed[rows_of], pressure=zeros,
+                           leak=leak[rows_of].to(torch.float32), phi=zeros, fz=zeros + 1.0, diameter=zeros + 1e-3,
+                           event=event[rows_of], window=window, stride=stride, calls=calls)
+    band = (30, 70)
+    plain = tensors.draw_calls(torch.Generator().manual_seed(1), band, out_of_band_fraction=0.5)
+    skipped = tensors.draw_calls(torch.Generator().manual_seed(1), band, out_of_band_fraction=0.5,
+                                 skip_recrossed=True)
+    out_plain = (tensors.leak[plain[0]] > 0.5) & (plain[2] < 0.5)
+    out_skipped = (tensors.leak[skipped[0]] > 0.5) & (skipped[2] < 0.5)
+    assert bool(out_plain[rows_of[plain[0]] == 1].any())  # the recrossed trace did give them
+    assert not bool(out_skipped[rows_of[skipped[0]] == 1].any())
+    others = rows_of[skipped[0]] != 1
+    keep = rows_of[plain[0]] != 1
+    for a, b in zip(plain, skipped):
+        assert torch.equal(a[keep], b[others])
+
+
 def test_speed_envelope_clamps_only_the_conditioning_speed_past_the_fastest_trained(tmp_path):
     """ModelParams.speed_envelope: windows up to ``speed_max`` give exactly the outputs of the
     same weights without it; faster ones read ``speed_max`` in the MLP and heads, so a window

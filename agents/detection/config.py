@@ -44,6 +44,11 @@ class TrainingParams:
         band, trained as "no leak here": the detector then peaks when the leak is well
         placed, and the strongest of the successive calls both locates it and gives its
         estimates.
+    skip_recrossed_out_of_band : bool
+        Leak traces whose robot crosses the leak again (a reversal over it) give no
+        out-of-band call: the lag is counted from one crossing, so the window holding the
+        other would be trained as "no leak here" (off by default, as the shipped model was
+        trained).
     max_train_traces, max_val_traces : int
         Use at most this many traces of each split (0: all).
     train_split, val_split : str
@@ -81,6 +86,7 @@ class TrainingParams:
     patience: int = checked(5, integer(minimum=1))
     positive_lag_range: tuple[int, int] = checked((8, 72), int_pair(minimum=0))
     out_of_band_fraction: float = checked(0.3, in_range(0, 1, high_open=True))
+    skip_recrossed_out_of_band: bool = False
     max_train_traces: int = checked(0, integer(minimum=0))
     max_val_traces: int = checked(0, integer(minimum=0))
     train_split: str = "train"

@@ -40,6 +40,27 @@ from .metrics import angle_error, roc_auc
 LOG_EPS = 1e-6  # floor of |F_z| (N) inside the log target: a leak passed at speed can seal badly
 
 
+def recrossed_leaks(speed: torch.Tensor, event: torch.Tensor, leak: torch.Tensor) -> torch.Tensor:
+    """(N,) bool: leak traces in which the robot crosses the leak's position more than once.
+
+    The position relative to the leak, ``x(t) - x(t_e) = sum v T_s`` from the event sample
+    ``t_e`` (the stored label: the sample nearest the leak), changes sign once per crossing;
+    a trace that reverses over the leak crosses it twice or more. The sample time only scales
+    the position, so it is not needed. ``speed`` (N, L), ``event`` (N,) int, ``leak`` (N,) bool.
+    """
+    if speed.shape[0] == 0:
+        return torch.zeros(0, dtype=torch.bool)
+    position = torch.cumsum(speed.to(torch.float64), dim=1)
+    at_event = position.gather(1, event.clamp(0, speed.shape[1] - 1)[:, None])
+    side = torch.sign(position - at_event)
+    # sign changes between successive nonzero sides (a sample exactly at the leak is not a side)
+    filled = side.clone()
+    for j in range(1, filled.shape[1]):  # carry the last nonzero side over exact zeros
+        filled[:, j] = torch.where(filled[:, j] == 0, filled[:, j - 1], filled[:, j])
+    changes = ((filled[:, 1:] * filled[:, :-1]) < 0).sum(dim=1)
+    return leak & (event >= 0) & (changes >= 2)
+
+
 @dataclass
 class TraceTensors:
     """One split's traces as CPU tensors, and the detector-call layout."""
@@ -56,6 +77,11 @@ class TraceTensors:
     stride: int
     calls: int
     mf: torch.Tensor | None = None  # (N, C, N_MF) float32: the matched filter's inputs of every call
+    recrossed: torch.Tensor | None = None  # (N,) bool: a leak trace whose robot crosses the leak again
+
+    def __post_init__(self) -> None:
+        if self.recrossed is None:
+            self.recrossed = recrossed_leaks(self.speed, self.event, self.leak > 0.5)
 
     @classmethod
     def from_split(cls, split: TraceSplit, max_traces: int = 0) -> "TraceTensors":
@@ -94,14 +120,18 @@ class TraceTensors:
         return first, last
 
     def draw_calls(self, generator: torch.Generator, lag_range: tuple[int, int],
-                   out_of_band_fraction: float = 0.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                   out_of_band_fraction: float = 0.0,
+                   skip_recrossed: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One call per trace: ``(rows, calls, target)``.
 
         A leak-free trace gives any call (target 0). A leak trace gives, with probability
         ``out_of_band_fraction``, a call whose window holds the leak at a lag outside
         ``lag_range`` (target 0: the detector should fire when the leak is well placed, so
         that the strongest of successive calls locates it), else a call with the lag in the
-        band (target 1). Traces without a fitting call are dropped.
+        band (target 1). With ``skip_recrossed``, a trace whose robot crosses the leak again
+        (:attr:`recrossed`) never gives the out-of-band call: its label counts lags from one
+        crossing, so the other crossing would be trained as "no leak here". The random draws
+        are the same either way. Traces without a fitting call are dropped.
         """
         first, last = self.call_range(lag_range)
         u = torch.rand(len(self), generator=generator, dtype=torch.float64)
@@ -119,6 +149,8 @@ class TraceTensors:
         after = (k_max - after_start + 1).clamp_min(0)
         outside = before + after
         use_out = positive & pick_out & (outside > 0)
+        if skip_recrossed:
+            use_out = use_out & ~self.recrossed
         j = torch.minimum((u * outside.clamp_min(1)).long(), (outside - 1).clamp_min(0))
         out_calls = torch.where(j < before, k_min + j, after_start + (j - before))
         calls = torch.where(use_out, out_calls, calls)
@@ -310,9 +342,9 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
         val.attach_matched_filter(inputs)
         mf_spec = inputs.spec()
     generator = torch.Generator().manual_seed(config.seed)
-    band, oob = tc.positive_lag_range, tc.out_of_band_fraction
-    val_draw = val.draw_calls(torch.Generator().manual_seed(config.seed + 1), band, oob)
-    stats_draw = train.draw_calls(torch.Generator().manual_seed(config.seed + 2), band, oob)
+    band, oob, skip = tc.positive_lag_range, tc.out_of_band_fraction, tc.skip_recrossed_out_of_band
+    val_draw = val.draw_calls(torch.Generator().manual_seed(config.seed + 1), band, oob, skip)
+    stats_draw = train.draw_calls(torch.Generator().manual_seed(config.seed + 2), band, oob, skip)
     with torch.random.fork_rng(devices=[]):  # weight init draws from torch's global RNG: keep it local
         torch.manual_seed(config.seed)
         model = LeakNet(window, config.model)
@@ -355,7 +387,7 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
         while state["epoch"] < tc.epochs and state["stale"] < tc.patience:
             epoch = state["epoch"] + 1
             model.train()
-            rows, calls, target = train.draw_calls(generator, band, oob)
+            rows, calls, target = train.draw_calls(generator, band, oob, skip)
             order = torch.randperm(rows.numel(), generator=generator)
             rows, calls, target = rows[order], calls[order], target[order]
             running, count = 0.0, 0
