@@ -53,10 +53,10 @@ def recrossed_leaks(speed: torch.Tensor, event: torch.Tensor, leak: torch.Tensor
     position = torch.cumsum(speed.to(torch.float64), dim=1)
     at_event = position.gather(1, event.clamp(0, speed.shape[1] - 1)[:, None])
     side = torch.sign(position - at_event)
-    # sign changes between successive nonzero sides (a sample exactly at the leak is not a side)
-    filled = side.clone()
-    for j in range(1, filled.shape[1]):  # carry the last nonzero side over exact zeros
-        filled[:, j] = torch.where(filled[:, j] == 0, filled[:, j - 1], filled[:, j])
+    # sign changes between successive nonzero sides: a sample exactly at the leak is no side,
+    # so each one takes the last nonzero side before it
+    index = torch.where(side != 0, torch.arange(side.shape[1]), 0)
+    filled = side.gather(1, torch.cummax(index, dim=1).values)
     changes = ((filled[:, 1:] * filled[:, :-1]) < 0).sum(dim=1)
     return leak & (event >= 0) & (changes >= 2)
 
@@ -78,10 +78,6 @@ class TraceTensors:
     calls: int
     mf: torch.Tensor | None = None  # (N, C, N_MF) float32: the matched filter's inputs of every call
     recrossed: torch.Tensor | None = None  # (N,) bool: a leak trace whose robot crosses the leak again
-
-    def __post_init__(self) -> None:
-        if self.recrossed is None:
-            self.recrossed = recrossed_leaks(self.speed, self.event, self.leak > 0.5)
 
     @classmethod
     def from_split(cls, split: TraceSplit, max_traces: int = 0) -> "TraceTensors":
@@ -129,7 +125,7 @@ class TraceTensors:
         ``lag_range`` (target 0: the detector should fire when the leak is well placed, so
         that the strongest of successive calls locates it), else a call with the lag in the
         band (target 1). With ``skip_recrossed``, a trace whose robot crosses the leak again
-        (:attr:`recrossed`) never gives the out-of-band call: its label counts lags from one
+        (:attr:`recrossed`, from :func:`recrossed_leaks`) never gives the out-of-band call: its label counts lags from one
         crossing, so the other crossing would be trained as "no leak here". The random draws
         are the same either way. Traces without a fitting call are dropped.
         """
@@ -150,6 +146,8 @@ class TraceTensors:
         outside = before + after
         use_out = positive & pick_out & (outside > 0)
         if skip_recrossed:
+            if self.recrossed is None:
+                self.recrossed = recrossed_leaks(self.speed, self.event, positive)
             use_out = use_out & ~self.recrossed
         j = torch.minimum((u * outside.clamp_min(1)).long(), (outside - 1).clamp_min(0))
         out_calls = torch.where(j < before, k_min + j, after_start + (j - before))
