@@ -400,6 +400,22 @@ def test_a_trace_that_reverses_over_its_leak_is_recrossed_and_gives_no_out_of_ba
     for a, b in zip(plain, skipped):
         assert torch.equal(a[keep], b[others])
 
+    # label_every_crossing: the recrossed trace gains a copy labelled at its other crossing
+    # (back at the leak at sample 98: +0.5 up to sample 79, then -0.5)
+    five = TraceTensors(forces=torch.arange(5.0)[:, None, None].expand(5, length, 2).clone(), speed=speed,
+                        pressure=torch.zeros(5), leak=leak.to(torch.float32), phi=torch.arange(5.0),
+                        fz=torch.ones(5), diameter=torch.full((5,), 1e-3), event=event, window=window,
+                        stride=stride, calls=calls)
+    every = five.with_every_crossing()
+    assert len(every) == 6 and int(every.event[5]) in (98, 99) and float(every.phi[5]) == 1.0
+    assert torch.equal(every.forces[5], five.forces[1]) and torch.equal(every.event[:5], event)
+    assert every.recrossed.tolist() == [False, True, False, False, False, True]
+    rows, k, target = every.draw_calls(torch.Generator().manual_seed(0), band, 0.5, skip_recrossed=True)
+    copy = rows == 5
+    lag = every.event[rows] - k * stride
+    assert bool(copy.any()) and torch.all(target[copy] == 1.0)
+    assert torch.all((lag[copy] >= band[0]) & (lag[copy] <= band[1]))
+
 
 def test_speed_envelope_clamps_only_the_conditioning_speed_past_the_fastest_trained(tmp_path):
     """ModelParams.speed_envelope: windows up to ``speed_max`` give exactly the outputs of the

@@ -49,6 +49,9 @@ class TrainingParams:
         out-of-band call: the lag is counted from one crossing, so the window holding the
         other would be trained as "no leak here" (off by default, as the shipped model was
         trained).
+    label_every_crossing : bool
+        Add, for each such trace, a copy labelled at each other crossing of the leak, so that
+        every pass over it is trained as a leak at its own lags (off by default).
     max_train_traces, max_val_traces : int
         Use at most this many traces of each split (0: all).
     train_split, val_split : str
@@ -87,6 +90,7 @@ class TrainingParams:
     positive_lag_range: tuple[int, int] = checked((8, 72), int_pair(minimum=0))
     out_of_band_fraction: float = checked(0.3, in_range(0, 1, high_open=True))
     skip_recrossed_out_of_band: bool = False
+    label_every_crossing: bool = False
     max_train_traces: int = checked(0, integer(minimum=0))
     max_val_traces: int = checked(0, integer(minimum=0))
     train_split: str = "train"

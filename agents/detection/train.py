@@ -40,25 +40,42 @@ from .metrics import angle_error, roc_auc
 LOG_EPS = 1e-6  # floor of |F_z| (N) inside the log target: a leak passed at speed can seal badly
 
 
-def recrossed_leaks(speed: torch.Tensor, event: torch.Tensor, leak: torch.Tensor) -> torch.Tensor:
-    """(N,) bool: leak traces in which the robot crosses the leak's position more than once.
+def _side_changes(speed: torch.Tensor, event: torch.Tensor) -> torch.Tensor:
+    """(N, L - 1) bool: between samples j and j + 1 the robot crosses the event's position.
 
-    The position relative to the leak, ``x(t) - x(t_e) = sum v T_s`` from the event sample
-    ``t_e`` (the stored label: the sample nearest the leak), changes sign once per crossing;
-    a trace that reverses over the leak crosses it twice or more. The sample time only scales
-    the position, so it is not needed. ``speed`` (N, L), ``event`` (N,) int, ``leak`` (N,) bool.
-    """
-    if speed.shape[0] == 0:
-        return torch.zeros(0, dtype=torch.bool)
+    The position relative to the event sample ``t_e``, ``x(t) - x(t_e) = sum v T_s``, changes
+    sign at each crossing; a sample exactly there is no side, so it takes the last side before
+    it. The sample time only scales the position, so it is not needed."""
     position = torch.cumsum(speed.to(torch.float64), dim=1)
     at_event = position.gather(1, event.clamp(0, speed.shape[1] - 1)[:, None])
     side = torch.sign(position - at_event)
-    # sign changes between successive nonzero sides: a sample exactly at the leak is no side,
-    # so each one takes the last nonzero side before it
     index = torch.where(side != 0, torch.arange(side.shape[1]), 0)
     filled = side.gather(1, torch.cummax(index, dim=1).values)
-    changes = ((filled[:, 1:] * filled[:, :-1]) < 0).sum(dim=1)
-    return leak & (event >= 0) & (changes >= 2)
+    return (filled[:, 1:] * filled[:, :-1]) < 0
+
+
+def recrossed_leaks(speed: torch.Tensor, event: torch.Tensor, leak: torch.Tensor) -> torch.Tensor:
+    """(N,) bool: leak traces in which the robot crosses the leak's position more than once
+    (a reversal over it). ``speed`` (N, L), ``event`` (N,) int (the stored label: the sample
+    nearest the leak), ``leak`` (N,) bool."""
+    if speed.shape[0] == 0:
+        return torch.zeros(0, dtype=torch.bool)
+    return leak & (event >= 0) & (_side_changes(speed, event).sum(dim=1) >= 2)
+
+
+def other_crossings(speed: torch.Tensor, event: torch.Tensor, leak: torch.Tensor,
+                    min_separation: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(rows, samples)``: every crossing of a recrossed leak more than ``min_separation``
+    samples from its event sample (the sample just after the sign change), one entry each."""
+    recrossed = recrossed_leaks(speed, event, leak)
+    rows = torch.nonzero(recrossed).squeeze(1)
+    if rows.numel() == 0:
+        return rows, rows.clone()
+    changes = _side_changes(speed[rows], event[rows])
+    r, j = torch.nonzero(changes, as_tuple=True)
+    sample = j + 1
+    far = (sample - event[rows][r]).abs() > min_separation
+    return rows[r[far]], sample[far]
 
 
 @dataclass
@@ -93,6 +110,28 @@ class TraceTensors:
 
     def __len__(self) -> int:
         return int(self.leak.shape[0])
+
+    def with_every_crossing(self) -> "TraceTensors":
+        """These traces plus, for each leak the robot crosses again (a reversal over it), a
+        copy labelled at each other crossing (:func:`other_crossings`, more than a control
+        step from the stored event sample): every pass over the leak is then a positive at
+        its own lags. The copies are recrossed, so ``skip_recrossed`` draws no out-of-band
+        call from any of them. The matched filter's inputs are attached afterwards."""
+        if self.mf is not None:
+            raise RuntimeError("with_every_crossing goes before attach_matched_filter")
+        rows, sample = other_crossings(self.speed, self.event, self.leak > 0.5, self.stride)
+        every = torch.cat([torch.arange(len(self)), rows])
+
+        def grow(t: torch.Tensor) -> torch.Tensor:
+            return t[every]
+
+        out = TraceTensors(forces=grow(self.forces), speed=grow(self.speed), pressure=grow(self.pressure),
+                           leak=grow(self.leak), phi=grow(self.phi), fz=grow(self.fz), diameter=grow(self.diameter),
+                           event=torch.cat([self.event, sample]), window=self.window, stride=self.stride,
+                           calls=self.calls)
+        out.recrossed = torch.cat([recrossed_leaks(self.speed, self.event, self.leak > 0.5),
+                                   torch.ones(rows.numel(), dtype=torch.bool)])
+        return out
 
     def attach_matched_filter(self, inputs, chunk: int = 16384) -> None:
         """Compute the matched filter's inputs (:class:`leakgym.learned.mf_inputs.MatchedFilterInputs`)
@@ -319,6 +358,8 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                               f"split of {os.fspath(data)!r} (splits: {dataset.split_names})")
     train = TraceTensors.from_split(dataset.split(tc.train_split), tc.max_train_traces)
     val = TraceTensors.from_split(dataset.split(tc.val_split), tc.max_val_traces)
+    if tc.label_every_crossing:
+        train, val = train.with_every_crossing(), val.with_every_crossing()
     window, stride = train.window, train.stride
     if tc.positive_lag_range[1] >= window:
         raise ConfigError(f"training.positive_lag_range={list(tc.positive_lag_range)} must lie inside the "
