@@ -154,9 +154,14 @@ def measure(config, detector, policy_name: str, kind: str, seeds, command: float
             "_passes": (pass_speed, found)}
 
 
+def speed_bins(config) -> int:
+    """Bins of SPEED_BIN_M_S up to the drive's top speed, and one past it."""
+    return int(np.ceil(config.simulator.robot.max_speed / SPEED_BIN_M_S)) + 1
+
+
 def reference_recall(config, detector, seeds, commands) -> dict:
     """Recall by passing speed of unperturbed constant-speed runs at ``commands`` (pooled)."""
-    bins = int(np.ceil(config.simulator.robot.max_speed / SPEED_BIN_M_S)) + 1
+    bins = speed_bins(config)
     speeds, found = [], []
     for command in commands:
         m = measure(config, detector, "constant", "none", seeds, command=command)
@@ -218,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
           f" {'d recall':>9s} {'FA ratio':>8s}  verdict" + (f" {'matched':>8s} {'d matched':>9s}  verdict"
                                                             if args.speed_matched else ""))
     all_met = True
-    bins = int(np.ceil(config.simulator.robot.max_speed / SPEED_BIN_M_S)) + 1
+    bins = speed_bins(config)
     for det_name, spec in detectors.items():
         detector = make_detector(spec, config.simulator)
         reference = None

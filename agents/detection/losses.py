@@ -61,7 +61,8 @@ def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping
     zero = heads["logit"].sum() * 0.0
     if positive.any():
         angle = angular_loss(heads["angle"][positive], batch["phi"][positive]).mean()
-        direction = direction_loss(heads["angle"][positive], batch["phi"][positive]).mean()
+        direction = (direction_loss(heads["angle"][positive], batch["phi"][positive]).mean()
+                     if weights.direction > 0.0 else zero)
         target = torch.stack([torch.log(batch["fz"][positive]), torch.log(batch["diameter"][positive])], dim=1)
         log_var = heads["size_log_var"][positive].clamp(-12.0, 6.0)
         residual = heads["size"][positive] - (target - model.size_mean) / model.size_std

@@ -63,11 +63,11 @@ def recrossed_leaks(speed: torch.Tensor, event: torch.Tensor, leak: torch.Tensor
     return leak & (event >= 0) & (_side_changes(speed, event).sum(dim=1) >= 2)
 
 
-def other_crossings(speed: torch.Tensor, event: torch.Tensor, leak: torch.Tensor,
+def other_crossings(speed: torch.Tensor, event: torch.Tensor, recrossed: torch.Tensor,
                     min_separation: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(rows, samples)``: every crossing of a recrossed leak more than ``min_separation``
-    samples from its event sample (the sample just after the sign change), one entry each."""
-    recrossed = recrossed_leaks(speed, event, leak)
+    """``(rows, samples)``: every crossing of the ``recrossed`` leaks (:func:`recrossed_leaks`)
+    more than ``min_separation`` samples from the event sample (the sample just after the sign
+    change), one entry each."""
     rows = torch.nonzero(recrossed).squeeze(1)
     if rows.numel() == 0:
         return rows, rows.clone()
@@ -119,7 +119,8 @@ class TraceTensors:
         call from any of them. The matched filter's inputs are attached afterwards."""
         if self.mf is not None:
             raise RuntimeError("with_every_crossing goes before attach_matched_filter")
-        rows, sample = other_crossings(self.speed, self.event, self.leak > 0.5, self.stride)
+        recrossed = recrossed_leaks(self.speed, self.event, self.leak > 0.5)
+        rows, sample = other_crossings(self.speed, self.event, recrossed, self.stride)
         every = torch.cat([torch.arange(len(self)), rows])
 
         def grow(t: torch.Tensor) -> torch.Tensor:
@@ -129,8 +130,7 @@ class TraceTensors:
                            leak=grow(self.leak), phi=grow(self.phi), fz=grow(self.fz), diameter=grow(self.diameter),
                            event=torch.cat([self.event, sample]), window=self.window, stride=self.stride,
                            calls=self.calls)
-        out.recrossed = torch.cat([recrossed_leaks(self.speed, self.event, self.leak > 0.5),
-                                   torch.ones(rows.numel(), dtype=torch.bool)])
+        out.recrossed = torch.cat([recrossed, torch.ones(rows.numel(), dtype=torch.bool)])
         return out
 
     def attach_matched_filter(self, inputs, chunk: int = 16384) -> None:
@@ -164,9 +164,9 @@ class TraceTensors:
         ``lag_range`` (target 0: the detector should fire when the leak is well placed, so
         that the strongest of successive calls locates it), else a call with the lag in the
         band (target 1). With ``skip_recrossed``, a trace whose robot crosses the leak again
-        (:attr:`recrossed`, from :func:`recrossed_leaks`) never gives the out-of-band call: its label counts lags from one
-        crossing, so the other crossing would be trained as "no leak here". The random draws
-        are the same either way. Traces without a fitting call are dropped.
+        (:attr:`recrossed`, from :func:`recrossed_leaks`) never gives the out-of-band call:
+        its label counts lags from one crossing, so the other crossing would be trained as
+        "no leak here". The random draws are the same either way. Traces without a fitting call are dropped.
         """
         first, last = self.call_range(lag_range)
         u = torch.rand(len(self), generator=generator, dtype=torch.float64)
