@@ -18,8 +18,10 @@ COMMANDS = {
     "inspect": ("leakgym.inspection:main", "one constant-speed inspection with the baseline detector"),
     "dataset": ("leakgym_agents.detection.cli:dataset_main", "generate a window dataset from the simulator"),
     "classifier": ("leakgym_agents.detection.cli:classifier_main", "train the torch leak classifier/regressor"),
-    "evaluate-detector": ("leakgym_agents.detection.cli:evaluate_main",
-                          "evaluate a classifier checkpoint against the baselines and the bound"),
+    "evaluate-detector": (
+        "leakgym_agents.detection.cli:evaluate_main",
+        "evaluate a classifier checkpoint against the baselines and the bound",
+    ),
     "policy": ("leakgym_agents.speed.cli:policy_main", "train a stable-baselines3 speed policy"),
     "evaluate": ("leakgym_agents.speed.cli:evaluate_main", "evaluate a speed policy against the baselines"),
     "sweep": ("leakgym_agents.sweep:main", "many policy trials (seeds, grid, Optuna) on Ray or locally, aggregated"),
@@ -37,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog,
         description="leakgym: train and evaluate leak detectors and speed policies for the in-pipe "
-                    "robotic leak detector. With no command, runs the quickstart pipeline.",
+        "robotic leak detector. With no command, runs the quickstart pipeline.",
         epilog=f"Run '{prog} COMMAND --help' for a command's options.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

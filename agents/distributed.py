@@ -20,8 +20,7 @@ from leakgym.config import ConfigError, checked, integer, one_of, validate
 
 BACKENDS = ("auto", "ray", "local")
 # Each task is one process's work: its own thread pools would only oversubscribe the cores.
-WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-              "MKL_NUM_THREADS": "1"}
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 @dataclass(frozen=True)
@@ -82,13 +81,21 @@ def init_ray(backend: Backend):
         if backend.address:
             ray.init(address=backend.address, log_to_driver=False)
         else:
-            ray.init(num_cpus=backend.parallelism, include_dashboard=False, log_to_driver=False,
-                     runtime_env={"env_vars": dict(WORKER_ENV)})
+            ray.init(
+                num_cpus=backend.parallelism,
+                include_dashboard=False,
+                log_to_driver=False,
+                runtime_env={"env_vars": dict(WORKER_ENV)},
+            )
     return ray
 
 
-def run_tasks(function: Callable[..., Any], tasks: Sequence[tuple], backend: Backend,
-              on_done: Callable[[int, Any], None] | None = None) -> list[Any]:
+def run_tasks(
+    function: Callable[..., Any],
+    tasks: Sequence[tuple],
+    backend: Backend,
+    on_done: Callable[[int, Any], None] | None = None,
+) -> list[Any]:
     """``[function(*task) for task in tasks]``, in parallel on ``backend``, in task order.
 
     ``function`` must be importable by name (a module-level function) so that workers can
@@ -139,8 +146,11 @@ class LocalPool:
         if self._executor is None:
             # spawn, not fork: the parent's numba and BLAS thread pools are not fork-safe
             self._executor = concurrent.futures.ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_worker_setup, initargs=(WORKER_ENV,))
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_setup,
+                initargs=(WORKER_ENV,),
+            )
         return self._executor
 
     def run(self, function, tasks, max_retries: int, on_done=None) -> list[Any]:
@@ -158,8 +168,9 @@ class LocalPool:
                 except concurrent.futures.process.BrokenProcessPool:
                     # a worker died (killed, out of memory): every task still in the pool is lost
                     if remaining[i] == 0:
-                        raise RuntimeError(f"task {i} failed: its worker process died "
-                                           f"{max_retries + 1} times") from None
+                        raise RuntimeError(
+                            f"task {i} failed: its worker process died {max_retries + 1} times"
+                        ) from None
                     remaining[i] -= 1
                     broken.append(i)
                     continue

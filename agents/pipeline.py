@@ -94,8 +94,12 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
     print(detection_table(record, 0.15))
     figure = plot_inspection(record, out / "inspection.png", f"constant speed 0.52 m/s, section seed {section}")
     info = record.final_info
-    summary["inspection"] = {"leaks_found": info["leaks_found"], "leaks_total": info["leaks_total"],
-                             "false_alarms": info["false_alarms"], "figure": str(figure)}
+    summary["inspection"] = {
+        "leaks_found": info["leaks_found"],
+        "leaks_total": info["leaks_total"],
+        "false_alarms": info["false_alarms"],
+        "figure": str(figure),
+    }
     _done(start)
 
     start = _stage(2, total, "window dataset from the batched simulator")
@@ -110,32 +114,46 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
     _done(start)
 
     start = _stage(4, total, "classifier vs matched filter, input reconstruction and the Cramér-Rao bound")
-    metrics = evaluate_detector(checkpoint, data_dir, clf_dir / "eval",
-                                EvaluationOptions(km_distance=profile.false_alarm_distance,
-                                                  crb_traces=profile.crb_traces, progress=progress))
+    metrics = evaluate_detector(
+        checkpoint,
+        data_dir,
+        clf_dir / "eval",
+        EvaluationOptions(km_distance=profile.false_alarm_distance, crb_traces=profile.crb_traces, progress=progress),
+    )
     summary["detection"] = _detection_summary(metrics)
     _done(start)
 
     start = _stage(5, total, "PPO speed policy with the classifier in the loop")
     overrides = (f"env_kwargs.detector={checkpoint}", *profile.policy_overrides)
-    model_path = train_policy(_config(profile.policy), out / "policy", overrides=overrides, seed=seed,
-                              progress=progress)
+    model_path = train_policy(
+        _config(profile.policy), out / "policy", overrides=overrides, seed=seed, progress=progress
+    )
     _done(start)
 
     start = _stage(6, total, f"policy vs baselines on {profile.policy_episodes} held-out seeds")
-    report = evaluate_policies(model_path, profile.policy_episodes, 1000 + seed, out / "evaluation",
-                               detector=str(checkpoint), progress=progress)
+    report = evaluate_policies(
+        model_path,
+        profile.policy_episodes,
+        1000 + seed,
+        out / "evaluation",
+        detector=str(checkpoint),
+        progress=progress,
+    )
     summary["policies"] = report["policies"]
     _done(start)
 
     print("\n=== Summary ===")
-    print(f"Inspection (section seed {section}): found {info['leaks_found']}/{info['leaks_total']} leaks, "
-          f"{info['false_alarms']} false alarms")
+    print(
+        f"Inspection (section seed {section}): found {info['leaks_found']}/{info['leaks_total']} leaks, "
+        f"{info['false_alarms']} false alarms"
+    )
     print("\nLeak detection on the test split (windows):")
     print(f"  {'method':<22} {'ROC-AUC':>8} {'phi MAE deg':>12} {'windows/s':>11}")
     for name, row in summary["detection"].items():
-        print(f"  {name:<22} {_fmt(row['roc_auc']):>8} {_fmt(row['phi_mae_deg'], 1):>12} "
-              f"{_fmt(row['windows_per_s'], 0):>11}")
+        print(
+            f"  {name:<22} {_fmt(row['roc_auc']):>8} {_fmt(row['phi_mae_deg'], 1):>12} "
+            f"{_fmt(row['windows_per_s'], 0):>11}"
+        )
     print("\nSpeed policies (mean [95% CI]):")
     print(format_table(report["policies"]))
     summary["outputs"] = {
@@ -159,8 +177,11 @@ def _detection_summary(metrics: dict[str, Any]) -> dict[str, dict[str, Any]]:
     rows = {}
     for name, m in test.items():
         phi = (m.get("phi") or {}).get("all") or {}
-        rows[name] = {"roc_auc": m.get("roc_auc"), "phi_mae_deg": phi.get("mae_deg"),
-                      "windows_per_s": (metrics["inference"].get(name) or {}).get("windows_per_s")}
+        rows[name] = {
+            "roc_auc": m.get("roc_auc"),
+            "phi_mae_deg": phi.get("mae_deg"),
+            "windows_per_s": (metrics["inference"].get(name) or {}).get("windows_per_s"),
+        }
     return rows
 
 
@@ -168,13 +189,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog=program_name("[quickstart]"),
         description="Run the whole leakgym pipeline on small configs: inspection, dataset, classifier, "
-                    "classifier evaluation, PPO speed policy with the classifier in the loop, policy "
-                    "evaluation against baselines, and a summary table.")
+        "classifier evaluation, PPO speed policy with the classifier in the loop, policy "
+        "evaluation against baselines, and a summary table.",
+    )
     parser.add_argument("--out", default="runs/quickstart", help="output directory (default runs/quickstart)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every stage (default 0)")
-    parser.add_argument("--profile", choices=sorted(PROFILES), default="small",
-                        help="'small' (default, ~5 min), 'tiny' (a smoke run of every stage) or 'v0' "
-                             "(the quickstart on PipeInspection-v0, as before v1: reruns the earlier figures)")
+    parser.add_argument(
+        "--profile",
+        choices=sorted(PROFILES),
+        default="small",
+        help="'small' (default, ~5 min), 'tiny' (a smoke run of every stage) or 'v0' "
+        "(the quickstart on PipeInspection-v0, as before v1: reruns the earlier figures)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     start = time.perf_counter()

@@ -59,8 +59,9 @@ def ship_policy(source: str | os.PathLike, target_dir: Path = TARGET) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m leakgym_agents.ship", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m leakgym_agents.ship", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("kind", choices=sorted(PRETRAINED))
     parser.add_argument("source", help="best.pt of a classifier run, or a policy zip")
     args = parser.parse_args(argv)

@@ -141,14 +141,22 @@ def run_trial(policy_config: str, trial: Trial, out_dir: str, episodes: int, eva
     if folder.exists():
         shutil.rmtree(folder)  # a dead worker's leftovers: start clean
     started = time.perf_counter()
-    model = train_policy(policy_config, folder / "policy", overrides=list(trial.overrides), seed=trial.seed,
-                         progress=False)
+    model = train_policy(
+        policy_config, folder / "policy", overrides=list(trial.overrides), seed=trial.seed, progress=False
+    )
     trained_s = time.perf_counter() - started
     report = evaluate_policies(model.parent, episodes, eval_seed, folder / "evaluation", progress=False)
     algo = load_train_config(policy_config, list(trial.overrides)).algo.upper()
-    result = {"trial_id": trial.trial_id, "config": trial.config_key, "overrides": list(trial.overrides),
-              "seed": trial.seed, "policy": algo, "train_s": trained_s, "policies": report["policies"],
-              "evaluation": {"episodes": episodes, "seed": eval_seed}}
+    result = {
+        "trial_id": trial.trial_id,
+        "config": trial.config_key,
+        "overrides": list(trial.overrides),
+        "seed": trial.seed,
+        "policy": algo,
+        "train_s": trained_s,
+        "policies": report["policies"],
+        "evaluation": {"episodes": episodes, "seed": eval_seed},
+    }
     atomic_write_json(folder / "result.json", result)
     return result
 
@@ -176,14 +184,26 @@ def run_sweep(cfg: SweepConfig, out: Path, backend: Backend, log=print) -> dict[
         trials = grid_trials(cfg)
         results = [finished(out, t) for t in trials]
         todo = [i for i, r in enumerate(results) if r is None]
-        log(f"{len(trials)} trials, {len(trials) - len(todo)} already finished, {len(todo)} to run "
-            f"on {backend.resolved} ({backend.parallelism} workers)")
-        tasks = [(cfg.policy_config, trials[i], os.fspath(out / "trials" / trials[i].trial_id),
-                  cfg.evaluation.episodes, cfg.evaluation.seed) for i in todo]
+        log(
+            f"{len(trials)} trials, {len(trials) - len(todo)} already finished, {len(todo)} to run "
+            f"on {backend.resolved} ({backend.parallelism} workers)"
+        )
+        tasks = [
+            (
+                cfg.policy_config,
+                trials[i],
+                os.fspath(out / "trials" / trials[i].trial_id),
+                cfg.evaluation.episodes,
+                cfg.evaluation.seed,
+            )
+            for i in todo
+        ]
 
         def done(k: int, result: dict[str, Any]) -> None:
-            log(f"  finished {result['trial_id']} ({result['config']}): return "
-                f"{_point(result['policies'][result['policy']]['return']):+.2f}, trained in {result['train_s']:.0f} s")
+            log(
+                f"  finished {result['trial_id']} ({result['config']}): return "
+                f"{_point(result['policies'][result['policy']]['return']):+.2f}, trained in {result['train_s']:.0f} s"
+            )
 
         for i, result in zip(todo, run_tasks(run_trial, tasks, backend, on_done=done)):
             results[i] = result
@@ -207,18 +227,24 @@ def _plain(cfg: SweepConfig) -> dict[str, Any]:
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog=program_name("sweep"), formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog=program_name("sweep"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Train and evaluate many policy trials (seeds, a grid or an Optuna search) and aggregate "
-                    "them across seeds (mean, median, IQM, stratified bootstrap CIs).",
+        "them across seeds (mean, median, IQM, stratified bootstrap CIs).",
         epilog="examples:\n"
-               "  python train.py sweep --config configs/sweep/ppo_seeds.yaml\n"
-               "  python train.py sweep --config configs/sweep/ppo_seeds.yaml --address auto   # a Ray cluster\n"
-               "  python train.py sweep --config configs/sweep/ppo_seeds.yaml --backend local --workers 2")
+        "  python train.py sweep --config configs/sweep/ppo_seeds.yaml\n"
+        "  python train.py sweep --config configs/sweep/ppo_seeds.yaml --address auto   # a Ray cluster\n"
+        "  python train.py sweep --config configs/sweep/ppo_seeds.yaml --backend local --workers 2",
+    )
     p.add_argument("--config", required=True, help="sweep YAML (configs/sweep/*.yaml)")
     p.add_argument("--out", default=None, help="output folder (default runs/sweep/<config name>); rerun to resume")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a sweep key")
-    p.add_argument("--backend", choices=("auto", "ray", "local"), default=None,
-                   help="auto (default): Ray if installed, else a local process pool")
+    p.add_argument(
+        "--backend",
+        choices=("auto", "ray", "local"),
+        default=None,
+        help="auto (default): Ray if installed, else a local process pool",
+    )
     p.add_argument("--address", default=None, help="Ray cluster address: auto or ray://host:port")
     p.add_argument("--workers", type=int, default=None, help="parallel trials (default: the machine's cores)")
     return p
@@ -240,6 +266,8 @@ def main(argv: list[str]) -> int:
     started = time.perf_counter()
     summary = run_sweep(cfg, out, backend)
     print(format_markdown(summary))
-    print(f"sweep finished in {(time.perf_counter() - started) / 60:.1f} min; "
-          f"{out / 'summary.json'}, {out / 'summary.md'}, {out / 'seeds.png'}")
+    print(
+        f"sweep finished in {(time.perf_counter() - started) / 60:.1f} min; "
+        f"{out / 'summary.json'}, {out / 'summary.md'}, {out / 'seeds.png'}"
+    )
     return 0

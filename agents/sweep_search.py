@@ -36,8 +36,13 @@ def _evaluate(cfg: SweepConfig, out: Path, params: dict[str, Any]) -> dict[str, 
     trial = _trial(cfg, params)
     result = finished(out, trial)
     if result is None:
-        result = run_trial(cfg.policy_config, trial, os.fspath(out / "trials" / trial.trial_id),
-                           cfg.evaluation.episodes, cfg.evaluation.seed)
+        result = run_trial(
+            cfg.policy_config,
+            trial,
+            os.fspath(out / "trials" / trial.trial_id),
+            cfg.evaluation.episodes,
+            cfg.evaluation.seed,
+        )
         result["search_params"] = params
         from leakgym.io import atomic_write_json
 
@@ -48,8 +53,10 @@ def _evaluate(cfg: SweepConfig, out: Path, params: dict[str, Any]) -> dict[str, 
 def run_search(cfg: SweepConfig, out: Path, backend: Backend, log: Callable[[str], None]) -> list[dict[str, Any]]:
     previous = _previous(cfg, out)
     remaining = max(cfg.search.trials - len(previous), 0)
-    log(f"search: {cfg.search.trials} trials, {len(previous)} already finished, {remaining} to run "
-        f"on {backend.resolved}")
+    log(
+        f"search: {cfg.search.trials} trials, {len(previous)} already finished, {remaining} to run "
+        f"on {backend.resolved}"
+    )
     if remaining and backend.resolved == "ray":
         _search_ray(cfg, out, backend, previous, remaining)
     elif remaining:
@@ -66,8 +73,9 @@ def _search_local(cfg, out, previous, remaining, log) -> None:
     sampler = optuna.samplers.TPESampler(seed=cfg.seeds[0] + len(previous))
     study = optuna.create_study(direction="maximize", sampler=sampler)
     for params, result in previous:
-        study.add_trial(optuna.trial.create_trial(params=params, distributions=distributions,
-                                                  value=_score(cfg, result)))
+        study.add_trial(
+            optuna.trial.create_trial(params=params, distributions=distributions, value=_score(cfg, result))
+        )
     for _ in range(remaining):
         trial = study.ask(distributions)
         result = _evaluate(cfg, out, dict(trial.params))
@@ -92,9 +100,12 @@ def _tune_space(spec):
     from ray import tune
 
     kind, *args = spec
-    return {"uniform": lambda: tune.uniform(*args), "loguniform": lambda: tune.loguniform(*args),
-            "int": lambda: tune.randint(int(args[0]), int(args[1]) + 1),
-            "choice": lambda: tune.choice(list(args))}[kind]()
+    return {
+        "uniform": lambda: tune.uniform(*args),
+        "loguniform": lambda: tune.loguniform(*args),
+        "int": lambda: tune.randint(int(args[0]), int(args[1]) + 1),
+        "choice": lambda: tune.choice(list(args)),
+    }[kind]()
 
 
 def _search_ray(cfg, out, backend, previous, remaining) -> None:
@@ -107,8 +118,12 @@ def _search_ray(cfg, out, backend, previous, remaining) -> None:
     # Tune tells the sampler. They count towards num_samples, so the search still ends at
     # ``trials`` in all (passing them as evaluated_rewards made Tune rerun them as well, and
     # ran that many trials too few).
-    searcher = OptunaSearch(metric=metric, mode="max", seed=cfg.seeds[0] + len(previous),
-                            points_to_evaluate=[p for p, _ in previous] or None)
+    searcher = OptunaSearch(
+        metric=metric,
+        mode="max",
+        seed=cfg.seeds[0] + len(previous),
+        points_to_evaluate=[p for p, _ in previous] or None,
+    )
     out_abs = out.resolve()
 
     def trainable(params: dict[str, Any]) -> dict[str, float]:
@@ -118,9 +133,14 @@ def _search_ray(cfg, out, backend, previous, remaining) -> None:
     tuner = tune.Tuner(
         tune.with_resources(trainable, {"cpu": 1}),
         param_space={k: _tune_space(spec) for k, spec in cfg.search.space.items()},
-        tune_config=tune.TuneConfig(search_alg=searcher, num_samples=len(previous) + remaining,
-                                    max_concurrent_trials=backend.parallelism),
-        run_config=tune.RunConfig(storage_path=os.fspath(out_abs / "tune"), name="search", verbose=0,
-                                  failure_config=tune.FailureConfig(max_failures=backend.max_retries)),
+        tune_config=tune.TuneConfig(
+            search_alg=searcher, num_samples=len(previous) + remaining, max_concurrent_trials=backend.parallelism
+        ),
+        run_config=tune.RunConfig(
+            storage_path=os.fspath(out_abs / "tune"),
+            name="search",
+            verbose=0,
+            failure_config=tune.FailureConfig(max_failures=backend.max_retries),
+        ),
     )
     tuner.fit()

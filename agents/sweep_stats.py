@@ -23,8 +23,9 @@ def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray:
 STATISTICS = {"mean": lambda x: np.mean(x, axis=-1), "median": lambda x: np.median(x, axis=-1), "iqm": iqm}
 
 
-def bootstrap_interval(scores: np.ndarray, statistic, rng: np.random.Generator,
-                       resamples: int = BOOTSTRAP) -> tuple[float, float]:
+def bootstrap_interval(
+    scores: np.ndarray, statistic, rng: np.random.Generator, resamples: int = BOOTSTRAP
+) -> tuple[float, float]:
     """Percentile CI of ``statistic`` over runs resampled with replacement. With one task the
     stratified bootstrap of Agarwal et al. (2021) resamples the runs of that task, as here."""
     n = scores.size
@@ -60,8 +61,12 @@ def aggregate(results: Sequence[Mapping[str, Any]], seed: int = 0) -> dict[str, 
     out: dict[str, Any] = {"confidence": CONFIDENCE, "bootstrap_resamples": BOOTSTRAP, "configs": {}}
     for key, runs in configs.items():
         runs = sorted(runs, key=lambda r: r["seed"])
-        entry: dict[str, Any] = {"seeds": [r["seed"] for r in runs], "overrides": runs[0]["overrides"],
-                                 "train_s": [r["train_s"] for r in runs], "metrics": {}}
+        entry: dict[str, Any] = {
+            "seeds": [r["seed"] for r in runs],
+            "overrides": runs[0]["overrides"],
+            "train_s": [r["train_s"] for r in runs],
+            "metrics": {},
+        }
         for metric in METRICS:
             scores = np.array([_metric(r["policies"][r["policy"]], metric) for r in runs])
             block: dict[str, Any] = {"per_seed": [None if not np.isfinite(v) else float(v) for v in scores]}
@@ -83,8 +88,11 @@ def aggregate(results: Sequence[Mapping[str, Any]], seed: int = 0) -> dict[str, 
 
 def format_markdown(summary: Mapping[str, Any]) -> str:
     """A table: per config, seeds, then IQM [CI], mean and median of the return, and IQM recall/speed."""
-    lines = ["| config | seeds | return IQM [95% CI] | return mean | return median | recall IQM | speed IQM m/s |"
-             " heuristic return |", "|---|---:|---|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| config | seeds | return IQM [95% CI] | return mean | return median | recall IQM | speed IQM m/s |"
+        " heuristic return |",
+        "|---|---:|---|---:|---:|---:|---:|---:|",
+    ]
 
     def fmt(block, key="value", digits=2):
         value = block[key]
@@ -97,7 +105,8 @@ def format_markdown(summary: Mapping[str, Any]) -> str:
             f"| {key} | {len(entry['seeds'])} | {fmt(ret['iqm'])} [{fmt(ret['iqm'], 'low')}, {fmt(ret['iqm'], 'high')}]"
             f" | {fmt(ret['mean'])} | {fmt(ret['median'])} | {fmt(entry['metrics']['recall']['iqm'], digits=3)}"
             f" | {fmt(entry['metrics']['effective_speed_m_s']['iqm'], digits=3)}"
-            f" | {'n/a' if heur is None else f'{heur:.2f}'} |")
+            f" | {'n/a' if heur is None else f'{heur:.2f}'} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -112,15 +121,35 @@ def seeds_figure(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]
         entry = summary["configs"][key]
         block = entry["metrics"]["return"]
         per_seed = [v for v in block["per_seed"] if v is not None]
-        ax.scatter(per_seed, [row] * len(per_seed), color="tab:blue", alpha=0.7, zorder=3,
-                   label="per seed" if row == 0 else None)
+        ax.scatter(
+            per_seed,
+            [row] * len(per_seed),
+            color="tab:blue",
+            alpha=0.7,
+            zorder=3,
+            label="per seed" if row == 0 else None,
+        )
         if block["iqm"]["value"] is not None:
-            ax.errorbar([block["iqm"]["value"]], [row], xerr=[[block["iqm"]["value"] - block["iqm"]["low"]],
-                                                              [block["iqm"]["high"] - block["iqm"]["value"]]],
-                        fmt="D", color="black", capsize=4, zorder=4, label="IQM, 95% CI" if row == 0 else None)
+            ax.errorbar(
+                [block["iqm"]["value"]],
+                [row],
+                xerr=[[block["iqm"]["value"] - block["iqm"]["low"]], [block["iqm"]["high"] - block["iqm"]["value"]]],
+                fmt="D",
+                color="black",
+                capsize=4,
+                zorder=4,
+                label="IQM, 95% CI" if row == 0 else None,
+            )
         if entry["heuristic_return"] is not None:
-            ax.scatter([entry["heuristic_return"]], [row], marker="|", s=300, color="tab:red", zorder=2,
-                       label="heuristic" if row == 0 else None)
+            ax.scatter(
+                [entry["heuristic_return"]],
+                [row],
+                marker="|",
+                s=300,
+                color="tab:red",
+                zorder=2,
+                label="heuristic" if row == 0 else None,
+            )
     ax.set_yticks(range(len(keys)), [k if len(k) < 40 else k[:37] + "..." for k in keys])
     ax.set_xlabel("mean return on the held-out sections")
     ax.set_title("Seed spread per config")

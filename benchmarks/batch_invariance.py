@@ -44,16 +44,20 @@ def main() -> None:
     parser.add_argument("--versions", nargs="+", default=list(ENV_VERSIONS), choices=ENV_VERSIONS)
     parser.add_argument("--envs", type=int, default=64, help="sub-envs (default 64)")
     parser.add_argument("--steps", type=int, default=600, help="random steps (default 600)")
-    parser.add_argument("--detector", default=None,
-                        help="detector spec (default: the matched filter; 'pretrained' for LeakNet)")
+    parser.add_argument(
+        "--detector", default=None, help="detector spec (default: the matched filter; 'pretrained' for LeakNet)"
+    )
     args = parser.parse_args()
     print("| version | detector | sub-envs | steps | differing steps | first |")
     print("|---|---|---:|---:|---:|---:|")
     for version in args.versions:
         start = time.perf_counter()
         count, first = differing_steps(version, args.envs, args.steps, args.detector)
-        print(f"| {version} | {args.detector or 'matched_filter'} | {args.envs} | {args.steps} | {count} | "
-              f"{'-' if first is None else first} |  ({time.perf_counter() - start:.0f} s)", flush=True)
+        print(
+            f"| {version} | {args.detector or 'matched_filter'} | {args.envs} | {args.steps} | {count} | "
+            f"{'-' if first is None else first} |  ({time.perf_counter() - start:.0f} s)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

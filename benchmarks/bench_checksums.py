@@ -26,8 +26,14 @@ import numpy as np
 from leakgym.datasets.storage import FORMAT, NpyAppender, check_array_file, load_dataset, write_manifest
 
 TRACE = 248  # samples per trace of configs/dataset/default.yaml (128 + 6 * 20)
-FIELDS = {"forces": ("float32", (TRACE, 2)), "speed": ("float32", (TRACE,)), "pressure": ("float32", ()),
-          "kind": ("uint8", ()), "event_sample": ("int16", ()), "leak": ("bool", ())}
+FIELDS = {
+    "forces": ("float32", (TRACE, 2)),
+    "speed": ("float32", (TRACE,)),
+    "pressure": ("float32", ()),
+    "kind": ("uint8", ()),
+    "event_sample": ("int16", ()),
+    "leak": ("bool", ()),
+}
 
 
 def build(directory: Path, traces: int, chunk: int = 4096) -> int:
@@ -38,14 +44,21 @@ def build(directory: Path, traces: int, chunk: int = 4096) -> int:
         writer = NpyAppender(directory / "train" / f"{name}.npy", dtype, (traces, *shape))
         for start in range(0, traces, chunk):
             n = min(chunk, traces - start)
-            writer.append(rng.standard_normal((n, *shape)).astype(dtype) if dtype == "float32"
-                          else np.zeros((n, *shape), dtype=dtype))
-        files[name] = {"path": f"train/{name}.npy", "sha256": writer.close(), "dtype": dtype,
-                       "shape": [traces, *shape]}
+            writer.append(
+                rng.standard_normal((n, *shape)).astype(dtype)
+                if dtype == "float32"
+                else np.zeros((n, *shape), dtype=dtype)
+            )
+        files[name] = {"path": f"train/{name}.npy", "sha256": writer.close(), "dtype": dtype, "shape": [traces, *shape]}
     layout = {"window_samples": 128, "stride": 20, "calls": 7, "trace_samples": TRACE}
-    write_manifest(directory, {"format": FORMAT, "splits": {"train": {"traces": traces, "files": files,
-                                                                      "layout": layout}},
-                               "layout": {**layout, "sample_rate_hz": 1000.0}})
+    write_manifest(
+        directory,
+        {
+            "format": FORMAT,
+            "splits": {"train": {"traces": traces, "files": files, "layout": layout}},
+            "layout": {**layout, "sample_rate_hz": 1000.0},
+        },
+    )
     return sum((directory / f["path"]).stat().st_size for f in files.values())
 
 
@@ -86,10 +99,14 @@ def main() -> None:
         t_hash = best_of(checksums, args.repeats)
         t_copy = best_of(training_copy, args.repeats)
         [check_array_file(root / "data" / e["path"], e) for e in entries.values()]
-        print(f"train split of {args.traces} traces: {size / 2**20:.0f} MiB in {len(entries)} arrays "
-              f"(load average {os.getloadavg()[0]:.2f})")
+        print(
+            f"train split of {args.traces} traces: {size / 2**20:.0f} MiB in {len(entries)} arrays "
+            f"(load average {os.getloadavg()[0]:.2f})"
+        )
         print(f"  open (manifest checksum, headers, sizes): {t_open * 1e3:8.1f} ms")
-        print(f"  open + SHA-256 of the split:              {t_hash * 1e3:8.1f} ms  ({size / 2**20 / t_hash:.0f} MiB/s)")
+        print(
+            f"  open + SHA-256 of the split:              {t_hash * 1e3:8.1f} ms  ({size / 2**20 / t_hash:.0f} MiB/s)"
+        )
         print(f"  training's in-memory copy of the split:   {t_copy * 1e3:8.1f} ms")
         print(f"  checksums cost {t_hash / t_copy:.2f}x the copy training makes anyway")
     finally:

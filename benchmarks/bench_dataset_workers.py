@@ -33,8 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--backend", default="auto", choices=("auto", "ray", "local"))
     args = parser.parse_args(argv)
-    config = dataset_config("configs/dataset/small.yaml", batch_size=args.batch_size,
-                            splits={"train": args.traces})
+    config = dataset_config("configs/dataset/small.yaml", batch_size=args.batch_size, splits={"train": args.traces})
     backend = Backend(kind=args.backend, workers=args.workers)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -46,25 +45,33 @@ def main(argv: list[str] | None = None) -> int:
             many = run(config, tmp / "many", mapper)
         finally:
             mapper.close()
-        same = all((tmp / "one" / p.relative_to(tmp / "many")).read_bytes() == p.read_bytes()
-                   for p in (tmp / "many").rglob("*.npy"))
+        same = all(
+            (tmp / "one" / p.relative_to(tmp / "many")).read_bytes() == p.read_bytes()
+            for p in (tmp / "many").rglob("*.npy")
+        )
     batches = -(-args.traces // args.batch_size)
     speedup = one / many
     k = args.workers
     # Amdahl: many = one * (s + (1 - s) / k)  ->  serial share s
     serial = max((many / one - 1.0 / k) / (1.0 - 1.0 / k), 0.0) if k > 1 else 0.0
     load = os.getloadavg()
-    print(f"{args.traces} traces in {batches} batches of {args.batch_size}, backend {backend.resolved} "
-          f"(load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})")
+    print(
+        f"{args.traces} traces in {batches} batches of {args.batch_size}, backend {backend.resolved} "
+        f"(load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})"
+    )
     print("| run | s | traces/s |")
     print("|---|---:|---:|")
     print(f"| one process | {one:.2f} | {args.traces / one:,.0f} |")
     print(f"| {k} workers | {many:.2f} | {args.traces / many:,.0f} |")
-    print(f"speed-up {speedup:.2f}x; byte-identical: {same}; serial share {serial:.3f} "
-          f"({serial * one / batches * 1e3:.1f} ms per batch of overhead)")
+    print(
+        f"speed-up {speedup:.2f}x; byte-identical: {same}; serial share {serial:.3f} "
+        f"({serial * one / batches * 1e3:.1f} ms per batch of overhead)"
+    )
     if serial >= 1.0:
-        print("no speed-up to project from: one process already keeps every core busy here "
-              "(the compiled kernel is parallel over robots)")
+        print(
+            "no speed-up to project from: one process already keeps every core busy here "
+            "(the compiled kernel is parallel over robots)"
+        )
         return 0 if same else 1
     for workers in (4, 8, 16):
         print(f"projected at {workers} workers: {1.0 / (serial + (1.0 - serial) / workers):.1f}x")

@@ -40,8 +40,13 @@ print(json.dumps({"elapsed_s": manifest["_elapsed_s"], "cpu_s": time.process_tim
 
 def measure(traces: int, batch: int, config: Path, workdir: Path) -> dict:
     out = workdir / f"d{traces}"
-    result = subprocess.run([sys.executable, "-c", CHILD, str(traces), str(out), str(batch), str(config)],
-                            capture_output=True, text=True, cwd=ROOT, check=True)
+    result = subprocess.run(
+        [sys.executable, "-c", CHILD, str(traces), str(out), str(batch), str(config)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=True,
+    )
     figures = json.loads(result.stdout.strip().splitlines()[-1])
     figures["disk_mib"] = sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / 2**20
     return figures
@@ -62,18 +67,26 @@ def main(argv: list[str] | None = None) -> int:
             rows.append((traces, f))
             for p in Path(tmp).iterdir():  # keep the disk use of the benchmark bounded
                 shutil.rmtree(p)
-    print(f"dataset generation ({args.config}, batch {args.batch_size}, {os.cpu_count()} CPUs, "
-          f"load average {load:.1f} at start)")
-    print(f"{'traces':>8s} {'windows':>9s} {'wall s':>8s} {'cpu s':>8s} {'traces/s':>9s} {'windows/s':>10s} "
-          f"{'peak RSS MiB':>13s} {'disk MiB':>9s}")
+    print(
+        f"dataset generation ({args.config}, batch {args.batch_size}, {os.cpu_count()} CPUs, "
+        f"load average {load:.1f} at start)"
+    )
+    print(
+        f"{'traces':>8s} {'windows':>9s} {'wall s':>8s} {'cpu s':>8s} {'traces/s':>9s} {'windows/s':>10s} "
+        f"{'peak RSS MiB':>13s} {'disk MiB':>9s}"
+    )
     for traces, f in rows:
         windows = traces * f["calls"]
-        print(f"{traces:8d} {windows:9d} {f['elapsed_s']:8.1f} {f['cpu_s']:8.1f} {traces / f['elapsed_s']:9.0f} "
-              f"{windows / f['elapsed_s']:10.0f} {f['peak_rss_mib']:13.0f} {f['disk_mib']:9.0f}")
+        print(
+            f"{traces:8d} {windows:9d} {f['elapsed_s']:8.1f} {f['cpu_s']:8.1f} {traces / f['elapsed_s']:9.0f} "
+            f"{windows / f['elapsed_s']:10.0f} {f['peak_rss_mib']:13.0f} {f['disk_mib']:9.0f}"
+        )
     traces, f = rows[-1]
     rate = traces / f["elapsed_s"]
-    print(f"projected: 1e6 traces ({1e6 * f['calls']:.0f} detector windows) in {1e6 / rate / 60:.1f} min; "
-          f"1e6 windows in {1e6 / (rate * f['calls']) / 60:.1f} min")
+    print(
+        f"projected: 1e6 traces ({1e6 * f['calls']:.0f} detector windows) in {1e6 / rate / 60:.1f} min; "
+        f"1e6 windows in {1e6 / (rate * f['calls']) / 60:.1f} min"
+    )
     growth = rows[-1][1]["peak_rss_mib"] / rows[0][1]["peak_rss_mib"]
     print(f"peak memory grows {growth:.2f}x for {rows[-1][0] / rows[0][0]:.0f}x the traces (flat = chunked)")
     return 0

@@ -45,7 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     dataset = load_dataset(args.data)
     params = dataset.config.simulator_params(None)
     learned = TorchDetector.from_checkpoint(args.checkpoint, params=params)
-    methods = {"leaknet": learned, "matched_filter": MatchedFilterDetector(params, window_samples=learned.window_samples)}
+    methods = {
+        "leaknet": learned,
+        "matched_filter": MatchedFilterDetector(params, window_samples=learned.window_samples),
+    }
     rng = np.random.default_rng(args.seed)
     out: dict = {"checkpoint": args.checkpoint, "data": args.data, "resamples": args.resamples, "bins": {}}
 
@@ -56,10 +59,15 @@ def main(argv: list[str] | None = None) -> int:
     speed = speed.mean(axis=1) if speed.ndim == 2 else speed
     pressure_bar = np.asarray(split["pressure"])[rows] / 1e5
     diameter_mm = np.asarray(split["diameter"])[rows] * 1e3
-    err = {name: angle_errors_deg(events(score_calls(m, split, rows), split.stride)["phi"], phi)
-           for name, m in methods.items()}
-    bins = [("speed m/s", speed, [0.1, 0.3, 0.5, 0.7, 0.9, 1.1]), ("pressure bar", pressure_bar, [2, 3, 4, 5, 6.0001]),
-            ("diameter mm", diameter_mm, [0.5, 1, 1.5, 2, 3.0001])]
+    err = {
+        name: angle_errors_deg(events(score_calls(m, split, rows), split.stride)["phi"], phi)
+        for name, m in methods.items()
+    }
+    bins = [
+        ("speed m/s", speed, [0.1, 0.3, 0.5, 0.7, 0.9, 1.1]),
+        ("pressure bar", pressure_bar, [2, 3, 4, 5, 6.0001]),
+        ("diameter mm", diameter_mm, [0.5, 1, 1.5, 2, 3.0001]),
+    ]
     print(f"{'test split, all leaks':24s} {'n':>5s} {'LeakNet':>8s} {'MF':>8s} {'diff':>7s}  95 % interval")
     for label, values, edges in bins:
         for lo, hi in zip(edges[:-1], edges[1:]):
@@ -68,11 +76,18 @@ def main(argv: list[str] | None = None) -> int:
             boot = [diff[rng.integers(0, keep.size, keep.size)].mean() for _ in range(args.resamples)]
             lo_ci, hi_ci = interval(boot)
             name = f"{label} {lo:g}-{min(hi, edges[-1]):.3g}"
-            out["bins"][name] = {"n": int(keep.size), "leaknet": float(err["leaknet"][keep].mean()),
-                                 "matched_filter": float(err["matched_filter"][keep].mean()),
-                                 "difference": float(diff.mean()), "ci95": [lo_ci, hi_ci]}
-            print(f"{name:24s} {keep.size:5d} {err['leaknet'][keep].mean():8.2f} {err['matched_filter'][keep].mean():8.2f} "
-                  f"{diff.mean():+7.2f}  [{lo_ci:+.2f}, {hi_ci:+.2f}]", flush=True)
+            out["bins"][name] = {
+                "n": int(keep.size),
+                "leaknet": float(err["leaknet"][keep].mean()),
+                "matched_filter": float(err["matched_filter"][keep].mean()),
+                "difference": float(diff.mean()),
+                "ci95": [lo_ci, hi_ci],
+            }
+            print(
+                f"{name:24s} {keep.size:5d} {err['leaknet'][keep].mean():8.2f} {err['matched_filter'][keep].mean():8.2f} "
+                f"{diff.mean():+7.2f}  [{lo_ci:+.2f}, {hi_ci:+.2f}]",
+                flush=True,
+            )
 
     split = dataset.split("ood")
     rows = np.arange(len(split))
@@ -86,16 +101,25 @@ def main(argv: list[str] | None = None) -> int:
     for _ in range(args.resamples):
         i, j = rng.integers(0, pos.size, pos.size), rng.choice(neg, neg.size)
         d_phi.append(e["leaknet"][i].mean() - e["matched_filter"][i].mean())
-        d_auc.append(roc_auc(ev["leaknet"]["score"][pos[i]], ev["leaknet"]["score"][j])
-                     - roc_auc(ev["matched_filter"]["score"][pos[i]], ev["matched_filter"]["score"][j]))
+        d_auc.append(
+            roc_auc(ev["leaknet"]["score"][pos[i]], ev["leaknet"]["score"][j])
+            - roc_auc(ev["matched_filter"]["score"][pos[i]], ev["matched_filter"]["score"][j])
+        )
     auc = {name: roc_auc(v["score"][pos], v["score"][neg]) for name, v in ev.items()}
-    out["ood_subset"] = {"leaks": int(pos.size), "phi_mae": {k: float(v.mean()) for k, v in e.items()},
-                         "phi_difference_ci95": interval(d_phi), "roc_auc": auc, "roc_auc_difference_ci95": interval(d_auc)}
+    out["ood_subset"] = {
+        "leaks": int(pos.size),
+        "phi_mae": {k: float(v.mean()) for k, v in e.items()},
+        "phi_difference_ci95": interval(d_phi),
+        "roc_auc": auc,
+        "roc_auc_difference_ci95": interval(d_auc),
+    }
     o = out["ood_subset"]
-    print(f"OOD, >= 2 mm at >= 2 bar (n {pos.size}): phi MAE {o['phi_mae']['leaknet']:.2f} / {o['phi_mae']['matched_filter']:.2f}, "
-          f"difference 95 % [{o['phi_difference_ci95'][0]:+.2f}, {o['phi_difference_ci95'][1]:+.2f}]; ROC-AUC "
-          f"{auc['leaknet']:.4f} / {auc['matched_filter']:.4f}, difference 95 % "
-          f"[{o['roc_auc_difference_ci95'][0]:+.4f}, {o['roc_auc_difference_ci95'][1]:+.4f}]")
+    print(
+        f"OOD, >= 2 mm at >= 2 bar (n {pos.size}): phi MAE {o['phi_mae']['leaknet']:.2f} / {o['phi_mae']['matched_filter']:.2f}, "
+        f"difference 95 % [{o['phi_difference_ci95'][0]:+.2f}, {o['phi_difference_ci95'][1]:+.2f}]; ROC-AUC "
+        f"{auc['leaknet']:.4f} / {auc['matched_filter']:.4f}, difference 95 % "
+        f"[{o['roc_auc_difference_ci95'][0]:+.4f}, {o['roc_auc_difference_ci95'][1]:+.4f}]"
+    )
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(out, handle, indent=1)

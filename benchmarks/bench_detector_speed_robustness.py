@@ -141,17 +141,23 @@ def measure(config, detector, policy_name: str, kind: str, seeds, command: float
 
     vmax = config.simulator.robot.max_speed
     base = HeuristicPolicy(config) if policy_name == "heuristic" else ConstantSpeedPolicy(command, vmax)
-    policy = base if kind == "none" else Perturbed(base, kind, seed=int(seeds[0]),
-                                                   control_period_s=config.simulator.timing.control_period_s)
+    policy = (
+        base
+        if kind == "none"
+        else Perturbed(base, kind, seed=int(seeds[0]), control_period_s=config.simulator.timing.control_period_s)
+    )
     recorder = PassRecorder(policy)
     results, _ = run_episodes(config, detector, recorder, seeds)
     km = results.distance.sum() / 1000.0
     pass_speed, found = recorder.passes()
-    return {"recall": float(results.leaks_found.sum() / max(results.leaks_total.sum(), 1)),
-            "false_alarms": int(results.false_alarms.sum()), "km": float(km),
-            "false_alarms_per_km": float(results.false_alarms.sum() / max(km, 1e-9)),
-            "speed": float(results.distance.sum() / results.mission_time.sum()),
-            "_passes": (pass_speed, found)}
+    return {
+        "recall": float(results.leaks_found.sum() / max(results.leaks_total.sum(), 1)),
+        "false_alarms": int(results.false_alarms.sum()),
+        "km": float(km),
+        "false_alarms_per_km": float(results.false_alarms.sum() / max(km, 1e-9)),
+        "speed": float(results.distance.sum() / results.mission_time.sum()),
+        "_passes": (pass_speed, found),
+    }
 
 
 def speed_bins(config) -> int:
@@ -168,8 +174,13 @@ def reference_recall(config, detector, seeds, commands) -> dict:
         speeds.append(m["_passes"][0])
         found.append(m["_passes"][1])
     counts, recall = recall_by_speed(np.concatenate(speeds), np.concatenate(found), bins)
-    return {"bin_m_s": SPEED_BIN_M_S, "commands": list(commands), "leaks": counts.tolist(),
-            "recall": recall.tolist(), "_recall": recall}
+    return {
+        "bin_m_s": SPEED_BIN_M_S,
+        "commands": list(commands),
+        "leaks": counts.tolist(),
+        "recall": recall.tolist(),
+        "_recall": recall,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -182,15 +193,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--perturbations", default=",".join(PERTURBATIONS))
     parser.add_argument("--env-version", default="v0")
     parser.add_argument("--json", default=None, help="also write the figures here")
-    parser.add_argument("--speed-matched", action="store_true",
-                        help="also the speed-matched reference (module docstring): more constant-speed runs")
-    parser.add_argument("--plot", default=None,
-                        help="also draw recall by passing speed (with --speed-matched) and where each run "
-                             "passes its leaks, as a PNG")
-    parser.add_argument("--reference-speeds", default="0.1,0.2,0.35,0.5,0.65,0.8,1.0",
-                        help="normalised commands of the reference's constant-speed runs")
-    parser.add_argument("--replot", default=None, metavar="JSON",
-                        help="only draw --plot from a --json this benchmark wrote earlier")
+    parser.add_argument(
+        "--speed-matched",
+        action="store_true",
+        help="also the speed-matched reference (module docstring): more constant-speed runs",
+    )
+    parser.add_argument(
+        "--plot",
+        default=None,
+        help="also draw recall by passing speed (with --speed-matched) and where each run passes its leaks, as a PNG",
+    )
+    parser.add_argument(
+        "--reference-speeds",
+        default="0.1,0.2,0.35,0.5,0.65,0.8,1.0",
+        help="normalised commands of the reference's constant-speed runs",
+    )
+    parser.add_argument(
+        "--replot", default=None, metavar="JSON", help="only draw --plot from a --json this benchmark wrote earlier"
+    )
     args = parser.parse_args(argv)
     if args.replot:
         if not args.plot:
@@ -215,13 +235,22 @@ def main(argv: list[str] | None = None) -> int:
     if "none" not in kinds:
         kinds.insert(0, "none")
     started = time.perf_counter()
-    out: dict = {"load_average": os.getloadavg(), "sections": args.sections, "seed": args.seed,
-                 "env_version": args.env_version, "results": {}}
-    print(f"{args.sections} sections from seed {args.seed}, {args.env_version}; load average "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    print(f"{'detector':18s} {'policy':10s} {'perturbation':11s} {'recall':>7s} {'FA/km':>8s} {'FA':>5s} {'speed':>6s}"
-          f" {'d recall':>9s} {'FA ratio':>8s}  verdict" + (f" {'matched':>8s} {'d matched':>9s}  verdict"
-                                                            if args.speed_matched else ""))
+    out: dict = {
+        "load_average": os.getloadavg(),
+        "sections": args.sections,
+        "seed": args.seed,
+        "env_version": args.env_version,
+        "results": {},
+    }
+    print(
+        f"{args.sections} sections from seed {args.seed}, {args.env_version}; load average "
+        f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+    )
+    print(
+        f"{'detector':18s} {'policy':10s} {'perturbation':11s} {'recall':>7s} {'FA/km':>8s} {'FA':>5s} {'speed':>6s}"
+        f" {'d recall':>9s} {'FA ratio':>8s}  verdict"
+        + (f" {'matched':>8s} {'d matched':>9s}  verdict" if args.speed_matched else "")
+    )
     all_met = True
     bins = speed_bins(config)
     for det_name, spec in detectors.items():
@@ -231,8 +260,11 @@ def main(argv: list[str] | None = None) -> int:
             commands = [float(x) for x in args.reference_speeds.split(",") if x]
             reference = reference_recall(config, detector, seeds, commands)
             out.setdefault("reference", {})[det_name] = {k: v for k, v in reference.items() if not k.startswith("_")}
-            print(f"{det_name}: recall by passing speed ({SPEED_BIN_M_S} m/s bins) "
-                  + " ".join(f"{r:.2f}" if np.isfinite(r) else "-" for r in reference["_recall"]), flush=True)
+            print(
+                f"{det_name}: recall by passing speed ({SPEED_BIN_M_S} m/s bins) "
+                + " ".join(f"{r:.2f}" if np.isfinite(r) else "-" for r in reference["_recall"]),
+                flush=True,
+            )
         for policy in [p for p in args.policies.split(",") if p]:
             ref = None
             for kind in kinds:
@@ -263,8 +295,11 @@ def main(argv: list[str] | None = None) -> int:
                         tail += f"{'':>14s} {matched:8.3f}"
                 counts, by_speed = recall_by_speed(*m.pop("_passes"), bins)
                 m["passes_by_speed"] = {"bin_m_s": SPEED_BIN_M_S, "leaks": counts.tolist(), "recall": by_speed.tolist()}
-                print(f"{det_name:18s} {policy:10s} {kind:11s} {m['recall']:7.3f} {m['false_alarms_per_km']:8.1f} "
-                      f"{m['false_alarms']:5d} {m['speed']:6.3f}{tail}", flush=True)
+                print(
+                    f"{det_name:18s} {policy:10s} {kind:11s} {m['recall']:7.3f} {m['false_alarms_per_km']:8.1f} "
+                    f"{m['false_alarms']:5d} {m['speed']:6.3f}{tail}",
+                    flush=True,
+                )
     out["wall_s"] = time.perf_counter() - started
     out["load_average_end"] = os.getloadavg()
     print(f"wall {out['wall_s']:.0f} s; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
@@ -302,8 +337,7 @@ def plot_passing_speeds(out: dict, path: str) -> str:
         leaks = np.asarray(m["passes_by_speed"]["leaks"], dtype=float)
         share = leaks / max(leaks.sum(), 1.0)
         left = np.arange(leaks.size) * SPEED_BIN_M_S + i * width
-        bottom.bar(left, share, width=width, align="edge",
-                   label=f"{policy}, {kind}: recall {m['recall']:.3f}")
+        bottom.bar(left, share, width=width, align="edge", label=f"{policy}, {kind}: recall {m['recall']:.3f}")
     bottom.set_xlabel("speed when the leak is first passed, m/s")
     bottom.set_ylabel("share of the run's leaks")
     bottom.grid(alpha=0.3)

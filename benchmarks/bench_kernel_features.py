@@ -29,8 +29,9 @@ VARIANTS = {
     "  no end stop": {"contact": {"end_stop": False}},
     "  no compression-only springs": {"contact": {"compression_only_springs": False}},
     "  no membrane detach": {"contact": {"membrane_detach": False}},
-    "  no envelope (3 above)": {"contact": {"end_stop": False, "compression_only_springs": False,
-                                            "membrane_detach": False}},
+    "  no envelope (3 above)": {
+        "contact": {"end_stop": False, "compression_only_springs": False, "membrane_detach": False}
+    },
     "  roughness temporal": {"noise": {"roughness_model": "temporal"}},
     "  no roughness": {"noise": {"roughness": False}},
     "  no vibration": {"noise": {"vibration": False}},
@@ -42,11 +43,11 @@ VARIANTS = {
     "  no FSR nonlinearity": {"sensor": {"nonlinear": False}},
     "  no FSR effects": {"sensor": {"fsr_effects": False}},
     "  no noise, no FSR effects": {"noise": dict.fromkeys(NOISE_SWITCHES, False), "sensor": {"fsr_effects": False}},
-    "  no features (no leaks, joints)": {"scenario": {"joints": False, "deposits": False,
-                                                      "leak_count_range": [0, 0]}},
+    "  no features (no leaks, joints)": {"scenario": {"joints": False, "deposits": False, "leak_count_range": [0, 0]}},
     # Long enough that the robots stay among the features for the whole measurement.
     "v1 dense features (joints every 0.25 m, a leak per metre)": {
-        "scenario": {"section_length": 100.0, "joint_spacing": 0.25, "leak_count_range": [100, 100]}},
+        "scenario": {"section_length": 100.0, "joint_spacing": 0.25, "leak_count_range": [100, 100]}
+    },
     "v0 full model": None,
     "bare drum": None,
 }
@@ -84,8 +85,12 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=0.4, help="time per measurement")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--version", choices=("v1", "v2", "v3", "v4"), default="v1",
-                        help="the model the variants change (v3: the ziggurat normals)")
+    parser.add_argument(
+        "--version",
+        choices=("v1", "v2", "v3", "v4"),
+        default="v1",
+        help="the model the variants change (v3: the ziggurat normals)",
+    )
     parser.add_argument("--variants", nargs="+", default=None, help="substrings of the variant names to run")
     args = parser.parse_args()
     global VERSION
@@ -100,8 +105,10 @@ def main() -> None:
         for name in names:
             best[name] = max(best[name], rate(sims[name], args.seconds))
     load = os.getloadavg()
-    print(f"# kernel cost per v1 effect over {VERSION}: N={args.n}, {args.threads} thread(s), best of {args.rounds}; "
-          f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    print(
+        f"# kernel cost per v1 effect over {VERSION}: N={args.n}, {args.threads} thread(s), best of {args.rounds}; "
+        f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}"
+    )
     print("| model | M drum substeps/s | ns per substep |")
     print("|---|---:|---:|")
     for name in names:

@@ -47,8 +47,10 @@ def bench_kernel(sizes, threads, seconds: float, rounds: int) -> None:
     print("| model | threads | N | per robot | robots innermost | ratio |")
     print("|---|---:|---:|---:|---:|---:|")
     samples = 40
-    models = {"v1 physics (v3 / v4)": [build_config(version=v).simulator for v in ("v3", "v4")],
-              "drum only": [dataclasses.replace(BARE, timing=TimingParams(kernel_layout=layout)) for layout in LAYOUTS]}
+    models = {
+        "v1 physics (v3 / v4)": [build_config(version=v).simulator for v in ("v3", "v4")],
+        "drum only": [dataclasses.replace(BARE, timing=TimingParams(kernel_layout=layout)) for layout in LAYOUTS],
+    }
     previous = numba.get_num_threads()
     try:
         for name, pair in models.items():
@@ -60,6 +62,7 @@ def bench_kernel(sizes, threads, seconds: float, rounds: int) -> None:
                     def maker(params, n=n, commands=commands):
                         sim = loaded_simulator(params, n, samples)
                         return lambda: sim.step(commands)
+
                     rates = _best_rates([lambda p=p: maker(p) for p in pair], seconds, rounds)
                     substeps = n * samples * pair[0].timing.substeps_per_sample
                     a, b = (r * substeps / 1e6 for r in rates)
@@ -97,8 +100,11 @@ def bench_envs(seconds: float, rounds: int) -> None:
         return lambda: env.step(actions)
 
     rows = {}
-    for label, factory, n in (("native VectorEnv, N = 64", native, 64), ("SyncVectorEnv of single envs, N = 64", sync, 64),
-                              ("plain `gym.make_vec`, N = 1024", make_vec, 1024)):
+    for label, factory, n in (
+        ("native VectorEnv, N = 64", native, 64),
+        ("SyncVectorEnv of single envs, N = 64", sync, 64),
+        ("plain `gym.make_vec`, N = 1024", make_vec, 1024),
+    ):
         rates = _best_rates([lambda v=v: factory(v, n) for v in ("v3", "v4")], seconds, rounds)
         rows[label] = [r * n for r in rates]
         a, b = rows[label]

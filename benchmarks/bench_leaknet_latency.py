@@ -40,16 +40,20 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     detectors = {}
     for traced in (True, False):
-        detector = TorchDetector.from_checkpoint(pretrained_path("classifier"),
-                                                 params=build_config(version="v1").simulator,
-                                                 batch_invariant=args.batch_invariant)
+        detector = TorchDetector.from_checkpoint(
+            pretrained_path("classifier"),
+            params=build_config(version="v1").simulator,
+            batch_invariant=args.batch_invariant,
+        )
         detector.traced = traced
         detectors[traced] = detector
     if detectors[True].inference_graph() is None:
         print("the traced graph could not be built or checked on this machine: both rows are eager")
     rng = np.random.default_rng(0)
-    print(f"# LeakNet per call, traced graph against eager; torch {torch.__version__}, {args.threads} thread(s), "
-          f"batch_invariant={args.batch_invariant}; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(
+        f"# LeakNet per call, traced graph against eager; torch {torch.__version__}, {args.threads} thread(s), "
+        f"batch_invariant={args.batch_invariant}; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+    )
     print("| windows | traced ms | eager ms | eager / traced | traced windows/s | same bits |")
     print("|---:|---:|---:|---:|---:|---|")
     for n in args.sizes:
@@ -64,8 +68,11 @@ def main(argv: list[str] | None = None) -> int:
                     detector.predict(*inputs)
                     calls += 1
                 best[traced] = min(best[traced], (time.perf_counter() - start) / calls)
-        print(f"| {n} | {best[True] * 1e3:.3f} | {best[False] * 1e3:.3f} | {best[False] / best[True]:.2f}x | "
-              f"{n / best[True]:,.0f} | {'yes' if same else 'NO'} |", flush=True)
+        print(
+            f"| {n} | {best[True] * 1e3:.3f} | {best[False] * 1e3:.3f} | {best[False] / best[True]:.2f}x | "
+            f"{n / best[True]:,.0f} | {'yes' if same else 'NO'} |",
+            flush=True,
+        )
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 

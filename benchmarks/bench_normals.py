@@ -74,9 +74,12 @@ def bench_normals(rounds: int, count: int) -> None:
         _sum_normals(count, z)
         return 2 * count / (time.perf_counter() - start)
 
-    _print("Normals/s, compiled, one thread", "normals/s",
-           _rounds({"Box-Muller (v0-v2)": lambda: rate(False), "ziggurat (v3)": lambda: rate(True)}, rounds),
-           "Box-Muller (v0-v2)")
+    _print(
+        "Normals/s, compiled, one thread",
+        "normals/s",
+        _rounds({"Box-Muller (v0-v2)": lambda: rate(False), "ziggurat (v3)": lambda: rate(True)}, rounds),
+        "Box-Muller (v0-v2)",
+    )
 
 
 def bench_kernel(rounds: int, seconds: float, sizes, threads) -> None:
@@ -94,10 +97,15 @@ def bench_kernel(rounds: int, seconds: float, sizes, threads) -> None:
                 sim = bench.loaded_simulator(params, n, samples)
                 substeps = n * samples * params.timing.substeps_per_sample
                 commands = np.full(n, 0.5)
-                measure[version] = (lambda sim=sim, substeps=substeps, commands=commands:
-                                    substeps / bench.timed(lambda: sim.step(commands), seconds))
-            _print(f"Full-model drum substeps/s, N = {n}, {n_threads} thread(s)", "substeps/s",
-                   _rounds(measure, rounds), "v2")
+                measure[version] = lambda sim=sim, substeps=substeps, commands=commands: (
+                    substeps / bench.timed(lambda: sim.step(commands), seconds)
+                )
+            _print(
+                f"Full-model drum substeps/s, N = {n}, {n_threads} thread(s)",
+                "substeps/s",
+                _rounds(measure, rounds),
+                "v2",
+            )
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
 
 
@@ -132,8 +140,10 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=None, help="alternating rounds (default 7, quick 3)")
     args = parser.parse_args()
     rounds = args.rounds or (3 if args.quick else 7)
-    print(f"# v3 (ziggurat) against v2 (Box-Muller): numba {numba.__version__}, "
-          f"{numba.config.NUMBA_NUM_THREADS} threads; load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"# v3 (ziggurat) against v2 (Box-Muller): numba {numba.__version__}, "
+        f"{numba.config.NUMBA_NUM_THREADS} threads; load average {os.getloadavg()[0]:.2f}"
+    )
     bench_normals(rounds, 1_000_000 if args.quick else 4_000_000)
     bench_kernel(rounds, 0.3 if args.quick else 0.6, (1024,) if args.quick else (64, 1024, 4096), (1, 2))
     bench_make_vec(rounds, 1024, 20 if args.quick else 40)

@@ -41,18 +41,30 @@ BOUND_BINS_DEG = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 180.0)
 # Ideal-split variants: overrides of the split's simulator sections (on top of the config's).
 VARIANTS = {
     "config": {},  # the ideal split exactly as the config has it
-    "before": {"scenario": {"friction_coefficient_range": [0.3, 0.8], "seal_time_variation": 0.3,
-                            "sensor_gain_variation": 0.052},
-               "noise": {"stick_slip": True}},  # the v1 ideal split before the fix
-    "no_gain": {"scenario": {"friction_coefficient_range": [0.3, 0.8], "seal_time_variation": 0.3,
-                             "sensor_gain_variation": 0.0},
-                "noise": {"stick_slip": True}},
-    "no_section": {"scenario": {"friction_coefficient_range": None, "seal_time_variation": 0.0,
-                                "sensor_gain_variation": 0.0},
-                   "noise": {"stick_slip": True}},
-    "fixed": {"scenario": {"friction_coefficient_range": None, "seal_time_variation": 0.0,
-                           "sensor_gain_variation": 0.0},
-              "noise": {"stick_slip": False}},
+    "before": {
+        "scenario": {
+            "friction_coefficient_range": [0.3, 0.8],
+            "seal_time_variation": 0.3,
+            "sensor_gain_variation": 0.052,
+        },
+        "noise": {"stick_slip": True},
+    },  # the v1 ideal split before the fix
+    "no_gain": {
+        "scenario": {
+            "friction_coefficient_range": [0.3, 0.8],
+            "seal_time_variation": 0.3,
+            "sensor_gain_variation": 0.0,
+        },
+        "noise": {"stick_slip": True},
+    },
+    "no_section": {
+        "scenario": {"friction_coefficient_range": None, "seal_time_variation": 0.0, "sensor_gain_variation": 0.0},
+        "noise": {"stick_slip": True},
+    },
+    "fixed": {
+        "scenario": {"friction_coefficient_range": None, "seal_time_variation": 0.0, "sensor_gain_variation": 0.0},
+        "noise": {"stick_slip": False},
+    },
 }
 
 
@@ -66,8 +78,9 @@ def ideal_split(config_path: str, split: str, variant: str, noise_std: float | N
     over = dict(VARIANTS[variant])
     if noise_std is not None:
         over = merge(over, {"noise": {"sensor_noise_std": noise_std}})
-    spec["splits"] = {split: merge(spec["splits"][split], {"simulator": merge(spec["splits"][split]["simulator"],
-                                                                                over)})}
+    spec["splits"] = {
+        split: merge(spec["splits"][split], {"simulator": merge(spec["splits"][split]["simulator"], over)})
+    }
     config = dataset_config(spec)
     params, sampling = config.split_params(split)
     return params, sampling, config
@@ -104,8 +117,7 @@ def strongest_calls(method, data: dict, window: int, stride: int, calls: int, ch
         phi[rows] = out.phi.reshape(m, calls)
     best = np.argmax(score, axis=1)
     pick = np.arange(n)
-    return {"score": score[pick, best], "phi": phi[pick, best], "call": best, "seconds": seconds,
-            "windows": n * calls}
+    return {"score": score[pick, best], "phi": phi[pick, best], "call": best, "seconds": seconds, "windows": n * calls}
 
 
 def bounds_for(params, data: dict, call: np.ndarray, window: int, stride: int):
@@ -115,9 +127,15 @@ def bounds_for(params, data: dict, call: np.ndarray, window: int, stride: int):
     lag = data["event_sample"].astype(np.int64) - call * stride
     keep = (lag >= 0) & (lag < window) & data["leak"] & ~np.isfinite(data["confounder_size"])
     rows = np.flatnonzero(keep)
-    b = leak_fisher(params, data["phi"][rows].astype(np.float64), data["fz_peak"][rows].astype(np.float64),
-                    data["speed"][rows, 0].astype(np.float64), data["diameter"][rows].astype(np.float64),
-                    window_samples=window, event_sample=lag[rows])
+    b = leak_fisher(
+        params,
+        data["phi"][rows].astype(np.float64),
+        data["fz_peak"][rows].astype(np.float64),
+        data["speed"][rows, 0].astype(np.float64),
+        data["diameter"][rows].astype(np.float64),
+        window_samples=window,
+        event_sample=lag[rows],
+    )
     return rows, b
 
 
@@ -133,14 +151,29 @@ def bin_table(bound_deg: np.ndarray, err_deg: np.ndarray, edges=BOUND_BINS_DEG) 
         rmse = float(np.sqrt(np.mean(err_deg[sel] ** 2))) if n else float("nan")
         brms = float(np.sqrt(np.mean(bound_deg[sel] ** 2))) if n else float("nan")
         far = int(np.sum(err_deg[sel] > 90.0)) if n else 0
-        out.append({"bound_deg": [lo, hi], "n": n, "rmse_deg": rmse, "bound_rmse_deg": brms,
-                    "ratio": rmse / brms if n else float("nan"), "errors_over_90deg": far,
-                    "median_err_deg": float(np.median(err_deg[sel])) if n else float("nan")})
+        out.append(
+            {
+                "bound_deg": [lo, hi],
+                "n": n,
+                "rmse_deg": rmse,
+                "bound_rmse_deg": brms,
+                "ratio": rmse / brms if n else float("nan"),
+                "errors_over_90deg": far,
+                "median_err_deg": float(np.median(err_deg[sel])) if n else float("nan"),
+            }
+        )
     return out
 
 
-def build_methods(names, params, common, window: int, checkpoint: str | None,
-                  refine_threshold: float | None = None, refine_search: float = 4.0) -> dict:
+def build_methods(
+    names,
+    params,
+    common,
+    window: int,
+    checkpoint: str | None,
+    refine_threshold: float | None = None,
+    refine_search: float = 4.0,
+) -> dict:
     from leakgym.detectors.matched_filter import MatchedFilterDetector
 
     methods = {}
@@ -156,8 +189,11 @@ def build_methods(names, params, common, window: int, checkpoint: str | None,
 
             if checkpoint is None:
                 continue
-            extra = ({"refine_ml": True, "refine_threshold": refine_threshold, "refine_search": refine_search}
-                     if name == "leaknet_refined" else {})
+            extra = (
+                {"refine_ml": True, "refine_threshold": refine_threshold, "refine_search": refine_search}
+                if name == "leaknet_refined"
+                else {}
+            )
             methods[name] = TorchDetector.from_checkpoint(checkpoint, params=params, **extra)
         else:
             raise SystemExit(f"unknown method {name!r}")
@@ -189,8 +225,10 @@ def throughput(checkpoint: str, params, windows: int = 100_000, batch: int = 409
             t0 = time.perf_counter()
             res = det.score_windows(forces, speed, pressure)
             best = max(best, windows / (time.perf_counter() - t0))
-        out["refine_ml" if refine else "plain"] = {"windows_per_s": best,
-                                                   "above_threshold": int(np.sum(res.score >= det.threshold))}
+        out["refine_ml" if refine else "plain"] = {
+            "windows_per_s": best,
+            "above_threshold": int(np.sum(res.score >= det.threshold)),
+        }
     return out
 
 
@@ -198,21 +236,30 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", default="configs/dataset/default.yaml")
     parser.add_argument("--split", default="ideal")
-    parser.add_argument("--variant", action="append", choices=sorted(VARIANTS),
-                        help="ideal-split variant(s) (default: config)")
+    parser.add_argument(
+        "--variant", action="append", choices=sorted(VARIANTS), help="ideal-split variant(s) (default: config)"
+    )
     parser.add_argument("--traces", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=12345)
     parser.add_argument("--noise-std", type=float, default=None, help="override sensor_noise_std, N")
     parser.add_argument("--methods", default="mf_common,mf_ideal,mf_refined,leaknet,leaknet_refined")
     parser.add_argument("--checkpoint", default=None)
-    parser.add_argument("--refine-threshold", type=float, default=None,
-                        help="LeakNet score from which its estimates are refitted (default: its threshold)")
-    parser.add_argument("--refine-search", type=float, default=4.0,
-                        help="samples LeakNet's refit searches on each side of its lag")
+    parser.add_argument(
+        "--refine-threshold",
+        type=float,
+        default=None,
+        help="LeakNet score from which its estimates are refitted (default: its threshold)",
+    )
+    parser.add_argument(
+        "--refine-search", type=float, default=4.0, help="samples LeakNet's refit searches on each side of its lag"
+    )
     parser.add_argument("--known-time", action="store_true", help="ratio to the known-passing-time bound")
     parser.add_argument("--json", default=None, help="write the tables here")
-    parser.add_argument("--throughput", action="store_true",
-                        help="only measure the checkpoint's windows/s with and without the refit (2 threads)")
+    parser.add_argument(
+        "--throughput",
+        action="store_true",
+        help="only measure the checkpoint's windows/s with and without the refit (2 threads)",
+    )
     args = parser.parse_args(argv)
     if args.throughput:
         from leakgym.datasets import dataset_config
@@ -234,12 +281,15 @@ def main(argv=None) -> None:
         window, stride, calls = config.window_samples, params.timing.samples_per_control_step, config.calls_per_trace
         t0 = time.perf_counter()
         data = draw(params, sampling, config, args.traces, args.seed)
-        print(f"\n== variant {variant}: {args.traces} traces drawn in {time.perf_counter() - t0:.1f} s "
-              f"(noise {params.noise.sensor_noise_std} N, gains {params.scenario.sensor_gain_variation}, "
-              f"mu range {params.scenario.friction_coefficient_range}, "
-              f"seal spread {params.scenario.seal_time_variation}, stick-slip {params.noise.stick_slip})")
-        methods = build_methods(args.methods.split(","), params, common, window, args.checkpoint,
-                                args.refine_threshold, args.refine_search)
+        print(
+            f"\n== variant {variant}: {args.traces} traces drawn in {time.perf_counter() - t0:.1f} s "
+            f"(noise {params.noise.sensor_noise_std} N, gains {params.scenario.sensor_gain_variation}, "
+            f"mu range {params.scenario.friction_coefficient_range}, "
+            f"seal spread {params.scenario.seal_time_variation}, stick-slip {params.noise.stick_slip})"
+        )
+        methods = build_methods(
+            args.methods.split(","), params, common, window, args.checkpoint, args.refine_threshold, args.refine_search
+        )
         block = {}
         for name, method in methods.items():
             ev = strongest_calls(method, data, window, stride, calls)
@@ -249,16 +299,23 @@ def main(argv=None) -> None:
             b_unknown = np.degrees(bound.phi_std_unknown_time_rad)
             b = b_known if args.known_time else b_unknown
             table = bin_table(b, err)
-            block[name] = {"bins": table, "windows_per_s": ev["windows"] / max(ev["seconds"], 1e-9),
-                           "unknown_over_known_median": float(np.median(b_unknown / b_known))}
-            print(f"-- {name}: {ev['windows'] / max(ev['seconds'], 1e-9):,.0f} windows/s, "
-                  f"bound(unknown t0)/bound(known t0) median {np.median(b_unknown / b_known):.3f}")
+            block[name] = {
+                "bins": table,
+                "windows_per_s": ev["windows"] / max(ev["seconds"], 1e-9),
+                "unknown_over_known_median": float(np.median(b_unknown / b_known)),
+            }
+            print(
+                f"-- {name}: {ev['windows'] / max(ev['seconds'], 1e-9):,.0f} windows/s, "
+                f"bound(unknown t0)/bound(known t0) median {np.median(b_unknown / b_known):.3f}"
+            )
             print("   bound bin deg   n   RMSE deg  bound deg  RMSE/bound  >90deg  median err")
             for r in table:
                 if r["n"]:
-                    print(f"   {r['bound_deg'][0]:5.2f}-{r['bound_deg'][1]:<6.2f} {r['n']:5d} {r['rmse_deg']:9.3f} "
-                          f"{r['bound_rmse_deg']:9.3f} {r['ratio']:10.2f} {r['errors_over_90deg']:7d} "
-                          f"{r['median_err_deg']:9.3f}")
+                    print(
+                        f"   {r['bound_deg'][0]:5.2f}-{r['bound_deg'][1]:<6.2f} {r['n']:5d} {r['rmse_deg']:9.3f} "
+                        f"{r['bound_rmse_deg']:9.3f} {r['ratio']:10.2f} {r['errors_over_90deg']:7d} "
+                        f"{r['median_err_deg']:9.3f}"
+                    )
         results["variants"][variant] = block
     print(f"\nload average {os.getloadavg()}")
     if args.json:

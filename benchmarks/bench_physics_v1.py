@@ -39,8 +39,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0)
     args = parser.parse_args()
     for version in ENV_VERSIONS:
-        print(f"{version}: {steps_per_second(version, args.robots, args.seconds):,.0f} env-steps/s "
-              f"({args.robots} robots)")
+        print(
+            f"{version}: {steps_per_second(version, args.robots, args.seconds):,.0f} env-steps/s ({args.robots} robots)"
+        )
 
 
 if __name__ == "__main__":

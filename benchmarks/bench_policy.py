@@ -51,14 +51,18 @@ def throughput(timesteps: int, n_envs: int) -> dict[str, float]:
     cfg = load_train_config(ROOT / "configs" / "policy" / "ppo.yaml", [f"n_envs={n_envs}"])
     config = build_config(None)
     detector = make_detector("matched_filter", config.simulator)
-    hyper = {k: getattr(cfg.hyperparams, k) for k in ("learning_rate", "n_steps", "batch_size", "n_epochs",
-                                                       "gamma", "gae_lambda", "clip_range")}
+    hyper = {
+        k: getattr(cfg.hyperparams, k)
+        for k in ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range")
+    }
     envs = {
-        "SB3 adapter (batched core)": lambda: PipeInspectionSB3VecEnv(n_envs, config=config, detector=detector,
-                                                                      seed=0),
-        "DummyVecEnv of single envs": lambda: DummyVecEnv([
-            (lambda i=i: gym.make("leakgym/PipeInspection-v0", config=config, detector=detector))
-            for i in range(n_envs)]),
+        "SB3 adapter (batched core)": lambda: PipeInspectionSB3VecEnv(n_envs, config=config, detector=detector, seed=0),
+        "DummyVecEnv of single envs": lambda: DummyVecEnv(
+            [
+                (lambda i=i: gym.make("leakgym/PipeInspection-v0", config=config, detector=detector))
+                for i in range(n_envs)
+            ]
+        ),
     }
     out: dict[str, float] = {}
     for name, factory in envs.items():
@@ -98,16 +102,29 @@ def scaling(timesteps: int, n_envs_list, config: str | None) -> list[dict]:
     for n_envs, extra in cases:
         cfg = load_train_config(config or ROOT / "configs" / "policy" / "ppo.yaml", [f"n_envs={n_envs}", *extra])
         env = make_env(cfg, n_envs, 0, training=True)
-        model = PPO(cfg.policy, env, seed=0, verbose=0, policy_kwargs=cfg.policy_kwargs.for_sb3("ppo"),
-                    **dataclasses.asdict(cfg.hyperparams))
+        model = PPO(
+            cfg.policy,
+            env,
+            seed=0,
+            verbose=0,
+            policy_kwargs=cfg.policy_kwargs.for_sb3("ppo"),
+            **dataclasses.asdict(cfg.hyperparams),
+        )
         zero_action_head(model)
         model.learn(cfg.hyperparams.n_steps * n_envs)  # warm-up: one rollout and update
         start = time.perf_counter()
         model.learn(timesteps, reset_num_timesteps=False)
         wall = time.perf_counter() - start
         k = env.get_attr("config")[0].decision_steps
-        rows.append(dict(n_envs=n_envs, decision_steps=k, decisions_per_s=timesteps / wall,
-                         control_steps_per_s=timesteps * k / wall, load=os.getloadavg()[0]))
+        rows.append(
+            dict(
+                n_envs=n_envs,
+                decision_steps=k,
+                decisions_per_s=timesteps / wall,
+                control_steps_per_s=timesteps * k / wall,
+                load=os.getloadavg()[0],
+            )
+        )
         print(json.dumps(rows[-1]), flush=True)
         env.close()
     return rows

@@ -51,26 +51,57 @@ def timed(fn, min_seconds: float) -> float:
 def python_rk4_loop(n_envs: int, substeps: int, params) -> None:
     """The reference: a per-environment pure-Python RK4 loop of the same Eq. 12 model."""
     lumped = params.lumped()
-    p = [float(getattr(lumped, f)[0]) for f in ("k_ss", "k_sc", "k_cc", "b_ss", "b_sc", "b_cc", "inertia_xx",
-                                                 "inertia_yy", "bearing_damping_theta", "bearing_damping_psi")]
+    p = [
+        float(getattr(lumped, f)[0])
+        for f in (
+            "k_ss",
+            "k_sc",
+            "k_cc",
+            "b_ss",
+            "b_sc",
+            "b_cc",
+            "inertia_xx",
+            "inertia_yy",
+            "bearing_damping_theta",
+            "bearing_damping_psi",
+        )
+    ]
     h = TimingParams().substep_s
     for _ in range(n_envs):
         th, thd, ps, psd = 0.01, 0.0, -0.01, 0.0
         for _ in range(substeps):
             k1a, k1b = drum_acceleration(th, thd, ps, psd, 0.0, 0.0, *p)
-            k2a, k2b = drum_acceleration(th + 0.5 * h * thd, thd + 0.5 * h * k1a, ps + 0.5 * h * psd,
-                                         psd + 0.5 * h * k1b, 0.0, 0.0, *p)
-            k3a, k3b = drum_acceleration(th + 0.5 * h * (thd + 0.5 * h * k1a), thd + 0.5 * h * k2a,
-                                         ps + 0.5 * h * (psd + 0.5 * h * k1b), psd + 0.5 * h * k2b, 0.0, 0.0, *p)
-            k4a, k4b = drum_acceleration(th + h * (thd + 0.5 * h * k2a), thd + h * k3a,
-                                         ps + h * (psd + 0.5 * h * k2b), psd + h * k3b, 0.0, 0.0, *p)
+            k2a, k2b = drum_acceleration(
+                th + 0.5 * h * thd, thd + 0.5 * h * k1a, ps + 0.5 * h * psd, psd + 0.5 * h * k1b, 0.0, 0.0, *p
+            )
+            k3a, k3b = drum_acceleration(
+                th + 0.5 * h * (thd + 0.5 * h * k1a),
+                thd + 0.5 * h * k2a,
+                ps + 0.5 * h * (psd + 0.5 * h * k1b),
+                psd + 0.5 * h * k2b,
+                0.0,
+                0.0,
+                *p,
+            )
+            k4a, k4b = drum_acceleration(
+                th + h * (thd + 0.5 * h * k2a),
+                thd + h * k3a,
+                ps + h * (psd + 0.5 * h * k2b),
+                psd + h * k3b,
+                0.0,
+                0.0,
+                *p,
+            )
             th, ps = th + h * (thd + h * (k1a + k2a + k3a) / 6.0), ps + h * (psd + h * (k1b + k2b + k3b) / 6.0)
             thd += h * (k1a + 2 * k2a + 2 * k3a + k4a) / 6.0
             psd += h * (k1b + 2 * k2b + 2 * k3b + k4b) / 6.0
 
 
-BARE = SimulatorParams(noise=NoiseParams.off(), sensor=SensorParams(fsr_effects=False),
-                       scenario=ScenarioParams(joints=False, deposits=False, leak_count_range=(0, 0)))
+BARE = SimulatorParams(
+    noise=NoiseParams.off(),
+    sensor=SensorParams(fsr_effects=False),
+    scenario=ScenarioParams(joints=False, deposits=False, leak_count_range=(0, 0)),
+)
 
 
 def loaded_simulator(params: SimulatorParams, n: int, samples: int) -> BatchSimulator:
@@ -82,8 +113,12 @@ def loaded_simulator(params: SimulatorParams, n: int, samples: int) -> BatchSimu
 
 
 def bench_substeps(sizes, seconds: float) -> None:
-    print(f"\n## Drum substeps/s (float64 RK4, {TimingParams().substep_s:g} s substep), compiled batch vs per-env Python loop")
-    print("| N | compiled, drum only | compiled, full model (contact, noise, FSR) | Python RK4 loop | speed-up (drum only) |")
+    print(
+        f"\n## Drum substeps/s (float64 RK4, {TimingParams().substep_s:g} s substep), compiled batch vs per-env Python loop"
+    )
+    print(
+        "| N | compiled, drum only | compiled, full model (contact, noise, FSR) | Python RK4 loop | speed-up (drum only) |"
+    )
     print("|---:|---:|---:|---:|---:|")
     loop_rate = 20 * 200 / timed(lambda: python_rk4_loop(20, 200, BARE.drum), seconds)
     for n in sizes:
@@ -94,8 +129,10 @@ def bench_substeps(sizes, seconds: float) -> None:
             commands = np.full(n, 0.5)
             substeps = n * samples * params.timing.substeps_per_sample
             rates.append(substeps / timed(lambda: sim.step(commands), seconds))
-        print(f"| {n} | {rates[0] / 1e6:.2f} M | {rates[1] / 1e6:.2f} M | {loop_rate / 1e3:.1f} k | "
-              f"{rates[0] / loop_rate:,.0f}x |")
+        print(
+            f"| {n} | {rates[0] / 1e6:.2f} M | {rates[1] / 1e6:.2f} M | {loop_rate / 1e3:.1f} k | "
+            f"{rates[0] / loop_rate:,.0f}x |"
+        )
 
 
 def bench_vector_env(sizes, seconds: float) -> None:
@@ -135,10 +172,14 @@ def bench_ppo(n_envs: int, timesteps: int) -> None:
     print("|---|---:|---:|")
     rates = {}
     for name, factory in (
-        ("PipeInspectionSB3VecEnv (batched core)",
-         lambda: PipeInspectionSB3VecEnv(n_envs, seed=0, detector=detector, version=VERSION)),
-        ("DummyVecEnv of single envs",
-         lambda: DummyVecEnv([lambda: gym.make(f"leakgym/PipeInspection-{VERSION}", detector=detector)] * n_envs)),
+        (
+            "PipeInspectionSB3VecEnv (batched core)",
+            lambda: PipeInspectionSB3VecEnv(n_envs, seed=0, detector=detector, version=VERSION),
+        ),
+        (
+            "DummyVecEnv of single envs",
+            lambda: DummyVecEnv([lambda: gym.make(f"leakgym/PipeInspection-{VERSION}", detector=detector)] * n_envs),
+        ),
     ):
         env = factory()
         model = PPO("MlpPolicy", env, n_steps=128, batch_size=512, seed=0, device="cpu")
@@ -158,8 +199,9 @@ def bench_memory(steps_list) -> None:
     print("| env-steps per sub-env | peak traced memory during stepping |")
     print("|---:|---:|")
     for steps in steps_list:
-        env = PipeInspectionVectorEnv(64, version=VERSION, episode={"max_time_s": 10_000.0},
-                                      scenario={"section_length": 10_000.0})
+        env = PipeInspectionVectorEnv(
+            64, version=VERSION, episode={"max_time_s": 10_000.0}, scenario={"section_length": 10_000.0}
+        )
         env.reset(seed=0)
         actions = np.full((64, 1), 0.05, dtype=np.float32)
         gc.collect()
@@ -187,8 +229,10 @@ def bench_long_rollout(total_steps: int, n: int) -> None:
         bad += int((~np.isfinite(obs)).any(axis=1).sum())
         outside += int(((obs < space.low) | (obs > space.high)).any(axis=1).sum())
     elapsed = time.perf_counter() - start
-    print(f"non-finite observations: {bad}; outside the observation space: {outside}; "
-          f"{total_steps / elapsed:,.0f} env-steps/s; max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+    print(
+        f"non-finite observations: {bad}; outside the observation space: {outside}; "
+        f"{total_steps / elapsed:,.0f} env-steps/s; max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB"
+    )
     if bad or outside:
         sys.exit(1)
 
@@ -199,8 +243,10 @@ class _Stopwatch:
     def __init__(self, env) -> None:
         self.seconds = {"sim": 0.0, "detector": 0.0}
         core = env.core
-        self._restore = [(core.sim, "step", core.sim.__dict__.get("step")),
-                         (core.detector, "score_windows", core.detector.__dict__.get("score_windows"))]
+        self._restore = [
+            (core.sim, "step", core.sim.__dict__.get("step")),
+            (core.detector, "score_windows", core.detector.__dict__.get("score_windows")),
+        ]
         core.sim.step = self._timed("sim", core.sim.step)
         core.detector.score_windows = self._timed("detector", core.detector.score_windows)
 
@@ -262,19 +308,24 @@ def bench_scaling(sizes, seconds: float) -> None:
 
     n = 256
     print(f"\n## Scaling with the episode length (N = {n}; section length and time limit scaled together)")
-    print("| section length | time limit | episodes ended while timed | env-steps/s | us per env-step | simulator | detector | rest |")
+    print(
+        "| section length | time limit | episodes ended while timed | env-steps/s | us per env-step | simulator | detector | rest |"
+    )
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for length in (4.0, 16.0, 64.0, 256.0):
-        env = PipeInspectionVectorEnv(n, version=VERSION, scenario={"section_length": length},
-                                      episode={"max_time_s": 10.0 * length})
+        env = PipeInspectionVectorEnv(
+            n, version=VERSION, scenario={"section_length": length}, episode={"max_time_s": 10.0 * length}
+        )
         env.reset(seed=0)
         per_step, split, ended = _timed_steps(env, n, seconds, np.random.default_rng(0))
-        print(f"| {length:g} m | {10 * length:g} s | {ended} | {n / per_step:,.0f} | {1e6 * per_step / n:.2f} | "
-              f"{split} |")
+        print(
+            f"| {length:g} m | {10 * length:g} s | {ended} | {n / per_step:,.0f} | {1e6 * per_step / n:.2f} | {split} |"
+        )
 
     print(f"\n## Scaling with the pipe features per section (24 m sections, joints every d m)")
-    print("| joint spacing | features per section (max) | drum substeps/s, full model, N = 1024 | "
-          f"env-steps/s, N = {n} |")
+    print(
+        f"| joint spacing | features per section (max) | drum substeps/s, full model, N = 1024 | env-steps/s, N = {n} |"
+    )
     print("|---:|---:|---:|---:|")
     from leakgym.envs.config import build_config
 
@@ -293,10 +344,19 @@ def bench_scaling(sizes, seconds: float) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short timings, smaller sizes")
-    parser.add_argument("--only", choices=("substeps", "vector", "scaling", "ppo", "memory", "rollout"), nargs="+",
-                        default=None, help="run only these measurements (in the order of the full run)")
-    parser.add_argument("--version", choices=ENV_VERSIONS, default="v1",
-                        help="environment version whose physics and task are measured (default v1)")
+    parser.add_argument(
+        "--only",
+        choices=("substeps", "vector", "scaling", "ppo", "memory", "rollout"),
+        nargs="+",
+        default=None,
+        help="run only these measurements (in the order of the full run)",
+    )
+    parser.add_argument(
+        "--version",
+        choices=ENV_VERSIONS,
+        default="v1",
+        help="environment version whose physics and task are measured (default v1)",
+    )
     args = parser.parse_args()
     global VERSION
     VERSION = args.version
@@ -304,13 +364,16 @@ def main() -> None:
     import numba
 
     load = os.getloadavg()
-    print(f"# leakgym benchmark, PipeInspection-{VERSION} (numba {numba.__version__}, {numba.get_num_threads()} "
-          f"threads, parallel kernel from N >= {kernel.PARALLEL_MIN_BATCH}; load average {load[0]:.2f})")
+    print(
+        f"# leakgym benchmark, PipeInspection-{VERSION} (numba {numba.__version__}, {numba.get_num_threads()} "
+        f"threads, parallel kernel from N >= {kernel.PARALLEL_MIN_BATCH}; load average {load[0]:.2f})"
+    )
     runs = {
         "substeps": lambda: bench_substeps((1, 64, 1024, 4096, 16384), seconds),
         "vector": lambda: bench_vector_env((64, 1024) if not args.quick else (64,), seconds),
-        "scaling": lambda: bench_scaling((1, 4, 16, 64, 256, 1024, 4096, 16384) if not args.quick
-                                         else (1, 16, 256, 4096), seconds),
+        "scaling": lambda: bench_scaling(
+            (1, 4, 16, 64, 256, 1024, 4096, 16384) if not args.quick else (1, 16, 256, 4096), seconds
+        ),
         "ppo": lambda: bench_ppo(16 if args.quick else 64, 8192 if args.quick else 32768),
         "memory": lambda: bench_memory((250, 1000, 4000) if not args.quick else (200, 800)),
         "rollout": lambda: bench_long_rollout(100_000 if args.quick else 1_000_000, 1024),

@@ -65,8 +65,10 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((envs, statistics.median(plain), statistics.median(pinned)))
     load = os.getloadavg()
     detector = f", detector {args.detector}" if args.detector else ""
-    print(f"{args.env_id}{detector}, {args.steps} steps, median of {args.repeats} "
-          f"(load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})")
+    print(
+        f"{args.env_id}{detector}, {args.steps} steps, median of {args.repeats} "
+        f"(load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})"
+    )
     print("| N | no thread variables, env-steps/s | OPENBLAS_NUM_THREADS=1 | plain / pinned |")
     print("|---:|---:|---:|---:|")
     for envs, plain_rate, pinned_rate in rows:

@@ -48,8 +48,7 @@ def equal_rate_point(rows: list[dict], target: float) -> tuple[float, float] | N
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", default="pretrained",
-                        help="LeakNet checkpoint (default: the shipped one)")
+    parser.add_argument("--checkpoint", default="pretrained", help="LeakNet checkpoint (default: the shipped one)")
     parser.add_argument("--sections", type=int, default=300, help="episodes per cell (seeds from --seed)")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--env-version", default="v1")
@@ -74,11 +73,20 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--commands must hold --reference-command and --scales must hold 1.0")
     seeds = np.arange(args.seed, args.seed + args.sections)
     vmax = config.simulator.robot.max_speed
-    out: dict = {"load_average": os.getloadavg(), "sections": args.sections, "seed": args.seed,
-                 "env_version": args.env_version, "checkpoint": checkpoint, "threshold": base, "rows": []}
+    out: dict = {
+        "load_average": os.getloadavg(),
+        "sections": args.sections,
+        "seed": args.seed,
+        "env_version": args.env_version,
+        "checkpoint": checkpoint,
+        "threshold": base,
+        "rows": [],
+    }
     started = time.perf_counter()
-    print(f"{args.sections} sections from seed {args.seed}, {args.env_version}, threshold {base:.4g}; load average "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(
+        f"{args.sections} sections from seed {args.seed}, {args.env_version}, threshold {base:.4g}; load average "
+        f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+    )
     print(f"{'speed m/s':>9s} {'scale':>6s} {'recall':>7s} {'FA':>5s} {'FA/km':>7s}")
     for command in commands:
         for scale in scales:
@@ -87,8 +95,11 @@ def main(argv: list[str] | None = None) -> int:
             m = measure(config, detector, "constant", "none", seeds, command=command)
             m.pop("_passes")
             out["rows"].append(dict(command=command, speed_m_s=command * vmax, scale=scale, **m))
-            print(f"{command * vmax:9.2f} {scale:6.2f} {m['recall']:7.3f} {m['false_alarms']:5d} "
-                  f"{m['false_alarms_per_km']:7.2f}", flush=True)
+            print(
+                f"{command * vmax:9.2f} {scale:6.2f} {m['recall']:7.3f} {m['false_alarms']:5d} "
+                f"{m['false_alarms_per_km']:7.2f}",
+                flush=True,
+            )
     reference = next(r for r in out["rows"] if r["command"] == args.reference_command and r["scale"] == 1.0)
     target = reference["false_alarms_per_km"]
     print(f"at {target:.2f} false alarms per km (speed {args.reference_command * vmax:.2f} m/s, scale 1):")
@@ -97,8 +108,12 @@ def main(argv: list[str] | None = None) -> int:
         rows = [r for r in out["rows"] if r["command"] == command]
         at_one = next(r for r in rows if r["scale"] == 1.0)
         point = equal_rate_point(rows, target)
-        entry = {"speed_m_s": command * vmax, "recall_at_scale_1": at_one["recall"],
-                 "scale": None if point is None else point[0], "recall": None if point is None else point[1]}
+        entry = {
+            "speed_m_s": command * vmax,
+            "recall_at_scale_1": at_one["recall"],
+            "scale": None if point is None else point[0],
+            "recall": None if point is None else point[1],
+        }
         out["equal_rate"]["points"].append(entry)
         told = "outside the scales" if point is None else f"scale {point[0]:.3f}, recall {point[1]:.3f}"
         print(f"  {command * vmax:.2f} m/s: recall {at_one['recall']:.3f} at scale 1; {told}")

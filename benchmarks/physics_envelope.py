@@ -32,14 +32,20 @@ def static_figures(version: str, sections: int, seed: int) -> dict:
     tilt = envelope_check.static_tilt(params, demand)
     preload = params.sensor.preload
     deg = np.degrees
-    return dict(version=version, leaks=demand.size, at_joint=float(sample.at_joint.mean()),
-                demand_gt5=float((deg(demand) > 5).mean()), demand_gt10=float((deg(demand) > 10).mean()),
-                demand_gt20=float((deg(demand) > 20).mean()), demand_max_deg=float(deg(demand).max()),
-                demand_median_deg=float(np.median(deg(demand))),
-                sensor_past_preload=float((envelope_check.sensor_force_at(params, demand) > preload).mean()),
-                tilt_max_deg=float(deg(tilt).max()),
-                tilt_gt5=float((deg(tilt) > 5).mean()),
-                sensor_past_preload_env=float((envelope_check.sensor_force_at(params, tilt) > preload).mean()))
+    return dict(
+        version=version,
+        leaks=demand.size,
+        at_joint=float(sample.at_joint.mean()),
+        demand_gt5=float((deg(demand) > 5).mean()),
+        demand_gt10=float((deg(demand) > 10).mean()),
+        demand_gt20=float((deg(demand) > 20).mean()),
+        demand_max_deg=float(deg(demand).max()),
+        demand_median_deg=float(np.median(deg(demand))),
+        sensor_past_preload=float((envelope_check.sensor_force_at(params, demand) > preload).mean()),
+        tilt_max_deg=float(deg(tilt).max()),
+        tilt_gt5=float((deg(tilt) > 5).mean()),
+        sensor_past_preload_env=float((envelope_check.sensor_force_at(params, tilt) > preload).mean()),
+    )
 
 
 def _pass_scenarios(params, n, rng):
@@ -49,8 +55,10 @@ def _pass_scenarios(params, n, rng):
         sc = params.sample_scenario(rng)
         rows = sc.features[sc.features[:, contact.COL_KIND] != contact.FEATURE_NONE]
         for leak in sc.leaks:
-            near = rows[(np.abs(rows[:, contact.COL_POSITION] - leak[contact.COL_POSITION]) < 0.2)
-                        & (rows[:, contact.COL_KIND] == contact.FEATURE_JOINT)]
+            near = rows[
+                (np.abs(rows[:, contact.COL_POSITION] - leak[contact.COL_POSITION]) < 0.2)
+                & (rows[:, contact.COL_KIND] == contact.FEATURE_JOINT)
+            ]
             table = np.zeros((params.scenario.max_features, rows.shape[1]))
             keep = np.vstack([leak[None], near])
             keep = keep[np.argsort(keep[:, contact.COL_POSITION])]
@@ -101,12 +109,18 @@ def dynamic_figures(version: str, passes: int, seed: int) -> dict:
     deg = np.degrees(peak_tilt)
     preload = params.sensor.preload
     held = np.degrees(np.hypot(sim.drum_state[stop, 0], sim.drum_state[stop, 2]))
-    return dict(version=version, passes=passes, tilt_gt5=float((deg > 5).mean()), tilt_gt10=float((deg > 10).mean()),
-                tilt_max_deg=float(deg.max()), tilt_median_deg=float(np.median(deg)),
-                sensor_lifted=float((low < -preload).mean()),
-                sensor_past_preload_abs=float(((low < -preload) | (high > preload)).mean()),
-                stopped_held_median_deg=float(np.median(held)),
-                sensor_force_max=float(max(high.max(), -low.min())))
+    return dict(
+        version=version,
+        passes=passes,
+        tilt_gt5=float((deg > 5).mean()),
+        tilt_gt10=float((deg > 10).mean()),
+        tilt_max_deg=float(deg.max()),
+        tilt_median_deg=float(np.median(deg)),
+        sensor_lifted=float((low < -preload).mean()),
+        sensor_past_preload_abs=float(((low < -preload) | (high > preload)).mean()),
+        stopped_held_median_deg=float(np.median(held)),
+        sensor_force_max=float(max(high.max(), -low.min())),
+    )
 
 
 def main() -> None:

@@ -36,8 +36,9 @@ def stopped_over_leak(version: str, noise: bool, seconds: float = 2.5):
     params = build_config(version=version).simulator
     if not noise:
         params = dataclasses.replace(params, noise=NoiseParams.off())
-    row = feature_row(contact.FEATURE_LEAK, 1.0, math.pi / 3, 2e-3, 2e5, params.contact.band_length,
-                      params.contact.approach_length)
+    row = feature_row(
+        contact.FEATURE_LEAK, 1.0, math.pi / 3, 2e-3, 2e5, params.contact.band_length, params.contact.approach_length
+    )
     sc = Scenario(row[None], np.zeros(0), 2e5, params.drum.lumped(), 12345, 0.0, 5.0)
     sim = BatchSimulator(params, 1, samples_per_step=1)
     speed = 0.3
@@ -55,9 +56,11 @@ def stopped_over_leak(version: str, noise: bool, seconds: float = 2.5):
 
 def plot_stopped(out: pathlib.Path) -> None:
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    runs = {("v0", False): ("v0, tanh(v/v_eps) friction", "tab:gray", "--"),
-            ("v1", False): ("v1, presliding (Dahl) friction", "tab:red", "-"),
-            ("v1", True): ("v1, with v1 noise and FSR", "tab:blue", "-")}
+    runs = {
+        ("v0", False): ("v0, tanh(v/v_eps) friction", "tab:gray", "--"),
+        ("v1", False): ("v1, presliding (Dahl) friction", "tab:red", "-"),
+        ("v1", True): ("v1, with v1 noise and FSR", "tab:blue", "-"),
+    }
     for (version, noise), (label, color, style) in runs.items():
         t, v, tilt, y = stopped_over_leak(version, noise)
         if not noise:
@@ -80,10 +83,20 @@ def plot_stopped(out: pathlib.Path) -> None:
 def roughness_trace(version: str, speed: float, distance: float = 0.15):
     """Position (m), time (s) and roughness torque about x (N m) at constant ``speed``."""
     params = build_config(version=version).simulator
-    noise = dataclasses.replace(NoiseParams.off(), roughness=True,
-                                **{k: getattr(params.noise, k) for k in (
-                                    "roughness_model", "roughness_correlation_length", "roughness_exponent",
-                                    "roughness_std_at_ref", "roughness_correlation_time_s")})
+    noise = dataclasses.replace(
+        NoiseParams.off(),
+        roughness=True,
+        **{
+            k: getattr(params.noise, k)
+            for k in (
+                "roughness_model",
+                "roughness_correlation_length",
+                "roughness_exponent",
+                "roughness_std_at_ref",
+                "roughness_correlation_time_s",
+            )
+        },
+    )
     params = dataclasses.replace(params, noise=noise)
     sc = Scenario(np.zeros((1, contact.FEATURE_COLUMNS)), np.zeros(0), 2e5, params.drum.lumped(), 99, 0.0, 24.0)
     sim = BatchSimulator(params, 1, samples_per_step=1)
@@ -108,8 +121,11 @@ def plot_roughness(out: pathlib.Path) -> None:
             axes[0, col].plot(x[keep] * 1e3, torque[keep] * 1e3, color=color, lw=1.0, label=f"{speed} m/s")
             keep = t < 0.05
             axes[1, col].plot(t[keep] * 1e3, torque[keep] * 1e3, color=color, lw=1.0, label=f"{speed} m/s")
-        title = ("v1: spatial field, L = 5 mm, sigma ~ |v|^0.25" if version == "v1"
-                 else "v0: temporal OU, tau = 2 ms, sigma ~ |v|")
+        title = (
+            "v1: spatial field, L = 5 mm, sigma ~ |v|^0.25"
+            if version == "v1"
+            else "v0: temporal OU, tau = 2 ms, sigma ~ |v|"
+        )
         axes[0, col].set_title(title, fontsize=10)
         axes[0, col].set_xlabel("distance travelled (mm)")
         axes[1, col].set_xlabel("time (ms)")
@@ -130,8 +146,20 @@ def fsr_loop(total_forces, params, nonlinear: bool):
     for total in total_forces:
         state = hysteresis_update(state, total, previous, s.hysteresis_log_scale, s.hysteresis_force_floor)
         previous = total
-        reading, _ = fsr_reading_v1(total - s.preload, 0.0, 0.0, s.preload, s.saturation, 0.0, h, state, 0.0,
-                                    s.fsr_half_force, s.fsr_exponent, 1.0 if nonlinear else 0.0)
+        reading, _ = fsr_reading_v1(
+            total - s.preload,
+            0.0,
+            0.0,
+            s.preload,
+            s.saturation,
+            0.0,
+            h,
+            state,
+            0.0,
+            s.fsr_half_force,
+            s.fsr_exponent,
+            1.0 if nonlinear else 0.0,
+        )
         readings.append(reading)
     return np.asarray(readings)
 
@@ -144,8 +172,10 @@ def plot_fsr(out: pathlib.Path) -> None:
     small_up = np.linspace(p, p + 0.6, 200)
     small = np.concatenate([small_up, small_up[::-1], small_up, small_up[::-1]])
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.8))
-    for nonlinear, color, label in ((False, "tab:blue", "hysteresis only"),
-                                    (True, "tab:red", "hysteresis + divider curve (v1)")):
+    for nonlinear, color, label in (
+        (False, "tab:blue", "hysteresis only"),
+        (True, "tab:red", "hysteresis + divider curve (v1)"),
+    ):
         axes[0].plot(full, fsr_loop(full, params, nonlinear), color=color, label=label)
         axes[1].plot(small, fsr_loop(small, params, nonlinear), color=color, label=label)
     for ax in axes:
@@ -157,8 +187,9 @@ def plot_fsr(out: pathlib.Path) -> None:
         ax.legend(fontsize=8, loc="upper left")
     h = params.sensor.hysteresis_fraction
     axes[0].set_title(f"Full loop 0.2 -> 18 N: saturated width h c(F), h = {h:.0%}", fontsize=10)
-    axes[1].set_title(f"Leak-sized loops at the {p:.0f} N preload (rho = {params.sensor.hysteresis_log_scale})",
-                      fontsize=10)
+    axes[1].set_title(
+        f"Leak-sized loops at the {p:.0f} N preload (rho = {params.sensor.hysteresis_log_scale})", fontsize=10
+    )
     fig.tight_layout()
     fig.savefig(out / "v1_fsr_hysteresis.png", dpi=110)
     plt.close(fig)

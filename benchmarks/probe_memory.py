@@ -57,8 +57,7 @@ class ProbePolicy:
             self._stack[:, -d:] = x
             x = self._stack
         if self.recurrent:
-            delta, self._state = self.model.predict(x, state=self._state, episode_start=starts,
-                                                    deterministic=True)
+            delta, self._state = self.model.predict(x, state=self._state, episode_start=starts, deterministic=True)
         else:
             delta, _ = self.model.predict(x, deterministic=True)
         return np.clip(command + delta, -1.0, 1.0).astype(np.float32), None
@@ -83,8 +82,7 @@ def train_variant(variant: str, cfg, steps: int):
         from sb3_contrib import RecurrentPPO
 
         policy_kwargs.update(lstm_hidden_size=64, n_lstm_layers=1, shared_lstm=True, enable_critic_lstm=False)
-        model = RecurrentPPO("MlpLstmPolicy", env, seed=cfg.seed, policy_kwargs=policy_kwargs, verbose=0,
-                             **hyper)
+        model = RecurrentPPO("MlpLstmPolicy", env, seed=cfg.seed, policy_kwargs=policy_kwargs, verbose=0, **hyper)
     else:
         model = PPO("MlpPolicy", env, seed=cfg.seed, policy_kwargs=policy_kwargs, verbose=0, **hyper)
     zero_action_head(model)
@@ -96,8 +94,7 @@ def train_variant(variant: str, cfg, steps: int):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", default="configs/policy/ppo.yaml")
-    parser.add_argument("--variants", nargs="+", default=["mlp", "stack4", "lstm"],
-                        choices=["mlp", "stack4", "lstm"])
+    parser.add_argument("--variants", nargs="+", default=["mlp", "stack4", "lstm"], choices=["mlp", "stack4", "lstm"])
     parser.add_argument("--steps", type=int, default=None, help="decisions (default: the config's n_timesteps)")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=6000, help="first evaluation section")
@@ -116,8 +113,13 @@ def main(argv=None) -> int:
     steps = args.steps or cfg.n_timesteps
     seeds = np.arange(args.seed, args.seed + args.episodes)
     resamples = np.random.default_rng(args.seed).integers(0, args.episodes, size=(BOOTSTRAP, args.episodes))
-    report = {"config": args.config, "decisions": steps, "episodes": args.episodes, "seeds": [int(seeds[0]), int(seeds[-1])],
-              "variants": {}}
+    report = {
+        "config": args.config,
+        "decisions": steps,
+        "episodes": args.episodes,
+        "seeds": [int(seeds[0]), int(seeds[-1])],
+        "variants": {},
+    }
     config = detector = None
     for variant in args.variants:
         print(f"[{variant}] training {steps} decisions (load {_uptime()})", flush=True)
@@ -125,21 +127,31 @@ def main(argv=None) -> int:
         adapter = _adapter(vecnorm)
         config = adapter.config
         detector = detector or make_detector(cfg.env_kwargs.get("detector", "matched_filter"), config.simulator)
-        policy = ProbePolicy(model, vecnorm, HeuristicPolicy(config), n_stack=4 if variant == "stack4" else 1,
-                             recurrent=variant == "lstm")
+        policy = ProbePolicy(
+            model,
+            vecnorm,
+            HeuristicPolicy(config),
+            n_stack=4 if variant == "stack4" else 1,
+            recurrent=variant == "lstm",
+        )
         results, _ = run_episodes(config, detector, policy, seeds)
         summary = summarize(results, resamples)
         summary["training_s"] = wall
         report["variants"][variant] = summary
-        print(f"[{variant}] {wall:.0f} s, return {summary['return']['mean']:+.2f} "
-              f"[{summary['return']['low']:+.2f}, {summary['return']['high']:+.2f}], recall "
-              f"{summary['recall']['mean']:.3f}, speed {summary['effective_speed_m_s']['mean']:.3f} m/s "
-              f"(load {_uptime()})", flush=True)
+        print(
+            f"[{variant}] {wall:.0f} s, return {summary['return']['mean']:+.2f} "
+            f"[{summary['return']['low']:+.2f}, {summary['return']['high']:+.2f}], recall "
+            f"{summary['recall']['mean']:.3f}, speed {summary['effective_speed_m_s']['mean']:.3f} m/s "
+            f"(load {_uptime()})",
+            flush=True,
+        )
     heuristic, _ = run_episodes(config, detector, HeuristicPolicy(config), seeds)
     report["heuristic"] = summarize(heuristic, resamples)
     h = report["heuristic"]
-    print(f"[heuristic] return {h['return']['mean']:+.2f}, recall {h['recall']['mean']:.3f}, "
-          f"speed {h['effective_speed_m_s']['mean']:.3f} m/s")
+    print(
+        f"[heuristic] return {h['return']['mean']:+.2f}, recall {h['recall']['mean']:.3f}, "
+        f"speed {h['effective_speed_m_s']['mean']:.3f} m/s"
+    )
     from leakgym.io import atomic_write_json
 
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

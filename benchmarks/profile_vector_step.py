@@ -41,8 +41,10 @@ def main() -> None:
             env.step(a)
         plain = min(plain, (time.perf_counter() - start) / args.steps)
     load = os.getloadavg()
-    print(f"# {args.version}, N={args.n}: {plain * 1e3:.2f} ms per step unprofiled, best of {args.rounds} "
-          f"({args.n / plain:,.0f} env-steps/s); load average {load[0]:.2f}")
+    print(
+        f"# {args.version}, N={args.n}: {plain * 1e3:.2f} ms per step unprofiled, best of {args.rounds} "
+        f"({args.n / plain:,.0f} env-steps/s); load average {load[0]:.2f}"
+    )
     if args.no_profile:
         return
     profile = cProfile.Profile()

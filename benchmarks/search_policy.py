@@ -66,18 +66,29 @@ def main() -> None:
         residual = bool(meta.get("residual"))
         model, meta = load_model(path, augmented_space(space) if residual else space)
         norm = ObservationNormalizer(meta["normalization"])
-        policy = (ResidualPolicy(model, norm, HeuristicPolicy(config), args.name) if residual
-                  else SB3Policy(model, norm, args.name))
+        policy = (
+            ResidualPolicy(model, norm, HeuristicPolicy(config), args.name)
+            if residual
+            else SB3Policy(model, norm, args.name)
+        )
         policies = [policy] + ([HeuristicPolicy(config), OraclePolicy(config)] if args.baselines else [])
         seeds = np.arange(args.seed, args.seed + args.episodes)
-        row = {"name": args.name, "overrides": args.overrides, "train_wall_s": wall,
-               "num_timesteps": meta["num_timesteps"], "load": os.getloadavg()[0]}
+        row = {
+            "name": args.name,
+            "overrides": args.overrides,
+            "train_wall_s": wall,
+            "num_timesteps": meta["num_timesteps"],
+            "load": os.getloadavg()[0],
+        }
         for p in policies:
             r, _ = run_episodes(config, detector, p, seeds)
-            row[p.name] = dict(ret=float(r.episode_return.mean()),
-                               recall=float(r.leaks_found.sum() / max(r.leaks_total.sum(), 1)),
-                               speed=float(r.distance.sum() / r.mission_time.sum()), fa=int(r.false_alarms.sum()),
-                               reversals=int(r.reversals.sum()))
+            row[p.name] = dict(
+                ret=float(r.episode_return.mean()),
+                recall=float(r.leaks_found.sum() / max(r.leaks_total.sum(), 1)),
+                speed=float(r.distance.sum() / r.mission_time.sum()),
+                fa=int(r.false_alarms.sum()),
+                reversals=int(r.reversals.sum()),
+            )
     print(json.dumps(row), flush=True)
     if args.out:
         with open(args.out, "a", encoding="utf-8") as handle:

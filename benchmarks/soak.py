@@ -71,8 +71,14 @@ class Report:
 
     @property
     def failures(self) -> int:
-        return (self.invalid_accepted + self.wrong_error + self.nonfinite_obs + self.outside_space
-                + self.nonfinite_reward + self.twin_mismatches)
+        return (
+            self.invalid_accepted
+            + self.wrong_error
+            + self.nonfinite_obs
+            + self.outside_space
+            + self.nonfinite_reward
+            + self.twin_mismatches
+        )
 
     def problem(self, text: str) -> None:
         if not self.first_problem:
@@ -88,8 +94,9 @@ def check_obs(report: Report, obs: np.ndarray, low: np.ndarray, high: np.ndarray
     outside = finite & ((obs < low) | (obs > high))
     if outside.any():
         report.outside_space += int(outside.sum())
-        report.problem(f"{what} outside the observation space at features "
-                       f"{sorted(set(np.nonzero(outside)[-1].tolist()))[:8]}")
+        report.problem(
+            f"{what} outside the observation space at features {sorted(set(np.nonzero(outside)[-1].tolist()))[:8]}"
+        )
 
 
 def step_invalid(env, actions, report) -> None:
@@ -114,16 +121,22 @@ def invalid_actions(rng: np.random.Generator, actions: np.ndarray) -> np.ndarray
     return bad
 
 
-def soak_native(mode: str, steps: int, num_envs: int, seed: int, invalid: float, reset_rate: float,
-                twin: bool, config, detector) -> Report:
+def soak_native(
+    mode: str, steps: int, num_envs: int, seed: int, invalid: float, reset_rate: float, twin: bool, config, detector
+) -> Report:
     from gymnasium.vector import AutoresetMode
 
     from leakgym.envs.vector import PipeInspectionVectorEnv
 
-    autoreset = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
-                 "disabled": AutoresetMode.DISABLED}[mode]
-    envs = [PipeInspectionVectorEnv(num_envs, config=config, detector=detector, autoreset_mode=autoreset)
-            for _ in range(2 if twin else 1)]
+    autoreset = {
+        "next_step": AutoresetMode.NEXT_STEP,
+        "same_step": AutoresetMode.SAME_STEP,
+        "disabled": AutoresetMode.DISABLED,
+    }[mode]
+    envs = [
+        PipeInspectionVectorEnv(num_envs, config=config, detector=detector, autoreset_mode=autoreset)
+        for _ in range(2 if twin else 1)
+    ]
     report = Report(f"vector {mode}")
     space = envs[0].single_observation_space
     low, high = space.low, space.high
@@ -186,12 +199,14 @@ def soak_native(mode: str, steps: int, num_envs: int, seed: int, invalid: float,
     return report
 
 
-def soak_sb3(steps: int, num_envs: int, seed: int, invalid: float, reset_rate: float, twin: bool,
-             config, detector) -> Report:
+def soak_sb3(
+    steps: int, num_envs: int, seed: int, invalid: float, reset_rate: float, twin: bool, config, detector
+) -> Report:
     from leakgym.sb3 import PipeInspectionSB3VecEnv
 
-    envs = [PipeInspectionSB3VecEnv(num_envs, config=config, detector=detector, seed=seed)
-            for _ in range(2 if twin else 1)]
+    envs = [
+        PipeInspectionSB3VecEnv(num_envs, config=config, detector=detector, seed=seed) for _ in range(2 if twin else 1)
+    ]
     report = Report("sb3 adapter")
     low, high = envs[0].observation_space.low, envs[0].observation_space.high
     schedule = np.random.default_rng(seed)
@@ -247,13 +262,16 @@ def soak_sb3(steps: int, num_envs: int, seed: int, invalid: float, reset_rate: f
 
 TARGETS = ("next_step", "same_step", "disabled", "sb3")
 # Short sections, as configs/policy/tiny.yaml: episodes of at most 400 steps.
-SHORT = dict(scenario={"section_length": 4.0, "joint_spacing": 2.0, "start_margin": 0.5, "min_feature_gap": 0.3},
-             episode={"max_time_s": 8.0})
+SHORT = dict(
+    scenario={"section_length": 4.0, "joint_spacing": 2.0, "start_margin": 0.5, "min_feature_gap": 0.3},
+    episode={"max_time_s": 8.0},
+)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--steps", type=int, default=1_000_000, help="env-steps per target (default 10^6)")
     parser.add_argument("--num-envs", type=int, default=64, help="sub-environments (default 64)")
     parser.add_argument("--seed", type=int, default=0)
@@ -261,9 +279,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reset-rate", type=float, default=0.002, help="chance of a random reset per call")
     parser.add_argument("--targets", default=",".join(TARGETS), help=f"comma-separated subset of {TARGETS}")
     parser.add_argument("--version", default="v0", help="environment version (v0, v1, v2)")
-    parser.add_argument("--full-sections", action="store_true",
-                        help="the version's own pipe sections (long episodes); default: 4 m sections and 8 s "
-                             "episodes, so that episodes end (and autoreset runs) every few hundred steps")
+    parser.add_argument(
+        "--full-sections",
+        action="store_true",
+        help="the version's own pipe sections (long episodes); default: 4 m sections and 8 s "
+        "episodes, so that episodes end (and autoreset runs) every few hundred steps",
+    )
     parser.add_argument("--no-twin", action="store_true", help="skip the twin comparison (twice as fast)")
     parser.add_argument("--json", default=None, help="also write the reports to this JSON file")
     args = parser.parse_args(argv)
@@ -276,24 +297,38 @@ def main(argv: list[str] | None = None) -> int:
     config = build_config(None, version=args.version, **({} if args.full_sections else SHORT))
     started = time.perf_counter()
     detector = make_detector(None, config.simulator)  # the default detector, calibrated once, shared
-    print(f"default detector ready in {time.perf_counter() - started:.1f} s; {args.steps} env-steps per target, "
-          f"{args.num_envs} sub-envs, {args.invalid:.0%} invalid steps, version {args.version}"
-          f"{'' if args.full_sections else ' (short sections)'}, "
-          f"load average {os.getloadavg()[0]:.2f}", flush=True)
+    print(
+        f"default detector ready in {time.perf_counter() - started:.1f} s; {args.steps} env-steps per target, "
+        f"{args.num_envs} sub-envs, {args.invalid:.0%} invalid steps, version {args.version}"
+        f"{'' if args.full_sections else ' (short sections)'}, "
+        f"load average {os.getloadavg()[0]:.2f}",
+        flush=True,
+    )
     reports = []
     for target in [t for t in args.targets.split(",") if t]:
         if target not in TARGETS:
             parser.error(f"unknown target {target!r}; valid: {TARGETS}")
-        common = (args.steps, args.num_envs, args.seed, args.invalid, args.reset_rate, not args.no_twin, config,
-                  detector)
+        common = (
+            args.steps,
+            args.num_envs,
+            args.seed,
+            args.invalid,
+            args.reset_rate,
+            not args.no_twin,
+            config,
+            detector,
+        )
         report = soak_sb3(*common) if target == "sb3" else soak_native(target, *common)
         reports.append(report)
-        print(f"{report.target:18s} {report.env_steps:>9d} env-steps  refused {report.refused:>5d}  "
-              f"resets {report.resets:>4d}  episodes {report.episodes_finished:>6d}  "
-              f"non-finite {report.nonfinite_obs + report.nonfinite_reward}  outside space {report.outside_space}  "
-              f"twin mismatches {report.twin_mismatches}  RSS {report.rss_start_mib:.0f} -> "
-              f"{report.rss_warm_mib:.0f} (10 %) -> {report.rss_end_mib:.0f} MiB  {report.env_steps_per_s:,.0f} env-steps/s"
-              + (f"\n  FAILED: {report.first_problem}" if report.failures else ""), flush=True)
+        print(
+            f"{report.target:18s} {report.env_steps:>9d} env-steps  refused {report.refused:>5d}  "
+            f"resets {report.resets:>4d}  episodes {report.episodes_finished:>6d}  "
+            f"non-finite {report.nonfinite_obs + report.nonfinite_reward}  outside space {report.outside_space}  "
+            f"twin mismatches {report.twin_mismatches}  RSS {report.rss_start_mib:.0f} -> "
+            f"{report.rss_warm_mib:.0f} (10 %) -> {report.rss_end_mib:.0f} MiB  {report.env_steps_per_s:,.0f} env-steps/s"
+            + (f"\n  FAILED: {report.first_problem}" if report.failures else ""),
+            flush=True,
+        )
     print(f"load average {os.getloadavg()[0]:.2f}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:

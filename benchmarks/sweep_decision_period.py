@@ -30,15 +30,20 @@ def summary(results) -> dict:
         ret=float(results.episode_return.mean()),
         recall=float(results.leaks_found.sum() / max(results.leaks_total.sum(), 1)),
         speed=float(results.distance.sum() / results.mission_time.sum()),
-        fa=int(results.false_alarms.sum()), reversals=int(results.reversals.sum()),
+        fa=int(results.false_alarms.sum()),
+        reversals=int(results.reversals.sum()),
     )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--periods", type=float, nargs="+", default=[0.02, 0.06, 0.1, 0.2])
-    parser.add_argument("--control-steps", type=int, default=1_000_000,
-                        help="training budget per period in 20 ms control steps (0: baselines only)")
+    parser.add_argument(
+        "--control-steps",
+        type=int,
+        default=1_000_000,
+        help="training budget per period in 20 ms control steps (0: baselines only)",
+    )
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=6000)
     parser.add_argument("--config", default="configs/policy/ppo.yaml")
@@ -65,27 +70,40 @@ def main() -> None:
         if detector is None:
             detector = make_detector("matched_filter", cfg.simulator)
         row = {"decision_period_s": period, "decision_steps": cfg.decision_steps}
-        policies = [HeuristicPolicy(cfg), ConstantSpeedPolicy(0.5, cfg.robot.max_speed),
-                    ConstantSpeedPolicy(0.6, cfg.robot.max_speed), OraclePolicy(cfg)]
+        policies = [
+            HeuristicPolicy(cfg),
+            ConstantSpeedPolicy(0.5, cfg.robot.max_speed),
+            ConstantSpeedPolicy(0.6, cfg.robot.max_speed),
+            OraclePolicy(cfg),
+        ]
         for policy in policies:
             row[policy.name] = summary(run_episodes(cfg, detector, policy, seeds)[0])
         if args.control_steps:
             decisions = args.control_steps // cfg.decision_steps
             with tempfile.TemporaryDirectory() as tmp:
                 started = time.perf_counter()
-                path = train_policy(args.config, tmp, progress=False, overrides=[
-                    f"n_timesteps={decisions}", "eval_freq=0", "save_freq=0",
-                    f"env_kwargs.episode.decision_period_s={period}",
-                    # the same discount horizon in seconds (0.99 per 0.1 s decision) at every period
-                    f"gamma={0.99 ** (period / 0.1):.6f}"])
+                path = train_policy(
+                    args.config,
+                    tmp,
+                    progress=False,
+                    overrides=[
+                        f"n_timesteps={decisions}",
+                        "eval_freq=0",
+                        "save_freq=0",
+                        f"env_kwargs.episode.decision_period_s={period}",
+                        # the same discount horizon in seconds (0.99 per 0.1 s decision) at every period
+                        f"gamma={0.99 ** (period / 0.1):.6f}",
+                    ],
+                )
                 wall = time.perf_counter() - started
                 meta = read_meta(path)
                 from leakgym.envs.core import InspectionCore
 
                 low, high = InspectionCore(1, cfg, detector).observation_bounds()
                 model, meta = load_model(path, augmented_space(spaces.Box(low, high, dtype=np.float32)))
-                policy = ResidualPolicy(model, ObservationNormalizer(meta["normalization"]), HeuristicPolicy(cfg),
-                                        "residual PPO")
+                policy = ResidualPolicy(
+                    model, ObservationNormalizer(meta["normalization"]), HeuristicPolicy(cfg), "residual PPO"
+                )
                 row["train_wall_s"] = wall
                 row["control_steps_per_s"] = args.control_steps / wall
                 row["decisions_per_s"] = decisions / wall

@@ -27,9 +27,12 @@ from leakgym.simulator import BatchSimulator
 
 def trajectory_hash(version: str, steps: int) -> tuple[str, float, int]:
     """``(sha256, summed episode return, alarms)`` of the fixed trajectory of ``version``."""
-    env = PipeInspectionVectorEnv(3, version=version, scenario={"section_length": 4.0, "joint_spacing": 2.0,
-                                                                "leak_count_range": [1, 2]},
-                                  episode={"max_time_s": 5.0})
+    env = PipeInspectionVectorEnv(
+        3,
+        version=version,
+        scenario={"section_length": 4.0, "joint_spacing": 2.0, "leak_count_range": [1, 2]},
+        episode={"max_time_s": 5.0},
+    )
     digest = hashlib.sha256()
     obs, _ = env.reset(seed=7)
     digest.update(obs.tobytes())
@@ -54,8 +57,9 @@ def simulator_hash(version: str, steps: int, n: int = 300, seed: int = 1, **scen
     """sha256 of every output sample of ``n`` robots (the threaded kernel) over ``steps``
     control steps: dense joints and leaks, speed commands in [-1, 1] with some stops, all
     drawn from ``seed`` (``tests/test_kernel_pinned.py`` pins short runs of it)."""
-    params = build_config(version=version, scenario={"section_length": 4.0, "joint_spacing": 0.25,
-                                                     "leak_count_range": [2, 4], **scenario}).simulator
+    params = build_config(
+        version=version, scenario={"section_length": 4.0, "joint_spacing": 0.25, "leak_count_range": [2, 4], **scenario}
+    ).simulator
     sim = BatchSimulator(params, n)
     rng = np.random.default_rng(seed)
     for i in range(n):

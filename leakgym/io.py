@@ -78,7 +78,7 @@ def _process_start(pid: int) -> int | None:
     try:
         with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as handle:
             stat = handle.read()
-        return int(stat[stat.rindex(")") + 2:].split()[19])
+        return int(stat[stat.rindex(")") + 2 :].split()[19])
     except (OSError, ValueError, IndexError):
         return None
 
@@ -93,8 +93,13 @@ def _boot_id() -> str | None:
 
 def owner_record() -> dict[str, Any]:
     """Who this process is: PID, host, boot, process start (ticks) and wall-clock start."""
-    return {"pid": os.getpid(), "host": socket.gethostname(), "boot_id": _boot_id(),
-            "process_start": _process_start(os.getpid()), "created": time.time()}
+    return {
+        "pid": os.getpid(),
+        "host": socket.gethostname(),
+        "boot_id": _boot_id(),
+        "process_start": _process_start(os.getpid()),
+        "created": time.time(),
+    }
 
 
 def pid_running(pid: int) -> bool:
@@ -197,8 +202,10 @@ def write_failure(path: str | os.PathLike, exc: OSError, what: str = "") -> Outp
     """An :class:`OutputError` that names the file, the cause and what was kept."""
     name = errno.errorcode.get(exc.errno, "") if exc.errno else ""
     cause = f"{exc.strerror or exc}" + (f" ({name})" if name else "")
-    return OutputError(exc.errno, f"writing {os.fspath(path)!r} failed: {cause}; "
-                                  f"{what or 'the file there (if any) was left as it was'}")
+    return OutputError(
+        exc.errno,
+        f"writing {os.fspath(path)!r} failed: {cause}; {what or 'the file there (if any) was left as it was'}",
+    )
 
 
 @contextlib.contextmanager
@@ -218,8 +225,9 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[io.IOBase
         if parent not in _swept:
             _swept.add(parent)
             remove_dead_temporaries(parent)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".{os.getpid()}@{socket.gethostname()}.tmp",
-                                   dir=path.parent)
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{path.name}.", suffix=f".{os.getpid()}@{socket.gethostname()}.tmp", dir=path.parent
+        )
     except OSError as exc:
         raise write_failure(path, exc) from exc
     try:
@@ -364,10 +372,13 @@ def output_lock(path: str | os.PathLike, command: str = "") -> Iterator[Path]:
                     break
                 time.sleep(0.02)
                 other = read_owner(lock)
-            raise OutputBusyError(errno.EBUSY, f"{os.fspath(path)!r} is being written by another run "
-                                               f"({describe_owner(other)}"
-                                               f"{', ' + other['command'] if other and other.get('command') else ''}"
-                                               "); wait for it to finish or choose another output") from None
+            raise OutputBusyError(
+                errno.EBUSY,
+                f"{os.fspath(path)!r} is being written by another run "
+                f"({describe_owner(other)}"
+                f"{', ' + other['command'] if other and other.get('command') else ''}"
+                "); wait for it to finish or choose another output",
+            ) from None
         # The holder before us may have removed the file between our open and our lock:
         # then we hold a lock on a file nobody else can see, and must take the new one.
         with contextlib.suppress(FileNotFoundError):

@@ -24,8 +24,14 @@ class LineProgress:
     ``set_postfix_str`` and use as a context manager.
     """
 
-    def __init__(self, total: int | float | None, desc: str = "", unit: str = "it", every: float = 0.1,
-                 stream: TextIO | None = None) -> None:
+    def __init__(
+        self,
+        total: int | float | None,
+        desc: str = "",
+        unit: str = "it",
+        every: float = 0.1,
+        stream: TextIO | None = None,
+    ) -> None:
         self.total = total
         self.desc = desc or "progress"
         self.unit = unit
@@ -54,8 +60,12 @@ class LineProgress:
         elapsed = time.perf_counter() - self._started
         rate = self.n / elapsed if elapsed > 0 else float("nan")
         extra = f", {self._postfix}" if self._postfix else ""
-        print(f"{self.desc}: {100 * min(fraction, 1.0):3.0f}% ({self.n:.0f}/{self.total:.0f} {self.unit}, "
-              f"{elapsed:.0f} s, {rate:.0f} {self.unit}/s{extra})", file=self.stream, flush=True)
+        print(
+            f"{self.desc}: {100 * min(fraction, 1.0):3.0f}% ({self.n:.0f}/{self.total:.0f} {self.unit}, "
+            f"{elapsed:.0f} s, {rate:.0f} {self.unit}/s{extra})",
+            file=self.stream,
+            flush=True,
+        )
 
     def close(self) -> None:
         self._closed = True
@@ -67,8 +77,14 @@ class LineProgress:
         self.close()
 
 
-def progress_bar(total: int | float | None, desc: str = "", unit: str = "it", enabled: bool = True,
-                 leave: bool = True, every: float = 0.1):
+def progress_bar(
+    total: int | float | None,
+    desc: str = "",
+    unit: str = "it",
+    enabled: bool = True,
+    leave: bool = True,
+    every: float = 0.1,
+):
     """A tqdm bar on a terminal, a :class:`LineProgress` elsewhere, or a silent one if not
     ``enabled``. Use it as tqdm: ``with progress_bar(n, "dataset") as bar: bar.update(k)``."""
     from tqdm.auto import tqdm

@@ -42,8 +42,15 @@ class PipeInspectionSB3VecEnv(VecEnv):
     field of the single env's info for that step, plus the SB3 keys above.
     """
 
-    def __init__(self, num_envs: int = 1, config: Any = None, detector: Any = None,
-                 render_mode: str | None = None, seed: int | None = None, **sections: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: Any = None,
+        detector: Any = None,
+        render_mode: str | None = None,
+        seed: int | None = None,
+        **sections: Any,
+    ) -> None:
         parts = build_env_parts(num_envs, config, detector, render_mode, **sections)
         self.config = parts.config
         self.detector = parts.detector
@@ -98,8 +105,11 @@ class PipeInspectionSB3VecEnv(VecEnv):
                 entry = {k: v[i].item() for k, v in info.items() if alarm or k not in ALARM_KEYS}
                 entry["terminal_observation"] = final_obs[i]
                 entry["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                entry["episode"] = {"r": float(core.episode_return[i]), "l": int(self._lengths[i]),
-                                    "t": round(time.time() - self._start, 6)}
+                entry["episode"] = {
+                    "r": float(core.episode_return[i]),
+                    "l": int(self._lengths[i]),
+                    "t": round(time.time() - self._start, 6),
+                }
                 infos[i] = entry
             core.reset_rows(rows, [self._rngs[i] for i in rows])
             self._lengths[rows] = 0
@@ -123,7 +133,8 @@ class PipeInspectionSB3VecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         raise AttributeError(
             f"cannot set {attr_name!r} per sub-env: the sub-envs share one batched core; build a new "
-            "PipeInspectionSB3VecEnv with the changed configuration")
+            "PipeInspectionSB3VecEnv with the changed configuration"
+        )
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
         """Call a per-sub-env method: ``render`` (an rgb frame of that robot) or any method of

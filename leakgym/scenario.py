@@ -16,8 +16,7 @@ from .physics import contact
 from .physics.contact import FEATURE_COLUMNS, FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
 from .physics import model_params as mp
 from .physics.drum_params import DrumParams, LumpedDrum
-from .config import (FRACTION, NONNEGATIVE, POSITIVE, ConfigError, checked, in_range, int_pair, interval,
-                     validate)
+from .config import FRACTION, NONNEGATIVE, POSITIVE, ConfigError, checked, in_range, int_pair, interval, validate
 
 BAR = 1.0e5  # Pa
 
@@ -168,14 +167,16 @@ class Scenario:
         return self.leaks[:, contact.COL_SIZE].copy()
 
 
-def feature_row(kind: int, position: float, phi: float, size: float, load: float,
-                band_length: float, approach_length: float) -> np.ndarray:
+def feature_row(
+    kind: int, position: float, phi: float, size: float, load: float, band_length: float, approach_length: float
+) -> np.ndarray:
     """One packed feature row (see ``physics.contact`` for the columns)."""
     return np.asarray(_feature_values(kind, position, phi, size, load, band_length, approach_length))
 
 
-def _feature_values(kind: int, position: float, phi: float, size: float, load: float,
-                    band_length: float, approach_length: float) -> list[float]:
+def _feature_values(
+    kind: int, position: float, phi: float, size: float, load: float, band_length: float, approach_length: float
+) -> list[float]:
     """:func:`feature_row` as a list: :func:`sample_scenario` stacks its rows once (a NumPy
     row each cost a third of a scenario's draw)."""
     row = [0.0] * FEATURE_COLUMNS
@@ -190,8 +191,15 @@ def _feature_values(kind: int, position: float, phi: float, size: float, load: f
     return row
 
 
-def _free_position(rng: np.random.Generator, taken: list[float], low: float, high: float,
-                   gap: float, centre: float | None = None, spread: float = 0.0) -> float | None:
+def _free_position(
+    rng: np.random.Generator,
+    taken: list[float],
+    low: float,
+    high: float,
+    gap: float,
+    centre: float | None = None,
+    spread: float = 0.0,
+) -> float | None:
     """A position in [low, high] at least ``gap`` from all ``taken`` (None after 50 tries)."""
     for _ in range(50):
         x = rng.uniform(low, high) if centre is None else centre + spread * rng.standard_normal()
@@ -202,12 +210,16 @@ def _free_position(rng: np.random.Generator, taken: list[float], low: float, hig
 
 def draws_section_physics(params: ScenarioParams) -> bool:
     """Whether sections draw their own physics (``draw_section_physics``)."""
-    return (params.friction_coefficient_range is not None or params.seal_time_variation > 0.0
-            or params.sensor_gain_variation > 0.0)
+    return (
+        params.friction_coefficient_range is not None
+        or params.seal_time_variation > 0.0
+        or params.sensor_gain_variation > 0.0
+    )
 
 
-def draw_section_physics(params: ScenarioParams, rng: np.random.Generator, n: int,
-                         friction_coefficient: float) -> np.ndarray:
+def draw_section_physics(
+    params: ScenarioParams, rng: np.random.Generator, n: int, friction_coefficient: float
+) -> np.ndarray:
     """Per-section physics rows (``model_params.SECTION_FIELDS``) for ``n`` sections.
 
     ``mu`` is uniform over ``friction_coefficient_range`` (or ``friction_coefficient``), the
@@ -221,12 +233,18 @@ def draw_section_physics(params: ScenarioParams, rng: np.random.Generator, n: in
     if params.seal_time_variation > 0.0:
         out[:, mp.S_SEAL_TIME] = np.exp(params.seal_time_variation * rng.standard_normal(n))
     if params.sensor_gain_variation > 0.0:
-        out[:, mp.S_GAIN_1:mp.S_GAIN_2 + 1] = np.exp(params.sensor_gain_variation * rng.standard_normal((n, 2)))
+        out[:, mp.S_GAIN_1 : mp.S_GAIN_2 + 1] = np.exp(params.sensor_gain_variation * rng.standard_normal((n, 2)))
     return out
 
 
-def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: DrumParams,
-                    band_length: float, approach_length: float, friction_coefficient: float = 0.5) -> Scenario:
+def sample_scenario(
+    params: ScenarioParams,
+    rng: np.random.Generator,
+    drum: DrumParams,
+    band_length: float,
+    approach_length: float,
+    friction_coefficient: float = 0.5,
+) -> Scenario:
     """Draw one pipe section. ``band_length`` and ``approach_length`` set each feature's reach;
     ``friction_coefficient`` is the nominal ``mu`` (used when the section draws none)."""
     if not isinstance(rng, np.random.Generator):
@@ -241,10 +259,17 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
             x = (k + 0.5) * params.joint_spacing + params.joint_jitter * rng.uniform(-1.0, 1.0)
             if low <= x <= high:
                 joints.append(x)
-                rows.append(_feature_values(
-                    FEATURE_JOINT, x, rng.uniform(0.0, 2.0 * math.pi),
-                    rng.uniform(*params.joint_length_range), rng.uniform(*params.joint_force_range),
-                    band_length, approach_length))
+                rows.append(
+                    _feature_values(
+                        FEATURE_JOINT,
+                        x,
+                        rng.uniform(0.0, 2.0 * math.pi),
+                        rng.uniform(*params.joint_length_range),
+                        rng.uniform(*params.joint_force_range),
+                        band_length,
+                        approach_length,
+                    )
+                )
                 beads.append(float(rows[-1][contact.COL_SIZE]))
     pressure = rng.uniform(*params.pressure_bar_range) * BAR
     taken: list[float] = []
@@ -255,19 +280,32 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
         if joints and params.leak_at_joint_fraction > 0.0 and rng.uniform() < params.leak_at_joint_fraction:
             # A leak at a joint (the hardest case: the bead's pulse overlaps the leak's).
             j = int(rng.integers(len(joints)))
-            x = _free_position(rng, taken, max(low, joints[j] - 0.5 * beads[j]),
-                               min(high, joints[j] + 0.5 * beads[j]), params.min_feature_gap)
+            x = _free_position(
+                rng,
+                taken,
+                max(low, joints[j] - 0.5 * beads[j]),
+                min(high, joints[j] + 0.5 * beads[j]),
+                params.min_feature_gap,
+            )
         else:
             near = joints and rng.uniform() < params.leak_near_joint_probability
             centre = float(joints[int(rng.integers(len(joints)))]) if near else None
             # Leaks keep clear of the joint bead itself so each alarm has one true cause.
-            x = _free_position(rng, taken + joints, low, high, params.min_feature_gap, centre,
-                               params.leak_joint_spread)
+            x = _free_position(rng, taken + joints, low, high, params.min_feature_gap, centre, params.leak_joint_spread)
         if x is None:
             continue
         taken.append(x)
-        rows.append(_feature_values(FEATURE_LEAK, x, rng.uniform(0.0, 2.0 * math.pi),
-                                float(np.exp(rng.uniform(*log_d))), pressure, band_length, approach_length))
+        rows.append(
+            _feature_values(
+                FEATURE_LEAK,
+                x,
+                rng.uniform(0.0, 2.0 * math.pi),
+                float(np.exp(rng.uniform(*log_d))),
+                pressure,
+                band_length,
+                approach_length,
+            )
+        )
     if params.deposits:
         n_deposits = int(rng.integers(params.deposit_count_range[0], params.deposit_count_range[1] + 1))
         for _ in range(n_deposits):
@@ -275,9 +313,17 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
             if x is None:
                 continue
             taken.append(x)
-            rows.append(_feature_values(FEATURE_DEPOSIT, x, rng.uniform(0.0, 2.0 * math.pi),
-                                    rng.uniform(*params.deposit_length_range),
-                                    rng.uniform(*params.deposit_force_range), band_length, approach_length))
+            rows.append(
+                _feature_values(
+                    FEATURE_DEPOSIT,
+                    x,
+                    rng.uniform(0.0, 2.0 * math.pi),
+                    rng.uniform(*params.deposit_length_range),
+                    rng.uniform(*params.deposit_force_range),
+                    band_length,
+                    approach_length,
+                )
+            )
     features = np.zeros((max(params.max_features, 1), FEATURE_COLUMNS))
     if rows:
         table = np.asarray(rows, dtype=np.float64)
@@ -285,7 +331,14 @@ def sample_scenario(params: ScenarioParams, rng: np.random.Generator, drum: Drum
     drum_batch = LumpedDrum.randomized(drum, 1, rng, params.drum_variation)
     noise_key = int(rng.integers(0, 2**63, dtype=np.int64))
     phase = float(rng.uniform(0.0, 2.0 * math.pi))
-    section = (draw_section_physics(params, rng, 1, friction_coefficient)[0] if draws_section_physics(params)
-               else None)
-    return Scenario(features, np.asarray(joints, dtype=np.float64), float(pressure), drum_batch,
-                    noise_key, phase, float(length), section)
+    section = draw_section_physics(params, rng, 1, friction_coefficient)[0] if draws_section_physics(params) else None
+    return Scenario(
+        features,
+        np.asarray(joints, dtype=np.float64),
+        float(pressure),
+        drum_batch,
+        noise_key,
+        phase,
+        float(length),
+        section,
+    )

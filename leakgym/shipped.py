@@ -53,8 +53,9 @@ def resolve_config(path: str | os.PathLike) -> Path:
         candidate = config_dir() / parts[0] / parts[1]
         if candidate.is_file():
             return candidate
-    raise FileNotFoundError(f"config file {os.fspath(path)!r} does not exist (shipped configs: "
-                            f"{', '.join(shipped_configs())})")
+    raise FileNotFoundError(
+        f"config file {os.fspath(path)!r} does not exist (shipped configs: {', '.join(shipped_configs())})"
+    )
 
 
 # The trained models that ship in the package (``leakgym/pretrained/``); each file's

@@ -16,8 +16,7 @@ from .physics import kernel
 from .physics.contact import FEATURE_COLUMNS
 from .physics.drum_params import LUMPED_FIELDS, DrumParams
 from .physics import model_params as mp
-from .physics.model_params import (ContactParams, NoiseParams, RobotParams, SensorParams,
-                                   TimingParams, pack_model)
+from .physics.model_params import ContactParams, NoiseParams, RobotParams, SensorParams, TimingParams, pack_model
 from .scenario import Scenario, ScenarioParams, sample_scenario
 from .validation import ConfigError
 
@@ -35,20 +34,34 @@ class SimulatorParams:
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
 
     def __post_init__(self) -> None:
-        expected = dict(drum=DrumParams, contact=ContactParams, noise=NoiseParams, sensor=SensorParams,
-                        robot=RobotParams, timing=TimingParams, scenario=ScenarioParams)
+        expected = dict(
+            drum=DrumParams,
+            contact=ContactParams,
+            noise=NoiseParams,
+            sensor=SensorParams,
+            robot=RobotParams,
+            timing=TimingParams,
+            scenario=ScenarioParams,
+        )
         for name, cls in expected.items():
             if not isinstance(getattr(self, name), cls):
-                raise ConfigError(f"SimulatorParams.{name} must be a {cls.__name__}, "
-                                  f"got {type(getattr(self, name)).__name__}")
+                raise ConfigError(
+                    f"SimulatorParams.{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}"
+                )
 
     def packed_model(self) -> np.ndarray:
         return pack_model(self.contact, self.noise, self.sensor, self.robot, self.timing, drum=self.drum)
 
     def sample_scenario(self, rng: np.random.Generator) -> Scenario:
         """Draw one episode's scenario from ``rng``."""
-        return sample_scenario(self.scenario, rng, self.drum, self.contact.band_length,
-                               self.contact.approach_length, self.contact.friction_coefficient)
+        return sample_scenario(
+            self.scenario,
+            rng,
+            self.drum,
+            self.contact.band_length,
+            self.contact.approach_length,
+            self.contact.friction_coefficient,
+        )
 
     def nominal_section(self) -> np.ndarray:
         """The per-section physics row of a section that draws none (``SECTION_FIELDS``)."""
@@ -105,8 +118,10 @@ class BatchSimulator:
     def load(self, index: int, scenario: Scenario, position: float = 0.0, speed: float = 0.0) -> None:
         """Start row ``index`` on ``scenario``: drum at rest, robot at ``position`` and ``speed``."""
         if scenario.features.shape[0] > self.features.shape[1]:
-            raise ConfigError(f"scenario has {scenario.features.shape[0]} features, more than the "
-                              f"simulator's {self.features.shape[1]}")
+            raise ConfigError(
+                f"scenario has {scenario.features.shape[0]} features, more than the "
+                f"simulator's {self.features.shape[1]}"
+            )
         self.drum_state[index] = 0.0
         self.robot_state[index] = 0.0
         self.robot_state[index, kernel.R_POSITION] = position
@@ -115,12 +130,11 @@ class BatchSimulator:
         # The membrane slid into place at the starting speed (Dahl state), and the FSRs sit
         # on their preload, tared in the middle of their hysteresis loop (state 0).
         self.robot_state[index, kernel.R_PRESLIDE] = float(np.sign(speed))
-        self.robot_state[index, kernel.R_FORCE_1:kernel.R_FORCE_2 + 1] = self.params.sensor.preload
+        self.robot_state[index, kernel.R_FORCE_1 : kernel.R_FORCE_2 + 1] = self.params.sensor.preload
         self.counters[index] = 0
         self.keys[index] = np.uint64(scenario.noise_key)
         self.drum_table[index] = scenario.drum.packed()[0]
-        self.section_table[index] = (self.params.nominal_section() if scenario.section is None
-                                     else scenario.section)
+        self.section_table[index] = self.params.nominal_section() if scenario.section is None else scenario.section
         self.features[index] = 0.0
         self.features[index, : scenario.features.shape[0]] = scenario.features
         self.pressure[index] = scenario.pressure
@@ -136,9 +150,21 @@ class BatchSimulator:
         # The kernel writes every entry of the active rows; inactive rows read as zeros.
         alloc = np.empty if active.all() else np.zeros
         forces, kinematics, truth = alloc(shape), alloc(shape), alloc(shape)
-        kernel.advance_batch(self.drum_state, self.robot_state, self.counters, self.keys,
-                             self.drum_table, self.section_table, self.features, commands, self.model, active,
-                             forces, kinematics, truth)
+        kernel.advance_batch(
+            self.drum_state,
+            self.robot_state,
+            self.counters,
+            self.keys,
+            self.drum_table,
+            self.section_table,
+            self.features,
+            commands,
+            self.model,
+            active,
+            forces,
+            kinematics,
+            truth,
+        )
         self.time[active] += self.samples_per_step * self.params.timing.sample_period_s
         return StepOutput(forces, kinematics, truth)
 

@@ -11,5 +11,14 @@ from .config.checks import (
     require_range,
 )
 
-__all__ = ["ConfigError", "from_dict", "require_finite", "require_int", "require_interval",
-           "require_nonnegative", "require_positive", "require_range", "to_dict"]
+__all__ = [
+    "ConfigError",
+    "from_dict",
+    "require_finite",
+    "require_int",
+    "require_interval",
+    "require_nonnegative",
+    "require_positive",
+    "require_range",
+    "to_dict",
+]

@@ -45,8 +45,14 @@ class QuietDetector:
 
 # A short section with a leak-rich scenario, so episodes end within a few hundred steps.
 SMALL = dict(
-    scenario={"section_length": 4.0, "joint_spacing": 2.0, "start_margin": 0.5, "min_feature_gap": 0.3,
-              "leak_count_range": [1, 2], "deposit_count_range": [0, 1]},
+    scenario={
+        "section_length": 4.0,
+        "joint_spacing": 2.0,
+        "start_margin": 0.5,
+        "min_feature_gap": 0.3,
+        "leak_count_range": [1, 2],
+        "deposit_count_range": [0, 1],
+    },
     episode={"max_time_s": 6.0},
 )
 

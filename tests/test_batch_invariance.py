@@ -16,8 +16,14 @@ from leakgym.envs.build import env_detector
 from leakgym.envs.config import build_config
 
 # Leak-rich short sections, large holes among them (clipped windows, the censored refit).
-SCENARIO = {"section_length": 3.0, "joint_spacing": 1.5, "start_margin": 0.4, "min_feature_gap": 0.3,
-            "leak_count_range": [1, 3], "leak_diameter_mm_range": [1.0, 8.0]}
+SCENARIO = {
+    "section_length": 3.0,
+    "joint_spacing": 1.5,
+    "start_margin": 0.4,
+    "min_feature_gap": 0.3,
+    "leak_count_range": [1, 3],
+    "leak_diameter_mm_range": [1.0, 8.0],
+}
 
 
 @pytest.mark.parametrize("shape", [(256, 48), (256, 128), (256, 768), (256, 512)])
@@ -32,9 +38,22 @@ def test_rows_matmul_gives_a_row_the_bits_of_every_batch(shape, blas_threads):
     a, b = rng.normal(size=(300, shape[0])), rng.normal(size=shape)
     with threadpool_limits(limits=blas_threads, user_api="blas"):
         whole = rows_matmul(a, b)
-        for start, n in [(0, 1), (7, 1), (3, 2), (5, 3), (1, 5), (2, 6), (4, 7), (0, 9), (11, 29), (13, 55),
-                         (3, 61), (1, 130), (6, 257)]:
-            np.testing.assert_array_equal(rows_matmul(a[start:start + n], b), whole[start:start + n])
+        for start, n in [
+            (0, 1),
+            (7, 1),
+            (3, 2),
+            (5, 3),
+            (1, 5),
+            (2, 6),
+            (4, 7),
+            (0, 9),
+            (11, 29),
+            (13, 55),
+            (3, 61),
+            (1, 130),
+            (6, 257),
+        ]:
+            np.testing.assert_array_equal(rows_matmul(a[start : start + n], b), whole[start : start + n])
         out = np.empty((1, shape[1]))
         assert rows_matmul(a[4:5], b, out=out) is out
         np.testing.assert_array_equal(out, whole[4:5])
@@ -88,7 +107,7 @@ def test_v2_matched_filter_scores_each_window_as_in_its_batch():
     for step, (forces, speed, pressure) in _window_batches(env, 90, 10, seed=6):
         whole = detector.analyse(forces, speed, pressure)
         for i in range(n):
-            alone = detector.analyse(forces[i:i + 1], speed[i:i + 1], pressure[i:i + 1])
+            alone = detector.analyse(forces[i : i + 1], speed[i : i + 1], pressure[i : i + 1])
             for name, value in alone.items():
                 assert np.array_equal(value[0], whole[name][i], equal_nan=True), (step, i, name)
         strong += int(np.count_nonzero(whole["score"] >= detector.threshold))
@@ -101,8 +120,9 @@ def test_env_detector_passes_the_versions_batch_invariance():
     assert env_detector(None, build_config(version="v2")).batch_invariant
     assert env_detector(None, build_config(version="v3")).batch_invariant
     assert not env_detector(None, build_config(version="v1")).batch_invariant
-    assert not env_detector({"kind": "matched_filter", "batch_invariant": False},
-                            build_config(version="v2")).batch_invariant
+    assert not env_detector(
+        {"kind": "matched_filter", "batch_invariant": False}, build_config(version="v2")
+    ).batch_invariant
 
 
 def test_leaknet_scores_each_window_as_in_its_batch_in_a_batch_invariant_env():
@@ -119,10 +139,11 @@ def test_leaknet_scores_each_window_as_in_its_batch_in_a_batch_invariant_env():
     for step, (forces, speed, pressure) in _window_batches(env, 24, 8, seed=1):
         whole = detector.predict(forces, speed, pressure)
         for start, count in [(i, 1) for i in range(0, n, 5)] + [(3, 5), (17, 33)]:
-            part = detector.predict(forces[start:start + count], speed[start:start + count],
-                                    pressure[start:start + count])
+            part = detector.predict(
+                forces[start : start + count], speed[start : start + count], pressure[start : start + count]
+            )
             for name, value in part.items():
-                assert np.array_equal(value, whole[name][start:start + count], equal_nan=True), (step, start, name)
+                assert np.array_equal(value, whole[name][start : start + count], equal_nan=True), (step, start, name)
         reference = plain.predict(forces, speed, pressure)
         for name in ("score", "phi_concentration", "fz", "diameter"):
             np.testing.assert_allclose(whole[name], reference[name], rtol=1e-4, atol=1e-5, err_msg=name)
@@ -176,10 +197,11 @@ def test_input_reconstructor_scores_each_window_as_in_its_batch_in_a_batch_invar
     for step, (forces, speed, pressure) in _window_batches(env, 30, 10, seed=3):
         whole = detector.score_windows(forces, speed, pressure)
         for start, count in [(i, 1) for i in range(0, n, 3)] + [(1, 3), (5, 6), (2, 31)]:
-            part = detector.score_windows(forces[start:start + count], speed[start:start + count],
-                                          pressure[start:start + count])
+            part = detector.score_windows(
+                forces[start : start + count], speed[start : start + count], pressure[start : start + count]
+            )
             for name in ("score", "phi", "size", "lag"):
-                assert np.array_equal(getattr(part, name), getattr(whole, name)[start:start + count]), (step, name)
+                assert np.array_equal(getattr(part, name), getattr(whole, name)[start : start + count]), (step, name)
         reference = plain.score_windows(forces, speed, pressure)
         np.testing.assert_allclose(whole.score, reference.score, rtol=1e-9, atol=1e-12)
 

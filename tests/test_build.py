@@ -31,9 +31,11 @@ def test_shells_hold_the_builders_parts():
     single = PipeInspectionEnv({"observation": {"mode": "features"}}, EnergyDetector(), **SMALL)
     vector = PipeInspectionVectorEnv(3, {"observation": {"mode": "features"}}, EnergyDetector(), **SMALL)
     sb3 = PipeInspectionSB3VecEnv(3, {"observation": {"mode": "features"}}, EnergyDetector(), **SMALL)
-    for config, obs_space, act_space in ((single.config, single.observation_space, single.action_space),
-                                         (vector.config, vector.single_observation_space, vector.single_action_space),
-                                         (sb3.config, sb3.observation_space, sb3.action_space)):
+    for config, obs_space, act_space in (
+        (single.config, single.observation_space, single.action_space),
+        (vector.config, vector.single_observation_space, vector.single_action_space),
+        (sb3.config, sb3.observation_space, sb3.action_space),
+    ):
         assert config == parts.config
         assert obs_space == parts.observation_space and act_space == parts.action_space
     assert np.array_equal(single.observation_space.high, vector.single_observation_space.high)

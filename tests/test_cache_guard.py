@@ -13,8 +13,11 @@ def _tree(tmp_path: Path):
     cache.mkdir(parents=True)
     (folder / "kernel.py").write_text("X = 1\n")
     (folder / "noise.py").write_text("Y = 2\n")
-    entries = ["kernel._advance_one-264.py311.nbi", "kernel._advance_one-264.py311.1.nbc",
-               "noise.splitmix64-28.py311.nbi"]
+    entries = [
+        "kernel._advance_one-264.py311.nbi",
+        "kernel._advance_one-264.py311.1.nbc",
+        "noise.splitmix64-28.py311.nbi",
+    ]
     keep = ["kernel.cpython-311.pyc", "episode.step-10.py311.nbi"]  # bytecode; another folder's module
     for name in entries + keep:
         (cache / name).write_bytes(b"x")

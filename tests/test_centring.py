@@ -23,8 +23,14 @@ ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16, templates=2, template_taps=9)
 
 
-NORMALISATION = {"force_scale": [1.0, 1.0], "speed_scale": [0.05], "cond_mean": [0.5, 0.0, 3e5],
-                 "cond_std": [0.3, 0.01, 1e5], "size_mean": [-1.0, -6.0], "size_std": [1.0, 0.5]}
+NORMALISATION = {
+    "force_scale": [1.0, 1.0],
+    "speed_scale": [0.05],
+    "cond_mean": [0.5, 0.0, 3e5],
+    "cond_std": [0.3, 0.01, 1e5],
+    "size_mean": [-1.0, -6.0],
+    "size_std": [1.0, 0.5],
+}
 
 
 def _model(**extra) -> LeakNet:
@@ -35,8 +41,11 @@ def _model(**extra) -> LeakNet:
 
 def _windows(n: int = 6, w: int = 64):
     rng = np.random.default_rng(4)
-    return (torch.as_tensor(rng.normal(size=(n, w, 2)), dtype=torch.float32), torch.full((n, w), 0.5),
-            torch.full((n,), 3e5))
+    return (
+        torch.as_tensor(rng.normal(size=(n, w, 2)), dtype=torch.float32),
+        torch.full((n, w), 0.5),
+        torch.full((n,), 3e5),
+    )
 
 
 def test_the_score_is_the_detection_score_plus_the_log_probability_of_centred():
@@ -48,8 +57,9 @@ def test_the_score_is_the_detection_score_plus_the_log_probability_of_centred():
     assert set(heads) >= {"logit", "centre"}
     expected = F.softplus(heads["logit"]) + torch.log(torch.sigmoid(heads["centre"]))
     torch.testing.assert_close(window_score(heads), expected, rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(run_model(model, forces, speed, pressure)["score"], expected.numpy(), rtol=1e-5,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        run_model(model, forces, speed, pressure)["score"], expected.numpy(), rtol=1e-5, atol=1e-6
+    )
     plain = _model().eval()
     with torch.no_grad():
         plain_heads = plain(forces, speed, pressure)
@@ -64,8 +74,15 @@ def test_the_centring_loss_is_the_cross_entropy_of_the_windows_holding_a_leak_on
     heads = model(forces, speed, pressure)
     present = torch.tensor([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
     centred = torch.tensor([1.0, 0.0, 1.0, 1.0, 0.0, 1.0])
-    batch = {"leak": present, "present": present, "phi": torch.full((6,), 0.3), "fz": torch.full((6,), 0.5),
-             "diameter": torch.full((6,), 2e-3), "lag": torch.full((6,), 30.0), "centred": centred}
+    batch = {
+        "leak": present,
+        "present": present,
+        "phi": torch.full((6,), 0.3),
+        "fz": torch.full((6,), 0.5),
+        "diameter": torch.full((6,), 2e-3),
+        "lag": torch.full((6,), 30.0),
+        "centred": centred,
+    }
     terms = loss_terms(model, heads, batch, LossWeights(centre=0.5))
     want = F.binary_cross_entropy_with_logits(heads["centre"][:3], centred[:3])
     torch.testing.assert_close(terms["centre"], want)
@@ -84,13 +101,16 @@ def test_the_centring_target_is_a_leak_at_a_centred_lag_on_the_configured_rows()
     from leakgym_agents.detection.train import _with_centred
 
     batch = {"present": torch.tensor([1.0, 1.0, 0.0, 0.0]), "lag": torch.tensor([60.0, 20.0, 60.0, float("nan")])}
-    leak_only = classifier_config(ROOT / "configs" / "classifier" / "tiny.yaml",
-                                  {"training": {"centred_lag_range": [52, 76]}}).training
+    leak_only = classifier_config(
+        ROOT / "configs" / "classifier" / "tiny.yaml", {"training": {"centred_lag_range": [52, 76]}}
+    ).training
     out = _with_centred(dict(batch), leak_only)
     torch.testing.assert_close(out["centred"], torch.tensor([1.0, 0.0, 0.0, 0.0]))
     assert out["centre_rows"].tolist() == [True, True, False, False]
-    every = classifier_config(ROOT / "configs" / "classifier" / "tiny.yaml",
-                              {"training": {"centred_lag_range": [52, 76], "centring_windows": "all"}}).training
+    every = classifier_config(
+        ROOT / "configs" / "classifier" / "tiny.yaml",
+        {"training": {"centred_lag_range": [52, 76], "centring_windows": "all"}},
+    ).training
     assert _with_centred(dict(batch), every)["centre_rows"].tolist() == [True] * 4
     with pytest.raises(ConfigError, match="centring_windows"):
         classifier_config(ROOT / "configs" / "classifier" / "tiny.yaml", {"training": {"centring_windows": "some"}})
@@ -101,12 +121,12 @@ def test_training_with_centring_needs_the_centred_lags_and_the_detector_scores_a
     generate_dataset(ROOT / "configs" / "dataset" / "tiny.yaml", data, seed=0, progress=False)
     tiny = ROOT / "configs" / "classifier" / "tiny.yaml"
     with pytest.raises(ConfigError, match="training.centred_lag_range"):
-        train_classifier(classifier_config(tiny, {"model": {"centring": True}}), data, tmp_path / "bad",
-                         progress=False)
+        train_classifier(classifier_config(tiny, {"model": {"centring": True}}), data, tmp_path / "bad", progress=False)
     with pytest.raises(ConfigError, match="centred_lag_range"):
         classifier_config(tiny, {"training": {"centred_lag_range": [30, 10]}})
-    config = classifier_config(tiny, {"training": {"epochs": 1, "centred_lag_range": [16, 30]},
-                                      "model": {"centring": True}})
+    config = classifier_config(
+        tiny, {"training": {"epochs": 1, "centred_lag_range": [16, 30]}, "model": {"centring": True}}
+    )
     summary = train_classifier(config, data, tmp_path / "run", progress=False)
     assert np.isfinite(summary["best"]["val_centre"])
     detector = TorchDetector.from_checkpoint(tmp_path / "run" / "best.pt")
@@ -123,8 +143,9 @@ def test_with_centring_use_selection_the_score_stays_the_detection_score_and_the
         heads = model(forces, speed, pressure)
     score, selection = window_scores(heads, "selection")
     torch.testing.assert_close(score, F.softplus(heads["logit"]), rtol=0, atol=0)
-    torch.testing.assert_close(selection, F.softplus(heads["logit"]) + torch.log(torch.sigmoid(heads["centre"])),
-                               rtol=1e-6, atol=1e-6)
+    torch.testing.assert_close(
+        selection, F.softplus(heads["logit"]) + torch.log(torch.sigmoid(heads["centre"])), rtol=1e-6, atol=1e-6
+    )
     both = window_scores(heads, "score")
     torch.testing.assert_close(both[0], both[1], rtol=0, atol=0)
     torch.testing.assert_close(both[0], selection, rtol=0, atol=0)
@@ -153,9 +174,12 @@ def test_the_detector_passes_the_selection_on_and_a_standstill_keeps_only_the_he
 def test_events_read_the_estimates_at_the_highest_selection_and_keep_the_highest_score():
     from leakgym_agents.detection.evaluate import events
 
-    calls = {"score": np.array([[1.0, 3.0, 2.0], [0.5, 0.2, 0.1]]), "phi": np.array([[0.1, 0.2, 0.3], [1.1, 1.2, 1.3]]),
-             "lag": np.array([[60.0, 70.0, 80.0], [10.0, 20.0, 30.0]]),
-             "selection": np.array([[0.5, 1.0, 1.5], [-3.0, -1.0, -2.0]])}
+    calls = {
+        "score": np.array([[1.0, 3.0, 2.0], [0.5, 0.2, 0.1]]),
+        "phi": np.array([[0.1, 0.2, 0.3], [1.1, 1.2, 1.3]]),
+        "lag": np.array([[60.0, 70.0, 80.0], [10.0, 20.0, 30.0]]),
+        "selection": np.array([[0.5, 1.0, 1.5], [-3.0, -1.0, -2.0]]),
+    }
     ev = events(calls, stride=20)
     assert ev["call"].tolist() == [2, 1] and ev["phi"].tolist() == [0.3, 1.2]
     assert ev["score"].tolist() == [3.0, 0.5] and ev["event_sample"].tolist() == [120.0, 40.0]

@@ -38,14 +38,26 @@ def windows(n: int, seed: int = 0, call: int = 1, **sampling):
     w, s = config.window_samples, params.timing.samples_per_control_step
     lag = (data["event_sample"] - call * s).astype(np.float32)
     cut = slice(call * s, call * s + w)
-    return {"forces": torch.from_numpy(data["forces"][:, cut].copy()), "speed": torch.from_numpy(data["speed"][:, cut].copy()),
-            "pressure": torch.from_numpy(data["pressure"]), "leak": torch.from_numpy(data["leak"].astype(np.float32)),
-            "phi": torch.from_numpy(data["phi"]), "fz": torch.from_numpy(np.maximum(data["fz_peak"], 1e-6)),
-            "diameter": torch.from_numpy(data["diameter"]), "lag": torch.from_numpy(lag)}
+    return {
+        "forces": torch.from_numpy(data["forces"][:, cut].copy()),
+        "speed": torch.from_numpy(data["speed"][:, cut].copy()),
+        "pressure": torch.from_numpy(data["pressure"]),
+        "leak": torch.from_numpy(data["leak"].astype(np.float32)),
+        "phi": torch.from_numpy(data["phi"]),
+        "fz": torch.from_numpy(np.maximum(data["fz_peak"], 1e-6)),
+        "diameter": torch.from_numpy(data["diameter"]),
+        "lag": torch.from_numpy(lag),
+    }
 
 
-STATS = {"force_scale": [0.2, 0.3], "speed_scale": [0.05], "cond_mean": [0.6, 0.0, 3.5e5],
-         "cond_std": [0.3, 0.01, 1.4e5], "size_mean": [-1.0, -6.0], "size_std": [1.0, 0.5]}
+STATS = {
+    "force_scale": [0.2, 0.3],
+    "speed_scale": [0.05],
+    "cond_mean": [0.6, 0.0, 3.5e5],
+    "cond_std": [0.3, 0.01, 1.4e5],
+    "size_mean": [-1.0, -6.0],
+    "size_std": [1.0, 0.5],
+}
 
 
 def fresh_model(window: int = 64, seed: int = 0) -> LeakNet:
@@ -121,10 +133,13 @@ def test_direction_loss_is_one_minus_the_cosine_of_the_error_whatever_the_concen
 
         def row():
             return (kappa * torch.stack([torch.cos(mu), torch.sin(mu)]))[None]
+
         (g,) = torch.autograd.grad(direction_loss(row(), torch.tensor([0.0])).sum(), mu)
         (g_vm,) = torch.autograd.grad(angular_loss(row(), torch.tensor([0.0])).sum(), mu)
         grads.append((float(g), float(g_vm)))
-    assert grads[0][0] == pytest.approx(math.sin(0.3), rel=1e-5) and grads[1][0] == pytest.approx(math.sin(0.3), rel=1e-5)
+    assert grads[0][0] == pytest.approx(math.sin(0.3), rel=1e-5) and grads[1][0] == pytest.approx(
+        math.sin(0.3), rel=1e-5
+    )
     assert grads[1][1] == pytest.approx(1000 * grads[0][1], rel=1e-4)
     # off by default; with a weight it enters the total, and the report
     model = fresh_model()
@@ -155,8 +170,12 @@ def test_a_tiny_model_overfits_a_tiny_batch(one_thread):
     b = windows(48, seed=4)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(0)
-        model = LeakNet(64, ModelParams(channels=(16, 16), kernel_sizes=(9, 5), strides=(4, 2), hidden=32,
-                                        templates=2, template_taps=9))
+        model = LeakNet(
+            64,
+            ModelParams(
+                channels=(16, 16), kernel_sizes=(9, 5), strides=(4, 2), hidden=32, templates=2, template_taps=9
+            ),
+        )
     model.set_normalisation(STATS)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
     for _ in range(900):
@@ -235,9 +254,13 @@ def test_the_weight_average_is_what_best_pt_holds_and_it_resumes_exactly(tiny_da
 
 
 def payload(model: LeakNet) -> dict:
-    return {"config": {}, "model": to_dict(model.params), "normalisation": model.normalisation(),
-            "detector": {"window_samples": model.window_samples, "sample_rate_hz": 1000.0, "stride": 20,
-                         "threshold": 1.5}, "state_dict": model.state_dict()}
+    return {
+        "config": {},
+        "model": to_dict(model.params),
+        "normalisation": model.normalisation(),
+        "detector": {"window_samples": model.window_samples, "sample_rate_hz": 1000.0, "stride": 20, "threshold": 1.5},
+        "state_dict": model.state_dict(),
+    }
 
 
 def test_checkpoint_round_trip_gives_equal_outputs(tmp_path):
@@ -299,8 +322,10 @@ def test_corrupt_foreign_and_malicious_checkpoints_are_refused(tmp_path):
     # A pickle that would run code.
     marker = tmp_path / "pwned"
     evil = tmp_path / "evil.pt"
-    torch.save({**payload(model), "format": "leakgym.leaknet/1", "leakgym_version": __version__,
-                "extra": Payload(marker)}, evil)
+    torch.save(
+        {**payload(model), "format": "leakgym.leaknet/1", "leakgym_version": __version__, "extra": Payload(marker)},
+        evil,
+    )
     with pytest.raises(CheckpointError, match="refused.*not plain data"):
         read_checkpoint(evil)
     plain = tmp_path / "evil.pkl"
@@ -310,15 +335,18 @@ def test_corrupt_foreign_and_malicious_checkpoints_are_refused(tmp_path):
     assert not marker.exists()
 
 
-@pytest.mark.parametrize("override, message", [
-    ({"training": {"epoch": 3}}, r"unknown key\(s\) training\.epoch"),
-    ({"training": {"learning_rate": -1.0}}, r"learning_rate must be > 0"),
-    ({"model": {"kernel_sizes": [8, 5]}}, r"kernel_sizes\[0\] must be odd"),
-    ({"model": {"strides": [4]}}, r"strides must have 2 entries"),
-    ({"training": {"out_of_band_fraction": 1.0}}, r"out_of_band_fraction must be in \[0, 1\)"),
-    ({"training": {"loss": {"angle": -1}}}, r"LossWeights\.angle must be >= 0"),
-    ({"training": {"angle_calibration": "platt"}}, r"angle_calibration must be one of"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ({"training": {"epoch": 3}}, r"unknown key\(s\) training\.epoch"),
+        ({"training": {"learning_rate": -1.0}}, r"learning_rate must be > 0"),
+        ({"model": {"kernel_sizes": [8, 5]}}, r"kernel_sizes\[0\] must be odd"),
+        ({"model": {"strides": [4]}}, r"strides must have 2 entries"),
+        ({"training": {"out_of_band_fraction": 1.0}}, r"out_of_band_fraction must be in \[0, 1\)"),
+        ({"training": {"loss": {"angle": -1}}}, r"LossWeights\.angle must be >= 0"),
+        ({"training": {"angle_calibration": "platt"}}, r"angle_calibration must be one of"),
+    ],
+)
 def test_bad_classifier_config_names_the_field(override, message):
     with pytest.raises(ConfigError, match=message):
         classifier_config(TINY_MODEL, override)
@@ -326,7 +354,10 @@ def test_bad_classifier_config_names_the_field(override, message):
 
 def test_set_overrides_parse_as_yaml():
     assert parse_overrides(["training.epochs=5", "model.channels=[4, 4]", "tensorboard=false"]) == {
-        "training": {"epochs": 5}, "model": {"channels": [4, 4]}, "tensorboard": False}
+        "training": {"epochs": 5},
+        "model": {"channels": [4, 4]},
+        "tensorboard": False,
+    }
     with pytest.raises(ConfigError, match="key=value"):
         parse_overrides(["training.epochs"])
 
@@ -345,9 +376,19 @@ def test_drawn_calls_lie_in_the_trace_and_hold_the_leak_where_labelled():
     leak[::5] = 0.0
     event = torch.where(leak > 0.5, event, torch.full_like(event, -1))
     zeros = torch.zeros(n)
-    tensors = TraceTensors(forces=torch.zeros(n, length, 2), speed=torch.ones(n, length), pressure=zeros, leak=leak,
-                           phi=zeros, fz=zeros + 1.0, diameter=zeros + 1e-3, event=event, window=window,
-                           stride=stride, calls=calls)
+    tensors = TraceTensors(
+        forces=torch.zeros(n, length, 2),
+        speed=torch.ones(n, length),
+        pressure=zeros,
+        leak=leak,
+        phi=zeros,
+        fz=zeros + 1.0,
+        diameter=zeros + 1e-3,
+        event=event,
+        window=window,
+        stride=stride,
+        calls=calls,
+    )
     band = (4, 40)
     for seed in range(20):
         rows, k, target = tensors.draw_calls(torch.Generator().manual_seed(seed), band, out_of_band_fraction=0.5)
@@ -356,7 +397,9 @@ def test_drawn_calls_lie_in_the_trace_and_hold_the_leak_where_labelled():
         pos = target > 0.5
         assert torch.all((lag[pos] >= band[0]) & (lag[pos] <= band[1]))
         out = (leak[rows] > 0.5) & ~pos
-        assert torch.all((lag[out] >= 0) & (lag[out] < window)) and torch.all((lag[out] < band[0]) | (lag[out] > band[1]))
+        assert torch.all((lag[out] >= 0) & (lag[out] < window)) and torch.all(
+            (lag[out] < band[0]) | (lag[out] > band[1])
+        )
         assert torch.all(leak[rows][pos] > 0.5)
         batch = tensors.batch(rows, k, target)
         assert batch["forces"].shape == (rows.numel(), window, 2)
@@ -384,13 +427,22 @@ def test_a_trace_that_reverses_over_its_leak_is_recrossed_and_gives_no_out_of_ba
     n = 200
     rows_of = torch.arange(n) % 5
     zeros = torch.zeros(n)
-    tensors = TraceTensors(forces=torch.zeros(n, length, 2), speed=speed[rows_of], pressure=zeros,
-                           leak=leak[rows_of].to(torch.float32), phi=zeros, fz=zeros + 1.0, diameter=zeros + 1e-3,
-                           event=event[rows_of], window=window, stride=stride, calls=calls)
+    tensors = TraceTensors(
+        forces=torch.zeros(n, length, 2),
+        speed=speed[rows_of],
+        pressure=zeros,
+        leak=leak[rows_of].to(torch.float32),
+        phi=zeros,
+        fz=zeros + 1.0,
+        diameter=zeros + 1e-3,
+        event=event[rows_of],
+        window=window,
+        stride=stride,
+        calls=calls,
+    )
     band = (30, 70)
     plain = tensors.draw_calls(torch.Generator().manual_seed(1), band, out_of_band_fraction=0.5)
-    skipped = tensors.draw_calls(torch.Generator().manual_seed(1), band, out_of_band_fraction=0.5,
-                                 skip_recrossed=True)
+    skipped = tensors.draw_calls(torch.Generator().manual_seed(1), band, out_of_band_fraction=0.5, skip_recrossed=True)
     out_plain = (tensors.leak[plain[0]] > 0.5) & (plain[2] < 0.5)
     out_skipped = (tensors.leak[skipped[0]] > 0.5) & (skipped[2] < 0.5)
     assert bool(out_plain[rows_of[plain[0]] == 1].any())  # the recrossed trace did give them
@@ -402,10 +454,19 @@ def test_a_trace_that_reverses_over_its_leak_is_recrossed_and_gives_no_out_of_ba
 
     # label_every_crossing: the recrossed trace gains a copy labelled at its other crossing
     # (back at the leak at sample 98: +0.5 up to sample 79, then -0.5)
-    five = TraceTensors(forces=torch.arange(5.0)[:, None, None].expand(5, length, 2).clone(), speed=speed,
-                        pressure=torch.zeros(5), leak=leak.to(torch.float32), phi=torch.arange(5.0),
-                        fz=torch.ones(5), diameter=torch.full((5,), 1e-3), event=event, window=window,
-                        stride=stride, calls=calls)
+    five = TraceTensors(
+        forces=torch.arange(5.0)[:, None, None].expand(5, length, 2).clone(),
+        speed=speed,
+        pressure=torch.zeros(5),
+        leak=leak.to(torch.float32),
+        phi=torch.arange(5.0),
+        fz=torch.ones(5),
+        diameter=torch.full((5,), 1e-3),
+        event=event,
+        window=window,
+        stride=stride,
+        calls=calls,
+    )
     every = five.with_every_crossing()
     assert len(every) == 6 and int(every.event[5]) in (98, 99) and float(every.phi[5]) == 1.0
     assert torch.equal(every.forces[5], five.forces[1]) and torch.equal(every.event[:5], event)
@@ -432,8 +493,10 @@ def test_speed_envelope_clamps_only_the_conditioning_speed_past_the_fastest_trai
     for key in a:
         assert torch.equal(a[key], e[key])
     fast = sign * torch.ones_like(b["speed"])  # constant: the speed channel (v - v_bar) is 0
-    assert not torch.equal(free(b["forces"], fast * 0.75, b["pressure"])["logit"],
-                           envelope(b["forces"], fast * 0.75, b["pressure"])["logit"])
+    assert not torch.equal(
+        free(b["forces"], fast * 0.75, b["pressure"])["logit"],
+        envelope(b["forces"], fast * 0.75, b["pressure"])["logit"],
+    )
     with torch.no_grad():
         envelope.templates.zero_()
     x, y = envelope(b["forces"], fast * 0.75, b["pressure"]), envelope(b["forces"], fast, b["pressure"])

@@ -8,8 +8,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from leakgym.config import (POSITIVE, ConfigError, checked, each, in_range, integer, interval, one_of, optional,
-                            validate)
+from leakgym.config import POSITIVE, ConfigError, checked, each, in_range, integer, interval, one_of, optional, validate
 from leakgym.datasets.config import SamplingParams
 from leakgym.envs.config import ObservationParams, RewardParams
 from leakgym.estimation.input_reconstruction import ReconstructionConfig
@@ -26,26 +25,29 @@ from leakgym_agents.speed.config import PolicyKwargs, PPOParams, TrainConfig
 STYLE = re.compile(r"(?P<where>[A-Z]\w*\.\w+(\[\d+\])?) must (be|have) .+, got (?P<value>.+)")
 
 
-@pytest.mark.parametrize("build, where, value", [
-    (lambda: RewardParams(found_reward=-1.0), "RewardParams.found_reward", "-1.0"),
-    (lambda: RewardParams(miss_timing="later"), "RewardParams.miss_timing", "'later'"),
-    (lambda: ObservationParams(window_samples=0), "ObservationParams.window_samples", "0"),
-    (lambda: ContactParams(friction_model="coulomb"), "ContactParams.friction_model", "'coulomb'"),
-    (lambda: NoiseParams(sensor_white=1), "NoiseParams.sensor_white", "1"),
-    (lambda: TimingParams(substep_s=float("nan")), "TimingParams.substep_s", "nan"),
-    (lambda: ScenarioParams(drum_variation=0.9), "ScenarioParams.drum_variation", "0.9"),
-    (lambda: ScenarioParams(leak_count_range=(2, 1)), "ScenarioParams.leak_count_range[1]", "1"),
-    (lambda: DrumParams(inertia_xx=-1.0), "DrumParams.inertia_xx", "-1.0"),
-    (lambda: SamplingParams(leak_fraction=1.5), "SamplingParams.leak_fraction", "1.5"),
-    (lambda: TrainingParams(epochs=0), "TrainingParams.epochs", "0"),
-    (lambda: ModelParams(kernel_sizes=(8, 5, 3)), "ModelParams.kernel_sizes[0]", "8"),
-    (lambda: PPOParams(gamma=1.5), "PPOParams.gamma", "1.5"),
-    (lambda: PolicyKwargs(activation_fn="sigmoid"), "PolicyKwargs.activation_fn", "'sigmoid'"),
-    (lambda: TrainConfig(device="tpu"), "TrainConfig.device", "'tpu'"),
-    (lambda: HeuristicParams(joint_command=0.0), "HeuristicParams.joint_command", "0.0"),
-    (lambda: Backend(kind="slurm"), "Backend.kind", "'slurm'"),
-    (lambda: ReconstructionConfig(method="wiener"), "ReconstructionConfig.method", "'wiener'"),
-])
+@pytest.mark.parametrize(
+    "build, where, value",
+    [
+        (lambda: RewardParams(found_reward=-1.0), "RewardParams.found_reward", "-1.0"),
+        (lambda: RewardParams(miss_timing="later"), "RewardParams.miss_timing", "'later'"),
+        (lambda: ObservationParams(window_samples=0), "ObservationParams.window_samples", "0"),
+        (lambda: ContactParams(friction_model="coulomb"), "ContactParams.friction_model", "'coulomb'"),
+        (lambda: NoiseParams(sensor_white=1), "NoiseParams.sensor_white", "1"),
+        (lambda: TimingParams(substep_s=float("nan")), "TimingParams.substep_s", "nan"),
+        (lambda: ScenarioParams(drum_variation=0.9), "ScenarioParams.drum_variation", "0.9"),
+        (lambda: ScenarioParams(leak_count_range=(2, 1)), "ScenarioParams.leak_count_range[1]", "1"),
+        (lambda: DrumParams(inertia_xx=-1.0), "DrumParams.inertia_xx", "-1.0"),
+        (lambda: SamplingParams(leak_fraction=1.5), "SamplingParams.leak_fraction", "1.5"),
+        (lambda: TrainingParams(epochs=0), "TrainingParams.epochs", "0"),
+        (lambda: ModelParams(kernel_sizes=(8, 5, 3)), "ModelParams.kernel_sizes[0]", "8"),
+        (lambda: PPOParams(gamma=1.5), "PPOParams.gamma", "1.5"),
+        (lambda: PolicyKwargs(activation_fn="sigmoid"), "PolicyKwargs.activation_fn", "'sigmoid'"),
+        (lambda: TrainConfig(device="tpu"), "TrainConfig.device", "'tpu'"),
+        (lambda: HeuristicParams(joint_command=0.0), "HeuristicParams.joint_command", "0.0"),
+        (lambda: Backend(kind="slurm"), "Backend.kind", "'slurm'"),
+        (lambda: ReconstructionConfig(method="wiener"), "ReconstructionConfig.method", "'wiener'"),
+    ],
+)
 def test_every_config_dataclass_names_section_field_and_value_in_one_style(build, where, value):
     with pytest.raises(ConfigError) as info:
         build()

@@ -43,7 +43,7 @@ def _load_zoo(path: Path) -> TrainConfig:
     # policy_kwargs as Python; the rest is leakgym's trainer block.
     text = path.read_text(encoding="utf-8")
     algo = re.search(r"--algo (\w+)", text).group(1)
-    (env_id, block), = load_yaml(path).items()
+    ((env_id, block),) = load_yaml(path).items()
     assert block["policy_kwargs"].startswith("dict(net_arch=[")
     block = {k: v for k, v in block.items() if k != "policy_kwargs"}
     return build_train_config({**block, "algo": algo}, env_id)
@@ -101,9 +101,18 @@ def test_quickstart_profiles_fit_together(name):
     assert policy.env_kwargs["detector"].endswith(".pt")
 
 
-@pytest.mark.parametrize("detector", ["matched_filter", "input_reconstruction", "pretrained", "runs/x/best.pt",
-                                      {"kind": "input_reconstruction", "method": "kalman"},
-                                      {"checkpoint": "runs/x/best.pt"}, None])
+@pytest.mark.parametrize(
+    "detector",
+    [
+        "matched_filter",
+        "input_reconstruction",
+        "pretrained",
+        "runs/x/best.pt",
+        {"kind": "input_reconstruction", "method": "kalman"},
+        {"checkpoint": "runs/x/best.pt"},
+        None,
+    ],
+)
 def test_policy_configs_accept_every_detector_make_detector_accepts(detector):
     from leakgym.detectors.factory import detector_spec
 

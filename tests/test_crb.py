@@ -8,8 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from leakgym.estimation import (angle_error, bound_std, efficiency, efficiency_by_snr, leak_fisher,
-                                numerical_fisher, phi_fz_crb, sinusoid_crb)
+from leakgym.estimation import (
+    angle_error,
+    bound_std,
+    efficiency,
+    efficiency_by_snr,
+    leak_fisher,
+    numerical_fisher,
+    phi_fz_crb,
+    sinusoid_crb,
+)
 from leakgym.estimation.crb import sinusoid_signal
 from leakgym.simulator import SimulatorParams
 from leakgym.validation import ConfigError
@@ -37,8 +45,9 @@ def test_numerical_fisher_equals_the_exact_finite_sample_fisher_off_the_grid():
     np.testing.assert_allclose(numeric, exact, rtol=1e-6)
     # The bound with the amplitude unknown is the Schur complement's inverse, never below.
     assert bound_std(numeric[None])[0, 0] >= bound_std(numeric[None], keep=[0])[0, 0]
-    np.testing.assert_allclose(bound_std(numeric[None])[0, 0],
-                               math.sqrt(1.0 / (exact[0, 0] - exact[0, 1] ** 2 / exact[1, 1])), rtol=1e-6)
+    np.testing.assert_allclose(
+        bound_std(numeric[None])[0, 0], math.sqrt(1.0 / (exact[0, 0] - exact[0, 1] ** 2 / exact[1, 1])), rtol=1e-6
+    )
 
 
 def test_least_squares_phase_fit_reaches_the_bound_at_high_snr():
@@ -103,16 +112,19 @@ def test_efficiency_by_snr_groups_trials():
     np.testing.assert_allclose(bins.efficiency, [0.5, 1.0])
 
 
-@pytest.mark.parametrize("call, field", [
-    (lambda: sinusoid_crb(64, 1.0, -0.1), "noise_std"),
-    (lambda: sinusoid_crb(64, 0.0, 0.1), "amplitude"),
-    (lambda: sinusoid_crb(64, 1.0, 0.1, frequency=0.7), "frequency"),
-    (lambda: sinusoid_crb(2, 1.0, 0.1), "n"),
-    (lambda: phi_fz_crb(PARAMS, 0.0, -0.3, 0.5, 2e-3), "fz_peak"),
-    (lambda: phi_fz_crb(PARAMS, 0.0, 0.3, 0.5, 2e-3, noise_std=0.0), "noise_std"),
-    (lambda: phi_fz_crb(PARAMS, 0.0, 0.3, 5.0, 2e-3), "speed"),
-    (lambda: efficiency_by_snr([1.0], [0.1], [0.1], [3.0, 1.0]), "edges_db"),
-])
+@pytest.mark.parametrize(
+    "call, field",
+    [
+        (lambda: sinusoid_crb(64, 1.0, -0.1), "noise_std"),
+        (lambda: sinusoid_crb(64, 0.0, 0.1), "amplitude"),
+        (lambda: sinusoid_crb(64, 1.0, 0.1, frequency=0.7), "frequency"),
+        (lambda: sinusoid_crb(2, 1.0, 0.1), "n"),
+        (lambda: phi_fz_crb(PARAMS, 0.0, -0.3, 0.5, 2e-3), "fz_peak"),
+        (lambda: phi_fz_crb(PARAMS, 0.0, 0.3, 0.5, 2e-3, noise_std=0.0), "noise_std"),
+        (lambda: phi_fz_crb(PARAMS, 0.0, 0.3, 5.0, 2e-3), "speed"),
+        (lambda: efficiency_by_snr([1.0], [0.1], [0.1], [3.0, 1.0]), "edges_db"),
+    ],
+)
 def test_bad_input_names_the_field(call, field):
     with pytest.raises(ConfigError, match=field):
         call()

@@ -12,8 +12,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from leakgym.datasets import (FIELDS, KIND_NAMES, DatasetError, dataset_config, generate_dataset, load_dataset,
-                              simulate_batch, verify_dataset)
+from leakgym.datasets import (
+    FIELDS,
+    KIND_NAMES,
+    DatasetError,
+    dataset_config,
+    generate_dataset,
+    load_dataset,
+    simulate_batch,
+    verify_dataset,
+)
 from leakgym.datasets.storage import NpyAppender
 from leakgym.envs.config import load_yaml
 from leakgym.physics.contact import FEATURE_LEAK
@@ -39,8 +47,11 @@ def small_config():
 
 
 def file_digests(directory: Path) -> dict[str, str]:
-    return {p.relative_to(directory).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(directory.rglob("*")) if p.is_file()}
+    return {
+        p.relative_to(directory).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(directory.rglob("*"))
+        if p.is_file()
+    }
 
 
 CONSTANT = {"constant": 1.0, "jitter": 0.0, "accelerate": 0.0, "stop": 0.0, "reversal": 0.0}
@@ -100,11 +111,15 @@ def test_leak_traces_are_reproduced_from_their_labels():
     """Noise off and a nominal drum: re-simulating a leak from the stored labels alone (angle,
     diameter, pressure, speed, event sample) with a fresh BatchSimulator gives the trace."""
     # v0 physics: the reference below loads plain scenarios (no per-section v1 friction and seal)
-    config = dataset_config(TINY, env_version="v0",
-                            simulator={"noise": {"sensor_white": False, "roughness": False,
-                                                 "vibration": False, "drift": False},
-                                       "scenario": {"drum_variation": 0.0}},
-                            sampling={"leak_fraction": 1.0, "profiles": CONSTANT})
+    config = dataset_config(
+        TINY,
+        env_version="v0",
+        simulator={
+            "noise": {"sensor_white": False, "roughness": False, "vibration": False, "drift": False},
+            "scenario": {"drum_variation": 0.0},
+        },
+        sampling={"leak_fraction": 1.0, "profiles": CONSTANT},
+    )
     params, sampling = config.split_params("train")
     data = simulate_batch(params, sampling, config, 6, np.random.default_rng(11))
     trace, pre = config.trace_samples("train"), 400
@@ -115,10 +130,21 @@ def test_leak_traces_are_reproduced_from_their_labels():
         v = float(data["speed"][i, 0])
         # Where a robot started at `start` is at sample pre + event (positions after each sample).
         x = start + v * (pre + int(data["event_sample"][i]) + 1) / params.timing.sample_rate_hz
-        row = feature_row(FEATURE_LEAK, x, float(data["phi"][i]), float(data["diameter"][i]),
-                          float(data["pressure"][i]), band, approach)
-        sim.load(i, Scenario(row[None], np.zeros(0), float(data["pressure"][i]), params.drum.lumped(), 0, 0.0, 9.0),
-                 position=start, speed=v)
+        row = feature_row(
+            FEATURE_LEAK,
+            x,
+            float(data["phi"][i]),
+            float(data["diameter"][i]),
+            float(data["pressure"][i]),
+            band,
+            approach,
+        )
+        sim.load(
+            i,
+            Scenario(row[None], np.zeros(0), float(data["pressure"][i]), params.drum.lumped(), 0, 0.0, 9.0),
+            position=start,
+            speed=v,
+        )
     out = sim.step(data["speed"][:, 0] / params.robot.max_speed)
     forces = out.forces[:, pre:]
     reference = np.abs(out.truth[:, pre:, 0]).max(axis=1)
@@ -154,12 +180,13 @@ def test_chunks_are_appended_and_the_files_load_memory_mapped(tmp_path):
     manifest = ds.manifest
     assert manifest["seed"] == 1 and manifest["fields"]["forces"]["unit"] == "N"
     assert manifest["splits"]["train"]["kind_counts"] == {
-        name: int(np.sum(split["kind"] == k)) for k, name in enumerate(KIND_NAMES)}
+        name: int(np.sum(split["kind"] == k)) for k, name in enumerate(KIND_NAMES)
+    }
     # A call window is the trace slice the environment would pass.
     rows, calls = np.array([3, 7]), np.array([0, 2])
     forces, speed = split.windows(rows, calls)
     s, w = split.stride, split.window_samples
-    np.testing.assert_array_equal(forces[1], split["forces"][7, 2 * s: 2 * s + w])
+    np.testing.assert_array_equal(forces[1], split["forces"][7, 2 * s : 2 * s + w])
     np.testing.assert_array_equal(speed[0], split["speed"][3, :w])
     lag = split.call_lag(2)
     events = np.asarray(split["event_sample"])
@@ -220,16 +247,21 @@ def test_an_interrupted_run_leaves_nothing_that_looks_complete(tmp_path):
         load_dataset(tmp_path / "e")
 
 
-@pytest.mark.parametrize("override, message", [
-    ({"sampling": {"leak_fraction": 1.5}}, r"leak_fraction must be in \[0, 1\]"),
-    ({"sampling": {"leak_fractoin": 0.5}}, r"unknown key\(s\) sampling\.leak_fractoin"),
-    ({"window_samples": "128"}, r"window_samples must be an integer"),
-    ({"simulator": {"noize": {}}}, r"simulator\.noize"),
-    ({"splits": {"test": {"traces": 10, "sampling": {"speed_range": [0.5, 2.0]}}}}, r"exceeds robot\.max_speed"),
-    ({"splits": {"test": {"traces": 10, "simulator": {"noise": {"sensor_noise_std": -1.0}}}}},
-     r"split 'test'.*sensor_noise_std must be >= 0"),
-    ({"splits": {"test": {"tracs": 10}}}, r"splits\.test\.traces is required"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ({"sampling": {"leak_fraction": 1.5}}, r"leak_fraction must be in \[0, 1\]"),
+        ({"sampling": {"leak_fractoin": 0.5}}, r"unknown key\(s\) sampling\.leak_fractoin"),
+        ({"window_samples": "128"}, r"window_samples must be an integer"),
+        ({"simulator": {"noize": {}}}, r"simulator\.noize"),
+        ({"splits": {"test": {"traces": 10, "sampling": {"speed_range": [0.5, 2.0]}}}}, r"exceeds robot\.max_speed"),
+        (
+            {"splits": {"test": {"traces": 10, "simulator": {"noise": {"sensor_noise_std": -1.0}}}}},
+            r"split 'test'.*sensor_noise_std must be >= 0",
+        ),
+        ({"splits": {"test": {"tracs": 10}}}, r"splits\.test\.traces is required"),
+    ],
+)
 def test_bad_config_names_the_field(override, message):
     with pytest.raises(ConfigError, match=message):
         dataset_config(TINY, **override)
@@ -257,8 +289,14 @@ def test_speed_profiles_follow_the_drive_and_place_the_features():
     simulator's kinematics, each family's commands have its shape, and every feature is
     passed where the simulator's own position says, at speed."""
     from leakgym.datasets.generate import START_POSITION
-    from leakgym.datasets.profiles import (PROFILE_ACCELERATE, PROFILE_JITTER, PROFILE_NAMES, PROFILE_REVERSAL,
-                                           PROFILE_STOP, kinematics)
+    from leakgym.datasets.profiles import (
+        PROFILE_ACCELERATE,
+        PROFILE_JITTER,
+        PROFILE_NAMES,
+        PROFILE_REVERSAL,
+        PROFILE_STOP,
+        kinematics,
+    )
 
     config = dataset_config(TINY, sampling={"profiles": POLICY})
     params, sampling = config.split_params("train")
@@ -266,9 +304,16 @@ def test_speed_profiles_follow_the_drive_and_place_the_features():
     profile, commands, pre = data["profile"], data["commands"], data["preroll"]
     assert set(np.unique(profile)) == set(range(1, len(PROFILE_NAMES)))
     t, r = params.timing, params.robot
-    pos, vel = kinematics(START_POSITION, data["start_speed"], commands,
-                          t.samples_per_control_step, t.substeps_per_sample, t.substep_s, r.speed_time_constant_s,
-                          r.max_acceleration)
+    pos, vel = kinematics(
+        START_POSITION,
+        data["start_speed"],
+        commands,
+        t.samples_per_control_step,
+        t.substeps_per_sample,
+        t.substep_s,
+        r.speed_time_constant_s,
+        r.max_acceleration,
+    )
     np.testing.assert_allclose(pos[:, pre:], data["position"], atol=1e-9)
     np.testing.assert_allclose(vel[:, pre:], data["speed"], atol=1e-6)
     # The drive's limit holds, and the accelerations reach it.
@@ -288,7 +333,9 @@ def test_speed_profiles_follow_the_drive_and_place_the_features():
     has_feature = data["event_sample"] >= 0
     nearest = np.argmin(np.abs(data["position"] - data["feature_position"][:, None]), axis=1)
     np.testing.assert_array_equal(data["event_sample"][has_feature], nearest[has_feature])
-    gap = np.abs(data["position"][has_feature, data["event_sample"][has_feature]] - data["feature_position"][has_feature])
+    gap = np.abs(
+        data["position"][has_feature, data["event_sample"][has_feature]] - data["feature_position"][has_feature]
+    )
     assert gap.max() < 1.5e-3  # within a sample's travel at the fastest speed
     leak = data["leak"]
     at_event = np.abs(data["speed"][leak, data["event_sample"][leak]])
@@ -312,8 +359,7 @@ def test_env_version_sets_the_simulator_under_the_datasets_own_sections(monkeypa
     import leakgym.envs.config as env_config
 
     overlay = {"noise": {"sensor_noise_std": 0.05, "drift": False}}
-    monkeypatch.setattr(env_config, "version_overrides",
-                        lambda version: overlay if version == "v1" else {})
+    monkeypatch.setattr(env_config, "version_overrides", lambda version: overlay if version == "v1" else {})
     config = dataset_config(TINY, env_version="v1", simulator={"noise": {"sensor_noise_std": 0.02}})
     params = config.simulator_params("train")
     assert params.noise.sensor_noise_std == 0.02 and params.noise.drift is False
@@ -332,8 +378,9 @@ def test_leaks_at_joints_take_the_env_share_and_leave_the_other_traces_as_they_w
     assert sampling.leaks_at_joints and params.scenario.leak_at_joint_fraction == pytest.approx(0.3)
     n = 600
     on = simulate_batch(params, sampling, config, n, np.random.default_rng(11))
-    off = simulate_batch(params, dataclasses.replace(sampling, leaks_at_joints=False), config, n,
-                         np.random.default_rng(11))
+    off = simulate_batch(
+        params, dataclasses.replace(sampling, leaks_at_joints=False), config, n, np.random.default_rng(11)
+    )
     leak = on["leak"]
     at = np.isfinite(on["joint_position"])
     assert not np.any(at & ~leak) and np.all(np.isnan(off["joint_position"]))
@@ -370,8 +417,9 @@ def _randomised_and_plain(tmp_path, randomisation: dict):
 
 def _assert_second_batch_is(tmp_path, plain, randomised, fixed_spec: dict) -> None:
     """The randomised split's second batch has the forces of a split fixed at its setting."""
-    generate_dataset(tiny({"train": {"traces": 120, **fixed_spec}}, batch_size=40), tmp_path / "fixed", seed=5,
-                     progress=False)
+    generate_dataset(
+        tiny({"train": {"traces": 120, **fixed_spec}}, batch_size=40), tmp_path / "fixed", seed=5, progress=False
+    )
     fixed = load_dataset(tmp_path / "fixed").split("train")
     rows = slice(40, 80)
     np.testing.assert_array_equal(np.asarray(fixed["forces"][rows]), np.asarray(randomised["forces"][rows]))

@@ -22,8 +22,9 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 def run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    result = subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT, capture_output=True,
-                            text=True, timeout=600)
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT, capture_output=True, text=True, timeout=600
+    )
     if check and result.returncode != 0:
         raise AssertionError(f"train.py {' '.join(args)} failed ({result.returncode}):\n{result.stderr[-3000:]}")
     return result
@@ -33,18 +34,48 @@ def test_dataset_classifier_evaluate_end_to_end(tmp_path):
     data, runs = tmp_path / "data", tmp_path / "run"
     out = run("dataset", "--config", "configs/dataset/tiny.yaml", "--out", str(data), "--no-progress", "--verify")
     assert "traces/s" in out.stdout and (data / "manifest.json").is_file()
-    out = run("classifier", "--config", "configs/classifier/tiny.yaml", "--data", str(data), "--out", str(runs),
-              "--no-progress", "--set", "training.epochs=2")
+    out = run(
+        "classifier",
+        "--config",
+        "configs/classifier/tiny.yaml",
+        "--data",
+        str(data),
+        "--out",
+        str(runs),
+        "--no-progress",
+        "--set",
+        "training.epochs=2",
+    )
     assert "best epoch" in out.stdout
     assert {"best.pt", "last.pt", "history.json", "summary.json"} <= {p.name for p in runs.iterdir()}
-    out = run("evaluate-detector", "--checkpoint", str(runs / "best.pt"), "--data", str(data), "--out",
-              str(runs / "eval"), "--baselines", "", "--km-distance", "20", "--km-speed", "1.0", "--km-envs", "4",
-              "--crb-traces", "12", "--no-progress")
+    out = run(
+        "evaluate-detector",
+        "--checkpoint",
+        str(runs / "best.pt"),
+        "--data",
+        str(data),
+        "--out",
+        str(runs / "eval"),
+        "--baselines",
+        "",
+        "--km-distance",
+        "20",
+        "--km-speed",
+        "1.0",
+        "--km-envs",
+        "4",
+        "--crb-traces",
+        "12",
+        "--no-progress",
+    )
     assert "leaknet" in out.stdout
     metrics = json.loads((runs / "eval" / "metrics.json").read_text())
     test = metrics["splits"]["test"]["methods"]["leaknet"]
-    assert 0.0 <= test["roc_auc"] <= 1.0 and set(test["detection_rate_at_false_positive_rate"]) == {"0.1", "0.01",
-                                                                                                     "0.001"}
+    assert 0.0 <= test["roc_auc"] <= 1.0 and set(test["detection_rate_at_false_positive_rate"]) == {
+        "0.1",
+        "0.01",
+        "0.001",
+    }
     assert {"mae_deg", "rmse_deg"} <= set(test["phi"]["all"])
     # Diameter bins start at the data's smallest leak (v1: 0.5-3 mm).
     assert [b["range"] for b in test["phi"]["by_diameter_mm"]] == [[0.5, 1.0], [1.0, 1.5], [1.5, 2.0], [2.0, 3.0]]
@@ -60,16 +91,45 @@ def test_dataset_classifier_evaluate_end_to_end(tmp_path):
         assert (runs / "eval" / name).read_bytes()[:8] == PNG
 
 
-@pytest.mark.parametrize("args, message", [
-    (["dataset", "--config", "configs/dataset/tiny.yaml", "--out", "{tmp}/d", "--set", "sampling.speedrange=[1,2]"],
-     "sampling.speedrange"),
-    (["classifier", "--config", "configs/classifier/tiny.yaml", "--data", "{tmp}/nothing", "--out", "{tmp}/r"],
-     "does not exist"),
-    (["classifier", "--config", "configs/classifier/tiny.yaml", "--data", "{tmp}", "--out", "{tmp}/r",
-      "--set", "training.batch_size=one"], "training.batch_size must be an integer"),
-    (["evaluate-detector", "--checkpoint", "{tmp}/missing.pt", "--data", "{tmp}", "--out", "{tmp}/e"],
-     "does not exist"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (
+            [
+                "dataset",
+                "--config",
+                "configs/dataset/tiny.yaml",
+                "--out",
+                "{tmp}/d",
+                "--set",
+                "sampling.speedrange=[1,2]",
+            ],
+            "sampling.speedrange",
+        ),
+        (
+            ["classifier", "--config", "configs/classifier/tiny.yaml", "--data", "{tmp}/nothing", "--out", "{tmp}/r"],
+            "does not exist",
+        ),
+        (
+            [
+                "classifier",
+                "--config",
+                "configs/classifier/tiny.yaml",
+                "--data",
+                "{tmp}",
+                "--out",
+                "{tmp}/r",
+                "--set",
+                "training.batch_size=one",
+            ],
+            "training.batch_size must be an integer",
+        ),
+        (
+            ["evaluate-detector", "--checkpoint", "{tmp}/missing.pt", "--data", "{tmp}", "--out", "{tmp}/e"],
+            "does not exist",
+        ),
+    ],
+)
 def test_errors_name_the_problem_and_exit_2(tmp_path, capsys, args, message):
     assert main([a.replace("{tmp}", str(tmp_path)) for a in args]) == 2
     assert message in capsys.readouterr().err
@@ -96,15 +156,25 @@ def test_evaluation_compares_against_the_cramer_rao_bound(tmp_path):
     calls[:, 1] = 2.0  # every trace's strongest call is call 1
     truth = np.asarray(split["phi"][rows], dtype=np.float64)
     error = np.radians(np.linspace(-3.0, 3.0, 8))
-    outputs = {"score": calls, "phi": (truth + error)[:, None].repeat(split.calls, 1),
-               "size": np.ones_like(calls), "lag": np.full_like(calls, 10.0)}
+    outputs = {
+        "score": calls,
+        "phi": (truth + error)[:, None].repeat(split.calls, 1),
+        "size": np.ones_like(calls),
+        "lag": np.full_like(calls, 10.0),
+    }
     ev = events(outputs, split.stride)
     result = ideal_metrics(split, rows, ev, params, split.window_samples)
     lag = np.asarray(split["event_sample"][rows]) - split.stride
-    phi_std, _ = phi_fz_crb(params, truth, np.asarray(split["fz_peak"][rows], dtype=np.float64),
-                            np.asarray(split["speed"][rows][:, 0], dtype=np.float64),
-                            np.asarray(split["diameter"][rows], dtype=np.float64),
-                            window_samples=split.window_samples, event_sample=lag, unknown_time=True)
+    phi_std, _ = phi_fz_crb(
+        params,
+        truth,
+        np.asarray(split["fz_peak"][rows], dtype=np.float64),
+        np.asarray(split["speed"][rows][:, 0], dtype=np.float64),
+        np.asarray(split["diameter"][rows], dtype=np.float64),
+        window_samples=split.window_samples,
+        event_sample=lag,
+        unknown_time=True,
+    )
     assert result["traces"] == 8
     expected = math.degrees(math.sqrt(np.mean(phi_std**2)))
     assert result["bound_rmse_deg"] == pytest.approx(expected, rel=1e-9)

@@ -57,7 +57,8 @@ def reference_derivatives(state, torque, p: DrumParams) -> np.ndarray:
         assert y == pytest.approx(r * ct * sk, abs=1e-15)
         assert z == pytest.approx(r * (cp * st * sk - sp * ck), abs=1e-15)
         assert z_dot == pytest.approx(
-            r * (-sp * st * sk * psi_dot + cp * ct * sk * theta_dot - cp * ck * psi_dot), abs=1e-13)
+            r * (-sp * st * sk * psi_dot + cp * ct * sk * theta_dot - cp * ck * psi_dot), abs=1e-13
+        )
         m_kx = k * z * y  # Eq. 8 (missing from the text; by symmetry with Eq. 9-11)
         m_ky = -k * z * x  # Eq. 9
         m_bx = b * z_dot * y  # Eq. 10
@@ -104,8 +105,9 @@ DRUMS = [DrumParams.paper()] + [random_drum(np.random.default_rng(seed)) for see
 def test_derivatives_match_per_spring_reference(drum):
     rng = np.random.default_rng(42)
     n = 50
-    states = np.column_stack([rng.uniform(-0.6, 0.6, n), rng.uniform(-8, 8, n),
-                              rng.uniform(-0.6, 0.6, n), rng.uniform(-8, 8, n)])
+    states = np.column_stack(
+        [rng.uniform(-0.6, 0.6, n), rng.uniform(-8, 8, n), rng.uniform(-0.6, 0.6, n), rng.uniform(-8, 8, n)]
+    )
     torques = rng.uniform(-0.05, 0.05, (n, 2))
     got = drum_derivatives(states, torques, drum)
     want = np.array([reference_derivatives(x, m, drum) for x, m in zip(states, torques)])
@@ -126,8 +128,10 @@ def test_sensor_forces_match_eq13(drum):
     # And the printed closed form of Eq. 13.
     th, ps = states[:, 0], states[:, 2]
     kr = drum.sensor_stiffness * drum.sensor_radius
-    printed = np.stack([kr * (np.cos(ps) * np.sin(th) * math.sin(a) - np.sin(ps) * math.cos(a))
-                        for a in drum.sensor_angles_rad], axis=1)
+    printed = np.stack(
+        [kr * (np.cos(ps) * np.sin(th) * math.sin(a) - np.sin(ps) * math.cos(a)) for a in drum.sensor_angles_rad],
+        axis=1,
+    )
     np.testing.assert_allclose(got, printed, rtol=1e-12, atol=1e-13)
 
 
@@ -177,15 +181,19 @@ LAYOUTS = ("per_robot", "robots_innermost")
 def _kernel_params(substep_s: float | None = None, layout: str = "per_robot") -> SimulatorParams:
     from leakgym.physics.model_params import TimingParams
 
-    timing = TimingParams(kernel_layout=layout) if substep_s is None else TimingParams(substep_s=substep_s,
-                                                                                    kernel_layout=layout)
+    timing = (
+        TimingParams(kernel_layout=layout)
+        if substep_s is None
+        else TimingParams(substep_s=substep_s, kernel_layout=layout)
+    )
     return SimulatorParams(noise=NoiseParams.off(), sensor=SensorParams(fsr_effects=False), timing=timing)
 
 
 def _deposit_row(params: SimulatorParams) -> np.ndarray:
     c = params.contact
-    return feature_row(FEATURE_DEPOSIT, DEPOSIT_AT, DEPOSIT_PHI, DEPOSIT_LENGTH, DEPOSIT_PEAK,
-                       c.band_length, c.approach_length)
+    return feature_row(
+        FEATURE_DEPOSIT, DEPOSIT_AT, DEPOSIT_PHI, DEPOSIT_LENGTH, DEPOSIT_PEAK, c.band_length, c.approach_length
+    )
 
 
 def run_kernel(direction: int, params: SimulatorParams):
@@ -194,9 +202,15 @@ def run_kernel(direction: int, params: SimulatorParams):
     features = np.zeros((1, FEATURE_COLUMNS))
     features[0] = row
     drum = params.drum
-    scenario = Scenario(features=features, joint_positions=np.zeros(0), pressure=1e5,
-                        drum=LumpedDrum.from_params([drum]), noise_key=0, vibration_phase=0.0,
-                        section_length=24.0)
+    scenario = Scenario(
+        features=features,
+        joint_positions=np.zeros(0),
+        pressure=1e5,
+        drum=LumpedDrum.from_params([drum]),
+        noise_key=0,
+        vibration_phase=0.0,
+        section_length=24.0,
+    )
     command = direction * COMMAND
     speed = command * params.robot.max_speed
     start = DEPOSIT_AT - direction * (row[contact.COL_REACH] + LEAD)
@@ -218,8 +232,12 @@ def reference_run(params: SimulatorParams, t: np.ndarray, start: float, speed: f
     def tangential(time):
         offset = start + speed * time - DEPOSIT_AT
         normal = contact.bump_normal_force(offset, DEPOSIT_LENGTH, DEPOSIT_PEAK, c.band_length)
-        return (contact.friction_sign(speed, c.smoothing_speed) * c.friction_coefficient * normal
-                * (1.0 + c.bump_impact_per_speed * abs(speed)))
+        return (
+            contact.friction_sign(speed, c.smoothing_speed)
+            * c.friction_coefficient
+            * normal
+            * (1.0 + c.bump_impact_per_speed * abs(speed))
+        )
 
     def rhs(time, x):
         fz = tangential(time)
@@ -290,9 +308,12 @@ def test_reversing_flips_the_response(kernel_runs):
     params, _ = kernel_runs
     t, _, kinematics, _, speed = runs[1]
     c = params.contact
-    fz = (contact.friction_sign(speed, c.smoothing_speed) * c.friction_coefficient
-          * contact.bump_normal_force(kinematics[:, 0] - DEPOSIT_AT, DEPOSIT_LENGTH, DEPOSIT_PEAK, c.band_length)
-          * (1.0 + c.bump_impact_per_speed * abs(speed)))
+    fz = (
+        contact.friction_sign(speed, c.smoothing_speed)
+        * c.friction_coefficient
+        * contact.bump_normal_force(kinematics[:, 0] - DEPOSIT_AT, DEPOSIT_LENGTH, DEPOSIT_PEAK, c.band_length)
+        * (1.0 + c.bump_impact_per_speed * abs(speed))
+    )
     dt = params.timing.sample_period_s
     impulse = params.drum.membrane_radius * fz.sum() * dt * np.array([-math.sin(DEPOSIT_PHI), math.cos(DEPOSIT_PHI)])
     predicted = transfer_functions(params.drum).dc_gain @ impulse

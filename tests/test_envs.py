@@ -41,8 +41,10 @@ def test_checkers_pass_without_warnings():
 
 
 def test_registration_with_module_prefix_in_fresh_interpreter():
-    code = ("import gymnasium as gym; env = gym.make('leakgym:leakgym/PipeInspection-v0', "
-            "detector=None); obs, _ = env.reset(seed=0); print(obs.shape[0])")
+    code = (
+        "import gymnasium as gym; env = gym.make('leakgym:leakgym/PipeInspection-v0', "
+        "detector=None); obs, _ = env.reset(seed=0); print(obs.shape[0])"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert int(out.stdout.strip()) == env_observation_size()
 
@@ -69,7 +71,7 @@ def test_single_env_types_and_fresh_outputs(small_kwargs):
     assert obs2 is not obs and not np.shares_memory(obs, obs2)
     snapshot = obs2.copy()
     obs2[:] = 123.0  # the caller may scribble on what it got ...
-    obs3, *_ , info3 = env.step(np.array([0.5], dtype=np.float32))
+    obs3, *_, info3 = env.step(np.array([0.5], dtype=np.float32))
     assert not np.shares_memory(obs2, obs3) and info3 is not info2
     env2 = PipeInspectionEnv(**small_kwargs)
     env2.reset(seed=3)
@@ -196,10 +198,19 @@ def test_pickle_round_trip_continues_identically(small_kwargs):
 
 
 def test_reversing_flips_the_friction_torque():
-    env = PipeInspectionEnv(noise={"sensor_white": False, "roughness": False, "vibration": False, "drift": False},
-                            sensor={"fsr_effects": False}, detector=EnergyDetector(),
-                            scenario={"section_length": 4.0, "joint_spacing": 2.0, "start_margin": 0.5,
-                                      "leak_count_range": [1, 1], "deposits": False, "joints": False})
+    env = PipeInspectionEnv(
+        noise={"sensor_white": False, "roughness": False, "vibration": False, "drift": False},
+        sensor={"fsr_effects": False},
+        detector=EnergyDetector(),
+        scenario={
+            "section_length": 4.0,
+            "joint_spacing": 2.0,
+            "start_margin": 0.5,
+            "leak_count_range": [1, 1],
+            "deposits": False,
+            "joints": False,
+        },
+    )
     env.reset(seed=2)
     leak = env.core.leak_position[0, 0]
     forward = []
@@ -233,8 +244,7 @@ class TestBadInput:
         with pytest.raises(RuntimeError, match="before reset"):
             PipeInspectionEnv(**small_kwargs).step(np.array([0.5], dtype=np.float32))
 
-    @pytest.mark.parametrize("action", [np.array([0.1, 0.2]), np.zeros((2, 2)), np.array([np.nan]),
-                                        np.array([np.inf])])
+    @pytest.mark.parametrize("action", [np.array([0.1, 0.2]), np.zeros((2, 2)), np.array([np.nan]), np.array([np.inf])])
     def test_bad_actions_are_refused(self, small_kwargs, action):
         env = PipeInspectionEnv(**small_kwargs)
         env.reset(seed=0)
@@ -256,27 +266,31 @@ class TestBadInput:
         with pytest.raises(TypeError, match="seed"):
             PipeInspectionVectorEnv(2, **SMALL, detector=EnergyDetector()).reset(seed=[1, 2, 3])
 
-    @pytest.mark.parametrize("kwargs, field", [
-        ({"noise": {"roughnes": True}}, "roughnes"),
-        ({"reward": {"found_reward": "ten"}}, "found_reward"),
-        ({"scenario": {"leak_count_range": [0, 2.5]}}, "leak_count_range"),
-        ({"bogus": {}}, "bogus"),
-        ({"drum": {"inertia_xx": -1.0}}, "inertia_xx"),
-        ({"drum": {"inertia_yy": 0.0}}, "inertia_yy"),
-        ({"drum": {"spring_stiffness": [1490.0, float("nan"), 1490.0, 1490.0]}}, "spring_stiffness"),
-        ({"drum": {"spring_radii": [0.0175, 0.0175, -0.01, 0.0175]}}, "spring_radii"),
-        ({"drum": {"sensor_angles_rad": [0.5, 0.5 + np.pi]}}, "sensor_angles_rad"),
-        ({"scenario": {"pressure_bar_range": [1.0, float("inf")]}}, "pressure_bar_range"),
-        ({"robot": {"max_speed": 0.0}}, "max_speed"),
-        ({"timing": {"substep_s": 3e-4}}, "substep_s"),
-    ])
+    @pytest.mark.parametrize(
+        "kwargs, field",
+        [
+            ({"noise": {"roughnes": True}}, "roughnes"),
+            ({"reward": {"found_reward": "ten"}}, "found_reward"),
+            ({"scenario": {"leak_count_range": [0, 2.5]}}, "leak_count_range"),
+            ({"bogus": {}}, "bogus"),
+            ({"drum": {"inertia_xx": -1.0}}, "inertia_xx"),
+            ({"drum": {"inertia_yy": 0.0}}, "inertia_yy"),
+            ({"drum": {"spring_stiffness": [1490.0, float("nan"), 1490.0, 1490.0]}}, "spring_stiffness"),
+            ({"drum": {"spring_radii": [0.0175, 0.0175, -0.01, 0.0175]}}, "spring_radii"),
+            ({"drum": {"sensor_angles_rad": [0.5, 0.5 + np.pi]}}, "sensor_angles_rad"),
+            ({"scenario": {"pressure_bar_range": [1.0, float("inf")]}}, "pressure_bar_range"),
+            ({"robot": {"max_speed": 0.0}}, "max_speed"),
+            ({"timing": {"substep_s": 3e-4}}, "substep_s"),
+        ],
+    )
     def test_config_errors_name_the_field(self, kwargs, field):
         with pytest.raises(ConfigError, match=field):
             PipeInspectionEnv(detector=EnergyDetector(), **kwargs)
 
     def test_unobservable_angles_allowed_when_not_required(self):
-        env = PipeInspectionEnv(detector=EnergyDetector(),
-                                drum={"sensor_angles_rad": [0.5, 0.5 + np.pi], "require_observable": False})
+        env = PipeInspectionEnv(
+            detector=EnergyDetector(), drum={"sensor_angles_rad": [0.5, 0.5 + np.pi], "require_observable": False}
+        )
         env.reset(seed=0)
 
     def test_yaml_config_file(self, tmp_path):
@@ -311,7 +325,7 @@ def expected_return(config, steps: int, dt: float, alarms, leak_position, leak_p
             k = open_near[np.argmin(distance[open_near])]
             found[k] = True
             error = abs((phi - leak_phi[k] + np.pi) % (2.0 * np.pi) - np.pi) / np.radians(rew.phi_accuracy_scale_deg)
-            total += rew.found_reward + rew.phi_accuracy_reward * np.exp(-error**2)
+            total += rew.found_reward + rew.phi_accuracy_reward * np.exp(-(error**2))
         elif np.any(distance <= tol):
             pass  # a re-check of a found leak: neither rewarded nor penalised
         else:
@@ -342,8 +356,9 @@ def test_rewards_and_info_terms_add_up(seed):
     assert info["leaks_found"] + info["missed"] == info["leaks_total"]
     # Against a return recomputed independently from the config and the alarms raised.
     count = int(env.core.leak_count[0])
-    expected, found, false_alarms = expected_return(env.config, steps, env.core.dt, alarms,
-                                                    env.core.leak_position[0, :count], env.core.leak_phi[0, :count])
+    expected, found, false_alarms = expected_return(
+        env.config, steps, env.core.dt, alarms, env.core.leak_position[0, :count], env.core.leak_phi[0, :count]
+    )
     assert len(alarms) >= 2 and found >= 1 and false_alarms >= 1  # alarms fired, of both kinds
     assert total == pytest.approx(expected, abs=1e-9)
     assert (info["leaks_found"], info["false_alarms"], info["alarms"]) == (found, false_alarms, len(alarms))
@@ -411,9 +426,15 @@ def test_v1_differs_from_v0_exactly_as_its_overlay_says():
     in v1, and no field outside the overlay differs."""
     differing = _overlay_differences("v0", "v1")
     # The documented switches of v1 (docs/physics.md, "The v1 physical envelope"; the task changes).
-    assert {("contact", "friction_model"), ("contact", "end_stop"), ("sensor", "hysteresis"),
-            ("noise", "roughness_model"), ("reward", "miss_timing"), ("episode", "decision_period_s"),
-            ("observation", "mode")} <= differing
+    assert {
+        ("contact", "friction_model"),
+        ("contact", "end_stop"),
+        ("sensor", "hysteresis"),
+        ("noise", "roughness_model"),
+        ("reward", "miss_timing"),
+        ("episode", "decision_period_s"),
+        ("observation", "mode"),
+    } <= differing
 
 
 def test_v2_differs_from_v1_exactly_as_its_overlay_says():

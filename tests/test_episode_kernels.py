@@ -37,8 +37,9 @@ def reference_observe(core) -> np.ndarray:
     w = core.obs_window
     if obs_cfg.mode != "features":
         for channel in range(2):
-            parts.append(np.clip(st.forces[:, -w:, channel] / obs_cfg.force_scale, -obs_cfg.force_clip,
-                                 obs_cfg.force_clip))
+            parts.append(
+                np.clip(st.forces[:, -w:, channel] / obs_cfg.force_scale, -obs_cfg.force_clip, obs_cfg.force_clip)
+            )
     if obs_cfg.mode != "traces":
         position = core.sim.position
         threshold = float(core.detector.threshold)
@@ -49,14 +50,26 @@ def reference_observe(core) -> np.ndarray:
         behind = np.where(st.joints <= position[:, None], position[:, None] - st.joints, np.inf)
         next_joint = np.clip(np.nan_to_num(ahead.min(axis=1, initial=np.inf), posinf=spacing) / spacing, 0, 1)
         last_joint = np.clip(np.nan_to_num(behind.min(axis=1, initial=np.inf), posinf=spacing) / spacing, 0, 1)
-        parts.append(np.stack([
-            np.clip(core.sim.speed / cfg.robot.max_speed, -1.0, 1.0), st.last_command, relative,
-            weight * np.cos(st.phi_hat), weight * np.sin(st.phi_hat),
-            np.clip(st.recent_peak_score / threshold, 0.0, 4.0),
-            np.clip(position - st.recent_peak_position, -1.0, 1.0), next_joint, last_joint,
-            np.clip(position / core.sim.section_length.clip(min=1e-9), 0.0, 1.0),
-            np.clip(core.sim.time / cfg.episode.max_time_s, 0.0, 1.0), np.clip(st.alarm_count / 5.0, 0.0, 1.0),
-            np.clip(core.sim.pressure / _SIX_BAR, 0.0, 2.0)], axis=1))
+        parts.append(
+            np.stack(
+                [
+                    np.clip(core.sim.speed / cfg.robot.max_speed, -1.0, 1.0),
+                    st.last_command,
+                    relative,
+                    weight * np.cos(st.phi_hat),
+                    weight * np.sin(st.phi_hat),
+                    np.clip(st.recent_peak_score / threshold, 0.0, 4.0),
+                    np.clip(position - st.recent_peak_position, -1.0, 1.0),
+                    next_joint,
+                    last_joint,
+                    np.clip(position / core.sim.section_length.clip(min=1e-9), 0.0, 1.0),
+                    np.clip(core.sim.time / cfg.episode.max_time_s, 0.0, 1.0),
+                    np.clip(st.alarm_count / 5.0, 0.0, 1.0),
+                    np.clip(core.sim.pressure / _SIX_BAR, 0.0, 2.0),
+                ],
+                axis=1,
+            )
+        )
         rows = np.arange(core.n)[:, None]
         if core.history_bins:
             idx = st.current_bin[:, None] + np.arange(-core.history_bins, core.history_bins + 1)

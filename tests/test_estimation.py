@@ -18,8 +18,9 @@ from leakgym.simulator import SimulatorParams
 from leakgym.validation import ConfigError
 
 PARAMS = SimulatorParams()
-CLEAN = dataclasses.replace(PARAMS, noise=NoiseParams.off(),
-                            sensor=dataclasses.replace(PARAMS.sensor, fsr_effects=False))
+CLEAN = dataclasses.replace(
+    PARAMS, noise=NoiseParams.off(), sensor=dataclasses.replace(PARAMS.sensor, fsr_effects=False)
+)
 W = 128
 EVENT = W // 2
 ANGLES = np.arange(8) * math.pi / 4 + 0.3
@@ -44,6 +45,7 @@ def _drift_offsets(rng, n, params=PARAMS, age_s=120.0):
 
 # -- the estimation machinery -------------------------------------------------------------
 
+
 def test_van_loan_matches_the_ornstein_uhlenbeck_closed_form():
     # dz = -a z dt + dW with density q: F = e^{-a dt}, Q = q (1 - e^{-2 a dt}) / (2 a).
     a, q, dt = 37.0, 2.5, 1e-2
@@ -65,9 +67,9 @@ def test_smoother_and_filter_equal_the_batch_gaussian_posterior():
     # Joint covariance of (z_0..z_{W-1}) and of y from z_k = F^k z_0 + sum_j F^{k-1-j} w_j.
     lift = np.zeros((w * n, w * n))
     for k in range(w):
-        lift[k * n:(k + 1) * n, :n] = np.linalg.matrix_power(f, k)
+        lift[k * n : (k + 1) * n, :n] = np.linalg.matrix_power(f, k)
         for j in range(k):
-            lift[k * n:(k + 1) * n, (j + 1) * n:(j + 2) * n] = np.linalg.matrix_power(f, k - 1 - j)
+            lift[k * n : (k + 1) * n, (j + 1) * n : (j + 2) * n] = np.linalg.matrix_power(f, k - 1 - j)
     szz = lift @ scipy.linalg.block_diag(p0, *([q] * (w - 1))) @ lift.T
     big_h = np.kron(np.eye(w), h)
     syy = big_h @ szz @ big_h.T + np.kron(np.eye(w), r)
@@ -78,18 +80,26 @@ def test_smoother_and_filter_equal_the_batch_gaussian_posterior():
     smoothed = np.swapaxes(run_smoother(gains, y), 0, 1)
     np.testing.assert_allclose(smoothed, posterior, atol=1e-9)
     cov = szz - szy @ np.linalg.solve(syy, szy.T)
-    np.testing.assert_allclose(np.diagonal(gains.smoothed_cov[0], axis1=1, axis2=2),
-                               np.diagonal(cov).reshape(w, n), atol=1e-9)
+    np.testing.assert_allclose(
+        np.diagonal(gains.smoothed_cov[0], axis1=1, axis2=2), np.diagonal(cov).reshape(w, n), atol=1e-9
+    )
     k = 7  # filtered estimate: the posterior given y_0..y_k only
     seen = slice(0, (k + 1) * m)
-    causal = (szy[k * n:(k + 1) * n, seen] @ np.linalg.solve(syy[seen, seen], y.reshape(3, -1)[:, seen].T)).T
+    causal = (szy[k * n : (k + 1) * n, seen] @ np.linalg.solve(syy[seen, seen], y.reshape(3, -1)[:, seen].T)).T
     np.testing.assert_allclose(run_smoother(gains, y, smooth=False)[k], causal, atol=1e-9)
 
 
 def test_passes_put_the_band_centre_over_the_hole_at_the_event_sample():
     speed = np.array([0.4, -0.9])
-    w = simulate_passes(CLEAN, speed, W, phi=np.array([1.0, 2.0]), diameter=np.full(2, 2e-3),
-                        pressure=np.full(2, 2e5), event_sample=np.array([40, 90]))
+    w = simulate_passes(
+        CLEAN,
+        speed,
+        W,
+        phi=np.array([1.0, 2.0]),
+        diameter=np.full(2, 2e-3),
+        pressure=np.full(2, 2e5),
+        event_sample=np.array([40, 90]),
+    )
     np.testing.assert_allclose(w.position[[0, 1], [40, 90]], 50.0, atol=1e-9)
     np.testing.assert_allclose(w.speed, speed[:, None] * np.ones(W), rtol=1e-12)
     # Friction opposes travel: the leak force's sign follows the speed's.
@@ -98,10 +108,10 @@ def test_passes_put_the_band_centre_over_the_hole_at_the_event_sample():
 
 # -- reconstruction against the simulator's truth ----------------------------------------
 
+
 def test_noise_free_leaks_give_angle_force_and_time_in_both_directions(reconstructor):
     phi, speed = _grid(ANGLES, SPEEDS)
-    w = simulate_passes(CLEAN, speed, W, phi=phi, diameter=np.full(phi.size, 2.5e-3),
-                        pressure=np.full(phi.size, 3e5))
+    w = simulate_passes(CLEAN, speed, W, phi=phi, diameter=np.full(phi.size, 2.5e-3), pressure=np.full(phi.size, 3e5))
     out = reconstructor.estimate(w.forces, w.speed, np.full(phi.size, 3e5))
     peak = np.abs(w.leak_fz).max(axis=1)  # the simulator's own tangential force, N
     assert np.degrees(np.abs(angle_error(out.phi, phi))).max() < 0.5
@@ -116,10 +126,8 @@ def test_noise_free_leaks_give_angle_force_and_time_in_both_directions(reconstru
 
 def test_the_causal_filter_also_recovers_the_angle():
     phi, speed = _grid(ANGLES[::2], SPEEDS[::2])
-    w = simulate_passes(CLEAN, speed, W, phi=phi, diameter=np.full(phi.size, 2.5e-3),
-                        pressure=np.full(phi.size, 3e5))
-    out = InputReconstructor(PARAMS, method="filter", threshold=1.0).estimate(
-        w.forces, w.speed, np.full(phi.size, 3e5))
+    w = simulate_passes(CLEAN, speed, W, phi=phi, diameter=np.full(phi.size, 2.5e-3), pressure=np.full(phi.size, 3e5))
+    out = InputReconstructor(PARAMS, method="filter", threshold=1.0).estimate(w.forces, w.speed, np.full(phi.size, 3e5))
     assert np.degrees(np.abs(angle_error(out.phi, phi))).max() < 1.0
     np.testing.assert_allclose(out.fz, np.abs(w.leak_fz).max(axis=1), rtol=0.1)
 
@@ -127,8 +135,15 @@ def test_the_causal_filter_also_recovers_the_angle():
 def test_default_noise_still_gives_the_angle_of_a_3mm_3bar_leak(reconstructor):
     rng = np.random.default_rng(7)
     phi, speed = _grid(rng.uniform(0.0, 2.0 * math.pi, 8), np.array([0.3, 0.5, -0.3, -0.5]))
-    w = simulate_passes(PARAMS, speed, W, phi=phi, diameter=np.full(phi.size, 3e-3),
-                        pressure=np.full(phi.size, 3e5), noise_keys=rng.integers(0, 2**62, phi.size))
+    w = simulate_passes(
+        PARAMS,
+        speed,
+        W,
+        phi=phi,
+        diameter=np.full(phi.size, 3e-3),
+        pressure=np.full(phi.size, 3e5),
+        noise_keys=rng.integers(0, 2**62, phi.size),
+    )
     forces = w.forces + _drift_offsets(rng, phi.size)[:, None, :]
     out = reconstructor.estimate(forces, w.speed, np.full(phi.size, 3e5))
     rms = math.degrees(math.sqrt(np.mean(angle_error(out.phi, phi) ** 2)))
@@ -139,6 +154,7 @@ def test_default_noise_still_gives_the_angle_of_a_3mm_3bar_leak(reconstructor):
 
 
 # -- detector protocol and false alarms ---------------------------------------------------
+
 
 def test_meets_the_detector_protocol(reconstructor):
     check_detector(reconstructor)
@@ -163,8 +179,14 @@ def test_false_alarm_rate_on_fresh_leak_free_windows_matches_the_target():
     det = InputReconstructor(PARAMS, false_alarm_probability=target, calibration_windows=4096)
     rng = np.random.default_rng(11)  # not the calibration's seed
     speed = np.exp(rng.uniform(math.log(0.05), math.log(1.3), 600)) * rng.choice([-1.0, 1.0], 600)
-    w = simulate_passes(PARAMS, speed, W, noise_keys=rng.integers(0, 2**62, 600), windows_per_pass=4,
-                        vibration_phase=rng.uniform(0.0, 2.0 * math.pi, 600))
+    w = simulate_passes(
+        PARAMS,
+        speed,
+        W,
+        noise_keys=rng.integers(0, 2**62, 600),
+        windows_per_pass=4,
+        vibration_phase=rng.uniform(0.0, 2.0 * math.pi, 600),
+    )
     forces = w.forces + np.repeat(_drift_offsets(rng, 600), 4, axis=0)[:, None, :]
     out = det.score_windows(forces, w.speed, np.full(forces.shape[0], 2e5))
     rate = float(np.mean(out.score >= det.threshold))
@@ -180,15 +202,19 @@ def test_an_explicit_threshold_is_used_as_given():
 
 # -- bad input ----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("options, field", [
-    ({"method": "wiener"}, "method"),
-    ({"input_model": "white"}, "input_model"),
-    ({"window_samples": 4}, "window_samples"),
-    ({"false_alarm_probability": 0.9}, "false_alarm_probability"),
-    ({"input_bandwidth": -1.0}, "input_bandwidth"),
-    ({"thresold": 2.0}, "thresold"),
-    ({"offset_time_s": "long"}, "offset_time_s"),
-])
+
+@pytest.mark.parametrize(
+    "options, field",
+    [
+        ({"method": "wiener"}, "method"),
+        ({"input_model": "white"}, "input_model"),
+        ({"window_samples": 4}, "window_samples"),
+        ({"false_alarm_probability": 0.9}, "false_alarm_probability"),
+        ({"input_bandwidth": -1.0}, "input_bandwidth"),
+        ({"thresold": 2.0}, "thresold"),
+        ({"offset_time_s": "long"}, "offset_time_s"),
+    ],
+)
 def test_bad_options_name_the_field(options, field):
     with pytest.raises(ConfigError, match=field):
         InputReconstructor(PARAMS, **options)

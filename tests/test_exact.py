@@ -26,7 +26,12 @@ def test_quotients4_gives_the_bits_of_four_scalar_divisions():
     # Magnitudes from subnormal to huge, both signs, and the special values.
     x = rng.standard_normal(20_000) * 10.0 ** rng.uniform(-310, 300, 20_000)
     x = np.concatenate([x, [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, 1.0]])
-    for divisors in ([6.0, 20.0, 42.0, 72.0], [12.0, 30.0, 56.0, 90.0], rng.uniform(-3, 3, 4), [7.0, -1e-300, 3e300, 1.5]):
+    for divisors in (
+        [6.0, 20.0, 42.0, 72.0],
+        [12.0, 30.0, 56.0, 90.0],
+        rng.uniform(-3, 3, 4),
+        [7.0, -1e-300, 3e300, 1.5],
+    ):
         out = _vector_and_scalar(x, np.asarray(divisors, dtype=np.float64))
         np.testing.assert_array_equal(out[:, 0].view(np.uint64), out[:, 1].view(np.uint64))
 
@@ -34,7 +39,7 @@ def test_quotients4_gives_the_bits_of_four_scalar_divisions():
 def test_power_skips_pow_only_for_exponent_one():
     @numba.njit
     def both(x, e):
-        return power(x, e), x ** e
+        return power(x, e), x**e
 
     for x in (0.3, 2.5, 1e-9):
         for e in (1.0, 0.25, 1.7):
@@ -48,7 +53,7 @@ def _pairs(a, b):
     for i in range(a.shape[0]):
         out[i, 0, 0], out[i, 0, 1] = divide((a[i], b[i]), (b[i], a[i]))
         out[i, 1, 0], out[i, 1, 1] = a[i] / b[i], b[i] / a[i]
-        out[i, 0, 2], = divide((a[i],), (3.0,))
+        (out[i, 0, 2],) = divide((a[i],), (3.0,))
         out[i, 1, 2] = a[i] / 3.0
     return out
 

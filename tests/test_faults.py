@@ -46,8 +46,11 @@ def tiny_config(**splits):
 
 
 def digests(directory: Path) -> dict[str, str]:
-    return {p.relative_to(directory).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(directory.rglob("*")) if p.is_file()}
+    return {
+        p.relative_to(directory).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(directory.rglob("*"))
+        if p.is_file()
+    }
 
 
 def flip(path: Path, offset: int, mask: int = 0xFF) -> None:
@@ -91,21 +94,34 @@ def test_a_flipped_byte_in_an_array_is_refused_when_its_split_is_used(copy):
 
 def test_the_classifier_command_refuses_a_flipped_byte(copy, tmp_path, capsys):
     flip(copy / "val" / "phi.npy", -1)
-    code = cli_main(["classifier", "--config", os.fspath(TINY_CLASSIFIER), "--data", os.fspath(copy),
-                     "--out", os.fspath(tmp_path / "run"), "--no-progress"])
+    code = cli_main(
+        [
+            "classifier",
+            "--config",
+            os.fspath(TINY_CLASSIFIER),
+            "--data",
+            os.fspath(copy),
+            "--out",
+            os.fspath(tmp_path / "run"),
+            "--no-progress",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and "val/phi.npy" in err and "fails its checksum" in err and "Traceback" not in err
     assert not (tmp_path / "run" / "last.pt").exists()
 
 
-@pytest.mark.parametrize("damage, message", [
-    (lambda f: f.write_bytes(f.read_bytes()[:-7]), r"is truncated: \d+ bytes, its header and the manifest say"),
-    (lambda f: f.write_bytes(f.read_bytes() + b"\0"), r"is too long"),
-    (lambda f: f.write_bytes(f.read_bytes()[:40]), r"no valid \.npy header|truncated"),
-    (lambda f: f.write_bytes(b"garbage"), r"no valid \.npy header"),
-    (lambda f: flip(f, 0), r"no valid \.npy header"),
-    (lambda f: f.unlink(), r"is missing"),
-])
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda f: f.write_bytes(f.read_bytes()[:-7]), r"is truncated: \d+ bytes, its header and the manifest say"),
+        (lambda f: f.write_bytes(f.read_bytes() + b"\0"), r"is too long"),
+        (lambda f: f.write_bytes(f.read_bytes()[:40]), r"no valid \.npy header|truncated"),
+        (lambda f: f.write_bytes(b"garbage"), r"no valid \.npy header"),
+        (lambda f: flip(f, 0), r"no valid \.npy header"),
+        (lambda f: f.unlink(), r"is missing"),
+    ],
+)
 def test_damaged_arrays_are_refused_on_open_naming_the_file(copy, damage, message):
     damage(copy / "train" / "forces.npy")
     with pytest.raises(DatasetError, match=r"train/forces\.npy.*" + message):
@@ -227,12 +243,15 @@ def test_a_full_disk_while_saving_a_checkpoint_keeps_the_old_one(classifier_run,
     assert target.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["best.pt"]
 
 
-@pytest.mark.parametrize("path, load", [
-    (TINY_DATA, dataset_config),
-    (TINY_CLASSIFIER, classifier_config),
-    (ROOT / "configs" / "policy" / "tiny.yaml", load_train_config),
-    (ROOT / "configs" / "env" / "default.yaml", build_config),
-])
+@pytest.mark.parametrize(
+    "path, load",
+    [
+        (TINY_DATA, dataset_config),
+        (TINY_CLASSIFIER, classifier_config),
+        (ROOT / "configs" / "policy" / "tiny.yaml", load_train_config),
+        (ROOT / "configs" / "env" / "default.yaml", build_config),
+    ],
+)
 def test_damaged_yaml_configs_give_config_errors(path, load, tmp_path):
     """Truncated or byte-flipped YAML: a ConfigError (the file's name for what YAML cannot
     read, the field's for what validation refuses), never a raw traceback. A flip that
@@ -275,14 +294,27 @@ def test_a_full_disk_while_writing_a_dataset_keeps_the_previous_one(dataset, tmp
         write(self, data)
 
     monkeypatch.setattr(storage.NpyAppender, "_write", filling)
-    with pytest.raises(OutputError, match=r"'.*data'.*No space left on device \(ENOSPC\).*left as it was and the "
-                                          r"partial output was removed"):
+    with pytest.raises(
+        OutputError,
+        match=r"'.*data'.*No space left on device \(ENOSPC\).*left as it was and the "
+        r"partial output was removed",
+    ):
         generate_dataset(tiny_config(), out, seed=3, progress=False, overwrite=True)
     assert digests(out) == before and sorted(p.name for p in tmp_path.iterdir()) == ["data"]
     # Through the command: one line, no traceback, nothing at a new --out.
     calls["n"] = 0
-    code = cli_main(["dataset", "--config", os.fspath(TINY_DATA), "--out", os.fspath(tmp_path / "new"),
-                     "--set", "splits.train=160", "--no-progress"])
+    code = cli_main(
+        [
+            "dataset",
+            "--config",
+            os.fspath(TINY_DATA),
+            "--out",
+            os.fspath(tmp_path / "new"),
+            "--set",
+            "splits.train=160",
+            "--no-progress",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 1 and "No space left on device" in err and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]
@@ -304,10 +336,18 @@ def test_a_full_disk_while_writing_the_manifest(tmp_path, monkeypatch):
 
 def test_a_second_writer_of_the_same_output_fails_at_once(dataset, tmp_path, capsys):
     out = tmp_path / "data"
-    holder = subprocess.Popen([sys.executable, "-c", "import sys; from leakgym.io import output_lock\n"
-                               f"with output_lock({os.fspath(out)!r}, command='dataset'):\n"
-                               "    print('locked', flush=True); sys.stdin.read()"],
-                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from leakgym.io import output_lock\n"
+            f"with output_lock({os.fspath(out)!r}, command='dataset'):\n"
+            "    print('locked', flush=True); sys.stdin.read()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline() == "locked\n"
         code = cli_main(["dataset", "--config", os.fspath(TINY_DATA), "--out", os.fspath(out), "--no-progress"])
@@ -325,12 +365,19 @@ def test_a_second_writer_of_the_same_output_fails_at_once(dataset, tmp_path, cap
 
 
 def test_failpoints_kill_at_the_chosen_hit():
-    code = ("from leakgym.io import failpoint\n"
-            "for i in range(5):\n"
-            "    failpoint('demo', f'file{i}.txt'); print(i, flush=True)\n")
+    code = (
+        "from leakgym.io import failpoint\n"
+        "for i in range(5):\n"
+        "    failpoint('demo', f'file{i}.txt'); print(i, flush=True)\n"
+    )
     for spec, printed in [("demo@3", "0\n1\n"), ("demo:file4.*", "0\n1\n2\n3\n"), ("other", "0\n1\n2\n3\n4\n")]:
-        child = subprocess.run([sys.executable, "-c", code], env={**os.environ, lio.FAILPOINTS_ENV: spec},
-                               capture_output=True, text=True, timeout=60)
+        child = subprocess.run(
+            [sys.executable, "-c", code],
+            env={**os.environ, lio.FAILPOINTS_ENV: spec},
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert child.stdout == printed
         assert child.returncode == (0 if spec == "other" else -9)
 
@@ -352,8 +399,11 @@ def test_partial_directories_of_dead_runs_are_removed_and_others_reported(tmp_pa
     elsewhere = {**me, "host": socket.gethostname() + "-other"}
     assert owner_state(dead) == owner_state(reused) == "dead" and owner_state(elsewhere) == "unknown"
     gone = [_partial(tmp_path, "data", "aaaaaaaa", dead), _partial(tmp_path, "data", "bbbbbbbb", reused)]
-    kept = [_partial(tmp_path, "data", "cccccccc", elsewhere), _partial(tmp_path, "data", "dddddddd", None),
-            _partial(tmp_path, "other", "eeeeeeee", dead)]  # another output's: not ours to judge
+    kept = [
+        _partial(tmp_path, "data", "cccccccc", elsewhere),
+        _partial(tmp_path, "data", "dddddddd", None),
+        _partial(tmp_path, "other", "eeeeeeee", dead),
+    ]  # another output's: not ours to judge
     with caplog.at_level(logging.WARNING, logger="leakgym"):
         generate_dataset(tiny_config(train=40), tmp_path / "data", seed=0, progress=False)
     assert not any(p.exists() for p in gone) and all(p.exists() for p in kept)

@@ -44,9 +44,15 @@ def command(args, failpoints: str | None = None, umask: int | None = None) -> su
     env.pop(FAILPOINTS_ENV, None)
     if failpoints:
         env[FAILPOINTS_ENV] = failpoints
-    child = subprocess.Popen([sys.executable, os.fspath(TRAIN), *map(os.fspath, args)], env=env, cwd=ROOT,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             preexec_fn=(lambda: os.umask(umask)) if umask is not None else None)
+    child = subprocess.Popen(
+        [sys.executable, os.fspath(TRAIN), *map(os.fspath, args)],
+        env=env,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=(lambda: os.umask(umask)) if umask is not None else None,
+    )
     out, err = child.communicate(timeout=300)
     result = subprocess.CompletedProcess(child.args, child.returncode, out, err)
     result.pid = child.pid
@@ -138,8 +144,20 @@ def dataset(tmp_path_factory) -> Path:
 
 def test_classifier_killed_mid_checkpoint_write_then_resumed(dataset, tmp_path):
     out = tmp_path / "run"
-    args = ["classifier", "--config", TINY_CLASSIFIER, "--data", dataset, "--out", out, "--no-progress",
-            "--set", "training.epochs=3", "--set", "training.patience=5"]
+    args = [
+        "classifier",
+        "--config",
+        TINY_CLASSIFIER,
+        "--data",
+        dataset,
+        "--out",
+        out,
+        "--no-progress",
+        "--set",
+        "training.epochs=3",
+        "--set",
+        "training.patience=5",
+    ]
     command(args, "atomic.written:last.pt@2")  # epoch 2's last.pt written, not moved in
     assert len(list(out.glob(".last.pt.*.tmp"))) == 1
     assert read_checkpoint(out / "last.pt")["training"]["epoch"] == 1
@@ -196,9 +214,12 @@ def test_policy_and_evaluation_killed_then_resumed_and_rerun(tmp_path):
 
     # The VecNormalize statistics inside the zip are checked before use.
     space = spaces.Box(-np.inf, np.inf, shape=tuple(meta["observation_shape"]), dtype=np.float32)
-    for change in ({"obs_var": meta["normalization"]["obs_var"][:-1]},
-                   {"obs_var": [-1.0] * len(meta["normalization"]["obs_var"])},
-                   {"obs_count": 0.0}, {"ret_var": None}):
+    for change in (
+        {"obs_var": meta["normalization"]["obs_var"][:-1]},
+        {"obs_var": [-1.0] * len(meta["normalization"]["obs_var"])},
+        {"obs_count": 0.0},
+        {"ret_var": None},
+    ):
         bad = tmp_path / "bad.zip"
         with zipfile.ZipFile(checkpoint) as archive:
             entries = {name: archive.read(name) for name in archive.namelist()}
@@ -238,10 +259,29 @@ def test_two_commands_writing_the_same_dataset_never_interleave(tmp_path):
     out = tmp_path / "data"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     env.pop(FAILPOINTS_ENV, None)
-    children = [subprocess.Popen([sys.executable, os.fspath(TRAIN), "dataset", "--config", os.fspath(TINY_DATA),
-                                  "--out", os.fspath(out), "--seed", str(seed), "--overwrite", "--no-progress"],
-                                 env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-                 for seed in (1, 2)]
+    children = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                os.fspath(TRAIN),
+                "dataset",
+                "--config",
+                os.fspath(TINY_DATA),
+                "--out",
+                os.fspath(out),
+                "--seed",
+                str(seed),
+                "--overwrite",
+                "--no-progress",
+            ],
+            env=env,
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for seed in (1, 2)
+    ]
     results = [(child.pid, *child.communicate(timeout=300), child.returncode) for child in children]
     codes = sorted(code for *_, code in results)
     assert codes in ([0, 0], [0, 1]), results
@@ -259,8 +299,18 @@ def test_training_killed_early_then_rerun_from_scratch(kind, dataset, tmp_path):
     again completes, and no leftovers remain."""
     out = tmp_path / "run"
     if kind == "classifier":
-        args = ["classifier", "--config", TINY_CLASSIFIER, "--data", dataset, "--out", out, "--no-progress",
-                "--set", "training.epochs=2"]
+        args = [
+            "classifier",
+            "--config",
+            TINY_CLASSIFIER,
+            "--data",
+            dataset,
+            "--out",
+            out,
+            "--no-progress",
+            "--set",
+            "training.epochs=2",
+        ]
         command(args, "atomic.opened:last.pt@1")
         assert not (out / "last.pt").exists()
     else:

@@ -25,8 +25,10 @@ def test_inspection_records_the_pass_and_reports_every_leak(tmp_path):
 
 def test_inspect_cli_prints_and_writes(tmp_path, capsys, monkeypatch):
     config = tmp_path / "env.yaml"
-    config.write_text("scenario:\n  section_length: 4.0\n  joint_spacing: 2.0\n  start_margin: 0.5\n"
-                      "  min_feature_gap: 0.3\n  leak_count_range: [1, 1]\n")
+    config.write_text(
+        "scenario:\n  section_length: 4.0\n  joint_spacing: 2.0\n  start_margin: 0.5\n"
+        "  min_feature_gap: 0.3\n  leak_count_range: [1, 1]\n"
+    )
     assert main(["--config", str(config), "--seed", "2", "--out", str(tmp_path / "f.png")]) == 0
     out = capsys.readouterr().out
     assert "true leaks:" in out and "figure:" in out and (tmp_path / "f.png").stat().st_size > 10_000
@@ -43,8 +45,10 @@ def test_inspect_cli_defaults_to_a_seed_whose_section_holds_a_leak(tmp_path, cap
     from leakgym.envs.config import build_config
 
     config = tmp_path / "env.yaml"
-    config.write_text("scenario:\n  section_length: 4.0\n  joint_spacing: 2.0\n  start_margin: 0.5\n"
-                      "  min_feature_gap: 0.3\n  leak_count_range: [0, 1]\n")
+    config.write_text(
+        "scenario:\n  section_length: 4.0\n  joint_spacing: 2.0\n  start_margin: 0.5\n"
+        "  min_feature_gap: 0.3\n  leak_count_range: [0, 1]\n"
+    )
     params = build_config(str(config), version="v1").simulator
 
     def chosen(*flags):

@@ -19,7 +19,8 @@ import pytest
 
 # The digest is benchmarks/trajectory_hash.py's simulator hash, on short runs.
 _SPEC = importlib.util.spec_from_file_location(
-    "trajectory_hash", Path(__file__).resolve().parents[1] / "benchmarks" / "trajectory_hash.py")
+    "trajectory_hash", Path(__file__).resolve().parents[1] / "benchmarks" / "trajectory_hash.py"
+)
 trajectory_hash = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(trajectory_hash)
 LARGE_LEAKS = trajectory_hash.LARGE_LEAKS
@@ -50,8 +51,9 @@ PINNED = {
 # ones) and LLVM's code for the host CPU may differ in the last bit elsewhere, which is not
 # a change of the kernel. So each platform class has its own digests, every one of them
 # computed from the same kernel.
-_AVX512 = tuple({"cpu": cpu, "machine": "x86_64", "libc": "glibc 2.36", "numba": "0.68.1"}
-                for cpu in ("rocketlake", "znver4"))  # verified on both (znver4 on 2026-12-21)
+_AVX512 = tuple(
+    {"cpu": cpu, "machine": "x86_64", "libc": "glibc 2.36", "numba": "0.68.1"} for cpu in ("rocketlake", "znver4")
+)  # verified on both (znver4 on 2026-12-21)
 # AMD Zen 2 (no AVX-512), pinned 2026-12-22 from main at d842053, the kernel of the digests above.
 _ZEN2 = ({"cpu": "znver2", "machine": "x86_64", "libc": "glibc 2.36", "numba": "0.68.1"},)
 PINNED_ZEN2 = {
@@ -81,8 +83,12 @@ def this_platform() -> dict[str, str]:
     import llvmlite.binding
     import numba
 
-    return {"cpu": llvmlite.binding.get_host_cpu_name(), "machine": platform.machine(),
-            "libc": " ".join(platform.libc_ver()), "numba": numba.__version__}
+    return {
+        "cpu": llvmlite.binding.get_host_cpu_name(),
+        "machine": platform.machine(),
+        "libc": " ".join(platform.libc_ver()),
+        "numba": numba.__version__,
+    }
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -90,8 +96,10 @@ def test_kernel_outputs_are_the_reference_bits(case):
     here = this_platform()
     digests = next((d for p, d in PINNED_ON if p == here), None)
     if digests is None or case not in digests:
-        pytest.skip(f"{case} pinned on {[p for p, d in PINNED_ON if case in d]}, this is {here}: "
-                    "`python tests/test_kernel_pinned.py` prints this platform's")
+        pytest.skip(
+            f"{case} pinned on {[p for p, d in PINNED_ON if case in d]}, this is {here}: "
+            "`python tests/test_kernel_pinned.py` prints this platform's"
+        )
     version, n, flags = case
     extra = LARGE_LEAKS if "large" in flags else {}
     assert outputs_digest(version, n, 40, **extra) == digests[case]

@@ -19,12 +19,11 @@ B = lanes.BLOCK_ROBOTS
 # Dense features and large leaks (end stop, lifted springs and detachment in play), as
 # benchmarks/trajectory_hash.py's large-leak run.
 DENSE = {"section_length": 4.0, "joint_spacing": 0.25, "leak_count_range": [2, 4]}
-LARGE = {**DENSE, "leak_diameter_mm_range": [4.0, 10.0], "pressure_bar_range": [5.0, 6.0],
-         "leak_count_range": [4, 6]}
+LARGE = {**DENSE, "leak_diameter_mm_range": [4.0, 10.0], "pressure_bar_range": [5.0, 6.0], "leak_count_range": [4, 6]}
 
 
 def _rows(work, first_row, count=8):
-    return work[first_row * B:(first_row + count) * B].reshape(count, B)
+    return work[first_row * B : (first_row + count) * B].reshape(count, B)
 
 
 def _random_block(rng, n, tilt=0.02, rate=0.5):
@@ -40,23 +39,38 @@ def _random_block(rng, n, tilt=0.02, rate=0.5):
     state[lanes.W_SP], state[lanes.W_CP] = np.sin(state[lanes.W_PS]), np.cos(state[lanes.W_PS])
     from leakgym.physics import drum_params as dp
 
-    for row, value in ((lanes.W_K_SS, table[dp.D_K_SS]), (lanes.W_K_SC, table[dp.D_K_SC]),
-                       (lanes.W_K_CC, table[dp.D_K_CC]), (lanes.W_B_SS, table[dp.D_B_SS]),
-                       (lanes.W_B_SC, table[dp.D_B_SC]), (lanes.W_B_CC, table[dp.D_B_CC]),
-                       (lanes.W_RXX, 1.0 / table[dp.D_INERTIA_XX]), (lanes.W_RYY, 1.0 / table[dp.D_INERTIA_YY]),
-                       (lanes.W_C_TH, table[dp.D_BEARING_DAMPING_THETA]),
-                       (lanes.W_C_PS, table[dp.D_BEARING_DAMPING_PSI]), (lanes.W_LEVER, table[dp.D_LEVER_ARM])):
-        work[row * B:row * B + n] = value
+    for row, value in (
+        (lanes.W_K_SS, table[dp.D_K_SS]),
+        (lanes.W_K_SC, table[dp.D_K_SC]),
+        (lanes.W_K_CC, table[dp.D_K_CC]),
+        (lanes.W_B_SS, table[dp.D_B_SS]),
+        (lanes.W_B_SC, table[dp.D_B_SC]),
+        (lanes.W_B_CC, table[dp.D_B_CC]),
+        (lanes.W_RXX, 1.0 / table[dp.D_INERTIA_XX]),
+        (lanes.W_RYY, 1.0 / table[dp.D_INERTIA_YY]),
+        (lanes.W_C_TH, table[dp.D_BEARING_DAMPING_THETA]),
+        (lanes.W_C_PS, table[dp.D_BEARING_DAMPING_PSI]),
+        (lanes.W_LEVER, table[dp.D_LEVER_ARM]),
+    ):
+        work[row * B : row * B + n] = value
     scale, reach = lanes._slack_reach(model, table)
-    work[lanes.W_SLACK_SCALE * B:lanes.W_SLACK_SCALE * B + n] = scale
-    work[lanes.W_SLACK_REACH * B:lanes.W_SLACK_REACH * B + n] = reach
+    work[lanes.W_SLACK_SCALE * B : lanes.W_SLACK_SCALE * B + n] = scale
+    work[lanes.W_SLACK_REACH * B : lanes.W_SLACK_REACH * B + n] = reach
     drive = rng.normal(0.0, 1e-3, lanes.DRIVE_ROWS * B)
     return work, drive, model
 
 
 def _vector_substep(work, drive, model, n):
-    lanes._drum_substeps(work, drive, 0, n, model[mp.M_SUBSTEP], lanes._envelope_tilt2(model),
-                         model[mp.M_PRELOAD], model[mp.M_SLACK] > 0.0)
+    lanes._drum_substeps(
+        work,
+        drive,
+        0,
+        n,
+        model[mp.M_SUBSTEP],
+        lanes._envelope_tilt2(model),
+        model[mp.M_PRELOAD],
+        model[mp.M_SLACK] > 0.0,
+    )
 
 
 def test_shift_is_sine_and_cosine_to_rounding():
@@ -75,7 +89,7 @@ def test_vectorised_substep_is_the_full_path_without_envelope():
     n = B - 5  # a short block: the loop's remainder lanes too
     work, drive, model = _random_block(rng, n, tilt=0.004)
     _vector_substep(work, drive, model, n)
-    assert not work[lanes.W_FLAG * B:lanes.W_FLAG * B + n].any()
+    assert not work[lanes.W_FLAG * B : lanes.W_FLAG * B + n].any()
     vector = _rows(work, lanes.W_NEXT)[:, :n].copy()
     for b in range(n):
         lanes._full_substep(work, drive, 0, b, model[mp.M_SUBSTEP], model)
@@ -94,7 +108,7 @@ def test_flags_mark_every_robot_the_envelope_could_touch():
     state[lanes.W_ST], state[lanes.W_CT] = np.sin(state[lanes.W_TH]), np.cos(state[lanes.W_TH])
     state[lanes.W_SP], state[lanes.W_CP] = np.sin(state[lanes.W_PS]), np.cos(state[lanes.W_PS])
     _vector_substep(work, drive, model, n)
-    flagged = work[lanes.W_FLAG * B:lanes.W_FLAG * B + n] > 0.0
+    flagged = work[lanes.W_FLAG * B : lanes.W_FLAG * B + n] > 0.0
     reach = work[lanes.W_SLACK_REACH * B]
     lifts = reach * np.abs(np.sin(tilts)) * (1.0 + 1e-9) >= model[mp.M_PRELOAD]
     beyond = tilts > min(stop, model[mp.M_DETACH_START]) * (1.0 - 1e-6)
@@ -187,8 +201,8 @@ def test_block_normals_are_the_per_robot_draws():
     assert model[mp.M_ZIGGURAT] > 0.0
     n, samples = B - 3, 40
     rng = np.random.default_rng(7)
-    keys = rng.integers(0, 2 ** 63, size=n + 5, dtype=np.uint64)
-    counters = rng.integers(0, 10 ** 6, size=n + 5)
+    keys = rng.integers(0, 2**63, size=n + 5, dtype=np.uint64)
+    counters = rng.integers(0, 10**6, size=n + 5)
     rows = np.arange(5, n + 5)  # not the first robots: the block gathers its own
     block = lane_normals.block_normals(rows, keys, counters, samples, model)
     values = block.reshape(samples, 8, B)[:, :, :n]

@@ -10,9 +10,16 @@ import pytest
 
 from leakgym.physics.drum import drum_derivatives, sensor_forces
 from leakgym.physics.drum_params import DrumParams
-from leakgym.physics.linear import (is_controllable, is_input_observable, is_observable, linear_model,
-                                    optimality_rule_check, second_order_form, sensor_sensitivity,
-                                    transfer_functions)
+from leakgym.physics.linear import (
+    is_controllable,
+    is_input_observable,
+    is_observable,
+    linear_model,
+    optimality_rule_check,
+    second_order_form,
+    sensor_sensitivity,
+    transfer_functions,
+)
 from leakgym.validation import ConfigError
 
 
@@ -23,9 +30,13 @@ def generic_drum() -> DrumParams:
         spring_radii=(0.015, 0.018, 0.020, 0.016, 0.019),
         spring_stiffness=(1200.0, 1800.0, 900.0, 1500.0, 2100.0),
         spring_damping=(0.8, 1.5, 0.3, 2.2, 1.1),
-        inertia_xx=3.1e-5, inertia_yy=4.7e-5,
-        bearing_damping_theta=2e-4, bearing_damping_psi=5e-4,
-        sensor_angles_rad=(0.5, 2.4), sensor_radius=0.016, sensor_stiffness=1700.0,
+        inertia_xx=3.1e-5,
+        inertia_yy=4.7e-5,
+        bearing_damping_theta=2e-4,
+        bearing_damping_psi=5e-4,
+        sensor_angles_rad=(0.5, 2.4),
+        sensor_radius=0.016,
+        sensor_stiffness=1700.0,
     )
 
 
@@ -49,8 +60,9 @@ def test_symmetric_layout_matrices_match_eq21_23():
     np.testing.assert_allclose(b, [[0, 0], [1 / ixx, 0], [0, 0], [0, 1 / iyy]], rtol=1e-15)  # Eq. 22
     kr = p.sensor_stiffness * p.sensor_radius
     al, be = p.sensor_angles_rad
-    np.testing.assert_allclose(c, kr * np.array([[math.sin(al), 0, -math.cos(al), 0],
-                                                 [math.sin(be), 0, -math.cos(be), 0]]), rtol=1e-14)  # Eq. 23
+    np.testing.assert_allclose(
+        c, kr * np.array([[math.sin(al), 0, -math.cos(al), 0], [math.sin(be), 0, -math.cos(be), 0]]), rtol=1e-14
+    )  # Eq. 23
     # The calibration gives back Table I through the linear model.
     wn = np.sqrt(-np.array([a[1, 0], a[3, 2]]))
     np.testing.assert_allclose(wn, [159.42, 146.63], rtol=1e-12)
@@ -67,7 +79,9 @@ def test_linear_model_is_the_jacobian_at_rest(drum):
     for j in range(4):
         dx = np.zeros((1, 4))
         dx[0, j] = eps
-        jac_x[:, j] = (drum_derivatives(dx, zero_torque, drum) - drum_derivatives(-dx, zero_torque, drum))[0] / (2 * eps)
+        jac_x[:, j] = (drum_derivatives(dx, zero_torque, drum) - drum_derivatives(-dx, zero_torque, drum))[0] / (
+            2 * eps
+        )
         jac_c[:, j] = (sensor_forces(dx, drum) - sensor_forces(-dx, drum))[0] / (2 * eps)
     jac_u = np.zeros((4, 2))
     for j in range(2):
@@ -107,8 +121,9 @@ def test_second_order_form_is_eq28():
     assert k1 > 0 and k2 > 0
     np.testing.assert_allclose(axes.gain, [[k1, -k2], [k1, k2]], rtol=1e-12)
     # K = R k r sin(alpha) / K_ss, in N of sensor force per N of F_z.
-    assert k1 == pytest.approx(p.membrane_radius * p.sensor_stiffness * p.sensor_radius
-                               * math.sin(math.pi / 4) / p.k_ss, rel=1e-12)
+    assert k1 == pytest.approx(
+        p.membrane_radius * p.sensor_stiffness * p.sensor_radius * math.sin(math.pi / 4) / p.k_ss, rel=1e-12
+    )
     with pytest.raises(ValueError, match="couples"):
         second_order_form(generic_drum())
 
@@ -152,21 +167,24 @@ def test_design_is_controllable_observable_input_observable():
     assert not is_input_observable(a, b, c[:1])
 
 
-@pytest.mark.parametrize("field, value, pattern", [
-    ("inertia_xx", -1e-5, "inertia_xx must be > 0"),
-    ("inertia_yy", 0.0, "inertia_yy must be > 0"),
-    ("inertia_xx", float("nan"), "inertia_xx must be finite"),
-    ("spring_stiffness", (1490.0, 0.0, 1490.0, 1490.0), r"spring_stiffness\[1\] must be > 0"),
-    ("spring_stiffness", (1490.0, 1490.0, -5.0, 1490.0), r"spring_stiffness\[2\] must be > 0"),
-    ("spring_radii", (0.0175, 0.0175, 0.0175, -0.01), r"spring_radii\[3\] must be > 0"),
-    ("spring_radii", (float("nan"),) * 4, r"spring_radii\[0\] must be finite"),
-    ("spring_damping", (-1.0, 0.0, 0.0, 0.0), r"spring_damping\[0\] must be >= 0"),
-    ("sensor_radius", 0.0, "sensor_radius must be > 0"),
-    ("sensor_stiffness", float("inf"), "sensor_stiffness must be finite"),
-    ("membrane_radius", float("nan"), "membrane_radius must be finite"),
-    ("bearing_damping_psi", -1e-4, "bearing_damping_psi must be >= 0"),
-    ("spring_stiffness", (1490.0, 1490.0), "spring_stiffness must have 4 entries"),
-])
+@pytest.mark.parametrize(
+    "field, value, pattern",
+    [
+        ("inertia_xx", -1e-5, "inertia_xx must be > 0"),
+        ("inertia_yy", 0.0, "inertia_yy must be > 0"),
+        ("inertia_xx", float("nan"), "inertia_xx must be finite"),
+        ("spring_stiffness", (1490.0, 0.0, 1490.0, 1490.0), r"spring_stiffness\[1\] must be > 0"),
+        ("spring_stiffness", (1490.0, 1490.0, -5.0, 1490.0), r"spring_stiffness\[2\] must be > 0"),
+        ("spring_radii", (0.0175, 0.0175, 0.0175, -0.01), r"spring_radii\[3\] must be > 0"),
+        ("spring_radii", (float("nan"),) * 4, r"spring_radii\[0\] must be finite"),
+        ("spring_damping", (-1.0, 0.0, 0.0, 0.0), r"spring_damping\[0\] must be >= 0"),
+        ("sensor_radius", 0.0, "sensor_radius must be > 0"),
+        ("sensor_stiffness", float("inf"), "sensor_stiffness must be finite"),
+        ("membrane_radius", float("nan"), "membrane_radius must be finite"),
+        ("bearing_damping_psi", -1e-4, "bearing_damping_psi must be >= 0"),
+        ("spring_stiffness", (1490.0, 1490.0), "spring_stiffness must have 4 entries"),
+    ],
+)
 def test_drum_params_validation_names_the_field(field, value, pattern):
     with pytest.raises(ConfigError, match=pattern):
         DrumParams.paper(**{field: value})

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from leakgym.angles import angle_error
-from leakgym.detectors import (DetectorOutput, LeakDetector, MatchedFilterDetector, TraceScan, check_detector,
-                               scan_trace)
+from leakgym.detectors import DetectorOutput, LeakDetector, MatchedFilterDetector, TraceScan, check_detector, scan_trace
 from leakgym.detectors.calibration import fit_exponential_tail, simulate_leak_free
 from leakgym.detectors.matched_filter import _call_windows
 from leakgym.detectors.response import event_responses
@@ -22,16 +21,17 @@ from leakgym.validation import ConfigError
 
 ONE_LEAK = ScenarioParams(leak_count_range=(1, 1), joints=False, deposits=False)
 NOISY = SimulatorParams(scenario=ONE_LEAK)
-QUIET = SimulatorParams(noise=NoiseParams.off(), sensor=SensorParams(fsr_effects=False),
-                        scenario=dataclasses.replace(ONE_LEAK, drum_variation=0.0))
+QUIET = SimulatorParams(
+    noise=NoiseParams.off(),
+    sensor=SensorParams(fsr_effects=False),
+    scenario=dataclasses.replace(ONE_LEAK, drum_variation=0.0),
+)
 LEAK_AT = 3.0
 
 
 @pytest.fixture(scope="module")
 def noisy():
     return MatchedFilterDetector(NOISY)
-
-
 
 
 def single_leak_passes(params, speed, phis, diameter, pressure, rng, run_up=0.6):
@@ -42,8 +42,15 @@ def single_leak_passes(params, speed, phis, diameter, pressure, rng, run_up=0.6)
     for i, phi in enumerate(phis):
         base = params.sample_scenario(rng)
         features = np.zeros_like(base.features)
-        features[0] = feature_row(FEATURE_LEAK, LEAK_AT, float(phi), diameter, pressure,
-                                  params.contact.band_length, params.contact.approach_length)
+        features[0] = feature_row(
+            FEATURE_LEAK,
+            LEAK_AT,
+            float(phi),
+            diameter,
+            pressure,
+            params.contact.band_length,
+            params.contact.approach_length,
+        )
         scenario = dataclasses.replace(base, features=features, pressure=pressure)
         sim.load(i, scenario, position=LEAK_AT - math.copysign(run_up, speed), speed=speed)
     return sim.step(np.full(len(phis), speed / params.robot.max_speed))
@@ -81,11 +88,12 @@ def test_templates_match_simulated_passes():
         y, position, fz = out.forces[0], out.kinematics[0, :, 0], out.truth[0, :, 0]
         k0 = int(np.argmin(np.abs(position - LEAK_AT)))
         half = 150
-        g = event_responses(QUIET.drum, QUIET.contact, QUIET.timing.sample_period_s, np.array([abs(speed)]),
-                            half)[0] * math.copysign(1.0, speed)
+        g = event_responses(QUIET.drum, QUIET.contact, QUIET.timing.sample_period_s, np.array([abs(speed)]), half)[
+            0
+        ] * math.copysign(1.0, speed)
         a = np.abs(fz).max()
         predicted = -a * r * math.sin(phi) * g[..., 0] + a * r * math.cos(phi) * g[..., 1]
-        measured = y[k0 - half:k0 + half + 1]
+        measured = y[k0 - half : k0 + half + 1]
         assert np.abs(measured - predicted).max() < 0.01 * np.abs(measured).max()
 
 
@@ -203,23 +211,26 @@ def test_threshold_follows_target_and_calibration_is_cached(noisy):
     assert other.threshold == pytest.approx(noisy.threshold - math.log(10.0))
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    (dict(window_samples=16), "window_samples"),
-    (dict(window_samples=128.0), "window_samples"),
-    (dict(false_alarms_per_km=0.0), "false_alarms_per_km"),
-    (dict(false_alarms_per_km=1e9), "false_alarms_per_km"),
-    (dict(false_alarms_per_km=float("nan")), "false_alarms_per_km"),
-    (dict(speed_bins=0), "speed_bins"),
-    (dict(min_speed=-0.1), "min_speed"),
-    (dict(min_speed=5.0), "min_speed"),
-    (dict(lag_margin=-1), "lag_margin"),
-    (dict(nominal_diameter_mm=0.0), "nominal_diameter_mm"),
-    (dict(noise_floor=0.0), "noise_floor"),
-    (dict(calibration_samples=10), "calibration_samples"),
-    (dict(calibration_seed=-3), "calibration_seed"),
-    (dict(tail_fraction=0.7), "tail_fraction"),
-    (dict(params="default"), "params"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(window_samples=16), "window_samples"),
+        (dict(window_samples=128.0), "window_samples"),
+        (dict(false_alarms_per_km=0.0), "false_alarms_per_km"),
+        (dict(false_alarms_per_km=1e9), "false_alarms_per_km"),
+        (dict(false_alarms_per_km=float("nan")), "false_alarms_per_km"),
+        (dict(speed_bins=0), "speed_bins"),
+        (dict(min_speed=-0.1), "min_speed"),
+        (dict(min_speed=5.0), "min_speed"),
+        (dict(lag_margin=-1), "lag_margin"),
+        (dict(nominal_diameter_mm=0.0), "nominal_diameter_mm"),
+        (dict(noise_floor=0.0), "noise_floor"),
+        (dict(calibration_samples=10), "calibration_samples"),
+        (dict(calibration_seed=-3), "calibration_seed"),
+        (dict(tail_fraction=0.7), "tail_fraction"),
+        (dict(params="default"), "params"),
+    ],
+)
 def test_bad_constructor_input_names_the_field(kwargs, field):
     with pytest.raises(ConfigError, match=field):
         MatchedFilterDetector(**kwargs)
@@ -228,9 +239,13 @@ def test_bad_constructor_input_names_the_field(kwargs, field):
 def test_bad_window_input_names_the_argument(noisy):
     w = noisy.window_samples
     good = (np.zeros((2, w, 2)), np.ones((2, w)), np.ones(2))
-    for index, bad, name in ((0, np.zeros((2, w, 3)), "forces"), (1, np.ones((2, w + 1)), "speed"),
-                             (2, np.ones(3), "pressure"), (1, np.full((2, w), np.nan), "speed"),
-                             (2, -np.ones(2), "pressure")):
+    for index, bad, name in (
+        (0, np.zeros((2, w, 3)), "forces"),
+        (1, np.ones((2, w + 1)), "speed"),
+        (2, np.ones(3), "pressure"),
+        (1, np.full((2, w), np.nan), "speed"),
+        (2, -np.ones(2), "pressure"),
+    ):
         args = list(good)
         args[index] = bad
         with pytest.raises(ValueError, match=name):
@@ -267,6 +282,7 @@ def test_the_bank_does_not_depend_on_the_blas_thread_count():
         with threadpool_limits(limits=threads, user_api="blas"):
             banks.append(MatchedFilterDetector(NOISY, calibration_samples=20_000).bank)
     calibrate_bank.cache_clear()
+
     def leaves(value):  # every number of a bank, in order (arrays, tuples, nested dataclasses)
         if dataclasses.is_dataclass(value):
             return [x for f in dataclasses.fields(value) for x in leaves(getattr(value, f.name))]
@@ -342,11 +358,11 @@ def test_the_censored_refit_stops_at_a_fixed_point_with_the_same_bits(noisy):
     stacks, refs = [], []
     for i in range(out.forces.shape[0]):
         for end in range(w, out.forces.shape[1], 7):
-            y = out.forces[i, end - w:end].reshape(-1)
+            y = out.forces[i, end - w : end].reshape(-1)
             clipped = (y <= bank.clip[0]) | (y >= bank.clip[1])
             if not clipped.any():
                 continue
-            b = int(bank.bin_of(np.abs(out.kinematics[i, end - w:end, 1].mean(keepdims=True)))[0])
+            b = int(bank.bin_of(np.abs(out.kinematics[i, end - w : end, 1].mean(keepdims=True)))[0])
             g, _ = censored.shifted_templates(bank, b)
             m = g.shape[1] * g.shape[2]
             pick = rng.choice(m, 4, replace=False)
@@ -376,8 +392,12 @@ def test_the_clipped_windows_are_those_of_the_readings_mask(noisy):
     rng = np.random.default_rng(5)
     y = rng.uniform(bank.clip[0] + 1e-9, bank.clip[1] - 1e-9, (40, 2 * noisy.window_samples))
     assert bank.clipped_rows(y) is None and bank.clipped(y) is None
-    y[3, 7], y[8, 0], y[9, -1], y[20, 11] = bank.clip[0], bank.clip[1], bank.clip[0] - 5.0, np.nextafter(
-        bank.clip[1], np.inf)
+    y[3, 7], y[8, 0], y[9, -1], y[20, 11] = (
+        bank.clip[0],
+        bank.clip[1],
+        bank.clip[0] - 5.0,
+        np.nextafter(bank.clip[1], np.inf),
+    )
     y[30, 5] = np.nextafter(bank.clip[0], np.inf)  # just inside: not clipped
     rows = bank.clipped_rows(y)
     np.testing.assert_array_equal(rows, bank.clipped(y).any(axis=1))
@@ -394,8 +414,9 @@ def test_a_windows_outputs_do_not_depend_on_the_rest_of_its_batch_beyond_roundin
     from leakgym.envs import PipeInspectionVectorEnv
 
     n = 256
-    env = PipeInspectionVectorEnv(n, version="v1", scenario={"leak_count_range": [2, 4],
-                                                            "leak_diameter_mm_range": [1.0, 8.0]})
+    env = PipeInspectionVectorEnv(
+        n, version="v1", scenario={"leak_count_range": [2, 4], "leak_diameter_mm_range": [1.0, 8.0]}
+    )
     env.reset(seed=3)
     core, rng = env.core, np.random.default_rng(4)
     window = core.det_window
@@ -407,8 +428,10 @@ def test_a_windows_outputs_do_not_depend_on_the_rest_of_its_batch_beyond_roundin
         forces, speed = core.state.forces[:, -window:], core.state.speeds[:, -window:]
         whole = core.detector.score_windows(forces, speed, core.sim.pressure)
         cut = int(rng.integers(1, n))
-        parts = [core.detector.score_windows(forces[s], speed[s], core.sim.pressure[s])
-                 for s in (slice(None, cut), slice(cut, None))]
+        parts = [
+            core.detector.score_windows(forces[s], speed[s], core.sim.pressure[s])
+            for s in (slice(None, cut), slice(cut, None))
+        ]
         for name in ("score", "phi", "size", "lag"):
             joined = np.concatenate([getattr(p, name) for p in parts])
             np.testing.assert_allclose(joined, getattr(whole, name), rtol=1e-12, atol=1e-12, err_msg=name)

@@ -31,8 +31,13 @@ def windows():
     data = simulate_batch(params, sampling, config, 200, np.random.default_rng(5))
     w, s = config.window_samples, params.timing.samples_per_control_step
     cut = slice(s, s + w)
-    return params, w, data["forces"][:, cut].astype(np.float64), data["speed"][:, cut].astype(np.float64), \
-        data["pressure"].astype(np.float64)
+    return (
+        params,
+        w,
+        data["forces"][:, cut].astype(np.float64),
+        data["speed"][:, cut].astype(np.float64),
+        data["pressure"].astype(np.float64),
+    )
 
 
 def test_inputs_are_the_filters_score_and_its_wide_search_estimates(windows):
@@ -50,8 +55,7 @@ def test_inputs_are_the_filters_score_and_its_wide_search_estimates(windows):
     assert same.sum() >= 10
     phi = np.arctan2(features[same, MF_FEATURES.index("sin_phi")], features[same, MF_FEATURES.index("cos_phi")])
     np.testing.assert_allclose(np.angle(np.exp(1j * (phi - out["phi"][same]))), 0.0, atol=1e-5)
-    np.testing.assert_allclose(np.exp(features[same, MF_FEATURES.index("log_fz")]), out["size"][same] + 1e-3,
-                               rtol=1e-5)
+    np.testing.assert_allclose(np.exp(features[same, MF_FEATURES.index("log_fz")]), out["size"][same] + 1e-3, rtol=1e-5)
     # The spec rebuilds the same inputs (the detector's online path).
     again = MatchedFilterInputs.from_spec(inputs.spec())
     np.testing.assert_array_equal(again(forces, speed), features)
@@ -68,7 +72,9 @@ def test_a_model_without_the_inputs_keeps_its_architecture_and_both_shipped_chec
     assert TorchDetector.from_checkpoint(previous).mf_inputs is None
     # The current one reads the matched filter's inputs.
     current, _ = load_model(pretrained_path("classifier"))
-    assert current.params.mf_inputs and TorchDetector.from_checkpoint(pretrained_path("classifier")).mf_inputs is not None
+    assert (
+        current.params.mf_inputs and TorchDetector.from_checkpoint(pretrained_path("classifier")).mf_inputs is not None
+    )
     with_mf = LeakNet(128, ModelParams(mf_inputs=True))
     with pytest.raises(ValueError, match="mf must have shape"):
         with_mf(torch.zeros(2, 128, 2), torch.ones(2, 128), torch.ones(2))
@@ -79,11 +85,30 @@ def test_the_gate_starts_at_the_filters_angle(windows):
     params, w, forces, speed, pressure = windows
     features = MatchedFilterInputs(params, w, CALIBRATION)(forces, speed)
     torch.manual_seed(0)
-    model = LeakNet(w, ModelParams(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16, templates=2,
-                                   template_taps=9, mf_inputs=True)).eval()
-    model.set_normalisation({"force_scale": [0.2, 0.3], "speed_scale": [0.05], "cond_mean": [0.6, 0.0, 3.5e5],
-                             "cond_std": [0.3, 0.01, 1.4e5], "size_mean": [-1.0, -6.0], "size_std": [1.0, 0.5],
-                             "mf_mean": features.mean(0).tolist(), "mf_std": features.std(0).tolist()})
+    model = LeakNet(
+        w,
+        ModelParams(
+            channels=(8, 8),
+            kernel_sizes=(9, 5),
+            strides=(4, 2),
+            hidden=16,
+            templates=2,
+            template_taps=9,
+            mf_inputs=True,
+        ),
+    ).eval()
+    model.set_normalisation(
+        {
+            "force_scale": [0.2, 0.3],
+            "speed_scale": [0.05],
+            "cond_mean": [0.6, 0.0, 3.5e5],
+            "cond_std": [0.3, 0.01, 1.4e5],
+            "size_mean": [-1.0, -6.0],
+            "size_std": [1.0, 0.5],
+            "mf_mean": features.mean(0).tolist(),
+            "mf_std": features.std(0).tolist(),
+        }
+    )
     strong = np.flatnonzero(features[:, MF_FEATURES.index("log_stat_wide")] > math.log1p(1e3))
     assert strong.size >= 10
     out = run_model(model, forces[strong], speed[strong], pressure[strong], mf=features[strong])
@@ -94,20 +119,25 @@ def test_the_gate_starts_at_the_filters_angle(windows):
 def test_the_detector_computes_the_inputs_it_was_trained_on(tmp_path):
     data = tmp_path / "tiny"
     generate_dataset(TINY_DATA, data, seed=0, progress=False)
-    config = classifier_config(TINY_MODEL, {"training": {"epochs": 1},
-                                            "model": {"mf_inputs": True, "mf_calibration_samples": CALIBRATION}})
+    config = classifier_config(
+        TINY_MODEL, {"training": {"epochs": 1}, "model": {"mf_inputs": True, "mf_calibration_samples": CALIBRATION}}
+    )
     train_classifier(config, data, tmp_path / "run", progress=False)
     detector = TorchDetector.from_checkpoint(tmp_path / "run" / "best.pt")
     assert detector.mf_inputs is not None and detector.mf_inputs.calibration_samples == CALIBRATION
     split = load_dataset(data).split("test")
     tensors = TraceTensors.from_split(split)
-    tensors.attach_matched_filter(MatchedFilterInputs(load_dataset(data).config.split_params("train")[0],
-                                                      split.window_samples, CALIBRATION))
+    tensors.attach_matched_filter(
+        MatchedFilterInputs(load_dataset(data).config.split_params("train")[0], split.window_samples, CALIBRATION)
+    )
     rows, calls = tensors.all_calls(torch.arange(40))
     b = tensors.batch(rows, calls)
     expected = run_model(detector.model, b["forces"], b["speed"], b["pressure"], mf=b["mf"])
-    got = detector.predict(b["forces"].numpy().astype(np.float64), b["speed"].numpy().astype(np.float64),
-                           b["pressure"].numpy().astype(np.float64))
+    got = detector.predict(
+        b["forces"].numpy().astype(np.float64),
+        b["speed"].numpy().astype(np.float64),
+        b["pressure"].numpy().astype(np.float64),
+    )
     for key in ("logit", "phi", "fz", "lag"):
         np.testing.assert_allclose(got[key], expected[key], rtol=1e-4, atol=1e-4)
 
@@ -116,8 +146,9 @@ def test_the_angle_temperature_scales_the_whole_estimate_without_turning_it():
     """ModelParams.angle_temperature: at initialisation (t = 0) the model gives exactly the
     outputs of the same weights without it; a temperature t scales |a| by e^t and keeps phi."""
     torch.manual_seed(1)
-    small = dict(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16, templates=2, template_taps=9,
-                 mf_inputs=True)
+    small = dict(
+        channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16, templates=2, template_taps=9, mf_inputs=True
+    )
     plain = LeakNet(64, ModelParams(**small)).eval()
     tempered = LeakNet(64, ModelParams(**small, angle_temperature=True)).eval()
     assert tempered.heads.out_features == plain.heads.out_features + 1

@@ -25,18 +25,26 @@ from leakgym.simulator import SimulatorParams
 ROOT = Path(__file__).resolve().parents[1]
 W = 128
 # Nominal v0 drum, white sensor noise only: the linear model's own setting.
-WHITE = SimulatorParams(noise=dataclasses.replace(NoiseParams.off(), sensor_white=True, sensor_noise_std=0.01),
-                        sensor=SensorParams(fsr_effects=False),
-                        scenario=ScenarioParams(leak_count_range=(1, 1), joints=False, deposits=False,
-                                                drum_variation=0.0))
+WHITE = SimulatorParams(
+    noise=dataclasses.replace(NoiseParams.off(), sensor_white=True, sensor_noise_std=0.01),
+    sensor=SensorParams(fsr_effects=False),
+    scenario=ScenarioParams(leak_count_range=(1, 1), joints=False, deposits=False, drum_variation=0.0),
+)
 V1 = build_config({}, version="v1").simulator
 
 
 def passes(params, speed, phi, diameter, pressure, event):
     n = len(speed)
-    return simulate_passes(clean_params(params), np.asarray(speed, float), W, phi=np.asarray(phi, float),
-                           diameter=np.full(n, diameter) if np.isscalar(diameter) else np.asarray(diameter),
-                           pressure=np.full(n, pressure), event_sample=np.asarray(event), settle_samples=0)
+    return simulate_passes(
+        clean_params(params),
+        np.asarray(speed, float),
+        W,
+        phi=np.asarray(phi, float),
+        diameter=np.full(n, diameter) if np.isscalar(diameter) else np.asarray(diameter),
+        pressure=np.full(n, pressure),
+        event_sample=np.asarray(event),
+        settle_samples=0,
+    )
 
 
 @pytest.mark.parametrize("params", [WHITE, V1], ids=["v0", "v1"])

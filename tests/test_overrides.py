@@ -10,16 +10,28 @@ from leakgym_agents.detection.config import classifier_config
 from leakgym_agents.speed.training import load_train_config
 
 
-@pytest.mark.parametrize("text, value", [("a=1e-3", 1e-3), ("a=3.0e-4", 3e-4), ("a=5", 5), ("a=true", True),
-                                         ("a=[4, 4]", [4, 4]), ("a=runs/x/best.pt", "runs/x/best.pt"),
-                                         ("a=nan", "nan"), ("a=", None)])
+@pytest.mark.parametrize(
+    "text, value",
+    [
+        ("a=1e-3", 1e-3),
+        ("a=3.0e-4", 3e-4),
+        ("a=5", 5),
+        ("a=true", True),
+        ("a=[4, 4]", [4, 4]),
+        ("a=runs/x/best.pt", "runs/x/best.pt"),
+        ("a=nan", "nan"),
+        ("a=", None),
+    ],
+)
 def test_values_are_read_as_yaml_with_exponents_as_numbers(text, value):
     assert parse_override(text) == (["a"], value)
 
 
 def test_nested_keys_build_mappings_and_conflicts_are_named():
     assert parse_overrides(["training.epochs=5", "training.learning_rate=1e-3", "model.hidden=64"]) == {
-        "training": {"epochs": 5, "learning_rate": 1e-3}, "model": {"hidden": 64}}
+        "training": {"epochs": 5, "learning_rate": 1e-3},
+        "model": {"hidden": 64},
+    }
     with pytest.raises(ConfigError, match="training.epochs"):
         apply_overrides({"training": {"epochs": 5}}, ["training.epochs.x=1"])
     with pytest.raises(ConfigError, match="key=value"):
@@ -46,5 +58,5 @@ def test_every_set_parser_is_the_one_parser_and_reads_1e_3_as_a_number():
     assert training.apply_overrides is legacy.apply_overrides is config.apply_overrides
     for text in ("1e-3", "1E-3", "1.0e-3", "0.001"):
         assert detection_config.parse_overrides([f"a.b={text}"]) == {"a": {"b": 0.001}}
-        (path, value), = [training.parse_override(f"a.b={text}")]
+        ((path, value),) = [training.parse_override(f"a.b={text}")]
         assert path == ["a", "b"] and isinstance(value, float) and value == 0.001

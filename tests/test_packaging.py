@@ -49,9 +49,14 @@ def test_environment_imports_neither_torch_nor_sb3_nor_the_training_package():
 
 
 def test_leakgym_source_never_imports_the_training_package():
-    offenders = [str(p.relative_to(ROOT)) for p in (ROOT / "leakgym").rglob("*.py")
-                 if any(word in p.read_text(encoding="utf-8") for word in ("import leakgym_agents",
-                                                                          "from leakgym_agents", "from agents"))]
+    offenders = [
+        str(p.relative_to(ROOT))
+        for p in (ROOT / "leakgym").rglob("*.py")
+        if any(
+            word in p.read_text(encoding="utf-8")
+            for word in ("import leakgym_agents", "from leakgym_agents", "from agents")
+        )
+    ]
     assert offenders == []
 
 
@@ -75,8 +80,12 @@ def _venv_python(path: Path) -> Path:
     pip would bring an older setuptools that shadows the one torch requires."""
     venv.EnvBuilder(with_pip=False, clear=True).create(path)
     python = path / "bin" / "python"
-    purelib = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                             capture_output=True, text=True, check=True).stdout.strip()
+    purelib = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
     # Plain directory lines: the running environment's own .pth hooks (its editable
     # leakgym) are not executed there, so only the wheel provides leakgym.
     (Path(purelib) / "_running_environment.pth").write_text("\n".join(site.getsitepackages()) + "\n")
@@ -86,14 +95,19 @@ def _venv_python(path: Path) -> Path:
 @pytest.mark.timeout(900)
 def test_wheel_in_its_own_venv_runs_from_another_folder(tmp_path):
     wheels = tmp_path / "wheels"
-    build = subprocess.run([sys.executable, "-m", "build", "--wheel", "--outdir", str(wheels), str(ROOT)],
-                           capture_output=True, text=True, timeout=600)
+    build = subprocess.run(
+        [sys.executable, "-m", "build", "--wheel", "--outdir", str(wheels), str(ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert build.returncode == 0, build.stdout[-2000:] + build.stderr[-2000:]
     wheel = next(wheels.glob("leakgym-*.whl"))
     python = _venv_python(tmp_path / "venv")
     pip = [sys.executable, "-m", "pip", "--python", str(python)]
-    install = subprocess.run([*pip, "install", "-q", "--no-deps", str(wheel)],
-                             capture_output=True, text=True, timeout=600)
+    install = subprocess.run(
+        [*pip, "install", "-q", "--no-deps", str(wheel)], capture_output=True, text=True, timeout=600
+    )
     assert install.returncode == 0, install.stderr[-3000:]
     # The wheel's declared requirements are met by what the environment sees.
     checked = subprocess.run([*pip, "check"], capture_output=True, text=True, timeout=300)
@@ -102,13 +116,24 @@ def test_wheel_in_its_own_venv_runs_from_another_folder(tmp_path):
     elsewhere.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
     env["MPLBACKEND"] = "Agg"
-    check = subprocess.run([str(python), "-c", (
-        "import warnings; warnings.simplefilter('ignore')\n"
-        "import gymnasium as gym, leakgym, leakgym_agents, leakgym.paper\n"
-        "from gymnasium.utils.env_checker import check_env\n"
-        "env = gym.make('leakgym/PipeInspection-v1'); check_env(env.unwrapped)\n"
-        "print(leakgym.__file__); print(leakgym_agents.__file__)\n")], capture_output=True, text=True,
-        cwd=elsewhere, env=env, timeout=300)
+    check = subprocess.run(
+        [
+            str(python),
+            "-c",
+            (
+                "import warnings; warnings.simplefilter('ignore')\n"
+                "import gymnasium as gym, leakgym, leakgym_agents, leakgym.paper\n"
+                "from gymnasium.utils.env_checker import check_env\n"
+                "env = gym.make('leakgym/PipeInspection-v1'); check_env(env.unwrapped)\n"
+                "print(leakgym.__file__); print(leakgym_agents.__file__)\n"
+            ),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=elsewhere,
+        env=env,
+        timeout=300,
+    )
     assert check.returncode == 0, check.stderr[-3000:]
     installed = str((tmp_path / "venv").resolve())
     files = check.stdout.strip().splitlines()[-2:]
@@ -118,7 +143,13 @@ def test_wheel_in_its_own_venv_runs_from_another_folder(tmp_path):
     assert helped.returncode == 0 and helped.stdout.startswith("usage: leakgym ")
     # The shipped LeakNet and the configs from the installed package (the tiny profile runs
     # from the checkout in test_pipeline.py, and the profiles' configs are the same package data).
-    run = subprocess.run([str(cli), "inspect", "--version", "v1", "--detector", "pretrained", "--out", "pass.png"],
-                         capture_output=True, text=True, cwd=elsewhere, env=env, timeout=900)
+    run = subprocess.run(
+        [str(cli), "inspect", "--version", "v1", "--detector", "pretrained", "--out", "pass.png"],
+        capture_output=True,
+        text=True,
+        cwd=elsewhere,
+        env=env,
+        timeout=900,
+    )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
     assert "PipeInspection-v1" in run.stdout and (elsewhere / "pass.png").stat().st_size > 10_000

@@ -42,11 +42,11 @@ def test_model_vector_columns_are_the_named_parameters():
     assert vector[mp.M_VIB_HZ] == 31.5 and vector[mp.M_FSR_EXP] == 1.25
     assert vector[mp.M_SEAL_SPEED] == math.inf  # seal loss off
     assert vector[mp.M_N_SPRINGS] == drum.n_springs
-    springs = vector[mp.M_SPRINGS:].reshape(mp.MAX_ENVELOPE_SPRINGS, 4)
+    springs = vector[mp.M_SPRINGS :].reshape(mp.MAX_ENVELOPE_SPRINGS, 4)
     np.testing.assert_allclose(springs[: drum.n_springs, 2], drum.spring_radii)
-    assert not springs[drum.n_springs:].any()
+    assert not springs[drum.n_springs :].any()
     off = mp.pack_model(dataclasses.replace(contact, compression_only_springs=False), noise, sensor, robot, timing)
-    assert off[mp.M_SLACK] == 0.0 and not off[mp.M_SPRINGS:].any()
+    assert off[mp.M_SLACK] == 0.0 and not off[mp.M_SPRINGS :].any()
 
 
 def test_pack_refuses_missing_or_unknown_fields():
@@ -79,5 +79,9 @@ def test_contact_force_arguments_are_shared_and_honour_the_switches():
     # ... while the peak-normalised template pulse does not depend on it: at constant speed the
     # seal efficiency is a constant factor, which the normalisation divides out.
     time = np.linspace(-0.02, 0.02, 401)
-    np.testing.assert_allclose(leak_pulse(time, 0.8, mp.ContactParams(seal_loss=False), 1.0e-3),
-                               leak_pulse(time, 0.8, contact, 1.0e-3), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(
+        leak_pulse(time, 0.8, mp.ContactParams(seal_loss=False), 1.0e-3),
+        leak_pulse(time, 0.8, contact, 1.0e-3),
+        rtol=1e-13,
+        atol=1e-15,
+    )

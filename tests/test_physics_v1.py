@@ -31,16 +31,20 @@ V0 = build_config(version="v0").simulator
 
 def quiet(params, **contact_changes):
     """``params`` with every noise source off, the drum spread off and contact changes."""
-    return dataclasses.replace(params, noise=NoiseParams.off(),
-                               contact=dataclasses.replace(params.contact, **contact_changes),
-                               scenario=dataclasses.replace(params.scenario, drum_variation=0.0))
+    return dataclasses.replace(
+        params,
+        noise=NoiseParams.off(),
+        contact=dataclasses.replace(params.contact, **contact_changes),
+        scenario=dataclasses.replace(params.scenario, drum_variation=0.0),
+    )
 
 
 def stop_on_leak(params, diameter, pressure, mu=None, wait_s=1.0, speed=0.2):
     """Drive at ``speed`` onto a leak at phi = 0 (x = 1 m), brake so the robot stops on it,
     wait ``wait_s``. Returns the simulator and the last step's output."""
-    row = feature_row(FEATURE_LEAK, 1.0, 0.0, diameter, pressure, params.contact.band_length,
-                      params.contact.approach_length)
+    row = feature_row(
+        FEATURE_LEAK, 1.0, 0.0, diameter, pressure, params.contact.band_length, params.contact.approach_length
+    )
     section = None if mu is None else np.array([mu, 1.0, 1.0, 1.0])
     sc = Scenario(row[None], np.zeros(0), pressure, params.drum.lumped(), 1, 0.0, 5.0, section)
     sim = BatchSimulator(params, 1, samples_per_step=1)
@@ -80,8 +84,15 @@ def test_stop_holds_the_tilt():
     stop = math.radians(c.end_stop_tilt_deg)
     assert fz * drum.membrane_radius / drum.k_cc > 5 * stop  # far past the stop without it
     # Leak at phi = 0: M_y = F_z R (Eq. 7) tilts psi; the spring torque is K_cc sin psi cos psi.
-    want = brentq(lambda psi: drum.k_cc * math.sin(psi) * math.cos(psi)
-                  + c.end_stop_stiffness * max(psi - stop, 0.0) - fz * drum.membrane_radius, 0.0, 1.0)
+    want = brentq(
+        lambda psi: (
+            drum.k_cc * math.sin(psi) * math.cos(psi)
+            + c.end_stop_stiffness * max(psi - stop, 0.0)
+            - fz * drum.membrane_radius
+        ),
+        0.0,
+        1.0,
+    )
     theta, psi = sim.drum_state[0, 0], sim.drum_state[0, 2]
     assert abs(theta) < 1e-9
     assert psi == pytest.approx(want, rel=1e-6)
@@ -124,12 +135,15 @@ def test_lifted_spring_loses_its_force_and_preload():
     drum, preload = V1.drum, V1.sensor.preload
     springs = np.zeros(4 * drum.n_springs)
     for i, (kappa, r, k) in enumerate(zip(drum.spring_angles_rad, drum.spring_radii, drum.spring_stiffness)):
-        springs[4 * i: 4 * i + 4] = (math.sin(kappa), math.cos(kappa), r, k)
+        springs[4 * i : 4 * i + 4] = (math.sin(kappa), math.cos(kappa), r, k)
     k, r = drum.spring_stiffness[0], drum.spring_radii[0]
     lift = math.asin(preload / (k * r * math.cos(math.pi / 4)))  # psi at which the extended pair lifts
     psi = 1.5 * lift
     st, ct, sp, cp = 0.0, 1.0, math.sin(psi), math.cos(psi)
-    assert slack_spring_torque(st, ct, math.sin(0.9 * lift), math.cos(0.9 * lift), preload, springs, 4, 1.0) == (0.0, 0.0)
+    assert slack_spring_torque(st, ct, math.sin(0.9 * lift), math.cos(0.9 * lift), preload, springs, 4, 1.0) == (
+        0.0,
+        0.0,
+    )
     mx, my = slack_spring_torque(st, ct, sp, cp, preload, springs, 4, 1.0)
     f = -k * r * sp * math.cos(math.pi / 4)  # z_K = -r s_psi c_kappa for the two springs at c_kappa > 0
     want_my = 2 * (-(preload + f)) * r * cp * math.cos(math.pi / 4)
@@ -159,7 +173,8 @@ def test_dwell_seal_law():
     assert dwell_seal_efficiency(0.0, 2e-3, 2e5, tau_ref, p_ref, 1.0) == 1.0
     # Three times the pressure seals three times faster: the same as a third of the speed.
     assert dwell_seal_efficiency(0.9, 1e-3, 6e5, tau_ref, p_ref, 1.0) == pytest.approx(
-        dwell_seal_efficiency(0.3, 1e-3, 2e5, tau_ref, p_ref, 1.0), rel=1e-12)
+        dwell_seal_efficiency(0.3, 1e-3, 2e5, tau_ref, p_ref, 1.0), rel=1e-12
+    )
 
 
 # -- FSR -------------------------------------------------------------------------------------
@@ -172,8 +187,9 @@ def _fsr_loop(forces, sensor, nonlinear, preload=2.0):
     for total in forces:
         state = hysteresis_update(state, total, previous, sensor.hysteresis_log_scale, sensor.hysteresis_force_floor)
         previous = total
-        reading, _ = fsr_reading_v1(total - preload, 0.0, 0.0, preload, 20.0, 0.0, sensor.hysteresis_fraction,
-                                    state, 0.0, 10.0, 1.0, nonlinear)
+        reading, _ = fsr_reading_v1(
+            total - preload, 0.0, 0.0, preload, 20.0, 0.0, sensor.hysteresis_fraction, state, 0.0, 10.0, 1.0, nonlinear
+        )
         out.append(reading)
     return np.asarray(out)
 
@@ -196,8 +212,8 @@ def test_hysteresis_loop_has_the_stated_width(nonlinear):
     # The reading is monotone in the force on each branch, turning points included (the
     # divider curve calibrated at 2 N reads 0 below about 0.35 N: the ADC floor).
     live = reading > 0
-    rise, fall = np.diff(reading[:len(up)]), np.diff(reading[len(up):])
-    assert np.all(rise[live[1:len(up)]] > 0) and np.all(fall[live[len(up) + 1:]] < 0)
+    rise, fall = np.diff(reading[: len(up)]), np.diff(reading[len(up) :])
+    assert np.all(rise[live[1 : len(up)]] > 0) and np.all(fall[live[len(up) + 1 :]] < 0)
     # Rate independence: the same path sampled 10x more coarsely gives the same loop.
     coarse = _fsr_loop(forces[::10], sensor, nonlinear)
     np.testing.assert_allclose(coarse, reading[::10], rtol=2e-3)
@@ -207,7 +223,9 @@ def test_fsr_curve_is_the_voltage_divider_calibrated_at_the_preload():
     preload, half = 2.0, 10.0
     assert fsr_curve(preload, preload, half, 1.0, 1.0) == pytest.approx(preload)
     eps = 1e-5
-    slope = (fsr_curve(preload + eps, preload, half, 1.0, 1.0) - fsr_curve(preload - eps, preload, half, 1.0, 1.0)) / (2 * eps)
+    slope = (fsr_curve(preload + eps, preload, half, 1.0, 1.0) - fsr_curve(preload - eps, preload, half, 1.0, 1.0)) / (
+        2 * eps
+    )
     assert slope == pytest.approx(1.0, rel=1e-6)
     # Independently: V = F / (F + F_h) for n = 1, V'(P) = F_h / (P + F_h)^2.
     f = 8.0
@@ -221,14 +239,25 @@ def test_fsr_curve_is_the_voltage_divider_calibrated_at_the_preload():
 
 
 def _roughness_field(speed, n=32, samples=6000):
-    noise = dataclasses.replace(NoiseParams.off(), roughness=True, roughness_model="spatial",
-                                roughness_correlation_length=V1.noise.roughness_correlation_length)
+    noise = dataclasses.replace(
+        NoiseParams.off(),
+        roughness=True,
+        roughness_model="spatial",
+        roughness_correlation_length=V1.noise.roughness_correlation_length,
+    )
     params = dataclasses.replace(V1, noise=noise)
     sim = BatchSimulator(params, n, samples_per_step=1)
     rng = np.random.default_rng(7)
     for i in range(n):
-        sc = Scenario(np.zeros((1, contact.FEATURE_COLUMNS)), np.zeros(0), 2e5, params.drum.lumped(),
-                      int(rng.integers(2**62)), 0.0, 24.0)
+        sc = Scenario(
+            np.zeros((1, contact.FEATURE_COLUMNS)),
+            np.zeros(0),
+            2e5,
+            params.drum.lumped(),
+            int(rng.integers(2**62)),
+            0.0,
+            24.0,
+        )
         sim.load(i, sc, position=0.1, speed=speed)
     field = np.empty((samples, n))
     command = np.full(n, speed / params.robot.max_speed)

@@ -12,8 +12,13 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_quickstart_tiny_profile_end_to_end(tmp_path):
     out = tmp_path / "qs"
-    result = subprocess.run([sys.executable, str(ROOT / "train.py"), "--profile", "tiny", "--out", str(out),
-                             "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), "--profile", "tiny", "--out", str(out), "--no-progress"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=900,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     for stage in range(1, 7):
         assert f"[{stage}/6]" in result.stdout

@@ -78,9 +78,15 @@ def test_short_ppo_run_learns_without_warnings():
     from stable_baselines3 import PPO
 
     kwargs = dict(
-        scenario={"section_length": 2.0, "start_margin": 0.2, "joints": False, "deposits": False,
-                  "leak_count_range": [0, 0]},
-        reward={"time_cost_per_s": 2.0, "false_alarm_penalty": 0.0}, episode={"max_time_s": 8.0},
+        scenario={
+            "section_length": 2.0,
+            "start_margin": 0.2,
+            "joints": False,
+            "deposits": False,
+            "leak_count_range": [0, 0],
+        },
+        reward={"time_cost_per_s": 2.0, "false_alarm_penalty": 0.0},
+        episode={"max_time_s": 8.0},
     )
     venv = PipeInspectionSB3VecEnv(16, **kwargs, detector=EnergyDetector(), seed=0)
     with warnings.catch_warnings():

@@ -6,8 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from leakgym_agents.speed.baselines import (ConstantSpeedPolicy, HeuristicParams, HeuristicPolicy, baseline_policies,
-                                    constant_speed_grid, feature_index)
+from leakgym_agents.speed.baselines import (
+    ConstantSpeedPolicy,
+    HeuristicParams,
+    HeuristicPolicy,
+    baseline_policies,
+    constant_speed_grid,
+    feature_index,
+)
 from leakgym_agents.speed.rollout import run_episodes, seed_rngs
 from leakgym.detectors.factory import make_detector
 from leakgym.envs.config import build_config
@@ -82,8 +88,15 @@ def _driver(config, policy, p):
     length = config.scenario.section_length
 
     def act(position, score=0.0, speed=p.cruise_command, start=False):
-        obs = _blank(config, 1, progress=position / length, detector_score=score, speed=speed,
-                     next_joint_distance=1.0, last_joint_distance=1.0)
+        obs = _blank(
+            config,
+            1,
+            progress=position / length,
+            detector_score=score,
+            speed=speed,
+            next_joint_distance=1.0,
+            last_joint_distance=1.0,
+        )
         return round(float(policy.predict(obs, episode_start=np.array([start]))[0][0, 0]), 5)
 
     return act
@@ -136,8 +149,15 @@ def test_heuristic_ignores_responses_during_speed_changes():
     p = HeuristicParams()
     policy = HeuristicPolicy(config, p)
     length = config.scenario.section_length
-    obs = _blank(config, 1, progress=5.0 / length, next_joint_distance=1.0, last_joint_distance=1.0,
-                 speed=0.3, detector_score=0.9)  # accelerating: 0.3 of v_max, cruise is 1.0
+    obs = _blank(
+        config,
+        1,
+        progress=5.0 / length,
+        next_joint_distance=1.0,
+        last_joint_distance=1.0,
+        speed=0.3,
+        detector_score=0.9,
+    )  # accelerating: 0.3 of v_max, cruise is 1.0
     policy.predict(obs, episode_start=np.array([True]))
     obs[0, feature_index(config.observation.window_samples)["progress"]] = 6.0 / length
     obs[0, feature_index(config.observation.window_samples)["detector_score"]] = 0.0

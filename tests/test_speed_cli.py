@@ -30,8 +30,9 @@ def _env():
 
 
 def _run(*args, timeout=240):
-    return subprocess.run([sys.executable, "train.py", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env=_env())
+    return subprocess.run(
+        [sys.executable, "train.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=_env()
+    )
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +45,18 @@ def run_dir(tmp_path_factory):
 
 
 def test_training_writes_the_rl_zoo_layout(run_dir):
-    for name in (f"{ENV_NAME}.zip", "best_model.zip", "evaluations.npz", "rl_model_1024_steps.zip",
-                 "rl_model_2048_steps.zip", "rl_model_vecnormalize_2048_steps.pkl", "progress.csv",
-                 f"{ENV_NAME}/config.yml", f"{ENV_NAME}/args.yml", f"{ENV_NAME}/vecnormalize.pkl"):
+    for name in (
+        f"{ENV_NAME}.zip",
+        "best_model.zip",
+        "evaluations.npz",
+        "rl_model_1024_steps.zip",
+        "rl_model_2048_steps.zip",
+        "rl_model_vecnormalize_2048_steps.pkl",
+        "progress.csv",
+        f"{ENV_NAME}/config.yml",
+        f"{ENV_NAME}/args.yml",
+        f"{ENV_NAME}/vecnormalize.pkl",
+    ):
         assert (run_dir / name).is_file(), name
     with np.load(run_dir / "evaluations.npz", allow_pickle=False) as data:
         assert data["timesteps"].tolist() == [1024, 2048]
@@ -65,8 +75,16 @@ def test_training_writes_the_rl_zoo_layout(run_dir):
 
 def test_resume_continues_from_a_checkpoint(run_dir, tmp_path):
     out = tmp_path / "resumed"
-    result = _run("policy", "--resume", os.fspath(run_dir / "rl_model_1024_steps.zip"), "--out", os.fspath(out),
-                  "--set", "n_timesteps=3072", "--no-progress")
+    result = _run(
+        "policy",
+        "--resume",
+        os.fspath(run_dir / "rl_model_1024_steps.zip"),
+        "--out",
+        os.fspath(out),
+        "--set",
+        "n_timesteps=3072",
+        "--no-progress",
+    )
     assert result.returncode == 0, result.stderr
     run = json.loads((out / "run.json").read_text())
     assert run["num_timesteps"] == 3072 and run["resumed_from"].endswith("rl_model_1024_steps.zip")
@@ -78,13 +96,32 @@ def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
     out = tmp_path / "interrupted"
     # Output to files, not pipes: an unread pipe that fills would stall the child.
     logs = {name: open(tmp_path / f"{name}.txt", "w+") for name in ("stdout", "stderr")}
-    proc = subprocess.Popen([sys.executable, "train.py", "policy", "--config", os.fspath(TINY), "--out",
-                             os.fspath(out), "--no-progress", "--set", "n_timesteps=100000000",
-                             "--set", "eval_freq=0", "--set", "save_freq=0"],
-                            cwd=ROOT, stdout=logs["stdout"], stderr=logs["stderr"], text=True, env=_env(),
-                            # A terminal's Ctrl-C reaches a process whose SIGINT is at its default;
-                            # under a background launcher (nohup, &) it starts ignored.
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "train.py",
+            "policy",
+            "--config",
+            os.fspath(TINY),
+            "--out",
+            os.fspath(out),
+            "--no-progress",
+            "--set",
+            "n_timesteps=100000000",
+            "--set",
+            "eval_freq=0",
+            "--set",
+            "save_freq=0",
+        ],
+        cwd=ROOT,
+        stdout=logs["stdout"],
+        stderr=logs["stderr"],
+        text=True,
+        env=_env(),
+        # A terminal's Ctrl-C reaches a process whose SIGINT is at its default;
+        # under a background launcher (nohup, &) it starts ignored.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         deadline = time.monotonic() + 300  # a cold start compiles the kernels first
         # Wait until PPO has logged its first update, then interrupt.
@@ -120,8 +157,14 @@ def _check_report(report, max_speed):
     assert set(report["policies"]) >= {"PPO", "heuristic", "oracle"} and len(report["policies"]) >= 5
     for name, stats in report["policies"].items():
         # The report's interface: these six metrics, each with mean, low and high.
-        assert set(METRICS) == {"return", "recall", "effective_speed_m_s", "false_alarms_per_km", "phi_mae_deg",
-                                "seconds_per_leak"}
+        assert set(METRICS) == {
+            "return",
+            "recall",
+            "effective_speed_m_s",
+            "false_alarms_per_km",
+            "phi_mae_deg",
+            "seconds_per_leak",
+        }
         for key in METRICS:
             m = stats[key]
             assert set(m) == {"mean", "low", "high"}
@@ -138,8 +181,21 @@ def _check_report(report, max_speed):
 
 def test_evaluate_writes_report_figures_and_is_deterministic(run_dir, tmp_path):
     out = tmp_path / "eval"
-    result = _run("evaluate", "--policy", os.fspath(run_dir), "--episodes", "3", "--seed", "1000", "--out",
-                  os.fspath(out), "--render", "--render-every", "150", "--no-progress")
+    result = _run(
+        "evaluate",
+        "--policy",
+        os.fspath(run_dir),
+        "--episodes",
+        "3",
+        "--seed",
+        "1000",
+        "--out",
+        os.fspath(out),
+        "--render",
+        "--render-every",
+        "150",
+        "--no-progress",
+    )
     assert result.returncode == 0, result.stderr
     assert "eff. speed m/s" in result.stdout and "heuristic" in result.stdout and "dominates" in result.stdout
     report = json.loads((out / "evaluation.json").read_text())
@@ -148,8 +204,7 @@ def test_evaluate_writes_report_figures_and_is_deterministic(run_dir, tmp_path):
         assert (out / name).read_bytes().startswith(PNG)
     assert (out / "example_episode.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     # Same seed, same numbers (here in-process, against the subprocess's file).
-    again = evaluate_policies(run_dir, 3, 1000, tmp_path / "again", render=True, render_every=150,
-                              progress=False)
+    again = evaluate_policies(run_dir, 3, 1000, tmp_path / "again", render=True, render_every=150, progress=False)
     assert json.dumps(again, sort_keys=True) == json.dumps(report, sort_keys=True)
     other = evaluate_policies(run_dir, 3, 2000, tmp_path / "other", progress=False)
     assert other["policies"]["heuristic"] != report["policies"]["heuristic"]
@@ -157,8 +212,7 @@ def test_evaluate_writes_report_figures_and_is_deterministic(run_dir, tmp_path):
 
 def test_evaluate_refuses_a_checkpoint_of_another_version_or_env(run_dir, tmp_path, capsys):
     source = run_dir / f"{ENV_NAME}.zip"
-    for change, message in (({"leakgym_version": "9.9.9"}, "leakgym '9.9.9'"),
-                            ({"observation_shape": [17]}, "shape")):
+    for change, message in (({"leakgym_version": "9.9.9"}, "leakgym '9.9.9'"), ({"observation_shape": [17]}, "shape")):
         with zipfile.ZipFile(source) as archive:
             entries = {n: archive.read(n) for n in archive.namelist()}
         data = json.loads(entries["data"])
@@ -168,8 +222,12 @@ def test_evaluate_refuses_a_checkpoint_of_another_version_or_env(run_dir, tmp_pa
         with zipfile.ZipFile(bad, "w") as archive:
             for n, blob in entries.items():
                 archive.writestr(n, blob)
-        assert evaluate_main(["--policy", os.fspath(bad), "--episodes", "1", "--out", os.fspath(tmp_path / "e"),
-                              "--no-progress"]) == 2
+        assert (
+            evaluate_main(
+                ["--policy", os.fspath(bad), "--episodes", "1", "--out", os.fspath(tmp_path / "e"), "--no-progress"]
+            )
+            == 2
+        )
         assert message in capsys.readouterr().err
 
 

@@ -18,12 +18,25 @@ from leakgym_agents.speed.residual import ResidualPolicy, zero_action_head
 from leakgym_agents.speed.rollout import run_episodes
 from leakgym_agents.speed.training import load_train_config, make_env
 
-TINY_ENV = {"detector": {"kind": "matched_filter", "calibration_samples": 6000, "speed_bins": 6},
-            "scenario": {"section_length": 4.0, "joint_spacing": 2.0, "start_margin": 0.5, "min_feature_gap": 0.3},
-            "episode": {"max_time_s": 8.0}}
-BLOCK = {"algo": "ppo", "n_envs": 4, "n_timesteps": 512, "residual": True, "env_kwargs": TINY_ENV,
-         "n_steps": 64, "batch_size": 128, "n_epochs": 1, "eval_freq": 256, "n_eval_episodes": 2,
-         "save_freq": 0, "policy_kwargs": {"net_arch": [16], "log_std_init": -2.0}}
+TINY_ENV = {
+    "detector": {"kind": "matched_filter", "calibration_samples": 6000, "speed_bins": 6},
+    "scenario": {"section_length": 4.0, "joint_spacing": 2.0, "start_margin": 0.5, "min_feature_gap": 0.3},
+    "episode": {"max_time_s": 8.0},
+}
+BLOCK = {
+    "algo": "ppo",
+    "n_envs": 4,
+    "n_timesteps": 512,
+    "residual": True,
+    "env_kwargs": TINY_ENV,
+    "n_steps": 64,
+    "batch_size": 128,
+    "n_epochs": 1,
+    "eval_freq": 256,
+    "n_eval_episodes": 2,
+    "save_freq": 0,
+    "policy_kwargs": {"net_arch": [16], "log_std_init": -2.0},
+}
 CONFIG = {"leakgym/PipeInspection-v1": BLOCK}
 
 
@@ -39,12 +52,17 @@ def test_untrained_residual_policy_is_the_heuristic(detector):
 
     cfg = load_train_config(CONFIG)
     env = make_env(cfg, 4, 0, training=True, detector=detector)
-    model = PPO(cfg.policy, env, seed=0, policy_kwargs=cfg.policy_kwargs.for_sb3("ppo"),
-                **dataclasses.asdict(cfg.hyperparams))
+    model = PPO(
+        cfg.policy, env, seed=0, policy_kwargs=cfg.policy_kwargs.for_sb3("ppo"), **dataclasses.asdict(cfg.hyperparams)
+    )
     zero_action_head(model)
     config = env.get_attr("config")[0]
-    residual = ResidualPolicy(model, ObservationNormalizer(normalization_meta(model.get_vec_normalize_env())),
-                              HeuristicPolicy(config), "residual")
+    residual = ResidualPolicy(
+        model,
+        ObservationNormalizer(normalization_meta(model.get_vec_normalize_env())),
+        HeuristicPolicy(config),
+        "residual",
+    )
     seeds = range(40, 46)
     a, _ = run_episodes(config, detector, residual, seeds)
     b, _ = run_episodes(config, detector, HeuristicPolicy(config), seeds)
@@ -59,9 +77,15 @@ def test_oracle_slows_exactly_in_the_leak_zones(detector):
     params = OracleParams(cruise_command=1.0, finding_command=0.3, before_m=0.5, after_m=0.2)
     oracle = OraclePolicy(config, params)
     log = []
-    res, _ = run_episodes(config, detector, oracle, range(5),
-                          on_step=lambda obs, actions, reward, active, done: log.append(
-                              (obs[:, observation_columns(config)["progress"]].copy(), actions.copy(), active)))
+    res, _ = run_episodes(
+        config,
+        detector,
+        oracle,
+        range(5),
+        on_step=lambda obs, actions, reward, active, done: log.append(
+            (obs[:, observation_columns(config)["progress"]].copy(), actions.copy(), active)
+        ),
+    )
     core = oracle.core
     assert core is not None and res.reversals.sum() == 0
     leaks = core.leak_position
@@ -88,8 +112,12 @@ def test_residual_run_trains_and_evaluates_through_the_cli(tmp_path, detector):
     assert policy_main(["--config", os.fspath(path), "--out", os.fspath(run), "--no-progress"]) == 0
     assert (run / "leakgym-PipeInspection-v1.zip").is_file()
     out = tmp_path / "eval"
-    assert evaluate_main(["--policy", os.fspath(run), "--episodes", "3", "--seed", "50", "--out", os.fspath(out),
-                          "--no-progress"]) == 0
+    assert (
+        evaluate_main(
+            ["--policy", os.fspath(run), "--episodes", "3", "--seed", "50", "--out", os.fspath(out), "--no-progress"]
+        )
+        == 0
+    )
     report = json.loads((out / "evaluation.json").read_text())
     assert report["residual"] is True and {"PPO", "heuristic", "oracle"} <= set(report["policies"])
     assert report["versus_heuristic"]["other"] == "heuristic"
@@ -102,10 +130,12 @@ def test_the_residual_penalty_charges_the_square_of_the_correction_in_training_o
 
     cfg = load_train_config(CONFIG)
     config = make_env(cfg, 2, 0, training=True, detector=detector).get_attr("config")[0]
-    plain = ResidualVecEnv(PipeInspectionSB3VecEnv(3, config=config, detector=detector, seed=5),
-                           HeuristicPolicy(config))
-    charged = ResidualVecEnv(PipeInspectionSB3VecEnv(3, config=config, detector=detector, seed=5),
-                             HeuristicPolicy(config), penalty=0.25)
+    plain = ResidualVecEnv(
+        PipeInspectionSB3VecEnv(3, config=config, detector=detector, seed=5), HeuristicPolicy(config)
+    )
+    charged = ResidualVecEnv(
+        PipeInspectionSB3VecEnv(3, config=config, detector=detector, seed=5), HeuristicPolicy(config), penalty=0.25
+    )
     plain.reset(), charged.reset()
     rng = np.random.default_rng(2)
     for _ in range(20):

@@ -59,10 +59,20 @@ def test_perturbed_accelerate_swings_the_command_by_0_3_each_second(bench):
 
 def test_plot_draws_a_png_from_the_json_the_benchmark_writes(bench, tmp_path):
     passes = {"bin_m_s": 0.1, "leaks": [0, 3, 0, 0, 0, 9, 0, 0, 0, 1, 0, 0, 0, 0], "recall": [float("nan")] * 14}
-    out = {"env_version": "v1", "sections": 2, "seed": 1000,
-           "reference": {"pretrained": {"bin_m_s": 0.1, "recall": [float("nan"), 0.8] + [float("nan")] * 12}},
-           "results": {"pretrained": {"heuristic": {"none": {"recall": 0.5, "passes_by_speed": passes},
-                                                    "accelerate": {"recall": 0.4, "passes_by_speed": passes}}}}}
+    out = {
+        "env_version": "v1",
+        "sections": 2,
+        "seed": 1000,
+        "reference": {"pretrained": {"bin_m_s": 0.1, "recall": [float("nan"), 0.8] + [float("nan")] * 12}},
+        "results": {
+            "pretrained": {
+                "heuristic": {
+                    "none": {"recall": 0.5, "passes_by_speed": passes},
+                    "accelerate": {"recall": 0.4, "passes_by_speed": passes},
+                }
+            }
+        },
+    }
     saved = tmp_path / "run.json"
     saved.write_text(json.dumps(out))
     png = tmp_path / "f.png"

@@ -14,8 +14,16 @@ from gymnasium import spaces
 import leakgym
 from leakgym_agents.speed import checkpoint
 from leakgym_agents.speed.checkpoint import CheckpointError, ObservationNormalizer, load_model, read_meta
-from leakgym_agents.speed.training import (ENV_ID, ENV_NAME, PPOParams, SACParams, TrainConfig, load_train_config,
-                                   parse_override, train_policy)
+from leakgym_agents.speed.training import (
+    ENV_ID,
+    ENV_NAME,
+    PPOParams,
+    SACParams,
+    TrainConfig,
+    load_train_config,
+    parse_override,
+    train_policy,
+)
 from leakgym.envs.core import SCALAR_FEATURES
 from leakgym.validation import ConfigError
 
@@ -33,9 +41,17 @@ def test_shipped_configs_load(name, algo):
 
 
 def test_overrides_are_applied_with_yaml_types():
-    cfg = load_train_config(CONFIGS / "ppo.yaml", [
-        "n_timesteps=200000", "policy_kwargs.net_arch=[8, 8]", "learning_rate=1e-3",
-        "env_kwargs.reward.time_cost_per_s=0.5", "normalize=false", "gamma=0.99"])
+    cfg = load_train_config(
+        CONFIGS / "ppo.yaml",
+        [
+            "n_timesteps=200000",
+            "policy_kwargs.net_arch=[8, 8]",
+            "learning_rate=1e-3",
+            "env_kwargs.reward.time_cost_per_s=0.5",
+            "normalize=false",
+            "gamma=0.99",
+        ],
+    )
     assert cfg.n_timesteps == 200000
     assert cfg.policy_kwargs.net_arch == (8, 8)
     assert cfg.hyperparams.learning_rate == pytest.approx(1e-3)
@@ -51,24 +67,27 @@ def test_resolved_block_round_trips():
     assert again == cfg
 
 
-@pytest.mark.parametrize("overrides, field", [
-    (["n_timestep=5"], "n_timestep"),
-    (["buffer_size=1000"], "buffer_size"),  # a SAC key in a PPO config
-    (["n_envs=four"], "n_envs"),
-    (["gamma=1.5"], "gamma"),
-    (["batch_size=100000"], "batch_size"),
-    (["policy_kwargs.activation_fn=sigmoid"], "activation_fn"),
-    (["policy_kwargs.depth=3"], "policy_kwargs.depth"),
-    (["env_kwargs.rewards.time_cost_per_s=1"], "rewards"),
-    (["env_kwargs.reward.found=3"], "reward.found"),
-    (["env_kwargs.reward.found_reward=-3"], "found_reward"),
-    (["env_kwargs.detector=fancy"], "detector"),
-    (["algo=dqn"], "algo"),
-    (["normalize=3"], "normalize"),
-    (["initial_command=2"], "initial_command"),
-    (["n_timesteps.value=3"], "n_timesteps"),
-    (["n_timesteps"], "key=value"),
-])
+@pytest.mark.parametrize(
+    "overrides, field",
+    [
+        (["n_timestep=5"], "n_timestep"),
+        (["buffer_size=1000"], "buffer_size"),  # a SAC key in a PPO config
+        (["n_envs=four"], "n_envs"),
+        (["gamma=1.5"], "gamma"),
+        (["batch_size=100000"], "batch_size"),
+        (["policy_kwargs.activation_fn=sigmoid"], "activation_fn"),
+        (["policy_kwargs.depth=3"], "policy_kwargs.depth"),
+        (["env_kwargs.rewards.time_cost_per_s=1"], "rewards"),
+        (["env_kwargs.reward.found=3"], "reward.found"),
+        (["env_kwargs.reward.found_reward=-3"], "found_reward"),
+        (["env_kwargs.detector=fancy"], "detector"),
+        (["algo=dqn"], "algo"),
+        (["normalize=3"], "normalize"),
+        (["initial_command=2"], "initial_command"),
+        (["n_timesteps.value=3"], "n_timesteps"),
+        (["n_timesteps"], "key=value"),
+    ],
+)
 def test_config_errors_name_the_field(overrides, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         load_train_config(CONFIGS / "ppo.yaml", overrides)
@@ -169,12 +188,24 @@ def test_loading_never_unpickles(tiny_run, monkeypatch):
 
 
 def test_sac_trains_and_reloads(tmp_path):
-    final = train_policy(CONFIGS / "sac.yaml", tmp_path / "sac", progress=False, overrides=[
-        "n_envs=2", "n_timesteps=256", "learning_starts=128", "buffer_size=1000", "batch_size=32",
-        "eval_freq=0", "save_freq=0", "policy_kwargs.net_arch=[16]",
-        "env_kwargs.detector={kind: matched_filter, calibration_samples: 6000, speed_bins: 6}",
-        "env_kwargs.scenario={section_length: 4.0, joint_spacing: 2.0, start_margin: 0.5, min_feature_gap: 0.3}",
-        "env_kwargs.episode.max_time_s=4.0"])
+    final = train_policy(
+        CONFIGS / "sac.yaml",
+        tmp_path / "sac",
+        progress=False,
+        overrides=[
+            "n_envs=2",
+            "n_timesteps=256",
+            "learning_starts=128",
+            "buffer_size=1000",
+            "batch_size=32",
+            "eval_freq=0",
+            "save_freq=0",
+            "policy_kwargs.net_arch=[16]",
+            "env_kwargs.detector={kind: matched_filter, calibration_samples: 6000, speed_bins: 6}",
+            "env_kwargs.scenario={section_length: 4.0, joint_spacing: 2.0, start_margin: 0.5, min_feature_gap: 0.3}",
+            "env_kwargs.episode.max_time_s=4.0",
+        ],
+    )
     meta = read_meta(final)
     assert meta["algo"] == "sac" and meta["num_timesteps"] == 256
     model, _ = load_model(final, _obs_space(meta))
@@ -189,9 +220,20 @@ def test_pretraining_clones_the_heuristic(tmp_path):
     from leakgym.detectors.factory import make_detector
     from leakgym.envs.config import build_config
 
-    final = train_policy(CONFIGS / "tiny.yaml", tmp_path / "bc", progress=False, overrides=[
-        "pretrain_episodes=6", "pretrain_epochs=40", "n_timesteps=1", "eval_freq=0", "save_freq=0",
-        "policy_kwargs.net_arch=[64, 64]", "learning_rate=1e-6"])
+    final = train_policy(
+        CONFIGS / "tiny.yaml",
+        tmp_path / "bc",
+        progress=False,
+        overrides=[
+            "pretrain_episodes=6",
+            "pretrain_epochs=40",
+            "n_timesteps=1",
+            "eval_freq=0",
+            "save_freq=0",
+            "policy_kwargs.net_arch=[64, 64]",
+            "learning_rate=1e-6",
+        ],
+    )
     model, meta = load_model(final, _obs_space(read_meta(final)))
     config = build_config(meta["env_config"])
     detector = make_detector(meta["detector"], config.simulator)

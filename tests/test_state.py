@@ -47,7 +47,7 @@ def test_fresh_state_has_declared_shapes_and_no_shared_memory():
     assert state.joints.shape == (3, 4) and state.score_grid.shape == (3, 5)
     arrays = [getattr(state, f.name) for f in dataclasses.fields(state)]
     assert all(a.shape[0] == 3 for a in arrays)
-    assert not any(np.shares_memory(a, b) for i, a in enumerate(arrays) for b in arrays[i + 1:])
+    assert not any(np.shares_memory(a, b) for i, a in enumerate(arrays) for b in arrays[i + 1 :])
 
 
 def test_clearing_rows_resets_every_field_and_only_those_rows():

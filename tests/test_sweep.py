@@ -125,8 +125,9 @@ def test_search_resumes_to_exactly_its_trial_count(kind, tmp_path):
     """An Optuna search of 1 trial, then the same search asked for 2: one new trial runs, the
     finished one is kept as it was, and the sampler's trials lie inside the space."""
     path = tmp_path / "search.yaml"
-    text = ((ROOT / "configs" / "sweep" / "tiny.yaml").read_text().replace("seeds: [0, 1]", "seeds: [0]")
-            + "search:\n  trials: {n}\n  metric: return\n  space:\n    learning_rate: [loguniform, 1.0e-4, 1.0e-3]\n")
+    text = (ROOT / "configs" / "sweep" / "tiny.yaml").read_text().replace(
+        "seeds: [0, 1]", "seeds: [0]"
+    ) + "search:\n  trials: {n}\n  metric: return\n  space:\n    learning_rate: [loguniform, 1.0e-4, 1.0e-3]\n"
     path.write_text(text.format(n=1))
     backend = Backend(kind=kind, workers=1, max_retries=0)
     run_sweep(load_sweep_config(path), tmp_path / "out", backend, log=lambda *_: None)

@@ -16,7 +16,9 @@ _BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 def bench():
     sys.path.insert(0, str(_BENCH))  # the script imports its sibling benchmark
     try:
-        spec = importlib.util.spec_from_file_location("bench_threshold_by_speed", _BENCH / "bench_threshold_by_speed.py")
+        spec = importlib.util.spec_from_file_location(
+            "bench_threshold_by_speed", _BENCH / "bench_threshold_by_speed.py"
+        )
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
         yield module
@@ -27,8 +29,10 @@ def bench():
 def test_equal_rate_point_is_exact_for_a_rate_exponential_in_the_scale(bench):
     # rate = 40 exp(-8 s), recall = 1 - s / 2: log-linear interpolation is exact for the
     # rate, and the recall is linear in the scale.
-    rows = [{"scale": s, "false_alarms_per_km": 40.0 * math.exp(-8.0 * s), "recall": 1.0 - s / 2.0}
-            for s in (1.15, 1.0, 0.85, 0.7)]
+    rows = [
+        {"scale": s, "false_alarms_per_km": 40.0 * math.exp(-8.0 * s), "recall": 1.0 - s / 2.0}
+        for s in (1.15, 1.0, 0.85, 0.7)
+    ]
     target = 40.0 * math.exp(-8.0 * 0.93)
     scale, recall = bench.equal_rate_point(rows, target)
     assert scale == pytest.approx(0.93, abs=1e-12)

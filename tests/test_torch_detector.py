@@ -22,20 +22,40 @@ from leakgym.validation import ConfigError, to_dict
 
 WINDOW = 64
 ENV_ID = "leakgym/PipeInspection-v0"
-STATS = {"force_scale": [0.05, 0.05], "speed_scale": [0.05], "cond_mean": [0.6, 0.0, 3.5e5],
-         "cond_std": [0.3, 0.01, 1.4e5], "size_mean": [-1.0, -6.0], "size_std": [1.0, 0.5]}
+STATS = {
+    "force_scale": [0.05, 0.05],
+    "speed_scale": [0.05],
+    "cond_mean": [0.6, 0.0, 3.5e5],
+    "cond_std": [0.3, 0.01, 1.4e5],
+    "size_mean": [-1.0, -6.0],
+    "size_std": [1.0, 0.5],
+}
 
 
 def write_checkpoint(path, threshold: float = 0.7, **detector) -> None:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(0)
-        model = LeakNet(WINDOW, ModelParams(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16,
-                                            templates=2, template_taps=9))
+        model = LeakNet(
+            WINDOW,
+            ModelParams(channels=(8, 8), kernel_sizes=(9, 5), strides=(4, 2), hidden=16, templates=2, template_taps=9),
+        )
     model.set_normalisation(STATS)
-    save_checkpoint(path, {"config": {}, "model": to_dict(model.params), "normalisation": model.normalisation(),
-                           "detector": {"window_samples": WINDOW, "sample_rate_hz": 1000.0, "stride": 20,
-                                        "threshold": threshold, **detector},
-                           "state_dict": model.state_dict()})
+    save_checkpoint(
+        path,
+        {
+            "config": {},
+            "model": to_dict(model.params),
+            "normalisation": model.normalisation(),
+            "detector": {
+                "window_samples": WINDOW,
+                "sample_rate_hz": 1000.0,
+                "stride": 20,
+                "threshold": threshold,
+                **detector,
+            },
+            "state_dict": model.state_dict(),
+        },
+    )
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +67,11 @@ def checkpoint(tmp_path_factory):
 
 def random_windows(n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
-    return (0.05 * rng.standard_normal((n, WINDOW, 2)), np.full((n, WINDOW), 0.5) * rng.choice([-1, 1], (n, 1)),
-            rng.uniform(1e5, 6e5, n))
+    return (
+        0.05 * rng.standard_normal((n, WINDOW, 2)),
+        np.full((n, WINDOW), 0.5) * rng.choice([-1, 1], (n, 1)),
+        rng.uniform(1e5, 6e5, n),
+    )
 
 
 def test_meets_the_detector_protocol_batched(checkpoint):
@@ -160,8 +183,8 @@ def test_power_calibration_recovers_a_concentration_dependent_miscalibration():
     error = rng.vonmises(0.0, kappa)
     claimed = kappa ** (1 / 1.3) / 0.5
     tau, beta = fit_power_calibration(claimed, phi + error, phi)
-    assert abs(beta - 1.3) < 0.03 and abs(tau / 0.5 ** 1.3 - 1.0) < 0.05
-    covered = np.abs(error) <= interval_half_width(tau * claimed ** beta, 0.9)
+    assert abs(beta - 1.3) < 0.03 and abs(tau / 0.5**1.3 - 1.0) < 0.05
+    covered = np.abs(error) <= interval_half_width(tau * claimed**beta, 0.9)
     single = np.abs(error) <= interval_half_width(fit_temperature(claimed, phi + error, phi) * claimed, 0.9)
     faint, clear = kappa < np.exp(1.0), kappa > np.exp(6.0)
     for part in (faint, clear):
@@ -221,9 +244,9 @@ def test_batch_invariant_scoring_gives_each_window_its_bits_in_any_batch(checkpo
     forces, speed, pressure = random_windows(230, seed=4)
     whole = invariant.predict(forces, speed, pressure)
     for start, n in [(0, 1), (5, 1), (3, 2), (7, 15), (9, 17), (100, 130)]:
-        part = invariant.predict(forces[start:start + n], speed[start:start + n], pressure[start:start + n])
+        part = invariant.predict(forces[start : start + n], speed[start : start + n], pressure[start : start + n])
         for key, value in part.items():
-            assert np.array_equal(value, whole[key][start:start + n]), (start, n, key)
+            assert np.array_equal(value, whole[key][start : start + n]), (start, n, key)
     reference = plain.predict(forces, speed, pressure)
     for key in ("score", "phi_concentration", "fz", "diameter", "lag"):
         np.testing.assert_allclose(whole[key], reference[key], rtol=1e-4, atol=1e-6, err_msg=key)

@@ -20,9 +20,9 @@ SIZES = (1, 2, 3, 5, 8, 16, 17, 31, 64, 100)
 
 def shipped(batch_invariant: bool, traced: bool = True) -> TorchDetector:
     """The shipped LeakNet on v1's simulation, scoring through its graph or eagerly."""
-    detector = TorchDetector.from_checkpoint(pretrained_path("classifier"),
-                                             params=build_config(version="v1").simulator,
-                                             batch_invariant=batch_invariant)
+    detector = TorchDetector.from_checkpoint(
+        pretrained_path("classifier"), params=build_config(version="v1").simulator, batch_invariant=batch_invariant
+    )
     detector.traced = traced
     return detector
 
@@ -69,6 +69,7 @@ def test_a_graph_that_differs_in_one_bit_is_not_used(monkeypatch):
             out = list(graph(*inputs))
             out[OUTPUT_KEYS.index("phi")] = torch.nextafter(out[OUTPUT_KEYS.index("phi")], torch.tensor(10.0))
             return tuple(out)
+
         return call
 
     monkeypatch.setattr(torch.jit, "trace", off_by_one_ulp)
@@ -77,8 +78,7 @@ def test_a_graph_that_differs_in_one_bit_is_not_used(monkeypatch):
 
 def test_traced_must_be_a_bool_and_a_pickled_detector_traces_again():
     with pytest.raises(ConfigError, match=r"TorchDetector\.traced must be true or false, got 'yes'"):
-        TorchDetector(shipped(False, False).model, 1.0, 1000.0, traced="yes",
-                      mf_inputs=shipped(False, False).mf_inputs)
+        TorchDetector(shipped(False, False).model, 1.0, 1000.0, traced="yes", mf_inputs=shipped(False, False).mf_inputs)
     detector = shipped(False)
     before = detector.predict(*windows(5, 1))
     copy = pickle.loads(pickle.dumps(detector))

@@ -29,8 +29,12 @@ class ScriptedDetector:
 
     def score_windows(self, forces, speed, pressure):
         n = forces.shape[0]
-        return DetectorOutput(score=self.next_score.copy(), phi=np.full(n, self.phi), size=np.zeros(n),
-                              lag=np.full(n, self.window_samples - 1))
+        return DetectorOutput(
+            score=self.next_score.copy(),
+            phi=np.full(n, self.phi),
+            size=np.zeros(n),
+            lag=np.full(n, self.window_samples - 1),
+        )
 
 
 def core_for(detector, n=4, seeds=range(4), **sections):
@@ -101,13 +105,13 @@ def test_modes_are_slices_of_one_layout(extras):
     w = 100
     both = drive(core_for(EnergyDetector(), observation={"mode": "both", **extras}), 120)
     feats = drive(core_for(EnergyDetector(), observation={"mode": "features", **extras}), 120)
-    np.testing.assert_array_equal(feats, both[..., 2 * w:])
+    np.testing.assert_array_equal(feats, both[..., 2 * w :])
     if not extras:
         traces = drive(core_for(EnergyDetector(), observation={"mode": "traces"}), 120)
-        np.testing.assert_array_equal(traces, both[..., :2 * w])
+        np.testing.assert_array_equal(traces, both[..., : 2 * w])
     cfg = build_config(**SMALL, observation={"mode": "features", **extras})
     names = feature_names(cfg)
-    assert names[:len(SCALAR_FEATURES)] == SCALAR_FEATURES
+    assert names[: len(SCALAR_FEATURES)] == SCALAR_FEATURES
     assert len(names) == len(SCALAR_FEATURES) + (7 if extras else 0)
     assert observation_columns(cfg)["progress"] == SCALAR_FEATURES.index("progress")
 
@@ -142,9 +146,19 @@ def test_score_history_and_pass_counts_hand_case():
     history shows the response in its bin, and the pass counts are the entries into each bin
     counted from the position record."""
     det = ScriptedDetector(1)
-    core = core_for(det, 1, [7], observation={"mode": "features", "history_bins": 2, "history_bin_m": 0.1,
-                                              "pass_features": True, "pass_lookahead_m": 0.3},
-                    episode={"max_time_s": 20.0})
+    core = core_for(
+        det,
+        1,
+        [7],
+        observation={
+            "mode": "features",
+            "history_bins": 2,
+            "history_bin_m": 0.1,
+            "pass_features": True,
+            "pass_lookahead_m": 0.3,
+        },
+        episode={"max_time_s": 20.0},
+    )
     col = observation_columns(core.config)
     positions = [0.0]
     marked = None
@@ -207,8 +221,9 @@ def test_refund_when_a_later_pass_finds_the_leak():
     totals = {}
     for timing in ("episode_end", "passed"):
         det = ScriptedDetector(1)
-        core = core_for(det, 1, [11], reward={"miss_timing": timing, "miss_margin_m": 0.5},
-                        episode={"max_time_s": 20.0})
+        core = core_for(
+            det, 1, [11], reward={"miss_timing": timing, "miss_margin_m": 0.5}, episode={"max_time_s": 20.0}
+        )
         k0 = int(np.nanargmin(core.leak_position[0]))
         det.phi = float(core.leak_phi[0, k0])
         leak = float(core.leak_position[0, k0])
@@ -240,8 +255,13 @@ def test_refund_when_a_later_pass_finds_the_leak():
 def test_timed_and_end_of_episode_totals_agree_on_random_drives(seed):
     returns = {}
     for timing in ("episode_end", "passed"):
-        core = core_for(EnergyDetector(), 8, range(100 * seed, 100 * seed + 8),
-                        reward={"miss_timing": timing}, episode={**SMALL["episode"], "decision_period_s": 0.06})
+        core = core_for(
+            EnergyDetector(),
+            8,
+            range(100 * seed, 100 * seed + 8),
+            reward={"miss_timing": timing},
+            episode={**SMALL["episode"], "decision_period_s": 0.06},
+        )
         rng = np.random.default_rng(seed)
         live = np.ones(8, dtype=bool)
         while live.any():

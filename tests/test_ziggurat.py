@@ -30,14 +30,14 @@ def test_tables_match_the_published_256_layer_ziggurat():
     r = 3.6541528853610088 (numpy's ``ziggurat_nor_r``), and the layers have equal areas."""
     r, k, w, f = ziggurat.ziggurat_tables()
     assert r == pytest.approx(3.6541528853610088, rel=1e-15)
-    edges = w[1:] * 2.0 ** 52  # x_1 < ... < x_255 = r
+    edges = w[1:] * 2.0**52  # x_1 < ... < x_255 = r
     assert np.all(np.diff(edges) > 0) and edges[-1] == pytest.approx(r, rel=1e-15)
     v = r * math.exp(-0.5 * r * r) + math.sqrt(math.pi / 2) * math.erfc(r / math.sqrt(2))
     areas = edges[1:] * (f[1:-1] - f[2:])  # layer i+1: x_{i+1} (f(x_i) - f(x_{i+1}))
     np.testing.assert_allclose(areas, v, rtol=1e-9)
     np.testing.assert_allclose(edges[0] * (1.0 - f[1]), v, rtol=1e-9)  # the top layer
     # k_i / 2^52 = x_{i-1} / x_i: the fraction of layer i that needs no test.
-    np.testing.assert_allclose(k[2:] / 2.0 ** 52, edges[:-1] / edges[1:], rtol=1e-12)
+    np.testing.assert_allclose(k[2:] / 2.0**52, edges[:-1] / edges[1:], rtol=1e-12)
 
 
 def test_ziggurat_normals_are_standard_normal():
@@ -87,8 +87,9 @@ def test_v3_pipe_noise_has_v2_statistics():
 
     spreads = {}
     for version in ("v2", "v3"):
-        params = build_config(version=version, scenario={"leak_count_range": [0, 0], "joints": False,
-                                                         "deposits": False}).simulator
+        params = build_config(
+            version=version, scenario={"leak_count_range": [0, 0], "joints": False, "deposits": False}
+        ).simulator
         sim = BatchSimulator(params, 64, samples_per_step=200)
         rng = np.random.default_rng(5)
         for i in range(64):
@@ -99,8 +100,12 @@ def test_v3_pipe_noise_has_v2_statistics():
             forces.append(out.forces.copy())
             angles.append(sim.drum_state[:, [0, 2]].copy())
         forces = np.concatenate(forces, axis=1)[:, 200:]  # (robots, samples, 2), past the start
-        spreads[version] = (forces.std(axis=1).mean(axis=0), forces.mean(axis=(0, 1)),
-                            np.concatenate(angles).std(axis=0), forces)
+        spreads[version] = (
+            forces.std(axis=1).mean(axis=0),
+            forces.mean(axis=(0, 1)),
+            np.concatenate(angles).std(axis=0),
+            forces,
+        )
     (s2, m2, a2, f2), (s3, m3, a3, f3) = spreads["v2"], spreads["v3"]
     assert not np.array_equal(f2, f3)
     np.testing.assert_allclose(s3, s2, rtol=0.03)

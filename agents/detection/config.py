@@ -12,8 +12,21 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from leakgym.learned.model import ModelParams
-from leakgym.config import (NONNEGATIVE, POSITIVE, checked, from_dict, in_range, int_pair, integer, one_of,
-                            optional, parse_overrides, read_mapping, to_dict, validate)  # noqa: F401  (parse_overrides re-exported)
+from leakgym.config import (
+    NONNEGATIVE,
+    POSITIVE,
+    checked,
+    from_dict,
+    in_range,
+    int_pair,
+    integer,
+    one_of,
+    optional,
+    parse_overrides,
+    read_mapping,
+    to_dict,
+    validate,
+)  # noqa: F401  (parse_overrides re-exported)
 
 from .losses import LossWeights
 
@@ -137,8 +150,10 @@ class ClassifierConfig:
         return to_dict(self)
 
 
-def classifier_config(config: str | os.PathLike | Mapping[str, Any] | ClassifierConfig | None = None,
-                      overrides: Mapping[str, Any] | None = None) -> ClassifierConfig:
+def classifier_config(
+    config: str | os.PathLike | Mapping[str, Any] | ClassifierConfig | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> ClassifierConfig:
     """Build a :class:`ClassifierConfig` from a YAML path or mapping plus nested overrides."""
     if isinstance(config, ClassifierConfig):
         config = config.to_dict()

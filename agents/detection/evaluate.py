@@ -102,8 +102,14 @@ def build_methods(detector: TorchDetector, params, window: int, baselines) -> tu
 def _leaknet_outputs(detector: TorchDetector, forces, speed, pressure) -> dict[str, np.ndarray]:
     """LeakNet's protocol fields plus its diameter and 90 % angle interval."""
     pred = detector.predict(forces, speed, pressure)
-    out = {"score": pred["score"], "phi": pred["phi"], "size": pred["fz"], "lag": pred["lag"],
-           "diameter": pred["diameter"], "phi_half_width_90": pred["phi_half_width_90"]}
+    out = {
+        "score": pred["score"],
+        "phi": pred["phi"],
+        "size": pred["fz"],
+        "lag": pred["lag"],
+        "diameter": pred["diameter"],
+        "phi_half_width_90": pred["phi_half_width_90"],
+    }
     if detector.model.params.centring_selects:
         out["selection"] = pred["selection"]
     return out
@@ -158,8 +164,11 @@ def _size_errors(estimate: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     if not ok.any():
         return {"n": 0, "log_rmse": float("nan"), "median_rel_error": float("nan")}
     ratio = estimate[ok] / truth[ok]
-    return {"n": int(ok.sum()), "log_rmse": float(np.sqrt(np.mean(np.log(ratio) ** 2))),
-            "median_rel_error": float(np.median(np.abs(ratio - 1.0)))}
+    return {
+        "n": int(ok.sum()),
+        "log_rmse": float(np.sqrt(np.mean(np.log(ratio) ** 2))),
+        "median_rel_error": float(np.median(np.abs(ratio - 1.0))),
+    }
 
 
 def bin_edges(low: float, high: float, cuts) -> tuple[float, ...]:
@@ -172,13 +181,22 @@ def split_bins(config, split_name: str) -> dict[str, tuple[float, ...]]:
     """Diameter (mm) and pressure (bar) bin edges of a dataset split, from its scenario's
     leak-size and pressure ranges (the v1 leaks start at 0.5 mm, v0's at 1 mm)."""
     sc = config.split_params(split_name)[0].scenario
-    return {"diameter_mm": bin_edges(*sc.leak_diameter_mm_range, DIAMETER_CUTS_MM),
-            "pressure_bar": bin_edges(*sc.pressure_bar_range, PRESSURE_CUTS_BAR)}
+    return {
+        "diameter_mm": bin_edges(*sc.leak_diameter_mm_range, DIAMETER_CUTS_MM),
+        "pressure_bar": bin_edges(*sc.pressure_bar_range, PRESSURE_CUTS_BAR),
+    }
 
 
-def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarray], threshold: float,
-                  speed_range, sample_rate_hz: float, diameter_edges=DIAMETER_BINS_MM,
-                  pressure_edges=PRESSURE_BINS_BAR) -> dict[str, Any]:
+def split_metrics(
+    split: TraceSplit,
+    rows: np.ndarray,
+    ev: Mapping[str, np.ndarray],
+    threshold: float,
+    speed_range,
+    sample_rate_hz: float,
+    diameter_edges=DIAMETER_BINS_MM,
+    pressure_edges=PRESSURE_BINS_BAR,
+) -> dict[str, Any]:
     """Detection and estimation metrics of one method's event outputs on one split (phi by
     diameter, pressure and speed bins: ``diameter_edges`` mm, ``pressure_edges`` bar and five
     bins over ``speed_range``)."""
@@ -200,50 +218,80 @@ def split_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
     confusion = {"detection_rate": float(np.mean(pos >= threshold)) if pos.size else float("nan")}
     for k, name in enumerate(KIND_NAMES[1:], start=1):
         sel = kind == k
-        confusion[f"false_positive_rate_{name}"] = float(np.mean(score[sel] >= threshold)) if sel.any() else float("nan")
+        confusion[f"false_positive_rate_{name}"] = (
+            float(np.mean(score[sel] >= threshold)) if sel.any() else float("nan")
+        )
         confusion[f"count_{name}"] = int(sel.sum())
     confusion["false_positive_rate"] = float(np.mean(neg >= threshold)) if neg.size else float("nan")
     fz = np.asarray(split["fz_peak"][rows], dtype=np.float64)
     position_error = np.abs(ev["event_sample"] - np.asarray(split["event_sample"][rows])) * abs_speed / sample_rate_hz
     speed_edges = np.linspace(speed_range[0], speed_range[1], 6)
     out = {
-        "traces": int(rows.size), "leaks": int(leak.sum()),
-        "roc_auc": roc_auc(pos, neg), "detection_rate_at_false_positive_rate": rates,
+        "traces": int(rows.size),
+        "leaks": int(leak.sum()),
+        "roc_auc": roc_auc(pos, neg),
+        "detection_rate_at_false_positive_rate": rates,
         "at_threshold": {"threshold": threshold, **confusion},
-        "phi": {"all": error_summary(err[leak]),
-                "by_diameter_mm": _binned_phi(err[leak], diameter_mm[leak], diameter_edges),
-                "by_pressure_bar": _binned_phi(err[leak], pressure_bar[leak], pressure_edges),
-                "by_speed_m_s": _binned_phi(err[leak], abs_speed[leak], speed_edges.round(4)),
-                "from_diameter": {"min_diameter_mm": BINNED_FROM_DIAMETER_MM,
-                                  "by_speed_m_s": _binned_phi(err[large], abs_speed[large], speed_edges.round(4)),
-                                  "by_pressure_bar": _binned_phi(err[large], pressure_bar[large], pressure_edges)}},
+        "phi": {
+            "all": error_summary(err[leak]),
+            "by_diameter_mm": _binned_phi(err[leak], diameter_mm[leak], diameter_edges),
+            "by_pressure_bar": _binned_phi(err[leak], pressure_bar[leak], pressure_edges),
+            "by_speed_m_s": _binned_phi(err[leak], abs_speed[leak], speed_edges.round(4)),
+            "from_diameter": {
+                "min_diameter_mm": BINNED_FROM_DIAMETER_MM,
+                "by_speed_m_s": _binned_phi(err[large], abs_speed[large], speed_edges.round(4)),
+                "by_pressure_bar": _binned_phi(err[large], pressure_bar[large], pressure_edges),
+            },
+        },
         "fz": {"all": _size_errors(ev["size"][leak], fz[leak]), "subset": _size_errors(ev["size"][subset], fz[subset])},
-        "position_error_m": {"mae": float(np.mean(position_error[leak])) if leak.any() else float("nan"),
-                             "median": float(np.median(position_error[leak])) if leak.any() else float("nan")},
-        "subset": {**SUBSET, "leaks": int(subset.sum()), "roc_auc": roc_auc(score[subset], neg),
-                   "phi": error_summary(err[subset])},
+        "position_error_m": {
+            "mae": float(np.mean(position_error[leak])) if leak.any() else float("nan"),
+            "median": float(np.median(position_error[leak])) if leak.any() else float("nan"),
+        },
+        "subset": {
+            **SUBSET,
+            "leaks": int(subset.sum()),
+            "roc_auc": roc_auc(score[subset], neg),
+            "phi": error_summary(err[subset]),
+        },
         "_roc": (fpr, tpr),
     }
     if "phi_half_width_90" in ev:
         covered = err <= ev["phi_half_width_90"]
         out["phi_interval_90"] = {
             "coverage": float(np.mean(covered[leak])) if leak.any() else float("nan"),
-            "median_half_width_deg": float(np.degrees(np.median(ev["phi_half_width_90"][leak]))) if leak.any()
+            "median_half_width_deg": float(np.degrees(np.median(ev["phi_half_width_90"][leak])))
+            if leak.any()
             else float("nan"),
-            "by_diameter_mm": [{"range": [lo, hi], "n": int(sel.sum()),
-                                "coverage": float(np.mean(covered[sel])) if sel.any() else float("nan")}
-                               for lo, hi in zip(diameter_edges[:-1], diameter_edges[1:])
-                               for sel in [leak & (diameter_mm >= lo) & (diameter_mm < hi)]]}
+            "by_diameter_mm": [
+                {
+                    "range": [lo, hi],
+                    "n": int(sel.sum()),
+                    "coverage": float(np.mean(covered[sel])) if sel.any() else float("nan"),
+                }
+                for lo, hi in zip(diameter_edges[:-1], diameter_edges[1:])
+                for sel in [leak & (diameter_mm >= lo) & (diameter_mm < hi)]
+            ],
+        }
     if "diameter" in ev:
         d_hat = ev["diameter"] * 1e3
-        out["diameter"] = {**_size_errors(d_hat[leak], diameter_mm[leak]),
-                           "mae_mm": float(np.mean(np.abs(d_hat[leak] - diameter_mm[leak]))) if leak.any() else
-                           float("nan")}
+        out["diameter"] = {
+            **_size_errors(d_hat[leak], diameter_mm[leak]),
+            "mae_mm": float(np.mean(np.abs(d_hat[leak] - diameter_mm[leak]))) if leak.any() else float("nan"),
+        }
     return out
 
 
-def false_alarms_per_km(detector, sections: Mapping[str, Any], distance: float, speed: float, n_envs: int,
-                        seed: int, progress: bool = False, version: str = "v0") -> dict[str, float]:
+def false_alarms_per_km(
+    detector,
+    sections: Mapping[str, Any],
+    distance: float,
+    speed: float,
+    n_envs: int,
+    seed: int,
+    progress: bool = False,
+    version: str = "v0",
+) -> dict[str, float]:
     """Drive ``n_envs`` robots at constant ``speed`` through leak-free sections (the default
     joints and deposits) of the ``version`` environment's vector env until they have covered
     ``distance`` m together; every alarm is false. Returns alarms, km and alarms per km."""
@@ -277,8 +325,9 @@ def false_alarms_per_km(detector, sections: Mapping[str, Any], distance: float, 
     return {"alarms": alarms, "km": km, "false_alarms_per_km": alarms / km, "speed_m_s": speed}
 
 
-def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarray], params, window: int
-                  ) -> dict[str, Any]:
+def ideal_metrics(
+    split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarray], params, window: int
+) -> dict[str, Any]:
     """phi error against the Cramér-Rao bound of the window each trace's strongest call saw."""
     from leakgym.estimation.crb import efficiency_by_snr, leak_fisher
 
@@ -287,10 +336,15 @@ def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
     keep &= ~np.isfinite(np.asarray(split["confounder_size"][rows]))  # the bound models a leak alone, not at a joint
     rows, true_lag = rows[keep], true_lag[keep]
     phi = np.asarray(split["phi"][rows], dtype=np.float64)
-    bound = leak_fisher(params, phi, np.asarray(split["fz_peak"][rows], dtype=np.float64),
-                        np.asarray(split["speed"][rows][:, 0], dtype=np.float64),
-                        np.asarray(split["diameter"][rows], dtype=np.float64),
-                        window_samples=window, event_sample=true_lag)
+    bound = leak_fisher(
+        params,
+        phi,
+        np.asarray(split["fz_peak"][rows], dtype=np.float64),
+        np.asarray(split["speed"][rows][:, 0], dtype=np.float64),
+        np.asarray(split["diameter"][rows], dtype=np.float64),
+        window_samples=window,
+        event_sample=true_lag,
+    )
     err = angle_error(ev["phi"][keep], phi)
     snr_db = 10.0 * np.log10(bound.snr)
     lo, hi = np.floor(np.percentile(snr_db, 2) / 3.0) * 3.0, np.ceil(np.percentile(snr_db, 98) / 3.0) * 3.0
@@ -299,18 +353,31 @@ def ideal_metrics(split: TraceSplit, rows: np.ndarray, ev: Mapping[str, np.ndarr
     bins = efficiency_by_snr(bound.snr, bound.phi_std_unknown_time_rad, err, edges)
     median = float(np.median(snr_db))
     mid = int(np.clip(np.searchsorted(edges, median, side="right") - 1, 0, edges.size - 2))
-    table = [{"snr_db": [float(edges[i]), float(edges[i + 1])], "n": int(bins.count[i]),
-              "rmse_deg": float(np.degrees(bins.rmse[i])), "bound_rmse_deg": float(np.degrees(bins.bound_rms[i])),
-              "efficiency": float(bins.efficiency[i])} for i in range(edges.size - 1)]
-    return {"traces": int(rows.size), "median_snr_db": median, "bins": table, "mid_snr": table[mid],
-            "by_bound_deg": bound_bins(np.degrees(bound.phi_std_unknown_time_rad), np.degrees(err)),
-            "phi": error_summary(err),
-            "bound_rmse_deg": float(np.degrees(np.sqrt(np.mean(bound.phi_std_unknown_time_rad**2)))),
-            "_points": (snr_db, np.degrees(err), np.degrees(bound.phi_std_unknown_time_rad))}
+    table = [
+        {
+            "snr_db": [float(edges[i]), float(edges[i + 1])],
+            "n": int(bins.count[i]),
+            "rmse_deg": float(np.degrees(bins.rmse[i])),
+            "bound_rmse_deg": float(np.degrees(bins.bound_rms[i])),
+            "efficiency": float(bins.efficiency[i]),
+        }
+        for i in range(edges.size - 1)
+    ]
+    return {
+        "traces": int(rows.size),
+        "median_snr_db": median,
+        "bins": table,
+        "mid_snr": table[mid],
+        "by_bound_deg": bound_bins(np.degrees(bound.phi_std_unknown_time_rad), np.degrees(err)),
+        "phi": error_summary(err),
+        "bound_rmse_deg": float(np.degrees(np.sqrt(np.mean(bound.phi_std_unknown_time_rad**2)))),
+        "_points": (snr_db, np.degrees(err), np.degrees(bound.phi_std_unknown_time_rad)),
+    }
 
 
-def refined_ideal_metrics(checkpoint, split: TraceSplit, rows: np.ndarray, params, window: int,
-                          matched_filter: bool = True) -> dict[str, Any]:
+def refined_ideal_metrics(
+    checkpoint, split: TraceSplit, rows: np.ndarray, params, window: int, matched_filter: bool = True
+) -> dict[str, Any]:
     """:func:`ideal_metrics` of the estimators refined by local maximum likelihood
     (:mod:`leakgym.detectors.ml_refine`), for the same traces: the matched filter calibrated on
     the idealised split's own (white) noise, without (``matched_filter_white``) and with
@@ -320,8 +387,9 @@ def refined_ideal_metrics(checkpoint, split: TraceSplit, rows: np.ndarray, param
     ``matched_filter``."""
     from leakgym.detectors.matched_filter import MatchedFilterDetector
 
-    methods = {"leaknet_ml": TorchDetector.from_checkpoint(checkpoint, params=params, refine_ml=True,
-                                                           refine_threshold=0.0)}
+    methods = {
+        "leaknet_ml": TorchDetector.from_checkpoint(checkpoint, params=params, refine_ml=True, refine_threshold=0.0)
+    }
     if matched_filter:
         methods["matched_filter_white"] = MatchedFilterDetector(params, window_samples=window)
         methods["matched_filter_ml"] = MatchedFilterDetector(params, window_samples=window, refine_ml=True)
@@ -344,14 +412,26 @@ def bound_bins(bound_deg: np.ndarray, err_deg: np.ndarray, edges=BOUND_BINS_DEG)
         rmse = float(np.sqrt(np.mean(err_deg[sel] ** 2))) if n else float("nan")
         bound_rms = float(np.sqrt(np.mean(bound_deg[sel] ** 2))) if n else float("nan")
         eff = bound_rms / rmse if n and rmse > 0 else float("nan")
-        out.append({"bound_deg": [float(lo), float(hi)], "n": n, "rmse_deg": rmse, "bound_rmse_deg": bound_rms,
-                    "efficiency": eff, "variance_efficiency": eff**2})
+        out.append(
+            {
+                "bound_deg": [float(lo), float(hi)],
+                "n": n,
+                "rmse_deg": rmse,
+                "bound_rmse_deg": bound_rms,
+                "efficiency": eff,
+                "variance_efficiency": eff**2,
+            }
+        )
     return out
 
 
 @locks_output("out_dir", command="evaluate-detector")
-def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, out_dir: str | os.PathLike,
-                      options: EvaluationOptions = EvaluationOptions()) -> dict[str, Any]:
+def evaluate_detector(
+    checkpoint: str | os.PathLike,
+    data: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    options: EvaluationOptions = EvaluationOptions(),
+) -> dict[str, Any]:
     """Evaluate ``checkpoint`` and the baselines on the dataset at ``data``; write
     ``out_dir/metrics.json`` and the PNG plots. Returns the metrics."""
     from leakgym.progress import is_terminal
@@ -367,10 +447,15 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
         raise ConfigError(f"checkpoint windows are {window} samples but the dataset's are {dataset.window_samples}")
     methods, missing = build_methods(detector, params, window, options.baselines)
     metrics: dict[str, Any] = {
-        "leakgym_version": __version__, "checkpoint": os.fspath(checkpoint), "data": os.fspath(data),
+        "leakgym_version": __version__,
+        "checkpoint": os.fspath(checkpoint),
+        "data": os.fspath(data),
         "threads": int(__import__("torch").get_num_threads()),
         "thresholds": {name: float(m.threshold) for name, m in methods.items()},
-        "unavailable_baselines": missing, "splits": {}, "inference": {}, "false_alarms_per_km": {},
+        "unavailable_baselines": missing,
+        "splits": {},
+        "inference": {},
+        "false_alarms_per_km": {},
         "training": {key: (detector.info.get("metrics") or {}).get(key) for key in ("epoch", "elapsed_s")},
     }
     plots: dict[str, Any] = {"roc": {}, "examples": None, "sample_rate_hz": dataset.sample_rate_hz}
@@ -385,15 +470,25 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
         for name, method in _each(methods, split_name, options.progress and is_terminal()):
             calls = score_calls(method, split, rows)
             ev = events(calls, split.stride)
-            m = split_metrics(split, rows, ev, float(method.threshold), speed_range, dataset.sample_rate_hz,
-                              **_edges(split_bins(dataset.config, split_name)))
+            m = split_metrics(
+                split,
+                rows,
+                ev,
+                float(method.threshold),
+                speed_range,
+                dataset.sample_rate_hz,
+                **_edges(split_bins(dataset.config, split_name)),
+            )
             plots["roc"].setdefault(split_name, {})[name] = m.pop("_roc")
             block["methods"][name] = m
             if name not in metrics["inference"]:
                 n_windows = rows.size * split.calls
-                metrics["inference"][name] = {"windows": int(n_windows), "seconds": calls["seconds"],
-                                              "windows_per_s": n_windows / max(calls["seconds"], 1e-12),
-                                              "split": split_name}
+                metrics["inference"][name] = {
+                    "windows": int(n_windows),
+                    "seconds": calls["seconds"],
+                    "windows_per_s": n_windows / max(calls["seconds"], 1e-12),
+                    "split": split_name,
+                }
             if split_name == options.splits[0]:
                 plots.setdefault("events", {})[name] = ev
                 plots["examples"] = (split, rows)
@@ -410,15 +505,23 @@ def evaluate_detector(checkpoint: str | os.PathLike, data: str | os.PathLike, ou
             m = ideal_metrics(split, rows, ev, ideal_params, window)
             plots.setdefault("ideal", {})[name] = m.pop("_points")
             block["methods"][name] = m
-        block["refined"] = refined_ideal_metrics(checkpoint, split, rows, ideal_params, window,
-                                                 "matched_filter" in methods)
+        block["refined"] = refined_ideal_metrics(
+            checkpoint, split, rows, ideal_params, window, "matched_filter" in methods
+        )
         metrics["ideal"] = block
     if options.km_distance > 0:
         sections = dict(config.simulator)
         for name, method in methods.items():
             metrics["false_alarms_per_km"][name] = false_alarms_per_km(
-                method, sections, options.km_distance, options.km_speed, options.km_envs, options.seed,
-                options.progress, version=config.env_version)
+                method,
+                sections,
+                options.km_distance,
+                options.km_speed,
+                options.km_envs,
+                options.seed,
+                options.progress,
+                version=config.env_version,
+            )
     for split_name, block in metrics["splits"].items():
         for name, m in block.get("methods", {}).items():
             if name in metrics["false_alarms_per_km"]:

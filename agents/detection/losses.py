@@ -44,8 +44,9 @@ class LossWeights:
         validate(self)
 
 
-def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor],
-               weights: LossWeights) -> dict[str, torch.Tensor]:
+def loss_terms(
+    model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor], weights: LossWeights
+) -> dict[str, torch.Tensor]:
     """Per-term mean losses and their weighted ``total``.
 
     ``batch`` holds the detection target ``leak`` (B,) float 0/1 and, optionally, ``present``
@@ -61,8 +62,9 @@ def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping
     zero = heads["logit"].sum() * 0.0
     if positive.any():
         angle = angular_loss(heads["angle"][positive], batch["phi"][positive]).mean()
-        direction = (direction_loss(heads["angle"][positive], batch["phi"][positive]).mean()
-                     if weights.direction > 0.0 else zero)
+        direction = (
+            direction_loss(heads["angle"][positive], batch["phi"][positive]).mean() if weights.direction > 0.0 else zero
+        )
         target = torch.stack([torch.log(batch["fz"][positive]), torch.log(batch["diameter"][positive])], dim=1)
         log_var = heads["size_log_var"][positive].clamp(-12.0, 6.0)
         residual = heads["size"][positive] - (target - model.size_mean) / model.size_std
@@ -76,7 +78,8 @@ def loss_terms(model: LeakNet, heads: Mapping[str, torch.Tensor], batch: Mapping
         terms.update(direction=direction, total=total + weights.direction * direction)
     if "centre" in heads:
         rows = batch.get("centre_rows", positive)
-        centre = (F.binary_cross_entropy_with_logits(heads["centre"][rows], batch["centred"][rows])
-                  if rows.any() else zero)
+        centre = (
+            F.binary_cross_entropy_with_logits(heads["centre"][rows], batch["centred"][rows]) if rows.any() else zero
+        )
         terms.update(centre=centre, total=total + weights.centre * centre)
     return terms

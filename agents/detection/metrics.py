@@ -64,5 +64,9 @@ def error_summary(errors_rad: np.ndarray) -> dict[str, float]:
     deg = np.degrees(np.asarray(errors_rad, dtype=np.float64))
     if deg.size == 0:
         return {"n": 0, "mae_deg": float("nan"), "rmse_deg": float("nan"), "median_deg": float("nan")}
-    return {"n": int(deg.size), "mae_deg": float(np.mean(deg)), "rmse_deg": float(np.sqrt(np.mean(deg**2))),
-            "median_deg": float(np.median(deg))}
+    return {
+        "n": int(deg.size),
+        "mae_deg": float(np.mean(deg)),
+        "rmse_deg": float(np.sqrt(np.mean(deg**2))),
+        "median_deg": float(np.median(deg)),
+    }

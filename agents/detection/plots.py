@@ -72,8 +72,13 @@ def write_plots(out_dir: Path, plots: Mapping[str, Any], metrics: Mapping[str, A
         for i, name in enumerate(names):
             at = first["methods"][name]["at_threshold"]
             values = [at["detection_rate"]] + [at[f"false_positive_rate_{k}"] for k in kinds]
-            ax.bar(np.arange(len(values)) + (i - (len(names) - 1) / 2) * width, values, width,
-                   color=COLOURS.get(name), label=name)
+            ax.bar(
+                np.arange(len(values)) + (i - (len(names) - 1) / 2) * width,
+                values,
+                width,
+                color=COLOURS.get(name),
+                label=name,
+            )
         ax.set_xticks(np.arange(len(kinds) + 1), ["leak\n(detected)"] + [f"{k}\n(false alarm)" for k in kinds])
         ax.set_ylabel("fraction of traces above the method's threshold")
         ax.set_title(f"Confusion by kind, {first_name} split")
@@ -109,8 +114,10 @@ def _example_traces(out_dir: Path, plots: Mapping[str, Any], detector) -> str:
         ax.plot(t, forces[:, 1], label="y2 (sensor B)", color="tab:purple")
         true_event = int(split["event_sample"][row])
         ax.axvline(true_event / fs * 1e3, color="k", lw=1, label="leak under membrane")
-        text = [f"true: phi {np.degrees(phi[i]):.0f} deg, d {d[i] * 1e3:.1f} mm, "
-                f"|Fz| {float(split['fz_peak'][row]):.2f} N, v {float(split['speed'][row][0]):.2f} m/s"]
+        text = [
+            f"true: phi {np.degrees(phi[i]):.0f} deg, d {d[i] * 1e3:.1f} mm, "
+            f"|Fz| {float(split['fz_peak'][row]):.2f} N, v {float(split['speed'][row][0]):.2f} m/s"
+        ]
         for name, e in ev.items():
             ax.axvline(e["event_sample"][i] / fs * 1e3, color=COLOURS.get(name), lw=1, ls="--")
             text.append(f"{name}: phi {np.degrees(e['phi'][i]):.0f} deg, |Fz| {e['size'][i]:.2f} N")

@@ -63,8 +63,9 @@ def recrossed_leaks(speed: torch.Tensor, event: torch.Tensor, leak: torch.Tensor
     return leak & (event >= 0) & (_side_changes(speed, event).sum(dim=1) >= 2)
 
 
-def other_crossings(speed: torch.Tensor, event: torch.Tensor, recrossed: torch.Tensor,
-                    min_separation: int) -> tuple[torch.Tensor, torch.Tensor]:
+def other_crossings(
+    speed: torch.Tensor, event: torch.Tensor, recrossed: torch.Tensor, min_separation: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``(rows, samples)``: every crossing of the ``recrossed`` leaks (:func:`recrossed_leaks`)
     more than ``min_separation`` samples from the event sample (the sample just after the sign
     change), one entry each."""
@@ -103,10 +104,19 @@ class TraceTensors:
         def get(name, dtype=torch.float32):
             return torch.from_numpy(np.array(split[name][:n])).to(dtype)
 
-        return cls(forces=get("forces"), speed=get("speed"), pressure=get("pressure"), leak=get("leak"),
-                   phi=get("phi"), fz=get("fz_peak").clamp_min(LOG_EPS), diameter=get("diameter"),
-                   event=get("event_sample", torch.int64), window=split.window_samples, stride=split.stride,
-                   calls=split.calls)
+        return cls(
+            forces=get("forces"),
+            speed=get("speed"),
+            pressure=get("pressure"),
+            leak=get("leak"),
+            phi=get("phi"),
+            fz=get("fz_peak").clamp_min(LOG_EPS),
+            diameter=get("diameter"),
+            event=get("event_sample", torch.int64),
+            window=split.window_samples,
+            stride=split.stride,
+            calls=split.calls,
+        )
 
     def __len__(self) -> int:
         return int(self.leak.shape[0])
@@ -126,10 +136,19 @@ class TraceTensors:
         def grow(t: torch.Tensor) -> torch.Tensor:
             return t[every]
 
-        out = TraceTensors(forces=grow(self.forces), speed=grow(self.speed), pressure=grow(self.pressure),
-                           leak=grow(self.leak), phi=grow(self.phi), fz=grow(self.fz), diameter=grow(self.diameter),
-                           event=torch.cat([self.event, sample]), window=self.window, stride=self.stride,
-                           calls=self.calls)
+        out = TraceTensors(
+            forces=grow(self.forces),
+            speed=grow(self.speed),
+            pressure=grow(self.pressure),
+            leak=grow(self.leak),
+            phi=grow(self.phi),
+            fz=grow(self.fz),
+            diameter=grow(self.diameter),
+            event=torch.cat([self.event, sample]),
+            window=self.window,
+            stride=self.stride,
+            calls=self.calls,
+        )
         out.recrossed = torch.cat([recrossed, torch.ones(rows.numel(), dtype=torch.bool)])
         return out
 
@@ -139,7 +158,7 @@ class TraceTensors:
         rows, calls = self.all_calls(torch.arange(len(self)))
         parts = []
         for start in range(0, rows.numel(), chunk):
-            b = self.batch(rows[start:start + chunk], calls[start:start + chunk])
+            b = self.batch(rows[start : start + chunk], calls[start : start + chunk])
             parts.append(torch.from_numpy(inputs(b["forces"].numpy(), b["speed"].numpy())))
         self.mf = torch.cat(parts).reshape(len(self), self.calls, -1)
 
@@ -154,9 +173,13 @@ class TraceTensors:
         last = torch.where(positive, last, torch.full_like(last, self.calls - 1))
         return first, last
 
-    def draw_calls(self, generator: torch.Generator, lag_range: tuple[int, int],
-                   out_of_band_fraction: float = 0.0,
-                   skip_recrossed: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def draw_calls(
+        self,
+        generator: torch.Generator,
+        lag_range: tuple[int, int],
+        out_of_band_fraction: float = 0.0,
+        skip_recrossed: bool = False,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One call per trace: ``(rows, calls, target)``.
 
         A leak-free trace gives any call (target 0). A leak trace gives, with probability
@@ -200,7 +223,9 @@ class TraceTensors:
         k = torch.arange(self.calls)
         return rows.repeat_interleave(self.calls), k.repeat(rows.numel())
 
-    def batch(self, rows: torch.Tensor, calls: torch.Tensor, target: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def batch(
+        self, rows: torch.Tensor, calls: torch.Tensor, target: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         """Windows and labels. ``leak`` (the detection target) is ``target`` if given (see
         ``draw_calls``); ``present`` marks windows that hold a leak at any lag in ``[0, W)``,
         on which the angle, size and lag are trained whatever the detection target."""
@@ -208,16 +233,25 @@ class TraceTensors:
         r = rows[:, None]
         lag = self.event[rows] - calls * self.stride
         present = (self.leak[rows] > 0.5) & (lag >= 0) & (lag < self.window)
-        out = dict(forces=self.forces[r, idx], speed=self.speed[r, idx], pressure=self.pressure[rows],
-                   leak=self.leak[rows] if target is None else target, present=present.to(torch.float32),
-                   phi=self.phi[rows], fz=self.fz[rows], diameter=self.diameter[rows], lag=lag.to(torch.float32))
+        out = dict(
+            forces=self.forces[r, idx],
+            speed=self.speed[r, idx],
+            pressure=self.pressure[rows],
+            leak=self.leak[rows] if target is None else target,
+            present=present.to(torch.float32),
+            phi=self.phi[rows],
+            fz=self.fz[rows],
+            diameter=self.diameter[rows],
+            lag=lag.to(torch.float32),
+        )
         if self.mf is not None:
             out["mf"] = self.mf[rows, calls]
         return out
 
 
-def normalisation_stats(tensors: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,
-                        target: torch.Tensor) -> dict[str, list]:
+def normalisation_stats(
+    tensors: TraceTensors, rows: torch.Tensor, calls: torch.Tensor, target: torch.Tensor
+) -> dict[str, list]:
     """Input and target statistics of training windows (see :mod:`.model`)."""
     b = tensors.batch(rows, calls, target)
     x, cond = LeakNet.raw_inputs(b["forces"], b["speed"], b["pressure"])
@@ -227,9 +261,14 @@ def normalisation_stats(tensors: TraceTensors, rows: torch.Tensor, calls: torch.
     if positive.sum() < 2:
         raise ConfigError("the training split needs at least two leak windows")
     size = torch.stack([torch.log(b["fz"][positive]), torch.log(b["diameter"][positive])], dim=1)
-    stats = {"force_scale": force_scale.tolist(), "speed_scale": speed_scale.tolist(),
-             "cond_mean": cond.mean(0).tolist(), "cond_std": cond.std(0).clamp_min(1e-6).tolist(),
-             "size_mean": size.mean(0).tolist(), "size_std": size.std(0).clamp_min(1e-6).tolist()}
+    stats = {
+        "force_scale": force_scale.tolist(),
+        "speed_scale": speed_scale.tolist(),
+        "cond_mean": cond.mean(0).tolist(),
+        "cond_std": cond.std(0).clamp_min(1e-6).tolist(),
+        "size_mean": size.mean(0).tolist(),
+        "size_std": size.std(0).clamp_min(1e-6).tolist(),
+    }
     if "mf" in b:
         stats.update(mf_mean=b["mf"].mean(0).tolist(), mf_std=b["mf"].std(0).clamp_min(1e-6).tolist())
     stats["speed_max"] = [float(cond[:, 0].max())]  # the fastest window (ModelParams.speed_envelope)
@@ -248,8 +287,14 @@ def _schedule(total_steps: int, warmup_fraction: float) -> Callable[[int], float
     return factor
 
 
-def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,
-                     target: torch.Tensor, config: ClassifierConfig) -> dict[str, float]:
+def evaluate_windows(
+    model: LeakNet,
+    tensors: TraceTensors,
+    rows: torch.Tensor,
+    calls: torch.Tensor,
+    target: torch.Tensor,
+    config: ClassifierConfig,
+) -> dict[str, float]:
     """Validation loss terms, window ROC-AUC and phi MAE (deg) on fixed windows."""
     sums: dict[str, float] = {}
     n_pos = 0
@@ -257,8 +302,10 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
     model.eval()
     with torch.inference_mode():
         for start in range(0, rows.numel(), 4096):
-            b = _with_centred(tensors.batch(rows[start:start + 4096], calls[start:start + 4096],
-                                            target[start:start + 4096]), config.training)
+            b = _with_centred(
+                tensors.batch(rows[start : start + 4096], calls[start : start + 4096], target[start : start + 4096]),
+                config.training,
+            )
             heads = model(b["forces"], b["speed"], b["pressure"], b.get("mf"))
             terms = loss_terms(model, heads, b, config.training.loss)
             m = b["leak"].numel()
@@ -276,8 +323,14 @@ def evaluate_windows(model: LeakNet, tensors: TraceTensors, rows: torch.Tensor, 
     n = rows.numel()
     out = {key: value / (n if key == "detection" else max(n_pos, 1)) for key, value in sums.items() if key != "total"}
     w = config.training.loss
-    out["loss"] = (out["detection"] + w.angle * out["angle"] + w.size * out["size"] + w.lag * out["lag"]
-                   + w.centre * out.get("centre", 0.0) + w.direction * out.get("direction", 0.0))
+    out["loss"] = (
+        out["detection"]
+        + w.angle * out["angle"]
+        + w.size * out["size"]
+        + w.lag * out["lag"]
+        + w.centre * out.get("centre", 0.0)
+        + w.direction * out.get("direction", 0.0)
+    )
     s, lk = np.concatenate(scores), np.concatenate(leaks)
     out["auc"] = roc_auc(s[lk], s[~lk])
     errors = np.concatenate(phi_err)
@@ -312,14 +365,23 @@ class _TensorBoard:
 
 
 def _dataset_info(data: Path, manifest: Mapping[str, Any]) -> dict[str, Any]:
-    return {"path": os.fspath(data), "seed": manifest["seed"], "manifest_sha256": sha256_file(data / "manifest.json"),
-            "leakgym_version": manifest["leakgym_version"]}
+    return {
+        "path": os.fspath(data),
+        "seed": manifest["seed"],
+        "manifest_sha256": sha256_file(data / "manifest.json"),
+        "leakgym_version": manifest["leakgym_version"],
+    }
 
 
 @locks_output("out_dir", command="classifier")
-def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.PathLike, data: str | os.PathLike,
-                     out_dir: str | os.PathLike, resume: str | os.PathLike | None = None, progress: bool = True,
-                     on_epoch_end: Callable[[int, dict], None] | None = None) -> dict[str, Any]:
+def train_classifier(
+    config: ClassifierConfig | Mapping[str, Any] | str | os.PathLike,
+    data: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    resume: str | os.PathLike | None = None,
+    progress: bool = True,
+    on_epoch_end: Callable[[int, dict], None] | None = None,
+) -> dict[str, Any]:
     """Train a :class:`~.model.LeakNet` on the dataset at ``data``; write checkpoints to ``out_dir``.
 
     Writes ``out_dir/last.pt`` after every epoch, ``out_dir/best.pt`` whenever the validation
@@ -354,19 +416,24 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     dataset = load_dataset(data)
     for split in (tc.train_split, tc.val_split):
         if split not in dataset.split_names:
-            raise ConfigError(f"training.{'train' if split == tc.train_split else 'val'}_split={split!r} is not a "
-                              f"split of {os.fspath(data)!r} (splits: {dataset.split_names})")
+            raise ConfigError(
+                f"training.{'train' if split == tc.train_split else 'val'}_split={split!r} is not a "
+                f"split of {os.fspath(data)!r} (splits: {dataset.split_names})"
+            )
     train = TraceTensors.from_split(dataset.split(tc.train_split), tc.max_train_traces)
     val = TraceTensors.from_split(dataset.split(tc.val_split), tc.max_val_traces)
     if tc.label_every_crossing:
         train, val = train.with_every_crossing(), val.with_every_crossing()
     window, stride = train.window, train.stride
     if tc.positive_lag_range[1] >= window:
-        raise ConfigError(f"training.positive_lag_range={list(tc.positive_lag_range)} must lie inside the "
-                          f"{window}-sample window")
+        raise ConfigError(
+            f"training.positive_lag_range={list(tc.positive_lag_range)} must lie inside the {window}-sample window"
+        )
     if tc.positive_lag_range[1] - tc.positive_lag_range[0] + 1 < stride:
-        raise ConfigError(f"training.positive_lag_range={list(tc.positive_lag_range)} is narrower than the "
-                          f"{stride}-sample control step, so some leaks are never in it")
+        raise ConfigError(
+            f"training.positive_lag_range={list(tc.positive_lag_range)} is narrower than the "
+            f"{stride}-sample control step, so some leaks are never in it"
+        )
     if config.model.centring and tc.centred_lag_range is None:
         raise ConfigError("model.centring needs training.centred_lag_range (the lags of a centred leak), got None")
     mf_spec = None
@@ -375,8 +442,9 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
 
         # The filter calibrated on the training split's simulation; the checkpoint stores its
         # settings so that TorchDetector rebuilds it and computes the same inputs online.
-        inputs = MatchedFilterInputs(dataset.config.split_params(tc.train_split)[0], window,
-                                     config.model.mf_calibration_samples)
+        inputs = MatchedFilterInputs(
+            dataset.config.split_params(tc.train_split)[0], window, config.model.mf_calibration_samples
+        )
         train.attach_matched_filter(inputs)
         val.attach_matched_filter(inputs)
         mf_spec = inputs.spec()
@@ -391,17 +459,20 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     averaged = _weight_average(model, tc.weight_average_decay)
     optimizer = torch.optim.AdamW(model.parameters(), lr=tc.learning_rate, weight_decay=tc.weight_decay)
     steps_per_epoch = -(-len(train) // tc.batch_size)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, _schedule(tc.epochs * steps_per_epoch,
-                                                                       tc.warmup_fraction))
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, _schedule(tc.epochs * steps_per_epoch, tc.warmup_fraction))
     state = {"epoch": 0, "best_loss": math.inf, "best_epoch": 0, "stale": 0, "history": [], "elapsed_s": 0.0}
     if resume is not None:
         ckpt = read_checkpoint(resume)
         if ckpt["model"] != to_dict(config.model):
-            raise CheckpointError(f"--resume {os.fspath(resume)!r}: its model {ckpt['model']} differs from the "
-                                  f"config's {to_dict(config.model)}")
+            raise CheckpointError(
+                f"--resume {os.fspath(resume)!r}: its model {ckpt['model']} differs from the "
+                f"config's {to_dict(config.model)}"
+            )
         if ckpt["detector"]["window_samples"] != window or "training" not in ckpt:
-            raise CheckpointError(f"--resume {os.fspath(resume)!r} does not match this dataset's {window}-sample "
-                                  "windows or holds no training state (resume from last.pt)")
+            raise CheckpointError(
+                f"--resume {os.fspath(resume)!r} does not match this dataset's {window}-sample "
+                "windows or holds no training state (resume from last.pt)"
+            )
         model.load_state_dict(ckpt["state_dict"])
         optimizer.load_state_dict(ckpt["training"]["optimizer"])
         scheduler.load_state_dict(ckpt["training"]["scheduler"])
@@ -412,12 +483,19 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
     board = _TensorBoard(out_dir / "tensorboard", config.tensorboard)
     if board.reason and config.tensorboard and progress:
         print(f"note: TensorBoard logging off: {board.reason}")
-    base = {"config": config.to_dict(), "model": to_dict(config.model),
-            "dataset": _dataset_info(data, dataset.manifest)}
-    detector_info = {"window_samples": window, "sample_rate_hz": dataset.sample_rate_hz, "stride": stride,
-                     "positive_lag_range": list(tc.positive_lag_range),
-                     # windows touching a standstill score 0 (TorchDetector), as in the matched filter
-                     "standstill_speed": 2.0 * dataset.config.simulator_params(None).contact.smoothing_speed}
+    base = {
+        "config": config.to_dict(),
+        "model": to_dict(config.model),
+        "dataset": _dataset_info(data, dataset.manifest),
+    }
+    detector_info = {
+        "window_samples": window,
+        "sample_rate_hz": dataset.sample_rate_hz,
+        "stride": stride,
+        "positive_lag_range": list(tc.positive_lag_range),
+        # windows touching a standstill score 0 (TorchDetector), as in the matched filter
+        "standstill_speed": 2.0 * dataset.config.simulator_params(None).contact.smoothing_speed,
+    }
     if mf_spec is not None:
         detector_info["matched_filter"] = mf_spec
     started = time.perf_counter() - state["elapsed_s"]
@@ -432,8 +510,13 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
             running, count = 0.0, 0
             starts = range(0, rows.numel(), tc.batch_size)
             # a batch bar only on a terminal: in a log the per-epoch line says enough
-            bar = progress_bar(len(starts), desc=f"epoch {epoch}/{tc.epochs}", unit="batch",
-                               enabled=progress and is_terminal(), leave=False)
+            bar = progress_bar(
+                len(starts),
+                desc=f"epoch {epoch}/{tc.epochs}",
+                unit="batch",
+                enabled=progress and is_terminal(),
+                leave=False,
+            )
             for start in starts:
                 sl = slice(start, start + tc.batch_size)
                 b = _with_centred(train.batch(rows[sl], calls[sl], target[sl]), tc)
@@ -451,8 +534,11 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                 if progress:
                     bar.set_postfix_str(f"loss={running / count:.4f}")
             bar.close()
-            metrics = {"epoch": epoch, "train_loss": running / max(count, 1),
-                       "learning_rate": scheduler.get_last_lr()[0]}
+            metrics = {
+                "epoch": epoch,
+                "train_loss": running / max(count, 1),
+                "learning_rate": scheduler.get_last_lr()[0],
+            }
             saved = model if averaged is None else averaged.module  # what is validated and saved
             metrics.update({f"val_{k}": v for k, v in evaluate_windows(saved, val, *val_draw, config).items()})
             state["elapsed_s"] = time.perf_counter() - started
@@ -465,14 +551,19 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                 state["stale"] += 1
             state["history"].append(metrics)
             board.scalars(epoch, metrics, "epoch")
-            training_state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-                              "generator": generator.get_state(), **{k: state[k] for k in state}}
+            training_state = {
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "generator": generator.get_state(),
+                **{k: state[k] for k in state},
+            }
             if averaged is not None:
                 training_state["averaged"] = averaged.state_dict()
             payload = {**base, "normalisation": model.normalisation(), "training": training_state}
             if improved:
-                threshold = _threshold(saved, val, neg_rows, tc.threshold_false_alarm_rate,
-                                       detector_info["standstill_speed"])
+                threshold = _threshold(
+                    saved, val, neg_rows, tc.threshold_false_alarm_rate, detector_info["standstill_speed"]
+                )
                 if tc.angle_calibration == "power":
                     scale, power = _power_calibration(saved, val)
                     threshold.update(phi_concentration_scale=scale, phi_concentration_power=power)
@@ -480,17 +571,32 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                 else:
                     threshold["phi_concentration_scale"] = _temperature(saved, val, *val_draw)
                 metrics["phi_concentration_scale"] = threshold["phi_concentration_scale"]
-                save_checkpoint(out_dir / "best.pt", {**payload, "state_dict": saved.state_dict(),
-                                                      "detector": {**detector_info, **threshold}, "metrics": metrics})
+                save_checkpoint(
+                    out_dir / "best.pt",
+                    {
+                        **payload,
+                        "state_dict": saved.state_dict(),
+                        "detector": {**detector_info, **threshold},
+                        "metrics": metrics,
+                    },
+                )
             # last.pt resumes training: the weights themselves (the average is in its training state)
-            save_checkpoint(out_dir / "last.pt", {**payload, "state_dict": model.state_dict(),
-                                                  "detector": {**detector_info, "threshold": math.inf,
-                                                               "false_alarm_rate": None}, "metrics": metrics})
+            save_checkpoint(
+                out_dir / "last.pt",
+                {
+                    **payload,
+                    "state_dict": model.state_dict(),
+                    "detector": {**detector_info, "threshold": math.inf, "false_alarm_rate": None},
+                    "metrics": metrics,
+                },
+            )
             atomic_write_json(out_dir / "history.json", _json_safe(state["history"]))
             if progress:
-                print(f"epoch {epoch}: train {metrics['train_loss']:.4f}  val {metrics['val_loss']:.4f}  "
-                      f"AUC {metrics['val_auc']:.4f}  phi MAE {metrics['val_phi_mae_deg']:.2f} deg"
-                      f"{'  *' if improved else ''}  ({metrics['elapsed_s']:.0f} s)")
+                print(
+                    f"epoch {epoch}: train {metrics['train_loss']:.4f}  val {metrics['val_loss']:.4f}  "
+                    f"AUC {metrics['val_auc']:.4f}  phi MAE {metrics['val_phi_mae_deg']:.2f} deg"
+                    f"{'  *' if improved else ''}  ({metrics['elapsed_s']:.0f} s)"
+                )
             if on_epoch_end is not None:
                 on_epoch_end(epoch, metrics)
             # Stop when another epoch like the last one would pass the time limit.
@@ -499,11 +605,18 @@ def train_classifier(config: ClassifierConfig | Mapping[str, Any] | str | os.Pat
                 break
     finally:
         board.close()
-    summary = {"leakgym_version": __version__, "epochs": state["epoch"], "best_epoch": state["best_epoch"],
-               "best_val_loss": state["best_loss"], "train_time_s": state["elapsed_s"],
-               "train_traces": len(train), "val_traces": len(val), "threads": config.threads,
-               "best": state["history"][state["best_epoch"] - 1] if state["best_epoch"] else None,
-               "checkpoint": os.fspath(out_dir / "best.pt")}
+    summary = {
+        "leakgym_version": __version__,
+        "epochs": state["epoch"],
+        "best_epoch": state["best_epoch"],
+        "best_val_loss": state["best_loss"],
+        "train_time_s": state["elapsed_s"],
+        "train_traces": len(train),
+        "val_traces": len(val),
+        "threads": config.threads,
+        "best": state["history"][state["best_epoch"] - 1] if state["best_epoch"] else None,
+        "checkpoint": os.fspath(out_dir / "best.pt"),
+    }
     atomic_write_json(out_dir / "summary.json", _json_safe(summary))
     return summary
 

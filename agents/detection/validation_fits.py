@@ -18,8 +18,9 @@ if TYPE_CHECKING:
     from .train import TraceTensors
 
 
-def threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: float,
-               standstill_speed: float = 0.0) -> dict[str, float]:
+def threshold(
+    model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: float, standstill_speed: float = 0.0
+) -> dict[str, float]:
     """Threshold for ``rate`` false alarms per window on every call of the validation negatives
     (scored as ``TorchDetector`` scores them: 0 where the window touches a standstill)."""
     if neg_rows.numel() == 0:
@@ -27,13 +28,16 @@ def threshold(model: LeakNet, val: TraceTensors, neg_rows: torch.Tensor, rate: f
     rows, calls = val.all_calls(neg_rows)
     scores = []
     for start in range(0, rows.numel(), 8192):
-        b = val.batch(rows[start:start + 8192], calls[start:start + 8192])
+        b = val.batch(rows[start : start + 8192], calls[start : start + 8192])
         score = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))["score"]
         score[b["speed"].abs().amin(dim=1).numpy() < standstill_speed] = 0.0
         scores.append(score)
     scores = np.concatenate(scores)
-    return {"threshold": threshold_for_rate(scores, rate), "false_alarm_rate": rate,
-            "threshold_windows": int(scores.size)}
+    return {
+        "threshold": threshold_for_rate(scores, rate),
+        "false_alarm_rate": rate,
+        "threshold_windows": int(scores.size),
+    }
 
 
 def power_calibration(model: LeakNet, val: TraceTensors) -> tuple[float, float]:
@@ -45,7 +49,7 @@ def power_calibration(model: LeakNet, val: TraceTensors) -> tuple[float, float]:
     calls = val.calls
     score, kappa, phi_hat = [], [], []
     for start in range(0, rows.numel(), 2048):
-        r, k = val.all_calls(rows[start:start + 2048])
+        r, k = val.all_calls(rows[start : start + 2048])
         b = val.batch(r, k)
         out = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))
         score.append(out["selection"].reshape(-1, calls))
@@ -58,15 +62,16 @@ def power_calibration(model: LeakNet, val: TraceTensors) -> tuple[float, float]:
     return fit_power_calibration(kappa[pick], phi_hat[pick], val.phi[rows].numpy())
 
 
-def temperature(model: LeakNet, val: TraceTensors, rows: torch.Tensor, calls: torch.Tensor,
-                 target: torch.Tensor) -> float:
+def temperature(
+    model: LeakNet, val: TraceTensors, rows: torch.Tensor, calls: torch.Tensor, target: torch.Tensor
+) -> float:
     """Temperature ``tau`` of the angle concentration (:mod:`leakgym.learned.calibration`),
     fitted on the validation windows holding a leak in the detection band."""
     keep = target > 0.5
     rows, calls = rows[keep], calls[keep]
     kappa, phi_hat, phi = [], [], []
     for start in range(0, rows.numel(), 8192):
-        b = val.batch(rows[start:start + 8192], calls[start:start + 8192])
+        b = val.batch(rows[start : start + 8192], calls[start : start + 8192])
         out = run_model(model, b["forces"], b["speed"], b["pressure"], mf=b.get("mf"))
         kappa.append(out["phi_concentration"])
         phi_hat.append(out["phi"])

@@ -139,15 +139,19 @@ class HeuristicPolicy:
 
     name = "heuristic"
 
-    def __init__(self, config: InspectionConfig, params: HeuristicParams | None = None,
-                 max_rechecks: int = 32) -> None:
+    def __init__(self, config: InspectionConfig, params: HeuristicParams | None = None, max_rechecks: int = 32) -> None:
         self.params = params or HeuristicParams()
         self.index = observation_columns(config)
-        missing = [k for k in ("progress", "next_joint_distance", "last_joint_distance", "detector_score", "speed")
-                   if k not in self.index]
+        missing = [
+            k
+            for k in ("progress", "next_joint_distance", "last_joint_distance", "detector_score", "speed")
+            if k not in self.index
+        ]
         if missing:
-            raise ConfigError(f"HeuristicPolicy needs the observation features {missing}; observation.mode="
-                              f"{config.observation.mode!r} has none")
+            raise ConfigError(
+                f"HeuristicPolicy needs the observation features {missing}; observation.mode="
+                f"{config.observation.mode!r} has none"
+            )
         self.size = observation_size(config)
         self.section_length = config.scenario.section_length
         self.joint_spacing = config.scenario.joint_spacing
@@ -187,23 +191,24 @@ class HeuristicPolicy:
         p, col = self.params, self.index
         position = obs[:, col["progress"]] * self.section_length
         # Distances to the nearest joints, in m (both saturate at one spacing).
-        near_joint = (np.minimum(obs[:, col["next_joint_distance"]], obs[:, col["last_joint_distance"]])
-                      * self.joint_spacing) < p.joint_zone_m
+        near_joint = (
+            np.minimum(obs[:, col["next_joint_distance"]], obs[:, col["last_joint_distance"]]) * self.joint_spacing
+        ) < p.joint_zone_m
         command = np.where(near_joint, p.joint_command, p.cruise_command)
 
         # Track the strongest response seen while cruising steadily on open pipe (transients
         # of speed changes and joint beads are not evidence of a leak).
         score = obs[:, col["detector_score"]]
-        steady_now = (self.mode == CRUISE) & ~near_joint & (
-            np.abs(obs[:, col["speed"]] - p.cruise_command) < 0.05)
+        steady_now = (self.mode == CRUISE) & ~near_joint & (np.abs(obs[:, col["speed"]] - p.cruise_command) < 0.05)
         self.steady = np.where(steady_now, self.steady + 1, 0)
         update = (self.steady >= self.settle_steps) & (score > self.peak_score)
         self.peak_score = np.where(update, score, self.peak_score)
         self.peak_position = np.where(update, position, self.peak_position)
         # An alarm there already answers the question; so does a response too weak to chase.
         passed = position - self.peak_position >= p.decision_m
-        self.peak_score = np.where((score >= 1.0) | (passed & (self.peak_score < p.recheck_min_score)),
-                                   0.0, self.peak_score)
+        self.peak_score = np.where(
+            (score >= 1.0) | (passed & (self.peak_score < p.recheck_min_score)), 0.0, self.peak_score
+        )
         seen = np.any(np.abs(self.checked - self.peak_position[:, None]) < p.exclusion_m, axis=1)
         ready = (self.mode == CRUISE) & passed & (self.peak_score >= p.recheck_min_score)
         start = ready & ~seen & (self.checked_count < self.max_rechecks) & p.rechecks
@@ -292,5 +297,13 @@ def baseline_policies(config: InspectionConfig, commands=None, heuristic: Heuris
     return [*grid, HeuristicPolicy(config, heuristic)]
 
 
-__all__ = ["ConstantSpeedPolicy", "HeuristicParams", "HeuristicPolicy", "OracleParams", "OraclePolicy", "baseline_policies",
-           "constant_speed_grid", "feature_index"]
+__all__ = [
+    "ConstantSpeedPolicy",
+    "HeuristicParams",
+    "HeuristicPolicy",
+    "OracleParams",
+    "OraclePolicy",
+    "baseline_policies",
+    "constant_speed_grid",
+    "feature_index",
+]

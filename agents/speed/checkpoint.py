@@ -47,9 +47,12 @@ def normalization_meta(vec_normalize) -> dict[str, Any] | None:
     if vec_normalize is None:
         return None
     out: dict[str, Any] = dict(
-        norm_obs=bool(vec_normalize.norm_obs), norm_reward=bool(vec_normalize.norm_reward),
-        clip_obs=float(vec_normalize.clip_obs), clip_reward=float(vec_normalize.clip_reward),
-        gamma=float(vec_normalize.gamma), epsilon=float(vec_normalize.epsilon),
+        norm_obs=bool(vec_normalize.norm_obs),
+        norm_reward=bool(vec_normalize.norm_reward),
+        clip_obs=float(vec_normalize.clip_obs),
+        clip_reward=float(vec_normalize.clip_reward),
+        gamma=float(vec_normalize.gamma),
+        epsilon=float(vec_normalize.epsilon),
     )
     if vec_normalize.norm_obs:
         rms = vec_normalize.obs_rms
@@ -123,18 +126,21 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data"))
     except zipfile.BadZipFile:
-        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} is not a zip file (corrupt or "
-                              "truncated)") from None
+        raise CheckpointError(
+            f"policy checkpoint {os.fspath(path)!r} is not a zip file (corrupt or truncated)"
+        ) from None
     except KeyError:
-        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} has no 'data' entry: not a "
-                              "stable-baselines3 model") from None
+        raise CheckpointError(
+            f"policy checkpoint {os.fspath(path)!r} has no 'data' entry: not a stable-baselines3 model"
+        ) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} has an unreadable 'data' entry: "
-                              f"{exc}") from None
+        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} has an unreadable 'data' entry: {exc}") from None
     meta = data.get(META_KEY) if isinstance(data, dict) else None
     if not isinstance(meta, dict):
-        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} carries no leakgym metadata: it was "
-                              "not written by leakgym's policy training")
+        raise CheckpointError(
+            f"policy checkpoint {os.fspath(path)!r} carries no leakgym metadata: it was "
+            "not written by leakgym's policy training"
+        )
     return meta
 
 
@@ -143,19 +149,26 @@ def check_meta(meta: dict[str, Any], observation_size: int, path: str | os.PathL
     where = f"policy checkpoint {os.fspath(path)!r}" if path else "policy checkpoint"
     version = meta.get("leakgym_version")
     if version != leakgym.__version__:
-        raise CheckpointError(f"{where} was written by leakgym {version!r}, this is leakgym "
-                              f"{leakgym.__version__!r}: retrain the policy with this version")
+        raise CheckpointError(
+            f"{where} was written by leakgym {version!r}, this is leakgym "
+            f"{leakgym.__version__!r}: retrain the policy with this version"
+        )
     shape = tuple(meta.get("observation_shape", ()))
     if shape != (observation_size,):
-        raise CheckpointError(f"{where} expects observations of shape {shape}, the environment gives "
-                              f"({observation_size},): the observation window or layout differs")
+        raise CheckpointError(
+            f"{where} expects observations of shape {shape}, the environment gives "
+            f"({observation_size},): the observation window or layout differs"
+        )
     if tuple(meta.get("action_shape", ())) != (1,):
-        raise CheckpointError(f"{where} has action shape {tuple(meta.get('action_shape', ()))}, the "
-                              "environment's is (1,)")
+        raise CheckpointError(
+            f"{where} has action shape {tuple(meta.get('action_shape', ()))}, the environment's is (1,)"
+        )
     expected = expected_features(meta)
     if list(meta.get("scalar_features", ())) != expected:
-        raise CheckpointError(f"{where} was trained on the scalar features {meta.get('scalar_features')}, "
-                              f"its environment now has {expected}")
+        raise CheckpointError(
+            f"{where} was trained on the scalar features {meta.get('scalar_features')}, "
+            f"its environment now has {expected}"
+        )
     check_normalization(meta.get("normalization"), observation_size, where)
 
 
@@ -177,15 +190,17 @@ def check_normalization(stats: Any, observation_size: int, where: str = "policy 
             mean = np.asarray(stats["obs_mean"], dtype=np.float64)
             var = np.asarray(stats["obs_var"], dtype=np.float64)
             if mean.shape != (observation_size,) or var.shape != (observation_size,):
-                raise ValueError(f"obs_mean/obs_var have shapes {mean.shape}/{var.shape}, the observation "
-                                 f"({observation_size},)")
+                raise ValueError(
+                    f"obs_mean/obs_var have shapes {mean.shape}/{var.shape}, the observation ({observation_size},)"
+                )
             if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(var)) and np.all(var >= 0)):
                 raise ValueError("obs_mean/obs_var hold non-finite or negative values")
             if not float(stats["obs_count"]) > 0:
                 raise ValueError(f"obs_count={stats['obs_count']}")
     except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{where}: its VecNormalize statistics are invalid ({type(exc).__name__}: {exc})") \
-            from None
+        raise CheckpointError(
+            f"{where}: its VecNormalize statistics are invalid ({type(exc).__name__}: {exc})"
+        ) from None
 
 
 def expected_features(meta: dict[str, Any]) -> list[str]:
@@ -220,10 +235,15 @@ def _custom_objects(meta: dict[str, Any], algo, observation_space, action_space)
     if policy not in algo.policy_aliases:
         raise CheckpointError(f"policy={policy!r} is not a policy of {algo.__name__}")
     custom: dict[str, Any] = dict(
-        observation_space=observation_space, action_space=action_space,
-        policy_class=algo.policy_aliases[policy], policy_kwargs=policy_kwargs, lr_schedule=lambda _: float(hyper.get("learning_rate", 0.0)),
-        rollout_buffer_class=RolloutBuffer, replay_buffer_class=ReplayBuffer,
-        clip_range=float(hyper.get("clip_range", 0.2)), train_freq=int(hyper.get("train_freq", 1)),
+        observation_space=observation_space,
+        action_space=action_space,
+        policy_class=algo.policy_aliases[policy],
+        policy_kwargs=policy_kwargs,
+        lr_schedule=lambda _: float(hyper.get("learning_rate", 0.0)),
+        rollout_buffer_class=RolloutBuffer,
+        replay_buffer_class=ReplayBuffer,
+        clip_range=float(hyper.get("clip_range", 0.2)),
+        train_freq=int(hyper.get("train_freq", 1)),
     )
     return custom
 
@@ -268,6 +288,7 @@ def load_model(path: str | os.PathLike, observation_space: spaces.Box, env=None,
     try:
         model = algo.load(path, env=env, device=device, custom_objects=custom)
     except (RuntimeError, KeyError, ValueError, zipfile.BadZipFile, EOFError, OSError) as exc:
-        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} could not be loaded: "
-                              f"{type(exc).__name__}: {exc}") from None
+        raise CheckpointError(
+            f"policy checkpoint {os.fspath(path)!r} could not be loaded: {type(exc).__name__}: {exc}"
+        ) from None
     return model, meta

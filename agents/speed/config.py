@@ -35,9 +35,28 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
-from leakgym.config import (FRACTION, NONNEGATIVE, OPTIONAL_POSITIVE, POSITIVE, Check, ConfigError, apply_overrides, checked, each,
-                            from_dict, in_range, integer, one_of, plain_copy, read_mapping, require_one_of,
-                            require_positive, to_dict, to_plain, validate)
+from leakgym.config import (
+    FRACTION,
+    NONNEGATIVE,
+    OPTIONAL_POSITIVE,
+    POSITIVE,
+    Check,
+    ConfigError,
+    apply_overrides,
+    checked,
+    each,
+    from_dict,
+    in_range,
+    integer,
+    one_of,
+    plain_copy,
+    read_mapping,
+    require_one_of,
+    require_positive,
+    to_dict,
+    to_plain,
+    validate,
+)
 from leakgym.detectors.factory import detector_spec
 from leakgym.envs import ENV_IDS
 from leakgym.envs.config import build_config
@@ -59,6 +78,8 @@ def env_name(env_id: str) -> str:
 def env_version(env_id: str) -> str:
     """``"v1"`` for ``leakgym/PipeInspection-v1``."""
     return env_id.rsplit("-", 1)[1]
+
+
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 # Seeds of training and evaluation-during-training sections; held-out evaluation uses seeds
 # below TRAIN_SEED_BASE, so a trained policy never saw its test sections.
@@ -138,7 +159,7 @@ def _scalar_features_class():
             super().__init__(observation_space, features_dim=len(SCALAR_FEATURES))
 
         def forward(self, observations: torch.Tensor) -> torch.Tensor:
-            return observations[..., -len(SCALAR_FEATURES):]
+            return observations[..., -len(SCALAR_FEATURES) :]
 
     return ScalarFeatures
 
@@ -286,18 +307,20 @@ class TrainConfig:
 COMMON_KEYS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("hyperparams", "env_id"))
 ENV_KWARGS_KEYS = ("config", "detector")
 
+
 def _env_block(data: Mapping[str, Any], source: str) -> tuple[str, dict[str, Any]]:
     """The env id and its block in an rl-zoo3-style mapping (exactly one of ``ENV_IDS``)."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"{source} must be a mapping keyed by an env id, one of {list(ENV_IDS)}")
     unknown = sorted(set(data) - set(ENV_IDS))
     if unknown:
-        raise ConfigError(f"{source}: unknown env id(s) {', '.join(map(repr, unknown))}; the config must be "
-                          f"keyed by one of {list(ENV_IDS)}")
+        raise ConfigError(
+            f"{source}: unknown env id(s) {', '.join(map(repr, unknown))}; the config must be "
+            f"keyed by one of {list(ENV_IDS)}"
+        )
     ids = [k for k in ENV_IDS if k in data]
     if len(ids) != 1:
-        raise ConfigError(f"{source} must hold exactly one block, keyed by one of {list(ENV_IDS)}; got "
-                          f"{ids or 'none'}")
+        raise ConfigError(f"{source} must hold exactly one block, keyed by one of {list(ENV_IDS)}; got {ids or 'none'}")
     env_id = ids[0]
     block = data[env_id]
     if block is None:
@@ -314,8 +337,9 @@ def check_env_kwargs(env_kwargs: Any, env_id: str = ENV_ID):
     kwargs = dict(env_kwargs)
     detector = kwargs.pop("detector", None)
     if detector is not None and not isinstance(detector, (str, Mapping)):
-        raise ConfigError(f"env_kwargs.detector must be a detector name, a .pt checkpoint path or a mapping, "
-                          f"got {detector!r}")
+        raise ConfigError(
+            f"env_kwargs.detector must be a detector name, a .pt checkpoint path or a mapping, got {detector!r}"
+        )
     try:
         detector_spec(detector)  # what make_detector accepts, checked without building it
     except ConfigError as exc:
@@ -335,8 +359,10 @@ def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainC
     hyper_keys = {f.name for f in dataclasses.fields(hyper_cls)}
     unknown = sorted(set(block) - set(COMMON_KEYS) - hyper_keys)
     if unknown:
-        raise ConfigError(f"unknown key(s) {', '.join(unknown)} for algo={algo}; valid keys: "
-                          f"{', '.join(sorted(set(COMMON_KEYS) | hyper_keys))}")
+        raise ConfigError(
+            f"unknown key(s) {', '.join(unknown)} for algo={algo}; valid keys: "
+            f"{', '.join(sorted(set(COMMON_KEYS) | hyper_keys))}"
+        )
     hyper = from_dict(hyper_cls, {k: block.pop(k) for k in list(block) if k in hyper_keys})
     normalize = block.get("normalize", True)
     if isinstance(normalize, bool):
@@ -353,17 +379,21 @@ def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainC
     if cfg.residual_penalty and not cfg.residual:
         raise ConfigError(f"residual_penalty={cfg.residual_penalty} needs residual: true")
     if cfg.residual and cfg.pretrain_episodes:
-        raise ConfigError("residual and pretrain_episodes exclude each other (a residual policy starts at "
-                          "the heuristic already)")
+        raise ConfigError(
+            "residual and pretrain_episodes exclude each other (a residual policy starts at the heuristic already)"
+        )
     if cfg.policy_kwargs.features == "scalars" and tuple(feature_names(env_config)) != SCALAR_FEATURES:
-        raise ConfigError("policy_kwargs.features=scalars needs the v0 observation layout (mode both, no "
-                          "history or pass features); with observation.mode=features the observation is "
-                          "scalars already: use features=all")
+        raise ConfigError(
+            "policy_kwargs.features=scalars needs the v0 observation layout (mode both, no "
+            "history or pass features); with observation.mode=features the observation is "
+            "scalars already: use features=all"
+        )
     if cfg.pretrain_episodes and algo != "ppo":
         raise ConfigError(f"pretrain_episodes needs algo=ppo, got algo={algo}")
     if cfg.policy not in algorithm_class(algo).policy_aliases:
-        raise ConfigError(f"policy={cfg.policy!r} is not a policy of {algo}; valid: "
-                          f"{', '.join(algorithm_class(algo).policy_aliases)}")
+        raise ConfigError(
+            f"policy={cfg.policy!r} is not a policy of {algo}; valid: {', '.join(algorithm_class(algo).policy_aliases)}"
+        )
     if algo == "ppo":
         rollout = cfg.n_envs * cfg.hyperparams.n_steps
         if cfg.hyperparams.batch_size > rollout:
@@ -371,8 +401,9 @@ def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainC
     return cfg
 
 
-def load_train_config(config: str | os.PathLike | Mapping[str, Any] | None = None,
-                      overrides: Sequence[str] = ()) -> TrainConfig:
+def load_train_config(
+    config: str | os.PathLike | Mapping[str, Any] | None = None, overrides: Sequence[str] = ()
+) -> TrainConfig:
     """Read an rl-zoo3-style YAML file (or mapping), apply ``key=value`` overrides, validate.
 
     ``config=None`` uses ``configs/policy/ppo.yaml``.

@@ -25,9 +25,15 @@ def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, detector:
     env = VecMonitor(env)
     norm = cfg.normalize
     if norm.enabled:
-        env = VecNormalize(env, training=training, norm_obs=norm.norm_obs,
-                           norm_reward=norm.norm_reward and training, clip_obs=norm.clip_obs,
-                           clip_reward=norm.clip_reward, gamma=cfg.hyperparams.gamma)
+        env = VecNormalize(
+            env,
+            training=training,
+            norm_obs=norm.norm_obs,
+            norm_reward=norm.norm_reward and training,
+            clip_obs=norm.clip_obs,
+            clip_reward=norm.clip_reward,
+            gamma=cfg.hyperparams.gamma,
+        )
     return env
 
 

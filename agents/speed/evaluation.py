@@ -52,9 +52,14 @@ from .rollout import EpisodeResults, EpisodeTrace, run_episodes
 from .targets import CONFIDENCE, SPEEDUP, dominance, oracle_gap, reward_consistency, versus
 
 METRICS = ("return", "recall", "effective_speed_m_s", "false_alarms_per_km", "phi_mae_deg", "seconds_per_leak")
-METRIC_LABELS = {"return": "return", "recall": "recall", "false_alarms_per_km": "FA/km",
-                 "phi_mae_deg": "phi MAE deg", "effective_speed_m_s": "eff. speed m/s",
-                 "seconds_per_leak": "s per leak"}
+METRIC_LABELS = {
+    "return": "return",
+    "recall": "recall",
+    "false_alarms_per_km": "FA/km",
+    "phi_mae_deg": "phi MAE deg",
+    "effective_speed_m_s": "eff. speed m/s",
+    "seconds_per_leak": "s per leak",
+}
 BOOTSTRAP = 2000
 
 
@@ -134,14 +139,17 @@ def summarize(results: EpisodeResults, resamples: np.ndarray) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key in METRICS:
         samples = boot[key][np.isfinite(boot[key])]
-        low, high = (np.quantile(samples, [alpha, 1.0 - alpha]) if samples.size else (np.nan, np.nan))
-        out[key] = {"mean": _finite_or_none(point[key]), "low": _finite_or_none(low),
-                    "high": _finite_or_none(high)}
+        low, high = np.quantile(samples, [alpha, 1.0 - alpha]) if samples.size else (np.nan, np.nan)
+        out[key] = {"mean": _finite_or_none(point[key]), "low": _finite_or_none(low), "high": _finite_or_none(high)}
     out["counts"] = {
-        "episodes": int(results.seeds.size), "leaks_total": int(results.leaks_total.sum()),
-        "leaks_found": int(results.leaks_found.sum()), "false_alarms": int(results.false_alarms.sum()),
-        "completed_sections": int(results.terminated.sum()), "reversals": int(results.reversals.sum()),
-        "rechecks": int(results.rechecks.sum()), "pipe_m": float(results.distance.sum()),
+        "episodes": int(results.seeds.size),
+        "leaks_total": int(results.leaks_total.sum()),
+        "leaks_found": int(results.leaks_found.sum()),
+        "false_alarms": int(results.false_alarms.sum()),
+        "completed_sections": int(results.terminated.sum()),
+        "reversals": int(results.reversals.sum()),
+        "rechecks": int(results.rechecks.sum()),
+        "pipe_m": float(results.distance.sum()),
         "mission_time_s": float(results.mission_time.sum()),
     }
     return out
@@ -150,6 +158,7 @@ def summarize(results: EpisodeResults, resamples: np.ndarray) -> dict[str, Any]:
 # -- output ------------------------------------------------------------------------------
 def format_table(summary: dict[str, dict[str, Any]]) -> str:
     """A fixed-width table: one row per policy, value [ci_low, ci_high] per metric."""
+
     def cell(m: dict[str, Any], digits: int) -> str:
         if m["mean"] is None:
             return "n/a"
@@ -157,8 +166,14 @@ def format_table(summary: dict[str, dict[str, Any]]) -> str:
         high = "n/a" if m["high"] is None else f"{m['high']:.{digits}f}"
         return f"{m['mean']:.{digits}f} [{low}, {high}]"
 
-    digits = {"return": 2, "recall": 3, "false_alarms_per_km": 1, "phi_mae_deg": 1, "effective_speed_m_s": 3,
-              "seconds_per_leak": 1}
+    digits = {
+        "return": 2,
+        "recall": 3,
+        "false_alarms_per_km": 1,
+        "phi_mae_deg": 1,
+        "effective_speed_m_s": 3,
+        "seconds_per_leak": 1,
+    }
     rows = [["policy", *[METRIC_LABELS[k] for k in METRICS]]]
     for name, stats in summary.items():
         rows.append([name, *[cell(stats[k], digits[k]) for k in METRICS]])
@@ -176,8 +191,12 @@ def pareto_figure(summary: dict[str, dict[str, Any]], constants: Sequence[str], 
 
     def point(name):
         s, r = summary[name]["effective_speed_m_s"], summary[name]["recall"]
-        return (s["mean"], r["mean"], [[s["mean"] - s["low"]], [s["high"] - s["mean"]]],
-                [[r["mean"] - r["low"]], [r["high"] - r["mean"]]])
+        return (
+            s["mean"],
+            r["mean"],
+            [[s["mean"] - s["low"]], [s["high"] - s["mean"]]],
+            [[r["mean"] - r["low"]], [r["high"] - r["mean"]]],
+        )
 
     xs = [summary[n]["effective_speed_m_s"]["mean"] for n in constants]
     ys = [summary[n]["recall"]["mean"] for n in constants]
@@ -187,8 +206,14 @@ def pareto_figure(summary: dict[str, dict[str, Any]], constants: Sequence[str], 
         x, y, xerr, yerr = point(name)
         if name in constants:
             style = dict(fmt="o", color="0.35", markersize=5)
-            ax.annotate(name.replace("constant ", ""), (x, y), textcoords="offset points", xytext=(4, 4),
-                        fontsize=7, color="0.35")
+            ax.annotate(
+                name.replace("constant ", ""),
+                (x, y),
+                textcoords="offset points",
+                xytext=(4, 4),
+                fontsize=7,
+                color="0.35",
+            )
         elif name == "heuristic":
             style = dict(fmt="s", color="tab:orange", markersize=7, label="heuristic")
         elif name == "oracle":
@@ -242,8 +267,7 @@ def episode_figure(trace: EpisodeTrace, name: str, seed: int, path: Path) -> Non
         map_ax.plot(a["alarm_position"][~m], at_speed[~m], "x", color="tab:red", markersize=8, label="false alarm")
     turns = reversal_steps(a["speed"])
     if turns.size:
-        map_ax.plot(a["position"][turns], a["speed"][turns], "o", mfc="none", color="k", markersize=7,
-                    label="reversal")
+        map_ax.plot(a["position"][turns], a["speed"][turns], "o", mfc="none", color="k", markersize=7, label="reversal")
     map_ax.axhline(0.0, color="0.5", linewidth=0.8)
     map_ax.plot([], [], color="tab:green", label="leak (found)")
     map_ax.plot([], [], color="tab:red", label="leak (missed)")
@@ -260,10 +284,22 @@ def episode_figure(trace: EpisodeTrace, name: str, seed: int, path: Path) -> Non
         pos_ax.axhline(x, color="tab:green" if found else "tab:red", linewidth=1.2, alpha=0.8)
     matched = a["alarm_matched"]
     if matched.size:
-        pos_ax.plot(a["alarm_time"][matched], a["alarm_position"][matched], "^", color="tab:green",
-                    markersize=8, label="alarm (leak found or re-check)")
-        pos_ax.plot(a["alarm_time"][~matched], a["alarm_position"][~matched], "x", color="tab:red",
-                    markersize=8, label="false alarm")
+        pos_ax.plot(
+            a["alarm_time"][matched],
+            a["alarm_position"][matched],
+            "^",
+            color="tab:green",
+            markersize=8,
+            label="alarm (leak found or re-check)",
+        )
+        pos_ax.plot(
+            a["alarm_time"][~matched],
+            a["alarm_position"][~matched],
+            "x",
+            color="tab:red",
+            markersize=8,
+            label="false alarm",
+        )
     flips = reversal_steps(a["speed"])
     if flips.size:
         pos_ax.plot(t[flips], a["position"][flips], "o", mfc="none", color="k", markersize=7, label="reversal")
@@ -299,8 +335,9 @@ def save_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
 
     images = [Image.fromarray(f) for f in frames]
     with atomic_open(path, "wb") as handle:
-        images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
-                       duration=int(round(1000.0 / fps)), loop=0)
+        images[0].save(
+            handle, format="GIF", save_all=True, append_images=images[1:], duration=int(round(1000.0 / fps)), loop=0
+        )
 
 
 def example_seed(config, seeds: np.ndarray) -> int:
@@ -313,10 +350,20 @@ def example_seed(config, seeds: np.ndarray) -> int:
 
 # -- entry point -------------------------------------------------------------------------
 @locks_output("out_dir", command="evaluate")
-def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, out_dir: str | os.PathLike,
-                      detector: Any = None, *, render: bool = False, best: bool = False, progress: bool = True,
-                      commands: Sequence[float] | None = None, render_every: int = 10,
-                      oracle: OracleParams | None = None) -> dict[str, Any]:
+def evaluate_policies(
+    policy_path: str | os.PathLike,
+    episodes: int,
+    seed: int,
+    out_dir: str | os.PathLike,
+    detector: Any = None,
+    *,
+    render: bool = False,
+    best: bool = False,
+    progress: bool = True,
+    commands: Sequence[float] | None = None,
+    render_every: int = 10,
+    oracle: OracleParams | None = None,
+) -> dict[str, Any]:
     """Run the policy and every baseline on seeds ``seed .. seed + episodes - 1``; write the
     JSON report and the figures to ``out_dir`` and return the report.
 
@@ -350,8 +397,9 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
     try:
         config = build_config(meta["env_config"])
     except (ConfigError, KeyError, TypeError) as exc:
-        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} holds an environment config this "
-                              f"leakgym cannot build: {exc}") from None
+        raise CheckpointError(
+            f"policy checkpoint {os.fspath(path)!r} holds an environment config this leakgym cannot build: {exc}"
+        ) from None
     spec = meta.get("detector", "matched_filter") if detector is None else detector
     det = env_detector(spec, config)
     low, high = InspectionCore(1, config, det).observation_bounds()
@@ -362,8 +410,11 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
     model, meta = load_model(path, space)
     name = str(meta.get("algo", "policy")).upper()  # report key stays "PPO"; "residual" says which kind
     normalizer = ObservationNormalizer(meta.get("normalization"))
-    trained = (ResidualPolicy(model, normalizer, HeuristicPolicy(config), name) if residual
-               else SB3Policy(model, normalizer, name))
+    trained = (
+        ResidualPolicy(model, normalizer, HeuristicPolicy(config), name)
+        if residual
+        else SB3Policy(model, normalizer, name)
+    )
     policies = [trained, *baseline_policies(config, commands), OraclePolicy(config, oracle)]
     constants = [p.name for p in policies if isinstance(p, ConstantSpeedPolicy)]
     seeds = np.arange(seed, seed + episodes)
@@ -373,8 +424,15 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
     for policy in policies:
         is_main = policy is policies[0]
         results[policy.name], policy_trace = run_episodes(
-            config, det, policy, seeds, trace_row=trace_row if is_main else None,
-            render_every=render_every if (render and is_main) else 0, progress=progress, desc=policy.name)
+            config,
+            det,
+            policy,
+            seeds,
+            trace_row=trace_row if is_main else None,
+            render_every=render_every if (render and is_main) else 0,
+            progress=progress,
+            desc=policy.name,
+        )
         if is_main:
             trace = policy_trace
     resamples = np.random.default_rng(seed).integers(0, episodes, size=(BOOTSTRAP, episodes))
@@ -387,11 +445,15 @@ def evaluate_policies(policy_path: str | os.PathLike, episodes: int, seed: int, 
         save_gif(trace.frames, out / figures["render"], fps=1.0 / (render_every * config.timing.control_period_s))
     report = {
         "leakgym_version": leakgym.__version__,
-        "policy": os.fspath(path), "algo": meta.get("algo"), "residual": residual,
+        "policy": os.fspath(path),
+        "algo": meta.get("algo"),
+        "residual": residual,
         "policy_timesteps": meta.get("num_timesteps"),
         "detector": spec if isinstance(spec, str) else repr(spec),
-        "episodes": episodes, "seeds": [int(seeds[0]), int(seeds[-1])],
-        "confidence": CONFIDENCE, "bootstrap_resamples": BOOTSTRAP,
+        "episodes": episodes,
+        "seeds": [int(seeds[0]), int(seeds[-1])],
+        "confidence": CONFIDENCE,
+        "bootstrap_resamples": BOOTSTRAP,
         "policies": summary,
         "dominance": {n: dominance(results, constants, n, resamples) for n in (name, "heuristic")},
         "versus_heuristic": versus(results, name, "heuristic", resamples),
@@ -419,23 +481,29 @@ def dominance_lines(report: dict[str, Any]) -> list[str]:
             f"ratio {d['speed_ratio_vs_front_reference']:.2f} (target >= {SPEEDUP}) -> dominates the front: "
             f"{'YES' if d['dominates'] else 'no'}; speed ratio against the front interpolated at its recall "
             f"{_fmt_ratio(d.get('speed_ratio_vs_interpolated_front'))}, against the best-return constant speed "
-            f"({d['best_constant']}) {d['speed_ratio_vs_best_constant']:.2f}")
+            f"({d['best_constant']}) {d['speed_ratio_vs_best_constant']:.2f}"
+        )
     v = report.get("versus_heuristic")
     if v:
         rd = v["return_difference"]
-        lines.append(f"return minus the heuristic's: {rd['mean']:+.2f} [{rd['low']:+.2f}, {rd['high']:+.2f}]; "
-                     f"(speed, recall) dominated by the heuristic's: {'yes' if v['point_dominated'] else 'no'} "
-                     f"-> target met: {'YES' if v['met'] else 'no'}")
+        lines.append(
+            f"return minus the heuristic's: {rd['mean']:+.2f} [{rd['low']:+.2f}, {rd['high']:+.2f}]; "
+            f"(speed, recall) dominated by the heuristic's: {'yes' if v['point_dominated'] else 'no'} "
+            f"-> target met: {'YES' if v['met'] else 'no'}"
+        )
     gap = report.get("oracle_gap_closed")
     if gap:
-        parts = [f"{n} {g['mean']:.2f}" for n, g in gap.items() if g["mean"] is not None
-                 and not n.startswith("constant")]
+        parts = [
+            f"{n} {g['mean']:.2f}" for n, g in gap.items() if g["mean"] is not None and not n.startswith("constant")
+        ]
         lines.append("fraction of the heuristic-to-oracle return gap closed: " + ", ".join(parts))
     rc = report.get("reward_consistency")
     if rc:
         bad = ", ".join(f"{v['better']} > {v['worse']}" for v in rc["violations"]) or "none"
-        lines.append(f"reward consistency: {rc['dominating_pairs']} pairs where one policy is better on recall, "
-                     f"speed and false alarms; return disagrees on: {bad}")
+        lines.append(
+            f"reward consistency: {rc['dominating_pairs']} pairs where one policy is better on recall, "
+            f"speed and false alarms; return disagrees on: {bad}"
+        )
     return lines
 
 

@@ -70,8 +70,15 @@ def pretrain_from_heuristic(model, cfg: TrainConfig, env, progress: bool = False
         label, _ = teacher.predict(obs)  # memoryless teacher: the clean command for obs
         steps.append((obs.copy(), label[:, 0].astype(np.float64), reward.copy(), active, done))
 
-    run_episodes(adapter.config, adapter.detector, NoisyTeacher(), seeds, on_step=record,
-                 progress=progress, desc="heuristic demonstrations")
+    run_episodes(
+        adapter.config,
+        adapter.detector,
+        NoisyTeacher(),
+        seeds,
+        on_step=record,
+        progress=progress,
+        desc="heuristic demonstrations",
+    )
     obs = np.stack([s[0] for s in steps])  # (T, E, D)
     act = np.stack([s[1] for s in steps])
     rew = np.stack([s[2] for s in steps])
@@ -115,11 +122,13 @@ def pretrain_from_heuristic(model, cfg: TrainConfig, env, progress: bool = False
     for _ in range(cfg.pretrain_epochs):
         order = torch.randperm(n, generator=generator)
         for start in range(0, n, batch):
-            idx = order[start:start + batch]
+            idx = order[start : start + batch]
             features = policy.extract_features(o_t[idx])
             if isinstance(features, tuple):  # separate actor and critic feature extractors
-                latent_pi, latent_vf = policy.mlp_extractor.forward_actor(features[0]), \
-                    policy.mlp_extractor.forward_critic(features[1])
+                latent_pi, latent_vf = (
+                    policy.mlp_extractor.forward_actor(features[0]),
+                    policy.mlp_extractor.forward_critic(features[1]),
+                )
             else:
                 latent_pi, latent_vf = policy.mlp_extractor(features)
             actor = torch.mean((policy.action_net(latent_pi) - a_t[idx]) ** 2)

@@ -84,8 +84,9 @@ class ResidualVecEnv(VecEnvWrapper):
         for i in np.flatnonzero(done):
             # The heuristic's next command at the terminal observation is not defined (its
             # episode ended); the last one stands in for it in value bootstrapping.
-            infos[i]["terminal_observation"] = np.append(infos[i]["terminal_observation"],
-                                                         self._command[i]).astype(np.float32)
+            infos[i]["terminal_observation"] = np.append(infos[i]["terminal_observation"], self._command[i]).astype(
+                np.float32
+            )
         return self._augment(raw, np.asarray(done, dtype=bool)), reward, done, infos
 
 

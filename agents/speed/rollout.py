@@ -46,8 +46,10 @@ class EpisodeTrace:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The per-step lists as arrays; forces flattened to (T * S, 2)."""
-        out = {k: np.asarray(getattr(self, k), dtype=np.float64)
-               for k in ("time", "position", "speed", "command", "score", "alarm_time", "alarm_position")}
+        out = {
+            k: np.asarray(getattr(self, k), dtype=np.float64)
+            for k in ("time", "position", "speed", "command", "score", "alarm_time", "alarm_position")
+        }
         out["alarm_matched"] = np.asarray(self.alarm_matched, dtype=bool)
         out["forces"] = np.concatenate(self.forces) if self.forces else np.zeros((0, 2))
         return out
@@ -93,9 +95,18 @@ def seed_rngs(seeds) -> list[np.random.Generator]:
     return [seeding.np_random(int(s))[0] for s in seeds]
 
 
-def run_episodes(config: InspectionConfig, detector, policy, seeds, *, trace_row: int | None = None,
-                 render_every: int = 0, progress: bool = False, desc: str = "",
-                 on_step=None) -> tuple[EpisodeResults, EpisodeTrace | None]:
+def run_episodes(
+    config: InspectionConfig,
+    detector,
+    policy,
+    seeds,
+    *,
+    trace_row: int | None = None,
+    render_every: int = 0,
+    progress: bool = False,
+    desc: str = "",
+    on_step=None,
+) -> tuple[EpisodeResults, EpisodeTrace | None]:
     """Play one episode per seed with ``policy`` (anything with SB3's ``predict``), batched.
 
     Parameters
@@ -134,13 +145,14 @@ def run_episodes(config: InspectionConfig, detector, policy, seeds, *, trace_row
     terminated_all = np.zeros(n, dtype=bool)
     trace = None
     if trace_row is not None:
-        trace = EpisodeTrace(leak_position=core.leak_position[trace_row, : core.leak_count[trace_row]].copy(),
-                             joints=core.joints[trace_row][np.isfinite(core.joints[trace_row])].copy(),
-                             section_length=float(core.sim.section_length[trace_row]),
-                             threshold=float(detector.threshold),
-                             sample_period_s=config.timing.sample_period_s)
-    max_steps = int(np.ceil(config.episode.max_time_s / (config.timing.control_period_s
-                                                           * config.decision_steps))) + 1
+        trace = EpisodeTrace(
+            leak_position=core.leak_position[trace_row, : core.leak_count[trace_row]].copy(),
+            joints=core.joints[trace_row][np.isfinite(core.joints[trace_row])].copy(),
+            section_length=float(core.sim.section_length[trace_row]),
+            threshold=float(detector.threshold),
+            sample_period_s=config.timing.sample_period_s,
+        )
+    max_steps = int(np.ceil(config.episode.max_time_s / (config.timing.control_period_s * config.decision_steps))) + 1
     bar = progress_bar(max_steps, desc=desc or "episodes", unit="step", enabled=progress, leave=False, every=0.25)
     s = min(config.timing.samples_per_control_step * config.decision_steps, core.buffer_len)
     while active.any():
@@ -176,10 +188,18 @@ def run_episodes(config: InspectionConfig, detector, policy, seeds, *, trace_row
         if render_every:
             trace.frames.append(render_frame(core, trace_row))
     results = EpisodeResults(
-        seeds=seeds, episode_return=core.episode_return.copy(), mission_time=core.sim.time.copy(),
-        distance=np.minimum(distance, core.sim.section_length), leaks_total=core.leak_count.copy(),
-        leaks_found=core.leak_found.sum(axis=1), false_alarms=core.false_alarms.copy(),
-        alarms=core.alarm_count.copy(), rechecks=core.rechecks.copy(), reversals=core.reversals.copy(),
-        steps=steps, terminated=terminated_all, phi_errors=core.leak_phi_error.copy(),
+        seeds=seeds,
+        episode_return=core.episode_return.copy(),
+        mission_time=core.sim.time.copy(),
+        distance=np.minimum(distance, core.sim.section_length),
+        leaks_total=core.leak_count.copy(),
+        leaks_found=core.leak_found.sum(axis=1),
+        false_alarms=core.false_alarms.copy(),
+        alarms=core.alarm_count.copy(),
+        rechecks=core.rechecks.copy(),
+        reversals=core.reversals.copy(),
+        steps=steps,
+        terminated=terminated_all,
+        phi_errors=core.leak_phi_error.copy(),
     )
     return results, trace

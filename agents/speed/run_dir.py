@@ -53,15 +53,25 @@ def observation_features(config, residual: bool) -> list[str]:
 def policy_meta(model, cfg: TrainConfig, env, status: str) -> dict[str, Any]:
     """The ``leakgym_meta`` stored in every zip of a run."""
     adapter = _adapter(env)
-    return to_plain(dict(
-        leakgym_version=leakgym.__version__, env_id=cfg.env_id, algo=cfg.algo, policy=cfg.policy,
-        observation_shape=[adapter.observation_space.shape[0] + int(cfg.residual)],
-        action_shape=list(adapter.action_space.shape), residual=cfg.residual,
-        scalar_features=observation_features(adapter.config, cfg.residual), env_config=to_dict(adapter.config),
-        detector=cfg.env_kwargs.get("detector", "matched_filter"), hyperparams=to_dict(cfg.hyperparams),
-        train_config=cfg.to_block(), normalization=normalization_meta(model.get_vec_normalize_env()),
-        num_timesteps=int(model.num_timesteps), status=status,
-    ))
+    return to_plain(
+        dict(
+            leakgym_version=leakgym.__version__,
+            env_id=cfg.env_id,
+            algo=cfg.algo,
+            policy=cfg.policy,
+            observation_shape=[adapter.observation_space.shape[0] + int(cfg.residual)],
+            action_shape=list(adapter.action_space.shape),
+            residual=cfg.residual,
+            scalar_features=observation_features(adapter.config, cfg.residual),
+            env_config=to_dict(adapter.config),
+            detector=cfg.env_kwargs.get("detector", "matched_filter"),
+            hyperparams=to_dict(cfg.hyperparams),
+            train_config=cfg.to_block(),
+            normalization=normalization_meta(model.get_vec_normalize_env()),
+            num_timesteps=int(model.num_timesteps),
+            status=status,
+        )
+    )
 
 
 # -- callbacks -------------------------------------------------------------------------
@@ -114,10 +124,12 @@ def _callbacks(cfg: TrainConfig, run_dir: Path, eval_env, best_so_far: float):
             if due:
                 os.replace(Path(self.log_path).with_suffix(".npz"), run_dir / "evaluations.npz")
                 if self.best_mean_reward > best:
-                    save_model(self.model, run_dir / "best_model.zip",
-                               policy_meta(self.model, cfg, self.training_env, "best"))
-                    _write_run_json(run_dir, best_mean_reward=float(self.best_mean_reward),
-                                    best_timesteps=int(self.num_timesteps))
+                    save_model(
+                        self.model, run_dir / "best_model.zip", policy_meta(self.model, cfg, self.training_env, "best")
+                    )
+                    _write_run_json(
+                        run_dir, best_mean_reward=float(self.best_mean_reward), best_timesteps=int(self.num_timesteps)
+                    )
             return result
 
     callbacks = []
@@ -125,9 +137,15 @@ def _callbacks(cfg: TrainConfig, run_dir: Path, eval_env, best_so_far: float):
         callbacks.append(AtomicCheckpointCallback(max(cfg.save_freq // cfg.n_envs, 1), os.fspath(run_dir)))
     if cfg.eval_freq:
         staging = run_dir / ".evaluations"
-        evaluate = SeededEvalCallback(eval_env, n_eval_episodes=cfg.n_eval_episodes,
-                                      eval_freq=max(cfg.eval_freq // cfg.n_envs, 1), log_path=os.fspath(staging),
-                                      best_model_save_path=None, deterministic=True, verbose=1)
+        evaluate = SeededEvalCallback(
+            eval_env,
+            n_eval_episodes=cfg.n_eval_episodes,
+            eval_freq=max(cfg.eval_freq // cfg.n_envs, 1),
+            log_path=os.fspath(staging),
+            best_model_save_path=None,
+            deterministic=True,
+            verbose=1,
+        )
         evaluate.best_mean_reward = best_so_far
         previous = run_dir / "evaluations.npz"
         if previous.is_file() and best_so_far > -math.inf:  # a resumed run keeps its history
@@ -142,8 +160,7 @@ def _callbacks(cfg: TrainConfig, run_dir: Path, eval_env, best_so_far: float):
 def _save_checkpoint(model, cfg: TrainConfig, run_dir: Path, status: str) -> Path:
     """``rl_model_<N>_steps.zip`` (+ rl-zoo3's ``rl_model_vecnormalize_<N>_steps.pkl``)."""
     steps = int(model.num_timesteps)
-    path = save_model(model, run_dir / f"rl_model_{steps}_steps.zip",
-                      policy_meta(model, cfg, model.get_env(), status))
+    path = save_model(model, run_dir / f"rl_model_{steps}_steps.zip", policy_meta(model, cfg, model.get_env(), status))
     _save_vecnormalize_pkl(model, run_dir / f"rl_model_vecnormalize_{steps}_steps.pkl")
     return path
 
@@ -185,6 +202,15 @@ def _write_config_files(run_dir: Path, cfg: TrainConfig, argv: Sequence[str] | N
         yaml.safe_dump({cfg.env_id: cfg.to_block()}, handle, sort_keys=False)
     command = "python train.py policy " + " ".join(shlex.quote(a) for a in argv) if argv is not None else None
     with atomic_open(params / "args.yml", "w") as handle:
-        yaml.safe_dump(to_plain(dict(command=command, argv=list(argv) if argv is not None else None,
-                                   python=sys.executable, leakgym_version=leakgym.__version__)),
-                       handle, sort_keys=False)
+        yaml.safe_dump(
+            to_plain(
+                dict(
+                    command=command,
+                    argv=list(argv) if argv is not None else None,
+                    python=sys.executable,
+                    leakgym_version=leakgym.__version__,
+                )
+            ),
+            handle,
+            sort_keys=False,
+        )

@@ -46,8 +46,9 @@ def _front_recall(speeds: np.ndarray, recalls: np.ndarray, at: np.ndarray) -> np
     return out
 
 
-def dominance(results: dict[str, EpisodeResults], constants: Sequence[str], candidate: str,
-              resamples: np.ndarray) -> dict[str, Any]:
+def dominance(
+    results: dict[str, EpisodeResults], constants: Sequence[str], candidate: str, resamples: np.ndarray
+) -> dict[str, Any]:
     """Does ``candidate`` dominate the constant-speed front? (see the module docstring)"""
     everything = np.arange(results[candidate].seeds.size)
     point = {name: metric_samples(results[name], everything) for name in (*constants, candidate)}
@@ -60,22 +61,30 @@ def dominance(results: dict[str, EpisodeResults], constants: Sequence[str], cand
     front_recalls = np.stack([boot[name]["recall"] for name in constants], axis=-1)
     at = np.full(resamples.shape[0], mine["effective_speed_m_s"])
     front = _front_recall(front_speeds, front_recalls, at)
-    front_point = _front_recall(np.array([point[n]["effective_speed_m_s"] for n in constants]),
-                                np.array([point[n]["recall"] for n in constants]),
-                                np.asarray(mine["effective_speed_m_s"]))
+    front_point = _front_recall(
+        np.array([point[n]["effective_speed_m_s"] for n in constants]),
+        np.array([point[n]["recall"] for n in constants]),
+        np.asarray(mine["effective_speed_m_s"]),
+    )
     # The issue's criterion: against the fastest constant speed whose recall is no lower
     # than the candidate's (or, if none reaches it, the constant speed of highest recall).
     reach = [n for n in constants if point[n]["recall"] >= mine["recall"]]
-    ref = (max(reach, key=lambda n: point[n]["effective_speed_m_s"]) if reach
-           else max(constants, key=lambda n: point[n]["recall"]))
+    ref = (
+        max(reach, key=lambda n: point[n]["effective_speed_m_s"])
+        if reach
+        else max(constants, key=lambda n: point[n]["recall"])
+    )
     ratio_ref = mine["effective_speed_m_s"] / point[ref]["effective_speed_m_s"]
     # The same against the front interpolated in recall: the constant-speed effective speed
     # that would give the candidate's recall (recall falls with speed along the front).
     speeds = np.array([point[n]["effective_speed_m_s"] for n in constants])
     recalls = np.array([point[n]["recall"] for n in constants])
     order = np.argsort(recalls)
-    front_speed = (float(np.interp(mine["recall"], recalls[order], speeds[order]))
-                   if recalls.min() <= mine["recall"] <= recalls.max() else float("nan"))
+    front_speed = (
+        float(np.interp(mine["recall"], recalls[order], speeds[order]))
+        if recalls.min() <= mine["recall"] <= recalls.max()
+        else float("nan")
+    )
     alpha = (1.0 - CONFIDENCE) / 2.0
     own = boot[candidate]["recall"]
     own_ci = np.nanquantile(own, [alpha, 1.0 - alpha])
@@ -116,11 +125,18 @@ def versus(results: dict[str, EpisodeResults], candidate: str, other: str, resam
     boot = diff[resamples].mean(axis=-1)
     alpha = (1.0 - CONFIDENCE) / 2.0
     low, high = np.quantile(boot, [alpha, 1.0 - alpha])
-    dominated = bool(it["effective_speed_m_s"] >= me["effective_speed_m_s"] and it["recall"] >= me["recall"]
-                     and (it["effective_speed_m_s"] > me["effective_speed_m_s"] or it["recall"] > me["recall"]))
-    return {"other": other, "return_difference": {"mean": float(diff.mean()), "low": float(low), "high": float(high)},
-            "return_at_least": bool(me["return"] >= it["return"]), "point_dominated": dominated,
-            "met": bool(me["return"] >= it["return"] and not dominated)}
+    dominated = bool(
+        it["effective_speed_m_s"] >= me["effective_speed_m_s"]
+        and it["recall"] >= me["recall"]
+        and (it["effective_speed_m_s"] > me["effective_speed_m_s"] or it["recall"] > me["recall"])
+    )
+    return {
+        "other": other,
+        "return_difference": {"mean": float(diff.mean()), "low": float(low), "high": float(high)},
+        "return_at_least": bool(me["return"] >= it["return"]),
+        "point_dominated": dominated,
+        "met": bool(me["return"] >= it["return"] and not dominated),
+    }
 
 
 def reward_consistency(summary: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -129,28 +145,38 @@ def reward_consistency(summary: dict[str, dict[str, Any]]) -> dict[str, Any]:
     and false alarms per km, and better on one, its mean return should be the higher; the
     pairs where it is not are listed (an empty list: the reward weights agree)."""
     names = list(summary)
-    value = {n: {k: summary[n][k]["mean"] for k in ("return", "recall", "effective_speed_m_s", "false_alarms_per_km")}
-             for n in names}
+    value = {
+        n: {k: summary[n][k]["mean"] for k in ("return", "recall", "effective_speed_m_s", "false_alarms_per_km")}
+        for n in names
+    }
     violations, pairs = [], 0
     for a in names:
         for b in names:
             va, vb = value[a], value[b]
             if a == b or None in va.values() or None in vb.values():
                 continue
-            ge = (va["recall"] >= vb["recall"] and va["effective_speed_m_s"] >= vb["effective_speed_m_s"]
-                  and va["false_alarms_per_km"] <= vb["false_alarms_per_km"])
-            strict = (va["recall"] > vb["recall"] or va["effective_speed_m_s"] > vb["effective_speed_m_s"]
-                      or va["false_alarms_per_km"] < vb["false_alarms_per_km"])
+            ge = (
+                va["recall"] >= vb["recall"]
+                and va["effective_speed_m_s"] >= vb["effective_speed_m_s"]
+                and va["false_alarms_per_km"] <= vb["false_alarms_per_km"]
+            )
+            strict = (
+                va["recall"] > vb["recall"]
+                or va["effective_speed_m_s"] > vb["effective_speed_m_s"]
+                or va["false_alarms_per_km"] < vb["false_alarms_per_km"]
+            )
             if ge and strict:
                 pairs += 1
                 if va["return"] < vb["return"]:
-                    violations.append({"better": a, "worse": b, "return_better": va["return"],
-                                       "return_worse": vb["return"]})
+                    violations.append(
+                        {"better": a, "worse": b, "return_better": va["return"], "return_worse": vb["return"]}
+                    )
     return {"dominating_pairs": pairs, "violations": violations}
 
 
-def oracle_gap(results: dict[str, EpisodeResults], resamples: np.ndarray, low_name: str = "heuristic",
-               high_name: str = "oracle") -> dict[str, dict[str, float | None]]:
+def oracle_gap(
+    results: dict[str, EpisodeResults], resamples: np.ndarray, low_name: str = "heuristic", high_name: str = "oracle"
+) -> dict[str, dict[str, float | None]]:
     """Each policy's place between the heuristic (0) and the oracle (1) by mean return."""
     lo, hi = results[low_name].episode_return, results[high_name].episode_return
     out = {}
@@ -165,7 +191,6 @@ def oracle_gap(results: dict[str, EpisodeResults], resamples: np.ndarray, low_na
         ci = np.quantile(boot, [alpha, 1.0 - alpha]) if boot.size else (np.nan, np.nan)
         out[name] = {"mean": _finite_or_none(point), "low": _finite_or_none(ci[0]), "high": _finite_or_none(ci[1])}
     return out
-
 
 
 __all__ = ["dominance", "oracle_gap", "reward_consistency", "versus"]

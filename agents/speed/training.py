@@ -77,9 +77,15 @@ def ctrl_c_caused(exc: BaseException) -> bool:
 
 
 @locks_output("out_dir", command="policy")
-def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: str | os.PathLike,
-                 overrides: Sequence[str] = (), seed: int | None = None, progress: bool = True,
-                 resume: str | os.PathLike | None = None, argv: Sequence[str] | None = None) -> Path:
+def train_policy(
+    config: str | os.PathLike | Mapping[str, Any] | None,
+    out_dir: str | os.PathLike,
+    overrides: Sequence[str] = (),
+    seed: int | None = None,
+    progress: bool = True,
+    resume: str | os.PathLike | None = None,
+    argv: Sequence[str] | None = None,
+) -> Path:
     """Train a speed policy and write the run directory; returns the final model's path.
 
     Parameters
@@ -123,8 +129,13 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
     algo_cls = algorithm_class(cfg.algo)
     start_steps = int(resume_meta["num_timesteps"]) if resume_meta else 0
     env = make_env(cfg, cfg.n_envs, TRAIN_SEED_BASE + 1000 * cfg.seed + start_steps, training=True)
-    eval_env = make_env(cfg, cfg.n_eval_episodes, EVAL_SEED_BASE + 1000 * cfg.seed, training=False,
-                        detector=_adapter(env).detector) if cfg.eval_freq else None
+    eval_env = (
+        make_env(
+            cfg, cfg.n_eval_episodes, EVAL_SEED_BASE + 1000 * cfg.seed, training=False, detector=_adapter(env).detector
+        )
+        if cfg.eval_freq
+        else None
+    )
     tensorboard = importlib.util.find_spec("tensorboard") is not None
     if resume is not None:
         model, _ = load_model(resume, env.observation_space, env=env, device=cfg.device)
@@ -132,9 +143,15 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
             restore_normalization(model.get_vec_normalize_env(), resume_meta["normalization"])
         model.set_random_seed(cfg.seed + start_steps)
     else:
-        model = algo_cls(cfg.policy, env, seed=cfg.seed, device=cfg.device,
-                         policy_kwargs=cfg.policy_kwargs.for_sb3(cfg.algo), verbose=0,
-                         **dataclasses.asdict(cfg.hyperparams))
+        model = algo_cls(
+            cfg.policy,
+            env,
+            seed=cfg.seed,
+            device=cfg.device,
+            policy_kwargs=cfg.policy_kwargs.for_sb3(cfg.algo),
+            verbose=0,
+            **dataclasses.asdict(cfg.hyperparams),
+        )
         if cfg.residual:
             from .residual import zero_action_head
 
@@ -149,9 +166,15 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
     previous = _read_run_json(run_dir)
     best = float(previous.get("best_mean_reward", -math.inf)) if resume is not None else -math.inf
     callbacks = _callbacks(cfg, run_dir, eval_env, best)
-    _write_run_json(run_dir, status="running", leakgym_version=leakgym.__version__, algo=cfg.algo,
-                    n_timesteps=cfg.n_timesteps, resumed_from=os.fspath(resume) if resume else None,
-                    tensorboard=tensorboard)
+    _write_run_json(
+        run_dir,
+        status="running",
+        leakgym_version=leakgym.__version__,
+        algo=cfg.algo,
+        n_timesteps=cfg.n_timesteps,
+        resumed_from=os.fspath(resume) if resume else None,
+        tensorboard=tensorboard,
+    )
     remaining = cfg.n_timesteps - start_steps
     started = time.perf_counter()
     final = run_dir / f"{cfg.env_name}.zip"
@@ -175,9 +198,14 @@ def train_policy(config: str | os.PathLike | Mapping[str, Any] | None, out_dir: 
     if cfg.normalize.enabled:
         _save_vecnormalize_pkl(model, run_dir / cfg.env_name / "vecnormalize.pkl")
     done = int(model.num_timesteps) - start_steps
-    _write_run_json(run_dir, status=status, num_timesteps=int(model.num_timesteps), wall_time_s=wall,
-                    env_steps_per_s=done / wall if wall > 0 else None,
-                    last_checkpoint=os.fspath(checkpoint) if interrupted else None)
+    _write_run_json(
+        run_dir,
+        status=status,
+        num_timesteps=int(model.num_timesteps),
+        wall_time_s=wall,
+        env_steps_per_s=done / wall if wall > 0 else None,
+        last_checkpoint=os.fspath(checkpoint) if interrupted else None,
+    )
     staging = run_dir / ".evaluations"
     if staging.is_dir() and not any(staging.iterdir()):
         staging.rmdir()

@@ -39,12 +39,20 @@ def zoo_hyperparams(cfg: TrainConfig) -> dict[str, Any]:
         parts.append(f"log_std_init={kwargs.log_std_init!r}")
     if cfg.algo == "ppo":
         parts.append(f"ortho_init={kwargs.ortho_init!r}")
-    block: dict[str, Any] = {"n_envs": cfg.n_envs, "n_timesteps": int(cfg.n_timesteps), "policy": cfg.policy,
-                             "policy_kwargs": f"dict({', '.join(parts)})"}
+    block: dict[str, Any] = {
+        "n_envs": cfg.n_envs,
+        "n_timesteps": int(cfg.n_timesteps),
+        "policy": cfg.policy,
+        "policy_kwargs": f"dict({', '.join(parts)})",
+    }
     norm = cfg.normalize
     if norm.enabled:
-        block["normalize"] = {"norm_obs": norm.norm_obs, "norm_reward": norm.norm_reward,
-                              "clip_obs": norm.clip_obs, "clip_reward": norm.clip_reward}
+        block["normalize"] = {
+            "norm_obs": norm.norm_obs,
+            "norm_reward": norm.norm_reward,
+            "clip_obs": norm.clip_obs,
+            "clip_reward": norm.clip_reward,
+        }
     if cfg.env_kwargs:
         block["env_kwargs"] = dict(cfg.env_kwargs)
     block.update({k: v for k, v in dataclasses.asdict(cfg.hyperparams).items()})
@@ -55,21 +63,27 @@ def zoo_file_text(config: str | os.PathLike) -> str:
     """The text of the rl-zoo3 file for the leakgym policy config at ``config``."""
     cfg = load_train_config(config)
     if cfg.policy_kwargs.features != "all":
-        raise ValueError(f"{os.fspath(config)}: policy_kwargs.features={cfg.policy_kwargs.features!r} uses a "
-                         "leakgym feature extractor that rl-zoo3 cannot build")
+        raise ValueError(
+            f"{os.fspath(config)}: policy_kwargs.features={cfg.policy_kwargs.features!r} uses a "
+            "leakgym feature extractor that rl-zoo3 cannot build"
+        )
     name = Path(config).name
-    header = (f"# rl-zoo3 hyperparameters made from configs/policy/{name} by\n"
-              f"#   python -m leakgym_agents.speed.zoo configs/policy/{name}\n"
-              "# (tests/test_rl_zoo3.py keeps it equal to a fresh export). Use:\n"
-              f"#   python -m rl_zoo3.train --algo {cfg.algo} --env {cfg.env_id} --gym-packages leakgym "
-              f"-conf configs/rl_zoo3/{name}\n"
-              "# Not carried over (leakgym's trainer only): " + ", ".join(LEAKGYM_ONLY) + ".\n")
+    header = (
+        f"# rl-zoo3 hyperparameters made from configs/policy/{name} by\n"
+        f"#   python -m leakgym_agents.speed.zoo configs/policy/{name}\n"
+        "# (tests/test_rl_zoo3.py keeps it equal to a fresh export). Use:\n"
+        f"#   python -m rl_zoo3.train --algo {cfg.algo} --env {cfg.env_id} --gym-packages leakgym "
+        f"-conf configs/rl_zoo3/{name}\n"
+        "# Not carried over (leakgym's trainer only): " + ", ".join(LEAKGYM_ONLY) + ".\n"
+    )
     return header + yaml.safe_dump({cfg.env_id: zoo_hyperparams(cfg)}, sort_keys=False)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m leakgym_agents.speed.zoo",
-                                     description="Write the rl-zoo3 hyperparameter file for a leakgym policy config.")
+    parser = argparse.ArgumentParser(
+        prog="python -m leakgym_agents.speed.zoo",
+        description="Write the rl-zoo3 hyperparameter file for a leakgym policy config.",
+    )
     parser.add_argument("configs", nargs="+", help="leakgym policy YAML files (configs/policy/*.yaml)")
     parser.add_argument("--out-dir", default="configs/rl_zoo3", help="where to write (default: configs/rl_zoo3)")
     args = parser.parse_args(argv)

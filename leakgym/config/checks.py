@@ -55,14 +55,16 @@ def require_nonnegative(name: str, value: Any) -> float:
     return value
 
 
-def require_range(name: str, value: Any, low: float, high: float, *, low_open: bool = False,
-                  high_open: bool = False) -> float:
+def require_range(
+    name: str, value: Any, low: float, high: float, *, low_open: bool = False, high_open: bool = False
+) -> float:
     """Return ``value`` as float, or raise if it is outside the interval ``[low, high]``
     (open at an end with ``low_open`` / ``high_open``)."""
     value = require_finite(name, value)
     if value < low or value > high or (low_open and value == low) or (high_open and value == high):
-        raise ConfigError(f"{name} must be in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}, "
-                          f"got {value!r}")
+        raise ConfigError(
+            f"{name} must be in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}, got {value!r}"
+        )
     return value
 
 
@@ -163,8 +165,7 @@ def one_of(options: Sequence[Any]) -> Check:
 
 def interval(*, positive: bool = False, optional: bool = False) -> Check:
     """A ``[low, high]`` pair with low <= high (stored as a tuple of floats)."""
-    return Check(lambda name, value: require_interval(name, value, positive=positive), store=True,
-                 optional=optional)
+    return Check(lambda name, value: require_interval(name, value, positive=positive), store=True, optional=optional)
 
 
 def int_pair(minimum: int = 0) -> Check:
@@ -177,8 +178,9 @@ def each(check: Check) -> Check:
     return Check(lambda name, value: tuple(check.test(f"{name}[{i}]", v) for i, v in enumerate(value)))
 
 
-def checked(default: Any = dataclasses.MISSING, check: Check | None = None, *,
-            default_factory: Any = dataclasses.MISSING) -> Any:
+def checked(
+    default: Any = dataclasses.MISSING, check: Check | None = None, *, default_factory: Any = dataclasses.MISSING
+) -> Any:
     """A dataclass field whose ``check`` :func:`validate` runs (``dataclasses.field`` otherwise)."""
     metadata = {"check": check} if check is not None else {}
     return dataclasses.field(default=default, default_factory=default_factory, metadata=metadata)

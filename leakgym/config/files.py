@@ -38,8 +38,9 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
     return data
 
 
-def read_mapping(config: str | os.PathLike | Mapping[str, Any] | None, what: str,
-                 overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def read_mapping(
+    config: str | os.PathLike | Mapping[str, Any] | None, what: str, overrides: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
     """A config mapping from a YAML path, a mapping or None (empty), with nested ``overrides``
     merged in key by key. ``what`` names the config in the error for any other type."""
     if config is None:

@@ -57,4 +57,3 @@ def apply_overrides(block: Mapping[str, Any], overrides: Sequence[str]) -> dict[
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """``["training.epochs=5", "model.hidden=64"]`` -> the nested mapping they describe."""
     return apply_overrides({}, items)
-

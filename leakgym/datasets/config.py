@@ -16,8 +16,22 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from ..config import (FRACTION, MAPPING, NONNEGATIVE, ConfigError, checked, from_dict, integer, interval, merge, one_of,
-                      read_mapping, to_dict, to_plain, validate)  # noqa: F401  (read_mapping re-exported)
+from ..config import (
+    FRACTION,
+    MAPPING,
+    NONNEGATIVE,
+    ConfigError,
+    checked,
+    from_dict,
+    integer,
+    interval,
+    merge,
+    one_of,
+    read_mapping,
+    to_dict,
+    to_plain,
+    validate,
+)  # noqa: F401  (read_mapping re-exported)
 from ..envs.config import ENV_VERSIONS
 from .profiles import SpeedProfileParams
 
@@ -70,8 +84,10 @@ class SamplingParams:
     def __post_init__(self) -> None:
         validate(self)
         if self.leak_fraction < 1.0 and sum(getattr(self, f"{k}_weight") for k in NEGATIVE_KINDS) <= 0.0:
-            raise ConfigError(f"{type(self).__name__}: the negative kind weights are all zero but leak_fraction="
-                              f"{self.leak_fraction!r} < 1 asks for negatives")
+            raise ConfigError(
+                f"{type(self).__name__}: the negative kind weights are all zero but leak_fraction="
+                f"{self.leak_fraction!r} < 1 asks for negatives"
+            )
 
     @property
     def kind_probabilities(self) -> tuple[float, ...]:
@@ -117,11 +133,15 @@ class SplitSpec:
     def __post_init__(self) -> None:
         validate(self)
         if self.noise_scale_range is not None and self.noise_scale != 1.0:
-            raise ConfigError(f"SplitSpec: give noise_scale or noise_scale_range, not both "
-                              f"(got {self.noise_scale!r} and {list(self.noise_scale_range)!r})")
+            raise ConfigError(
+                f"SplitSpec: give noise_scale or noise_scale_range, not both "
+                f"(got {self.noise_scale!r} and {list(self.noise_scale_range)!r})"
+            )
         if self.drum_variation_range is not None and self.drum_variation_range[1] > 0.5:
-            raise ConfigError(f"SplitSpec.drum_variation_range must lie in (0, 0.5] (the scenario's "
-                              f"drum_variation range), got {list(self.drum_variation_range)!r}")
+            raise ConfigError(
+                f"SplitSpec.drum_variation_range must lie in (0, 0.5] (the scenario's "
+                f"drum_variation range), got {list(self.drum_variation_range)!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -170,8 +190,10 @@ class DatasetConfig:
                 raise ConfigError(f"DatasetConfig.splits: split name {name!r} must be an identifier")
         unknown = sorted(set(self.simulator) - set(SIMULATOR_SECTIONS))
         if unknown:
-            raise ConfigError(f"unknown simulator section(s) {', '.join('simulator.' + k for k in unknown)}; "
-                              f"valid: {', '.join(SIMULATOR_SECTIONS)}")
+            raise ConfigError(
+                f"unknown simulator section(s) {', '.join('simulator.' + k for k in unknown)}; "
+                f"valid: {', '.join(SIMULATOR_SECTIONS)}"
+            )
         for name in self.splits:
             self.split_params(name)  # every split must build (errors name the split)
 
@@ -185,8 +207,9 @@ class DatasetConfig:
         if spec is not None:
             unknown = sorted(set(spec.simulator) - set(SIMULATOR_SECTIONS))
             if unknown:
-                raise ConfigError(f"unknown simulator section(s) "
-                                  f"{', '.join(f'splits.{split}.simulator.{k}' for k in unknown)}")
+                raise ConfigError(
+                    f"unknown simulator section(s) {', '.join(f'splits.{split}.simulator.{k}' for k in unknown)}"
+                )
             sections = merge(sections, spec.simulator)
         params = build_config(sections, version=self.env_version).simulator
         if spec is not None and spec.noise_scale != 1.0:
@@ -198,14 +221,17 @@ class DatasetConfig:
         spec = self.splits[split]
         try:
             # Key by key, so a split can change one profile weight and keep the others.
-            sampling = from_dict(SamplingParams, merge(to_dict(self.sampling), _plain(spec.sampling)),
-                                 prefix=f"splits.{split}.sampling.")
+            sampling = from_dict(
+                SamplingParams, merge(to_dict(self.sampling), _plain(spec.sampling)), prefix=f"splits.{split}.sampling."
+            )
             params = self.simulator_params(split)
         except ConfigError as exc:
             raise ConfigError(f"split {split!r}: {exc}") from None
         if sampling.speed_range[1] > params.robot.max_speed:
-            raise ConfigError(f"splits.{split}.sampling.speed_range={list(sampling.speed_range)} exceeds "
-                              f"robot.max_speed={params.robot.max_speed!r}")
+            raise ConfigError(
+                f"splits.{split}.sampling.speed_range={list(sampling.speed_range)} exceeds "
+                f"robot.max_speed={params.robot.max_speed!r}"
+            )
         return params, sampling
 
     def stride(self, split: str | None = None) -> int:
@@ -219,16 +245,26 @@ class DatasetConfig:
     def to_dict(self) -> dict[str, Any]:
         """The config as plain JSON-able data (what the manifest stores)."""
         return {
-            "env_version": self.env_version, "window_samples": self.window_samples, "calls_per_trace": self.calls_per_trace,
-            "preroll_samples": self.preroll_samples, "batch_size": self.batch_size,
-            "simulator": _plain(self.simulator), "sampling": to_dict(self.sampling),
-            "splits": {name: {"traces": s.traces, "noise_scale": s.noise_scale,
-                              **({} if s.noise_scale_range is None else
-                                 {"noise_scale_range": list(s.noise_scale_range)}),
-                              **({} if s.drum_variation_range is None else
-                                 {"drum_variation_range": list(s.drum_variation_range)}),
-                              "sampling": _plain(s.sampling), "simulator": _plain(s.simulator)}
-                       for name, s in self.splits.items()},
+            "env_version": self.env_version,
+            "window_samples": self.window_samples,
+            "calls_per_trace": self.calls_per_trace,
+            "preroll_samples": self.preroll_samples,
+            "batch_size": self.batch_size,
+            "simulator": _plain(self.simulator),
+            "sampling": to_dict(self.sampling),
+            "splits": {
+                name: {
+                    "traces": s.traces,
+                    "noise_scale": s.noise_scale,
+                    **({} if s.noise_scale_range is None else {"noise_scale_range": list(s.noise_scale_range)}),
+                    **(
+                        {} if s.drum_variation_range is None else {"drum_variation_range": list(s.drum_variation_range)}
+                    ),
+                    "sampling": _plain(s.sampling),
+                    "simulator": _plain(s.simulator),
+                }
+                for name, s in self.splits.items()
+            },
         }
 
 
@@ -236,8 +272,9 @@ def _plain(value: Any) -> Any:
     return to_plain(value, finite=True)
 
 
-def dataset_config(config: str | os.PathLike | Mapping[str, Any] | DatasetConfig | None = None,
-                   **overrides: Any) -> DatasetConfig:
+def dataset_config(
+    config: str | os.PathLike | Mapping[str, Any] | DatasetConfig | None = None, **overrides: Any
+) -> DatasetConfig:
     """Build a :class:`DatasetConfig` from a YAML path, a mapping or defaults, then overrides.
 
     ``splits`` entries are mappings of :class:`SplitSpec` fields; a bare integer is read as

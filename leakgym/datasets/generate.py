@@ -43,8 +43,16 @@ from ..physics.drum_params import LUMPED_FIELDS, LumpedDrum
 from ..scenario import BAR, Scenario, draw_section_physics, feature_row
 from ..simulator import BatchSimulator, SimulatorParams
 from ..validation import ConfigError, require_int, to_dict
-from .config import (KIND_DEPOSIT, KIND_JOINT, KIND_LEAK, KIND_NAMES, KIND_SPEED_CHANGE, DatasetConfig, SamplingParams,
-                     dataset_config)
+from .config import (
+    KIND_DEPOSIT,
+    KIND_JOINT,
+    KIND_LEAK,
+    KIND_NAMES,
+    KIND_SPEED_CHANGE,
+    DatasetConfig,
+    SamplingParams,
+    dataset_config,
+)
 from .profiles import PROFILE_CONSTANT, command_schedule, draw_profiles, kinematics
 from .storage import FORMAT, NpyAppender, staging_directory, write_manifest
 
@@ -53,27 +61,53 @@ SECTION_LENGTH = 4.0  # m
 
 # name -> (dtype, per-trace shape with "L" for the trace length, unit, description)
 FIELDS: dict[str, tuple[str, tuple, str, str]] = {
-    "forces": ("float32", ("L", 2), "N", "sensor readings y1, y2 (Eq. 13 with pipe noise and the FSR model), "
-                                         "oldest sample first"),
+    "forces": (
+        "float32",
+        ("L", 2),
+        "N",
+        "sensor readings y1, y2 (Eq. 13 with pipe noise and the FSR model), oldest sample first",
+    ),
     "speed": ("float32", ("L",), "m/s", "robot speed at each sample (negative when reversing)"),
     "pressure": ("float32", (), "Pa", "line pressure (known to the robot)"),
     "direction": ("int8", (), "1", "+1 travelling forward, -1 reversing (sign of the speed at the start)"),
     "kind": ("uint8", (), "1", "0 leak, 1 clean pipe, 2 joint, 3 deposit, 4 speed change"),
-    "profile": ("uint8", (), "1", "speed profile: 0 constant, 1 jitter, 2 accelerate, 3 stop, 4 reversal "
-                                  "(leakgym.datasets.profiles)"),
+    "profile": (
+        "uint8",
+        (),
+        "1",
+        "speed profile: 0 constant, 1 jitter, 2 accelerate, 3 stop, 4 reversal (leakgym.datasets.profiles)",
+    ),
     "leak": ("bool", (), "1", "a leak passes under the membrane in the trace"),
-    "event_sample": ("int16", (), "sample", "trace sample at which the leak/joint/deposit centre is under the "
-                                            "membrane centre, from the simulator's kinematics (-1: no feature); "
-                                            "the lag in call k is event_sample - k * stride"),
+    "event_sample": (
+        "int16",
+        (),
+        "sample",
+        "trace sample at which the leak/joint/deposit centre is under the "
+        "membrane centre, from the simulator's kinematics (-1: no feature); "
+        "the lag in call k is event_sample - k * stride",
+    ),
     "phi": ("float32", (), "rad", "leak angle around the circumference, [0, 2 pi) (NaN without a leak)"),
     "diameter": ("float32", (), "m", "leak hole diameter (NaN without a leak)"),
-    "fz_peak": ("float32", (), "N", "peak |F_z| of the leak's tangential force over the trace, from the "
-                                    "simulator's truth output (0 without a leak)"),
+    "fz_peak": (
+        "float32",
+        (),
+        "N",
+        "peak |F_z| of the leak's tangential force over the trace, from the "
+        "simulator's truth output (0 without a leak)",
+    ),
     "other_fz_peak": ("float32", (), "N", "peak |F_z| of joints and deposits over the trace (truth output)"),
-    "confounder_size": ("float32", (), "m", "axial length of the joint bead or deposit, or of the joint a leak "
-                                            "sits at (NaN otherwise)"),
-    "confounder_load": ("float32", (), "N", "peak normal force of the joint bead or deposit, or of the joint a "
-                                            "leak sits at (NaN otherwise)"),
+    "confounder_size": (
+        "float32",
+        (),
+        "m",
+        "axial length of the joint bead or deposit, or of the joint a leak sits at (NaN otherwise)",
+    ),
+    "confounder_load": (
+        "float32",
+        (),
+        "N",
+        "peak normal force of the joint bead or deposit, or of the joint a leak sits at (NaN otherwise)",
+    ),
 }
 
 
@@ -97,8 +131,9 @@ def batch_params(params: SimulatorParams, noise_scale: float | None, drum_variat
     if noise_scale is not None:
         params = dataclasses.replace(params, noise=params.noise.scaled(noise_scale))
     if drum_variation is not None:
-        params = dataclasses.replace(params, scenario=dataclasses.replace(params.scenario,
-                                                                          drum_variation=float(drum_variation)))
+        params = dataclasses.replace(
+            params, scenario=dataclasses.replace(params.scenario, drum_variation=float(drum_variation))
+        )
     return params
 
 
@@ -106,8 +141,9 @@ def _uniform(rng: np.random.Generator, bounds, n: int) -> np.ndarray:
     return rng.uniform(bounds[0], bounds[1], n)
 
 
-def draw_batch(params: SimulatorParams, sampling: SamplingParams, n: int, rng: np.random.Generator,
-               steps: int = 1) -> dict:
+def draw_batch(
+    params: SimulatorParams, sampling: SamplingParams, n: int, rng: np.random.Generator, steps: int = 1
+) -> dict:
     """Draw the random settings of ``n`` traces over ``steps`` control steps (every quantity
     for every row, so the draws consumed do not depend on the kinds drawn). The speed
     profiles are drawn last, so the other draws are those of datasets made before them."""
@@ -117,11 +153,16 @@ def draw_batch(params: SimulatorParams, sampling: SamplingParams, n: int, rng: n
     speed = direction * _uniform(rng, sampling.speed_range, n)
     log_d = np.log(np.asarray(sc.leak_diameter_mm_range) * 1e-3)
     out = dict(
-        kind=kind.astype(np.uint8), direction=direction, speed=speed,
-        phi=rng.uniform(0.0, 2.0 * math.pi, n), diameter=np.exp(_uniform(rng, log_d, n)),
+        kind=kind.astype(np.uint8),
+        direction=direction,
+        speed=speed,
+        phi=rng.uniform(0.0, 2.0 * math.pi, n),
+        diameter=np.exp(_uniform(rng, log_d, n)),
         pressure=_uniform(rng, sc.pressure_bar_range, n) * BAR,
-        phase_u=rng.integers(0, params.timing.samples_per_control_step, n), delta=rng.uniform(-0.5, 0.5, n),
-        joint_size=_uniform(rng, sc.joint_length_range, n), joint_load=_uniform(rng, sc.joint_force_range, n),
+        phase_u=rng.integers(0, params.timing.samples_per_control_step, n),
+        delta=rng.uniform(-0.5, 0.5, n),
+        joint_size=_uniform(rng, sc.joint_length_range, n),
+        joint_load=_uniform(rng, sc.joint_force_range, n),
         deposit_size=_uniform(rng, sc.deposit_length_range, n),
         deposit_load=_uniform(rng, sc.deposit_force_range, n),
         change_fraction=rng.uniform(size=n),
@@ -135,33 +176,44 @@ def draw_batch(params: SimulatorParams, sampling: SamplingParams, n: int, rng: n
     )
     out.update(draw_profiles(sampling.profiles, sampling.speed_range, n, steps, rng))
     if sampling.leaks_at_joints:  # drawn after everything else: the other draws stay as they were
-        out.update(at_joint=rng.uniform(size=n) < sc.leak_at_joint_fraction,
-                   joint_offset=rng.uniform(-0.5, 0.5, n), joint_phi=rng.uniform(0.0, 2.0 * math.pi, n))
+        out.update(
+            at_joint=rng.uniform(size=n) < sc.leak_at_joint_fraction,
+            joint_offset=rng.uniform(-0.5, 0.5, n),
+            joint_phi=rng.uniform(0.0, 2.0 * math.pi, n),
+        )
     return out
 
 
 def _scenario(draw: dict, i: int, feature: np.ndarray | None) -> Scenario:
-    drum = LumpedDrum(**{name: draw["drum"][i:i + 1, j] for j, name in enumerate(LUMPED_FIELDS)})
+    drum = LumpedDrum(**{name: draw["drum"][i : i + 1, j] for j, name in enumerate(LUMPED_FIELDS)})
     features = np.zeros((1, 8)) if feature is None else np.atleast_2d(feature)
-    return Scenario(features=features, joint_positions=np.zeros(0), pressure=float(draw["pressure"][i]),
-                    drum=drum, noise_key=int(draw["noise_key"][i]),
-                    vibration_phase=float(draw["vibration_phase"][i]), section_length=SECTION_LENGTH,
-                    section=draw["section"][i])
+    return Scenario(
+        features=features,
+        joint_positions=np.zeros(0),
+        pressure=float(draw["pressure"][i]),
+        drum=drum,
+        noise_key=int(draw["noise_key"][i]),
+        vibration_phase=float(draw["vibration_phase"][i]),
+        section_length=SECTION_LENGTH,
+        section=draw["section"][i],
+    )
 
 
 # How many batches a parallel ``map_batches`` holds at once (bounds the memory in flight).
 BATCHES_IN_FLIGHT = 8
 
 
-def simulate_task(params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int, seed: int,
-                  split: str, batch: int) -> dict[str, np.ndarray]:
+def simulate_task(
+    params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int, seed: int, split: str, batch: int
+) -> dict[str, np.ndarray]:
     """Batch ``batch`` of ``split`` (:func:`simulate_batch` on its own random stream): the unit
     of work that ``map_batches`` may run in another process."""
     return simulate_batch(params, sampling, config, n, _batch_rng(seed, split, batch))
 
 
-def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int,
-                   rng: np.random.Generator) -> dict[str, np.ndarray]:
+def simulate_batch(
+    params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int, rng: np.random.Generator
+) -> dict[str, np.ndarray]:
     """Simulate ``n`` traces and return their fields (see ``FIELDS``), plus extras.
 
     Returns
@@ -189,25 +241,41 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
     if varying.any():
         rows = np.flatnonzero(varying)
         timing, robot = params.timing, params.robot
-        pos, vel = kinematics(START_POSITION, speed[rows], commands[rows], s, timing.substeps_per_sample,
-                              timing.substep_s, robot.speed_time_constant_s, robot.max_acceleration)
+        pos, vel = kinematics(
+            START_POSITION,
+            speed[rows],
+            commands[rows],
+            s,
+            timing.substeps_per_sample,
+            timing.substep_s,
+            robot.speed_time_constant_s,
+            robot.max_acceleration,
+        )
         # A feature passed at (nearly) standstill makes no pulse (friction has not built up):
         # move its event to the robot's next sample at speed, else its last one before.
         moving = np.abs(vel[:, preroll:]) >= max(2.0 * params.contact.smoothing_speed, 0.5 * sampling.speed_range[0])
         e = event[rows]
         later = moving & (np.arange(length)[None, :] >= e[:, None])
         earlier = moving & (np.arange(length)[None, :] < e[:, None])
-        e = np.where(moving[np.arange(rows.size), e], e,
-                     np.where(later.any(axis=1), np.argmax(later, axis=1),
-                              np.where(earlier.any(axis=1), length - 1 - np.argmax(earlier[:, ::-1], axis=1), e)))
+        e = np.where(
+            moving[np.arange(rows.size), e],
+            e,
+            np.where(
+                later.any(axis=1),
+                np.argmax(later, axis=1),
+                np.where(earlier.any(axis=1), length - 1 - np.argmax(earlier[:, ::-1], axis=1), e),
+            ),
+        )
         at, r = preroll + e, np.arange(rows.size)
         x_feature[rows] = pos[r, at] + d["delta"][rows] * vel[r, at] * ts
     band, approach = params.contact.band_length, params.contact.approach_length
     nan = np.full(n, np.nan)
-    confounder_size = np.where(kind == KIND_JOINT, d["joint_size"], np.where(kind == KIND_DEPOSIT,
-                                                                             d["deposit_size"], nan))
-    confounder_load = np.where(kind == KIND_JOINT, d["joint_load"], np.where(kind == KIND_DEPOSIT,
-                                                                             d["deposit_load"], nan))
+    confounder_size = np.where(
+        kind == KIND_JOINT, d["joint_size"], np.where(kind == KIND_DEPOSIT, d["deposit_size"], nan)
+    )
+    confounder_load = np.where(
+        kind == KIND_JOINT, d["joint_load"], np.where(kind == KIND_DEPOSIT, d["deposit_load"], nan)
+    )
     # Leaks at a joint (sampling.leaks_at_joints): the joint's bead is centred within half
     # its length of the leak, as in the environment (leakgym.scenario.draw_scenario).
     at_joint = d["at_joint"] & (kind == KIND_LEAK) if "at_joint" in d else np.zeros(n, dtype=bool)
@@ -218,21 +286,42 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
     for i in range(n):
         k = int(kind[i])
         if k == KIND_LEAK:
-            row = feature_row(FEATURE_LEAK, x_feature[i], d["phi"][i], d["diameter"][i], d["pressure"][i],
-                              band, approach)
+            row = feature_row(
+                FEATURE_LEAK, x_feature[i], d["phi"][i], d["diameter"][i], d["pressure"][i], band, approach
+            )
             if at_joint[i]:
                 joint_position[i] = x_feature[i] + d["joint_offset"][i] * d["joint_size"][i]  # size: bead length
-                row = np.stack([row, feature_row(FEATURE_JOINT, joint_position[i], d["joint_phi"][i],
-                                                 d["joint_size"][i], d["joint_load"][i], band, approach)])
+                row = np.stack(
+                    [
+                        row,
+                        feature_row(
+                            FEATURE_JOINT,
+                            joint_position[i],
+                            d["joint_phi"][i],
+                            d["joint_size"][i],
+                            d["joint_load"][i],
+                            band,
+                            approach,
+                        ),
+                    ]
+                )
         elif k in (KIND_JOINT, KIND_DEPOSIT):
-            row = feature_row(FEATURE_JOINT if k == KIND_JOINT else FEATURE_DEPOSIT, x_feature[i], d["phi"][i],
-                              confounder_size[i], confounder_load[i], band, approach)
+            row = feature_row(
+                FEATURE_JOINT if k == KIND_JOINT else FEATURE_DEPOSIT,
+                x_feature[i],
+                d["phi"][i],
+                confounder_size[i],
+                confounder_load[i],
+                band,
+                approach,
+            )
         else:
             row = None
         scenarios.append(_scenario(d, i, row))
     # Speed changes: a new command at a step inside the trace (never in the preroll).
-    change_step = first_step + np.minimum((d["change_fraction"] * (steps - first_step)).astype(np.int64),
-                                          steps - first_step - 1)
+    change_step = first_step + np.minimum(
+        (d["change_fraction"] * (steps - first_step)).astype(np.int64), steps - first_step - 1
+    )
     new_speed = np.where(d["change_reverse"], -np.sign(speed), np.sign(speed)) * d["change_speed"]
     changing = kind == KIND_SPEED_CHANGE
 
@@ -245,34 +334,49 @@ def simulate_batch(params: SimulatorParams, sampling: SamplingParams, config: Da
         start = step * s - preroll  # trace index of this step's first sample
         lo = max(start, 0)
         if start + s > 0:
-            forces[:, lo:start + s] = out.forces[:, lo - start:]
-            kin[:, lo:start + s] = out.kinematics[:, lo - start:]
-            truth[:, lo:start + s] = out.truth[:, lo - start:]
+            forces[:, lo : start + s] = out.forces[:, lo - start :]
+            kin[:, lo : start + s] = out.kinematics[:, lo - start :]
+            truth[:, lo : start + s] = out.truth[:, lo - start :]
     has_feature = np.isin(kind, (KIND_LEAK, KIND_JOINT, KIND_DEPOSIT))
     nearest = np.argmin(np.abs(kin[..., 0] - x_feature[:, None]), axis=1)
     leak = kind == KIND_LEAK
     out: dict[str, np.ndarray] = dict(
-        forces=forces.astype(np.float32), speed=kin[..., 1].astype(np.float32),
-        pressure=d["pressure"].astype(np.float32), direction=d["direction"], kind=kind,
-        profile=d["profile"], leak=leak,
+        forces=forces.astype(np.float32),
+        speed=kin[..., 1].astype(np.float32),
+        pressure=d["pressure"].astype(np.float32),
+        direction=d["direction"],
+        kind=kind,
+        profile=d["profile"],
+        leak=leak,
         event_sample=np.where(has_feature, nearest, -1).astype(np.int16),
         phi=np.where(leak, d["phi"], np.nan).astype(np.float32),
         diameter=np.where(leak, d["diameter"], np.nan).astype(np.float32),
         fz_peak=np.abs(truth[..., 0]).max(axis=1).astype(np.float32),
         other_fz_peak=np.abs(truth[..., 1]).max(axis=1).astype(np.float32),
-        confounder_size=confounder_size.astype(np.float32), confounder_load=confounder_load.astype(np.float32),
-        feature_position=np.where(has_feature, x_feature, np.nan), position=kin[..., 0], truth=truth,
+        confounder_size=confounder_size.astype(np.float32),
+        confounder_load=confounder_load.astype(np.float32),
+        feature_position=np.where(has_feature, x_feature, np.nan),
+        position=kin[..., 0],
+        truth=truth,
         joint_position=joint_position,
-        commands=np.where(changing[:, None] & (np.arange(steps)[None, :] >= change_step[:, None]),
-                          new_speed[:, None], commands), start_speed=speed, preroll=preroll,
+        commands=np.where(
+            changing[:, None] & (np.arange(steps)[None, :] >= change_step[:, None]), new_speed[:, None], commands
+        ),
+        start_speed=speed,
+        preroll=preroll,
     )
     return out
 
 
-def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLike, out_dir: str | os.PathLike,
-                     seed: int, progress: bool = True, overwrite: bool = False,
-                     callback: Callable[[str, int, int], None] | None = None,
-                     map_batches: Callable[[Callable, list[tuple]], Iterable[dict]] | None = None) -> dict[str, Any]:
+def generate_dataset(
+    config: DatasetConfig | Mapping[str, Any] | str | os.PathLike,
+    out_dir: str | os.PathLike,
+    seed: int,
+    progress: bool = True,
+    overwrite: bool = False,
+    callback: Callable[[str, int, int], None] | None = None,
+    map_batches: Callable[[Callable, list[tuple]], Iterable[dict]] | None = None,
+) -> dict[str, Any]:
     """Generate every split of ``config`` into the dataset directory ``out_dir``.
 
     Parameters
@@ -308,11 +412,18 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
     started = time.perf_counter()
     total = sum(spec.traces for spec in config.splits.values())
     manifest: dict[str, Any] = {
-        "format": FORMAT, "leakgym_version": __version__, "seed": seed, "config": config.to_dict(),
-        "kinds": list(KIND_NAMES), "fields": {}, "splits": {},
+        "format": FORMAT,
+        "leakgym_version": __version__,
+        "seed": seed,
+        "config": config.to_dict(),
+        "kinds": list(KIND_NAMES),
+        "fields": {},
+        "splits": {},
     }
-    with staging_directory(out_dir, overwrite) as staging, \
-            progress_bar(total, desc="dataset", unit="trace", enabled=progress) as bar:
+    with (
+        staging_directory(out_dir, overwrite) as staging,
+        progress_bar(total, desc="dataset", unit="trace", enabled=progress) as bar,
+    ):
         for split, spec in config.splits.items():
             params, sampling = config.split_params(split)
             length = config.trace_samples(split)
@@ -323,23 +434,42 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
                 for name, (dtype, shape, unit, description) in fields.items():
                     full = (spec.traces, *[length if dim == "L" else dim for dim in shape])
                     writers[name] = NpyAppender(staging / split / f"{name}.npy", dtype, full)
-                    manifest["fields"][name] = {"dtype": dtype, "shape": ["N", *shape], "unit": unit,
-                                                "description": description}
-                sizes = [min(config.batch_size, spec.traces - start) for start in range(0, spec.traces,
-                                                                                         config.batch_size)]
+                    manifest["fields"][name] = {
+                        "dtype": dtype,
+                        "shape": ["N", *shape],
+                        "unit": unit,
+                        "description": description,
+                    }
+                sizes = [
+                    min(config.batch_size, spec.traces - start) for start in range(0, spec.traces, config.batch_size)
+                ]
                 scales = batch_factors(spec.noise_scale_range, seed, split, len(sizes), stream=1)
                 spreads = batch_factors(spec.drum_variation_range, seed, split, len(sizes), stream=2)
-                tasks = [(batch_params(params, None if scales is None else scales[b],
-                                       None if spreads is None else spreads[b]),
-                          sampling, config, n, seed, split, b) for b, n in enumerate(sizes)]
+                tasks = [
+                    (
+                        batch_params(
+                            params, None if scales is None else scales[b], None if spreads is None else spreads[b]
+                        ),
+                        sampling,
+                        config,
+                        n,
+                        seed,
+                        split,
+                        b,
+                    )
+                    for b, n in enumerate(sizes)
+                ]
                 written = 0
                 bar.set_postfix_str(split)
                 # Batches are independent streams (_batch_rng), so they may run anywhere in any
                 # order; appending them in batch order keeps the bytes of a one-process run.
                 for start in range(0, len(tasks), BATCHES_IN_FLIGHT):
-                    wave = tasks[start:start + BATCHES_IN_FLIGHT]
-                    results = (map_batches(simulate_task, wave) if map_batches is not None
-                               else (simulate_task(*task) for task in wave))
+                    wave = tasks[start : start + BATCHES_IN_FLIGHT]
+                    results = (
+                        map_batches(simulate_task, wave)
+                        if map_batches is not None
+                        else (simulate_task(*task) for task in wave)
+                    )
                     for (_, _, _, n, *_), data in zip(wave, results):
                         for name, writer in writers.items():
                             writer.append(data[name])
@@ -350,29 +480,41 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
                 files = {}
                 for name, writer in writers.items():
                     digest = writer.close()
-                    files[name] = {"path": f"{split}/{name}.npy", "sha256": digest, "dtype": fields[name][0],
-                                   "shape": list(writer.shape)}
+                    files[name] = {
+                        "path": f"{split}/{name}.npy",
+                        "sha256": digest,
+                        "dtype": fields[name][0],
+                        "shape": list(writer.shape),
+                    }
             except BaseException:
                 for writer in writers.values():
                     writer.abort()
                 raise
             counts = {}
-            kind_counts = np.bincount(np.load(staging / split / "kind.npy", mmap_mode="r"),
-                                      minlength=len(KIND_NAMES))
+            kind_counts = np.bincount(np.load(staging / split / "kind.npy", mmap_mode="r"), minlength=len(KIND_NAMES))
             for k, name in enumerate(KIND_NAMES):
                 counts[name] = int(kind_counts[k])
             manifest["splits"][split] = {
-                "traces": spec.traces, "kind_counts": counts, "files": files,
-                "layout": {"window_samples": config.window_samples, "stride": params.timing.samples_per_control_step,
-                           "calls": config.calls_per_trace, "trace_samples": length},
+                "traces": spec.traces,
+                "kind_counts": counts,
+                "files": files,
+                "layout": {
+                    "window_samples": config.window_samples,
+                    "stride": params.timing.samples_per_control_step,
+                    "calls": config.calls_per_trace,
+                    "trace_samples": length,
+                },
                 "simulator": to_dict(params),
                 **({} if scales is None else {"batch_noise_scales": [float(x) for x in scales]}),
                 **({} if spreads is None else {"batch_drum_variations": [float(x) for x in spreads]}),
             }
         any_params = config.simulator_params(None)
-        manifest["layout"] = {"window_samples": config.window_samples, "calls": config.calls_per_trace,
-                              "sample_rate_hz": any_params.timing.sample_rate_hz,
-                              "stride": any_params.timing.samples_per_control_step}
+        manifest["layout"] = {
+            "window_samples": config.window_samples,
+            "calls": config.calls_per_trace,
+            "sample_rate_hz": any_params.timing.sample_rate_hz,
+            "stride": any_params.timing.samples_per_control_step,
+        }
         write_manifest(staging, manifest)
     result = dict(manifest)
     result["_elapsed_s"] = time.perf_counter() - started
@@ -381,7 +523,8 @@ def generate_dataset(config: DatasetConfig | Mapping[str, Any] | str | os.PathLi
 
 def check_consistent_rates(config: DatasetConfig) -> None:
     """All splits must share the sensor rate and control step (one detector reads them all)."""
-    rates = {split: (config.simulator_params(split).timing.sample_rate_hz, config.stride(split))
-             for split in config.splits}
+    rates = {
+        split: (config.simulator_params(split).timing.sample_rate_hz, config.stride(split)) for split in config.splits
+    }
     if len(set(rates.values())) > 1:
         raise ConfigError(f"splits differ in timing.sample_rate_hz / samples_per_control_step: {rates}")

@@ -146,8 +146,16 @@ def command_schedule(draw: dict, speed: np.ndarray, steps: int, first_step: int,
     return np.clip(commands, -max_speed, max_speed)
 
 
-def kinematics(position: float, speed: np.ndarray, commands: np.ndarray, samples_per_step: int,
-               substeps_per_sample: int, substep_s: float, tau: float, max_acceleration: float):
+def kinematics(
+    position: float,
+    speed: np.ndarray,
+    commands: np.ndarray,
+    samples_per_step: int,
+    substeps_per_sample: int,
+    substep_s: float,
+    tau: float,
+    max_acceleration: float,
+):
     """Position and speed after every sample, ``(n, steps * S)`` each, under ``commands``.
 
     The drive's speed loop of the simulator kernel (module docstring), in NumPy over the batch.

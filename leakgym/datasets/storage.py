@@ -41,8 +41,21 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from ..io import (OutputError, atomic_write_json, canonical_json, current_umask, describe_owner, failpoint,
-                  load_npy, output_lock, owner_record, owner_state, read_owner, sha256_file, write_failure)
+from ..io import (
+    OutputError,
+    atomic_write_json,
+    canonical_json,
+    current_umask,
+    describe_owner,
+    failpoint,
+    load_npy,
+    output_lock,
+    owner_record,
+    owner_state,
+    read_owner,
+    sha256_file,
+    write_failure,
+)
 from ..validation import ConfigError
 
 log = logging.getLogger("leakgym.datasets")
@@ -75,8 +88,9 @@ class NpyAppender:
         self.rows = 0
         self.digest = hashlib.sha256()
         header = io.BytesIO()
-        np.lib.format.write_array_header_1_0(header, {
-            "descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape})
+        np.lib.format.write_array_header_1_0(
+            header, {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
+        )
         self.handle = open(self.path, "xb")
         self._write(header.getvalue())
 
@@ -141,20 +155,33 @@ def clean_stale_partials(out_dir: str | os.PathLike) -> list[Path]:
                 previous = folder / "data"
                 if suffix == "old" and not out_dir.exists() and (previous / MANIFEST).is_file():
                     os.replace(previous, out_dir)
-                    log.warning("restored the dataset %s from %s: the run replacing it (%s) died before the new "
-                                "one was moved in", os.fspath(out_dir), os.fspath(folder), describe_owner(record))
+                    log.warning(
+                        "restored the dataset %s from %s: the run replacing it (%s) died before the new "
+                        "one was moved in",
+                        os.fspath(out_dir),
+                        os.fspath(folder),
+                        describe_owner(record),
+                    )
                 else:
-                    log.warning("removed the stale partial directory %s (left by %s, which no longer runs)",
-                                os.fspath(folder), describe_owner(record))
+                    log.warning(
+                        "removed the stale partial directory %s (left by %s, which no longer runs)",
+                        os.fspath(folder),
+                        describe_owner(record),
+                    )
                 shutil.rmtree(folder, ignore_errors=True)
                 done.append(folder)
             elif state == "unknown":
-                log.warning("partial directory %s was left by %s, which cannot be checked from here; if no run is "
-                            "writing it, remove it with: rm -rf %s", os.fspath(folder), describe_owner(record),
-                            shlex.quote(os.fspath(folder)))
+                log.warning(
+                    "partial directory %s was left by %s, which cannot be checked from here; if no run is "
+                    "writing it, remove it with: rm -rf %s",
+                    os.fspath(folder),
+                    describe_owner(record),
+                    shlex.quote(os.fspath(folder)),
+                )
             else:
-                log.warning("partial directory %s belongs to a running process (%s)", os.fspath(folder),
-                            describe_owner(record))
+                log.warning(
+                    "partial directory %s belongs to a running process (%s)", os.fspath(folder), describe_owner(record)
+                )
     return done
 
 
@@ -204,8 +231,11 @@ def staging_directory(out_dir: Path, overwrite: bool) -> Iterator[Path]:
         except BaseException as exc:
             shutil.rmtree(staging, ignore_errors=True)
             if isinstance(exc, OSError) and not isinstance(exc, OutputError):
-                kept = (f"the dataset at {os.fspath(out_dir)!r} was left as it was" if out_dir.exists()
-                        else "nothing was written there")
+                kept = (
+                    f"the dataset at {os.fspath(out_dir)!r} was left as it was"
+                    if out_dir.exists()
+                    else "nothing was written there"
+                )
                 raise write_failure(out_dir, exc, f"{kept} and the partial output was removed") from exc
             raise
 
@@ -213,15 +243,18 @@ def staging_directory(out_dir: Path, overwrite: bool) -> Iterator[Path]:
 def write_manifest(directory: Path, manifest: Mapping[str, Any]) -> None:
     """Write ``manifest.json`` with its own checksum (``manifest_sha256``, over the rest)."""
     body = {k: v for k, v in manifest.items() if k != MANIFEST_CHECKSUM}
-    atomic_write_json(Path(directory) / MANIFEST, {**body, MANIFEST_CHECKSUM: hashlib.sha256(
-        canonical_json(body)).hexdigest()})
+    atomic_write_json(
+        Path(directory) / MANIFEST, {**body, MANIFEST_CHECKSUM: hashlib.sha256(canonical_json(body)).hexdigest()}
+    )
 
 
 def _interrupted_replace_hint(path: Path) -> str:
     for folder in _siblings(path, "old"):
         if (folder / "data" / MANIFEST).is_file():
-            return (f"; a replace of it was interrupted and the previous dataset is in {os.fspath(folder / 'data')!r} "
-                    f"(rerun the dataset command for {os.fspath(path)!r} to restore it)")
+            return (
+                f"; a replace of it was interrupted and the previous dataset is in {os.fspath(folder / 'data')!r} "
+                f"(rerun the dataset command for {os.fspath(path)!r} to restore it)"
+            )
     return ""
 
 
@@ -230,34 +263,46 @@ def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
     file = path / MANIFEST
     if not path.is_dir():
-        raise DatasetError(f"dataset {os.fspath(path)!r} does not exist (or is not a directory)"
-                           f"{_interrupted_replace_hint(path)}")
+        raise DatasetError(
+            f"dataset {os.fspath(path)!r} does not exist (or is not a directory){_interrupted_replace_hint(path)}"
+        )
     if not file.is_file():
-        raise DatasetError(f"{os.fspath(path)!r} has no {MANIFEST}: it is not a dataset or its generation "
-                           "did not finish")
+        raise DatasetError(
+            f"{os.fspath(path)!r} has no {MANIFEST}: it is not a dataset or its generation did not finish"
+        )
     try:
         manifest = json.loads(file.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
         raise DatasetError(f"{os.fspath(file)!r} is not readable JSON (corrupt or truncated): {exc}") from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise DatasetError(f"{os.fspath(file)!r} is not a {FORMAT} manifest "
-                           f"(format={manifest.get('format') if isinstance(manifest, dict) else None!r})")
+        raise DatasetError(
+            f"{os.fspath(file)!r} is not a {FORMAT} manifest "
+            f"(format={manifest.get('format') if isinstance(manifest, dict) else None!r})"
+        )
     stored = manifest.pop(MANIFEST_CHECKSUM, None)
     if not isinstance(stored, str):
-        raise DatasetError(f"{os.fspath(file)!r} has no {MANIFEST_CHECKSUM} (written by an older leakgym, or "
-                           "damaged); regenerate the dataset")
+        raise DatasetError(
+            f"{os.fspath(file)!r} has no {MANIFEST_CHECKSUM} (written by an older leakgym, or "
+            "damaged); regenerate the dataset"
+        )
     try:
         actual = hashlib.sha256(canonical_json(manifest)).hexdigest()
     except ValueError as exc:
         raise DatasetError(f"{os.fspath(file)!r} holds values that are not JSON: {exc}") from None
     if actual != stored:
-        raise DatasetError(f"{os.fspath(file)!r} fails its checksum (its content was changed or damaged): "
-                           f"sha256 {actual} != stored {stored}")
+        raise DatasetError(
+            f"{os.fspath(file)!r} fails its checksum (its content was changed or damaged): "
+            f"sha256 {actual} != stored {stored}"
+        )
     try:
         for split, info in manifest["splits"].items():
             for name, entry in info["files"].items():
-                if not (isinstance(entry["path"], str) and isinstance(entry["sha256"], str)
-                        and isinstance(entry["dtype"], str) and isinstance(entry["shape"], list)):
+                if not (
+                    isinstance(entry["path"], str)
+                    and isinstance(entry["sha256"], str)
+                    and isinstance(entry["dtype"], str)
+                    and isinstance(entry["shape"], list)
+                ):
                     raise TypeError(f"split {split!r} field {name!r}")
                 info["layout"]["window_samples"], info["layout"]["stride"], info["layout"]["calls"]
         manifest["layout"]["window_samples"], manifest["layout"]["sample_rate_hz"]
@@ -284,24 +329,32 @@ def check_array_file(path: Path, entry: Mapping[str, Any]) -> None:
                 raise ValueError(f"unsupported .npy version {version}")
             offset = handle.tell()
     except Exception as exc:  # numpy parses the header with ast/tokenize: anything can come out
-        raise DatasetError(f"dataset file {name!r} has no valid .npy header (corrupt or not an array): "
-                           f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        raise DatasetError(
+            f"dataset file {name!r} has no valid .npy header (corrupt or not an array): "
+            f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+        ) from None
     if list(shape) != list(entry["shape"]) or str(dtype) != entry["dtype"] or fortran or dtype.hasobject:
-        raise DatasetError(f"dataset file {name!r} holds shape {tuple(shape)} dtype {dtype}"
-                           f"{' (Fortran order)' if fortran else ''}, the manifest says {tuple(entry['shape'])} "
-                           f"{entry['dtype']}")
+        raise DatasetError(
+            f"dataset file {name!r} holds shape {tuple(shape)} dtype {dtype}"
+            f"{' (Fortran order)' if fortran else ''}, the manifest says {tuple(entry['shape'])} "
+            f"{entry['dtype']}"
+        )
     expected = offset + int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     size = path.stat().st_size
     if size != expected:
-        raise DatasetError(f"dataset file {name!r} is {'truncated' if size < expected else 'too long'}: "
-                           f"{size} bytes, its header and the manifest say {expected}")
+        raise DatasetError(
+            f"dataset file {name!r} is {'truncated' if size < expected else 'too long'}: "
+            f"{size} bytes, its header and the manifest say {expected}"
+        )
 
 
 def _check_checksum(path: Path, entry: Mapping[str, Any], where: str) -> None:
     digest = sha256_file(path)
     if digest != entry["sha256"]:
-        raise DatasetError(f"dataset file {os.fspath(path)!r} ({where}) fails its checksum: its bytes were "
-                           f"changed or damaged (sha256 {digest} != manifest {entry['sha256']})")
+        raise DatasetError(
+            f"dataset file {os.fspath(path)!r} ({where}) fails its checksum: its bytes were "
+            f"changed or damaged (sha256 {digest} != manifest {entry['sha256']})"
+        )
 
 
 def verify_dataset(path: str | os.PathLike) -> None:
@@ -443,12 +496,15 @@ class TraceDataset:
                 except (OSError, ValueError) as exc:
                     raise DatasetError(f"dataset file {os.fspath(file)!r} cannot be read: {exc}") from None
                 if list(array.shape) != list(entry["shape"]) or str(array.dtype) != entry["dtype"]:
-                    raise DatasetError(f"dataset file {os.fspath(file)!r} has shape {array.shape} dtype "
-                                       f"{array.dtype}, manifest says {entry['shape']} {entry['dtype']}")
+                    raise DatasetError(
+                        f"dataset file {os.fspath(file)!r} has shape {array.shape} dtype "
+                        f"{array.dtype}, manifest says {entry['shape']} {entry['dtype']}"
+                    )
                 arrays[field] = array
             layout = info["layout"]
-            self._splits[name] = TraceSplit(name, arrays, int(layout["window_samples"]), int(layout["stride"]),
-                                            int(layout["calls"]))
+            self._splits[name] = TraceSplit(
+                name, arrays, int(layout["window_samples"]), int(layout["stride"]), int(layout["calls"])
+            )
             self._checked.add(name)
         return self._splits[name]
 

@@ -15,8 +15,14 @@ import numpy as np
 
 from ..simulator import SimulatorParams
 from ..threads import single_threaded_blas, torch_threads_kept
-from .calibration import (block_toeplitz, cross_covariance, fit_exponential_tail, pooled_scales, simulate_leak_free,
-                          tail_excesses)
+from .calibration import (
+    block_toeplitz,
+    cross_covariance,
+    fit_exponential_tail,
+    pooled_scales,
+    simulate_leak_free,
+    tail_excesses,
+)
 from .filter_bank import FilterBank
 from .response import event_responses
 from .templates import design_bin, noise_slope, nuisance_complement, template_matrix
@@ -55,10 +61,19 @@ def frozen(array: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int, min_speed: float,
-                   lag_margin: int, nominal_diameter: float, noise_floor: float,
-                   calibration_samples: int, robots_per_bin: int, tail_fraction: float,
-                   seed: int) -> FilterBank:
+def calibrate_bank(
+    params: SimulatorParams,
+    window_samples: int,
+    speed_bins: int,
+    min_speed: float,
+    lag_margin: int,
+    nominal_diameter: float,
+    noise_floor: float,
+    calibration_samples: int,
+    robots_per_bin: int,
+    tail_fraction: float,
+    seed: int,
+) -> FilterBank:
     """Build and calibrate the GLRT bank (cached: the arguments are hashable, params frozen).
 
     See ``docs/matched_filter.md`` ("Calibration and threshold") for the procedure. ``calibration_samples`` leak-free samples
@@ -67,12 +82,34 @@ def calibrate_bank(params: SimulatorParams, window_samples: int, speed_bins: int
     downstream) would otherwise depend on the machine's thread count.
     """
     with torch_threads_kept(), single_threaded_blas():
-        return _calibrate(params, window_samples, speed_bins, min_speed, lag_margin, nominal_diameter, noise_floor,
-                          calibration_samples, robots_per_bin, tail_fraction, seed)
+        return _calibrate(
+            params,
+            window_samples,
+            speed_bins,
+            min_speed,
+            lag_margin,
+            nominal_diameter,
+            noise_floor,
+            calibration_samples,
+            robots_per_bin,
+            tail_fraction,
+            seed,
+        )
 
 
-def _calibrate(params, window_samples, speed_bins, min_speed, lag_margin, nominal_diameter, noise_floor,
-               calibration_samples, robots_per_bin, tail_fraction, seed) -> FilterBank:
+def _calibrate(
+    params,
+    window_samples,
+    speed_bins,
+    min_speed,
+    lag_margin,
+    nominal_diameter,
+    noise_floor,
+    calibration_samples,
+    robots_per_bin,
+    tail_fraction,
+    seed,
+) -> FilterBank:
     w = window_samples
     steps = params.timing.samples_per_control_step
     ts = params.timing.sample_period_s
@@ -80,8 +117,9 @@ def _calibrate(params, window_samples, speed_bins, min_speed, lag_margin, nomina
     edges = np.geomspace(min_speed, params.robot.max_speed, speed_bins + 1)
     centres = np.sqrt(edges[:-1] * edges[1:])
     diameters = np.asarray((nominal_diameter,) + tuple(d for d in _REFIT_DIAMETERS if d != nominal_diameter))
-    responses = np.stack([event_responses(params.drum, params.contact, ts, centres, w - 1, d) for d in diameters],
-                         axis=1)  # (B, D, 2W - 1, 2, 2)
+    responses = np.stack(
+        [event_responses(params.drum, params.contact, ts, centres, w - 1, d) for d in diameters], axis=1
+    )  # (B, D, 2W - 1, 2, 2)
     rng = np.random.default_rng(seed)
     # Robots stratified log-uniformly across each bin, so the noise model covers the bin.
     frac = (np.arange(robots_per_bin) + 0.5) / robots_per_bin
@@ -93,10 +131,13 @@ def _calibrate(params, window_samples, speed_bins, min_speed, lag_margin, nomina
     basis = nuisance_complement(w, params.drum if _FREE_RESPONSE_NUISANCE else None, ts)
     segment = max(4 * w, 512)
     # Per-robot noise cross-covariances; a bin's is their mean (the pooled estimate).
-    robot_cov = np.stack([[cross_covariance(traces[b, j:j + 1], w, segment) for j in range(robots_per_bin)]
-                          for b in range(speed_bins)])
-    designs = [design_bin(block_toeplitz(robot_cov[b].mean(axis=0)), template_matrix(responses[b, 0], w),
-                          basis, band) for b in range(speed_bins)]
+    robot_cov = np.stack(
+        [[cross_covariance(traces[b, j : j + 1], w, segment) for j in range(robots_per_bin)] for b in range(speed_bins)]
+    )
+    designs = [
+        design_bin(block_toeplitz(robot_cov[b].mean(axis=0)), template_matrix(responses[b, 0], w), basis, band)
+        for b in range(speed_bins)
+    ]
     starts = np.asarray([d["start"] for d in designs], dtype=np.int64)
     full_gain = np.stack([d["gain"] for d in designs])
     full_root = np.stack([d["root"] for d in designs])
@@ -104,8 +145,10 @@ def _calibrate(params, window_samples, speed_bins, min_speed, lag_margin, nomina
     def lag_columns(first, count):  # Q and R of lags first .. first + count - 1, per bin
         lags = first[:, None] + np.arange(count)[None, :]
         cols = (2 * lags[:, :, None] + np.arange(2)).reshape(speed_bins, -1)
-        return (np.take_along_axis(full_gain, cols[:, None, :], axis=2),
-                np.take_along_axis(full_root, lags[:, :, None], axis=1))
+        return (
+            np.take_along_axis(full_gain, cols[:, None, :], axis=2),
+            np.take_along_axis(full_root, lags[:, :, None], axis=1),
+        )
 
     gain, root = lag_columns(starts, band)
     wide = min(w, band + 2 * steps)
@@ -114,15 +157,27 @@ def _calibrate(params, window_samples, speed_bins, min_speed, lag_margin, nomina
     slopes = []
     for b in range(speed_bins):
         near = slice(max(0, b - 1), b + 2)
-        slopes.append(noise_slope(gain[b], robot_cov[near].reshape(-1, w, 2, 2),
-                                  np.log(speeds[near].ravel() / centres[b])))
+        slopes.append(
+            noise_slope(gain[b], robot_cov[near].reshape(-1, w, 2, 2), np.log(speeds[near].ravel() / centres[b]))
+        )
     bank = FilterBank(
-        edges=frozen(edges), speeds=frozen(centres), lag_start=frozen(starts),
-        band=band, wide_start=frozen(wide_start), wide=wide, gain=frozen(gain), root=frozen(root),
-        wide_gain=frozen(wide_gain), wide_root=frozen(wide_root), responses=frozen(responses), diameters=frozen(diameters),
+        edges=frozen(edges),
+        speeds=frozen(centres),
+        lag_start=frozen(starts),
+        band=band,
+        wide_start=frozen(wide_start),
+        wide=wide,
+        gain=frozen(gain),
+        root=frozen(root),
+        wide_gain=frozen(wide_gain),
+        wide_root=frozen(wide_root),
+        responses=frozen(responses),
+        diameters=frozen(diameters),
         clip=clip_bounds(params.sensor),
-        noise_slope=frozen(np.asarray(slopes)), tails=(),
-        lever_arm=float(params.drum.membrane_radius), ref_step=float(params.robot.max_speed * steps * ts),
+        noise_slope=frozen(np.asarray(slopes)),
+        tails=(),
+        lever_arm=float(params.drum.membrane_radius),
+        ref_step=float(params.robot.max_speed * steps * ts),
     )
     # Emulated calls on the same leak-free traces: the per-call statistic's tail per bin.
     stats = []

@@ -18,8 +18,9 @@ import numpy as np
 from ..simulator import BatchSimulator, SimulatorParams
 
 
-def simulate_leak_free(params: SimulatorParams, speeds: np.ndarray, samples: int,
-                       rng: np.random.Generator, warmup: int = 300) -> np.ndarray:
+def simulate_leak_free(
+    params: SimulatorParams, speeds: np.ndarray, samples: int, rng: np.random.Generator, warmup: int = 300
+) -> np.ndarray:
     """Sensor traces of robots driving leak-free pipe at constant ``speeds``.
 
     Each robot gets its own scenario (drawn from ``params.scenario`` with no leaks, joints or
@@ -42,8 +43,9 @@ def simulate_leak_free(params: SimulatorParams, speeds: np.ndarray, samples: int
         Sensor readings y1, y2, N.
     """
     speeds = np.asarray(speeds, dtype=np.float64)
-    quiet = dataclasses.replace(params, scenario=dataclasses.replace(
-        params.scenario, leak_count_range=(0, 0), joints=False, deposits=False))
+    quiet = dataclasses.replace(
+        params, scenario=dataclasses.replace(params.scenario, leak_count_range=(0, 0), joints=False, deposits=False)
+    )
     n = speeds.size
     total = samples + warmup
     sim = BatchSimulator(quiet, n, samples_per_step=total)
@@ -94,8 +96,7 @@ def block_toeplitz(cov: np.ndarray) -> np.ndarray:
     """
     w, ch, _ = cov.shape
     lag = np.arange(w)[:, None] - np.arange(w)[None, :]
-    blocks = np.where((lag >= 0)[:, :, None, None], cov[np.abs(lag)],
-                      np.swapaxes(cov[np.abs(lag)], -1, -2))
+    blocks = np.where((lag >= 0)[:, :, None, None], cov[np.abs(lag)], np.swapaxes(cov[np.abs(lag)], -1, -2))
     return blocks.transpose(0, 2, 1, 3).reshape(w * ch, w * ch)
 
 
@@ -173,13 +174,18 @@ def pooled_scales(excesses: list[np.ndarray], radius: int, min_scale: float = 1e
     each side (the scale varies slowly with speed; pooling cuts its sampling error)."""
     out = np.empty(len(excesses))
     for b in range(len(excesses)):
-        near = np.concatenate(excesses[max(0, b - radius): b + radius + 1])
+        near = np.concatenate(excesses[max(0, b - radius) : b + radius + 1])
         out[b] = max(float(near.mean()) if near.size else 0.0, min_scale)
     return out
 
 
-def fit_exponential_tail(values: np.ndarray, tail_fraction: float = 0.05, scale: float | None = None,
-                         levels: int = 24, min_scale: float = 1e-3) -> ExponentialTail:
+def fit_exponential_tail(
+    values: np.ndarray,
+    tail_fraction: float = 0.05,
+    scale: float | None = None,
+    levels: int = 24,
+    min_scale: float = 1e-3,
+) -> ExponentialTail:
     """Fit :class:`ExponentialTail` to calibration values (the top ``tail_fraction`` is the
     tail); ``scale`` overrides the mean excess (e.g. from :func:`pooled_scales`)."""
     values = np.sort(np.asarray(values, dtype=np.float64).ravel())

@@ -39,8 +39,9 @@ def ridge_solve(normal: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         return (np.linalg.pinv(normal) @ rhs[..., None])[..., 0]
 
 
-def censored_fit(bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray, candidates: int = 4,
-                 iterations: int = 4):
+def censored_fit(
+    bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray, candidates: int = 4, iterations: int = 4
+):
     """Censored least-squares ``c_hat`` and lag of windows with clipped readings.
 
     A large leak pushes a sensor below its preload (or into saturation), where the FSR
@@ -97,8 +98,11 @@ def censored_fit(bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.
             # Fit at the clipped readings, every (diameter, lag): (k, M).
             fit = np.einsum("kmi,mi->km", g[cut].reshape(cut.size, m, 2), beta[j, :, :2])
             fit += beta[j][:, 2 + channel[cut]].T
-            over = np.where(low_all[row, cut][:, None], np.maximum(fit - y[row, cut][:, None], 0.0),
-                            np.maximum(y[row, cut][:, None] - fit, 0.0))
+            over = np.where(
+                low_all[row, cut][:, None],
+                np.maximum(fit - y[row, cut][:, None], 0.0),
+                np.maximum(y[row, cut][:, None] - fit, 0.0),
+            )
             total = cost[j] + np.einsum("km,km->m", over, over)
             best = np.argsort(total)[:candidates]
             picks.append(row)
@@ -107,8 +111,9 @@ def censored_fit(bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.
     if not picks:
         return c_out, lag_out
     picks = np.asarray(picks, dtype=np.int64)
-    c_out[picks], lag_out[picks] = active_sets(y[picks], clipped[picks], low_all[picks], np.stack(templates),
-                                               np.stack(lags), iterations)
+    c_out[picks], lag_out[picks] = active_sets(
+        y[picks], clipped[picks], low_all[picks], np.stack(templates), np.stack(lags), iterations
+    )
     return c_out, lag_out
 
 
@@ -172,14 +177,16 @@ def active_sets(y, clipped, low, templates, lags, iterations):
         design_l = design[live]
         weighted_t = np.swapaxes(design_l * active[live][..., None], -1, -2)
         try:
-            beta_l = np.linalg.solve(_ridged(weighted_t @ design_l),
-                                     weighted_t @ y[live][:, None, :, None])[..., 0]
+            beta_l = np.linalg.solve(_ridged(weighted_t @ design_l), weighted_t @ y[live][:, None, :, None])[..., 0]
         except np.linalg.LinAlgError:
             return _one_by_one(y, clipped, low, templates, lags, iterations)
         fit_l = np.einsum("jkri,jki->jkr", design_l, beta_l)
         y_l = y[live][:, None, :]
-        binding = ~clipped[live][:, None, :] | (low[live][:, None, :] & (fit_l > y_l)) | (
-            high[live][:, None, :] & (fit_l < y_l))
+        binding = (
+            ~clipped[live][:, None, :]
+            | (low[live][:, None, :] & (fit_l > y_l))
+            | (high[live][:, None, :] & (fit_l < y_l))
+        )
         beta[live], fit[live] = beta_l, fit_l
         moved = (binding != active[live]).any(axis=(1, 2))
         active[live] = binding

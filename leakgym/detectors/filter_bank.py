@@ -189,8 +189,10 @@ class FilterBank:
         offset = (self.lag_start - self.wide_start)[sorted_bins]
         lags = offset[:, None] + np.arange(self.band)[None, :]
         band_q = np.take_along_axis(q, lags[:, :, None], axis=1)
-        return (self._best_lag(band_q, self.root, sorted_bins, order),
-                self._best_lag(q, self.wide_root, sorted_bins, order))
+        return (
+            self._best_lag(band_q, self.root, sorted_bins, order),
+            self._best_lag(q, self.wide_root, sorted_bins, order),
+        )
 
     def _projections(self, y: np.ndarray, bins: np.ndarray, gains: np.ndarray):
         """``q = y Q_b`` as (N, lags, 2), on the rows sorted by bin when several bins are present
@@ -207,7 +209,7 @@ class FilterBank:
         bounds = np.searchsorted(sorted_bins, np.arange(self.speeds.size + 1))
         c = np.empty((n, 2 * lags))
         for b in np.flatnonzero(np.diff(bounds)):
-            self.matmul(ys[bounds[b]:bounds[b + 1]], gains[b], out=c[bounds[b]:bounds[b + 1]])
+            self.matmul(ys[bounds[b] : bounds[b + 1]], gains[b], out=c[bounds[b] : bounds[b + 1]])
         return c.reshape(n, lags, 2), order, sorted_bins
 
     @staticmethod
@@ -219,8 +221,12 @@ class FilterBank:
         at small N the dozen NumPy calls cost more than the arithmetic)."""
         if q.shape[0] == 0 or q.shape[1] == 0:
             return np.empty(0), np.empty((0, 2)), np.empty(0, dtype=np.int64)
-        return _best_lag_rows(np.ascontiguousarray(q), roots, np.ascontiguousarray(bins, dtype=np.int64),
-                              _NO_ORDER if order is None else order)
+        return _best_lag_rows(
+            np.ascontiguousarray(q),
+            roots,
+            np.ascontiguousarray(bins, dtype=np.int64),
+            _NO_ORDER if order is None else order,
+        )
 
     def clipped(self, y: np.ndarray, value_range: tuple[float, float] | None = None) -> np.ndarray | None:
         """(N, 2W) bool: the readings a force sensor clipped; None if there are none.
@@ -271,8 +277,9 @@ class FilterBank:
             c[cut], lag[cut] = self.censored_fit(y[cut], bins[cut], clipped[cut])
         return c, lag
 
-    def censored_fit(self, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray, candidates: int = 4,
-                     iterations: int = 4):
+    def censored_fit(
+        self, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray, candidates: int = 4, iterations: int = 4
+    ):
         """Censored least-squares ``c_hat`` and lag of windows with clipped readings (see
         :func:`.censored.censored_fit`).
 
@@ -299,5 +306,10 @@ class FilterBank:
         """``-ln S_b(T)`` per window (vectorised :meth:`ExponentialTail.neg_log_survival`)."""
         knots, levels, scale = self._tail_tables
         # Per window: linear in the knots' log-survival levels, exponential past the last knot.
-        return _neg_log_survival_rows(np.ascontiguousarray(stat, dtype=np.float64),
-                                      np.ascontiguousarray(bins, dtype=np.int64), knots, levels, scale)
+        return _neg_log_survival_rows(
+            np.ascontiguousarray(stat, dtype=np.float64),
+            np.ascontiguousarray(bins, dtype=np.int64),
+            knots,
+            levels,
+            scale,
+        )

@@ -81,10 +81,12 @@ def check_and_scan_windows(window_samples: int, forces, speed, pressure):
         force_range = (forces.min(), forces.max()) if n else None
         speed_abs = np.abs(speed)
         abs_max, abs_min = speed_abs.max(axis=1), speed_abs.min(axis=1)
-    finite = {"forces": force_range is None or bool(np.isfinite(force_range[0]) and np.isfinite(force_range[1])),
-              "speed": bool(np.isfinite(abs_max).all()),
-              # One reduction first (finite inputs of physical size cannot overflow the sum).
-              "pressure": bool(np.isfinite(pressure.sum()) or np.isfinite(pressure).all())}
+    finite = {
+        "forces": force_range is None or bool(np.isfinite(force_range[0]) and np.isfinite(force_range[1])),
+        "speed": bool(np.isfinite(abs_max).all()),
+        # One reduction first (finite inputs of physical size cannot overflow the sum).
+        "pressure": bool(np.isfinite(pressure.sum()) or np.isfinite(pressure).all()),
+    }
     for name, value in (("forces", forces), ("speed", speed), ("pressure", pressure)):
         if not finite[name]:
             where = tuple(int(i) for i in np.argwhere(~np.isfinite(value))[0])

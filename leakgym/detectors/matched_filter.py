@@ -93,11 +93,23 @@ class MatchedFilterDetector:
     speed bin and the direction at the window's mean velocity.
     """
 
-    def __init__(self, params: SimulatorParams | None = None, window_samples: int = 128,
-                 false_alarms_per_km: float = 1.0, *, speed_bins: int = 24, min_speed: float = 0.05,
-                 lag_margin: int = 2, nominal_diameter_mm: float = 2.0, noise_floor: float = 1e-3,
-                 calibration_samples: int = 60_000, calibration_seed: int = 0,
-                 tail_fraction: float = 0.05, refine_ml: bool = False, batch_invariant: bool = False) -> None:
+    def __init__(
+        self,
+        params: SimulatorParams | None = None,
+        window_samples: int = 128,
+        false_alarms_per_km: float = 1.0,
+        *,
+        speed_bins: int = 24,
+        min_speed: float = 0.05,
+        lag_margin: int = 2,
+        nominal_diameter_mm: float = 2.0,
+        noise_floor: float = 1e-3,
+        calibration_samples: int = 60_000,
+        calibration_seed: int = 0,
+        tail_fraction: float = 0.05,
+        refine_ml: bool = False,
+        batch_invariant: bool = False,
+    ) -> None:
         name = type(self).__name__
         if params is None:
             params = SimulatorParams()
@@ -105,17 +117,18 @@ class MatchedFilterDetector:
             raise ConfigError(f"{name}.params must be a SimulatorParams, got {type(params).__name__}")
         steps = params.timing.samples_per_control_step
         lag_margin = require_int(f"{name}.lag_margin", lag_margin, minimum=0)
-        window_samples = require_int(f"{name}.window_samples", window_samples,
-                                     minimum=steps + 2 * lag_margin + 8)
+        window_samples = require_int(f"{name}.window_samples", window_samples, minimum=steps + 2 * lag_margin + 8)
         speed_bins = require_int(f"{name}.speed_bins", speed_bins, minimum=1)
         min_speed = require_positive(f"{name}.min_speed", min_speed)
         if min_speed >= params.robot.max_speed:
-            raise ConfigError(f"{name}.min_speed={min_speed!r} must be below robot.max_speed="
-                              f"{params.robot.max_speed!r}")
+            raise ConfigError(
+                f"{name}.min_speed={min_speed!r} must be below robot.max_speed={params.robot.max_speed!r}"
+            )
         nominal_diameter_mm = require_positive(f"{name}.nominal_diameter_mm", nominal_diameter_mm)
         noise_floor = require_positive(f"{name}.noise_floor", noise_floor)
-        calibration_samples = require_int(f"{name}.calibration_samples", calibration_samples,
-                                          minimum=20 * window_samples)
+        calibration_samples = require_int(
+            f"{name}.calibration_samples", calibration_samples, minimum=20 * window_samples
+        )
         calibration_seed = require_int(f"{name}.calibration_seed", calibration_seed, minimum=0)
         tail_fraction = require_positive(f"{name}.tail_fraction", tail_fraction)
         if tail_fraction >= 0.5:
@@ -123,20 +136,43 @@ class MatchedFilterDetector:
         false_alarms_per_km = require_positive(f"{name}.false_alarms_per_km", false_alarms_per_km)
         ref_step = params.robot.max_speed * steps * params.timing.sample_period_s
         if false_alarms_per_km * ref_step >= 1000.0:
-            raise ConfigError(f"{name}.false_alarms_per_km={false_alarms_per_km!r} must be below "
-                              f"{1000.0 / ref_step:.6g} (one alarm per call at full speed)")
+            raise ConfigError(
+                f"{name}.false_alarms_per_km={false_alarms_per_km!r} must be below "
+                f"{1000.0 / ref_step:.6g} (one alarm per call at full speed)"
+            )
         self.params = params
         self.window_samples = window_samples
         # Only what shapes the leak-free noise enters the calibration (and its cache key).
-        quiet = dataclasses.replace(ScenarioParams(), leak_count_range=(0, 0), joints=False, deposits=False,
-                                    drum_variation=params.scenario.drum_variation)
-        calibration_params = SimulatorParams(drum=params.drum, contact=params.contact, noise=params.noise,
-                                             sensor=params.sensor, robot=params.robot, timing=params.timing,
-                                             scenario=quiet)
+        quiet = dataclasses.replace(
+            ScenarioParams(),
+            leak_count_range=(0, 0),
+            joints=False,
+            deposits=False,
+            drum_variation=params.scenario.drum_variation,
+        )
+        calibration_params = SimulatorParams(
+            drum=params.drum,
+            contact=params.contact,
+            noise=params.noise,
+            sensor=params.sensor,
+            robot=params.robot,
+            timing=params.timing,
+            scenario=quiet,
+        )
         self.false_alarms_per_km = false_alarms_per_km
-        self.bank = calibrate_bank(calibration_params, window_samples, speed_bins, min_speed, lag_margin,
-                                   nominal_diameter_mm * 1e-3, noise_floor, calibration_samples,
-                                   4, tail_fraction, calibration_seed)
+        self.bank = calibrate_bank(
+            calibration_params,
+            window_samples,
+            speed_bins,
+            min_speed,
+            lag_margin,
+            nominal_diameter_mm * 1e-3,
+            noise_floor,
+            calibration_samples,
+            4,
+            tail_fraction,
+            calibration_seed,
+        )
         if not isinstance(batch_invariant, bool):
             raise ConfigError(f"{name}.batch_invariant must be true or false, got {batch_invariant!r}")
         if batch_invariant:
@@ -156,8 +192,10 @@ class MatchedFilterDetector:
 
     def __repr__(self) -> str:
         invariant = ", batch_invariant=True" if self.batch_invariant else ""
-        return (f"{type(self).__name__}(window_samples={self.window_samples}, "
-                f"false_alarms_per_km={self.false_alarms_per_km!r}, threshold={self.threshold:.3f}{invariant})")
+        return (
+            f"{type(self).__name__}(window_samples={self.window_samples}, "
+            f"false_alarms_per_km={self.false_alarms_per_km!r}, threshold={self.threshold:.3f}{invariant})"
+        )
 
     def analyse(self, forces: np.ndarray, speed: np.ndarray, pressure: np.ndarray) -> dict[str, np.ndarray]:
         """Score windows and return the intermediate quantities as well.
@@ -172,7 +210,8 @@ class MatchedFilterDetector:
         """
         # The input check's reductions are the force range and each window's |v| range: reused.
         forces, speed, _, force_range, abs_max, abs_min = check_and_scan_windows(
-            self.window_samples, forces, speed, pressure)
+            self.window_samples, forces, speed, pressure
+        )
         bank = self.bank
         n = forces.shape[0]
         mean_speed = speed.mean(axis=1)
@@ -211,8 +250,15 @@ class MatchedFilterDetector:
         refined = np.zeros(n, dtype=bool)
         refined[strong] = True
         return dict(
-            statistic=stat, c1=c[:, 0], c2=c[:, 1], bin=bins, refined=refined,
-            score=score, phi=phi, size=size, lag=lag,
+            statistic=stat,
+            c1=c[:, 0],
+            c2=c[:, 1],
+            bin=bins,
+            refined=refined,
+            score=score,
+            phi=phi,
+            size=size,
+            lag=lag,
         )
 
     def score_windows(self, forces: np.ndarray, speed: np.ndarray, pressure: np.ndarray) -> DetectorOutput:

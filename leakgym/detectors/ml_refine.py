@@ -68,9 +68,18 @@ class MLRefiner:
         started a pulse-width away can lock onto the opposite-sign lobe).
     """
 
-    def __init__(self, params: SimulatorParams, window_samples: int, diameters_mm=DEFAULT_DIAMETERS_MM,
-                 oversample: int = 8, search: float = 4.0, offsets: bool = False, speed_step: float = 0.002,
-                 cache_size: int = 64, scan_window: bool = False) -> None:
+    def __init__(
+        self,
+        params: SimulatorParams,
+        window_samples: int,
+        diameters_mm=DEFAULT_DIAMETERS_MM,
+        oversample: int = 8,
+        search: float = 4.0,
+        offsets: bool = False,
+        speed_step: float = 0.002,
+        cache_size: int = 64,
+        scan_window: bool = False,
+    ) -> None:
         name = type(self).__name__
         if not isinstance(params, SimulatorParams):
             raise ConfigError(f"{name}.params must be a SimulatorParams, got {type(params).__name__}")
@@ -107,9 +116,15 @@ class MLRefiner:
         if missing:
             speeds = np.exp(np.asarray(missing) * math.log1p(self.speed_step))
             ts = self.params.timing.sample_period_s / self.oversample
-            table = np.stack([event_responses(self.params.drum, self.params.contact, ts, speeds, self._half,
-                                              diameter=float(d), substeps=2)
-                              for d in self.diameters], axis=1)  # (S, D, 2H + 1, 2, 2)
+            table = np.stack(
+                [
+                    event_responses(
+                        self.params.drum, self.params.contact, ts, speeds, self._half, diameter=float(d), substeps=2
+                    )
+                    for d in self.diameters
+                ],
+                axis=1,
+            )  # (S, D, 2H + 1, 2, 2)
             for key, value in zip(missing, table):
                 out[key] = value
                 self._cache[key] = value
@@ -129,8 +144,10 @@ class MLRefiner:
         b = np.matmul(y.reshape(1, 1, -1), g)[:, 0]  # (DM, 2)
         det = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] ** 2
         det = np.where(det > 0.0, det, np.inf)
-        c = np.stack([(a[:, 1, 1] * b[:, 0] - a[:, 0, 1] * b[:, 1]) / det,
-                      (a[:, 0, 0] * b[:, 1] - a[:, 0, 1] * b[:, 0]) / det], axis=1)
+        c = np.stack(
+            [(a[:, 1, 1] * b[:, 0] - a[:, 0, 1] * b[:, 1]) / det, (a[:, 0, 0] * b[:, 1] - a[:, 0, 1] * b[:, 0]) / det],
+            axis=1,
+        )
         energy = np.einsum("na,na->n", c, b).reshape(d, m.size)
         return energy, int(np.argmax(energy)) % m.size, c.reshape(d, m.size, 2)
 
@@ -159,8 +176,10 @@ class MLRefiner:
         lag = np.asarray(lag, dtype=np.float64)
         n, w = forces.shape[0], self.window_samples
         if forces.shape[1:] != (w, 2) or speed.shape != (n, w) or lag.shape != (n,):
-            raise ValueError(f"forces must be (N, {w}, 2), speed (N, {w}) and lag (N,), got {forces.shape}, "
-                             f"{speed.shape}, {lag.shape}")
+            raise ValueError(
+                f"forces must be (N, {w}, 2), speed (N, {w}) and lag (N,), got {forces.shape}, "
+                f"{speed.shape}, {lag.shape}"
+            )
         out = {k: np.full(n, np.nan) for k in ("phi", "size", "lag", "diameter", "energy")}
         if n == 0:
             return out
@@ -173,7 +192,7 @@ class MLRefiner:
         w_idx = np.arange(w) * k + self._half
         unique = np.unique(keys)
         for first in range(0, unique.size, self.cache_size):  # at most cache_size speeds' responses at once
-            block = unique[first:first + self.cache_size]
+            block = unique[first : first + self.cache_size]
             table = self.responses(block)
             for j in np.flatnonzero(np.isin(keys, block)):
                 self._refine_one(out, j, table[int(keys[j])], forces[j], lag[j], sign[j], whole, fine, w_idx)
@@ -190,9 +209,11 @@ class MLRefiner:
         best = start + whole[m0]
         if self.scan_window:
             mid = r.shape[0] // 2
-            span = np.arange(1 - self._reach + int(math.ceil(self.search)),
-                             w + self._reach - int(math.ceil(self.search))) * k
-            _, s0, _ = self._fit(r[mid:mid + 1], y, span, w_idx)
+            span = (
+                np.arange(1 - self._reach + int(math.ceil(self.search)), w + self._reach - int(math.ceil(self.search)))
+                * k
+            )
+            _, s0, _ = self._fit(r[mid : mid + 1], y, span, w_idx)
             other, o0, _ = self._fit(r, y, span[s0] + whole, w_idx)
             if other.max() > energy.max():
                 best = span[s0] + whole[o0]
@@ -201,7 +222,7 @@ class MLRefiner:
         d_best, m_best = np.unravel_index(int(np.argmax(energy)), energy.shape)
         frac = 0.0
         if 0 < m_best < fine.size - 1:
-            e0, e1, e2 = energy[d_best, m_best - 1:m_best + 2]
+            e0, e1, e2 = energy[d_best, m_best - 1 : m_best + 2]
             curve = e0 - 2.0 * e1 + e2
             if curve < 0.0:
                 frac = float(np.clip(0.5 * (e0 - e2) / curve, -0.5, 0.5))

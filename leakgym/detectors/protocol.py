@@ -80,7 +80,8 @@ def check_detector(detector) -> None:
     """Raise ``TypeError`` naming what is missing if ``detector`` does not meet the protocol."""
     missing = [name for name in ("window_samples", "threshold", "score_windows") if not hasattr(detector, name)]
     if missing:
-        raise TypeError(f"detector {type(detector).__name__} lacks {', '.join(missing)} "
-                        "(see leakgym.detectors.LeakDetector)")
+        raise TypeError(
+            f"detector {type(detector).__name__} lacks {', '.join(missing)} (see leakgym.detectors.LeakDetector)"
+        )
     if not isinstance(detector.window_samples, (int, np.integer)) or detector.window_samples < 1:
         raise TypeError(f"detector.window_samples must be a positive int, got {detector.window_samples!r}")

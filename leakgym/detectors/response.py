@@ -71,8 +71,9 @@ def fine_impulse_response(drum: DrumParams, dt: float, steps: int) -> np.ndarray
 
 def leak_pulse(time: np.ndarray, speed: float, contact: ContactParams, diameter: float) -> np.ndarray:
     """Peak-normalised tangential-force pulse ``p(t)`` of a leak passed at ``t = 0`` (signed)."""
-    normal = leak_normal_force(speed * np.asarray(time, dtype=np.float64), speed, diameter, 1.0,
-                               *contact.leak_force_args())
+    normal = leak_normal_force(
+        speed * np.asarray(time, dtype=np.float64), speed, diameter, 1.0, *contact.leak_force_args()
+    )
     # The kernel drops a feature beyond its reach (``contact.feature_reach``); so does p.
     normal = np.where(np.abs(speed * np.asarray(time)) < pulse_reach(contact, diameter), normal, 0.0)
     peak = float(np.max(normal))
@@ -84,9 +85,15 @@ def pulse_reach(contact: ContactParams, diameter: float) -> float:
     return float(feature_reach(np.asarray(1), diameter, contact.band_length, contact.approach_length))
 
 
-def event_responses(drum: DrumParams, contact: ContactParams, sample_period: float,
-                    speeds: np.ndarray, half_length: int, diameter: float = 2e-3,
-                    substeps: int = 8) -> np.ndarray:
+def event_responses(
+    drum: DrumParams,
+    contact: ContactParams,
+    sample_period: float,
+    speeds: np.ndarray,
+    half_length: int,
+    diameter: float = 2e-3,
+    substeps: int = 8,
+) -> np.ndarray:
     """Sensor responses to a unit-peak leak pulse passed at sample 0, per speed.
 
     Parameters

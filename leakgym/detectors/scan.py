@@ -25,9 +25,13 @@ def window_outputs(detector, forces: np.ndarray, speed: np.ndarray, pressure: np
     return {"score": out.score, "phi": out.phi, "size": out.size, "lag": out.lag}
 
 
-def score_batches(detector, count: int, windows: WindowSource, chunk: int = 4096,
-                  outputs: Callable[..., Mapping[str, np.ndarray]] = window_outputs
-                  ) -> tuple[dict[str, np.ndarray], float]:
+def score_batches(
+    detector,
+    count: int,
+    windows: WindowSource,
+    chunk: int = 4096,
+    outputs: Callable[..., Mapping[str, np.ndarray]] = window_outputs,
+) -> tuple[dict[str, np.ndarray], float]:
     """Score ``count`` windows, ``chunk`` at a time.
 
     Parameters
@@ -92,8 +96,9 @@ class TraceScan:
         return np.asarray([a + int(np.argmax(self.score[a:b])) for a, b in zip(starts, stops)], dtype=np.int64)
 
 
-def scan_trace(detector, forces: np.ndarray, speed: np.ndarray, pressure: float,
-               stride: int | None = None, chunk: int = 4096) -> TraceScan:
+def scan_trace(
+    detector, forces: np.ndarray, speed: np.ndarray, pressure: float, stride: int | None = None, chunk: int = 4096
+) -> TraceScan:
     """Score a whole trace offline as the environment would, one window every ``stride`` samples.
 
     Parameters
@@ -140,5 +145,4 @@ def scan_trace(detector, forces: np.ndarray, speed: np.ndarray, pressure: float,
         return f_view[rows].transpose(0, 2, 1), v_view[rows], np.full(rows.size, float(pressure))
 
     cat, _ = score_batches(detector, ends.size, windows, chunk)
-    return TraceScan(end=ends, event=ends - w + 1 + cat["lag"], score=cat["score"], phi=cat["phi"],
-                     size=cat["size"])
+    return TraceScan(end=ends, event=ends - w + 1 + cat["lag"], score=cat["score"], phi=cat["phi"], size=cat["size"])

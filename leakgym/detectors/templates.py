@@ -76,8 +76,7 @@ def design_bin(sigma: np.ndarray, templates: np.ndarray, basis: np.ndarray, band
     inv_rt[:, 0, 0], inv_rt[:, 1, 1] = 1.0 / r00, 1.0 / r11
     inv_rt[:, 1, 0] = -r01 / (r00 * r11)
     q = inv_rt @ np.einsum("kla,kn->lan", gt, whiten)  # (W, 2, 2W)
-    return dict(start=start, gain=q.reshape(2 * window, 2 * window).T,
-                root=np.stack([r00, r01, r11], axis=1))
+    return dict(start=start, gain=q.reshape(2 * window, 2 * window).T, root=np.stack([r00, r01, r11], axis=1))
 
 
 def noise_slope(gain: np.ndarray, covs: np.ndarray, log_speed: np.ndarray) -> np.ndarray:

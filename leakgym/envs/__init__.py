@@ -29,5 +29,15 @@ def register_envs() -> None:
         )
 
 
-__all__ = ["ENV_IDS", "ENV_VERSIONS", "LATEST_ENV_ID", "LATEST_VERSION", "InspectionConfig", "InspectionCore",
-           "PipeInspectionEnv", "PipeInspectionVectorEnv", "build_config", "register_envs"]
+__all__ = [
+    "ENV_IDS",
+    "ENV_VERSIONS",
+    "LATEST_ENV_ID",
+    "LATEST_VERSION",
+    "InspectionConfig",
+    "InspectionCore",
+    "PipeInspectionEnv",
+    "PipeInspectionVectorEnv",
+    "build_config",
+    "register_envs",
+]

@@ -48,8 +48,9 @@ class EnvParts:
     action_space: spaces.Box
 
 
-def build_env_parts(num_envs: int = 1, config: Any = None, detector: Any = None, render_mode: str | None = None,
-                    **sections: Any) -> EnvParts:
+def build_env_parts(
+    num_envs: int = 1, config: Any = None, detector: Any = None, render_mode: str | None = None, **sections: Any
+) -> EnvParts:
     """Check the shell arguments and build its parts.
 
     Parameters
@@ -70,6 +71,10 @@ def build_env_parts(num_envs: int = 1, config: Any = None, detector: Any = None,
     made = env_detector(detector, built)
     core = InspectionCore(int(num_envs), built, made)
     low, high = core.observation_bounds()
-    return EnvParts(config=built, detector=made, core=core,
-                    observation_space=spaces.Box(low, high, dtype=np.float32),
-                    action_space=spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32))
+    return EnvParts(
+        config=built,
+        detector=made,
+        core=core,
+        observation_space=spaces.Box(low, high, dtype=np.float32),
+        action_space=spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32),
+    )

@@ -14,8 +14,21 @@ from typing import Any, Mapping
 
 from ..physics.drum_params import DrumParams
 from ..simulator import SimulatorParams
-from ..config import (NONNEGATIVE, OPTIONAL_POSITIVE, POSITIVE, ConfigError, checked, from_dict, integer, load_yaml,
-                      merge, one_of, read_mapping, to_dict, validate)
+from ..config import (
+    NONNEGATIVE,
+    OPTIONAL_POSITIVE,
+    POSITIVE,
+    ConfigError,
+    checked,
+    from_dict,
+    integer,
+    load_yaml,
+    merge,
+    one_of,
+    read_mapping,
+    to_dict,
+    validate,
+)
 
 
 MISS_TIMINGS = ("episode_end", "passed")
@@ -112,8 +125,9 @@ class ObservationParams:
     def __post_init__(self) -> None:
         validate(self)
         if self.mode == "traces" and (self.history_bins or self.pass_features):
-            raise ConfigError("ObservationParams.mode='traces' has no features: history_bins must be 0 and "
-                              "pass_features false")
+            raise ConfigError(
+                "ObservationParams.mode='traces' has no features: history_bins must be 0 and pass_features false"
+            )
 
 
 @dataclass(frozen=True)
@@ -179,8 +193,10 @@ class InspectionConfig(SimulatorParams):
             return 1
         ratio = period / control
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
-            raise ConfigError(f"episode.decision_period_s={period!r} must be a whole multiple of the control "
-                              f"period timing.control_period_s={control!r}")
+            raise ConfigError(
+                f"episode.decision_period_s={period!r} must be a whole multiple of the control "
+                f"period timing.control_period_s={control!r}"
+            )
         return int(round(ratio))
 
     @property
@@ -189,8 +205,7 @@ class InspectionConfig(SimulatorParams):
         return SimulatorParams(**{f.name: getattr(self, f.name) for f in dataclasses.fields(SimulatorParams)})
 
 
-SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario", "reward", "observation",
-            "episode")
+SECTIONS = ("drum", "contact", "noise", "sensor", "robot", "timing", "scenario", "reward", "observation", "episode")
 
 
 # Environment behaviour versions, the Gymnasium way: a change that alters results is a new
@@ -209,13 +224,17 @@ def version_overrides(version: str) -> dict[str, Any]:
     from ..shipped import config_path
 
     data: dict[str, Any] = {}
-    for step in ENV_VERSIONS[1:ENV_VERSIONS.index(version) + 1]:
+    for step in ENV_VERSIONS[1 : ENV_VERSIONS.index(version) + 1]:
         data = merge(data, load_yaml(config_path(f"env/{step}.yaml")))
     return data
 
 
-def build_config(config: str | os.PathLike | Mapping[str, Any] | InspectionConfig | None = None,
-                 *, version: str = "v0", **sections: Any) -> InspectionConfig:
+def build_config(
+    config: str | os.PathLike | Mapping[str, Any] | InspectionConfig | None = None,
+    *,
+    version: str = "v0",
+    **sections: Any,
+) -> InspectionConfig:
     """Build an :class:`InspectionConfig`: the ``version``'s settings, then a YAML path or
     mapping, then keyword section overrides, each merged key by key over the last.
 

@@ -40,8 +40,15 @@ from ..simulator import BatchSimulator
 from . import episode
 from .config import InspectionConfig
 from .state import InspectionState
-from .layout import (PASSES_SCALE, SCALAR_BOUNDS, SCALAR_FEATURES, SCORE_HISTORY_MAX,  # noqa: F401 (re-exported)
-                     feature_names, observation_bounds, observation_size)
+from .layout import (
+    PASSES_SCALE,
+    SCALAR_BOUNDS,
+    SCALAR_FEATURES,
+    SCORE_HISTORY_MAX,  # noqa: F401 (re-exported)
+    feature_names,
+    observation_bounds,
+    observation_size,
+)
 
 REWARD_TERMS = ("reward_time", "reward_found", "reward_false_alarm", "reward_missed")
 _INFO_LAYOUT = episode.info_layout()
@@ -90,8 +97,9 @@ class InspectionCore:
         self.track_grid = obs_cfg.history_bins > 0 or obs_cfg.pass_features
         self.bin_m = obs_cfg.history_bin_m
         self.n_bins = int(math.ceil(config.scenario.section_length / self.bin_m)) + 1 if self.track_grid else 1
-        self.state = InspectionState.fresh(n, buffer=self.buffer_len, leaks=self.max_leaks,
-                                           joints=self.max_joints, bins=self.n_bins)
+        self.state = InspectionState.fresh(
+            n, buffer=self.buffer_len, leaks=self.max_leaks, joints=self.max_joints, bins=self.n_bins
+        )
         # Scratch of one control step: which rows raise an alarm, and what their alarms earn.
         self._raise_alarm = np.zeros(n, dtype=bool)
         self._alarm_outcome = (np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool), np.full(n, np.nan))
@@ -171,30 +179,97 @@ class InspectionCore:
         # Shift the rolling windows of the active rows by one control step.
         st.push_samples(rows, out.forces, out.kinematics[..., 0], out.kinematics[..., 1])
         detection = self.detector.score_windows(
-            st.forces[:, -self.det_window:], st.speeds[:, -self.det_window:], sim.pressure)
+            st.forces[:, -self.det_window :], st.speeds[:, -self.det_window :], sim.pressure
+        )
         np.remainder(np.asarray(detection.phi, dtype=np.float64), 2.0 * np.pi, out=st.phi_hat)
         raise_alarm, (found, false, matched, phi_error) = self._raise_alarm, self._alarm_outcome
         score = _float64(detection.score)
         selection = score if getattr(detection, "selection", None) is None else _float64(detection.selection)
         raised = episode.detection_step(
-            active, score, selection, np.ascontiguousarray(detection.lag, dtype=np.int64),
-            _float64(detection.size), st.phi_hat, sim.time, st.positions, self.buffer_len - self.det_window,
-            self.det_window, float(self.detector.threshold), cfg.observation.recent_peak_memory_s,
-            ep.alarm_hold_max_s, ep.batch_invariant, st.score, st.recent_peak_score, st.recent_peak_position, st.recent_peak_time,
-            st.armed, st.armed_time, st.peak_score, st.peak_phi, st.peak_size, st.peak_position,
-            self.track_grid, st.score_grid, st.pass_grid, st.current_bin, sim.robot_state, R_POSITION,
-            self.bin_m, SCORE_HISTORY_MAX, raise_alarm, found, false, matched, phi_error)
+            active,
+            score,
+            selection,
+            np.ascontiguousarray(detection.lag, dtype=np.int64),
+            _float64(detection.size),
+            st.phi_hat,
+            sim.time,
+            st.positions,
+            self.buffer_len - self.det_window,
+            self.det_window,
+            float(self.detector.threshold),
+            cfg.observation.recent_peak_memory_s,
+            ep.alarm_hold_max_s,
+            ep.batch_invariant,
+            st.score,
+            st.recent_peak_score,
+            st.recent_peak_position,
+            st.recent_peak_time,
+            st.armed,
+            st.armed_time,
+            st.peak_score,
+            st.peak_phi,
+            st.peak_size,
+            st.peak_position,
+            self.track_grid,
+            st.score_grid,
+            st.pass_grid,
+            st.current_bin,
+            sim.robot_state,
+            R_POSITION,
+            self.bin_m,
+            SCORE_HISTORY_MAX,
+            raise_alarm,
+            found,
+            false,
+            matched,
+            phi_error,
+        )
         if raised:
             self._alarms(np.flatnonzero(raise_alarm))
         timed = rew.miss_timing != "episode_end"
         episode.reward_step(
-            first, active, raise_alarm, found, false, matched, phi_error, commands, sim.robot_state,
-            R_POSITION, R_SPEED, previous_speed, sim.section_length, sim.time, ep.max_time_s - 1e-9,
-            -rew.time_cost_per_s * self.dt, timed, rew.missed_penalty, ep.match_tolerance, rew.miss_margin_m,
-            st.score, st.phi_hat, st.armed, st.peak_score, st.peak_phi, st.peak_size, st.peak_position,
-            st.leak_position, st.leak_found, st.leak_count, st.miss_charged, st.episode_return, st.reversals,
-            st.last_command, st.alarm_count, st.false_alarms, st.rechecks, reward, terminated, truncated,
-            *blocks)
+            first,
+            active,
+            raise_alarm,
+            found,
+            false,
+            matched,
+            phi_error,
+            commands,
+            sim.robot_state,
+            R_POSITION,
+            R_SPEED,
+            previous_speed,
+            sim.section_length,
+            sim.time,
+            ep.max_time_s - 1e-9,
+            -rew.time_cost_per_s * self.dt,
+            timed,
+            rew.missed_penalty,
+            ep.match_tolerance,
+            rew.miss_margin_m,
+            st.score,
+            st.phi_hat,
+            st.armed,
+            st.peak_score,
+            st.peak_phi,
+            st.peak_size,
+            st.peak_position,
+            st.leak_position,
+            st.leak_found,
+            st.leak_count,
+            st.miss_charged,
+            st.episode_return,
+            st.reversals,
+            st.last_command,
+            st.alarm_count,
+            st.false_alarms,
+            st.rechecks,
+            reward,
+            terminated,
+            truncated,
+            *blocks,
+        )
 
     def _alarms(self, rows: np.ndarray) -> None:
         """Match the alarms raised in ``rows`` to leaks (see the module notes), into the
@@ -234,13 +309,40 @@ class InspectionCore:
         # cos and sin stay NumPy's (the compiled libm ones may round differently).
         cos_phi, sin_phi = (np.cos(st.phi_hat), np.sin(st.phi_hat)) if features else (st.phi_hat, st.phi_hat)
         episode.observe_rows(
-            obs, st.forces, 0 if obs_cfg.mode == "features" else self.obs_window, obs_cfg.force_scale,
-            obs_cfg.force_clip, features, sim.robot_state, R_POSITION, R_SPEED, cfg.robot.max_speed,
-            st.last_command, st.score, float(self.detector.threshold), cos_phi, sin_phi, st.recent_peak_score,
-            st.recent_peak_position, st.joints, cfg.scenario.joint_spacing, sim.section_length, sim.time,
-            cfg.episode.max_time_s, st.alarm_count, sim.pressure, _SIX_BAR, self.history_bins, st.score_grid,
-            st.current_bin, obs_cfg.pass_features, obs_cfg.pass_lookahead_m, self.bin_m, st.pass_grid,
-            PASSES_SCALE)
+            obs,
+            st.forces,
+            0 if obs_cfg.mode == "features" else self.obs_window,
+            obs_cfg.force_scale,
+            obs_cfg.force_clip,
+            features,
+            sim.robot_state,
+            R_POSITION,
+            R_SPEED,
+            cfg.robot.max_speed,
+            st.last_command,
+            st.score,
+            float(self.detector.threshold),
+            cos_phi,
+            sin_phi,
+            st.recent_peak_score,
+            st.recent_peak_position,
+            st.joints,
+            cfg.scenario.joint_spacing,
+            sim.section_length,
+            sim.time,
+            cfg.episode.max_time_s,
+            st.alarm_count,
+            sim.pressure,
+            _SIX_BAR,
+            self.history_bins,
+            st.score_grid,
+            st.current_bin,
+            obs_cfg.pass_features,
+            obs_cfg.pass_lookahead_m,
+            self.bin_m,
+            st.pass_grid,
+            PASSES_SCALE,
+        )
         return obs
 
 

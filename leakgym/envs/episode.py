@@ -26,18 +26,66 @@ import numba
 import numpy as np
 
 # Rows of the info blocks (see :func:`info_layout`), one (K, N) block per dtype.
-FLOAT_INFO = ("reward_found", "reward_false_alarm", "alarm_position", "alarm_phi", "alarm_size",
-              "alarm_phi_error", "reward_time", "reward_missed", "position", "speed", "time",
-              "detector_score", "detector_phi", "episode_return")
+FLOAT_INFO = (
+    "reward_found",
+    "reward_false_alarm",
+    "alarm_position",
+    "alarm_phi",
+    "alarm_size",
+    "alarm_phi_error",
+    "reward_time",
+    "reward_missed",
+    "position",
+    "speed",
+    "time",
+    "detector_score",
+    "detector_phi",
+    "episode_return",
+)
 INT_INFO = ("leaks_found", "leaks_total", "false_alarms", "alarms", "rechecks", "reversals", "missed")
 BOOL_INFO = ("alarm", "alarm_matched")
 # The info dict's key order (that of the NumPy implementation).
-INFO_ORDER = ("reward_found", "reward_false_alarm", "alarm", "alarm_position", "alarm_phi", "alarm_size",
-              "alarm_matched", "alarm_phi_error", "reward_time", "reward_missed", "position", "speed",
-              "time", "detector_score", "detector_phi", "leaks_found", "leaks_total", "false_alarms",
-              "alarms", "rechecks", "reversals", "missed", "episode_return")
-(F_FOUND, F_FALSE, F_ALARM_POSITION, F_ALARM_PHI, F_ALARM_SIZE, F_ALARM_PHI_ERROR, F_TIME_REWARD,
- F_MISSED_REWARD, F_POSITION, F_SPEED, F_TIME, F_SCORE, F_PHI, F_RETURN) = range(len(FLOAT_INFO))
+INFO_ORDER = (
+    "reward_found",
+    "reward_false_alarm",
+    "alarm",
+    "alarm_position",
+    "alarm_phi",
+    "alarm_size",
+    "alarm_matched",
+    "alarm_phi_error",
+    "reward_time",
+    "reward_missed",
+    "position",
+    "speed",
+    "time",
+    "detector_score",
+    "detector_phi",
+    "leaks_found",
+    "leaks_total",
+    "false_alarms",
+    "alarms",
+    "rechecks",
+    "reversals",
+    "missed",
+    "episode_return",
+)
+(
+    F_FOUND,
+    F_FALSE,
+    F_ALARM_POSITION,
+    F_ALARM_PHI,
+    F_ALARM_SIZE,
+    F_ALARM_PHI_ERROR,
+    F_TIME_REWARD,
+    F_MISSED_REWARD,
+    F_POSITION,
+    F_SPEED,
+    F_TIME,
+    F_SCORE,
+    F_PHI,
+    F_RETURN,
+) = range(len(FLOAT_INFO))
 I_FOUND, I_TOTAL, I_FALSE, I_ALARMS, I_RECHECKS, I_REVERSALS, I_MISSED = range(len(INT_INFO))
 B_ALARM, B_MATCHED = range(len(BOOL_INFO))
 
@@ -76,11 +124,45 @@ def _bin(position, bin_m, n_bins):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def detection_step(active, det_score, det_selection, det_lag, det_size, phi_hat, time, positions, lag_offset, det_window,
-                   threshold, memory_s, hold_s, keep_idle_score, score, recent_score, recent_position, recent_time, armed,
-                   armed_time, peak_score, peak_phi, peak_size, peak_position, track_grid, score_grid,
-                   pass_grid, current_bin, robot_state, position_col, bin_m, score_max, raise_alarm,
-                   found_reward, false_reward, matched, phi_error):
+def detection_step(
+    active,
+    det_score,
+    det_selection,
+    det_lag,
+    det_size,
+    phi_hat,
+    time,
+    positions,
+    lag_offset,
+    det_window,
+    threshold,
+    memory_s,
+    hold_s,
+    keep_idle_score,
+    score,
+    recent_score,
+    recent_position,
+    recent_time,
+    armed,
+    armed_time,
+    peak_score,
+    peak_phi,
+    peak_size,
+    peak_position,
+    track_grid,
+    score_grid,
+    pass_grid,
+    current_bin,
+    robot_state,
+    position_col,
+    bin_m,
+    score_max,
+    raise_alarm,
+    found_reward,
+    false_reward,
+    matched,
+    phi_error,
+):
     """The detector's output of one control step into the episode state, in place.
 
     ``score`` becomes the detector's score on active rows; idle rows keep theirs with
@@ -139,12 +221,51 @@ def detection_step(active, det_score, det_selection, det_lag, det_size, phi_hat,
 
 
 @numba.njit(cache=True, error_model="numpy")
-def reward_step(first, active, raise_alarm, found_reward, false_reward, matched, phi_error, commands,
-                robot_state, position_col, speed_col, previous_speed, section_length, time, end_time,
-                time_reward, timed_misses, missed_penalty, reach_tolerance, reach_margin, score, phi_hat,
-                armed, peak_score, peak_phi, peak_size, peak_position, leak_position, leak_found, leak_count,
-                miss_charged, episode_return, reversals, last_command, alarm_count, false_alarms, rechecks,
-                reward, terminated, truncated, finfo, iinfo, binfo):
+def reward_step(
+    first,
+    active,
+    raise_alarm,
+    found_reward,
+    false_reward,
+    matched,
+    phi_error,
+    commands,
+    robot_state,
+    position_col,
+    speed_col,
+    previous_speed,
+    section_length,
+    time,
+    end_time,
+    time_reward,
+    timed_misses,
+    missed_penalty,
+    reach_tolerance,
+    reach_margin,
+    score,
+    phi_hat,
+    armed,
+    peak_score,
+    peak_phi,
+    peak_size,
+    peak_position,
+    leak_position,
+    leak_found,
+    leak_count,
+    miss_charged,
+    episode_return,
+    reversals,
+    last_command,
+    alarm_count,
+    false_alarms,
+    rechecks,
+    reward,
+    terminated,
+    truncated,
+    finfo,
+    iinfo,
+    binfo,
+):
     """Alarm reset, episode end, rewards and counters of one control step, in place.
 
     The step's reward, flags and info go to ``reward``, ``terminated``, ``truncated`` and the
@@ -235,11 +356,41 @@ def reward_step(first, active, raise_alarm, found_reward, false_reward, matched,
 
 
 @numba.njit(cache=True, error_model="numpy")
-def observe_rows(obs, forces, window, force_scale, force_clip, features, robot_state, position_col, speed_col,
-                 max_speed, last_command, score, threshold, cos_phi, sin_phi, recent_score, recent_position,
-                 joints, spacing, section_length, time, max_time, alarm_count, pressure, pressure_scale,
-                 history_bins, score_grid, current_bin, pass_features, pass_lookahead, bin_m, pass_grid,
-                 passes_scale):
+def observe_rows(
+    obs,
+    forces,
+    window,
+    force_scale,
+    force_clip,
+    features,
+    robot_state,
+    position_col,
+    speed_col,
+    max_speed,
+    last_command,
+    score,
+    threshold,
+    cos_phi,
+    sin_phi,
+    recent_score,
+    recent_position,
+    joints,
+    spacing,
+    section_length,
+    time,
+    max_time,
+    alarm_count,
+    pressure,
+    pressure_scale,
+    history_bins,
+    score_grid,
+    current_bin,
+    pass_features,
+    pass_lookahead,
+    bin_m,
+    pass_grid,
+    passes_scale,
+):
     """Write every robot's observation into ``obs`` (N, size) float32 (see ``layout``).
 
     ``window`` > 0 writes the force windows first (the last ``window`` samples of
@@ -252,7 +403,7 @@ def observe_rows(obs, forces, window, force_scale, force_clip, features, robot_s
     # vectorises (about 2x faster than a strided pass per channel), with the same divisions.
     flat = forces.reshape(n, 2 * buffer)
     for i in range(n):
-        src = flat[i, 2 * (buffer - window):]
+        src = flat[i, 2 * (buffer - window) :]
         for t in range(window):
             obs[i, t] = _clip(src[2 * t] / force_scale, -force_clip, force_clip)
             obs[i, window + t] = _clip(src[2 * t + 1] / force_scale, -force_clip, force_clip)
@@ -301,9 +452,21 @@ def observe_rows(obs, forces, window, force_scale, force_clip, features, robot_s
 
 def blank_info(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fresh (uninitialised) float, int and bool info blocks of ``n`` robots."""
-    return (np.empty((len(FLOAT_INFO), n)), np.empty((len(INT_INFO), n), dtype=np.int64),
-            np.empty((len(BOOL_INFO), n), dtype=bool))
+    return (
+        np.empty((len(FLOAT_INFO), n)),
+        np.empty((len(INT_INFO), n), dtype=np.int64),
+        np.empty((len(BOOL_INFO), n), dtype=bool),
+    )
 
 
-__all__ = ["BOOL_INFO", "FLOAT_INFO", "INFO_ORDER", "INT_INFO", "blank_info", "detection_step",
-           "info_layout", "observe_rows", "reward_step"]
+__all__ = [
+    "BOOL_INFO",
+    "FLOAT_INFO",
+    "INFO_ORDER",
+    "INT_INFO",
+    "blank_info",
+    "detection_step",
+    "info_layout",
+    "observe_rows",
+    "reward_step",
+]

@@ -20,28 +20,37 @@ from .config import InspectionConfig
 
 # Scalar observation features of v0, in order (after the two force windows).
 SCALAR_FEATURES = (
-    "speed",               # v / v_max, in [-1, 1]
-    "last_command",        # previous normalised action, in [-1, 1]
-    "detector_score",      # score / threshold, clipped to [0, 4]
-    "detector_cos_phi",    # cos(phi_hat), scaled by min(1, score / threshold)
-    "detector_sin_phi",    # sin(phi_hat), scaled likewise
-    "recent_peak_score",   # strongest score / threshold in the recent memory, clipped to [0, 4]
+    "speed",  # v / v_max, in [-1, 1]
+    "last_command",  # previous normalised action, in [-1, 1]
+    "detector_score",  # score / threshold, clipped to [0, 4]
+    "detector_cos_phi",  # cos(phi_hat), scaled by min(1, score / threshold)
+    "detector_sin_phi",  # sin(phi_hat), scaled likewise
+    "recent_peak_score",  # strongest score / threshold in the recent memory, clipped to [0, 4]
     "recent_peak_offset",  # (position - position of that peak) / 1 m, clipped to [-1, 1]
     "next_joint_distance",  # (next joint ahead - position) / joint spacing, clipped to [0, 1]
     "last_joint_distance",  # (position - last joint behind) / joint spacing, clipped to [0, 1]
-    "progress",            # position / section length, in [0, 1]
-    "time_fraction",       # mission time / time limit, in [0, 1]
-    "alarms",              # alarms raised so far / 5, clipped to [0, 1]
-    "pressure",            # line pressure / 6 bar, clipped to [0, 2]
+    "progress",  # position / section length, in [0, 1]
+    "time_fraction",  # mission time / time limit, in [0, 1]
+    "alarms",  # alarms raised so far / 5, clipped to [0, 1]
+    "pressure",  # line pressure / 6 bar, clipped to [0, 2]
 )
 SCALAR_BOUNDS = {
-    "speed": (-1.0, 1.0), "last_command": (-1.0, 1.0), "detector_score": (0.0, 4.0),
-    "detector_cos_phi": (-1.0, 1.0), "detector_sin_phi": (-1.0, 1.0), "recent_peak_score": (0.0, 4.0),
-    "recent_peak_offset": (-1.0, 1.0), "next_joint_distance": (0.0, 1.0), "last_joint_distance": (0.0, 1.0),
-    "progress": (0.0, 1.0), "time_fraction": (0.0, 1.0), "alarms": (0.0, 1.0), "pressure": (0.0, 2.0),
+    "speed": (-1.0, 1.0),
+    "last_command": (-1.0, 1.0),
+    "detector_score": (0.0, 4.0),
+    "detector_cos_phi": (-1.0, 1.0),
+    "detector_sin_phi": (-1.0, 1.0),
+    "recent_peak_score": (0.0, 4.0),
+    "recent_peak_offset": (-1.0, 1.0),
+    "next_joint_distance": (0.0, 1.0),
+    "last_joint_distance": (0.0, 1.0),
+    "progress": (0.0, 1.0),
+    "time_fraction": (0.0, 1.0),
+    "alarms": (0.0, 1.0),
+    "pressure": (0.0, 2.0),
 }
 SCORE_HISTORY_MAX = 4.0  # score / threshold clip of the score history
-PASSES_SCALE = 4.0       # pass counts are divided by this and clipped to [0, 1]
+PASSES_SCALE = 4.0  # pass counts are divided by this and clipped to [0, 1]
 PASS_FEATURES = ("passes_behind", "passes_ahead")
 
 

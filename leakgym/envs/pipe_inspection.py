@@ -160,8 +160,9 @@ class PipeInspectionEnv(gym.Env):
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 50}
 
-    def __init__(self, config: Any = None, detector: Any = None, render_mode: str | None = None,
-                 **sections: Any) -> None:
+    def __init__(
+        self, config: Any = None, detector: Any = None, render_mode: str | None = None, **sections: Any
+    ) -> None:
         parts = build_env_parts(1, config, detector, render_mode, **sections)
         self.config: InspectionConfig = parts.config
         self.detector = parts.detector
@@ -183,8 +184,11 @@ class PipeInspectionEnv(gym.Env):
 
     def _reset_info(self) -> dict[str, Any]:
         core = self._core
-        return {"leaks_total": int(core.leak_count[0]), "pressure": float(core.sim.pressure[0]),
-                "section_length": float(core.sim.section_length[0])}
+        return {
+            "leaks_total": int(core.leak_count[0]),
+            "pressure": float(core.sim.pressure[0]),
+            "section_length": float(core.sim.section_length[0]),
+        }
 
     def step(self, action):
         reward, terminated, truncated, info = self._core.step(np.asarray(action, dtype=np.float64).reshape(1, -1))
@@ -197,4 +201,3 @@ class PipeInspectionEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         return render_frame(self._core, 0)
-

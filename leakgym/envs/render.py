@@ -33,13 +33,13 @@ def render_frame(core, row: int, width_px: int = 720, height_px: int = 360) -> n
         drum_ax.plot(np.cos(angle), np.sin(angle), "o", color="tab:blue")
         drum_ax.annotate(name, (1.12 * np.cos(angle), 1.12 * np.sin(angle)), ha="center", va="center")
     scale = 1.0 / max(2.0, float(np.hypot(*tilt_deg)))
-    drum_ax.arrow(0.0, 0.0, tilt_deg[0] * scale, tilt_deg[1] * scale, width=0.03, color="tab:red",
-                  length_includes_head=True)
+    drum_ax.arrow(
+        0.0, 0.0, tilt_deg[0] * scale, tilt_deg[1] * scale, width=0.03, color="tab:red", length_includes_head=True
+    )
     score = core.score[row] / max(float(core.detector.threshold), 1e-12)
     if score > 0.2:
         phi = core.phi_hat[row]
-        drum_ax.plot([0, 1.05 * np.cos(phi)], [0, 1.05 * np.sin(phi)], "--", color="tab:orange",
-                     alpha=min(1.0, score))
+        drum_ax.plot([0, 1.05 * np.cos(phi)], [0, 1.05 * np.sin(phi)], "--", color="tab:orange", alpha=min(1.0, score))
     drum_ax.set_xlim(-1.3, 1.3)
     drum_ax.set_ylim(-1.3, 1.3)
     drum_ax.set_aspect("equal")
@@ -53,8 +53,9 @@ def render_frame(core, row: int, width_px: int = 720, height_px: int = 360) -> n
     trace_ax.set_xlabel("time (ms)", fontsize=8)
     trace_ax.set_ylabel("force (N)", fontsize=8)
     trace_ax.legend(loc="upper left", fontsize=7)
-    trace_ax.set_title(f"speed {core.sim.robot_state[row, kernel.R_SPEED]:+.2f} m/s   "
-                       f"score {score:.2f} x threshold", fontsize=10)
+    trace_ax.set_title(
+        f"speed {core.sim.robot_state[row, kernel.R_SPEED]:+.2f} m/s   score {score:.2f} x threshold", fontsize=10
+    )
 
     length = core.sim.section_length[row]
     map_ax.hlines(0.0, 0.0, length, color="0.5", linewidth=6)

@@ -104,8 +104,7 @@ class InspectionState:
         for f in fields(self):
             getattr(self, f.name)[rows] = f.metadata["fill"]
 
-    def push_samples(self, rows: np.ndarray, forces: np.ndarray, positions: np.ndarray,
-                     speeds: np.ndarray) -> None:
+    def push_samples(self, rows: np.ndarray, forces: np.ndarray, positions: np.ndarray, speeds: np.ndarray) -> None:
         """Shift the rolling windows of ``rows`` by the new samples, in place: ``forces``
         (N, S, 2), ``positions`` and ``speeds`` (N, S), of which only ``rows`` are read."""
         for buffer, new in ((self.forces, forces), (self.positions, positions), (self.speeds, speeds)):

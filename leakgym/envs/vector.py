@@ -55,9 +55,15 @@ class PipeInspectionVectorEnv(VectorEnv):
 
     metadata = {"render_modes": list(RENDER_MODES), "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, config: Any = None, detector: Any = None,
-                 render_mode: str | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 **sections: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: Any = None,
+        detector: Any = None,
+        render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **sections: Any,
+    ) -> None:
         parts = build_env_parts(num_envs, config, detector, render_mode, **sections)
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
@@ -107,8 +113,11 @@ class PipeInspectionVectorEnv(VectorEnv):
 
     def _reset_info(self) -> dict[str, np.ndarray]:
         core = self._core
-        return {"leaks_total": core.leak_count.copy(), "pressure": core.sim.pressure.copy(),
-                "section_length": core.sim.section_length.copy()}
+        return {
+            "leaks_total": core.leak_count.copy(),
+            "pressure": core.sim.pressure.copy(),
+            "section_length": core.sim.section_length.copy(),
+        }
 
     def _merge_reset_info(self, infos: dict[str, np.ndarray], rows: np.ndarray) -> None:
         """Put the reset info of the sub-envs in ``rows`` into ``infos``, as SyncVectorEnv does."""
@@ -119,12 +128,16 @@ class PipeInspectionVectorEnv(VectorEnv):
     def step(self, actions):
         core = self._core
         commands = core.check_action(actions)  # refuse NaN/inf before anything changes (the autoreset below)
-        resetting = self._needs_reset.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(
-            self.num_envs, dtype=bool)
+        resetting = (
+            self._needs_reset.copy()
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP
+            else np.zeros(self.num_envs, dtype=bool)
+        )
         if self.autoreset_mode == AutoresetMode.DISABLED and self._needs_reset.any():
             raise RuntimeError(
                 f"sub-environments {np.flatnonzero(self._needs_reset).tolist()} have finished; with "
-                "autoreset_mode=DISABLED reset them with reset(options={'reset_mask': mask}) first")
+                "autoreset_mode=DISABLED reset them with reset(options={'reset_mask': mask}) first"
+            )
         any_reset = bool(resetting.any())
         if any_reset:
             rows = np.flatnonzero(resetting)
@@ -153,8 +166,9 @@ class PipeInspectionVectorEnv(VectorEnv):
                 infos[f"_{key}"] = infos[f"_{key}"] & ~done
             core.reset_rows(rows, [self._rngs[i] for i in rows])
             self._merge_reset_info(infos, done)
-        self._needs_reset = done if self.autoreset_mode != AutoresetMode.SAME_STEP else np.zeros(
-            self.num_envs, dtype=bool)
+        self._needs_reset = (
+            done if self.autoreset_mode != AutoresetMode.SAME_STEP else np.zeros(self.num_envs, dtype=bool)
+        )
         # The core's reward and flags are fresh arrays of this step: no copies needed.
         return core.observe(), reward, terminated, truncated, infos
 

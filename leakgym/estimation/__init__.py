@@ -8,13 +8,38 @@
   efficiency helpers.
 """
 
-from .crb import (LeakBound, SinusoidBound, SNRBins, angle_error, bound_std, efficiency, efficiency_by_snr,
-                  leak_fisher, numerical_fisher, phi_fz_crb, sinusoid_crb)
+from .crb import (
+    LeakBound,
+    SinusoidBound,
+    SNRBins,
+    angle_error,
+    bound_std,
+    efficiency,
+    efficiency_by_snr,
+    leak_fisher,
+    numerical_fisher,
+    phi_fz_crb,
+    sinusoid_crb,
+)
 from .input_reconstruction import Calibration, InputReconstructor, ReconstructionConfig, ReconstructionOutput
 from .passes import PassWindows, simulate_passes
 
 __all__ = [
-    "Calibration", "InputReconstructor", "LeakBound", "PassWindows", "ReconstructionConfig",
-    "ReconstructionOutput", "SNRBins", "SinusoidBound", "angle_error", "bound_std", "efficiency",
-    "efficiency_by_snr", "leak_fisher", "numerical_fisher", "phi_fz_crb", "simulate_passes", "sinusoid_crb",
+    "Calibration",
+    "InputReconstructor",
+    "LeakBound",
+    "PassWindows",
+    "ReconstructionConfig",
+    "ReconstructionOutput",
+    "SNRBins",
+    "SinusoidBound",
+    "angle_error",
+    "bound_std",
+    "efficiency",
+    "efficiency_by_snr",
+    "leak_fisher",
+    "numerical_fisher",
+    "phi_fz_crb",
+    "simulate_passes",
+    "sinusoid_crb",
 ]

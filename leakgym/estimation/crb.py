@@ -116,8 +116,9 @@ def sinusoid_signal(n: int, frequency: float, thetas: np.ndarray) -> np.ndarray:
     return thetas[:, 1:2] * np.cos(2.0 * math.pi * frequency * k[None, :] + thetas[:, 0:1])
 
 
-def sinusoid_crb(n: int, amplitude, noise_std, frequency: float | None = None, phase=0.0,
-                 step: float = 1e-4) -> SinusoidBound:
+def sinusoid_crb(
+    n: int, amplitude, noise_std, frequency: float | None = None, phase=0.0, step: float = 1e-4
+) -> SinusoidBound:
     r"""Cramér-Rao bound for the phase and amplitude of a sinusoid of known frequency.
 
     ``y_k = A cos(2 pi f k + phase) + w_k``, ``w_k ~ N(0, sigma^2)``, ``k = 0..n-1``. On the DFT
@@ -145,14 +146,19 @@ def sinusoid_crb(n: int, amplitude, noise_std, frequency: float | None = None, p
     f = round(0.1 * n) / n if frequency is None else require_positive("frequency", frequency)
     if f >= 0.5:
         raise ConfigError(f"frequency must be below 0.5 cycles per sample, got {f!r}")
-    amplitude, noise_std, phase = (np.atleast_1d(np.asarray(v, dtype=np.float64))
-                                   for v in np.broadcast_arrays(amplitude, noise_std, phase))
+    amplitude, noise_std, phase = (
+        np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in np.broadcast_arrays(amplitude, noise_std, phase)
+    )
     for name, value in (("amplitude", amplitude), ("noise_std", noise_std)):
         if np.any(value <= 0.0) or not np.all(np.isfinite(value)):
             raise ConfigError(f"{name} must be positive and finite, got {value!r}")
     theta = np.stack([phase, amplitude], axis=1)
-    fisher = numerical_fisher(lambda t: sinusoid_signal(n, f, t), theta, noise_std,
-                              np.stack([np.full_like(amplitude, step), step * amplitude], axis=1))
+    fisher = numerical_fisher(
+        lambda t: sinusoid_signal(n, f, t),
+        theta,
+        noise_std,
+        np.stack([np.full_like(amplitude, step), step * amplitude], axis=1),
+    )
     std = bound_std(fisher)
     return SinusoidBound(
         phase_std=std[:, 0],
@@ -198,13 +204,24 @@ class LeakBound:
 
 def clean_params(params: SimulatorParams) -> SimulatorParams:
     """``params`` with every noise source and the FSR model off: the Eq. 13 spring forces."""
-    return dataclasses.replace(params, noise=NoiseParams.off(),
-                               sensor=dataclasses.replace(params.sensor, fsr_effects=False))
+    return dataclasses.replace(
+        params, noise=NoiseParams.off(), sensor=dataclasses.replace(params.sensor, fsr_effects=False)
+    )
 
 
-def leak_fisher(params: SimulatorParams, phi, fz_peak, speed, diameter, noise_std=None,
-                window_samples: int = 128, event_sample=None, phi_step: float = 1e-3,
-                force_step: float = 1e-3, time_step_samples: float = 0.05) -> LeakBound:
+def leak_fisher(
+    params: SimulatorParams,
+    phi,
+    fz_peak,
+    speed,
+    diameter,
+    noise_std=None,
+    window_samples: int = 128,
+    event_sample=None,
+    phi_step: float = 1e-3,
+    force_step: float = 1e-3,
+    time_step_samples: float = 0.05,
+) -> LeakBound:
     """Fisher information and bounds for ``(phi, F_z)`` of leak passes, batched.
 
     Parameters
@@ -228,8 +245,9 @@ def leak_fisher(params: SimulatorParams, phi, fz_peak, speed, diameter, noise_st
     phi_step, force_step, time_step_samples : float
         Central-difference steps: rad, relative to ``F_z``, sensor samples.
     """
-    phi, fz_peak, speed, diameter = (np.atleast_1d(np.asarray(v, dtype=np.float64))
-                                     for v in np.broadcast_arrays(phi, fz_peak, speed, diameter))
+    phi, fz_peak, speed, diameter = (
+        np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in np.broadcast_arrays(phi, fz_peak, speed, diameter)
+    )
     p = phi.size
     for name, value in (("fz_peak", fz_peak), ("diameter", diameter)):
         if np.any(value <= 0.0) or not np.all(np.isfinite(value)):
@@ -247,8 +265,9 @@ def leak_fisher(params: SimulatorParams, phi, fz_peak, speed, diameter, noise_st
     slopes = np.ones((2, p))
     if params.contact.seal_model == "dwell" and params.contact.seal_loss:
         for k, factor in enumerate((1.0 + force_step, 1.0 - force_step)):
-            slopes[k] = (np.log(pressure_for_peak_force(params, fz_peak * factor, diameter, speed) / pressure)
-                         / math.log(factor))
+            slopes[k] = np.log(
+                pressure_for_peak_force(params, fz_peak * factor, diameter, speed) / pressure
+            ) / math.log(factor)
     quiet = clean_params(params)
     dt = params.timing.sample_period_s
 
@@ -256,9 +275,17 @@ def leak_fisher(params: SimulatorParams, phi, fz_peak, speed, diameter, noise_st
         # Parameters per row: [phi, F_z (N), passing-time delay (s)].
         ratio = thetas[:, 1] / fz_peak[rows]
         slope = np.where(ratio >= 1.0, slopes[0, rows], slopes[1, rows])
-        windows = simulate_passes(quiet, speed[rows], window_samples, phi=thetas[:, 0], diameter=diameter[rows],
-                                  pressure=pressure[rows] * ratio ** slope,
-                                  event_sample=event[rows], event_shift_s=thetas[:, 2], settle_samples=0)
+        windows = simulate_passes(
+            quiet,
+            speed[rows],
+            window_samples,
+            phi=thetas[:, 0],
+            diameter=diameter[rows],
+            pressure=pressure[rows] * ratio**slope,
+            event_sample=event[rows],
+            event_shift_s=thetas[:, 2],
+            settle_samples=0,
+        )
         return windows.forces.reshape(len(rows), -1)
 
     theta = np.stack([phi, fz_peak, np.zeros(p)], axis=1)
@@ -269,15 +296,29 @@ def leak_fisher(params: SimulatorParams, phi, fz_peak, speed, diameter, noise_st
     known = bound_std(fisher, keep=[0, 1])
     unknown = bound_std(fisher)
     return LeakBound(
-        phi_std_rad=known[:, 0], fz_std_N=known[:, 1],
-        phi_std_unknown_time_rad=unknown[:, 0], fz_std_unknown_time_N=unknown[:, 1],
-        time_std_s=unknown[:, 2], snr=(clean**2).sum(axis=(1, 2)) / noise_std**2,
-        fisher=fisher, pressure=pressure, clean=clean,
+        phi_std_rad=known[:, 0],
+        fz_std_N=known[:, 1],
+        phi_std_unknown_time_rad=unknown[:, 0],
+        fz_std_unknown_time_N=unknown[:, 1],
+        time_std_s=unknown[:, 2],
+        snr=(clean**2).sum(axis=(1, 2)) / noise_std**2,
+        fisher=fisher,
+        pressure=pressure,
+        clean=clean,
     )
 
 
-def phi_fz_crb(params: SimulatorParams, phi, fz_peak, speed, diameter, noise_std=None,
-               window_samples: int = 128, unknown_time: bool = False, **options) -> tuple[np.ndarray, np.ndarray]:
+def phi_fz_crb(
+    params: SimulatorParams,
+    phi,
+    fz_peak,
+    speed,
+    diameter,
+    noise_std=None,
+    window_samples: int = 128,
+    unknown_time: bool = False,
+    **options,
+) -> tuple[np.ndarray, np.ndarray]:
     """Cramér-Rao standard deviations ``(phi_std_rad, fz_std_N)`` of leak passes.
 
     See :func:`leak_fisher` for the parameters (batched, broadcast together) and the model.
@@ -340,8 +381,9 @@ def efficiency_by_snr(snr, bound, error, edges_db) -> SNRBins:
     """
     snr, bound, error = (np.asarray(v, dtype=np.float64) for v in (snr, bound, error))
     if not snr.shape == bound.shape == error.shape or snr.ndim != 1:
-        raise ConfigError(f"snr, bound and error must be 1-D of one length, got {snr.shape}, "
-                          f"{bound.shape}, {error.shape}")
+        raise ConfigError(
+            f"snr, bound and error must be 1-D of one length, got {snr.shape}, {bound.shape}, {error.shape}"
+        )
     if np.any(snr <= 0.0):
         raise ConfigError("snr must be > 0")
     edges = np.asarray(edges_db, dtype=np.float64)

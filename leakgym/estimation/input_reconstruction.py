@@ -77,8 +77,20 @@ from ..physics.drum_params import LumpedDrum
 from ..physics.linear import linear_model
 from ..simulator import SimulatorParams
 from ..threads import single_threaded_blas
-from ..config import (NONNEGATIVE, OPTIONAL_POSITIVE, POSITIVE, Check, ConfigError, checked, from_dict, in_range, integer,
-                      one_of, require_bool, validate)
+from ..config import (
+    NONNEGATIVE,
+    OPTIONAL_POSITIVE,
+    POSITIVE,
+    Check,
+    ConfigError,
+    checked,
+    from_dict,
+    in_range,
+    integer,
+    one_of,
+    require_bool,
+    validate,
+)
 from .kalman import SmootherGains, run_smoother, smoother_gains, van_loan
 from .passes import leak_force_shape, simulate_passes
 
@@ -210,16 +222,21 @@ class InputReconstructor:
     likewise (well under a second).
     """
 
-    def __init__(self, params: SimulatorParams | None = None, window_samples: int = 128,
-                 method: str = "kalman", batch_invariant: bool = False, **options) -> None:
+    def __init__(
+        self,
+        params: SimulatorParams | None = None,
+        window_samples: int = 128,
+        method: str = "kalman",
+        batch_invariant: bool = False,
+        **options,
+    ) -> None:
         if not isinstance(batch_invariant, bool):
             raise ConfigError(f"InputReconstructor.batch_invariant must be true or false, got {batch_invariant!r}")
         self.batch_invariant = batch_invariant
         self.params = SimulatorParams() if params is None else params
         if not isinstance(self.params, SimulatorParams):
             raise ConfigError(f"params must be a SimulatorParams, got {type(self.params).__name__}")
-        self.config = from_dict(ReconstructionConfig,
-                                {"window_samples": window_samples, "method": method, **options})
+        self.config = from_dict(ReconstructionConfig, {"window_samples": window_samples, "method": method, **options})
         self.window_samples = self.config.window_samples
         self._gains: SmootherGains | None = None
         self._second_order = self.config.input_model == "second_order"
@@ -240,8 +257,9 @@ class InputReconstructor:
 
     def __repr__(self) -> str:
         c = self.config
-        return (f"InputReconstructor(window_samples={c.window_samples}, method={c.method!r}, "
-                f"input_model={c.input_model!r})")
+        return (
+            f"InputReconstructor(window_samples={c.window_samples}, method={c.method!r}, input_model={c.input_model!r})"
+        )
 
     # -- model ---------------------------------------------------------------------------
     def bin_speed(self, index: int) -> float:
@@ -267,7 +285,7 @@ class InputReconstructor:
         if self._second_order:
             rate_block = slice(6, 8)
             ac[torque, rate_block] = np.eye(2)
-            ac[rate_block, torque] = -rate**2 * np.eye(2)
+            ac[rate_block, torque] = -(rate**2) * np.eye(2)
             ac[rate_block, rate_block] = -2.0 * rate * np.eye(2)
             density[rate_block, rate_block] = 4.0 * rate**3 * var * np.eye(2)
             p0[rate_block, rate_block] = rate**2 * var * np.eye(2)  # stationary: var(ddot) = lambda^2 s^2
@@ -300,8 +318,17 @@ class InputReconstructor:
         params and model settings in the process)."""
         if self._gains is None:
             c = self.config
-            key = (self.params, c.window_samples, c.input_model, c.input_bandwidth, c.input_variance_scale,
-                   c.reference_diameter_mm, c.reference_pressure_bar, c.offset_time_s, c.speed_resolution)
+            key = (
+                self.params,
+                c.window_samples,
+                c.input_model,
+                c.input_bandwidth,
+                c.input_variance_scale,
+                c.reference_diameter_mm,
+                c.reference_pressure_bar,
+                c.offset_time_s,
+                c.speed_resolution,
+            )
             with _CACHE_LOCK:
                 if key not in _GAINS:
                     models = (self.design(self.bin_speed(i)) for i in range(self._n_bins))
@@ -323,8 +350,9 @@ class InputReconstructor:
         w = self.window_samples
         return min(math.ceil(self._support[0] / step), w), min(math.ceil(self._support[1] / step), w)
 
-    def reconstruct(self, forces: np.ndarray, speed: np.ndarray,
-                    batch_invariant: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def reconstruct(
+        self, forces: np.ndarray, speed: np.ndarray, batch_invariant: bool | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Reconstructed torque and its spatial impulse at the peak, for validated windows
         (``batch_invariant``: the constructor's unless given).
 
@@ -359,10 +387,11 @@ class InputReconstructor:
             use_baseline = baseline & (w - (hi - lo) >= self.config.min_baseline_samples)
             share = (hi - lo) / np.maximum(w - (hi - lo), 1)
             for start in range(0, rows.size, self.config.chunk_size):
-                part = rows[start:start + self.config.chunk_size]
+                part = rows[start : start + self.config.chunk_size]
                 y = pad_rows(forces[part]) if invariant else forces[part]  # whole row tiles in every product
-                d_hat = run_smoother(gains, y, self._torque, self.config.method == "kalman",
-                                     model=int(index))[:, :part.size]  # (W, n, 2)
+                d_hat = run_smoother(gains, y, self._torque, self.config.method == "kalman", model=int(index))[
+                    :, : part.size
+                ]  # (W, n, 2)
                 torque[part] = np.swapaxes(d_hat, 0, 1)
                 v = speed[part].T
                 # Torque as if travelling forwards, times the distance travelled per sample.
@@ -511,8 +540,15 @@ def calibrate(reconstructor: InputReconstructor) -> Calibration:
     drum = LumpedDrum.randomized(params.drum, passes, rng, params.scenario.drum_variation)
     keys = rng.integers(0, 2**63, passes, dtype=np.int64)
     phase = rng.uniform(0.0, 2.0 * math.pi, passes)
-    windows = simulate_passes(params, speed, reconstructor.window_samples, noise_keys=keys,
-                              vibration_phase=phase, drum=drum, windows_per_pass=per_pass)
+    windows = simulate_passes(
+        params,
+        speed,
+        reconstructor.window_samples,
+        noise_keys=keys,
+        vibration_phase=phase,
+        drum=drum,
+        windows_per_pass=per_pass,
+    )
     # The drift accumulated before the window, at a random time since the sensors were tared
     # (a random walk is additive: this equals simulating that long).
     drift = params.noise.drift_std_per_sqrt_s if params.noise.drift else 0.0
@@ -526,8 +562,9 @@ def calibrate(reconstructor: InputReconstructor) -> Calibration:
     abs_speed = np.abs(windows.speed).mean(axis=1)
     window_group = np.repeat(group, per_pass)
     centres = np.array([math.exp(np.log(abs_speed[window_group == g]).mean()) for g in range(CALIBRATION_GROUPS)])
-    levels = np.array([tail_level(raw[window_group == g], cfg.false_alarm_probability)
-                       for g in range(CALIBRATION_GROUPS)])
+    levels = np.array(
+        [tail_level(raw[window_group == g], cfg.false_alarm_probability) for g in range(CALIBRATION_GROUPS)]
+    )
     normalise = Calibration(centres, levels, math.nan, np.zeros(0), np.zeros(0)).spread
     scores = raw / normalise(abs_speed)
     return Calibration(centres, levels, tail_level(scores, cfg.false_alarm_probability), scores, abs_speed)

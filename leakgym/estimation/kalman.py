@@ -90,11 +90,12 @@ class SmootherGains:
 
     def take(self, index: int) -> "SmootherGains":
         """The gains of model ``index`` (a batch of one)."""
-        return SmootherGains(*(getattr(self, f.name)[index:index + 1] for f in dataclasses.fields(self)))
+        return SmootherGains(*(getattr(self, f.name)[index : index + 1] for f in dataclasses.fields(self)))
 
 
-def smoother_gains(f: np.ndarray, q: np.ndarray, h: np.ndarray, r: np.ndarray,
-                   p0: np.ndarray, samples: int) -> SmootherGains:
+def smoother_gains(
+    f: np.ndarray, q: np.ndarray, h: np.ndarray, r: np.ndarray, p0: np.ndarray, samples: int
+) -> SmootherGains:
     r"""Run the Riccati recursion once and return every gain of the filter and the smoother.
 
     Filter (Joseph form, for symmetric positive covariances in floating point):
@@ -145,7 +146,7 @@ def smoother_gains(f: np.ndarray, q: np.ndarray, h: np.ndarray, r: np.ndarray,
         smoother[k] = c
         smoothed[k] = _sym(filt[k] + c @ (smoothed[k + 1] - pred[k + 1]) @ np.swapaxes(c, 1, 2))
     update = eye - gains @ h[None]
-    batch_first = (lambda a: np.ascontiguousarray(np.swapaxes(a, 0, 1)))
+    batch_first = lambda a: np.ascontiguousarray(np.swapaxes(a, 0, 1))
     return SmootherGains(
         predict_from_prediction=batch_first(f[None] @ update),
         predict_from_data=batch_first(f[None] @ gains),
@@ -157,8 +158,9 @@ def smoother_gains(f: np.ndarray, q: np.ndarray, h: np.ndarray, r: np.ndarray,
     )
 
 
-def run_smoother(gains: SmootherGains, y: np.ndarray, keep: slice = slice(None),
-                 smooth: bool = True, model: int = 0) -> np.ndarray:
+def run_smoother(
+    gains: SmootherGains, y: np.ndarray, keep: slice = slice(None), smooth: bool = True, model: int = 0
+) -> np.ndarray:
     r"""Smoothed (or filtered) state estimates of N windows, with precomputed gains.
 
     Prior mean zero. Per sample (row vectors, batched over N):

@@ -57,8 +57,9 @@ class PassWindows:
     event_sample: np.ndarray
 
 
-def leak_force_shape(params: SimulatorParams, diameter: float, speed: float, before: float | None = None,
-                     after: float | None = None) -> tuple[float, float]:
+def leak_force_shape(
+    params: SimulatorParams, diameter: float, speed: float, before: float | None = None, after: float | None = None
+) -> tuple[float, float]:
     """Peak normal force per unit pressure and the pulse's effective length, from Eq. 1.
 
     Evaluates the core force law ``physics.contact.leak_normal_force`` (with the approach
@@ -98,8 +99,9 @@ def pressure_for_peak_force(params: SimulatorParams, fz_peak, diameter, speed) -
     ``eta = 1 - exp(-(d / |v|) / tau_m(dp))`` instead, which grows with ``dp``; ``dp eta(dp)``
     is increasing, and is solved for by bisection in ``ln dp``.
     """
-    fz_peak, diameter, speed = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64)
-                                                     for v in (fz_peak, diameter, speed)))
+    fz_peak, diameter, speed = np.broadcast_arrays(
+        *(np.asarray(v, dtype=np.float64) for v in (fz_peak, diameter, speed))
+    )
     out = np.empty(fz_peak.shape)
     c = params.contact
     mu = c.friction_coefficient
@@ -116,17 +118,35 @@ def pressure_for_peak_force(params: SimulatorParams, fz_peak, diameter, speed) -
         for _ in range(80):
             mid = 0.5 * (lo + hi)
             dp = math.exp(mid)
-            eta = contact.dwell_seal_efficiency(float(speed[i]), float(diameter[i]), dp, c.seal_time_constant_s,
-                                                c.seal_pressure_ref_bar * 1e5, c.seal_pressure_exponent)
+            eta = contact.dwell_seal_efficiency(
+                float(speed[i]),
+                float(diameter[i]),
+                dp,
+                c.seal_time_constant_s,
+                c.seal_pressure_ref_bar * 1e5,
+                c.seal_pressure_exponent,
+            )
             lo, hi = (mid, hi) if dp * eta < target else (lo, mid)
         out[i] = math.exp(0.5 * (lo + hi))
     return out
 
 
-def simulate_passes(params: SimulatorParams, speed, window_samples: int, *, phi=None, diameter=None,
-                    pressure=None, event_sample=None, event_shift_s=None, noise_keys=None,
-                    vibration_phase=None, drum: LumpedDrum | None = None,
-                    settle_samples: int = 200, windows_per_pass: int = 1) -> PassWindows:
+def simulate_passes(
+    params: SimulatorParams,
+    speed,
+    window_samples: int,
+    *,
+    phi=None,
+    diameter=None,
+    pressure=None,
+    event_sample=None,
+    event_shift_s=None,
+    noise_keys=None,
+    vibration_phase=None,
+    drum: LumpedDrum | None = None,
+    settle_samples: int = 200,
+    windows_per_pass: int = 1,
+) -> PassWindows:
     """Run P robots at constant speed past at most one leak each and cut windows.
 
     Parameters
@@ -181,8 +201,9 @@ def simulate_passes(params: SimulatorParams, speed, window_samples: int, *, phi=
     pressure = column("pressure", pressure, 1e5)
     shift = column("event_shift_s", event_shift_s, 0.0)
     phase = column("vibration_phase", vibration_phase, 0.0)
-    event = np.broadcast_to(np.asarray(window_samples // 2 if event_sample is None else event_sample,
-                                       dtype=np.int64), (p,))
+    event = np.broadcast_to(
+        np.asarray(window_samples // 2 if event_sample is None else event_sample, dtype=np.int64), (p,)
+    )
     keys = np.arange(p) if noise_keys is None else np.broadcast_to(np.asarray(noise_keys), (p,))
     if drum is None:
         drum = params.drum.lumped()
@@ -199,12 +220,26 @@ def simulate_passes(params: SimulatorParams, speed, window_samples: int, *, phi=
     sim = BatchSimulator(params, p, samples_per_step=total)
     for i in range(p):
         if leak:
-            rows = feature_row(FEATURE_LEAK, _LEAK_POSITION, float(phi[i]), float(diameter[i]),
-                               float(pressure[i]), c.band_length, c.approach_length)[None]
+            rows = feature_row(
+                FEATURE_LEAK,
+                _LEAK_POSITION,
+                float(phi[i]),
+                float(diameter[i]),
+                float(pressure[i]),
+                c.band_length,
+                c.approach_length,
+            )[None]
         else:
             rows = np.zeros((1, FEATURE_COLUMNS))
-        scenario = Scenario(rows, np.zeros(0), float(pressure[i]), drum.take(i if drum_rows.shape[0] > 1 else 0),
-                            int(keys[i]), float(phase[i]), _SECTION_LENGTH)
+        scenario = Scenario(
+            rows,
+            np.zeros(0),
+            float(pressure[i]),
+            drum.take(i if drum_rows.shape[0] > 1 else 0),
+            int(keys[i]),
+            float(phase[i]),
+            _SECTION_LENGTH,
+        )
         # Sample j ends at start + v dt (j + 1); the event sample of the first window is
         # lead + event, delayed by ``shift``.
         start = _LEAK_POSITION - speed[i] * (dt * (lead[i] + event[i] + 1) + shift[i])
@@ -217,7 +252,15 @@ def simulate_passes(params: SimulatorParams, speed, window_samples: int, *, phi=
         a = a[rows, index]
         return a.reshape((p * windows_per_pass, window_samples) + a.shape[2:])
 
-    event_out = np.where(np.arange(windows_per_pass)[None, :] == 0, event[:, None], -1) if leak \
+    event_out = (
+        np.where(np.arange(windows_per_pass)[None, :] == 0, event[:, None], -1)
+        if leak
         else np.full((p, windows_per_pass), -1)
-    return PassWindows(cut(out.forces), cut(out.kinematics[..., 1]), cut(out.kinematics[..., 0]),
-                       cut(out.truth[..., 0]), event_out.reshape(-1).astype(np.int64))
+    )
+    return PassWindows(
+        cut(out.forces),
+        cut(out.kinematics[..., 1]),
+        cut(out.kinematics[..., 0]),
+        cut(out.truth[..., 0]),
+        event_out.reshape(-1).astype(np.int64),
+    )

@@ -8,5 +8,13 @@ from .checkpoint import CheckpointError, load_model, read_checkpoint, save_check
 from .detector import TorchDetector
 from .model import LeakNet, ModelParams, run_model
 
-__all__ = ["CheckpointError", "LeakNet", "ModelParams", "TorchDetector", "load_model", "read_checkpoint",
-           "run_model", "save_checkpoint"]
+__all__ = [
+    "CheckpointError",
+    "LeakNet",
+    "ModelParams",
+    "TorchDetector",
+    "load_model",
+    "read_checkpoint",
+    "run_model",
+    "save_checkpoint",
+]

@@ -61,18 +61,24 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        raise CheckpointError(f"checkpoint {name!r} was refused: it holds objects that are not plain data, "
-                              f"and loading it would run code (torch.load weights_only=True): "
-                              f"{str(exc).splitlines()[0]}") from None
+        raise CheckpointError(
+            f"checkpoint {name!r} was refused: it holds objects that are not plain data, "
+            f"and loading it would run code (torch.load weights_only=True): "
+            f"{str(exc).splitlines()[0]}"
+        ) from None
     except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile, KeyError) as exc:
-        raise CheckpointError(f"checkpoint {name!r} is corrupt or not a torch checkpoint "
-                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        raise CheckpointError(
+            f"checkpoint {name!r} is corrupt or not a torch checkpoint "
+            f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+        ) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         found = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise CheckpointError(f"checkpoint {name!r} is not a {FORMAT} checkpoint (format={found!r})")
     if data.get("leakgym_version") != __version__:
-        raise CheckpointError(f"checkpoint {name!r} was written by leakgym {data.get('leakgym_version')!r}, "
-                              f"this is leakgym {__version__!r}; retrain it with this version")
+        raise CheckpointError(
+            f"checkpoint {name!r} was written by leakgym {data.get('leakgym_version')!r}, "
+            f"this is leakgym {__version__!r}; retrain it with this version"
+        )
     missing = [key for key in REQUIRED if key not in data]
     if missing:
         raise CheckpointError(f"checkpoint {name!r} lacks {', '.join(missing)}")
@@ -94,10 +100,14 @@ def model_from_checkpoint(data: Mapping[str, Any], name: str = "checkpoint") -> 
             raise CheckpointError(f"normalisation lacks {missing}")
         model.load_state_dict(data["state_dict"], strict=True)
     except (ConfigError, RuntimeError, KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{name}: the weights do not fit the stored architecture or are incomplete "
-                              f"({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
+        raise CheckpointError(
+            f"{name}: the weights do not fit the stored architecture or are incomplete "
+            f"({type(exc).__name__}: {str(exc).splitlines()[0]})"
+        ) from None
     for key in model.normalisation_keys:
-        if not torch.allclose(getattr(model, key).flatten(), torch.as_tensor(stats[key], dtype=torch.float32).flatten()):
+        if not torch.allclose(
+            getattr(model, key).flatten(), torch.as_tensor(stats[key], dtype=torch.float32).flatten()
+        ):
             raise CheckpointError(f"{name}: normalisation {key} disagrees with the model's buffers")
     return model.eval()
 

@@ -83,12 +83,23 @@ class TorchDetector:
     threshold : float
     """
 
-    def __init__(self, model: LeakNet, threshold: float, sample_rate_hz: float, device: str = "cpu",
-                 batch_size: int = 2048, info: dict[str, Any] | None = None,
-                 phi_concentration_scale: float = 1.0, standstill_speed: float = 0.0,
-                 mf_inputs: MatchedFilterInputs | None = None, refiner: MLRefiner | None = None,
-                 refine_threshold: float | None = None, phi_concentration_power: float = 1.0,
-                 batch_invariant: bool = False, traced: bool = True) -> None:
+    def __init__(
+        self,
+        model: LeakNet,
+        threshold: float,
+        sample_rate_hz: float,
+        device: str = "cpu",
+        batch_size: int = 2048,
+        info: dict[str, Any] | None = None,
+        phi_concentration_scale: float = 1.0,
+        standstill_speed: float = 0.0,
+        mf_inputs: MatchedFilterInputs | None = None,
+        refiner: MLRefiner | None = None,
+        refine_threshold: float | None = None,
+        phi_concentration_power: float = 1.0,
+        batch_invariant: bool = False,
+        traced: bool = True,
+    ) -> None:
         for name, flag in (("batch_invariant", batch_invariant), ("traced", traced)):
             if not isinstance(flag, bool):
                 raise ConfigError(f"TorchDetector.{name} must be true or false, got {flag!r}")
@@ -96,10 +107,12 @@ class TorchDetector:
         self.traced = traced
         self._graph, self._graph_built = None, False
         self.threshold = require_finite("TorchDetector.threshold", threshold)
-        self.phi_concentration_scale = require_positive("TorchDetector.phi_concentration_scale",
-                                                        phi_concentration_scale)
-        self.phi_concentration_power = require_positive("TorchDetector.phi_concentration_power",
-                                                        phi_concentration_power)
+        self.phi_concentration_scale = require_positive(
+            "TorchDetector.phi_concentration_scale", phi_concentration_scale
+        )
+        self.phi_concentration_power = require_positive(
+            "TorchDetector.phi_concentration_power", phi_concentration_power
+        )
         self.standstill_speed = require_nonnegative("TorchDetector.standstill_speed", standstill_speed)
         self.window_samples = int(model.window_samples)
         self.sample_rate_hz = float(sample_rate_hz)
@@ -116,18 +129,25 @@ class TorchDetector:
         if model.params.mf_inputs and mf_inputs is None:
             raise ConfigError("this LeakNet reads the matched filter's outputs: pass mf_inputs")
         if mf_inputs is not None and mf_inputs.detector.batch_invariant != batch_invariant:
-            raise ConfigError(f"mf_inputs.batch_invariant={mf_inputs.detector.batch_invariant} differs from "
-                              f"TorchDetector.batch_invariant={batch_invariant}")
+            raise ConfigError(
+                f"mf_inputs.batch_invariant={mf_inputs.detector.batch_invariant} differs from "
+                f"TorchDetector.batch_invariant={batch_invariant}"
+            )
         if mf_inputs is not None and mf_inputs.window_samples != self.window_samples:
-            raise ConfigError(f"mf_inputs.window_samples={mf_inputs.window_samples} differs from the model's "
-                              f"{self.window_samples}")
+            raise ConfigError(
+                f"mf_inputs.window_samples={mf_inputs.window_samples} differs from the model's {self.window_samples}"
+            )
         self.mf_inputs = mf_inputs if model.params.mf_inputs else None
         if refiner is not None and refiner.window_samples != self.window_samples:
-            raise ConfigError(f"refiner.window_samples={refiner.window_samples} differs from the model's "
-                              f"{self.window_samples}")
+            raise ConfigError(
+                f"refiner.window_samples={refiner.window_samples} differs from the model's {self.window_samples}"
+            )
         self.refiner = refiner
-        self.refine_threshold = (self.threshold if refine_threshold is None
-                                 else require_finite("TorchDetector.refine_threshold", refine_threshold))
+        self.refine_threshold = (
+            self.threshold
+            if refine_threshold is None
+            else require_finite("TorchDetector.refine_threshold", refine_threshold)
+        )
         self.info = dict(info or {})
 
     def __getstate__(self) -> dict:
@@ -149,11 +169,20 @@ class TorchDetector:
         return self._graph
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike, params=None, threshold: float | None = None,
-                        device: str = "cpu", batch_size: int = 2048,
-                        standstill_speed: float | None = None, refine_ml: bool = False,
-                        refine_threshold: float | None = None, refine_search: float = 4.0,
-                        batch_invariant: bool = False, traced: bool = True) -> "TorchDetector":
+    def from_checkpoint(
+        cls,
+        path: str | os.PathLike,
+        params=None,
+        threshold: float | None = None,
+        device: str = "cpu",
+        batch_size: int = 2048,
+        standstill_speed: float | None = None,
+        refine_ml: bool = False,
+        refine_threshold: float | None = None,
+        refine_search: float = 4.0,
+        batch_invariant: bool = False,
+        traced: bool = True,
+    ) -> "TorchDetector":
         """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
 
         Parameters
@@ -185,50 +214,76 @@ class TorchDetector:
         stored = data["detector"]
         rate = float(stored["sample_rate_hz"])
         if params is not None and not math.isclose(params.timing.sample_rate_hz, rate):
-            raise ConfigError(f"checkpoint {os.fspath(path)!r} was trained at {rate} Hz but the simulation samples "
-                              f"at timing.sample_rate_hz={params.timing.sample_rate_hz}")
+            raise ConfigError(
+                f"checkpoint {os.fspath(path)!r} was trained at {rate} Hz but the simulation samples "
+                f"at timing.sample_rate_hz={params.timing.sample_rate_hz}"
+            )
         if threshold is None:
             threshold = float(stored["threshold"])
             if not math.isfinite(threshold):
-                raise CheckpointError(f"checkpoint {os.fspath(path)!r} has no alarm threshold (last.pt holds the "
-                                      "training state); use best.pt or pass threshold=")
+                raise CheckpointError(
+                    f"checkpoint {os.fspath(path)!r} has no alarm threshold (last.pt holds the "
+                    "training state); use best.pt or pass threshold="
+                )
         info = {key: data.get(key) for key in ("config", "dataset", "metrics", "detector")}
         info["path"] = os.fspath(path)
         scale = stored.get("phi_concentration_scale", 1.0)
         power = stored.get("phi_concentration_power", 1.0)
         for name, value in (("phi_concentration_scale", scale), ("phi_concentration_power", power)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise CheckpointError(f"checkpoint {os.fspath(path)!r}: detector.{name}={value!r} "
-                                      "is not a positive number")
+                raise CheckpointError(
+                    f"checkpoint {os.fspath(path)!r}: detector.{name}={value!r} is not a positive number"
+                )
         if standstill_speed is None:
             standstill_speed = stored.get("standstill_speed", 0.0)
-            if not (isinstance(standstill_speed, (int, float)) and math.isfinite(standstill_speed)
-                    and standstill_speed >= 0):
-                raise CheckpointError(f"checkpoint {os.fspath(path)!r}: detector.standstill_speed="
-                                      f"{standstill_speed!r} is not a non-negative number")
+            if not (
+                isinstance(standstill_speed, (int, float)) and math.isfinite(standstill_speed) and standstill_speed >= 0
+            ):
+                raise CheckpointError(
+                    f"checkpoint {os.fspath(path)!r}: detector.standstill_speed="
+                    f"{standstill_speed!r} is not a non-negative number"
+                )
         mf_inputs = None
         if model.params.mf_inputs:
             # The filter calibrated on the training data's simulation: the inputs it was trained on.
             try:
                 mf_inputs = MatchedFilterInputs.from_spec(stored["matched_filter"], batch_invariant=batch_invariant)
             except (KeyError, TypeError, ValueError, ConfigError) as exc:
-                raise CheckpointError(f"checkpoint {os.fspath(path)!r}: its model reads the matched filter's "
-                                      f"outputs but detector.matched_filter is unusable ({exc})") from None
+                raise CheckpointError(
+                    f"checkpoint {os.fspath(path)!r}: its model reads the matched filter's "
+                    f"outputs but detector.matched_filter is unusable ({exc})"
+                ) from None
         refiner = None
         if refine_ml:
             base = params if params is not None else (mf_inputs.params if mf_inputs is not None else None)
             if base is None:
-                raise ConfigError("TorchDetector.from_checkpoint(refine_ml=True) needs params (the simulation "
-                                  "whose drum model the refit uses)")
+                raise ConfigError(
+                    "TorchDetector.from_checkpoint(refine_ml=True) needs params (the simulation "
+                    "whose drum model the refit uses)"
+                )
             refiner = MLRefiner(base, model.window_samples, search=refine_search, scan_window=True)
-        return cls(model, threshold, rate, device=device, batch_size=batch_size, info=info,
-                   phi_concentration_scale=float(scale), standstill_speed=float(standstill_speed),
-                   mf_inputs=mf_inputs, refiner=refiner, refine_threshold=refine_threshold,
-                   phi_concentration_power=float(power), batch_invariant=batch_invariant, traced=traced)
+        return cls(
+            model,
+            threshold,
+            rate,
+            device=device,
+            batch_size=batch_size,
+            info=info,
+            phi_concentration_scale=float(scale),
+            standstill_speed=float(standstill_speed),
+            mf_inputs=mf_inputs,
+            refiner=refiner,
+            refine_threshold=refine_threshold,
+            phi_concentration_power=float(power),
+            batch_invariant=batch_invariant,
+            traced=traced,
+        )
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
-                f"path={self.info.get('path')!r})")
+        return (
+            f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
+            f"path={self.info.get('path')!r})"
+        )
 
     def _check(self, forces, speed, pressure):
         forces = np.asarray(forces)
@@ -255,8 +310,15 @@ class TorchDetector:
         mf = None if self.mf_inputs is None else self.mf_inputs(forces, speed)
         if self.batch_invariant and forces.shape[0]:
             n = forces.shape[0]
-            out = run_model(self._scoring_model, pad_rows(forces), pad_rows(speed), pad_rows(pressure),
-                            self.batch_size, mf=None if mf is None else pad_rows(mf), graph=self.inference_graph())
+            out = run_model(
+                self._scoring_model,
+                pad_rows(forces),
+                pad_rows(speed),
+                pad_rows(pressure),
+                self.batch_size,
+                mf=None if mf is None else pad_rows(mf),
+                graph=self.inference_graph(),
+            )
             out = {key: value[:n] for key, value in out.items()}
         else:
             out = run_model(self.model, forces, speed, pressure, self.batch_size, mf=mf, graph=self.inference_graph())
@@ -280,5 +342,10 @@ class TorchDetector:
         """The detector protocol: score, phi, size (peak ``|F_z|``, N) and lag per window."""
         out = self.predict(forces, speed, pressure)
         lag = np.clip(np.rint(out["lag"]), 0, self.window_samples - 1).astype(np.int64)
-        return DetectorOutput(score=out["score"], phi=out["phi"], size=out["fz"], lag=lag,
-                              selection=out["selection"] if self.model.params.centring_selects else None)
+        return DetectorOutput(
+            score=out["score"],
+            phi=out["phi"],
+            size=out["fz"],
+            lag=lag,
+            selection=out["selection"] if self.model.params.centring_selects else None,
+        )

@@ -52,32 +52,48 @@ class MatchedFilterInputs:
         Leak-free samples per speed bin of the filter's calibration.
     """
 
-    def __init__(self, params: SimulatorParams, window_samples: int, calibration_samples: int = 60_000,
-                 batch_invariant: bool = False) -> None:
+    def __init__(
+        self,
+        params: SimulatorParams,
+        window_samples: int,
+        calibration_samples: int = 60_000,
+        batch_invariant: bool = False,
+    ) -> None:
         from ..detectors import MatchedFilterDetector
 
         self.params = params
         self.window_samples = int(window_samples)
         self.calibration_samples = int(calibration_samples)
-        self.detector = MatchedFilterDetector(params, window_samples=self.window_samples,
-                                              calibration_samples=self.calibration_samples,
-                                              batch_invariant=batch_invariant)
+        self.detector = MatchedFilterDetector(
+            params,
+            window_samples=self.window_samples,
+            calibration_samples=self.calibration_samples,
+            batch_invariant=batch_invariant,
+        )
 
     def spec(self) -> dict[str, Any]:
         """What a checkpoint stores to rebuild the same inputs (:meth:`from_spec`)."""
-        return {"params": to_dict(self.params), "window_samples": self.window_samples,
-                "calibration_samples": self.calibration_samples, "features": list(MF_FEATURES)}
+        return {
+            "params": to_dict(self.params),
+            "window_samples": self.window_samples,
+            "calibration_samples": self.calibration_samples,
+            "features": list(MF_FEATURES),
+        }
 
     @classmethod
     def from_spec(cls, spec: Mapping[str, Any], batch_invariant: bool = False) -> "MatchedFilterInputs":
         """The inputs :meth:`spec` describes; ``batch_invariant`` as for the matched filter
         (the same values; each row's bits as in any batch)."""
         if list(spec.get("features", [])) != list(MF_FEATURES):
-            raise ValueError(f"matched-filter inputs {spec.get('features')} differ from this version's "
-                             f"{list(MF_FEATURES)}")
-        return cls(from_dict(SimulatorParams, spec["params"], prefix="matched_filter.params."),
-                   int(spec["window_samples"]), int(spec.get("calibration_samples", 60_000)),
-                   batch_invariant=batch_invariant)
+            raise ValueError(
+                f"matched-filter inputs {spec.get('features')} differ from this version's {list(MF_FEATURES)}"
+            )
+        return cls(
+            from_dict(SimulatorParams, spec["params"], prefix="matched_filter.params."),
+            int(spec["window_samples"]),
+            int(spec.get("calibration_samples", 60_000)),
+            batch_invariant=batch_invariant,
+        )
 
     def __call__(self, forces, speed) -> np.ndarray:
         """Inputs ``(N, N_MF)`` float32 for ``forces`` (N, W, 2) N and ``speed`` (N, W) m/s."""

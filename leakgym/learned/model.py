@@ -209,13 +209,15 @@ class ModelParams:
             raise ConfigError("ModelParams.channels must list at least one block")
         for name in ("kernel_sizes", "strides"):
             if len(getattr(self, name)) != n:
-                raise ConfigError(f"ModelParams.{name} must have {n} entries (one per block), got "
-                                  f"{list(getattr(self, name))}")
+                raise ConfigError(
+                    f"ModelParams.{name} must have {n} entries (one per block), got {list(getattr(self, name))}"
+                )
         validate(self)
         lo, hi = self.template_speed_range
         if not 0.0 < lo < hi:
-            raise ConfigError(f"ModelParams.template_speed_range must be 0 < low < high, got "
-                              f"{list(self.template_speed_range)}")
+            raise ConfigError(
+                f"ModelParams.template_speed_range must be 0 < low < high, got {list(self.template_speed_range)}"
+            )
 
 
 def conv_length(window: int, params: ModelParams) -> int:
@@ -257,16 +259,20 @@ class LeakNet(nn.Module):
         self.blocks = nn.ModuleList(blocks)
         flat = c_in * conv_length(window_samples, params)
         n_cond = N_COND + (N_MF if params.mf_inputs else 0)  # width of c (with the filter's inputs)
-        self.mlp = nn.Sequential(nn.Linear(flat + n_cond, params.hidden), nn.ReLU(inplace=True),
-                                 nn.Linear(params.hidden, params.hidden), nn.ReLU(inplace=True))
+        self.mlp = nn.Sequential(
+            nn.Linear(flat + n_cond, params.hidden),
+            nn.ReLU(inplace=True),
+            nn.Linear(params.hidden, params.hidden),
+            nn.ReLU(inplace=True),
+        )
         # Linear template path: decimation of the forces, then K template pairs at every position.
         self.decimate = nn.Conv1d(2, LINEAR_CHANNELS, 9, stride=4, padding=4, bias=False)
         taps = params.template_taps
-        self.templates = nn.Parameter(torch.randn(params.templates, 2, LINEAR_CHANNELS, taps)
-                                      / math.sqrt(LINEAR_CHANNELS * taps))
+        self.templates = nn.Parameter(
+            torch.randn(params.templates, 2, LINEAR_CHANNELS, taps) / math.sqrt(LINEAR_CHANNELS * taps)
+        )
         lo, hi = params.template_speed_range
-        self.register_buffer("anchors", torch.linspace(math.log(lo), math.log(hi), params.templates),
-                             persistent=False)
+        self.register_buffer("anchors", torch.linspace(math.log(lo), math.log(hi), params.templates), persistent=False)
         self.angle_log_scale = nn.Parameter(torch.zeros(()))
         self.positions = (window_samples - 1) // 4 + 1
         # One linear map for the heads on [z, c]: logit | angle (2) | lag | attention logits (P)
@@ -302,8 +308,11 @@ class LeakNet(nn.Module):
     @property
     def normalisation_keys(self) -> tuple[str, ...]:
         """The buffers :meth:`set_normalisation` sets (and a checkpoint stores)."""
-        return (NORMALISATION_KEYS + (MF_NORMALISATION_KEYS if self.params.mf_inputs else ())
-                + (ENVELOPE_NORMALISATION_KEYS if self.params.speed_envelope else ()))
+        return (
+            NORMALISATION_KEYS
+            + (MF_NORMALISATION_KEYS if self.params.mf_inputs else ())
+            + (ENVELOPE_NORMALISATION_KEYS if self.params.speed_envelope else ())
+        )
 
     def set_normalisation(self, stats: Mapping[str, list]) -> None:
         for name in self.normalisation_keys:
@@ -327,8 +336,9 @@ class LeakNet(nn.Module):
         cond = torch.stack([mean_speed.abs(), sign * (speed[:, -1] - speed[:, 0]), pressure], dim=1)
         return x, cond
 
-    def forward(self, forces: torch.Tensor, speed: torch.Tensor, pressure: torch.Tensor,
-                mf: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def forward(
+        self, forces: torch.Tensor, speed: torch.Tensor, pressure: torch.Tensor, mf: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         """Heads for windows ``forces`` (B, W, 2) N, ``speed`` (B, W) m/s and ``pressure`` (B,) Pa;
         with ``params.mf_inputs`` also the matched filter's inputs ``mf`` (B, N_MF) of the same
         windows (:class:`.mf_inputs.MatchedFilterInputs`)."""
@@ -341,8 +351,10 @@ class LeakNet(nn.Module):
         c = (conditioning - self.cond_mean) / self.cond_std
         if self.params.mf_inputs:
             if mf is None or mf.shape != (forces.shape[0], N_MF):
-                raise ValueError(f"this LeakNet reads the matched filter's inputs: mf must have shape "
-                                 f"({forces.shape[0]}, {N_MF}), got {None if mf is None else tuple(mf.shape)}")
+                raise ValueError(
+                    f"this LeakNet reads the matched filter's inputs: mf must have shape "
+                    f"({forces.shape[0]}, {N_MF}), got {None if mf is None else tuple(mf.shape)}"
+                )
             c = torch.cat([c, (mf - self.mf_mean) / self.mf_std], dim=1)
         matched = self.matched_filter(self.decimate(h[:, :2]), cond[:, 0])  # linear in the forces
         for block in self.blocks:
@@ -350,18 +362,19 @@ class LeakNet(nn.Module):
         z = self.mlp(torch.cat([h.flatten(1), c], dim=1))
         zc = torch.cat([z, c], dim=1)
         out = self.heads(zc)
-        attention = torch.softmax(out[:, 4:4 + self.positions], dim=1)
+        attention = torch.softmax(out[:, 4 : 4 + self.positions], dim=1)
         linear = torch.einsum("bop,bp->bo", matched, attention)
         angle = torch.exp(self.angle_log_scale) * (out[:, 1:3] + linear)
         if self.params.mf_inputs:  # + e^g T_w (cos, sin) of the filter's angle
-            weight = torch.exp(out[:, self.gate_index].clamp(-12.0, 4.0)) * torch.expm1(mf[:, COL_LOG_STAT_WIDE]).clamp_min(0.0)
+            weight = torch.exp(out[:, self.gate_index].clamp(-12.0, 4.0)) * torch.expm1(
+                mf[:, COL_LOG_STAT_WIDE]
+            ).clamp_min(0.0)
             angle = angle + weight[:, None] * mf[:, [COL_COS, COL_SIN]]
         if self.params.angle_temperature:  # e^t (a_net + e^g T_w u): confidence without a turn
             angle = angle * torch.exp(out[:, self.temperature_index].clamp(-12.0, 4.0))[:, None]
         kappa = torch.sqrt((angle**2).sum(dim=1, keepdim=True) + 1e-12)
         size = self.size_head(torch.cat([zc, torch.log(kappa)], dim=1))
-        heads = {"logit": out[:, 0], "angle": angle, "size": size[:, :2], "size_log_var": size[:, 2:],
-                 "lag": out[:, 3]}
+        heads = {"logit": out[:, 0], "angle": angle, "size": size[:, :2], "size_log_var": size[:, 2:], "lag": out[:, 3]}
         if self.params.centring:
             heads["centre"] = out[:, self.centre_index]
         return heads
@@ -410,8 +423,7 @@ def detection_score(logit: torch.Tensor) -> torch.Tensor:
     return F.softplus(logit)
 
 
-def window_scores(heads: Mapping[str, torch.Tensor], centring_use: str = "score"
-                  ) -> tuple[torch.Tensor, torch.Tensor]:
+def window_scores(heads: Mapping[str, torch.Tensor], centring_use: str = "score") -> tuple[torch.Tensor, torch.Tensor]:
     """``(score, selection)`` of each window: the score a detector thresholds, and the one
     whose maximum picks the call where the estimates are read. Both are :func:`detection_score`
     without a centring head. With one (``ModelParams.centring``), ``log sigma(c)`` is added to
@@ -432,8 +444,9 @@ def window_score(heads: Mapping[str, torch.Tensor], centring_use: str = "score")
 OUTPUT_KEYS = ("logit", "probability", "phi", "phi_concentration", "fz", "diameter", "lag", "score", "selection")
 
 
-def run_model(model: LeakNet, forces, speed, pressure, batch_size: int = 4096, mf=None,
-              graph=None) -> dict[str, "np.ndarray"]:
+def run_model(
+    model: LeakNet, forces, speed, pressure, batch_size: int = 4096, mf=None, graph=None
+) -> dict[str, "np.ndarray"]:
     """Decoded outputs (see :meth:`LeakNet.decode`) plus ``score`` and ``selection``
     (:func:`window_scores`) for arrays of windows, in
     chunks of ``batch_size`` without gradients, on the model's device; float64 NumPy out.

@@ -51,8 +51,9 @@ class _Inference(nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, forces: torch.Tensor, speed: torch.Tensor, pressure: torch.Tensor,
-                mf: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:
+    def forward(
+        self, forces: torch.Tensor, speed: torch.Tensor, pressure: torch.Tensor, mf: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, ...]:
         heads = self.model(forces, speed, pressure, mf)
         decoded = self.model.decode(heads)
         decoded["score"], decoded["selection"] = window_scores(heads, self.model.params.centring_use)
@@ -85,14 +86,13 @@ def trace_inference(model: LeakNet):
     try:
         with warnings.catch_warnings(), torch.inference_mode(), torch.jit.optimized_execution(False):
             warnings.simplefilter("ignore")  # TorchScript's deprecation and tracer warnings
-            graph = _Graph(torch.jit.trace(wrapper, _example(model, 16, generator), check_trace=False,
-                                           strict=False))
+            graph = _Graph(torch.jit.trace(wrapper, _example(model, 16, generator), check_trace=False, strict=False))
             for rows in CHECK_ROWS:
                 inputs = _example(model, rows, generator)
                 expected, got = wrapper(*inputs), graph(*inputs)
                 if len(got) != len(expected) or not all(
-                        a.shape == b.shape and a.dtype == b.dtype and torch.equal(a, b)
-                        for a, b in zip(got, expected)):
+                    a.shape == b.shape and a.dtype == b.dtype and torch.equal(a, b) for a, b in zip(got, expected)
+                ):
                     return None
     except Exception:  # noqa: BLE001 - any failure to trace means the eager path
         return None

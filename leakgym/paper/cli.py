@@ -10,8 +10,9 @@ from .plots import plot_fig5, plot_table1
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m leakgym.paper",
-                                     description="Reproduce the paper's Table I, Fig. 5 and observability analysis.")
+    parser = argparse.ArgumentParser(
+        prog="python -m leakgym.paper", description="Reproduce the paper's Table I, Fig. 5 and observability analysis."
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     p_fig = sub.add_parser("fig5", help="impulses at phi_i = i pi/4: write Fig. 5 as PNG")
     p_fig.add_argument("--out", required=True, help="output PNG path")

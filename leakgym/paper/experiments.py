@@ -28,8 +28,9 @@ FIG5_PANELS = "abcdefgh"
 # -- simulation ---------------------------------------------------------------------------
 
 
-def simulate_nonlinear(params: DrumParams, initial_states, t_eval, rtol: float = 1e-10,
-                       atol: float = 1e-13) -> np.ndarray:
+def simulate_nonlinear(
+    params: DrumParams, initial_states, t_eval, rtol: float = 1e-10, atol: float = 1e-13
+) -> np.ndarray:
     """Free response of N drums from ``initial_states`` under the nonlinear Eq. 12.
 
     All N initial conditions are integrated together as one ``4 N`` system (the batched
@@ -60,8 +61,7 @@ def simulate_nonlinear(params: DrumParams, initial_states, t_eval, rtol: float =
     def rhs(_t, flat):
         return drum_derivatives(flat.reshape(n, 4), zero_torque, lumped).ravel()
 
-    sol = solve_ivp(rhs, (t_eval[0], t_eval[-1]), x0.ravel(), method="DOP853", t_eval=t_eval,
-                    rtol=rtol, atol=atol)
+    sol = solve_ivp(rhs, (t_eval[0], t_eval[-1]), x0.ravel(), method="DOP853", t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:
         raise RuntimeError(f"solve_ivp failed: {sol.message}")
     return sol.y.reshape(n, 4, -1).transpose(0, 2, 1)
@@ -201,17 +201,25 @@ class Fig5Result:
             lines.append(
                 f"[{FIG5_PANELS[i]}]  {math.degrees(phi):7.1f}  {self.sensitivity[i, 0]:+8.3f} "
                 f"{self.sensitivity[i, 1]:+8.3f}   {peaks[i, 0]:+8.4f} {peaks[i, 1]:+8.4f}   "
-                f"{sizes_n[i, 0]:.3f} {sizes_n[i, 1]:.3f} | {sizes_l[i, 0]:.3f} {sizes_l[i, 1]:.3f}")
+                f"{sizes_n[i, 0]:.3f} {sizes_n[i, 1]:.3f} | {sizes_l[i, 0]:.3f} {sizes_l[i, 1]:.3f}"
+            )
         same = bool(np.array_equal(signs_n, signs_l))
-        lines.append(f"peak signs nonlinear == linear: {same}; largest size difference "
-                     f"{np.abs(sizes_n - sizes_l).max():.2e}; nonlinear vs linear relative L2 "
-                     f"{self.relative_error():.2e}; smallest distance between panels "
-                     f"{self.min_pair_distance():.3f}")
+        lines.append(
+            f"peak signs nonlinear == linear: {same}; largest size difference "
+            f"{np.abs(sizes_n - sizes_l).max():.2e}; nonlinear vs linear relative L2 "
+            f"{self.relative_error():.2e}; smallest distance between panels "
+            f"{self.min_pair_distance():.3f}"
+        )
         return "\n".join(lines)
 
 
-def reproduce_fig5(params: DrumParams | None = None, tilt_deg: float = 1.0, duration_s: float = 0.25,
-                   sample_rate_hz: float = 4_000.0, phi=FIG5_ANGLES) -> Fig5Result:
+def reproduce_fig5(
+    params: DrumParams | None = None,
+    tilt_deg: float = 1.0,
+    duration_s: float = 0.25,
+    sample_rate_hz: float = 4_000.0,
+    phi=FIG5_ANGLES,
+) -> Fig5Result:
     """Impulses at ``phi_i = i pi / 4`` in the leak-torque direction of Eq. 7 (Fig. 5).
 
     Each impulse is ``J (-s_phi, c_phi)`` with ``J`` from :func:`leak_impulses`; both sensor
@@ -228,21 +236,30 @@ def reproduce_fig5(params: DrumParams | None = None, tilt_deg: float = 1.0, dura
     x0 = impulse_states(params, impulses)
     nonlinear = nonlinear_outputs(params, simulate_nonlinear(params, x0, t))
     lin = linear_outputs(params, simulate_linear(params, x0, t))
-    return Fig5Result(t=t, phi=phi, impulses=impulses, nonlinear=nonlinear, linear=lin,
-                      sensitivity=linear.sensor_sensitivity(params, phi))
+    return Fig5Result(
+        t=t,
+        phi=phi,
+        impulses=impulses,
+        nonlinear=nonlinear,
+        linear=lin,
+        sensitivity=linear.sensor_sensitivity(params, phi),
+    )
 
 
-def linear_nonlinear_error(params: DrumParams | None = None, tilt_deg: float = 0.5,
-                           phi: float = math.pi / 8, duration_s: float = 0.25,
-                           sample_rate_hz: float = 4_000.0) -> float:
+def linear_nonlinear_error(
+    params: DrumParams | None = None,
+    tilt_deg: float = 0.5,
+    phi: float = math.pi / 8,
+    duration_s: float = 0.25,
+    sample_rate_hz: float = 4_000.0,
+) -> float:
     """Relative L2 distance between nonlinear and linear sensor traces after one impulse.
 
     The impulse is in the leak-torque direction at ``phi`` (default ``pi/8``, which moves
     both axes, so the weak nonlinear coupling that linearisation drops is exercised), sized
     for a ``tilt_deg`` swing. Returns ``||y_nl - y_lin|| / ||y_lin||``.
     """
-    result = reproduce_fig5(params, tilt_deg=tilt_deg, duration_s=duration_s,
-                            sample_rate_hz=sample_rate_hz, phi=[phi])
+    result = reproduce_fig5(params, tilt_deg=tilt_deg, duration_s=duration_s, sample_rate_hz=sample_rate_hz, phi=[phi])
     return result.relative_error()
 
 
@@ -266,7 +283,6 @@ def observability_report(params: DrumParams | None = None, n_beta: int = 360) ->
         f"{params.sensor_stiffness * params.sensor_radius:.3f}); ||dy/dchi|| of the design over phi in "
         f"[{optimum.design_norm_range[0]:.3f}, {optimum.design_norm_range[1]:.3f}] N/rad",
         "",
-        observability_rule_analysis(params.replace(require_observable=False), alpha=alpha,
-                                    n_beta=n_beta).summary(),
+        observability_rule_analysis(params.replace(require_observable=False), alpha=alpha, n_beta=n_beta).summary(),
     ]
     return "\n".join(lines)

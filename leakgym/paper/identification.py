@@ -142,14 +142,26 @@ class Table1Result:
     @property
     def recovered(self) -> dict:
         """Identified ``wn1, zeta1, wn2, zeta2, K1, K2``."""
-        return {"wn1": self.fit_x.wn, "zeta1": self.fit_x.zeta, "wn2": self.fit_y.wn,
-                "zeta2": self.fit_y.zeta, "K1": self.gains[0], "K2": self.gains[1]}
+        return {
+            "wn1": self.fit_x.wn,
+            "zeta1": self.fit_x.zeta,
+            "wn2": self.fit_y.wn,
+            "zeta2": self.fit_y.zeta,
+            "K1": self.gains[0],
+            "K2": self.gains[1],
+        }
 
     @staticmethod
     def paper_values() -> dict:
         """Table I as printed (K1, K2 in prototype sensor units)."""
-        return {"wn1": PAPER_WN_THETA, "zeta1": PAPER_ZETA_THETA, "wn2": PAPER_WN_PSI,
-                "zeta2": PAPER_ZETA_PSI, "K1": PAPER_K1, "K2": PAPER_K2}
+        return {
+            "wn1": PAPER_WN_THETA,
+            "zeta1": PAPER_ZETA_THETA,
+            "wn2": PAPER_WN_PSI,
+            "zeta2": PAPER_ZETA_PSI,
+            "K1": PAPER_K1,
+            "K2": PAPER_K2,
+        }
 
     def relative_errors(self, reference: dict | None = None) -> dict:
         """``recovered / reference - 1`` for ``wn1, zeta1, wn2, zeta2`` (default: Table I)."""
@@ -162,18 +174,25 @@ class Table1Result:
         paper, got, model = self.paper_values(), self.recovered, self.expected
         lines = [f"{'name':<6} {'Table I':>10} {'recovered':>12} {'error':>10} {'model (linear)':>15}"]
         for key, unit in (("wn1", "rad/s"), ("zeta1", ""), ("wn2", "rad/s"), ("zeta2", "")):
-            lines.append(f"{key:<6} {paper[key]:>10.4f} {got[key]:>12.5f} "
-                         f"{100 * (got[key] / paper[key] - 1):>9.3f}% {model[key]:>15.5f} {unit}")
+            lines.append(
+                f"{key:<6} {paper[key]:>10.4f} {got[key]:>12.5f} "
+                f"{100 * (got[key] / paper[key] - 1):>9.3f}% {model[key]:>15.5f} {unit}"
+            )
         for key in ("K1", "K2"):
-            lines.append(f"{key:<6} {paper[key]:>10.2f} {got[key]:>12.5f} {'n/a':>10} {model[key]:>15.5f}"
-                         " N/N (Table I: prototype sensor units, not comparable)")
-        lines.append(f"fit residual (RMS, relative): x impulse {self.fit_x.rms_residual:.2e}, "
-                     f"y impulse {self.fit_y.rms_residual:.2e}")
+            lines.append(
+                f"{key:<6} {paper[key]:>10.2f} {got[key]:>12.5f} {'n/a':>10} {model[key]:>15.5f}"
+                " N/N (Table I: prototype sensor units, not comparable)"
+            )
+        lines.append(
+            f"fit residual (RMS, relative): x impulse {self.fit_x.rms_residual:.2e}, "
+            f"y impulse {self.fit_y.rms_residual:.2e}"
+        )
         return "\n".join(lines)
 
 
-def reproduce_table1(params: DrumParams | None = None, tilt_deg: float = 1.0, duration_s: float = 0.4,
-                     sample_rate_hz: float = 10_000.0) -> Table1Result:
+def reproduce_table1(
+    params: DrumParams | None = None, tilt_deg: float = 1.0, duration_s: float = 0.4, sample_rate_hz: float = 10_000.0
+) -> Table1Result:
     """Identify ``wn, zeta`` of both axes from simulated impulse responses (Table I).
 
     An impulse about x and one about y, each sized for a ``tilt_deg`` swing, are integrated
@@ -200,8 +219,12 @@ def reproduce_table1(params: DrumParams | None = None, tilt_deg: float = 1.0, du
     params = DrumParams.paper() if params is None else params
     t = np.arange(int(round(duration_s * sample_rate_hz)) + 1) / sample_rate_hz
     tilt = math.radians(tilt_deg)
-    impulses = np.array([[tilt * math.sqrt(params.k_ss * params.inertia_xx), 0.0],
-                         [0.0, tilt * math.sqrt(params.k_cc * params.inertia_yy)]])
+    impulses = np.array(
+        [
+            [tilt * math.sqrt(params.k_ss * params.inertia_xx), 0.0],
+            [0.0, tilt * math.sqrt(params.k_cc * params.inertia_yy)],
+        ]
+    )
     states = simulate_nonlinear(params, impulse_states(params, impulses), t)
     outputs = nonlinear_outputs(params, states)
     fit_x = second_order_fit(t, outputs[0, :, 0])
@@ -216,5 +239,12 @@ def reproduce_table1(params: DrumParams | None = None, tilt_deg: float = 1.0, du
         expected.update(K1=float(axes.gain[0, 0]), K2=float(-axes.gain[0, 1]))
     except ValueError:  # coupled layout: Eq. 28 has no K
         expected.update(K1=math.nan, K2=math.nan)
-    return Table1Result(t=t, impulses=impulses, outputs=outputs, fit_x=fit_x, fit_y=fit_y,
-                        gains=(float(k1), float(k2)), expected=expected)
+    return Table1Result(
+        t=t,
+        impulses=impulses,
+        outputs=outputs,
+        fit_x=fit_x,
+        fit_y=fit_y,
+        gains=(float(k1), float(k2)),
+        expected=expected,
+    )

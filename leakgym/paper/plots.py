@@ -45,8 +45,9 @@ def plot_fig5(result: Fig5Result, path) -> str:
     for ax in axes[:, 0]:
         ax.set_ylabel("sensor force (N)")
     axes.flat[0].legend(loc="upper right", fontsize=8)
-    fig.suptitle("Impulses on the drum at $\\phi_i = i\\pi/4$ (nonlinear model): a distinct "
-                 "$(y_1, y_2)$ pair per angle")
+    fig.suptitle(
+        "Impulses on the drum at $\\phi_i = i\\pi/4$ (nonlinear model): a distinct $(y_1, y_2)$ pair per angle"
+    )
     fig.tight_layout()
     return save_figure_atomic(fig, path)
 
@@ -58,8 +59,13 @@ def plot_table1(result: Table1Result, path) -> str:
     t_ms = 1e3 * result.t
     for ax, k, fit, axis, idx in ((axes[0], 0, result.fit_x, "x", 1), (axes[1], 1, result.fit_y, "y", 2)):
         ax.plot(t_ms, result.outputs[k, :, 0], "k-", lw=1.5, label="simulated $y_1$ (nonlinear)")
-        ax.plot(t_ms, fit(result.t), "r--", lw=1.0,
-                label=f"fit: $w_{{n,{idx}}}$={fit.wn:.2f} rad/s, $\\zeta_{idx}$={fit.zeta:.4f}")
+        ax.plot(
+            t_ms,
+            fit(result.t),
+            "r--",
+            lw=1.0,
+            label=f"fit: $w_{{n,{idx}}}$={fit.wn:.2f} rad/s, $\\zeta_{idx}$={fit.zeta:.4f}",
+        )
         ax.set_title(f"impulse about {axis}")
         ax.set_xlabel("time (ms)")
         ax.set_ylabel("sensor force (N)")

@@ -9,6 +9,14 @@ from .drum_params import DrumParams, LumpedDrum
 from .linear import is_controllable, is_observable, linear_model
 
 __all__ = [
-    "DrumParams", "LumpedDrum", "drum_acceleration", "drum_derivatives", "leak_torque",
-    "sensor_forces", "sensor_pair", "linear_model", "is_controllable", "is_observable",
+    "DrumParams",
+    "LumpedDrum",
+    "drum_acceleration",
+    "drum_derivatives",
+    "leak_torque",
+    "sensor_forces",
+    "sensor_pair",
+    "linear_model",
+    "is_controllable",
+    "is_observable",
 ]

@@ -74,8 +74,9 @@ def seal_efficiency(speed, diameter, seal_speed_ref, seal_diameter_ref):
 
 
 @register_jitable
-def leak_normal_force(offset, speed, diameter, pressure, band_length, approach_gain,
-                      approach_length, seal_speed_ref, seal_diameter_ref):
+def leak_normal_force(
+    offset, speed, diameter, pressure, band_length, approach_gain, approach_length, seal_speed_ref, seal_diameter_ref
+):
     """Normal force of a leak on the membrane, ``F = dp A_covered`` (Eq. 1), N.
 
     Before contact (Fig. 1 a-b) the hole already pulls on the approaching membrane; that
@@ -83,8 +84,11 @@ def leak_normal_force(offset, speed, diameter, pressure, band_length, approach_g
     times its full strength, decaying with the gap over ``approach_length`` (a modelling
     choice; set ``approach_gain = 0`` to remove it).
     """
-    return (pressure * leak_suction_area(offset, speed, diameter, band_length, approach_gain, approach_length)
-            * seal_efficiency(speed, diameter, seal_speed_ref, seal_diameter_ref))
+    return (
+        pressure
+        * leak_suction_area(offset, speed, diameter, band_length, approach_gain, approach_length)
+        * seal_efficiency(speed, diameter, seal_speed_ref, seal_diameter_ref)
+    )
 
 
 @register_jitable

@@ -38,8 +38,22 @@ from .drum_params import LumpedDrum, as_lumped
 
 @register_jitable
 def drum_acceleration(
-    theta, theta_dot, psi, psi_dot, torque_x, torque_y,
-    k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, inertia_xx, inertia_yy, c_theta, c_psi,
+    theta,
+    theta_dot,
+    psi,
+    psi_dot,
+    torque_x,
+    torque_y,
+    k_ss,
+    k_sc,
+    k_cc,
+    b_ss,
+    b_sc,
+    b_cc,
+    inertia_xx,
+    inertia_yy,
+    c_theta,
+    c_psi,
 ):
     """Angular accelerations ``(theta_ddot, psi_ddot)`` of the drum (Eq. 12).
 
@@ -53,25 +67,59 @@ def drum_acceleration(
     Works elementwise on floats or broadcastable arrays.
     """
     return drum_acceleration_trig(
-        np.sin(theta), np.cos(theta), np.sin(psi), np.cos(psi), theta_dot, psi_dot, torque_x, torque_y,
-        k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, inertia_xx, inertia_yy, c_theta, c_psi,
+        np.sin(theta),
+        np.cos(theta),
+        np.sin(psi),
+        np.cos(psi),
+        theta_dot,
+        psi_dot,
+        torque_x,
+        torque_y,
+        k_ss,
+        k_sc,
+        k_cc,
+        b_ss,
+        b_sc,
+        b_cc,
+        inertia_xx,
+        inertia_yy,
+        c_theta,
+        c_psi,
     )
 
 
 @register_jitable
 def drum_acceleration_trig(
-    st, ct, sp, cp, theta_dot, psi_dot, torque_x, torque_y,
-    k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, inertia_xx, inertia_yy, c_theta, c_psi,
+    st,
+    ct,
+    sp,
+    cp,
+    theta_dot,
+    psi_dot,
+    torque_x,
+    torque_y,
+    k_ss,
+    k_sc,
+    k_cc,
+    b_ss,
+    b_sc,
+    b_cc,
+    inertia_xx,
+    inertia_yy,
+    c_theta,
+    c_psi,
 ):
     """``drum_acceleration`` given ``sin/cos`` of theta and psi (the integrator reuses them)."""
-    net_x, net_y = drum_net_torque(st, ct, sp, cp, theta_dot, psi_dot, torque_x, torque_y,
-                                   k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, c_theta, c_psi)
+    net_x, net_y = drum_net_torque(
+        st, ct, sp, cp, theta_dot, psi_dot, torque_x, torque_y, k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, c_theta, c_psi
+    )
     return net_x / inertia_xx, net_y / inertia_yy  # Eq. 12
 
 
 @register_jitable(inline="always")  # inlined before LLVM runs: the robots-innermost loop must see no call
-def drum_net_torque(st, ct, sp, cp, theta_dot, psi_dot, torque_x, torque_y,
-                    k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, c_theta, c_psi):
+def drum_net_torque(
+    st, ct, sp, cp, theta_dot, psi_dot, torque_x, torque_y, k_ss, k_sc, k_cc, b_ss, b_sc, b_cc, c_theta, c_psi
+):
     """The right-hand sides of Eq. 12, N m: ``(I_xx theta_ddot, I_yy psi_ddot)``.
 
     .. math:: M_x - \\sum_i (M_{b,x} + M_{k,x}) - c_\\theta \\dot\\theta, \\qquad
@@ -153,10 +201,22 @@ def drum_derivatives(state, torque, params) -> np.ndarray:
         raise ValueError(f"torque has {torque.shape[0]} rows but state has {state.shape[0]}")
     lumped = as_lumped(params)
     theta_ddot, psi_ddot = drum_acceleration(
-        state[:, 0], state[:, 1], state[:, 2], state[:, 3], torque[:, 0], torque[:, 1],
-        lumped.k_ss, lumped.k_sc, lumped.k_cc, lumped.b_ss, lumped.b_sc, lumped.b_cc,
-        lumped.inertia_xx, lumped.inertia_yy,
-        lumped.bearing_damping_theta, lumped.bearing_damping_psi,
+        state[:, 0],
+        state[:, 1],
+        state[:, 2],
+        state[:, 3],
+        torque[:, 0],
+        torque[:, 1],
+        lumped.k_ss,
+        lumped.k_sc,
+        lumped.k_cc,
+        lumped.b_ss,
+        lumped.b_sc,
+        lumped.b_cc,
+        lumped.inertia_xx,
+        lumped.inertia_yy,
+        lumped.bearing_damping_theta,
+        lumped.bearing_damping_psi,
     )
     return np.stack([state[:, 1], theta_ddot, state[:, 3], psi_ddot], axis=1)
 
@@ -166,8 +226,11 @@ def sensor_forces(state, params) -> np.ndarray:
     state = _check_batch("state", state, 4)
     lumped: LumpedDrum = as_lumped(params)
     y1, y2 = sensor_pair(
-        state[:, 0], state[:, 2],
-        lumped.sensor1_sin_gain, lumped.sensor1_cos_gain,
-        lumped.sensor2_sin_gain, lumped.sensor2_cos_gain,
+        state[:, 0],
+        state[:, 2],
+        lumped.sensor1_sin_gain,
+        lumped.sensor1_cos_gain,
+        lumped.sensor2_sin_gain,
+        lumped.sensor2_cos_gain,
     )
     return np.stack([y1, y2], axis=1)

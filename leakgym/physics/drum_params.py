@@ -21,8 +21,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import (NONNEGATIVE, POSITIVE, Check, ConfigError, checked, require_finite, require_nonnegative,
-                      require_positive, stored, validate)
+from ..config import (
+    NONNEGATIVE,
+    POSITIVE,
+    Check,
+    ConfigError,
+    checked,
+    require_finite,
+    require_nonnegative,
+    require_positive,
+    stored,
+    validate,
+)
 from .packing import column_indices
 
 # Table I of the paper and the prototype's published geometry (Sec. III-B, IV-A).
@@ -39,9 +49,20 @@ DEFAULT_MEMBRANE_RADIUS_M = 0.05
 
 # Order of the packed lumped-parameter columns used by the compiled kernel.
 LUMPED_FIELDS = (
-    "k_ss", "k_sc", "k_cc", "b_ss", "b_sc", "b_cc",
-    "inertia_xx", "inertia_yy", "bearing_damping_theta", "bearing_damping_psi",
-    "sensor1_sin_gain", "sensor1_cos_gain", "sensor2_sin_gain", "sensor2_cos_gain",
+    "k_ss",
+    "k_sc",
+    "k_cc",
+    "b_ss",
+    "b_sc",
+    "b_cc",
+    "inertia_xx",
+    "inertia_yy",
+    "bearing_damping_theta",
+    "bearing_damping_psi",
+    "sensor1_sin_gain",
+    "sensor1_cos_gain",
+    "sensor2_sin_gain",
+    "sensor2_cos_gain",
     "lever_arm",
 )
 # Column of each field in that table, D_K_SS = 0 ... D_LEVER_ARM = 14, and D_SIZE = 15.
@@ -273,19 +294,30 @@ class LumpedDrum:
         for p in params_list:
             gain = p.sensor_stiffness * p.sensor_radius
             a, b = p.sensor_angles_rad
-            rows.append((
-                p.k_ss, p.k_sc, p.k_cc, p.b_ss, p.b_sc, p.b_cc,
-                p.inertia_xx, p.inertia_yy, p.bearing_damping_theta, p.bearing_damping_psi,
-                gain * math.sin(a), gain * math.cos(a), gain * math.sin(b), gain * math.cos(b),
-                p.membrane_radius,
-            ))
+            rows.append(
+                (
+                    p.k_ss,
+                    p.k_sc,
+                    p.k_cc,
+                    p.b_ss,
+                    p.b_sc,
+                    p.b_cc,
+                    p.inertia_xx,
+                    p.inertia_yy,
+                    p.bearing_damping_theta,
+                    p.bearing_damping_psi,
+                    gain * math.sin(a),
+                    gain * math.cos(a),
+                    gain * math.sin(b),
+                    gain * math.cos(b),
+                    p.membrane_radius,
+                )
+            )
         table = np.asarray(rows, dtype=np.float64)
         return cls(**{name: table[:, j].copy() for j, name in enumerate(LUMPED_FIELDS)})
 
     @classmethod
-    def randomized(
-        cls, base: DrumParams, n: int, rng: np.random.Generator, relative_std: float
-    ) -> "LumpedDrum":
+    def randomized(cls, base: DrumParams, n: int, rng: np.random.Generator, relative_std: float) -> "LumpedDrum":
         """Draw ``n`` drums around ``base``: every spring's k and b, both inertias, the bearing
         damping and the two sensor gains get independent log-normal factors
         ``exp(relative_std * N(0, 1))`` (a modelling choice: manufacturing spread). Spring

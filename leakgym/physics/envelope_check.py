@@ -53,8 +53,9 @@ def sample_leaks(params: SimulatorParams, n_sections: int, rng: np.random.Genera
             on = bool(gap.size and gap.min() <= 0.5 * joints[int(np.argmin(gap)), contact.COL_SIZE])
             at.append(on)
             bead.append(float(joints[int(np.argmin(gap)), contact.COL_LOAD]) if on else 0.0)
-    return SectionSample(n_sections, np.asarray(d), np.asarray(p), np.asarray(mu), np.asarray(at, bool),
-                         np.asarray(bead))
+    return SectionSample(
+        n_sections, np.asarray(d), np.asarray(p), np.asarray(mu), np.asarray(at, bool), np.asarray(bead)
+    )
 
 
 def static_tilt_demand(params: SimulatorParams, sample: SectionSample) -> np.ndarray:

@@ -13,7 +13,7 @@ def power(x, exponent):
     exactly; the v0 roughness law, the v1 FSR curve and seal pressure law use it)."""
     if exponent == 1.0:
         return x
-    return x ** exponent
+    return x**exponent
 
 
 @intrinsic
@@ -26,9 +26,13 @@ def divide(typingctx, numerators, divisors):
     divisions. (Where the CPU has no such vectors, LLVM emits the scalar divisions.) Unlike
     numba's scalar division, a zero divisor gives IEEE infinities or NaN instead of raising.
     """
-    if not (isinstance(numerators, types.UniTuple) and isinstance(divisors, types.UniTuple)
-            and numerators.dtype == types.float64 and divisors.dtype == types.float64
-            and numerators.count == divisors.count):
+    if not (
+        isinstance(numerators, types.UniTuple)
+        and isinstance(divisors, types.UniTuple)
+        and numerators.dtype == types.float64
+        and divisors.dtype == types.float64
+        and numerators.count == divisors.count
+    ):
         return None
     lanes = numerators.count
     signature = types.UniTuple(types.float64, lanes)(numerators, divisors)
@@ -39,8 +43,9 @@ def divide(typingctx, numerators, divisors):
         for values in args:
             packed = ir.Constant(vector, ir.Undefined)
             for lane in range(lanes):
-                packed = builder.insert_element(packed, builder.extract_value(values, lane),
-                                                ir.Constant(ir.IntType(32), lane))
+                packed = builder.insert_element(
+                    packed, builder.extract_value(values, lane), ir.Constant(ir.IntType(32), lane)
+                )
             operands.append(packed)
         quotient = builder.fdiv(*operands)
         out = [builder.extract_element(quotient, ir.Constant(ir.IntType(32), lane)) for lane in range(lanes)]

@@ -39,21 +39,38 @@ def feature_forces(features, first, last, position, speed, sign, mu, seal_time, 
         if features[f, contact.COL_KIND] == contact.FEATURE_LEAK:
             diameter, pressure = features[f, contact.COL_SIZE], features[f, contact.COL_LOAD]
             if model[mp.M_SEAL_DWELL] > 0.0:
-                normal = (pressure * leak_suction_area(offset, speed, diameter, model[mp.M_BAND],
-                                                       model[mp.M_APPROACH_GAIN], model[mp.M_APPROACH_LENGTH])
-                          * dwell_seal_efficiency(speed, diameter, pressure, seal_time, model[mp.M_SEAL_P_REF],
-                                                  model[mp.M_SEAL_P_EXP]))
+                normal = (
+                    pressure
+                    * leak_suction_area(
+                        offset,
+                        speed,
+                        diameter,
+                        model[mp.M_BAND],
+                        model[mp.M_APPROACH_GAIN],
+                        model[mp.M_APPROACH_LENGTH],
+                    )
+                    * dwell_seal_efficiency(
+                        speed, diameter, pressure, seal_time, model[mp.M_SEAL_P_REF], model[mp.M_SEAL_P_EXP]
+                    )
+                )
             else:
                 normal = leak_normal_force(
-                    offset, speed, diameter, pressure,
-                    model[mp.M_BAND], model[mp.M_APPROACH_GAIN], model[mp.M_APPROACH_LENGTH],
-                    model[mp.M_SEAL_SPEED], model[mp.M_SEAL_DIAMETER],
+                    offset,
+                    speed,
+                    diameter,
+                    pressure,
+                    model[mp.M_BAND],
+                    model[mp.M_APPROACH_GAIN],
+                    model[mp.M_APPROACH_LENGTH],
+                    model[mp.M_SEAL_SPEED],
+                    model[mp.M_SEAL_DIAMETER],
                 )
             fz = sign * mu * normal  # Eq. 2 with Coulomb friction
             leak_fz += fz
         else:
-            normal = bump_normal_force(offset, features[f, contact.COL_SIZE],
-                                       features[f, contact.COL_LOAD], model[mp.M_BAND])
+            normal = bump_normal_force(
+                offset, features[f, contact.COL_SIZE], features[f, contact.COL_LOAD], model[mp.M_BAND]
+            )
             fz = sign * mu * normal * (1.0 + model[mp.M_BUMP_IMPACT] * abs(speed))
             other_fz += fz
         # Eq. 7 per unit lever arm; the caller scales the sum by R once.

@@ -31,8 +31,16 @@ from .drum import drum_acceleration_trig, sensor_pair_trig
 from .envelope import contact_fraction, end_stop_torque, slack_spring_torque
 from .exact import quotients4
 from .feature_scan import candidate_range, feature_forces, feature_summary
-from .noise import (calibrated_fsr_reading_v1, counter_normals, fsr_calibration, fsr_reading, hysteresis_update,
-                    roughness_intensity, spatial_ou_decay, stick_slip_intensity)
+from .noise import (
+    calibrated_fsr_reading_v1,
+    counter_normals,
+    fsr_calibration,
+    fsr_reading,
+    hysteresis_update,
+    roughness_intensity,
+    spatial_ou_decay,
+    stick_slip_intensity,
+)
 from .ziggurat import counter_normals_ziggurat
 
 _jit = numba.njit(cache=True)
@@ -43,8 +51,20 @@ _inline = numba.njit(cache=True, inline="always")
 # Columns of the per-detector robot/noise state. The v1 effects add the Dahl presliding
 # state, the FSR hysteresis states and the sensors' last total forces. With the spatial
 # roughness model, R_ROUGH_X/Y hold the unit-variance wall field instead of the torque.
-(R_POSITION, R_SPEED, R_VIB_PHASE, R_ROUGH_X, R_ROUGH_Y, R_DRIFT_1, R_DRIFT_2,
- R_PRESLIDE, R_HYST_1, R_HYST_2, R_FORCE_1, R_FORCE_2) = range(12)
+(
+    R_POSITION,
+    R_SPEED,
+    R_VIB_PHASE,
+    R_ROUGH_X,
+    R_ROUGH_Y,
+    R_DRIFT_1,
+    R_DRIFT_2,
+    R_PRESLIDE,
+    R_HYST_1,
+    R_HYST_2,
+    R_FORCE_1,
+    R_FORCE_2,
+) = range(12)
 ROBOT_STATE_SIZE = 12
 # Columns of the per-sample outputs.
 K_POSITION, K_SPEED = 0, 1
@@ -58,9 +78,26 @@ _STREAM_STICK = np.uint64(4)
 
 @_jit
 def _derivative(st, ct, sp, cp, x1, x3, tx, ty, p):
-    return drum_acceleration_trig(st, ct, sp, cp, x1, x3, tx, ty, p[dp.D_K_SS], p[dp.D_K_SC], p[dp.D_K_CC],
-                                  p[dp.D_B_SS], p[dp.D_B_SC], p[dp.D_B_CC], p[dp.D_INERTIA_XX],
-                                  p[dp.D_INERTIA_YY], p[dp.D_BEARING_DAMPING_THETA], p[dp.D_BEARING_DAMPING_PSI])
+    return drum_acceleration_trig(
+        st,
+        ct,
+        sp,
+        cp,
+        x1,
+        x3,
+        tx,
+        ty,
+        p[dp.D_K_SS],
+        p[dp.D_K_SC],
+        p[dp.D_K_CC],
+        p[dp.D_B_SS],
+        p[dp.D_B_SC],
+        p[dp.D_B_CC],
+        p[dp.D_INERTIA_XX],
+        p[dp.D_INERTIA_YY],
+        p[dp.D_BEARING_DAMPING_THETA],
+        p[dp.D_BEARING_DAMPING_PSI],
+    )
 
 
 # Below this step the angle-addition shift is exact to rounding (the first omitted Taylor
@@ -108,7 +145,7 @@ def _slack_reach(model, p):
         return 0.0, 0.0
     scale = (p[dp.D_K_SS] + p[dp.D_K_CC]) / model[mp.M_SLACK_K_REF]  # this drum's k_ss + k_cc over the nominal
     reach = 0.0
-    springs = model[mp.M_SPRINGS:]
+    springs = model[mp.M_SPRINGS :]
     for i in range(int(model[mp.M_N_SPRINGS])):
         reach = max(reach, abs(scale * springs[4 * i + 3] * springs[4 * i + 2]))
     return scale, reach
@@ -119,8 +156,9 @@ _REACH_SLACK = 1.0 + 1e-9
 
 
 @_inline
-def _stage_torque(arm_x, arm_y, in_range, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model,
-                  slack_scale, slack_reach):
+def _stage_torque(
+    arm_x, arm_y, in_range, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model, slack_scale, slack_reach
+):
     """External torque of Eq. 12 at one RK4 stage: noise, the wall features' torque per unit
     lever arm ``arm_x, arm_y`` (Eq. 7, when ``in_range``) and the envelope (end stop, lifted
     springs), the last two at the stage's drum state."""
@@ -150,8 +188,9 @@ def add_stop_and_springs(tx, ty, tilt, th, thd, ps, psd, st, ct, sp, cp, model, 
     if model[mp.M_SLACK] > 0.0:
         mx, my = 0.0, 0.0  # slack_spring_torque's value while no spring can lift
         if slack_reach * (abs(cp * st) + abs(sp)) * _REACH_SLACK >= model[mp.M_PRELOAD]:
-            mx, my = slack_spring_torque(st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS:],
-                                         int(model[mp.M_N_SPRINGS]), slack_scale)
+            mx, my = slack_spring_torque(
+                st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS :], int(model[mp.M_N_SPRINGS]), slack_scale
+            )
         tx += mx
         ty += my
     return tx, ty
@@ -167,8 +206,32 @@ def _arms(features, first, last, position, speed, sign, mu, seal_time, model):
 
 
 @_inline
-def _rk4_substep(th, thd, ps, psd, st, ct, sp, cp, s, v, h, features, first, last, sign, mu, seal_time, lever,
-                 noise_x, noise_y, model, slack_scale, slack_reach, p):
+def _rk4_substep(
+    th,
+    thd,
+    ps,
+    psd,
+    st,
+    ct,
+    sp,
+    cp,
+    s,
+    v,
+    h,
+    features,
+    first,
+    last,
+    sign,
+    mu,
+    seal_time,
+    lever,
+    noise_x,
+    noise_y,
+    model,
+    slack_scale,
+    slack_reach,
+    p,
+):
     """One classic RK4 step of Eq. 12 from ``(th, thd, ps, psd)``, with ``st, ct, sp, cp`` the
     sines and cosines of ``th`` and ``ps``; the contact torque moves with the robot within it,
     and the state-dependent (envelope) torques follow the stage states. Stages 2 and 3 share
@@ -176,34 +239,88 @@ def _rk4_substep(th, thd, ps, psd, st, ct, sp, cp, s, v, h, features, first, las
     state_dependent = model[mp.M_STOP] > 0.0 or model[mp.M_SLACK] > 0.0 or model[mp.M_DETACH] > 0.0
     in_range = first < last
     ax, ay = _arms(features, first, last, s, v, sign, mu, seal_time, model)
-    tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model,
-                           slack_scale, slack_reach)
+    tx, ty = _stage_torque(
+        ax, ay, in_range, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model, slack_scale, slack_reach
+    )
     k1a, k1b = _derivative(st, ct, sp, cp, thd, psd, tx, ty, p)
     th2, thd2, ps2, psd2 = th + 0.5 * h * thd, thd + 0.5 * h * k1a, ps + 0.5 * h * psd, psd + 0.5 * h * k1b
     st2, ct2 = _shifted(th, st, ct, 0.5 * h * thd)
     sp2, cp2 = _shifted(ps, sp, cp, 0.5 * h * psd)
     ax, ay = _arms(features, first, last, s + 0.5 * h * v, v, sign, mu, seal_time, model)
-    tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th2, thd2, ps2, psd2, st2, ct2, sp2, cp2,
-                           model, slack_scale, slack_reach)
+    tx, ty = _stage_torque(
+        ax,
+        ay,
+        in_range,
+        lever,
+        noise_x,
+        noise_y,
+        th2,
+        thd2,
+        ps2,
+        psd2,
+        st2,
+        ct2,
+        sp2,
+        cp2,
+        model,
+        slack_scale,
+        slack_reach,
+    )
     k2a, k2b = _derivative(st2, ct2, sp2, cp2, thd2, psd2, tx, ty, p)
     st3, ct3 = _shifted(th, st, ct, 0.5 * h * thd2)
     sp3, cp3 = _shifted(ps, sp, cp, 0.5 * h * psd2)
     thd3, psd3 = thd + 0.5 * h * k2a, psd + 0.5 * h * k2b
     if state_dependent:  # otherwise stage 3 has stage 2's torque
-        tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th + 0.5 * h * thd2, thd3,
-                               ps + 0.5 * h * psd2, psd3, st3, ct3, sp3, cp3, model, slack_scale, slack_reach)
+        tx, ty = _stage_torque(
+            ax,
+            ay,
+            in_range,
+            lever,
+            noise_x,
+            noise_y,
+            th + 0.5 * h * thd2,
+            thd3,
+            ps + 0.5 * h * psd2,
+            psd3,
+            st3,
+            ct3,
+            sp3,
+            cp3,
+            model,
+            slack_scale,
+            slack_reach,
+        )
     k3a, k3b = _derivative(st3, ct3, sp3, cp3, thd3, psd3, tx, ty, p)
     st4, ct4 = _shifted(th, st, ct, h * thd3)
     sp4, cp4 = _shifted(ps, sp, cp, h * psd3)
     thd4, psd4 = thd + h * k3a, psd + h * k3b
     ax, ay = _arms(features, first, last, s + h * v, v, sign, mu, seal_time, model)
-    tx, ty = _stage_torque(ax, ay, in_range, lever, noise_x, noise_y, th + h * thd3, thd4, ps + h * psd3, psd4,
-                           st4, ct4, sp4, cp4, model, slack_scale, slack_reach)
+    tx, ty = _stage_torque(
+        ax,
+        ay,
+        in_range,
+        lever,
+        noise_x,
+        noise_y,
+        th + h * thd3,
+        thd4,
+        ps + h * psd3,
+        psd4,
+        st4,
+        ct4,
+        sp4,
+        cp4,
+        model,
+        slack_scale,
+        slack_reach,
+    )
     k4a, k4b = _derivative(st4, ct4, sp4, cp4, thd4, psd4, tx, ty, p)
-    return (th + h * (thd + h * (k1a + k2a + k3a) / 6.0),
-            thd + h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0,
-            ps + h * (psd + h * (k1b + k2b + k3b) / 6.0),
-            psd + h * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0)
+    return (
+        th + h * (thd + h * (k1a + k2a + k3a) / 6.0),
+        thd + h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0,
+        ps + h * (psd + h * (k1b + k2b + k3b) / 6.0),
+        psd + h * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0,
+    )
 
 
 @_inline
@@ -218,10 +335,22 @@ def _read_sensor(y, drift, white, hyst, previous, model, vp, slope):
         if model[mp.M_HYST] > 0.0:
             hyst = hysteresis_update(hyst, total, previous, model[mp.M_HYST_SCALE], model[mp.M_HYST_FLOOR])
         tare = preload  # the rest reading, tared in the middle of the loop (state 0)
-        reading, total = calibrated_fsr_reading_v1(y, drift, white, preload, model[mp.M_SATURATION],
-                                                   model[mp.M_LSB], model[mp.M_HYST], hyst, tare,
-                                                   model[mp.M_FSR_HALF], model[mp.M_FSR_EXP], model[mp.M_NONLINEAR],
-                                                   vp, slope)
+        reading, total = calibrated_fsr_reading_v1(
+            y,
+            drift,
+            white,
+            preload,
+            model[mp.M_SATURATION],
+            model[mp.M_LSB],
+            model[mp.M_HYST],
+            hyst,
+            tare,
+            model[mp.M_FSR_HALF],
+            model[mp.M_FSR_EXP],
+            model[mp.M_NONLINEAR],
+            vp,
+            slope,
+        )
         return reading, hyst, total
     y = y + drift + white
     if model[mp.M_FSR] > 0.0:
@@ -331,14 +460,24 @@ def _sign(q, v, dahl, first, last, v_eps):
 
 
 @_jit
-def _advance_one(drum_state, robot, counter, key, p, section, features, command, model,
-                 forces_out, kinematics_out, truth_out):
+def _advance_one(
+    drum_state, robot, counter, key, p, section, features, command, model, forces_out, kinematics_out, truth_out
+):
     # The loops below pass these arrays to inlined helpers: without their reference counts
     # (``borrow.py``), same data, same results.
-    drum_state, robot, p, section, features = (borrowed(drum_state), borrowed(robot), borrowed(p),
-                                               borrowed(section), borrowed(features))
-    model, forces_out, kinematics_out, truth_out = (borrowed(model), borrowed(forces_out),
-                                                    borrowed(kinematics_out), borrowed(truth_out))
+    drum_state, robot, p, section, features = (
+        borrowed(drum_state),
+        borrowed(robot),
+        borrowed(p),
+        borrowed(section),
+        borrowed(features),
+    )
+    model, forces_out, kinematics_out, truth_out = (
+        borrowed(model),
+        borrowed(forces_out),
+        borrowed(kinematics_out),
+        borrowed(truth_out),
+    )
     h = model[mp.M_SUBSTEP]
     n_sub = int(model[mp.M_SUBSTEPS_PER_SAMPLE])
     n_samples = forces_out.shape[0]
@@ -376,9 +515,32 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
             # Speed loop: first-order lag towards the command, acceleration-limited.
             accel = min(max((target - v) / tau, -a_max), a_max)
             sign = _sign(q, v, dahl, first, last, v_eps)
-            th, thd, ps, psd = _rk4_substep(th, thd, ps, psd, st, ct, sp, cp, s, v, h, features, first, last, sign,
-                                            mu, seal_time, lever, noise_x, noise_y, model, slack_scale,
-                                            slack_reach, p)
+            th, thd, ps, psd = _rk4_substep(
+                th,
+                thd,
+                ps,
+                psd,
+                st,
+                ct,
+                sp,
+                cp,
+                s,
+                v,
+                h,
+                features,
+                first,
+                last,
+                sign,
+                mu,
+                seal_time,
+                lever,
+                noise_x,
+                noise_y,
+                model,
+                slack_scale,
+                slack_reach,
+                p,
+            )
             st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
             phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
             if dahl:
@@ -390,8 +552,15 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
                 v = max(v, 0.0)
         if not 0.0 < phase < 2.0 * math.pi:  # phase % 2 pi (Python's float modulo) is phase itself there
             phase = phase % (2.0 * math.pi)
-        y1, y2 = sensor_pair_trig(st, sp, cp, p[dp.D_SENSOR1_SIN_GAIN], p[dp.D_SENSOR1_COS_GAIN],
-                                  p[dp.D_SENSOR2_SIN_GAIN], p[dp.D_SENSOR2_COS_GAIN])  # Eq. 13
+        y1, y2 = sensor_pair_trig(
+            st,
+            sp,
+            cp,
+            p[dp.D_SENSOR1_SIN_GAIN],
+            p[dp.D_SENSOR1_COS_GAIN],
+            p[dp.D_SENSOR2_SIN_GAIN],
+            p[dp.D_SENSOR2_COS_GAIN],
+        )  # Eq. 13
         y1 *= gain_1  # the FSRs' part-to-part gain spread (1 unless drawn)
         y2 *= gain_2
         if model[mp.M_DRIFT_STEP] > 0.0:
@@ -433,8 +602,21 @@ def _advance_one(drum_state, robot, counter, key, p, section, features, command,
 
 
 @numba.njit(parallel=True, cache=True)
-def advance_batch_parallel(drum_state, robot_state, counters, keys, drum_table, section_table, features,
-                           commands, model, active, forces_out, kinematics_out, truth_out):
+def advance_batch_parallel(
+    drum_state,
+    robot_state,
+    counters,
+    keys,
+    drum_table,
+    section_table,
+    features,
+    commands,
+    model,
+    active,
+    forces_out,
+    kinematics_out,
+    truth_out,
+):
     """Advance every active detector by ``forces_out.shape[1]`` sensor samples, in place,
     spread over threads.
 
@@ -465,21 +647,56 @@ def advance_batch_parallel(drum_state, robot_state, counters, keys, drum_table, 
     """
     for i in numba.prange(drum_state.shape[0]):
         if active[i]:
-            counters[i] = _advance_one(drum_state[i], robot_state[i], counters[i], keys[i], drum_table[i],
-                                       section_table[i], features[i], commands[i], model, forces_out[i],
-                                       kinematics_out[i], truth_out[i])
+            counters[i] = _advance_one(
+                drum_state[i],
+                robot_state[i],
+                counters[i],
+                keys[i],
+                drum_table[i],
+                section_table[i],
+                features[i],
+                commands[i],
+                model,
+                forces_out[i],
+                kinematics_out[i],
+                truth_out[i],
+            )
 
 
 @numba.njit(cache=True)
-def advance_batch_serial(drum_state, robot_state, counters, keys, drum_table, section_table, features,
-                         commands, model, active, forces_out, kinematics_out, truth_out):
+def advance_batch_serial(
+    drum_state,
+    robot_state,
+    counters,
+    keys,
+    drum_table,
+    section_table,
+    features,
+    commands,
+    model,
+    active,
+    forces_out,
+    kinematics_out,
+    truth_out,
+):
     """``advance_batch_parallel`` on the calling thread. A separate function, not the same one
     compiled twice: numba's cache keys on the function, and two variants would collide."""
     for i in range(drum_state.shape[0]):
         if active[i]:
-            counters[i] = _advance_one(drum_state[i], robot_state[i], counters[i], keys[i], drum_table[i],
-                                       section_table[i], features[i], commands[i], model, forces_out[i],
-                                       kinematics_out[i], truth_out[i])
+            counters[i] = _advance_one(
+                drum_state[i],
+                robot_state[i],
+                counters[i],
+                keys[i],
+                drum_table[i],
+                section_table[i],
+                features[i],
+                commands[i],
+                model,
+                forces_out[i],
+                kinematics_out[i],
+                truth_out[i],
+            )
 
 
 # Threads pay from a few robots on (each robot's control step is tens of microseconds):
@@ -489,8 +706,21 @@ def advance_batch_serial(drum_state, robot_state, counters, keys, drum_table, se
 PARALLEL_MIN_BATCH = 4
 
 
-def advance_batch(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands, model,
-                  active, forces_out, kinematics_out, truth_out):
+def advance_batch(
+    drum_state,
+    robot_state,
+    counters,
+    keys,
+    drum_table,
+    section_table,
+    features,
+    commands,
+    model,
+    active,
+    forces_out,
+    kinematics_out,
+    truth_out,
+):
     """Advance the batch in place (arguments as ``advance_batch_parallel``), threaded when it
     has at least ``PARALLEL_MIN_BATCH`` robots, by this module's per-robot kernel or, where the
     model says so (v4), by the robots-innermost one of ``lanes.py``."""
@@ -498,9 +728,36 @@ def advance_batch(drum_state, robot_state, counters, keys, drum_table, section_t
         from .lanes import advance_lanes_parallel, advance_lanes_serial  # it imports this module's helpers
 
         kernel = advance_lanes_parallel if drum_state.shape[0] >= PARALLEL_MIN_BATCH else advance_lanes_serial
-        kernel(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands, model,
-               active, forces_out, kinematics_out, truth_out, numba.get_num_threads())
+        kernel(
+            drum_state,
+            robot_state,
+            counters,
+            keys,
+            drum_table,
+            section_table,
+            features,
+            commands,
+            model,
+            active,
+            forces_out,
+            kinematics_out,
+            truth_out,
+            numba.get_num_threads(),
+        )
         return
     kernel = advance_batch_parallel if drum_state.shape[0] >= PARALLEL_MIN_BATCH else advance_batch_serial
-    kernel(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands, model, active,
-           forces_out, kinematics_out, truth_out)
+    kernel(
+        drum_state,
+        robot_state,
+        counters,
+        keys,
+        drum_table,
+        section_table,
+        features,
+        commands,
+        model,
+        active,
+        forces_out,
+        kinematics_out,
+        truth_out,
+    )

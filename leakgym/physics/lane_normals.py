@@ -63,8 +63,12 @@ def block_normals(rows, keys, counters, n_samples, model):
         block_keys[b], block_counters[b] = keys[rows[b]], counters[rows[b]]
     block_normals = np.empty(n_samples * 8 * BLOCK_ROBOTS)
     rejected = np.empty(n_samples * 8 * BLOCK_ROBOTS)
-    streams = ((model[mp.M_ROUGH_STD] > 0.0, _STREAM_ROUGH, N_ROUGH), (model[mp.M_STICK_STD] > 0.0, _STREAM_STICK, N_STICK),
-               (model[mp.M_DRIFT_STEP] > 0.0, _STREAM_DRIFT, N_DRIFT), (model[mp.M_WHITE_STD] > 0.0, _STREAM_WHITE, N_WHITE))
+    streams = (
+        (model[mp.M_ROUGH_STD] > 0.0, _STREAM_ROUGH, N_ROUGH),
+        (model[mp.M_STICK_STD] > 0.0, _STREAM_STICK, N_STICK),
+        (model[mp.M_DRIFT_STEP] > 0.0, _STREAM_DRIFT, N_DRIFT),
+        (model[mp.M_WHITE_STD] > 0.0, _STREAM_WHITE, N_WHITE),
+    )
     for used, stream, column in streams:
         if not used:  # left unset, as _call_normals leaves it
             continue
@@ -74,5 +78,7 @@ def block_normals(rows, keys, counters, n_samples, model):
                 for half in range(2):
                     if rejected[block_normal_index(j, column + half, b)] > 0.0:
                         base = counter_base(block_keys[b], np.uint64(block_counters[b] + j), stream)
-                        block_normals[block_normal_index(j, column + half, b)] = ziggurat_normal(base + np.uint64(half) * _GOLDEN)
+                        block_normals[block_normal_index(j, column + half, b)] = ziggurat_normal(
+                            base + np.uint64(half) * _GOLDEN
+                        )
     return block_normals

@@ -38,10 +38,36 @@ from .contact import presliding_decay, presliding_step
 from .drum import drum_net_torque, sensor_pair_trig
 from .envelope import contact_fraction
 from .feature_scan import candidate_range, feature_forces, feature_summary
-from .kernel import (_REACH_SLACK, _SHIFT_MAX, K_POSITION, K_SPEED, N_DRIFT, N_WHITE, R_DRIFT_1, R_DRIFT_2,
-                     R_FORCE_1, R_FORCE_2, R_HYST_1, R_HYST_2, R_POSITION, R_PRESLIDE, R_ROUGH_X, R_ROUGH_Y,
-                     R_SPEED, R_VIB_PHASE, T_LEAK_FZ, T_OTHER_FZ, _call_normals, _read_sensor, _sign, _slack_reach,
-                     _wall_fraction, add_stop_and_springs, noise_factors, noise_torques_at)
+from .kernel import (
+    _REACH_SLACK,
+    _SHIFT_MAX,
+    K_POSITION,
+    K_SPEED,
+    N_DRIFT,
+    N_WHITE,
+    R_DRIFT_1,
+    R_DRIFT_2,
+    R_FORCE_1,
+    R_FORCE_2,
+    R_HYST_1,
+    R_HYST_2,
+    R_POSITION,
+    R_PRESLIDE,
+    R_ROUGH_X,
+    R_ROUGH_Y,
+    R_SPEED,
+    R_VIB_PHASE,
+    T_LEAK_FZ,
+    T_OTHER_FZ,
+    _call_normals,
+    _read_sensor,
+    _sign,
+    _slack_reach,
+    _wall_fraction,
+    add_stop_and_springs,
+    noise_factors,
+    noise_torques_at,
+)
 from .lane_normals import BLOCK_ROBOTS, block_normal_index, block_normals as draw_block_normals
 from .noise import fsr_calibration
 
@@ -63,8 +89,21 @@ _TILT_SLACK = 1.0 - 1e-9
 (W_TH, W_THD, W_PS, W_PSD, W_ST, W_CT, W_SP, W_CP) = range(8)
 W_NEXT = 8  # W_NEXT + W_TH ... W_NEXT + W_CP
 W_FLAG = 16
-(W_K_SS, W_K_SC, W_K_CC, W_B_SS, W_B_SC, W_B_CC, W_RXX, W_RYY, W_C_TH, W_C_PS, W_LEVER, W_SLACK_SCALE,
- W_SLACK_REACH) = range(17, 30)
+(
+    W_K_SS,
+    W_K_SC,
+    W_K_CC,
+    W_B_SS,
+    W_B_SC,
+    W_B_CC,
+    W_RXX,
+    W_RYY,
+    W_C_TH,
+    W_C_PS,
+    W_LEVER,
+    W_SLACK_SCALE,
+    W_SLACK_REACH,
+) = range(17, 30)
 WORK_ROWS = 30
 # Rows per substep of a block's drive array ``drive[(t * DRIVE_ROWS + row) * BLOCK_ROBOTS + b]``:
 # the features' torque per unit lever arm at the three RK4 stage positions, and the noise torque.
@@ -107,15 +146,29 @@ def _v(t, row, b):
 @_inline
 def _acceleration(st, ct, sp, cp, thd, psd, tx, ty, work, b):
     """Eq. 12 for robot ``b`` of the block: the net torques times the reciprocal inertias."""
-    net_x, net_y = drum_net_torque(st, ct, sp, cp, thd, psd, tx, ty, work[_w(W_K_SS, b)], work[_w(W_K_SC, b)],
-                                   work[_w(W_K_CC, b)], work[_w(W_B_SS, b)], work[_w(W_B_SC, b)],
-                                   work[_w(W_B_CC, b)], work[_w(W_C_TH, b)], work[_w(W_C_PS, b)])
+    net_x, net_y = drum_net_torque(
+        st,
+        ct,
+        sp,
+        cp,
+        thd,
+        psd,
+        tx,
+        ty,
+        work[_w(W_K_SS, b)],
+        work[_w(W_K_SC, b)],
+        work[_w(W_K_CC, b)],
+        work[_w(W_B_SS, b)],
+        work[_w(W_B_SC, b)],
+        work[_w(W_B_CC, b)],
+        work[_w(W_C_TH, b)],
+        work[_w(W_C_PS, b)],
+    )
     return net_x * work[_w(W_RXX, b)], net_y * work[_w(W_RYY, b)]
 
 
 @_inline
-def _envelope_torque(arm_x, arm_y, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model, scale,
-                     reach):
+def _envelope_torque(arm_x, arm_y, lever, noise_x, noise_y, th, thd, ps, psd, st, ct, sp, cp, model, scale, reach):
     """The external torque of Eq. 12 at one stage with the envelope: noise, the features'
     torque scaled by the wall contact left (Eq. 7), the end stop and the lifted springs."""
     fraction = 1.0
@@ -136,27 +189,61 @@ def _full_substep(work, drive, t, b, h, model):
     st, ct, sp, cp = work[_w(W_ST, b)], work[_w(W_CT, b)], work[_w(W_SP, b)], work[_w(W_CP, b)]
     nx, ny = drive[_v(t, V_NOISE_X, b)], drive[_v(t, V_NOISE_Y, b)]
     lever, scale, reach = work[_w(W_LEVER, b)], work[_w(W_SLACK_SCALE, b)], work[_w(W_SLACK_REACH, b)]
-    tx, ty = _envelope_torque(drive[_v(t, V_ARM0_X, b)], drive[_v(t, V_ARM0_Y, b)], lever, nx, ny, th, thd, ps, psd,
-                              st, ct, sp, cp, model, scale, reach)
+    tx, ty = _envelope_torque(
+        drive[_v(t, V_ARM0_X, b)],
+        drive[_v(t, V_ARM0_Y, b)],
+        lever,
+        nx,
+        ny,
+        th,
+        thd,
+        ps,
+        psd,
+        st,
+        ct,
+        sp,
+        cp,
+        model,
+        scale,
+        reach,
+    )
     k1a, k1b = _acceleration(st, ct, sp, cp, thd, psd, tx, ty, work, b)
     th2, thd2, ps2, psd2 = th + 0.5 * h * thd, thd + 0.5 * h * k1a, ps + 0.5 * h * psd, psd + 0.5 * h * k1b
     st2, ct2 = _shifted_any(th, st, ct, 0.5 * h * thd)
     sp2, cp2 = _shifted_any(ps, sp, cp, 0.5 * h * psd)
     arm1_x, arm1_y = drive[_v(t, V_ARM1_X, b)], drive[_v(t, V_ARM1_Y, b)]
-    tx, ty = _envelope_torque(arm1_x, arm1_y, lever, nx, ny, th2, thd2, ps2, psd2, st2, ct2, sp2, cp2, model, scale,
-                              reach)
+    tx, ty = _envelope_torque(
+        arm1_x, arm1_y, lever, nx, ny, th2, thd2, ps2, psd2, st2, ct2, sp2, cp2, model, scale, reach
+    )
     k2a, k2b = _acceleration(st2, ct2, sp2, cp2, thd2, psd2, tx, ty, work, b)
     th3, thd3, ps3, psd3 = th + 0.5 * h * thd2, thd + 0.5 * h * k2a, ps + 0.5 * h * psd2, psd + 0.5 * h * k2b
     st3, ct3 = _shifted_any(th, st, ct, 0.5 * h * thd2)
     sp3, cp3 = _shifted_any(ps, sp, cp, 0.5 * h * psd2)
-    tx, ty = _envelope_torque(arm1_x, arm1_y, lever, nx, ny, th3, thd3, ps3, psd3, st3, ct3, sp3, cp3, model, scale,
-                              reach)
+    tx, ty = _envelope_torque(
+        arm1_x, arm1_y, lever, nx, ny, th3, thd3, ps3, psd3, st3, ct3, sp3, cp3, model, scale, reach
+    )
     k3a, k3b = _acceleration(st3, ct3, sp3, cp3, thd3, psd3, tx, ty, work, b)
     th4, thd4, ps4, psd4 = th + h * thd3, thd + h * k3a, ps + h * psd3, psd + h * k3b
     st4, ct4 = _shifted_any(th, st, ct, h * thd3)
     sp4, cp4 = _shifted_any(ps, sp, cp, h * psd3)
-    tx, ty = _envelope_torque(drive[_v(t, V_ARM2_X, b)], drive[_v(t, V_ARM2_Y, b)], lever, nx, ny, th4, thd4, ps4,
-                              psd4, st4, ct4, sp4, cp4, model, scale, reach)
+    tx, ty = _envelope_torque(
+        drive[_v(t, V_ARM2_X, b)],
+        drive[_v(t, V_ARM2_Y, b)],
+        lever,
+        nx,
+        ny,
+        th4,
+        thd4,
+        ps4,
+        psd4,
+        st4,
+        ct4,
+        sp4,
+        cp4,
+        model,
+        scale,
+        reach,
+    )
     k4a, k4b = _acceleration(st4, ct4, sp4, cp4, thd4, psd4, tx, ty, work, b)
     dth = h * (thd + h * (k1a + k2a + k3a) * _SIXTH)
     dps = h * (psd + h * (k1b + k2b + k3b) * _SIXTH)
@@ -199,14 +286,18 @@ def _drum_substeps(work, drive, t, n, h, tilt2_max, preload, slack_on):
         k4a, k4b = _acceleration(st4, ct4, sp4, cp4, thd4, psd4, tx, ty, work, b)
         dth = h * (thd + h * (k1a + k2a + k3a) * _SIXTH)
         dps = h * (psd + h * (k1b + k2b + k3b) * _SIXTH)
-        step = max(max(max(abs(d1), abs(e1)), max(abs(d2), abs(e2))),
-                   max(max(abs(d3), abs(e3)), max(abs(dth), abs(dps))))
-        tilt2 = max(max(th * th + ps * ps, (th + d1) * (th + d1) + (ps + e1) * (ps + e1)),
-                    max((th + d2) * (th + d2) + (ps + e2) * (ps + e2),
-                        (th + d3) * (th + d3) + (ps + e3) * (ps + e3)))
+        step = max(
+            max(max(abs(d1), abs(e1)), max(abs(d2), abs(e2))), max(max(abs(d3), abs(e3)), max(abs(dth), abs(dps)))
+        )
+        tilt2 = max(
+            max(th * th + ps * ps, (th + d1) * (th + d1) + (ps + e1) * (ps + e1)),
+            max((th + d2) * (th + d2) + (ps + e2) * (ps + e2), (th + d3) * (th + d3) + (ps + e3) * (ps + e3)),
+        )
         reach = work[_w(W_SLACK_REACH, b)] * _REACH_SLACK
-        lift = max(max(reach * (abs(cp * st) + abs(sp)), reach * (abs(cp2 * st2) + abs(sp2))),
-                   max(reach * (abs(cp3 * st3) + abs(sp3)), reach * (abs(cp4 * st4) + abs(sp4))))
+        lift = max(
+            max(reach * (abs(cp * st) + abs(sp)), reach * (abs(cp2 * st2) + abs(sp2))),
+            max(reach * (abs(cp3 * st3) + abs(sp3)), reach * (abs(cp4 * st4) + abs(sp4))),
+        )
         full = (step >= _SHIFT_MAX) | (tilt2 > tilt2_max) | (slack_on & (lift >= preload))
         work[_w(W_FLAG, b)] = 1.0 if full else 0.0
         work[_w(W_NEXT + W_TH, b)], work[_w(W_NEXT + W_PS, b)] = th + dth, ps + dps
@@ -217,8 +308,9 @@ def _drum_substeps(work, drive, t, n, h, tilt2_max, preload, slack_on):
 
 
 @_jit
-def _drive_one(robot, counter, key, section, features, command, model, b, drive, normals, block_normals,
-               kinematics_out, truth_out):
+def _drive_one(
+    robot, counter, key, section, features, command, model, b, drive, normals, block_normals, kinematics_out, truth_out
+):
     """Pass 1 for robot ``b`` of the block: its motion over the call; per substep ``t``, the
     features' torque per unit lever arm at the three RK4 stage positions and the noise
     torque (``drive``, rows ``V_*``); its normals; and the wall forces at each sample's end
@@ -267,8 +359,9 @@ def _drive_one(robot, counter, key, section, features, command, model, b, drive,
             sign = _sign(q, v, dahl, first, last, v_eps)
             if first < last:  # the drive array starts at zero: no feature in range, no store
                 for stage in range(3):  # at s, s + h v / 2 and s + h v, as kernel.py's stages 1, 2-3 and 4
-                    _, _, arm_x, arm_y = feature_forces(features, first, last, s + 0.5 * stage * h * v, v, sign,
-                                                        mu, seal_time, model)
+                    _, _, arm_x, arm_y = feature_forces(
+                        features, first, last, s + 0.5 * stage * h * v, v, sign, mu, seal_time, model
+                    )
                     drive[_v(t, V_ARM0_X + 2 * stage, b)] = arm_x
                     drive[_v(t, V_ARM0_Y + 2 * stage, b)] = arm_y
             phase += 2.0 * math.pi * model[mp.M_VIB_HZ] * abs(v) * h
@@ -311,9 +404,20 @@ def _sense_one(robot, section, p, model, b, samples, normals, forces_out, truth_
     for j in range(forces_out.shape[0]):
         at = j * 8 * BLOCK_ROBOTS + b
         th, ps = samples[at + W_TH * BLOCK_ROBOTS], samples[at + W_PS * BLOCK_ROBOTS]
-        st, sp, cp = samples[at + W_ST * BLOCK_ROBOTS], samples[at + W_SP * BLOCK_ROBOTS], samples[at + W_CP * BLOCK_ROBOTS]
-        y1, y2 = sensor_pair_trig(st, sp, cp, p[dp.D_SENSOR1_SIN_GAIN], p[dp.D_SENSOR1_COS_GAIN],
-                                  p[dp.D_SENSOR2_SIN_GAIN], p[dp.D_SENSOR2_COS_GAIN])  # Eq. 13
+        st, sp, cp = (
+            samples[at + W_ST * BLOCK_ROBOTS],
+            samples[at + W_SP * BLOCK_ROBOTS],
+            samples[at + W_CP * BLOCK_ROBOTS],
+        )
+        y1, y2 = sensor_pair_trig(
+            st,
+            sp,
+            cp,
+            p[dp.D_SENSOR1_SIN_GAIN],
+            p[dp.D_SENSOR1_COS_GAIN],
+            p[dp.D_SENSOR2_SIN_GAIN],
+            p[dp.D_SENSOR2_COS_GAIN],
+        )  # Eq. 13
         y1 *= gain_1
         y2 *= gain_2
         if model[mp.M_DRIFT_STEP] > 0.0:
@@ -359,8 +463,21 @@ def _envelope_tilt2(model):
 
 
 @_jit
-def _advance_block(rows, drum_state, robot_state, counters, keys, drum_table, section_table, features, commands,
-                   model, forces_out, kinematics_out, truth_out):
+def _advance_block(
+    rows,
+    drum_state,
+    robot_state,
+    counters,
+    keys,
+    drum_table,
+    section_table,
+    features,
+    commands,
+    model,
+    forces_out,
+    kinematics_out,
+    truth_out,
+):
     """Advance the robots ``rows`` (at most ``BLOCK_ROBOTS``) by one call: the three passes of
     the module docstring."""
     n = rows.shape[0]
@@ -374,16 +491,30 @@ def _advance_block(rows, drum_state, robot_state, counters, keys, drum_table, se
     # BLOCK_ROBOTS apart, cost more than these streaming ones).
     drive = np.empty(n_samples * n_sub * DRIVE_ROWS * B)
     for row in range(n_samples * n_sub * DRIVE_ROWS):
-        drive[row * B:row * B + n] = 0.0
+        drive[row * B : row * B + n] = 0.0
     normals = np.empty((n, n_samples, 8))
     # v3's ziggurat normals, drawn for the block in a vectorised loop (empty: per robot, Box-Muller).
-    block_normals = draw_block_normals(rows, keys, counters, n_samples, model) if model[mp.M_ZIGGURAT] > 0.0 \
-        else np.empty(0)
+    block_normals = (
+        draw_block_normals(rows, keys, counters, n_samples, model) if model[mp.M_ZIGGURAT] > 0.0 else np.empty(0)
+    )
     samples = np.empty(n_samples * 8 * B)
     for b in range(n):
         i = rows[b]
-        _drive_one(robot_state[i], counters[i], keys[i], section_table[i], features[i], commands[i], model, b,
-                   drive, normals, block_normals, kinematics_out[i], truth_out[i])
+        _drive_one(
+            robot_state[i],
+            counters[i],
+            keys[i],
+            section_table[i],
+            features[i],
+            commands[i],
+            model,
+            b,
+            drive,
+            normals,
+            block_normals,
+            kinematics_out[i],
+            truth_out[i],
+        )
         p = drum_table[i]
         work[_w(W_K_SS, b)], work[_w(W_K_SC, b)], work[_w(W_K_CC, b)] = p[dp.D_K_SS], p[dp.D_K_SC], p[dp.D_K_CC]
         work[_w(W_B_SS, b)], work[_w(W_B_SC, b)], work[_w(W_B_CC, b)] = p[dp.D_B_SS], p[dp.D_B_SC], p[dp.D_B_CC]
@@ -415,16 +546,31 @@ def _advance_block(rows, drum_state, robot_state, counters, keys, drum_table, se
         _copy_rows(samples, 8 * j + W_TH, work, W_TH, 8, n)
     for b in range(n):
         i = rows[b]
-        _sense_one(robot_state[i], section_table[i], drum_table[i], model, b, samples, normals, forces_out[i],
-                   truth_out[i])
+        _sense_one(
+            robot_state[i], section_table[i], drum_table[i], model, b, samples, normals, forces_out[i], truth_out[i]
+        )
         drum_state[i, 0], drum_state[i, 1] = work[_w(W_TH, b)], work[_w(W_THD, b)]
         drum_state[i, 2], drum_state[i, 3] = work[_w(W_PS, b)], work[_w(W_PSD, b)]
         counters[i] += n_samples
 
 
 @numba.njit(parallel=True, cache=True)
-def advance_lanes_parallel(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands,
-                           model, active, forces_out, kinematics_out, truth_out, n_threads):
+def advance_lanes_parallel(
+    drum_state,
+    robot_state,
+    counters,
+    keys,
+    drum_table,
+    section_table,
+    features,
+    commands,
+    model,
+    active,
+    forces_out,
+    kinematics_out,
+    truth_out,
+    n_threads,
+):
     """``kernel.advance_batch_parallel``'s contract (same arguments, same outputs) by the
     robots-innermost passes, one block of up to ``BLOCK_ROBOTS`` active robots per task, and
     at least one block per thread of ``n_threads``."""
@@ -435,15 +581,55 @@ def advance_lanes_parallel(drum_state, robot_state, counters, keys, drum_table, 
         lo = block * rows.shape[0] // n_blocks
         hi = (block + 1) * rows.shape[0] // n_blocks
         if lo < hi:
-            _advance_block(rows[lo:hi], drum_state, robot_state, counters, keys, drum_table, section_table, features,
-                           commands, model, forces_out, kinematics_out, truth_out)
+            _advance_block(
+                rows[lo:hi],
+                drum_state,
+                robot_state,
+                counters,
+                keys,
+                drum_table,
+                section_table,
+                features,
+                commands,
+                model,
+                forces_out,
+                kinematics_out,
+                truth_out,
+            )
 
 
 @numba.njit(cache=True)
-def advance_lanes_serial(drum_state, robot_state, counters, keys, drum_table, section_table, features, commands,
-                         model, active, forces_out, kinematics_out, truth_out, n_threads=1):
+def advance_lanes_serial(
+    drum_state,
+    robot_state,
+    counters,
+    keys,
+    drum_table,
+    section_table,
+    features,
+    commands,
+    model,
+    active,
+    forces_out,
+    kinematics_out,
+    truth_out,
+    n_threads=1,
+):
     """``advance_lanes_parallel`` on the calling thread (a separate function for numba's cache)."""
     rows = np.flatnonzero(active)
     for lo in range(0, rows.shape[0], BLOCK_ROBOTS):
-        _advance_block(rows[lo:lo + BLOCK_ROBOTS], drum_state, robot_state, counters, keys, drum_table,
-                       section_table, features, commands, model, forces_out, kinematics_out, truth_out)
+        _advance_block(
+            rows[lo : lo + BLOCK_ROBOTS],
+            drum_state,
+            robot_state,
+            counters,
+            keys,
+            drum_table,
+            section_table,
+            features,
+            commands,
+            model,
+            forces_out,
+            kinematics_out,
+            truth_out,
+        )

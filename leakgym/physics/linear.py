@@ -41,10 +41,13 @@ def linear_model(params: DrumParams) -> tuple[np.ndarray, np.ndarray, np.ndarray
     ixx, iyy = params.inertia_xx, params.inertia_yy
     a = np.zeros((4, 4))
     a[0, 1] = a[2, 3] = 1.0
-    a[1] = [-params.k_ss / ixx, -(params.b_ss + params.bearing_damping_theta) / ixx,
-            params.k_sc / ixx, params.b_sc / ixx]
-    a[3] = [params.k_sc / iyy, params.b_sc / iyy,
-            -params.k_cc / iyy, -(params.b_cc + params.bearing_damping_psi) / iyy]
+    a[1] = [
+        -params.k_ss / ixx,
+        -(params.b_ss + params.bearing_damping_theta) / ixx,
+        params.k_sc / ixx,
+        params.b_sc / ixx,
+    ]
+    a[3] = [params.k_sc / iyy, params.b_sc / iyy, -params.k_cc / iyy, -(params.b_cc + params.bearing_damping_psi) / iyy]
     b = np.zeros((4, 2))
     b[1, 0], b[3, 1] = 1.0 / ixx, 1.0 / iyy
     c = output_rows(params.sensor_stiffness * params.sensor_radius, params.sensor_angles_rad)
@@ -265,8 +268,12 @@ def optimality_rule_check(params: DrumParams, phi=None, n_sensor_angles: int = 3
     design = sensor_sensitivity(params, phi)
     norms = np.linalg.norm(design, axis=1)
     return OptimalityRuleCheck(
-        phi=phi, best_sensor_angle=best, max_error_rad=float(error.max()), resolution_rad=step,
-        peak_sensitivity=float(np.abs(sensitivity).max()), design_sensitivity=design,
+        phi=phi,
+        best_sensor_angle=best,
+        max_error_rad=float(error.max()),
+        resolution_rad=step,
+        peak_sensitivity=float(np.abs(sensitivity).max()),
+        design_sensitivity=design,
         design_norm_range=(float(norms.min()), float(norms.max())),
     )
 
@@ -385,8 +392,9 @@ def second_order_form(params: DrumParams, rtol: float = 1e-9) -> SecondOrderAxes
     ValueError
         If the layout couples the axes (``|K_sc|`` or ``|B_sc|`` not negligible).
     """
-    if abs(params.k_sc) > rtol * (params.k_ss + params.k_cc) or \
-            abs(params.b_sc) > rtol * max(params.b_ss + params.b_cc, 1e-300):
+    if abs(params.k_sc) > rtol * (params.k_ss + params.k_cc) or abs(params.b_sc) > rtol * max(
+        params.b_ss + params.b_cc, 1e-300
+    ):
         raise ValueError(
             f"the spring layout couples theta and psi (K_sc={params.k_sc:.3g}, B_sc={params.b_sc:.3g}); "
             "Eq. 28 holds only for a decoupled drum: use transfer_functions()"
@@ -394,10 +402,11 @@ def second_order_form(params: DrumParams, rtol: float = 1e-9) -> SecondOrderAxes
     gain_kr = params.sensor_stiffness * params.sensor_radius
     lever = params.membrane_radius
     alpha_beta = np.asarray(params.sensor_angles_rad)
-    gain = np.stack([lever * gain_kr * np.sin(alpha_beta) / params.k_ss,
-                     -lever * gain_kr * np.cos(alpha_beta) / params.k_cc], axis=1)
-    return SecondOrderAxes(wn=params.natural_frequencies, zeta=params.damping_ratios,
-                           gain=gain, lever_arm=lever)
+    gain = np.stack(
+        [lever * gain_kr * np.sin(alpha_beta) / params.k_ss, -lever * gain_kr * np.cos(alpha_beta) / params.k_cc],
+        axis=1,
+    )
+    return SecondOrderAxes(wn=params.natural_frequencies, zeta=params.damping_ratios, gain=gain, lever_arm=lever)
 
 
 # The Observability Rule sweep moved to .observability, which imports this module; its names

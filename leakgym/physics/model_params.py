@@ -12,8 +12,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from .noise import ou_decay
-from ..config import (FRACTION, NONNEGATIVE, POSITIVE, ConfigError, checked, integer, one_of, require_nonnegative,
-                      validate)
+from ..config import (
+    FRACTION,
+    NONNEGATIVE,
+    POSITIVE,
+    ConfigError,
+    checked,
+    integer,
+    one_of,
+    require_nonnegative,
+    validate,
+)
 from .packing import column_indices, pack
 
 
@@ -185,11 +194,15 @@ class ContactParams:
     def __post_init__(self) -> None:
         validate(self)
         if self.static_friction_ratio < 1.0:
-            raise ConfigError(f"ContactParams.static_friction_ratio={self.static_friction_ratio!r} "
-                              "must be >= 1 (static friction is at least the sliding friction)")
+            raise ConfigError(
+                f"ContactParams.static_friction_ratio={self.static_friction_ratio!r} "
+                "must be >= 1 (static friction is at least the sliding friction)"
+            )
         if self.detach_end_deg <= self.detach_start_deg:
-            raise ConfigError(f"ContactParams.detach_end_deg={self.detach_end_deg!r} must exceed "
-                              f"detach_start_deg={self.detach_start_deg!r}")
+            raise ConfigError(
+                f"ContactParams.detach_end_deg={self.detach_end_deg!r} must exceed "
+                f"detach_start_deg={self.detach_start_deg!r}"
+            )
 
     def leak_force_args(self) -> tuple[float, float, float, float, float]:
         """The contact arguments of :func:`~leakgym.physics.contact.leak_normal_force` that
@@ -201,8 +214,13 @@ class ContactParams:
             ``approach_gain`` is 0 without ``approach_suction``; ``seal_speed_ref`` is
             infinite without ``seal_loss``, which makes the seal efficiency exactly 1.
         """
-        return (self.band_length, self.approach_gain if self.approach_suction else 0.0, self.approach_length,
-                self.seal_speed_ref if self.seal_loss else math.inf, self.seal_diameter_ref_mm * 1e-3)
+        return (
+            self.band_length,
+            self.approach_gain if self.approach_suction else 0.0,
+            self.approach_length,
+            self.seal_speed_ref if self.seal_loss else math.inf,
+            self.seal_diameter_ref_mm * 1e-3,
+        )
 
 
 @dataclass(frozen=True)
@@ -335,30 +353,68 @@ class SensorParams:
     def __post_init__(self) -> None:
         validate(self)
         if self.preload >= self.saturation:
-            raise ConfigError(
-                f"SensorParams.preload={self.preload!r} must be below saturation={self.saturation!r}"
-            )
+            raise ConfigError(f"SensorParams.preload={self.preload!r} must be below saturation={self.saturation!r}")
 
 
 # Fields of the packed model vector read by the kernel, in column order. Each gives a
 # module constant ``M_<NAME>`` (its column) via ``packing.column_indices``; ``pack_model``
 # fills them by name. Switched-off effects are packed as zeros (zero = off = v0).
 MODEL_FIELDS = (
-    "substep", "substeps_per_sample", "samples_per_step",
-    "max_speed", "speed_tau", "max_accel",
-    "mu", "band", "veps", "approach_gain", "approach_length", "seal_speed",
-    "seal_diameter", "bump_impact",
-    "white_std", "rough_std", "rough_ref_speed", "rough_exp", "rough_decay", "rough_innov",
-    "vib_torque", "vib_hz", "drift_step",
-    "fsr", "preload", "saturation", "lsb",
+    "substep",
+    "substeps_per_sample",
+    "samples_per_step",
+    "max_speed",
+    "speed_tau",
+    "max_accel",
+    "mu",
+    "band",
+    "veps",
+    "approach_gain",
+    "approach_length",
+    "seal_speed",
+    "seal_diameter",
+    "bump_impact",
+    "white_std",
+    "rough_std",
+    "rough_ref_speed",
+    "rough_exp",
+    "rough_decay",
+    "rough_innov",
+    "vib_torque",
+    "vib_hz",
+    "drift_step",
+    "fsr",
+    "preload",
+    "saturation",
+    "lsb",
     # v1 effects (zero = off, which is v0's behaviour).
-    "dahl", "presliding", "seal_dwell", "seal_tau", "seal_p_ref", "seal_p_exp",
-    "stop", "stop_tilt", "stop_k", "stop_c",
-    "slack", "slack_k_ref", "n_springs",
-    "detach", "detach_start", "detach_end",
-    "rough_spatial", "rough_length", "sample_period",
-    "stick_std", "stick_speed",
-    "hyst", "hyst_scale", "hyst_floor", "nonlinear", "fsr_half", "fsr_exp",
+    "dahl",
+    "presliding",
+    "seal_dwell",
+    "seal_tau",
+    "seal_p_ref",
+    "seal_p_exp",
+    "stop",
+    "stop_tilt",
+    "stop_k",
+    "stop_c",
+    "slack",
+    "slack_k_ref",
+    "n_springs",
+    "detach",
+    "detach_start",
+    "detach_end",
+    "rough_spatial",
+    "rough_length",
+    "sample_period",
+    "stick_std",
+    "stick_speed",
+    "hyst",
+    "hyst_scale",
+    "hyst_floor",
+    "nonlinear",
+    "fsr_half",
+    "fsr_exp",
     "ziggurat",  # v3: normals by the ziggurat method instead of Box-Muller
     "lanes",  # v4: the robots-innermost kernel (physics/lanes.py)
     "springs",  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum (last)
@@ -367,8 +423,14 @@ MODEL_WIDTHS = {"springs": 4 * MAX_ENVELOPE_SPRINGS}
 globals().update(column_indices("M", MODEL_FIELDS, MODEL_WIDTHS))  # M_SUBSTEP = 0, ..., M_SIZE
 
 
-def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
-               robot: RobotParams, timing: TimingParams, drum=None) -> np.ndarray:
+def pack_model(
+    contact: ContactParams,
+    noise: NoiseParams,
+    sensor: SensorParams,
+    robot: RobotParams,
+    timing: TimingParams,
+    drum=None,
+) -> np.ndarray:
     """Flatten the model parameters into the float64 vector the kernel reads.
 
     Switched-off parts are packed as zero magnitudes, so the kernel has no flags to test.
@@ -386,8 +448,13 @@ def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
     values["max_accel"] = robot.max_acceleration
     values["mu"] = contact.friction_coefficient
     values["veps"] = contact.smoothing_speed
-    (values["band"], values["approach_gain"], values["approach_length"], values["seal_speed"],
-     values["seal_diameter"]) = contact.leak_force_args()
+    (
+        values["band"],
+        values["approach_gain"],
+        values["approach_length"],
+        values["seal_speed"],
+        values["seal_diameter"],
+    ) = contact.leak_force_args()
     values["bump_impact"] = contact.bump_impact_per_speed
     values["white_std"] = noise.sensor_noise_std if noise.sensor_white else 0.0
     values["rough_std"] = noise.roughness_std_at_ref if noise.roughness else 0.0
@@ -431,11 +498,15 @@ def pack_model(contact: ContactParams, noise: NoiseParams, sensor: SensorParams,
     values["lanes"] = 1.0 if timing.kernel_layout == "robots_innermost" else 0.0
     if contact.compression_only_springs:
         if drum is None:
-            raise ConfigError("ContactParams.compression_only_springs needs the drum's spring layout "
-                              "(pack_model(..., drum=DrumParams))")
+            raise ConfigError(
+                "ContactParams.compression_only_springs needs the drum's spring layout "
+                "(pack_model(..., drum=DrumParams))"
+            )
         if drum.n_springs > MAX_ENVELOPE_SPRINGS:
-            raise ConfigError(f"ContactParams.compression_only_springs supports at most "
-                              f"{MAX_ENVELOPE_SPRINGS} springs, the drum has {drum.n_springs}")
+            raise ConfigError(
+                f"ContactParams.compression_only_springs supports at most "
+                f"{MAX_ENVELOPE_SPRINGS} springs, the drum has {drum.n_springs}"
+            )
         values["slack"] = 1.0
         values["slack_k_ref"] = drum.k_ss + drum.k_cc
         values["n_springs"] = drum.n_springs

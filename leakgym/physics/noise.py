@@ -152,8 +152,9 @@ def hysteresis_update(state, force, previous_force, log_scale, force_floor):
 
 
 @register_jitable
-def fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, state, tare,
-                   half_force, exponent, nonlinear):
+def fsr_reading_v1(
+    force, drift, white, preload, saturation, lsb, hysteresis, state, tare, half_force, exponent, nonlinear
+):
     """The v1 FSR: ``(reading, total force)`` for a spring force ``force`` (Eq. 13, N).
 
     The sensor is compressed by ``F = clip(force + preload + drift, 0, saturation)`` (drift
@@ -162,13 +163,28 @@ def fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, st
     (the reading at rest). ``state`` is the hysteresis state after this sample's force.
     """
     vp, slope = fsr_calibration(preload, half_force, exponent)
-    return calibrated_fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, state, tare,
-                                     half_force, exponent, nonlinear, vp, slope)
+    return calibrated_fsr_reading_v1(
+        force,
+        drift,
+        white,
+        preload,
+        saturation,
+        lsb,
+        hysteresis,
+        state,
+        tare,
+        half_force,
+        exponent,
+        nonlinear,
+        vp,
+        slope,
+    )
 
 
 @register_jitable
-def calibrated_fsr_reading_v1(force, drift, white, preload, saturation, lsb, hysteresis, state, tare,
-                              half_force, exponent, nonlinear, vp, slope):
+def calibrated_fsr_reading_v1(
+    force, drift, white, preload, saturation, lsb, hysteresis, state, tare, half_force, exponent, nonlinear, vp, slope
+):
     """``fsr_reading_v1`` given ``(vp, slope) = fsr_calibration(preload, half_force, exponent)``."""
     total = min(max(force + preload + drift, 0.0), saturation)
     curve = calibrated_fsr_curve(total, preload, half_force, exponent, vp, slope) if nonlinear > 0.0 else total

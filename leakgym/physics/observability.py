@@ -80,8 +80,10 @@ class ObservabilityRuleReport:
 
     def summary(self) -> str:
         """Plain-text report of what the numbers say."""
-        lines = [f"Observability Rule beta != alpha + m*pi, alpha = {math.degrees(self.alpha):.1f} deg, "
-                 f"beta swept over {self.cases[0].betas.size} angles in [alpha - 180, alpha + 180] deg"]
+        lines = [
+            f"Observability Rule beta != alpha + m*pi, alpha = {math.degrees(self.alpha):.1f} deg, "
+            f"beta swept over {self.cases[0].betas.size} angles in [alpha - 180, alpha + 180] deg"
+        ]
         for case in self.cases:
             p = case.params
             wn, zeta = p.natural_frequencies, p.damping_ratios
@@ -116,7 +118,8 @@ class ObservabilityRuleReport:
                 parts.append(
                     f"for the {case.name} drum only input observability (left invertibility, "
                     f"rank C = 2) follows the rule; the system stays state-observable at "
-                    f"beta = alpha + m*pi{' (one sensor suffices)' if case.sensor_a_alone_observable else ''}")
+                    f"beta = alpha + m*pi{' (one sensor suffices)' if case.sensor_a_alone_observable else ''}"
+                )
             elif case.state_follows_rule:
                 parts.append(f"for the {case.name} drum only state observability follows the rule")
             else:
@@ -136,13 +139,19 @@ def symmetric_drum(params: DrumParams) -> DrumParams:
     """
     inertia = 0.5 * (params.inertia_xx + params.inertia_yy)
     damping = float(np.mean(params.spring_damping))
-    return params.replace(inertia_xx=inertia, inertia_yy=inertia, bearing_damping_theta=0.0,
-                          bearing_damping_psi=0.0, spring_damping=(damping,) * params.n_springs,
-                          require_observable=False)
+    return params.replace(
+        inertia_xx=inertia,
+        inertia_yy=inertia,
+        bearing_damping_theta=0.0,
+        bearing_damping_psi=0.0,
+        spring_damping=(damping,) * params.n_springs,
+        require_observable=False,
+    )
 
 
-def observability_rule_analysis(params: DrumParams | None = None, alpha: float = math.pi / 4,
-                                n_beta: int = 360) -> ObservabilityRuleReport:
+def observability_rule_analysis(
+    params: DrumParams | None = None, alpha: float = math.pi / 4, n_beta: int = 360
+) -> ObservabilityRuleReport:
     """Which criterion does the Observability Rule ``beta != alpha + m pi`` (Sec. III-C) follow?
 
     Sweeps the angle ``beta`` of sensor B over ``[alpha - pi, alpha + pi]`` (a grid that
@@ -186,8 +195,10 @@ def observability_rule_analysis(params: DrumParams | None = None, alpha: float =
     # Exactly on the grid where steps is a multiple of n_beta / 2 (beta - alpha = m pi).
     violated = steps % (n_beta // 2) == 0
     cases = []
-    drums = (("calibrated", "as given (Table I by default), Ixx != Iyy", base.replace(require_observable=False)),
-             ("symmetric", "Ixx = Iyy, equal damping", symmetric_drum(base)))
+    drums = (
+        ("calibrated", "as given (Table I by default), Ixx != Iyy", base.replace(require_observable=False)),
+        ("symmetric", "Ixx = Iyy, equal damping", symmetric_drum(base)),
+    )
     for name, description, drum in drums:
         a_mat, b_mat, _ = linear_model(drum)
         gain = drum.sensor_stiffness * drum.sensor_radius
@@ -198,12 +209,18 @@ def observability_rule_analysis(params: DrumParams | None = None, alpha: float =
             state.append(is_observable(a_mat, c_mat))
             inp.append(is_input_observable(a_mat, b_mat, c_mat))
             rank.append(int(np.linalg.matrix_rank(c_mat / gain, tol=1e-9)))
-        cases.append(RuleCase(
-            name=name, description=description,
-            params=drum.replace(sensor_angles_rad=(alpha, float(betas[0]))),
-            betas=betas, rule_violated=violated, rank_c=np.asarray(rank),
-            controllable=np.asarray(ctrl), state_observable=np.asarray(state),
-            input_observable=np.asarray(inp),
-            sensor_a_alone_observable=is_observable(a_mat, output_rows(gain, (alpha,))),
-        ))
+        cases.append(
+            RuleCase(
+                name=name,
+                description=description,
+                params=drum.replace(sensor_angles_rad=(alpha, float(betas[0]))),
+                betas=betas,
+                rule_violated=violated,
+                rank_c=np.asarray(rank),
+                controllable=np.asarray(ctrl),
+                state_observable=np.asarray(state),
+                input_observable=np.asarray(inp),
+                sensor_a_alone_observable=is_observable(a_mat, output_rows(gain, (alpha,))),
+            )
+        )
     return ObservabilityRuleReport(alpha=float(alpha), cases=tuple(cases))

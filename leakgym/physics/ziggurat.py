@@ -27,7 +27,7 @@ from numba.extending import register_jitable
 from .noise import _GOLDEN, _INV_2_53, _S11, counter_base, splitmix64
 
 LAYERS = 256
-_MANTISSA = float(2 ** 52)
+_MANTISSA = float(2**52)
 
 
 def _density(x: float) -> float:
@@ -86,7 +86,7 @@ ZIGGURAT_R, _K, _W, _F = ziggurat_tables()
 _INV_R = 1.0 / ZIGGURAT_R
 _LOW8, _MASK52 = np.uint64(0xFF), np.uint64(0x000FFFFFFFFFFFFF)
 _S1, _S8 = np.uint64(1), np.uint64(8)
-_TWO_GOLDEN = np.uint64((2 * int(_GOLDEN)) % 2 ** 64)
+_TWO_GOLDEN = np.uint64((2 * int(_GOLDEN)) % 2**64)
 
 
 @register_jitable

@@ -28,8 +28,14 @@ def rate(checkout: str, envs: int, steps: int, env_id: str) -> float:
     env = {k: v for k, v in os.environ.items() if k not in THREAD_VARS}
     env["PYTHONPATH"] = checkout
     # From a neutral folder: ``python -c`` puts the working directory first on sys.path.
-    out = subprocess.run([sys.executable, "-c", SCRIPT, str(envs), str(steps), env_id], env=env, cwd="/",
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", SCRIPT, str(envs), str(steps), env_id],
+        env=env,
+        cwd="/",
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     where, value = out.stdout.strip().splitlines()[-1].split()
     assert where.startswith(checkout), (where, checkout)
     return float(value)
@@ -51,8 +57,11 @@ def main() -> None:
             base.append(rate(args.base, args.envs, steps, env_id))
             branch.append(rate(args.branch, args.envs, steps, env_id))
         b, f = statistics.median(base), statistics.median(branch)
-        print(f"| {env_id.split('/')[-1]} N={args.envs} | {steps} | {b:,.0f} | {f:,.0f} | {f / b:.3f} | "
-              f"{before:.2f} / {os.getloadavg()[0]:.2f} |", flush=True)
+        print(
+            f"| {env_id.split('/')[-1]} N={args.envs} | {steps} | {b:,.0f} | {f:,.0f} | {f / b:.3f} | "
+            f"{before:.2f} / {os.getloadavg()[0]:.2f} |",
+            flush=True,
+        )
         print(f"<!-- runs: main {[round(x) for x in base]}, branch {[round(x) for x in branch]} -->", flush=True)
 
 

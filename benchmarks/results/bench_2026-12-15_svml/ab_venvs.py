@@ -24,8 +24,14 @@ from bench_threads import SCRIPT, THREAD_VARS  # noqa: E402  (the same timed loo
 def rate(python: str, cache: str, envs: int, steps: int, env_id: str) -> float:
     env = {k: v for k, v in os.environ.items() if k not in THREAD_VARS}
     env["NUMBA_CACHE_DIR"] = cache
-    out = subprocess.run([python, "-c", SCRIPT, str(envs), str(steps), env_id], env=env, cwd="/",
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [python, "-c", SCRIPT, str(envs), str(steps), env_id],
+        env=env,
+        cwd="/",
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return float(out.stdout.strip().splitlines()[-1])
 
 
@@ -48,8 +54,11 @@ def main() -> None:
             a.append(rate(args.python_a, args.cache_a, args.envs, steps, env_id))
             b.append(rate(args.python_b, args.cache_b, args.envs, steps, env_id))
         ma, mb = statistics.median(a), statistics.median(b)
-        print(f"| {env_id.split('/')[-1]} N={args.envs} | {steps} | {ma:,.0f} | {mb:,.0f} | {mb / ma:.3f} | "
-              f"{before:.2f} / {os.getloadavg()[0]:.2f} |", flush=True)
+        print(
+            f"| {env_id.split('/')[-1]} N={args.envs} | {steps} | {ma:,.0f} | {mb:,.0f} | {mb / ma:.3f} | "
+            f"{before:.2f} / {os.getloadavg()[0]:.2f} |",
+            flush=True,
+        )
         print(f"<!-- runs: A {[round(x) for x in a]}, B {[round(x) for x in b]} -->", flush=True)
 
 

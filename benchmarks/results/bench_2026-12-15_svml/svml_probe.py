@@ -31,8 +31,10 @@ parser.add_argument("--dump")
 parser.add_argument("--steps", type=int, default=300)
 args = parser.parse_args()
 
-print(f"numba {numba.__version__}, llvmlite {llvm.llvm_version_info}, USING_SVML={numba.config.USING_SVML}, "
-      f"llvmlite SVML patch={llvm.config.has_svml if hasattr(llvm, 'config') else '?'}")
+print(
+    f"numba {numba.__version__}, llvmlite {llvm.llvm_version_info}, USING_SVML={numba.config.USING_SVML}, "
+    f"llvmlite SVML patch={llvm.config.has_svml if hasattr(llvm, 'config') else '?'}"
+)
 if args.force:
     lib = Path(sys.prefix) / "lib" / "libsvml.so"
     llvm.load_library_permanently(str(lib.with_name("libintlc.so.5")))  # libsvml's dependency
@@ -58,9 +60,10 @@ for fn in (kernel.advance_batch_parallel, kernel._advance_one, kernel._call_norm
     svml = sorted(set(re.findall(r"__svml_\w+", asm)))
     packed = len(re.findall(r"\bv\w+pd\s+.*%[yz]mm", asm))
     calls = sorted(set(re.findall(r"\b(sin|cos|log|exp|pow|tanh|sincos)(?:@PLT)?\b", asm)))
-    print(f"{fn.__name__}: vector math calls in the IR {vector_math or 'none'}, SVML symbols {svml or 'none'}, "
-          f"packed ymm/zmm double ops {packed}, libm symbols referenced {calls}")
-
+    print(
+        f"{fn.__name__}: vector math calls in the IR {vector_math or 'none'}, SVML symbols {svml or 'none'}, "
+        f"packed ymm/zmm double ops {packed}, libm symbols referenced {calls}"
+    )
 
 
 # Control: a loop LLVM does vectorise, so that "none" above means the kernel's loops, not the setup.
@@ -78,15 +81,19 @@ asm = "\n".join(_control.inspect_asm().values())
 control_ir = sorted(set(re.findall(r"@llvm\.\w+\.v\d+f64|@__svml_\w+", "\n".join(_control.inspect_llvm().values()))))
 err = np.abs(out - ref) / np.abs(ref)
 control_svml = sorted(set(re.findall(r"__svml_\w+", asm))) or "none"
-print(f"control loop: vector math calls in the IR {control_ir}, SVML symbols in the machine code {control_svml}, "
-      f"bit-equal to numpy (glibc) {np.mean(out == ref):.3f} of values, max rel diff {err.max():.2e}")
+print(
+    f"control loop: vector math calls in the IR {control_ir}, SVML symbols in the machine code {control_svml}, "
+    f"bit-equal to numpy (glibc) {np.mean(out == ref):.3f} of values, max rel diff {err.max():.2e}"
+)
 
 if args.dump:
     # Every force sample of the v0/v1 simulator-hash runs (same loads, commands and masks).
     out = {}
     for version, extra in (("v0", {}), ("v1", {}), ("v1_large", LARGE_LEAKS)):
-        params = build_config(version=version[:2], scenario={"section_length": 4.0, "joint_spacing": 0.25,
-                                                            "leak_count_range": [2, 4], **extra}).simulator
+        params = build_config(
+            version=version[:2],
+            scenario={"section_length": 4.0, "joint_spacing": 0.25, "leak_count_range": [2, 4], **extra},
+        ).simulator
         n = 300
         sim = BatchSimulator(params, n)
         rng = np.random.default_rng(1)
