@@ -78,7 +78,7 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
         plot_inspection,
         run_inspection,
     )
-    from leakgym.io import atomic_write_json
+    from leakgym.io.jsonfiles import atomic_write_json
 
     from .detection.evaluate import EvaluationOptions, evaluate_detector
     from .detection.train import train_classifier

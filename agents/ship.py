@@ -17,7 +17,7 @@ import os
 import shutil
 from pathlib import Path
 
-from leakgym.io import atomic_open
+from leakgym.io.atomic import atomic_open
 from leakgym.learned.checkpoint import read_checkpoint, save_checkpoint
 from leakgym.shipped import PRETRAINED
 

@@ -22,14 +22,14 @@ import os
 import shutil
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
-
-from leakgym.io import atomic_write_json
-from leakgym.progname import program_name
 from leakgym.config import ConfigError, checked, each, from_dict, integer, validate
+from leakgym.io.jsonfiles import atomic_write_json
+from leakgym.progname import program_name
 
 from .distributed import Backend, run_tasks
 from .sweep_stats import aggregate, format_markdown, seeds_figure

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from .distributed import Backend, init_ray
 from .sweep import SweepConfig, Trial, _point, finished, run_trial
@@ -44,7 +45,7 @@ def _evaluate(cfg: SweepConfig, out: Path, params: dict[str, Any]) -> dict[str, 
             cfg.evaluation.seed,
         )
         result["search_params"] = params
-        from leakgym.io import atomic_write_json
+        from leakgym.io.jsonfiles import atomic_write_json
 
         atomic_write_json(out / "trials" / trial.trial_id / "result.json", result)
     return result

@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_detector_speed_robustness import measure  # noqa: E402
+from bench_detector_speed_robustness import measure
 
 
 def equal_rate_point(rows: list[dict], target: float) -> tuple[float, float] | None:
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     out["load_average_end"] = os.getloadavg()
     print(f"wall {out['wall_s']:.0f} s; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if args.json:
-        from leakgym.io import atomic_write_json
+        from leakgym.io.jsonfiles import atomic_write_json
 
         atomic_write_json(args.json, out)
     return 0

@@ -65,11 +65,10 @@ class ProbePolicy:
 
 def train_variant(variant: str, cfg, steps: int):
     import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecFrameStack
-
     from leakgym_agents.speed.residual import zero_action_head
     from leakgym_agents.speed.training import TRAIN_SEED_BASE, make_env
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecFrameStack
 
     torch.set_num_threads(cfg.torch_threads)
     env = make_env(cfg, cfg.n_envs, TRAIN_SEED_BASE + 1000 * cfg.seed, training=True)
@@ -101,11 +100,12 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="benchmarks/results/probe_memory.json")
     args = parser.parse_args(argv)
 
-    from leakgym.detectors.factory import make_detector
     from leakgym_agents.speed.baselines import HeuristicPolicy
     from leakgym_agents.speed.evaluation import BOOTSTRAP, summarize
     from leakgym_agents.speed.rollout import run_episodes
     from leakgym_agents.speed.training import _adapter, load_train_config
+
+    from leakgym.detectors.factory import make_detector
 
     cfg = load_train_config(args.config)
     if not cfg.residual:
@@ -152,7 +152,7 @@ def main(argv=None) -> int:
         f"[heuristic] return {h['return']['mean']:+.2f}, recall {h['recall']['mean']:.3f}, "
         f"speed {h['effective_speed_m_s']['mean']:.3f} m/s"
     )
-    from leakgym.io import atomic_write_json
+    from leakgym.io.jsonfiles import atomic_write_json
 
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(Path(args.out), report)

@@ -1,7 +1,7 @@
 """Matplotlib figures without pyplot: a new Agg-backed figure and its atomic PNG write.
 
 Figures are built on ``matplotlib.figure.Figure`` with an Agg canvas, so no pyplot global
-state or backend switching is involved, and written through :func:`leakgym.io.atomic_open`
+state or backend switching is involved, and written through :func:`leakgym.io.atomic.atomic_open`
 (a temporary file in the same folder, then ``os.replace``), so a reader never sees a
 half-written file.
 """
@@ -37,7 +37,7 @@ def save_png(fig, path: str | os.PathLike, dpi: float | str = "figure") -> Path:
     pathlib.Path
         The absolute path written.
     """
-    from .io import atomic_open
+    from .io.atomic import atomic_open
 
     path = Path(os.path.abspath(os.fspath(path)))
     with atomic_open(path, "wb") as handle:

@@ -11,14 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
-from leakgym.learned.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
 from leakgym_agents.detection.config import classifier_config, parse_overrides
-from leakgym.learned.model import LeakNet, ModelParams, run_model
 from leakgym_agents.detection.losses import LossWeights, angular_loss, direction_loss, loss_terms
 from leakgym_agents.detection.train import train_classifier
+
 from leakgym import __version__
 from leakgym.datasets import dataset_config, generate_dataset, simulate_batch
+from leakgym.io.errors import CheckpointError
+from leakgym.learned.checkpoint import load_model, read_checkpoint, save_checkpoint
+from leakgym.learned.model import LeakNet, ModelParams, run_model
 from leakgym.validation import ConfigError, to_dict
 
 ROOT = Path(__file__).resolve().parents[1]

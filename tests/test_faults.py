@@ -20,18 +20,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
-from leakgym import io as lio
-from leakgym.datasets import DatasetError, dataset_config, generate_dataset, load_dataset, verify_dataset
-from leakgym.datasets import storage
-from leakgym.envs.config import build_config, load_yaml
-from leakgym.io import OutputBusyError, OutputError, atomic_write_bytes, output_lock, owner_record, owner_state
-from leakgym.learned.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
-from leakgym.validation import ConfigError
 from leakgym_agents.cli import main as cli_main
 from leakgym_agents.detection.config import classifier_config
 from leakgym_agents.detection.train import train_classifier
 from leakgym_agents.speed.training import load_train_config
+
+from leakgym.datasets import DatasetError, dataset_config, generate_dataset, load_dataset, storage, verify_dataset
+from leakgym.envs.config import build_config, load_yaml
+from leakgym.io.atomic import atomic_write_bytes, current_umask
+from leakgym.io.errors import CheckpointError, OutputBusyError, OutputError
+from leakgym.io.failpoints import FAILPOINTS_ENV
+from leakgym.io.locks import output_lock
+from leakgym.io.owner import owner_record, owner_state
+from leakgym.learned.checkpoint import read_checkpoint, save_checkpoint
+from leakgym.validation import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_DATA = ROOT / "configs" / "dataset" / "tiny.yaml"
@@ -133,7 +135,7 @@ def test_every_flipped_byte_of_an_array_is_caught(copy):
     target = copy / "train" / "speed.npy"
     good = target.read_bytes()
     rng = np.random.default_rng(0)
-    offsets = sorted(set(range(0, 128)) | set(rng.integers(128, len(good), 60).tolist()))
+    offsets = sorted(set(range(128)) | set(rng.integers(128, len(good), 60).tolist()))
     for offset in offsets:
         mask = int(rng.integers(1, 256))
         data = bytearray(good)
@@ -236,7 +238,7 @@ def test_a_full_disk_while_saving_a_checkpoint_keeps_the_old_one(classifier_run,
     def full(fd):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(lio.os, "fsync", full)
+    monkeypatch.setattr(os, "fsync", full)
     with pytest.raises(OutputError, match=r"best\.pt.*No space left on device \(ENOSPC\).*left as it was"):
         save_checkpoint(target, {k: v for k, v in data.items() if k not in ("format", "leakgym_version")})
     monkeypatch.undo()
@@ -328,7 +330,7 @@ def test_a_full_disk_while_writing_the_manifest(tmp_path, monkeypatch):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         real(fd)
 
-    monkeypatch.setattr(lio.os, "fsync", full_for_json)
+    monkeypatch.setattr(os, "fsync", full_for_json)
     with pytest.raises(OutputError, match=r"manifest\.json.*ENOSPC"):
         generate_dataset(tiny_config(train=40), tmp_path / "d", seed=0, progress=False)
     assert list(tmp_path.iterdir()) == []
@@ -340,7 +342,7 @@ def test_a_second_writer_of_the_same_output_fails_at_once(dataset, tmp_path, cap
         [
             sys.executable,
             "-c",
-            "import sys; from leakgym.io import output_lock\n"
+            "import sys; from leakgym.io.locks import output_lock\n"
             f"with output_lock({os.fspath(out)!r}, command='dataset'):\n"
             "    print('locked', flush=True); sys.stdin.read()",
         ],
@@ -366,14 +368,14 @@ def test_a_second_writer_of_the_same_output_fails_at_once(dataset, tmp_path, cap
 
 def test_failpoints_kill_at_the_chosen_hit():
     code = (
-        "from leakgym.io import failpoint\n"
+        "from leakgym.io.failpoints import failpoint\n"
         "for i in range(5):\n"
         "    failpoint('demo', f'file{i}.txt'); print(i, flush=True)\n"
     )
     for spec, printed in [("demo@3", "0\n1\n"), ("demo:file4.*", "0\n1\n2\n3\n"), ("other", "0\n1\n2\n3\n4\n")]:
         child = subprocess.run(
             [sys.executable, "-c", code],
-            env={**os.environ, lio.FAILPOINTS_ENV: spec},
+            env={**os.environ, FAILPOINTS_ENV: spec},
             capture_output=True,
             text=True,
             timeout=60,
@@ -429,7 +431,7 @@ def test_temporary_files_of_dead_writers_are_removed(tmp_path):
 def test_outputs_respect_the_umask(umask, file_mode, dir_mode, tmp_path):
     previous = os.umask(umask)
     try:
-        assert lio.current_umask() == umask
+        assert current_umask() == umask
         generate_dataset(tiny_config(train=40, val=40), tmp_path / "data", seed=0, progress=False)
         generate_dataset(tiny_config(train=40, val=40), tmp_path / "data", seed=1, progress=False, overwrite=True)
         if umask == 0o022:

@@ -3,7 +3,7 @@
 present is complete and loads.
 
 The commands run in subprocesses with ``LEAKGYM_FAILPOINTS`` set (see
-:func:`leakgym.io.failpoint`), which makes the process ``SIGKILL`` itself at an exact
+:func:`leakgym.io.failpoints.failpoint`), which makes the process ``SIGKILL`` itself at an exact
 point: mid-chunk, mid-checkpoint-write (the temporary file written, not yet moved into
 place), between the two renames of a dataset replace. The tiny configs keep each command
 to a few seconds.
@@ -27,7 +27,7 @@ from gymnasium import spaces
 
 from leakgym.datasets import DatasetError, generate_dataset, load_dataset, read_manifest, verify_dataset
 from leakgym.envs.config import load_yaml
-from leakgym.io import FAILPOINTS_ENV
+from leakgym.io.failpoints import FAILPOINTS_ENV
 from leakgym.learned.checkpoint import read_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -180,7 +180,9 @@ class Marker:
 
 
 def test_policy_and_evaluation_killed_then_resumed_and_rerun(tmp_path):
-    from leakgym_agents.speed.checkpoint import CheckpointError, load_model, read_meta
+    from leakgym_agents.speed.checkpoint import load_model, read_meta
+
+    from leakgym.io.errors import CheckpointError
 
     out = tmp_path / "run"
     args = ["policy", "--config", TINY_POLICY, "--out", out, "--no-progress"]

@@ -9,11 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import QuietDetector
 from gymnasium import spaces
-
-import leakgym
 from leakgym_agents.speed import checkpoint
-from leakgym_agents.speed.checkpoint import CheckpointError, ObservationNormalizer, load_model, read_meta
+from leakgym_agents.speed.checkpoint import ObservationNormalizer, load_model, read_meta
 from leakgym_agents.speed.training import (
     ENV_ID,
     ENV_NAME,
@@ -24,10 +23,11 @@ from leakgym_agents.speed.training import (
     parse_override,
     train_policy,
 )
-from leakgym.envs.core import SCALAR_FEATURES
-from leakgym.validation import ConfigError
 
-from conftest import QuietDetector
+import leakgym
+from leakgym.envs.core import SCALAR_FEATURES
+from leakgym.io.errors import CheckpointError
+from leakgym.validation import ConfigError
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "policy"
 
@@ -123,8 +123,8 @@ def test_checkpoint_carries_metadata_and_its_normalisation(tiny_run):
     assert meta["num_timesteps"] == 2048 and meta["status"] == "completed"
     model, meta = load_model(final, _obs_space(meta))
     # The stored statistics reproduce SB3's VecNormalize transform.
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
     import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     space = _obs_space(meta)
     dummy = DummyVecEnv([lambda: gym.make("leakgym/PipeInspection-v0", detector=QuietDetector())])
@@ -217,6 +217,7 @@ def test_pretraining_clones_the_heuristic(tmp_path):
     from leakgym_agents.speed.baselines import HeuristicPolicy
     from leakgym_agents.speed.evaluation import SB3Policy
     from leakgym_agents.speed.rollout import run_episodes
+
     from leakgym.detectors.factory import make_detector
     from leakgym.envs.config import build_config
 

@@ -24,18 +24,20 @@ peak of consecutive above-threshold calls). On these event-level outputs:
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from leakgym import __version__
+from leakgym.config import NONNEGATIVE, POSITIVE, ConfigError, checked, integer, validate
 from leakgym.datasets import KIND_NAMES, TraceSplit, load_dataset
 from leakgym.detectors.scan import score_batches, window_outputs
-from leakgym.io import atomic_write_json, json_safe, locks_output
+from leakgym.io.jsonfiles import atomic_write_json, json_safe
+from leakgym.io.locks import locks_output
 from leakgym.learned import TorchDetector
-from leakgym.config import NONNEGATIVE, POSITIVE, ConfigError, checked, integer, validate
 
 from .metrics import angle_error, detection_rate_at, error_summary, roc_auc, roc_curve
 from .plots import write_plots

@@ -15,27 +15,31 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 import torch
 
 from leakgym import __version__
 from leakgym.datasets import TraceSplit, load_dataset
-from leakgym.io import atomic_write_json, locks_output, sha256_file
-from leakgym.io import json_safe as _json_safe
-from leakgym.learned.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from leakgym.io.errors import CheckpointError
+from leakgym.io.integrity import sha256_file
+from leakgym.io.jsonfiles import atomic_write_json
+from leakgym.io.jsonfiles import json_safe as _json_safe
+from leakgym.io.locks import locks_output
+from leakgym.learned.checkpoint import read_checkpoint, save_checkpoint
 from leakgym.learned.model import LeakNet, window_score
 from leakgym.validation import ConfigError, to_dict
 
 from .config import ClassifierConfig, classifier_config
+from .losses import loss_terms
+from .metrics import angle_error, roc_auc
 from .validation_fits import power_calibration as _power_calibration
 from .validation_fits import temperature as _temperature
 from .validation_fits import threshold as _threshold
-from .losses import loss_terms
-from .metrics import angle_error, roc_auc
 
 LOG_EPS = 1e-6  # floor of |F_z| (N) inside the log target: a leak passed at speed can seal badly
 
@@ -98,7 +102,7 @@ class TraceTensors:
     recrossed: torch.Tensor | None = None  # (N,) bool: a leak trace whose robot crosses the leak again
 
     @classmethod
-    def from_split(cls, split: TraceSplit, max_traces: int = 0) -> "TraceTensors":
+    def from_split(cls, split: TraceSplit, max_traces: int = 0) -> TraceTensors:
         n = len(split) if max_traces <= 0 else min(max_traces, len(split))
 
         def get(name, dtype=torch.float32):
@@ -121,7 +125,7 @@ class TraceTensors:
     def __len__(self) -> int:
         return int(self.leak.shape[0])
 
-    def with_every_crossing(self) -> "TraceTensors":
+    def with_every_crossing(self) -> TraceTensors:
         """These traces plus, for each leak the robot crosses again (a reversal over it), a
         copy labelled at each other crossing (:func:`other_crossings`, more than a control
         step from the stored event sample): every pass over the leak is then a positive at

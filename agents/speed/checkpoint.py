@@ -27,7 +27,9 @@ from gymnasium import spaces
 
 import leakgym
 from leakgym.envs.core import SCALAR_FEATURES
-from leakgym.io import CheckpointError, atomic_open, zip_damage
+from leakgym.io.atomic import atomic_open
+from leakgym.io.errors import CheckpointError
+from leakgym.io.integrity import zip_damage
 
 META_KEY = "leakgym_meta"
 

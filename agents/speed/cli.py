@@ -7,10 +7,9 @@ import sys
 import time
 from pathlib import Path
 
+from leakgym.io.errors import CheckpointError
 from leakgym.progname import program_name
 from leakgym.validation import ConfigError
-
-from .checkpoint import CheckpointError
 
 
 def _next_run_dir(root: Path, algo: str, name: str) -> Path:

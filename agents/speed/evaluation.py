@@ -28,10 +28,10 @@ higher), and against the front interpolated linearly at the policy's own effecti
 
 from __future__ import annotations
 
-import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -42,11 +42,14 @@ from leakgym.envs.build import env_detector
 from leakgym.envs.config import build_config
 from leakgym.envs.core import InspectionCore
 from leakgym.figures import new_figure, save_png
-from leakgym.io import atomic_open, atomic_write_json, locks_output
+from leakgym.io.atomic import atomic_open
+from leakgym.io.errors import CheckpointError
+from leakgym.io.jsonfiles import atomic_write_json
+from leakgym.io.locks import locks_output
 from leakgym.validation import ConfigError, require_int
 
 from .baselines import ConstantSpeedPolicy, HeuristicPolicy, OracleParams, OraclePolicy, baseline_policies
-from .checkpoint import CheckpointError, ObservationNormalizer, load_model, read_meta
+from .checkpoint import ObservationNormalizer, load_model, read_meta
 from .residual import ResidualPolicy, augmented_space
 from .rollout import EpisodeResults, EpisodeTrace, run_episodes
 from .targets import CONFIDENCE, SPEEDUP, dominance, oracle_gap, reward_consistency, versus

@@ -27,8 +27,9 @@ import math
 import os
 import shlex
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import yaml
@@ -36,7 +37,8 @@ import yaml
 import leakgym
 from leakgym.config import to_dict, to_plain
 from leakgym.envs.layout import feature_names
-from leakgym.io import atomic_open, atomic_write_json
+from leakgym.io.atomic import atomic_open
+from leakgym.io.jsonfiles import atomic_write_json
 
 from .checkpoint import normalization_meta, save_model
 from .config import EVAL_SEED_BASE, TrainConfig

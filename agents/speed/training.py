@@ -14,12 +14,13 @@ import importlib.util
 import math
 import os
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import leakgym
-from leakgym.io import locks_output
 from leakgym.config import apply_overrides, parse_override, plain_copy  # noqa: F401  (re-exported)
+from leakgym.io.locks import locks_output
 
 from .checkpoint import algorithm_class, load_model, read_meta, restore_normalization, save_model
 from .config import (  # noqa: F401  (re-exported)
@@ -43,7 +44,7 @@ from .config import (  # noqa: F401  (re-exported)
     env_version,
     load_train_config,
 )
-from .envs import _adapter, make_env  # noqa: F401  (re-exported)
+from .envs import _adapter, make_env
 from .pretraining import (  # noqa: F401  (re-exported)
     PRETRAIN_NOISE,
     PRETRAIN_SEED_BASE,

@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from leakgym.io import atomic_open
+from leakgym.io.atomic import atomic_open
 
 from .training import COMMON_KEYS, TrainConfig, load_train_config
 

@@ -35,27 +35,21 @@ import re
 import shlex
 import shutil
 import tempfile
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
-from ..io import (
-    OutputError,
-    atomic_write_json,
-    canonical_json,
-    current_umask,
-    describe_owner,
-    failpoint,
-    load_npy,
-    output_lock,
-    owner_record,
-    owner_state,
-    read_owner,
-    sha256_file,
-    write_failure,
-)
+from ..io.arrays import load_npy
+from ..io.atomic import current_umask
+from ..io.errors import OutputError, write_failure
+from ..io.failpoints import failpoint
+from ..io.integrity import sha256_file
+from ..io.jsonfiles import atomic_write_json, canonical_json
+from ..io.locks import output_lock
+from ..io.owner import describe_owner, owner_record, owner_state, read_owner
 from ..validation import ConfigError
 
 log = logging.getLogger("leakgym.datasets")
@@ -137,8 +131,8 @@ def clean_stale_partials(out_dir: str | os.PathLike) -> list[Path]:
     """Remove the partial directories of ``out_dir`` whose writer is dead; report the others.
 
     A partial directory (``.NAME.<random>.partial``, or ``.NAME.<random>.old`` holding the
-    previous dataset during a replace) records its writer (:func:`leakgym.io.owner_record`).
-    It is removed only if that writer is known dead (:func:`leakgym.io.owner_state`); one
+    previous dataset during a replace) records its writer (:func:`leakgym.io.owner.owner_record`).
+    It is removed only if that writer is known dead (:func:`leakgym.io.owner.owner_state`); one
     without a readable record, or from another host, is reported as a warning with the
     command that removes it. A ``.old`` directory whose replace was cut short before the new
     dataset was moved in (``out_dir`` missing) is moved back to ``out_dir``, not removed.
@@ -198,10 +192,10 @@ def staging_directory(out_dir: Path, overwrite: bool) -> Iterator[Path]:
     """A hidden temporary sibling of ``out_dir`` that becomes ``out_dir`` on success.
 
     The caller writes everything (manifest last) into the yielded directory. While it does,
-    ``out_dir`` is locked (:func:`leakgym.io.output_lock`): a second run for the same
+    ``out_dir`` is locked (:func:`leakgym.io.locks.output_lock`): a second run for the same
     directory fails at once. Stale partial directories of dead runs are cleaned first
     (:func:`clean_stale_partials`). On an exception the staging directory is removed (an
-    ``OSError`` such as a full disk becomes :class:`~leakgym.io.OutputError` naming
+    ``OSError`` such as a full disk becomes :class:`~leakgym.io.errors.OutputError` naming
     ``out_dir``); on success it is renamed to ``out_dir`` (an existing ``out_dir`` is
     replaced only if ``overwrite``). The result has the umask's permissions.
     """

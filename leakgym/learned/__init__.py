@@ -4,7 +4,8 @@ Importing this package imports torch; ``leakgym`` itself does not, so environmen
 model-based detectors never load it. Training lives in ``leakgym_agents.detection``.
 """
 
-from .checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
+from ..io.errors import CheckpointError
+from .checkpoint import load_model, read_checkpoint, save_checkpoint
 from .detector import TorchDetector
 from .model import LeakNet, ModelParams, run_model
 

@@ -11,7 +11,7 @@ A checkpoint is a ``torch.save`` of a plain dict (tensors, numbers, strings, lis
 * ``state_dict``: the weights; ``training``: optimiser, scheduler and generator states, epoch,
   history (what ``--resume`` needs).
 
-It is written to a temporary file and moved into place (``leakgym.io.atomic_open``) and read
+It is written to a temporary file and moved into place (``leakgym.io.atomic.atomic_open``) and read
 with ``torch.load(weights_only=True)``, which refuses any pickled object that is not plain
 data, after every entry of the zip archive is checked against its CRC-32 (``torch.load``
 does not check them). Every failure (unreadable, truncated or damaged file, a pickle with code in it, a foreign
@@ -24,13 +24,16 @@ from __future__ import annotations
 import os
 import pickle
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import torch
 
 from .. import __version__
-from ..io import CheckpointError, atomic_open, zip_damage
+from ..io.atomic import atomic_open
+from ..io.errors import CheckpointError
+from ..io.integrity import zip_damage
 from ..validation import ConfigError, from_dict
 from .model import LeakNet, ModelParams
 

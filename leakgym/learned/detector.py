@@ -17,9 +17,10 @@ import torch
 
 from ..detectors.ml_refine import MLRefiner
 from ..detectors.protocol import DetectorOutput
+from ..io.errors import CheckpointError
 from ..validation import ConfigError, require_finite, require_int, require_nonnegative, require_positive
 from .calibration import interval_half_width
-from .checkpoint import CheckpointError, load_model
+from .checkpoint import load_model
 from .invariance import ROW_BLOCK, pad_rows, row_invariant_model
 from .mf_inputs import MatchedFilterInputs
 from .model import LeakNet, run_model
@@ -182,7 +183,7 @@ class TorchDetector:
         refine_search: float = 4.0,
         batch_invariant: bool = False,
         traced: bool = True,
-    ) -> "TorchDetector":
+    ) -> TorchDetector:
         """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
 
         Parameters

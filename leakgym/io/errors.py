@@ -1,0 +1,32 @@
+"""The errors of reading and writing files: a bad checkpoint, a failed or busy output."""
+
+from __future__ import annotations
+
+import errno
+import os
+
+
+class CheckpointError(ValueError):
+    """A checkpoint (a classifier's or a policy's) is missing, unreadable, unsafe, of another
+    format or version, or does not match the environment it is loaded for."""
+
+
+class OutputError(OSError):
+    """Writing an output failed (full disk, permissions, ...); the previous output is intact."""
+
+    def __str__(self) -> str:
+        return str(self.args[-1]) if self.args else ""
+
+
+class OutputBusyError(OutputError):
+    """Another live process is writing the same output."""
+
+
+def write_failure(path: str | os.PathLike, exc: OSError, what: str = "") -> OutputError:
+    """An :class:`OutputError` that names the file, the cause and what was kept."""
+    name = errno.errorcode.get(exc.errno, "") if exc.errno else ""
+    cause = f"{exc.strerror or exc}" + (f" ({name})" if name else "")
+    return OutputError(
+        exc.errno,
+        f"writing {os.fspath(path)!r} failed: {cause}; {what or 'the file there (if any) was left as it was'}",
+    )
