@@ -16,7 +16,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from leakgym.io import atomic_write_json, json_safe
+from leakgym.io.jsonfiles import atomic_write_json, json_safe
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LIBRARIES = ("leakgym", "numpy", "scipy", "numba", "llvmlite", "torch", "gymnasium", "stable-baselines3")
