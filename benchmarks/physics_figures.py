@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from leakgym.envs.config import build_config  # noqa: E402
-from leakgym.physics import contact, kernel  # noqa: E402
+from leakgym.physics import contact, kernel_columns  # noqa: E402
 from leakgym.physics.model_params import NoiseParams  # noqa: E402
 from leakgym.physics.noise import fsr_reading_v1, hysteresis_update, roughness_intensity  # noqa: E402
 from leakgym.scenario import Scenario, feature_row  # noqa: E402
@@ -107,7 +107,7 @@ def roughness_trace(version: str, speed: float, distance: float = 0.15):
     for j in range(n):
         sim.step(np.array([speed / params.robot.max_speed]))
         x[j] = sim.position[0]
-        state = sim.robot_state[0, kernel.R_ROUGH_X]
+        state = sim.robot_state[0, kernel_columns.R_ROUGH_X]
         torque[j] = sigma * state if noise.roughness_model == "spatial" else state
     return x, np.arange(1, n + 1) * params.timing.sample_period_s, torque
 

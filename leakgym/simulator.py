@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .physics import kernel
+from .physics import kernel, kernel_columns
 from .physics.contact import FEATURE_COLUMNS
 from .physics.drum_params import LUMPED_FIELDS, DrumParams
 from .physics import model_params as mp
@@ -104,7 +104,7 @@ class BatchSimulator:
         self.model = params.packed_model()
         f = max(params.scenario.max_features, 1)
         self.drum_state = np.zeros((n, 4))
-        self.robot_state = np.zeros((n, kernel.ROBOT_STATE_SIZE))
+        self.robot_state = np.zeros((n, kernel_columns.ROBOT_STATE_SIZE))
         self.counters = np.zeros(n, dtype=np.int64)
         self.keys = np.zeros(n, dtype=np.uint64)
         self.drum_table = np.zeros((n, len(LUMPED_FIELDS)))
@@ -124,13 +124,13 @@ class BatchSimulator:
             )
         self.drum_state[index] = 0.0
         self.robot_state[index] = 0.0
-        self.robot_state[index, kernel.R_POSITION] = position
-        self.robot_state[index, kernel.R_SPEED] = speed
-        self.robot_state[index, kernel.R_VIB_PHASE] = scenario.vibration_phase
+        self.robot_state[index, kernel_columns.R_POSITION] = position
+        self.robot_state[index, kernel_columns.R_SPEED] = speed
+        self.robot_state[index, kernel_columns.R_VIB_PHASE] = scenario.vibration_phase
         # The membrane slid into place at the starting speed (Dahl state), and the FSRs sit
         # on their preload, tared in the middle of their hysteresis loop (state 0).
-        self.robot_state[index, kernel.R_PRESLIDE] = float(np.sign(speed))
-        self.robot_state[index, kernel.R_FORCE_1 : kernel.R_FORCE_2 + 1] = self.params.sensor.preload
+        self.robot_state[index, kernel_columns.R_PRESLIDE] = float(np.sign(speed))
+        self.robot_state[index, kernel_columns.R_FORCE_1 : kernel_columns.R_FORCE_2 + 1] = self.params.sensor.preload
         self.counters[index] = 0
         self.keys[index] = np.uint64(scenario.noise_key)
         self.drum_table[index] = scenario.drum.packed()[0]
@@ -170,8 +170,8 @@ class BatchSimulator:
 
     @property
     def position(self) -> np.ndarray:
-        return self.robot_state[:, kernel.R_POSITION].copy()
+        return self.robot_state[:, kernel_columns.R_POSITION].copy()
 
     @property
     def speed(self) -> np.ndarray:
-        return self.robot_state[:, kernel.R_SPEED].copy()
+        return self.robot_state[:, kernel_columns.R_SPEED].copy()

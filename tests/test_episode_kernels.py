@@ -8,7 +8,7 @@ import pytest
 from leakgym.envs import PipeInspectionVectorEnv
 from leakgym.envs.core import _SIX_BAR, PASSES_SCALE
 from leakgym.envs.episode import _clip, _maximum
-from leakgym.physics.kernel import R_POSITION
+from leakgym.physics.kernel_columns import R_POSITION
 
 SPECIAL = np.array([-0.0, 0.0, np.nan, np.inf, -np.inf, 5.0, -3.0, 1.0, -1.0, 4.0, 1e-300, -1e-300])
 

@@ -8,7 +8,7 @@ import numpy as np
 from leakgym.physics import contact
 from leakgym.physics.borrow import borrowed
 from leakgym.physics.exact import divide, power, quotients4
-from leakgym.physics.kernel import candidate_range, feature_summary
+from leakgym.physics.feature_scan import candidate_range, feature_summary
 
 
 @numba.njit

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from leakgym.envs.config import build_config
-from leakgym.physics import lane_normals, lanes
+from leakgym.physics import _kernel_common, lane_normals, lanes
 from leakgym.physics import model_params as mp
 from leakgym.simulator import BatchSimulator
 
@@ -53,7 +53,7 @@ def _random_block(rng, n, tilt=0.02, rate=0.5):
         (lanes.W_LEVER, table[dp.D_LEVER_ARM]),
     ):
         work[row * B : row * B + n] = value
-    scale, reach = lanes._slack_reach(model, table)
+    scale, reach = _kernel_common.slack_bounds(model, table)
     work[lanes.W_SLACK_SCALE * B : lanes.W_SLACK_SCALE * B + n] = scale
     work[lanes.W_SLACK_REACH * B : lanes.W_SLACK_REACH * B + n] = reach
     drive = rng.normal(0.0, 1e-3, lanes.DRIVE_ROWS * B)
@@ -76,7 +76,7 @@ def _vector_substep(work, drive, model, n):
 def test_shift_is_sine_and_cosine_to_rounding():
     rng = np.random.default_rng(0)
     angle = rng.uniform(-1.0, 1.0, 2000)
-    step = rng.uniform(-lanes._SHIFT_MAX, lanes._SHIFT_MAX, 2000)
+    step = rng.uniform(-_kernel_common.SHIFT_MAX, _kernel_common.SHIFT_MAX, 2000)
     for a, d in zip(angle, step):
         s, c = lanes.shifted_fast(math.sin(a), math.cos(a), d)
         assert abs(s - math.sin(a + d)) < 4e-16 and abs(c - math.cos(a + d)) < 4e-16, (a, d)
@@ -194,8 +194,8 @@ def test_a_robot_has_the_same_bits_in_any_batch(threads):
 
 def test_block_normals_are_the_per_robot_draws():
     """The vectorised ziggurat of a block (first draws, then the full method for the rejected
-    1.2 %) gives every used column the bits of kernel._call_normals; rejections occur."""
-    from leakgym.physics.kernel import _call_normals
+    1.2 %) gives every used column the bits of _kernel_common.call_normals; rejections occur."""
+    from leakgym.physics._kernel_common import call_normals
 
     model = build_config(version="v4").simulator.packed_model()
     assert model[mp.M_ZIGGURAT] > 0.0
@@ -207,7 +207,7 @@ def test_block_normals_are_the_per_robot_draws():
     block = lane_normals.block_normals(rows, keys, counters, samples, model)
     values = block.reshape(samples, 8, B)[:, :, :n]
     for b, i in enumerate(rows):
-        np.testing.assert_array_equal(values[:, :, b], _call_normals(keys[i], counters[i], samples, model))
+        np.testing.assert_array_equal(values[:, :, b], call_normals(keys[i], counters[i], samples, model))
     # The comparison covered the rejection path: about 1.2 % of first draws miss.
     fast, rejected = np.empty(samples * 8 * B), np.zeros(samples * 8 * B)
     for j in range(samples):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from leakgym.physics import contact, kernel
+from leakgym.physics import contact, feature_scan
 from leakgym.physics import model_params as mp
 from leakgym.physics.drum import leak_torque, leak_torque_trig
 from leakgym.scenario import feature_row
@@ -26,7 +26,7 @@ def test_kernel_wall_torque_is_the_sum_of_eq7_over_the_features():
     leak = feature_row(contact.FEATURE_LEAK, 1.0, 2.1, 4e-3, 3e5, c.band_length, c.approach_length)
     joint = feature_row(contact.FEATURE_JOINT, 1.002, -0.7, 0.01, 2.0, c.band_length, c.approach_length)
     features = np.stack([leak, joint])
-    leak_fz, other_fz, arm_x, arm_y = kernel.feature_forces(features, 0, 2, 1.001, 0.4, 1.0, 0.5, 0.0, model)
+    leak_fz, other_fz, arm_x, arm_y = feature_scan.feature_forces(features, 0, 2, 1.001, 0.4, 1.0, 0.5, 0.0, model)
     assert leak_fz != 0.0 and other_fz != 0.0  # both features act
     lever = 0.05
     expected = np.add(leak_torque(leak_fz, 2.1, lever), leak_torque(other_fz, -0.7, lever))

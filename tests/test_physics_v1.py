@@ -15,7 +15,7 @@ import pytest
 from scipy.optimize import brentq
 
 from leakgym.envs.config import build_config
-from leakgym.physics import contact, kernel
+from leakgym.physics import contact, kernel_columns
 from leakgym.physics.contact import FEATURE_LEAK, dwell_seal_efficiency, leak_suction_area
 from leakgym.physics.envelope import contact_fraction, end_stop_torque, slack_spring_torque
 from leakgym.physics.model_params import NoiseParams
@@ -263,7 +263,7 @@ def _roughness_field(speed, n=32, samples=6000):
     command = np.full(n, speed / params.robot.max_speed)
     for j in range(samples):
         sim.step(command)
-        field[j] = sim.robot_state[:, kernel.R_ROUGH_X]
+        field[j] = sim.robot_state[:, kernel_columns.R_ROUGH_X]
     return field
 
 

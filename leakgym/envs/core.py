@@ -35,7 +35,7 @@ import numpy as np
 from ..angles import angle_error
 from ..detectors.protocol import check_detector
 from ..physics import contact
-from ..physics.kernel import R_POSITION, R_SPEED
+from ..physics.kernel_columns import R_POSITION, R_SPEED
 from ..simulator import BatchSimulator
 from . import episode
 from .config import InspectionConfig

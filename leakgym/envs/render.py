@@ -6,7 +6,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ..physics import kernel
+from ..physics import kernel_columns
 
 
 def render_frame(core, row: int, width_px: int = 720, height_px: int = 360) -> np.ndarray:
@@ -54,7 +54,8 @@ def render_frame(core, row: int, width_px: int = 720, height_px: int = 360) -> n
     trace_ax.set_ylabel("force (N)", fontsize=8)
     trace_ax.legend(loc="upper left", fontsize=7)
     trace_ax.set_title(
-        f"speed {core.sim.robot_state[row, kernel.R_SPEED]:+.2f} m/s   score {score:.2f} x threshold", fontsize=10
+        f"speed {core.sim.robot_state[row, kernel_columns.R_SPEED]:+.2f} m/s   score {score:.2f} x threshold",
+        fontsize=10,
     )
 
     length = core.sim.section_length[row]
@@ -66,7 +67,7 @@ def render_frame(core, row: int, width_px: int = 720, height_px: int = 360) -> n
     leaks = core.leak_position[row, :k]
     map_ax.plot(leaks[~found], np.zeros((~found).sum()), "x", color="tab:red", markersize=10, label="leak")
     map_ax.plot(leaks[found], np.zeros(found.sum()), "o", color="tab:green", markersize=8, label="found")
-    map_ax.plot([core.sim.robot_state[row, kernel.R_POSITION]], [0.0], ">", color="tab:blue", markersize=10)
+    map_ax.plot([core.sim.robot_state[row, kernel_columns.R_POSITION]], [0.0], ">", color="tab:blue", markersize=10)
     map_ax.set_xlim(-0.2, length + 0.2)
     map_ax.set_ylim(-1, 1)
     map_ax.set_yticks([])

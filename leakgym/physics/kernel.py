@@ -21,59 +21,52 @@ from __future__ import annotations
 import math
 
 import numba
-import numpy as np
 
 from . import drum_params as dp
 from . import model_params as mp
+from ._kernel_common import (
+    SHIFT_MAX,
+    add_stop_and_springs,
+    call_normals,
+    contact_sign,
+    noise_torques,
+    read_sensor,
+    slack_bounds,
+    wall_fraction,
+)
 from .borrow import borrowed
-from .contact import friction_sign, presliding_update
+from .contact import presliding_update
 from .drum import drum_acceleration_trig, sensor_pair_trig
-from .envelope import contact_fraction, end_stop_torque, slack_spring_torque
+from .envelope import contact_fraction
 from .exact import quotients4
 from .feature_scan import candidate_range, feature_forces, feature_summary
-from .noise import (
-    calibrated_fsr_reading_v1,
-    counter_normals,
-    fsr_calibration,
-    fsr_reading,
-    hysteresis_update,
-    roughness_intensity,
-    spatial_ou_decay,
-    stick_slip_intensity,
+from .kernel_columns import (
+    K_POSITION,
+    K_SPEED,
+    N_DRIFT,
+    N_WHITE,
+    R_DRIFT_1,
+    R_DRIFT_2,
+    R_FORCE_1,
+    R_FORCE_2,
+    R_HYST_1,
+    R_HYST_2,
+    R_POSITION,
+    R_PRESLIDE,
+    R_ROUGH_X,
+    R_ROUGH_Y,
+    R_SPEED,
+    R_VIB_PHASE,
+    T_LEAK_FZ,
+    T_OTHER_FZ,
 )
-from .ziggurat import counter_normals_ziggurat
+from .lanes import advance_lanes_parallel, advance_lanes_serial
+from .noise import fsr_calibration
 
 _jit = numba.njit(cache=True)
 # Helpers of the substep loop, inlined by numba: LLVM leaves calls with this many arguments
 # (each array is a dozen) out of line, and the calls cost more than the arithmetic.
 _inline = numba.njit(cache=True, inline="always")
-
-# Columns of the per-detector robot/noise state. The v1 effects add the Dahl presliding
-# state, the FSR hysteresis states and the sensors' last total forces. With the spatial
-# roughness model, R_ROUGH_X/Y hold the unit-variance wall field instead of the torque.
-(
-    R_POSITION,
-    R_SPEED,
-    R_VIB_PHASE,
-    R_ROUGH_X,
-    R_ROUGH_Y,
-    R_DRIFT_1,
-    R_DRIFT_2,
-    R_PRESLIDE,
-    R_HYST_1,
-    R_HYST_2,
-    R_FORCE_1,
-    R_FORCE_2,
-) = range(12)
-ROBOT_STATE_SIZE = 12
-# Columns of the per-sample outputs.
-K_POSITION, K_SPEED = 0, 1
-T_LEAK_FZ, T_OTHER_FZ = 0, 1
-# Noise streams of the counter-based generator.
-_STREAM_ROUGH = np.uint64(1)
-_STREAM_WHITE = np.uint64(2)
-_STREAM_DRIFT = np.uint64(3)
-_STREAM_STICK = np.uint64(4)
 
 
 @_jit
@@ -100,20 +93,15 @@ def _derivative(st, ct, sp, cp, x1, x3, tx, ty, p):
     )
 
 
-# Below this step the angle-addition shift is exact to rounding (the first omitted Taylor
-# terms are < 1e-18 relative).
-_SHIFT_MAX = 0.05
-
-
 @_jit
 def _shifted(angle, s, c, d):
     """``(sin(angle + d), cos(angle + d))`` from ``s = sin(angle)``, ``c = cos(angle)``.
 
-    RK4's intermediate stages move the angles by ``O(h * omega)``, far below ``_SHIFT_MAX``;
+    RK4's intermediate stages move the angles by ``O(h * omega)``, far below ``SHIFT_MAX``;
     angle addition with Taylor series of ``sin d`` and ``cos d`` then gives the same values
     as calling sin and cos again, at a fraction of the cost. Large steps fall back to libm.
     """
-    if abs(d) >= _SHIFT_MAX:
+    if abs(d) >= SHIFT_MAX:
         return math.sin(angle + d), math.cos(angle + d)
     d2 = d * d
     # sd = d (1 - d2/6 (1 - d2/20 (1 - d2/42 (1 - d2/72)))) and
@@ -123,36 +111,6 @@ def _shifted(angle, s, c, d):
     sd = d * (1.0 - q6 * (1.0 - q20 * (1.0 - q42 * (1.0 - q72))))
     cd = 1.0 - d2 / 2.0 * (1.0 - q12 * (1.0 - q30 * (1.0 - q56 * (1.0 - q90))))
     return s * cd + c * sd, c * cd - s * sd
-
-
-@_jit
-def _wall_fraction(th, ps, model):
-    """Fraction of the membrane still on the wall (1 unless ``membrane_detach`` is on)."""
-    if model[mp.M_DETACH] > 0.0:
-        return contact_fraction(math.sqrt(th * th + ps * ps), model[mp.M_DETACH_START], model[mp.M_DETACH_END])
-    return 1.0
-
-
-@_jit
-def _slack_reach(model, p):
-    """``(scale, reach)`` of the compression-only springs for drum ``p``: its stiffness over the
-    nominal one, and the largest ``|scale k_i r_i|`` (0, 0 when the springs are off).
-
-    ``slack_spring_torque``'s spring ``i`` pushes with ``scale k_i r_i (w s_k + x c_k)``, so
-    none can lift (``P + f_i < 0``) while ``reach (|w| + |x|) < P``; the stage skips the sum then.
-    """
-    if model[mp.M_SLACK] <= 0.0:
-        return 0.0, 0.0
-    scale = (p[dp.D_K_SS] + p[dp.D_K_CC]) / model[mp.M_SLACK_K_REF]  # this drum's k_ss + k_cc over the nominal
-    reach = 0.0
-    springs = model[mp.M_SPRINGS :]
-    for i in range(int(model[mp.M_N_SPRINGS])):
-        reach = max(reach, abs(scale * springs[4 * i + 3] * springs[4 * i + 2]))
-    return scale, reach
-
-
-# Relative slack on the spring bound: far above the few roundings in each spring's force.
-_REACH_SLACK = 1.0 + 1e-9
 
 
 @_inline
@@ -173,27 +131,6 @@ def _stage_torque(
         tx = noise_x + lever * arm_x
         ty = noise_y + lever * arm_y
     return add_stop_and_springs(tx, ty, tilt, th, thd, ps, psd, st, ct, sp, cp, model, slack_scale, slack_reach)
-
-
-@_inline
-def add_stop_and_springs(tx, ty, tilt, th, thd, ps, psd, st, ct, sp, cp, model, slack_scale, slack_reach):
-    """``(tx, ty)`` plus the end stop's torque at ``tilt`` and the lifted springs' torque,
-    where the model has them (``kernel.py`` and ``lanes.py`` add them in this order)."""
-    if model[mp.M_STOP] > 0.0:
-        mx, my = 0.0, 0.0  # end_stop_torque's value below the stop tilt
-        if tilt > model[mp.M_STOP_TILT]:
-            mx, my = end_stop_torque(th, thd, ps, psd, model[mp.M_STOP_TILT], model[mp.M_STOP_K], model[mp.M_STOP_C])
-        tx += mx
-        ty += my
-    if model[mp.M_SLACK] > 0.0:
-        mx, my = 0.0, 0.0  # slack_spring_torque's value while no spring can lift
-        if slack_reach * (abs(cp * st) + abs(sp)) * _REACH_SLACK >= model[mp.M_PRELOAD]:
-            mx, my = slack_spring_torque(
-                st, ct, sp, cp, model[mp.M_PRELOAD], model[mp.M_SPRINGS :], int(model[mp.M_N_SPRINGS]), slack_scale
-            )
-        tx += mx
-        ty += my
-    return tx, ty
 
 
 @_inline
@@ -323,142 +260,6 @@ def _rk4_substep(
     )
 
 
-@_inline
-def _read_sensor(y, drift, white, hyst, previous, model, vp, slope):
-    """One sensor's reading after Eq. 13: ``(reading, hysteresis state, total force)``.
-
-    v0's FSR model (``fsr_reading``) unless hysteresis or the nonlinear curve is on;
-    ``(vp, slope)`` is the FSR curve's ``fsr_calibration``."""
-    if model[mp.M_HYST] > 0.0 or model[mp.M_NONLINEAR] > 0.0:
-        preload = model[mp.M_PRELOAD]
-        total = min(max(y + preload + drift, 0.0), model[mp.M_SATURATION])
-        if model[mp.M_HYST] > 0.0:
-            hyst = hysteresis_update(hyst, total, previous, model[mp.M_HYST_SCALE], model[mp.M_HYST_FLOOR])
-        tare = preload  # the rest reading, tared in the middle of the loop (state 0)
-        reading, total = calibrated_fsr_reading_v1(
-            y,
-            drift,
-            white,
-            preload,
-            model[mp.M_SATURATION],
-            model[mp.M_LSB],
-            model[mp.M_HYST],
-            hyst,
-            tare,
-            model[mp.M_FSR_HALF],
-            model[mp.M_FSR_EXP],
-            model[mp.M_NONLINEAR],
-            vp,
-            slope,
-        )
-        return reading, hyst, total
-    y = y + drift + white
-    if model[mp.M_FSR] > 0.0:
-        y = fsr_reading(y, model[mp.M_PRELOAD], model[mp.M_SATURATION], model[mp.M_LSB])
-    return y, hyst, previous
-
-
-# Columns of ``_call_normals``: the pair of normals of each noise stream.
-N_ROUGH, N_STICK, N_DRIFT, N_WHITE = 0, 2, 4, 6
-
-
-@_inline
-def _pair(key, c, stream, ziggurat):
-    if ziggurat:
-        return counter_normals_ziggurat(key, c, stream)
-    return counter_normals(key, c, stream)
-
-
-@_jit
-def _call_normals(key, counter, n_samples, model):
-    """The normals of every noise stream the model uses, for samples ``counter ..
-    counter + n_samples - 1`` (columns ``N_*``; unused streams are left unset), by
-    Box-Muller or, in v3, by the ziggurat method (``model[M_ZIGGURAT]``).
-
-    They depend on the key and counter only, so one loop draws them all before the
-    dynamics: its iterations are independent, and the CPU overlaps their libm calls
-    instead of waiting on each in the sample's dependency chain."""
-    normals = np.empty((n_samples, 8))
-    rough, stick = model[mp.M_ROUGH_STD] > 0.0, model[mp.M_STICK_STD] > 0.0
-    drift, white = model[mp.M_DRIFT_STEP] > 0.0, model[mp.M_WHITE_STD] > 0.0
-    zig = model[mp.M_ZIGGURAT] > 0.0
-    for j in range(n_samples):
-        c = np.uint64(counter + j)
-        if rough:
-            normals[j, N_ROUGH], normals[j, N_ROUGH + 1] = _pair(key, c, _STREAM_ROUGH, zig)
-        if stick:
-            normals[j, N_STICK], normals[j, N_STICK + 1] = _pair(key, c, _STREAM_STICK, zig)
-        if drift:
-            normals[j, N_DRIFT], normals[j, N_DRIFT + 1] = _pair(key, c, _STREAM_DRIFT, zig)
-        if white:
-            normals[j, N_WHITE], normals[j, N_WHITE + 1] = _pair(key, c, _STREAM_WHITE, zig)
-    return normals
-
-
-@_inline
-def noise_factors(v, model):
-    """The speed's part of the noise torques: ``(roughness std, spatial decay, spatial
-    innovation, stick-slip std)`` at speed ``v`` (zeros for effects the model lacks)."""
-    rough_std, decay, innovation, stick = 0.0, 0.0, 0.0, 0.0
-    if model[mp.M_ROUGH_STD] > 0.0:
-        rough_std = roughness_intensity(v, model[mp.M_ROUGH_STD], model[mp.M_ROUGH_REF_SPEED], model[mp.M_ROUGH_EXP])
-        if model[mp.M_ROUGH_SPATIAL] > 0.0:
-            decay, innovation = spatial_ou_decay(abs(v) * model[mp.M_SAMPLE_PERIOD], model[mp.M_ROUGH_LENGTH])
-    if model[mp.M_STICK_STD] > 0.0:
-        stick = stick_slip_intensity(v, model[mp.M_STICK_STD], model[mp.M_STICK_SPEED])
-    return rough_std, decay, innovation, stick
-
-
-@_inline
-def noise_torques(normals, j, v, phase, rough_x, rough_y, model):
-    """The pipe's noise torques held over sample ``j``: band-limited roughness (temporal, or
-    a spatial field of the wall sampled every ``|v| T_s`` metres), speed-locked vibration and
-    stick-slip. Returns ``(noise_x, noise_y, rough_x, rough_y)``, the last two the
-    roughness state after the sample."""
-    return noise_torques_at(normals, j, v, phase, rough_x, rough_y, noise_factors(v, model), model)
-
-
-@_inline
-def noise_torques_at(normals, j, v, phase, rough_x, rough_y, factors, model):
-    """``noise_torques`` given ``noise_factors(v, model)``."""
-    rough_std, decay, innovation, stick = factors
-    noise_x = 0.0
-    noise_y = 0.0
-    if model[mp.M_ROUGH_STD] > 0.0:
-        xi_x, xi_y = normals[j, N_ROUGH], normals[j, N_ROUGH + 1]
-        if model[mp.M_ROUGH_SPATIAL] > 0.0:
-            # A unit field of the wall, sampled every |v| T_s metres; the torque is sigma(v) u.
-            rough_x = rough_x * decay + innovation * xi_x
-            rough_y = rough_y * decay + innovation * xi_y
-            noise_x += rough_std * rough_x
-            noise_y += rough_std * rough_y
-        else:
-            rough_x = rough_x * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_x
-            rough_y = rough_y * model[mp.M_ROUGH_DECAY] + rough_std * model[mp.M_ROUGH_INNOV] * xi_y
-            noise_x += rough_x
-            noise_y += rough_y
-    if model[mp.M_VIB_TORQUE] > 0.0:
-        vib = model[mp.M_VIB_TORQUE] * abs(v)
-        noise_x += vib * math.sin(phase)
-        noise_y += vib * math.cos(phase)
-    if model[mp.M_STICK_STD] > 0.0:
-        ss_x, ss_y = normals[j, N_STICK], normals[j, N_STICK + 1]
-        noise_x += stick * ss_x
-        noise_y += stick * ss_y
-    return noise_x, noise_y, rough_x, rough_y
-
-
-@_jit
-def _sign(q, v, dahl, first, last, v_eps):
-    """The friction sign: the Dahl state ``q``, else ``tanh(v / v_eps)`` when a feature is in
-    range ``first..last-1`` (with none it multiplies nothing, and is not computed)."""
-    if dahl:
-        return q
-    if first < last:
-        return friction_sign(v, v_eps)
-    return 0.0
-
-
 @_jit
 def _advance_one(
     drum_state, robot, counter, key, p, section, features, command, model, forces_out, kinematics_out, truth_out
@@ -500,21 +301,21 @@ def _advance_one(
     force_1, force_2 = robot[R_FORCE_1], robot[R_FORCE_2]
     fsr_vp, fsr_slope = fsr_calibration(model[mp.M_PRELOAD], model[mp.M_FSR_HALF], model[mp.M_FSR_EXP])
     v_eps = model[mp.M_VEPS]
-    slack_scale, slack_reach = _slack_reach(model, p)
+    slack_scale, slack_reach = slack_bounds(model, p)
     # sin/cos of the drum angles, carried from each substep to the sensors and the next substep.
     st, ct, sp, cp = math.sin(th), math.cos(th), math.sin(ps), math.cos(ps)
     n_features, max_reach, ordered = feature_summary(features)
     # Travel bound over one sample, with slack for acceleration during it.
     margin = (max(abs(v), model[mp.M_MAX_SPEED]) + a_max * dt_sample) * dt_sample
     start = -1  # no hint for the first sample: bisect
-    normals = _call_normals(key, counter, n_samples, model)
+    normals = call_normals(key, counter, n_samples, model)
     for j in range(n_samples):
         first, last, start = candidate_range(features, s, margin, n_features, max_reach, ordered, start)
         noise_x, noise_y, rough_x, rough_y = noise_torques(normals, j, v, phase, rough_x, rough_y, model)
         for _ in range(n_sub):
             # Speed loop: first-order lag towards the command, acceleration-limited.
             accel = min(max((target - v) / tau, -a_max), a_max)
-            sign = _sign(q, v, dahl, first, last, v_eps)
+            sign = contact_sign(q, v, dahl, first, last, v_eps)
             th, thd, ps, psd = _rk4_substep(
                 th,
                 thd,
@@ -573,16 +374,16 @@ def _advance_one(
             w1, w2 = normals[j, N_WHITE], normals[j, N_WHITE + 1]
             white_1 = model[mp.M_WHITE_STD] * w1
             white_2 = model[mp.M_WHITE_STD] * w2
-        y1, hyst_1, force_1 = _read_sensor(y1, drift_1, white_1, hyst_1, force_1, model, fsr_vp, fsr_slope)
-        y2, hyst_2, force_2 = _read_sensor(y2, drift_2, white_2, hyst_2, force_2, model, fsr_vp, fsr_slope)
+        y1, hyst_1, force_1 = read_sensor(y1, drift_1, white_1, hyst_1, force_1, model, fsr_vp, fsr_slope)
+        y2, hyst_2, force_2 = read_sensor(y2, drift_2, white_2, hyst_2, force_2, model, fsr_vp, fsr_slope)
         # The sample's candidates cover its end position too (the margin bounds its travel), and
         # feature_forces skips those out of reach, so the truth needs no second scan.
-        sign = _sign(q, v, dahl, first, last, v_eps)
+        sign = contact_sign(q, v, dahl, first, last, v_eps)
         leak_fz, other_fz = 0.0, 0.0
         if first < last:
             leak_fz, other_fz, _, _ = feature_forces(features, first, last, s, v, sign, mu, seal_time, model)
         if model[mp.M_DETACH] > 0.0:
-            fraction = _wall_fraction(th, ps, model)
+            fraction = wall_fraction(th, ps, model)
             leak_fz *= fraction
             other_fz *= fraction
         forces_out[j, 0] = y1
@@ -725,8 +526,6 @@ def advance_batch(
     has at least ``PARALLEL_MIN_BATCH`` robots, by this module's per-robot kernel or, where the
     model says so (v4), by the robots-innermost one of ``lanes.py``."""
     if model[mp.M_LANES] > 0.0:
-        from .lanes import advance_lanes_parallel, advance_lanes_serial  # it imports this module's helpers
-
         kernel = advance_lanes_parallel if drum_state.shape[0] >= PARALLEL_MIN_BATCH else advance_lanes_serial
         kernel(
             drum_state,

@@ -1,6 +1,6 @@
 """The ziggurat normals of a block of robots for the robots-innermost kernel (v4), the first draw vectorised.
 
-``kernel._call_normals`` draws each robot's normals in turn. Here the 98.8 % path of the
+``_kernel_common.call_normals`` draws each robot's normals in turn. Here the 98.8 % path of the
 ziggurat (one SplitMix64 word, the layer's look-up and test; ``ziggurat._layer_draw``) runs
 for every robot of a block in one loop that LLVM vectorises, and the draws it rejects are
 redrawn in full by ``ziggurat.ziggurat_normal``. Every normal has the bits of the per-robot
@@ -13,7 +13,7 @@ import numba
 import numpy as np
 
 from . import model_params as mp
-from .kernel import _STREAM_DRIFT, _STREAM_ROUGH, _STREAM_STICK, _STREAM_WHITE, N_DRIFT, N_ROUGH, N_STICK, N_WHITE
+from .kernel_columns import N_DRIFT, N_ROUGH, N_STICK, N_WHITE, STREAM_DRIFT, STREAM_ROUGH, STREAM_STICK, STREAM_WHITE
 from .noise import _GOLDEN, counter_base, splitmix64
 from .ziggurat import _layer_draw, ziggurat_normal
 
@@ -32,7 +32,7 @@ BLOCK_ROBOTS = 128
 
 @_inline
 def block_normal_index(j, c, b):
-    """Index of robot ``b``'s normal ``c`` (``kernel.N_*`` columns) at sample ``j`` in a block's normals."""
+    """Index of robot ``b``'s normal ``c`` (``kernel_columns.N_*`` columns) at sample ``j`` in a block's normals."""
     return np.uint64((j * 8 + c) * BLOCK_ROBOTS + b)
 
 
@@ -53,7 +53,7 @@ def _ziggurat_fast(block_normals, rejected, block_keys, block_counters, j, strea
 
 @_jit
 def block_normals(rows, keys, counters, n_samples, model):
-    """``kernel._call_normals`` (ziggurat) for every robot of the block, columns ``N_*`` at
+    """``_kernel_common.call_normals`` (ziggurat) for every robot of the block, columns ``N_*`` at
     ``block_normal_index(j, c, b)``: the vectorised first draw, then ``ziggurat_normal`` again, in full, for
     the 1.2 % it rejected. The same bits as the per-robot draws."""
     n = rows.shape[0]
@@ -64,13 +64,13 @@ def block_normals(rows, keys, counters, n_samples, model):
     block_normals = np.empty(n_samples * 8 * BLOCK_ROBOTS)
     rejected = np.empty(n_samples * 8 * BLOCK_ROBOTS)
     streams = (
-        (model[mp.M_ROUGH_STD] > 0.0, _STREAM_ROUGH, N_ROUGH),
-        (model[mp.M_STICK_STD] > 0.0, _STREAM_STICK, N_STICK),
-        (model[mp.M_DRIFT_STEP] > 0.0, _STREAM_DRIFT, N_DRIFT),
-        (model[mp.M_WHITE_STD] > 0.0, _STREAM_WHITE, N_WHITE),
+        (model[mp.M_ROUGH_STD] > 0.0, STREAM_ROUGH, N_ROUGH),
+        (model[mp.M_STICK_STD] > 0.0, STREAM_STICK, N_STICK),
+        (model[mp.M_DRIFT_STEP] > 0.0, STREAM_DRIFT, N_DRIFT),
+        (model[mp.M_WHITE_STD] > 0.0, STREAM_WHITE, N_WHITE),
     )
     for used, stream, column in streams:
-        if not used:  # left unset, as _call_normals leaves it
+        if not used:  # left unset, as call_normals leaves it
             continue
         for j in range(n_samples):
             _ziggurat_fast(block_normals, rejected, block_keys, block_counters, j, stream, column, n)

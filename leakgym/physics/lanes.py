@@ -6,8 +6,8 @@ Here a control step runs in three passes over a block of robots:
 1. **drive** (per robot, scalar): everything that does not depend on the drum. The speed
    loop, the friction sign, the noise torques and the wall features' torque per unit lever
    arm at each RK4 stage position (Eq. 7) are functions of the robot's motion only, so they
-   are computed for the whole step first, with ``kernel.py``'s own helpers; the block's
-   ziggurat normals come first, their first draw vectorised (``lane_normals.py``).
+   are computed for the whole step first, with the helpers it shares with ``kernel.py``
+   (``_kernel_common.py``); the block's ziggurat normals come first, their first draw vectorised (``lane_normals.py``).
 2. **drum** (robots innermost): Eq. 12 by RK4, one substep for every robot of the block in a
    loop that LLVM vectorises (four robots per AVX2 instruction). The loop has no calls and
    no branches: Eq. 12's inertias are applied as reciprocals, the stage sines and cosines
@@ -33,14 +33,24 @@ import numpy as np
 
 from . import drum_params as dp
 from . import model_params as mp
+from ._kernel_common import (
+    REACH_SLACK,
+    SHIFT_MAX,
+    add_stop_and_springs,
+    call_normals,
+    contact_sign,
+    noise_factors,
+    noise_torques_at,
+    read_sensor,
+    slack_bounds,
+    wall_fraction,
+)
 from .borrow import borrowed
 from .contact import presliding_decay, presliding_step
 from .drum import drum_net_torque, sensor_pair_trig
 from .envelope import contact_fraction
 from .feature_scan import candidate_range, feature_forces, feature_summary
-from .kernel import (
-    _REACH_SLACK,
-    _SHIFT_MAX,
+from .kernel_columns import (
     K_POSITION,
     K_SPEED,
     N_DRIFT,
@@ -59,16 +69,9 @@ from .kernel import (
     R_VIB_PHASE,
     T_LEAK_FZ,
     T_OTHER_FZ,
-    _call_normals,
-    _read_sensor,
-    _sign,
-    _slack_reach,
-    _wall_fraction,
-    add_stop_and_springs,
-    noise_factors,
-    noise_torques_at,
 )
-from .lane_normals import BLOCK_ROBOTS, block_normal_index, block_normals as draw_block_normals
+from .lane_normals import BLOCK_ROBOTS, block_normal_index
+from .lane_normals import block_normals as draw_block_normals
 from .noise import fsr_calibration
 
 _jit = numba.njit(cache=True)
@@ -115,7 +118,7 @@ DRIVE_ROWS = 8
 def shifted_fast(s, c, d):
     """``(sin(a + d), cos(a + d))`` from ``s = sin a``, ``c = cos a`` by angle addition, with
     the Taylor series of ``sin d`` and ``cos d`` to ``d^10`` evaluated by multiplications
-    (exact to rounding for ``|d| < _SHIFT_MAX``)."""
+    (exact to rounding for ``|d| < SHIFT_MAX``)."""
     d2 = d * d
     sd = d * (1.0 - d2 * _R6 * (1.0 - d2 * _R20 * (1.0 - d2 * _R42 * (1.0 - d2 * _R72))))
     cd = 1.0 - d2 * 0.5 * (1.0 - d2 * _R12 * (1.0 - d2 * _R30 * (1.0 - d2 * _R56 * (1.0 - d2 * _R90))))
@@ -124,8 +127,8 @@ def shifted_fast(s, c, d):
 
 @_inline
 def _shifted_any(angle, s, c, d):
-    """``shifted_fast``, or libm for steps of ``_SHIFT_MAX`` and more (the full path only)."""
-    if abs(d) >= _SHIFT_MAX:
+    """``shifted_fast``, or libm for steps of ``SHIFT_MAX`` and more (the full path only)."""
+    if abs(d) >= SHIFT_MAX:
         return math.sin(angle + d), math.cos(angle + d)
     return shifted_fast(s, c, d)
 
@@ -260,7 +263,7 @@ def _drum_substeps(work, drive, t, n, h, tilt2_max, preload, slack_on):
     no libm, from the state rows into the ``W_NEXT`` rows. ``W_FLAG`` marks (with 1) the
     robots whose substep needs ``_full_substep``: a stage tilt beyond ``sqrt(tilt2_max)``
     (end stop, detachment), a spring that may lift (``slack_on``, ``preload``), or a step of
-    ``_SHIFT_MAX`` or more."""
+    ``SHIFT_MAX`` or more."""
     for b in range(n):
         th, thd, ps, psd = work[_w(W_TH, b)], work[_w(W_THD, b)], work[_w(W_PS, b)], work[_w(W_PSD, b)]
         st, ct, sp, cp = work[_w(W_ST, b)], work[_w(W_CT, b)], work[_w(W_SP, b)], work[_w(W_CP, b)]
@@ -293,12 +296,12 @@ def _drum_substeps(work, drive, t, n, h, tilt2_max, preload, slack_on):
             max(th * th + ps * ps, (th + d1) * (th + d1) + (ps + e1) * (ps + e1)),
             max((th + d2) * (th + d2) + (ps + e2) * (ps + e2), (th + d3) * (th + d3) + (ps + e3) * (ps + e3)),
         )
-        reach = work[_w(W_SLACK_REACH, b)] * _REACH_SLACK
+        reach = work[_w(W_SLACK_REACH, b)] * REACH_SLACK
         lift = max(
             max(reach * (abs(cp * st) + abs(sp)), reach * (abs(cp2 * st2) + abs(sp2))),
             max(reach * (abs(cp3 * st3) + abs(sp3)), reach * (abs(cp4 * st4) + abs(sp4))),
         )
-        full = (step >= _SHIFT_MAX) | (tilt2 > tilt2_max) | (slack_on & (lift >= preload))
+        full = (step >= SHIFT_MAX) | (tilt2 > tilt2_max) | (slack_on & (lift >= preload))
         work[_w(W_FLAG, b)] = 1.0 if full else 0.0
         work[_w(W_NEXT + W_TH, b)], work[_w(W_NEXT + W_PS, b)] = th + dth, ps + dps
         work[_w(W_NEXT + W_THD, b)] = thd + h * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) * _SIXTH
@@ -341,7 +344,7 @@ def _drive_one(
             for c in range(8):
                 drawn[j, c] = block_normals[block_normal_index(j, c, b)]
     else:
-        drawn[:, :] = _call_normals(key, counter, n_samples, model)
+        drawn[:, :] = call_normals(key, counter, n_samples, model)
     # The speed's noise factors and Dahl decay, kept while the speed stays the same (a NaN
     # speed forces the first computation).
     factors, factors_speed = (0.0, 0.0, 0.0, 0.0), np.nan
@@ -356,7 +359,7 @@ def _drive_one(
             drive[_v(t, V_NOISE_X, b)] = noise_x
             drive[_v(t, V_NOISE_Y, b)] = noise_y
             accel = min(max((target - v) / tau, -a_max), a_max)
-            sign = _sign(q, v, dahl, first, last, v_eps)
+            sign = contact_sign(q, v, dahl, first, last, v_eps)
             if first < last:  # the drive array starts at zero: no feature in range, no store
                 for stage in range(3):  # at s, s + h v / 2 and s + h v, as kernel.py's stages 1, 2-3 and 4
                     _, _, arm_x, arm_y = feature_forces(
@@ -376,7 +379,7 @@ def _drive_one(
                 v = max(v, 0.0)
         if not 0.0 < phase < 2.0 * math.pi:
             phase = phase % (2.0 * math.pi)
-        sign = _sign(q, v, dahl, first, last, v_eps)
+        sign = contact_sign(q, v, dahl, first, last, v_eps)
         leak_fz, other_fz = 0.0, 0.0
         if first < last:
             leak_fz, other_fz, _, _ = feature_forces(features, first, last, s, v, sign, mu, seal_time, model)
@@ -428,10 +431,10 @@ def _sense_one(robot, section, p, model, b, samples, normals, forces_out, truth_
         if model[mp.M_WHITE_STD] > 0.0:
             white_1 = model[mp.M_WHITE_STD] * normals[b, j, N_WHITE]
             white_2 = model[mp.M_WHITE_STD] * normals[b, j, N_WHITE + 1]
-        y1, hyst_1, force_1 = _read_sensor(y1, drift_1, white_1, hyst_1, force_1, model, fsr_vp, fsr_slope)
-        y2, hyst_2, force_2 = _read_sensor(y2, drift_2, white_2, hyst_2, force_2, model, fsr_vp, fsr_slope)
+        y1, hyst_1, force_1 = read_sensor(y1, drift_1, white_1, hyst_1, force_1, model, fsr_vp, fsr_slope)
+        y2, hyst_2, force_2 = read_sensor(y2, drift_2, white_2, hyst_2, force_2, model, fsr_vp, fsr_slope)
         if model[mp.M_DETACH] > 0.0:
-            fraction = _wall_fraction(th, ps, model)
+            fraction = wall_fraction(th, ps, model)
             truth_out[j, T_LEAK_FZ] *= fraction
             truth_out[j, T_OTHER_FZ] *= fraction
         forces_out[j, 0] = y1
@@ -522,7 +525,7 @@ def _advance_block(
         work[_w(W_C_TH, b)] = p[dp.D_BEARING_DAMPING_THETA]
         work[_w(W_C_PS, b)] = p[dp.D_BEARING_DAMPING_PSI]
         work[_w(W_LEVER, b)] = p[dp.D_LEVER_ARM]
-        work[_w(W_SLACK_SCALE, b)], work[_w(W_SLACK_REACH, b)] = _slack_reach(model, p)
+        work[_w(W_SLACK_SCALE, b)], work[_w(W_SLACK_REACH, b)] = slack_bounds(model, p)
         th, ps = drum_state[i, 0], drum_state[i, 2]
         work[_w(W_TH, b)], work[_w(W_THD, b)] = th, drum_state[i, 1]
         work[_w(W_PS, b)], work[_w(W_PSD, b)] = ps, drum_state[i, 3]
