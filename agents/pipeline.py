@@ -45,7 +45,7 @@ PROFILES = {
     "small": Profile("dataset/small.yaml", "classifier/small.yaml", "policy/small.yaml", 30, 400.0, 200),
     # A minute-long smoke run of every stage (the CLI test uses it).
     "tiny": Profile("dataset/tiny.yaml", "classifier/tiny.yaml", "policy/tiny.yaml", 4, 100.0, 50),
-    # The quickstart as it was on PipeInspection-v0, before v1: reruns the earlier figures.
+    # The quickstart as it was on the paper's task (PaperInspection-v0), before v1: reruns the earlier figures.
     "v0": Profile("dataset/v0_small.yaml", "classifier/small.yaml", "policy/v0_small.yaml", 30, 400.0, 200),
 }
 
@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         choices=sorted(PROFILES),
         default="small",
         help="'small' (default, ~5 min), 'tiny' (a smoke run of every stage) or 'v0' "
-        "(the quickstart on PipeInspection-v0, as before v1: reruns the earlier figures)",
+        "(the quickstart on PaperInspection-v0, as before v1: reruns the earlier figures)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)

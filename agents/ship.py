@@ -1,7 +1,7 @@
 """Copy trained models into the package (``leakgym/pretrained/``), stripped of training state.
 
     python -m leakgym_agents.ship classifier runs/classifier_v1/best.pt
-    python -m leakgym_agents.ship policy runs/policy/ppo_v1_pretrained/leakgym-PipeInspection-v1.zip
+    python -m leakgym_agents.ship policy runs/policy/ppo_v4_pretrained/leakgym-PipeInspection-v4.zip
 
 The classifier loses its optimiser, scheduler and generator states (what ``--resume``
 needs, not inference) and keeps its config, normalisation, threshold and metrics; the

@@ -1,7 +1,8 @@
 """leakgym: simulation, Gymnasium environments and learning for in-pipe robotic leak detection.
 
-``import leakgym`` registers ``leakgym/PipeInspection-v0`` to ``-v4`` with Gymnasium (use
-``-v4`` for new work); ``gym.make("leakgym:leakgym/PipeInspection-v4")`` works without the import.
+``import leakgym`` registers the ids of ``leakgym.envs.ENV_TABLE`` with Gymnasium: use
+``leakgym/PipeInspection-v4`` (the paper's task: ``leakgym/PaperInspection-v0``);
+``gym.make("leakgym:leakgym/PipeInspection-v4")`` works without the import.
 """
 
 
@@ -26,9 +27,9 @@ def _version() -> str:
 
 __version__ = _version()
 
-from .physics import DrumParams, LumpedDrum  # noqa: E402
-from .simulator import BatchSimulator, SimulatorParams  # noqa: E402
-from .envs import register_envs as _register_envs  # noqa: E402
+from .envs.registry import register_envs as _register_envs
+from .physics import DrumParams, LumpedDrum
+from .simulator import BatchSimulator, SimulatorParams
 
 _register_envs()
 

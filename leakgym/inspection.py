@@ -19,6 +19,7 @@ import numpy as np
 from .detectors.factory import DETECTOR_NAMES
 from .envs.config import ENV_VERSIONS, LATEST_VERSION, build_config
 from .envs.pipe_inspection import PipeInspectionEnv
+from .envs.registry import env_id_for_version
 from .figures import new_figure, save_png
 from .physics import contact
 from .progname import program_name
@@ -246,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     v = args.speed * env_cfg.robot.max_speed
     print(
         f"Inspection of a {env_cfg.scenario.section_length:g} m section at {v:.2f} m/s "
-        f"(PipeInspection-{args.version}, seed {seed}), detector threshold {record.threshold:.3g}"
+        f"({env_id_for_version(args.version)}, seed {seed}), detector threshold {record.threshold:.3g}"
     )
     print(detection_table(record, env_cfg.episode.match_tolerance))
     print(

@@ -19,7 +19,7 @@ from leakgym.validation import ConfigError
 
 from conftest import SMALL, EnergyDetector
 
-ENV_ID = "leakgym/PipeInspection-v0"
+ENV_ID = "leakgym/PaperInspection-v0"
 
 
 def random_actions(seed: int, steps: int, n: int) -> np.ndarray:
@@ -42,7 +42,7 @@ def test_checkers_pass_without_warnings():
 
 def test_registration_with_module_prefix_in_fresh_interpreter():
     code = (
-        "import gymnasium as gym; env = gym.make('leakgym:leakgym/PipeInspection-v0', "
+        "import gymnasium as gym; env = gym.make('leakgym:leakgym/PaperInspection-v0', "
         "detector=None); obs, _ = env.reset(seed=0); print(obs.shape[0])"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -376,19 +376,23 @@ def test_version_is_exposed():
         assert leakgym.__version__ == metadata.version("leakgym") == tomllib.load(handle)["project"]["version"]
 
 
-@pytest.mark.filterwarnings("ignore:.*out of date")
-@pytest.mark.parametrize("version", ["v0", "v1", "v2", "v3", "v4"])
-def test_registered_ids_build_their_version(version):
-    from leakgym.envs import ENV_IDS, build_config
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+@pytest.mark.parametrize("env_id", leakgym.envs.ENV_IDS)
+def test_registered_ids_build_their_version(env_id):
+    from leakgym.envs import build_config, env_info
 
-    env_id = f"leakgym/PipeInspection-{version}"
-    assert env_id in ENV_IDS
+    info = env_info(env_id)
     spec = gym.spec(env_id)
-    assert spec.entry_point == "leakgym.envs.pipe_inspection:PipeInspectionEnv"
-    assert spec.vector_entry_point == "leakgym.envs.vector:PipeInspectionVectorEnv"
-    assert spec.kwargs == {"version": version}
+    assert spec.kwargs["version"] == info.version
+    if info.deprecated:
+        assert spec.entry_point == "leakgym.envs.registry:make_deprecated"
+        assert spec.kwargs == {"version": info.version, "deprecated_id": env_id}
+    else:
+        assert spec.entry_point == "leakgym.envs.pipe_inspection:PipeInspectionEnv"
+        assert spec.vector_entry_point == "leakgym.envs.vector:PipeInspectionVectorEnv"
+        assert spec.kwargs == {"version": info.version}
     env = gym.make(env_id, detector=EnergyDetector())
-    assert env.unwrapped.config == build_config(version=version)
+    assert env.unwrapped.config == build_config(version=info.version)
 
 
 def _overlay_differences(before: str, after: str):

@@ -198,7 +198,7 @@ def test_policy_and_evaluation_killed_then_resumed_and_rerun(tmp_path):
     for pkl in out.rglob("*.pkl"):
         pkl.write_bytes(pickle.dumps(Marker(os.fspath(marker))))
     command(["policy", "--resume", checkpoint, "--no-progress"], umask=0o022)  # config and --out: the checkpoint's
-    meta = read_meta(out / "leakgym-PipeInspection-v0.zip")
+    meta = read_meta(out / "leakgym-PipeInspection-v4.zip")
     assert meta["num_timesteps"] == 2048 and meta["status"] == "completed"
     assert json.loads((out / "run.json").read_text())["status"] == "completed"
     assert hidden_leftovers(out) == [] and check_complete(out) >= 8

@@ -32,10 +32,10 @@ import sys, json, warnings
 warnings.simplefilter("ignore")
 import gymnasium as gym
 import leakgym
-env = gym.make("leakgym/PipeInspection-v1")
+env = gym.make("leakgym/PipeInspection-v4")
 env.reset(seed=0)
 env.step(env.action_space.sample())
-vec = gym.make_vec("leakgym/PipeInspection-v0", num_envs=4)
+vec = gym.make_vec("leakgym/PaperInspection-v0", num_envs=4)
 vec.reset(seed=0)
 print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in
                  ("torch", "stable_baselines3", "leakgym_agents", "agents"))))
@@ -124,7 +124,7 @@ def test_wheel_in_its_own_venv_runs_from_another_folder(tmp_path):
                 "import warnings; warnings.simplefilter('ignore')\n"
                 "import gymnasium as gym, leakgym, leakgym_agents, leakgym.paper\n"
                 "from gymnasium.utils.env_checker import check_env\n"
-                "env = gym.make('leakgym/PipeInspection-v1'); check_env(env.unwrapped)\n"
+                "env = gym.make('leakgym/PipeInspection-v4'); check_env(env.unwrapped)\n"
                 "print(leakgym.__file__); print(leakgym_agents.__file__)\n"
             ),
         ],
@@ -144,7 +144,7 @@ def test_wheel_in_its_own_venv_runs_from_another_folder(tmp_path):
     # The shipped LeakNet and the configs from the installed package (the tiny profile runs
     # from the checkout in test_pipeline.py, and the profiles' configs are the same package data).
     run = subprocess.run(
-        [str(cli), "inspect", "--version", "v1", "--detector", "pretrained", "--out", "pass.png"],
+        [str(cli), "inspect", "--detector", "pretrained", "--out", "pass.png"],
         capture_output=True,
         text=True,
         cwd=elsewhere,
@@ -152,4 +152,4 @@ def test_wheel_in_its_own_venv_runs_from_another_folder(tmp_path):
         timeout=900,
     )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
-    assert "PipeInspection-v1" in run.stdout and (elsewhere / "pass.png").stat().st_size > 10_000
+    assert "PipeInspection-v4" in run.stdout and (elsewhere / "pass.png").stat().st_size > 10_000

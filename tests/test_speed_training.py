@@ -127,7 +127,7 @@ def test_checkpoint_carries_metadata_and_its_normalisation(tiny_run):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     space = _obs_space(meta)
-    dummy = DummyVecEnv([lambda: gym.make("leakgym/PipeInspection-v0", detector=QuietDetector())])
+    dummy = DummyVecEnv([lambda: gym.make("leakgym/PaperInspection-v0", detector=QuietDetector())])
     vec = VecNormalize(dummy, training=False)
     checkpoint.restore_normalization(vec, meta["normalization"])
     rng = np.random.default_rng(0)

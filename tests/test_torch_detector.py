@@ -21,7 +21,7 @@ from leakgym.simulator import SimulatorParams
 from leakgym.validation import ConfigError, to_dict
 
 WINDOW = 64
-ENV_ID = "leakgym/PipeInspection-v0"
+ENV_ID = "leakgym/PaperInspection-v0"
 STATS = {
     "force_scale": [0.05, 0.05],
     "speed_scale": [0.05],

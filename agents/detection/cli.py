@@ -157,7 +157,11 @@ def evaluate_main(argv: list[str]) -> int:
         epilog="example: python train.py evaluate-detector --checkpoint runs/small/best.pt --data data/small "
         "--out runs/small/eval",
     )
-    parser.add_argument("--checkpoint", required=True, help="classifier checkpoint (best.pt)")
+    parser.add_argument(
+        "--checkpoint",
+        required=True,
+        help="classifier checkpoint (best.pt), or 'pretrained' (the LeakNet shipped in the package)",
+    )
     parser.add_argument("--data", required=True, help="dataset directory")
     parser.add_argument("--out", required=True, help="directory for metrics.json and the plots")
     parser.add_argument(
@@ -210,9 +214,14 @@ def evaluate_main(argv: list[str]) -> int:
             plots=not args.no_plots,
             progress=not args.no_progress,
         )
+        checkpoint = args.checkpoint
+        if checkpoint == "pretrained":
+            from leakgym.shipped import pretrained_path
+
+            checkpoint = pretrained_path("classifier")
         started = time.perf_counter()
-        metrics = evaluate_detector(args.checkpoint, args.data, args.out, options)
-    except (ConfigError, CheckpointError, DatasetError) as exc:
+        metrics = evaluate_detector(checkpoint, args.data, args.out, options)
+    except (ConfigError, CheckpointError, DatasetError, FileNotFoundError) as exc:
         return _fail(parser, exc)
     print(metrics_table(metrics))
     print(f"wrote {args.out}/metrics.json and plots in {time.perf_counter() - started:.0f} s")

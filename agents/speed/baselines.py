@@ -1,6 +1,6 @@
 """Reference speed policies: constant speeds over a grid, and a hand-written adaptive heuristic.
 
-All act on the observation vector of ``PipeInspection-v0``/``-v1`` (features found by name,
+All act on the observation vector of every leakgym env id (features found by name,
 :func:`leakgym.envs.layout.observation_columns`) and expose stable-baselines3's ``predict``
 signature, so evaluation drives them exactly like a trained model, batched over robots.
 The privileged :class:`OraclePolicy` also reads the true leak positions from the core.

@@ -25,7 +25,7 @@ def policy_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=program_name("policy"),
         description="Train a stable-baselines3 speed policy (PPO by default, SAC by config) on the "
-        "config's environment (leakgym/PipeInspection-v1 in the shipped configs) through the "
+        "config's environment (leakgym/PipeInspection-v4 in the shipped configs) through the "
         "batched SB3 adapter. Writes an rl-zoo3-style "
         "run directory: final model, best_model.zip, evaluations.npz, periodic checkpoints, "
         "the resolved config and command, and VecNormalize statistics.",
@@ -47,7 +47,7 @@ def policy_parser() -> argparse.ArgumentParser:
         "--out",
         default=None,
         help="run directory (default: runs/policy/<algo>/<env name>_<k>, e.g. "
-        "runs/policy/ppo/leakgym-PipeInspection-v1_1; "
+        "runs/policy/ppo/leakgym-PipeInspection-v4_1; "
         "with --resume, the checkpoint's directory)",
     )
     parser.add_argument(

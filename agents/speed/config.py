@@ -2,13 +2,13 @@
 
 Configuration
 -------------
-YAML in the rl-zoo3 style: one block keyed by the environment id (``leakgym/PipeInspection-v0``
-or ``-v1``: the env is built with that version's settings), holding ``algo``,
+YAML in the rl-zoo3 style: one block keyed by the environment id (``leakgym/PipeInspection-v4``,
+the recommended id, or another of ``ENV_IDS``: the env is built with that id's settings), holding ``algo``,
 ``n_envs``, ``n_timesteps``, ``policy``, ``policy_kwargs``, ``normalize``, ``env_kwargs``
-(``detector`` plus any ``PipeInspection-v0`` config section) and the algorithm's
+(``detector`` plus any ``InspectionConfig`` section) and the algorithm's
 hyperparameters at the same level, as rl-zoo3 writes them::
 
-    leakgym/PipeInspection-v0:
+    leakgym/PipeInspection-v4:
       algo: ppo
       n_envs: 16
       n_timesteps: 2000000
@@ -32,8 +32,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from leakgym.config import (
     FRACTION,
@@ -58,15 +59,15 @@ from leakgym.config import (
     validate,
 )
 from leakgym.detectors.factory import detector_spec
-from leakgym.envs import ENV_IDS
 from leakgym.envs.config import build_config
 from leakgym.envs.core import SCALAR_FEATURES
 from leakgym.envs.layout import feature_names
+from leakgym.envs.registry import ENV_IDS, RECOMMENDED_ENV_ID, env_info
 from leakgym.shipped import config_path
 
 from .checkpoint import algorithm_class
 
-ENV_ID = ENV_IDS[0]
+ENV_ID = RECOMMENDED_ENV_ID
 ENV_NAME = ENV_ID.replace("/", "-")  # rl-zoo3's file-system name of the env id
 
 
@@ -76,8 +77,9 @@ def env_name(env_id: str) -> str:
 
 
 def env_version(env_id: str) -> str:
-    """``"v1"`` for ``leakgym/PipeInspection-v1``."""
-    return env_id.rsplit("-", 1)[1]
+    """The settings version an env id starts from (``"v4"`` for ``leakgym/PipeInspection-v4``,
+    ``"v0"`` for ``leakgym/PaperInspection-v0``)."""
+    return env_info(env_id).version
 
 
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
@@ -183,7 +185,7 @@ class PolicyKwargs:
         validate(self)
 
     def for_sb3(self, algo: str) -> dict[str, Any]:
-        import torch.nn as nn
+        from torch import nn
 
         activation = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
         out: dict[str, Any] = dict(net_arch=list(self.net_arch), activation_fn=activation[self.activation_fn])
@@ -234,7 +236,7 @@ class TrainConfig:
     policy_kwargs : PolicyKwargs
     normalize : NormalizeParams
     env_kwargs : dict
-        ``detector`` and ``PipeInspection-v0`` config sections (validated by ``build_config``).
+        ``detector`` and ``InspectionConfig`` sections (validated by ``build_config``).
     eval_freq, save_freq : int
         Evaluation and checkpoint periods in env-steps (0 disables).
     n_eval_episodes : int

@@ -4,13 +4,13 @@ Run directory (rl-zoo3 layout)
 ------------------------------
 ::
 
-    RUN/leakgym-PipeInspection-v0.zip        final model
+    RUN/leakgym-PipeInspection-v4.zip        final model
     RUN/best_model.zip                       best mean evaluation return so far
     RUN/evaluations.npz                      EvalCallback's timesteps, results, ep_lengths
     RUN/rl_model_<N>_steps.zip               periodic checkpoints (+ rl_model_vecnormalize_<N>_steps.pkl)
-    RUN/leakgym-PipeInspection-v0/config.yml the resolved config (loadable with --config)
-    RUN/leakgym-PipeInspection-v0/args.yml   the command and its arguments
-    RUN/leakgym-PipeInspection-v0/vecnormalize.pkl
+    RUN/leakgym-PipeInspection-v4/config.yml the resolved config (loadable with --config)
+    RUN/leakgym-PipeInspection-v4/args.yml   the command and its arguments
+    RUN/leakgym-PipeInspection-v4/vecnormalize.pkl
     RUN/progress.csv                         SB3's training log
     RUN/run.json                             status, timesteps, wall time, env-steps/s, version
 

@@ -1,4 +1,4 @@
-"""Train a stable-baselines3 speed policy (PPO or SAC) on PipeInspection-v0 or -v1 through the SB3 adapter.
+"""Train a stable-baselines3 speed policy (PPO or SAC) on a leakgym env id through the SB3 adapter.
 
 The training loop (:func:`train_policy`) over the parts that live beside it: the config
 (:mod:`.config`: rl-zoo3-style YAML, ``--set`` overrides, strict validation), the
@@ -110,7 +110,7 @@ def train_policy(
     Returns
     -------
     Path
-        ``out_dir/leakgym-PipeInspection-v0.zip``. On Ctrl-C the current model is saved as a
+        ``out_dir/leakgym-PipeInspection-v4.zip``. On Ctrl-C the current model is saved as a
         checkpoint and as this file, ``run.json`` says ``interrupted``, and
         :class:`KeyboardInterrupt` is raised again for the caller.
     """

@@ -6,7 +6,7 @@ rl-zoo3 would pass on to the algorithm and fail on. :func:`zoo_hyperparams` keep
 rl-zoo3 understands, in its spelling, and :func:`main` writes the shipped files
 ``configs/rl_zoo3/<name>.yaml``; a test keeps them equal to a fresh export.
 
-    python -m rl_zoo3.train --algo ppo --env leakgym/PipeInspection-v1 --gym-packages leakgym \
+    python -m rl_zoo3.train --algo ppo --env leakgym/PipeInspection-v4 --gym-packages leakgym \
         -conf configs/rl_zoo3/ppo.yaml
 """
 

@@ -1,7 +1,7 @@
 # Small window dataset for the README quickstart (python train.py dataset --config THIS --out data/small).
 # Each trace holds calls_per_trace successive detector windows (one per 20 ms control step), as the
 # environment passes them; see leakgym/datasets/generate.py.
-env_version: v1            # simulator settings start from this environment version (v0, v1, v2), then `simulator`
+env_version: v4            # simulator settings of leakgym/PipeInspection-v4 (v0: PaperInspection-v0), then `simulator`
 window_samples: 128        # W, samples at 1 kHz
 calls_per_trace: 7         # C: a trace is W + (C - 1) * 20 = 248 samples
 preroll_samples: 192       # dropped before each trace so drum and noise are in steady state

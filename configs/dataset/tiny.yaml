@@ -1,5 +1,5 @@
 # Tiny dataset for the tests and smoke runs (seconds): short windows, few traces.
-env_version: v1            # simulator settings start from this environment version (v0, v1, v2), then `simulator`
+env_version: v4            # simulator settings of leakgym/PipeInspection-v4 (v0: PaperInspection-v0), then `simulator`
 window_samples: 64
 calls_per_trace: 4         # traces of 64 + 3 * 20 = 124 samples
 preroll_samples: 56

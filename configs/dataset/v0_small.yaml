@@ -1,7 +1,7 @@
 # Small window dataset on v0 physics: the quickstart's before v1.
-# The configuration of the earlier figures (PipeInspection-v0 physics and task), kept so
+# The configuration of the earlier figures (PaperInspection-v0: the paper physics and task), kept so
 # that they can be rerun: python train.py --profile v0
-env_version: v0            # the v0 physics (leakgym/PipeInspection-v0)
+env_version: v0            # the v0 physics (leakgym/PaperInspection-v0)
 window_samples: 128        # W, samples at 1 kHz
 calls_per_trace: 7         # C: a trace is W + (C - 1) * 20 = 248 samples
 preroll_samples: 192       # dropped before each trace so drum and noise are in steady state

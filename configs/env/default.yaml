@@ -1,4 +1,4 @@
-# PipeInspection-v0 with every default written out: copy this file and edit what you need.
+# The paper's task (leakgym/PaperInspection-v0) with every default written out: copy this file and edit what you need.
 # Units are SI unless a key says otherwise (_mm, _bar, _s, _deg, _hz). Unknown keys are errors.
 # tests/test_configs.py keeps this file equal to the code's defaults.
 drum: paper            # Table I calibration (DrumParams.paper()); or a mapping of overrides

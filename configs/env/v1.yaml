@@ -1,7 +1,8 @@
-# PipeInspection-v1: what differs from v0 (the defaults in configs/env/default.yaml).
-# An env built with version="v1" (as gym.make("leakgym/PipeInspection-v1") does) starts from
-# the v0 defaults, applies this file, then the user's config and keyword overrides.
-# Every change here alters results, which is why it is a new version; v0 stays as it was.
+# The inspection task (leakgym/PipeInspection-v4; first as PipeInspection-v1): what differs from
+# the paper's task (leakgym/PaperInspection-v0, the defaults in configs/env/default.yaml).
+# An env built with version="v1" starts from those defaults, applies this file, then the
+# user's config and keyword overrides; v2-v4 add only implementation options on top.
+# Every change here alters the task, which is why it is a new version.
 # docs/physics.md ("The v1 physical envelope") gives each setting's equation and source.
 contact:
   friction_model: dahl            # presliding friction: a robot stopped over a leak stays deflected

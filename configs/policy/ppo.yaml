@@ -3,12 +3,12 @@
 # Evaluate: python train.py evaluate --policy RUN --episodes 200 --seed 20000
 # Residual PPO over the hand-written heuristic (agents/speed/residual.py): the action is a
 # correction added to the heuristic's command, starting at zero. Env-steps are decisions of
-# PipeInspection-v1 (0.06 s each: 3 control steps); every key is checked.
+# PipeInspection-v4 (0.06 s each: 3 control steps); every key is checked.
 # Found with: benchmarks/sweep_decision_period.py (decision period) and the runs in
 # benchmarks/README_policy.md (hyperparameters). An 8-trial Optuna search
 # (python train.py sweep --config configs/sweep/ppo_search.yaml) was run on v1; its best trial
 # did not hold up on held-out sections, so these values stay (README_policy.md, section 0).
-leakgym/PipeInspection-v1:
+leakgym/PipeInspection-v4:
   algo: ppo
   n_envs: 32
   n_timesteps: 666667            # decisions: 2M control steps, 40 000 s of simulated inspection

@@ -7,7 +7,7 @@
 # seeds 0-9, seven of ten, IQM -8.25). With the matched filter it is the other way round
 # (four of five at 3e-4, two at 1e-4), so ppo.yaml keeps 3e-4 (README, "Many seeds, sweeps
 # and clusters").
-leakgym/PipeInspection-v1:
+leakgym/PipeInspection-v4:
   algo: ppo
   n_envs: 32
   n_timesteps: 666667            # decisions: 2M control steps, 40 000 s of simulated inspection

@@ -1,7 +1,7 @@
-# SAC speed policy for PipeInspection-v0 (rl-zoo3 style: hyperparameters keyed by env id).
+# SAC speed policy for PipeInspection-v4 (rl-zoo3 style: hyperparameters keyed by env id).
 # Train: python train.py policy --config configs/policy/sac.yaml [--set key=value ...]
 # Frequencies are in env-steps summed over the n_envs robots; every key is checked.
-leakgym/PipeInspection-v0:
+leakgym/PipeInspection-v4:
   algo: sac
   n_envs: 16
   n_timesteps: 1000000

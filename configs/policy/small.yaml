@@ -1,8 +1,8 @@
 # Small PPO speed policy for the quickstart (a few minutes on 2 cores).
 # Train: python train.py policy --config configs/policy/small.yaml [--set key=value ...]
-# Residual PPO over the heuristic on PipeInspection-v1 (as configs/policy/ppo.yaml, half the
+# Residual PPO over the heuristic on PipeInspection-v4 (as configs/policy/ppo.yaml, half the
 # budget). Env-steps are decisions (0.06 s each); every key is checked.
-leakgym/PipeInspection-v1:
+leakgym/PipeInspection-v4:
   algo: ppo
   n_envs: 32
   n_timesteps: 333334            # decisions: 1M control steps

@@ -1,5 +1,5 @@
 # Tiny PPO run for tests: a short pipe, a few thousand env-steps.
-leakgym/PipeInspection-v0:
+leakgym/PipeInspection-v4:
   algo: ppo
   n_envs: 4
   n_timesteps: 2048

@@ -2,7 +2,7 @@
 # The 2026-12-14 table (benchmarks/results/policy_v1_matched_filter/): python train.py policy --config THIS
 # --out runs/v0_task; python train.py evaluate --policy runs/v0_task --episodes 200 --seed 20000.
 # Rerun 2026-12-15: every row, the PPO included, came back bit for bit (benchmarks/results/v0_reproduction/).
-leakgym/PipeInspection-v0:
+leakgym/PaperInspection-v0:
   algo: ppo
   n_envs: 32
   n_timesteps: 666667            # as the 2026-12-14 run; the baselines do not depend on it

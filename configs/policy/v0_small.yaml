@@ -1,7 +1,7 @@
-# Small PPO on PipeInspection-v0: the quickstart's policy before v1.
-# The configuration of the earlier figures (PipeInspection-v0 physics and task), kept so
+# Small PPO on PaperInspection-v0: the quickstart's policy before v1.
+# The configuration of the earlier figures (PaperInspection-v0: the paper physics and task), kept so
 # that they can be rerun: python train.py --profile v0
-leakgym/PipeInspection-v0:
+leakgym/PaperInspection-v0:
   algo: ppo
   n_envs: 16
   n_timesteps: 500000

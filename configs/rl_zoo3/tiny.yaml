@@ -1,9 +1,9 @@
 # rl-zoo3 hyperparameters made from configs/policy/tiny.yaml by
 #   python -m leakgym_agents.speed.zoo configs/policy/tiny.yaml
 # (tests/test_rl_zoo3.py keeps it equal to a fresh export). Use:
-#   python -m rl_zoo3.train --algo ppo --env leakgym/PipeInspection-v0 --gym-packages leakgym -conf configs/rl_zoo3/tiny.yaml
+#   python -m rl_zoo3.train --algo ppo --env leakgym/PipeInspection-v4 --gym-packages leakgym -conf configs/rl_zoo3/tiny.yaml
 # Not carried over (leakgym's trainer only): eval_freq, n_eval_episodes, save_freq, initial_command, residual, residual_penalty, pretrain_episodes, pretrain_epochs, seed, device, torch_threads.
-leakgym/PipeInspection-v0:
+leakgym/PipeInspection-v4:
   n_envs: 4
   n_timesteps: 2048
   policy: MlpPolicy

@@ -1,4 +1,4 @@
-"""``leakgym/PipeInspection-v0`` to ``-v3``: the single Gymnasium environment, a thin shell over the core."""
+"""The single Gymnasium environment of every registered id, a thin shell over the core."""
 
 from __future__ import annotations
 
@@ -70,27 +70,29 @@ class PipeInspectionEnv(gym.Env):
 
     A repeated alarm at a leak already found is a re-check: neither rewarded nor penalised.
 
-    ## Version 1 (``leakgym/PipeInspection-v1``, ``configs/env/v1.yaml``)
+    ## The inspection task and the paper's task
 
-    v1 changes the task's timing, observation and reward timing (each a config field whose
-    default is v0's):
+    The sections above describe the paper's task (``leakgym/PaperInspection-v0``: every
+    setting at its field default). The inspection task (``leakgym/PipeInspection-v4``) changes
+    the physics and the scenarios (``configs/env/v1.yaml``, ``docs/physics.md``) and the task's
+    timing, observation and reward timing (each a config field whose default is the paper's):
 
-    | setting | v0 | v1 | effect |
+    | setting | paper | inspection | effect |
     |---|---|---|---|
     | ``episode.decision_period_s`` | None (20 ms) | 0.06 s | one ``step`` = 3 control steps with the same command; the detector still scores every 20 ms, alarms and rewards accumulate over the repeat, and an episode can end mid-repeat |
     | ``observation.mode`` | ``both`` | ``features`` | ``both``: force windows then scalars; ``features``: scalars only; ``traces``: windows only |
     | ``observation.history_bins`` | 0 | 3 | score history over position: ``score_history_-3 .. +3``, the strongest score / threshold ([0, 4]) located in each 0.1 m bin around the robot, behind first |
     | ``observation.pass_features`` | false | true | ``passes_behind``, ``passes_ahead``: entries into the bin 0.3 m behind / ahead, / 4, [0, 1] (3 entries: the spot was re-checked) |
-    | ``reward.miss_timing`` | ``episode_end`` | ``passed`` | the -10 of a missed leak is charged when the robot is 0.15 + 0.5 m past it, refunded if a later pass finds it; the episode total is v0's |
+    | ``reward.miss_timing`` | ``episode_end`` | ``passed`` | the -10 of a missed leak is charged when the robot is 0.15 + 0.5 m past it, refunded if a later pass finds it; the episode total is the paper task's |
 
-    v1's observation is ``Box(float32)`` of size 22: the 13 scalars above (same order and
+    The inspection task's observation is ``Box(float32)`` of size 22: the 13 scalars above (same order and
     bounds, indices 0-12), then the 7 score-history bins (13-19), then the 2 pass counts
     (20, 21). The decision period was chosen by ``benchmarks/sweep_decision_period.py``:
 
     | decision period | heuristic return | residual PPO return | PPO training, control steps/s |
     |---|---|---|---|
-    | 0.02 s (v0) | 5.93 | 7.30 | 11 400 |
-    | **0.06 s (v1)** | **6.06** | 6.44 | 20 000 |
+    | 0.02 s (paper) | 5.93 | 7.30 | 11 400 |
+    | **0.06 s** | **6.06** | 6.44 | 20 000 |
     | 0.1 s | 5.15 | 5.78 | 15 200 |
     | 0.2 s | 5.06 | 6.21 | 18 200 |
 
@@ -101,29 +103,45 @@ class PipeInspectionEnv(gym.Env):
     between runs, so the PPO column does not separate 0.02 s from 0.06 s.
     (100 tuning sections, seeds 6000-6099, matched filter; 2-core machine under load.)
 
-    ## Version 2 (``leakgym/PipeInspection-v2``, ``configs/env/v2.yaml``)
+    ## Implementation options
 
-    v2 is v1 with one setting changed; the physics, spaces and rewards are v1's:
+    Three settings change only how results are rounded, never the task; each default is the
+    fastest correct choice, and ``gym.make`` takes each as a keyword section:
 
-    | setting | v0, v1 | v2 | effect |
+    | option | inspection task default | other value | effect |
     |---|---|---|---|
-    | ``episode.batch_invariant`` | false | true | a single env and sub-env ``i`` of any vector env play the same episodes bit for bit with the detector the env builds (matched filter, LeakNet, input reconstructor): a window scored alone gets the bits of a larger batch, and a robot whose episode ends within a decision keeps its last score in its final observation (v1 resets it to 0 while other robots of the batch run on) |
+    | ``episode.batch_invariant`` | true | false | a single env and sub-env ``i`` of any vector env play the same episodes bit for bit with the detector the env builds (matched filter, LeakNet, input reconstructor): a window scored alone gets the bits of a larger batch, and a robot whose episode ends within a decision keeps its last score in its final observation (false resets it to 0 while other robots of the batch run on) |
+    | ``noise.normal_generator`` | ziggurat | box_muller | the kernel's noise normals by the ziggurat method (``leakgym.physics.ziggurat``): the same distribution at about half the cost of Box-Muller, other bits |
+    | ``timing.kernel_layout`` | robots_innermost | per_robot | the compiled kernel runs each RK4 substep for a block of robots in one vectorised loop (``leakgym.physics.lanes``): the same equations, rounded differently (reciprocal inertias, sines and cosines by angle addition, anchored to libm every 20 samples); the drum and the readings agree with ``per_robot`` to within the sensor's resolution |
 
-    ## Version 3 (``leakgym/PipeInspection-v3``, ``configs/env/v3.yaml``)
+    ## Environment ids
 
-    v3 is v2 with one setting changed; the physics, spaces, rewards and batch invariance are v2's:
+    Every registered id (``leakgym.envs.ENV_TABLE`` holds this table as data). An id kept for
+    reproducibility is a deprecated alias, removed in 0.3.0: ``gym.make`` of it warns once per
+    process, and the recommended id of its task with the options listed plays the same
+    episodes bit for bit.
 
-    | setting | v0-v2 | v3 | effect |
+    | id | task | status | implementation options |
     |---|---|---|---|
-    | ``noise.normal_generator`` | box_muller | ziggurat | the kernel's noise normals by the ziggurat method (``leakgym.physics.ziggurat``): the same distribution at about half the cost of Box-Muller, other bits |
+    | `leakgym/PipeInspection-v4` | inspection | recommended | `episode.batch_invariant=True`, `noise.normal_generator='ziggurat'`, `timing.kernel_layout='robots_innermost'` |
+    | `leakgym/PaperInspection-v0` | paper | recommended | `episode.batch_invariant=False`, `noise.normal_generator='box_muller'`, `timing.kernel_layout='per_robot'` |
+    | `leakgym/PipeInspection-v3` | inspection | kept for reproducibility (use `leakgym/PipeInspection-v4`) | `episode.batch_invariant=True`, `noise.normal_generator='ziggurat'`, `timing.kernel_layout='per_robot'` |
+    | `leakgym/PipeInspection-v2` | inspection | kept for reproducibility (use `leakgym/PipeInspection-v4`) | `episode.batch_invariant=True`, `noise.normal_generator='box_muller'`, `timing.kernel_layout='per_robot'` |
+    | `leakgym/PipeInspection-v1` | inspection | kept for reproducibility (use `leakgym/PipeInspection-v4`) | `episode.batch_invariant=False`, `noise.normal_generator='box_muller'`, `timing.kernel_layout='per_robot'` |
+    | `leakgym/PipeInspection-v0` | paper | kept for reproducibility (use `leakgym/PaperInspection-v0`) | `episode.batch_invariant=False`, `noise.normal_generator='box_muller'`, `timing.kernel_layout='per_robot'` |
 
-    ## Version 4 (``leakgym/PipeInspection-v4``, ``configs/env/v4.yaml``)
+    ## Version History
 
-    v4 is v3 with one setting changed; the physics, noise, spaces, rewards and batch invariance are v3's:
-
-    | setting | v0-v3 | v4 | effect |
-    |---|---|---|---|
-    | ``timing.kernel_layout`` | per_robot | robots_innermost | the compiled kernel runs each RK4 substep for a block of robots in one vectorised loop (``leakgym.physics.lanes``): the same equations, rounded differently (reciprocal inertias, sines and cosines by angle addition, anchored to libm every 20 samples); the drum and the readings agree with v3's to within the sensor's resolution |
+    * ``PipeInspection-v4``: the kernel's robots-innermost layout (``timing.kernel_layout``).
+      Recommended; from 0.2.0 ids count versions of the task only, and options that change
+      rounding alone are implementation options.
+    * ``PipeInspection-v3``: ziggurat normals (``noise.normal_generator``); kept for reproducibility.
+    * ``PipeInspection-v2``: batch invariance (``episode.batch_invariant``); kept for reproducibility.
+    * ``PipeInspection-v1``: the inspection task: the physical envelope of ``docs/physics.md``,
+      leaks of 0.5-3 mm at 2-6 bar, 0.06 s decisions, the feature observation, misses charged
+      when passed; kept for reproducibility.
+    * ``PaperInspection-v0`` (``PipeInspection-v0`` before 0.2.0, kept as a deprecated alias):
+      the paper's task, unchanged since the first release.
 
     ## Starting State
 
@@ -139,7 +157,7 @@ class PipeInspectionEnv(gym.Env):
 
     ## Arguments
 
-    ``gym.make("leakgym/PipeInspection-v0", config=None, detector=None, render_mode=None,
+    ``gym.make("leakgym/PipeInspection-v4", config=None, detector=None, render_mode=None,
     **sections)``. ``config`` is a YAML path or mapping with any of the sections ``drum``,
     ``contact``, ``noise``, ``sensor``, ``robot``, ``timing``, ``scenario``, ``reward``,
     ``observation``, ``episode``; keyword ``sections`` override it key by key, for example
