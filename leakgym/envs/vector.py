@@ -50,6 +50,8 @@ class PipeInspectionVectorEnv(VectorEnv):
     config, detector, render_mode, **sections
         As for :class:`PipeInspectionEnv`.
 
+    Notes
+    -----
     Infos are a dict of arrays of length ``num_envs``, each with a ``_key`` mask.
     """
 

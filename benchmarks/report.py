@@ -1,0 +1,181 @@
+"""Render the README's results table and the docs' leaderboard from the result files in ``benchmarks/results/``.
+
+Run ``python -m benchmarks.report`` after adding or replacing a result file: it rewrites the
+text between ``<!-- results:start -->`` and ``<!-- results:end -->`` in ``README.md`` and
+between ``<!-- leaderboard:start -->`` and ``<!-- leaderboard:end -->`` in
+``docs/benchmarks.md``. ``--check`` writes nothing and fails if either differs from what it
+would write. Every figure comes from a JSON file that names its command, commit and machine
+(``benchmarks/_result.py``); a file without them is refused by name.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from leakgym.io import atomic_write_bytes
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+REQUIRED = ("name", "command", "commit", "machine")
+TARGETS = {
+    "README.md": ("<!-- results:start -->", "<!-- results:end -->", "readme_block"),
+    "docs/benchmarks.md": ("<!-- leaderboard:start -->", "<!-- leaderboard:end -->", "leaderboard_block"),
+}
+# Rows of a policy table, in order: an evaluation's own policy names, then the best constant speed.
+POLICY_ROWS = ("PPO", "heuristic", "oracle")
+DETECTOR_NAMES = {"pretrained": "shipped LeakNet", "matched_filter": "matched filter", None: "matched filter"}
+
+
+class ResultFileError(ValueError):
+    """A result file that is not JSON or lacks the fields every result names."""
+
+
+def load_results(directory: Path = RESULTS) -> list[dict[str, Any]]:
+    """Every ``*.json`` result in ``directory`` (not its subfolders), sorted by name, checked."""
+    records = []
+    for path in sorted(directory.glob("*.json")):
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ResultFileError(f"{path}: not a readable JSON result file ({exc})") from exc
+        missing = [key for key in REQUIRED if not isinstance(record, dict) or key not in record]
+        if missing:
+            raise ResultFileError(f"{path}: result file lacks {', '.join(missing)}")
+        if record["name"] != path.stem:
+            raise ResultFileError(f"{path}: name {record['name']!r} differs from the file name {path.stem!r}")
+        records.append(record)
+    return records
+
+
+def interval(stat: dict[str, float], digits: int) -> str:
+    """``mean [low, high]`` of a bootstrap statistic, rounded to ``digits``."""
+    return f"{stat['mean']:.{digits}f} [{stat['low']:.{digits}f}, {stat['high']:.{digits}f}]"
+
+
+def machine_text(machine: dict[str, Any]) -> str:
+    """A short description of a machine block: CPU, cores, date."""
+    cpu = machine.get("cpu_model") or machine.get("description") or "unknown CPU"
+    cores = machine.get("cores")
+    date = str(machine.get("date") or "")[:10]
+    return f"{cpu}, {cores} cores, {date}" if cores else f"{cpu}, {date}"
+
+
+def source_line(record: dict[str, Any]) -> str:
+    """Where a table's figures come from: file, command, commit and machine."""
+    commit = (record["commit"] or "unknown")[:10]
+    return (
+        f"`benchmarks/results/{record['name']}.json`: `{record['command']}` at commit `{commit}` "
+        f"({machine_text(record['machine'])})"
+    )
+
+
+def policy_rows(evaluation: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """``(label, metrics)`` of the learned policy, the heuristic, the oracle and the best constant speed."""
+    policies = evaluation["policies"]
+    rows = [(name, policies[name]) for name in POLICY_ROWS if name in policies]
+    best = evaluation.get("dominance", {}).get("PPO", {}).get("best_constant")
+    if best in policies:
+        rows.append((f"best constant ({best.removeprefix('constant ')})", policies[best]))
+    return rows
+
+
+def policy_table(records: list[dict[str, Any]]) -> list[str]:
+    """One table of every policy evaluation: return, recall, effective speed and false alarms."""
+    lines = [
+        "| detector in the loop | policy | return [95% CI] | recall [95% CI] | eff. speed m/s | FA/km |",
+        "|---|---|---|---|---|---|",
+    ]
+    for record in records:
+        evaluation = record["evaluation"]
+        detector = DETECTOR_NAMES.get(evaluation.get("detector"), str(evaluation.get("detector")))
+        for label, metrics in policy_rows(evaluation):
+            lines.append(
+                f"| {detector} | {label} | {interval(metrics['return'], 2)} | {interval(metrics['recall'], 3)} "
+                f"| {metrics['effective_speed_m_s']['mean']:.3f} | {metrics['false_alarms_per_km']['mean']:.1f} |"
+            )
+    return lines
+
+
+def of_kind(records: list[dict[str, Any]], kind: str) -> list[dict[str, Any]]:
+    return [record for record in records if record.get("kind") == kind]
+
+
+def readme_block(records: list[dict[str, Any]]) -> list[str]:
+    """The README's results: the policy table and its sources."""
+    policies = of_kind(records, "policy_evaluation")
+    episodes = sorted({r["evaluation"]["episodes"] for r in policies})
+    lines = [
+        (
+            f"Speed policies on {', '.join(map(str, episodes))} held-out sections "
+            "(generated by `python -m benchmarks.report`; protocol in the docs' benchmark page):"
+        ),
+        "",
+        *policy_table(policies),
+        "",
+    ]
+    lines += [f"- {source_line(record)}" for record in policies]
+    return lines
+
+
+def leaderboard_block(records: list[dict[str, Any]]) -> list[str]:
+    """The docs' leaderboard: every table, then every result file with its provenance."""
+    policies = of_kind(records, "policy_evaluation")
+    lines = ["### Speed policies", "", *policy_table(policies), ""]
+    for record in policies:
+        evaluation = record["evaluation"]
+        seeds = evaluation.get("seeds")
+        seed_text = f", seeds {seeds[0]}-{seeds[1]}" if isinstance(seeds, list) and len(seeds) == 2 else ""
+        lines.append(f"- {record.get('title', record['name'])}: {evaluation['episodes']} sections{seed_text}.")
+    lines += ["", "### Result files", "", "| file | command | commit | machine |", "|---|---|---|---|"]
+    for record in records:
+        commit = (record["commit"] or "unknown")[:10]
+        lines.append(
+            f"| `{record['name']}.json` | `{record['command']}` | `{commit}` | {machine_text(record['machine'])} |"
+        )
+    return lines
+
+
+def replace_block(text: str, start: str, end: str, block: list[str], where: str) -> str:
+    """``text`` with the lines between the ``start`` and ``end`` markers replaced by ``block``."""
+    head, found, rest = text.partition(start)
+    _, found_end, tail = rest.partition(end)
+    if not found or not found_end:
+        raise ValueError(f"{where}: markers {start} ... {end} not found")
+    return head + start + "\n" + "\n".join(block) + "\n" + end + tail
+
+
+def rendered(root: Path = ROOT, results: Path | None = None) -> dict[Path, str]:
+    """The new text of each target file under ``root``, from the result files."""
+    records = load_results(results or root / "benchmarks" / "results")
+    out = {}
+    for relative, (start, end, block) in TARGETS.items():
+        path = root / relative
+        out[path] = replace_block(path.read_text(), start, end, globals()[block](records), relative)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="write nothing; fail if a rendered file differs")
+    args = parser.parse_args(argv)
+    stale = []
+    for path, text in rendered().items():
+        if path.read_text() == text:
+            continue
+        if args.check:
+            stale.append(path.relative_to(ROOT).as_posix())
+        else:
+            atomic_write_bytes(path, text.encode("utf-8"))
+            print(f"rendered {path.relative_to(ROOT).as_posix()}")
+    if stale:
+        print(f"out of date (run python -m benchmarks.report): {', '.join(stale)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

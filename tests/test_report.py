@@ -1,0 +1,70 @@
+"""The results tables of the README and the docs are what the result files render to."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from benchmarks import report
+
+
+def test_committed_tables_are_rendered_from_the_result_files():
+    stale = [path.name for path, text in report.rendered().items() if path.read_text() != text]
+    assert not stale, f"run python -m benchmarks.report: {stale} differ from the result files"
+
+
+def _record(name="policy_x"):
+    stat = lambda m, lo, hi: {"mean": m, "low": lo, "high": hi}
+    row = {
+        "return": stat(-1.234, -2.0, -0.5),
+        "recall": stat(0.5, 0.4, 0.6),
+        "effective_speed_m_s": stat(0.71234, 0.7, 0.72),
+        "false_alarms_per_km": stat(3.25, 2.0, 4.0),
+    }
+    return {
+        "name": name,
+        "kind": "policy_evaluation",
+        "command": "python train.py evaluate --policy P",
+        "commit": "0123456789abcdef",
+        "machine": {"cpu_model": "CPU X", "cores": 2, "date": "2026-01-02T03:04:05+00:00"},
+        "evaluation": {
+            "detector": "matched_filter",
+            "episodes": 10,
+            "seeds": [1, 10],
+            "policies": {"PPO": row, "constant 0.50 m/s": row},
+            "dominance": {"PPO": {"best_constant": "constant 0.50 m/s"}},
+        },
+    }
+
+
+def test_readme_block_against_a_hand_written_table(tmp_path):
+    (tmp_path / "policy_x.json").write_text(json.dumps(_record()))
+    block = report.readme_block(report.load_results(tmp_path))
+    row = "| -1.23 [-2.00, -0.50] | 0.500 [0.400, 0.600] | 0.712 | 3.2 |"
+    assert f"| matched filter | PPO {row}" in block
+    assert f"| matched filter | best constant (0.50 m/s) {row}" in block
+    assert block[-1] == (
+        "- `benchmarks/results/policy_x.json`: `python train.py evaluate --policy P` at commit `0123456789` "
+        "(CPU X, 2 cores, 2026-01-02)"
+    )
+
+
+@pytest.mark.parametrize("missing", ["command", "commit", "machine"])
+def test_a_result_without_provenance_is_refused_by_name(tmp_path, missing):
+    record = _record()
+    del record[missing]
+    (tmp_path / "policy_x.json").write_text(json.dumps(record))
+    with pytest.raises(report.ResultFileError, match=rf"policy_x.json: result file lacks {missing}"):
+        report.load_results(tmp_path)
+
+
+def test_a_corrupt_result_is_named(tmp_path):
+    (tmp_path / "broken.json").write_text("{not json")
+    with pytest.raises(report.ResultFileError, match="broken.json: not a readable JSON"):
+        report.load_results(tmp_path)
+
+
+def test_missing_markers_are_named():
+    with pytest.raises(ValueError, match="README.md: markers"):
+        report.replace_block("no markers", "<!-- a -->", "<!-- b -->", ["x"], "README.md")
