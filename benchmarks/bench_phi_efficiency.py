@@ -1,6 +1,6 @@
 """phi RMSE against the Cramér-Rao bound on a white-noise split, per bin of the bound.
 
-Issue 10's target: in the white-noise split, efficiency ``bound / RMSE >= 1/sqrt(2)`` (RMSE
+The target: in the white-noise split, efficiency ``bound / RMSE >= 1/sqrt(2)`` (RMSE
 within 1.41x the bound, variance efficiency 0.5) in the bins where the bound is 0.5-5 deg.
 
 The script draws a small idealised split in memory (``leakgym.datasets.generate.simulate_batch``

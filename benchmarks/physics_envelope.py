@@ -1,4 +1,4 @@
-"""How far sampled leaks push the drum, under v0 and v1 (issue 9's figures).
+"""How far sampled leaks push the drum, under v0 and v1 (the figures of docs/physics.md, section 7.11).
 
 Static part: every leak of ``--sections`` sampled sections, its static tilt demand
 ``mu F R / K`` (``leakgym.physics.envelope_check``) and, with v1's envelope, the static

@@ -1,4 +1,4 @@
-"""Figures of the v1 physical envelope (issue 9), written to docs/ as PNG.
+"""Figures of the v1 physical envelope, written to docs/ as PNG.
 
     python benchmarks/physics_figures.py --out docs
 

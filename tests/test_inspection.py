@@ -60,7 +60,7 @@ def test_inspect_cli_defaults_to_a_seed_whose_section_holds_a_leak(tmp_path, cap
         leaks = params.sample_scenario(np.random.default_rng(seed)).leaks
         return np.max(leaks[:, contact.COL_SIZE], initial=-1.0) * 1e3  # -1: no leak
 
-    # Checked without the helper: the section holds a leak that wide, and no earlier one does.
+    # Checked without the library function: the section holds a leak that wide, and no earlier one does.
     for flags, least in (((), 2.0), (("--min-leak-mm", "2.9"), 2.9), (("--min-leak-mm", "0"), 0.0)):
         seed, out = chosen(*flags)
         assert widest_mm(seed) >= least and all(widest_mm(s) < least for s in range(seed)), flags

@@ -1,4 +1,4 @@
-"""The v1 physical envelope, each effect against an analytic case (issue 9).
+"""The v1 physical envelope, each effect against an analytic case.
 
 End stop, presliding friction (a stopped robot stays deflected), FSR hysteresis and its
 curve, the spatial roughness field at two speeds, the dwell seal law, leaks at joints, the

@@ -130,7 +130,7 @@ class ClassifierConfig:
         Seeds the weight initialisation and the window draws (torch generators; global
         random state is left alone).
     threads : int
-        ``torch.set_num_threads``: this project's reference machine has 2 cores.
+        ``torch.set_num_threads``: the project's benchmarks run on 2 cores.
     tensorboard : bool
         Log scalars for TensorBoard under ``OUT/tensorboard`` if ``tensorboard`` is installed.
     model : ModelParams

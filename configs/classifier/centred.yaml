@@ -7,7 +7,7 @@
 # all-leak speed and pressure bins instead of 4, OOD phi 12.84 instead of 13.07 deg (filter 12.80);
 # but OOD ROC-AUC 0.944 instead of 0.950 (filter 0.946) and 6.0 instead of 1.0 false alarms per km.
 seed: 0
-threads: 2                 # the reference machine has 2 cores
+threads: 2                 # the project's benchmarks run on 2 cores
 tensorboard: true          # used only if the tensorboard package is installed
 model:
   channels: [24, 32, 48]

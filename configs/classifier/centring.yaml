@@ -12,7 +12,7 @@
 # 1.06-1.09x. Not the default for those three: the default (default.yaml) has the same head with
 # model.centring_use: selection, which keeps it out of the score.
 seed: 0
-threads: 2                 # the reference machine has 2 cores
+threads: 2                 # the project's benchmarks run on 2 cores
 tensorboard: true          # used only if the tensorboard package is installed
 model:
   channels: [24, 32, 48]

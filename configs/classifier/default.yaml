@@ -4,7 +4,7 @@
 # that decides the alarm (model.centring_use: selection). configs/classifier/plain.yaml is the default
 # before it.
 seed: 0
-threads: 2                 # the reference machine has 2 cores
+threads: 2                 # the project's benchmarks run on 2 cores
 tensorboard: true          # used only if the tensorboard package is installed
 model:
   channels: [24, 32, 48]

@@ -2,7 +2,7 @@
 # the default config without model.angle_temperature and model.centring, so the estimates are read at
 # the call with the highest score (python train.py classifier --config THIS --data data/default --out runs/plain).
 seed: 0
-threads: 2                 # the reference machine has 2 cores
+threads: 2                 # the project's benchmarks run on 2 cores
 tensorboard: true          # used only if the tensorboard package is installed
 model:
   channels: [24, 32, 48]

@@ -1,6 +1,6 @@
 # Quickstart LeakNet on data/small: trains in a couple of minutes (python train.py classifier --config THIS --data data/small --out runs/small).
 seed: 0
-threads: 2                 # the reference machine has 2 cores
+threads: 2                 # the project's benchmarks run on 2 cores
 tensorboard: true          # used only if the tensorboard package is installed
 model:
   channels: [24, 32, 48]

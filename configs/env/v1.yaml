@@ -25,7 +25,7 @@ scenario:
   seal_time_variation: 0.3               # log-normal spread of the seal time constant
   sensor_gain_variation: 0.052           # with drum_variation's 3 %: 6 % FSR part-to-part spread
 
-# -- task sections (speed-policy issue 8): decisions, observation, reward timing ----------
+# -- task sections (for speed policies): decisions, observation, reward timing ----------
 episode:
   decision_period_s: 0.06    # one decision per 3 control steps (sweep: benchmarks/sweep_decision_period.py)
 observation:

@@ -7,7 +7,7 @@ everywhere:
 - :mod:`.files`: :func:`load_yaml`, :func:`read_mapping` (a path, a mapping or None);
 - :mod:`.plain`: :func:`merge` (key by key), :func:`plain_copy`, :func:`to_plain`;
 - :mod:`.overrides`: :func:`parse_override`, :func:`apply_overrides`, :func:`parse_overrides`;
-- :mod:`.checks`: :class:`ConfigError`, the ``require_*`` helpers, and checks declared on
+- :mod:`.checks`: :class:`ConfigError`, the ``require_*`` functions, and checks declared on
   dataclass fields (:func:`checked`, run by :func:`validate`);
 - :mod:`.build`: :func:`from_dict` (strict dataclass from a mapping) and :func:`to_dict`.
 """

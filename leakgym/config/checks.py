@@ -1,4 +1,4 @@
-"""Field checks: the ``require_*`` helpers and checks declared on dataclass fields.
+"""Field checks: the ``require_*`` functions and checks declared on dataclass fields.
 
 A check is declared once, on its field (``x: float = checked(1.0, POSITIVE)``), and
 :func:`validate` runs every declared check of an instance from its ``__post_init__``. Every

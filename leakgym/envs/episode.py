@@ -15,7 +15,7 @@ rare, and its ``math.exp`` and NumPy angle arithmetic then keep their exact bits
 
 Every expression keeps the operation order of the NumPy code it replaces, no function
 uses fast-math, and division by zero gives inf or NaN as in NumPy (``error_model``), so
-results are bit-identical (``benchmarks/trajectory_hash.py``). The scalar helpers mirror
+results are bit-identical (``benchmarks/trajectory_hash.py``). The scalar functions mirror
 NumPy's clip, minimum and maximum down to NaN and signed zeros. Transcendental functions
 (``cos``, ``sin``) are left to NumPy, whose SIMD versions may round differently from libm.
 """

@@ -5,7 +5,7 @@
   meets the :class:`~leakgym.detectors.LeakDetector` protocol.
 - ``crb``: numerical Fisher information and Cramér-Rao bounds for the leak angle and force
   from the simulator itself, the closed-form sinusoid bound it is checked against, and
-  efficiency helpers.
+  efficiency functions.
 """
 
 from .crb import (

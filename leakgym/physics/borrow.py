@@ -1,8 +1,8 @@
 """Arrays without reference counts for the kernel's inner loops (same data, same results).
 
 Numba counts references to an array's memory with atomic increments and decrements. Inside
-the substep loop, every array passed to an inlined helper costs such a pair wherever the
-helper branches, and the shared ``model`` vector's count is one cache line that every thread
+the substep loop, every array passed to an inlined function costs such a pair wherever the
+function branches, and the shared ``model`` vector's count is one cache line that every thread
 writes: profiled, the counting took over a third of a substep. ``borrowed`` gives a view of
 the same memory with no owner to count (a null ``meminfo``); numba then skips the counting.
 """

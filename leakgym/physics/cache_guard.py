@@ -3,7 +3,7 @@
 numba keys a cached function on its own file's time stamp only. The functions and module
 constants it takes from other files are compiled in, and a change to those files is not seen
 (numba's documentation, "Cache invalidation fails to recognize changes in functions defined
-in a different file"; numba issue #9483). The kernel in ``kernel.py`` inlines helpers and
+in a different file"; numba issue #9483). The kernel in ``kernel.py`` inlines functions and
 column indices from the other ``physics`` modules, so an update that changes only, say,
 ``noise.py`` or ``model_params.py`` (a ``git pull`` in an editable install) would go on running
 the old kernel, silently. On import, :func:`drop_stale_kernels` hashes every ``physics/*.py``.

@@ -64,7 +64,7 @@ from .lanes import advance_lanes_parallel, advance_lanes_serial
 from .noise import fsr_calibration
 
 _jit = numba.njit(cache=True)
-# Helpers of the substep loop, inlined by numba: LLVM leaves calls with this many arguments
+# Functions of the substep loop, inlined by numba: LLVM leaves calls with this many arguments
 # (each array is a dozen) out of line, and the calls cost more than the arithmetic.
 _inline = numba.njit(cache=True, inline="always")
 
@@ -264,7 +264,7 @@ def _rk4_substep(
 def _advance_one(
     drum_state, robot, counter, key, p, section, features, command, model, forces_out, kinematics_out, truth_out
 ):
-    # The loops below pass these arrays to inlined helpers: without their reference counts
+    # The loops below pass these arrays to inlined functions: without their reference counts
     # (``borrow.py``), same data, same results.
     drum_state, robot, p, section, features = (
         borrowed(drum_state),

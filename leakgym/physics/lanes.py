@@ -6,7 +6,7 @@ Here a control step runs in three passes over a block of robots:
 1. **drive** (per robot, scalar): everything that does not depend on the drum. The speed
    loop, the friction sign, the noise torques and the wall features' torque per unit lever
    arm at each RK4 stage position (Eq. 7) are functions of the robot's motion only, so they
-   are computed for the whole step first, with the helpers it shares with ``kernel.py``
+   are computed for the whole step first, with the functions it shares with ``kernel.py``
    (``_kernel_common.py``); the block's ziggurat normals come first, their first draw vectorised (``lane_normals.py``).
 2. **drum** (robots innermost): Eq. 12 by RK4, one substep for every robot of the block in a
    loop that LLVM vectorises (four robots per AVX2 instruction). The loop has no calls and
