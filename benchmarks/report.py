@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from leakgym.io import atomic_write_bytes
+from leakgym.io.atomic import atomic_write_bytes
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"

@@ -42,23 +42,14 @@ def _flatten(config: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def registered_envs() -> dict[str, Any]:
-    """The Gymnasium specs of leakgym's registered ids, in registration order."""
-    import gymnasium as gym
-
-    import leakgym  # noqa: F401  (registers the ids)
-
-    return {env_id: spec for env_id, spec in gym.registry.items() if env_id.startswith("leakgym/")}
-
-
 def environments_page() -> str:
-    """The Environments page: docstring of the env, ids, observation layouts and version settings."""
+    """The Environments page: the ids, the env's docstring, observation layouts and version settings."""
+    from leakgym.envs import ENV_TABLE
     from leakgym.envs.config import build_config
     from leakgym.envs.layout import feature_names, observation_bounds, observation_size, trace_size
     from leakgym.envs.pipe_inspection import PipeInspectionEnv
 
-    specs = registered_envs()
-    configs = {env_id: build_config(**spec.kwargs) for env_id, spec in specs.items()}
+    configs = {info.env_id: build_config(version=info.version) for info in ENV_TABLE}
     lines = [
         "# Environments",
         "",
@@ -66,15 +57,21 @@ def environments_page() -> str:
         "",
         "## Registered ids",
         "",
-        "| id | keyword arguments | observation size | force windows | scalar features |",
+        "| id | status | what it is | use instead | observation size |",
         "|---|---|---|---|---|",
     ]
-    for env_id, config in configs.items():
-        kwargs = ", ".join(f"{k}={v!r}" for k, v in specs[env_id].kwargs.items())
+    for info in ENV_TABLE:
+        instead = "" if info.replacement == info.env_id else f"`{info.replacement}`"
         lines.append(
-            f"| `{env_id}` | `{kwargs}` | {observation_size(config)} | {trace_size(config)} | "
-            f"{len(feature_names(config))} |"
+            f"| `{info.env_id}` | {info.status} | {info.summary} | {instead} | {observation_size(configs[info.env_id])} |"
         )
+    lines += [
+        "",
+        (
+            "An id kept for reproducibility plays its old episodes bit for bit; `gym.make` of it warns once "
+            "and names the id and the implementation options that give the same episodes."
+        ),
+    ]
     doc = inspect.cleandoc(PipeInspectionEnv.__doc__ or "")
     summary, _, body = doc.partition("\n\n")
     lines += [

@@ -1,4 +1,4 @@
-"""Helpers of the substep and sample that both compiled kernels share: noise, sensors, envelope.
+"""Functions of the substep and sample that both compiled kernels share: noise, sensors, envelope.
 
 ``kernel.py`` (one robot at a time) and ``lanes.py`` (robots innermost) call these same
 functions, so the two kernels share one copy of the noise torques (Eq. 8-10), the sensor
