@@ -47,7 +47,10 @@ def main() -> None:
     parser.add_argument(
         "--detector", default=None, help="detector spec (default: the matched filter; 'pretrained' for LeakNet)"
     )
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 4 sub-envs, 30 steps")
     args = parser.parse_args()
+    if args.quick:
+        args.envs, args.steps = 4, 30
     print("| version | detector | sub-envs | steps | differing steps | first |")
     print("|---|---|---:|---:|---:|---:|")
     for version in args.versions:

@@ -92,7 +92,12 @@ def main() -> None:
         help="the model the variants change (v3: the ziggurat normals)",
     )
     parser.add_argument("--variants", nargs="+", default=None, help="substrings of the variant names to run")
+    parser.add_argument(
+        "--quick", action="store_true", help="a smoke run: 64 robots, 0.05 s per measurement, one round"
+    )
     args = parser.parse_args()
+    if args.quick:
+        args.n, args.seconds, args.rounds = 64, 0.05, 1
     global VERSION
     VERSION = args.version
     import numba

@@ -37,7 +37,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=256)
     parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 64 robots, 0.2 s per row")
     args = parser.parse_args()
+    if args.quick:
+        args.robots, args.seconds = 64, 0.2
     for version in ENV_VERSIONS:
         print(
             f"{version}: {steps_per_second(version, args.robots, args.seconds):,.0f} env-steps/s ({args.robots} robots)"

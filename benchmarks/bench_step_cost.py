@@ -66,7 +66,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[16, 32, 64, 128, 256, 512, 1024])
     parser.add_argument("--steps", type=int, default=150, help="timed steps per round")
     parser.add_argument("--rounds", type=int, default=3, help="rounds per size (the best is kept)")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: two sizes, 20 steps, one round")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.sizes, args.steps, args.rounds = [16, 64], 20, 1
     print(f"# {args.version}, matched filter, random commands; load average {_load()}")
     single = _single_step(args.version, 2 * args.steps, args.rounds)
     print(f"single env (gym.make): {single * 1e6:.1f} us per step")

@@ -55,7 +55,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--env-id", default="leakgym/PipeInspection-v0")
     parser.add_argument("--detector", default=None, help="the envs' detector (default the version's)")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 64 envs, 20 steps, one repeat")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.envs, args.steps, args.repeats = [64], 20, 1
     rows = []
     for envs in args.envs:
         plain, pinned = [], []

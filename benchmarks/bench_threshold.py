@@ -42,7 +42,10 @@ def main() -> None:
     parser.add_argument("--versions", nargs="+", default=["v0", "v1"])
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--quick", action="store_true", help="a smoke run: two sizes, 30 steps, one repeat")
     args = parser.parse_args()
+    if args.quick:
+        args.sizes, args.steps, args.repeats = [2, 64], 30, 1
     default = kernel.PARALLEL_MIN_BATCH
     load = os.getloadavg()
     print(f"# env-steps/s by kernel threading threshold (default {default}; load average {load[0]:.2f})")

@@ -287,7 +287,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--no-twin", action="store_true", help="skip the twin comparison (twice as fast)")
     parser.add_argument("--json", default=None, help="also write the reports to this JSON file")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 2000 env-steps per target on 8 sub-envs")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.steps, args.num_envs = 2_000, 8
     if args.steps < 1 or args.num_envs < 1:
         parser.error("--steps and --num-envs must be positive")
 

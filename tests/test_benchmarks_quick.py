@@ -16,25 +16,18 @@ NOT_BENCHMARKS = {"__init__.py", "_result.py", "report.py", "trajectory_hash.py"
 # Scripts whose full run is already short or whose inputs (a trained run, a dataset) a quick
 # mode cannot make up; each is run by hand with the arguments in its docstring.
 WITHOUT_QUICK = {
-    "batch_invariance.py",
     "bench_checksums.py",
     "bench_dataset_workers.py",
     "bench_detection_bootstrap.py",
     "bench_detection_eval.py",
     "bench_detector_speed_robustness.py",
-    "bench_kernel_features.py",
     "bench_leaknet_latency.py",
     "bench_phi_efficiency.py",
-    "bench_physics_v1.py",
     "bench_policy.py",
-    "bench_step_cost.py",
-    "bench_threads.py",
-    "bench_threshold.py",
     "bench_threshold_by_speed.py",
     "physics_envelope.py",
     "physics_figures.py",
     "search_policy.py",
-    "soak.py",
     "sweep_decision_period.py",
 }
 
