@@ -6,6 +6,11 @@ between ``<!-- leaderboard:start -->`` and ``<!-- leaderboard:end -->`` in
 ``docs/benchmarks.md``. ``--check`` writes nothing and fails if either differs from what it
 would write. Every figure comes from a JSON file that names its command, commit and machine
 (``benchmarks/_result.py``); a file without them is refused by name.
+
+``--add KIND NAME PATH --command CMD`` turns the JSON a command wrote (``train.py evaluate``'s
+``evaluation.json``: kind ``policy_evaluation``; ``train.py evaluate-detector``'s
+``metrics.json``: kind ``detector_evaluation``) into ``benchmarks/results/NAME.json`` with this
+checkout's commit and this machine's block, then renders; run it on the machine that ran CMD.
 """
 
 from __future__ import annotations
@@ -100,6 +105,35 @@ def policy_table(records: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+DETECTOR_SPLITS = {"test": "test (constant speeds)", "policy": "policy speeds", "ood": "off-distribution"}
+DETECTOR_METHODS = {"leaknet": "LeakNet", "matched_filter": "matched filter"}
+
+
+def detector_table(records: list[dict[str, Any]]) -> list[str]:
+    """Per detector and split: ROC-AUC and the angle's mean absolute error, over all leaks and over the
+    subset of large leaks at high pressure; false alarms per km on leak-free pipe in the environment."""
+    lines = [
+        "| detector | split | ROC-AUC | phi MAE | subset | ROC-AUC, subset | phi MAE, subset | FA/km |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for record in records:
+        metrics = record["metrics"]
+        for method, label in DETECTOR_METHODS.items():
+            fa = metrics.get("false_alarms_per_km", {}).get(method, {}).get("false_alarms_per_km")
+            for split, split_label in DETECTOR_SPLITS.items():
+                row = metrics["splits"].get(split, {}).get("methods", {}).get(method)
+                if row is None:
+                    continue
+                sub = row["subset"]
+                fa_text = f"{fa:.1f}" if fa is not None and split == "test" else ""
+                lines.append(
+                    f"| {label} | {split_label} | {row['roc_auc']:.3f} | {row['phi']['all']['mae_deg']:.2f}° "
+                    f"| >= {sub['min_diameter_mm']:g} mm at >= {sub['min_pressure_bar']:g} bar "
+                    f"| {sub['roc_auc']:.4f} | {sub['phi']['mae_deg']:.2f}° | {fa_text} |"
+                )
+    return lines
+
+
 def of_kind(records: list[dict[str, Any]], kind: str) -> list[dict[str, Any]]:
     return [record for record in records if record.get("kind") == kind]
 
@@ -130,6 +164,10 @@ def leaderboard_block(records: list[dict[str, Any]]) -> list[str]:
         seeds = evaluation.get("seeds")
         seed_text = f", seeds {seeds[0]}-{seeds[1]}" if isinstance(seeds, list) and len(seeds) == 2 else ""
         lines.append(f"- {record.get('title', record['name'])}: {evaluation['episodes']} sections{seed_text}.")
+    detectors = of_kind(records, "detector_evaluation")
+    if detectors:
+        lines += ["", "### Detectors", "", *detector_table(detectors), ""]
+        lines += [f"- {record.get('title', record['name'])}." for record in detectors]
     lines += ["", "### Result files", "", "| file | command | commit | machine |", "|---|---|---|---|"]
     for record in records:
         commit = (record["commit"] or "unknown")[:10]
@@ -158,10 +196,36 @@ def rendered(root: Path = ROOT, results: Path | None = None) -> dict[Path, str]:
     return out
 
 
+PAYLOAD_KEYS = {"policy_evaluation": "evaluation", "detector_evaluation": "metrics"}
+
+
+def add_result(kind: str, name: str, source: Path, command: str, title: str | None = None) -> Path:
+    """Write the output ``source`` of ``command`` as the result ``name`` of ``kind`` (see the module docstring)."""
+    from benchmarks._result import write_result
+
+    if kind not in PAYLOAD_KEYS:
+        raise ValueError(f"kind={kind!r} is unknown; valid: {', '.join(PAYLOAD_KEYS)}")
+    try:
+        data = json.loads(Path(source).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ResultFileError(f"{source}: not a readable JSON file ({exc})") from exc
+    payload = {"kind": kind, "title": title or name, PAYLOAD_KEYS[kind]: data}
+    return write_result(name, payload, command)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="write nothing; fail if a rendered file differs")
+    parser.add_argument(
+        "--add", nargs=3, metavar=("KIND", "NAME", "PATH"), help="add PATH's JSON as the result NAME, then render"
+    )
+    parser.add_argument("--command", help="with --add: the command that wrote PATH")
+    parser.add_argument("--title", help="with --add: a one-line description of the result")
     args = parser.parse_args(argv)
+    if args.add:
+        if not args.command:
+            parser.error("--add needs --command (the command that wrote the file)")
+        print(f"wrote {add_result(*args.add[:2], Path(args.add[2]), args.command, args.title)}")
     stale = []
     for path, text in rendered().items():
         if path.read_text() == text:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -68,3 +69,38 @@ def test_a_corrupt_result_is_named(tmp_path):
 def test_missing_markers_are_named():
     with pytest.raises(ValueError, match="README.md: markers"):
         report.replace_block("no markers", "<!-- a -->", "<!-- b -->", ["x"], "README.md")
+
+
+def _detector_metrics():
+    method = lambda auc, mae: {
+        "roc_auc": auc,
+        "phi": {"all": {"mae_deg": mae}},
+        "subset": {"min_diameter_mm": 2.0, "min_pressure_bar": 2.0, "roc_auc": 0.99, "phi": {"mae_deg": 3.0}},
+    }
+    return {
+        "splits": {"test": {"methods": {"leaknet": method(0.8713, 28.468), "matched_filter": method(0.811, 28.86)}}},
+        "false_alarms_per_km": {"leaknet": {"false_alarms_per_km": 3.49}},
+    }
+
+
+def test_add_writes_a_record_with_provenance_and_the_detector_table_reads_it(tmp_path, monkeypatch):
+    source = tmp_path / "metrics.json"
+    source.write_text(json.dumps(_detector_metrics()))
+    monkeypatch.setattr("benchmarks._result.RESULTS", tmp_path / "results")
+    (tmp_path / "results").mkdir()
+    path = report.add_result("detector_evaluation", "det", source, "python train.py evaluate-detector X", "a title")
+    record = json.loads(path.read_text())
+    assert record["command"] == "python train.py evaluate-detector X"
+    assert record["machine"]["cores"] == os.cpu_count()
+    assert record["kind"] == "detector_evaluation" and record["metrics"] == _detector_metrics()
+    table = report.detector_table(report.load_results(tmp_path / "results"))
+    assert (
+        table[2] == "| LeakNet | test (constant speeds) | 0.871 | 28.47° | >= 2 mm at >= 2 bar | 0.9900 | 3.00° | 3.5 |"
+    )
+    assert table[3].startswith("| matched filter | test (constant speeds) | 0.811 | 28.86° |")
+    assert table[3].endswith("|  |")
+
+
+def test_add_refuses_an_unknown_kind(tmp_path):
+    with pytest.raises(ValueError, match="kind='speed' is unknown"):
+        report.add_result("speed", "x", tmp_path / "none.json", "cmd")
