@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -37,7 +38,7 @@ def scripts() -> list[Path]:
 
 
 def has_quick(path: Path) -> bool:
-    return '"--quick"' in path.read_text()
+    return re.search(r"""["']--quick["']""", path.read_text()) is not None
 
 
 def test_every_script_has_a_quick_mode_or_is_named():
