@@ -25,6 +25,10 @@ COMMANDS = {
     "policy": ("leakgym_agents.speed.cli:policy_main", "train a stable-baselines3 speed policy"),
     "evaluate": ("leakgym_agents.speed.cli:evaluate_main", "evaluate a speed policy against the baselines"),
     "sweep": ("leakgym_agents.sweep:main", "many policy trials (seeds, grid, Optuna) on Ray or locally, aggregated"),
+    "identify": (
+        "leakgym.identify.cli:main",
+        "calibrate the simulator to a robot's recordings (drum and noise fits, an env config overlay)",
+    ),
     "paper": ("leakgym.paper:main", "reproductions of the paper (Table I, Fig. 5, observability)"),
 }
 

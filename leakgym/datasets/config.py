@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 from ..config import (
     FRACTION,
@@ -25,13 +26,14 @@ from ..config import (
     from_dict,
     integer,
     interval,
+    load_yaml,
     merge,
     one_of,
     read_mapping,
     to_dict,
     to_plain,
     validate,
-)  # noqa: F401  (read_mapping re-exported)
+)
 from ..envs.config import ENV_VERSIONS
 from .profiles import SpeedProfileParams
 
@@ -162,7 +164,8 @@ class DatasetConfig:
     batch_size : int
         Robots simulated together; also the chunk written to disk at a time.
     simulator : mapping
-        Environment-style simulator sections (see the module docstring).
+        Environment-style simulator sections (see the module docstring), or the path of an
+        env YAML holding them (e.g. the overlay ``train.py identify`` writes).
     sampling : SamplingParams
     splits : mapping of str to SplitSpec
     env_version : str
@@ -298,6 +301,8 @@ def dataset_config(
             raise ConfigError(f"splits.{name}.traces is required")
         built[name] = from_dict(SplitSpec, spec, prefix=f"splits.{name}.")
     data["splits"] = built
+    if isinstance(data.get("simulator"), (str, os.PathLike)):  # an env YAML, e.g. an identified overlay
+        data["simulator"] = load_yaml(data["simulator"])
     if "simulator" in data and not isinstance(data["simulator"], Mapping):
         raise ConfigError(f"simulator must be a mapping of sections, got {data['simulator']!r}")
     return from_dict(DatasetConfig, data)

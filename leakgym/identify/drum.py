@@ -1,0 +1,356 @@
+"""Drum identification from impulse (free) responses: Sec. IV-A's second-order fits, then nonlinear least squares on the full model.
+
+What a tap on a drum at rest identifies, and what it cannot:
+
+- the natural frequency and damping ratio of each axis (``wn1, zeta1`` about x, ``wn2, zeta2``
+  about y; Table I), and so, given the springs (stiffness and radius from the drawing), the
+  inertias ``I_xx = K_ss / wn1^2``, ``I_yy = K_cc / wn2^2`` and the damping
+  (as :meth:`leakgym.physics.drum_params.DrumParams.paper` splits it: a common dashpot and a
+  bearing on the other axis);
+- the angle of sensor B relative to sensor A (the ratio of each mode's amplitude on the two
+  sensors fixes it; sensor A's angle is the datum the axes are named from).
+
+The size of the tap is unknown, so the sensor stiffness and radius (the scale ``k r`` of
+Eq. 13), the spring stiffness and the lever arm ``R`` are not identifiable from free
+responses: they stay at the base drum's values. The fit assumes the paper's symmetric layout
+(``K_sc = B_sc = 0``: the axes are the modes).
+
+Procedure: (1) each recording's traces are mapped to the two axes through Eq. 13's output
+matrix at the nominal sensor angles and each axis gets the paper's second-order fit
+(:func:`leakgym.paper.identification.second_order_fit`); (2) from there,
+``scipy.optimize.least_squares`` fits the drum (:func:`free_response`), Eq. 13's nonlinear
+output and the sensor chain (:mod:`.sensor`: preload, hysteresis, FSR curve) to every
+sample of every recording, with per-recording tap rates, onset time and sensor offsets as nuisance
+parameters. Intervals come from the Jacobian at the optimum (``s^2 (J^T J)^-1``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import ConfigError
+from ..paper.identification import second_order_fit
+from ..physics import linear
+from ..physics.drum import sensor_forces
+from ..physics.drum_params import DrumParams
+from ..physics.model_params import SensorParams
+from ..recordings import Recording
+from .sensor import sensor_readings
+
+DRUM_FIELDS = ("wn1", "zeta1", "wn2", "zeta2", "sensor_b_angle_deg")
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One identified parameter: value, standard error and 95 % interval (in its own unit)."""
+
+    value: float
+    std: float
+    low: float
+    high: float
+    identified: bool = True
+
+    def covers(self, truth: float) -> bool:
+        """True if ``truth`` lies in the 95 % interval."""
+        return bool(self.low <= truth <= self.high)
+
+    def to_dict(self) -> dict:
+        return {
+            "value": self.value,
+            "std": self.std,
+            "interval_95": [self.low, self.high],
+            "identified": self.identified,
+        }
+
+
+def _log_estimate(log_value: float, log_std: float) -> Estimate:
+    value = math.exp(log_value)
+    return Estimate(value, value * log_std, math.exp(log_value - Z95 * log_std), math.exp(log_value + Z95 * log_std))
+
+
+def _check_layout(base: DrumParams) -> None:
+    scale = abs(base.k_ss) + abs(base.k_cc)
+    if abs(base.k_sc) > 1e-9 * scale or abs(base.b_sc) > 1e-9 * (abs(base.b_ss) + abs(base.b_cc) + 1e-30):
+        raise ConfigError(
+            "drum identification needs a symmetric spring layout (K_sc = B_sc = 0, as the paper's); "
+            f"the base drum has K_sc={base.k_sc!r}, B_sc={base.b_sc!r}"
+        )
+
+
+def drum_from_modes(base: DrumParams, wn1: float, zeta1: float, wn2: float, zeta2: float, sensor_b_rad=None):
+    """A drum with ``base``'s springs and sensors and the given modes (and sensor B angle).
+
+    The inertias follow from the frequencies; the damping is split as in
+    :meth:`DrumParams.paper`: a common dashpot on every spring sized for the axis that needs
+    less, a gimbal bearing on the other axis for the rest.
+    """
+    _check_layout(base)
+    for name, value in (("wn1", wn1), ("wn2", wn2), ("zeta1", zeta1), ("zeta2", zeta2)):
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{name} must be a positive number, got {value!r}")
+    angles = np.asarray(base.spring_angles_rad)
+    k = np.asarray(base.spring_stiffness)
+    r = np.asarray(base.spring_radii)
+    s_ss = float(np.sum(k * r**2 * np.sin(angles) ** 2))
+    s_cc = float(np.sum(k * r**2 * np.cos(angles) ** 2))
+    # Dashpots b_i = b * k_i / k_mean keep B_sc = 0 for any layout whose K_sc = 0.
+    shape = k / float(np.mean(k))
+    d_ss = float(np.sum(shape * r**2 * np.sin(angles) ** 2))
+    d_cc = float(np.sum(shape * r**2 * np.cos(angles) ** 2))
+    ixx, iyy = s_ss / wn1**2, s_cc / wn2**2
+    c_theta, c_psi = 2.0 * zeta1 * wn1 * ixx, 2.0 * zeta2 * wn2 * iyy
+    b = min(c_theta / d_ss, c_psi / d_cc)
+    sensors = base.sensor_angles_rad if sensor_b_rad is None else (base.sensor_angles_rad[0], float(sensor_b_rad))
+    return base.replace(
+        inertia_xx=ixx,
+        inertia_yy=iyy,
+        spring_damping=tuple(float(v) for v in b * shape),
+        bearing_damping_theta=max(c_theta - b * d_ss, 0.0),
+        bearing_damping_psi=max(c_psi - b * d_cc, 0.0),
+        sensor_angles_rad=sensors,
+    )
+
+
+@dataclass(frozen=True)
+class Tap:
+    """One impulse recording cut for the fit: times from the cut, readings minus the rest level."""
+
+    t: np.ndarray
+    y: np.ndarray
+    onset: float
+    noise_std: float
+    source: str
+
+
+def cut_tap(rec: Recording, threshold: float = 8.0, pre_s: float = 0.005) -> Tap:
+    """Find the tap in an impulse recording and cut from ``pre_s`` before its onset.
+
+    The rest level and the noise come from the samples before the onset (at least 10, else
+    the last 10 % of the record); the onset is the first sample more than ``threshold``
+    noise standard deviations from rest.
+    """
+    y = rec.forces
+    n = y.shape[0]
+    head = max(10, n // 20)
+    noise = np.median(np.abs(np.diff(y[:head], axis=0)), axis=0) / (0.6745 * math.sqrt(2.0))
+    noise = np.maximum(noise, 1e-6)
+    rest = np.median(y[:head], axis=0)
+    above = np.nonzero(np.any(np.abs(y - rest) > threshold * noise, axis=1))[0]
+    if above.size == 0:
+        raise ConfigError(f"{rec.source}: no tap found (no sample {threshold:g} noise std from rest)")
+    onset = int(above[0])
+    if onset < 10:
+        rest = np.median(y[-max(10, n // 10) :], axis=0)
+    start = max(onset - round(pre_s * rec.sample_rate_hz), 0)
+    t = rec.time[start:] - rec.time[start]
+    return Tap(
+        t=t,
+        y=y[start:] - rest,
+        onset=float(rec.time[onset] - rec.time[start]),
+        noise_std=float(np.mean(noise)),
+        source=rec.source,
+    )
+
+
+@dataclass(frozen=True)
+class DrumFit:
+    """The identified drum.
+
+    Attributes
+    ----------
+    estimates : dict of str to Estimate
+        ``wn1, zeta1, wn2, zeta2`` (rad/s, -) and ``sensor_b_angle_deg``.
+    drum : DrumParams
+        The base drum with these modes and sensor angle (:func:`drum_from_modes`).
+    second_order : dict
+        The paper's procedure's first estimates (before the least squares).
+    residual_std : float
+        RMS of the least-squares residual, N.
+    taps : tuple of Tap
+    simulated : tuple of numpy.ndarray
+        The fitted model's readings for each tap, (T, 2), N.
+    """
+
+    estimates: dict
+    drum: DrumParams
+    second_order: dict
+    residual_std: float
+    taps: tuple
+    simulated: tuple
+
+    def to_dict(self) -> dict:
+        return {
+            "estimates": {k: v.to_dict() for k, v in self.estimates.items()},
+            "second_order_fits": self.second_order,
+            "residual_std_N": self.residual_std,
+            "recordings": [tap.source for tap in self.taps],
+        }
+
+
+def _axis_signals(tap: Tap, base: DrumParams) -> np.ndarray:
+    """Tilts ``[theta, psi]`` (rad) read through the inverse of Eq. 13's output rows."""
+    c = linear.output_rows(base.sensor_stiffness * base.sensor_radius, base.sensor_angles_rad)[:, [0, 2]]
+    return tap.y @ np.linalg.inv(c).T
+
+
+def second_order_estimates(taps, base: DrumParams) -> dict:
+    """Sec. IV-A on each tap: a second-order fit of each axis' signal; the median over the
+    taps whose axis rings clearly (fit residual below 50 %)."""
+    out: dict[str, list] = {"wn1": [], "zeta1": [], "wn2": [], "zeta2": []}
+    per_tap = []
+    for tap in taps:
+        axes = _axis_signals(tap, base)
+        rates = {}
+        for axis, (wn_key, zeta_key) in enumerate((("wn1", "zeta1"), ("wn2", "zeta2"))):
+            keep = tap.t >= tap.onset
+            try:
+                fit = second_order_fit(tap.t[keep], axes[keep, axis])
+            except (ValueError, RuntimeError):
+                rates[axis] = 0.0
+                continue
+            if fit.rms_residual < 0.5 and 0 < fit.zeta < 1:
+                out[wn_key].append(fit.wn)
+                out[zeta_key].append(fit.zeta)
+            rates[axis] = fit.amplitude * fit.wd * math.cos(fit.phase)  # initial rate of a pure sine
+        per_tap.append(rates)
+    missing = [k for k, v in out.items() if not v]
+    if missing:
+        raise ConfigError(
+            f"no tap excites the {'x' if 'wn1' in missing else 'y'} axis clearly enough for a second-order fit "
+            "(tap the drum about both axes)"
+        )
+    result = {k: float(np.median(v)) for k, v in out.items()}
+    result["initial_rates"] = [[r.get(0, 0.0), r.get(1, 0.0)] for r in per_tap]
+    return result
+
+
+def free_response(drum: DrumParams, t: np.ndarray, onset: float, rates) -> np.ndarray:
+    """Drum states after a tap at ``onset`` giving the rates ``[theta_dot, psi_dot]``, (T, 4).
+
+    The small-tilt dynamics of Eq. 19-21 solved exactly through the eigenvectors of ``A``
+    (zero before the onset). At the taps' 1 degree the terms Eq. 12 adds are below 1e-4 of the
+    response (``leakgym.paper.experiments`` compares both), far under the sensors' noise.
+    """
+    a, _, _ = linear.linear_model(drum)
+    lam, vec = np.linalg.eig(a)
+    coef = np.linalg.solve(vec, np.array([0.0, rates[0], 0.0, rates[1]], dtype=np.complex128))
+    tau = np.asarray(t, dtype=np.float64) - onset
+    after = tau >= 0.0
+    states = np.zeros((tau.size, 4))
+    states[after] = np.real((np.exp(np.outer(tau[after], lam)) * coef) @ vec.T)
+    return states
+
+
+def _simulate_tap(drum: DrumParams, sensor: SensorParams, t, onset, rates) -> np.ndarray:
+    """The sensors' readings (forward model, no noise) of a tap: Eq. 13 then the FSR chain."""
+    return sensor_readings(sensor_forces(free_response(drum, t, onset, rates), drum), sensor, quantise=False)
+
+
+def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | None = None) -> DrumFit:
+    """Identify the drum from impulse recordings (the robot at rest, the drum tapped).
+
+    Parameters
+    ----------
+    recordings : sequence of Recording
+        Taps; together they must excite both axes (e.g. one about x, one about y, one between).
+    base : DrumParams, optional
+        The drum whose springs, sensors and lever arm are known (default ``DrumParams.paper()``).
+    sensor : SensorParams, optional
+        The FSR model the readings pass through (default: the v1 sensor, hysteresis and the
+        nonlinear curve on).
+
+    Returns
+    -------
+    DrumFit
+    """
+    from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
+
+    base = DrumParams.paper() if base is None else base
+    sensor = SensorParams(hysteresis=True, nonlinear=True) if sensor is None else sensor
+    _check_layout(base)
+    taps = tuple(cut_tap(rec) for rec in recordings)
+    if not taps:
+        raise ConfigError("fit_drum needs at least one impulse recording")
+    first = second_order_estimates(taps, base)
+    alpha, beta0 = base.sensor_angles_rad
+    n_global = 5
+    x0 = [math.log(first["wn1"]), math.log(first["zeta1"]), math.log(first["wn2"]), math.log(first["zeta2"]), beta0]
+    for tap, rates in zip(taps, first["initial_rates"]):
+        x0 += [rates[0], rates[1], tap.onset, 0.0, 0.0]
+    x0 = np.asarray(x0, dtype=np.float64)
+    scale = np.array([0.01, 0.05, 0.01, 0.05, 0.01] + [1.0, 1.0, 1e-4, 1e-3, 1e-3] * len(taps))
+    scale[n_global:][0::5] = np.maximum(np.abs(x0[n_global::5]), 1e-3)
+    scale[n_global:][1::5] = np.maximum(np.abs(x0[n_global + 1 :: 5]), 1e-3)
+    sizes = [tap.t.size * 2 for tap in taps]
+
+    def model(x):
+        drum = drum_from_modes(base, math.exp(x[0]), math.exp(x[1]), math.exp(x[2]), math.exp(x[3]), x[4])
+        outs = []
+        for i, tap in enumerate(taps):
+            p = x[n_global + 5 * i : n_global + 5 * (i + 1)]
+            outs.append(_simulate_tap(drum, sensor, tap.t, p[2], p[:2]) + p[3:5])
+        return outs
+
+    def residuals(x):
+        try:
+            outs = model(x)
+        except (ConfigError, RuntimeError):
+            return np.full(sum(sizes), 1e3)
+        return np.concatenate([(o - tap.y).ravel() for o, tap in zip(outs, taps)])
+
+    sparsity = lil_matrix((sum(sizes), x0.size), dtype=int)
+    row = 0
+    for i, size in enumerate(sizes):
+        sparsity[row : row + size, :n_global] = 1
+        sparsity[row : row + size, n_global + 5 * i : n_global + 5 * (i + 1)] = 1
+        row += size
+    lower = np.full(x0.size, -np.inf)
+    upper = np.full(x0.size, np.inf)
+    lower[1] = lower[3] = math.log(1e-4)
+    upper[1] = upper[3] = math.log(0.99)
+    lower[4], upper[4] = alpha + 1e-3, alpha + math.pi - 1e-3  # B on the half-turn after A: Observability Rule
+    x0[4] = min(max(x0[4], lower[4] + 1e-6), upper[4] - 1e-6)
+    sol = least_squares(
+        residuals, x0, jac_sparsity=sparsity, x_scale=scale, bounds=(lower, upper), method="trf", xtol=1e-10, ftol=1e-10
+    )
+    jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+    dof = max(sol.fun.size - x0.size, 1)
+    s2 = float(sol.fun @ sol.fun) / dof
+    cov = s2 * np.linalg.pinv(jac.T @ jac)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    x = sol.x
+    estimates = {
+        "wn1": _log_estimate(x[0], std[0]),
+        "zeta1": _log_estimate(x[1], std[1]),
+        "wn2": _log_estimate(x[2], std[2]),
+        "zeta2": _log_estimate(x[3], std[3]),
+    }
+    beta_deg, beta_std = math.degrees(x[4]), math.degrees(std[4])
+    estimates["sensor_b_angle_deg"] = Estimate(beta_deg, beta_std, beta_deg - Z95 * beta_std, beta_deg + Z95 * beta_std)
+    drum = drum_from_modes(base, *(math.exp(v) for v in x[:4]), x[4])
+    first = {k: v for k, v in first.items() if k != "initial_rates"}
+    return DrumFit(
+        estimates=estimates,
+        drum=drum,
+        second_order=first,
+        residual_std=math.sqrt(s2),
+        taps=taps,
+        simulated=tuple(model(x)),
+    )
+
+
+def drum_truth(drum: DrumParams) -> dict:
+    """The identifiable values of a drum, as :class:`DrumFit.estimates` names them."""
+    wn, zeta = drum.natural_frequencies, drum.damping_ratios
+    return {
+        "wn1": wn[0],
+        "zeta1": zeta[0],
+        "wn2": wn[1],
+        "zeta2": zeta[1],
+        "sensor_b_angle_deg": math.degrees(drum.sensor_angles_rad[1]),
+    }
