@@ -21,7 +21,8 @@ import yaml
 
 from ..config import ConfigError
 from ..envs.config import LATEST_VERSION, build_config
-from ..io import atomic_open, atomic_write_json, json_safe
+from ..io.atomic import atomic_open
+from ..io.jsonfiles import atomic_write_json, json_safe
 from ..recordings import Recording, resample
 from .drum import DrumFit, fit_drum
 from .noise import NoiseFit, fit_noise
