@@ -6,7 +6,7 @@
 The classifier loses its optimiser, scheduler and generator states (what ``--resume``
 needs, not inference) and keeps its config, normalisation, threshold and metrics; the
 dataset path is reduced to the folder name, so no machine's paths ship. The policy zip is
-checked to load against its environment's spaces and copied as it is. Each file's command
+read once, checked to load against its environment's spaces and copied as it is. Each file's command
 is in ``leakgym/pretrained/README.md``.
 """
 
@@ -14,10 +14,9 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 from pathlib import Path
 
-from leakgym.io.atomic import atomic_open
+from leakgym.io.atomic import atomic_write_bytes
 from leakgym.learned.checkpoint import read_checkpoint, save_checkpoint
 from leakgym.shipped import PRETRAINED
 
@@ -44,17 +43,19 @@ def ship_policy(source: str | os.PathLike, target_dir: Path = TARGET) -> Path:
     from leakgym.envs.config import build_config
     from leakgym.envs.core import InspectionCore
 
-    from .speed.checkpoint import load_model, read_meta
+    from .speed.checkpoint import load_model, meta_of, read_policy_bytes
     from .speed.residual import augmented_space
 
-    meta = read_meta(source)
+    data = read_policy_bytes(source)  # read once: what is checked is what is copied
+    meta = meta_of(data, source)
     config = build_config(meta["env_config"])
     low, high = InspectionCore(1, config, make_detector("matched_filter", config.simulator)).observation_bounds()
     space = spaces.Box(low, high, dtype=np.float32)
-    load_model(source, augmented_space(space) if meta.get("residual") else space)  # refuses what would not load
+    load_model(
+        source, augmented_space(space) if meta.get("residual") else space, data=data
+    )  # refuses what would not load
     target = target_dir / PRETRAINED["policy"]
-    with open(source, "rb") as src, atomic_open(target, "wb") as dst:
-        shutil.copyfileobj(src, dst)
+    atomic_write_bytes(target, data)
     return target
 
 

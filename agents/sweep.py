@@ -28,7 +28,10 @@ from pathlib import Path
 from typing import Any
 
 from leakgym.config import ConfigError, checked, each, from_dict, integer, validate
+from leakgym.io.atomic import atomic_open
+from leakgym.io.errors import OutputError
 from leakgym.io.jsonfiles import atomic_write_json
+from leakgym.io.locks import locks_output, output_lock
 from leakgym.progname import program_name
 
 from .distributed import Backend, run_tasks
@@ -133,13 +136,22 @@ def run_trial(policy_config: str, trial: Trial, out_dir: str, episodes: int, eva
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import torch
 
+    torch.set_num_threads(1)
+    folder = Path(out_dir)
+    # The trial's lock (beside its folder) says no other process is writing it: only then are
+    # a dead run's leftovers removed. A trial still running elsewhere fails here, untouched.
+    with output_lock(folder, command=f"sweep trial {trial.trial_id}"):
+        if folder.exists():
+            shutil.rmtree(folder)  # a dead worker's leftovers: start clean
+        return _train_and_evaluate(policy_config, trial, folder, episodes, eval_seed)
+
+
+def _train_and_evaluate(
+    policy_config: str, trial: Trial, folder: Path, episodes: int, eval_seed: int
+) -> dict[str, Any]:
     from .speed.evaluation import evaluate_policies
     from .speed.training import load_train_config, train_policy
 
-    torch.set_num_threads(1)
-    folder = Path(out_dir)
-    if folder.exists():
-        shutil.rmtree(folder)  # a dead worker's leftovers: start clean
     started = time.perf_counter()
     model = train_policy(
         policy_config, folder / "policy", overrides=list(trial.overrides), seed=trial.seed, progress=False
@@ -172,8 +184,13 @@ def finished(out: Path, trial: Trial) -> dict[str, Any] | None:
         return None  # torn by a crash before the atomic write landed: rerun it
 
 
+@locks_output("out", command="sweep")
 def run_sweep(cfg: SweepConfig, out: Path, backend: Backend, log=print) -> dict[str, Any]:
-    """Run every unfinished trial, then aggregate all of them into ``out``."""
+    """Run every unfinished trial, then aggregate all of them into ``out``.
+
+    ``out`` is locked (:func:`leakgym.io.locks.output_lock`): a second sweep into it fails at
+    once, naming the first. Each trial locks its own folder too (:func:`run_trial`).
+    """
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "sweep.json", {"config": _plain(cfg), "backend": backend.resolved})
     if cfg.search is not None:
@@ -205,11 +222,13 @@ def run_sweep(cfg: SweepConfig, out: Path, backend: Backend, log=print) -> dict[
                 f"{_point(result['policies'][result['policy']]['return']):+.2f}, trained in {result['train_s']:.0f} s"
             )
 
-        for i, result in zip(todo, run_tasks(run_trial, tasks, backend, on_done=done)):
+        names = [trials[i].trial_id for i in todo]
+        for i, result in zip(todo, run_tasks(run_trial, tasks, backend, on_done=done, names=names)):
             results[i] = result
     summary = aggregate(results, seed=cfg.evaluation.seed)
     atomic_write_json(out / "summary.json", summary)
-    (out / "summary.md").write_text(format_markdown(summary), encoding="utf-8")
+    with atomic_open(out / "summary.md", "w") as handle:
+        handle.write(format_markdown(summary))
     seeds_figure(summary, results, out / "seeds.png")
     return summary
 
@@ -264,7 +283,11 @@ def main(argv: list[str]) -> int:
         return 2
     out = Path(args.out) if args.out else Path("runs") / "sweep" / Path(args.config).stem
     started = time.perf_counter()
-    summary = run_sweep(cfg, out, backend)
+    try:
+        summary = run_sweep(cfg, out, backend)
+    except OutputError as exc:  # another sweep holds the folder, a full disk, ...
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     print(format_markdown(summary))
     print(
         f"sweep finished in {(time.perf_counter() - started) / 60:.1f} min; "

@@ -368,6 +368,60 @@ class _TensorBoard:
             self.writer.close()
 
 
+# Settings a resumed run may change: where it runs and when it stops, not what it learns.
+RESUME_MAY_CHANGE = ("threads", "tensorboard", "training.time_limit_s", "training.patience")
+
+
+def _flatten(block: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in block.items():
+        if isinstance(value, Mapping):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _check_resume_point(
+    ckpt: Mapping[str, Any],
+    resume: str | os.PathLike,
+    config: ClassifierConfig,
+    data: Path,
+    manifest: Mapping[str, Any],
+) -> None:
+    """Refuse to resume from anything but the ``last.pt`` of a run on this dataset and config:
+    a ``best.pt`` (its weights are the validated, possibly averaged ones, not the run's),
+    another dataset (its manifest's SHA-256) or other training settings."""
+    name = os.fspath(resume)
+    flag = ckpt["training"].get("resume_point")
+    if flag is None:  # written before the flag: last.pt is the one without a threshold
+        flag = not math.isfinite(float(ckpt["detector"].get("threshold", 0.0)))
+    if not flag:
+        raise CheckpointError(
+            f"--resume {name!r} is a best.pt (the validated weights of the best epoch, not the run's "
+            "training state); resume from the run's last.pt"
+        )
+    stored = (ckpt.get("dataset") or {}).get("manifest_sha256")
+    actual = sha256_file(data / "manifest.json")
+    if stored != actual:
+        raise CheckpointError(
+            f"--resume {name!r} was trained on another dataset (manifest sha256 {stored}), "
+            f"{os.fspath(data)!r} has {actual}: resume on the same dataset or start a new run"
+        )
+    before, now = _flatten(ckpt.get("config") or {}), _flatten(_json_safe(config.to_dict()))
+    changed = sorted(
+        key
+        for key in set(before) | set(now)
+        if key not in RESUME_MAY_CHANGE and _json_safe(before.get(key)) != now.get(key)
+    )
+    if changed:
+        shown = ", ".join(f"{key}: {before.get(key)!r} -> {now.get(key)!r}" for key in changed[:5])
+        raise CheckpointError(
+            f"--resume {name!r} was trained with other settings ({shown}); only "
+            f"{', '.join(RESUME_MAY_CHANGE)} may change on resume"
+        )
+
+
 def _dataset_info(data: Path, manifest: Mapping[str, Any]) -> dict[str, Any]:
     return {
         "path": os.fspath(data),
@@ -477,6 +531,7 @@ def train_classifier(
                 f"--resume {os.fspath(resume)!r} does not match this dataset's {window}-sample "
                 "windows or holds no training state (resume from last.pt)"
             )
+        _check_resume_point(ckpt, resume, config, data, dataset.manifest)
         model.load_state_dict(ckpt["state_dict"])
         optimizer.load_state_dict(ckpt["training"]["optimizer"])
         scheduler.load_state_dict(ckpt["training"]["scheduler"])
@@ -579,6 +634,7 @@ def train_classifier(
                     out_dir / "best.pt",
                     {
                         **payload,
+                        "training": {**training_state, "resume_point": False},  # its weights are not the run's
                         "state_dict": saved.state_dict(),
                         "detector": {**detector_info, **threshold},
                         "metrics": metrics,
@@ -589,6 +645,7 @@ def train_classifier(
                 out_dir / "last.pt",
                 {
                     **payload,
+                    "training": {**training_state, "resume_point": True},
                     "state_dict": model.state_dict(),
                     "detector": {**detector_info, "threshold": math.inf, "false_alarm_rate": None},
                     "metrics": metrics,

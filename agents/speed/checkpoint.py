@@ -15,6 +15,7 @@ rebuilt from the metadata (``custom_objects``), so nothing in the file is unpick
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -30,6 +31,7 @@ from leakgym.envs.core import SCALAR_FEATURES
 from leakgym.io.atomic import atomic_open
 from leakgym.io.errors import CheckpointError
 from leakgym.io.integrity import zip_damage
+from leakgym.io.safe_torch import require_safe_torch
 
 META_KEY = "leakgym_meta"
 
@@ -116,17 +118,31 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     CheckpointError
         If the file is missing, not a zip, has no SB3 ``data`` entry or no leakgym metadata.
     """
+    return meta_of(read_policy_bytes(path), path)
+
+
+def read_policy_bytes(path: str | os.PathLike) -> bytes:
+    """The bytes of the policy zip at ``path``, read once: every check and the load then use
+    these, so a file replaced between the check and the load cannot slip through."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} does not exist")
-    damage = zip_damage(path)  # SB3 and torch.load do not check the CRCs: a flipped byte would load
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} cannot be read: {exc.strerror or exc}") from None
+
+
+def meta_of(data: bytes, path: str | os.PathLike) -> dict[str, Any]:
+    """``leakgym_meta`` of the policy zip whose bytes are ``data`` (``path`` names it in errors)."""
+    damage = zip_damage(io.BytesIO(data))  # SB3 and torch.load do not check the CRCs: a flipped byte would load
     if damage is not None:
         if damage.startswith("not a readable zip"):
             damage = f"not a zip file (corrupt or truncated): {damage}"
         raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} is {damage}")
     try:
-        with zipfile.ZipFile(path) as archive:
-            data = json.loads(archive.read("data"))
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            fields = json.loads(archive.read("data"))
     except zipfile.BadZipFile:
         raise CheckpointError(
             f"policy checkpoint {os.fspath(path)!r} is not a zip file (corrupt or truncated)"
@@ -137,7 +153,7 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
         ) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CheckpointError(f"policy checkpoint {os.fspath(path)!r} has an unreadable 'data' entry: {exc}") from None
-    meta = data.get(META_KEY) if isinstance(data, dict) else None
+    meta = fields.get(META_KEY) if isinstance(fields, dict) else None
     if not isinstance(meta, dict):
         raise CheckpointError(
             f"policy checkpoint {os.fspath(path)!r} carries no leakgym metadata: it was "
@@ -186,6 +202,8 @@ def check_normalization(stats: Any, observation_size: int, where: str = "policy 
             value = float(stats[key])
             if not math.isfinite(value) or (key != "ret_mean" and value < 0):
                 raise ValueError(f"{key}={value}")
+        if not float(stats["epsilon"]) > 0:  # epsilon 0 turns a zero variance into NaN observations
+            raise ValueError(f"epsilon={stats['epsilon']} must be > 0")
         if float(stats["ret_count"]) <= 0:
             raise ValueError(f"ret_count={stats['ret_count']}")
         if stats.get("norm_obs"):
@@ -250,13 +268,15 @@ def _custom_objects(meta: dict[str, Any], algo, observation_space, action_space)
     return custom
 
 
-def _pickled_fields(path: Path) -> list[str]:
-    with zipfile.ZipFile(path) as archive:
-        data = json.loads(archive.read("data"))
-    return [k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v]
+def _pickled_fields(data: bytes) -> list[str]:
+    with zipfile.ZipFile(io.BytesIO(data)) as archive:
+        fields = json.loads(archive.read("data"))
+    return [k for k, v in fields.items() if isinstance(v, dict) and ":serialized:" in v]
 
 
-def load_model(path: str | os.PathLike, observation_space: spaces.Box, env=None, device: str = "cpu"):
+def load_model(
+    path: str | os.PathLike, observation_space: spaces.Box, env=None, device: str = "cpu", data: bytes | None = None
+):
     """Load a leakgym policy zip for an environment with ``observation_space``.
 
     Parameters
@@ -267,6 +287,9 @@ def load_model(path: str | os.PathLike, observation_space: spaces.Box, env=None,
         The environment's observation space (checked against the stored shape).
     env : VecEnv, optional
         Attach this environment (to continue training).
+    data : bytes, optional
+        The file's bytes, if the caller has read them (:func:`read_policy_bytes`); otherwise
+        the file is read once here, and the checks and the load use the same bytes.
 
     Returns
     -------
@@ -279,16 +302,19 @@ def load_model(path: str | os.PathLike, observation_space: spaces.Box, env=None,
         do not fit the stored network.
     """
     path = Path(path)
-    meta = read_meta(path)
+    require_safe_torch(path, "policy checkpoint")
+    if data is None:
+        data = read_policy_bytes(path)
+    meta = meta_of(data, path)
     check_meta(meta, int(np.prod(observation_space.shape)), path)
     algo = algorithm_class(meta.get("algo", ""))
     action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
     custom = _custom_objects(meta, algo, observation_space, action_space)
-    unknown = sorted(set(_pickled_fields(path)) - set(custom))
+    unknown = sorted(set(_pickled_fields(data)) - set(custom))
     # Anything else pickled is episode state (reset on load anyway); never unpickle it.
     custom.update({key: None for key in unknown})
     try:
-        model = algo.load(path, env=env, device=device, custom_objects=custom)
+        model = algo.load(io.BytesIO(data), env=env, device=device, custom_objects=custom)
     except (RuntimeError, KeyError, ValueError, zipfile.BadZipFile, EOFError, OSError) as exc:
         raise CheckpointError(
             f"policy checkpoint {os.fspath(path)!r} could not be loaded: {type(exc).__name__}: {exc}"

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from leakgym.config import (
+    FINITE,
     FRACTION,
     NONNEGATIVE,
     OPTIONAL_POSITIVE,
@@ -50,6 +51,7 @@ from leakgym.config import (
     in_range,
     integer,
     one_of,
+    optional,
     plain_copy,
     read_mapping,
     require_one_of,
@@ -177,7 +179,7 @@ class PolicyKwargs:
 
     net_arch: tuple[int, ...] = checked((64, 64), each(integer(minimum=1)))
     activation_fn: str = checked("tanh", one_of(ACTIVATIONS))
-    log_std_init: float | None = None
+    log_std_init: float | None = checked(None, optional(FINITE))
     ortho_init: bool = True
     features: str = checked("all", one_of(FEATURES))
 

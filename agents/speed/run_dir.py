@@ -8,10 +8,11 @@ Run directory (rl-zoo3 layout)
     RUN/best_model.zip                       best mean evaluation return so far
     RUN/evaluations.npz                      EvalCallback's timesteps, results, ep_lengths
     RUN/rl_model_<N>_steps.zip               periodic checkpoints (+ rl_model_vecnormalize_<N>_steps.pkl)
+    RUN/*.replay.npz                         SAC: the replay buffer beside each zip (plain arrays)
     RUN/leakgym-PipeInspection-v4/config.yml the resolved config (loadable with --config)
     RUN/leakgym-PipeInspection-v4/args.yml   the command and its arguments
     RUN/leakgym-PipeInspection-v4/vecnormalize.pkl
-    RUN/progress.csv                         SB3's training log
+    RUN/progress.csv                         SB3's training log (rewritten atomically at each dump)
     RUN/run.json                             status, timesteps, wall time, env-steps/s, version
 
 Every zip is written atomically and carries leakgym's metadata and its own normalisation
@@ -23,6 +24,7 @@ the ``n_envs`` sub-environments (SB3's callbacks count calls, so they are divide
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import shlex
@@ -37,12 +39,40 @@ import yaml
 import leakgym
 from leakgym.config import to_dict, to_plain
 from leakgym.envs.layout import feature_names
-from leakgym.io.atomic import atomic_open
+from leakgym.io.atomic import atomic_open, move_into_place
 from leakgym.io.jsonfiles import atomic_write_json
 
 from .checkpoint import normalization_meta, save_model
 from .config import EVAL_SEED_BASE, TrainConfig
 from .envs import _adapter
+from .replay import replay_path, save_replay
+
+
+def run_logger(log_dir: Path, tensorboard: bool):
+    """SB3's logger for a run: ``progress.csv`` (written atomically) and, if asked, TensorBoard."""
+    from stable_baselines3.common.logger import CSVOutputFormat, Logger, TensorBoardOutputFormat
+
+    class AtomicCSVOutputFormat(CSVOutputFormat):
+        """SB3's CSV log, kept in memory and written atomically after every row, so a kill or
+        a power loss leaves the previous complete file, never a torn line."""
+
+        def __init__(self, filename: str | os.PathLike) -> None:  # no super(): it opens the file
+            self.path = Path(filename)
+            self.file = io.StringIO()
+            self.keys: list[str] = []
+            self.separator = ","
+            self.quotechar = '"'
+
+        def write(self, key_values, key_excluded, step: int = 0) -> None:
+            super().write(key_values, key_excluded, step)
+            with atomic_open(self.path, "w") as handle:
+                handle.write(self.file.getvalue())
+
+    Path(log_dir).mkdir(parents=True, exist_ok=True)
+    formats = [AtomicCSVOutputFormat(Path(log_dir) / "progress.csv")]
+    if tensorboard:
+        formats.append(TensorBoardOutputFormat(os.fspath(log_dir)))
+    return Logger(os.fspath(log_dir), formats)
 
 
 def observation_features(config, residual: bool) -> list[str]:
@@ -124,7 +154,7 @@ def _callbacks(cfg: TrainConfig, run_dir: Path, eval_env, best_so_far: float):
             best = self.best_mean_reward
             result = super()._on_step()
             if due:
-                os.replace(Path(self.log_path).with_suffix(".npz"), run_dir / "evaluations.npz")
+                move_into_place(Path(self.log_path).with_suffix(".npz"), run_dir / "evaluations.npz")
                 if self.best_mean_reward > best:
                     save_model(
                         self.model, run_dir / "best_model.zip", policy_meta(self.model, cfg, self.training_env, "best")
@@ -164,7 +194,14 @@ def _save_checkpoint(model, cfg: TrainConfig, run_dir: Path, status: str) -> Pat
     steps = int(model.num_timesteps)
     path = save_model(model, run_dir / f"rl_model_{steps}_steps.zip", policy_meta(model, cfg, model.get_env(), status))
     _save_vecnormalize_pkl(model, run_dir / f"rl_model_vecnormalize_{steps}_steps.pkl")
+    save_replay_beside(model, path)
     return path
+
+
+def save_replay_beside(model, checkpoint: Path) -> None:
+    """An off-policy model's replay buffer beside ``checkpoint``, so ``--resume`` keeps it."""
+    if getattr(model, "replay_buffer", None) is not None:
+        save_replay(model.replay_buffer, replay_path(checkpoint))
 
 
 def _save_vecnormalize_pkl(model, path: Path) -> None:

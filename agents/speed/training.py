@@ -62,6 +62,8 @@ from .run_dir import (  # noqa: F401  (re-exported)
     observation_features,
     policy_meta,
 )
+from .replay import load_replay, replay_path
+from .run_dir import run_logger, save_replay_beside
 
 
 def ctrl_c_caused(exc: BaseException) -> bool:
@@ -103,7 +105,10 @@ def train_policy(
     progress : bool
         Show SB3's progress bar.
     resume : path, optional
-        Continue from this checkpoint zip up to ``n_timesteps`` in total.
+        Continue from this checkpoint zip up to ``n_timesteps`` in total, with its weights,
+        optimiser and VecNormalize statistics and (SAC) the replay buffer saved beside it.
+        A resumed run is not bit-identical to an uninterrupted one: its environments and
+        SB3's generators are re-seeded from the step count it resumes at.
     argv : sequence of str, optional
         The command line, recorded in ``args.yml``.
 
@@ -115,7 +120,6 @@ def train_policy(
         :class:`KeyboardInterrupt` is raised again for the caller.
     """
     import torch
-    from stable_baselines3.common.logger import configure
 
     overrides = list(overrides)
     if seed is not None:
@@ -143,6 +147,12 @@ def train_policy(
         if cfg.normalize.enabled and resume_meta.get("normalization"):
             restore_normalization(model.get_vec_normalize_env(), resume_meta["normalization"])
         model.set_random_seed(cfg.seed + start_steps)
+        if getattr(model, "replay_buffer", None) is not None:  # off-policy: keep its transitions
+            replay = replay_path(resume)
+            if replay.is_file():
+                load_replay(model.replay_buffer, replay)
+            else:
+                print(f"note: no replay buffer {os.fspath(replay)!r} beside the checkpoint: it restarts empty")
     else:
         model = algo_cls(
             cfg.policy,
@@ -162,7 +172,7 @@ def train_policy(
         if cfg.pretrain_episodes:
             pretrain_from_heuristic(model, cfg, env, progress=progress)
     log_dir = run_dir if resume is None else run_dir / f"resumed_{start_steps}_steps"
-    model.set_logger(configure(os.fspath(log_dir), ["csv"] + (["tensorboard"] if tensorboard else [])))
+    model.set_logger(run_logger(log_dir, tensorboard))
     _write_config_files(run_dir, cfg, argv)
     previous = _read_run_json(run_dir)
     best = float(previous.get("best_mean_reward", -math.inf)) if resume is not None else -math.inf
@@ -196,6 +206,7 @@ def train_policy(
     if interrupted:
         checkpoint = _save_checkpoint(model, cfg, run_dir, status)
     save_model(model, final, policy_meta(model, cfg, env, status))
+    save_replay_beside(model, final)
     if cfg.normalize.enabled:
         _save_vecnormalize_pkl(model, run_dir / cfg.env_name / "vecnormalize.pkl")
     done = int(model.num_timesteps) - start_steps

@@ -3,12 +3,45 @@
 from __future__ import annotations
 
 import os
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import yaml
 
 from .checks import ConfigError
 from .plain import merge
+
+
+class DuplicateKeyError(yaml.YAMLError):
+    """A YAML mapping gives one key twice."""
+
+    def __init__(self, key: Any, first: int, again: int) -> None:
+        super().__init__(f"the key {key!r} is given twice: on line {first} and again on line {again}")
+        self.key, self.first, self.again = key, first, again
+
+
+class UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping (plain YAML keeps
+    the last one silently, so a pasted block would override an earlier setting unseen)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            try:
+                first = seen.get(key)
+            except TypeError:  # an unhashable key: the base class reports it
+                continue
+            if first is not None:
+                raise DuplicateKeyError(key, first, line)
+            seen[key] = line
+        return super().construct_mapping(node, deep=deep)
+
+
+def safe_load(stream: Any) -> Any:
+    """``yaml.safe_load`` that refuses duplicate keys (:class:`UniqueKeyLoader`)."""
+    return yaml.load(stream, Loader=UniqueKeyLoader)
 
 
 def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
@@ -22,9 +55,11 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
     try:
         path = resolve_config(path)
         with open(path, encoding="utf-8") as handle:
-            data = yaml.safe_load(handle)
+            data = safe_load(handle)
     except FileNotFoundError:
         raise ConfigError(f"config file {os.fspath(path)!r} does not exist") from None
+    except DuplicateKeyError as exc:
+        raise ConfigError(f"config file {os.fspath(path)!r}: {exc}; remove one of them") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"config file {os.fspath(path)!r} is not valid YAML: {exc}") from None
     except UnicodeDecodeError as exc:

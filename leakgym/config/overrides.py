@@ -2,21 +2,23 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import yaml
 
 from .checks import ConfigError
+from .files import safe_load
 from .plain import plain_copy
-
-_NON_NUMBERS = ("nan", "inf", "-inf", "+inf", ".nan", ".inf", "-.inf", "+.inf")
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """``"a.b=value"`` -> ``(["a", "b"], value)``, the value read as YAML.
 
     YAML 1.1 reads ``1e-3`` (no dot) as a string; on a command line it means a number, so
-    a string that parses as a finite float becomes one.
+    a string that parses as a finite float becomes one (``nan``, ``inf`` and ``infinity``
+    stay strings, which a numeric field then refuses).
     """
     if "=" not in text:
         raise ConfigError(f"override {text!r} must look like key=value (for example training.epochs=5)")
@@ -25,14 +27,17 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     if not all(path):
         raise ConfigError(f"override {text!r} has an empty key")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = safe_load(raw) if raw.strip() else None
     except yaml.YAMLError as exc:
         raise ConfigError(f"override {text!r}: the value is not valid YAML: {exc}") from None
-    if isinstance(value, str) and value.strip().lower() not in _NON_NUMBERS:
+    if isinstance(value, str):
         try:
-            value = float(value)
+            number = float(value)
         except ValueError:
             pass
+        else:
+            if math.isfinite(number):  # "nan", "inf", "infinity" stay strings
+                value = number
     return path, value
 
 

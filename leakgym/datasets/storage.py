@@ -37,13 +37,12 @@ import shutil
 import tempfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any
 
 import numpy as np
 
-from ..io.arrays import load_npy
-from ..io.atomic import current_umask
+from ..io.atomic import current_umask, fsync_directory
 from ..io.errors import OutputError, write_failure
 from ..io.failpoints import failpoint
 from ..io.integrity import sha256_file
@@ -183,8 +182,35 @@ def _make_private_dir(parent: Path, prefix: str, suffix: str) -> Path:
     """A fresh hidden directory with the umask's permissions and this process's owner record."""
     folder = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=parent))
     os.chmod(folder, 0o777 & ~current_umask())  # mkdtemp makes 0700
-    (folder / OWNER).write_text(json.dumps(owner_record()), encoding="utf-8")
+    atomic_write_json(folder / OWNER, owner_record())
     return folder
+
+
+def _not_a_dataset(out_dir: Path) -> str | None:
+    """Why ``out_dir`` is not provably a leakgym dataset (None if it is one): it must be a
+    real directory with a leakgym manifest and hold nothing but that manifest, the files the
+    manifest lists and their folders."""
+    if out_dir.is_symlink() or not out_dir.is_dir():
+        return "it is not a directory"
+    try:
+        manifest = json.loads((out_dir / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return f"it has no readable {MANIFEST}"
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        return f"its {MANIFEST} is not a {FORMAT} manifest"
+    allowed = {MANIFEST}
+    try:
+        for info in manifest["splits"].values():
+            for entry in info["files"].values():
+                parts = PurePosixPath(entry["path"]).parts
+                allowed.update("/".join(parts[: i + 1]) for i in range(len(parts)))
+    except (KeyError, TypeError, AttributeError):
+        return f"its {MANIFEST} does not list its files"
+    for item in sorted(out_dir.rglob("*")):
+        name = item.relative_to(out_dir).as_posix()
+        if name not in allowed:
+            return f"it holds {name!r}, which is not a file of the dataset its manifest describes"
+    return None
 
 
 @contextlib.contextmanager
@@ -204,6 +230,13 @@ def staging_directory(out_dir: Path, overwrite: bool) -> Iterator[Path]:
         clean_stale_partials(out_dir)
         if out_dir.exists() and not overwrite:
             raise FileExistsError(f"{os.fspath(out_dir)!r} exists; choose another --out or pass --overwrite")
+        if out_dir.exists() or out_dir.is_symlink():
+            refusal = _not_a_dataset(out_dir)
+            if refusal:
+                raise FileExistsError(
+                    f"--overwrite refuses {os.fspath(out_dir)!r}: {refusal}; only a leakgym dataset "
+                    "(its manifest and the files it lists) is replaced. Choose another --out"
+                )
         try:
             staging = _make_private_dir(out_dir.parent, f".{out_dir.name}.", ".partial")
         except OSError as exc:
@@ -220,6 +253,8 @@ def staging_directory(out_dir: Path, overwrite: bool) -> Iterator[Path]:
             os.replace(staging, out_dir)
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(out_dir / OWNER)  # the record belongs to the partial directory only
+            fsync_directory(out_dir)
+            fsync_directory(out_dir.parent)
             if old is not None:
                 shutil.rmtree(old, ignore_errors=True)
         except BaseException as exc:
@@ -298,11 +333,22 @@ def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
                     and isinstance(entry["shape"], list)
                 ):
                     raise TypeError(f"split {split!r} field {name!r}")
+                _check_relative(file, split, name, entry["path"])
                 info["layout"]["window_samples"], info["layout"]["stride"], info["layout"]["calls"]
         manifest["layout"]["window_samples"], manifest["layout"]["sample_rate_hz"]
     except (KeyError, TypeError, AttributeError) as exc:
         raise DatasetError(f"{os.fspath(file)!r} lacks an entry or has one of the wrong type ({exc})") from None
     return manifest
+
+
+def _check_relative(file: Path, split: str, field: str, path: str) -> None:
+    """Refuse a manifest ``path`` that could leave the dataset directory (absolute, ``..``)."""
+    posix = PurePosixPath(path.replace("\\", "/"))
+    if not path or posix.is_absolute() or PureWindowsPath(path).drive or ".." in posix.parts:
+        raise DatasetError(
+            f"{os.fspath(file)!r}: split {split!r} field {field!r} has path {path!r}, which leaves the "
+            "dataset directory (an absolute path or '..'); a dataset names only its own files"
+        )
 
 
 def check_array_file(path: Path, entry: Mapping[str, Any]) -> None:
@@ -349,6 +395,49 @@ def _check_checksum(path: Path, entry: Mapping[str, Any], where: str) -> None:
             f"dataset file {os.fspath(path)!r} ({where}) fails its checksum: its bytes were "
             f"changed or damaged (sha256 {digest} != manifest {entry['sha256']})"
         )
+
+
+def map_array(path: Path, entry: Mapping[str, Any], where: str, checksum: bool = True) -> np.memmap:
+    """Memory-map the ``.npy`` file at ``path`` read-only, checking it against its manifest
+    ``entry``: its header's dtype and shape, and (``checksum``) the SHA-256 of its bytes.
+
+    The file is opened once: the header is read, and the data mapped, from that one open
+    file, and the checksum is taken over the header read and the mapped data themselves, so
+    the bytes checked are the bytes used even if the file is replaced meanwhile.
+    """
+    name = os.fspath(path)
+    try:
+        with open(path, "rb") as handle:
+            version = np.lib.format.read_magic(handle)
+            read_header = (
+                np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            )
+            shape, fortran, dtype = read_header(handle)
+            offset = handle.tell()
+            if list(shape) != list(entry["shape"]) or str(dtype) != entry["dtype"] or fortran or dtype.hasobject:
+                raise DatasetError(
+                    f"dataset file {name!r} ({where}) has shape {tuple(shape)} dtype {dtype}, "
+                    f"manifest says {entry['shape']} {entry['dtype']}"
+                )
+            if int(np.prod(shape, dtype=np.int64)) == 0:  # nothing to map
+                array = np.zeros(shape, dtype)
+                array.flags.writeable = False
+            else:
+                array = np.memmap(handle, dtype=dtype, mode="r", offset=offset, shape=tuple(shape))
+            if checksum:
+                handle.seek(0)
+                digest = hashlib.sha256(handle.read(offset))
+                digest.update(np.ascontiguousarray(array).reshape(-1).view(np.uint8))
+                if digest.hexdigest() != entry["sha256"]:
+                    raise DatasetError(
+                        f"dataset file {name!r} ({where}) fails its checksum: its bytes were changed or "
+                        f"damaged (sha256 {digest.hexdigest()} != manifest {entry['sha256']})"
+                    )
+    except DatasetError:
+        raise
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"dataset file {name!r} ({where}) cannot be read: {exc}") from None
+    return array
 
 
 def verify_dataset(path: str | os.PathLike) -> None:
@@ -482,18 +571,8 @@ class TraceDataset:
             info = self.manifest["splits"][name]
             arrays = {}
             for field, entry in info["files"].items():
-                file = self.path / entry["path"]
-                if name not in self._checked:
-                    _check_checksum(file, entry, f"split {name!r}, field {field!r}")
-                try:
-                    array = load_npy(file, mmap=True)
-                except (OSError, ValueError) as exc:
-                    raise DatasetError(f"dataset file {os.fspath(file)!r} cannot be read: {exc}") from None
-                if list(array.shape) != list(entry["shape"]) or str(array.dtype) != entry["dtype"]:
-                    raise DatasetError(
-                        f"dataset file {os.fspath(file)!r} has shape {array.shape} dtype "
-                        f"{array.dtype}, manifest says {entry['shape']} {entry['dtype']}"
-                    )
+                where = f"split {name!r}, field {field!r}"
+                array = map_array(self.path / entry["path"], entry, where, checksum=name not in self._checked)
                 arrays[field] = array
             layout = info["layout"]
             self._splits[name] = TraceSplit(

@@ -129,8 +129,10 @@ class InspectionCore:
         if actions.shape not in ((self.n,), (self.n, 1)):
             raise ValueError(f"action must have shape ({self.n}, 1) or ({self.n},), got {actions.shape}")
         actions = actions.reshape(self.n)
-        if not np.all(np.isfinite(actions)):
-            raise ValueError(f"action must be finite, got {actions.tolist()}")
+        bad = np.flatnonzero(~np.isfinite(actions))
+        if bad.size:  # name the first few, not every action of a large batch
+            shown = ", ".join(f"[{i}]={float(actions[i])}" for i in bad[:5]) + (", ..." if bad.size > 5 else "")
+            raise ValueError(f"action must be finite: {bad.size} of {actions.size} entries are not ({shown})")
         return np.clip(actions, -1.0, 1.0)
 
     def step(self, actions, active=None):

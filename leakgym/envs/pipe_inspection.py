@@ -6,6 +6,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.error import ResetNeeded
 
 from .build import RENDER_MODES, build_env_parts
 from .config import InspectionConfig
@@ -36,7 +37,9 @@ class PipeInspectionEnv(gym.Env):
     ``Box(-1, 1, (1,), float32)``: the speed command, mapped to ``[-v_max, v_max]`` with
     ``robot.max_speed`` = 1.3 m/s. The speed follows the command through a first-order lag
     (``robot.speed_time_constant_s`` = 0.15 s) with ``|dv/dt| <= robot.max_acceleration`` =
-    2 m/s^2. Values outside [-1, 1] are clipped; NaN/inf or a wrong shape raises ValueError.
+    2 m/s^2. Values outside [-1, 1] are clipped; NaN/inf or a wrong shape raises ValueError; ``step()`` after
+    the episode ended (terminated or truncated) without ``reset()`` raises
+    ``gymnasium.error.ResetNeeded``.
 
     ## Observation Space
 
@@ -189,6 +192,7 @@ class PipeInspectionEnv(gym.Env):
         self.action_space = parts.action_space
         self.observation_space = parts.observation_space
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.timing.control_period_s))}
+        self._episode_over = False
 
     @property
     def core(self) -> InspectionCore:
@@ -198,6 +202,7 @@ class PipeInspectionEnv(gym.Env):
         check_seed(seed)
         super().reset(seed=seed)
         self._core.reset_rows([0], [self.np_random])
+        self._episode_over = False
         return self._core.observe()[0], self._reset_info()
 
     def _reset_info(self) -> dict[str, Any]:
@@ -209,7 +214,10 @@ class PipeInspectionEnv(gym.Env):
         }
 
     def step(self, action):
+        if self._episode_over:  # gymnasium semantics: an ended episode needs reset() first
+            raise ResetNeeded("step() called after the episode ended (terminated or truncated); call reset() first")
         reward, terminated, truncated, info = self._core.step(np.asarray(action, dtype=np.float64).reshape(1, -1))
+        self._episode_over = bool(terminated[0] or truncated[0])
         obs = self._core.observe()[0]
         alarm = bool(info["alarm"][0])
         info = {key: value[0].item() for key, value in info.items() if alarm or key not in ALARM_KEYS}

@@ -10,6 +10,7 @@ next write into that directory, and only if that PID no longer runs on this host
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import logging
 import os
@@ -63,7 +64,9 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[io.IOBase
 
     The file gets the permissions a plain ``open()`` would give (``0666 & ~umask``). On any
     error the temporary file is removed and ``path`` is untouched; an ``OSError`` (a full
-    disk, ...) is re-raised as :class:`OutputError` naming ``path``.
+    disk, ...), or torch's ``RuntimeError`` for a failed write, is re-raised as
+    :class:`OutputError` naming ``path``. After the rename the directory is fsynced too, so
+    the new file survives a power loss.
     """
     if mode not in ("wb", "w"):
         raise ValueError(f"mode must be 'wb' or 'w', got {mode!r}")
@@ -88,12 +91,67 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[io.IOBase
             failpoint("atomic.written", path.name)
             os.fsync(handle.fileno())
         os.replace(tmp, path)
+        fsync_directory(path.parent)
     except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
-            raise write_failure(path, exc) from exc
+        failure = write_error(exc)
+        if failure is not None:
+            raise write_failure(path, failure) from exc
         raise
+
+
+# torch.save reports a failed write of its zip writer as a RuntimeError ("[enforce fail at
+# inline_container.cc:...] unexpected pos ...", "PytorchStreamWriter failed writing ...").
+_TORCH_WRITE_FAILURE = re.compile(r"inline_container|PytorchStreamWriter|file write failed")
+
+
+def write_error(exc: BaseException) -> BaseException | None:
+    """The write failure behind ``exc``, or None if ``exc`` is not one.
+
+    An ``OSError`` is one (an :class:`OutputError` already names its file, so it is not); so
+    is a ``RuntimeError`` from torch's zip writer, whose ``OSError`` (a full disk) is found
+    in its context when the write went through Python.
+    """
+    if isinstance(exc, OutputError):
+        return None
+    if isinstance(exc, OSError):
+        return exc
+    if isinstance(exc, RuntimeError):
+        inner = exc.__cause__ or exc.__context__
+        if isinstance(inner, OSError) and not isinstance(inner, OutputError):
+            return inner
+        if _TORCH_WRITE_FAILURE.search(str(exc)):
+            return exc
+    return None
+
+
+def fsync_directory(directory: str | os.PathLike) -> None:
+    """fsync ``directory``, so that a rename into it survives a power loss (POSIX; a no-op
+    where directories cannot be opened, as on Windows)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except (PermissionError, IsADirectoryError):
+        return
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in (errno.EINVAL, errno.EBADF):  # a file system without directory fsync
+            raise
+    finally:
+        os.close(fd)
+
+
+def move_into_place(source: str | os.PathLike, target: str | os.PathLike) -> None:
+    """Rename the finished file ``source`` to ``target`` durably: fsync the file, rename it,
+    fsync the directory (for a file that another library wrote, such as SB3's ``.npz``)."""
+    fd = os.open(source, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(source, target)
+    fsync_directory(Path(target).parent)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:

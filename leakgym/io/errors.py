@@ -22,11 +22,17 @@ class OutputBusyError(OutputError):
     """Another live process is writing the same output."""
 
 
-def write_failure(path: str | os.PathLike, exc: OSError, what: str = "") -> OutputError:
-    """An :class:`OutputError` that names the file, the cause and what was kept."""
-    name = errno.errorcode.get(exc.errno, "") if exc.errno else ""
-    cause = f"{exc.strerror or exc}" + (f" ({name})" if name else "")
+def write_failure(path: str | os.PathLike, exc: BaseException, what: str = "") -> OutputError:
+    """An :class:`OutputError` that names the file, the cause and what was kept.
+
+    ``exc`` is usually an ``OSError``; another exception (torch's ``RuntimeError`` from a
+    failed write, say) is named by the first line of its message.
+    """
+    number = getattr(exc, "errno", None) if isinstance(exc, OSError) else None
+    name = errno.errorcode.get(number, "") if number else ""
+    text = (exc.strerror if isinstance(exc, OSError) else None) or str(exc).strip()
+    cause = (text.splitlines()[0] if text else type(exc).__name__) + (f" ({name})" if name else "")
     return OutputError(
-        exc.errno,
+        number,
         f"writing {os.fspath(path)!r} failed: {cause}; {what or 'the file there (if any) was left as it was'}",
     )

@@ -13,12 +13,13 @@ import functools
 import inspect
 import json
 import os
+import stat
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
-from .errors import OutputBusyError, write_failure
+from .errors import OutputBusyError, OutputError, write_failure
 from .owner import describe_owner, owner_record, read_owner
 
 _held: set[str] = set()
@@ -48,8 +49,15 @@ def output_lock(path: str | os.PathLike, command: str = "") -> Iterator[Path]:
     while True:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+            # O_NOFOLLOW: a planted symlink must not make us lock (and empty) its target.
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
         except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise OutputError(
+                    errno.ELOOP,
+                    f"the lock file {os.fspath(lock)!r} is a symbolic link; leakgym does not follow it "
+                    "(remove it if you did not make it); nothing was written",
+                ) from None
             raise write_failure(lock, exc, "nothing was written") from exc
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -77,6 +85,11 @@ def output_lock(path: str | os.PathLike, command: str = "") -> Iterator[Path]:
             if (st.st_dev, st.st_ino) == (now.st_dev, now.st_ino):
                 break
         os.close(fd)
+    try:
+        _check_lock_file(fd, lock)
+    except BaseException:
+        os.close(fd)
+        raise
     _held.add(key)
     try:
         os.ftruncate(fd, 0)
@@ -87,6 +100,30 @@ def output_lock(path: str | os.PathLike, command: str = "") -> Iterator[Path]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(lock)
         os.close(fd)  # releases the flock
+
+
+def _check_lock_file(fd: int, lock: Path) -> None:
+    """Refuse to reuse ``lock`` unless it is what :func:`output_lock` leaves: a plain file,
+    with no other name, empty or holding an owner record (a stale lock of a killed run)."""
+    st = os.fstat(fd)
+    problem = None
+    if not stat.S_ISREG(st.st_mode):
+        problem = "is not a regular file"
+    elif st.st_nlink != 1:
+        problem = f"has {st.st_nlink} names (a hard link to another file?)"
+    elif st.st_size:
+        try:
+            record = json.loads(os.pread(fd, min(st.st_size, 1 << 16), 0))
+        except (OSError, ValueError):
+            record = None
+        if not (isinstance(record, dict) and "pid" in record):
+            problem = "holds something other than a leakgym owner record"
+    if problem:
+        raise OutputError(
+            errno.EEXIST,
+            f"the lock file {os.fspath(lock)!r} {problem}; leakgym leaves it as it is "
+            "(remove it if it is not yours); nothing was written",
+        )
 
 
 F = TypeVar("F", bound=Callable[..., Any])

@@ -21,6 +21,7 @@ format, another leakgym version, weights that do not fit the stored architecture
 
 from __future__ import annotations
 
+import io
 import os
 import pickle
 import zipfile
@@ -34,6 +35,7 @@ from .. import __version__
 from ..io.atomic import atomic_open
 from ..io.errors import CheckpointError
 from ..io.integrity import zip_damage
+from ..io.safe_torch import require_safe_torch
 from ..validation import ConfigError, from_dict
 from .model import LeakNet, ModelParams
 
@@ -58,11 +60,16 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     name = os.fspath(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {name!r} does not exist")
-    damage = zip_damage(path)  # torch.load does not check the CRCs: a flipped byte would load
+    require_safe_torch(path)
+    try:
+        raw = path.read_bytes()  # read once: the checks and the load see the same bytes
+    except OSError as exc:
+        raise CheckpointError(f"checkpoint {name!r} cannot be read: {exc.strerror or exc}") from None
+    damage = zip_damage(io.BytesIO(raw))  # torch.load does not check the CRCs: a flipped byte would load
     if damage is not None:
         raise CheckpointError(f"checkpoint {name!r} is corrupt or not a torch checkpoint: {damage}")
     try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
+        data = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         raise CheckpointError(
             f"checkpoint {name!r} was refused: it holds objects that are not plain data, "
@@ -108,9 +115,16 @@ def model_from_checkpoint(data: Mapping[str, Any], name: str = "checkpoint") -> 
             f"({type(exc).__name__}: {str(exc).splitlines()[0]})"
         ) from None
     for key in model.normalisation_keys:
-        if not torch.allclose(
-            getattr(model, key).flatten(), torch.as_tensor(stats[key], dtype=torch.float32).flatten()
-        ):
+        try:
+            stored = torch.as_tensor(stats[key], dtype=torch.float32).flatten()
+        except (TypeError, ValueError, RuntimeError) as exc:
+            raise CheckpointError(f"{name}: normalisation {key} is not an array of numbers ({exc})") from None
+        buffer = getattr(model, key).flatten()
+        if stored.shape != buffer.shape:
+            raise CheckpointError(
+                f"{name}: normalisation {key} has {stored.numel()} values, the model's buffer {buffer.numel()}"
+            )
+        if not torch.allclose(buffer, stored):
             raise CheckpointError(f"{name}: normalisation {key} disagrees with the model's buffers")
     return model.eval()
 

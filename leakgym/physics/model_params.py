@@ -13,6 +13,7 @@ import numpy as np
 
 from .noise import ou_decay
 from ..config import (
+    FINITE,
     FRACTION,
     NONNEGATIVE,
     POSITIVE,
@@ -177,7 +178,7 @@ class ContactParams:
     bump_impact_per_speed: float = checked(0.5, NONNEGATIVE)
     friction_model: str = checked("tanh", one_of(FRICTION_MODELS))
     presliding_length: float = checked(5.0e-4, POSITIVE)
-    static_friction_ratio: float = 1.2
+    static_friction_ratio: float = checked(1.2, FINITE)
     seal_model: str = checked("speed", one_of(SEAL_MODELS))
     seal_time_constant_s: float = checked(2.5e-3, POSITIVE)
     seal_pressure_ref_bar: float = checked(2.0, POSITIVE)
@@ -189,16 +190,16 @@ class ContactParams:
     compression_only_springs: bool = False
     membrane_detach: bool = False
     detach_start_deg: float = checked(3.0, POSITIVE)
-    detach_end_deg: float = 5.0
+    detach_end_deg: float = checked(5.0, FINITE)
 
     def __post_init__(self) -> None:
         validate(self)
-        if self.static_friction_ratio < 1.0:
+        if not self.static_friction_ratio >= 1.0:  # 'not >=': NaN fails too
             raise ConfigError(
                 f"ContactParams.static_friction_ratio={self.static_friction_ratio!r} "
                 "must be >= 1 (static friction is at least the sliding friction)"
             )
-        if self.detach_end_deg <= self.detach_start_deg:
+        if not self.detach_end_deg > self.detach_start_deg:
             raise ConfigError(
                 f"ContactParams.detach_end_deg={self.detach_end_deg!r} must exceed "
                 f"detach_start_deg={self.detach_start_deg!r}"
@@ -352,7 +353,7 @@ class SensorParams:
 
     def __post_init__(self) -> None:
         validate(self)
-        if self.preload >= self.saturation:
+        if not self.preload < self.saturation:
             raise ConfigError(f"SensorParams.preload={self.preload!r} must be below saturation={self.saturation!r}")
 
 
