@@ -28,6 +28,7 @@ nav:
   - CLI reference: cli.md
   - Reproducibility: reproducibility.md
   - Reliability: reliability.md
+  - Known limitations: limitations.md
   - Calibrate to your robot: calibrate.md
   - Changelog: changelog.md
   - API reference:

@@ -41,7 +41,7 @@ class Profile:
 
 
 PROFILES = {
-    # The README quickstart: about ten minutes on a 2-core machine.
+    # The quickstart that python train.py runs: about ten minutes on a 2-core machine.
     "small": Profile("dataset/small.yaml", "classifier/small.yaml", "policy/small.yaml", 30, 400.0, 200),
     # A minute-long smoke run of every stage (the CLI test uses it).
     "tiny": Profile("dataset/tiny.yaml", "classifier/tiny.yaml", "policy/tiny.yaml", 4, 100.0, 50),

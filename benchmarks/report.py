@@ -1,10 +1,12 @@
-"""Render the README's results table and the docs' leaderboard from the result files in ``benchmarks/results/``.
+"""Render the README's tables and the docs' leaderboard from the result files in ``benchmarks/results/``.
 
 Run ``python -m benchmarks.report`` after adding or replacing a result file: it rewrites the
 text between ``<!-- results:start -->`` and ``<!-- results:end -->`` in ``README.md`` and
 between ``<!-- leaderboard:start -->`` and ``<!-- leaderboard:end -->`` in
-``docs/benchmarks.md``. ``--check`` writes nothing and fails if either differs from what it
-would write. Every figure comes from a JSON file that names its command, commit and machine
+``docs/benchmarks.md``, and the README's table of environments between
+``<!-- environments:start -->`` and ``<!-- environments:end -->`` from
+``leakgym.envs.registry.ENV_TABLE``. ``--check`` writes nothing and fails if any of them differs
+from what it would write. Every figure comes from a JSON file that names its command, commit and machine
 (``benchmarks/_result.py``); a file without them is refused by name.
 
 ``--add KIND NAME PATH --command CMD`` turns the JSON a command wrote (``train.py evaluate``'s
@@ -26,10 +28,12 @@ from leakgym.io.atomic import atomic_write_bytes
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 REQUIRED = ("name", "command", "commit", "machine")
-TARGETS = {
-    "README.md": ("<!-- results:start -->", "<!-- results:end -->", "readme_block"),
-    "docs/benchmarks.md": ("<!-- leaderboard:start -->", "<!-- leaderboard:end -->", "leaderboard_block"),
-}
+# (file, start marker, end marker, the function that renders the block from the result records)
+TARGETS = (
+    ("README.md", "<!-- results:start -->", "<!-- results:end -->", "readme_block"),
+    ("README.md", "<!-- environments:start -->", "<!-- environments:end -->", "environments_block"),
+    ("docs/benchmarks.md", "<!-- leaderboard:start -->", "<!-- leaderboard:end -->", "leaderboard_block"),
+)
 # Rows of a policy table, in order: an evaluation's own policy names, then the best constant speed.
 POLICY_ROWS = ("PPO", "heuristic", "oracle")
 DETECTOR_NAMES = {"pretrained": "shipped LeakNet", "matched_filter": "matched filter", None: "matched filter"}
@@ -177,6 +181,20 @@ def leaderboard_block(records: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def environments_block(records: list[dict[str, Any]] | None = None) -> list[str]:
+    """The README's table of the registered ids, from ``ENV_TABLE`` and each id's settings (no result files)."""
+    from leakgym.envs.config import build_config
+    from leakgym.envs.layout import observation_size
+    from leakgym.envs.registry import ENV_TABLE
+
+    lines = ["| id | status | what it is | observation | use instead |", "|---|---|---|---|---|"]
+    for info in ENV_TABLE:
+        instead = "" if info.replacement == info.env_id else f"`{info.replacement}`"
+        size = observation_size(build_config(version=info.version))
+        lines.append(f"| `{info.env_id}` | {info.status} | {info.summary} | `Box({size},)` float32 | {instead} |")
+    return lines
+
+
 def replace_block(text: str, start: str, end: str, block: list[str], where: str) -> str:
     """``text`` with the lines between the ``start`` and ``end`` markers replaced by ``block``."""
     head, found, rest = text.partition(start)
@@ -189,10 +207,11 @@ def replace_block(text: str, start: str, end: str, block: list[str], where: str)
 def rendered(root: Path = ROOT, results: Path | None = None) -> dict[Path, str]:
     """The new text of each target file under ``root``, from the result files."""
     records = load_results(results or root / "benchmarks" / "results")
-    out = {}
-    for relative, (start, end, block) in TARGETS.items():
+    out: dict[Path, str] = {}
+    for relative, start, end, block in TARGETS:
         path = root / relative
-        out[path] = replace_block(path.read_text(), start, end, globals()[block](records), relative)
+        text = out[path] if path in out else path.read_text()
+        out[path] = replace_block(text, start, end, globals()[block](records), relative)
     return out
 
 

@@ -2,7 +2,7 @@
 
 References are the same computation on other batches: each row alone, against the whole
 batch; a SyncVectorEnv of single envs, against the native vector env (both with the real
-matched filter, which v0/v1 do not make batch-invariant: README, "Environments")."""
+matched filter, which v0/v1 do not make batch-invariant: docs/reproducibility.md)."""
 
 from __future__ import annotations
 

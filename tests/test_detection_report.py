@@ -1,5 +1,5 @@
 """Evaluation bins (diameter and pressure from the data's ranges, the bound bins of the idealised
-split) and the README's detection table."""
+split) and the detection table."""
 
 from __future__ import annotations
 

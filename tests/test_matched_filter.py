@@ -408,7 +408,7 @@ def test_the_clipped_windows_are_those_of_the_readings_mask(noisy):
 def test_a_windows_outputs_do_not_depend_on_the_rest_of_its_batch_beyond_rounding():
     """Scoring a batch in two parts gives each window the outputs of the whole batch, up to
     rounding: the speed bins' matrix products round differently with the number of rows
-    that share them (README, "Reproducibility"), and nothing else couples windows. Windows
+    that share them (docs/reproducibility.md), and nothing else couples windows. Windows
     from a v1 vector env driven at random speeds, so many bins, clipped and strong windows
     occur."""
     from leakgym.envs import PipeInspectionVectorEnv

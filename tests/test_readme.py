@@ -1,26 +1,57 @@
-"""The README's Python examples run as written (the gym.make and simulator snippets)."""
+"""The README is short and says what CI runs: its install and test commands, its examples and its tables."""
 
 from __future__ import annotations
 
+import importlib.util
 import re
 from pathlib import Path
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+from benchmarks import report
+
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+MAIN_COMMAND = "pip install -c constraints.txt -e . && python train.py"
+TEST_COMMAND = 'pip install -c constraints.txt -e ".[test]" && python -m pytest -q'
 
 
-def python_blocks() -> list[str]:
-    return re.findall(r"```python\n(.*?)```", README.read_text(encoding="utf-8"), flags=re.S)
+def bash_lines() -> list[str]:
+    blocks = re.findall(r"^```bash\n(.*?)^```", README, flags=re.DOTALL | re.MULTILINE)
+    return [line.strip() for block in blocks for line in block.splitlines()]
 
 
-def test_gym_make_example_runs(capsys):
-    block = next(b for b in python_blocks() if "gym.make(" in b)
-    exec(compile(block, "README.md", "exec"), {})
-    assert "leaks," in capsys.readouterr().out
+def test_readme_is_at_most_200_lines():
+    assert len(README.splitlines()) <= 200
 
 
-def test_simulator_example_runs():
-    block = next(b for b in python_blocks() if "BatchSimulator(" in b)
-    namespace: dict = {}
-    exec(compile(block, "README.md", "exec"), namespace)
-    assert namespace["out"].forces.shape == (1024, 20, 2)
-    assert namespace["A"].shape == (4, 4)
+def test_the_two_commands_are_the_ones_ci_runs():
+    assert MAIN_COMMAND in bash_lines() and TEST_COMMAND in bash_lines()
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert f"{MAIN_COMMAND} --profile tiny" in ci
+    assert TEST_COMMAND in ci
+
+
+def test_the_examples_are_a_gym_make_and_a_make_vec_with_sb3():
+    blocks = re.findall(r"^```python\n(.*?)^```", README, flags=re.DOTALL | re.MULTILINE)
+    assert any('gym.make("leakgym/PipeInspection-v4"' in b for b in blocks)
+    assert any("gym.make_vec(" in b and "from stable_baselines3 import PPO" in b for b in blocks)
+    assert all(len(b.splitlines()) <= 12 for b in blocks)  # the imports and ten lines of use
+
+
+def test_the_environment_table_lists_every_registered_id():
+    from leakgym.envs.registry import ENV_TABLE, RECOMMENDED_ENV_ID
+
+    block = README.partition("<!-- environments:start -->")[2].partition("<!-- environments:end -->")[0]
+    rows = [line for line in block.splitlines() if line.startswith("| `")]
+    assert [row.split("`")[1] for row in rows] == [info.env_id for info in ENV_TABLE]
+    assert rows == report.environments_block()[2:]
+    assert f"`{RECOMMENDED_ENV_ID}` | recommended" in rows[0]
+
+
+def test_readme_links_point_at_files_in_the_tree():
+    spec = importlib.util.spec_from_file_location("gen_pages", ROOT / "docs" / "gen_pages.py")
+    gen_pages = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen_pages)
+    pending = {f"docs/{name}" for name in gen_pages.PENDING}  # pages the site shows as stubs until written
+    targets = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", README)
+    missing = [t for t in targets if not t.startswith("http") and not (ROOT / t).exists() and t not in pending]
+    assert targets and not missing, missing

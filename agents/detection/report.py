@@ -1,7 +1,7 @@
-"""The README's detection table, in markdown, from ``evaluate-detector``'s ``metrics.json``.
+"""The detection table, in markdown, from ``evaluate-detector``'s ``metrics.json``.
 
 ``benchmarks/bench_detection_eval.py --run RUN`` writes it to ``RUN/eval/detection_table.md``
-with the inference rate and training time it measures; the README pastes it.
+with the inference rate and training time it measures.
 """
 
 from __future__ import annotations

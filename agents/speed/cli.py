@@ -118,7 +118,7 @@ def evaluate_parser() -> argparse.ArgumentParser:
         "phi MAE, effective speed, time per leak, each with a 95% bootstrap interval, and the "
         "Pareto-dominance verdict), pareto.png and example_episode.png, and prints a table.",
         epilog="Examples: python train.py evaluate --policy pretrained --episodes 200 --seed 20000 (the "
-        "README's held-out figures); python train.py evaluate --policy runs/policy --best",
+        "leaderboard's held-out figures); python train.py evaluate --policy runs/policy --best",
     )
     parser.add_argument(
         "--policy",
