@@ -18,7 +18,7 @@ import os
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from leakgym.config import ConfigError, checked, integer, one_of, validate
+from leakgym.config.checks import ConfigError, checked, integer, one_of, validate
 
 BACKENDS = ("auto", "ray", "local")
 # Each task is one process's work: its own thread pools would only oversubscribe the cores.

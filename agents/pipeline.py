@@ -71,7 +71,7 @@ def _fmt(value: Any, digits: int = 3) -> str:
 
 def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = True) -> dict[str, Any]:
     """Run every stage into ``out`` and return the summary (also written as summary.json)."""
-    from leakgym.datasets import generate_dataset
+    from leakgym.datasets.generate import generate_dataset
     from leakgym.inspection import (
         detection_table,
         first_seed_with_leaks,
@@ -82,7 +82,8 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
 
     from .detection.evaluate import EvaluationOptions, evaluate_detector
     from .detection.train import train_classifier
-    from .speed.evaluation import evaluate_policies, format_table
+    from .speed.evaluation import evaluate_policies
+    from .speed.tables import format_table
     from .speed.training import train_policy
 
     out.mkdir(parents=True, exist_ok=True)

@@ -10,7 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from .distributed import Backend, init_ray
-from .sweep import SweepConfig, Trial, _point, finished, run_trial
+from .sweep_trials import SweepConfig, Trial, finished, point_value, run_trial
+from leakgym.io.jsonfiles import atomic_write_json
 
 
 def _trial(cfg: SweepConfig, params: dict[str, Any]) -> Trial:
@@ -19,7 +20,7 @@ def _trial(cfg: SweepConfig, params: dict[str, Any]) -> Trial:
 
 
 def _score(cfg: SweepConfig, result: dict[str, Any]) -> float:
-    return _point(result["policies"][result["policy"]][cfg.search.metric])
+    return point_value(result["policies"][result["policy"]][cfg.search.metric])
 
 
 def _previous(cfg: SweepConfig, out: Path) -> list[tuple[dict[str, Any], dict[str, Any]]]:
@@ -45,7 +46,6 @@ def _evaluate(cfg: SweepConfig, out: Path, params: dict[str, Any]) -> dict[str, 
             cfg.evaluation.seed,
         )
         result["search_params"] = params
-        from leakgym.io.jsonfiles import atomic_write_json
 
         atomic_write_json(out / "trials" / trial.trial_id / "result.json", result)
     return result

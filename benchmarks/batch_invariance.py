@@ -16,7 +16,9 @@ import time
 import numpy as np
 from gymnasium.vector import SyncVectorEnv
 
-from leakgym.envs import ENV_VERSIONS, PipeInspectionEnv, PipeInspectionVectorEnv
+from leakgym.envs.config import ENV_VERSIONS
+from leakgym.envs.pipe_inspection import PipeInspectionEnv
+from leakgym.envs.vector import PipeInspectionVectorEnv
 from leakgym.envs.build import env_detector
 from leakgym.envs.config import build_config
 

@@ -16,7 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from leakgym.datasets import dataset_config, generate_dataset
+from leakgym.datasets.config import dataset_config
+from leakgym.datasets.generate import generate_dataset
 from leakgym_agents.distributed import Backend, batch_mapper
 
 

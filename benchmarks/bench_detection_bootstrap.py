@@ -36,9 +36,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="also write the figures here")
     args = parser.parse_args(argv)
-    from leakgym.datasets import load_dataset
+    from leakgym.datasets.storage import load_dataset
     from leakgym.detectors.matched_filter import MatchedFilterDetector
-    from leakgym.learned import TorchDetector
+    from leakgym.learned.detector import TorchDetector
     from leakgym_agents.detection.evaluate import events, score_calls
     from leakgym_agents.detection.metrics import roc_auc
 

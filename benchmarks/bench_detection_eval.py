@@ -31,7 +31,7 @@ def inference_rate(checkpoint: Path, threads: int, batch: int, windows: int) -> 
     """Windows per second and CPU seconds per 1e5 windows of the TorchDetector, batched."""
     import torch
 
-    from leakgym_agents.detection import TorchDetector
+    from leakgym.learned.detector import TorchDetector
 
     torch.set_num_threads(threads)
     detector = TorchDetector.from_checkpoint(checkpoint, batch_size=batch)

@@ -75,7 +75,8 @@ def bench_envs(seconds: float, rounds: int) -> None:
     import gymnasium as gym
 
     import leakgym  # noqa: F401  (registers the ids)
-    from leakgym.envs import PipeInspectionEnv, PipeInspectionVectorEnv
+    from leakgym.envs.pipe_inspection import PipeInspectionEnv
+    from leakgym.envs.vector import PipeInspectionVectorEnv
 
     print(f"\n## Env-steps/s with the matched filter, v3 against v4; load {_load()}")
     print("| measure | v3 | v4 | v4 / v3 |")

@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from leakgym.envs.config import build_config
-    from leakgym.learned import TorchDetector
+    from leakgym.learned.detector import TorchDetector
     from leakgym.shipped import pretrained_path
 
     torch.set_num_threads(args.threads)

@@ -29,7 +29,6 @@ ratio is always to the unknown-time bound unless ``--known-time``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import time
@@ -70,8 +69,8 @@ VARIANTS = {
 
 def ideal_split(config_path: str, split: str, variant: str, noise_std: float | None):
     """``(params, sampling, dataset config)`` of the split with the variant's overrides."""
-    from leakgym.config import merge
-    from leakgym.datasets import dataset_config
+    from leakgym.config.plain import merge
+    from leakgym.datasets.config import dataset_config
 
     config = dataset_config(config_path)
     spec = config.to_dict()
@@ -185,7 +184,7 @@ def build_methods(
         elif name == "mf_refined":
             methods[name] = MatchedFilterDetector(params, window_samples=window, refine_ml=True)
         elif name in ("leaknet", "leaknet_refined"):
-            from leakgym.learned import TorchDetector
+            from leakgym.learned.detector import TorchDetector
 
             if checkpoint is None:
                 continue
@@ -207,7 +206,7 @@ def throughput(checkpoint: str, params, windows: int = 100_000, batch: int = 409
     import torch
 
     from leakgym.detectors.calibration import simulate_leak_free
-    from leakgym.learned import TorchDetector
+    from leakgym.learned.detector import TorchDetector
 
     torch.set_num_threads(threads)
     w = 128
@@ -262,7 +261,7 @@ def main(argv=None) -> None:
     )
     args = parser.parse_args(argv)
     if args.throughput:
-        from leakgym.datasets import dataset_config
+        from leakgym.datasets.config import dataset_config
 
         rates = throughput(args.checkpoint, dataset_config(args.config).simulator_params(None))
         print(f"load average {os.getloadavg()}")

@@ -42,7 +42,8 @@ def throughput(timesteps: int, n_envs: int) -> dict[str, float]:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     import leakgym  # noqa: F401  (registers the env)
-    from leakgym_agents.speed.training import load_train_config, set_initial_command
+    from leakgym_agents.speed.config import load_train_config
+    from leakgym_agents.speed.pretraining import set_initial_command
     from leakgym.detectors.factory import make_detector
     from leakgym.envs.config import build_config
     from leakgym.sb3 import PipeInspectionSB3VecEnv
@@ -94,7 +95,8 @@ def scaling(timesteps: int, n_envs_list, config: str | None) -> list[dict]:
     from stable_baselines3 import PPO
 
     from leakgym_agents.speed.residual import zero_action_head
-    from leakgym_agents.speed.training import load_train_config, make_env
+    from leakgym_agents.speed.config import load_train_config
+    from leakgym_agents.speed.envs import make_env
 
     torch.set_num_threads(1)
     rows = []
@@ -131,7 +133,8 @@ def scaling(timesteps: int, n_envs_list, config: str | None) -> list[dict]:
 
 
 def pareto(run: str | None, config: str | None, episodes: int, seed: int) -> dict:
-    from leakgym_agents.speed.evaluation import dominance_lines, evaluate_policies, format_table
+    from leakgym_agents.speed.tables import dominance_lines, format_table
+    from leakgym_agents.speed.evaluation import evaluate_policies
     from leakgym_agents.speed.training import train_policy
 
     if run is None:

@@ -18,7 +18,7 @@ import tracemalloc
 
 import numpy as np
 
-from leakgym.envs import ENV_VERSIONS
+from leakgym.envs.config import ENV_VERSIONS
 from leakgym.physics import kernel
 from leakgym.physics.drum import drum_acceleration
 from leakgym.physics.model_params import NoiseParams, SensorParams, TimingParams
@@ -138,7 +138,8 @@ def bench_substeps(sizes, seconds: float) -> None:
 def bench_vector_env(sizes, seconds: float) -> None:
     import gymnasium as gym
 
-    from leakgym.envs import PipeInspectionEnv, PipeInspectionVectorEnv
+    from leakgym.envs.pipe_inspection import PipeInspectionEnv
+    from leakgym.envs.vector import PipeInspectionVectorEnv
 
     print("\n## Env-steps/s with the matched-filter detector in the loop (20 ms control steps)")
     print("| N | native VectorEnv | SyncVectorEnv of single envs | ratio |")
@@ -193,7 +194,7 @@ def bench_ppo(n_envs: int, timesteps: int) -> None:
 
 
 def bench_memory(steps_list) -> None:
-    from leakgym.envs import PipeInspectionVectorEnv
+    from leakgym.envs.vector import PipeInspectionVectorEnv
 
     print("\n## Peak traced memory vs episode length (native vector env, N = 64)")
     print("| env-steps per sub-env | peak traced memory during stepping |")
@@ -214,7 +215,7 @@ def bench_memory(steps_list) -> None:
 
 
 def bench_long_rollout(total_steps: int, n: int) -> None:
-    from leakgym.envs import PipeInspectionVectorEnv
+    from leakgym.envs.vector import PipeInspectionVectorEnv
 
     print(f"\n## Randomised rollout: {total_steps:,} env-steps over N = {n}")
     env = PipeInspectionVectorEnv(n, version=VERSION)
@@ -293,7 +294,7 @@ def _timed_steps(env, n: int, seconds: float, rng: np.random.Generator) -> tuple
 def bench_scaling(sizes, seconds: float) -> None:
     """How the cost of a native vector-env step grows with N, with the episode length and
     with the number of pipe features per section (random commands in [0.2, 1])."""
-    from leakgym.envs import PipeInspectionVectorEnv
+    from leakgym.envs.vector import PipeInspectionVectorEnv
 
     print("\n## Scaling with N (native vector env, matched filter, random commands)")
     print("| N | env-steps/s | us per env-step | simulator | detector | rest (episode logic, obs, resets) |")

@@ -21,7 +21,7 @@ def _load() -> str:
 
 
 def _native_step(version: str, n: int, steps: int, rounds: int) -> float:
-    from leakgym.envs import PipeInspectionVectorEnv
+    from leakgym.envs.vector import PipeInspectionVectorEnv
 
     env = PipeInspectionVectorEnv(n, version=version)
     env.reset(seed=0)

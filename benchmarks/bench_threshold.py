@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from leakgym.envs import PipeInspectionVectorEnv
+from leakgym.envs.vector import PipeInspectionVectorEnv
 from leakgym.physics import kernel
 
 

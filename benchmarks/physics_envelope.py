@@ -21,7 +21,6 @@ import numpy as np
 from leakgym.envs.config import build_config
 from leakgym.physics import contact, envelope_check
 from leakgym.physics.drum import sensor_forces
-from leakgym.scenario import Scenario
 from leakgym.simulator import BatchSimulator
 
 

@@ -44,7 +44,7 @@ def main() -> None:
     from leakgym.envs.core import InspectionCore
     from leakgym_agents.speed.baselines import HeuristicPolicy, OraclePolicy
     from leakgym_agents.speed.checkpoint import ObservationNormalizer, load_model
-    from leakgym_agents.speed.evaluation import SB3Policy
+    from leakgym_agents.speed.trained_policy import SB3Policy
     from leakgym_agents.speed.residual import ResidualPolicy, augmented_space
     from leakgym_agents.speed.rollout import run_episodes
     from leakgym_agents.speed.training import train_policy

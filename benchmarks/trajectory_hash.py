@@ -20,9 +20,9 @@ import hashlib
 import numpy as np
 
 import leakgym
-from leakgym.envs import ENV_VERSIONS, PipeInspectionVectorEnv
-from leakgym.envs.config import build_config
-from leakgym.simulator import BatchSimulator
+from leakgym.envs.config import ENV_VERSIONS
+from leakgym.envs.vector import PipeInspectionVectorEnv
+from leakgym.digests import LARGE_LEAKS, simulator_hash
 
 
 def trajectory_hash(version: str, steps: int) -> tuple[str, float, int]:
@@ -48,31 +48,6 @@ def trajectory_hash(version: str, steps: int) -> tuple[str, float, int]:
                 digest.update(value.tobytes())
     digest.update(env.core.sim.drum_state.tobytes())
     return digest.hexdigest(), float(env.core.episode_return.sum()), int(env.core.alarm_count.sum())
-
-
-LARGE_LEAKS = {"leak_diameter_mm_range": [4.0, 10.0], "pressure_bar_range": [5.0, 6.0], "leak_count_range": [4, 6]}
-
-
-def simulator_hash(version: str, steps: int, n: int = 300, seed: int = 1, **scenario) -> str:
-    """sha256 of every output sample of ``n`` robots (the threaded kernel) over ``steps``
-    control steps: dense joints and leaks, speed commands in [-1, 1] with some stops, all
-    drawn from ``seed`` (``tests/test_kernel_pinned.py`` pins short runs of it)."""
-    params = build_config(
-        version=version, scenario={"section_length": 4.0, "joint_spacing": 0.25, "leak_count_range": [2, 4], **scenario}
-    ).simulator
-    sim = BatchSimulator(params, n)
-    rng = np.random.default_rng(seed)
-    for i in range(n):
-        sim.load(i, params.sample_scenario(rng), position=rng.uniform(0.0, 3.0), speed=rng.uniform(-0.5, 1.0))
-    digest = hashlib.sha256()
-    for _ in range(steps):
-        commands = np.where(rng.random(n) < 0.1, 0.0, rng.uniform(-1.0, 1.0, n))
-        out = sim.step(commands, active=rng.random(n) < 0.95)
-        for x in (out.forces, out.kinematics, out.truth):
-            digest.update(x.tobytes())
-    for x in (sim.drum_state, sim.robot_state, sim.counters):
-        digest.update(x.tobytes())
-    return digest.hexdigest()
 
 
 def main() -> None:

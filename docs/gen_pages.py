@@ -44,7 +44,7 @@ def _flatten(config: Any, prefix: str = "") -> dict[str, Any]:
 
 def environments_page() -> str:
     """The Environments page: the ids, the env's docstring, observation layouts and version settings."""
-    from leakgym.envs import ENV_TABLE
+    from leakgym.envs.registry import ENV_TABLE
     from leakgym.envs.config import build_config
     from leakgym.envs.layout import feature_names, observation_bounds, observation_size, trace_size
     from leakgym.envs.pipe_inspection import PipeInspectionEnv

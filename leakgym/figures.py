@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from .io.atomic import atomic_open
 
 
 def new_figure(width: float, height: float, dpi: float | None = None, **kwargs):
@@ -37,7 +38,6 @@ def save_png(fig, path: str | os.PathLike, dpi: float | str = "figure") -> Path:
     pathlib.Path
         The absolute path written.
     """
-    from .io.atomic import atomic_open
 
     path = Path(os.path.abspath(os.fspath(path)))
     with atomic_open(path, "wb") as handle:

@@ -87,7 +87,6 @@ def first_seed_with_leaks(seed: int, config=None, limit: int = 100, min_diameter
     """The first scenario seed from ``seed`` on whose section holds at least one leak of at
     least ``min_diameter_mm`` (a demonstration should show detections; about one section in
     four has no leak, and leaks under about 1.5 mm are near the detectors' floor)."""
-    from .envs.config import build_config
 
     if not (math.isfinite(min_diameter_mm) and min_diameter_mm >= 0.0):
         raise ValueError(f"min_diameter_mm must be finite and >= 0, got {min_diameter_mm!r}")

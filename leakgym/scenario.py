@@ -16,7 +16,17 @@ from .physics import contact
 from .physics.contact import FEATURE_COLUMNS, FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
 from .physics import model_params as mp
 from .physics.drum_params import DrumParams, LumpedDrum
-from .config import FRACTION, NONNEGATIVE, POSITIVE, ConfigError, checked, in_range, int_pair, interval, validate
+from .config.checks import (
+    FRACTION,
+    NONNEGATIVE,
+    POSITIVE,
+    ConfigError,
+    checked,
+    in_range,
+    int_pair,
+    interval,
+    validate,
+)
 
 BAR = 1.0e5  # Pa
 

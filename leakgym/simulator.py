@@ -18,7 +18,7 @@ from .physics.drum_params import LUMPED_FIELDS, DrumParams
 from .physics import model_params as mp
 from .physics.model_params import ContactParams, NoiseParams, RobotParams, SensorParams, TimingParams, pack_model
 from .scenario import Scenario, ScenarioParams, sample_scenario
-from .validation import ConfigError
+from .config.checks import ConfigError
 
 
 @dataclass(frozen=True)

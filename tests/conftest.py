@@ -11,7 +11,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from leakgym.detectors import DetectorOutput  # noqa: E402
+from leakgym.detectors.protocol import DetectorOutput  # noqa: E402
 
 
 class EnergyDetector:

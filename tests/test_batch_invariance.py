@@ -11,7 +11,8 @@ import pytest
 from gymnasium.vector import SyncVectorEnv
 
 from leakgym.detectors.products import rows_matmul
-from leakgym.envs import PipeInspectionEnv, PipeInspectionVectorEnv
+from leakgym.envs.pipe_inspection import PipeInspectionEnv
+from leakgym.envs.vector import PipeInspectionVectorEnv
 from leakgym.envs.build import env_detector
 from leakgym.envs.config import build_config
 
@@ -217,6 +218,7 @@ print(torch.get_num_threads())
 """
 
 
+@pytest.mark.slow
 def test_calibrating_a_filter_bank_leaves_torchs_thread_count_as_the_user_set_it():
     """In a fresh interpreter where torch has run an op on its one thread, then a bank is
     calibrated (the kernel's threads inside the BLAS limit): before the guard

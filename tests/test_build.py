@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from leakgym.envs import PipeInspectionEnv, PipeInspectionVectorEnv
+from leakgym.envs.pipe_inspection import PipeInspectionEnv
+from leakgym.envs.vector import PipeInspectionVectorEnv
 from leakgym.envs.build import build_env_parts
 from leakgym.sb3 import PipeInspectionSB3VecEnv
 

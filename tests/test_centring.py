@@ -10,11 +10,12 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from leakgym.datasets import generate_dataset
-from leakgym.learned import LeakNet, ModelParams, TorchDetector, run_model
-from leakgym.detectors import DetectorOutput
+from leakgym.datasets.generate import generate_dataset
+from leakgym.learned.model import LeakNet, ModelParams, run_model
+from leakgym.learned.detector import TorchDetector
+from leakgym.detectors.protocol import DetectorOutput
 from leakgym.learned.model import detection_score, window_score, window_scores
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 from leakgym_agents.detection.config import classifier_config
 from leakgym_agents.detection.losses import LossWeights, loss_terms
 from leakgym_agents.detection.train import train_classifier
@@ -98,20 +99,20 @@ def test_the_centring_loss_is_the_cross_entropy_of_the_windows_holding_a_leak_on
 
 
 def test_the_centring_target_is_a_leak_at_a_centred_lag_on_the_configured_rows():
-    from leakgym_agents.detection.train import _with_centred
+    from leakgym_agents.detection.labels import with_centred
 
     batch = {"present": torch.tensor([1.0, 1.0, 0.0, 0.0]), "lag": torch.tensor([60.0, 20.0, 60.0, float("nan")])}
     leak_only = classifier_config(
         ROOT / "configs" / "classifier" / "tiny.yaml", {"training": {"centred_lag_range": [52, 76]}}
     ).training
-    out = _with_centred(dict(batch), leak_only)
+    out = with_centred(dict(batch), leak_only)
     torch.testing.assert_close(out["centred"], torch.tensor([1.0, 0.0, 0.0, 0.0]))
     assert out["centre_rows"].tolist() == [True, True, False, False]
     every = classifier_config(
         ROOT / "configs" / "classifier" / "tiny.yaml",
         {"training": {"centred_lag_range": [52, 76], "centring_windows": "all"}},
     ).training
-    assert _with_centred(dict(batch), every)["centre_rows"].tolist() == [True] * 4
+    assert with_centred(dict(batch), every)["centre_rows"].tolist() == [True] * 4
     with pytest.raises(ConfigError, match="centring_windows"):
         classifier_config(ROOT / "configs" / "classifier" / "tiny.yaml", {"training": {"centring_windows": "some"}})
 
@@ -208,7 +209,7 @@ class _Recording:
 def test_an_alarm_reports_the_window_with_the_highest_selection():
     from conftest import SMALL
 
-    from leakgym.envs import PipeInspectionEnv
+    from leakgym.envs.pipe_inspection import PipeInspectionEnv
 
     config = dict(SMALL, episode={**SMALL["episode"], "alarm_hold_max_s": 100.0})  # alarms end with the response
     reported = {}

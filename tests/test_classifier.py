@@ -11,16 +11,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from leakgym_agents.detection.config import classifier_config, parse_overrides
-from leakgym_agents.detection.losses import LossWeights, angular_loss, direction_loss, loss_terms
-from leakgym_agents.detection.train import train_classifier
 
-from leakgym import __version__
-from leakgym.datasets import dataset_config, generate_dataset, simulate_batch
 from leakgym.io.errors import CheckpointError
 from leakgym.learned.checkpoint import load_model, read_checkpoint, save_checkpoint
+from leakgym_agents.detection.config import classifier_config
+from leakgym.config.overrides import parse_overrides
 from leakgym.learned.model import LeakNet, ModelParams, run_model
-from leakgym.validation import ConfigError, to_dict
+from leakgym_agents.detection.losses import LossWeights, angular_loss, direction_loss, loss_terms
+from leakgym_agents.detection.train import train_classifier
+from leakgym.version import __version__
+from leakgym.datasets.config import dataset_config
+from leakgym.datasets.generate import generate_dataset, simulate_batch
+from leakgym.config.checks import ConfigError
+from leakgym.config.build import to_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_DATA = ROOT / "configs" / "dataset" / "tiny.yaml"
@@ -367,7 +370,7 @@ def test_drawn_calls_lie_in_the_trace_and_hold_the_leak_where_labelled():
     """Every event position a speed profile can give (early, in the band, late, past every
     call's band): the drawn calls exist, positives hold the leak in the band, out-of-band
     leak calls hold it outside the band, and leak-free traces give any call."""
-    from leakgym_agents.detection.train import TraceTensors
+    from leakgym_agents.detection.trace_tensors import TraceTensors
 
     window, stride, calls = 64, 20, 4
     length = window + (calls - 1) * stride
@@ -411,7 +414,8 @@ def test_a_trace_that_reverses_over_its_leak_is_recrossed_and_gives_no_out_of_ba
     after the leak that comes back over it (two), one that turns before reaching it again
     (one), a stop on the leak then on (one), and a leak-free trace; skip_recrossed then keeps
     every out-of-band call but the recrossed trace's, with the same draws otherwise."""
-    from leakgym_agents.detection.train import TraceTensors, recrossed_leaks
+    from leakgym_agents.detection.trace_tensors import TraceTensors
+    from leakgym_agents.detection.labels import recrossed_leaks
 
     window, stride, calls = 64, 20, 4
     length = window + (calls - 1) * stride

@@ -8,7 +8,18 @@ from dataclasses import dataclass
 
 import pytest
 
-from leakgym.config import POSITIVE, ConfigError, checked, each, in_range, integer, interval, one_of, optional, validate
+from leakgym.config.checks import (
+    POSITIVE,
+    ConfigError,
+    checked,
+    each,
+    in_range,
+    integer,
+    interval,
+    one_of,
+    optional,
+    validate,
+)
 from leakgym.datasets.config import SamplingParams
 from leakgym.envs.config import ObservationParams, RewardParams
 from leakgym.estimation.input_reconstruction import ReconstructionConfig

@@ -10,14 +10,15 @@ from pathlib import Path
 
 import pytest
 
-from leakgym.config import ConfigError, load_yaml
+from leakgym.config.checks import ConfigError
+from leakgym.config.files import load_yaml
 from leakgym.datasets.config import DatasetConfig, dataset_config
 from leakgym.envs.config import InspectionConfig, build_config
 from leakgym.shipped import shipped_configs
 from leakgym_agents.detection.config import ClassifierConfig, classifier_config
 from leakgym_agents.pipeline import PROFILES
-from leakgym_agents.speed.training import TrainConfig, build_train_config, load_train_config
-from leakgym_agents.sweep import grid_trials, load_sweep_config
+from leakgym_agents.speed.config import TrainConfig, build_train_config, load_train_config
+from leakgym_agents.sweep_trials import grid_trials, load_sweep_config
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"

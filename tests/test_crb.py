@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from leakgym.estimation import (
-    angle_error,
+from leakgym.angles import signed_angle_error as angle_error
+from leakgym.estimation.crb import (
     bound_std,
     efficiency,
     efficiency_by_snr,
@@ -20,7 +20,7 @@ from leakgym.estimation import (
 )
 from leakgym.estimation.crb import sinusoid_signal
 from leakgym.simulator import SimulatorParams
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 
 PARAMS = SimulatorParams()
 

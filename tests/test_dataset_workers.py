@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from leakgym.datasets import generate_dataset, verify_dataset
+from leakgym.datasets.generate import generate_dataset
+from leakgym.datasets.storage import verify_dataset
 from leakgym.datasets.generate import simulate_task
 from leakgym_agents.distributed import Backend, batch_mapper, ray_available
 
@@ -20,7 +21,7 @@ BACKENDS = ["local"] + (["ray"] if ray_available() else [])
 
 
 def _config():
-    from leakgym.datasets import dataset_config
+    from leakgym.datasets.config import dataset_config
 
     return dataset_config(TINY, **OVERRIDES)
 
@@ -55,6 +56,7 @@ def test_sharded_generation_is_byte_identical(kind, reference, tmp_path):
     assert _files(tmp_path / "data") == reference
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", BACKENDS)
 def test_a_worker_killed_mid_shard_is_retried_and_the_dataset_verifies(kind, reference, tmp_path, monkeypatch):
     monkeypatch.setenv("LEAKGYM_TEST_MARKER", str(tmp_path / "marker"))

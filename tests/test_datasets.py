@@ -12,22 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from leakgym.datasets import (
-    FIELDS,
-    KIND_NAMES,
-    DatasetError,
-    dataset_config,
-    generate_dataset,
-    load_dataset,
-    simulate_batch,
-    verify_dataset,
-)
+from leakgym.datasets.generate import FIELDS, generate_dataset, simulate_batch
+from leakgym.datasets.config import KIND_NAMES, dataset_config
+from leakgym.datasets.storage import DatasetError, load_dataset, verify_dataset
 from leakgym.datasets.storage import NpyAppender
-from leakgym.envs.config import load_yaml
+from leakgym.config.files import load_yaml
 from leakgym.physics.contact import FEATURE_LEAK
 from leakgym.scenario import Scenario, feature_row
 from leakgym.simulator import BatchSimulator
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "configs" / "dataset" / "tiny.yaml"

@@ -14,7 +14,8 @@ import pytest
 
 from leakgym_agents.detection.evaluate import events, ideal_metrics
 from leakgym_agents.cli import main
-from leakgym.datasets import generate_dataset, load_dataset
+from leakgym.datasets.generate import generate_dataset
+from leakgym.datasets.storage import load_dataset
 from leakgym.estimation.crb import phi_fz_crb
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,6 +31,7 @@ def run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     return result
 
 
+@pytest.mark.slow
 def test_dataset_classifier_evaluate_end_to_end(tmp_path):
     data, runs = tmp_path / "data", tmp_path / "run"
     out = run("dataset", "--config", "configs/dataset/tiny.yaml", "--out", str(data), "--no-progress", "--verify")

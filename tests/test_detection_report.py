@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from leakgym.datasets import dataset_config
+from leakgym.datasets.config import dataset_config
 from leakgym_agents.detection.evaluate import bin_edges, bound_bins, split_bins
 from leakgym_agents.detection.report import detection_table
 

@@ -13,10 +13,12 @@ from conftest import SMALL, EnergyDetector
 from gymnasium.vector import SyncVectorEnv
 
 import leakgym
-from leakgym.envs import ENV_IDS, ENV_TABLE, PAPER_ENV_ID, RECOMMENDED_ENV_ID, build_config, env_info, registry
+from leakgym.envs.registry import ENV_IDS, ENV_TABLE, PAPER_ENV_ID, RECOMMENDED_ENV_ID, env_info
+from leakgym.envs.config import build_config
+from leakgym.envs import registry
 from leakgym.envs.pipe_inspection import PipeInspectionEnv
 from leakgym.shipped import config_dir
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 
 
 def _make_recording(env_id: str, **kwargs):

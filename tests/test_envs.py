@@ -14,8 +14,9 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import leakgym
-from leakgym.envs import PipeInspectionEnv, PipeInspectionVectorEnv
-from leakgym.validation import ConfigError
+from leakgym.envs.pipe_inspection import PipeInspectionEnv
+from leakgym.envs.vector import PipeInspectionVectorEnv
+from leakgym.config.checks import ConfigError
 
 from conftest import SMALL, EnergyDetector
 
@@ -40,6 +41,7 @@ def test_checkers_pass_without_warnings():
         sb3_check_env(env.unwrapped, warn=True)
 
 
+@pytest.mark.slow
 def test_registration_with_module_prefix_in_fresh_interpreter():
     code = (
         "import gymnasium as gym; env = gym.make('leakgym:leakgym/PaperInspection-v0', "
@@ -379,7 +381,8 @@ def test_version_is_exposed():
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")
 @pytest.mark.parametrize("env_id", leakgym.envs.ENV_IDS)
 def test_registered_ids_build_their_version(env_id):
-    from leakgym.envs import build_config, env_info
+    from leakgym.envs.config import build_config
+    from leakgym.envs.registry import env_info
 
     info = env_info(env_id)
     spec = gym.spec(env_id)
@@ -402,7 +405,7 @@ def _overlay_differences(before: str, after: str):
 
     import yaml
 
-    from leakgym.envs import build_config
+    from leakgym.envs.config import build_config
 
     overlay = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs" / "env" / f"{after}.yaml").read_text())
     old, new = build_config(version=before), build_config(version=after)

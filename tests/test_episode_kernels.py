@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from leakgym.envs import PipeInspectionVectorEnv
-from leakgym.envs.core import _SIX_BAR, PASSES_SCALE
+from leakgym.envs.vector import PipeInspectionVectorEnv
+from leakgym.envs.core import _SIX_BAR
+from leakgym.envs.layout import PASSES_SCALE
 from leakgym.envs.episode import _clip, _maximum
 from leakgym.physics.kernel_columns import R_POSITION
 

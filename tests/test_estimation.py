@@ -10,12 +10,14 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from leakgym.detectors import DetectorOutput, check_detector
-from leakgym.estimation import InputReconstructor, angle_error, simulate_passes
+from leakgym.detectors.protocol import DetectorOutput, check_detector
+from leakgym.estimation.input_reconstruction import InputReconstructor
+from leakgym.angles import signed_angle_error as angle_error
+from leakgym.estimation.passes import simulate_passes
 from leakgym.estimation.kalman import run_smoother, smoother_gains, van_loan
 from leakgym.physics.model_params import NoiseParams
 from leakgym.simulator import SimulatorParams
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 
 PARAMS = SimulatorParams()
 CLEAN = dataclasses.replace(

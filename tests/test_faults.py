@@ -20,20 +20,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from leakgym_agents.cli import main as cli_main
-from leakgym_agents.detection.config import classifier_config
-from leakgym_agents.detection.train import train_classifier
-from leakgym_agents.speed.training import load_train_config
 
-from leakgym.datasets import DatasetError, dataset_config, generate_dataset, load_dataset, storage, verify_dataset
-from leakgym.envs.config import build_config, load_yaml
+from leakgym.datasets.storage import DatasetError, load_dataset, verify_dataset
+from leakgym.datasets.config import dataset_config
+from leakgym.datasets.generate import generate_dataset
+from leakgym.datasets import storage
+from leakgym.envs.config import build_config
+from leakgym.config.files import load_yaml
+from leakgym.io.errors import OutputBusyError, OutputError
 from leakgym.io.atomic import atomic_write_bytes, current_umask
-from leakgym.io.errors import CheckpointError, OutputBusyError, OutputError
 from leakgym.io.failpoints import FAILPOINTS_ENV
 from leakgym.io.locks import output_lock
 from leakgym.io.owner import owner_record, owner_state
+from leakgym.io.errors import CheckpointError
 from leakgym.learned.checkpoint import read_checkpoint, save_checkpoint
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
+from leakgym_agents.cli import main as cli_main
+from leakgym_agents.detection.config import classifier_config
+from leakgym_agents.detection.train import train_classifier
+from leakgym_agents.speed.config import load_train_config
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_DATA = ROOT / "configs" / "dataset" / "tiny.yaml"
@@ -336,6 +341,7 @@ def test_a_full_disk_while_writing_the_manifest(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_a_second_writer_of_the_same_output_fails_at_once(dataset, tmp_path, capsys):
     out = tmp_path / "data"
     holder = subprocess.Popen(
@@ -366,6 +372,7 @@ def test_a_second_writer_of_the_same_output_fails_at_once(dataset, tmp_path, cap
         pass
 
 
+@pytest.mark.slow
 def test_failpoints_kill_at_the_chosen_hit():
     code = (
         "from leakgym.io.failpoints import failpoint\n"
@@ -394,6 +401,7 @@ def _partial(parent: Path, name: str, tag: str, record) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_partial_directories_of_dead_runs_are_removed_and_others_reported(tmp_path, caplog):
     me = owner_record()
     dead = {**me, "pid": dead_pid()}
@@ -415,6 +423,7 @@ def test_partial_directories_of_dead_runs_are_removed_and_others_reported(tmp_pa
     verify_dataset(tmp_path / "data")
 
 
+@pytest.mark.slow
 def test_temporary_files_of_dead_writers_are_removed(tmp_path):
     host = socket.gethostname()
     dead = tmp_path / f".x.json.abcdefgh.{dead_pid()}@{host}.tmp"

@@ -25,10 +25,13 @@ import pytest
 import yaml
 from gymnasium import spaces
 
-from leakgym.datasets import DatasetError, generate_dataset, load_dataset, read_manifest, verify_dataset
-from leakgym.envs.config import load_yaml
+from leakgym.datasets.storage import DatasetError, load_dataset, read_manifest, verify_dataset
+from leakgym.datasets.generate import generate_dataset
+from leakgym.config.files import load_yaml
 from leakgym.io.failpoints import FAILPOINTS_ENV
 from leakgym.learned.checkpoint import read_checkpoint
+
+pytestmark = pytest.mark.slow  # every test runs the commands in subprocesses
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAIN = ROOT / "train.py"
@@ -97,6 +100,8 @@ def check_complete(directory: Path) -> int:
             assert data.startswith(b"\x89PNG") and data.endswith(b"IEND\xaeB`\x82"), path
         elif suffix == ".pkl" or path.name == "manifest.json" or suffix == ".npy":
             continue  # .pkl: rl-zoo3's, never read by leakgym; datasets: verify_dataset
+        elif path.name.startswith("events.out.tfevents."):
+            continue  # TensorBoard's event log (written where tensorboard is installed), read by it alone
         else:
             raise AssertionError(f"unexpected file {path}")
         checked += 1
@@ -180,9 +185,8 @@ class Marker:
 
 
 def test_policy_and_evaluation_killed_then_resumed_and_rerun(tmp_path):
-    from leakgym_agents.speed.checkpoint import load_model, read_meta
-
     from leakgym.io.errors import CheckpointError
+    from leakgym_agents.speed.checkpoint import load_model, read_meta
 
     out = tmp_path / "run"
     args = ["policy", "--config", TINY_POLICY, "--out", out, "--no-progress"]

@@ -7,27 +7,28 @@ Dense joints and leaks keep features in range most of the time, commands of both
 some stops, an active mask, N = 300 and N = 7 (the threaded kernel) and N = 3 (the serial one). A
 change that is meant to alter the physics re-pins them: ``python tests/test_kernel_pinned.py``
 prints the digests of the leakgym on the path.
+
+Which CPUs they cover: the digests are pinned for x86_64 Linux with glibc 2.36 and numba
+0.68.1 on three CPUs only, as LLVM names them: ``rocketlake`` and ``znver4`` (AVX-512) and
+``znver2`` (AMD Zen 2); the v4 cases on ``znver2`` alone. On any other CPU (or libc, or
+numba) :func:`test_kernel_outputs_are_the_reference_bits` skips, saying so. What is checked on
+every CPU is :func:`test_kernel_outputs_repeat_bit_for_bit_on_every_cpu`: the same run gives
+the same digest twice, serial and threaded kernels alike.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import platform
-from pathlib import Path
 
 import pytest
 
-# The digest is benchmarks/trajectory_hash.py's simulator hash, on short runs.
-_SPEC = importlib.util.spec_from_file_location(
-    "trajectory_hash", Path(__file__).resolve().parents[1] / "benchmarks" / "trajectory_hash.py"
-)
-trajectory_hash = importlib.util.module_from_spec(_SPEC)
-_SPEC.loader.exec_module(trajectory_hash)
-LARGE_LEAKS = trajectory_hash.LARGE_LEAKS
+from leakgym.digests import LARGE_LEAKS, simulator_hash
 
 
 def outputs_digest(version: str, n: int, steps: int, **scenario) -> str:
-    return trajectory_hash.simulator_hash(version, steps, n=n, seed=3, **scenario)[:16]
+    """The first 16 hex digits of :func:`leakgym.digests.simulator_hash` (benchmarks/trajectory_hash.py's
+    simulator hash) on a short run."""
+    return simulator_hash(version, steps, n=n, seed=3, **scenario)[:16]
 
 
 # (version, N, flags): the first 16 hex digits of the reference kernel's digest.
@@ -103,6 +104,13 @@ def test_kernel_outputs_are_the_reference_bits(case):
     version, n, flags = case
     extra = LARGE_LEAKS if "large" in flags else {}
     assert outputs_digest(version, n, 40, **extra) == digests[case]
+
+
+@pytest.mark.parametrize(("version", "n"), [("v1", 3), ("v1", 7), ("v4", 7)])
+def test_kernel_outputs_repeat_bit_for_bit_on_every_cpu(version, n):
+    first = simulator_hash(version, 20, n=n, seed=5)
+    assert simulator_hash(version, 20, n=n, seed=5) == first
+    assert simulator_hash(version, 20, n=n, seed=6) != first  # the digest does see the draws
 
 
 if __name__ == "__main__":  # print the digests of the leakgym on the path (to pin them)

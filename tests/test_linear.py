@@ -20,7 +20,7 @@ from leakgym.physics.linear import (
     sensor_sensitivity,
     transfer_functions,
 )
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 
 
 def generic_drum() -> DrumParams:

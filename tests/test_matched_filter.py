@@ -9,15 +9,17 @@ import numpy as np
 import pytest
 
 from leakgym.angles import angle_error
-from leakgym.detectors import DetectorOutput, LeakDetector, MatchedFilterDetector, TraceScan, check_detector, scan_trace
+from leakgym.detectors.protocol import DetectorOutput, LeakDetector, check_detector
+from leakgym.detectors.matched_filter import MatchedFilterDetector
+from leakgym.detectors.scan import TraceScan, scan_trace
 from leakgym.detectors.calibration import fit_exponential_tail, simulate_leak_free
-from leakgym.detectors.matched_filter import _call_windows
+from leakgym.detectors.bank_calibration import call_windows as _call_windows
 from leakgym.detectors.response import event_responses
 from leakgym.physics.contact import FEATURE_LEAK
 from leakgym.physics.model_params import NoiseParams, SensorParams
 from leakgym.scenario import BAR, ScenarioParams, feature_row
 from leakgym.simulator import BatchSimulator, SimulatorParams
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 
 ONE_LEAK = ScenarioParams(leak_count_range=(1, 1), joints=False, deposits=False)
 NOISY = SimulatorParams(scenario=ONE_LEAK)
@@ -411,7 +413,7 @@ def test_a_windows_outputs_do_not_depend_on_the_rest_of_its_batch_beyond_roundin
     that share them (docs/reproducibility.md), and nothing else couples windows. Windows
     from a v1 vector env driven at random speeds, so many bins, clipped and strong windows
     occur."""
-    from leakgym.envs import PipeInspectionVectorEnv
+    from leakgym.envs.vector import PipeInspectionVectorEnv
 
     n = 256
     env = PipeInspectionVectorEnv(

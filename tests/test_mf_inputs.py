@@ -10,13 +10,18 @@ import numpy as np
 import pytest
 import torch
 
-from leakgym.datasets import dataset_config, generate_dataset, load_dataset, simulate_batch
-from leakgym.detectors import MatchedFilterDetector
-from leakgym.learned import LeakNet, ModelParams, TorchDetector, load_model, run_model
+from leakgym.datasets.config import dataset_config
+from leakgym.datasets.generate import generate_dataset, simulate_batch
+from leakgym.datasets.storage import load_dataset
+from leakgym.detectors.matched_filter import MatchedFilterDetector
+from leakgym.learned.model import LeakNet, ModelParams, run_model
+from leakgym.learned.detector import TorchDetector
+from leakgym.learned.checkpoint import load_model
 from leakgym.learned.mf_inputs import MF_FEATURES, N_MF, MatchedFilterInputs
 from leakgym.shipped import pretrained_path
 from leakgym_agents.detection.config import classifier_config
-from leakgym_agents.detection.train import TraceTensors, train_classifier
+from leakgym_agents.detection.trace_tensors import TraceTensors
+from leakgym_agents.detection.train import train_classifier
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_DATA = ROOT / "configs" / "dataset" / "tiny.yaml"

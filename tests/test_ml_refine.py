@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from leakgym.angles import angle_error
-from leakgym.datasets import dataset_config
-from leakgym.detectors import MatchedFilterDetector
+from leakgym.datasets.config import dataset_config
+from leakgym.detectors.matched_filter import MatchedFilterDetector
 from leakgym.detectors.ml_refine import MLRefiner
 from leakgym.envs.config import build_config
 from leakgym.estimation.crb import clean_params, leak_fisher
 from leakgym.estimation.passes import pressure_for_peak_force, simulate_passes
-from leakgym.learned import TorchDetector
+from leakgym.learned.detector import TorchDetector
 from leakgym.physics.model_params import NoiseParams, SensorParams
 from leakgym.scenario import ScenarioParams
 from leakgym.shipped import pretrained_path

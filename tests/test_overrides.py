@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from leakgym.overrides import apply_overrides, parse_override, parse_overrides
-from leakgym.validation import ConfigError
+from leakgym.config.overrides import apply_overrides, parse_override, parse_overrides
+from leakgym.config.checks import ConfigError
 from leakgym_agents.detection.config import classifier_config
-from leakgym_agents.speed.training import load_train_config
+from leakgym_agents.speed.config import load_train_config
 
 
 @pytest.mark.parametrize(
@@ -48,15 +48,16 @@ def test_classifier_and_policy_commands_accept_the_same_number_text():
 def test_every_set_parser_is_the_one_parser_and_reads_1e_3_as_a_number():
     # The dataset/classifier commands and the policy/sweep commands once parsed --set apart
     # and disagreed on "1e-3" (YAML 1.1 reads it as a string).
-    import leakgym.config as config
-    import leakgym.overrides as legacy
-    from leakgym_agents.detection import config as detection_config
-    from leakgym_agents.speed import training
+    import importlib
 
-    assert detection_config.parse_overrides is legacy.parse_overrides is config.parse_overrides
-    assert training.parse_override is legacy.parse_override is config.parse_override
-    assert training.apply_overrides is legacy.apply_overrides is config.apply_overrides
+    from leakgym.config import overrides as config
+    from leakgym_agents.speed import config as training
+
+    assert training.apply_overrides is config.apply_overrides
+    for legacy in ("leakgym.overrides", "leakgym.validation"):
+        with pytest.raises(ModuleNotFoundError):
+            importlib.import_module(legacy)
     for text in ("1e-3", "1E-3", "1.0e-3", "0.001"):
-        assert detection_config.parse_overrides([f"a.b={text}"]) == {"a": {"b": 0.001}}
-        ((path, value),) = [training.parse_override(f"a.b={text}")]
+        assert config.parse_overrides([f"a.b={text}"]) == {"a": {"b": 0.001}}
+        ((path, value),) = [config.parse_override(f"a.b={text}")]
         assert path == ["a", "b"] and isinstance(value, float) and value == 0.001

@@ -42,6 +42,7 @@ print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in
 """
 
 
+@pytest.mark.slow
 def test_environment_imports_neither_torch_nor_sb3_nor_the_training_package():
     out = subprocess.run([sys.executable, "-c", LAYERING], capture_output=True, text=True, cwd="/", timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -92,6 +93,7 @@ def _venv_python(path: Path) -> Path:
     return python
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_wheel_in_its_own_venv_runs_from_another_folder(tmp_path):
     wheels = tmp_path / "wheels"

@@ -49,6 +49,18 @@ def test_model_vector_columns_are_the_named_parameters():
     assert off[mp.M_SLACK] == 0.0 and not off[mp.M_SPRINGS :].any()
 
 
+@pytest.mark.parametrize(
+    ("module", "prefix", "fields", "widths"),
+    [(dp, "D", dp.LUMPED_FIELDS, None), (mp, "M", mp.MODEL_FIELDS, mp.MODEL_WIDTHS)],
+    ids=["drum", "model"],
+)
+def test_written_out_column_constants_are_exactly_the_numbered_fields(module, prefix, fields, widths):
+    expected = column_indices(prefix, fields, widths)
+    written = {name: value for name, value in vars(module).items() if name.startswith(f"{prefix}_") and name.isupper()}
+    assert written == expected
+    assert all(type(value) is int for value in written.values())
+
+
 def test_pack_refuses_missing_or_unknown_fields():
     names = ("a", "b", "wide")
     widths = {"wide": 3}

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from leakgym import paper
-from leakgym.physics.drum_params import DrumParams
-from leakgym.physics.linear import observability_rule_analysis
+from leakgym.physics.drum_params import PAPER_WN_THETA, DrumParams
+from leakgym.physics.observability import observability_rule_analysis
 
 
 @pytest.fixture(scope="module")
@@ -155,4 +155,4 @@ def test_table1_for_other_parameters_follows_the_model():
     got = result.recovered
     assert got["wn1"] == pytest.approx(wn[0], rel=5e-3) and got["zeta1"] == pytest.approx(zeta[0], rel=5e-3)
     assert got["wn2"] == pytest.approx(wn[1], rel=5e-3) and got["zeta2"] == pytest.approx(zeta[1], rel=5e-3)
-    assert abs(got["wn1"] / paper.PAPER_WN_THETA - 1) > 0.05
+    assert abs(got["wn1"] / PAPER_WN_THETA - 1) > 0.05

@@ -363,7 +363,8 @@ def test_sampled_v1_passes_stay_within_the_stop():
 def test_v1_vector_env_matches_single_envs():
     from gymnasium.vector import SyncVectorEnv
 
-    from leakgym.envs import PipeInspectionEnv, PipeInspectionVectorEnv
+    from leakgym.envs.pipe_inspection import PipeInspectionEnv
+    from leakgym.envs.vector import PipeInspectionVectorEnv
 
     n = 3
     kwargs = {**SMALL, "detector": EnergyDetector(), "version": "v1"}

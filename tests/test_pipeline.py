@@ -7,9 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.slow
 def test_quickstart_tiny_profile_end_to_end(tmp_path):
     out = tmp_path / "qs"
     result = subprocess.run(

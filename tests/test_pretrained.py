@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 import leakgym  # noqa: F401  (registers the environments)
-from leakgym.learned import TorchDetector
+from leakgym.learned.detector import TorchDetector
 from leakgym.shipped import pretrained_path
 from leakgym_agents.speed.checkpoint import load_model, read_meta
 from leakgym_agents.speed.evaluation import evaluate_policies

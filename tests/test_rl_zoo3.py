@@ -23,6 +23,7 @@ def test_shipped_zoo_file_equals_a_fresh_export(path):
     )
 
 
+@pytest.mark.slow
 def test_rl_zoo3_trains_with_the_shipped_file(tmp_path):
     pytest.importorskip("rl_zoo3")
     text = (ROOT / "configs" / "rl_zoo3" / "tiny.yaml").read_text(encoding="utf-8")

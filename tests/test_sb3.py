@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from leakgym.envs import PipeInspectionEnv
+from leakgym.envs.pipe_inspection import PipeInspectionEnv
 from leakgym.sb3 import PipeInspectionSB3VecEnv
 
 from conftest import SMALL, EnergyDetector

@@ -17,8 +17,9 @@ from leakgym_agents.speed.baselines import (
 from leakgym_agents.speed.rollout import run_episodes, seed_rngs
 from leakgym.detectors.factory import make_detector
 from leakgym.envs.config import build_config
-from leakgym.envs.core import SCALAR_FEATURES, InspectionCore
-from leakgym.validation import ConfigError
+from leakgym.envs.layout import SCALAR_FEATURES
+from leakgym.envs.core import InspectionCore
+from leakgym.config.checks import ConfigError
 
 from conftest import QuietDetector
 

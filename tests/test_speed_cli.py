@@ -17,8 +17,9 @@ import yaml
 
 from leakgym_agents.speed.checkpoint import META_KEY, load_model, read_meta
 from leakgym_agents.speed.cli import evaluate_main, policy_main
-from leakgym_agents.speed.evaluation import METRICS, evaluate_policies
-from leakgym_agents.speed.training import ENV_ID, ENV_NAME, load_train_config
+from leakgym_agents.speed.metrics import METRICS
+from leakgym_agents.speed.evaluation import evaluate_policies
+from leakgym_agents.speed.config import ENV_ID, ENV_NAME, load_train_config
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "configs" / "policy" / "tiny.yaml"
@@ -73,6 +74,7 @@ def test_training_writes_the_rl_zoo_layout(run_dir):
     assert not list(run_dir.glob("**/.*.tmp"))  # no temporary files left behind
 
 
+@pytest.mark.slow
 def test_resume_continues_from_a_checkpoint(run_dir, tmp_path):
     out = tmp_path / "resumed"
     result = _run(
@@ -92,6 +94,7 @@ def test_resume_continues_from_a_checkpoint(run_dir, tmp_path):
     assert (out / "rl_model_3072_steps.zip").is_file()
 
 
+@pytest.mark.slow
 def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
     out = tmp_path / "interrupted"
     # Output to files, not pipes: an unread pipe that fills would stall the child.
@@ -179,6 +182,7 @@ def _check_report(report, max_speed):
     assert gap["heuristic"]["mean"] == pytest.approx(0.0) and gap["oracle"]["mean"] == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_evaluate_writes_report_figures_and_is_deterministic(run_dir, tmp_path):
     out = tmp_path / "eval"
     result = _run(

@@ -16,7 +16,8 @@ from leakgym_agents.speed.checkpoint import ObservationNormalizer, normalization
 from leakgym_agents.speed.cli import evaluate_main, policy_main
 from leakgym_agents.speed.residual import ResidualPolicy, zero_action_head
 from leakgym_agents.speed.rollout import run_episodes
-from leakgym_agents.speed.training import load_train_config, make_env
+from leakgym_agents.speed.config import load_train_config
+from leakgym_agents.speed.envs import make_env
 
 TINY_ENV = {
     "detector": {"kind": "matched_filter", "calibration_samples": 6000, "speed_bins": 6},
@@ -157,7 +158,7 @@ def test_the_residual_penalty_charges_the_square_of_the_correction_in_training_o
 
 
 def test_a_residual_penalty_needs_a_residual_policy():
-    from leakgym.config import ConfigError
+    from leakgym.config.checks import ConfigError
 
     with pytest.raises(ConfigError, match="residual_penalty=0.1 needs residual"):
         load_train_config({"leakgym/PipeInspection-v1": {**BLOCK, "residual": False, "residual_penalty": 0.1}})

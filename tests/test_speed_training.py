@@ -9,25 +9,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import QuietDetector
 from gymnasium import spaces
-from leakgym_agents.speed import checkpoint
-from leakgym_agents.speed.checkpoint import ObservationNormalizer, load_model, read_meta
-from leakgym_agents.speed.training import (
-    ENV_ID,
-    ENV_NAME,
-    PPOParams,
-    SACParams,
-    TrainConfig,
-    load_train_config,
-    parse_override,
-    train_policy,
-)
 
 import leakgym
-from leakgym.envs.core import SCALAR_FEATURES
+from leakgym_agents.speed import checkpoint
 from leakgym.io.errors import CheckpointError
-from leakgym.validation import ConfigError
+from leakgym_agents.speed.checkpoint import ObservationNormalizer, load_model, read_meta
+from leakgym_agents.speed.config import ENV_ID, ENV_NAME, PPOParams, SACParams, TrainConfig, load_train_config
+from leakgym.config.overrides import parse_override
+from leakgym_agents.speed.training import train_policy
+from leakgym.envs.layout import SCALAR_FEATURES
+from leakgym.config.checks import ConfigError
+
+from conftest import QuietDetector
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "policy"
 
@@ -215,7 +209,7 @@ def test_sac_trains_and_reloads(tmp_path):
 
 def test_pretraining_clones_the_heuristic(tmp_path):
     from leakgym_agents.speed.baselines import HeuristicPolicy
-    from leakgym_agents.speed.evaluation import SB3Policy
+    from leakgym_agents.speed.trained_policy import SB3Policy
     from leakgym_agents.speed.rollout import run_episodes
 
     from leakgym.detectors.factory import make_detector

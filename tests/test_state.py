@@ -9,7 +9,7 @@ import pickle
 import numpy as np
 import pytest
 
-from leakgym.envs import PipeInspectionVectorEnv
+from leakgym.envs.vector import PipeInspectionVectorEnv
 from leakgym.envs.core import InspectionCore
 from leakgym.envs.state import InspectionState
 

@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 from leakgym_agents.distributed import Backend, ray_available, run_tasks
-from leakgym_agents.sweep import grid_trials, load_sweep_config, run_sweep
+from leakgym_agents.sweep import run_sweep
+from leakgym_agents.sweep_trials import grid_trials, load_sweep_config
 from leakgym_agents.sweep_stats import bootstrap_interval, iqm
 
 ROOT = Path(__file__).resolve().parent.parent

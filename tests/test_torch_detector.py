@@ -11,14 +11,16 @@ import pytest
 import torch
 
 import leakgym  # noqa: F401  (registers the environments)
-from leakgym_agents.detection import CheckpointError, TorchDetector
+from leakgym.io.errors import CheckpointError
+from leakgym.learned.detector import TorchDetector
 from leakgym.learned.checkpoint import save_checkpoint
 from leakgym.learned.model import LeakNet, ModelParams
-from leakgym.detectors import DetectorOutput, LeakDetector
+from leakgym.detectors.protocol import DetectorOutput, LeakDetector
 from leakgym.envs.vector import PipeInspectionVectorEnv
 from leakgym.physics.model_params import TimingParams
 from leakgym.simulator import SimulatorParams
-from leakgym.validation import ConfigError, to_dict
+from leakgym.config.checks import ConfigError
+from leakgym.config.build import to_dict
 
 WINDOW = 64
 ENV_ID = "leakgym/PaperInspection-v0"

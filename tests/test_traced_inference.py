@@ -9,11 +9,11 @@ import pytest
 import torch
 
 from leakgym.envs.config import build_config
-from leakgym.learned import TorchDetector
+from leakgym.learned.detector import TorchDetector
 from leakgym.learned import traced as traced_module
 from leakgym.learned.model import OUTPUT_KEYS
 from leakgym.shipped import pretrained_path
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 
 SIZES = (1, 2, 3, 5, 8, 16, 17, 31, 64, 100)
 

@@ -82,7 +82,7 @@ def test_v3_pipe_noise_has_v2_statistics():
     """The same robots in leak-free pipe under v2 (Box-Muller) and v3 (ziggurat): other bits,
     the same spread of the sensor readings and of the drum angles (within 3 %), and the same
     mean reading (within a tenth of the spread)."""
-    from leakgym.envs import build_config
+    from leakgym.envs.config import build_config
     from leakgym.simulator import BatchSimulator
 
     spreads = {}

@@ -3,7 +3,3 @@
 The inference side (the model, its checkpoints and ``TorchDetector``) lives in
 ``leakgym.learned`` so that environments can run a trained model without this package.
 """
-
-from leakgym.learned import CheckpointError, TorchDetector
-
-__all__ = ["CheckpointError", "TorchDetector"]

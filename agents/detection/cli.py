@@ -11,7 +11,7 @@ import sys
 import time
 
 from leakgym.progname import program_name
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 
 
 def _fail(parser: argparse.ArgumentParser, exc: Exception) -> int:
@@ -60,9 +60,11 @@ def dataset_main(argv: list[str]) -> int:
     )
     parser.add_argument("--address", default=None, help="Ray cluster address (auto or ray://host:port)")
     args = parser.parse_args(argv)
-    from leakgym.datasets import dataset_config, generate_dataset, verify_dataset
+    from leakgym.datasets.config import dataset_config
+    from leakgym.datasets.generate import generate_dataset
+    from leakgym.datasets.storage import verify_dataset
 
-    from .config import parse_overrides
+    from leakgym.config.overrides import parse_overrides
 
     try:
         config = dataset_config(args.config, **parse_overrides(args.set))
@@ -125,10 +127,11 @@ def classifier_main(argv: list[str]) -> int:
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-epoch lines")
     args = parser.parse_args(argv)
-    from leakgym.datasets import DatasetError
-    from leakgym.learned import CheckpointError
+    from leakgym.datasets.storage import DatasetError
+    from leakgym.io.errors import CheckpointError
 
-    from .config import classifier_config, parse_overrides
+    from .config import classifier_config
+    from leakgym.config.overrides import parse_overrides
     from .train import train_classifier
 
     try:
@@ -195,8 +198,8 @@ def evaluate_main(argv: list[str]) -> int:
     parser.add_argument("--no-plots", action="store_true", help="metrics.json only")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
-    from leakgym.datasets import DatasetError
-    from leakgym.learned import CheckpointError
+    from leakgym.datasets.storage import DatasetError
+    from leakgym.io.errors import CheckpointError
 
     from .evaluate import EvaluationOptions, evaluate_detector
 

@@ -1,7 +1,7 @@
 """Configuration of classifier training: model, optimisation, early stopping and threshold.
 
 Read strictly from YAML (``configs/classifier/*.yaml``) with ``--set key=value`` overrides;
-unknown keys, wrong types and bad values raise :class:`~leakgym.validation.ConfigError`
+unknown keys, wrong types and bad values raise :class:`~leakgym.config.checks.ConfigError`
 naming the field.
 """
 
@@ -12,21 +12,19 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from leakgym.learned.model import ModelParams
-from leakgym.config import (
+from leakgym.config.checks import (
     NONNEGATIVE,
     POSITIVE,
     checked,
-    from_dict,
     in_range,
     int_pair,
     integer,
     one_of,
     optional,
-    parse_overrides,
-    read_mapping,
-    to_dict,
     validate,
-)  # noqa: F401  (parse_overrides re-exported)
+)
+from leakgym.config.build import from_dict, to_dict
+from leakgym.config.files import read_mapping
 
 from .losses import LossWeights
 

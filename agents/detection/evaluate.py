@@ -24,22 +24,23 @@ peak of consecutive above-threshold calls). On these event-level outputs:
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
-from leakgym import __version__
-from leakgym.config import NONNEGATIVE, POSITIVE, ConfigError, checked, integer, validate
-from leakgym.datasets import KIND_NAMES, TraceSplit, load_dataset
+from leakgym.version import __version__
+from leakgym.datasets.config import KIND_NAMES
+from leakgym.datasets.storage import TraceSplit, load_dataset
 from leakgym.detectors.scan import score_batches, window_outputs
 from leakgym.io.jsonfiles import atomic_write_json, json_safe
 from leakgym.io.locks import locks_output
-from leakgym.learned import TorchDetector
+from leakgym.learned.detector import TorchDetector
+from leakgym.config.checks import NONNEGATIVE, POSITIVE, ConfigError, checked, integer, validate
 
-from .metrics import angle_error, detection_rate_at, error_summary, roc_auc, roc_curve
+from leakgym.angles import angle_error
+from .metrics import detection_rate_at, error_summary, roc_auc, roc_curve
 from .plots import write_plots
 
 MODEL = "leaknet"
@@ -297,7 +298,7 @@ def false_alarms_per_km(
     """Drive ``n_envs`` robots at constant ``speed`` through leak-free sections (the default
     joints and deposits) of the ``version`` environment's vector env until they have covered
     ``distance`` m together; every alarm is false. Returns alarms, km and alarms per km."""
-    from leakgym.config import merge
+    from leakgym.config.plain import merge
     from leakgym.envs.config import build_config
     from leakgym.envs.vector import PipeInspectionVectorEnv
     from leakgym.progress import progress_bar

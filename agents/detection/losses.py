@@ -9,7 +9,7 @@ import torch
 from torch.nn import functional as F
 
 from leakgym.learned.model import LeakNet
-from leakgym.config import NONNEGATIVE, checked, validate
+from leakgym.config.checks import NONNEGATIVE, checked, validate
 
 
 def angular_loss(angle: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:

@@ -8,8 +8,6 @@ from __future__ import annotations
 import numpy as np
 import scipy.stats
 
-from leakgym.angles import angle_error  # noqa: F401  (re-exported: the evaluation imports it from here)
-
 
 def roc_auc(scores_pos: np.ndarray, scores_neg: np.ndarray) -> float:
     """Area under the ROC curve, the Mann-Whitney statistic with ties counted half.

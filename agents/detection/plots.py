@@ -8,10 +8,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from leakgym.datasets import KIND_NAMES
+from leakgym.datasets.config import KIND_NAMES
 from leakgym.figures import new_figure, save_png
 
-from .metrics import angle_error
+from leakgym.angles import angle_error
 from .report import MODEL
 
 

@@ -3,19 +3,35 @@ calibration of its angle concentration (what ``best.pt`` stores beside the weigh
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import torch
 
 from leakgym.learned.calibration import fit_power_calibration, fit_temperature
 from leakgym.learned.model import LeakNet, run_model
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
 
+from .config import TrainingParams
 from .metrics import threshold_for_rate
+from .trace_tensors import TraceTensors
 
-if TYPE_CHECKING:
-    from .train import TraceTensors
+
+def calibrate(
+    model: LeakNet,
+    val: TraceTensors,
+    neg_rows: torch.Tensor,
+    val_draw: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+    tc: TrainingParams,
+    standstill_speed: float,
+) -> dict[str, float]:
+    """The detector's threshold (:func:`threshold`) and angle calibration (:func:`power_calibration`
+    or :func:`temperature`, by ``tc.angle_calibration``), as ``best.pt`` stores them."""
+    out = threshold(model, val, neg_rows, tc.threshold_false_alarm_rate, standstill_speed)
+    if tc.angle_calibration == "power":
+        scale, power = power_calibration(model, val)
+        out.update(phi_concentration_scale=scale, phi_concentration_power=power)
+    else:
+        out["phi_concentration_scale"] = temperature(model, val, *val_draw)
+    return out
 
 
 def threshold(

@@ -20,9 +20,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from leakgym.envs.config import InspectionConfig
-from leakgym.envs.core import SCALAR_FEATURES
+from leakgym.envs.layout import SCALAR_FEATURES
 from leakgym.envs.layout import observation_columns, observation_size
-from leakgym.config import FRACTION, POSITIVE, ConfigError, checked, in_range, require_positive, require_range, validate
+from leakgym.config.checks import (
+    FRACTION,
+    POSITIVE,
+    ConfigError,
+    checked,
+    in_range,
+    require_positive,
+    require_range,
+    validate,
+)
 
 CRUISE, REVERSING, REPASSING = 0, 1, 2
 # Seconds of steady cruising before responses count (the detector window and the drum settle

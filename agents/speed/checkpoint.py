@@ -27,23 +27,19 @@ import numpy as np
 from gymnasium import spaces
 
 import leakgym
-from leakgym.envs.core import SCALAR_FEATURES
+from leakgym.config.build import from_dict
+from leakgym.envs.layout import SCALAR_FEATURES
 from leakgym.io.atomic import atomic_open
 from leakgym.io.errors import CheckpointError
 from leakgym.io.integrity import zip_damage
 from leakgym.io.safe_torch import require_safe_torch
 
+from .config import PolicyKwargs, algorithm_class
+from .residual import RESIDUAL_FEATURE
+from leakgym.envs.layout import feature_names
+from leakgym.envs.config import build_config
+
 META_KEY = "leakgym_meta"
-
-
-def algorithm_class(name: str):
-    """The SB3 algorithm class for ``"ppo"`` or ``"sac"``."""
-    from stable_baselines3 import PPO, SAC
-
-    classes = {"ppo": PPO, "sac": SAC}
-    if name not in classes:
-        raise CheckpointError(f"algo={name!r} is not supported; valid: {', '.join(classes)}")
-    return classes[name]
 
 
 def normalization_meta(vec_normalize) -> dict[str, Any] | None:
@@ -225,10 +221,6 @@ def check_normalization(stats: Any, observation_size: int, where: str = "policy 
 
 def expected_features(meta: dict[str, Any]) -> list[str]:
     """The scalar features this leakgym gives a policy of the checkpoint's environment."""
-    from leakgym.envs.config import build_config
-    from leakgym.envs.layout import feature_names
-
-    from .residual import RESIDUAL_FEATURE
 
     try:
         config = build_config(meta["env_config"])
@@ -241,14 +233,10 @@ def _custom_objects(meta: dict[str, Any], algo, observation_space, action_space)
     """Replacements for every cloudpickled field of the SB3 data, rebuilt from ``meta``."""
     from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
 
-    from .training import PolicyKwargs  # late: training imports this module
-
     hyper = meta.get("hyperparams", {})
     policy = meta.get("policy", "MlpPolicy")
     kwargs = meta.get("train_config", {}).get("policy_kwargs", {})
     try:
-        from leakgym.validation import from_dict
-
         policy_kwargs = from_dict(PolicyKwargs, kwargs).for_sb3(meta.get("algo", ""))
     except ValueError as exc:
         raise CheckpointError(f"stored policy_kwargs {kwargs!r} are invalid: {exc}") from None

@@ -7,9 +7,10 @@ import sys
 import time
 from pathlib import Path
 
-from leakgym.io.errors import CheckpointError
 from leakgym.progname import program_name
-from leakgym.validation import ConfigError
+from leakgym.config.checks import ConfigError
+
+from leakgym.io.errors import CheckpointError
 
 
 def _next_run_dir(root: Path, algo: str, name: str) -> Path:
@@ -71,7 +72,8 @@ def policy_parser() -> argparse.ArgumentParser:
 
 def policy_main(argv: list[str]) -> int:
     """``train.py policy``: train a speed policy; exit code 0, 2 on bad input, 130 on Ctrl-C."""
-    from .training import load_train_config, train_policy
+    from .config import load_train_config
+    from .training import train_policy
 
     args = policy_parser().parse_args(argv)
     try:
@@ -150,12 +152,9 @@ def evaluate_parser() -> argparse.ArgumentParser:
 
 def evaluate_main(argv: list[str]) -> int:
     """``train.py evaluate``: evaluate a policy against the baselines; 0, or 2 on bad input."""
-    from .evaluation import (
-        dominance_lines,
-        evaluate_policies,
-        format_table,
-        resolve_policy_path,
-    )
+    from .tables import dominance_lines, format_table
+    from .evaluation import evaluate_policies
+    from .trained_policy import resolve_policy_path
 
     args = evaluate_parser().parse_args(argv)
     try:

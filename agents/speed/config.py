@@ -25,7 +25,7 @@ decision is ``episode.decision_period_s`` = 0.06 s, three 20 ms control steps).
 
 Command-line overrides (``--set n_timesteps=200000``, ``--set env_kwargs.detector=x.pt``)
 are YAML values at dotted paths. Unknown keys, wrong types and bad values raise
-:class:`~leakgym.validation.ConfigError` naming the field.
+:class:`~leakgym.config.checks.ConfigError` naming the field.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from leakgym.config import (
+from leakgym.config.checks import (
     FINITE,
     FRACTION,
     NONNEGATIVE,
@@ -44,33 +44,41 @@ from leakgym.config import (
     POSITIVE,
     Check,
     ConfigError,
-    apply_overrides,
     checked,
     each,
-    from_dict,
     in_range,
     integer,
     one_of,
     optional,
-    plain_copy,
-    read_mapping,
     require_one_of,
     require_positive,
-    to_dict,
-    to_plain,
     validate,
 )
+from leakgym.config.overrides import apply_overrides
+from leakgym.config.build import from_dict, to_dict
+from leakgym.config.plain import plain_copy, to_plain
+from leakgym.config.files import read_mapping
 from leakgym.detectors.factory import detector_spec
-from leakgym.envs.config import build_config
-from leakgym.envs.core import SCALAR_FEATURES
-from leakgym.envs.layout import feature_names
 from leakgym.envs.registry import ENV_IDS, RECOMMENDED_ENV_ID, env_info
+from leakgym.envs.config import build_config
+from leakgym.envs.layout import SCALAR_FEATURES
+from leakgym.envs.layout import feature_names
+from leakgym.io.errors import CheckpointError
 from leakgym.shipped import config_path
 
-from .checkpoint import algorithm_class
 
 ENV_ID = RECOMMENDED_ENV_ID
 ENV_NAME = ENV_ID.replace("/", "-")  # rl-zoo3's file-system name of the env id
+
+
+def algorithm_class(name: str):
+    """The SB3 algorithm class for ``"ppo"`` or ``"sac"``."""
+    from stable_baselines3 import PPO, SAC
+
+    classes = {"ppo": PPO, "sac": SAC}
+    if name not in classes:
+        raise CheckpointError(f"algo={name!r} is not supported; valid: {', '.join(classes)}")
+    return classes[name]
 
 
 def env_name(env_id: str) -> str:

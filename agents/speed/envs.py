@@ -5,6 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 from .config import TrainConfig, check_env_kwargs
+from .residual import ResidualVecEnv
+from .baselines import HeuristicPolicy
+from leakgym.sb3 import PipeInspectionSB3VecEnv
 
 
 def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, detector: Any = None):
@@ -12,15 +15,10 @@ def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, detector:
     ``VecNormalize`` (``training=False``: frozen statistics, raw rewards)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from leakgym.sb3 import PipeInspectionSB3VecEnv
-
     config = check_env_kwargs(cfg.env_kwargs, cfg.env_id)
     spec = cfg.env_kwargs.get("detector") if detector is None else detector
     env = PipeInspectionSB3VecEnv(n_envs, config=config, detector=spec, seed=seed)
     if cfg.residual:
-        from .baselines import HeuristicPolicy
-        from .residual import ResidualVecEnv
-
         env = ResidualVecEnv(env, HeuristicPolicy(config), penalty=cfg.residual_penalty if training else 0.0)
     env = VecMonitor(env)
     norm = cfg.normalize

@@ -8,6 +8,8 @@ import numpy as np
 
 from .config import TrainConfig
 from .envs import _adapter
+from .rollout import run_episodes
+from .baselines import HeuristicParams, HeuristicPolicy
 
 
 def set_initial_command(model, algo: str, command: float) -> None:
@@ -44,9 +46,6 @@ def pretrain_from_heuristic(model, cfg: TrainConfig, env, progress: bool = False
     values it. Returns the final losses.
     """
     import torch
-
-    from .baselines import HeuristicParams, HeuristicPolicy
-    from .rollout import run_episodes
 
     adapter = _adapter(env)
     episodes = cfg.pretrain_episodes

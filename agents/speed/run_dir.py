@@ -37,7 +37,8 @@ import numpy as np
 import yaml
 
 import leakgym
-from leakgym.config import to_dict, to_plain
+from leakgym.config.build import to_dict
+from leakgym.config.plain import to_plain
 from leakgym.envs.layout import feature_names
 from leakgym.io.atomic import atomic_open, move_into_place
 from leakgym.io.jsonfiles import atomic_write_json
@@ -46,6 +47,7 @@ from .checkpoint import normalization_meta, save_model
 from .config import EVAL_SEED_BASE, TrainConfig
 from .envs import _adapter
 from .replay import replay_path, save_replay
+from .residual import RESIDUAL_FEATURE
 
 
 def run_logger(log_dir: Path, tensorboard: bool):
@@ -77,7 +79,6 @@ def run_logger(log_dir: Path, tensorboard: bool):
 
 def observation_features(config, residual: bool) -> list[str]:
     """Names of the scalar entries of a policy's observation (the residual command last)."""
-    from .residual import RESIDUAL_FEATURE
 
     return list(feature_names(config)) + ([RESIDUAL_FEATURE] if residual else [])
 

@@ -17,20 +17,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .metrics import CONFIDENCE, finite_or_none, metric_samples
 from .rollout import EpisodeResults
 
 SPEEDUP = 1.2
-CONFIDENCE = 0.95
-
-
-def metric_samples(results, idx):
-    from .evaluation import metric_samples as samples
-
-    return samples(results, idx)
-
-
-def _finite_or_none(value: float) -> float | None:
-    return float(value) if np.isfinite(value) else None
 
 
 def _front_recall(speeds: np.ndarray, recalls: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -100,16 +90,16 @@ def dominance(
         "effective_speed": float(mine["effective_speed_m_s"]),
         "speed_ratio_vs_best_constant": float(speed_ratio),
         "criterion_speed": criterion_speed,
-        "front_recall_at_same_speed": _finite_or_none(float(front_point)),
-        "front_recall_ci": [_finite_or_none(v) for v in front_ci],
-        "recall_ci": [_finite_or_none(v) for v in own_ci],
+        "front_recall_at_same_speed": finite_or_none(float(front_point)),
+        "front_recall_ci": [finite_or_none(v) for v in front_ci],
+        "recall_ci": [finite_or_none(v) for v in own_ci],
         "criterion_recall": criterion_recall,
         "front_reference": ref,
         "front_reference_recall": float(point[ref]["recall"]),
         "front_reference_effective_speed": float(point[ref]["effective_speed_m_s"]),
         "speed_ratio_vs_front_reference": float(ratio_ref),
-        "front_speed_at_recall": _finite_or_none(front_speed),
-        "speed_ratio_vs_interpolated_front": _finite_or_none(mine["effective_speed_m_s"] / front_speed),
+        "front_speed_at_recall": finite_or_none(front_speed),
+        "speed_ratio_vs_interpolated_front": finite_or_none(mine["effective_speed_m_s"] / front_speed),
         "speed_ratio_vs_best_return_constant": float(speed_ratio),
         "dominates": bool(ratio_ref >= SPEEDUP),
     }
@@ -189,7 +179,7 @@ def oracle_gap(
             boot = num / den
         boot = boot[np.isfinite(boot)]
         ci = np.quantile(boot, [alpha, 1.0 - alpha]) if boot.size else (np.nan, np.nan)
-        out[name] = {"mean": _finite_or_none(point), "low": _finite_or_none(ci[0]), "high": _finite_or_none(ci[1])}
+        out[name] = {"mean": finite_or_none(point), "low": finite_or_none(ci[0]), "high": finite_or_none(ci[1])}
     return out
 
 

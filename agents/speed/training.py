@@ -14,44 +14,26 @@ import importlib.util
 import math
 import os
 import time
-from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping, Sequence
 
 import leakgym
-from leakgym.config import apply_overrides, parse_override, plain_copy  # noqa: F401  (re-exported)
 from leakgym.io.locks import locks_output
 
-from .checkpoint import algorithm_class, load_model, read_meta, restore_normalization, save_model
-from .config import (  # noqa: F401  (re-exported)
-    ACTIVATIONS,
-    COMMON_KEYS,
+from .config import algorithm_class
+from .checkpoint import load_model, read_meta, restore_normalization, save_model
+from .config import (
     ENV_ID,
-    ENV_KWARGS_KEYS,
-    ENV_NAME,
     EVAL_SEED_BASE,
-    FEATURES,
-    HYPERPARAMS,
     TRAIN_SEED_BASE,
-    NormalizeParams,
-    PolicyKwargs,
-    PPOParams,
-    SACParams,
-    TrainConfig,
-    build_train_config,
-    check_env_kwargs,
-    env_name,
-    env_version,
     load_train_config,
 )
 from .envs import _adapter, make_env
-from .pretraining import (  # noqa: F401  (re-exported)
-    PRETRAIN_NOISE,
-    PRETRAIN_SEED_BASE,
+from .pretraining import (
     pretrain_from_heuristic,
     set_initial_command,
 )
-from .run_dir import (  # noqa: F401  (re-exported)
+from .run_dir import (
     _callbacks,
     _progress_callback,
     _read_run_json,
@@ -59,11 +41,11 @@ from .run_dir import (  # noqa: F401  (re-exported)
     _save_vecnormalize_pkl,
     _write_config_files,
     _write_run_json,
-    observation_features,
     policy_meta,
 )
 from .replay import load_replay, replay_path
 from .run_dir import run_logger, save_replay_beside
+from .residual import zero_action_head
 
 
 def ctrl_c_caused(exc: BaseException) -> bool:
@@ -164,8 +146,6 @@ def train_policy(
             **dataclasses.asdict(cfg.hyperparams),
         )
         if cfg.residual:
-            from .residual import zero_action_head
-
             zero_action_head(model)
         else:
             set_initial_command(model, cfg.algo, cfg.initial_command)

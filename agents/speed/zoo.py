@@ -22,7 +22,7 @@ import yaml
 
 from leakgym.io.atomic import atomic_open
 
-from .training import COMMON_KEYS, TrainConfig, load_train_config
+from .config import COMMON_KEYS, TrainConfig, load_train_config
 
 ACTIVATION_CLASSES = {"tanh": "nn.Tanh", "relu": "nn.ReLU", "elu": "nn.ELU", "leaky_relu": "nn.LeakyReLU"}
 CARRIED = ("algo", "n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_kwargs")

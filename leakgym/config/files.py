@@ -10,6 +10,7 @@ import yaml
 
 from .checks import ConfigError
 from .plain import merge
+from ..shipped import resolve_config
 
 
 class DuplicateKeyError(yaml.YAMLError):
@@ -50,7 +51,6 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
     A missing ``configs/<kind>/<name>.yaml`` falls back to the copy shipped in the package
     (:func:`leakgym.shipped.resolve_config`), so the README's paths work outside a checkout.
     """
-    from ..shipped import resolve_config
 
     try:
         path = resolve_config(path)

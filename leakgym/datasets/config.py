@@ -1,7 +1,7 @@
 """Configuration of a window dataset: trace layout, what is drawn, and the splits.
 
 A dataset config is a YAML mapping (``configs/dataset/*.yaml``) read strictly: unknown keys,
-wrong types and non-physical values raise :class:`~leakgym.validation.ConfigError` naming the
+wrong types and non-physical values raise :class:`~leakgym.config.checks.ConfigError` naming the
 field. The ``simulator`` section has the same sections as the environment config (``drum``,
 ``contact``, ``noise``, ``sensor``, ``robot``, ``timing``, ``scenario``), so a detector
 trained on a dataset sees the physics of the environment built from the same sections. Leak
@@ -17,25 +17,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..config import (
-    FRACTION,
-    MAPPING,
-    NONNEGATIVE,
-    ConfigError,
-    checked,
-    from_dict,
-    integer,
-    interval,
-    load_yaml,
-    merge,
-    one_of,
-    read_mapping,
-    to_dict,
-    to_plain,
-    validate,
-)
+from ..config.checks import FRACTION, MAPPING, NONNEGATIVE, ConfigError, checked, integer, interval, one_of, validate
+from ..config.build import from_dict, to_dict
+from ..config.plain import merge, to_plain
+from ..config.files import load_yaml, read_mapping
 from ..envs.config import ENV_VERSIONS
 from .profiles import SpeedProfileParams
+from ..envs.config import build_config
 
 # Window kinds: 0 is a leak, the others are the negatives (each a deliberate confounder).
 KIND_NAMES = ("leak", "clean", "joint", "deposit", "speed_change")
@@ -203,7 +191,6 @@ class DatasetConfig:
     # -- derived -----------------------------------------------------------------------
     def simulator_params(self, split: str | None = None):
         """The :class:`~leakgym.simulator.SimulatorParams` of ``split`` (or the common one)."""
-        from ..envs.config import build_config
 
         sections = dict(self.simulator)
         spec = self.splits[split] if split is not None else None

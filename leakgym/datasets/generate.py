@@ -37,12 +37,13 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..physics.contact import FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
 from ..physics.drum_params import LUMPED_FIELDS, LumpedDrum
 from ..scenario import BAR, Scenario, draw_section_physics, feature_row
 from ..simulator import BatchSimulator, SimulatorParams
-from ..validation import ConfigError, require_int, to_dict
+from ..config.checks import ConfigError, require_int
+from ..config.build import to_dict
 from .config import (
     KIND_DEPOSIT,
     KIND_JOINT,

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import NONNEGATIVE, ConfigError, checked, int_pair, interval, validate
+from ..config.checks import NONNEGATIVE, ConfigError, checked, int_pair, interval, validate
 
 PROFILE_NAMES = ("constant", "jitter", "accelerate", "stop", "reversal")
 PROFILE_CONSTANT, PROFILE_JITTER, PROFILE_ACCELERATE, PROFILE_STOP, PROFILE_REVERSAL = range(len(PROFILE_NAMES))

@@ -49,7 +49,8 @@ from ..io.integrity import sha256_file
 from ..io.jsonfiles import atomic_write_json, canonical_json
 from ..io.locks import output_lock
 from ..io.owner import describe_owner, owner_record, owner_state, read_owner
-from ..validation import ConfigError
+from ..config.checks import ConfigError
+from .config import dataset_config
 
 log = logging.getLogger("leakgym.datasets")
 
@@ -560,7 +561,6 @@ class TraceDataset:
     @property
     def config(self):
         """The :class:`~leakgym.datasets.DatasetConfig` the dataset was generated from."""
-        from .config import dataset_config
 
         return dataset_config(self.manifest["config"])
 

@@ -9,14 +9,28 @@ strong windows").
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
 from .templates import template_matrix
 
-if TYPE_CHECKING:
-    from .filter_bank import FilterBank
+
+class BankLike(Protocol):
+    """What the refit reads of a bank: :class:`.filter_bank.FilterBank` has it (and calls
+    this module, so this module cannot import it)."""
+
+    wide_start: np.ndarray
+    wide: int
+    responses: np.ndarray
+    diameters: np.ndarray
+    clip: tuple[float, float] | None
+
+    @property
+    def window_samples(self) -> int: ...
+
+    def matmul(self, a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray: ...
+
 
 # Speed bins whose shifted templates stay cached: robots spread over the speed range refit
 # clipped windows in a dozen bins or more, and four kept (as before) rebuilt them every
@@ -40,7 +54,7 @@ def ridge_solve(normal: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 
 def censored_fit(
-    bank: FilterBank, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray, candidates: int = 4, iterations: int = 4
+    bank: BankLike, y: np.ndarray, bins: np.ndarray, clipped: np.ndarray, candidates: int = 4, iterations: int = 4
 ):
     """Censored least-squares ``c_hat`` and lag of windows with clipped readings.
 
@@ -117,7 +131,7 @@ def censored_fit(
     return c_out, lag_out
 
 
-def shifted_templates(bank: FilterBank, b: int):
+def shifted_templates(bank: BankLike, b: int):
     """Templates of every (diameter, lag) of bin ``b``'s wider search as (2W, D, wide, 2),
     and the products ``g_0 g_0, g_0 g_1, g_1 g_1`` as (2W, D wide 3); the
     ``_SHIFTED_CACHE_BINS`` bins used last are kept (about 2 MB each at W = 128)."""

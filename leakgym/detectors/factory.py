@@ -6,8 +6,11 @@ import os
 from typing import Any, Mapping
 
 from ..simulator import SimulatorParams
-from ..validation import ConfigError
+from ..config.checks import ConfigError
 from .protocol import check_detector
+from ..estimation.input_reconstruction import InputReconstructor
+from .matched_filter import MatchedFilterDetector
+from ..shipped import pretrained_path
 
 DETECTOR_NAMES = ("matched_filter", "input_reconstruction", "pretrained")
 
@@ -58,25 +61,20 @@ def make_detector(spec: Any, params: SimulatorParams, *, batch_invariant: bool =
     if isinstance(spec, Mapping):
         options = dict(spec)
         if options.get("kind") == "pretrained" and "checkpoint" not in options:
-            from ..shipped import pretrained_path
-
             del options["kind"]
             try:
                 options["checkpoint"] = os.fspath(pretrained_path("classifier"))
             except FileNotFoundError as exc:
                 raise ConfigError(f"detector='pretrained': {exc}") from None
         if "checkpoint" in options:
-            from ..learned import TorchDetector  # late: it imports torch
+            from ..learned.detector import TorchDetector  # late: it imports torch
 
             options.setdefault("batch_invariant", batch_invariant)
             return TorchDetector.from_checkpoint(options.pop("checkpoint"), params=params, **options)
         kind = options.pop("kind", "matched_filter")
         if kind == "matched_filter":
-            from .matched_filter import MatchedFilterDetector
-
             options.setdefault("batch_invariant", batch_invariant)
             return MatchedFilterDetector(params, **options)
-        from ..estimation import InputReconstructor
 
         options.setdefault("batch_invariant", batch_invariant)
         return InputReconstructor(params, **options)

@@ -10,8 +10,7 @@ and threshold) is in ``docs/matched_filter.md``.
 The parts live beside this module: the bank and its statistic (:mod:`.filter_bank`), the
 censored fit of clipped windows (:mod:`.censored`), template design (:mod:`.templates`),
 the bank's calibration (:mod:`.bank_calibration`) and the offline trace scan
-(:mod:`.scan`). ``FilterBank``, ``calibrate_bank``, ``TraceScan`` and ``scan_trace`` are
-re-exported here, where they used to live.
+(:mod:`.scan`).
 """
 
 from __future__ import annotations
@@ -24,13 +23,13 @@ import numpy as np
 from ..scenario import ScenarioParams
 from ..simulator import SimulatorParams
 from ..threads import single_threaded_blas
-from ..validation import ConfigError, require_int, require_positive
+from ..config.checks import ConfigError, require_int, require_positive
 from .bank_calibration import calibrate_bank
-from .bank_calibration import call_windows as _call_windows  # noqa: F401  (the old private name)
 from .filter_bank import FilterBank
 from .inputs import check_and_scan_windows
 from .protocol import DetectorOutput
 from .scan import TraceScan, scan_trace
+from .ml_refine import MLRefiner
 
 __all__ = ["FilterBank", "MatchedFilterDetector", "TraceScan", "calibrate_bank", "scan_trace"]
 
@@ -181,8 +180,6 @@ class MatchedFilterDetector:
         self.standstill_speed = 2.0 * params.contact.smoothing_speed
         self.refiner = None
         if refine_ml:
-            from .ml_refine import MLRefiner
-
             self.refiner = MLRefiner(params, window_samples)
 
     @property

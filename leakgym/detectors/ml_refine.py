@@ -33,7 +33,7 @@ import math
 import numpy as np
 
 from ..simulator import SimulatorParams
-from ..validation import ConfigError, require_int, require_positive
+from ..config.checks import ConfigError, require_int, require_positive
 from .response import event_responses
 
 DEFAULT_DIAMETERS_MM = (0.5, 0.71, 1.0, 1.41, 2.0, 2.83, 4.0, 5.66, 8.0)

@@ -13,7 +13,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from ..validation import ConfigError, require_int
+from ..config.checks import ConfigError, require_int
 
 # A batch of windows for the flat indices it is given: forces (n, W, 2), speed (n, W), pressure (n,).
 WindowSource = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]

@@ -2,7 +2,7 @@
 
 ``InspectionConfig`` holds everything an environment needs besides the detector. It is
 built strictly from keyword arguments and/or a YAML file: unknown keys, wrong types and
-non-physical values raise :class:`~leakgym.validation.ConfigError` naming the field.
+non-physical values raise :class:`~leakgym.config.checks.ConfigError` naming the field.
 """
 
 from __future__ import annotations
@@ -14,21 +14,11 @@ from typing import Any, Mapping
 
 from ..physics.drum_params import DrumParams
 from ..simulator import SimulatorParams
-from ..config import (
-    NONNEGATIVE,
-    OPTIONAL_POSITIVE,
-    POSITIVE,
-    ConfigError,
-    checked,
-    from_dict,
-    integer,
-    load_yaml,
-    merge,
-    one_of,
-    read_mapping,
-    to_dict,
-    validate,
-)
+from ..config.checks import NONNEGATIVE, OPTIONAL_POSITIVE, POSITIVE, ConfigError, checked, integer, one_of, validate
+from ..config.build import from_dict, to_dict
+from ..config.files import load_yaml, read_mapping
+from ..config.plain import merge
+from ..shipped import config_path
 
 
 MISS_TIMINGS = ("episode_end", "passed")
@@ -221,7 +211,6 @@ def version_overrides(version: str) -> dict[str, Any]:
     ``configs/env/v1.yaml`` up to ``configs/env/<version>.yaml``, merged in order."""
     if version not in ENV_VERSIONS:
         raise ConfigError(f"version={version!r} is unknown; valid: {', '.join(ENV_VERSIONS)}")
-    from ..shipped import config_path
 
     data: dict[str, Any] = {}
     for step in ENV_VERSIONS[1 : ENV_VERSIONS.index(version) + 1]:

@@ -42,9 +42,7 @@ from .config import InspectionConfig
 from .state import InspectionState
 from .layout import (
     PASSES_SCALE,
-    SCALAR_BOUNDS,
-    SCALAR_FEATURES,
-    SCORE_HISTORY_MAX,  # noqa: F401 (re-exported)
+    SCORE_HISTORY_MAX,
     feature_names,
     observation_bounds,
     observation_size,

@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..validation import ConfigError
+from ..config.checks import ConfigError
 
 RECOMMENDED_ENV_ID = "leakgym/PipeInspection-v4"
 PAPER_ENV_ID = "leakgym/PaperInspection-v0"

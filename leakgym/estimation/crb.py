@@ -32,10 +32,9 @@ from typing import Callable
 
 import numpy as np
 
-from ..angles import signed_angle_error as angle_error  # noqa: F401  (re-exported by leakgym.estimation)
 from ..physics.model_params import NoiseParams
 from ..simulator import SimulatorParams
-from ..validation import ConfigError, require_int, require_positive
+from ..config.checks import ConfigError, require_int, require_positive
 from .passes import pressure_for_peak_force, simulate_passes
 
 

@@ -77,20 +77,20 @@ from ..physics.drum_params import LumpedDrum
 from ..physics.linear import linear_model
 from ..simulator import SimulatorParams
 from ..threads import single_threaded_blas
-from ..config import (
+from ..config.checks import (
     NONNEGATIVE,
     OPTIONAL_POSITIVE,
     POSITIVE,
     Check,
     ConfigError,
     checked,
-    from_dict,
     in_range,
     integer,
     one_of,
     require_bool,
     validate,
 )
+from ..config.build import from_dict
 from .kalman import SmootherGains, run_smoother, smoother_gains, van_loan
 from .passes import leak_force_shape, simulate_passes
 

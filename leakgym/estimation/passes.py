@@ -24,7 +24,7 @@ from ..physics.contact import FEATURE_COLUMNS, FEATURE_LEAK
 from ..physics.drum_params import LumpedDrum
 from ..scenario import Scenario, feature_row
 from ..simulator import BatchSimulator, SimulatorParams
-from ..validation import ConfigError
+from ..config.checks import ConfigError
 
 # Leak position in the synthetic section, m: far from the wall at s = 0 so that any speed
 # and settling time fits in front of it.

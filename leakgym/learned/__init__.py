@@ -4,13 +4,11 @@ Importing this package imports torch; ``leakgym`` itself does not, so environmen
 model-based detectors never load it. Training lives in ``leakgym_agents.detection``.
 """
 
-from ..io.errors import CheckpointError
 from .checkpoint import load_model, read_checkpoint, save_checkpoint
 from .detector import TorchDetector
 from .model import LeakNet, ModelParams, run_model
 
 __all__ = [
-    "CheckpointError",
     "LeakNet",
     "ModelParams",
     "TorchDetector",

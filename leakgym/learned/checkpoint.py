@@ -25,18 +25,18 @@ import io
 import os
 import pickle
 import zipfile
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import torch
 
-from .. import __version__
-from ..io.atomic import atomic_open
+from ..version import __version__
 from ..io.errors import CheckpointError
+from ..io.atomic import atomic_open
 from ..io.integrity import zip_damage
 from ..io.safe_torch import require_safe_torch
-from ..validation import ConfigError, from_dict
+from ..config.checks import ConfigError
+from ..config.build import from_dict
 from .model import LeakNet, ModelParams
 
 FORMAT = "leakgym.leaknet/1"

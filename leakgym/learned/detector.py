@@ -17,9 +17,9 @@ import torch
 
 from ..detectors.ml_refine import MLRefiner
 from ..detectors.protocol import DetectorOutput
-from ..io.errors import CheckpointError
-from ..validation import ConfigError, require_finite, require_int, require_nonnegative, require_positive
+from ..config.checks import ConfigError, require_finite, require_int, require_nonnegative, require_positive
 from .calibration import interval_half_width
+from ..io.errors import CheckpointError
 from .checkpoint import load_model
 from .invariance import ROW_BLOCK, pad_rows, row_invariant_model
 from .mf_inputs import MatchedFilterInputs

@@ -32,7 +32,8 @@ import numpy as np
 
 from ..simulator import SimulatorParams
 from ..threads import single_threaded_blas
-from ..validation import from_dict, to_dict
+from ..config.build import from_dict, to_dict
+from ..detectors.matched_filter import MatchedFilterDetector
 
 MF_FEATURES = ("score", "log_stat_band", "log_stat_wide", "cos_phi", "sin_phi", "log_fz", "lag_fraction")
 N_MF = len(MF_FEATURES)
@@ -59,7 +60,6 @@ class MatchedFilterInputs:
         calibration_samples: int = 60_000,
         batch_invariant: bool = False,
     ) -> None:
-        from ..detectors import MatchedFilterDetector
 
         self.params = params
         self.window_samples = int(window_samples)

@@ -118,7 +118,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..config import Check, ConfigError, checked, each, integer, one_of, require_int, validate
+from ..config.checks import Check, ConfigError, checked, each, integer, one_of, require_int, validate
 from .mf_inputs import COL_COS, COL_LOG_STAT_WIDE, COL_SIN, N_MF
 
 N_COND = 3  # |v_bar|, signed speed change, pressure

@@ -3,7 +3,7 @@
 Everything here drives the physics core; nothing re-derives it. The package is split into
 the experiments on the simulated drum (:mod:`.experiments`: impulse responses, Fig. 5, the
 observability report), the identification of Table I (:mod:`.identification`), the figures
-(:mod:`.plots`) and the command line (:mod:`.cli`); every public name is re-exported here.
+(:mod:`.plots`) and the command line (:mod:`.cli`); ``__all__`` lists their public names.
 
 Command line::
 
@@ -14,9 +14,6 @@ Command line::
 
 from __future__ import annotations
 
-from ..physics import linear
-from ..physics.drum import drum_derivatives, sensor_forces
-from ..physics.drum_params import PAPER_WN_PSI, PAPER_WN_THETA, PAPER_ZETA_PSI, PAPER_ZETA_THETA, DrumParams
 from .cli import main
 from .experiments import (
     FIG5_ANGLES,
@@ -40,18 +37,11 @@ __all__ = [
     "FIG5_PANELS",
     "PAPER_K1",
     "PAPER_K2",
-    "PAPER_WN_PSI",
-    "PAPER_WN_THETA",
-    "PAPER_ZETA_PSI",
-    "PAPER_ZETA_THETA",
-    "DrumParams",
     "Fig5Result",
     "SecondOrderFit",
     "Table1Result",
-    "drum_derivatives",
     "impulse_states",
     "leak_impulses",
-    "linear",
     "linear_nonlinear_error",
     "linear_outputs",
     "main",
@@ -63,7 +53,6 @@ __all__ = [
     "reproduce_table1",
     "save_figure_atomic",
     "second_order_fit",
-    "sensor_forces",
     "simulate_linear",
     "simulate_nonlinear",
 ]

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import (
+from .linear import is_input_observable, is_observable, linear_model
+from ..config.checks import (
     NONNEGATIVE,
     POSITIVE,
     Check,
@@ -33,7 +34,6 @@ from ..config import (
     stored,
     validate,
 )
-from .packing import column_indices
 
 # Table I of the paper and the prototype's published geometry (Sec. III-B, IV-A).
 PAPER_SPRING_STIFFNESS = 1.49e3  # N/m (1.49 N/mm)
@@ -65,8 +65,24 @@ LUMPED_FIELDS = (
     "sensor2_cos_gain",
     "lever_arm",
 )
-# Column of each field in that table, D_K_SS = 0 ... D_LEVER_ARM = 14, and D_SIZE = 15.
-globals().update(column_indices("D", LUMPED_FIELDS))
+# Column of each field in that table, and D_SIZE the table's width: written out so that grep, an
+# IDE and a linter see them; tests/test_packing.py checks them against packing.column_indices.
+D_K_SS = 0
+D_K_SC = 1
+D_K_CC = 2
+D_B_SS = 3
+D_B_SC = 4
+D_B_CC = 5
+D_INERTIA_XX = 6
+D_INERTIA_YY = 7
+D_BEARING_DAMPING_THETA = 8
+D_BEARING_DAMPING_PSI = 9
+D_SENSOR1_SIN_GAIN = 10
+D_SENSOR1_COS_GAIN = 11
+D_SENSOR2_SIN_GAIN = 12
+D_SENSOR2_COS_GAIN = 13
+D_LEVER_ARM = 14
+D_SIZE = 15
 
 
 def _as_tuple(name: str, values, n: int | None = None) -> tuple[float, ...]:
@@ -152,8 +168,6 @@ class DrumParams:
                 "restoring torque about some axis"
             )
         if self.require_observable:
-            from .linear import is_input_observable, is_observable, linear_model  # late: cycle
-
             a, b, c = linear_model(self)
             if not (is_observable(a, c) and is_input_observable(a, b, c)):
                 raise ConfigError(

@@ -8,7 +8,7 @@ Analysis: controllability and state observability (Kalman rank), input observabi
 (left invertibility of ``G(s)``), the sensitivity of Eq. 25-27 with a check of the
 Optimality Rule, and the transfer functions of Eq. 28. The sweep that shows which of these
 criteria the paper's Observability Rule ``beta != alpha + m pi`` follows is in
-:mod:`leakgym.physics.observability` (its names are still importable from here).
+:mod:`leakgym.physics.observability`.
 """
 
 from __future__ import annotations
@@ -16,13 +16,37 @@ from __future__ import annotations
 import math
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from .drum_params import DrumParams
+
+class DrumLike(Protocol):
+    """What the linearisation reads of a drum: :class:`leakgym.physics.drum_params.DrumParams` has it.
+
+    A protocol rather than an import: ``DrumParams`` checks its own observability with
+    this module, so this module cannot import it.
+    """
+
+    k_ss: float
+    k_sc: float
+    k_cc: float
+    b_ss: float
+    b_sc: float
+    b_cc: float
+    inertia_xx: float
+    inertia_yy: float
+    bearing_damping_theta: float
+    bearing_damping_psi: float
+    sensor_angles_rad: tuple[float, ...]
+    sensor_radius: float
+    sensor_stiffness: float
+    membrane_radius: float
+    natural_frequencies: tuple[float, float]
+    damping_ratios: tuple[float, float]
 
 
-def linear_model(params: DrumParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def linear_model(params: DrumLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """State-space matrices ``(A, B, C)`` of Eq. 21-23 about ``theta = psi = 0``.
 
     .. math::
@@ -169,7 +193,7 @@ def _rotation_direction(phi) -> np.ndarray:
     return direction
 
 
-def sensor_sensitivity(params: DrumParams, phi) -> np.ndarray:
+def sensor_sensitivity(params: DrumLike, phi) -> np.ndarray:
     """Sensitivity ``dy/dchi`` of both sensors to a small drum rotation about ``e_phi`` (Eq. 27).
 
     A leak at angle ``phi`` tilts the drum about the axis ``e_phi`` (Eq. 7). A rotation
@@ -236,7 +260,7 @@ class OptimalityRuleCheck:
         return self.max_error_rad <= self.resolution_rad
 
 
-def optimality_rule_check(params: DrumParams, phi=None, n_sensor_angles: int = 3600) -> OptimalityRuleCheck:
+def optimality_rule_check(params: DrumLike, phi=None, n_sensor_angles: int = 3600) -> OptimalityRuleCheck:
     """Check the Optimality Rule ``a* = phi + m pi`` (Sec. III-D) by brute force.
 
     For each leak angle the sensitivity of Eq. 27 is evaluated for a sensor at every angle
@@ -309,7 +333,7 @@ class TransferMatrix:
         return self.num[..., -1] / self.den[-1]
 
 
-def transfer_functions(params: DrumParams) -> TransferMatrix:
+def transfer_functions(params: DrumLike) -> TransferMatrix:
     """Transfer functions from the leak torque to the sensors (Eq. 28), for any geometry.
 
     Computed from ``(A, B, C)`` of Eq. 21-23 with ``scipy.signal.ss2tf``, one input at a
@@ -372,7 +396,7 @@ class SecondOrderAxes:
         return self.gain / self.lever_arm * modes[..., None, :]
 
 
-def second_order_form(params: DrumParams, rtol: float = 1e-9) -> SecondOrderAxes:
+def second_order_form(params: DrumLike, rtol: float = 1e-9) -> SecondOrderAxes:
     """Eq. 28: the two second-order axes of a decoupled drum (``K_sc = B_sc = 0``).
 
     With ``A_23 = A_24 = A_41 = A_42 = 0`` (Eq. 24 makes them vanish) the theta and psi
@@ -407,17 +431,3 @@ def second_order_form(params: DrumParams, rtol: float = 1e-9) -> SecondOrderAxes
         axis=1,
     )
     return SecondOrderAxes(wn=params.natural_frequencies, zeta=params.damping_ratios, gain=gain, lever_arm=lever)
-
-
-# The Observability Rule sweep moved to .observability, which imports this module; its names
-# are resolved lazily so that ``from leakgym.physics.linear import observability_rule_analysis``
-# keeps working without an import cycle.
-_MOVED = ("RuleCase", "ObservabilityRuleReport", "symmetric_drum", "observability_rule_analysis")
-
-
-def __getattr__(name: str):
-    if name in _MOVED:
-        from . import observability
-
-        return getattr(observability, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .noise import ou_decay
-from ..config import (
+from ..config.checks import (
     FINITE,
     FRACTION,
     NONNEGATIVE,
@@ -24,7 +24,7 @@ from ..config import (
     require_nonnegative,
     validate,
 )
-from .packing import column_indices, pack
+from .packing import pack
 
 
 KERNEL_LAYOUTS = ("per_robot", "robots_innermost")
@@ -357,8 +357,8 @@ class SensorParams:
             raise ConfigError(f"SensorParams.preload={self.preload!r} must be below saturation={self.saturation!r}")
 
 
-# Fields of the packed model vector read by the kernel, in column order. Each gives a
-# module constant ``M_<NAME>`` (its column) via ``packing.column_indices``; ``pack_model``
+# Fields of the packed model vector read by the kernel, in column order. Each has a module
+# constant ``M_<NAME>`` (its first column, as ``packing.column_indices`` numbers it); ``pack_model``
 # fills them by name. Switched-off effects are packed as zeros (zero = off = v0).
 MODEL_FIELDS = (
     "substep",
@@ -421,7 +421,66 @@ MODEL_FIELDS = (
     "springs",  # MAX_ENVELOPE_SPRINGS rows of (sin kappa, cos kappa, r, k), nominal drum (last)
 )
 MODEL_WIDTHS = {"springs": 4 * MAX_ENVELOPE_SPRINGS}
-globals().update(column_indices("M", MODEL_FIELDS, MODEL_WIDTHS))  # M_SUBSTEP = 0, ..., M_SIZE
+# First column of each field, and M_SIZE the table's width: written out so that grep, an IDE and
+# a linter see them; tests/test_packing.py checks them against packing.column_indices.
+M_SUBSTEP = 0
+M_SUBSTEPS_PER_SAMPLE = 1
+M_SAMPLES_PER_STEP = 2
+M_MAX_SPEED = 3
+M_SPEED_TAU = 4
+M_MAX_ACCEL = 5
+M_MU = 6
+M_BAND = 7
+M_VEPS = 8
+M_APPROACH_GAIN = 9
+M_APPROACH_LENGTH = 10
+M_SEAL_SPEED = 11
+M_SEAL_DIAMETER = 12
+M_BUMP_IMPACT = 13
+M_WHITE_STD = 14
+M_ROUGH_STD = 15
+M_ROUGH_REF_SPEED = 16
+M_ROUGH_EXP = 17
+M_ROUGH_DECAY = 18
+M_ROUGH_INNOV = 19
+M_VIB_TORQUE = 20
+M_VIB_HZ = 21
+M_DRIFT_STEP = 22
+M_FSR = 23
+M_PRELOAD = 24
+M_SATURATION = 25
+M_LSB = 26
+M_DAHL = 27
+M_PRESLIDING = 28
+M_SEAL_DWELL = 29
+M_SEAL_TAU = 30
+M_SEAL_P_REF = 31
+M_SEAL_P_EXP = 32
+M_STOP = 33
+M_STOP_TILT = 34
+M_STOP_K = 35
+M_STOP_C = 36
+M_SLACK = 37
+M_SLACK_K_REF = 38
+M_N_SPRINGS = 39
+M_DETACH = 40
+M_DETACH_START = 41
+M_DETACH_END = 42
+M_ROUGH_SPATIAL = 43
+M_ROUGH_LENGTH = 44
+M_SAMPLE_PERIOD = 45
+M_STICK_STD = 46
+M_STICK_SPEED = 47
+M_HYST = 48
+M_HYST_SCALE = 49
+M_HYST_FLOOR = 50
+M_NONLINEAR = 51
+M_FSR_HALF = 52
+M_FSR_EXP = 53
+M_ZIGGURAT = 54
+M_LANES = 55
+M_SPRINGS = 56
+M_SIZE = 88
 
 
 def pack_model(

@@ -2,10 +2,11 @@
 
 The kernel reads its parameters from plain float64 vectors (one drum row, the model
 vector), by column. Each table's columns are declared once, as an ordered tuple of field
-names; :func:`column_indices` turns that tuple into the module-level integer constants the
-kernel indexes with (numba freezes module-level ints into the compiled code, so naming a
-column costs nothing), and :func:`pack` writes a mapping of the same names into a vector.
-So the packing and the indices cannot disagree: both come from the tuple.
+names; :func:`column_indices` numbers that tuple's columns, which the module-level integer
+constants the kernel indexes with are written out as (numba freezes module-level ints into
+the compiled code, so naming a column costs nothing; a test checks each constant against
+:func:`column_indices`), and :func:`pack` writes a mapping of the same names into a vector.
+So the packing and the indices cannot disagree: both follow the tuple.
 """
 
 from __future__ import annotations
