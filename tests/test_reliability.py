@@ -26,13 +26,14 @@ import tomllib
 import torch
 
 from leakgym.datasets import DatasetError, dataset_config, generate_dataset, load_dataset, storage
-from leakgym.envs.config import load_yaml
+from leakgym.config.files import load_yaml
 from leakgym.io.atomic import atomic_write_bytes
 from leakgym.io.errors import CheckpointError, OutputError
 from leakgym.io.locks import output_lock
 from leakgym.learned.checkpoint import load_model, read_checkpoint, save_checkpoint
 from leakgym.learned.model import LeakNet, ModelParams
-from leakgym.validation import ConfigError, to_dict
+from leakgym.config.build import to_dict
+from leakgym.config.checks import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_DATA = ROOT / "configs" / "dataset" / "tiny.yaml"
@@ -296,14 +297,14 @@ def test_log_std_init_must_be_finite(value):
 
 @pytest.mark.parametrize("text", ["infinity", "-Infinity", "nan", "inf", "+inf", "NaN"])
 def test_overrides_convert_only_finite_numbers(text):
-    from leakgym.config import parse_override
+    from leakgym.config.overrides import parse_override
 
     assert parse_override(f"x={text}") == (["x"], text)
     assert parse_override("x=1e-3") == (["x"], 1e-3)
 
 
 def test_a_non_finite_override_is_refused_by_a_numeric_field():
-    from leakgym_agents.speed.training import load_train_config
+    from leakgym_agents.speed.config import load_train_config
 
     with pytest.raises(ConfigError, match=r"learning_rate"):
         load_train_config(ROOT / "configs" / "policy" / "tiny.yaml", ["learning_rate=infinity"])
@@ -314,7 +315,7 @@ def test_duplicate_yaml_keys_are_refused_naming_the_key_and_lines(tmp_path):
     path.write_text("seed: 0\ntraining:\n  epochs: 2\n  batch_size: 8\n  epochs: 5\n")
     with pytest.raises(ConfigError, match=r"dup\.yaml.*'epochs' is given twice: on line 3 and again on line 5"):
         load_yaml(path)
-    from leakgym.config import parse_override
+    from leakgym.config.overrides import parse_override
 
     with pytest.raises(ConfigError, match=r"'a' is given twice"):
         parse_override("x={a: 1, a: 2}")
@@ -497,7 +498,7 @@ def _hold_lock(path: Path):
 
 
 def test_a_sweep_trial_held_by_another_process_is_not_deleted(tmp_path, monkeypatch):
-    from leakgym_agents import sweep
+    from leakgym_agents import sweep_trials
     from leakgym_agents.speed import training
 
     from leakgym.io.errors import OutputBusyError
@@ -512,7 +513,7 @@ def test_a_sweep_trial_held_by_another_process_is_not_deleted(tmp_path, monkeypa
     child = _hold_lock(folder)
     try:
         with pytest.raises(OutputBusyError, match=r"seed0-abc.*another run"):
-            sweep.run_trial("configs/policy/tiny.yaml", sweep.Trial((), 0), os.fspath(folder), 1, 0)
+            sweep_trials.run_trial("configs/policy/tiny.yaml", sweep_trials.Trial((), 0), os.fspath(folder), 1, 0)
         assert (folder / "policy" / "progress.csv").read_text() == "still training\n"
     finally:
         child.communicate("")
@@ -536,6 +537,7 @@ def test_a_second_sweep_into_the_same_folder_fails_at_once(tmp_path, capsys):
 def test_the_sweep_summary_markdown_is_written_atomically(tmp_path, monkeypatch):
     from leakgym_agents import sweep
     from leakgym_agents.distributed import Backend
+    from leakgym_agents.sweep_trials import load_sweep_config
 
     monkeypatch.setattr(sweep, "run_tasks", lambda f, tasks, backend, **kw: [{"trial_id": "t"} for _ in tasks])
     monkeypatch.setattr(sweep, "aggregate", lambda results, seed: {"trials": len(results)})
@@ -546,7 +548,7 @@ def test_the_sweep_summary_markdown_is_written_atomically(tmp_path, monkeypatch)
     monkeypatch.setattr(os, "replace", lambda a, b: (replaced.append(Path(b).name), real(a, b))[1])
     config = tmp_path / "sweep.yaml"
     config.write_text("policy_config: configs/policy/tiny.yaml\nseeds: [0, 1]\n")
-    sweep.run_sweep(sweep.load_sweep_config(config), tmp_path / "out", Backend(kind="local"), log=lambda _: None)
+    sweep.run_sweep(load_sweep_config(config), tmp_path / "out", Backend(kind="local"), log=lambda _: None)
     assert "summary.md" in replaced and (tmp_path / "out" / "summary.md").read_text() == "# summary\n"
 
 
