@@ -1,7 +1,7 @@
 """Sweep of PipeInspection-v1's decision period: baselines, residual-PPO throughput and what it learns.
 
 For each decision period (s) it reports, on tuning sections (seeds 6000.., disjoint from
-training (>= 1e6) and from the held-out evaluation seeds used in the README):
+training (>= 1e6) and from the held-out evaluation seeds of the benchmark protocol):
 
 * the heuristic, three constant speeds and the oracle (return, recall, effective speed,
   false alarms), with the matched filter in the loop;
@@ -26,13 +26,13 @@ import numpy as np
 
 
 def summary(results) -> dict:
-    return dict(
-        ret=float(results.episode_return.mean()),
-        recall=float(results.leaks_found.sum() / max(results.leaks_total.sum(), 1)),
-        speed=float(results.distance.sum() / results.mission_time.sum()),
-        fa=int(results.false_alarms.sum()),
-        reversals=int(results.reversals.sum()),
-    )
+    return {
+        "ret": float(results.episode_return.mean()),
+        "recall": float(results.leaks_found.sum() / max(results.leaks_total.sum(), 1)),
+        "speed": float(results.distance.sum() / results.mission_time.sum()),
+        "fa": int(results.false_alarms.sum()),
+        "reversals": int(results.reversals.sum()),
+    }
 
 
 def main() -> None:
@@ -51,15 +51,15 @@ def main() -> None:
     args = parser.parse_args()
 
     import torch
-
-    from leakgym.detectors.factory import make_detector
-    from leakgym.envs.config import build_config
+    from gymnasium import spaces
     from leakgym_agents.speed.baselines import ConstantSpeedPolicy, HeuristicPolicy, OraclePolicy
     from leakgym_agents.speed.checkpoint import ObservationNormalizer, load_model, read_meta
     from leakgym_agents.speed.residual import ResidualPolicy, augmented_space
     from leakgym_agents.speed.rollout import run_episodes
     from leakgym_agents.speed.training import train_policy
-    from gymnasium import spaces
+
+    from leakgym.detectors.factory import make_detector
+    from leakgym.envs.config import build_config
 
     torch.set_num_threads(1)
     seeds = np.arange(args.seed, args.seed + args.episodes)

@@ -25,7 +25,7 @@ from .physics import contact
 from .progname import program_name
 
 # The default demonstration section holds a leak at least this wide: from 2 mm both detectors
-# find most leaks at the default speed (README, "Learned detection on v1").
+# find most leaks at the default speed (the detector leaderboard, docs/benchmarks.md).
 DEMO_LEAK_MM = 2.0
 
 

@@ -5,8 +5,8 @@
 # Why the lower rate: over training seeds 0-4 on sections 5000-5199, lr 3e-4 put two of five
 # above the heuristic (IQM -9.49 against -9.06) and lr 1e-4 four of five (IQM -8.39; over
 # seeds 0-9, seven of ten, IQM -8.25). With the matched filter it is the other way round
-# (four of five at 3e-4, two at 1e-4), so ppo.yaml keeps 3e-4 (README, "Many seeds, sweeps
-# and clusters").
+# (four of five at 3e-4, two at 1e-4), so ppo.yaml keeps 3e-4
+# (benchmarks/results/final_v1/sweep_ppo_seeds*).
 leakgym/PipeInspection-v4:
   algo: ppo
   n_envs: 32
