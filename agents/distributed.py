@@ -3,8 +3,8 @@
 leakgym schedules nothing itself: with Ray installed, each task is a Ray task with
 ``max_retries`` (a worker that dies is retried by Ray); without it, the same functions run
 in a pool of spawned worker processes, where a task whose worker dies is retried the same
-number of times and the other tasks run on undisturbed. Both return the results in task order, so a caller's output cannot depend on
-the backend or on which worker finished first.
+number of times and the other tasks run on undisturbed. Both return the results in task
+order, so a caller's output cannot depend on the backend or on which worker finished first.
 """
 
 from __future__ import annotations

@@ -67,7 +67,8 @@ def run_sweep(cfg: SweepConfig, out: Path, backend: Backend, log=print) -> dict[
         def done(k: int, result: dict[str, Any]) -> None:
             log(
                 f"  finished {result['trial_id']} ({result['config']}): return "
-                f"{point_value(result['policies'][result['policy']]['return']):+.2f}, trained in {result['train_s']:.0f} s"
+                f"{point_value(result['policies'][result['policy']]['return']):+.2f}, "
+                f"trained in {result['train_s']:.0f} s"
             )
 
         names = [trials[i].trial_id for i in todo]

@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
                 "ci95": [lo_ci, hi_ci],
             }
             print(
-                f"{name:24s} {keep.size:5d} {err['leaknet'][keep].mean():8.2f} {err['matched_filter'][keep].mean():8.2f} "
+                f"{name:24s} {keep.size:5d} {err['leaknet'][keep].mean():8.2f} "
+                f"{err['matched_filter'][keep].mean():8.2f} "
                 f"{diff.mean():+7.2f}  [{lo_ci:+.2f}, {hi_ci:+.2f}]",
                 flush=True,
             )
@@ -115,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     o = out["ood_subset"]
     print(
-        f"OOD, >= 2 mm at >= 2 bar (n {pos.size}): phi MAE {o['phi_mae']['leaknet']:.2f} / {o['phi_mae']['matched_filter']:.2f}, "
+        f"OOD, >= 2 mm at >= 2 bar (n {pos.size}): phi MAE {o['phi_mae']['leaknet']:.2f} / "
+        f"{o['phi_mae']['matched_filter']:.2f}, "
         f"difference 95 % [{o['phi_difference_ci95'][0]:+.2f}, {o['phi_difference_ci95'][1]:+.2f}]; ROC-AUC "
         f"{auc['leaknet']:.4f} / {auc['matched_filter']:.4f}, difference 95 % "
         f"[{o['roc_auc_difference_ci95'][0]:+.4f}, {o['roc_auc_difference_ci95'][1]:+.4f}]"

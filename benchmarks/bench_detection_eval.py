@@ -5,7 +5,8 @@ Run after training and evaluating (see the README):
     python benchmarks/bench_detection_eval.py --run runs/default --ideal-run runs/ideal
 
 It measures the batched CPU inference rate of ``RUN/best.pt`` afresh (for each of ``--threads``
-torch thread counts, batches of ``--batch`` windows; the best is reported), reads ``RUN/summary.json`` (training time) and
+torch thread counts, batches of ``--batch`` windows; the best is reported), reads
+``RUN/summary.json`` (training time) and
 ``RUN/eval/metrics.json`` (from ``train.py evaluate-detector``), and, if given, the
 idealised run's ``eval/metrics.json`` (efficiency against the Cramér-Rao bound), and prints
 one table of measured value, target and verdict. The targets are held here, not in timed

@@ -114,10 +114,12 @@ def loaded_simulator(params: SimulatorParams, n: int, samples: int) -> BatchSimu
 
 def bench_substeps(sizes, seconds: float) -> None:
     print(
-        f"\n## Drum substeps/s (float64 RK4, {TimingParams().substep_s:g} s substep), compiled batch vs per-env Python loop"
+        f"\n## Drum substeps/s (float64 RK4, {TimingParams().substep_s:g} s substep), "
+        "compiled batch vs per-env Python loop"
     )
     print(
-        "| N | compiled, drum only | compiled, full model (contact, noise, FSR) | Python RK4 loop | speed-up (drum only) |"
+        "| N | compiled, drum only | compiled, full model (contact, noise, FSR) | Python RK4 loop "
+        "| speed-up (drum only) |"
     )
     print("|---:|---:|---:|---:|---:|")
     loop_rate = 20 * 200 / timed(lambda: python_rk4_loop(20, 200, BARE.drum), seconds)
@@ -232,7 +234,8 @@ def bench_long_rollout(total_steps: int, n: int) -> None:
     elapsed = time.perf_counter() - start
     print(
         f"non-finite observations: {bad}; outside the observation space: {outside}; "
-        f"{total_steps / elapsed:,.0f} env-steps/s; max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB"
+        f"{total_steps / elapsed:,.0f} env-steps/s; "
+        f"max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB"
     )
     if bad or outside:
         sys.exit(1)
@@ -310,7 +313,8 @@ def bench_scaling(sizes, seconds: float) -> None:
     n = 256
     print(f"\n## Scaling with the episode length (N = {n}; section length and time limit scaled together)")
     print(
-        "| section length | time limit | episodes ended while timed | env-steps/s | us per env-step | simulator | detector | rest |"
+        "| section length | time limit | episodes ended while timed | env-steps/s | us per env-step "
+        "| simulator | detector | rest |"
     )
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for length in (4.0, 16.0, 64.0, 256.0):
@@ -323,7 +327,7 @@ def bench_scaling(sizes, seconds: float) -> None:
             f"| {length:g} m | {10 * length:g} s | {ended} | {n / per_step:,.0f} | {1e6 * per_step / n:.2f} | {split} |"
         )
 
-    print(f"\n## Scaling with the pipe features per section (24 m sections, joints every d m)")
+    print("\n## Scaling with the pipe features per section (24 m sections, joints every d m)")
     print(
         f"| joint spacing | features per section (max) | drum substeps/s, full model, N = 1024 | env-steps/s, N = {n} |"
     )

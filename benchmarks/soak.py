@@ -328,7 +328,8 @@ def main(argv: list[str] | None = None) -> int:
             f"resets {report.resets:>4d}  episodes {report.episodes_finished:>6d}  "
             f"non-finite {report.nonfinite_obs + report.nonfinite_reward}  outside space {report.outside_space}  "
             f"twin mismatches {report.twin_mismatches}  RSS {report.rss_start_mib:.0f} -> "
-            f"{report.rss_warm_mib:.0f} (10 %) -> {report.rss_end_mib:.0f} MiB  {report.env_steps_per_s:,.0f} env-steps/s"
+            f"{report.rss_warm_mib:.0f} (10 %) -> {report.rss_end_mib:.0f} MiB  "
+            f"{report.env_steps_per_s:,.0f} env-steps/s"
             + (f"\n  FAILED: {report.first_problem}" if report.failures else ""),
             flush=True,
         )

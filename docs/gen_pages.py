@@ -63,7 +63,8 @@ def environments_page() -> str:
     for info in ENV_TABLE:
         instead = "" if info.replacement == info.env_id else f"`{info.replacement}`"
         lines.append(
-            f"| `{info.env_id}` | {info.status} | {info.summary} | {instead} | {observation_size(configs[info.env_id])} |"
+            f"| `{info.env_id}` | {info.status} | {info.summary} | {instead} "
+            f"| {observation_size(configs[info.env_id])} |"
         )
     lines += [
         "",

@@ -243,7 +243,8 @@ def _resolve_columns(
     for fieldname, column in columns.items():
         if column not in names:
             raise RecordingError(
-                f"{src}: columns={{{fieldname!r}: {column!r}}} names a column the file lacks (columns: {', '.join(names)})"
+                f"{src}: columns={{{fieldname!r}: {column!r}}} names a column the file lacks "
+                f"(columns: {', '.join(names)})"
             )
         found[fieldname] = (column, _split_name(column)[1])
     for column in names:
@@ -528,7 +529,7 @@ READERS = {".csv": read_csv, ".txt": read_csv, ".npz": read_npz, ".mat": read_ma
 def read_recordings(
     path: str | os.PathLike, columns: Mapping[str, str] | None = None, convert_units: bool = False
 ) -> tuple[Recording, ...]:
-    """Read the recordings of a file (one per ``segment``), choosing the reader by the file's suffix (``.csv``, ``.npz``, ``.mat``, ``.h5``).
+    """Read the recordings of a file (one per ``segment``), the reader chosen by its suffix (csv, npz, mat, h5).
 
     Parameters as :func:`read_csv`.
     """

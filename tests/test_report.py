@@ -16,7 +16,9 @@ def test_committed_tables_are_rendered_from_the_result_files():
 
 
 def _record(name="policy_x"):
-    stat = lambda m, lo, hi: {"mean": m, "low": lo, "high": hi}
+    def stat(m, lo, hi):
+        return {"mean": m, "low": lo, "high": hi}
+
     row = {
         "return": stat(-1.234, -2.0, -0.5),
         "recall": stat(0.5, 0.4, 0.6),
@@ -72,11 +74,13 @@ def test_missing_markers_are_named():
 
 
 def _detector_metrics():
-    method = lambda auc, mae: {
-        "roc_auc": auc,
-        "phi": {"all": {"mae_deg": mae}},
-        "subset": {"min_diameter_mm": 2.0, "min_pressure_bar": 2.0, "roc_auc": 0.99, "phi": {"mae_deg": 3.0}},
-    }
+    def method(auc, mae):
+        return {
+            "roc_auc": auc,
+            "phi": {"all": {"mae_deg": mae}},
+            "subset": {"min_diameter_mm": 2.0, "min_pressure_bar": 2.0, "roc_auc": 0.99, "phi": {"mae_deg": 3.0}},
+        }
+
     return {
         "splits": {"test": {"methods": {"leaknet": method(0.8713, 28.468), "matched_filter": method(0.811, 28.86)}}},
         "false_alarms_per_km": {"leaknet": {"false_alarms_per_km": 3.49}},

@@ -142,7 +142,8 @@ def classifier_main(argv: list[str]) -> int:
     best = summary["best"] or {}
     print(
         f"trained {summary['epochs']} epochs in {summary['train_time_s']:.0f} s; best epoch "
-        f"{summary['best_epoch']}: val loss {summary['best_val_loss']:.4f}, AUC {best.get('val_auc', float('nan')):.4f}, "
+        f"{summary['best_epoch']}: val loss {summary['best_val_loss']:.4f}, "
+        f"AUC {best.get('val_auc', float('nan')):.4f}, "
         f"phi MAE {best.get('val_phi_mae_deg', float('nan')):.2f} deg -> {summary['checkpoint']}"
     )
     return 0

@@ -1,4 +1,4 @@
-"""Initialisation of a speed policy before reinforcement learning: its initial command, and behaviour cloning of the heuristic."""
+"""Initialisation of a speed policy before reinforcement learning: its initial command, and cloning the heuristic."""
 
 from __future__ import annotations
 

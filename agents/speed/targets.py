@@ -1,4 +1,4 @@
-"""The issue's targets measured on evaluation results: the constant-speed front, the heuristic, the oracle gap, the reward's consistency.
+"""The speed-policy targets measured on evaluation results: constant-speed front, heuristic, oracle gap, reward.
 
 * :func:`dominance`: does a policy dominate the constant-speed front? Its effective speed
   against the fastest constant speed whose recall reaches the policy's (target: >= 1.2x),

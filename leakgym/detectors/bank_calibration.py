@@ -76,8 +76,9 @@ def calibrate_bank(
 ) -> FilterBank:
     """Build and calibrate the GLRT bank (cached: the arguments are hashable, params frozen).
 
-    See ``docs/matched_filter.md`` ("Calibration and threshold") for the procedure. ``calibration_samples`` leak-free samples
-    are simulated per speed bin, split over ``robots_per_bin`` robots. BLAS runs on one thread
+    See ``docs/matched_filter.md`` ("Calibration and threshold") for the procedure.
+    ``calibration_samples`` leak-free samples are simulated per speed bin, split over
+    ``robots_per_bin`` robots. BLAS runs on one thread
     here: its multi-threaded solves round differently, and the bank (so every score and alarm
     downstream) would otherwise depend on the machine's thread count.
     """

@@ -146,7 +146,10 @@ def smoother_gains(
         smoother[k] = c
         smoothed[k] = _sym(filt[k] + c @ (smoothed[k + 1] - pred[k + 1]) @ np.swapaxes(c, 1, 2))
     update = eye - gains @ h[None]
-    batch_first = lambda a: np.ascontiguousarray(np.swapaxes(a, 0, 1))
+
+    def batch_first(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(np.swapaxes(a, 0, 1))
+
     return SmootherGains(
         predict_from_prediction=batch_first(f[None] @ update),
         predict_from_data=batch_first(f[None] @ gains),

@@ -1,4 +1,4 @@
-"""Drum identification from impulse (free) responses: Sec. IV-A's second-order fits, then nonlinear least squares on the full model.
+"""Drum identification from impulse (free) responses: Sec. IV-A's second-order fits, then a full-model least squares.
 
 What a tap on a drum at rest identifies, and what it cannot:
 

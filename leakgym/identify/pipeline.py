@@ -1,4 +1,4 @@
-"""From recordings to an env config overlay: sort taps from runs, fit the drum then the noise, write the overlay and the report.
+"""From recordings to an env config overlay: sort taps from runs, fit the drum and the noise, write overlay and report.
 
 The overlay is an environment YAML holding only the identified values (``drum`` and
 ``noise`` sections); ``gym.make(ID, config="identified.yaml")``, ``train.py inspect --config``,
@@ -64,7 +64,9 @@ class Identification:
             "noise": self.noise.to_dict(),
             "overlay": self.overlay(),
             "not_identified": {
-                "drum": "sensor stiffness and radius, spring stiffness and radii, lever arm R (the tap size is unknown)",
+                "drum": (
+                    "sensor stiffness and radius, spring stiffness and radii, lever arm R (the tap size is unknown)"
+                ),
                 "noise": [n for n, e in self.noise.estimates.items() if not e.identified]
                 + ["hysteresis", "FSR curve", "stick_slip_speed", "roughness_ref_speed"],
             },

@@ -19,8 +19,9 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
 
 
 def zip_damage(path: str | os.PathLike | BinaryIO) -> str | None:
-    """What is wrong with the zip archive at ``path``, a path or a binary file object (None: every entry reads back and matches
-    its CRC-32). ``torch.save`` files and stable-baselines3 models are zips, and neither
+    """What is wrong with the zip archive at ``path``, a path or a binary file object (None:
+    every entry reads back and matches its CRC-32). ``torch.save`` files and stable-baselines3
+    models are zips, and neither
     ``torch.load`` nor SB3 checks the CRCs, so a flipped byte would otherwise load silently."""
     try:
         with zipfile.ZipFile(path) as archive:

@@ -28,8 +28,9 @@ with ``c``, through a two-layer MLP to ``z``. The heads read ``[z, c]``:
 
 * ``logit``: leak present;
 * ``angle``: ``a = (a_c, a_s) = kappa (cos phi_hat, sin phi_hat)``, read as
-  ``phi_hat = atan2(a_s, a_c)`` with concentration ``kappa = |a|``. By the linear model (Eq. 19-23) the least-squares torque estimate at a
-  given lag and speed is a *linear* function of the window, ``c = K y`` with
+  ``phi_hat = atan2(a_s, a_c)`` with concentration ``kappa = |a|``. By the linear model
+  (Eq. 19-23) the least-squares torque estimate at a given lag and speed is a *linear*
+  function of the window, ``c = K y`` with
   ``phi = atan2(-c_1, c_2)`` (the matched filter's estimate), and shifting the lag shifts
   the template, and the template depends on the (known) speed. So ``a`` has a linear
   template path, a learned matched filter: a linear decimation ``D`` of the two force

@@ -4,9 +4,9 @@ from .cache_guard import drop_stale_kernels
 
 drop_stale_kernels()  # before any cached kernel loads: numba does not see changes across files
 
-from .drum import drum_acceleration, drum_derivatives, leak_torque, sensor_forces, sensor_pair
-from .drum_params import DrumParams, LumpedDrum
-from .linear import is_controllable, is_observable, linear_model
+from .drum import drum_acceleration, drum_derivatives, leak_torque, sensor_forces, sensor_pair  # noqa: E402 (after the cache guard)
+from .drum_params import DrumParams, LumpedDrum  # noqa: E402 (after the cache guard)
+from .linear import is_controllable, is_observable, linear_model  # noqa: E402 (after the cache guard)
 
 __all__ = [
     "DrumParams",
