@@ -76,6 +76,8 @@ class ScenarioParams:
     sensor_gain_variation : float
         Extra log-normal spread of each FSR's gain per section, on top of ``drum_variation``'s.
 
+    Notes
+    -----
     The last three are drawn after everything else, and only when set, so a section that
     does not use them draws exactly what it drew before they existed.
     """

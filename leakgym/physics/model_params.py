@@ -335,6 +335,8 @@ class SensorParams:
         Force at which the FSR's resistance equals the divider resistor (``V = 1/2``), N,
         and the exponent of the conductance-force law.
 
+    Notes
+    -----
     With ``hysteresis`` or ``nonlinear`` on, drift (creep) acts on the force, the curve and
     hysteresis on the result, and the white noise (electronics) after them.
     """
