@@ -24,13 +24,14 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_detector_speed_robustness import measure
+if __package__:  # imported, or python -m benchmarks.bench_threshold_by_speed
+    from .bench_detector_speed_robustness import measure
+else:  # python benchmarks/bench_threshold_by_speed.py: this folder is on sys.path
+    from bench_detector_speed_robustness import measure
 
 
 def equal_rate_point(rows: list[dict], target: float) -> tuple[float, float] | None:

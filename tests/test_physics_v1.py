@@ -343,14 +343,9 @@ def test_no_sampled_v1_section_leaves_the_envelope():
 
 
 def test_sampled_v1_passes_stay_within_the_stop():
-    import importlib.util
-    import pathlib
+    from benchmarks.physics_envelope import dynamic_figures
 
-    path = pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "physics_envelope.py"
-    spec = importlib.util.spec_from_file_location("physics_envelope", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    figures = module.dynamic_figures("v1", 300, seed=3)
+    figures = dynamic_figures("v1", 300, seed=3)
     stop = V1.contact.end_stop_tilt_deg
     assert figures["tilt_max_deg"] < stop + 0.5
     assert figures["sensor_force_max"] + V1.sensor.preload < V1.sensor.saturation

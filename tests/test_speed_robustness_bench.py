@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-_BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_detector_speed_robustness.py"
+from benchmarks import bench_detector_speed_robustness
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_detector_speed_robustness", _BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return bench_detector_speed_robustness
 
 
 def test_recall_by_speed_counts_each_bin_and_skips_leaks_never_passed(bench):

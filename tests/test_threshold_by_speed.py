@@ -2,28 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import pytest
 
-_BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+from benchmarks import bench_threshold_by_speed
 
 
 @pytest.fixture(scope="module")
 def bench():
-    sys.path.insert(0, str(_BENCH))  # the script imports its sibling benchmark
-    try:
-        spec = importlib.util.spec_from_file_location(
-            "bench_threshold_by_speed", _BENCH / "bench_threshold_by_speed.py"
-        )
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        sys.path.remove(str(_BENCH))
+    return bench_threshold_by_speed
 
 
 def test_equal_rate_point_is_exact_for_a_rate_exponential_in_the_scale(bench):
