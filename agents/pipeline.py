@@ -157,6 +157,8 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
         )
     print("\nSpeed policies (mean [95% CI]):")
     print(format_table(report["policies"]))
+    summary["versus_heuristic"] = heuristic_verdict(report, profile.policy_episodes)
+    print(summary["versus_heuristic"]["line"])
     summary["outputs"] = {
         "inspection figure": str(figure),
         "detector metrics": str(clf_dir / "eval" / "metrics.json"),
@@ -170,6 +172,24 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
         print(f"  {what:<18} {where}")
     print(f"  {'summary':<18} {out / 'summary.json'}")
     return summary
+
+
+def heuristic_verdict(report: dict[str, Any], episodes: int) -> dict[str, Any]:
+    """The trained policy against the heuristic, said only as strongly as its interval allows.
+
+    A small budget's policy can win on one CPU and lose on another, so a win is claimed only
+    when the paired 95 % interval of the return difference (same sections) lies above zero.
+    """
+    diff = report["versus_heuristic"]["return_difference"]
+    mean, low, high = diff["mean"], diff["low"], diff["high"]
+    if low > 0:
+        verdict = "better than the heuristic"
+    elif high < 0:
+        verdict = "worse than the heuristic"
+    else:
+        verdict = f"not distinguishable from the heuristic on {episodes} sections (the interval spans 0)"
+    line = f"PPO return minus the heuristic's, paired 95% interval: {mean:+.2f} [{low:+.2f}, {high:+.2f}]: {verdict}"
+    return {"mean": mean, "low": low, "high": high, "verdict": verdict, "line": line}
 
 
 def _detection_summary(metrics: dict[str, Any]) -> dict[str, dict[str, Any]]:

@@ -33,3 +33,19 @@ def test_quickstart_tiny_profile_end_to_end(tmp_path):
         assert Path(path).exists(), path
     assert (out / "classifier" / "best.pt").is_file()
     assert (out / "inspection.png").read_bytes()[:4] == b"\x89PNG"
+    assert summary["versus_heuristic"]["line"] in result.stdout
+
+
+@pytest.mark.parametrize(
+    ("low", "high", "word"),
+    [(0.2, 1.5, "better"), (-1.5, -0.2, "worse"), (-0.4, 1.2, "not distinguishable")],
+)
+def test_heuristic_verdict_claims_only_what_the_interval_shows(low, high, word):
+    from agents.pipeline import heuristic_verdict
+
+    report = {"versus_heuristic": {"return_difference": {"mean": (low + high) / 2, "low": low, "high": high}}}
+    verdict = heuristic_verdict(report, 40)
+    assert verdict["verdict"].startswith(word)
+    assert f"[{low:+.2f}, {high:+.2f}]" in verdict["line"]
+    if word == "not distinguishable":
+        assert "40 sections" in verdict["verdict"] and "better" not in verdict["line"]
