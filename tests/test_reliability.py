@@ -497,6 +497,7 @@ def _hold_lock(path: Path):
     return child
 
 
+@pytest.mark.slow
 def test_a_sweep_trial_held_by_another_process_is_not_deleted(tmp_path, monkeypatch):
     from leakgym_agents import sweep_trials
     from leakgym_agents.speed import training
@@ -519,6 +520,7 @@ def test_a_sweep_trial_held_by_another_process_is_not_deleted(tmp_path, monkeypa
         child.communicate("")
 
 
+@pytest.mark.slow
 def test_a_second_sweep_into_the_same_folder_fails_at_once(tmp_path, capsys):
     from leakgym_agents import sweep
 

@@ -45,6 +45,7 @@ def run_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_training_writes_the_rl_zoo_layout(run_dir):
     for name in (
         f"{ENV_NAME}.zip",
@@ -214,6 +215,7 @@ def test_evaluate_writes_report_figures_and_is_deterministic(run_dir, tmp_path):
     assert other["policies"]["heuristic"] != report["policies"]["heuristic"]
 
 
+@pytest.mark.slow
 def test_evaluate_refuses_a_checkpoint_of_another_version_or_env(run_dir, tmp_path, capsys):
     source = run_dir / f"{ENV_NAME}.zip"
     for change, message in (({"leakgym_version": "9.9.9"}, "leakgym '9.9.9'"), ({"observation_shape": [17]}, "shape")):

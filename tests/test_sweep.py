@@ -28,6 +28,7 @@ def square_or_die(x: int, marker: str) -> int:
     return x * x
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", BACKENDS)
 def test_a_task_whose_worker_dies_is_retried(kind, tmp_path):
     if kind == "ray":  # Ray's workers cannot import this test module: ship the function by value
@@ -75,6 +76,7 @@ def tiny_sweeps(tmp_path_factory):
     return cfg, out
 
 
+@pytest.mark.slow
 def test_tiny_sweep_aggregate_matches_the_per_trial_evaluations(tiny_sweeps):
     cfg, folders = tiny_sweeps
     folder = folders["local"]
@@ -93,6 +95,7 @@ def test_tiny_sweep_aggregate_matches_the_per_trial_evaluations(tiny_sweeps):
     assert "| default | 2 |" in (folder / "summary.md").read_text()
 
 
+@pytest.mark.slow
 def test_rerun_resumes_without_redoing_finished_trials(tiny_sweeps):
     cfg, folders = tiny_sweeps
     folder = folders["local"]
@@ -103,6 +106,7 @@ def test_rerun_resumes_without_redoing_finished_trials(tiny_sweeps):
     assert {p: p.stat().st_mtime_ns for p in folder.glob("trials/*/result.json")} == stamps
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not ray_available(), reason="Ray is not installed (pip install -e '.[distributed]')")
 def test_ray_and_local_backends_give_the_same_results(tiny_sweeps):
     _, folders = tiny_sweeps
@@ -121,6 +125,7 @@ def _stop_ray_after_module():
         ray.shutdown()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", BACKENDS)
 def test_search_resumes_to_exactly_its_trial_count(kind, tmp_path):
     """An Optuna search of 1 trial, then the same search asked for 2: one new trial runs, the
