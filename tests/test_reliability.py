@@ -768,3 +768,96 @@ def test_sac_resume_keeps_its_replay_buffer(tmp_path, monkeypatch):
     monkeypatch.setattr(training, "load_replay", spy)
     training.train_policy(config, out, progress=False, resume=checkpoint)
     assert np.array_equal(restored["observations"], saved)
+
+
+# -- optional extras: tensorboard present and absent -----------------------------------------
+def _without_tensorboard(monkeypatch) -> None:
+    """Make tensorboard look uninstalled: its imports fail and ``find_spec`` finds nothing."""
+    import importlib.util
+    import sys
+
+    for name in ("tensorboard", "torch.utils.tensorboard"):
+        monkeypatch.setitem(sys.modules, name, None)  # a None entry makes the import raise ImportError
+    real = importlib.util.find_spec
+
+    def find_spec(name, *args, **kwargs):
+        return None if name.split(".")[0] == "tensorboard" else real(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+
+
+def _classifier_with_tensorboard(dataset, out: Path, progress: bool = False) -> Path:
+    from leakgym_agents.detection.config import classifier_config
+    from leakgym_agents.detection.train import train_classifier
+
+    config = classifier_config(
+        ROOT / "configs" / "classifier" / "tiny.yaml", {"training": {"epochs": 1}, "tensorboard": True}
+    )
+    train_classifier(config, dataset, out, progress=progress)
+    return out
+
+
+def _same_state(a: Path, b: Path) -> bool:
+    left, right = read_checkpoint(a)["state_dict"], read_checkpoint(b)["state_dict"]
+    return left.keys() == right.keys() and all(torch.equal(left[k], right[k]) for k in left)
+
+
+def test_the_classifier_trains_the_same_without_tensorboard(classifier_run, dataset, tmp_path, monkeypatch, capsys):
+    _without_tensorboard(monkeypatch)
+    out = _classifier_with_tensorboard(dataset, tmp_path / "out", progress=True)
+    assert "note: TensorBoard logging off: tensorboard is not installed" in capsys.readouterr().out
+    assert not (out / "tensorboard").exists()
+    assert _same_state(out / "last.pt", classifier_run / "last.pt")
+
+
+def test_the_classifier_logs_to_tensorboard_when_present(classifier_run, dataset, tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = _classifier_with_tensorboard(dataset, tmp_path / "out")
+    events = EventAccumulator(os.fspath(out / "tensorboard"))
+    events.Reload()
+    assert {"epoch/train_loss", "epoch/learning_rate"} <= set(events.Tags()["scalars"])
+    assert _same_state(out / "last.pt", classifier_run / "last.pt")
+
+
+def _same_weights(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.slow
+def test_policy_training_is_the_same_without_tensorboard(short_run, tmp_path, monkeypatch):
+    _, final, _ = short_run
+    _without_tensorboard(monkeypatch)
+    out = tmp_path / "run"
+    other = _train_short(out)
+    assert json.loads((out / "run.json").read_text())["tensorboard"] is False
+    assert not list(out.rglob("events.out.tfevents.*"))
+    assert _same_weights(_weights(other), _weights(final))
+
+
+@pytest.mark.slow
+def test_policy_training_logs_to_tensorboard_when_present(short_run):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out, _, _ = short_run
+    assert json.loads((out / "run.json").read_text())["tensorboard"] is True
+    events = EventAccumulator(os.fspath(out))
+    events.Reload()
+    assert "eval/mean_reward" in events.Tags()["scalars"]
+
+
+# -- 11. a resumed policy run -------------------------------------------------------------------
+@pytest.mark.slow
+def test_a_resumed_policy_run_is_reproducible(tmp_path):
+    from leakgym_agents.speed.training import train_policy
+
+    out = tmp_path / "run"
+    _train_short(out, "n_timesteps=512", "save_freq=256")
+    resumed = []
+    for name in ("a", "b"):
+        copy = tmp_path / name
+        shutil.copytree(out, copy)
+        resumed.append(_weights(train_policy(None, copy, progress=False, resume=copy / "rl_model_256_steps.zip")))
+    assert _same_weights(*resumed)
