@@ -25,15 +25,15 @@ import pytest
 import tomllib
 import torch
 
-from leakgym.datasets import DatasetError, dataset_config, generate_dataset, load_dataset, storage
+from leakgym.config.build import to_dict
+from leakgym.config.checks import ConfigError
 from leakgym.config.files import load_yaml
+from leakgym.datasets import DatasetError, dataset_config, generate_dataset, load_dataset, storage
 from leakgym.io.atomic import atomic_write_bytes
 from leakgym.io.errors import CheckpointError, OutputError
 from leakgym.io.locks import output_lock
 from leakgym.learned.checkpoint import load_model, read_checkpoint, save_checkpoint
 from leakgym.learned.model import LeakNet, ModelParams
-from leakgym.config.build import to_dict
-from leakgym.config.checks import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_DATA = ROOT / "configs" / "dataset" / "tiny.yaml"
@@ -150,9 +150,11 @@ def test_a_symlinked_lock_file_is_refused_and_its_target_kept(tmp_path):
 def test_a_lock_path_holding_another_file_is_not_emptied(tmp_path):
     other = tmp_path / ".out.lock"
     other.write_text("somebody's notes\n")
-    with pytest.raises(OutputError, match=r"\.out\.lock.*other than a leakgym owner record"):
-        with output_lock(tmp_path / "out"):
-            pass
+    with (
+        pytest.raises(OutputError, match=r"\.out\.lock.*other than a leakgym owner record"),
+        output_lock(tmp_path / "out"),
+    ):
+        pass
     assert other.read_text() == "somebody's notes\n"
     linked = tmp_path / ".linked.lock"
     (tmp_path / "keep").write_text("")
@@ -284,6 +286,30 @@ def test_contact_params_refuse_non_finite_values(field, value):
 
     with pytest.raises(ConfigError, match=rf"ContactParams\.{field}"):
         ContactParams(**{field: value})
+
+
+def _model_float_fields():
+    import dataclasses
+
+    from leakgym.physics import model_params
+
+    for cls in (
+        model_params.TimingParams,
+        model_params.RobotParams,
+        model_params.ContactParams,
+        model_params.NoiseParams,
+        model_params.SensorParams,
+    ):
+        for field in dataclasses.fields(cls):
+            if isinstance(getattr(cls(), field.name), float):
+                yield pytest.param(cls, field.name, id=f"{cls.__name__}.{field.name}")
+
+
+@pytest.mark.parametrize(("cls", "field"), list(_model_float_fields()))
+def test_every_model_parameter_refuses_nan_and_infinities(cls, field):
+    for value in (math.nan, math.inf, -math.inf):
+        with pytest.raises(ConfigError, match=rf"{cls.__name__}\.{field}"):
+            cls(**{field: value})
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
@@ -485,9 +511,11 @@ def _hold_lock(path: Path):
         [
             sys.executable,
             "-c",
-            "import sys; from leakgym.io.locks import output_lock\n"
-            f"with output_lock({os.fspath(path)!r}, command='sweep'):\n"
-            "    print('locked', flush=True); sys.stdin.read()",
+            (
+                "import sys; from leakgym.io.locks import output_lock\n"
+                f"with output_lock({os.fspath(path)!r}, command='sweep'):\n"
+                "    print('locked', flush=True); sys.stdin.read()"
+            ),
         ],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
@@ -861,3 +889,13 @@ def test_a_resumed_policy_run_is_reproducible(tmp_path):
         shutil.copytree(out, copy)
         resumed.append(_weights(train_policy(None, copy, progress=False, resume=copy / "rl_model_256_steps.zip")))
     assert _same_weights(*resumed)
+
+
+# -- the guarantees table ---------------------------------------------------------------------
+def test_the_guarantees_table_lists_every_test_here_and_nothing_else():
+    docs = (ROOT / "docs" / "reliability.md").read_text(encoding="utf-8")
+    table = docs.split("## Guarantees and the tests that back them", 1)[1]
+    listed = set(re.findall(r"`(test_\w+)`", table))
+    defined = set(re.findall(r"^def (test_\w+)\(", Path(__file__).read_text(encoding="utf-8"), re.MULTILINE))
+    assert listed - defined == set(), "listed in docs/reliability.md but not defined here"
+    assert defined - listed == set(), "defined here but not listed in docs/reliability.md"
