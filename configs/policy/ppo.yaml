@@ -4,10 +4,10 @@
 # Residual PPO over the hand-written heuristic (agents/speed/residual.py): the action is a
 # correction added to the heuristic's command, starting at zero. Env-steps are decisions of
 # PipeInspection-v4 (0.06 s each: 3 control steps); every key is checked.
-# Found with: benchmarks/sweep_decision_period.py (decision period) and the runs in
-# benchmarks/README_policy.md (hyperparameters). An 8-trial Optuna search
-# (python train.py sweep --config configs/sweep/ppo_search.yaml) was run on v1; its best trial
-# did not hold up on held-out sections, so these values stay (README_policy.md, section 0).
+# Found with benchmarks/sweep_decision_period.py (decision period) and tuning-section runs
+# (docs/speed_policies.md, "How the design was chosen"). An 8-trial Optuna search
+# (python train.py sweep --config configs/sweep/ppo_search.yaml) found a best trial that did
+# not hold up on held-out sections, so these values stay.
 leakgym/PipeInspection-v4:
   algo: ppo
   n_envs: 32

@@ -90,21 +90,11 @@ class PipeInspectionEnv(gym.Env):
 
     The inspection task's observation is ``Box(float32)`` of size 22: the 13 scalars above (same order and
     bounds, indices 0-12), then the 7 score-history bins (13-19), then the 2 pass counts
-    (20, 21). The decision period was chosen by ``benchmarks/sweep_decision_period.py``:
-
-    | decision period | heuristic return | residual PPO return | PPO training, control steps/s |
-    |---|---|---|---|
-    | 0.02 s (paper) | 5.93 | 7.30 | 11 400 |
-    | **0.06 s** | **6.06** | 6.44 | 20 000 |
-    | 0.1 s | 5.15 | 5.78 | 15 200 |
-    | 0.2 s | 5.06 | 6.21 | 18 200 |
-
-    Residual PPO: ``configs/policy/ppo.yaml`` as of the sweep (learning rate 1e-4), 1M control
-    steps at every period, gamma scaled to the same horizon in seconds, one training seed.
-    0.06 s keeps the heuristic at its best (slower decisions make its re-checks and joint
-    zones coarse) at the highest training rate; one-seed PPO returns vary by about +-0.7
-    between runs, so the PPO column does not separate 0.02 s from 0.06 s.
-    (100 tuning sections, seeds 6000-6099, matched filter; 2-core machine under load.)
+    (20, 21). The decision period of 0.06 s was chosen by
+    ``benchmarks/sweep_decision_period.py`` on tuning sections (seeds 6000-6099, the matched
+    filter in the loop): it keeps the heuristic at its best (slower decisions make its
+    re-checks and joint zones coarse) at the highest PPO training rate, while one-seed PPO
+    returns do not separate it from the paper's 20 ms.
 
     ## Implementation options
 
