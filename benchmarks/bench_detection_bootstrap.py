@@ -4,7 +4,7 @@ Paired bootstrap over the traces of a dataset split (both detectors see the same
 each resample draws traces, so the pairing is kept): the 95 % interval of LeakNet's minus the
 filter's phi MAE in every speed, pressure and diameter bin over all leaks of the test split,
 and of the phi MAE and ROC-AUC differences on the OOD split's leaks of 2 mm and up at 2 bar
-and up (the learned-detector issue's OOD subset).
+and up (the OOD subset of the detector's targets).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_detection_bootstrap.py \\
         --checkpoint leakgym/pretrained/leaknet.pt --data data/default --json out.json

@@ -3,7 +3,7 @@
 Runs whole inspection episodes (``agents.speed.rollout.run_episodes``) with a constant speed
 and with the heuristic policy, each as it is and under four perturbations of its command, for
 the matched filter and for LeakNet checkpoints, and prints recall and false alarms per km,
-with the verdict of the learned-detector issue's target: under each perturbation recall falls
+with the verdict of the detector's robustness target: under each perturbation recall falls
 by at most 0.05 and false alarms per km rise by at most 1.5x against the same policy and
 detector unperturbed.
 

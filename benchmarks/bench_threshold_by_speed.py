@@ -3,7 +3,7 @@
 A robot that drives faster makes fewer detector calls per km (one per control step), so at
 one threshold its false alarms per km could fall with speed, and a threshold lowered at
 speed, to the same false alarms per km, would find more leaks there. That is the question
-behind the learned-detector issue's one missed cell (the heuristic under accelerations at
+behind the one missed cell of the detector's robustness target (the heuristic under accelerations at
 the drive's limit passes most leaks fast, where every detector finds fewer).
 
 This runs whole unperturbed constant-speed episodes (``bench_detector_speed_robustness.measure``)

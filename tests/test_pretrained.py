@@ -1,5 +1,5 @@
 """The trained models shipped in the package load, fit the environment's spaces, and the
-shipped policy beats the worst constant speed (a cheap guard, not the issue's target)."""
+shipped policy beats the worst constant speed (a cheap guard, not the policy's target)."""
 
 from __future__ import annotations
 

@@ -56,7 +56,7 @@ def dominance(
         np.array([point[n]["recall"] for n in constants]),
         np.asarray(mine["effective_speed_m_s"]),
     )
-    # The criterion: against the fastest constant speed whose recall is no lower
+    # The dominance criterion: against the fastest constant speed whose recall is no lower
     # than the candidate's (or, if none reaches it, the constant speed of highest recall).
     reach = [n for n in constants if point[n]["recall"] >= mine["recall"]]
     ref = (
