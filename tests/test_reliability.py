@@ -895,7 +895,9 @@ def test_a_resumed_policy_run_is_reproducible(tmp_path):
 def test_the_guarantees_table_lists_every_test_here_and_nothing_else():
     docs = (ROOT / "docs" / "reliability.md").read_text(encoding="utf-8")
     table = docs.split("## Guarantees and the tests that back them", 1)[1]
-    listed = set(re.findall(r"`(test_\w+)`", table))
-    defined = set(re.findall(r"^def (test_\w+)\(", Path(__file__).read_text(encoding="utf-8"), re.MULTILINE))
-    assert listed - defined == set(), "listed in docs/reliability.md but not defined here"
-    assert defined - listed == set(), "defined here but not listed in docs/reliability.md"
+    listed = dict(re.findall(r"`(test_\w+)`( \(slow\))?", table))
+    tests = {name: value for name, value in globals().items() if name.startswith("test_") and callable(value)}
+    assert set(listed) - set(tests) == set(), "listed in docs/reliability.md but not defined here"
+    assert set(tests) - set(listed) == set(), "defined here but not listed in docs/reliability.md"
+    slow = {name for name, test in tests.items() if any(m.name == "slow" for m in getattr(test, "pytestmark", []))}
+    assert {name for name, mark in listed.items() if mark} == slow, "'(slow)' must follow each slow test's name"
