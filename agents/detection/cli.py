@@ -157,7 +157,9 @@ def evaluate_main(argv: list[str]) -> int:
         "model-based input reconstruction on the dataset's test, out-of-distribution and idealised "
         "splits: ROC-AUC, detection rate at fixed false-alarm rates, false alarms per km (in the "
         "environment), phi MAE/RMSE by size, pressure and speed bins, size error, inference rate, "
-        "and phi RMSE against the Cramer-Rao bound. Writes OUT/metrics.json and PNG plots.",
+        "phi RMSE against the Cramer-Rao bound, and the genie-aided detection bound (the clairvoyant "
+        "likelihood-ratio test on the noise-free replay of each trace) beside each detector's ROC-AUC and recall. "
+        "Writes OUT/metrics.json and PNG plots.",
         epilog="example: python train.py evaluate-detector --checkpoint runs/small/best.pt --data data/small "
         "--out runs/small/eval",
     )
@@ -195,7 +197,30 @@ def evaluate_main(argv: list[str]) -> int:
         default="matched_filter,input_reconstruction",
         help="comma-separated baselines (matched_filter, input_reconstruction; '' for none)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the environment drive")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the environment drive and the genie's noise traces"
+    )
+    parser.add_argument(
+        "--no-genie", action="store_true", help="skip the genie-aided detection bound (the noise-free replays)"
+    )
+    parser.add_argument(
+        "--genie-traces",
+        type=int,
+        default=16000,
+        help="traces per split that get the genie bound (default 16000; 0: every evaluated trace)",
+    )
+    parser.add_argument(
+        "--genie-noise-traces",
+        type=int,
+        default=256,
+        help="noise-only traces per passing-speed bin for the genie's noise model (default 256)",
+    )
+    parser.add_argument(
+        "--genie-speed-bins", type=int, default=8, help="passing-speed bins of the genie's noise model (default 8)"
+    )
+    parser.add_argument(
+        "--genie-order", type=int, default=16, help="order of the genie's autoregressive whitening filter (default 16)"
+    )
     parser.add_argument("--no-plots", action="store_true", help="metrics.json only")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
@@ -203,6 +228,7 @@ def evaluate_main(argv: list[str]) -> int:
     from leakgym.io.errors import CheckpointError
 
     from .evaluate import EvaluationOptions, evaluate_detector
+    from .genie import GenieOptions
 
     try:
         options = EvaluationOptions(
@@ -217,6 +243,15 @@ def evaluate_main(argv: list[str]) -> int:
             seed=args.seed,
             plots=not args.no_plots,
             progress=not args.no_progress,
+            genie=None
+            if args.no_genie
+            else GenieOptions(
+                traces=args.genie_traces,
+                noise_traces=args.genie_noise_traces,
+                speed_bins=args.genie_speed_bins,
+                order=args.genie_order,
+                seed=args.seed,
+            ),
         )
         checkpoint = args.checkpoint
         if checkpoint == "pretrained":
@@ -244,6 +279,17 @@ def metrics_table(metrics: dict) -> str:
                 f"{split:8s} {method:22s} {m['roc_auc']:8.4f} {m['subset']['roc_auc']:14.4f} "
                 f"{m['phi']['all']['mae_deg']:8.2f} {m['subset']['phi']['mae_deg']:13.2f} "
                 f"{metrics['inference'].get(method, {}).get('windows_per_s', float('nan')):10.0f}"
+            )
+    for split, block in metrics.get("splits", {}).items():
+        genie = block.get("genie")
+        if genie:
+            at = "; ".join(
+                f"at {name}'s rate {d['recall']:.3f} vs genie {d['genie_recall']:.3f}"
+                for name, d in genie["detectors"].items()
+            )
+            lines.append(
+                f"{split:8s} {'genie bound':22s} {genie['roc_auc']:8.4f} (Gaussian {genie['gaussian_roc_auc']:.4f}); "
+                f"recall {at}"
             )
     ideal = metrics.get("ideal")
     if ideal:

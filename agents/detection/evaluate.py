@@ -18,13 +18,18 @@ peak of consecutive above-threshold calls). On these event-level outputs:
   :mod:`leakgym.estimation.crb` (numerical Fisher information of the simulator's noise-free
   window, computed for the window each method used), binned by that window's SNR
   ``sum |mu|^2 / sigma^2``; efficiency = bound RMS / RMSE;
+* the genie-aided detection bound (:mod:`.genie`): the clairvoyant likelihood-ratio test
+  that knows each trace's noise-free pass with and without its leak, with its ROC-AUC and its
+  recall at each detector's false-positive rate beside the detectors', per bin of diameter,
+  pressure and passing speed;
 * inference windows per second (batched, this machine, the configured torch threads).
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -40,6 +45,8 @@ from leakgym.learned.detector import TorchDetector
 from leakgym.config.checks import NONNEGATIVE, POSITIVE, ConfigError, checked, integer, validate
 
 from leakgym.angles import angle_error
+
+from .genie import GenieOptions, genie_metrics, genie_statistics
 from .metrics import detection_rate_at, error_summary, roc_auc, roc_curve
 from .plots import write_plots
 
@@ -74,9 +81,12 @@ class EvaluationOptions:
     seed: int = checked(0, integer(minimum=0))
     plots: bool = True
     progress: bool = True
+    genie: GenieOptions | None = field(default_factory=GenieOptions)
 
     def __post_init__(self) -> None:
         validate(self)
+        if self.genie is not None and not isinstance(self.genie, GenieOptions):
+            raise ConfigError(f"genie must be GenieOptions or None (off), got {type(self.genie).__name__}")
         unknown = sorted(set(self.baselines) - set(BASELINES))
         if unknown:
             raise ConfigError(f"baselines: unknown {unknown}; valid: {list(BASELINES)}")
@@ -470,9 +480,11 @@ def evaluate_detector(
         rows = np.arange(len(split) if options.max_traces == 0 else min(options.max_traces, len(split)))
         speed_range = dataset.config.split_params(split_name)[1].speed_range
         block = {"methods": {}}
+        scores = {}
         for name, method in _each(methods, split_name, options.progress and is_terminal()):
             calls = score_calls(method, split, rows)
             ev = events(calls, split.stride)
+            scores[name] = (ev["score"], float(method.threshold))
             m = split_metrics(
                 split,
                 rows,
@@ -495,6 +507,8 @@ def evaluate_detector(
             if split_name == options.splits[0]:
                 plots.setdefault("events", {})[name] = ev
                 plots["examples"] = (split, rows)
+        if options.genie is not None:
+            block["genie"] = _genie_block(dataset, split_name, rows, scores, speed_range, options.genie)
         metrics["splits"][split_name] = block
     if options.ideal_split in dataset.split_names and options.crb_traces > 0:
         split = dataset.split(options.ideal_split)
@@ -534,6 +548,24 @@ def evaluate_detector(
         metrics["plots"] = write_plots(out_dir, plots, metrics, detector)
     atomic_write_json(out_dir / "metrics.json", json_safe(metrics))
     return metrics
+
+
+def _genie_block(dataset, split_name: str, rows: np.ndarray, scores, speed_range, options: GenieOptions) -> dict:
+    """The genie bound on the first ``options.traces`` of ``rows`` (all: 0), beside ``scores``."""
+    started = time.perf_counter()
+    n = rows.size if options.traces == 0 else min(options.traces, rows.size)
+    stats = genie_statistics(dataset, split_name, np.arange(n), options)
+    bins = split_bins(dataset.config, split_name)
+    out = genie_metrics(
+        dataset.split(split_name),
+        stats,
+        scores,
+        bins["diameter_mm"],
+        bins["pressure_bar"],
+        np.linspace(speed_range[0], speed_range[1], 6).round(4),
+    )
+    out["seconds"] = time.perf_counter() - started
+    return out
 
 
 def _edges(bins: Mapping[str, tuple]) -> dict[str, tuple]:

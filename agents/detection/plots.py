@@ -1,5 +1,6 @@
 """The evaluation's figures: ROC curves, phi error against SNR with the Cramér-Rao bound, the
-confusion breakdown by negative kind, and example traces (``evaluate-detector`` writes them)."""
+confusion breakdown by negative kind, recall against passing speed with the genie bound, and
+example traces (``evaluate-detector`` writes them)."""
 
 from __future__ import annotations
 
@@ -85,6 +86,9 @@ def write_plots(out_dir: Path, plots: Mapping[str, Any], metrics: Mapping[str, A
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=8)
         written.append(save_png(fig, out_dir / "confusion_by_kind.png").name)
+    genie = {name: b["genie"] for name, b in metrics["splits"].items() if b.get("genie")}
+    if genie:
+        written.append(_genie_recall(out_dir, genie))
     if plots.get("examples") is not None and plots.get("events"):
         written.append(_example_traces(out_dir, plots, detector))
     return written
@@ -128,3 +132,36 @@ def _example_traces(out_dir: Path, plots: Mapping[str, Any], detector) -> str:
     for ax in axes[2:]:
         ax.set_xlabel("time in trace, ms (dashed: estimated event, per method colour)")
     return save_png(fig, out_dir / "example_traces.png").name
+
+
+def _genie_recall(out_dir: Path, genie: Mapping[str, Any]) -> str:
+    """Recall against passing speed per diameter bin: each detector at its own threshold
+    (solid) and the genie at that detector's false-positive rate (dashed), one row per split."""
+    columns = max(len(g["by_diameter_speed"]) for g in genie.values())
+    fig = _figure(2.6 * columns, 2.4 * len(genie) + 0.4)
+    axes = fig.subplots(len(genie), columns, squeeze=False, sharey=True)
+    for row, (split_name, g) in zip(axes, genie.items()):
+        for ax, cell in zip(row, g["by_diameter_speed"]):
+            bins = [b for b in cell["by_speed_m_s"] if b["leaks"]]
+            centres = [0.5 * sum(b["range"]) for b in bins]
+            for name in g["operating_points"]:
+                colour = COLOURS.get(name)
+                ax.plot(centres, [b["detectors"][name]["recall"] for b in bins], "o-", color=colour, label=name)
+                ax.plot(
+                    centres,
+                    [b["detectors"][name]["genie_recall"] for b in bins],
+                    "s--",
+                    color=colour,
+                    label=f"genie at {name}'s rate",
+                )
+            lo, hi = cell["diameter_mm"]
+            ax.set_title(f"{split_name}: {lo:g}-{hi:g} mm", fontsize=8)
+            ax.set_ylim(-0.02, 1.02)
+            ax.grid(True, alpha=0.3)
+            ax.set_xlabel("passing speed, m/s", fontsize=8)
+        for ax in row[len(g["by_diameter_speed"]) :]:
+            ax.set_visible(False)
+        row[0].set_ylabel("recall (detection rate)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 4), fontsize=7)
+    return save_png(fig, out_dir / "genie_recall_vs_speed.png").name

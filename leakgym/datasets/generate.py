@@ -205,27 +205,90 @@ BATCHES_IN_FLIGHT = 8
 
 
 def simulate_task(
-    params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int, seed: int, split: str, batch: int
+    params: SimulatorParams,
+    sampling: SamplingParams,
+    config: DatasetConfig,
+    n: int,
+    seed: int,
+    split: str,
+    batch: int,
+    leaks: str = "drawn",
 ) -> dict[str, np.ndarray]:
     """Batch ``batch`` of ``split`` (:func:`simulate_batch` on its own random stream): the unit
     of work that ``map_batches`` may run in another process."""
-    return simulate_batch(params, sampling, config, n, _batch_rng(seed, split, batch))
+    return simulate_batch(params, sampling, config, n, _batch_rng(seed, split, batch), leaks=leaks)
+
+
+def split_factors(
+    config: DatasetConfig, seed: int, split: str
+) -> tuple[list[int], np.ndarray | None, np.ndarray | None]:
+    """``(sizes, noise factors, drum spreads)`` of the batches of ``split`` (None: not randomised)."""
+    spec = config.splits[split]
+    sizes = [min(config.batch_size, spec.traces - start) for start in range(0, spec.traces, config.batch_size)]
+    scales = batch_factors(spec.noise_scale_range, seed, split, len(sizes), stream=1)
+    spreads = batch_factors(spec.drum_variation_range, seed, split, len(sizes), stream=2)
+    return sizes, scales, spreads
+
+
+def split_tasks(config: DatasetConfig, seed: int, split: str) -> list[tuple]:
+    """The :func:`simulate_task` arguments of every batch of ``split``, in batch order: each
+    batch's parameters (its noise factor and drum spread where randomised), sampling, size."""
+    params, sampling = config.split_params(split)
+    sizes, scales, spreads = split_factors(config, seed, split)
+    return [
+        (
+            batch_params(params, None if scales is None else scales[b], None if spreads is None else spreads[b]),
+            sampling,
+            config,
+            n,
+            seed,
+            split,
+            b,
+        )
+        for b, n in enumerate(sizes)
+    ]
+
+
+LEAK_MODES = ("drawn", "none", "every")
 
 
 def simulate_batch(
-    params: SimulatorParams, sampling: SamplingParams, config: DatasetConfig, n: int, rng: np.random.Generator
+    params: SimulatorParams,
+    sampling: SamplingParams,
+    config: DatasetConfig,
+    n: int,
+    rng: np.random.Generator,
+    leaks: str = "drawn",
 ) -> dict[str, np.ndarray]:
     """Simulate ``n`` traces and return their fields (see ``FIELDS``), plus extras.
+
+    Parameters
+    ----------
+    params, sampling, config
+        The split's simulator parameters, sampling and dataset layout.
+    n : int
+        Traces.
+    rng : numpy.random.Generator
+        Every draw of the batch; the same state gives the same traces whatever ``leaks`` is.
+    leaks : {"drawn", "none", "every"}
+        Which leaks the pipe holds: those drawn for the leak traces (the dataset), none (every
+        other feature and the whole pass unchanged), or a leak in every trace (the leak traces'
+        own, and in each other trace the leak its row drew, at its feature position, beside
+        its joint or deposit). ``"none"`` and ``"every"`` replay a split's passes with and
+        without the leak (:mod:`.replay`); the labels stay those of the drawn traces.
 
     Returns
     -------
     dict
-        Every field of ``FIELDS``, and ``feature_position`` (m), ``joint_position`` (m, the
+        Every field of ``FIELDS``, and ``feature_position`` (m), ``leak_position`` (m, where a
+        leak was simulated; NaN elsewhere), ``joint_position`` (m, the
         joint a leak sits at; NaN for the others),
         ``position`` (n, L) (m), ``truth`` (n, L, 2) (N), the signed speed ``commands``
         (n, steps) (m/s), the ``start_speed`` (m/s) and the ``preroll`` (samples), which are not stored but let tests
         check the labels against the simulator.
     """
+    if leaks not in LEAK_MODES:
+        raise ConfigError(f"leaks={leaks!r}: expected one of {list(LEAK_MODES)}")
     w, s = config.window_samples, params.timing.samples_per_control_step
     length = w + (config.calls_per_trace - 1) * s
     steps = -(-(config.preroll_samples + length) // s)  # preroll rounded up to whole control steps
@@ -284,41 +347,40 @@ def simulate_batch(
     confounder_size = np.where(at_joint, d["joint_size"], confounder_size)
     confounder_load = np.where(at_joint, d["joint_load"], confounder_load)
     scenarios = []
+    with_leak = np.full(n, leaks == "every") | ((kind == KIND_LEAK) & (leaks == "drawn"))
     for i in range(n):
         k = int(kind[i])
-        if k == KIND_LEAK:
-            row = feature_row(
-                FEATURE_LEAK, x_feature[i], d["phi"][i], d["diameter"][i], d["pressure"][i], band, approach
+        rows = []
+        if with_leak[i]:
+            rows.append(
+                feature_row(FEATURE_LEAK, x_feature[i], d["phi"][i], d["diameter"][i], d["pressure"][i], band, approach)
             )
-            if at_joint[i]:
-                joint_position[i] = x_feature[i] + d["joint_offset"][i] * d["joint_size"][i]  # size: bead length
-                row = np.stack(
-                    [
-                        row,
-                        feature_row(
-                            FEATURE_JOINT,
-                            joint_position[i],
-                            d["joint_phi"][i],
-                            d["joint_size"][i],
-                            d["joint_load"][i],
-                            band,
-                            approach,
-                        ),
-                    ]
+        if at_joint[i]:
+            joint_position[i] = x_feature[i] + d["joint_offset"][i] * d["joint_size"][i]  # size: bead length
+            rows.append(
+                feature_row(
+                    FEATURE_JOINT,
+                    joint_position[i],
+                    d["joint_phi"][i],
+                    d["joint_size"][i],
+                    d["joint_load"][i],
+                    band,
+                    approach,
                 )
-        elif k in (KIND_JOINT, KIND_DEPOSIT):
-            row = feature_row(
-                FEATURE_JOINT if k == KIND_JOINT else FEATURE_DEPOSIT,
-                x_feature[i],
-                d["phi"][i],
-                confounder_size[i],
-                confounder_load[i],
-                band,
-                approach,
             )
-        else:
-            row = None
-        scenarios.append(_scenario(d, i, row))
+        if k in (KIND_JOINT, KIND_DEPOSIT):
+            rows.append(
+                feature_row(
+                    FEATURE_JOINT if k == KIND_JOINT else FEATURE_DEPOSIT,
+                    x_feature[i],
+                    d["phi"][i],
+                    confounder_size[i],
+                    confounder_load[i],
+                    band,
+                    approach,
+                )
+            )
+        scenarios.append(_scenario(d, i, np.stack(rows) if rows else None))
     # Speed changes: a new command at a step inside the trace (never in the preroll).
     change_step = first_step + np.minimum(
         (d["change_fraction"] * (steps - first_step)).astype(np.int64), steps - first_step - 1
@@ -357,6 +419,7 @@ def simulate_batch(
         confounder_size=confounder_size.astype(np.float32),
         confounder_load=confounder_load.astype(np.float32),
         feature_position=np.where(has_feature, x_feature, np.nan),
+        leak_position=np.where(with_leak, x_feature, np.nan),
         position=kin[..., 0],
         truth=truth,
         joint_position=joint_position,
@@ -426,7 +489,7 @@ def generate_dataset(
         progress_bar(total, desc="dataset", unit="trace", enabled=progress) as bar,
     ):
         for split, spec in config.splits.items():
-            params, sampling = config.split_params(split)
+            params = config.split_params(split)[0]
             length = config.trace_samples(split)
             fields = FIELDS
             (staging / split).mkdir()
@@ -441,25 +504,8 @@ def generate_dataset(
                         "unit": unit,
                         "description": description,
                     }
-                sizes = [
-                    min(config.batch_size, spec.traces - start) for start in range(0, spec.traces, config.batch_size)
-                ]
-                scales = batch_factors(spec.noise_scale_range, seed, split, len(sizes), stream=1)
-                spreads = batch_factors(spec.drum_variation_range, seed, split, len(sizes), stream=2)
-                tasks = [
-                    (
-                        batch_params(
-                            params, None if scales is None else scales[b], None if spreads is None else spreads[b]
-                        ),
-                        sampling,
-                        config,
-                        n,
-                        seed,
-                        split,
-                        b,
-                    )
-                    for b, n in enumerate(sizes)
-                ]
+                tasks = split_tasks(config, seed, split)
+                _, scales, spreads = split_factors(config, seed, split)
                 written = 0
                 bar.set_postfix_str(split)
                 # Batches are independent streams (_batch_rng), so they may run anywhere in any
