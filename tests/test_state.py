@@ -104,3 +104,15 @@ def test_push_samples_shifts_the_windows_of_the_given_rows(contiguous):
     state.push_samples(rows, forces, kinematics[..., 0], kinematics[..., 1])
     for name in ("forces", "positions", "speeds"):
         np.testing.assert_array_equal(getattr(state, name), getattr(want, name))
+
+
+def test_arrays_record_names_every_field_and_follows_a_replaced_field():
+    state = InspectionState.fresh(3, **SIZES)
+    record = state.arrays()
+    assert record._fields == tuple(f.name for f in dataclasses.fields(state))
+    assert all(getattr(record, f.name) is getattr(state, f.name) for f in dataclasses.fields(state))
+    assert state.arrays() is record  # built once
+    state.score = np.arange(3.0)
+    assert state.arrays().score is state.score
+    restored = pickle.loads(pickle.dumps(state))
+    assert all(getattr(restored.arrays(), f.name) is getattr(restored, f.name) for f in dataclasses.fields(state))

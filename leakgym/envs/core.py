@@ -99,8 +99,36 @@ class InspectionCore:
             n, buffer=self.buffer_len, leaks=self.max_leaks, joints=self.max_joints, bins=self.n_bins
         )
         # Scratch of one control step: which rows raise an alarm, and what their alarms earn.
-        self._raise_alarm = np.zeros(n, dtype=bool)
-        self._alarm_outcome = (np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool), np.full(n, np.nan))
+        self._alarm_outcome = episode.AlarmOutcome(
+            raise_alarm=np.zeros(n, dtype=bool),
+            found_reward=np.zeros(n),
+            false_reward=np.zeros(n),
+            matched=np.zeros(n, dtype=bool),
+            phi_error=np.full(n, np.nan),
+        )
+        rew, ep = config.reward, config.episode
+        self._detection_params = episode.DetectionParams(
+            lag_offset=self.buffer_len - self.det_window,
+            det_window=self.det_window,
+            threshold=math.nan,  # read from the detector at each step (it may calibrate lazily)
+            memory_s=config.observation.recent_peak_memory_s,
+            hold_s=ep.alarm_hold_max_s,
+            keep_idle_score=ep.batch_invariant,
+            track_grid=self.track_grid,
+            position_col=R_POSITION,
+            bin_m=self.bin_m,
+            score_max=SCORE_HISTORY_MAX,
+        )
+        self._reward_params = episode.RewardParams(
+            position_col=R_POSITION,
+            speed_col=R_SPEED,
+            end_time=ep.max_time_s - 1e-9,
+            time_reward=-rew.time_cost_per_s * self.dt,
+            timed_misses=rew.miss_timing != "episode_end",
+            missed_penalty=rew.missed_penalty,
+            reach_tolerance=ep.match_tolerance,
+            reach_margin=rew.miss_margin_m,
+        )
 
     # -- episodes ---------------------------------------------------------------------
     def reset_rows(self, rows, rngs) -> None:
@@ -159,116 +187,52 @@ class InspectionCore:
             if not started.all() and not np.all(started[active]):
                 raise RuntimeError("step() called before reset(): call reset() to start an episode")
         # One fresh block per dtype holds the decision's info; the dict's arrays are its rows.
-        reward, terminated, truncated = np.empty(self.n), np.empty(self.n, dtype=bool), np.empty(self.n, dtype=bool)
-        blocks = episode.blank_info(self.n)
-        self._control_step(commands, active, True, reward, terminated, truncated, blocks)
+        out = episode.blank_output(self.n)
+        self._control_step(commands, active, True, out)
         for _ in range(self.decision_steps - 1):
-            active &= ~(terminated | truncated)
+            active &= ~(out.terminated | out.truncated)
             if not active.any():
                 break
-            self._control_step(commands, active, False, reward, terminated, truncated, blocks)
-        return reward, terminated, truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
+            self._control_step(commands, active, False, out)
+        blocks = (out.finfo, out.iinfo, out.binfo)
+        return out.reward, out.terminated, out.truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
 
-    def _control_step(self, commands, active, first, reward, terminated, truncated, blocks) -> None:
+    def _control_step(self, commands, active, first, out: episode.StepOutput) -> None:
         """Advance the active robots one control step, writing (``first``) or merging its
         reward, flags and info into the decision's (see :func:`.episode.reward_step`)."""
-        cfg, rew, ep, st, sim = self.config, self.config.reward, self.config.episode, self.state, self.sim
+        st, sim = self.state, self.sim
         previous_speed = sim.robot_state[:, R_SPEED].copy()
-        out = sim.step(commands, active)
+        samples = sim.step(commands, active)
         rows = np.flatnonzero(active)
         # Shift the rolling windows of the active rows by one control step.
-        st.push_samples(rows, out.forces, out.kinematics[..., 0], out.kinematics[..., 1])
+        st.push_samples(rows, samples.forces, samples.kinematics[..., 0], samples.kinematics[..., 1])
         detection = self.detector.score_windows(
             st.forces[:, -self.det_window :], st.speeds[:, -self.det_window :], sim.pressure
         )
         np.remainder(np.asarray(detection.phi, dtype=np.float64), 2.0 * np.pi, out=st.phi_hat)
-        raise_alarm, (found, false, matched, phi_error) = self._raise_alarm, self._alarm_outcome
         score = _float64(detection.score)
         selection = score if getattr(detection, "selection", None) is None else _float64(detection.selection)
-        raised = episode.detection_step(
-            active,
-            score,
-            selection,
-            np.ascontiguousarray(detection.lag, dtype=np.int64),
-            _float64(detection.size),
-            st.phi_hat,
-            sim.time,
-            st.positions,
-            self.buffer_len - self.det_window,
-            self.det_window,
-            float(self.detector.threshold),
-            cfg.observation.recent_peak_memory_s,
-            ep.alarm_hold_max_s,
-            ep.batch_invariant,
-            st.score,
-            st.recent_peak_score,
-            st.recent_peak_position,
-            st.recent_peak_time,
-            st.armed,
-            st.armed_time,
-            st.peak_score,
-            st.peak_phi,
-            st.peak_size,
-            st.peak_position,
-            self.track_grid,
-            st.score_grid,
-            st.pass_grid,
-            st.current_bin,
-            sim.robot_state,
-            R_POSITION,
-            self.bin_m,
-            SCORE_HISTORY_MAX,
-            raise_alarm,
-            found,
-            false,
-            matched,
-            phi_error,
+        scored = episode.Detection(
+            score=score,
+            selection=selection,
+            lag=np.ascontiguousarray(detection.lag, dtype=np.int64),
+            size=_float64(detection.size),
         )
-        if raised:
-            self._alarms(np.flatnonzero(raise_alarm))
-        timed = rew.miss_timing != "episode_end"
+        arrays, sim_arrays, outcome = st.arrays(), self._sim_arrays(), self._alarm_outcome
+        params = self._detection_params
+        threshold = float(self.detector.threshold)
+        if params.threshold != threshold:  # the first step, or the detector's threshold changed
+            params = self._detection_params = params._replace(threshold=threshold)
+        if episode.detection_step(active, scored, arrays, sim_arrays, params, outcome):
+            self._alarms(np.flatnonzero(outcome.raise_alarm))
         episode.reward_step(
-            first,
-            active,
-            raise_alarm,
-            found,
-            false,
-            matched,
-            phi_error,
-            commands,
-            sim.robot_state,
-            R_POSITION,
-            R_SPEED,
-            previous_speed,
-            sim.section_length,
-            sim.time,
-            ep.max_time_s - 1e-9,
-            -rew.time_cost_per_s * self.dt,
-            timed,
-            rew.missed_penalty,
-            ep.match_tolerance,
-            rew.miss_margin_m,
-            st.score,
-            st.phi_hat,
-            st.armed,
-            st.peak_score,
-            st.peak_phi,
-            st.peak_size,
-            st.peak_position,
-            st.leak_position,
-            st.leak_found,
-            st.leak_count,
-            st.miss_charged,
-            st.episode_return,
-            st.reversals,
-            st.last_command,
-            st.alarm_count,
-            st.false_alarms,
-            st.rechecks,
-            reward,
-            terminated,
-            truncated,
-            *blocks,
+            first, active, commands, outcome, previous_speed, arrays, sim_arrays, self._reward_params, out
+        )
+
+    def _sim_arrays(self) -> episode.SimArrays:
+        sim = self.sim
+        return episode.SimArrays(
+            robot_state=sim.robot_state, time=sim.time, section_length=sim.section_length, pressure=sim.pressure
         )
 
     def _alarms(self, rows: np.ndarray) -> None:
@@ -276,7 +240,13 @@ class InspectionCore:
         counters and ``self._alarm_outcome`` (reward found, false-alarm reward, matched,
         angle error). A Python loop: alarms are rare, and these bits stay NumPy's and libm's."""
         rew, tol, st = self.config.reward, self.config.episode.match_tolerance, self.state
-        found_reward, false_reward, matched, phi_error = self._alarm_outcome
+        outcome = self._alarm_outcome
+        found_reward, false_reward, matched, phi_error = (
+            outcome.found_reward,
+            outcome.false_reward,
+            outcome.matched,
+            outcome.phi_error,
+        )
         for row in rows:
             st.alarm_count[row] += 1
             distance = np.abs(st.leak_position[row] - st.peak_position[row])
@@ -302,47 +272,31 @@ class InspectionCore:
 
     def observe(self) -> np.ndarray:
         """Fresh (N, observation_size) float32 observations of every robot."""
-        cfg, st, sim = self.config, self.state, self.sim
+        cfg, st = self.config, self.state
         obs_cfg = cfg.observation
         obs = np.empty((self.n, self.observation_size), dtype=np.float32)
         features = obs_cfg.mode != "traces"
         # cos and sin stay NumPy's (the compiled libm ones may round differently).
         cos_phi, sin_phi = (np.cos(st.phi_hat), np.sin(st.phi_hat)) if features else (st.phi_hat, st.phi_hat)
-        episode.observe_rows(
-            obs,
-            st.forces,
-            0 if obs_cfg.mode == "features" else self.obs_window,
-            obs_cfg.force_scale,
-            obs_cfg.force_clip,
-            features,
-            sim.robot_state,
-            R_POSITION,
-            R_SPEED,
-            cfg.robot.max_speed,
-            st.last_command,
-            st.score,
-            float(self.detector.threshold),
-            cos_phi,
-            sin_phi,
-            st.recent_peak_score,
-            st.recent_peak_position,
-            st.joints,
-            cfg.scenario.joint_spacing,
-            sim.section_length,
-            sim.time,
-            cfg.episode.max_time_s,
-            st.alarm_count,
-            sim.pressure,
-            _SIX_BAR,
-            self.history_bins,
-            st.score_grid,
-            st.current_bin,
-            obs_cfg.pass_features,
-            obs_cfg.pass_lookahead_m,
-            self.bin_m,
-            st.pass_grid,
-            PASSES_SCALE,
+        params = episode.ObserveParams(
+            window=0 if obs_cfg.mode == "features" else self.obs_window,
+            force_scale=obs_cfg.force_scale,
+            force_clip=obs_cfg.force_clip,
+            features=features,
+            position_col=R_POSITION,
+            speed_col=R_SPEED,
+            max_speed=cfg.robot.max_speed,
+            threshold=float(self.detector.threshold),
+            spacing=cfg.scenario.joint_spacing,
+            max_time=cfg.episode.max_time_s,
+            pressure_scale=_SIX_BAR,
+            history_bins=self.history_bins,
+            pass_features=obs_cfg.pass_features,
+            pass_lookahead=obs_cfg.pass_lookahead_m,
+            bin_m=self.bin_m,
+            passes_scale=PASSES_SCALE,
         )
+        episode.observe_rows(obs, st.arrays(), self._sim_arrays(), cos_phi, sin_phi, params)
         return obs
 
 

@@ -10,6 +10,11 @@ three compiled functions that update the state in place:
   accumulated over a decision's control steps;
 * :func:`observe_rows`: the observation vector.
 
+They take records of arrays (:class:`SimArrays`, :class:`Detection`, :class:`AlarmOutcome`,
+:class:`StepOutput`, the state's ``EpisodeArrays``) and of scalars (:class:`DetectionParams`,
+:class:`RewardParams`, :class:`ObserveParams`): NamedTuples, which numba compiles to plain
+fields, so every array is named where it is passed and read.
+
 Matching a raised alarm to a leak stays in Python (``InspectionCore._alarms``): alarms are
 rare, and its ``math.exp`` and NumPy angle arithmetic then keep their exact bits.
 
@@ -21,6 +26,8 @@ NumPy's clip, minimum and maximum down to NaN and signed zeros. Transcendental f
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -90,6 +97,95 @@ I_FOUND, I_TOTAL, I_FALSE, I_ALARMS, I_RECHECKS, I_REVERSALS, I_MISSED = range(l
 B_ALARM, B_MATCHED = range(len(BOOL_INFO))
 
 
+class SimArrays(NamedTuple):
+    """The simulator's arrays the episode logic reads (:class:`leakgym.simulator.BatchSimulator`)."""
+
+    robot_state: np.ndarray  # (N, ROBOT_STATE_SIZE) float64, columns ``kernel_columns.R_*``
+    time: np.ndarray  # (N,) float64, s
+    section_length: np.ndarray  # (N,) float64, m
+    pressure: np.ndarray  # (N,) float64, Pa
+
+
+class Detection(NamedTuple):
+    """The detector's output of one control step, (N,) each (``LeakDetector.score_windows``)."""
+
+    score: np.ndarray  # float64
+    selection: np.ndarray  # float64: what an armed alarm maximises (the score itself by default)
+    lag: np.ndarray  # int64: samples from the window's end to the event
+    size: np.ndarray  # float64
+
+
+class AlarmOutcome(NamedTuple):
+    """Scratch of one control step: the rows that raise an alarm and what their alarms earn."""
+
+    raise_alarm: np.ndarray  # (N,) bool
+    found_reward: np.ndarray  # (N,) float64
+    false_reward: np.ndarray  # (N,) float64
+    matched: np.ndarray  # (N,) bool
+    phi_error: np.ndarray  # (N,) float64, rad; NaN without a matched alarm
+
+
+class StepOutput(NamedTuple):
+    """A decision's reward, flags and info blocks (rows :data:`FLOAT_INFO`, :data:`INT_INFO`,
+    :data:`BOOL_INFO`), written by :func:`reward_step`."""
+
+    reward: np.ndarray  # (N,) float64
+    terminated: np.ndarray  # (N,) bool
+    truncated: np.ndarray  # (N,) bool
+    finfo: np.ndarray  # (len(FLOAT_INFO), N) float64
+    iinfo: np.ndarray  # (len(INT_INFO), N) int64
+    binfo: np.ndarray  # (len(BOOL_INFO), N) bool
+
+
+class DetectionParams(NamedTuple):
+    """The scalars of :func:`detection_step`."""
+
+    lag_offset: int  # samples of the buffer before the detector's window
+    det_window: int  # samples of the detector's window
+    threshold: float
+    memory_s: float  # how long a recent peak is remembered
+    hold_s: float  # longest an armed alarm waits for the score to fall
+    keep_idle_score: bool  # idle rows keep their score (``episode.batch_invariant``)
+    track_grid: bool  # update the score and pass grids
+    position_col: int
+    bin_m: float
+    score_max: float  # score grid's clip, in thresholds
+
+
+class RewardParams(NamedTuple):
+    """The scalars of :func:`reward_step`."""
+
+    position_col: int
+    speed_col: int
+    end_time: float  # s: episodes truncate from here on
+    time_reward: float  # per control step
+    timed_misses: bool  # ``reward.miss_timing = "passed"``
+    missed_penalty: float
+    reach_tolerance: float  # m
+    reach_margin: float  # m
+
+
+class ObserveParams(NamedTuple):
+    """The scalars of :func:`observe_rows`."""
+
+    window: int  # force samples per channel written first (0: none)
+    force_scale: float
+    force_clip: float
+    features: bool  # write the scalar features
+    position_col: int
+    speed_col: int
+    max_speed: float
+    threshold: float
+    spacing: float  # joint spacing, m
+    max_time: float  # s
+    pressure_scale: float  # Pa
+    history_bins: int
+    pass_features: bool
+    pass_lookahead: float  # m
+    bin_m: float
+    passes_scale: float
+
+
 def info_layout() -> tuple[tuple[str, int, int], ...]:
     """``(key, block, row)`` of each info key in :data:`INFO_ORDER`; block 0 float, 1 int, 2 bool."""
     where = {}
@@ -124,45 +220,7 @@ def _bin(position, bin_m, n_bins):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def detection_step(
-    active,
-    det_score,
-    det_selection,
-    det_lag,
-    det_size,
-    phi_hat,
-    time,
-    positions,
-    lag_offset,
-    det_window,
-    threshold,
-    memory_s,
-    hold_s,
-    keep_idle_score,
-    score,
-    recent_score,
-    recent_position,
-    recent_time,
-    armed,
-    armed_time,
-    peak_score,
-    peak_phi,
-    peak_size,
-    peak_position,
-    track_grid,
-    score_grid,
-    pass_grid,
-    current_bin,
-    robot_state,
-    position_col,
-    bin_m,
-    score_max,
-    raise_alarm,
-    found_reward,
-    false_reward,
-    matched,
-    phi_error,
-):
+def detection_step(active, detection, state, sim, p, outcome):
     """The detector's output of one control step into the episode state, in place.
 
     ``score`` becomes the detector's score on active rows; idle rows keep theirs with
@@ -172,7 +230,39 @@ def detection_step(
     (out) marks the active rows whose alarm is raised now. Returns their number. The alarms'
     outcome (``found_reward`` ... ``phi_error``, filled in by ``InspectionCore._alarms``)
     is reset to no alarm.
+
+    Parameters
+    ----------
+    active : (N,) bool
+    detection : Detection
+    state : EpisodeArrays
+        The episode state (``InspectionState.arrays()``), updated.
+    sim : SimArrays
+    p : DetectionParams
+    outcome : AlarmOutcome
+        ``raise_alarm`` written; the rest reset.
     """
+    det_score, det_selection, det_lag, det_size = detection.score, detection.selection, detection.lag, detection.size
+    phi_hat, positions, score = state.phi_hat, state.positions, state.score
+    recent_score, recent_position, recent_time = (
+        state.recent_peak_score,
+        state.recent_peak_position,
+        state.recent_peak_time,
+    )
+    armed, armed_time, peak_score = state.armed, state.armed_time, state.peak_score
+    peak_phi, peak_size, peak_position = state.peak_phi, state.peak_size, state.peak_position
+    score_grid, pass_grid, current_bin = state.score_grid, state.pass_grid, state.current_bin
+    time, robot_state = sim.time, sim.robot_state
+    lag_offset, det_window, threshold, memory_s, hold_s = p.lag_offset, p.det_window, p.threshold, p.memory_s, p.hold_s
+    keep_idle_score, track_grid, position_col, bin_m, score_max = (
+        p.keep_idle_score,
+        p.track_grid,
+        p.position_col,
+        p.bin_m,
+        p.score_max,
+    )
+    raise_alarm, found_reward, false_reward = outcome.raise_alarm, outcome.found_reward, outcome.false_reward
+    matched, phi_error = outcome.matched, outcome.phi_error
     n = active.shape[0]
     n_bins = score_grid.shape[1]
     raised = 0
@@ -221,51 +311,7 @@ def detection_step(
 
 
 @numba.njit(cache=True, error_model="numpy")
-def reward_step(
-    first,
-    active,
-    raise_alarm,
-    found_reward,
-    false_reward,
-    matched,
-    phi_error,
-    commands,
-    robot_state,
-    position_col,
-    speed_col,
-    previous_speed,
-    section_length,
-    time,
-    end_time,
-    time_reward,
-    timed_misses,
-    missed_penalty,
-    reach_tolerance,
-    reach_margin,
-    score,
-    phi_hat,
-    armed,
-    peak_score,
-    peak_phi,
-    peak_size,
-    peak_position,
-    leak_position,
-    leak_found,
-    leak_count,
-    miss_charged,
-    episode_return,
-    reversals,
-    last_command,
-    alarm_count,
-    false_alarms,
-    rechecks,
-    reward,
-    terminated,
-    truncated,
-    finfo,
-    iinfo,
-    binfo,
-):
+def reward_step(first, active, commands, outcome, previous_speed, state, sim, p, out):
     """Alarm reset, episode end, rewards and counters of one control step, in place.
 
     The step's reward, flags and info go to ``reward``, ``terminated``, ``truncated`` and the
@@ -273,7 +319,44 @@ def reward_step(
     the ``first`` control step of a decision, merged into them on the later ones (reward
     terms summed, ``alarm`` or-ed, the ``alarm_*`` keys of the newest alarm, the others of
     the rows still live).
+
+    Parameters
+    ----------
+    first : bool
+    active : (N,) bool
+    commands : (N,) float64
+    outcome : AlarmOutcome
+    previous_speed : (N,) float64
+        Speeds before the control step.
+    state : EpisodeArrays
+        Updated.
+    sim : SimArrays
+    p : RewardParams
+    out : StepOutput
+        Written or merged into.
     """
+    raise_alarm, found_reward, false_reward = outcome.raise_alarm, outcome.found_reward, outcome.false_reward
+    matched, phi_error = outcome.matched, outcome.phi_error
+    robot_state, section_length, time = sim.robot_state, sim.section_length, sim.time
+    position_col, speed_col, end_time, time_reward = p.position_col, p.speed_col, p.end_time, p.time_reward
+    timed_misses, missed_penalty, reach_tolerance, reach_margin = (
+        p.timed_misses,
+        p.missed_penalty,
+        p.reach_tolerance,
+        p.reach_margin,
+    )
+    score, phi_hat, armed, peak_score = state.score, state.phi_hat, state.armed, state.peak_score
+    peak_phi, peak_size, peak_position = state.peak_phi, state.peak_size, state.peak_position
+    leak_position, leak_found, leak_count = state.leak_position, state.leak_found, state.leak_count
+    miss_charged, episode_return, reversals = state.miss_charged, state.episode_return, state.reversals
+    last_command, alarm_count, false_alarms, rechecks = (
+        state.last_command,
+        state.alarm_count,
+        state.false_alarms,
+        state.rechecks,
+    )
+    reward, terminated, truncated = out.reward, out.terminated, out.truncated
+    finfo, iinfo, binfo = out.finfo, out.iinfo, out.binfo
     n = active.shape[0]
     leaks = leak_found.shape[1]
     for i in range(n):
@@ -356,46 +439,35 @@ def reward_step(
 
 
 @numba.njit(cache=True, error_model="numpy")
-def observe_rows(
-    obs,
-    forces,
-    window,
-    force_scale,
-    force_clip,
-    features,
-    robot_state,
-    position_col,
-    speed_col,
-    max_speed,
-    last_command,
-    score,
-    threshold,
-    cos_phi,
-    sin_phi,
-    recent_score,
-    recent_position,
-    joints,
-    spacing,
-    section_length,
-    time,
-    max_time,
-    alarm_count,
-    pressure,
-    pressure_scale,
-    history_bins,
-    score_grid,
-    current_bin,
-    pass_features,
-    pass_lookahead,
-    bin_m,
-    pass_grid,
-    passes_scale,
-):
+def observe_rows(obs, state, sim, cos_phi, sin_phi, p):
     """Write every robot's observation into ``obs`` (N, size) float32 (see ``layout``).
 
     ``window`` > 0 writes the force windows first (the last ``window`` samples of
     ``forces``); ``features`` writes the scalar features after them.
+
+    Parameters
+    ----------
+    obs : (N, size) float32
+        Written.
+    state : EpisodeArrays
+    sim : SimArrays
+    cos_phi, sin_phi : (N,) float64
+        NumPy's cosine and sine of the angle estimates (``state.phi_hat``).
+    p : ObserveParams
     """
+    forces, last_command, score = state.forces, state.last_command, state.score
+    recent_score, recent_position, joints = state.recent_peak_score, state.recent_peak_position, state.joints
+    alarm_count, score_grid, current_bin, pass_grid = (
+        state.alarm_count,
+        state.score_grid,
+        state.current_bin,
+        state.pass_grid,
+    )
+    robot_state, section_length, time, pressure = sim.robot_state, sim.section_length, sim.time, sim.pressure
+    window, force_scale, force_clip, features = p.window, p.force_scale, p.force_clip, p.features
+    position_col, speed_col, max_speed, threshold = p.position_col, p.speed_col, p.max_speed, p.threshold
+    spacing, max_time, pressure_scale, history_bins = p.spacing, p.max_time, p.pressure_scale, p.history_bins
+    pass_features, pass_lookahead, bin_m, passes_scale = p.pass_features, p.pass_lookahead, p.bin_m, p.passes_scale
     n = obs.shape[0]
     buffer = forces.shape[1]
     n_bins = score_grid.shape[1]
@@ -450,9 +522,12 @@ def observe_rows(
                 c += 1
 
 
-def blank_info(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fresh (uninitialised) float, int and bool info blocks of ``n`` robots."""
-    return (
+def blank_output(n: int) -> StepOutput:
+    """A fresh (uninitialised) reward, flags and info blocks of ``n`` robots."""
+    return StepOutput(
+        np.empty(n),
+        np.empty(n, dtype=bool),
+        np.empty(n, dtype=bool),
         np.empty((len(FLOAT_INFO), n)),
         np.empty((len(INT_INFO), n), dtype=np.int64),
         np.empty((len(BOOL_INFO), n), dtype=bool),
@@ -464,7 +539,14 @@ __all__ = [
     "FLOAT_INFO",
     "INFO_ORDER",
     "INT_INFO",
-    "blank_info",
+    "AlarmOutcome",
+    "Detection",
+    "DetectionParams",
+    "ObserveParams",
+    "RewardParams",
+    "SimArrays",
+    "StepOutput",
+    "blank_output",
     "detection_step",
     "info_layout",
     "observe_rows",

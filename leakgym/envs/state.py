@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -116,6 +117,28 @@ class InspectionState:
                 buffer[rows, :-s] = buffer[rows, s:]
                 buffer[rows, -s:] = new[rows]
 
+    def __setattr__(self, name: str, value) -> None:
+        object.__setattr__(self, name, value)
+        object.__setattr__(self, "_record", None)  # a field replaced: the record is built again
+
+    def arrays(self) -> EpisodeArrays:
+        """The fields as an :class:`EpisodeArrays` record (the same arrays, not copies), the
+        form the compiled episode logic (``episode.py``) takes them in. Built once, and again
+        after a field is replaced."""
+        record = self.__dict__.get("_record")
+        if record is None:
+            record = EpisodeArrays(*(getattr(self, name) for name in EpisodeArrays._fields))
+            object.__setattr__(self, "_record", record)
+        return record
+
     def copy(self) -> "InspectionState":
         """An independent copy (every array copied)."""
         return type(self)(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
+
+
+# The state's arrays as a record that compiled code takes (numba types a NamedTuple), one
+# field per field of InspectionState, in its order.
+EpisodeArrays = NamedTuple("EpisodeArrays", [(f.name, np.ndarray) for f in fields(InspectionState)])
+EpisodeArrays.__doc__ = (
+    """:class:`InspectionState`'s arrays by name, for compiled code (:meth:`InspectionState.arrays`)."""
+)
