@@ -122,6 +122,38 @@ def torch_threads_kept():
             torch.set_num_threads(threads)
 
 
+# Up to this many rows torch scores a batch on one thread: its OpenMP workers then have too
+# little work each and, when the cores are busy, wait for each other at every operation's
+# barrier (a 16-row LeakNet call took 10-15x longer on two threads than on one on a loaded
+# 2-core machine). The outputs have the same bits on one thread as on several
+# (``tests/test_torch_detector.py`` checks it on the shipped LeakNet).
+TORCH_ONE_THREAD_MAX_ROWS = 64
+
+
+class _TorchOneThread:
+    """Torch on one intra-op thread inside the block, the caller's count restored after it."""
+
+    __slots__ = ("_saved", "_torch")
+
+    def __enter__(self) -> None:
+        self._torch = sys.modules.get("torch")
+        self._saved = self._torch.get_num_threads() if self._torch is not None else 1
+        if self._saved != 1:
+            self._torch.set_num_threads(1)
+
+    def __exit__(self, *exc) -> None:
+        if self._saved != 1:
+            self._torch.set_num_threads(self._saved)
+
+
+def single_threaded_torch(rows: int):
+    """A context manager that runs torch on one thread for a batch of at most
+    :data:`TORCH_ONE_THREAD_MAX_ROWS` ``rows`` and leaves larger batches to the caller's
+    thread count (a switch and its undo cost well under a microsecond). leakgym does not
+    import torch for this."""
+    return _TorchOneThread() if rows <= TORCH_ONE_THREAD_MAX_ROWS else _NO_LIMIT
+
+
 def blas_threads() -> list:
     """The thread count of each BLAS library in the process (``None`` where unknown)."""
     return [get() for get, _ in _blas_controllers()]

@@ -11,10 +11,10 @@ import pytest
 from gymnasium.vector import SyncVectorEnv
 
 from leakgym.detectors.products import rows_matmul
-from leakgym.envs.pipe_inspection import PipeInspectionEnv
-from leakgym.envs.vector import PipeInspectionVectorEnv
 from leakgym.envs.build import env_detector
 from leakgym.envs.config import build_config
+from leakgym.envs.pipe_inspection import PipeInspectionEnv
+from leakgym.envs.vector import PipeInspectionVectorEnv
 
 # Leak-rich short sections, large holes among them (clipped windows, the censored refit).
 SCENARIO = {
@@ -79,9 +79,8 @@ def test_the_blas_limit_nests_and_restores_the_callers_threads():
         assert set(blas_threads()) == {2}
         with single_threaded_blas(0):  # an empty batch skips the switch
             assert set(blas_threads()) == {2}
-        with pytest.raises(RuntimeError):
-            with single_threaded_blas(1000):
-                raise RuntimeError
+        with pytest.raises(RuntimeError), single_threaded_blas(1000):
+            raise RuntimeError
         assert set(blas_threads()) == {2}
 
 
@@ -158,7 +157,7 @@ def test_vector_env_matches_single_envs_bit_for_bit(version, detector):
     (v2 decides every 3 control steps) while other robots run on, with a nonzero score in
     the final observation: the case v1 zeroes."""
     n, steps = 6, 500 if detector is None else 300
-    kwargs = dict(version=version, scenario=SCENARIO, episode={"max_time_s": 8.0})
+    kwargs = {"version": version, "scenario": SCENARIO, "episode": {"max_time_s": 8.0}}
     native = PipeInspectionVectorEnv(n, **kwargs, detector=detector)
     detector = native.core.detector
     reference = SyncVectorEnv([lambda: PipeInspectionEnv(**kwargs, detector=detector) for _ in range(n)])
@@ -226,6 +225,39 @@ def test_calibrating_a_filter_bank_leaves_torchs_thread_count_as_the_user_set_it
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-c", TORCH_THREADS], capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", TORCH_THREADS], check=False, capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == "1"
+
+
+@pytest.mark.parametrize("version,detector", [("v4", None), pytest.param("v3", "pretrained", marks=pytest.mark.slow)])
+def test_one_detector_call_per_decision_plays_the_per_step_episodes_bit_for_bit(version, detector):
+    """A small batch-invariant core scores a decision's windows in one call; the same env with
+    one call per control step (the large-N path) is the reference: every output equal, bit
+    for bit, over alarms (leak-rich sections) and episodes that end within a decision while
+    other robots run on."""
+    n, steps = 6, 400 if detector is None else 200
+    kwargs = {"version": version, "scenario": SCENARIO, "episode": {"max_time_s": 4.01}, "detector": detector}
+    batched = PipeInspectionVectorEnv(n, **kwargs)
+    assert batched.core.batched_decisions
+    per_step = PipeInspectionVectorEnv(n, **{**kwargs, "detector": batched.core.detector})
+    per_step.core.batched_decisions = False
+    obs_b, _ = batched.reset(seed=3)
+    obs_p, _ = per_step.reset(seed=3)
+    np.testing.assert_array_equal(obs_b, obs_p)
+    rng = np.random.default_rng(4)
+    actions = np.clip(rng.normal(0.5, 0.5, size=(steps, n, 1)), -1.0, 1.0).astype(np.float32)
+    ended_mid_decision = 0
+    for a in actions:
+        out_b, out_p = batched.step(a), per_step.step(a)
+        for x, y in zip(out_b[:4], out_p[:4]):
+            np.testing.assert_array_equal(x, y)
+        assert out_b[4].keys() == out_p[4].keys()
+        for key, value in out_p[4].items():
+            np.testing.assert_array_equal(out_b[4][key], value, err_msg=key)
+        done = out_b[2] | out_b[3]
+        ended_mid_decision += int(done.any() and not done.all())
+    np.testing.assert_array_equal(batched.core.sim.drum_state, per_step.core.sim.drum_state)
+    assert batched.core.alarm_count.sum() > 0 and ended_mid_decision > 0

@@ -11,16 +11,16 @@ import pytest
 import torch
 
 import leakgym  # noqa: F401  (registers the environments)
-from leakgym.io.errors import CheckpointError
-from leakgym.learned.detector import TorchDetector
-from leakgym.learned.checkpoint import save_checkpoint
-from leakgym.learned.model import LeakNet, ModelParams
+from leakgym.config.build import to_dict
+from leakgym.config.checks import ConfigError
 from leakgym.detectors.protocol import DetectorOutput, LeakDetector
 from leakgym.envs.vector import PipeInspectionVectorEnv
+from leakgym.io.errors import CheckpointError
+from leakgym.learned.checkpoint import save_checkpoint
+from leakgym.learned.detector import TorchDetector
+from leakgym.learned.model import LeakNet, ModelParams
 from leakgym.physics.model_params import TimingParams
 from leakgym.simulator import SimulatorParams
-from leakgym.config.checks import ConfigError
-from leakgym.config.build import to_dict
 
 WINDOW = 64
 ENV_ID = "leakgym/PaperInspection-v0"
@@ -104,7 +104,7 @@ def test_checkpoint_plugs_into_the_single_env(checkpoint):
     obs, _ = env.reset(seed=3)
     core = env.unwrapped.core
     for _ in range(40):
-        obs, reward, terminated, truncated, info = env.step(np.array([0.6], dtype=np.float32))
+        obs, _reward, terminated, truncated, info = env.step(np.array([0.6], dtype=np.float32))
         assert env.observation_space.contains(obs)
         # The env's score is the detector's on the newest window it holds.
         again = detector.score_windows(core.forces[:, -WINDOW:], core.speeds[:, -WINDOW:], core.sim.pressure)
@@ -255,3 +255,49 @@ def test_batch_invariant_scoring_gives_each_window_its_bits_in_any_batch(checkpo
     assert invariant.predict(forces[:0], speed[:0], pressure[:0])["score"].shape == (0,)
     with pytest.raises(ConfigError, match="batch_invariant"):
         TorchDetector.from_checkpoint(checkpoint, batch_invariant="yes")
+
+
+@pytest.mark.parametrize("traced", [True, False])
+def test_the_shipped_leaknet_gives_the_same_bits_on_one_thread_as_on_several(traced):
+    """Small batches score on one torch thread (``threads.single_threaded_torch``), larger
+    ones on the caller's: the network's outputs of a batch have the same bits either way, so
+    the batch size that picks the thread count picks no rounding; the limit restores the
+    caller's count."""
+    from leakgym.detectors.factory import make_detector
+    from leakgym.envs.config import build_config
+    from leakgym.learned.invariance import pad_rows
+    from leakgym.learned.model import run_model
+    from leakgym.threads import TORCH_ONE_THREAD_MAX_ROWS, single_threaded_torch
+
+    detector = make_detector(
+        {"kind": "pretrained", "traced": traced}, build_config(version="v4").simulator, batch_invariant=True
+    )
+    rng = np.random.default_rng(5)
+    w = detector.window_samples
+    saved = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        for rows in (1, 16, TORCH_ONE_THREAD_MAX_ROWS, 3 * TORCH_ONE_THREAD_MAX_ROWS):
+            forces = rng.normal(0.0, 0.3, (rows, w, 2)) + rng.normal(2.0, 0.5, (rows, 1, 2))
+            speed = rng.uniform(0.2, 1.3, (rows, 1)) * rng.choice([-1.0, 1.0], (rows, 1))
+            speed = speed + 0.01 * rng.normal(size=(rows, w))
+            pressure = rng.uniform(1e5, 6e5, rows)
+            mf = detector.mf_inputs(forces, speed)
+            inputs = [pad_rows(x) for x in (forces, speed, pressure, mf)]
+
+            def scores(inputs=inputs):
+                return run_model(detector._scoring_model, *inputs[:3], mf=inputs[3], graph=detector.inference_graph())
+
+            several = scores()
+            with single_threaded_torch(rows):
+                one = scores() if rows <= TORCH_ONE_THREAD_MAX_ROWS else None
+                assert torch.get_num_threads() == (1 if rows <= TORCH_ONE_THREAD_MAX_ROWS else 2)
+            assert torch.get_num_threads() == 2
+            if one is None:
+                torch.set_num_threads(1)
+                one = scores()
+                torch.set_num_threads(2)
+            for key, value in several.items():
+                assert np.array_equal(value, one[key], equal_nan=True), (rows, key)
+    finally:
+        torch.set_num_threads(saved)

@@ -21,6 +21,14 @@ Decisions
 detector and the alarm logic; rewards and counters accumulate over the repeat, and a robot
 whose episode ends mid-repeat stops there.
 
+With batch-invariant scoring (``episode.batch_invariant`` and a detector built for it) and
+at most :data:`DECISION_BATCH_MAX_ROBOTS` robots, the detector scores all the windows of a
+decision in one call: the simulator runs the decision's control steps first (the detector
+never feeds back into the physics), keeping what the episode logic of each step reads, and
+the episode logic then runs step by step on those scores. Every window gets the bits it
+has alone, so the episodes are bit for bit those of one call per control step; at small N a
+call's fixed cost is most of the detector's.
+
 The per-row arithmetic of a control step and of the observation runs compiled, in
 :mod:`.episode`; this class keeps the order of the calls and the rare alarm matching.
 """
@@ -33,13 +41,12 @@ import math
 import numpy as np
 
 from ..angles import angle_error
-from ..detectors.protocol import check_detector
+from ..detectors.protocol import DetectorOutput, check_detector
 from ..physics import contact
 from ..physics.kernel_columns import R_POSITION, R_SPEED
 from ..simulator import BatchSimulator
 from . import episode
 from .config import InspectionConfig
-from .state import InspectionState
 from .layout import (
     PASSES_SCALE,
     SCORE_HISTORY_MAX,
@@ -47,12 +54,16 @@ from .layout import (
     observation_bounds,
     observation_size,
 )
+from .state import InspectionState
 
 REWARD_TERMS = ("reward_time", "reward_found", "reward_false_alarm", "reward_missed")
 _INFO_LAYOUT = episode.info_layout()
 # Info keys that exist only for robots that raised an alarm this step (NaN elsewhere).
 ALARM_KEYS = ("alarm_position", "alarm_phi", "alarm_size", "alarm_phi_error")
 _SIX_BAR = 6.0e5
+# Up to this many robots a batch-invariant detector scores a decision's windows in one call;
+# past it a call's fixed cost is small beside its rows, and the per-step calls copy nothing.
+DECISION_BATCH_MAX_ROBOTS = 64
 
 
 class InspectionCore:
@@ -94,7 +105,7 @@ class InspectionCore:
         self.history_bins = obs_cfg.history_bins
         self.track_grid = obs_cfg.history_bins > 0 or obs_cfg.pass_features
         self.bin_m = obs_cfg.history_bin_m
-        self.n_bins = int(math.ceil(config.scenario.section_length / self.bin_m)) + 1 if self.track_grid else 1
+        self.n_bins = math.ceil(config.scenario.section_length / self.bin_m) + 1 if self.track_grid else 1
         self.state = InspectionState.fresh(
             n, buffer=self.buffer_len, leaks=self.max_leaks, joints=self.max_joints, bins=self.n_bins
         )
@@ -129,6 +140,18 @@ class InspectionCore:
             reach_tolerance=ep.match_tolerance,
             reach_margin=rew.miss_margin_m,
         )
+        self._end_time = self._reward_params.end_time
+        self.batched_decisions = (
+            self.decision_steps > 1
+            and n <= DECISION_BATCH_MAX_ROBOTS
+            and ep.batch_invariant
+            and getattr(detector, "batch_invariant", False) is True
+        )
+        if self.batched_decisions:  # the decision's detector windows, one call's input
+            k, w = self.decision_steps, self.det_window
+            self._decision_forces = np.empty((k, n, w, 2))
+            self._decision_speeds = np.empty((k, n, w))
+            self._decision_pressure = np.empty((k, n))
 
     # -- episodes ---------------------------------------------------------------------
     def reset_rows(self, rows, rngs) -> None:
@@ -188,6 +211,10 @@ class InspectionCore:
                 raise RuntimeError("step() called before reset(): call reset() to start an episode")
         # One fresh block per dtype holds the decision's info; the dict's arrays are its rows.
         out = episode.blank_output(self.n)
+        if self.batched_decisions:
+            self._batched_decision(commands, active, out)
+            blocks = (out.finfo, out.iinfo, out.binfo)
+            return out.reward, out.terminated, out.truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
         self._control_step(commands, active, True, out)
         for _ in range(self.decision_steps - 1):
             active &= ~(out.terminated | out.truncated)
@@ -209,6 +236,61 @@ class InspectionCore:
         detection = self.detector.score_windows(
             st.forces[:, -self.det_window :], st.speeds[:, -self.det_window :], sim.pressure
         )
+        self._episode_step(first, commands, active, detection, previous_speed, st.arrays(), self._sim_arrays(), out)
+
+    def _batched_decision(self, commands, active, out: episode.StepOutput) -> None:
+        """:meth:`step_checked`'s control steps with one detector call for all their windows.
+
+        The simulator runs first, as far as some robot is live; each step keeps its live
+        mask, the speeds before it, and the robot state, times and position windows after
+        it (the last step's are the live arrays). Then each step's episode logic runs on its
+        rows of the scores. A robot whose episode ends is idle from the next step on, as in
+        the per-step loop (``reward_step``'s ends are the ones tested here)."""
+        st, sim, n, w = self.state, self.sim, self.n, self.det_window
+        forces, speeds, pressure = self._decision_forces, self._decision_speeds, self._decision_pressure
+        kept = []
+        live = active
+        for k in range(self.decision_steps):
+            if k and not live.any():
+                break
+            previous_speed = sim.robot_state[:, R_SPEED].copy()
+            samples = sim.step(commands, live)
+            st.push_samples(
+                np.flatnonzero(live), samples.forces, samples.kinematics[..., 0], samples.kinematics[..., 1]
+            )
+            forces[k] = st.forces[:, -w:]
+            speeds[k] = st.speeds[:, -w:]
+            pressure[k] = sim.pressure
+            kept.append((live, previous_speed, sim.robot_state.copy(), sim.time.copy(), st.positions.copy()))
+            position = sim.robot_state[:, R_POSITION]
+            live = live & ~((position >= sim.section_length) | (sim.time >= self._end_time))
+        steps = len(kept)
+        detection = self.detector.score_windows(
+            forces[:steps].reshape(steps * n, w, 2), speeds[:steps].reshape(steps * n, w), pressure[:steps].reshape(-1)
+        )
+        score, phi, size, lag = (np.asarray(x) for x in (detection.score, detection.phi, detection.size, detection.lag))
+        selection = getattr(detection, "selection", None)
+        arrays, sim_arrays = st.arrays(), self._sim_arrays()
+        for k, (live, previous_speed, robot_state, time, positions) in enumerate(kept):
+            rows = slice(k * n, (k + 1) * n)
+            step_output = DetectorOutput(
+                score[rows],
+                phi[rows],
+                size[rows],
+                lag[rows],
+                None if selection is None else np.asarray(selection)[rows],
+            )
+            if k < steps - 1:
+                step_arrays = arrays._replace(positions=positions)
+                step_sim = sim_arrays._replace(robot_state=robot_state, time=time)
+            else:
+                step_arrays, step_sim = arrays, sim_arrays
+            self._episode_step(k == 0, commands, live, step_output, previous_speed, step_arrays, step_sim, out)
+
+    def _episode_step(self, first, commands, active, detection, previous_speed, arrays, sim_arrays, out) -> None:
+        """One control step's episode logic on the detector's output ``detection`` of it:
+        the angle estimates, the alarm state machine and matching, rewards and info."""
+        st = self.state
         np.remainder(np.asarray(detection.phi, dtype=np.float64), 2.0 * np.pi, out=st.phi_hat)
         score = _float64(detection.score)
         selection = score if getattr(detection, "selection", None) is None else _float64(detection.selection)
@@ -218,7 +300,7 @@ class InspectionCore:
             lag=np.ascontiguousarray(detection.lag, dtype=np.int64),
             size=_float64(detection.size),
         )
-        arrays, sim_arrays, outcome = st.arrays(), self._sim_arrays(), self._alarm_outcome
+        outcome = self._alarm_outcome
         params = self._detection_params
         threshold = float(self.detector.threshold)
         if params.threshold != threshold:  # the first step, or the detector's threshold changed

@@ -15,11 +15,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..config.checks import ConfigError, require_finite, require_int, require_nonnegative, require_positive
 from ..detectors.ml_refine import MLRefiner
 from ..detectors.protocol import DetectorOutput
-from ..config.checks import ConfigError, require_finite, require_int, require_nonnegative, require_positive
-from .calibration import interval_half_width
 from ..io.errors import CheckpointError
+from ..threads import single_threaded_torch
+from .calibration import interval_half_width
 from .checkpoint import load_model
 from .invariance import ROW_BLOCK, pad_rows, row_invariant_model
 from .mf_inputs import MatchedFilterInputs
@@ -309,20 +310,17 @@ class TorchDetector:
         read where it is highest), each (N,) float64."""
         forces, speed, pressure = self._check(forces, speed, pressure)
         mf = None if self.mf_inputs is None else self.mf_inputs(forces, speed)
-        if self.batch_invariant and forces.shape[0]:
-            n = forces.shape[0]
+        n = forces.shape[0]
+        inputs = (forces, speed, pressure, mf)
+        if self.batch_invariant and n:
+            inputs = tuple(None if x is None else pad_rows(x) for x in inputs)
+        # Small batches on one torch thread (the same bits, see ``single_threaded_torch``).
+        with single_threaded_torch(min(inputs[0].shape[0], self.batch_size)):
             out = run_model(
-                self._scoring_model,
-                pad_rows(forces),
-                pad_rows(speed),
-                pad_rows(pressure),
-                self.batch_size,
-                mf=None if mf is None else pad_rows(mf),
-                graph=self.inference_graph(),
+                self._scoring_model, *inputs[:3], self.batch_size, mf=inputs[3], graph=self.inference_graph()
             )
+        if out["score"].shape[0] != n:
             out = {key: value[:n] for key, value in out.items()}
-        else:
-            out = run_model(self.model, forces, speed, pressure, self.batch_size, mf=mf, graph=self.inference_graph())
         kappa = out["phi_concentration"]
         if self.phi_concentration_power != 1.0:
             kappa = np.power(kappa, self.phi_concentration_power)
