@@ -23,6 +23,7 @@ nav:
   - Physics: physics.md
   - Matched filter: matched_filter.md
   - LeakNet: models.md
+  - Detection bound: detection_bound.md
   - Speed policies: speed_policies.md
   - Benchmark protocol and leaderboard: benchmarks.md
   - CLI reference: cli.md
