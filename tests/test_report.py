@@ -108,3 +108,31 @@ def test_add_writes_a_record_with_provenance_and_the_detector_table_reads_it(tmp
 def test_add_refuses_an_unknown_kind(tmp_path):
     with pytest.raises(ValueError, match="kind='speed' is unknown"):
         report.add_result("speed", "x", tmp_path / "none.json", "cmd")
+
+
+def _genie_cell(leaks, auc, gauss, recalls):
+    return {
+        "leaks": leaks,
+        "roc_auc": auc,
+        "gaussian_roc_auc": gauss,
+        "detectors": {name: {"roc_auc": a, "recall": r, "genie_recall": g} for name, (a, r, g) in recalls.items()},
+    }
+
+
+def test_genie_block_against_a_hand_written_table():
+    cell = _genie_cell(40, 0.9512, 0.9433, {"leaknet": (0.81, 0.3, 0.7), "matched_filter": (0.75, 0.5, 0.9)})
+    empty = _genie_cell(0, float("nan"), float("nan"), {"leaknet": (0.5, 0.0, 0.0)})
+    genie = {
+        **cell,
+        "by_diameter_mm": [{"range": [1.0, 1.5], **cell}, {"range": [1.5, 2.0], **empty}],
+        "by_diameter_speed": [{"diameter_mm": [1.0, 1.5], "by_speed_m_s": [{"range": [0.3, 0.5], **cell}]}],
+    }
+    record = {**_record("det"), "kind": "detector_evaluation", "metrics": {"splits": {"test": {"genie": genie}}}}
+    block = report.genie_block([record])
+    row = "40 | 0.951 / 0.943 | 0.810 | 0.750 | 0.30 / 0.70 | 0.50 / 0.90 |"
+    assert f"| det | test (constant speeds) | all leaks | {row}" in block
+    assert f"| det | test (constant speeds) | 1-1.5 mm | {row}" in block
+    assert f"| det | test (constant speeds) | 1-1.5 mm, 0.3-0.5 m/s | {row}" in block
+    assert not any("1.5-2 mm" in line for line in block)  # bins without leaks are left out
+    assert block[-1].startswith("- `benchmarks/results/det.json`")
+    assert report.genie_block([_record()])[0].startswith("No result file holds the genie bound yet")
