@@ -8,8 +8,8 @@ peak of consecutive above-threshold calls). On these event-level outputs:
 * detection: ROC-AUC (leak traces against leak-free ones), detection rate at fixed
   false-positive rates per trace, and, at each method's own threshold, the detection rate
   and the false-positive rate per negative kind (the confusion breakdown);
-* false alarms per km: each detector drives ``PipeInspection-v0``'s native vector env at
-  constant speed through leak-free sections with the default joints and deposits;
+* false alarms per km: each detector drives the native vector env of the dataset's env
+  version at constant speed through leak-free sections with the default joints and deposits;
 * estimation on all leak traces: phi MAE and RMSE (deg) overall and by diameter, pressure
   and speed bins; ``|F_z|`` error as the RMS of ``ln(F_z_hat / F_z)``; diameter (LeakNet);
   the event position error;

@@ -163,7 +163,7 @@ class EpisodeParams:
 
 @dataclass(frozen=True)
 class InspectionConfig(SimulatorParams):
-    """Complete configuration of ``PipeInspection-v0`` (detector aside): the simulation's
+    """Complete configuration of a pipe-inspection environment, any id (detector aside): the simulation's
     parameters plus the task's reward, observation and episode settings."""
 
     reward: RewardParams = field(default_factory=RewardParams)

@@ -1,6 +1,6 @@
 """The batched inspection task: N robots, their detectors, alarms, rewards and observations.
 
-This is the one implementation of ``PipeInspection-v0``'s episode logic. The single
+This is the one implementation of the pipe-inspection environments' episode logic. The single
 Gymnasium env (N = 1), the native vector env and the stable-baselines3 adapter are thin
 shells over :class:`InspectionCore`; none of them re-implements any of it.
 

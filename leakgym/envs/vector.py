@@ -1,4 +1,4 @@
-"""Native Gymnasium ``VectorEnv`` of ``PipeInspection-v0``: N robots in one batched core.
+"""Native Gymnasium ``VectorEnv`` of the pipe-inspection environments: N robots in one batched core.
 
 It follows ``gymnasium.envs.classic_control.cartpole.CartPoleVectorEnv``: one state array,
 one call per step, ``metadata["autoreset_mode"]`` set, and the three autoreset modes. The
