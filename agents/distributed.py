@@ -71,6 +71,21 @@ def _worker_setup(env: dict[str, str]) -> None:
     os.environ.update(env)
 
 
+@contextlib.contextmanager
+def _environment(env: dict[str, str]):
+    """``os.environ`` with ``env`` set, restored afterwards."""
+    before = {key: os.environ.get(key) for key in env}
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for key, value in before.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
 def ray_available() -> bool:
     return importlib.util.find_spec("ray") is not None
 
@@ -242,7 +257,10 @@ class _Worker:
         context = multiprocessing.get_context("spawn")
         self.conn, child = context.Pipe()
         self.process = context.Process(target=_worker_loop, args=(child, WORKER_ENV))
-        self.process.start()
+        # The child must start with WORKER_ENV: it imports numba (which reads NUMBA_NUM_THREADS
+        # once) before its loop runs, and a kernel compiled after a later change would fail.
+        with _environment(WORKER_ENV):
+            self.process.start()
         child.close()
         self.sentinel = self.process.sentinel
 

@@ -597,6 +597,21 @@ def _pool_task(i: int, folder: str) -> int:
     return i * 10
 
 
+def _numba_threads() -> int:
+    import numba
+
+    return numba.config.NUMBA_NUM_THREADS
+
+
+@pytest.mark.slow
+def test_a_worker_starts_with_its_thread_limits():
+    """Numba reads NUMBA_NUM_THREADS once, when the worker imports it: the worker's
+    environment must hold it from the start, or a kernel compiled later fails."""
+    from leakgym_agents.distributed import Backend, run_tasks
+
+    assert run_tasks(_numba_threads, [()], Backend(kind="local", workers=1)) == [1]
+
+
 @pytest.mark.slow
 def test_a_dead_worker_costs_only_its_own_task_a_retry(tmp_path):
     from leakgym_agents.distributed import Backend, run_tasks
