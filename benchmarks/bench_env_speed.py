@@ -25,7 +25,8 @@ Rates are the best of ``--rounds`` rounds of at least ``--seconds`` each. Comman
 uniform in [0.2, 1]; episodes that end are reset (single envs) or autoreset (vector envs),
 inside the timed loop, as a training loop pays them. The result goes to
 ``benchmarks/results/bench_env_speed.json`` (``--quick``: ``bench_env_speed_quick.json`` in the
-system's temporary folder, unless ``--out`` names one) with the command, the commit and the machine block of ``benchmarks._result``.
+system's temporary folder, unless ``--out`` names one) with the command, the commit and the
+machine block of ``benchmarks._result``.
 """
 
 from __future__ import annotations
