@@ -1,7 +1,7 @@
 # v0 physics with the task settings that were called v1 before the v1 physics landed (2026-12-14):
-# The 2026-12-14 table (benchmarks/results/policy_v1_matched_filter/): python train.py policy --config THIS
-# --out runs/v0_task; python train.py evaluate --policy runs/v0_task --episodes 200 --seed 20000.
-# Rerun 2026-12-15: every row, the PPO included, came back bit for bit (benchmarks/results/v0_reproduction/).
+# python train.py policy --config THIS --out runs/v0_task; python train.py evaluate --policy runs/v0_task
+# --episodes 200 --seed 20000. A rerun on 2026-12-15 gave every row of the 2026-12-14 table, the PPO
+# included, bit for bit (benchmarks/results/v0_reproduction/).
 leakgym/PaperInspection-v0:
   algo: ppo
   n_envs: 32
