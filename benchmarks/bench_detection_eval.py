@@ -1,6 +1,6 @@
 """Benchmark of the learned detector against its targets: inference rate and the evaluation figures.
 
-Run after training and evaluating (see the README):
+Run after ``train.py classifier`` and ``train.py evaluate-detector`` (the docs' CLI reference):
 
     python benchmarks/bench_detection_eval.py --run runs/default --ideal-run runs/ideal
 
@@ -11,7 +11,7 @@ torch thread counts, batches of ``--batch`` windows; the best is reported), read
 idealised run's ``eval/metrics.json`` (efficiency against the Cramér-Rao bound), and prints
 one table of measured value, target and verdict. The targets are held here, not in timed
 tests: wall times depend on the machine and its load, which is printed. It also writes the
-README's detection table (LeakNet against the matched filter, phi MAE by diameter bin from
+detection table (LeakNet against the matched filter, phi MAE by diameter bin from
 the data's smallest leak, by speed and by pressure bin, and the white-noise RMSE against the
 Cramér-Rao bound per bin of the bound) as markdown to ``RUN/eval/detection_table.md``
 (``leakgym_agents.detection.report``).
@@ -271,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     width = max(len(r[0]) for r in rows)
     for name, value, target, ok in rows:
         print(f"{name:{width}s}  {value:>34s}  {target:>12s}  {ok}")
-    print(f"README detection table (markdown): {table}")
+    print(f"detection table (markdown): {table}")
     return 0
 
 

@@ -17,13 +17,13 @@ the bound (``rmse / bound_rms``; 1.41 is the target) for:
   (``MatchedFilterDetector(refine_ml=True)``);
 * ``leaknet`` (``--checkpoint``) and ``leaknet_refined`` (``TorchDetector(refine_ml=True)``).
 
-Two bounds are printed: with the passing time known (``leak_fisher(...).phi_std_rad``, the
-figure ``evaluate-detector`` reported before) and with it unknown (``phi_std_unknown_time_rad``:
-the estimators do not know when the hole passes; the speed and pressure are known). The
-ratio is always to the unknown-time bound unless ``--known-time``.
+Two bounds are printed: with the passing time known (``leak_fisher(...).phi_std_rad``) and with
+it unknown (``phi_std_unknown_time_rad``: the estimators do not know when the hole passes; the
+speed and pressure are known). The ratio is always to the unknown-time bound unless
+``--known-time``.
 
-    flock /tmp/leakgym-heavy.lock python benchmarks/bench_phi_efficiency.py --traces 2000 \
-        --variant before --variant fixed --checkpoint leakgym/pretrained/leaknet.pt
+    python benchmarks/bench_phi_efficiency.py --traces 2000 \
+        --variant section_draws --variant fixed --checkpoint leakgym/pretrained/leaknet.pt
 """
 
 from __future__ import annotations
@@ -40,14 +40,14 @@ BOUND_BINS_DEG = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 180.0)
 # Ideal-split variants: overrides of the split's simulator sections (on top of the config's).
 VARIANTS = {
     "config": {},  # the ideal split exactly as the config has it
-    "before": {
+    "section_draws": {
         "scenario": {
             "friction_coefficient_range": [0.3, 0.8],
             "seal_time_variation": 0.3,
             "sensor_gain_variation": 0.052,
         },
         "noise": {"stick_slip": True},
-    },  # the v1 ideal split before the fix
+    },  # v1's per-section draws and stick-slip, which the ideal split no longer has
     "no_gain": {
         "scenario": {
             "friction_coefficient_range": [0.3, 0.8],

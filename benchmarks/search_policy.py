@@ -2,15 +2,16 @@
 
 Each variant is ``configs/policy/ppo.yaml`` with ``--set`` overrides, trained once (seed 0)
 and evaluated, with the heuristic and the oracle, on tuning sections (seeds 6000.., disjoint
-from training seeds >= 1e6 and from the held-out evaluation seeds 20000.. of the README).
+from training seeds >= 1e6 and from the held-out evaluation seeds 20000.. of the benchmark
+protocol, docs/benchmarks.md).
 Rows: return, recall, effective speed, false alarms, training wall time.
 
-Run one variant per locked job (heavy):
-    flock /tmp/leakgym-heavy.lock python benchmarks/search_policy.py --name lr3e-4 \\
+Run one variant per command (heavy: it trains a policy):
+    python benchmarks/search_policy.py --name lr3e-4 \\
         --set learning_rate=3e-4 --out /tmp/search.jsonl
-Variants of the README's search: default; learning_rate=3e-4; gamma=0.995; n_envs=64;
-log_std_init=-1.5; and behaviour cloning then PPO (residual=false, pretrain_episodes=64,
-with n_timesteps=0 for the cloning stage alone).
+The variants behind the choices on the docs' Speed policies page (docs/speed_policies.md):
+default; learning_rate=3e-4; gamma=0.995; n_envs=64; log_std_init=-1.5; and behaviour cloning
+then PPO (residual=false, pretrain_episodes=64, with n_timesteps=0 for the cloning stage alone).
 """
 
 from __future__ import annotations

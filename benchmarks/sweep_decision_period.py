@@ -9,8 +9,8 @@ training (>= 1e6) and from the held-out evaluation seeds of the benchmark protoc
   steps* (so the same simulated time) at each period, with gamma scaled to the same
   horizon in seconds: training wall time, control steps/s, and the trained policy's figures.
 
-Run (heavy: under the shared lock):
-    flock /tmp/leakgym-heavy.lock python benchmarks/sweep_decision_period.py \\
+Run (heavy: it trains a policy per period):
+    python benchmarks/sweep_decision_period.py \\
         --periods 0.02 0.06 0.1 0.2 --control-steps 1000000 --episodes 100
 """
 
