@@ -144,6 +144,7 @@ def _genie_cells(cell: dict[str, Any]) -> str:
     """ROC-AUC (genie measured / Gaussian, each detector) and recall (each detector against the
     genie at its false-positive rate) of one bin of an evaluation's genie block."""
     parts = [f"{cell['leaks']}", f"{cell['roc_auc']:.3f} / {cell['gaussian_roc_auc']:.3f}"]
+    parts.append(f"{cell['white_roc_auc']:.3f}" if "white_roc_auc" in cell else "")
     for method in DETECTOR_METHODS:
         d = cell["detectors"].get(method)
         parts.append("" if d is None else f"{d['roc_auc']:.3f}")
@@ -159,13 +160,13 @@ def genie_table(records: list[dict[str, Any]]) -> list[str]:
     beside the genie's at the same false-positive rate."""
     labels = list(DETECTOR_METHODS.values())
     head = (
-        "| result | split | bin | leaks | ROC-AUC genie / Gaussian | "
+        "| result | split | bin | leaks | ROC-AUC genie / Gaussian | ROC-AUC genie ignoring colour | "
         + " | ".join(f"ROC-AUC {label}" for label in labels)
         + " | "
         + " | ".join(f"recall {label} / genie" for label in labels)
         + " |"
     )
-    lines = [head, "|" + "---|" * (5 + 2 * len(labels))]
+    lines = [head, "|" + "---|" * (6 + 2 * len(labels))]
     for record in records:
         for split, split_label in DETECTOR_SPLITS.items():
             genie = record["metrics"]["splits"].get(split, {}).get("genie")

@@ -68,9 +68,13 @@ def test_dataset_classifier_evaluate_end_to_end(tmp_path):
         "4",
         "--crb-traces",
         "12",
+        "--genie-noise-traces",
+        "32",
+        "--genie-speed-bins",
+        "2",
         "--no-progress",
     )
-    assert "leaknet" in out.stdout
+    assert "leaknet" in out.stdout and "genie bound" in out.stdout
     metrics = json.loads((runs / "eval" / "metrics.json").read_text())
     test = metrics["splits"]["test"]["methods"]["leaknet"]
     assert 0.0 <= test["roc_auc"] <= 1.0 and set(test["detection_rate_at_false_positive_rate"]) == {
@@ -89,7 +93,17 @@ def test_dataset_classifier_evaluate_end_to_end(tmp_path):
     assert ideal["traces"] > 0 and ideal["bound_rmse_deg"] > 0 and ideal["mid_snr"]["n"] > 0
     refined = metrics["ideal"]["refined"]
     assert set(refined) == {"leaknet_ml"} and refined["leaknet_ml"]["traces"] > 0
-    for name in ("roc.png", "phi_error_vs_snr.png", "confusion_by_kind.png", "example_traces.png"):
+    genie = metrics["splits"]["test"]["genie"]
+    assert genie["traces"] == metrics["splits"]["test"]["methods"]["leaknet"]["traces"]
+    assert 0.0 <= genie["detectors"]["leaknet"]["genie_recall"] <= 1.0 and 0.0 <= genie["roc_auc"] <= 1.0
+    assert len(genie["noise_model"]["speed_edges_m_s"]) == 3
+    for name in (
+        "roc.png",
+        "phi_error_vs_snr.png",
+        "confusion_by_kind.png",
+        "example_traces.png",
+        "genie_recall_vs_speed.png",
+    ):
         assert (runs / "eval" / name).read_bytes()[:8] == PNG
 
 

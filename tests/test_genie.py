@@ -18,7 +18,7 @@ from leakgym.datasets.config import dataset_config
 from leakgym.datasets.generate import generate_dataset, simulate_task, split_tasks
 from leakgym.datasets.replay import leak_responses, noise_free, noise_traces
 from leakgym.datasets.storage import DatasetError, load_dataset
-from leakgym.detectors.genie import Whitener, fit_whitener, gaussian_auc, gaussian_recall, lrt, whiten
+from leakgym.detectors.genie import Whitener, colour_blind_lrt, fit_whitener, gaussian_auc, gaussian_recall, lrt, whiten
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "configs" / "dataset" / "tiny.yaml"
@@ -71,6 +71,25 @@ def test_ar1_whitening_equals_the_dense_covariance_inverse():
     cross = np.array([sum(s[:, c] @ np.linalg.solve(cov, xi[:, c]) for c in range(2)) for xi in x])
     assert d == pytest.approx(np.full(4, math.sqrt(quad)), rel=1e-10)
     assert z * d == pytest.approx(cross, rel=1e-10)
+
+
+def test_colour_blind_filter_against_the_dense_covariance():
+    length, phi, sigma = 60, 0.8, 0.2
+    rng = np.random.default_rng(3)
+    e = rng.normal(size=(3000, length + 40, 2)) * sigma
+    noise = np.zeros_like(e)
+    for t in range(1, e.shape[1]):
+        noise[:, t] = phi * noise[:, t - 1] + e[:, t]
+    noise = noise[:, 40:]
+    s = _pulse(length, 5)
+    cov = _ar1_cov(length, phi, sigma)
+    energy = np.sum(s**2)
+    spread = math.sqrt(sum(s[:, c] @ cov @ s[:, c] for c in range(2)))
+    whitened = math.sqrt(sum(s[:, c] @ np.linalg.solve(cov, s[:, c]) for c in range(2)))
+    z, d = colour_blind_lrt(s[None], s[None] + noise[:1], noise)
+    assert d[0] == pytest.approx(energy / spread, rel=0.05)
+    assert d[0] < whitened  # Cauchy-Schwarz: ignoring the colour costs deflection
+    assert z[0] == pytest.approx((energy + np.sum(s * noise[0])) / spread, rel=0.05)
 
 
 def test_fit_recovers_an_ar_process_and_whitens_it():
@@ -190,6 +209,11 @@ def test_genie_block_beside_the_detectors(tiny_dataset):
     # The genie at the coin's 10 % false-alarm rate beats the coin.
     assert m["detectors"]["coin"]["genie_recall"] > m["detectors"]["coin"]["recall"]
     assert m["roc_auc"] > 0.8 and 0.0 <= m["gaussian_roc_auc"] <= 1.0
+    # The pipe noise is coloured: whitening against it raises the deflection over a white model's.
+    assert m["median_colour_gain"] > 1.0 and 0.5 <= m["white_roc_auc"] <= 1.0
+    rates = m["detection_rate_at_false_positive_rate"]
+    assert rates["0.1"]["detection_rate"] >= rates["0.01"]["detection_rate"] >= rates["0.001"]["detection_rate"]
+    assert rates["0.1"]["gaussian"] == pytest.approx(gaussian_recall(stats["d"][leak], 0.1))
     assert sum(b["leaks"] for b in m["by_diameter_mm"]) == int(leak.sum())
     assert [c["diameter_mm"] for c in m["by_diameter_speed"]] == [[0.5, 1.0], [1.0, 2.0], [2.0, 8.0]]
     cells = sum(b["leaks"] for c in m["by_diameter_speed"] for b in c["by_speed_m_s"])

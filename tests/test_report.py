@@ -115,6 +115,7 @@ def _genie_cell(leaks, auc, gauss, recalls):
         "leaks": leaks,
         "roc_auc": auc,
         "gaussian_roc_auc": gauss,
+        "white_roc_auc": 0.9,
         "detectors": {name: {"roc_auc": a, "recall": r, "genie_recall": g} for name, (a, r, g) in recalls.items()},
     }
 
@@ -129,7 +130,7 @@ def test_genie_block_against_a_hand_written_table():
     }
     record = {**_record("det"), "kind": "detector_evaluation", "metrics": {"splits": {"test": {"genie": genie}}}}
     block = report.genie_block([record])
-    row = "40 | 0.951 / 0.943 | 0.810 | 0.750 | 0.30 / 0.70 | 0.50 / 0.90 |"
+    row = "40 | 0.951 / 0.943 | 0.900 | 0.810 | 0.750 | 0.30 / 0.70 | 0.50 / 0.90 |"
     assert f"| det | test (constant speeds) | all leaks | {row}" in block
     assert f"| det | test (constant speeds) | 1-1.5 mm | {row}" in block
     assert f"| det | test (constant speeds) | 1-1.5 mm, 0.3-0.5 m/s | {row}" in block

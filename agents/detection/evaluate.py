@@ -47,12 +47,11 @@ from leakgym.config.checks import NONNEGATIVE, POSITIVE, ConfigError, checked, i
 from leakgym.angles import angle_error
 
 from .genie import GenieOptions, genie_metrics, genie_statistics
-from .metrics import detection_rate_at, error_summary, roc_auc, roc_curve
+from .metrics import FIXED_RATES, detection_rate_at, error_summary, roc_auc, roc_curve
 from .plots import write_plots
 
 MODEL = "leaknet"
 BASELINES = ("matched_filter", "input_reconstruction")
-FIXED_RATES = (0.1, 0.01, 0.001)
 DIAMETER_BINS_MM = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 PRESSURE_BINS_BAR = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
 # Edges the data's ranges are cut at (bin_edges): the diameter bins start at its smallest leak.

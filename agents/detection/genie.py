@@ -24,9 +24,9 @@ from leakgym.datasets.config import KIND_NAMES
 from leakgym.datasets.generate import split_factors
 from leakgym.datasets.replay import leak_responses, noise_traces
 from leakgym.datasets.storage import DatasetError, TraceDataset
-from leakgym.detectors.genie import fit_whitener, gaussian_auc, gaussian_recall, lrt_binned
+from leakgym.detectors.genie import colour_blind_lrt, fit_whitener, gaussian_auc, gaussian_recall, lrt_binned
 
-from .metrics import roc_auc, threshold_for_rate
+from .metrics import FIXED_RATES, roc_auc, threshold_for_rate
 
 NAME = "genie"
 
@@ -68,7 +68,9 @@ def genie_statistics(
     dataset: TraceDataset, split_name: str, rows: np.ndarray, options: GenieOptions = GenieOptions()
 ) -> dict[str, Any]:
     """The genie's statistic ``z`` and deflection ``d`` for traces ``rows`` (a prefix
-    ``0 .. n-1`` of the split), with each trace's passing speed (m/s) and noise-model bin.
+    ``0 .. n-1`` of the split), with each trace's passing speed (m/s) and noise-model bin, and
+    ``z_white``, ``d_white``: the clairvoyant test that ignores the noise's colour
+    (:func:`~leakgym.detectors.genie.colour_blind_lrt`).
 
     Raises
     ------
@@ -83,16 +85,15 @@ def genie_statistics(
     split = dataset.split(split_name)
     sampling = config.split_params(split_name)[1]
     edges = np.linspace(*sampling.speed_range, options.speed_bins + 1)
-    whiteners = [
-        fit_whitener(
-            noise_traces(config, split_name, (edges[b], edges[b + 1]), options.noise_traces, options.seed, stream=b),
-            options.order,
+    whiteners, noises = [], []
+    for b in range(options.speed_bins):
+        noises.append(
+            noise_traces(config, split_name, (edges[b], edges[b + 1]), options.noise_traces, options.seed, stream=b)
         )
-        for b in range(options.speed_bins)
-    ]
+        whiteners.append(fit_whitener(noises[-1], options.order))
     _, scales, _ = split_factors(config, seed, split_name)
     n = rows.size
-    out = {key: np.zeros(n) for key in ("z", "d", "passing_speed")}
+    out = {key: np.zeros(n) for key in ("z", "d", "z_white", "d_white", "passing_speed")}
     out["speed_bin"] = np.zeros(n, dtype=np.int64)
     for batch, block in enumerate(leak_responses(config, seed, split_name, stop=n)):
         r = block["rows"][block["rows"] < n]
@@ -106,9 +107,12 @@ def genie_statistics(
             )
         residual = np.asarray(split["forces"][r], dtype=np.float64) - block["quiet"][k]
         bins = speed_bin_index(block["passing_speed"][k], edges)
-        z, d = lrt_binned(block["response"][k], residual, whiteners, bins)
         # A batch whose noise was scaled by f has f^2 the covariance: d scales by 1/f, z not at all.
-        out["z"][r], out["d"][r] = z, d / (1.0 if scales is None else scales[batch])
+        factor = 1.0 if scales is None else scales[batch]
+        z, d = lrt_binned(block["response"][k], residual, whiteners, bins)
+        out["z"][r], out["d"][r] = z, d / factor
+        z, d = lrt_binned(block["response"][k], residual, noises, bins, test=colour_blind_lrt)
+        out["z_white"][r], out["d_white"][r] = z, d / factor
         out["passing_speed"][r], out["speed_bin"][r] = block["passing_speed"][k], bins
     out["noise_model"] = {
         "speed_edges_m_s": [float(e) for e in edges],
@@ -149,7 +153,7 @@ def genie_metrics(
         Bin edges, mm, bar and m/s (the speed is the passing speed; speeds outside the
         edges count in the end bins).
     """
-    z, d = genie["z"], genie["d"]
+    z, d, z_white, d_white = genie["z"], genie["d"], genie["z_white"], genie["d_white"]
     # A speed profile may pass its leak faster or slower than the split's range: its end bins.
     speed = np.clip(genie["passing_speed"], float(speed_edges[0]), float(speed_edges[-1]))
     n = z.size
@@ -177,6 +181,13 @@ def genie_metrics(
             "roc_auc": roc_auc(z[pos], z_neg),
             "gaussian_roc_auc": gaussian_auc(d[pos]),
             "median_deflection": float(np.median(d[pos])) if pos.any() else float("nan"),
+            # The clairvoyant matched filter that ignores the noise's colour, and how much the
+            # whitening buys over it (deflection with it over without).
+            "white_roc_auc": roc_auc(z_white[pos], z_white[~leak]),
+            "white_gaussian_roc_auc": gaussian_auc(d_white[pos]),
+            "median_colour_gain": float(np.median(d[pos] / np.maximum(d_white[pos], 1e-300)))
+            if pos.any()
+            else float("nan"),
             "detectors": {},
         }
         for name, (score, threshold) in detectors.items():
@@ -201,6 +212,7 @@ def genie_metrics(
         for sel in [kind == k]
         if sel.any()
     }
+    nan = float("nan")
     shift = z[leak] - d[leak]
     # Faint leaks (d 1-5), where the operating points sit: a large d magnifies any departure
     # of the leak's reading in noise from the noise-free response s (the FSR is nonlinear).
@@ -209,6 +221,14 @@ def genie_metrics(
         "traces": int(n),
         **block(everything),
         "operating_points": operating,
+        "detection_rate_at_false_positive_rate": {
+            str(rate): {
+                "detection_rate": float(np.mean(z[leak] >= threshold_for_rate(z_neg, rate))) if leak.any() else nan,
+                "gaussian": gaussian_recall(d[leak], rate) if leak.any() else nan,
+            }
+            for rate in FIXED_RATES
+            if z_neg.size
+        },
         # Under the Gaussian model z is N(0, 1) without a leak and N(d, 1) with it.
         "checks": {
             "negatives_z_mean": float(np.mean(z_neg)) if z_neg.size else float("nan"),

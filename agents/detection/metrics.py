@@ -9,6 +9,10 @@ import numpy as np
 import scipy.stats
 
 
+# False-positive rates per trace at which the evaluation reports each method's detection rate.
+FIXED_RATES = (0.1, 0.01, 0.001)
+
+
 def roc_auc(scores_pos: np.ndarray, scores_neg: np.ndarray) -> float:
     """Area under the ROC curve, the Mann-Whitney statistic with ties counted half.
 

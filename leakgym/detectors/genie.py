@@ -166,18 +166,44 @@ def lrt(response: np.ndarray, residual: np.ndarray, whitener: Whitener) -> tuple
     return z, d
 
 
+def colour_blind_lrt(response: np.ndarray, residual: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The clairvoyant test that ignores the noise's colour: the matched filter ``s^T (x - m0)``,
+    normalised by its own noise, ``z = s^T (x - m0) / sqrt(s^T Sigma s)``, and its deflection
+    ``d = s^T s / sqrt(s^T Sigma s)`` (at most the whitened test's, by Cauchy-Schwarz).
+
+    ``s^T Sigma s`` is the mean of ``(s^T n_j)^2`` over the centred noise-only traces ``noise``
+    (``(m, L, 2)``), so no covariance model enters.
+    """
+    noise = np.asarray(noise, dtype=np.float64)
+    mean = noise.mean(axis=(0, 1))
+    s = np.asarray(response, dtype=np.float64).reshape(len(response), -1)
+    n = (noise - mean).reshape(len(noise), -1)
+    if n.shape[1] != s.shape[1]:
+        raise ConfigError(
+            f"noise traces of shape {noise.shape[1:]} do not match the responses' {np.shape(response)[1:]}"
+        )
+    spread = np.sqrt(np.mean((s @ n.T) ** 2, axis=1))
+    x = (np.asarray(residual, dtype=np.float64) - mean).reshape(len(s), -1)
+    t, energy = np.einsum("ni,ni->n", s, x), np.einsum("ni,ni->n", s, s)
+    ok = spread > 0
+    z = np.divide(t, spread, out=np.zeros_like(t), where=ok)
+    d = np.divide(energy, spread, out=np.zeros_like(t), where=ok)
+    return z, d
+
+
 def lrt_binned(
-    response: np.ndarray, residual: np.ndarray, whiteners: list[Whitener], bins: np.ndarray
+    response: np.ndarray, residual: np.ndarray, models: list, bins: np.ndarray, test=lrt
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`lrt` with the noise model ``whiteners[bins[i]]`` for trace ``i``."""
+    """``test(response, residual, models[bins[i]])`` for trace ``i``: :func:`lrt` with one
+    :class:`Whitener` per bin, or :func:`colour_blind_lrt` with one set of noise traces."""
     bins = np.asarray(bins, dtype=np.int64)
-    if bins.shape != (np.shape(response)[0],) or (bins.size and (bins.min() < 0 or bins.max() >= len(whiteners))):
-        raise ConfigError(f"bins must hold one index in [0, {len(whiteners)}) per trace")
+    if bins.shape != (np.shape(response)[0],) or (bins.size and (bins.min() < 0 or bins.max() >= len(models))):
+        raise ConfigError(f"bins must hold one index in [0, {len(models)}) per trace")
     z, d = np.zeros(bins.size), np.zeros(bins.size)
-    for b, whitener in enumerate(whiteners):
+    for b, model in enumerate(models):
         sel = np.flatnonzero(bins == b)
         if sel.size:
-            z[sel], d[sel] = lrt(np.asarray(response)[sel], np.asarray(residual)[sel], whitener)
+            z[sel], d[sel] = test(np.asarray(response)[sel], np.asarray(residual)[sel], model)
     return z, d
 
 
