@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import ConfigError
+from .config.checks import ConfigError
 from .io.atomic import atomic_open, atomic_write_bytes
 
 # Signal fields of a recording, each with its SI unit and the units it may be converted from

@@ -1,9 +1,11 @@
-"""The import graph of leakgym and leakgym_agents: no cycles, and the simulator never imports the training package.
+"""The imports of leakgym and leakgym_agents: no cycles, no training package in the simulator, no re-exports.
 
 The graph is read from the source with ``ast``, so every import counts: module level,
 function-local and ``if TYPE_CHECKING`` ones alike. ``from package import name`` is an edge
 to ``package.name`` when that is a module, else to ``package``; importing a module does not
-count as importing its parent packages.
+count as importing its parent packages. Every ``from X import name`` (in the packages, the
+tests and the benchmarks) names the module that defines ``name``: no import goes through a
+re-export.
 """
 
 from __future__ import annotations
@@ -139,3 +141,69 @@ def test_leakgym_never_imports_the_training_package():
             if isinstance(node, ast.ImportFrom) and not node.level:
                 names = [node.module or ""]
             assert not any(n.split(".")[0] in ("leakgym_agents", "agents") for n in names), path
+
+
+def _defined_names(path: Path) -> set[str]:
+    """The names a module binds itself at top level (functions, classes, assignments, also
+    inside top-level ``if``/``try`` blocks); names it only imports are not among them."""
+    names: set[str] = set()
+
+    def bind(nodes) -> None:
+        for node in nodes:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names.add(node.name)
+            elif isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
+                targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+                names.update(n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name))
+            elif isinstance(node, ast.If):
+                bind(node.body)
+                bind(node.orelse)
+            elif isinstance(node, ast.Try):
+                bind(node.body)
+                bind(node.orelse)
+                bind(node.finalbody)
+                for handler in node.handlers:
+                    bind(handler.body)
+
+    bind(ast.parse(path.read_text(encoding="utf-8")).body)
+    return names
+
+
+def misplaced_imports(files: dict[str, Path], modules: dict[str, Path], root: Path = ROOT) -> list[str]:
+    """``from X import name`` in ``files`` ({module: path}) where X is one of ``modules`` and
+    neither defines ``name`` nor has it as a submodule: an import through a re-export."""
+    defined = {}
+    found = []
+    for module, path in sorted(files.items()):
+        is_package = path.name == "__init__.py"
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            base = _target(module, is_package, node)
+            if base not in modules:
+                continue
+            if base not in defined:
+                defined[base] = _defined_names(modules[base])
+            for alias in node.names:
+                if alias.name != "*" and f"{base}.{alias.name}" not in modules and alias.name not in defined[base]:
+                    found.append(f"{path.relative_to(root)}:{node.lineno}: {alias.name} from {base}")
+    return found
+
+
+def test_the_import_home_check_sees_a_re_export(tmp_path):
+    (tmp_path / "home.py").write_text("def f():\n    pass\n\n\nif True:\n    G = 1\n")
+    (tmp_path / "shim.py").write_text("from home import f\n")
+    (tmp_path / "user.py").write_text("from shim import f\nfrom home import G, f\n")
+    modules = {name: tmp_path / f"{name}.py" for name in ("home", "shim", "user")}
+    assert misplaced_imports({"user": modules["user"]}, modules, tmp_path) == ["user.py:1: f from shim"]
+
+
+def test_every_import_names_the_module_that_defines_the_name():
+    modules = _modules()
+    files = dict(modules)
+    for folder in ("tests", "benchmarks"):
+        for path in (ROOT / folder).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            files[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    found = misplaced_imports(files, modules)
+    assert not found, "import each name from its defining module:\n" + "\n".join(found)

@@ -28,7 +28,10 @@ import torch
 from leakgym.config.build import to_dict
 from leakgym.config.checks import ConfigError
 from leakgym.config.files import load_yaml
-from leakgym.datasets import DatasetError, dataset_config, generate_dataset, load_dataset, storage
+from leakgym.datasets import storage
+from leakgym.datasets.config import dataset_config
+from leakgym.datasets.generate import generate_dataset
+from leakgym.datasets.storage import DatasetError, load_dataset
 from leakgym.io.atomic import atomic_write_bytes
 from leakgym.io.errors import CheckpointError, OutputError
 from leakgym.io.locks import output_lock
@@ -384,7 +387,7 @@ def test_a_leaknet_normalisation_of_another_shape_is_a_checkpoint_error(tmp_path
 def test_the_single_env_refuses_step_after_the_episode_end(small_kwargs):
     from gymnasium.error import ResetNeeded
 
-    from leakgym.envs import PipeInspectionEnv
+    from leakgym.envs.pipe_inspection import PipeInspectionEnv
 
     env = PipeInspectionEnv(**{**small_kwargs, "episode": {"max_time_s": 0.5}})
     for _ in range(2):

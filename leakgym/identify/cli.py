@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..config import ConfigError
+from ..config.checks import ConfigError
 from ..envs.config import ENV_VERSIONS, LATEST_VERSION
 from ..progname import program_name
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import ConfigError
+from ..config.checks import ConfigError
 from ..paper.identification import second_order_fit
 from ..physics import linear
 from ..physics.drum import sensor_forces

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import ConfigError
+from ..config.checks import ConfigError
 from ..physics import linear
 from ..physics.drum_params import DrumParams
 from ..physics.model_params import NoiseParams, SensorParams

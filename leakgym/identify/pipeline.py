@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..config import ConfigError
+from ..config.checks import ConfigError
 from ..envs.config import LATEST_VERSION, build_config
 from ..io.atomic import atomic_open
 from ..io.jsonfiles import atomic_write_json, json_safe
