@@ -72,6 +72,7 @@ def test_attribute_and_method_lists_have_length_n():
         venv.seed("1")
 
 
+@pytest.mark.slow
 def test_short_ppo_run_learns_without_warnings():
     """Only the time cost counts on a short, feature-free section, so the best policy is
     full speed ahead; a few thousand PPO steps must raise the mean command clearly."""

@@ -104,6 +104,7 @@ def test_oracle_slows_exactly_in_the_leak_zones(detector):
     assert checked > 100 and (np.concatenate([a[m] for _, a, m in log]) == np.float32(0.3)).any()
 
 
+@pytest.mark.slow
 def test_residual_run_trains_and_evaluates_through_the_cli(tmp_path, detector):
     import yaml
 
