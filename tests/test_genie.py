@@ -216,6 +216,7 @@ def test_genie_block_beside_the_detectors(tiny_dataset):
     assert rates["0.1"]["gaussian"] == pytest.approx(gaussian_recall(stats["d"][leak], 0.1))
     assert sum(b["leaks"] for b in m["by_diameter_mm"]) == int(leak.sum())
     assert [c["diameter_mm"] for c in m["by_diameter_speed"]] == [[0.5, 1.0], [1.0, 2.0], [2.0, 8.0]]
+    assert sum(b["leaks"] for b in m["by_profile"].values()) == int(leak.sum())
     cells = sum(b["leaks"] for c in m["by_diameter_speed"] for b in c["by_speed_m_s"])
     assert cells == int(leak.sum())
 

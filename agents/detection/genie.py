@@ -22,6 +22,7 @@ import numpy as np
 from leakgym.config.checks import ConfigError, checked, integer, validate
 from leakgym.datasets.config import KIND_NAMES
 from leakgym.datasets.generate import split_factors
+from leakgym.datasets.profiles import PROFILE_NAMES
 from leakgym.datasets.replay import leak_responses, noise_traces
 from leakgym.datasets.storage import DatasetError, TraceDataset
 from leakgym.detectors.genie import colour_blind_lrt, fit_whitener, gaussian_auc, gaussian_recall, lrt_binned
@@ -140,7 +141,7 @@ def genie_metrics(
 ) -> dict[str, Any]:
     """The genie's ROC-AUC and its recall at each detector's false-positive rate, beside the
     detectors', overall and per bin of diameter, pressure, passing speed, and diameter x
-    passing speed.
+    passing speed, and per speed profile (each profile's leaks against all leak-free traces).
 
     Parameters
     ----------
@@ -159,6 +160,7 @@ def genie_metrics(
     n = z.size
     leak = np.asarray(split["leak"][:n])
     kind = np.asarray(split["kind"][:n])
+    profile = np.asarray(split["profile"][:n])
     diameter = np.asarray(split["diameter"][:n], dtype=np.float64) * 1e3
     pressure = np.asarray(split["pressure"][:n], dtype=np.float64) / 1e5
     z_neg = z[~leak]
@@ -244,6 +246,10 @@ def genie_metrics(
         "by_diameter_mm": binned(diameter, diameter_edges),
         "by_pressure_bar": binned(pressure, pressure_edges),
         "by_speed_m_s": binned(speed, speed_edges),
+        # Speed profiles (the policy split): a reversal takes the robot back over its leak.
+        "by_profile": {
+            name: block(sel) for p, name in enumerate(PROFILE_NAMES) for sel in [profile == p] if (sel & leak).any()
+        },
         "by_diameter_speed": [
             {"diameter_mm": [lo, hi], "by_speed_m_s": binned(np.where(sel, speed, np.nan), speed_edges)}
             for lo, hi, sel in _ranges(diameter, diameter_edges)
