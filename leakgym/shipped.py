@@ -1,8 +1,9 @@
-"""Files shipped inside the package: the configs (``configs/``) and the pretrained models.
+"""Files shipped inside the package: the configs (``configs/``), the example recordings (``examples/``) and the pretrained models.
 
-The top-level ``configs/`` of the repository is the one source: ``leakgym/configs`` is a
-link to it, so an editable install reads the checkout's files and a wheel carries the same
-files as package data. Nothing here depends on the current directory.
+The top-level ``configs/`` and ``examples/`` of the repository are the one source:
+``leakgym/configs`` and ``leakgym/examples`` link to them, so an editable install reads the
+checkout's files and a wheel carries the same files as package data. Nothing here depends
+on the current directory.
 """
 
 from __future__ import annotations
@@ -77,3 +78,34 @@ def pretrained_path(kind: str) -> Path:
     if not path.is_file():
         raise FileNotFoundError(f"this leakgym installation ships no pretrained {kind} ({path} is missing)")
     return path
+
+
+def example_path(name: str) -> Path:
+    """The shipped example recording ``name`` (``"recording_example.csv"``: simulated, see its header).
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming the file and the examples that do exist.
+    """
+    folder = Path(__file__).resolve().parent / "examples"
+    path = folder / name
+    if not path.is_file():
+        shipped = ", ".join(sorted(p.name for p in folder.glob("*.csv"))) or "none"
+        raise FileNotFoundError(f"shipped example {name!r} does not exist; shipped: {shipped}")
+    return path
+
+
+def resolve_example(path: str | os.PathLike) -> Path:
+    """A recording path as a user wrote it: an existing file wins; otherwise
+    ``examples/<name>`` names the shipped example, so the docs' commands also work outside a
+    checkout. Any other path comes back as given (the reader names what is missing)."""
+    given = Path(path)
+    if given.is_file():
+        return given
+    if len(given.parts) == 2 and given.parts[0] == "examples":
+        try:
+            return example_path(given.parts[1])
+        except FileNotFoundError:
+            pass
+    return given

@@ -25,7 +25,13 @@ def build_parser() -> argparse.ArgumentParser:
         "'train.py policy --set env_kwargs.config=OUT/identified.yaml'. "
         "Example: python train.py identify --recordings examples/recording_example.csv --out out/identified",
     )
-    parser.add_argument("--recordings", nargs="+", required=True, metavar="FILE", help="recording files")
+    parser.add_argument(
+        "--recordings",
+        nargs="+",
+        required=True,
+        metavar="FILE",
+        help="recording files (examples/recording_example.csv: the shipped simulated example, from any folder)",
+    )
     parser.add_argument("--out", required=True, help="output directory (created)")
     parser.add_argument(
         "--version",
@@ -52,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from ..recordings import read_recordings
+    from ..shipped import resolve_example
     from .pipeline import identify, write_overlay, write_report
 
     args = build_parser().parse_args(argv)
@@ -66,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             columns[field.strip()] = column
         recordings = []
         for path in args.recordings:
-            read = read_recordings(path, columns=columns or None, convert_units=args.convert_units)
+            read = read_recordings(resolve_example(path), columns=columns or None, convert_units=args.convert_units)
             say(f"read {path}: {len(read)} recording(s)")
             recordings += read
         result = identify(recordings, version=args.version, config=args.config, progress=say)

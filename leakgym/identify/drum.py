@@ -27,9 +27,11 @@ parameters. Intervals come from the Jacobian at the optimum (``s^2 (J^T J)^-1``)
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import OptimizeWarning
 
 from ..config.checks import ConfigError
 from ..paper.identification import second_order_fit
@@ -208,11 +210,16 @@ def second_order_estimates(taps, base: DrumParams) -> dict:
         for axis, (wn_key, zeta_key) in enumerate((("wn1", "zeta1"), ("wn2", "zeta2"))):
             keep = tap.t >= tap.onset
             try:
-                fit = second_order_fit(tap.t[keep], axes[keep, axis])
+                with warnings.catch_warnings():  # an axis a tap hardly excites has no covariance
+                    warnings.simplefilter("ignore", OptimizeWarning)
+                    fit = second_order_fit(tap.t[keep], axes[keep, axis])
             except (ValueError, RuntimeError):
                 rates[axis] = 0.0
                 continue
-            if fit.rms_residual < 0.5 and 0 < fit.zeta < 1:
+            if not 0 < fit.zeta < 1:  # no ringing on this axis (a tap about the other one)
+                rates[axis] = 0.0
+                continue
+            if fit.rms_residual < 0.5:
                 out[wn_key].append(fit.wn)
                 out[zeta_key].append(fit.zeta)
             rates[axis] = fit.amplitude * fit.wd * math.cos(fit.phase)  # initial rate of a pure sine

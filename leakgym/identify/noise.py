@@ -35,6 +35,7 @@ from ..physics.drum_params import DrumParams
 from ..physics.model_params import NoiseParams, SensorParams
 from ..recordings import Recording
 from .drum import Z95, Estimate
+from .sensor import small_signal_power_gain
 
 # (name, NoiseParams field, log scale?, width of "identified" on the fitted scale)
 PARAMETERS = (
@@ -62,6 +63,7 @@ class RunSpectrum:
     p: np.ndarray  # (F, 2)
     dof: float
     source: str
+    chain_gain: float = 1.0  # power gain of the reading chain for the torque-driven part
 
 
 @dataclass(frozen=True)
@@ -180,13 +182,27 @@ class SpectralModel:
             torque = 2.0 * dt * sigma**2 * (1.0 - a * a) / np.abs(1.0 - a * z) ** 2
             ratio = v / self.noise.stick_slip_speed
             torque = torque + 2.0 * dt * (stick * ratio * math.exp(1.0 - ratio)) ** 2
-            s = s + gain2 * torque[:, None]
+            s = s + run.chain_gain * gain2 * torque[:, None]
             f0 = hz * v
             if f0 > 0:
                 _, h0 = self.transfer2(np.array([f0]))
                 kernel = self.line_kernel(f, f0)
-                s = s + 0.5 * (vib * v) ** 2 * np.abs(h0) ** 2 * kernel[:, None]
+                s = s + run.chain_gain * 0.5 * (vib * v) ** 2 * np.abs(h0) ** 2 * kernel[:, None]
         return s
+
+
+def _chain_gain(rec: Recording, sensor: SensorParams, white_var: float, band_hz=(5.0, 100.0)) -> float:
+    """The reading chain's power gain at the level of a run's torque-driven force
+    (:func:`.sensor.small_signal_power_gain`): the forces' variance in ``band_hz``, where
+    that part lies, less the white floor's share of the band."""
+    from scipy.signal import butter, sosfiltfilt
+
+    rate = rec.sample_rate_hz
+    high = min(band_hz[1], 0.45 * rate)
+    sos = butter(4, [band_hz[0], high], btype="bandpass", fs=rate, output="sos")
+    band = sosfiltfilt(sos, rec.forces, axis=0)
+    var = float(np.mean(band.var(axis=0))) - white_var * (high - band_hz[0]) / (0.5 * rate)
+    return small_signal_power_gain(sensor, math.sqrt(max(var, 0.0)), rate)
 
 
 def _to_values(theta: np.ndarray) -> np.ndarray:
@@ -208,7 +224,10 @@ def _vibration_start(spectra, model: SpectralModel, x0: np.ndarray) -> float:
         candidates.append((run, total / np.maximum(background, 1e-300)))
     if not candidates:
         return best
-    for hz in np.arange(2.0, 120.0, 0.05):
+    # Only lines every run shows above its lowest bins (near f_low the excess is drift and roughness).
+    low = max(2.0, max((run.f[0] + 4.0 * (run.f[1] - run.f[0])) / run.speed for run, _ in candidates))
+    high = min(120.0, min(run.f[-1] / run.speed for run, _ in candidates))
+    for hz in np.arange(low, high, 0.05):
         score = 0.0
         for run, excess in candidates:
             k = int(np.argmin(np.abs(run.f - hz * run.speed)))
@@ -284,6 +303,11 @@ def fit_noise(
     if top.size:
         defaults = defaults.copy()
         defaults[0] = math.sqrt(max(float(np.median(top)) / (2.0 * model.dt) - model.lsb_var, 1e-12))
+    white_var = defaults[0] ** 2 + model.lsb_var
+    spectra = [
+        dataclasses.replace(s, chain_gain=_chain_gain(rec, sensor, white_var)) if s.speed > 1e-3 else s
+        for s, rec in zip(spectra, runs)
+    ]
     theta0 = np.array([math.log(max(v, 1e-12)) if PARAMETERS[i][2] else v for i, v in enumerate(defaults)])
     free = np.nonzero(excited)[0]
 

@@ -98,3 +98,30 @@ def sensor_readings(
         sensor.fsr_exponent,
         1.0 if (effects and sensor.nonlinear) else 0.0,
     )
+
+
+def small_signal_power_gain(sensor: SensorParams, std: float, rate_hz: float, band_hz=(15.0, 35.0)) -> float:
+    """Power gain of the reading chain for a narrow-band force of standard deviation ``std`` (N).
+
+    The hysteresis loop shrinks small oscillations about the preload (by about 13 % in
+    amplitude for the v1 sensor at 0.01 N) and the FSR curve bends large ones, so a spectrum
+    of the readings is the force's spectrum times this factor. The probe is a deterministic
+    multisine of 64 tones spread over ``band_hz`` (the drum's resonance band, where the
+    torque-driven noise lies) with Schroeder phases, 8 s at ``rate_hz``.
+
+    Returns
+    -------
+    float
+        ``var(reading) / var(force)`` (1 for a linear chain).
+    """
+    if not (std > 0.0 and np.isfinite(std)):
+        return 1.0
+    t = np.arange(round(8.0 * rate_hz)) / rate_hz
+    k = np.arange(64)
+    freqs = np.linspace(band_hz[0], band_hz[1], k.size)
+    phases = np.pi * k * (k + 1) / k.size
+    probe = np.sin(2.0 * np.pi * np.outer(t, freqs) + phases).sum(axis=1)
+    probe *= std / probe.std()
+    out = sensor_readings(np.stack([probe, probe], axis=1), sensor, quantise=False)[:, 0]
+    out = out - out.mean()
+    return float(out.var() / probe.var())
