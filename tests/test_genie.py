@@ -229,3 +229,29 @@ def test_a_dataset_that_does_not_replay_is_refused(tiny_dataset, tmp_path):
             genie_statistics(ds, "test", np.arange(10), GenieOptions(noise_traces=8, speed_bins=1, order=2))
     finally:
         ds.manifest["seed"] = ds.manifest["seed"] - 1
+
+
+def test_metrics_stay_defined_without_negatives_or_with_every_negative_flagged(tiny_dataset):
+    split = tiny_dataset.split("test")
+    n = 40
+    leak = np.asarray(split["leak"][:n])
+    stats = {
+        "z": np.where(leak, 3.0, 0.0),
+        "d": np.where(leak, 3.0, 0.0),
+        "z_white": np.zeros(n),
+        "d_white": np.ones(n),
+        "passing_speed": np.full(n, 0.5),
+        "noise_model": {},
+    }
+    edges = ((0.5, 3.0), (2.0, 6.0), (0.3, 1.1))
+    m = genie_metrics(split, stats, {"all": (np.ones(n), 0.5)}, *edges)  # flags every negative
+    assert m["operating_points"]["all"]["false_positive_rate"] == 1.0
+    assert 0.0 < m["detectors"]["all"]["gaussian_recall"] <= 1.0
+    only_leaks = {key: (v[leak] if isinstance(v, np.ndarray) else v) for key, v in stats.items()}
+
+    class Leaks:
+        def __getitem__(self, field):
+            return np.asarray(split[field][:n])[leak]
+
+    m = genie_metrics(Leaks(), only_leaks, {"all": (np.ones(int(leak.sum())), 0.5)}, *edges)
+    assert math.isnan(m["roc_auc"]) and math.isnan(m["detectors"]["all"]["gaussian_recall"])

@@ -167,9 +167,10 @@ def genie_metrics(
     operating = {}
     for name, (score, threshold) in detectors.items():
         fpr = float(np.mean(score[:n][~leak] >= threshold)) if (~leak).any() else float("nan")
-        # The genie's threshold for the same false-positive rate; a rate of 0 on these traces
-        # is taken as half a trace, so the Gaussian value stays defined.
-        rate = max(fpr, 0.5 / max(z_neg.size, 1))
+        # The genie's threshold for the same false-positive rate; a rate of 0 (or 1) on these
+        # traces is taken as half a trace from it, so the Gaussian value stays defined.
+        half = 0.5 / max(z_neg.size, 1)
+        rate = float(np.clip(fpr, half, 1.0 - half)) if np.isfinite(fpr) else float("nan")
         operating[name] = {
             "false_positive_rate": fpr,
             "genie_threshold": threshold_for_rate(z_neg, fpr) if z_neg.size else float("nan"),
@@ -199,7 +200,9 @@ def genie_metrics(
                 "roc_auc": roc_auc(s[pos], s[~leak]),
                 "recall": float(np.mean(s[pos] >= threshold)) if pos.any() else float("nan"),
                 "genie_recall": float(np.mean(z[pos] >= op["genie_threshold"])) if pos.any() else float("nan"),
-                "gaussian_recall": gaussian_recall(d[pos], op["gaussian_rate"]) if pos.any() else float("nan"),
+                "gaussian_recall": gaussian_recall(d[pos], op["gaussian_rate"])
+                if pos.any() and np.isfinite(op["gaussian_rate"])
+                else float("nan"),
             }
         return out
 
