@@ -82,7 +82,7 @@ def test_the_shipped_example_resolves_from_any_folder(tmp_path, monkeypatch):
 
 
 def test_identification_refuses_recordings_without_taps_or_runs(tmp_path):
-    from leakgym.config import ConfigError
+    from leakgym.config.checks import ConfigError
     from leakgym.identify.pipeline import identify
 
     t = np.arange(2000) / 1000.0
