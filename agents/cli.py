@@ -24,6 +24,10 @@ COMMANDS = {
     ),
     "policy": ("leakgym_agents.speed.cli:policy_main", "train a stable-baselines3 speed policy"),
     "evaluate": ("leakgym_agents.speed.cli:evaluate_main", "evaluate a speed policy against the baselines"),
+    "benchmark": (
+        "leakgym_agents.benchmark_cli:main",
+        "leaderboard rows of agents on the fixed held-out sections, and their aggregate across seeds",
+    ),
     "sweep": ("leakgym_agents.sweep:main", "many policy trials (seeds, grid, Optuna) on Ray or locally, aggregated"),
     "identify": (
         "leakgym.identify.cli:main",

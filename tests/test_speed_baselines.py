@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
+from conftest import QuietDetector
 from leakgym_agents.speed.baselines import (
     ConstantSpeedPolicy,
     HeuristicParams,
@@ -14,14 +14,14 @@ from leakgym_agents.speed.baselines import (
     constant_speed_grid,
     feature_index,
 )
-from leakgym_agents.speed.rollout import run_episodes, seed_rngs
+from leakgym_agents.speed.rollout import run_episodes
+
+from leakgym.benchmark.rollout import seed_rngs
 from leakgym.detectors.factory import make_detector
 from leakgym.envs.config import build_config
 from leakgym.envs.layout import SCALAR_FEATURES
 from leakgym.envs.core import InspectionCore
 from leakgym.config.checks import ConfigError
-
-from conftest import QuietDetector
 
 
 def _blank(config, n=1, **features):

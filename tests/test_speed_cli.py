@@ -17,7 +17,7 @@ import yaml
 
 from leakgym_agents.speed.checkpoint import META_KEY, load_model, read_meta
 from leakgym_agents.speed.cli import evaluate_main, policy_main
-from leakgym_agents.speed.metrics import METRICS
+from leakgym.benchmark.metrics import METRICS
 from leakgym_agents.speed.evaluation import evaluate_policies
 from leakgym_agents.speed.config import ENV_ID, ENV_NAME, load_train_config
 

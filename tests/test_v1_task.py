@@ -11,7 +11,7 @@ from leakgym.envs.config import build_config
 from leakgym.envs.core import InspectionCore
 from leakgym.envs.layout import SCALAR_FEATURES, feature_bounds, feature_names, observation_columns
 from leakgym.config.checks import ConfigError
-from leakgym_agents.speed.rollout import seed_rngs
+from leakgym.benchmark.rollout import seed_rngs
 
 from conftest import SMALL, EnergyDetector
 

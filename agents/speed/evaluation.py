@@ -33,28 +33,26 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 
 import leakgym
+from leakgym.benchmark.metrics import EpisodeResults
 from leakgym.envs.build import env_detector
 from leakgym.envs.config import build_config
-from leakgym.envs.core import InspectionCore
 from leakgym.io.jsonfiles import atomic_write_json
 from leakgym.io.locks import locks_output
 from leakgym.config.checks import ConfigError, require_int
 
-from .baselines import ConstantSpeedPolicy, HeuristicPolicy, OracleParams, OraclePolicy, baseline_policies
+from .baselines import ConstantSpeedPolicy, OracleParams, OraclePolicy, baseline_policies
 from leakgym.io.errors import CheckpointError
-from .checkpoint import ObservationNormalizer, load_model, read_meta
-from .residual import ResidualPolicy, augmented_space
-from .rollout import EpisodeResults, run_episodes
+from .checkpoint import read_meta
+from .rollout import run_episodes
 from .targets import dominance, oracle_gap, reward_consistency, versus
 from .metrics import BOOTSTRAP, CONFIDENCE, summarize
 from .pareto import pareto_figure
 from .episode_figure import episode_figure
 from .gif import save_gif
-from .trained_policy import SB3Policy, resolve_policy_path
+from .trained_policy import resolve_policy_path, trained_policy
 
 
 def example_seed(config, seeds: np.ndarray) -> int:
@@ -119,19 +117,8 @@ def evaluate_policies(
         ) from None
     spec = meta.get("detector", "matched_filter") if detector is None else detector
     det = env_detector(spec, config)
-    low, high = InspectionCore(1, config, det).observation_bounds()
-    space = spaces.Box(low, high, dtype=np.float32)
-    residual = bool(meta.get("residual", False))
-    if residual:
-        space = augmented_space(space)
-    model, meta = load_model(path, space)
-    name = str(meta.get("algo", "policy")).upper()  # report key stays "PPO"; "residual" says which kind
-    normalizer = ObservationNormalizer(meta.get("normalization"))
-    trained = (
-        ResidualPolicy(model, normalizer, HeuristicPolicy(config), name)
-        if residual
-        else SB3Policy(model, normalizer, name)
-    )
+    trained, meta = trained_policy(path, config, det)
+    name, residual = trained.name, bool(meta.get("residual", False))
     policies = [trained, *baseline_policies(config, commands), OraclePolicy(config, oracle)]
     constants = [p.name for p in policies if isinstance(p, ConstantSpeedPolicy)]
     seeds = np.arange(seed, seed + episodes)

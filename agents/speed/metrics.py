@@ -1,4 +1,7 @@
-"""Evaluation metrics of a batch of episodes and their percentile bootstrap intervals."""
+"""Percentile bootstrap intervals of the standard metrics over a batch of episodes (the evaluate command's summary).
+
+The metrics themselves are the benchmark's (:mod:`leakgym.benchmark.metrics`).
+"""
 
 from __future__ import annotations
 
@@ -6,12 +9,7 @@ from typing import Any
 
 import numpy as np
 
-
-from .rollout import EpisodeResults
-
-
-METRICS = ("return", "recall", "effective_speed_m_s", "false_alarms_per_km", "phi_mae_deg", "seconds_per_leak")
-
+from leakgym.benchmark.metrics import METRICS, EpisodeResults, metric_samples
 
 METRIC_LABELS = {
     "return": "return",
@@ -21,32 +19,8 @@ METRIC_LABELS = {
     "effective_speed_m_s": "eff. speed m/s",
     "seconds_per_leak": "s per leak",
 }
-
-
 BOOTSTRAP = 2000
-
-
-# -- metrics -----------------------------------------------------------------------------
-def _ratio(num: np.ndarray, den: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """sum(num[idx]) / sum(den[idx]) for each resample row of ``idx`` (NaN where 0 / 0)."""
-    n, d = num[idx].sum(axis=-1), den[idx].sum(axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(d > 0, n / np.where(d > 0, d, 1.0), np.nan)
-
-
-def metric_samples(results: EpisodeResults, idx: np.ndarray) -> dict[str, np.ndarray]:
-    """Every metric for each row of episode indices ``idx`` (shape (..., E))."""
-    errors = np.nan_to_num(results.phi_errors, nan=0.0).sum(axis=1)
-    counts = np.isfinite(results.phi_errors).sum(axis=1)
-    km = results.distance / 1000.0
-    return {
-        "return": results.episode_return[idx].mean(axis=-1),
-        "recall": _ratio(results.leaks_found, results.leaks_total, idx),
-        "false_alarms_per_km": _ratio(results.false_alarms, km, idx),
-        "phi_mae_deg": np.degrees(_ratio(errors, counts, idx)),
-        "effective_speed_m_s": _ratio(results.distance, results.mission_time, idx),
-        "seconds_per_leak": _ratio(results.mission_time, results.leaks_found, idx),
-    }
+CONFIDENCE = 0.95
 
 
 def finite_or_none(value: float) -> float | None:
@@ -76,6 +50,3 @@ def summarize(results: EpisodeResults, resamples: np.ndarray) -> dict[str, Any]:
         "mission_time_s": float(results.mission_time.sum()),
     }
     return out
-
-
-CONFIDENCE = 0.95

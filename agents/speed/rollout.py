@@ -12,12 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from gymnasium.utils import seeding
 
+from leakgym.benchmark.metrics import EpisodeResults
+from leakgym.benchmark.rollout import play_episodes, seed_rngs
 from leakgym.envs.config import InspectionConfig
 from leakgym.envs.core import InspectionCore
 from leakgym.envs.render import render_frame
-from leakgym.progress import progress_bar
 
 
 @dataclass
@@ -55,46 +55,6 @@ class EpisodeTrace:
         return out
 
 
-@dataclass(frozen=True)
-class EpisodeResults:
-    """Outcome of each episode of a rollout, arrays of shape (E,) unless noted.
-
-    Attributes
-    ----------
-    seeds : int64
-    episode_return : float64
-        Undiscounted sum of rewards.
-    mission_time : float64
-        s.
-    distance : float64
-        Pipe inspected: the farthest position reached, m.
-    leaks_total, leaks_found, false_alarms, alarms, rechecks, reversals, steps : int64
-    terminated : bool
-        Reached the end of the section (else truncated by the time limit).
-    phi_errors : (E, L) float64
-        Angle error of each found leak, rad (NaN where not found or absent).
-    """
-
-    seeds: np.ndarray
-    episode_return: np.ndarray
-    mission_time: np.ndarray
-    distance: np.ndarray
-    leaks_total: np.ndarray
-    leaks_found: np.ndarray
-    false_alarms: np.ndarray
-    alarms: np.ndarray
-    rechecks: np.ndarray
-    reversals: np.ndarray
-    steps: np.ndarray
-    terminated: np.ndarray
-    phi_errors: np.ndarray
-
-
-def seed_rngs(seeds) -> list[np.random.Generator]:
-    """One Generator per seed, exactly as ``gymnasium.Env.reset(seed=s)`` builds it."""
-    return [seeding.np_random(int(s))[0] for s in seeds]
-
-
 def run_episodes(
     config: InspectionConfig,
     detector,
@@ -107,7 +67,8 @@ def run_episodes(
     desc: str = "",
     on_step=None,
 ) -> tuple[EpisodeResults, EpisodeTrace | None]:
-    """Play one episode per seed with ``policy`` (anything with SB3's ``predict``), batched.
+    """Play one episode per seed with ``policy`` (anything with SB3's ``predict``), batched
+    (:func:`leakgym.benchmark.rollout.play_episodes`).
 
     Parameters
     ----------
@@ -138,11 +99,6 @@ def run_episodes(
     core.reset_rows(np.arange(n), seed_rngs(seeds))
     if hasattr(policy, "attach"):  # privileged policies (the oracle) read the core's ground truth
         policy.attach(core)
-    active = np.ones(n, dtype=bool)
-    episode_start = np.ones(n, dtype=bool)
-    distance = np.zeros(n)
-    steps = np.zeros(n, dtype=np.int64)
-    terminated_all = np.zeros(n, dtype=bool)
     trace = None
     if trace_row is not None:
         trace = EpisodeTrace(
@@ -152,54 +108,36 @@ def run_episodes(
             threshold=float(detector.threshold),
             sample_period_s=config.timing.sample_period_s,
         )
-    max_steps = int(np.ceil(config.episode.max_time_s / (config.timing.control_period_s * config.decision_steps))) + 1
-    bar = progress_bar(max_steps, desc=desc or "episodes", unit="step", enabled=progress, leave=False, every=0.25)
     s = min(config.timing.samples_per_control_step * config.decision_steps, core.buffer_len)
-    while active.any():
-        obs = core.observe()
-        actions, _ = policy.predict(obs, episode_start=episode_start, deterministic=True)
-        episode_start[:] = False
-        actions = np.where(active, np.asarray(actions, dtype=np.float64).reshape(n), 0.0)
-        reward, terminated, truncated, info = core.step(actions, active)
+    trace_steps = 0
+
+    def act(obs, episode_start):
+        return policy.predict(obs, episode_start=episode_start, deterministic=True)[0]
+
+    def record(obs, actions, reward, active, done, info):
+        nonlocal trace_steps
         if on_step is not None:
-            on_step(obs, actions, reward, active.copy(), terminated | truncated)
-        steps += active
-        distance = np.where(active, np.maximum(distance, info["position"]), distance)
-        if trace is not None and active[trace_row]:
-            r = trace_row
-            trace.time.append(info["time"][r])
-            trace.position.append(info["position"][r])
-            trace.speed.append(info["speed"][r])
-            trace.command.append(core.last_command[r])
-            trace.score.append(info["detector_score"][r] / max(float(detector.threshold), 1e-12))
-            trace.forces.append(core.forces[r, -s:].copy())
-            if info["alarm"][r]:
-                trace.alarm_time.append(info["time"][r])
-                trace.alarm_position.append(info["alarm_position"][r])
-                trace.alarm_matched.append(bool(info["alarm_matched"][r]))
-            if render_every and (steps[r] - 1) % render_every == 0:
-                trace.frames.append(render_frame(core, r))
-        terminated_all |= terminated
-        active &= ~(terminated | truncated)
-        bar.update(1)
-    bar.close()
+            on_step(obs, actions, reward, active, done)
+        if trace is None or not active[trace_row]:
+            return
+        r = trace_row
+        trace_steps += 1
+        trace.time.append(info["time"][r])
+        trace.position.append(info["position"][r])
+        trace.speed.append(info["speed"][r])
+        trace.command.append(core.last_command[r])
+        trace.score.append(info["detector_score"][r] / max(float(detector.threshold), 1e-12))
+        trace.forces.append(core.forces[r, -s:].copy())
+        if info["alarm"][r]:
+            trace.alarm_time.append(info["time"][r])
+            trace.alarm_position.append(info["alarm_position"][r])
+            trace.alarm_matched.append(bool(info["alarm_matched"][r]))
+        if render_every and (trace_steps - 1) % render_every == 0:
+            trace.frames.append(render_frame(core, r))
+
+    results = play_episodes(core, act, seeds, progress=progress, desc=desc, on_step=record, reset=False)
     if trace is not None:
         trace.leak_found = core.leak_found[trace_row, : core.leak_count[trace_row]].copy()
         if render_every:
             trace.frames.append(render_frame(core, trace_row))
-    results = EpisodeResults(
-        seeds=seeds,
-        episode_return=core.episode_return.copy(),
-        mission_time=core.sim.time.copy(),
-        distance=np.minimum(distance, core.sim.section_length),
-        leaks_total=core.leak_count.copy(),
-        leaks_found=core.leak_found.sum(axis=1),
-        false_alarms=core.false_alarms.copy(),
-        alarms=core.alarm_count.copy(),
-        rechecks=core.rechecks.copy(),
-        reversals=core.reversals.copy(),
-        steps=steps,
-        terminated=terminated_all,
-        phi_errors=core.leak_phi_error.copy(),
-    )
     return results, trace

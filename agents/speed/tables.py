@@ -5,8 +5,10 @@ from __future__ import annotations
 from typing import Any
 
 
+from leakgym.benchmark.metrics import METRICS
+
+from .metrics import METRIC_LABELS
 from .targets import SPEEDUP
-from .metrics import METRICS, METRIC_LABELS
 
 
 # -- output ------------------------------------------------------------------------------

@@ -13,12 +13,14 @@
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-from .metrics import CONFIDENCE, finite_or_none, metric_samples
-from .rollout import EpisodeResults
+from leakgym.benchmark.metrics import EpisodeResults, metric_samples
+
+from .metrics import CONFIDENCE, finite_or_none
 
 SPEEDUP = 1.2
 

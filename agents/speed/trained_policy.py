@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
-from leakgym.io.errors import CheckpointError
-
-from .checkpoint import ObservationNormalizer
-from leakgym.shipped import pretrained_path
-from .config import env_name
+from leakgym.envs.core import InspectionCore
 from leakgym.envs.registry import ENV_IDS
+from leakgym.io.errors import CheckpointError
+from leakgym.shipped import pretrained_path
+
+from .baselines import HeuristicPolicy
+from .checkpoint import ObservationNormalizer, load_model, read_meta
+from .config import env_name
+from .residual import ResidualPolicy, augmented_space
 
 
 class SB3Policy:
@@ -48,3 +53,22 @@ def resolve_policy_path(policy: str | os.PathLike, best: bool = False) -> Path:
     if not path.is_file():
         raise CheckpointError(f"policy {os.fspath(path)!r} is neither a run directory nor a model zip")
     return path
+
+
+def trained_policy(path: str | os.PathLike, config, detector) -> tuple[Any, dict[str, Any]]:
+    """The policy of the checkpoint ``path`` behind the baselines' ``predict`` interface, for
+    the observations of ``config`` with ``detector``: an :class:`SB3Policy`, or a
+    :class:`~.residual.ResidualPolicy` over the heuristic for a residual checkpoint; and the
+    checkpoint's metadata. Its ``name`` is the algorithm's (``"PPO"``)."""
+    meta = read_meta(path)
+    low, high = InspectionCore(1, config, detector).observation_bounds()
+    space = spaces.Box(low, high, dtype=np.float32)
+    residual = bool(meta.get("residual", False))
+    if residual:
+        space = augmented_space(space)
+    model, meta = load_model(path, space)
+    name = str(meta.get("algo", "policy")).upper()  # report key stays "PPO"; "residual" says which kind
+    normalizer = ObservationNormalizer(meta.get("normalization"))
+    if residual:
+        return ResidualPolicy(model, normalizer, HeuristicPolicy(config), name), meta
+    return SB3Policy(model, normalizer, name), meta

@@ -160,6 +160,19 @@ class PipeInspectionEnv(gym.Env):
     ``.pt`` checkpoint of a trained classifier, a mapping, or any object meeting
     :class:`leakgym.detectors.LeakDetector`.
 
+    ## Learning from scratch
+
+    The action is the speed command itself, so a policy whose output starts at 0 (the mean
+    of a fresh Gaussian policy) commands 0 m/s: the robot stays at the start until the time
+    limit and only the time cost and the misses reach it. Wrap the env (single or vector)
+    with :func:`leakgym.wrappers.cruise_action` to make action 0 a cruising speed (default
+    0.5, i.e. 0.65 m/s; the agent acts in ``[-1.5, 0.5]`` and the env gets ``a + 0.5``). It
+    is Gymnasium's ``RescaleAction``: the task is unchanged. Returns are of order 10 per
+    episode (+10 to +15 per leak found, -10 per leak missed, -4 per false alarm, -0.25 per
+    second), so reward normalisation (``gymnasium.wrappers.vector.NormalizeReward``) suits
+    the usual PPO settings. ``examples/cleanrl_ppo.py`` trains such an agent and enters it
+    in the benchmark (:mod:`leakgym.benchmark`).
+
     ## Info
 
     Reward terms (above), ``position`` (m), ``speed`` (m/s), ``time`` (s), ``detector_score``,

@@ -1,0 +1,228 @@
+"""``train.py benchmark``: leaderboard rows of the baselines and trained policies, and their aggregate.
+
+Every agent plays the protocol's sections (:mod:`leakgym.benchmark.protocol`: the
+recommended env id, 200 held-out sections, the shipped LeakNet in the loop) and gets one
+JSON row per (agent, training seed) in ``benchmarks/results/leaderboard/``;
+``--aggregate`` reads rows and prints rliable's aggregate across seeds
+(:mod:`leakgym.benchmark.aggregate`). ``docs/leaderboard.md`` is rendered from the rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from pathlib import Path
+
+from leakgym.benchmark.protocol import FIRST_SEED, RECOMMENDED_ENV_ID, BenchmarkProtocol
+from leakgym.progname import program_name
+
+DEFAULT_ROWS = Path("benchmarks/results/leaderboard")
+QUICK_ROWS = Path("benchmarks/results/leaderboard_quick")
+QUICK_SECTIONS = 8
+BASELINES = ("constant", "heuristic", "oracle")
+
+
+def benchmark_parser() -> argparse.ArgumentParser:
+    prog = program_name("benchmark")
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="Evaluate agents on the benchmark protocol (fixed held-out sections of "
+        f"{RECOMMENDED_ENV_ID}, the standard metrics) and write one leaderboard row per (agent, training "
+        "seed); or aggregate rows across training seeds with rliable (IQM, optimality gap, probability "
+        "of improvement over the heuristic, bootstrap intervals). Any agent can enter from Python: "
+        "see leakgym.benchmark.",
+        epilog=f"Examples: {prog} --baselines  |  {prog} --policy runs/ppo --training-seed 0  |  "
+        f"{prog} --policy pretrained --name ppo-residual-leaknet  |  "
+        f"{prog} --aggregate {DEFAULT_ROWS}  |  {prog} --baselines --quick (a few sections, for CI)",
+    )
+    what = parser.add_argument_group("what to evaluate (one of)")
+    what.add_argument(
+        "--baselines",
+        nargs="*",
+        choices=BASELINES,
+        default=None,
+        metavar="KIND",
+        help="the constant-speed front, the heuristic and the privileged oracle (or only the KINDs "
+        f"named: {', '.join(BASELINES)})",
+    )
+    what.add_argument("--policy", default=None, help="a trained SB3 run folder, a model zip, or 'pretrained'")
+    what.add_argument(
+        "--aggregate",
+        nargs="+",
+        default=None,
+        metavar="ROWS",
+        help="row files or folders of rows to aggregate across training seeds (no evaluation)",
+    )
+    policy = parser.add_argument_group("trained policy")
+    policy.add_argument("--best", action="store_true", help="use a run folder's best_model.zip")
+    policy.add_argument(
+        "--name", default=None, help="the row's agent name (default: from the checkpoint, e.g. ppo-residual)"
+    )
+    policy.add_argument(
+        "--training-seed", type=int, default=None, help="the training seed (default: the checkpoint's config seed)"
+    )
+    proto = parser.add_argument_group("protocol (rows of different protocols are not compared)")
+    proto.add_argument("--env-id", default=RECOMMENDED_ENV_ID, help=f"registered env id (default {RECOMMENDED_ENV_ID})")
+    proto.add_argument("--sections", type=int, default=200, help="held-out sections (default 200)")
+    proto.add_argument("--first-seed", type=int, default=FIRST_SEED, help=f"first section seed (default {FIRST_SEED})")
+    proto.add_argument(
+        "--detector",
+        default="pretrained",
+        help="detector in the loop: pretrained (LeakNet, default), matched_filter, or a .pt",
+    )
+    proto.add_argument(
+        "--quick", action="store_true", help=f"only {QUICK_SECTIONS} sections, rows to {QUICK_ROWS} (a smoke test)"
+    )
+    out = parser.add_argument_group("output")
+    out.add_argument("--out", default=None, help=f"folder of the rows (default {DEFAULT_ROWS})")
+    out.add_argument("--json", default=None, help="with --aggregate: also write the aggregate to this JSON file")
+    out.add_argument("--low", default="heuristic", help="with --aggregate: the agent scored 0 (default heuristic)")
+    out.add_argument("--high", default="oracle", help="with --aggregate: the agent scored 1 (default oracle)")
+    out.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return parser
+
+
+def _protocol(args) -> BenchmarkProtocol:
+    sections = QUICK_SECTIONS if args.quick else args.sections
+    return BenchmarkProtocol(env_id=args.env_id, first_seed=args.first_seed, sections=sections, detector=args.detector)
+
+
+def _summary(row) -> str:
+    m = row["metrics"]
+
+    def f(key, digits):
+        return "n/a" if m[key] is None else f"{m[key]:.{digits}f}"
+
+    return (
+        f"return {f('return', 2)}, recall {f('recall', 3)}, {f('effective_speed_m_s', 3)} m/s, "
+        f"{f('false_alarms_per_km', 1)} FA/km, phi error {f('phi_mae_deg', 1)} deg"
+    )
+
+
+def _agents(args, protocol: BenchmarkProtocol):
+    """(name, agent, training seed, kind, privileged, description, details) for each row to make."""
+    from leakgym_agents.speed.baselines import HeuristicPolicy, OraclePolicy, constant_speed_grid
+
+    config = protocol.config()
+    if args.baselines is not None:
+        kinds = args.baselines or BASELINES
+        if "constant" in kinds:
+            for p in constant_speed_grid(config):
+                yield (
+                    f"constant-{p.speed:.2f}",
+                    p,
+                    None,
+                    "baseline",
+                    False,
+                    f"constant speed {p.speed:.2f} m/s (command {p.command:g})",
+                    {},
+                )
+        if "heuristic" in kinds:
+            yield (
+                "heuristic",
+                HeuristicPolicy(config),
+                None,
+                "baseline",
+                False,
+                "hand policy: slow at joints, re-check",
+                {},
+            )
+        if "oracle" in kinds:
+            yield "oracle", OraclePolicy(config), None, "baseline", True, "knows the leaks: slow only over them", {}
+        return
+    from leakgym_agents.speed.evaluation import resolve_policy_path, trained_policy
+
+    from leakgym.envs.build import env_detector
+
+    path = resolve_policy_path(args.policy, args.best)
+    detector = env_detector(protocol.detector, config)
+    policy, meta = trained_policy(path, config, detector)
+    residual = bool(meta.get("residual", False))
+    name = args.name or (str(meta.get("algo", "policy")).lower() + ("-residual" if residual else ""))
+    seed = args.training_seed
+    if seed is None:
+        seed = (meta.get("train_config") or {}).get("seed")
+    if seed is None:
+        raise ValueError(f"{os.fspath(path)} names no training seed: pass --training-seed")
+    trained_with = meta.get("detector")
+    if trained_with is not None and trained_with != protocol.detector:
+        print(
+            f"note: {os.fspath(path)} was trained with detector {trained_with!r}; the protocol runs {protocol.detector!r}",
+            file=sys.stderr,
+        )
+    details = {
+        "checkpoint": os.fspath(path),
+        "algo": meta.get("algo"),
+        "residual": residual,
+        "trained_env_id": meta.get("env_id"),
+        "trained_detector": trained_with,
+        "timesteps": meta.get("num_timesteps"),
+    }
+    description = f"{meta.get('algo', 'policy')} {'residual over the heuristic' if residual else 'from scratch'}"
+    yield name, policy, int(seed), "trained", False, description, details
+
+
+def _aggregate(args) -> int:
+    from leakgym.benchmark.aggregate import aggregate, format_aggregate
+    from leakgym.benchmark.protocol import read_rows
+    from leakgym.io.jsonfiles import atomic_write_json, json_safe
+    from leakgym.machine import git_commit, machine_block
+
+    rows = read_rows(args.aggregate)
+    result = aggregate(rows, low=args.low, high=args.high)
+    print(format_aggregate(result))
+    if args.json:
+        record = {
+            **result,
+            "rows": [r["path"] for r in rows],
+            "command": shlex.join(["python", "train.py", "benchmark", *sys.argv[2:]]),
+            "commit": git_commit(),
+            "machine": machine_block(),
+        }
+        atomic_write_json(args.json, json_safe(record))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    """``train.py benchmark``; 0, or 2 on bad input."""
+    parser = benchmark_parser()
+    args = parser.parse_args(argv)
+    chosen = [args.baselines is not None, args.policy is not None, args.aggregate is not None]
+    if sum(chosen) != 1:
+        parser.error("choose exactly one of --baselines, --policy and --aggregate")
+    try:
+        if args.aggregate is not None:
+            return _aggregate(args)
+        from leakgym.benchmark.protocol import evaluate_agent, leaderboard_row, write_row
+
+        protocol = _protocol(args)
+        out = Path(args.out) if args.out else (QUICK_ROWS if args.quick else DEFAULT_ROWS)
+        command = shlex.join(["python", "train.py", "benchmark", *argv])
+        print(
+            f"protocol: {protocol.env_id}, {protocol.sections} sections (seeds {protocol.first_seed}.."
+            f"{protocol.first_seed + protocol.sections - 1}), detector {protocol.detector}"
+        )
+        for name, agent, seed, kind, privileged, description, details in _agents(args, protocol):
+            results = evaluate_agent(agent, protocol, progress=not args.no_progress, desc=name)
+            row = leaderboard_row(
+                name,
+                results,
+                protocol,
+                training_seed=seed,
+                kind=kind,
+                privileged=privileged,
+                description=description,
+                details=details,
+            )
+            path = write_row(row, out, command=command)
+            print(f"{name}{'' if seed is None else f' (seed {seed})'}: {_summary(row)} -> {path}")
+    except (ValueError, TypeError) as exc:
+        print(f"{program_name('benchmark')}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+__all__ = ["benchmark_parser", "main"]
