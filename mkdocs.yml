@@ -26,6 +26,7 @@ nav:
   - Detection bound: detection_bound.md
   - Speed policies: speed_policies.md
   - Benchmark protocol and leaderboard: benchmarks.md
+  - Leaderboard: leaderboard.md
   - CLI reference: cli.md
   - Reproducibility: reproducibility.md
   - Reliability: reliability.md
@@ -34,6 +35,7 @@ nav:
   - Changelog: changelog.md
   - API reference:
       - Environments: api/envs.md
+      - Benchmark and wrappers: api/benchmark.md
       - Simulator: api/simulator.md
       - Detectors: api/detectors.md
       - Datasets: api/datasets.md

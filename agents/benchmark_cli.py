@@ -4,7 +4,8 @@ Every agent plays the protocol's sections (:mod:`leakgym.benchmark.protocol`: th
 recommended env id, 200 held-out sections, the shipped LeakNet in the loop) and gets one
 JSON row per (agent, training seed) in ``benchmarks/results/leaderboard/``;
 ``--aggregate`` reads rows and prints rliable's aggregate across seeds
-(:mod:`leakgym.benchmark.aggregate`). ``docs/leaderboard.md`` is rendered from the rows.
+(:mod:`leakgym.benchmark.aggregate`). ``python -m benchmarks.report`` renders
+``docs/leaderboard.md`` from the rows.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from leakgym.benchmark.protocol import FIRST_SEED, RECOMMENDED_ENV_ID, Benchmark
 from leakgym.progname import program_name
 
 DEFAULT_ROWS = Path("benchmarks/results/leaderboard")
-QUICK_ROWS = Path("benchmarks/results/leaderboard_quick")
+QUICK_ROWS = Path("runs/leaderboard_quick")
 QUICK_SECTIONS = 8
 BASELINES = ("constant", "heuristic", "oracle")
 

@@ -1,13 +1,16 @@
 """Render the README's tables and the docs' leaderboard from the result files in ``benchmarks/results/``.
 
 Run ``python -m benchmarks.report`` after adding or replacing a result file: it rewrites the
-text between ``<!-- results:start -->`` and ``<!-- results:end -->`` in ``README.md`` and
-between ``<!-- leaderboard:start -->`` and ``<!-- leaderboard:end -->`` in
-``docs/benchmarks.md``, the detectors against the genie bound between ``<!-- genie:start -->``
-and ``<!-- genie:end -->`` in ``docs/detection_bound.md``, and the README's table of environments between
+text between ``<!-- results:start -->`` and ``<!-- results:end -->`` in ``README.md``, between
+``<!-- leaderboard:start -->`` and ``<!-- leaderboard:end -->`` in ``docs/benchmarks.md``, the
+detectors against the genie bound between ``<!-- genie:start -->`` and ``<!-- genie:end -->``
+in ``docs/detection_bound.md``, the README's table of environments between
 ``<!-- environments:start -->`` and ``<!-- environments:end -->`` from
-``leakgym.envs.registry.ENV_TABLE``. ``--check`` writes nothing and fails if any of them differs
-from what it would write. Every figure comes from a JSON file that names its command, commit and machine
+``leakgym.envs.registry.ENV_TABLE``, and the leaderboard of ``docs/leaderboard.md`` between
+``<!-- rows:start -->`` and ``<!-- rows:end -->`` from the row files of
+``benchmarks/results/leaderboard/`` (:mod:`leakgym.benchmark.protocol`). ``--check`` writes
+nothing and fails if any of them differs from what it would write. Every figure comes from a
+JSON file that names its command, commit and machine
 (``benchmarks/_result.py``); a file without them is refused by name.
 
 ``--add KIND NAME PATH --command CMD`` turns the JSON a command wrote (``train.py evaluate``'s
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -35,7 +39,9 @@ TARGETS = (
     ("README.md", "<!-- environments:start -->", "<!-- environments:end -->", "environments_block"),
     ("docs/benchmarks.md", "<!-- leaderboard:start -->", "<!-- leaderboard:end -->", "leaderboard_block"),
     ("docs/detection_bound.md", "<!-- genie:start -->", "<!-- genie:end -->", "genie_block"),
+    ("docs/leaderboard.md", "<!-- rows:start -->", "<!-- rows:end -->", "rows_block"),
 )
+ROWS = "leaderboard"  # the leaderboard's row files: a folder of the results folder (rows_block's input)
 # Rows of a policy table, in order: an evaluation's own policy names, then the best constant speed.
 POLICY_ROWS = ("PPO", "heuristic", "oracle")
 DETECTOR_NAMES = {"pretrained": "shipped LeakNet", "matched_filter": "matched filter", None: "matched filter"}
@@ -267,6 +273,111 @@ def environments_block(records: list[dict[str, Any]] | None = None) -> list[str]
     return lines
 
 
+# -- the leaderboard of docs/leaderboard.md, from the row files --------------------------
+KIND_ORDER = {"baseline": 0, "trained": 1, "third-party": 2}
+ROW_METRICS = (
+    ("return", 2),
+    ("recall", 3),
+    ("effective_speed_m_s", 3),
+    ("false_alarms_per_km", 1),
+    ("phi_mae_deg", 1),
+)
+
+
+def _number(value: float | None, digits: int) -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _estimate(e: dict[str, Any], digits: int = 2) -> str:
+    """``mean [low, high]`` of an aggregate estimate, or the mean alone where it has no interval."""
+    if e["low"] is None:
+        return _number(e["mean"], digits)
+    return f"{_number(e['mean'], digits)} [{_number(e['low'], digits)}, {_number(e['high'], digits)}]"
+
+
+def _over_seeds(group: list[dict[str, Any]], key: str, digits: int) -> str:
+    """A metric of one agent: its value, or the mean over training seeds with their range."""
+    values = [r["metrics"][key] for r in group if r["metrics"][key] is not None]
+    if not values:
+        return "n/a"
+    if len(values) == 1:
+        return _number(values[0], digits)
+    mean = sum(values) / len(values)
+    return f"{_number(mean, digits)} ({_number(min(values), digits)} to {_number(max(values), digits)})"
+
+
+def protocol_title(protocol: dict[str, Any]) -> str:
+    """One line naming a protocol: env id, sections and their seeds, detector."""
+    last = protocol["first_seed"] + protocol["sections"] - 1
+    return (
+        f"`{protocol['env_id']}`, {protocol['sections']} sections (seeds {protocol['first_seed']}-{last}), "
+        f"detector `{protocol['detector']}`"
+    )
+
+
+def rows_table(rows: list[dict[str, Any]]) -> list[str]:
+    """One protocol's table: per agent the metrics over its seeds and, where the heuristic's and
+    the oracle's rows are present, rliable's aggregate across seeds (:mod:`leakgym.benchmark.aggregate`)."""
+    by_agent: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        by_agent.setdefault(row["agent"], []).append(row)
+    agg = None
+    if {"heuristic", "oracle"} <= set(by_agent):
+        from leakgym.benchmark.aggregate import aggregate
+
+        agg = aggregate(rows)["agents"]
+    head = ["agent", "kind", "seeds", "return", "recall", "eff. speed m/s", "FA/km", "phi error deg"]
+    if agg is not None:
+        head += ["IQM return [95% CI]", "IQM score [95% CI]", "seeds > heuristic", "P(> heuristic)", "optimality gap"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name in sorted(by_agent, key=lambda n: (KIND_ORDER.get(by_agent[n][0]["kind"], len(KIND_ORDER)), n)):
+        group = by_agent[name]
+        seeds = [r["training_seed"] for r in group]
+        kind = group[0]["kind"] + (", privileged" if group[0].get("privileged") else "")
+        cells = [f"`{name}`", kind, "-" if seeds == [None] else str(len(seeds))]
+        cells += [_over_seeds(group, key, digits) for key, digits in ROW_METRICS]
+        if agg is not None:
+            e = agg[name]
+            above = "-" if seeds == [None] else f"{e['runs_above_low']} of {e['runs']}"
+            cells += [
+                _estimate(e["return_iqm"]),
+                _estimate(e["score_iqm"]),
+                above,
+                _estimate(e["probability_of_improvement"]),
+                _estimate(e["optimality_gap"]),
+            ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def load_rows(directory: Path) -> list[dict[str, Any]]:
+    """The leaderboard rows in ``directory`` (none if it does not exist), checked."""
+    from leakgym.benchmark.protocol import read_rows
+
+    return read_rows([directory]) if directory.is_dir() else []
+
+
+def rows_block(rows: list[dict[str, Any]]) -> list[str]:
+    """The leaderboard: one table per protocol (the full protocol first), then every row file
+    with its command, commit and machine."""
+    if not rows:
+        return ["No rows yet: see *How to add a row* below."]
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault(json.dumps(row["protocol"], sort_keys=True), []).append(row)
+    lines: list[str] = []
+    for group in sorted(groups.values(), key=lambda g: -g[0]["protocol"]["sections"]):
+        lines += [f"### {protocol_title(group[0]['protocol'])}", "", *rows_table(group), ""]
+    lines += ["### Row files", "", "| file | command | commit | machine |", "|---|---|---|---|"]
+    for row in sorted(rows, key=lambda r: Path(r["path"]).name):
+        commit = (row.get("commit") or "unknown")[:10]
+        lines.append(
+            f"| `{Path(row['path']).name}` | `{row.get('command', '')}` | `{commit}` "
+            f"| {machine_text(row.get('machine') or {})} |"
+        )
+    return lines
+
+
 def replace_block(text: str, start: str, end: str, block: list[str], where: str) -> str:
     """``text`` with the lines between the ``start`` and ``end`` markers replaced by ``block``."""
     head, found, rest = text.partition(start)
@@ -278,12 +389,14 @@ def replace_block(text: str, start: str, end: str, block: list[str], where: str)
 
 def rendered(root: Path = ROOT, results: Path | None = None) -> dict[Path, str]:
     """The new text of each target file under ``root``, from the result files."""
-    records = load_results(results or root / "benchmarks" / "results")
+    results = results or root / "benchmarks" / "results"
+    records = load_results(results)
+    inputs = {"rows_block": load_rows(results / ROWS)}
     out: dict[Path, str] = {}
     for relative, start, end, block in TARGETS:
         path = root / relative
         text = out[path] if path in out else path.read_text()
-        out[path] = replace_block(text, start, end, globals()[block](records), relative)
+        out[path] = replace_block(text, start, end, globals()[block](inputs.get(block, records)), relative)
     return out
 
 

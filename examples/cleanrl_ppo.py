@@ -93,8 +93,14 @@ class Agent(nn.Module):
 
 
 def make_envs(args):
+    # CleanRL's loop takes the observation returned with a done as the next episode's first:
+    # Gymnasium's SAME_STEP autoreset (the default NEXT_STEP would add one no-op step per episode).
     envs = gym.make_vec(
-        args.env_id, num_envs=args.num_envs, vectorization_mode="vector_entry_point", detector=args.detector
+        args.env_id,
+        num_envs=args.num_envs,
+        vectorization_mode="vector_entry_point",
+        detector=args.detector,
+        autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     envs = cruise_action(envs, args.zero_command)
     envs = gym.wrappers.vector.RecordEpisodeStatistics(envs)

@@ -165,7 +165,7 @@ def toy_row(agent, seed, mean_return):
         phi_errors=np.full((n, 3), np.nan),
     )
     kind = "baseline" if seed is None else "trained"
-    return leaderboard_row(agent, results, TOY, training_seed=seed, kind=kind)
+    return leaderboard_row(agent, results, TOY, training_seed=seed, kind=kind, privileged=agent == "oracle")
 
 
 def toy_rows():
@@ -256,15 +256,23 @@ def test_aggregate_bad_input(tmp_path):
         read_rows([tmp_path / "missing.json"])
 
 
-def test_leaderboard_page_renders_rows(tmp_path):
-    from benchmarks.leaderboard import render_leaderboard
+def test_leaderboard_block_renders_rows(tmp_path):
+    from benchmarks import report
 
     for row in toy_rows():
         write_row(row, tmp_path, command="python toy.py")
-    page = render_leaderboard(tmp_path)
-    assert "`ppo`" in page and "`heuristic`" in page and "How to add a row" in page
-    assert "0.35" in page or "IQM" in page
-    assert "No rows yet" in render_leaderboard(tmp_path / "none")
+    block = report.rows_block(report.load_rows(tmp_path))
+    assert block[0].startswith("### `leakgym/PipeInspection-v4`, 2 sections (seeds 300000-300001)")
+    lines = {line.split(" | ")[0]: line for line in block if line.startswith("| `")}
+    ppo = lines["| `ppo`"].split(" | ")
+    # 8 seeds, mean return over them and their range; IQM score = mean of the middle four scores.
+    assert ppo[1:4] == ["trained", "8", "-6.25 (-12.00 to 1.00)"]
+    assert ppo[8].startswith("-6.50 [") and ppo[9].startswith("0.35 [") and ppo[10] == "7 of 8"
+    assert lines["| `oracle`"].split(" | ")[1] == "baseline, privileged"
+    assert lines["| `heuristic`"].split(" | ")[3] == "-10.00"
+    assert "| `ppo-seed0.json` | `python toy.py` |" in "\n".join(block)
+    assert report.rows_block([]) == ["No rows yet: see *How to add a row* below."]
+    assert report.load_rows(tmp_path / "none") == []
 
 
 # -- the env's documented start for agents learning from scratch ---------------------

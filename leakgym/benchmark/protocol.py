@@ -25,8 +25,9 @@ read the true leaks; its row says so.
 
 The sections are reset seeds ``first_seed .. first_seed + sections - 1`` with
 ``first_seed`` = 300 000: below leakgym's training seeds (>= 1 000 000), above the
-tuning sections (5000-6099) and the ``evaluate`` command's defaults (from 1000), and
-distant from the streams a seeded vector env draws for training. With
+tuning sections (5000-6099) and the ``evaluate`` command's sections (from 1000 by
+default, 20000-20199 in the docs' tables), and distant from the streams a seeded vector
+env draws for training. With
 ``episode.batch_invariant`` (true from v2 on) a section plays the same bits whatever
 else runs beside it, so a row does not depend on how the sections are batched.
 """
