@@ -133,7 +133,7 @@ def _agents(args, protocol: BenchmarkProtocol):
         if "oracle" in kinds:
             yield "oracle", OraclePolicy(config), None, "baseline", True, "knows the leaks: slow only over them", {}
         return
-    from leakgym_agents.speed.evaluation import resolve_policy_path, trained_policy
+    from leakgym_agents.speed.trained_policy import resolve_policy_path, trained_policy
 
     from leakgym.envs.build import env_detector
 

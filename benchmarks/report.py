@@ -315,17 +315,18 @@ def protocol_title(protocol: dict[str, Any]) -> str:
     )
 
 
-def rows_table(rows: list[dict[str, Any]]) -> list[str]:
+def rows_table(rows: list[dict[str, Any]], reps: int | None = None) -> list[str]:
     """One protocol's table: per agent the metrics over its seeds and, where the heuristic's and
-    the oracle's rows are present, rliable's aggregate across seeds (:mod:`leakgym.benchmark.aggregate`)."""
+    the oracle's rows are present, rliable's aggregate across seeds (:mod:`leakgym.benchmark.aggregate`)
+    with ``reps`` bootstrap resamples (default: the aggregate's)."""
     by_agent: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
         by_agent.setdefault(row["agent"], []).append(row)
     agg = None
     if {"heuristic", "oracle"} <= set(by_agent):
-        from leakgym.benchmark.aggregate import aggregate
+        from leakgym.benchmark.aggregate import BOOTSTRAP_RESAMPLES, aggregate
 
-        agg = aggregate(rows)["agents"]
+        agg = aggregate(rows, reps=BOOTSTRAP_RESAMPLES if reps is None else reps)["agents"]
     head = ["agent", "kind", "seeds", "return", "recall", "eff. speed m/s", "FA/km", "phi error deg"]
     if agg is not None:
         head += ["IQM return [95% CI]", "IQM score [95% CI]", "seeds > heuristic", "P(> heuristic)", "optimality gap"]
@@ -357,7 +358,7 @@ def load_rows(directory: Path) -> list[dict[str, Any]]:
     return read_rows([directory]) if directory.is_dir() else []
 
 
-def rows_block(rows: list[dict[str, Any]]) -> list[str]:
+def rows_block(rows: list[dict[str, Any]], reps: int | None = None) -> list[str]:
     """The leaderboard: one table per protocol (the full protocol first), then every row file
     with its command, commit and machine."""
     if not rows:
@@ -367,7 +368,7 @@ def rows_block(rows: list[dict[str, Any]]) -> list[str]:
         groups.setdefault(json.dumps(row["protocol"], sort_keys=True), []).append(row)
     lines: list[str] = []
     for group in sorted(groups.values(), key=lambda g: -g[0]["protocol"]["sections"]):
-        lines += [f"### {protocol_title(group[0]['protocol'])}", "", *rows_table(group), ""]
+        lines += [f"### {protocol_title(group[0]['protocol'])}", "", *rows_table(group, reps), ""]
     lines += ["### Row files", "", "| file | command | commit | machine |", "|---|---|---|---|"]
     for row in sorted(rows, key=lambda r: Path(r["path"]).name):
         commit = (row.get("commit") or "unknown")[:10]

@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium.wrappers import RescaleAction
 from gymnasium.wrappers.vector import RescaleAction as VectorRescaleAction
 
-from .config import require_range
+from .config.checks import require_range
 
 # Half the top speed (0.65 m/s at the default 1.3 m/s): a middle point of the constant-speed
 # front, where leaks are still found and a section is covered well within the time limit.

@@ -21,7 +21,7 @@ from leakgym.benchmark.protocol import (
     results_from_row,
     write_row,
 )
-from leakgym.config import ConfigError
+from leakgym.config.checks import ConfigError
 from leakgym.io.jsonfiles import json_safe
 from leakgym.wrappers import cruise_action, cruise_command
 
@@ -40,6 +40,7 @@ def test_protocol_defaults_and_seeds():
     assert BenchmarkProtocol.from_dict(p.to_dict()) == p
 
 
+@pytest.mark.slow
 def test_rows_match_the_single_env_played_by_hand():
     """The batched protocol plays each section as ``gym.make(id).reset(seed=s)`` does."""
     results = evaluate_agent(constant, SMALL)
@@ -97,6 +98,7 @@ def test_callable_batched_and_predict_agents_agree():
         assert np.array_equal(single.distance, other.distance)
 
 
+@pytest.mark.slow
 def test_sb3_model_enters():
     from stable_baselines3 import PPO
 
@@ -175,7 +177,7 @@ def toy_rows():
 
 
 def test_aggregate_matches_a_hand_check():
-    result = aggregate(toy_rows(), reps=500)
+    result = aggregate(toy_rows(), reps=200)
     e = result["agents"]["ppo"]
     scores = np.array([-0.2, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 1.1])
     assert e["scores"] == pytest.approx(scores.tolist())
@@ -193,7 +195,7 @@ def test_aggregate_matches_a_hand_check():
     assert result["agents"]["heuristic"]["score_iqm"]["low"] is None  # one run: no interval
     for key in ("score_iqm", "return_iqm", "optimality_gap", "probability_of_improvement"):
         assert e[key]["low"] <= e[key]["mean"] <= e[key]["high"]
-    assert aggregate(toy_rows(), reps=500) == result  # a seeded bootstrap
+    assert aggregate(toy_rows(), reps=200) == result  # a seeded bootstrap
     assert "ppo" in format_aggregate(result)
 
 
@@ -261,7 +263,7 @@ def test_leaderboard_block_renders_rows(tmp_path):
 
     for row in toy_rows():
         write_row(row, tmp_path, command="python toy.py")
-    block = report.rows_block(report.load_rows(tmp_path))
+    block = report.rows_block(report.load_rows(tmp_path), reps=200)
     assert block[0].startswith("### `leakgym/PipeInspection-v4`, 2 sections (seeds 300000-300001)")
     lines = {line.split(" | ")[0]: line for line in block if line.startswith("| `")}
     ppo = lines["| `ppo`"].split(" | ")

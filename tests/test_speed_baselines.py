@@ -17,11 +17,11 @@ from leakgym_agents.speed.baselines import (
 from leakgym_agents.speed.rollout import run_episodes
 
 from leakgym.benchmark.rollout import seed_rngs
+from leakgym.config.checks import ConfigError
 from leakgym.detectors.factory import make_detector
 from leakgym.envs.config import build_config
-from leakgym.envs.layout import SCALAR_FEATURES
 from leakgym.envs.core import InspectionCore
-from leakgym.config.checks import ConfigError
+from leakgym.envs.layout import SCALAR_FEATURES
 
 
 def _blank(config, n=1, **features):

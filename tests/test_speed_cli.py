@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from leakgym_agents.speed.checkpoint import META_KEY, load_model, read_meta
 from leakgym_agents.speed.cli import evaluate_main, policy_main
-from leakgym.benchmark.metrics import METRICS
-from leakgym_agents.speed.evaluation import evaluate_policies
 from leakgym_agents.speed.config import ENV_ID, ENV_NAME, load_train_config
+from leakgym_agents.speed.evaluation import evaluate_policies
+
+from leakgym.benchmark.metrics import METRICS
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "configs" / "policy" / "tiny.yaml"
@@ -258,9 +258,8 @@ def _ctrl_c_inside_compiled_code() -> SystemError:
 
 
 def test_a_ctrl_c_inside_compiled_code_stops_training_cleanly(tmp_path, monkeypatch):
-    from stable_baselines3 import PPO
-
     from leakgym_agents.speed.training import ctrl_c_caused, train_policy
+    from stable_baselines3 import PPO
 
     wrapped = _ctrl_c_inside_compiled_code()
     assert ctrl_c_caused(wrapped) and ctrl_c_caused(KeyboardInterrupt())

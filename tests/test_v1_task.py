@@ -5,15 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import SMALL, EnergyDetector
 
+from leakgym.benchmark.rollout import seed_rngs
+from leakgym.config.checks import ConfigError
 from leakgym.detectors.protocol import DetectorOutput
 from leakgym.envs.config import build_config
 from leakgym.envs.core import InspectionCore
 from leakgym.envs.layout import SCALAR_FEATURES, feature_bounds, feature_names, observation_columns
-from leakgym.config.checks import ConfigError
-from leakgym.benchmark.rollout import seed_rngs
-
-from conftest import SMALL, EnergyDetector
 
 
 class ScriptedDetector:

@@ -29,29 +29,30 @@ higher), and against the front interpolated linearly at the policy's own effecti
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium.utils import seeding
 
 import leakgym
 from leakgym.benchmark.metrics import EpisodeResults
+from leakgym.config.checks import ConfigError, require_int
 from leakgym.envs.build import env_detector
 from leakgym.envs.config import build_config
+from leakgym.io.errors import CheckpointError
 from leakgym.io.jsonfiles import atomic_write_json
 from leakgym.io.locks import locks_output
-from leakgym.config.checks import ConfigError, require_int
 
 from .baselines import ConstantSpeedPolicy, OracleParams, OraclePolicy, baseline_policies
-from leakgym.io.errors import CheckpointError
 from .checkpoint import read_meta
-from .rollout import run_episodes
-from .targets import dominance, oracle_gap, reward_consistency, versus
-from .metrics import BOOTSTRAP, CONFIDENCE, summarize
-from .pareto import pareto_figure
 from .episode_figure import episode_figure
 from .gif import save_gif
+from .metrics import BOOTSTRAP, CONFIDENCE, summarize
+from .pareto import pareto_figure
+from .rollout import run_episodes
+from .targets import dominance, oracle_gap, reward_consistency, versus
 from .trained_policy import resolve_policy_path, trained_policy
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-
 from leakgym.benchmark.metrics import METRICS
 
 from .metrics import METRIC_LABELS

@@ -46,7 +46,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ..config import ConfigError, checked, integer, validate
+from ..config.checks import ConfigError, checked, integer, validate
 from ..io.jsonfiles import atomic_write_json, json_safe
 from ..machine import git_commit, machine_block
 from .metrics import EpisodeResults, point_metrics
