@@ -150,7 +150,8 @@ def _agents(args, protocol: BenchmarkProtocol):
     trained_with = meta.get("detector")
     if trained_with is not None and trained_with != protocol.detector:
         print(
-            f"note: {os.fspath(path)} was trained with detector {trained_with!r}; the protocol runs {protocol.detector!r}",
+            f"note: {os.fspath(path)} was trained with detector {trained_with!r}; "
+            f"the protocol runs {protocol.detector!r}",
             file=sys.stderr,
         )
     details = {

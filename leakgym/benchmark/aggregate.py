@@ -98,12 +98,13 @@ def run_returns(rows: Sequence[dict[str, Any]]) -> dict[str, dict[int | None, fl
     if not rows:
         raise ValueError("no leaderboard rows to aggregate")
     protocol = rows[0]["protocol"]
+    first = rows[0].get("path", rows[0]["agent"])
     out: dict[str, dict[int | None, float]] = {}
     for row in rows:
         where = row.get("path", row["agent"])
         if row["protocol"] != protocol:
             raise ValueError(
-                f"row {where!r} was measured on protocol {row['protocol']} but {rows[0].get('path', rows[0]['agent'])!r} "
+                f"row {where!r} was measured on protocol {row['protocol']} but {first!r} "
                 f"on {protocol}: aggregate rows of one protocol only"
             )
         seeds = out.setdefault(row["agent"], {})
