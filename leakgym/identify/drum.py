@@ -323,7 +323,15 @@ def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | 
     lower[4], upper[4] = alpha + 1e-3, alpha + math.pi - 1e-3  # B on the half-turn after A: Observability Rule
     x0[4] = min(max(x0[4], lower[4] + 1e-6), upper[4] - 1e-6)
     sol = least_squares(
-        residuals, x0, jac_sparsity=sparsity, x_scale=scale, bounds=(lower, upper), method="trf", xtol=1e-10, ftol=1e-10
+        residuals,
+        x0,
+        jac_sparsity=sparsity,
+        x_scale=scale,
+        bounds=(lower, upper),
+        method="trf",
+        xtol=1e-8,
+        ftol=1e-8,
+        max_nfev=200,
     )
     jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
     dof = max(sol.fun.size - x0.size, 1)
