@@ -10,10 +10,11 @@ smoke run of a few seconds). In one process, with the matched filter and with
   substeps (the simulator's arrays of that env, advanced ``decision_steps`` control steps a
   decision with preallocated outputs), with their ratio;
 * SB3 PPO training fps on the SB3 adapter (``--ppo-envs`` robots);
-* with ``--breakdown``, the cost per part of a decision in µs (kernel, window push,
-  detector, alarm logic, rewards, observation, the rest of the env shell), single env and
-  native N = ``--breakdown-n``. Each part is timed around its call, so the parts carry the
-  timer's own cost (well under a µs per call).
+* with ``--breakdown``, the cost per part of a decision in µs (kernel, each step's state
+  from a decision's run, window push, detector, the compiled episode logic, alarm matching,
+  observation, the rest of the env shell), single env and native N = ``--breakdown-n``.
+  Each part is timed around its call, so the parts carry the timer's own cost (well under
+  a µs per call).
 
 The kernel-alone figures hold the samples per call at the env's (one control step), so the
 cost per robot-substep compares across N. ``bench_simulator.py --only substeps`` instead gives
@@ -213,7 +214,7 @@ def bench_ppo(detector, n_envs: int, timesteps: int) -> dict:
 
 
 # -- cost per part of a decision ----------------------------------------------------------
-PARTS = ("kernel", "push_windows", "detector", "detection_logic", "alarm_matching", "rewards", "observation")
+PARTS = ("kernel", "step_ends", "push_windows", "detector", "episode_logic", "alarm_matching", "observation")
 
 
 class _PartTimer:
@@ -252,12 +253,14 @@ def breakdown(env, n: int, decisions: int, vector: bool) -> dict:
     for _ in range(20):
         step()
     timer = _PartTimer()
-    timer.wrap(core.sim, "step", "kernel")
+    timer.wrap(core.sim, "advance", "kernel")  # the kernel call of both the per-step and the decision path
+    timer.wrap(episode, "decision_ends", "step_ends")
     timer.wrap(core.state, "push_samples", "push_windows")
+    timer.wrap(core.state, "push_decision", "push_windows")
     timer.wrap(core.detector, "score_windows", "detector")
-    timer.wrap(episode, "detection_step", "detection_logic")
+    for name in ("detection_step", "reward_step", "decision_logic"):
+        timer.wrap(episode, name, "episode_logic")
     timer.wrap(core, "_alarms", "alarm_matching")
-    timer.wrap(episode, "reward_step", "rewards")
     timer.wrap(core, "observe", "observation")
     try:
         start = time.perf_counter()

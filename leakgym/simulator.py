@@ -150,6 +150,18 @@ class BatchSimulator:
         # The kernel writes every entry of the active rows; inactive rows read as zeros.
         alloc = np.empty if active.all() else np.zeros
         forces, kinematics, truth = alloc(shape), alloc(shape), alloc(shape)
+        self.advance(commands, active, forces, kinematics, truth)
+        self.time[active] += self.samples_per_step * self.params.timing.sample_period_s
+        return StepOutput(forces, kinematics, truth)
+
+    def advance(
+        self, commands: np.ndarray, active: np.ndarray, forces: np.ndarray, kinematics: np.ndarray, truth: np.ndarray
+    ) -> None:
+        """The kernel alone: advance the ``active`` rows under ``commands`` (both (N,),
+        contiguous, float64 and bool) by ``forces.shape[1]`` samples, written into ``forces``,
+        ``kinematics`` and ``truth`` (N, samples, 2) as :meth:`step` returns them; ``time`` is
+        left to the caller. The kernel's bits do not depend on how a run of samples is split
+        into calls, so one call may cover several control steps."""
         kernel.advance_batch(
             self.drum_state,
             self.robot_state,
@@ -165,8 +177,6 @@ class BatchSimulator:
             kinematics,
             truth,
         )
-        self.time[active] += self.samples_per_step * self.params.timing.sample_period_s
-        return StepOutput(forces, kinematics, truth)
 
     @property
     def position(self) -> np.ndarray:

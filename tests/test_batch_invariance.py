@@ -233,11 +233,23 @@ def test_calibrating_a_filter_bank_leaves_torchs_thread_count_as_the_user_set_it
 
 
 @pytest.mark.parametrize("version,detector", [("v4", None), pytest.param("v3", "pretrained", marks=pytest.mark.slow)])
-def test_one_detector_call_per_decision_plays_the_per_step_episodes_bit_for_bit(version, detector):
-    """A small batch-invariant core scores a decision's windows in one call; the same env with
-    one call per control step (the large-N path) is the reference: every output equal, bit
-    for bit, over alarms (leak-rich sections) and episodes that end within a decision while
-    other robots run on."""
+def test_one_detector_call_per_decision_plays_the_per_step_episodes_bit_for_bit(version, detector, monkeypatch):
+    """A small batch-invariant core runs a decision in one simulator call and scores its
+    windows in one detector call; the same env with one of each per control step (the
+    large-N path) is the reference: every output equal, bit for bit, over alarms matched
+    mid-decision (leak-rich sections) and episodes that end within a decision while other
+    robots run on (the decision is then replayed step by step)."""
+    from leakgym.envs import episode
+
+    paused = []
+    logic = episode.decision_logic
+
+    def counted(*args):
+        k = logic(*args)
+        paused.append(k < args[4].time.shape[0])
+        return k
+
+    monkeypatch.setattr(episode, "decision_logic", counted)
     n, steps = 6, 400 if detector is None else 200
     kwargs = {"version": version, "scenario": SCENARIO, "episode": {"max_time_s": 4.01}, "detector": detector}
     batched = PipeInspectionVectorEnv(n, **kwargs)
@@ -260,4 +272,4 @@ def test_one_detector_call_per_decision_plays_the_per_step_episodes_bit_for_bit(
         done = out_b[2] | out_b[3]
         ended_mid_decision += int(done.any() and not done.all())
     np.testing.assert_array_equal(batched.core.sim.drum_state, per_step.core.sim.drum_state)
-    assert batched.core.alarm_count.sum() > 0 and ended_mid_decision > 0
+    assert ended_mid_decision > 0 and any(paused) and len(paused) > 0.9 * steps

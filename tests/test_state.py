@@ -116,3 +116,33 @@ def test_arrays_record_names_every_field_and_follows_a_replaced_field():
     assert state.arrays().score is state.score
     restored = pickle.loads(pickle.dumps(state))
     assert all(getattr(restored.arrays(), f.name) is getattr(restored, f.name) for f in dataclasses.fields(state))
+
+
+@pytest.mark.parametrize("samples", [2, 5])
+def test_push_decision_is_k_pushes_and_keeps_each_steps_windows(samples):
+    """A decision of K steps pushed at once equals K NumPy slice-assignment pushes of its
+    steps (the reference), rows not active untouched; each step's last W forces and speeds
+    and its position window are the buffers' after that step (buffer 7, so with 5 samples a
+    step the decision's 15 samples outrun the buffer)."""
+    rng = np.random.default_rng(8)
+    n, k_steps, w = 4, 3, 4
+    state = InspectionState.fresh(n, buffer=7, leaks=1, joints=1, bins=1)
+    for name in ("forces", "positions", "speeds"):
+        getattr(state, name)[...] = rng.standard_normal(getattr(state, name).shape)
+    want = state.copy()
+    active = np.array([True, False, True, True])
+    rows = np.flatnonzero(active)
+    forces, kinematics = rng.standard_normal((n, k_steps * samples, 2)), rng.standard_normal((n, k_steps * samples, 2))
+    det_forces, det_speeds = np.full((k_steps, n, w, 2), np.nan), np.full((k_steps, n, w), np.nan)
+    positions = np.full((k_steps, n, 7), np.nan)
+    state.push_decision(active, forces, kinematics, samples, det_forces, det_speeds, positions)
+    for k in range(k_steps):
+        step = slice(k * samples, (k + 1) * samples)
+        news = (forces[:, step], kinematics[:, step, 0], kinematics[:, step, 1])
+        for buffer, new in zip((want.forces, want.positions, want.speeds), news):
+            buffer[rows] = np.concatenate([buffer[rows], new[rows]], axis=1)[:, -buffer.shape[1] :]
+        np.testing.assert_array_equal(det_forces[k], want.forces[:, -w:])
+        np.testing.assert_array_equal(det_speeds[k], want.speeds[:, -w:])
+        np.testing.assert_array_equal(positions[k], want.positions)
+    for name in ("forces", "positions", "speeds"):
+        np.testing.assert_array_equal(getattr(state, name), getattr(want, name))

@@ -41,7 +41,7 @@ import math
 import numpy as np
 
 from ..angles import angle_error
-from ..detectors.protocol import DetectorOutput, check_detector
+from ..detectors.protocol import check_detector
 from ..physics import contact
 from ..physics.kernel_columns import R_POSITION, R_SPEED
 from ..simulator import BatchSimulator
@@ -147,11 +147,30 @@ class InspectionCore:
             and ep.batch_invariant
             and getattr(detector, "batch_invariant", False) is True
         )
-        if self.batched_decisions:  # the decision's detector windows, one call's input
-            k, w = self.decision_steps, self.det_window
+        if self.batched_decisions:  # a decision's simulator run and detector windows
+            k, w, samples = self.decision_steps, self.det_window, self.sim.samples_per_step
             self._decision_forces = np.empty((k, n, w, 2))
             self._decision_speeds = np.empty((k, n, w))
-            self._decision_pressure = np.empty((k, n))
+            run = (n, k * samples, 2)
+            self._decision_buffers = (
+                episode.DecisionSteps(
+                    previous_speed=np.empty((k, n)),
+                    robot_state=np.empty((k, *self.sim.robot_state.shape)),
+                    time=np.empty((k, n)),
+                    positions=np.empty((k, n, self.buffer_len)),
+                ),
+                np.zeros(run),
+                np.zeros(run),
+                np.zeros(run),
+            )
+            self._run_params = episode.DecisionParams(
+                samples=samples,
+                time_step=samples * sim_params.timing.sample_period_s,
+                end_time=self._end_time,
+                position_col=R_POSITION,
+                speed_col=R_SPEED,
+                section_length=self.sim.section_length,
+            )
 
     # -- episodes ---------------------------------------------------------------------
     def reset_rows(self, rows, rngs) -> None:
@@ -215,12 +234,7 @@ class InspectionCore:
             self._batched_decision(commands, active, out)
             blocks = (out.finfo, out.iinfo, out.binfo)
             return out.reward, out.terminated, out.truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
-        self._control_step(commands, active, True, out)
-        for _ in range(self.decision_steps - 1):
-            active &= ~(out.terminated | out.truncated)
-            if not active.any():
-                break
-            self._control_step(commands, active, False, out)
+        self._stepwise_decision(commands, active, out)
         blocks = (out.finfo, out.iinfo, out.binfo)
         return out.reward, out.terminated, out.truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
 
@@ -239,53 +253,82 @@ class InspectionCore:
         self._episode_step(first, commands, active, detection, previous_speed, st.arrays(), self._sim_arrays(), out)
 
     def _batched_decision(self, commands, active, out: episode.StepOutput) -> None:
-        """:meth:`step_checked`'s control steps with one detector call for all their windows.
+        """:meth:`step_checked`'s control steps with one simulator run and one detector call.
 
-        The simulator runs first, as far as some robot is live; each step keeps its live
-        mask, the speeds before it, and the robot state, times and position windows after
-        it (the last step's are the live arrays). Then each step's episode logic runs on its
-        rows of the scores. A robot whose episode ends is idle from the next step on, as in
-        the per-step loop (``reward_step``'s ends are the ones tested here)."""
+        The kernel runs the decision's samples in one call (its bits do not depend on the
+        split); :func:`.episode.decision_ends` recovers each step's state from the run, and
+        :meth:`.InspectionState.push_decision` each step's windows. If an active robot's
+        episode ends before the last step (it would stop there), the run is undone and the
+        decision replayed step by step. Otherwise the detector scores every step's windows
+        at once and :func:`.episode.decision_logic` runs the steps' episode logic, pausing
+        for alarm matching."""
         st, sim, n, w = self.state, self.sim, self.n, self.det_window
-        forces, speeds, pressure = self._decision_forces, self._decision_speeds, self._decision_pressure
-        kept = []
-        live = active
-        for k in range(self.decision_steps):
-            if k and not live.any():
-                break
-            previous_speed = sim.robot_state[:, R_SPEED].copy()
-            samples = sim.step(commands, live)
-            st.push_samples(
-                np.flatnonzero(live), samples.forces, samples.kinematics[..., 0], samples.kinematics[..., 1]
-            )
-            forces[k] = st.forces[:, -w:]
-            speeds[k] = st.speeds[:, -w:]
-            pressure[k] = sim.pressure
-            kept.append((live, previous_speed, sim.robot_state.copy(), sim.time.copy(), st.positions.copy()))
-            position = sim.robot_state[:, R_POSITION]
-            live = live & ~((position >= sim.section_length) | (sim.time >= self._end_time))
-        steps = len(kept)
+        k_steps = self.decision_steps
+        steps, new_forces, new_kinematics, new_truth = self._decision_buffers
+        saved = (sim.drum_state.copy(), sim.robot_state.copy(), sim.counters.copy())
+        speed_before = saved[1][:, R_SPEED]
+        sim.advance(commands, active, new_forces, new_kinematics, new_truth)
+        if episode.decision_ends(
+            active, speed_before, sim.robot_state, new_kinematics, sim.time, self._run_params, steps
+        ):
+            sim.drum_state[:], sim.robot_state[:], sim.counters[:] = saved
+            self._stepwise_decision(commands, active, out)
+            return
+        sim.time[:] = steps.time[-1]
+        forces, speeds = self._decision_forces, self._decision_speeds
+        st.push_decision(active, new_forces, new_kinematics, sim.samples_per_step, forces, speeds, steps.positions)
         detection = self.detector.score_windows(
-            forces[:steps].reshape(steps * n, w, 2), speeds[:steps].reshape(steps * n, w), pressure[:steps].reshape(-1)
+            forces.reshape(k_steps * n, w, 2), speeds.reshape(k_steps * n, w), np.tile(sim.pressure, k_steps)
         )
-        score, phi, size, lag = (np.asarray(x) for x in (detection.score, detection.phi, detection.size, detection.lag))
+        shape = (k_steps, n)
+        score = _float64(detection.score).reshape(shape)
         selection = getattr(detection, "selection", None)
-        arrays, sim_arrays = st.arrays(), self._sim_arrays()
-        for k, (live, previous_speed, robot_state, time, positions) in enumerate(kept):
-            rows = slice(k * n, (k + 1) * n)
-            step_output = DetectorOutput(
-                score[rows],
-                phi[rows],
-                size[rows],
-                lag[rows],
-                None if selection is None else np.asarray(selection)[rows],
+        scored = episode.DecisionDetection(
+            score=score,
+            selection=score if selection is None else _float64(selection).reshape(shape),
+            lag=np.ascontiguousarray(detection.lag, dtype=np.int64).reshape(shape),
+            size=_float64(detection.size).reshape(shape),
+            phi=np.remainder(np.asarray(detection.phi, dtype=np.float64), 2.0 * np.pi).reshape(shape),
+        )
+        params = self._current_detection_params()
+        arrays, sim_arrays, outcome = st.arrays(), self._sim_arrays(), self._alarm_outcome
+        k, resume = 0, False
+        while True:
+            k = episode.decision_logic(
+                k,
+                resume,
+                active,
+                commands,
+                steps,
+                scored,
+                arrays,
+                sim_arrays,
+                params,
+                self._reward_params,
+                outcome,
+                out,
             )
-            if k < steps - 1:
-                step_arrays = arrays._replace(positions=positions)
-                step_sim = sim_arrays._replace(robot_state=robot_state, time=time)
-            else:
-                step_arrays, step_sim = arrays, sim_arrays
-            self._episode_step(k == 0, commands, live, step_output, previous_speed, step_arrays, step_sim, out)
+            if k == k_steps:
+                return
+            self._alarms(np.flatnonzero(outcome.raise_alarm))
+            resume = True
+
+    def _stepwise_decision(self, commands, active, out: episode.StepOutput) -> None:
+        """:meth:`step_checked`'s control steps one by one, each with its own detector call."""
+        self._control_step(commands, active, True, out)
+        for _ in range(self.decision_steps - 1):
+            active &= ~(out.terminated | out.truncated)
+            if not active.any():
+                break
+            self._control_step(commands, active, False, out)
+
+    def _current_detection_params(self) -> episode.DetectionParams:
+        """The detection parameters with the detector's threshold now (it may calibrate lazily)."""
+        params = self._detection_params
+        threshold = float(self.detector.threshold)
+        if params.threshold != threshold:  # the first step, or the detector's threshold changed
+            params = self._detection_params = params._replace(threshold=threshold)
+        return params
 
     def _episode_step(self, first, commands, active, detection, previous_speed, arrays, sim_arrays, out) -> None:
         """One control step's episode logic on the detector's output ``detection`` of it:
@@ -301,11 +344,8 @@ class InspectionCore:
             size=_float64(detection.size),
         )
         outcome = self._alarm_outcome
-        params = self._detection_params
-        threshold = float(self.detector.threshold)
-        if params.threshold != threshold:  # the first step, or the detector's threshold changed
-            params = self._detection_params = params._replace(threshold=threshold)
-        if episode.detection_step(active, scored, arrays, sim_arrays, params, outcome):
+        params = self._current_detection_params()
+        if episode.detection_step(active, scored, arrays, arrays.positions, sim_arrays, params, outcome):
             self._alarms(np.flatnonzero(outcome.raise_alarm))
         episode.reward_step(
             first, active, commands, outcome, previous_speed, arrays, sim_arrays, self._reward_params, out

@@ -8,7 +8,10 @@ three compiled functions that update the state in place:
   recent-peak memory and the alarm state machine; it marks the rows that raise an alarm;
 * :func:`reward_step`: the alarm reset, episode end, rewards, counters and the step's info,
   accumulated over a decision's control steps;
-* :func:`observe_rows`: the observation vector.
+* :func:`observe_rows`: the observation vector;
+* :func:`decision_ends` and :func:`decision_logic`: a decision's control steps after one
+  simulator run and one detector call for all of them (``InspectionCore._batched_decision``):
+  each step's state from the run, and the two functions above, step by step, in one call.
 
 They take records of arrays (:class:`SimArrays`, :class:`Detection`, :class:`AlarmOutcome`,
 :class:`StepOutput`, the state's ``EpisodeArrays``) and of scalars (:class:`DetectionParams`,
@@ -186,6 +189,37 @@ class ObserveParams(NamedTuple):
     passes_scale: float
 
 
+class DecisionSteps(NamedTuple):
+    """A decision's control steps as the simulator ran them, row ``k`` of each the state after
+    step ``k`` (:func:`decision_ends`, :func:`decision_logic`)."""
+
+    previous_speed: np.ndarray  # (K, N) float64: speeds before the step
+    robot_state: np.ndarray  # (K, N, ROBOT_STATE_SIZE) float64: its position and speed columns after the step
+    time: np.ndarray  # (K, N) float64, s
+    positions: np.ndarray  # (K, N, buffer) float64: the position windows
+
+
+class DecisionParams(NamedTuple):
+    """The scalars and per-robot constants of :func:`decision_ends`."""
+
+    samples: int  # sensor samples per control step
+    time_step: float  # s per control step, as ``BatchSimulator.step`` adds it
+    end_time: float  # s: episodes truncate from here on (``RewardParams.end_time``)
+    position_col: int
+    speed_col: int
+    section_length: np.ndarray  # (N,) float64, m
+
+
+class DecisionDetection(NamedTuple):
+    """The detector's outputs of a decision's windows, row ``k`` those of control step ``k``."""
+
+    score: np.ndarray  # (K, N) float64
+    selection: np.ndarray  # (K, N) float64
+    lag: np.ndarray  # (K, N) int64
+    size: np.ndarray  # (K, N) float64
+    phi: np.ndarray  # (K, N) float64, rad, in [0, 2 pi) (``np.remainder`` of the detector's)
+
+
 def info_layout() -> tuple[tuple[str, int, int], ...]:
     """``(key, block, row)`` of each info key in :data:`INFO_ORDER`; block 0 float, 1 int, 2 bool."""
     where = {}
@@ -220,7 +254,7 @@ def _bin(position, bin_m, n_bins):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def detection_step(active, detection, state, sim, p, outcome):
+def detection_step(active, detection, state, positions, sim, p, outcome):
     """The detector's output of one control step into the episode state, in place.
 
     ``score`` becomes the detector's score on active rows; idle rows keep theirs with
@@ -236,14 +270,17 @@ def detection_step(active, detection, state, sim, p, outcome):
     active : (N,) bool
     detection : Detection
     state : EpisodeArrays
-        The episode state (``InspectionState.arrays()``), updated.
+        The episode state (``InspectionState.arrays()``), updated; its ``positions`` are not read.
+    positions : (N, buffer) float64
+        The position window after this control step (``state.positions`` once the step's
+        samples are in; a decision's earlier steps pass their own, :func:`decision_logic`).
     sim : SimArrays
     p : DetectionParams
     outcome : AlarmOutcome
         ``raise_alarm`` written; the rest reset.
     """
     det_score, det_selection, det_lag, det_size = detection.score, detection.selection, detection.lag, detection.size
-    phi_hat, positions, score = state.phi_hat, state.positions, state.score
+    phi_hat, score = state.phi_hat, state.score
     recent_score, recent_position, recent_time = (
         state.recent_peak_score,
         state.recent_peak_position,
@@ -439,6 +476,95 @@ def reward_step(first, active, commands, outcome, previous_speed, state, sim, p,
 
 
 @numba.njit(cache=True, error_model="numpy")
+def decision_ends(active, speed_before, final_state, kinematics, time, p, steps):
+    """Fill ``steps`` (:class:`DecisionSteps`, all but ``positions``) from one simulator run
+    of a decision's ``K`` control steps; return whether an active robot's episode ends before
+    the last of them (the caller then replays the decision step by step).
+
+    Parameters
+    ----------
+    active : (N,) bool
+        The robots the run advanced; the others kept their state.
+    speed_before : (N,) float64
+        Speeds before the run.
+    final_state : (N, ROBOT_STATE_SIZE) float64
+        The robot state after the run.
+    kinematics : (N, K * samples, 2) float64
+        Position and speed per sample; a step's last sample is the kernel's state after it.
+    time : (N,) float64
+        Times before the run: each step adds ``p.time_step`` to the active rows, as
+        ``BatchSimulator.step`` does.
+    p : DecisionParams
+    steps : DecisionSteps
+        Written (not ``positions``).
+    """
+    k_steps, n, width = steps.robot_state.shape
+    samples, time_step, end_time = p.samples, p.time_step, p.end_time
+    position_col, speed_col, section_length = p.position_col, p.speed_col, p.section_length
+    ends_early = False
+    for i in range(n):
+        t = time[i]
+        for k in range(k_steps):
+            for c in range(width):
+                steps.robot_state[k, i, c] = final_state[i, c]
+            if active[i]:
+                last = (k + 1) * samples - 1
+                position = kinematics[i, last, 0]
+                steps.robot_state[k, i, position_col] = position
+                steps.robot_state[k, i, speed_col] = kinematics[i, last, 1]
+                t = t + time_step
+                # reward_step's episode end (terminated or truncated)
+                if k < k_steps - 1 and (position >= section_length[i] or t >= end_time):
+                    ends_early = True
+            steps.time[k, i] = t
+            steps.previous_speed[k, i] = speed_before[i] if k == 0 else steps.robot_state[k - 1, i, speed_col]
+    return ends_early
+
+
+@numba.njit(cache=True, error_model="numpy")
+def decision_logic(start, resume, active, commands, steps, detection, state, sim, dp, rp, outcome, out):
+    """The episode logic of a decision's control steps from ``start`` on, on the detector's
+    outputs of all their windows: per step, :func:`detection_step` then :func:`reward_step`.
+
+    Stops before the reward of a step whose alarms were raised and returns that step, with
+    ``outcome.raise_alarm`` marking them: the caller matches them to leaks
+    (``InspectionCore._alarms``) and calls again with that ``start`` and ``resume``, which
+    goes on from the step's reward. Returns ``K`` when the decision is done.
+
+    Parameters
+    ----------
+    start : int
+    resume : bool
+        Step ``start``'s detection already ran (its alarms are matched).
+    active : (N,) bool
+        The robots of the decision; none of their episodes ends before its last step.
+    commands : (N,) float64
+    steps : DecisionSteps
+    detection : DecisionDetection
+    state : EpisodeArrays
+        Updated (its ``phi_hat`` becomes each step's angles in turn).
+    sim : SimArrays
+        Its ``section_length`` and ``pressure`` (the rest comes from ``steps``).
+    dp, rp : DetectionParams, RewardParams
+    outcome : AlarmOutcome
+    out : StepOutput
+        Written by the first step, merged into by the others.
+    """
+    k_steps = steps.time.shape[0]
+    phi_hat = state.phi_hat
+    for k in range(start, k_steps):
+        step_sim = SimArrays(steps.robot_state[k], steps.time[k], sim.section_length, sim.pressure)
+        if not (resume and k == start):
+            for i in range(phi_hat.shape[0]):
+                phi_hat[i] = detection.phi[k, i]
+            scored = Detection(detection.score[k], detection.selection[k], detection.lag[k], detection.size[k])
+            if detection_step(active, scored, state, steps.positions[k], step_sim, dp, outcome):
+                return k
+        reward_step(k == 0, active, commands, outcome, steps.previous_speed[k], state, step_sim, rp, out)
+    return k_steps
+
+
+@numba.njit(cache=True, error_model="numpy")
 def observe_rows(obs, state, sim, cos_phi, sin_phi, p):
     """Write every robot's observation into ``obs`` (N, size) float32 (see ``layout``).
 
@@ -540,6 +666,9 @@ __all__ = [
     "INFO_ORDER",
     "INT_INFO",
     "AlarmOutcome",
+    "DecisionDetection",
+    "DecisionParams",
+    "DecisionSteps",
     "Detection",
     "DetectionParams",
     "ObserveParams",
@@ -547,6 +676,8 @@ __all__ = [
     "SimArrays",
     "StepOutput",
     "blank_output",
+    "decision_ends",
+    "decision_logic",
     "detection_step",
     "info_layout",
     "observe_rows",

@@ -29,6 +29,49 @@ def _shift_rows(buffer, new, rows):
             buffer[i, length - m + t] = new[i, t]
 
 
+@numba.njit(cache=True)
+def _push_decision(
+    forces, positions, speeds, new_forces, kinematics, active, samples, det_forces, det_speeds, step_positions
+):
+    """:meth:`InspectionState.push_decision` (see there), row by row.
+
+    Each active row's windows are read from its stream: the buffer, then the new samples
+    (index ``t`` of the stream is ``buffer[t]`` below the buffer length ``L``, new sample
+    ``t - L`` from there); after step ``k`` the buffer is the stream's ``[(k+1) S, (k+1) S + L)``."""
+    n, length = positions.shape
+    k_steps, w = det_speeds.shape[0], det_speeds.shape[2]
+    for i in range(n):
+        for k in range(k_steps):
+            shift = (k + 1) * samples if active[i] else 0
+            for j in range(length):
+                t = shift + j
+                step_positions[k, i, j] = positions[i, t] if t < length else kinematics[i, t - length, 0]
+            for j in range(w):
+                t = shift + length - w + j
+                if t < length:
+                    det_forces[k, i, j, 0] = forces[i, t, 0]
+                    det_forces[k, i, j, 1] = forces[i, t, 1]
+                    det_speeds[k, i, j] = speeds[i, t]
+                else:
+                    det_forces[k, i, j, 0] = new_forces[i, t - length, 0]
+                    det_forces[k, i, j, 1] = new_forces[i, t - length, 1]
+                    det_speeds[k, i, j] = kinematics[i, t - length, 1]
+        if active[i]:
+            total = k_steps * samples
+            for j in range(length):  # forward: each read is at or after its write
+                t = total + j
+                if t < length:
+                    forces[i, j, 0] = forces[i, t, 0]
+                    forces[i, j, 1] = forces[i, t, 1]
+                    positions[i, j] = positions[i, t]
+                    speeds[i, j] = speeds[i, t]
+                else:
+                    forces[i, j, 0] = new_forces[i, t - length, 0]
+                    forces[i, j, 1] = new_forces[i, t - length, 1]
+                    positions[i, j] = kinematics[i, t - length, 0]
+                    speeds[i, j] = kinematics[i, t - length, 1]
+
+
 def _array(*shape: str | int, fill=0.0, dtype=np.float64):
     """A state field: an ``(N, *shape)`` array of ``dtype`` that holds ``fill`` when fresh.
 
@@ -116,6 +159,35 @@ class InspectionState:
             else:
                 buffer[rows, :-s] = buffer[rows, s:]
                 buffer[rows, -s:] = new[rows]
+
+    def push_decision(
+        self,
+        active: np.ndarray,
+        forces: np.ndarray,
+        kinematics: np.ndarray,
+        samples: int,
+        det_forces: np.ndarray,
+        det_speeds: np.ndarray,
+        step_positions: np.ndarray,
+    ) -> None:
+        """Shift the rolling windows of the ``active`` rows by a decision's ``K`` control steps
+        of ``samples`` samples each (``forces`` and ``kinematics`` (N, K * samples, 2), as
+        ``K`` calls of :meth:`push_samples` would), and write what each step's windows were:
+        the last ``W`` forces and speeds after step ``k`` into ``det_forces[k]`` (K, N, W, 2)
+        and ``det_speeds[k]`` (K, N, W), the position windows into ``step_positions[k]``
+        (K, N, buffer). Rows not active keep their windows, and each step gets them."""
+        _push_decision(
+            self.forces,
+            self.positions,
+            self.speeds,
+            forces,
+            kinematics,
+            active,
+            samples,
+            det_forces,
+            det_speeds,
+            step_positions,
+        )
 
     def __setattr__(self, name: str, value) -> None:
         object.__setattr__(self, name, value)
