@@ -1,4 +1,4 @@
-"""How far sampled leaks push the drum, under v0 and v1 (the figures of docs/physics.md, section 7.11).
+"""How far sampled leaks push the drum, under v0 and v1 (the table of docs/physics.md, section 7.11).
 
 Static part: every leak of ``--sections`` sampled sections, its static tilt demand
 ``mu F R / K`` (``leakgym.physics.envelope_check``) and, with v1's envelope, the static
@@ -7,7 +7,11 @@ its joint when the leak sits on one) at a uniform speed in [0.1, 1.3] m/s, full 
 half of the robots at [0.1, 0.3] m/s stop on the leak and wait 0.5 s. The peak tilt and the
 Eq. 13 spring forces at the sensors are taken from the drum state after every sample.
 
-    flock /tmp/leakgym-heavy.lock python benchmarks/physics_envelope.py --sections 100000 --passes 4000
+It prints the figures and writes them, with the command, the commit and the machine, to
+``benchmarks/results/physics_envelope.json``; ``python -m benchmarks.report`` renders the
+page's table from that file. ``--quick`` runs a few sections and passes and writes nothing.
+
+    python benchmarks/physics_envelope.py --sections 30000 --passes 2000
 """
 
 from __future__ import annotations
@@ -15,6 +19,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 
@@ -22,6 +29,11 @@ from leakgym.envs.config import build_config
 from leakgym.physics import contact, envelope_check
 from leakgym.physics.drum import sensor_forces
 from leakgym.simulator import BatchSimulator
+
+if __package__:  # imported, or python -m benchmarks.physics_envelope
+    from ._result import write_result
+else:  # python benchmarks/physics_envelope.py: this folder is on sys.path
+    from _result import write_result
 
 
 def static_figures(version: str, sections: int, seed: int) -> dict:
@@ -111,6 +123,7 @@ def dynamic_figures(version: str, passes: int, seed: int) -> dict:
     return dict(
         version=version,
         passes=passes,
+        spun_over=float((deg > 90).mean()),
         tilt_gt5=float((deg > 5).mean()),
         tilt_gt10=float((deg > 10).mean()),
         tilt_max_deg=float(deg.max()),
@@ -122,17 +135,56 @@ def dynamic_figures(version: str, passes: int, seed: int) -> dict:
     )
 
 
-def main() -> None:
+RESULT_NAME = "physics_envelope"
+QUICK_SIZES = {"sections": 300, "passes": 40}
+
+
+def envelope_figures(sections: int, passes: int, seed: int) -> dict:
+    """The result file's payload: the static and dynamic figures of v0 and v1, and the model's constants."""
+    payload = {"kind": "physics_envelope", "sections": sections, "passes": passes, "seed": seed}
+    payload["static"] = {v: static_figures(v, sections, seed) for v in ("v0", "v1")}
+    payload["dynamic"] = {v: dynamic_figures(v, passes, seed) for v in ("v0", "v1")}
+    constants = {}
+    for version in ("v0", "v1"):
+        params = build_config(version=version).simulator
+        constants[version] = dict(
+            envelope=bool(params.contact.membrane_detach or params.contact.end_stop),
+            preload_N=float(params.sensor.preload),
+            sensor_force_limit_N=float(params.drum.sensor_stiffness * params.drum.sensor_radius),
+        )
+    payload["constants"] = constants
+    return payload
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sections", type=int, default=100_000)
-    parser.add_argument("--passes", type=int, default=4000)
+    parser.add_argument("--sections", type=int, default=30_000)
+    parser.add_argument("--passes", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    for version in ("v0", "v1"):
-        print(static_figures(version, args.sections, args.seed))
-    for version in ("v0", "v1"):
-        print(dynamic_figures(version, args.passes, args.seed))
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{QUICK_SIZES['sections']} sections, {QUICK_SIZES['passes']} passes; print only, write no result file",
+    )
+    parser.add_argument("--out", type=Path, default=None, help="folder of the result file (default benchmarks/results)")
+    args = parser.parse_args(argv)
+    if args.sections < 1:
+        parser.error(f"--sections must be at least 1, got {args.sections}")
+    if args.passes < 2:  # every second pass stops on its leak
+        parser.error(f"--passes must be at least 2, got {args.passes}")
+    sections, passes = (QUICK_SIZES["sections"], QUICK_SIZES["passes"]) if args.quick else (args.sections, args.passes)
+    start = time.perf_counter()
+    payload = envelope_figures(sections, passes, args.seed)
+    payload["wall_s"] = round(time.perf_counter() - start, 1)
+    for part in ("static", "dynamic"):
+        for figures in payload[part].values():
+            print(figures)
+    print(f"wall {payload['wall_s']} s")
+    if not args.quick:
+        command = " ".join(["python benchmarks/physics_envelope.py", *(sys.argv[1:] if argv is None else argv)])
+        print(f"wrote {write_result(RESULT_NAME, payload, command, directory=args.out)}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -4,7 +4,9 @@ Run ``python -m benchmarks.report`` after adding or replacing a result file: it 
 text between ``<!-- results:start -->`` and ``<!-- results:end -->`` in ``README.md``, between
 ``<!-- leaderboard:start -->`` and ``<!-- leaderboard:end -->`` in ``docs/benchmarks.md``, the
 detectors against the genie bound between ``<!-- genie:start -->`` and ``<!-- genie:end -->``
-in ``docs/detection_bound.md``, the README's table of environments between
+in ``docs/detection_bound.md``, the physics page's envelope table between
+``<!-- envelope:start -->`` and ``<!-- envelope:end -->`` in ``docs/physics.md``, the README's
+table of environments between
 ``<!-- environments:start -->`` and ``<!-- environments:end -->`` from
 ``leakgym.envs.registry.ENV_TABLE``, and the leaderboard of ``docs/leaderboard.md`` between
 ``<!-- rows:start -->`` and ``<!-- rows:end -->`` from the row files of
@@ -40,6 +42,7 @@ TARGETS = (
     ("docs/benchmarks.md", "<!-- leaderboard:start -->", "<!-- leaderboard:end -->", "leaderboard_block"),
     ("docs/detection_bound.md", "<!-- genie:start -->", "<!-- genie:end -->", "genie_block"),
     ("docs/leaderboard.md", "<!-- rows:start -->", "<!-- rows:end -->", "rows_block"),
+    ("docs/physics.md", "<!-- envelope:start -->", "<!-- envelope:end -->", "envelope_block"),
 )
 ROWS = "leaderboard"  # the leaderboard's row files: a folder of the results folder (rows_block's input)
 # Rows of a policy table, in order: an evaluation's own policy names, then the best constant speed.
@@ -214,6 +217,104 @@ def genie_block(records: list[dict[str, Any]]) -> list[str]:
         "",
     ]
     return lines + [f"- {source_line(record)}" for record in with_genie]
+
+
+ENVELOPE_COMMAND = "python benchmarks/physics_envelope.py --sections 30000 --passes 2000"
+
+
+def share(fraction: float, total: int, unit: str) -> str:
+    """A fraction as a percentage; the count too where it rounds to below 0.1 %, and ``0`` for none."""
+    count = round(fraction * total)
+    if count == 0:
+        return "0"
+    if fraction < 1e-3:
+        return f"{100 * fraction:.3f} % ({count} {unit})"
+    return f"{100 * fraction:.1f} %"
+
+
+def envelope_table(record: dict[str, Any]) -> list[str]:
+    """v0 against v1: the static tilt demand of the sampled leaks, and the peak tilt and sensor forces of the passes."""
+    versions = ("v0", "v1")
+    static, dynamic, constants = record["static"], record["dynamic"], record["constants"]
+    preload = constants["v1"]["preload_N"]
+    limit = constants["v1"]["sensor_force_limit_N"]
+
+    def row(label: str, cell) -> str:
+        return f"| {label} | " + " | ".join(cell(v) for v in versions) + " |"
+
+    def enveloped(v: str, text: str) -> str:
+        return text if constants[v]["envelope"] else "(no envelope)"
+
+    def leaks(v: str) -> str:
+        s = static[v]
+        joint = f" ({100 * s['at_joint']:.1f} % at a joint)" if s["at_joint"] > 0 else ""
+        return f"{s['leaks']:,}{joint}"
+
+    def st(v: str, key: str) -> str:
+        return share(static[v][key], static[v]["leaks"], "leaks")
+
+    def dy(v: str, key: str) -> str:
+        return share(dynamic[v][key], dynamic[v]["passes"], "passes")
+
+    passes = dynamic["v1"]["passes"]
+    return [
+        "| | v0 | v1 |",
+        "| --- | --- | --- |",
+        row(f"leaks sampled ({record['sections']:,} sections)", leaks),
+        row("static demand > 5 deg", lambda v: st(v, "demand_gt5")),
+        row("static demand > 10 deg", lambda v: st(v, "demand_gt10")),
+        row("static demand > 20 deg", lambda v: st(v, "demand_gt20")),
+        row(
+            "largest / median static demand",
+            lambda v: f"{static[v]['demand_max_deg']:.2f} / {static[v]['demand_median_deg']:.2f} deg",
+        ),
+        row(f"demand drives a sensor past its {preload:g} N preload", lambda v: st(v, "sensor_past_preload")),
+        row(
+            "static tilt with the envelope: largest, > 5 deg",
+            lambda v: enveloped(v, f"{static[v]['tilt_max_deg']:.2f} deg, {st(v, 'tilt_gt5')}"),
+        ),
+        row(
+            "sensor past preload at the enveloped static tilt",
+            lambda v: enveloped(v, st(v, "sensor_past_preload_env")),
+        ),
+        row(f"passes ({passes:,}): peak tilt > 5 deg", lambda v: dy(v, "tilt_gt5")),
+        row("passes: peak tilt > 10 deg", lambda v: dy(v, "tilt_gt10")),
+        row("passes: the drum spins over (peak tilt > 90 deg)", lambda v: dy(v, "spun_over")),
+        row(
+            "passes: largest / median peak tilt",
+            lambda v: f"{dynamic[v]['tilt_max_deg']:.2f} / {dynamic[v]['tilt_median_deg']:.2f} deg",
+        ),
+        row("passes: a spring lifts (`y < -P`)", lambda v: dy(v, "sensor_lifted")),
+        row("passes: a sensor's force beyond +-P", lambda v: dy(v, "sensor_past_preload_abs")),
+        row(
+            "passes that stop on the leak: median tilt held",
+            lambda v: f"{dynamic[v]['stopped_held_median_deg']:.3f} deg",
+        ),
+        row(
+            f"passes: largest Eq. 13 force at a sensor (at most `k r` = {limit:.1f} N)",
+            lambda v: f"{dynamic[v]['sensor_force_max']:.2f} N",
+        ),
+    ]
+
+
+def envelope_block(records: list[dict[str, Any]]) -> list[str]:
+    """The physics page's envelope table (section 7.11), from the ``physics_envelope`` result file."""
+    found = of_kind(records, "physics_envelope")
+    if not found:
+        return [
+            f"No result file holds these figures yet: run `{ENVELOPE_COMMAND}`, then `python -m benchmarks.report`."
+        ]
+    lines = []
+    for record in found:
+        lines += [
+            f"Generated by `python -m benchmarks.report`: {record['sections']:,} sampled sections and "
+            f"{record['dynamic']['v1']['passes']:,} passes per version, seed {record['seed']}.",
+            "",
+            *envelope_table(record),
+            "",
+            f"- {source_line(record)}",
+        ]
+    return lines
 
 
 def of_kind(records: list[dict[str, Any]], kind: str) -> list[dict[str, Any]]:

@@ -26,7 +26,6 @@ WITHOUT_QUICK = {
     "bench_phi_efficiency.py",
     "bench_policy.py",
     "bench_threshold_by_speed.py",
-    "physics_envelope.py",
     "physics_figures.py",
     "search_policy.py",
     "sweep_decision_period.py",
