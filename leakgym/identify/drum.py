@@ -21,7 +21,8 @@ matrix at the nominal sensor angles and each axis gets the paper's second-order 
 ``scipy.optimize.least_squares`` fits the drum (:func:`free_response`), Eq. 13's nonlinear
 output and the sensor chain (:mod:`.sensor`: preload, hysteresis, FSR curve) to every
 sample of every recording, with per-recording tap rates, onset time and sensor offsets as nuisance
-parameters. Intervals come from the Jacobian at the optimum (``s^2 (J^T J)^-1``).
+parameters. Intervals come from the Jacobian at the optimum: the wider of ``s^2 (J^T J)^-1``
+and its Newey-West form, which counts the residuals' correlation over 10 ms.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from .sensor import sensor_readings
 
 DRUM_FIELDS = ("wn1", "zeta1", "wn2", "zeta2", "sensor_b_angle_deg")
 Z95 = 1.959963984540054
+HAC_LAG_S = 0.01  # residual correlation counted in the drum's intervals, s
 
 
 @dataclass(frozen=True)
@@ -257,6 +259,27 @@ def _simulate_tap(drum: DrumParams, sensor: SensorParams, t, onset, rates) -> np
     return sensor_readings(sensor_forces(free_response(drum, t, onset, rates), drum), sensor, quantise=False)
 
 
+def _hac_covariance(jac: np.ndarray, residual: np.ndarray, sizes, lags: int, h_inv: np.ndarray) -> np.ndarray:
+    """Newey-West covariance of least-squares estimates whose residuals are correlated in time.
+
+    ``H^-1 S H^-1`` with ``S`` the Bartlett-weighted sum of the per-sample score products
+    ``g_t g_{t-l}^T`` (``g_t = sum_channels J_t^T r_t``) up to ``lags`` samples, within each
+    recording. Drift and the sensor's hysteresis colour the residuals; ``s^2 (J^T J)^-1``
+    assumes them white and would be too narrow.
+    """
+    s = np.zeros((jac.shape[1], jac.shape[1]))
+    row = 0
+    for size in sizes:
+        j, r = jac[row : row + size], residual[row : row + size]
+        row += size
+        g = (j * r[:, None]).reshape(size // 2, 2, -1).sum(axis=1)
+        s += g.T @ g
+        for lag in range(1, min(lags, g.shape[0] - 1) + 1):
+            cross = g[lag:].T @ g[:-lag]
+            s += (1.0 - lag / (lags + 1)) * (cross + cross.T)
+    return h_inv @ s @ h_inv
+
+
 def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | None = None) -> DrumFit:
     """Identify the drum from impulse recordings (the robot at rest, the drum tapped).
 
@@ -336,8 +359,10 @@ def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | 
     jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
     dof = max(sol.fun.size - x0.size, 1)
     s2 = float(sol.fun @ sol.fun) / dof
-    cov = s2 * np.linalg.pinv(jac.T @ jac)
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    h_inv = np.linalg.pinv(jac.T @ jac)
+    lags = max(1, round(HAC_LAG_S * taps[0].t.size / max(taps[0].t[-1], 1e-12)))
+    variance = np.maximum(s2 * np.diag(h_inv), np.diag(_hac_covariance(jac, sol.fun, sizes, lags, h_inv)))
+    std = np.sqrt(np.maximum(variance * sol.fun.size / dof, 0.0))
     x = sol.x
     estimates = {
         "wn1": _log_estimate(x[0], std[0]),

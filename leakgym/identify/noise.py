@@ -12,11 +12,14 @@ sources (``leakgym.physics.noise``, ``docs/physics.md``):
 - vibration: a line of amplitude ``a |v|`` at ``f |v|`` (its Welch window shape);
 - the sensors' white noise (with the ADC step) and their random-walk drift.
 
-The Fisher information of the Whittle likelihood gives the intervals (with the Hann
-window's 1.5-bin equivalent bandwidth counted against independent bins). A parameter whose
+The intervals are the wider of two: the Fisher information of the Whittle likelihood (with
+the Hann window's 1.5-bin equivalent bandwidth counted against independent bins), and the
+sandwich ``H^-1 J H^-1`` from the bins' own scores, which also widens them where the
+model's spectra misfit the measured ones. A parameter whose
 95 % interval spans more than a factor of 2 (or 0.4 in the exponent) is reported as not
 identified by these runs and kept at its base value; so is anything no run excites (no
-moving run: roughness, stick-slip, vibration). Not identified from leak-free runs at all,
+moving run: roughness, stick-slip, vibration), and the vibration's frequency when its level
+is not identified. Not identified from leak-free runs at all,
 and kept: the FSR hysteresis and curve (they need a known force ramp; at a fixed preload they
 only rescale small signals), the stick-slip peak speed, the roughness reference speed.
 """
@@ -50,6 +53,7 @@ PARAMETERS = (
 )
 NAMES = tuple(p[0] for p in PARAMETERS)
 HANN_ENBW_BINS = 1.5
+SANDWICH_LAGS = 3  # neighbouring Welch bins whose scores the sandwich interval correlates
 MAX_LOG_HALF_WIDTH = math.log(2.0)  # a 95 % interval within a factor of 2
 MAX_LINEAR_HALF_WIDTH = {"roughness_exponent": 0.4, "vibration_hz_per_speed": 5.0}
 
@@ -338,11 +342,17 @@ def fit_noise(
     start = theta0[free].copy()
     sol = minimize(nll, start, method="L-BFGS-B", bounds=bounds, options={"maxiter": 500})
     theta, x = values(sol.x)
-    # Fisher information of the Whittle likelihood: (dof / 2) sum d log S d log S^T per bin.
+    # Fisher information of the Whittle likelihood: (dof / 2) sum d log S d log S^T per bin;
+    # and the sandwich H^-1 J H^-1 from the bins' own scores (J with Bartlett weights over
+    # neighbouring bins, which the window correlates), which also counts a misfit of the
+    # spectra's shape. The wider of the two gives the interval.
     info = np.zeros((free.size, free.size))
+    hessian = np.zeros((free.size, free.size))
+    scores = np.zeros((free.size, free.size))
     for run in spectra:
         grads = []
-        log_s = np.log(model.spectrum(x, run))
+        model_s = model.spectrum(x, run)
+        log_s = np.log(model_s)
         for k, i in enumerate(free):
             step = 1e-5 * max(1.0, abs(theta[i]))
             shifted = theta.copy()
@@ -350,9 +360,16 @@ def fit_noise(
             grads.append(((np.log(model.spectrum(_to_values(shifted), run)) - log_s) / step).ravel())
         g = np.array(grads)
         info += 0.5 * run.dof * (g @ g.T) / HANN_ENBW_BINS
-    cov = np.linalg.pinv(info)
+        hessian += 0.5 * run.dof * (g @ g.T)
+        u = (0.5 * run.dof * (1.0 - run.p / model_s).ravel() * g).reshape(free.size, -1, 2).sum(axis=2)
+        scores += u @ u.T
+        for lag in range(1, SANDWICH_LAGS + 1):
+            cross = u[:, lag:] @ u[:, :-lag].T
+            scores += (1.0 - lag / (SANDWICH_LAGS + 1)) * (cross + cross.T)
+    h_inv = np.linalg.pinv(hessian)
+    variance = np.maximum(np.diag(np.linalg.pinv(info)), np.diag(h_inv @ scores @ h_inv))
     std = np.full(theta.size, np.inf)
-    std[free] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    std[free] = np.sqrt(np.maximum(variance, 0.0))
     estimates = {}
     changes = {}
     for i, (name, field_name, is_log) in enumerate(PARAMETERS):
@@ -368,6 +385,8 @@ def fit_noise(
         else:
             est = Estimate(theta[i], std[i], theta[i] - Z95 * std[i], theta[i] + Z95 * std[i])
             ok = excited[i] and Z95 * std[i] <= MAX_LINEAR_HALF_WIDTH[name]
+        if name == "vibration_hz_per_speed" and not estimates["vibration_torque_per_speed"].identified:
+            ok = False  # a line too weak to size is too weak to place: the scan's peak may be noise
         if ok:
             changes[target] = float(est.value)
         else:

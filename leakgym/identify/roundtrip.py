@@ -1,4 +1,4 @@
-"""Round trips of identification: hidden parameters, simulated recordings written as CSV and .mat, read back, identified, scored.
+"""Round trips of identification: hidden robots simulated, written as CSV and .mat, read back, identified, scored.
 
 One round trip (:func:`round_trip`) draws a robot from :func:`.synthetic.draw_hidden`,
 simulates its taps and leak-free runs, writes them as a CSV and a MATLAB file, reads both
