@@ -114,7 +114,6 @@ def test_round_trip_through_csv_and_mat_recovers_the_drum_and_the_noise(tmp_path
     )
 
 
-@pytest.mark.slow
 def test_detector_loss_compares_both_calibrations_on_the_same_traces():
     from leakgym.identify.roundtrip import detector_loss
 
