@@ -1,5 +1,6 @@
 site_name: leakgym
 site_description: Simulator, Gymnasium environments and learning for in-pipe robotic leak detection
+site_url: https://leakgym.readthedocs.io/
 repo_url: https://github.com/leakgym/leakgym
 edit_uri: ""
 strict: true

@@ -47,11 +47,24 @@ def test_the_environment_table_lists_every_registered_id():
     assert f"`{RECOMMENDED_ENV_ID}` | recommended" in rows[0]
 
 
-def test_readme_links_point_at_files_in_the_tree():
+def _site_pages() -> set[str]:
+    """Every page the docs site builds, as its path under the site (``""`` for the home page): the
+    pages in ``docs/``, the generated ones and the stubs of pages still to be written."""
     spec = importlib.util.spec_from_file_location("gen_pages", ROOT / "docs" / "gen_pages.py")
     gen_pages = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gen_pages)
-    pending = {f"docs/{name}" for name in gen_pages.PENDING}  # pages the site shows as stubs until written
+    names = {p.relative_to(ROOT / "docs").as_posix() for p in (ROOT / "docs").rglob("*.md")}
+    names |= set(gen_pages.GENERATED) | set(gen_pages.PENDING)
+    return {"" if n == "index.md" else n.removesuffix(".md") + "/" for n in names}
+
+
+def test_readme_links_point_at_files_in_the_tree_or_pages_of_the_site():
+    site = report.docs_url()
+    assert site == "https://leakgym.readthedocs.io/"  # mkdocs.yml's site_url
     targets = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", README)
-    missing = [t for t in targets if not t.startswith("http") and not (ROOT / t).exists() and t not in pending]
-    assert targets and not missing, missing
+    pages = [t.removeprefix(site) for t in targets if t.startswith(site)]
+    files = [t for t in targets if not t.startswith("http")]
+    assert pages and files
+    missing = [t for t in files if not (ROOT / t).exists()] + [site + p for p in pages if p not in _site_pages()]
+    assert not missing, missing
+    assert not [t for t in files if t.startswith("docs/")], "link docs pages on the site, not as files"
