@@ -68,6 +68,24 @@ def test_shipped_configs_are_the_repository_configs():
         assert (config_dir() / relative).read_bytes() == (ROOT / "configs" / relative).read_bytes(), relative
 
 
+def test_every_package_and_shipped_folder_is_in_the_wheel_list():
+    import tomllib
+
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = {
+        ".".join(p.parent.relative_to(ROOT).parts).replace("agents", "leakgym_agents", 1)
+        for top in ("leakgym", "agents")
+        for p in (ROOT / top).rglob("__init__.py")
+        if "__pycache__" not in p.parts
+    }
+    listed = set(setup["packages"])
+    assert found - listed == set(), "packages missing from pyproject.toml"
+    # The folders linked into the package (no __init__.py) ship their files as package data.
+    for data in ("leakgym.configs", "leakgym.examples"):
+        assert data in listed and data in setup["package-data"], data
+    assert (ROOT / "leakgym" / "examples").resolve() == (ROOT / "examples").resolve()
+
+
 def test_readme_config_paths_resolve_outside_a_checkout(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert resolve_config("configs/dataset/tiny.yaml") == config_dir() / "dataset" / "tiny.yaml"
