@@ -5,7 +5,7 @@ noise (``leakgym.identify.synthetic.draw_hidden``), simulates each one's taps an
 runs, writes them as CSV and MATLAB ``.mat`` files, reads them back, identifies the drum and
 the noise (``leakgym.identify.roundtrip.round_trip``), and reports per parameter the share
 of draws whose truth lies in the reported 95 % interval (and how often it was identified),
-and the detector loss: the detection rate of small leaks (1-3 mm) by a matched filter
+and the detector loss: the detection rate of small leaks (0.7-1.5 mm, at 0.3 and 0.8 m/s) by a matched filter
 calibrated on the identified simulator against one calibrated on the true simulator, on
 the same traces of the true robot, with their false alarms and leak-free score
 exceedances. Writes ``benchmarks/results/identify_roundtrip.json``.
