@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         choices=sorted(PROFILES),
         default="small",
         help="'small' (default, ~5 min), 'tiny' (a smoke run of every stage) or 'v0' "
-        "(the quickstart on PaperInspection-v0, as before v1: reruns the earlier figures)",
+        "(the quickstart on PaperInspection-v0, the paper's task: reproduces the v0 figures)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)

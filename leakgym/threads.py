@@ -20,12 +20,11 @@ import functools
 import sys
 import threading
 
-# Every batch is limited. A threshold of 64 rows (until 2026-12-22) assumed that OpenBLAS does
-# not thread smaller products, but it threads them from a size threshold of its own (16 to 48
-# windows of one speed bin against the wide templates were threaded, as measured), and its
-# idle workers then spin for the cores: v1's native env at N = 48 at one speed stepped 12x
-# slower, and LeakNet at N = 16 4-5x slower (torch's threads starved). The switch is two
-# library calls and a lock.
+# Every batch is limited, however small: OpenBLAS threads products from a size threshold of
+# its own (16 to 48 windows of one speed bin against the wide templates were threaded, as
+# measured), and its idle workers then spin for the cores: v1's native env at N = 48 at one
+# speed stepped 12x slower, and LeakNet at N = 16 4-5x slower (torch's threads starved). The
+# switch is two library calls and a lock.
 MIN_ROWS = 1
 
 _lock = threading.Lock()

@@ -100,7 +100,7 @@ def test_refiner_rejects_bad_input():
 
 
 def test_matched_filter_refinement_is_opt_in_and_leaves_the_score():
-    """Default: the bank's estimates (as before); refine_ml=True: the score is unchanged and
+    """Default: the bank's estimates; refine_ml=True: the score is unchanged and
     only strong windows' estimates move, to within the noise of the truth."""
     params = dataclasses.replace(WHITE, noise=dataclasses.replace(WHITE.noise, sensor_noise_std=0.002))
     plain = MatchedFilterDetector(params, speed_bins=6, calibration_samples=5_000)

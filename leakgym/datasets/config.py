@@ -52,7 +52,7 @@ class SamplingParams:
     profiles : SpeedProfileParams
         The speed-profile families every trace (any kind) draws from: constant speed, command
         jitter, accelerations, stops, reversals (:mod:`.profiles`). The default is constant
-        speeds only, as before.
+        speeds only.
     leaks_at_joints : bool
         Put the share ``scenario.leak_at_joint_fraction`` of the leak traces at a joint, as the
         environment places its leaks: the trace then also holds a joint bead centred within

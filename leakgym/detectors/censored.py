@@ -33,8 +33,8 @@ class BankLike(Protocol):
 
 
 # Speed bins whose shifted templates stay cached: robots spread over the speed range refit
-# clipped windows in a dozen bins or more, and four kept (as before) rebuilt them every
-# few calls (about 1 ms each).
+# clipped windows in a dozen bins or more, and a cache of four rebuilt them every few
+# calls (about 1 ms each).
 _SHIFTED_CACHE_BINS = 8
 
 

@@ -70,7 +70,7 @@ class MatchedFilterDetector:
         Refit ``phi``, ``size`` and ``lag`` of strong windows without clipped readings by the
         local maximum-likelihood fit of :class:`.ml_refine.MLRefiner` (the window's own speed,
         a continuous event time, a bank of hole diameters, white noise), started from the
-        filter's lag. Off by default: the estimates are then the bank's, as before. The score
+        filter's lag. Off by default: the estimates are then the bank's. The score
         is never changed.
 
     Attributes

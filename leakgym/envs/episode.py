@@ -1,8 +1,8 @@
 """Compiled per-control-step episode logic of :class:`~leakgym.envs.core.InspectionCore`.
 
-The core's step used to be some hundred NumPy calls on (N,) arrays; at small N their call
-overhead outweighed the arithmetic. The same logic is written here once, row by row, in
-three compiled functions that update the state in place:
+As NumPy calls on (N,) arrays a step of this logic is some hundred calls, whose overhead
+outweighs the arithmetic at small N. It is therefore written here once, row by row, in
+compiled functions that update the state in place:
 
 * :func:`detection_step`: the detector's newest output into the score and pass grids, the
   recent-peak memory and the alarm state machine; it marks the rows that raise an alarm;

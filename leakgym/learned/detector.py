@@ -65,7 +65,7 @@ class TorchDetector:
         If given, ``phi``, ``fz`` and ``lag`` of windows scoring at or above the threshold are
         refitted by this local maximum-likelihood fit (:mod:`leakgym.detectors.ml_refine`),
         started from the network's lag; the score, diameter and angle interval stay the
-        network's. Default None: the network's estimates, as before.
+        network's. Default None: the network's estimates.
     refine_threshold : float, optional
         Score from which windows are refitted (default: ``threshold``). Each refit costs about
         a millisecond, so a low level slows scoring wherever many windows reach it.
