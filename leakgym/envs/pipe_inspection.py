@@ -170,7 +170,7 @@ class PipeInspectionEnv(gym.Env):
     is Gymnasium's ``RescaleAction``: the task is unchanged. Returns are of order 10 per
     episode (+10 to +15 per leak found, -10 per leak missed, -4 per false alarm, -0.25 per
     second), so reward normalisation (``gymnasium.wrappers.vector.NormalizeReward``) suits
-    the usual PPO settings. ``examples/cleanrl_ppo.py`` trains such an agent and enters it
+    the usual PPO settings. ``contrib/cleanrl_ppo.py`` trains such an agent and enters it
     in the benchmark (:mod:`leakgym.benchmark`).
 
     ## Info

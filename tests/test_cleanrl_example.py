@@ -1,4 +1,4 @@
-"""The examples: the CleanRL-style PPO trains through the public API only and enters the benchmark."""
+"""contrib/cleanrl_ppo.py: the CleanRL-style PPO trains through the public API only and enters the benchmark."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from leakgym.benchmark.protocol import read_row
 
 ROOT = Path(__file__).resolve().parent.parent
-CLEANRL = ROOT / "examples" / "cleanrl_ppo.py"
+CLEANRL = ROOT / "contrib" / "cleanrl_ppo.py"
 # What a third-party script may import of leakgym: the registered ids, the documented wrappers
 # and the benchmark protocol.
 PUBLIC = {"leakgym", "leakgym.wrappers", "leakgym.benchmark.protocol"}

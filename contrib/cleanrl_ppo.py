@@ -6,8 +6,8 @@ policy moves), Gymnasium's own vector wrappers, and ``leakgym.benchmark`` to ent
 trained agent as a batched callable and write its leaderboard row. Nothing of leakgym's
 trainer (``leakgym_agents``) is imported.
 
-    python examples/cleanrl_ppo.py --seed 0 --total-timesteps 500000
-    python examples/cleanrl_ppo.py --seed 0 --total-timesteps 2048 --sections 4 --detector matched_filter  # smoke
+    python contrib/cleanrl_ppo.py --seed 0 --total-timesteps 500000
+    python contrib/cleanrl_ppo.py --seed 0 --total-timesteps 2048 --sections 4 --detector matched_filter  # smoke
 
 The row goes to ``benchmarks/results/leaderboard/cleanrl-ppo-seed<seed>.json`` (``--out``).
 """
@@ -93,14 +93,10 @@ class Agent(nn.Module):
 
 
 def make_envs(args):
-    # CleanRL's loop takes the observation returned with a done as the next episode's first:
-    # Gymnasium's SAME_STEP autoreset (the default NEXT_STEP would add one no-op step per episode).
+    # Gymnasium's default NEXT_STEP autoreset (its vector observation wrappers take no other):
+    # the step after a done resets that sub-env and ignores the action; train() leaves it out.
     envs = gym.make_vec(
-        args.env_id,
-        num_envs=args.num_envs,
-        vectorization_mode="vector_entry_point",
-        detector=args.detector,
-        autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+        args.env_id, num_envs=args.num_envs, vectorization_mode="vector_entry_point", detector=args.detector
     )
     envs = cruise_action(envs, args.zero_command)
     envs = gym.wrappers.vector.RecordEpisodeStatistics(envs)
@@ -127,7 +123,6 @@ def train(args):
     agent = Agent(obs_dim, act_dim)
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     batch_size = args.num_envs * args.num_steps
-    minibatch_size = batch_size // args.num_minibatches
     iterations = max(1, args.total_timesteps // batch_size)
 
     obs = torch.zeros((args.num_steps, args.num_envs, obs_dim))
@@ -171,11 +166,12 @@ def train(args):
         b_obs, b_actions = obs.reshape((-1, obs_dim)), actions.reshape((-1, act_dim))
         b_logprobs, b_advantages = logprobs.reshape(-1), advantages.reshape(-1)
         b_returns = returns_t.reshape(-1)
-        b_inds = np.arange(batch_size)
+        # A step whose observation came with a done is NEXT_STEP's reset step (no action taken):
+        # it is left out of the update; GAE already cuts the episode before it.
+        b_inds = np.flatnonzero(dones.reshape(-1).numpy() == 0)
         for _ in range(args.update_epochs):
             np.random.shuffle(b_inds)
-            for begin in range(0, batch_size, minibatch_size):
-                mb = b_inds[begin : begin + minibatch_size]
+            for mb in np.array_split(b_inds, args.num_minibatches):
                 _, newlogprob, entropy, newvalue = agent.get_action_and_value(b_obs[mb], b_actions[mb])
                 ratio = (newlogprob - b_logprobs[mb]).exp()
                 mb_adv = b_advantages[mb]
@@ -224,7 +220,7 @@ def main(argv=None):
         protocol,
         training_seed=args.seed,
         kind="third-party",
-        description="plain-PyTorch PPO in the CleanRL manner, behind cruise_action (examples/cleanrl_ppo.py)",
+        description="plain-PyTorch PPO in the CleanRL manner, behind cruise_action (contrib/cleanrl_ppo.py)",
         details={"total_timesteps": args.total_timesteps, "zero_command": args.zero_command},
     )
     path = write_row(row, args.out)
