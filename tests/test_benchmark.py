@@ -310,3 +310,16 @@ def test_benchmark_command_writes_rows_and_aggregates(tmp_path, capsys):
     assert "neither a run directory" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["--baselines", "--aggregate", str(out)])
+
+
+@pytest.mark.slow
+def test_benchmark_command_enters_the_shipped_policy(tmp_path):
+    from leakgym_agents.benchmark_cli import main
+
+    args = ["--policy", "pretrained", "--sections", "1", "--out", str(tmp_path), "--no-progress"]
+    assert main(args) == 0
+    (path,) = tmp_path.iterdir()
+    row = read_row(path)
+    assert path.name == f"ppo-residual-seed{row['training_seed']}.json"
+    assert (row["kind"], row["details"]["residual"], row["protocol"]["detector"]) == ("trained", True, "pretrained")
+    assert row["metrics"]["return"] == pytest.approx(row["episodes"]["return"][0])
