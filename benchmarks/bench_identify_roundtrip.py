@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from _result import write_result  # this folder is on sys.path when run as a script
 
+from leakgym.config.checks import ConfigError
 from leakgym.identify.roundtrip import round_trip
 
 
@@ -97,16 +98,21 @@ def main() -> None:
     args = parser.parse_args()
     if args.quick:
         args.draws, args.detector_draws, args.run_seconds, args.robots_per_speed = 2, 1, 3.0, 2
-    trips = []
+    trips, refused = [], []
     with tempfile.TemporaryDirectory() as work:
         for i in range(args.draws):
-            trip = round_trip(
-                args.seed + i,
-                Path(work) / f"draw_{i}",
-                run_duration_s=args.run_seconds,
-                detector=i < args.detector_draws,
-                detector_options={"robots_per_speed": args.robots_per_speed},
-            )
+            try:
+                trip = round_trip(
+                    args.seed + i,
+                    Path(work) / f"draw_{i}",
+                    run_duration_s=args.run_seconds,
+                    detector=i < args.detector_draws,
+                    detector_options={"robots_per_speed": args.robots_per_speed},
+                )
+            except ConfigError as exc:  # identification refused this robot's recordings: a measured outcome
+                refused.append({"seed": args.seed + i, "error": str(exc)})
+                print(f"draw {i}: identification refused: {exc}", flush=True)
+                continue
             trips.append(trip.to_dict())
             missed = [n for n, c in trip.covered.items() if c is False]
             loss = "" if trip.detector is None else f", detection loss {trip.detector['detection_loss']:+.3f}"
@@ -128,8 +134,11 @@ def main() -> None:
             f"{d['leaks']} leaks; false alarms {d['true']['false_alarms']} vs {d['identified']['false_alarms']} "
             f"in {d['km']:.2f} km"
         )
+    if refused:
+        print(f"identification refused {len(refused)} of {args.draws} draws (not counted in the coverage)")
     payload = {
         "draws": args.draws,
+        "refused": refused,
         "detector_draws": min(args.detector_draws, args.draws),
         "seed": args.seed,
         "run_seconds": args.run_seconds,
