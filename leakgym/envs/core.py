@@ -169,7 +169,6 @@ class InspectionCore:
                 end_time=self._end_time,
                 position_col=R_POSITION,
                 speed_col=R_SPEED,
-                section_length=self.sim.section_length,
             )
 
     # -- episodes ---------------------------------------------------------------------
@@ -269,7 +268,7 @@ class InspectionCore:
         speed_before = saved[1][:, R_SPEED]
         sim.advance(commands, active, new_forces, new_kinematics, new_truth)
         if episode.decision_ends(
-            active, speed_before, sim.robot_state, new_kinematics, sim.time, self._run_params, steps
+            active, speed_before, sim.robot_state, new_kinematics, sim.time, sim.section_length, self._run_params, steps
         ):
             sim.drum_state[:], sim.robot_state[:], sim.counters[:] = saved
             self._stepwise_decision(commands, active, out)

@@ -200,14 +200,13 @@ class DecisionSteps(NamedTuple):
 
 
 class DecisionParams(NamedTuple):
-    """The scalars and per-robot constants of :func:`decision_ends`."""
+    """The scalars of :func:`decision_ends`."""
 
     samples: int  # sensor samples per control step
     time_step: float  # s per control step, as ``BatchSimulator.step`` adds it
     end_time: float  # s: episodes truncate from here on (``RewardParams.end_time``)
     position_col: int
     speed_col: int
-    section_length: np.ndarray  # (N,) float64, m
 
 
 class DecisionDetection(NamedTuple):
@@ -476,7 +475,7 @@ def reward_step(first, active, commands, outcome, previous_speed, state, sim, p,
 
 
 @numba.njit(cache=True, error_model="numpy")
-def decision_ends(active, speed_before, final_state, kinematics, time, p, steps):
+def decision_ends(active, speed_before, final_state, kinematics, time, section_length, p, steps):
     """Fill ``steps`` (:class:`DecisionSteps`, all but ``positions``) from one simulator run
     of a decision's ``K`` control steps; return whether an active robot's episode ends before
     the last of them (the caller then replays the decision step by step).
@@ -494,13 +493,15 @@ def decision_ends(active, speed_before, final_state, kinematics, time, p, steps)
     time : (N,) float64
         Times before the run: each step adds ``p.time_step`` to the active rows, as
         ``BatchSimulator.step`` does.
+    section_length : (N,) float64
+        m.
     p : DecisionParams
     steps : DecisionSteps
         Written (not ``positions``).
     """
     k_steps, n, width = steps.robot_state.shape
     samples, time_step, end_time = p.samples, p.time_step, p.end_time
-    position_col, speed_col, section_length = p.position_col, p.speed_col, p.section_length
+    position_col, speed_col = p.position_col, p.speed_col
     ends_early = False
     for i in range(n):
         t = time[i]
