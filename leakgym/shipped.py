@@ -1,4 +1,4 @@
-"""Files shipped inside the package: the configs (``configs/``), the example recordings (``examples/``) and the pretrained models.
+"""Files shipped inside the package: configs (``configs/``), example recordings (``examples/``), pretrained models.
 
 The top-level ``configs/`` and ``examples/`` of the repository are the one source:
 ``leakgym/configs`` and ``leakgym/examples`` link to them, so an editable install reads the

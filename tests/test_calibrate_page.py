@@ -1,4 +1,7 @@
-"""The "Calibrate to your robot" page's commands run, in order, on the shipped example (its Python blocks run in test_docs_examples)."""
+"""The "Calibrate to your robot" page's commands run, in order, on the shipped example.
+
+The page's Python blocks run in test_docs_examples.
+"""
 
 from __future__ import annotations
 
