@@ -327,17 +327,35 @@ def test_a_full_disk_while_writing_a_dataset_keeps_the_previous_one(dataset, tmp
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]
 
 
-def test_a_full_disk_while_writing_the_manifest(tmp_path, monkeypatch):
-    real = os.fsync
+def full_disk_for(monkeypatch, name: str) -> list[str]:
+    """Make the fsync of the atomic write of the file ``name`` fail with ENOSPC; returns the
+    temporary files it failed for."""
+    real, hit = os.fsync, []
 
-    def full_for_json(fd):
-        if os.readlink(f"/proc/self/fd/{fd}").endswith(".tmp"):
+    def fsync(fd):
+        written = os.path.basename(os.readlink(f"/proc/self/fd/{fd}"))
+        if written.startswith(f".{name}.") and written.endswith(".tmp"):  # atomic_open's temporary
+            hit.append(written)
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         real(fd)
 
-    monkeypatch.setattr(os, "fsync", full_for_json)
-    with pytest.raises(OutputError, match=r"manifest\.json.*ENOSPC"):
+    monkeypatch.setattr(os, "fsync", fsync)
+    return hit
+
+
+def test_a_full_disk_while_writing_the_manifest(tmp_path, monkeypatch):
+    hit = full_disk_for(monkeypatch, storage.MANIFEST)
+    with pytest.raises(OutputError, match=r"manifest\.json.*ENOSPC") as failure:
         generate_dataset(tiny_config(train=40), tmp_path / "d", seed=0, progress=False)
+    assert len(hit) == 1 and "owner" not in str(failure.value)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_full_disk_while_writing_the_owner_record(tmp_path, monkeypatch):
+    hit = full_disk_for(monkeypatch, storage.OWNER)
+    with pytest.raises(OutputError, match=r"\.owner\.json.*ENOSPC.*nothing was written"):
+        generate_dataset(tiny_config(train=40), tmp_path / "d", seed=0, progress=False)
+    assert len(hit) == 1
     assert list(tmp_path.iterdir()) == []
 
 

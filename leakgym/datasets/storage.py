@@ -182,8 +182,12 @@ def clean_stale_partials(out_dir: str | os.PathLike) -> list[Path]:
 def _make_private_dir(parent: Path, prefix: str, suffix: str) -> Path:
     """A fresh hidden directory with the umask's permissions and this process's owner record."""
     folder = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=parent))
-    os.chmod(folder, 0o777 & ~current_umask())  # mkdtemp makes 0700
-    atomic_write_json(folder / OWNER, owner_record())
+    try:
+        os.chmod(folder, 0o777 & ~current_umask())  # mkdtemp makes 0700
+        atomic_write_json(folder / OWNER, owner_record())
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)  # without its record no later run could tell it was ours
+        raise
     return folder
 
 

@@ -29,7 +29,8 @@ def write_failure(path: str | os.PathLike, exc: BaseException, what: str = "") -
     failed write, say) is named by the first line of its message.
     """
     number = getattr(exc, "errno", None) if isinstance(exc, OSError) else None
-    name = errno.errorcode.get(number, "") if number else ""
+    # an OutputError's message already ends its cause with the errno's name
+    name = errno.errorcode.get(number, "") if number and not isinstance(exc, OutputError) else ""
     text = (exc.strerror if isinstance(exc, OSError) else None) or str(exc).strip()
     cause = (text.splitlines()[0] if text else type(exc).__name__) + (f" ({name})" if name else "")
     return OutputError(
