@@ -128,3 +128,12 @@ def test_detector_loss_compares_both_calibrations_on_the_same_traces():
     worse = detector_loss(truth, noisier, np.random.default_rng(0), speeds=(0.3,), robots_per_speed=3)
     assert worse["identified"]["detection_rate"] <= worse["true"]["detection_rate"]
     assert worse["identified"]["exceedance"] <= worse["true"]["exceedance"]
+
+
+def test_a_log_parameter_interval_past_float_range_is_unbounded_not_an_error():
+    import math
+
+    from leakgym.identify.noise import _exp_or_inf
+
+    assert _exp_or_inf(1000.0) == math.inf
+    assert _exp_or_inf(2.0) == math.exp(2.0)

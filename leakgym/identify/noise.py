@@ -241,6 +241,11 @@ def _vibration_start(spectra, model: SpectralModel, x0: np.ndarray) -> float:
     return float(best)
 
 
+def _exp_or_inf(x: float) -> float:
+    """``exp(x)``, infinite past float range: an interval a weak fit leaves unbounded."""
+    return math.exp(x) if x < 709.0 else math.inf
+
+
 def fit_noise(
     runs,
     drum: DrumParams,
@@ -377,9 +382,9 @@ def fit_noise(
         if is_log:
             est = Estimate(
                 math.exp(theta[i]),
-                math.exp(theta[i]) * std[i],
+                _exp_or_inf(theta[i]) * std[i],
                 math.exp(theta[i] - Z95 * std[i]) if np.isfinite(std[i]) else 0.0,
-                math.exp(theta[i] + Z95 * std[i]) if np.isfinite(std[i]) else math.inf,
+                _exp_or_inf(theta[i] + Z95 * std[i]),
             )
             ok = excited[i] and Z95 * std[i] <= MAX_LOG_HALF_WIDTH
         else:
