@@ -16,6 +16,10 @@ smoke run of a few seconds). In one process, with the matched filter and with
   Each part is timed around its call, so the parts carry the timer's own cost (well under
   a µs per call).
 
+``--decision-batch-max-robots`` moves the size up to which an env runs a decision in one
+kernel call and one detector call (0: every env step by step), to compare the two paths at
+one N.
+
 The kernel-alone figures hold the samples per call at the env's (one control step), so the
 cost per robot-substep compares across N. ``bench_simulator.py --only substeps`` instead gives
 each call ``100_000 // N`` samples (24 at N = 4096, 6 at N = 16384), so its per-substep cost
@@ -333,12 +337,23 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--ppo-envs", type=int, default=8)
     parser.add_argument("--ppo-steps", type=int, default=None)
     parser.add_argument(
+        "--decision-batch-max-robots",
+        type=int,
+        default=None,
+        help="envs of at most this many robots run a decision in one kernel and one detector call "
+        "(default: leakgym.envs.core.DECISION_BATCH_MAX_ROBOTS); 0 runs every env step by step",
+    )
+    parser.add_argument(
         "--out",
         type=Path,
         default=None,
         help="folder of the JSON result (default benchmarks/results; with --quick, the system's temporary folder)",
     )
     args = parser.parse_args(argv)
+    from leakgym.envs import core as env_core
+
+    if args.decision_batch_max_robots is not None:  # the path switch, to compare both at one N
+        env_core.DECISION_BATCH_MAX_ROBOTS = args.decision_batch_max_robots
     quick = args.quick
     seconds = args.seconds if args.seconds is not None else (0.05 if quick else 1.0)
     rounds = args.rounds if args.rounds is not None else (1 if quick else 3)
@@ -355,6 +370,7 @@ def main(argv: list[str] | None = None) -> dict:
         "quick": quick,
         "seconds_per_round": seconds,
         "rounds": rounds,
+        "decision_batch_max_robots": env_core.DECISION_BATCH_MAX_ROBOTS,
         "detectors": {},
     }
     for name in args.detectors:

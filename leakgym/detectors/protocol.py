@@ -1,8 +1,11 @@
 """The detector protocol: what any leak detector must provide to run inside the environments.
 
 A detector scores fixed-length windows of both force channels, batched over robots. The
-environment calls it once per control step with the most recent ``window_samples`` samples
-and turns threshold crossings into alarms (see ``leakgym.envs.core``). The model-based
+environment scores each control step's most recent ``window_samples`` samples (once per
+control step, or, in batch-invariant envs of few robots, the windows of all a decision's
+control steps in one call) and turns threshold crossings into alarms (see
+``leakgym.envs.core``). A detector's outputs for a window must not depend on the calls
+before it. The model-based
 matched filter (``MatchedFilterDetector``) and the learned ``leakgym.learned.TorchDetector`` both
 meet it; so does any object with these attributes.
 """

@@ -22,12 +22,14 @@ detector and the alarm logic; rewards and counters accumulate over the repeat, a
 whose episode ends mid-repeat stops there.
 
 With batch-invariant scoring (``episode.batch_invariant`` and a detector built for it) and
-at most :data:`DECISION_BATCH_MAX_ROBOTS` robots, the detector scores all the windows of a
-decision in one call: the simulator runs the decision's control steps first (the detector
-never feeds back into the physics), keeping what the episode logic of each step reads, and
-the episode logic then runs step by step on those scores. Every window gets the bits it
-has alone, so the episodes are bit for bit those of one call per control step; at small N a
-call's fixed cost is most of the detector's.
+at most :data:`DECISION_BATCH_MAX_ROBOTS` robots, a decision takes one kernel call for all
+its control steps (the kernel's bits do not depend on how the samples are split into
+calls) and one detector call for all their windows (the detector never feeds back into the
+physics); one compiled call then runs the episode logic of each step in turn on its rows
+of the scores, pausing only to match alarms. Every window gets the bits it has alone, so
+the episodes are bit for bit those of one call of each per control step; at small N a
+call's fixed cost is most of the step's. A decision in which an episode ends (that robot
+stops there) is replayed step by step.
 
 The per-row arithmetic of a control step and of the observation runs compiled, in
 :mod:`.episode`; this class keeps the order of the calls and the rare alarm matching.
