@@ -273,3 +273,32 @@ def test_one_detector_call_per_decision_plays_the_per_step_episodes_bit_for_bit(
         ended_mid_decision += int(done.any() and not done.all())
     np.testing.assert_array_equal(batched.core.sim.drum_state, per_step.core.sim.drum_state)
     assert ended_mid_decision > 0 and any(paused) and len(paused) > 0.9 * steps
+
+
+def test_a_single_env_decision_is_one_kernel_call_and_one_detector_call():
+    """The recommended id's single env scores a decision's three windows in one detector
+    call and runs its 60 samples in one kernel call (while no episode ends)."""
+    import gymnasium as gym
+
+    import leakgym  # noqa: F401  (registers the environments)
+
+    env = gym.make("leakgym/PipeInspection-v4")
+    core = env.unwrapped.core
+    assert core.batched_decisions and core.decision_steps == 3
+    env.reset(seed=2)
+    calls = {"score": [], "advance": []}
+    score, advance = core.detector.score_windows, core.sim.advance
+
+    def counted_score(forces, speed, pressure):
+        calls["score"].append(forces.shape[0])
+        return score(forces, speed, pressure)
+
+    def counted_advance(commands, active, forces, kinematics, truth):
+        calls["advance"].append(forces.shape[1])
+        return advance(commands, active, forces, kinematics, truth)
+
+    core.detector.score_windows, core.sim.advance = counted_score, counted_advance
+    for _ in range(20):
+        env.step(np.array([0.8], dtype=np.float32))
+    assert calls["score"] == [3] * 20
+    assert calls["advance"] == [3 * core.sim.samples_per_step] * 20

@@ -143,6 +143,7 @@ class InspectionCore:
             reach_margin=rew.miss_margin_m,
         )
         self._end_time = self._reward_params.end_time
+        self._observe_params: episode.ObserveParams | None = None  # built by the first observe()
         self.batched_decisions = (
             self.decision_steps > 1
             and n <= DECISION_BATCH_MAX_ROBOTS
@@ -401,24 +402,27 @@ class InspectionCore:
         features = obs_cfg.mode != "traces"
         # cos and sin stay NumPy's (the compiled libm ones may round differently).
         cos_phi, sin_phi = (np.cos(st.phi_hat), np.sin(st.phi_hat)) if features else (st.phi_hat, st.phi_hat)
-        params = episode.ObserveParams(
-            window=0 if obs_cfg.mode == "features" else self.obs_window,
-            force_scale=obs_cfg.force_scale,
-            force_clip=obs_cfg.force_clip,
-            features=features,
-            position_col=R_POSITION,
-            speed_col=R_SPEED,
-            max_speed=cfg.robot.max_speed,
-            threshold=float(self.detector.threshold),
-            spacing=cfg.scenario.joint_spacing,
-            max_time=cfg.episode.max_time_s,
-            pressure_scale=_SIX_BAR,
-            history_bins=self.history_bins,
-            pass_features=obs_cfg.pass_features,
-            pass_lookahead=obs_cfg.pass_lookahead_m,
-            bin_m=self.bin_m,
-            passes_scale=PASSES_SCALE,
-        )
+        threshold = float(self.detector.threshold)
+        params = self._observe_params
+        if params is None or params.threshold != threshold:  # built once, again if the threshold moves
+            params = self._observe_params = episode.ObserveParams(
+                window=0 if obs_cfg.mode == "features" else self.obs_window,
+                force_scale=obs_cfg.force_scale,
+                force_clip=obs_cfg.force_clip,
+                features=features,
+                position_col=R_POSITION,
+                speed_col=R_SPEED,
+                max_speed=cfg.robot.max_speed,
+                threshold=threshold,
+                spacing=cfg.scenario.joint_spacing,
+                max_time=cfg.episode.max_time_s,
+                pressure_scale=_SIX_BAR,
+                history_bins=self.history_bins,
+                pass_features=obs_cfg.pass_features,
+                pass_lookahead=obs_cfg.pass_lookahead_m,
+                bin_m=self.bin_m,
+                passes_scale=PASSES_SCALE,
+            )
         episode.observe_rows(obs, st.arrays(), self._sim_arrays(), cos_phi, sin_phi, params)
         return obs
 
