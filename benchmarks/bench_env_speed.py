@@ -229,6 +229,8 @@ class _PartTimer:
         self._undo: list[Callable[[], None]] = []
 
     def wrap(self, owner, name: str, part: str) -> None:
+        if not hasattr(owner, name):  # a leakgym without this call (an earlier checkout)
+            return
         original = getattr(owner, name)
         totals = self.totals
 
@@ -257,7 +259,8 @@ def breakdown(env, n: int, decisions: int, vector: bool) -> dict:
     for _ in range(20):
         step()
     timer = _PartTimer()
-    timer.wrap(core.sim, "advance", "kernel")  # the kernel call of both the per-step and the decision path
+    # The kernel call of both the per-step and the decision path (step() on a leakgym without advance()).
+    timer.wrap(core.sim, "advance" if hasattr(core.sim, "advance") else "step", "kernel")
     timer.wrap(episode, "decision_ends", "step_ends")
     timer.wrap(core.state, "push_samples", "push_windows")
     timer.wrap(core.state, "push_decision", "push_windows")
@@ -370,7 +373,7 @@ def main(argv: list[str] | None = None) -> dict:
         "quick": quick,
         "seconds_per_round": seconds,
         "rounds": rounds,
-        "decision_batch_max_robots": env_core.DECISION_BATCH_MAX_ROBOTS,
+        "decision_batch_max_robots": getattr(env_core, "DECISION_BATCH_MAX_ROBOTS", None),
         "detectors": {},
     }
     for name in args.detectors:
