@@ -23,7 +23,7 @@ nav:
   - Environments: environments.md
   - Physics: physics.md
   - Matched filter: matched_filter.md
-  - LeakNet: models.md
+  - Shipped models: models.md
   - Detection bound: detection_bound.md
   - Speed policies: speed_policies.md
   - Benchmark protocol and leaderboard: benchmarks.md

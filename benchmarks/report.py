@@ -10,7 +10,9 @@ table of environments between
 ``<!-- environments:start -->`` and ``<!-- environments:end -->`` from
 ``leakgym.envs.registry.ENV_TABLE``, and the leaderboard of ``docs/leaderboard.md`` between
 ``<!-- rows:start -->`` and ``<!-- rows:end -->`` from the row files of
-``benchmarks/results/leaderboard/`` (:mod:`leakgym.benchmark.protocol`). ``--check`` writes
+``benchmarks/results/leaderboard/`` (:mod:`leakgym.benchmark.protocol`), and the shipped models'
+cards between ``<!-- models:start -->`` and ``<!-- models:end -->`` in ``docs/models.md`` (from
+``leakgym/pretrained/manifest.json`` and the result files each card names). ``--check`` writes
 nothing and fails if any of them differs from what it would write. Every figure comes from a
 JSON file that names its command, commit and machine
 (``benchmarks/_result.py``); a file without them is refused by name.
@@ -44,7 +46,10 @@ TARGETS = (
     ("docs/detection_bound.md", "<!-- genie:start -->", "<!-- genie:end -->", "genie_block"),
     ("docs/leaderboard.md", "<!-- rows:start -->", "<!-- rows:end -->", "rows_block"),
     ("docs/physics.md", "<!-- envelope:start -->", "<!-- envelope:end -->", "envelope_block"),
+    ("docs/models.md", "<!-- models:start -->", "<!-- models:end -->", "models_block"),
 )
+MANIFEST = ROOT / "leakgym" / "pretrained" / "manifest.json"
+Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 ROWS = "leaderboard"  # the leaderboard's row files: a folder of the results folder (rows_block's input)
 # Rows of a policy table, in order: an evaluation's own policy names, then the best constant speed.
 POLICY_ROWS = ("PPO", "heuristic", "oracle")
@@ -488,6 +493,185 @@ def rows_block(rows: list[dict[str, Any]], reps: int | None = None) -> list[str]
             f"| {machine_text(row.get('machine') or {})} |"
         )
     return lines
+
+
+def wilson(successes: int, trials: int) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion."""
+    if trials <= 0:
+        return float("nan"), float("nan")
+    p = successes / trials
+    centre = (p + Z95**2 / (2 * trials)) / (1 + Z95**2 / trials)
+    half = Z95 * (p * (1 - p) / trials + Z95**2 / (4 * trials**2)) ** 0.5 / (1 + Z95**2 / trials)
+    return centre - half, centre + half
+
+
+def auc_interval(auc: float, positives: int, negatives: int) -> tuple[float, float]:
+    """95 % interval of a ROC-AUC from its standard error (Hanley and McNeil, 1982)."""
+    q1, q2 = auc / (2 - auc), 2 * auc**2 / (1 + auc)
+    var = (auc * (1 - auc) + (positives - 1) * (q1 - auc**2) + (negatives - 1) * (q2 - auc**2)) / (
+        positives * negatives
+    )
+    half = Z95 * max(var, 0.0) ** 0.5
+    return max(auc - half, 0.0), min(auc + half, 1.0)
+
+
+def mae_interval(error: dict[str, float]) -> tuple[float, float]:
+    """95 % normal interval of a mean absolute error from its ``n``, ``mae_deg`` and ``rmse_deg``
+    (the absolute errors' standard deviation is ``sqrt(rmse^2 - mae^2)``)."""
+    n, mae = int(error["n"]), float(error["mae_deg"])
+    sd = max(float(error["rmse_deg"]) ** 2 - mae**2, 0.0) ** 0.5 * (n / max(n - 1, 1)) ** 0.5
+    half = Z95 * sd / max(n, 1) ** 0.5
+    return mae - half, mae + half
+
+
+def poisson_rate_interval(events: int, exposure: float) -> tuple[float, float]:
+    """Exact (Garwood) 95 % interval of a Poisson rate: ``events`` over ``exposure``."""
+    from scipy.stats import chi2
+
+    low = chi2.ppf(0.025, 2 * events) / 2 if events > 0 else 0.0
+    high = chi2.ppf(0.975, 2 * events + 2) / 2
+    return low / exposure, high / exposure
+
+
+def _ci(mean: float, bounds: tuple[float, float], digits: int, unit: str = "") -> str:
+    return f"{mean:.{digits}f}{unit} [{bounds[0]:.{digits}f}, {bounds[1]:.{digits}f}]"
+
+
+def detector_card_table(metrics: dict[str, Any], method: str = "leaknet") -> list[str]:
+    """One detector's figures per split with 95 % intervals computed from the counts the
+    evaluation stores: ROC-AUC (Hanley-McNeil), recall at its threshold (Wilson), the angle's
+    mean absolute error (normal) and false alarms per km of leak-free pipe (Garwood)."""
+    lines = [
+        (
+            "| split | traces | leaks | ROC-AUC [95% CI] | recall at threshold [95% CI] | phi MAE [95% CI] "
+            "| phi MAE, >= 2 mm at >= 2 bar [95% CI] |"
+        ),
+        "|---|---|---|---|---|---|---|",
+    ]
+    for split, label in DETECTOR_SPLITS.items():
+        row = metrics["splits"].get(split, {}).get("methods", {}).get(method)
+        if row is None:
+            continue
+        leaks, traces = int(row["leaks"]), int(row["traces"])
+        rate = float(row["at_threshold"]["detection_rate"])
+        sub = row["subset"]["phi"]
+        auc = auc_interval(row["roc_auc"], leaks, traces - leaks)
+        lines.append(
+            f"| {label} | {traces} | {leaks} | {_ci(row['roc_auc'], auc, 3)} "
+            f"| {_ci(rate, wilson(round(rate * leaks), leaks), 3)} "
+            f"| {_ci(row['phi']['all']['mae_deg'], mae_interval(row['phi']['all']), 2, '°')} "
+            f"| {_ci(sub['mae_deg'], mae_interval(sub), 2, '°')} |"
+        )
+    fa = metrics.get("false_alarms_per_km", {}).get(method)
+    if fa is not None:
+        rate = _ci(fa["false_alarms_per_km"], poisson_rate_interval(int(fa["alarms"]), float(fa["km"])), 1)
+        lines += [
+            "",
+            (
+                f"False alarms on leak-free pipe in the environment at {fa['speed_m_s']:g} m/s: {rate} per km "
+                f"({int(fa['alarms'])} alarms in {float(fa['km']):.2f} km)."
+            ),
+        ]
+    return lines
+
+
+def _options_text(options: dict[str, Any] | None) -> str:
+    return ", ".join(f"`{key}={value}`" for key, value in sorted((options or {}).items())) or "not recorded"
+
+
+def _code(value: Any, none: str = "not recorded") -> str:
+    return none if value in (None, "", []) else f"`{value}`"
+
+
+def _seeds_text(evaluation: dict[str, Any]) -> str:
+    seeds = evaluation.get("seeds")
+    return f" (seeds {seeds[0]}-{seeds[1]})" if isinstance(seeds, list) and len(seeds) == 2 else ""
+
+
+def card_fields(name: str, entry: dict[str, Any]) -> list[str]:
+    """The field table of one shipped model's card, from its manifest entry."""
+    card = entry.get("card", {})
+    train_time = card.get("train_time_s")
+    rows = [
+        ("file", f"`leakgym/pretrained/{name}`"),
+        ("SHA-256", _code(entry.get("sha256"))),
+        ("SHA-256 of the file it was shipped from", _code(entry.get("source_sha256"))),
+        ("environment", _code(entry.get("env_id"))),
+        ("implementation options", _options_text(entry.get("implementation_options"))),
+        ("physics source digest", _code(entry.get("physics_digest"), "not recorded by its training run")),
+        ("config", _code(card.get("config"))),
+        ("trained at commit", _code(card.get("commit"))),
+        ("trained with leakgym", _code(entry.get("trained_with"))),
+        ("training time", "not recorded" if train_time is None else f"{float(train_time):.0f} s"),
+    ]
+    if entry.get("kind") == "classifier":
+        rows.insert(7, ("training data", _code(card.get("data"))))
+        rows.append(("threshold (score units)", f"{float(entry['threshold']):.4f}"))
+        validation = entry.get("validation") or {}
+        if "val_auc" in validation:
+            rows.append(
+                (
+                    "validation at its best epoch",
+                    (
+                        f"epoch {validation.get('epoch')}: ROC-AUC {validation['val_auc']:.4f}, "
+                        f"phi MAE {validation.get('val_phi_mae_deg', float('nan')):.2f}° (no interval: one split)"
+                    ),
+                )
+            )
+    else:
+        rows.append(
+            ("detector in the loop", f"{_code(entry.get('detector'))}, SHA-256 {_code(entry.get('detector_sha256'))}")
+        )
+        if entry.get("trained_detector_sha256") not in (None, entry.get("detector_sha256")):
+            rows.append(("detector file it was trained with", f"SHA-256 `{entry['trained_detector_sha256']}`"))
+        if entry.get("timesteps") is not None:
+            rows.append(("training steps", f"{int(entry['timesteps'])}"))
+    rows.append(("shipped by", f"leakgym {card.get('shipped_by')}"))
+    return ["| field | value |", "|---|---|", *(f"| {key} | {value} |" for key, value in rows)]
+
+
+CARD_TITLES = {"classifier": "LeakNet classifier", "policy": "Residual PPO speed policy"}
+
+
+def models_block(records: list[dict[str, Any]], manifest_path: Path | None = None) -> list[str]:
+    """The shipped models' cards: each manifest entry's fields, then the figures of the result
+    files its card names (a named result that does not exist is an error naming both)."""
+    manifest = json.loads((manifest_path or MANIFEST).read_text(encoding="utf-8"))
+    by_name = {record["name"]: record for record in records}
+    lines: list[str] = []
+    for name, entry in manifest["files"].items():
+        lines += [
+            f"### {CARD_TITLES.get(entry.get('kind'), entry.get('kind'))} (`{name}`)",
+            "",
+            *card_fields(name, entry),
+            "",
+        ]
+        names = entry.get("card", {}).get("results") or []
+        if not names:
+            lines += ["No held-out evaluation of this file is recorded yet.", ""]
+        for result in names:
+            if result not in by_name:
+                raise ResultFileError(f"{name}: its card names the result {result!r}, which benchmarks/results/ lacks")
+            record = by_name[result]
+            if record.get("kind") == "detector_evaluation":
+                lines += detector_card_table(record["metrics"])
+            elif record.get("kind") == "policy_evaluation":
+                evaluation = record["evaluation"]
+                lines += [
+                    (
+                        f"On {evaluation['episodes']} held-out sections{_seeds_text(evaluation)}, "
+                        "with bootstrap 95 % intervals:"
+                    ),
+                    "",
+                    *policy_table([record]),
+                ]
+                paired = evaluation.get("versus_heuristic", {}).get("return_difference")
+                if paired:
+                    lines += ["", f"Return minus the heuristic's, paired by section: {interval(paired, 2)}."]
+            else:
+                raise ResultFileError(f"{name}: result {result!r} is of kind {record.get('kind')!r}, not an evaluation")
+            lines += ["", f"- {source_line(record)}", ""]
+    return lines[:-1] if lines and lines[-1] == "" else lines
 
 
 def replace_block(text: str, start: str, end: str, block: list[str], where: str) -> str:

@@ -20,7 +20,7 @@ from typing import Any
 GENERATED = {"environments.md": "environments_page", "cli.md": "cli_page"}
 # Pages in the nav whose text is written beside the code they describe; until one is in the
 # tree the site shows this stub for it, so the build stays strict.
-PENDING = {"models.md": "LeakNet", "calibrate.md": "Calibrate to your robot"}
+PENDING = {"calibrate.md": "Calibrate to your robot"}
 _ROLE_HTML = re.compile(r":(?:py:)?(?:func|class|mod|meth|attr|data|exc|obj|const):(?=<code>)")
 HELP_COLUMNS = "100"
 

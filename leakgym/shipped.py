@@ -59,24 +59,90 @@ def resolve_config(path: str | os.PathLike) -> Path:
     )
 
 
-# The trained models that ship in the package (``leakgym/pretrained/``); each file's
-# reproduction command is in ``leakgym/pretrained/README.md``.
+# The trained models that ship in the package (``leakgym/pretrained/``), each pinned by SHA-256
+# in ``leakgym/pretrained/manifest.json`` (written by ``python -m leakgym_agents.ship``); their
+# model cards are in ``docs/models.md``.
 PRETRAINED = {"classifier": "leaknet.pt", "policy": "ppo.zip"}
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = "leakgym.pretrained/1"
+_VERIFIED: dict[str, tuple[int, int]] = {}  # path -> (size, mtime_ns) whose hash matched
+
+
+def pretrained_dir() -> Path:
+    """The folder of the shipped models and their manifest."""
+    return Path(__file__).resolve().parent / "pretrained"
+
+
+def read_pretrained_manifest(folder: Path | None = None) -> dict:
+    """The shipped models' manifest: ``{"format", "files": {name: {"kind", "sha256", "bytes", ...}}}``.
+
+    Raises
+    ------
+    CheckpointError
+        If it is missing, unreadable or not a manifest, naming the file.
+    """
+    import json
+
+    from .io.errors import CheckpointError
+
+    path = (folder or pretrained_dir()) / MANIFEST
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CheckpointError(f"the shipped models' manifest {os.fspath(path)!r} is missing") from None
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"the shipped models' manifest {os.fspath(path)!r} is unreadable: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT or not isinstance(data.get("files"), dict):
+        raise CheckpointError(f"{os.fspath(path)!r} is not a {MANIFEST_FORMAT} manifest")
+    return data
+
+
+def verify_pretrained(path: Path, manifest: dict | None = None) -> dict:
+    """Check a shipped file against its manifest entry and return the entry.
+
+    Raises
+    ------
+    CheckpointError
+        If the file has no entry, or its SHA-256 is not the one the manifest pins (naming the
+        file and both hashes).
+    """
+    from .io.errors import CheckpointError
+    from .io.integrity import sha256_file
+
+    manifest = read_pretrained_manifest(path.parent) if manifest is None else manifest
+    entry = manifest["files"].get(path.name)
+    if not isinstance(entry, dict) or "sha256" not in entry:
+        raise CheckpointError(f"shipped model {os.fspath(path)!r} has no entry in {MANIFEST}")
+    stat = path.stat()
+    if _VERIFIED.get(os.fspath(path)) == (stat.st_size, stat.st_mtime_ns):
+        return entry
+    actual = sha256_file(path)
+    if actual != entry["sha256"]:
+        raise CheckpointError(
+            f"shipped model {os.fspath(path)!r} has SHA-256 {actual}, its manifest pins {entry['sha256']}: "
+            "the file was changed or damaged (reinstall leakgym, or ship it again with python -m leakgym_agents.ship)"
+        )
+    _VERIFIED[os.fspath(path)] = (stat.st_size, stat.st_mtime_ns)
+    return entry
 
 
 def pretrained_path(kind: str) -> Path:
-    """The shipped trained ``kind`` (``"classifier"`` or ``"policy"``).
+    """The shipped trained ``kind`` (``"classifier"`` or ``"policy"``), checked against the
+    SHA-256 its manifest pins.
 
     Raises
     ------
     FileNotFoundError
         If this installation carries no such file (a source tree that has not shipped one yet).
+    CheckpointError
+        If the file does not match its manifest entry (naming the file).
     """
     if kind not in PRETRAINED:
         raise ValueError(f"pretrained kind={kind!r} is unknown; valid: {', '.join(PRETRAINED)}")
-    path = Path(__file__).resolve().parent / "pretrained" / PRETRAINED[kind]
+    path = pretrained_dir() / PRETRAINED[kind]
     if not path.is_file():
         raise FileNotFoundError(f"this leakgym installation ships no pretrained {kind} ({path} is missing)")
+    verify_pretrained(path)
     return path
 
 

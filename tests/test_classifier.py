@@ -304,17 +304,23 @@ def test_corrupt_foreign_and_malicious_checkpoints_are_refused(tmp_path):
         read_checkpoint(garbage)
     with pytest.raises(CheckpointError, match="does not exist"):
         read_checkpoint(tmp_path / "missing.pt")
-    # Another leakgym version.
+    # Another leakgym version reads it; a format version outside the reader's range does not.
     old = tmp_path / "old.pt"
     data = torch.load(good, weights_only=True)
     data["leakgym_version"] = "0.0.1"
     torch.save(data, old)
-    with pytest.raises(CheckpointError, match=r"written by leakgym '0\.0\.1'.*retrain"):
+    assert read_checkpoint(old)["leakgym_version"] == "0.0.1"
+    data.update(format="leakgym.leaknet/9", format_version=9, format_compatible=[9, 9])
+    torch.save(data, old)
+    with pytest.raises(CheckpointError, match=r"format leakgym.leaknet/9.*reads leakgym.leaknet format versions 1-2"):
         read_checkpoint(old)
+    data.update(format_compatible=[1, 9])  # a newer writer that declares itself readable by this reader
+    torch.save(data, old)
+    assert read_checkpoint(old)["format_version"] == 9
     # A torch file that is not ours.
     foreign = tmp_path / "foreign.pt"
     torch.save({"weights": torch.zeros(3)}, foreign)
-    with pytest.raises(CheckpointError, match="not a leakgym.leaknet/1 checkpoint"):
+    with pytest.raises(CheckpointError, match="not a leakgym.leaknet file"):
         read_checkpoint(foreign)
     # Weights that do not fit the architecture it names: nothing half-loaded comes back.
     wrong = tmp_path / "wrong.pt"

@@ -1,7 +1,8 @@
 """Every ```python block of the docs pages and the README runs, as written.
 
 Blocks are found in ``docs/*.md`` and ``README.md``; each runs on its own in a fresh namespace
-(so a reader can copy any one of them). A block preceded by ``<!-- docs-test: slow -->``
+(so a reader can copy any one of them), with leakgym's deprecation warnings as errors (what the
+docs show uses no deprecated id). A block preceded by ``<!-- docs-test: slow -->``
 runs in the slow tier. Only shell blocks (```bash, ```text) are not run; a python block
 cannot opt out.
 """
@@ -9,6 +10,7 @@ cannot opt out.
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 
 import matplotlib
@@ -51,4 +53,6 @@ def test_code_block_runs(page, line, code, tmp_path, monkeypatch):
     matplotlib.use("Agg")
     monkeypatch.chdir(tmp_path)  # a block that writes files writes them here
     namespace = {"__name__": "__docs_example__"}
-    exec(compile(code, f"{page}:{line}", "exec"), namespace)  # noqa: S102  (the docs examples, as written)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*removed in leakgym", category=DeprecationWarning)
+        exec(compile(code, f"{page}:{line}", "exec"), namespace)  # noqa: S102  (the docs examples, as written)

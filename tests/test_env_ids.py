@@ -3,7 +3,9 @@ every id passes the checkers, and the docs' table of ids is the registry's."""
 
 from __future__ import annotations
 
+import re
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -38,6 +40,22 @@ def shipped_env_ids() -> set[str]:
     for path in (config_dir() / "dataset").glob("*.yaml"):
         ids.add(registry.env_id_for_version(yaml.safe_load(path.read_text()).get("env_version", "v0")))
     return ids
+
+
+def readme_block_env_ids() -> set[str]:
+    """Every env id named in a fenced code block of the README (any language)."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    blocks = re.findall(r"^```[^\n]*\n(.*?)^```", text, re.MULTILINE | re.DOTALL)
+    return {found for block in blocks for found in re.findall(r"leakgym/[A-Za-z]+-v\d+", block)}
+
+
+def test_every_env_id_in_the_readmes_code_makes_without_a_deprecation_warning():
+    used = readme_block_env_ids()
+    assert RECOMMENDED_ENV_ID in used and used <= set(ENV_IDS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        for env_id in sorted(used):
+            gym.make(env_id, detector=EnergyDetector(), **SMALL).reset(seed=0)
 
 
 def test_recommended_ids_and_every_shipped_config_id_make_without_any_warning():

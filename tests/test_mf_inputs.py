@@ -66,12 +66,24 @@ def test_inputs_are_the_filters_score_and_its_wide_search_estimates(windows):
     np.testing.assert_array_equal(again(forces, speed), features)
 
 
-def test_a_model_without_the_inputs_keeps_its_architecture_and_both_shipped_checkpoints_load():
+def test_a_model_without_the_inputs_keeps_its_architecture_and_both_shipped_checkpoints_load(tmp_path):
+    import subprocess
+
     plain = LeakNet(128, ModelParams())
     assert not any(k.startswith("mf_") for k in plain.state_dict())
     assert plain.heads.out_features == 4 + plain.positions
-    # The forces-only LeakNet shipped before (kept beside the current one) loads unchanged.
-    previous = pretrained_path("classifier").parent / "leaknet-20261214-cnn.pt"
+    # The forces-only LeakNet shipped before (now in the git history only) loads unchanged.
+    previous = tmp_path / "leaknet-20261214-cnn.pt"
+    root = Path(__file__).resolve().parents[1]
+    old = subprocess.run(
+        ["git", "show", "28ac75f:leakgym/pretrained/leaknet-20261214-cnn.pt"],
+        capture_output=True,
+        cwd=root,
+        check=False,
+    )
+    if old.returncode != 0:
+        pytest.skip("not a git checkout with the history of the shipped models")
+    previous.write_bytes(old.stdout)
     model, data = load_model(previous)
     assert not model.params.mf_inputs and model.state_dict().keys() == plain.state_dict().keys()
     assert TorchDetector.from_checkpoint(previous).mf_inputs is None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 
+import numpy as np
 import pytest
 
 from benchmarks import report
@@ -221,3 +222,68 @@ def test_physics_envelope_writes_a_result_that_the_page_renders(tmp_path):
     block = report.envelope_block([record])
     assert any(line.startswith("| leaks sampled (20 sections) |") for line in block)
     assert block[-1].startswith("- `benchmarks/results/physics_envelope.json`: `python benchmarks/physics_envelope.py")
+
+
+def test_the_card_intervals_match_independent_references():
+    from scipy.stats import binomtest
+
+    ci = binomtest(47, 100).proportion_ci(method="wilson")
+    np.testing.assert_allclose(report.wilson(47, 100), (ci.low, ci.high), rtol=1e-12)
+    # Garwood's exact Poisson limits, as tabulated: 0 events -> [0, 3.689], 7 -> [2.814, 14.423].
+    np.testing.assert_allclose(report.poisson_rate_interval(0, 1.0), (0.0, 3.689), atol=1e-3)
+    np.testing.assert_allclose(report.poisson_rate_interval(7, 2.0), (2.814 / 2, 14.423 / 2), atol=1e-3)
+    errors = np.abs(np.random.default_rng(1).normal(0.0, 10.0, 500))
+    stored = {"n": errors.size, "mae_deg": errors.mean(), "rmse_deg": np.sqrt(np.mean(errors**2))}
+    half = 1.959963984540054 * errors.std(ddof=1) / np.sqrt(errors.size)
+    np.testing.assert_allclose(report.mae_interval(stored), (errors.mean() - half, errors.mean() + half), rtol=1e-12)
+
+
+def test_the_auc_interval_covers_the_spread_of_simulated_aucs():
+    """Hanley-McNeil's standard error against the spread of 400 binormal ROC-AUCs (rank formula)."""
+    rng = np.random.default_rng(3)
+    n_pos, n_neg = 150, 250
+    aucs = []
+    for _ in range(400):
+        pos, neg = rng.normal(1.2, 1.0, n_pos), rng.normal(0.0, 1.0, n_neg)
+        ranks = np.argsort(np.argsort(np.concatenate([pos, neg]))) + 1
+        aucs.append((ranks[:n_pos].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+    mean = float(np.mean(aucs))
+    low, high = report.auc_interval(mean, n_pos, n_neg)
+    assert 0.8 < (high - low) / (2 * 1.959963984540054 * np.std(aucs)) < 1.25
+
+
+def _manifest(tmp_path, results):
+    entry = {
+        "kind": "policy",
+        "sha256": "ab" * 32,
+        "env_id": "leakgym/PipeInspection-v4",
+        "implementation_options": {"timing.kernel_layout": "robots_innermost"},
+        "physics_digest": None,
+        "detector": "pretrained",
+        "detector_sha256": "cd" * 32,
+        "trained_with": "0.1.0",
+        "timesteps": 1000,
+        "card": {"config": "configs/policy/p.yaml", "commit": "abc1234", "train_time_s": 12.4, "results": results},
+    }
+    path = tmp_path / "manifest.json"
+    path.write_text(json.dumps({"format": "leakgym.pretrained/1", "files": {"ppo.zip": entry}}))
+    return path
+
+
+def test_a_model_card_renders_its_manifest_fields_and_its_results_figures(tmp_path):
+    (tmp_path / "policy_x.json").write_text(json.dumps(_record()))
+    block = report.models_block(report.load_results(tmp_path), _manifest(tmp_path, ["policy_x"]))
+    assert block[0] == "### Residual PPO speed policy (`ppo.zip`)"
+    assert f"| SHA-256 | `{'ab' * 32}` |" in block
+    assert "| implementation options | `timing.kernel_layout=robots_innermost` |" in block
+    assert "| training time | 12 s |" in block
+    assert f"| detector in the loop | `pretrained`, SHA-256 `{'cd' * 32}` |" in block
+    assert "| matched filter | PPO | -1.23 [-2.00, -0.50] | 0.500 [0.400, 0.600] | 0.712 | 3.2 |" in block
+    assert block[-1].startswith("- `benchmarks/results/policy_x.json`:")
+    empty = report.models_block([], _manifest(tmp_path, []))
+    assert "No held-out evaluation of this file is recorded yet." in empty
+
+
+def test_a_card_naming_a_missing_result_is_refused_by_name(tmp_path):
+    with pytest.raises(report.ResultFileError, match=r"ppo.zip: its card names the result 'gone'"):
+        report.models_block([], _manifest(tmp_path, ["gone"]))

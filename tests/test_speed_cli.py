@@ -218,7 +218,10 @@ def test_evaluate_writes_report_figures_and_is_deterministic(run_dir, tmp_path):
 @pytest.mark.slow
 def test_evaluate_refuses_a_checkpoint_of_another_version_or_env(run_dir, tmp_path, capsys):
     source = run_dir / f"{ENV_NAME}.zip"
-    for change, message in (({"leakgym_version": "9.9.9"}, "leakgym '9.9.9'"), ({"observation_shape": [17]}, "shape")):
+    for change, message in (
+        ({"format": "leakgym.policy/9", "format_compatible": [9, 9]}, "leakgym.policy/9"),
+        ({"observation_shape": [17]}, "shape"),
+    ):
         with zipfile.ZipFile(source) as archive:
             entries = {n: archive.read(n) for n in archive.namelist()}
         data = json.loads(entries["data"])

@@ -113,6 +113,8 @@ def test_checkpoint_carries_metadata_and_its_normalisation(tiny_run):
     assert final == out / f"{ENV_NAME}.zip"
     meta = read_meta(final)
     assert meta["leakgym_version"] == leakgym.__version__
+    assert meta["format"] == "leakgym.policy/2" and meta["provenance"]["env_id"] == meta["env_id"]
+    assert set(meta["provenance"]) == {"leakgym_version", "env_id", "implementation_options", "physics_digest"}
     assert meta["scalar_features"] == list(SCALAR_FEATURES)
     assert meta["num_timesteps"] == 2048 and meta["status"] == "completed"
     model, meta = load_model(final, _obs_space(meta))
@@ -149,7 +151,9 @@ def test_mismatched_or_corrupt_checkpoints_are_refused(tiny_run, tmp_path):
         load_model(final, _obs_space(meta, delta=4))
     old = tmp_path / "old.zip"
     _rewrite_meta(final, old, leakgym_version="0.0.1")
-    with pytest.raises(CheckpointError, match="leakgym '0.0.1'"):
+    load_model(old, _obs_space(meta))  # another package version: the format decides
+    _rewrite_meta(final, old, format="leakgym.policy/9", format_version=9, format_compatible=[9, 9])
+    with pytest.raises(CheckpointError, match="format leakgym.policy/9"):
         load_model(old, _obs_space(meta))
     truncated = tmp_path / "truncated.zip"
     truncated.write_bytes(final.read_bytes()[:1000])

@@ -19,18 +19,27 @@ from .config import ClassifierConfig
 
 
 def dataset_info(data: Path, manifest: Mapping[str, Any]) -> dict[str, Any]:
-    """Which dataset a run trained on: path, seed, manifest digest and the leakgym that wrote it."""
+    """Which dataset a run trained on: path, seed, manifest digest, the leakgym that wrote it and
+    its provenance (env id, implementation options, physics digest; None for older datasets)."""
     return {
         "path": os.fspath(data),
         "seed": manifest["seed"],
         "manifest_sha256": sha256_file(data / "manifest.json"),
         "leakgym_version": manifest["leakgym_version"],
+        "provenance": manifest.get("provenance"),
     }
 
 
 def run_info(config: ClassifierConfig, data: Path, dataset: TraceDataset) -> dict[str, Any]:
-    """The part of every checkpoint that the run fixes: its config, model and dataset."""
-    return {"config": config.to_dict(), "model": to_dict(config.model), "dataset": dataset_info(data, dataset.manifest)}
+    """The part of every checkpoint that the run fixes: its config, model, dataset and the
+    provenance of its data (:func:`leakgym.provenance.provenance`)."""
+    info = dataset_info(data, dataset.manifest)
+    return {
+        "config": config.to_dict(),
+        "model": to_dict(config.model),
+        "dataset": info,
+        "provenance": info["provenance"],
+    }
 
 
 def detector_info(

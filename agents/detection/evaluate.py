@@ -39,10 +39,13 @@ from leakgym.version import __version__
 from leakgym.datasets.config import KIND_NAMES
 from leakgym.datasets.storage import TraceSplit, load_dataset
 from leakgym.detectors.scan import score_batches, window_outputs
+from leakgym.envs.registry import env_id_for_version
+from leakgym.io.integrity import sha256_file
 from leakgym.io.jsonfiles import atomic_write_json, json_safe
 from leakgym.io.locks import locks_output
 from leakgym.learned.detector import TorchDetector
 from leakgym.config.checks import NONNEGATIVE, POSITIVE, ConfigError, checked, integer, validate
+from leakgym.provenance import provenance
 
 from leakgym.angles import angle_error
 
@@ -460,7 +463,9 @@ def evaluate_detector(
     methods, missing = build_methods(detector, params, window, options.baselines)
     metrics: dict[str, Any] = {
         "leakgym_version": __version__,
+        "provenance": provenance(env_id_for_version(config.env_version), params),
         "checkpoint": os.fspath(checkpoint),
+        "checkpoint_sha256": sha256_file(checkpoint),
         "data": os.fspath(data),
         "threads": int(__import__("torch").get_num_threads()),
         "thresholds": {name: float(m.threshold) for name, m in methods.items()},

@@ -26,13 +26,13 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-import leakgym
 from leakgym.config.build import from_dict
 from leakgym.envs.layout import SCALAR_FEATURES
 from leakgym.io.atomic import atomic_open
 from leakgym.io.errors import CheckpointError
 from leakgym.io.integrity import zip_damage
 from leakgym.io.safe_torch import require_safe_torch
+from leakgym.io.formats import check_format
 
 from .config import PolicyKwargs, algorithm_class
 from .residual import RESIDUAL_FEATURE
@@ -40,6 +40,10 @@ from leakgym.envs.layout import feature_names
 from leakgym.envs.config import build_config
 
 META_KEY = "leakgym_meta"
+# Policy metadata format: 2 adds the provenance block and the detector's SHA-256 (both optional).
+FORMAT_NAME = "leakgym.policy"
+FORMAT_VERSION = 2
+READS = (1, 2)
 
 
 def normalization_meta(vec_normalize) -> dict[str, Any] | None:
@@ -159,14 +163,10 @@ def meta_of(data: bytes, path: str | os.PathLike) -> dict[str, Any]:
 
 
 def check_meta(meta: dict[str, Any], observation_size: int, path: str | os.PathLike = "") -> None:
-    """Refuse a checkpoint from another leakgym version or for other spaces, saying which."""
+    """Refuse a checkpoint of a metadata format this leakgym does not read, or for other spaces,
+    saying which (metadata from before format versions were stored is format 1)."""
     where = f"policy checkpoint {os.fspath(path)!r}" if path else "policy checkpoint"
-    version = meta.get("leakgym_version")
-    if version != leakgym.__version__:
-        raise CheckpointError(
-            f"{where} was written by leakgym {version!r}, this is leakgym "
-            f"{leakgym.__version__!r}: retrain the policy with this version"
-        )
+    check_format({"format": f"{FORMAT_NAME}/1", **meta}, FORMAT_NAME, FORMAT_VERSION, READS, where)
     shape = tuple(meta.get("observation_shape", ()))
     if shape != (observation_size,):
         raise CheckpointError(

@@ -179,6 +179,9 @@ def evaluate_main(argv: list[str]) -> int:
         f"{args.episodes} held-out sections (seeds {args.seed}..{args.seed + args.episodes - 1}), "
         f"detector {report['detector']}, {time.perf_counter() - started:.1f} s"
     )
+    print(f"policy {report['policy']} sha256 {report['policy_sha256']}")
+    if report["detector_file"] is not None:
+        print(f"detector {report['detector_file']} sha256 {report['detector_sha256']}")
     print(format_table(report["policies"]))
     print()
     for line in dominance_lines(report):

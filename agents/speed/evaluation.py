@@ -41,9 +41,11 @@ from leakgym.benchmark.metrics import EpisodeResults
 from leakgym.config.checks import ConfigError, require_int
 from leakgym.envs.build import env_detector
 from leakgym.envs.config import build_config
+from leakgym.envs.registry import ENV_IDS
 from leakgym.io.errors import CheckpointError
 from leakgym.io.jsonfiles import atomic_write_json
 from leakgym.io.locks import locks_output
+from leakgym.provenance import provenance
 
 from .baselines import ConstantSpeedPolicy, OracleParams, OraclePolicy, baseline_policies
 from .checkpoint import read_meta
@@ -53,7 +55,7 @@ from .metrics import BOOTSTRAP, CONFIDENCE, summarize
 from .pareto import pareto_figure
 from .rollout import run_episodes
 from .targets import dominance, oracle_gap, reward_consistency, versus
-from .trained_policy import resolve_policy_path, trained_policy
+from .trained_policy import model_hashes, resolve_policy_path, trained_policy
 
 
 def example_seed(config, seeds: np.ndarray) -> int:
@@ -117,6 +119,7 @@ def evaluate_policies(
             f"policy checkpoint {os.fspath(path)!r} holds an environment config this leakgym cannot build: {exc}"
         ) from None
     spec = meta.get("detector", "matched_filter") if detector is None else detector
+    hashes = model_hashes(path, meta, spec)
     det = env_detector(spec, config)
     trained, meta = trained_policy(path, config, det)
     name, residual = trained.name, bool(meta.get("residual", False))
@@ -150,7 +153,9 @@ def evaluate_policies(
         save_gif(trace.frames, out / figures["render"], fps=1.0 / (render_every * config.timing.control_period_s))
     report = {
         "leakgym_version": leakgym.__version__,
+        "provenance": provenance(meta.get("env_id"), config) if meta.get("env_id") in ENV_IDS else None,
         "policy": os.fspath(path),
+        **hashes,
         "algo": meta.get("algo"),
         "residual": residual,
         "policy_timesteps": meta.get("num_timesteps"),

@@ -42,8 +42,10 @@ from leakgym.config.plain import to_plain
 from leakgym.envs.layout import feature_names
 from leakgym.io.atomic import atomic_open, move_into_place
 from leakgym.io.jsonfiles import atomic_write_json
+from leakgym.io.formats import format_block
+from leakgym.provenance import detector_sha256, provenance
 
-from .checkpoint import normalization_meta, save_model
+from .checkpoint import FORMAT_NAME, FORMAT_VERSION, READS, normalization_meta, save_model
 from .config import EVAL_SEED_BASE, TrainConfig
 from .envs import _adapter
 from .replay import replay_path, save_replay
@@ -88,8 +90,11 @@ def policy_meta(model, cfg: TrainConfig, env, status: str) -> dict[str, Any]:
     adapter = _adapter(env)
     return to_plain(
         dict(
+            **format_block(FORMAT_NAME, FORMAT_VERSION, READS),
             leakgym_version=leakgym.__version__,
             env_id=cfg.env_id,
+            provenance=provenance(cfg.env_id, adapter.config),
+            detector_sha256=detector_sha256(cfg.env_kwargs.get("detector", "matched_filter")),
             algo=cfg.algo,
             policy=cfg.policy,
             observation_shape=[adapter.observation_space.shape[0] + int(cfg.residual)],

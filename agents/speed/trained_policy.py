@@ -1,17 +1,21 @@
-"""A trained speed policy: where its model file is, and the baselines' ``predict`` interface over it."""
+"""A trained speed policy: where its model file is, its and its detector's hashes, and the baselines'
+``predict`` interface over it."""
 
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
+from leakgym.detectors.factory import detector_file
 from leakgym.envs.core import InspectionCore
 from leakgym.envs.registry import ENV_IDS
 from leakgym.io.errors import CheckpointError
+from leakgym.io.integrity import sha256_file
 from leakgym.shipped import pretrained_path
 
 from .baselines import HeuristicPolicy
@@ -72,3 +76,33 @@ def trained_policy(path: str | os.PathLike, config, detector) -> tuple[Any, dict
     if residual:
         return ResidualPolicy(model, normalizer, HeuristicPolicy(config), name), meta
     return SB3Policy(model, normalizer, name), meta
+
+
+def model_hashes(path: str | os.PathLike, meta: dict[str, Any], spec: Any) -> dict[str, Any]:
+    """SHA-256 of a policy zip and of the detector it runs with, checked against the detector
+    the policy recorded: another detector (or a policy that recorded none for a detector file)
+    gives a warning naming both hashes and files.
+
+    Returns
+    -------
+    dict
+        ``policy_sha256``, ``detector_file`` (None for a detector without a file),
+        ``detector_sha256`` and ``recorded_detector_sha256`` (None where the policy recorded none).
+    """
+    file = detector_file(spec)
+    actual = None if file is None else sha256_file(file)
+    recorded = meta.get("detector_sha256")
+    if actual != recorded and (actual is not None or recorded is not None):
+        warnings.warn(
+            f"policy {os.fspath(path)!r} was trained with the detector of SHA-256 {recorded or 'unrecorded'} "
+            f"({meta.get('detector', 'matched_filter')!r}); it runs now with {actual or 'no detector file'} "
+            f"({os.fspath(file) if file is not None else spec!r}): its figures may differ",
+            UserWarning,
+            stacklevel=2,
+        )
+    return {
+        "policy_sha256": sha256_file(path),
+        "detector_file": None if file is None else os.fspath(file),
+        "detector_sha256": actual,
+        "recorded_detector_sha256": recorded,
+    }

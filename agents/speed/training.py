@@ -19,6 +19,7 @@ from typing import Any, Mapping, Sequence
 
 import leakgym
 from leakgym.io.locks import locks_output
+from leakgym.provenance import provenance
 
 from .config import algorithm_class
 from .checkpoint import load_model, read_meta, restore_normalization, save_model
@@ -26,6 +27,7 @@ from .config import (
     ENV_ID,
     EVAL_SEED_BASE,
     TRAIN_SEED_BASE,
+    check_env_kwargs,
     load_train_config,
 )
 from .envs import _adapter, make_env
@@ -161,6 +163,7 @@ def train_policy(
         run_dir,
         status="running",
         leakgym_version=leakgym.__version__,
+        provenance=provenance(cfg.env_id, check_env_kwargs(cfg.env_kwargs, cfg.env_id)),
         algo=cfg.algo,
         n_timesteps=cfg.n_timesteps,
         resumed_from=os.fspath(resume) if resume else None,

@@ -1,4 +1,4 @@
-# The default LeakNet before the centring head (shipped as leakgym/pretrained/leaknet-20261215-3.pt):
+# The default LeakNet before the centring head (shipped until 0.2.0 as leakgym/pretrained/leaknet-20261215-3.pt, now in the git history):
 # the default config without model.angle_temperature and model.centring, so the estimates are read at
 # the call with the highest score (python train.py classifier --config THIS --data data/default --out runs/plain).
 seed: 0

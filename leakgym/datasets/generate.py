@@ -37,9 +37,11 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
+from ..envs.registry import env_id_for_version
 from ..version import __version__
 from ..physics.contact import FEATURE_DEPOSIT, FEATURE_JOINT, FEATURE_LEAK
 from ..physics.drum_params import LUMPED_FIELDS, LumpedDrum
+from ..provenance import provenance
 from ..scenario import BAR, Scenario, draw_section_physics, feature_row
 from ..simulator import BatchSimulator, SimulatorParams
 from ..config.checks import ConfigError, require_int
@@ -478,6 +480,7 @@ def generate_dataset(
     manifest: dict[str, Any] = {
         "format": FORMAT,
         "leakgym_version": __version__,
+        "provenance": provenance(env_id_for_version(config.env_version), config.simulator_params(None)),
         "seed": seed,
         "config": config.to_dict(),
         "kinds": list(KIND_NAMES),

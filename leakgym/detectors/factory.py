@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any, Mapping
 
 from ..simulator import SimulatorParams
@@ -34,6 +35,21 @@ def detector_spec(spec: Any) -> Any:
             raise ConfigError(f"detector.kind={kind!r} is unknown; valid: {DETECTOR_NAMES} or a checkpoint")
         return options
     return spec
+
+
+def detector_file(spec: Any) -> Path | None:
+    """The checkpoint file a detector spec loads (the shipped LeakNet for ``"pretrained"``), or
+    None for a detector built without one (the matched filter, the input reconstructor, an object)."""
+    spec = detector_spec(spec)
+    if not isinstance(spec, Mapping):
+        return None
+    if "checkpoint" in spec:
+        return Path(spec["checkpoint"])
+    if spec.get("kind") == "pretrained":
+        from ..shipped import pretrained_path
+
+        return pretrained_path("classifier")
+    return None
 
 
 def make_detector(spec: Any, params: SimulatorParams, *, batch_invariant: bool = False):

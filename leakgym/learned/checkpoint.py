@@ -2,7 +2,10 @@
 
 A checkpoint is a ``torch.save`` of a plain dict (tensors, numbers, strings, lists, dicts):
 
-* ``format`` (``FORMAT``), ``leakgym_version``;
+* ``format`` (``FORMAT``), ``format_version`` and ``format_compatible`` (the reader versions
+  that read it: :func:`leakgym.io.formats.check_format`), ``leakgym_version`` (recorded, not checked);
+* ``provenance``: env id, implementation options and physics digest of its data
+  (:func:`leakgym.provenance.provenance`; absent in format 1);
 * ``config``: the :class:`~.config.ClassifierConfig` as a dict; ``model``: its ModelParams;
 * ``normalisation``: the input and target statistics (also in the model's buffers);
 * ``detector``: ``window_samples``, ``sample_rate_hz``, ``stride``, ``threshold`` (score
@@ -15,7 +18,7 @@ It is written to a temporary file and moved into place (``leakgym.io.atomic.atom
 with ``torch.load(weights_only=True)``, which refuses any pickled object that is not plain
 data, after every entry of the zip archive is checked against its CRC-32 (``torch.load``
 does not check them). Every failure (unreadable, truncated or damaged file, a pickle with code in it, a foreign
-format, another leakgym version, weights that do not fit the stored architecture) raises
+format or a format version this reader does not read, weights that do not fit the stored architecture) raises
 :class:`CheckpointError` saying which; no half-loaded model is ever returned.
 """
 
@@ -37,16 +40,20 @@ from ..io.integrity import zip_damage
 from ..io.safe_torch import require_safe_torch
 from ..config.checks import ConfigError
 from ..config.build import from_dict
+from ..io.formats import check_format, format_block
 from .model import LeakNet, ModelParams
 
-FORMAT = "leakgym.leaknet/1"
-REQUIRED = ("format", "leakgym_version", "config", "model", "normalisation", "detector", "state_dict")
+FORMAT_NAME = "leakgym.leaknet"
+FORMAT_VERSION = 2
+READS = (1, 2)  # format 2 adds only the provenance block
+FORMAT = f"{FORMAT_NAME}/{FORMAT_VERSION}"
+REQUIRED = ("format", "config", "model", "normalisation", "detector", "state_dict")
 DETECTOR_KEYS = ("window_samples", "sample_rate_hz", "stride", "threshold")
 
 
 def save_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> None:
-    """Write ``payload`` (with ``format`` and ``leakgym_version`` added) atomically."""
-    data = {"format": FORMAT, "leakgym_version": __version__, **payload}
+    """Write ``payload`` (with the format fields and ``leakgym_version`` added) atomically."""
+    data = {**format_block(FORMAT_NAME, FORMAT_VERSION, READS), "leakgym_version": __version__, **payload}
     missing = [key for key in REQUIRED if key not in data]
     if missing:
         raise ValueError(f"checkpoint payload lacks {missing}")
@@ -81,14 +88,9 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
             f"checkpoint {name!r} is corrupt or not a torch checkpoint "
             f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
         ) from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        found = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise CheckpointError(f"checkpoint {name!r} is not a {FORMAT} checkpoint (format={found!r})")
-    if data.get("leakgym_version") != __version__:
-        raise CheckpointError(
-            f"checkpoint {name!r} was written by leakgym {data.get('leakgym_version')!r}, "
-            f"this is leakgym {__version__!r}; retrain it with this version"
-        )
+    if not isinstance(data, dict):
+        raise CheckpointError(f"checkpoint {name!r} is not a {FORMAT_NAME} checkpoint (format={type(data).__name__!r})")
+    check_format(data, FORMAT_NAME, FORMAT_VERSION, READS, f"checkpoint {name!r}")
     missing = [key for key in REQUIRED if key not in data]
     if missing:
         raise CheckpointError(f"checkpoint {name!r} lacks {', '.join(missing)}")
