@@ -191,7 +191,8 @@ def strip_policy_zip(blob: bytes, detector_sha256: str | None) -> bytes:
     from leakgym.io.formats import format_block
     from leakgym.provenance import provenance
 
-    from .speed.checkpoint import FORMAT_NAME, FORMAT_VERSION, META_KEY, READS, algorithm_class
+    from .speed.checkpoint import FORMAT_NAME, FORMAT_VERSION, META_KEY, READS
+    from .speed.config import algorithm_class
     from .speed.residual import augmented_space
 
     with zipfile.ZipFile(io.BytesIO(blob)) as archive:
