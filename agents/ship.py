@@ -221,7 +221,9 @@ def strip_policy_zip(blob: bytes, detector_sha256: str | None) -> bytes:
         if not (isinstance(value, dict) and ":serialized:" in value):
             continue
         if key in SB3_REQUIRED:
-            data[key] = rebuilt[key]
+            # Only what SB3's loader reads: the readable copies of the class's attributes hold
+            # memory addresses, which would make the same source ship to other bytes.
+            data[key] = {k: rebuilt[key][k] for k in (":type:", ":serialized:")}
         elif key == "policy_kwargs":
             data[key] = _plain_policy_kwargs(value, kwargs)
         elif key == "clip_range":
