@@ -115,7 +115,9 @@ def test_checkpoint_carries_metadata_and_its_normalisation(tiny_run):
     assert meta["leakgym_version"] == leakgym.__version__
     assert meta["format"] == "leakgym.policy/2" and meta["provenance"]["env_id"] == meta["env_id"]
     assert set(meta["provenance"]) == {"leakgym_version", "env_id", "implementation_options", "physics_digest"}
-    assert meta["scalar_features"] == list(SCALAR_FEATURES)
+    # The base features first, then the version's history and pass features: one name per entry.
+    assert meta["scalar_features"][: len(SCALAR_FEATURES)] == list(SCALAR_FEATURES)
+    assert len(meta["scalar_features"]) == meta["observation_shape"][0]
     assert meta["num_timesteps"] == 2048 and meta["status"] == "completed"
     model, meta = load_model(final, _obs_space(meta))
     # The stored statistics reproduce SB3's VecNormalize transform.
