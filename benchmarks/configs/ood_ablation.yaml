@@ -4,7 +4,7 @@
 #   python train.py evaluate-detector --checkpoint leakgym/pretrained/leaknet.pt --data data/ood_ablation \
 #       --out runs/ood_ablation --splits in_dist,ood_speed,ood_noise,ood_drum,ood --crb-traces 0 \
 #       --km-distance 0 --baselines matched_filter --no-plots
-# Figures: benchmarks/results/final_v1/ood_ablation.json.
+# Run on v1 before 0.2.0; its figures were not kept as a result file.
 env_version: v1
 window_samples: 128
 calls_per_trace: 7

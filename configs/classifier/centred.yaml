@@ -2,10 +2,9 @@
 # (model.angle_temperature) and a narrower band of well-placed lags (52-76 instead of 40-88), so
 # that the strongest call is the one with the leak centred and its angle comes from there
 # (python train.py classifier --config THIS --data data/default --out runs/centred).
-# Measured 2026-12-15 on data/default against the default model (benchmarks/results/centred_v1/):
-# phi MAE 2.74 instead of 2.92 deg at 2-3 mm, ahead of the matched filter in 8 of the 9
-# all-leak speed and pressure bins instead of 4, OOD phi 12.84 instead of 13.07 deg (filter 12.80);
-# but OOD ROC-AUC 0.944 instead of 0.950 (filter 0.946) and 6.0 instead of 1.0 false alarms per km.
+# Not the default: against the default model it estimates the angle better, but it loses OOD
+# ROC-AUC and raises more false alarms per km (measured on v1 before 0.2.0; compare both with
+# python train.py evaluate-detector on the same data).
 seed: 0
 threads: 2                 # the project's benchmarks run on 2 cores
 tensorboard: true          # used only if the tensorboard package is installed

@@ -3,14 +3,12 @@
 # (model.centring, trained on lags 52-76 of the windows holding a leak), whose log-probability
 # is added to the score, so that the strongest call, where the estimates are read, is the centred
 # one while detection keeps the default's wide band (python train.py classifier --config THIS
-# --data data/default --out runs/centring). Measured 2026-12-15 on data/default against the
-# default model (benchmarks/results/centring_v1/): both OOD targets met (phi 12.74 against the
-# filter's 12.80 deg, ROC-AUC 0.950 against 0.946; default 13.07 and 0.950), phi 2.83 instead of
-# 2.92 deg at 2-3 mm, policy-speed split ROC-AUC 0.984 instead of 0.970 (filter 0.986); but test
-# ROC-AUC 0.840 instead of 0.870 (filter 0.811), 7.5 instead of 1.0 false alarms per km (filter
-# 83), and with the opt-in white-noise refit 1.4-16x the bound in the 0.5-5 deg bins instead of
-# 1.06-1.09x. Not the default for those three: the default (default.yaml) has the same head with
-# model.centring_use: selection, which keeps it out of the score.
+# --data data/default --out runs/centring). Against the default model it estimates the angle
+# better, out of distribution too, and scores the policy-speed split higher; but it loses test
+# ROC-AUC, raises more false alarms per km, and moves the opt-in white-noise refit away from
+# the bound (measured on v1 before 0.2.0). Not the default for those three: the default
+# (default.yaml) has the same head with model.centring_use: selection, which keeps it out of
+# the score.
 seed: 0
 threads: 2                 # the project's benchmarks run on 2 cores
 tensorboard: true          # used only if the tensorboard package is installed

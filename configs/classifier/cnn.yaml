@@ -1,5 +1,5 @@
-# LeakNet from the forces alone, without the matched filter's inputs (the default before
-# 2026-12-15; python train.py classifier --config THIS --data data/default --out runs/cnn).
+# LeakNet from the forces alone, without the matched filter's inputs (model.mf_inputs, which the
+# default has; python train.py classifier --config THIS --data data/default --out runs/cnn).
 seed: 0
 threads: 2                 # the project's benchmarks run on 2 cores
 tensorboard: true          # used only if the tensorboard package is installed

@@ -2,11 +2,10 @@
 # detector set to the shipped LeakNet and a third of the learning rate.
 # Train:    python train.py policy --config configs/policy/ppo_leaknet.yaml [--set key=value ...]
 # Evaluate: python train.py evaluate --policy RUN --episodes 200 --seed 20000
-# Why the lower rate: over training seeds 0-4 on sections 5000-5199, lr 3e-4 put two of five
-# above the heuristic (IQM -9.49 against -9.06) and lr 1e-4 four of five (IQM -8.39; over
-# seeds 0-9, seven of ten, IQM -8.25). With the matched filter it is the other way round
-# (four of five at 3e-4, two at 1e-4), so ppo.yaml keeps 3e-4
-# (benchmarks/results/final_v1/sweep_ppo_seeds*).
+# Why the lower rate: with LeakNet in the loop an episode's return hangs on a few finds, and on
+# the tuning sections 5000-5199 lr 1e-4 put more training seeds above the heuristic, with a
+# higher IQM over seeds, than 3e-4. With the matched filter it is the other way round, so
+# ppo.yaml keeps 3e-4 (seed sweeps on v1 before 0.2.0: configs/sweep/ppo_seeds_leaknet.yaml).
 leakgym/PipeInspection-v4:
   algo: ppo
   n_envs: 32

@@ -1,11 +1,11 @@
-# v0 physics with the task settings that were called v1 before the v1 physics landed (2026-12-14):
+# v0 physics with the task settings that were called v1 before the v1 physics landed, kept so
+# that the evaluation of that task can be rerun:
 # python train.py policy --config THIS --out runs/v0_task; python train.py evaluate --policy runs/v0_task
-# --episodes 200 --seed 20000. A rerun on 2026-12-15 gave every row of the 2026-12-14 table, the PPO
-# included, bit for bit (benchmarks/results/v0_reproduction/).
+# --episodes 200 --seed 20000.
 leakgym/PaperInspection-v0:
   algo: ppo
   n_envs: 32
-  n_timesteps: 666667            # as the 2026-12-14 run; the baselines do not depend on it
+  n_timesteps: 666667            # as the original run; the baselines do not depend on it
   policy: MlpPolicy
   policy_kwargs:
     net_arch: [64, 64]

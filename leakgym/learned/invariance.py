@@ -3,15 +3,15 @@
 A batch-invariant environment (``episode.batch_invariant``, v2 and later) promises that a
 single env and sub-env ``i`` of a vector env play the same episodes. torch's CPU kernels
 (MKL's sgemm, oneDNN's convolutions) give a row of a batch bits that depend on the batch,
-in two ways, both measured on the shipped LeakNet (2026-12-22, Zen 2, torch 2.13):
+in two ways, both seen on the shipped LeakNet:
 
 - **Small batches.** Below 8 rows other kernels run, and every output differs. A batch
   padded to a multiple of ``ROW_BLOCK`` rows is computed by the same kernels at any size.
 - **Row alignment.** A ``Linear`` with few outputs whose input width is not a multiple of 4
   floats gives rows different bits by their place in the batch (MKL's kernel for it
-  treats unaligned rows another way): with padded batches, the size head's shape (107
-  inputs, 4 outputs) differed at 324 of 432 places and batch sizes, the other layers'
-  shapes (394 to 96, 96 to 96, 106 to 39) at none. Zero columns that pad the input width
+  treats unaligned rows another way): with padded batches, the size head (107 inputs, 4
+  outputs) gave rows different bits by their place, while the other layers did not. Zero
+  columns that pad the input width
   to a multiple of ``ROW_BLOCK`` floats (64-byte rows) remove it, and change no value but
   the rounding; every unaligned ``Linear`` gets them, as a layer's shape decides.
 

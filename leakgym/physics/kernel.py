@@ -500,10 +500,9 @@ def advance_batch_serial(
             )
 
 
-# Threads pay from a few robots on (each robot's control step is tens of microseconds):
-# measured 2026-12-21 on 2 cores, native env N = 8 / 64 / 128 steps 1.07 / 1.24 / 1.35x
-# faster on v0 and 1.17 / 1.44 / 1.57x on v1 than from 256, and N = 2 no slower. The bits do
-# not depend on it (one robot per iteration).
+# Threads pay from a few robots on: one robot's control step (its drum substeps, noise and
+# sensor models) costs far more than handing it to a thread. The bits do not depend on it (one
+# robot per iteration).
 PARALLEL_MIN_BATCH = 4
 
 
