@@ -17,6 +17,21 @@ from leakgym.machine import git_commit, machine_block
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
+def _this_command() -> str:
+    """This process's command as a user would retype it: ``python -m benchmarks.X`` for a module
+    run, a repository-relative script path otherwise (never this machine's absolute paths)."""
+    script = Path(sys.argv[0]).resolve()
+    root = Path(__file__).resolve().parent.parent
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    if spec is not None and spec.name:
+        head = ["python", "-m", spec.name]
+    elif script.is_relative_to(root):
+        head = ["python", script.relative_to(root).as_posix()]
+    else:
+        head = ["python", sys.argv[0]]
+    return " ".join([*head, *sys.argv[1:]])
+
+
 def write_result(name: str, payload: dict[str, Any], command: str | None = None, directory: Path | None = None) -> Path:
     """Write ``payload`` (figures and intervals) to ``<directory>/<name>.json`` atomically.
 
@@ -26,7 +41,7 @@ def write_result(name: str, payload: dict[str, Any], command: str | None = None,
     if not name or "/" in name or name.startswith("."):
         raise ValueError(f"result name must be a plain file stem, got {name!r}")
     if command is None:
-        command = " ".join(["python", *sys.argv])
+        command = _this_command()
     path = (directory or RESULTS) / f"{name}.json"
     record = {"name": name, "command": command, "commit": git_commit(), "machine": machine_block(), **payload}
     atomic_write_json(path, json_safe(record))

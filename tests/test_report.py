@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -349,3 +351,17 @@ def test_roundtrip_block_against_a_hand_written_table():
     assert "- Identification refused 2 of the 4 draws (not counted in the coverage): seeds 11, 13: `no tap`." in block
     assert "- No draw compared detectors." in block
     assert report.roundtrip_block([_record()])[0].startswith("No result file holds these figures yet")
+
+
+def test_a_result_names_its_command_as_a_user_would_retype_it(monkeypatch):
+    import types
+
+    from benchmarks import _result
+
+    root = Path(_result.__file__).resolve().parent.parent
+    monkeypatch.setattr(sys, "argv", [str(root / "benchmarks" / "bench_x.py"), "--quick"])
+    monkeypatch.setitem(sys.modules, "__main__", types.SimpleNamespace(__spec__=None))
+    assert _result._this_command() == "python benchmarks/bench_x.py --quick"
+    spec = types.SimpleNamespace(name="benchmarks.bench_x")
+    monkeypatch.setitem(sys.modules, "__main__", types.SimpleNamespace(__spec__=spec))
+    assert _result._this_command() == "python -m benchmarks.bench_x --quick"
