@@ -29,11 +29,11 @@ TINY_MODEL = ROOT / "configs" / "classifier" / "tiny.yaml"
 CALIBRATION = 3_000  # leak-free samples per speed bin: enough for a test, far below the default
 
 
-@pytest.fixture(scope="module")
-def windows():
+def draw_windows(leaks: str):
+    """200 training windows of the tiny dataset (``leaks`` as in ``simulate_batch``)."""
     config = dataset_config(TINY_DATA)
     params, sampling = config.split_params("train")
-    data = simulate_batch(params, sampling, config, 200, np.random.default_rng(5))
+    data = simulate_batch(params, sampling, config, 200, np.random.default_rng(5), leaks=leaks)
     w, s = config.window_samples, params.timing.samples_per_control_step
     cut = slice(s, s + w)
     return (
@@ -43,6 +43,17 @@ def windows():
         data["speed"][:, cut].astype(np.float64),
         data["pressure"].astype(np.float64),
     )
+
+
+@pytest.fixture(scope="module")
+def windows():
+    return draw_windows("drawn")
+
+
+@pytest.fixture(scope="module")
+def leak_windows():
+    """A leak in every window: about one in ten is clear enough for the filter to be sure of it."""
+    return draw_windows("every")
 
 
 def test_inputs_are_the_filters_score_and_its_wide_search_estimates(windows):
@@ -97,9 +108,9 @@ def test_a_model_without_the_inputs_keeps_its_architecture_and_both_shipped_chec
         with_mf(torch.zeros(2, 128, 2), torch.ones(2, 128), torch.ones(2))
 
 
-def test_the_gate_starts_at_the_filters_angle(windows):
+def test_the_gate_starts_at_the_filters_angle(leak_windows):
     """At initialisation (gate 0) a clear leak's angle is about the filter's own."""
-    params, w, forces, speed, pressure = windows
+    params, w, forces, speed, pressure = leak_windows
     features = MatchedFilterInputs(params, w, CALIBRATION)(forces, speed)
     torch.manual_seed(0)
     model = LeakNet(
