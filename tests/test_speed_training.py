@@ -115,9 +115,12 @@ def test_checkpoint_carries_metadata_and_its_normalisation(tiny_run):
     assert meta["leakgym_version"] == leakgym.__version__
     assert meta["format"] == "leakgym.policy/2" and meta["provenance"]["env_id"] == meta["env_id"]
     assert set(meta["provenance"]) == {"leakgym_version", "env_id", "implementation_options", "physics_digest"}
-    # The base features first, then the version's history and pass features: one name per entry.
-    assert meta["scalar_features"][: len(SCALAR_FEATURES)] == list(SCALAR_FEATURES)
-    assert len(meta["scalar_features"]) == meta["observation_shape"][0]
+    # The tiny run is on v4, whose observation (configs/env/v1.yaml) is the scalar features only:
+    # the v0 features, a score history of 3 bins each side and the pass counts.
+    history = [f"score_history_{k:+d}" for k in range(-3, 4)]
+    expected = [*SCALAR_FEATURES, *history, "passes_behind", "passes_ahead"]
+    assert meta["env_id"] == "leakgym/PipeInspection-v4" and not meta["residual"]
+    assert meta["scalar_features"] == expected and meta["observation_shape"] == [len(expected)]
     assert meta["num_timesteps"] == 2048 and meta["status"] == "completed"
     model, meta = load_model(final, _obs_space(meta))
     # The stored statistics reproduce SB3's VecNormalize transform.
@@ -125,7 +128,7 @@ def test_checkpoint_carries_metadata_and_its_normalisation(tiny_run):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     space = _obs_space(meta)
-    dummy = DummyVecEnv([lambda: gym.make("leakgym/PaperInspection-v0", detector=QuietDetector())])
+    dummy = DummyVecEnv([lambda: gym.make(meta["env_id"], detector=QuietDetector())])
     vec = VecNormalize(dummy, training=False)
     checkpoint.restore_normalization(vec, meta["normalization"])
     rng = np.random.default_rng(0)
