@@ -217,7 +217,7 @@ def test_sac_trains_and_reloads(tmp_path):
 
 
 def test_pretraining_clones_the_heuristic(tmp_path):
-    from leakgym_agents.speed.baselines import HeuristicPolicy
+    from leakgym_agents.speed.baselines import HeuristicParams, HeuristicPolicy
     from leakgym_agents.speed.trained_policy import SB3Policy
     from leakgym_agents.speed.rollout import run_episodes
 
@@ -229,7 +229,8 @@ def test_pretraining_clones_the_heuristic(tmp_path):
         tmp_path / "bc",
         progress=False,
         overrides=[
-            "pretrain_episodes=6",
+            # v4 decides every 0.06 s: 32 sections give about 4000 demonstrations (6 were too few to generalise)
+            "pretrain_episodes=32",
             "pretrain_epochs=40",
             "n_timesteps=1",
             "eval_freq=0",
@@ -242,7 +243,7 @@ def test_pretraining_clones_the_heuristic(tmp_path):
     config = build_config(meta["env_config"])
     detector = make_detector(meta["detector"], config.simulator)
     clone = SB3Policy(model, ObservationNormalizer(meta["normalization"]), "bc")
-    teacher = HeuristicPolicy(config)
+    teacher = HeuristicPolicy(config, HeuristicParams(rechecks=False))  # the teacher pretraining clones
     gaps = []
 
     def compare(obs, actions, reward, active, done):
