@@ -295,7 +295,11 @@ def ship_policy(
         entry = verify_pretrained(target_dir / PRETRAINED["classifier"])
         sha = entry["sha256"]
         known = {sha, entry.get("source_sha256")} - {None}  # the shipped file, or the file it was shipped from
-    elif detector not in (None, "matched_filter", "input_reconstruction"):
+    elif (detector.get("kind") if isinstance(detector, dict) else detector) not in (
+        None,
+        "matched_filter",
+        "input_reconstruction",
+    ):  # a built-in detector, named or given as a spec with its settings
         raise CheckpointError(
             f"{os.fspath(source)!r} runs with detector {detector!r}: a shipped policy runs with a shipped "
             "detector (pretrained, matched_filter or input_reconstruction)"

@@ -172,6 +172,8 @@ def one_thread():
 
 def test_a_tiny_model_overfits_a_tiny_batch(one_thread):
     b = windows(48, seed=4)
+    # The whole run on its own seed: dropout draws from torch's global generator, which the
+    # tests before this one would otherwise leave in a state that depends on the test order.
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(0)
         model = LeakNet(
@@ -180,13 +182,14 @@ def test_a_tiny_model_overfits_a_tiny_batch(one_thread):
                 channels=(16, 16), kernel_sizes=(9, 5), strides=(4, 2), hidden=32, templates=2, template_taps=9
             ),
         )
-    model.set_normalisation(STATS)
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
-    for _ in range(900):
-        terms = loss_terms(model, model(b["forces"], b["speed"], b["pressure"]), b, LossWeights(angle=0.2, size=0.5))
-        optimizer.zero_grad()
-        terms["total"].backward()
-        optimizer.step()
+        model.set_normalisation(STATS)
+        optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
+        for _ in range(900):
+            out = model(b["forces"], b["speed"], b["pressure"])
+            terms = loss_terms(model, out, b, LossWeights(angle=0.2, size=0.5))
+            optimizer.zero_grad()
+            terms["total"].backward()
+            optimizer.step()
     model.eval()
     with torch.no_grad():
         decoded = model.decode(model(b["forces"], b["speed"], b["pressure"]))

@@ -803,7 +803,9 @@ def test_sac_resume_keeps_its_replay_buffer(tmp_path, monkeypatch):
     checkpoint = out / "rl_model_64_steps.zip"
     with np.load(out / "rl_model_64_steps.replay.npz", allow_pickle=False) as data:
         saved = data["observations"].copy()
-    assert saved.shape[0] == 32  # 64 env-steps over 2 envs
+    # 64 env-steps over 2 envs are 32 collection steps; SB3 stores a step's transition after
+    # its callbacks run, so the checkpoint written at step 64 holds the first 31.
+    assert saved.shape[0] == 31
     restored = {}
     real = training.load_replay
 
