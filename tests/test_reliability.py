@@ -753,7 +753,11 @@ def test_the_policy_loader_and_shipping_read_the_zip_once(short_run, tmp_path, m
     assert opens.count == 1
     opens.count = 0
     shipped = ship_policy(final, tmp_path)
-    assert opens.count == 1 and shipped.read_bytes() == final.read_bytes()
+    assert opens.count == 1
+    # Shipping rewrites the zip (training state and pickles stripped); the weights are the source's.
+    shipped_weights, source_weights = _weights(shipped), _weights(final)
+    assert shipped_weights.keys() == source_weights.keys()
+    assert all(torch.equal(value, shipped_weights[name]) for name, value in source_weights.items())
 
 
 @pytest.mark.slow
