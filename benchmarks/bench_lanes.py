@@ -119,8 +119,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="shorter rounds, fewer sizes")
     parser.add_argument("--only", choices=("kernel", "envs"), nargs="+", default=("kernel", "envs"))
     args = parser.parse_args()
-    seconds, rounds = (0.3, 3) if args.quick else (0.8, 5)
-    sizes = (64, 1024, 4096) if args.quick else (1, 64, 1024, 4096, 16384)
+    seconds, rounds = (0.1, 2) if args.quick else (0.8, 5)
+    sizes = (64, 1024) if args.quick else (1, 64, 1024, 4096, 16384)
     print(f"# bench_lanes.py, numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads available")
     if "kernel" in args.only:
         bench_kernel(sizes, (1, numba.config.NUMBA_NUM_THREADS), seconds, rounds)

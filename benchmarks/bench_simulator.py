@@ -365,7 +365,7 @@ def main() -> None:
     args = parser.parse_args()
     global VERSION
     VERSION = args.version
-    seconds = 0.5 if args.quick else 2.0
+    seconds = 0.2 if args.quick else 2.0
     import numba
 
     load = os.getloadavg()
@@ -374,14 +374,14 @@ def main() -> None:
         f"threads, parallel kernel from N >= {kernel.PARALLEL_MIN_BATCH}; load average {load[0]:.2f})"
     )
     runs = {
-        "substeps": lambda: bench_substeps((1, 64, 1024, 4096, 16384), seconds),
+        "substeps": lambda: bench_substeps((1, 64, 1024) if args.quick else (1, 64, 1024, 4096, 16384), seconds),
         "vector": lambda: bench_vector_env((64, 1024) if not args.quick else (64,), seconds),
         "scaling": lambda: bench_scaling(
-            (1, 4, 16, 64, 256, 1024, 4096, 16384) if not args.quick else (1, 16, 256, 4096), seconds
+            (1, 4, 16, 64, 256, 1024, 4096, 16384) if not args.quick else (1, 16, 256), seconds
         ),
-        "ppo": lambda: bench_ppo(16 if args.quick else 64, 8192 if args.quick else 32768),
-        "memory": lambda: bench_memory((250, 1000, 4000) if not args.quick else (200, 800)),
-        "rollout": lambda: bench_long_rollout(100_000 if args.quick else 1_000_000, 1024),
+        "ppo": lambda: bench_ppo(16 if args.quick else 64, 2048 if args.quick else 32768),
+        "memory": lambda: bench_memory((250, 1000, 4000) if not args.quick else (200,)),
+        "rollout": lambda: bench_long_rollout(20_000 if args.quick else 1_000_000, 1024),
     }
     for name, run in runs.items():
         if args.only is None or name in args.only:
