@@ -2,7 +2,9 @@
 
 Every agent plays the protocol's sections (:mod:`leakgym.benchmark.protocol`: the
 recommended env id, 200 held-out sections, the shipped LeakNet in the loop) and gets one
-JSON row per (agent, training seed) in ``benchmarks/results/leaderboard/``;
+JSON row per (agent, training seed) in ``benchmarks/results/leaderboard/``: the
+baselines, trained run folders (``--policy RUN [RUN ...]``), or every finished trial of a
+``train.py sweep`` folder (``--sweep SWEEP_DIR``, one row per training seed);
 ``--aggregate`` reads rows and prints rliable's aggregate across seeds
 (:mod:`leakgym.benchmark.aggregate`). ``python -m benchmarks.report`` renders
 ``docs/leaderboard.md`` from the rows.
@@ -36,6 +38,7 @@ def benchmark_parser() -> argparse.ArgumentParser:
         "see leakgym.benchmark.",
         epilog=f"Examples: {prog} --baselines  |  {prog} --policy runs/ppo --training-seed 0  |  "
         f"{prog} --policy pretrained --name ppo-residual-leaknet  |  "
+        f"{prog} --sweep runs/sweep/ppo_seeds10_leaknet --name ppo-residual-leaknet  |  "
         f"{prog} --aggregate {DEFAULT_ROWS}  |  {prog} --baselines --quick (a few sections, for CI)",
     )
     what = parser.add_argument_group("what to evaluate (one of)")
@@ -48,7 +51,19 @@ def benchmark_parser() -> argparse.ArgumentParser:
         help="the constant-speed front, the heuristic and the privileged oracle (or only the KINDs "
         f"named: {', '.join(BASELINES)})",
     )
-    what.add_argument("--policy", default=None, help="a trained SB3 run folder, a model zip, or 'pretrained'")
+    what.add_argument(
+        "--policy",
+        nargs="+",
+        default=None,
+        metavar="RUN",
+        help="trained SB3 run folders or model zips (a shell glob: one row each), or 'pretrained'",
+    )
+    what.add_argument(
+        "--sweep",
+        default=None,
+        metavar="SWEEP_DIR",
+        help="a train.py sweep output folder: one row per training seed, from each finished trial's policy",
+    )
     what.add_argument(
         "--aggregate",
         nargs="+",
@@ -62,7 +77,10 @@ def benchmark_parser() -> argparse.ArgumentParser:
         "--name", default=None, help="the row's agent name (default: from the checkpoint, e.g. ppo-residual)"
     )
     policy.add_argument(
-        "--training-seed", type=int, default=None, help="the training seed (default: the checkpoint's config seed)"
+        "--training-seed",
+        type=int,
+        default=None,
+        help="the training seed, with one --policy (default: the checkpoint's config seed; a sweep's trial seed)",
     )
     proto = parser.add_argument_group("protocol (rows of different protocols are not compared)")
     proto.add_argument("--env-id", default=RECOMMENDED_ENV_ID, help=f"registered env id (default {RECOMMENDED_ENV_ID})")
@@ -104,10 +122,15 @@ def _summary(row) -> str:
 
 def _agents(args, protocol: BenchmarkProtocol):
     """(name, agent, training seed, kind, privileged, description, details) for each row to make."""
-    from leakgym_agents.speed.baselines import HeuristicPolicy, OraclePolicy, constant_speed_grid
+    if args.baselines is None:
+        runs = _runs(args)  # bad input fails before anything loads
+        from leakgym_agents.speed.trained_policy import resolve_policy_path
 
+        runs = [(resolve_policy_path(run, args.best), seed) for run, seed in runs]
     config = protocol.config()
     if args.baselines is not None:
+        from leakgym_agents.speed.baselines import HeuristicPolicy, OraclePolicy, constant_speed_grid
+
         kinds = args.baselines or BASELINES
         if "constant" in kinds:
             for p in constant_speed_grid(config):
@@ -133,18 +156,49 @@ def _agents(args, protocol: BenchmarkProtocol):
         if "oracle" in kinds:
             yield "oracle", OraclePolicy(config), None, "baseline", True, "knows the leaks: slow only over them", {}
         return
-    from leakgym_agents.speed.trained_policy import resolve_policy_path, trained_policy
-
     from leakgym.envs.build import env_detector
 
-    path = resolve_policy_path(args.policy, args.best)
     detector = env_detector(protocol.detector, config)
+    made: dict[tuple[str, int], Path] = {}
+    for path, seed in runs:
+        entry = _trained_agent(args, protocol, config, detector, path, seed)
+        key = (entry[0], entry[2])
+        if key in made:
+            raise ValueError(
+                f"{os.fspath(path)} and {os.fspath(made[key])} are both agent {key[0]!r} seed {key[1]}: "
+                "one row file each, so give them different --name or seeds"
+            )
+        made[key] = path
+        yield entry
+
+
+def _runs(args) -> list[tuple[str, int | None]]:
+    """(run folder or zip, training seed or None for the checkpoint's) of each trained row."""
+    if args.sweep is not None:
+        from leakgym_agents.sweep_trials import sweep_runs
+
+        if args.training_seed is not None:
+            raise ValueError("--training-seed is not for --sweep: each trial's seed is its row's")
+        return [(os.fspath(r.run_dir), r.seed) for r in sweep_runs(args.sweep)]
+    if args.training_seed is not None and len(args.policy) > 1:
+        raise ValueError(
+            f"--training-seed names one run's seed, but {len(args.policy)} policies were given: "
+            "each then takes its checkpoint's seed"
+        )
+    return [(p, args.training_seed) for p in args.policy]
+
+
+def _trained_agent(args, protocol: BenchmarkProtocol, config, detector, path: Path, seed: int | None):
+    from leakgym_agents.speed.trained_policy import trained_policy
+
     policy, meta = trained_policy(path, config, detector)
     residual = bool(meta.get("residual", False))
     name = args.name or (str(meta.get("algo", "policy")).lower() + ("-residual" if residual else ""))
-    seed = args.training_seed
+    recorded = (meta.get("train_config") or {}).get("seed")
     if seed is None:
-        seed = (meta.get("train_config") or {}).get("seed")
+        seed = recorded
+    elif args.sweep is not None and recorded is not None and int(recorded) != seed:
+        raise ValueError(f"{os.fspath(path)} was trained with seed {recorded} but its trial says {seed}")
     if seed is None:
         raise ValueError(f"{os.fspath(path)} names no training seed: pass --training-seed")
     trained_with = meta.get("detector")
@@ -163,7 +217,7 @@ def _agents(args, protocol: BenchmarkProtocol):
         "timesteps": meta.get("num_timesteps"),
     }
     description = f"{meta.get('algo', 'policy')} {'residual over the heuristic' if residual else 'from scratch'}"
-    yield name, policy, int(seed), "trained", False, description, details
+    return name, policy, int(seed), "trained", False, description, details
 
 
 def _aggregate(args) -> int:
@@ -192,9 +246,9 @@ def main(argv: list[str]) -> int:
     """``train.py benchmark``; 0, or 2 on bad input."""
     parser = benchmark_parser()
     args = parser.parse_args(argv)
-    chosen = [args.baselines is not None, args.policy is not None, args.aggregate is not None]
+    chosen = [args.baselines is not None, args.policy is not None, args.sweep is not None, args.aggregate is not None]
     if sum(chosen) != 1:
-        parser.error("choose exactly one of --baselines, --policy and --aggregate")
+        parser.error("choose exactly one of --baselines, --policy, --sweep and --aggregate")
     try:
         if args.aggregate is not None:
             return _aggregate(args)
@@ -221,7 +275,7 @@ def main(argv: list[str]) -> int:
             )
             path = write_row(row, out, command=command)
             print(f"{name}{'' if seed is None else f' (seed {seed})'}: {_summary(row)} -> {path}")
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, FileNotFoundError) as exc:
         print(f"{program_name('benchmark')}: error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -173,6 +173,62 @@ def finished(out: Path, trial: Trial) -> dict[str, Any] | None:
         return None  # torn by a crash before the atomic write landed: rerun it
 
 
+@dataclass(frozen=True)
+class TrialRun:
+    """A finished trial of a stored sweep: its policy's run folder, training seed and config."""
+
+    trial_id: str
+    run_dir: Path
+    seed: int
+    config: str
+
+
+def sweep_runs(out: str | os.PathLike) -> list[TrialRun]:
+    """The finished trials of the sweep folder ``out`` (``OUT/trials/<id>/``), by seed.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``out`` has no ``trials/`` folder (not a sweep's output).
+    ValueError
+        A trial is unfinished (no ``result.json``, or a torn one) or its policy folder is
+        missing, or the sweep holds several configs (a grid or a search): a row set is one
+        agent, so the rows of one config are made from its folders with ``--policy``.
+    """
+    root = Path(out)
+    trials = root / "trials"
+    if not trials.is_dir():
+        raise FileNotFoundError(f"{os.fspath(root)!r} is not a sweep folder: it has no trials/ folder")
+    runs, unfinished = [], []
+    for folder in sorted(p for p in trials.iterdir() if p.is_dir()):
+        try:
+            result = json.loads((folder / "result.json").read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            unfinished.append(folder.name)
+            continue
+        run_dir = folder / "policy"
+        if not run_dir.is_dir():
+            raise ValueError(f"trial {os.fspath(folder)!r} is finished but has no policy/ folder")
+        runs.append(TrialRun(folder.name, run_dir, int(result["seed"]), str(result["config"])))
+    if unfinished:
+        raise ValueError(
+            f"sweep {os.fspath(root)!r} has unfinished trials ({', '.join(unfinished)}): "
+            "rerun the sweep with the same --out to finish them"
+        )
+    if not runs:
+        raise ValueError(f"sweep {os.fspath(root)!r} has no trials")
+    configs = sorted({r.config for r in runs})
+    if len(configs) > 1:
+        raise ValueError(
+            f"sweep {os.fspath(root)!r} holds {len(configs)} configs ({'; '.join(configs)}): rows are "
+            "per agent, so pass one config's run folders (trials/<id>/policy) with --policy"
+        )
+    seeds = [r.seed for r in runs]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"sweep {os.fspath(root)!r} has two trials of one seed: {sorted(seeds)}")
+    return sorted(runs, key=lambda r: r.seed)
+
+
 def point_value(entry: Mapping[str, Any]) -> float:
     value = entry.get("mean", entry.get("value"))
     return math.nan if value is None else float(value)

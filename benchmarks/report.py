@@ -521,7 +521,14 @@ def rows_table(rows: list[dict[str, Any]], reps: int | None = None) -> list[str]
         agg = aggregate(rows, reps=BOOTSTRAP_RESAMPLES if reps is None else reps)["agents"]
     head = ["agent", "kind", "seeds", "return", "recall", "eff. speed m/s", "FA/km", "phi error deg"]
     if agg is not None:
-        head += ["IQM return [95% CI]", "IQM score [95% CI]", "seeds > heuristic", "P(> heuristic)", "optimality gap"]
+        head += [
+            "IQM return [95% CI]",
+            "IQM score [95% CI]",
+            "seeds > heuristic",
+            "P(> heuristic)",
+            "optimality gap",
+            "median score [95% CI]",
+        ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name in sorted(by_agent, key=lambda n: (KIND_ORDER.get(by_agent[n][0]["kind"], len(KIND_ORDER)), n)):
         group = by_agent[name]
@@ -538,6 +545,7 @@ def rows_table(rows: list[dict[str, Any]], reps: int | None = None) -> list[str]
                 above,
                 _estimate(e["probability_of_improvement"]),
                 _estimate(e["optimality_gap"]),
+                _estimate(e["score_median"]),
             ]
         lines.append("| " + " | ".join(cells) + " |")
     return lines

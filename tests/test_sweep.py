@@ -147,3 +147,94 @@ def test_search_resumes_to_exactly_its_trial_count(kind, tmp_path):
     assert all(p.stat().st_mtime_ns == first[p] for p in first)
     rates = [json.loads(p.read_text())["search_params"]["learning_rate"] for p in results]
     assert all(1e-4 <= r <= 1e-3 for r in rates) and rates[0] != rates[1]
+
+
+# -- from a sweep's folders to leaderboard rows ----------------------------------------
+def _fake_trial(root: Path, name: str, seed: int, config: str = "default", finished: bool = True) -> Path:
+    folder = root / "trials" / name
+    (folder / "policy").mkdir(parents=True)
+    if finished:
+        (folder / "result.json").write_text(json.dumps({"trial_id": name, "seed": seed, "config": config}))
+    return folder
+
+
+def test_sweep_runs_lists_finished_trials_by_seed_and_refuses_what_is_not_one_agent(tmp_path, capsys):
+    from leakgym_agents.benchmark_cli import main
+    from leakgym_agents.sweep_trials import sweep_runs
+
+    _fake_trial(tmp_path, "seed1-bbb", 1)
+    _fake_trial(tmp_path, "seed0-aaa", 0)
+    runs = sweep_runs(tmp_path)
+    assert [(r.seed, r.trial_id, r.config) for r in runs] == [(0, "seed0-aaa", "default"), (1, "seed1-bbb", "default")]
+    assert runs[0].run_dir == tmp_path / "trials" / "seed0-aaa" / "policy"
+    with pytest.raises(FileNotFoundError, match="no trials/ folder"):
+        sweep_runs(tmp_path / "trials")
+    _fake_trial(tmp_path, "seed2-ccc", 2, finished=False)
+    with pytest.raises(ValueError, match=r"unfinished trials \(seed2-ccc\)"):
+        sweep_runs(tmp_path)
+    (tmp_path / "trials" / "seed2-ccc" / "result.json").write_text('{"seed": 2, "con')  # torn
+    with pytest.raises(ValueError, match="unfinished"):
+        sweep_runs(tmp_path)
+    (tmp_path / "trials" / "seed2-ccc" / "result.json").write_text('{"seed": 2, "config": "gamma=0.9"}')
+    with pytest.raises(ValueError, match="2 configs"):
+        sweep_runs(tmp_path)
+    (tmp_path / "trials" / "seed2-ccc" / "result.json").write_text('{"seed": 1, "config": "default"}')
+    with pytest.raises(ValueError, match="two trials of one seed"):
+        sweep_runs(tmp_path)
+    (tmp_path / "trials" / "seed2-ccc" / "policy").rmdir()
+    with pytest.raises(ValueError, match="no policy/ folder"):
+        sweep_runs(tmp_path)
+
+    args = ["--detector", "matched_filter", "--sections", "1", "--no-progress", "--out", str(tmp_path / "rows")]
+    assert main(["--sweep", str(tmp_path), *args]) == 2
+    assert "no policy/ folder" in capsys.readouterr().err
+    assert main(["--sweep", str(tmp_path / "none"), *args]) == 2
+    assert "not a sweep folder" in capsys.readouterr().err
+    assert main(["--sweep", str(tmp_path), "--training-seed", "3", *args]) == 2
+    assert "--training-seed is not for --sweep" in capsys.readouterr().err
+    assert main(["--policy", "a", "b", "--training-seed", "3", *args]) == 2
+    assert "2 policies were given" in capsys.readouterr().err
+    assert not (tmp_path / "rows").exists()
+    with pytest.raises(SystemExit):
+        main(["--sweep", str(tmp_path), "--policy", "a"])
+
+
+@pytest.mark.slow
+def test_benchmark_turns_every_seed_of_a_sweep_into_a_row_and_aggregates_them(tiny_sweeps, tmp_path, capsys):
+    from leakgym.benchmark.aggregate import aggregate
+    from leakgym.benchmark.protocol import BenchmarkProtocol, evaluate_agent, read_rows
+    from leakgym.envs.build import env_detector
+    from leakgym_agents.benchmark_cli import main
+    from leakgym_agents.speed.trained_policy import resolve_policy_path, trained_policy
+
+    cfg, folders = tiny_sweeps
+    sweep = folders["local"]
+    out = tmp_path / "rows"
+    args = ["--detector", "matched_filter", "--sections", "2", "--no-progress", "--out", str(out)]
+    assert main(["--baselines", "heuristic", "oracle", *args]) == 0
+    assert main(["--sweep", str(sweep), "--name", "ppo-tiny", *args]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["heuristic.json", "oracle.json", *(f"ppo-tiny-seed{s}.json" for s in sorted(cfg.seeds))]
+    rows = {(r["agent"], r["training_seed"]): r for r in read_rows([out])}
+    protocol = BenchmarkProtocol(sections=2, detector="matched_filter")
+    config = protocol.config()
+    detector = env_detector(protocol.detector, config)
+    for seed in cfg.seeds:
+        (trial,) = [
+            json.loads(p.read_text()) for p in sweep.glob("trials/*/result.json") if f"seed{seed}-" in p.parent.name
+        ]
+        row = rows[("ppo-tiny", seed)]
+        checkpoint = Path(row["details"]["checkpoint"])
+        assert checkpoint.parent.parent.name == trial["trial_id"] and checkpoint.parent.name == "policy"
+        # The row is the trial's policy played on the protocol's sections, evaluated here on its own.
+        policy, _ = trained_policy(resolve_policy_path(checkpoint.parent), config, detector)
+        own = evaluate_agent(policy, protocol)
+        assert row["episodes"]["return"] == pytest.approx(own.episode_return.tolist())
+    capsys.readouterr()
+    assert main(["--aggregate", str(out), "--json", str(tmp_path / "agg.json")]) == 0
+    printed = capsys.readouterr().out
+    assert "ppo-tiny" in printed and "median score" in printed
+    agg = json.loads((tmp_path / "agg.json").read_text())["agents"]["ppo-tiny"]
+    assert agg["runs"] == len(cfg.seeds) and agg["seeds"] == sorted(cfg.seeds)
+    assert agg["fraction_above_low"] == pytest.approx(agg["runs_above_low"] / agg["runs"])
+    assert agg == aggregate(read_rows([out]))["agents"]["ppo-tiny"]

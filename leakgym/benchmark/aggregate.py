@@ -14,14 +14,15 @@ oracle). Per agent, over its training seeds (the runs of rliable's one-task
   (``rliable.metrics.aggregate_iqm``);
 * ``score_iqm`` and ``score_mean``: the same, and the mean, of the normalised scores
   (``rliable.metrics.aggregate_mean``);
-* ``score_median``: the median seed's score (``numpy.median``: rliable's median is over
-  tasks, and there is one);
+* ``score_median``: the median seed's score, the fraction of the low-to-high gap it
+  closes (``numpy.median``: rliable's median is over tasks, and there is one);
 * ``optimality_gap``: :math:`1 - \\overline{\\min(s, 1)}`, the shortfall from the
   oracle (``rliable.metrics.aggregate_optimality_gap``, gamma 1);
 * ``probability_of_improvement``: :math:`P(s > s_\\mathrm{low})` against the low
   anchor's runs, Mann-Whitney (``rliable.metrics.probability_of_improvement``); against a
   deterministic baseline with one run it is the fraction of seeds above it (ties 1/2);
-* ``runs_above_low``: how many seeds beat the low anchor's return.
+* ``runs_above_low``: how many seeds beat the low anchor's return, and
+  ``fraction_above_low`` that count over the runs (no interval).
 
 Each comes with a percentile bootstrap interval over runs (2000 resamples, 95 %): the
 stratified bootstrap of rliable (``rliable.library.StratifiedBootstrap``) on one task,
@@ -143,7 +144,7 @@ def aggregate(
     -------
     dict
         ``{"protocol", "anchors", "bootstrap", "agents": {name: {"runs", "seeds",
-        "returns", "scores", "runs_above_low", <each estimate>: {"mean", "low", "high"}}}}``.
+        "returns", "scores", "runs_above_low", "fraction_above_low", <each estimate>: {"mean", "low", "high"}}}}``.
     """
     if not (isinstance(reps, int) and reps >= 1):
         raise ValueError(f"reps must be a positive int, got {reps!r}")
@@ -172,6 +173,7 @@ def aggregate(
             "returns": r.tolist(),
             "scores": s.tolist(),
             "runs_above_low": int(np.sum(r > r_low)),
+            "fraction_above_low": float(np.mean(r > r_low)),
         }
         entry["return_iqm"] = _estimate(lambda x: rly.aggregate_iqm(_matrix(x)), [r], reps, confidence, rng)
         entry["score_iqm"] = _estimate(lambda x: rly.aggregate_iqm(_matrix(x)), [s], reps, confidence, rng)
@@ -208,7 +210,7 @@ def format_aggregate(result: dict[str, Any]) -> str:
             [
                 name,
                 str(e["runs"]),
-                str(e["runs_above_low"]),
+                f"{e['runs_above_low']} of {e['runs']}",
                 _cell(e["return_iqm"], 2),
                 _cell(e["score_iqm"], 2),
                 _cell(e["score_median"], 2),
