@@ -4,7 +4,10 @@ Run ``python -m benchmarks.report`` after adding or replacing a result file: it 
 text between ``<!-- results:start -->`` and ``<!-- results:end -->`` in ``README.md``, between
 ``<!-- leaderboard:start -->`` and ``<!-- leaderboard:end -->`` in ``docs/benchmarks.md``, the
 detectors against the genie bound between ``<!-- genie:start -->`` and ``<!-- genie:end -->``
-in ``docs/detection_bound.md``, the physics page's envelope table between
+in ``docs/detection_bound.md`` (and there the angle and size against their Cramér-Rao bounds
+under the pipe noise between ``<!-- genie-crlb:start -->`` and ``<!-- genie-crlb:end -->``, and
+the recrossed leaks between ``<!-- genie-recrossed:start -->`` and
+``<!-- genie-recrossed:end -->``), the physics page's envelope table between
 ``<!-- envelope:start -->`` and ``<!-- envelope:end -->`` in ``docs/physics.md``, the
 identification round trip between ``<!-- roundtrip:start -->`` and ``<!-- roundtrip:end -->`` in
 ``docs/calibrate.md``, the README's table of environments between
@@ -45,6 +48,13 @@ TARGETS = (
     ("README.md", "<!-- environments:start -->", "<!-- environments:end -->", "environments_block"),
     ("docs/benchmarks.md", "<!-- leaderboard:start -->", "<!-- leaderboard:end -->", "leaderboard_block"),
     ("docs/detection_bound.md", "<!-- genie:start -->", "<!-- genie:end -->", "genie_block"),
+    ("docs/detection_bound.md", "<!-- genie-crlb:start -->", "<!-- genie-crlb:end -->", "genie_crlb_block"),
+    (
+        "docs/detection_bound.md",
+        "<!-- genie-recrossed:start -->",
+        "<!-- genie-recrossed:end -->",
+        "genie_recrossed_block",
+    ),
     ("docs/leaderboard.md", "<!-- rows:start -->", "<!-- rows:end -->", "rows_block"),
     ("docs/physics.md", "<!-- envelope:start -->", "<!-- envelope:end -->", "envelope_block"),
     ("docs/models.md", "<!-- models:start -->", "<!-- models:end -->", "models_block"),
@@ -234,6 +244,161 @@ def genie_block(records: list[dict[str, Any]]) -> list[str]:
         "",
     ]
     return lines + [f"- {source_line(record)}" for record in with_genie]
+
+
+def _records_with(records: list[dict[str, Any]], key: str) -> list[dict[str, Any]]:
+    """The detector evaluations whose genie block holds ``key`` in some split."""
+    return [
+        r
+        for r in of_kind(records, "detector_evaluation")
+        if any((block.get("genie") or {}).get(key) for block in r["metrics"].get("splits", {}).values())
+    ]
+
+
+def _ratio_text(value: float | None, rmse: float | None = None, digits: int = 2) -> str:
+    if value is None or not math.isfinite(value):
+        return ""
+    return f"{value:.2f}x" if rmse is None else f"{rmse:.{digits}f}° ({value:.2f}x)"
+
+
+def _crlb_cells(cell: dict[str, Any], judged: bool) -> str:
+    """Bounds and each detector's RMSE against them in one bin of an estimation block."""
+    parts = [
+        str(cell["leaks"]),
+        f"{cell['phi_bound_rms_deg']:.2f}°" + (" *" if judged else ""),
+    ]
+    for method in DETECTOR_METHODS:
+        d = cell["detectors"].get(method)
+        parts.append("" if d is None else _ratio_text(d["phi_ratio"], d["phi_rmse_deg"]))
+    parts.append(f"{100 * cell['fz_bound_rms_rel']:.1f} %")
+    for method in DETECTOR_METHODS:
+        d = cell["detectors"].get(method) or {}
+        parts.append(_ratio_text(d.get("fz_ratio")))
+    parts.append(f"{100 * cell['diameter_bound_rms_rel']:.1f} %")
+    parts.append(_ratio_text((cell["detectors"].get("leaknet") or {}).get("diameter_ratio")))
+    return " | ".join(parts)
+
+
+def genie_crlb_table(records: list[dict[str, Any]]) -> list[str]:
+    """Per split (all leaks, diameter bins) and on the test split per diameter x passing-speed
+    cell: the Cramér-Rao bounds under the pipe noise beside each detector's RMSE and its ratio
+    to them; then each detector's verdict on the cells whose angle bound is in the target range."""
+    labels = list(DETECTOR_METHODS.values())
+    lines = [
+        "| result | split | bin | leaks | phi bound | "
+        + " | ".join(f"phi RMSE {label} (/ bound)" for label in labels)
+        + " | F_z bound | "
+        + " | ".join(f"F_z RMSE / bound, {label}" for label in labels)
+        + " | diameter bound | diameter RMSE / bound, LeakNet |",
+        "|" + "---|" * (8 + 2 * len(labels)),
+    ]
+    verdicts = []
+    for record in records:
+        for split, split_label in DETECTOR_SPLITS.items():
+            est = ((record["metrics"]["splits"].get(split) or {}).get("genie") or {}).get("estimation")
+            if not est:
+                continue
+            verdict = est["phi_verdict"]
+            judged = {(tuple(c["diameter_mm"]), tuple(c["speed_m_s"])) for c in verdict["cells"]}
+            prefix = f"| {record['name']} | {split_label}"
+            lines.append(f"{prefix} | all leaks | {_crlb_cells(est, False)} |")
+            for cell in est["by_diameter_mm"]:
+                if cell["leaks"]:
+                    lo, hi = cell["range"]
+                    lines.append(f"{prefix} | {lo:g}-{hi:g} mm | {_crlb_cells(cell, False)} |")
+            if split == "test":
+                for row in est["by_diameter_speed"]:
+                    for cell in row["by_speed_m_s"]:
+                        if cell["leaks"]:
+                            (dlo, dhi), (vlo, vhi) = row["diameter_mm"], cell["range"]
+                            mark = (tuple(row["diameter_mm"]), tuple(cell["range"])) in judged
+                            lines.append(
+                                f"{prefix} | {dlo:g}-{dhi:g} mm, {vlo:g}-{vhi:g} m/s | {_crlb_cells(cell, mark)} |"
+                            )
+            lo, hi = verdict["bound_range_deg"]
+            parts = []
+            for method, label in DETECTOR_METHODS.items():
+                v = verdict["detectors"].get(method)
+                if v is None:
+                    continue
+                state = "no such cells" if v["met"] is None else ("met" if v["met"] else "not met")
+                worst = "" if v["met"] is None else f", worst {v['worst_ratio']:.2f}x"
+                parts.append(f"{label} {v['within']} of {v['cells']} ({state}{worst})")
+            verdicts.append(
+                f"- {record['name']}, {split_label}: cells of at least {verdict['min_leaks']} leaks with a phi "
+                f"bound of {lo:g}-{hi:g}° whose RMSE is within {verdict['max_ratio']:g}x of it: " + "; ".join(parts)
+            )
+    return lines + [""] + verdicts
+
+
+def genie_crlb_block(records: list[dict[str, Any]]) -> list[str]:
+    """The detection-bound page's table of the angle and size against their bounds under the pipe noise."""
+    with_bounds = _records_with(records, "estimation")
+    if not with_bounds:
+        return [
+            "No result file holds the bounds under the pipe noise yet (`evaluate-detector` writes them "
+            "under `splits.<split>.genie.estimation`). Add one with "
+            "`python -m benchmarks.report --add detector_evaluation NAME PATH --command CMD`."
+        ]
+    lines = [
+        "Generated by `python -m benchmarks.report` from the result files. RMSE over the bin's leaks, "
+        "in brackets its ratio to the RMS of their bounds; sizes as the RMS of `ln(estimate / truth)` "
+        "against the bound on it. `*`: a cell the verdict judges.",
+        "",
+        *genie_crlb_table(with_bounds),
+        "",
+    ]
+    return lines + [f"- {source_line(record)}" for record in with_bounds]
+
+
+def genie_recrossed_block(records: list[dict[str, Any]]) -> list[str]:
+    """The detection-bound page's table of recrossed leaks against leaks passed once, per split that holds them."""
+    with_groups = _records_with(records, "recrossed")
+    rows = []
+    for record in with_groups:
+        for split, split_label in DETECTOR_SPLITS.items():
+            genie = (record["metrics"]["splits"].get(split) or {}).get("genie") or {}
+            if not (genie.get("recrossed") or {}).get("leaks"):
+                continue
+            for key, label in (("recrossed", "recrossed"), ("crossed_once", "passed once")):
+                cell = genie[key]
+                parts = [str(cell["leaks"]), f"{cell['roc_auc']:.3f}"]
+                for method in DETECTOR_METHODS:
+                    d = cell["detectors"].get(method)
+                    parts.append("" if d is None else f"{d['roc_auc']:.3f}")
+                for method in DETECTOR_METHODS:
+                    d = cell["detectors"].get(method)
+                    parts.append("" if d is None else f"{d['recall']:.2f} / {d['genie_recall']:.2f}")
+                for method in DETECTOR_METHODS:
+                    d = cell["detectors"].get(method) or {}
+                    mae = d.get("phi_mae_deg")
+                    parts.append("" if mae is None or not math.isfinite(mae) else f"{mae:.1f}°")
+                rows.append(f"| {record['name']} | {split_label} | {label} | " + " | ".join(parts) + " |")
+    if not rows:
+        return [
+            "No result file holds recrossed leaks yet (`evaluate-detector` writes them under "
+            "`splits.<split>.genie.recrossed`; only splits whose speed profiles reverse hold any)."
+        ]
+    labels = list(DETECTOR_METHODS.values())
+    head = (
+        "| result | split | leaks | n | ROC-AUC genie | "
+        + " | ".join(f"ROC-AUC {label}" for label in labels)
+        + " | "
+        + " | ".join(f"recall {label} / genie" for label in labels)
+        + " | "
+        + " | ".join(f"phi MAE {label}" for label in labels)
+        + " |"
+    )
+    lines = [
+        "Generated by `python -m benchmarks.report` from the result files. Each group's leaks against all "
+        "leak-free traces of the split; recall at each detector's own threshold / the genie's at its rate.",
+        "",
+        head,
+        "|" + "---|" * (5 + 3 * len(labels)),
+        *rows,
+        "",
+    ]
+    return lines + [f"- {source_line(record)}" for record in with_groups]
 
 
 ENVELOPE_COMMAND = "python benchmarks/physics_envelope.py --sections 30000 --passes 2000"

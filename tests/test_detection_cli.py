@@ -97,6 +97,11 @@ def test_dataset_classifier_evaluate_end_to_end(tmp_path):
     assert genie["traces"] == metrics["splits"]["test"]["methods"]["leaknet"]["traces"]
     assert 0.0 <= genie["detectors"]["leaknet"]["genie_recall"] <= 1.0 and 0.0 <= genie["roc_auc"] <= 1.0
     assert len(genie["noise_model"]["speed_edges_m_s"]) == 3
+    # The angle and size against their bounds under the same noise model, and recrossed leaks.
+    est = genie["estimation"]
+    assert est["leaks"] == genie["leaks"] and est["phi_bound_rms_deg"] > 0
+    assert est["detectors"]["leaknet"]["phi_ratio"] > 0 and "diameter_ratio" in est["detectors"]["leaknet"]
+    assert {"recrossed", "crossed_once"} <= set(genie) and "pipe-noise CRLB" in out.stdout
     for name in (
         "roc.png",
         "phi_error_vs_snr.png",

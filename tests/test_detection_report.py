@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from leakgym.datasets.config import dataset_config
-from leakgym_agents.detection.evaluate import bin_edges, bound_bins, split_bins
+from leakgym_agents.detection.evaluate import bin_edges, split_bins
+from leakgym_agents.detection.metrics import bound_bins
 from leakgym_agents.detection.report import detection_table
 
 TINY = Path(__file__).resolve().parents[1] / "configs" / "dataset" / "tiny.yaml"

@@ -12,6 +12,7 @@ import pytest
 import scipy.stats
 from leakgym_agents.detection.genie import GenieOptions, genie_metrics, genie_statistics, speed_bin_index
 
+from leakgym.angles import angle_error
 from leakgym.config.checks import ConfigError
 from leakgym.config.files import load_yaml
 from leakgym.datasets.config import dataset_config
@@ -255,3 +256,62 @@ def test_metrics_stay_defined_without_negatives_or_with_every_negative_flagged(t
 
     m = genie_metrics(Leaks(), only_leaks, {"all": (np.ones(int(leak.sum())), 0.5)}, *edges)
     assert math.isnan(m["roc_auc"]) and math.isnan(m["detectors"]["all"]["gaussian_recall"])
+
+
+def test_estimates_against_the_pipe_noise_bound_and_recrossed_leaks(tiny_dataset):
+    ds = tiny_dataset
+    split = ds.split("test")
+    n = 200
+    stats = genie_statistics(ds, "test", np.arange(n), GenieOptions(noise_traces=64, speed_bins=2, order=8))
+    leak = np.asarray(split["leak"][:n])
+    bound = stats["phi_bound_deg"]
+    assert np.all(np.isfinite(bound[leak]) & (bound[leak] > 0))
+    assert np.all(stats["phi_bound_known_position_deg"][leak] <= bound[leak] * (1 + 1e-9))
+    diameter = np.asarray(split["diameter"][:n], dtype=np.float64) * 1e3
+    small, large = leak & (diameter < 1.0), leak & (diameter >= 2.0)
+    assert np.median(bound[small]) > 3 * np.median(bound[large])  # a bigger leak is easier to read
+    assert np.median(stats["fz_bound_rel"][large]) < np.median(stats["fz_bound_rel"][small])
+    assert np.all(stats["crossings"][leak] == 1)  # constant speeds and short traces: every leak passed once
+    # Estimators that err by k times the bound (k = 0, 1, 2), in every quantity.
+    rng = np.random.default_rng(4)
+    phi = np.asarray(split["phi"][:n], dtype=np.float64)
+    fz = np.asarray(split["fz_peak"][:n], dtype=np.float64)
+    d_m = np.asarray(split["diameter"][:n], dtype=np.float64)
+    u = rng.choice([-1.0, 1.0], size=(3, n))  # +-1: each cell's RMSE is exactly its bound's RMS
+    estimates = {
+        f"x{k}": {
+            "phi": phi + k * np.radians(bound) * u[0],
+            "size": fz * np.exp(k * stats["fz_bound_rel"] * u[1]),
+            "diameter": d_m * np.exp(k * stats["diameter_bound_rel"] * u[2]),
+        }
+        for k in (0, 1, 2)
+    }
+    scores = {name: (np.where(leak, 1.0, 0.0), 0.5) for name in estimates}
+    edges = ((0.5, 1.0, 2.0, 8.0), (1.0, 3.0, 6.0), (0.3, 0.7, 1.1))
+    stats["crossings"] = np.where(np.arange(n) % 3 == 0, 2, 1)  # mark a third of the traces recrossed
+    m = genie_metrics(split, stats, scores, *edges, estimates=estimates)
+    est = m["estimation"]
+    assert est["leaks"] == int(leak.sum())
+    for k in (0, 1, 2):
+        d = est["detectors"][f"x{k}"]
+        assert d["fz_ratio"] == pytest.approx(k, abs=1e-6) and d["diameter_ratio"] == pytest.approx(k, abs=1e-6)
+        for cell in est["by_phi_bound_deg"][f"x{k}"]:
+            if cell["n"] and cell["bound_deg"][1] <= 20.0:  # errors small enough not to wrap
+                assert cell["rmse_deg"] == pytest.approx(k * cell["bound_rmse_deg"], rel=1e-6)
+    cells = [c for row in est["by_diameter_speed"] for c in row["by_speed_m_s"]]
+    assert sum(c["leaks"] for c in cells) == int(leak.sum())
+    judged = [c for c in cells if c["leaks"] >= 10 and 0.5 <= c["phi_bound_rms_deg"] <= 5.0]
+    verdict = est["phi_verdict"]
+    assert len(verdict["cells"]) == len(judged)
+    assert verdict["detectors"]["x0"]["met"] is (True if judged else None)
+    if judged:
+        assert verdict["detectors"]["x1"]["met"] and not verdict["detectors"]["x2"]["met"]
+        assert verdict["detectors"]["x2"]["worst_ratio"] == pytest.approx(2.0, rel=1e-6)
+    twice = (np.arange(n) % 3 == 0) & leak
+    assert m["recrossed"]["leaks"] == int(twice.sum()) and m["crossed_once"]["leaks"] == int((leak & ~twice).sum())
+    assert m["recrossed"]["detectors"]["x0"]["phi_mae_deg"] == 0.0
+    assert m["recrossed"]["detectors"]["x1"]["phi_mae_deg"] == pytest.approx(
+        np.mean(np.degrees(angle_error(np.radians(bound[twice]), 0.0)))
+    )
+    # Without estimates (or bounds) there is no estimation block.
+    assert "estimation" not in genie_metrics(split, stats, scores, *edges)

@@ -365,3 +365,59 @@ def test_a_result_names_its_command_as_a_user_would_retype_it(monkeypatch):
     spec = types.SimpleNamespace(name="benchmarks.bench_x")
     monkeypatch.setitem(sys.modules, "__main__", types.SimpleNamespace(__spec__=spec))
     assert _result._this_command() == "python -m benchmarks.bench_x --quick"
+
+
+def _crlb_cell(leaks, bound, phi, fz):
+    return {
+        "leaks": leaks,
+        "phi_bound_rms_deg": bound,
+        "fz_bound_rms_rel": 0.05,
+        "diameter_bound_rms_rel": 0.02,
+        "detectors": {
+            "leaknet": {"phi_rmse_deg": phi[0], "phi_ratio": phi[0] / bound, "fz_ratio": fz[0], "diameter_ratio": 3.0},
+            "matched_filter": {"phi_rmse_deg": phi[1], "phi_ratio": phi[1] / bound, "fz_ratio": fz[1]},
+        },
+    }
+
+
+def test_crlb_and_recrossed_blocks_against_hand_written_tables():
+    cell = _crlb_cell(40, 2.0, (2.5, 4.0), (1.2, 1.5))
+    estimation = {
+        **cell,
+        "by_diameter_mm": [{"range": [1.0, 1.5], **cell}, {"range": [1.5, 2.0], **_crlb_cell(0, 1.0, (1, 1), (1, 1))}],
+        "by_diameter_speed": [{"diameter_mm": [1.0, 1.5], "by_speed_m_s": [{"range": [0.3, 0.5], **cell}]}],
+        "phi_verdict": {
+            "bound_range_deg": [0.5, 5.0],
+            "max_ratio": 1.5,
+            "min_leaks": 10,
+            "cells": [{"diameter_mm": [1.0, 1.5], "speed_m_s": [0.3, 0.5]}],
+            "detectors": {
+                "leaknet": {"cells": 1, "within": 1, "worst_ratio": 1.25, "met": True},
+                "matched_filter": {"cells": 1, "within": 0, "worst_ratio": 2.0, "met": False},
+            },
+        },
+    }
+    group = _genie_cell(12, 0.9, 0.9, {"leaknet": (0.29, 0.1, 0.8), "matched_filter": (0.7, 0.4, 0.9)})
+    group["detectors"]["leaknet"]["phi_mae_deg"] = 31.25
+    genie = {"estimation": estimation, "recrossed": group, "crossed_once": {**group, "leaks": 30}}
+    record = {**_record("det"), "kind": "detector_evaluation", "metrics": {"splits": {"test": {"genie": genie}}}}
+    block = report.genie_crlb_block([record])
+    row = "40 | 2.00° | 2.50° (1.25x) | 4.00° (2.00x) | 5.0 % | 1.20x | 1.50x | 2.0 % | 3.00x |"
+    assert f"| det | test (constant speeds) | all leaks | {row}" in block
+    assert f"| det | test (constant speeds) | 1-1.5 mm | {row}" in block
+    judged = row.replace("2.00° |", "2.00° * |", 1)
+    assert f"| det | test (constant speeds) | 1-1.5 mm, 0.3-0.5 m/s | {judged}" in block
+    assert not any("1.5-2 mm" in line for line in block)
+    assert any(
+        line.startswith("- det, test (constant speeds): cells of at least 10 leaks")
+        and line.endswith("LeakNet 1 of 1 (met, worst 1.25x); matched filter 0 of 1 (not met, worst 2.00x)")
+        for line in block
+    )
+    block = report.genie_recrossed_block([record])
+    assert (
+        "| det | test (constant speeds) | recrossed | 12 | 0.900 | 0.290 | 0.700 | 0.10 / 0.80 | 0.40 / 0.90 "
+        "| 31.2° |  |" in block
+    )
+    assert any(line.startswith("| det | test (constant speeds) | passed once | 30 |") for line in block)
+    assert report.genie_crlb_block([_record()])[0].startswith("No result file holds the bounds")
+    assert report.genie_recrossed_block([_record()])[0].startswith("No result file holds recrossed leaks")

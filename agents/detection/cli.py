@@ -221,6 +221,12 @@ def evaluate_main(argv: list[str]) -> int:
     parser.add_argument(
         "--genie-order", type=int, default=16, help="order of the genie's autoregressive whitening filter (default 16)"
     )
+    parser.add_argument(
+        "--no-genie-crlb",
+        action="store_true",
+        help="skip the Cramer-Rao bounds on phi, F_z and diameter under the genie's noise model "
+        "(six noise-free replays per trace)",
+    )
     parser.add_argument("--no-plots", action="store_true", help="metrics.json only")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
@@ -251,6 +257,7 @@ def evaluate_main(argv: list[str]) -> int:
                 speed_bins=args.genie_speed_bins,
                 order=args.genie_order,
                 seed=args.seed,
+                crlb=not args.no_genie_crlb,
             ),
         )
         checkpoint = args.checkpoint
@@ -291,6 +298,7 @@ def metrics_table(metrics: dict) -> str:
                 f"{split:8s} {'genie bound':22s} {genie['roc_auc']:8.4f} (Gaussian {genie['gaussian_roc_auc']:.4f}); "
                 f"recall {at}"
             )
+            lines.extend(_bound_lines(split, genie))
     ideal = metrics.get("ideal")
     if ideal:
         for method, m in ideal.get("methods", {}).items():
@@ -302,3 +310,38 @@ def metrics_table(metrics: dict) -> str:
                     f"efficiency {mid['efficiency']:.2f}"
                 )
     return "\n".join(lines)
+
+
+def _bound_lines(split: str, genie: dict) -> list[str]:
+    """Recrossed leaks and the angle and size against their bounds under the pipe noise, of one split."""
+    lines = []
+    recrossed = genie.get("recrossed")
+    if recrossed and recrossed["leaks"]:
+        at = "; ".join(
+            f"{name} {d['roc_auc']:.3f}, recall {d['recall']:.2f}, phi MAE {d.get('phi_mae_deg', float('nan')):.1f} deg"
+            for name, d in recrossed["detectors"].items()
+        )
+        lines.append(
+            f"{split:8s} {'recrossed leaks':22s} n {recrossed['leaks']}: ROC-AUC genie {recrossed['roc_auc']:.3f}; {at}"
+        )
+    elif recrossed is not None:
+        lines.append(f"{split:8s} {'recrossed leaks':22s} none in these traces")
+    est = genie.get("estimation")
+    if est:
+        verdict = est["phi_verdict"]
+        lo, hi = verdict["bound_range_deg"]
+        lines.append(
+            f"{split:8s} {'pipe-noise CRLB':22s} all leaks: phi bound RMS {est['phi_bound_rms_deg']:.2f} deg, "
+            f"F_z {100 * est['fz_bound_rms_rel']:.1f} %, diameter {100 * est['diameter_bound_rms_rel']:.1f} %"
+        )
+        for name, d in est["detectors"].items():
+            v = verdict["detectors"][name]
+            met = "no cells" if v["met"] is None else ("met" if v["met"] else "not met")
+            size = f", F_z log-RMSE / bound {d['fz_ratio']:.2f}x" if "fz_ratio" in d else ""
+            size += f", diameter {d['diameter_ratio']:.2f}x" if "diameter_ratio" in d else ""
+            cells = f"{v['within']}/{v['cells']} ({met}, worst {v['worst_ratio']:.2f}x)"
+            lines.append(
+                f"{split:8s} {name:22s} phi RMSE / bound {d['phi_ratio']:.2f}x{size}; cells with bound {lo:g}-{hi:g} "
+                f"deg within {verdict['max_ratio']:g}x: {cells}"
+            )
+    return lines

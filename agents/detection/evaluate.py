@@ -21,7 +21,8 @@ peak of consecutive above-threshold calls). On these event-level outputs:
 * the genie-aided detection bound (:mod:`.genie`): the clairvoyant likelihood-ratio test
   that knows each trace's noise-free pass with and without its leak, with its ROC-AUC and its
   recall at each detector's false-positive rate beside the detectors', per bin of diameter,
-  pressure and passing speed;
+  pressure and passing speed, and for recrossed leaks; under its noise model, the Cramér-Rao
+  bounds on phi, ``F_z`` and diameter beside each detector's RMSE, per bin;
 * inference windows per second (batched, this machine, the configured torch threads).
 """
 
@@ -50,7 +51,7 @@ from leakgym.provenance import provenance
 from leakgym.angles import angle_error
 
 from .genie import GenieOptions, genie_metrics, genie_statistics
-from .metrics import FIXED_RATES, detection_rate_at, error_summary, roc_auc, roc_curve
+from .metrics import FIXED_RATES, bound_bins, detection_rate_at, error_summary, roc_auc, roc_curve
 from .plots import write_plots
 
 MODEL = "leaknet"
@@ -60,8 +61,6 @@ PRESSURE_BINS_BAR = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
 # Edges the data's ranges are cut at (bin_edges): the diameter bins start at its smallest leak.
 DIAMETER_CUTS_MM = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 PRESSURE_CUTS_BAR = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
-# Idealised split: bins of the Cramer-Rao bound on phi (deg); the target bins are 0.5-5 deg.
-BOUND_BINS_DEG = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 180.0)
 SUBSET = {"min_diameter_mm": 2.0, "min_pressure_bar": 2.0}
 # The speed and pressure bins again over the leaks from this diameter up, where the diameter
 # bins' targets start (below it both detectors are near chance, and the bins measure luck).
@@ -416,30 +415,6 @@ def refined_ideal_metrics(
     return out
 
 
-def bound_bins(bound_deg: np.ndarray, err_deg: np.ndarray, edges=BOUND_BINS_DEG) -> list[dict[str, Any]]:
-    """phi RMSE against the Cramér-Rao bound, per bin of the bound (deg). ``efficiency`` is
-    ``bound_rms / rmse`` (as :func:`leakgym.estimation.crb.efficiency`), ``variance_efficiency``
-    its square, the ratio of variances (0.5: RMSE 1.41x the bound)."""
-    out = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        sel = (bound_deg >= lo) & (bound_deg < hi)
-        n = int(sel.sum())
-        rmse = float(np.sqrt(np.mean(err_deg[sel] ** 2))) if n else float("nan")
-        bound_rms = float(np.sqrt(np.mean(bound_deg[sel] ** 2))) if n else float("nan")
-        eff = bound_rms / rmse if n and rmse > 0 else float("nan")
-        out.append(
-            {
-                "bound_deg": [float(lo), float(hi)],
-                "n": n,
-                "rmse_deg": rmse,
-                "bound_rmse_deg": bound_rms,
-                "efficiency": eff,
-                "variance_efficiency": eff**2,
-            }
-        )
-    return out
-
-
 @locks_output("out_dir", command="evaluate-detector")
 def evaluate_detector(
     checkpoint: str | os.PathLike,
@@ -484,11 +459,12 @@ def evaluate_detector(
         rows = np.arange(len(split) if options.max_traces == 0 else min(options.max_traces, len(split)))
         speed_range = dataset.config.split_params(split_name)[1].speed_range
         block = {"methods": {}}
-        scores = {}
+        scores, estimates = {}, {}
         for name, method in _each(methods, split_name, options.progress and is_terminal()):
             calls = score_calls(method, split, rows)
             ev = events(calls, split.stride)
             scores[name] = (ev["score"], float(method.threshold))
+            estimates[name] = {key: ev[key] for key in ("phi", "size", "diameter") if key in ev}
             m = split_metrics(
                 split,
                 rows,
@@ -512,7 +488,7 @@ def evaluate_detector(
                 plots.setdefault("events", {})[name] = ev
                 plots["examples"] = (split, rows)
         if options.genie is not None:
-            block["genie"] = _genie_block(dataset, split_name, rows, scores, speed_range, options.genie)
+            block["genie"] = _genie_block(dataset, split_name, rows, scores, speed_range, options.genie, estimates)
         metrics["splits"][split_name] = block
     if options.ideal_split in dataset.split_names and options.crb_traces > 0:
         split = dataset.split(options.ideal_split)
@@ -554,8 +530,11 @@ def evaluate_detector(
     return metrics
 
 
-def _genie_block(dataset, split_name: str, rows: np.ndarray, scores, speed_range, options: GenieOptions) -> dict:
-    """The genie bound on the first ``options.traces`` of ``rows`` (all: 0), beside ``scores``."""
+def _genie_block(
+    dataset, split_name: str, rows: np.ndarray, scores, speed_range, options: GenieOptions, estimates=None
+) -> dict:
+    """The genie bound on the first ``options.traces`` of ``rows`` (all: 0), beside ``scores``
+    (and the bounds on the angle and size beside ``estimates``)."""
     started = time.perf_counter()
     n = rows.size if options.traces == 0 else min(options.traces, rows.size)
     stats = genie_statistics(dataset, split_name, np.arange(n), options)
@@ -567,6 +546,7 @@ def _genie_block(dataset, split_name: str, rows: np.ndarray, scores, speed_range
         bins["diameter_mm"],
         bins["pressure_bar"],
         np.linspace(speed_range[0], speed_range[1], 6).round(4),
+        estimates,
     )
     out["seconds"] = time.perf_counter() - started
     return out

@@ -8,6 +8,19 @@ likelihood-ratio test of :mod:`leakgym.detectors.genie`. The metrics put it besi
 detector: ROC-AUC, the recall the genie reaches at each detector's own false-positive rate,
 and both per bin of diameter, pressure and passing speed, with the Gaussian-model values
 (from the deflections alone) beside the genie's measured ones.
+
+Under the same noise model, the replay's derivatives (:func:`leakgym.datasets.replay.leak_gradients`)
+give each trace's Cramér-Rao bound on the angle, the diameter and ``F_z``
+(:mod:`leakgym.estimation.pipe_crb`): :func:`estimation_metrics` sets each detector's RMSE
+against it per bin of diameter x passing speed, pressure and the bound itself, with the
+verdict on the cells where the angle's bound is 0.5-5 deg (RMSE within 1.5x of it).
+
+Recrossed leaks, those a reversal takes the robot back over within the trace (the replay
+counts the membrane centre's passes over the leak, :func:`leakgym.datasets.replay.crossings`),
+get a block of their own (``recrossed``) beside the leaks passed once. Only speed profiles
+that reverse make them (the policy split; none at constant speeds: the block is then empty).
+On their reversal the speed passes through zero, and the detectors' standstill guard zeroes
+every window that touches it: what they score are the windows of the passes either side.
 """
 
 from __future__ import annotations
@@ -23,13 +36,23 @@ from leakgym.config.checks import ConfigError, checked, integer, validate
 from leakgym.datasets.config import KIND_NAMES
 from leakgym.datasets.generate import split_factors
 from leakgym.datasets.profiles import PROFILE_NAMES
-from leakgym.datasets.replay import leak_responses, noise_traces
+from leakgym.datasets.replay import leak_gradients, leak_responses, noise_traces
 from leakgym.datasets.storage import DatasetError, TraceDataset
 from leakgym.detectors.genie import colour_blind_lrt, fit_whitener, gaussian_auc, gaussian_recall, lrt_binned
+from leakgym.estimation.pipe_crb import leak_bounds, whitened_fisher
 
-from .metrics import FIXED_RATES, roc_auc, threshold_for_rate
+from leakgym.angles import angle_error
+
+from .metrics import FIXED_RATES, bound_bins, roc_auc, threshold_for_rate
 
 NAME = "genie"
+# The angle's target: RMSE within PHI_MAX_RATIO of the bound in every cell whose bound is in this range.
+PHI_TARGET_BOUND_DEG = (0.5, 5.0)
+PHI_MAX_RATIO = 1.5
+# Cells with fewer leaks get no verdict (their RMSE is too uncertain).
+MIN_CELL_LEAKS = 10
+# The bound's arrays in genie_statistics' output.
+BOUND_FIELDS = ("phi_bound_deg", "phi_bound_known_position_deg", "diameter_bound_rel", "fz_bound_rel")
 
 
 @dataclass(frozen=True)
@@ -48,6 +71,9 @@ class GenieOptions:
         Order of the autoregressive whitening filter.
     seed : int
         Seed of the noise-only traces (their streams are never the dataset's).
+    crlb : bool
+        Also the Cramér-Rao bounds on the angle and size under the same noise model (six more
+        noise-free replays per trace).
     """
 
     traces: int = checked(16000, integer(minimum=0))
@@ -55,6 +81,7 @@ class GenieOptions:
     speed_bins: int = checked(8, integer(minimum=1))
     order: int = checked(16, integer(minimum=0))
     seed: int = checked(0, integer(minimum=0))
+    crlb: bool = True
 
     def __post_init__(self) -> None:
         validate(self)
@@ -71,7 +98,11 @@ def genie_statistics(
     """The genie's statistic ``z`` and deflection ``d`` for traces ``rows`` (a prefix
     ``0 .. n-1`` of the split), with each trace's passing speed (m/s) and noise-model bin, and
     ``z_white``, ``d_white``: the clairvoyant test that ignores the noise's colour
-    (:func:`~leakgym.detectors.genie.colour_blind_lrt`).
+    (:func:`~leakgym.detectors.genie.colour_blind_lrt`); ``crossings``, the membrane centre's
+    passes over the (real or hypothetical) leak; and with ``options.crlb`` the Cramér-Rao
+    bounds of :data:`BOUND_FIELDS` under the trace's noise model (deg; relative for the
+    diameter and ``F_z``, as standard deviations of their logarithms), the position unknown
+    too except in ``phi_bound_known_position_deg``.
 
     Raises
     ------
@@ -96,6 +127,10 @@ def genie_statistics(
     n = rows.size
     out = {key: np.zeros(n) for key in ("z", "d", "z_white", "d_white", "passing_speed")}
     out["speed_bin"] = np.zeros(n, dtype=np.int64)
+    out["crossings"] = np.zeros(n, dtype=np.int64)
+    gradients = leak_gradients(config, seed, split_name, stop=n) if options.crlb else None
+    if options.crlb:
+        out.update({key: np.full(n, np.nan) for key in BOUND_FIELDS})
     for batch, block in enumerate(leak_responses(config, seed, split_name, stop=n)):
         r = block["rows"][block["rows"] < n]
         k = r - block["rows"][0]
@@ -115,6 +150,20 @@ def genie_statistics(
         z, d = lrt_binned(block["response"][k], residual, noises, bins, test=colour_blind_lrt)
         out["z_white"][r], out["d_white"][r] = z, d / factor
         out["passing_speed"][r], out["speed_bin"][r] = block["passing_speed"][k], bins
+        out["crossings"][r] = block["crossings"][k]
+        if gradients is not None:
+            grad = next(gradients)
+            jacobian = grad["jacobian"][k]
+            fisher = np.zeros((k.size, 3, 3))
+            for b, model in enumerate(whiteners):
+                sel = np.flatnonzero(bins == b)
+                if sel.size:
+                    fisher[sel] = whitened_fisher(jacobian[sel], model)
+            bound = leak_bounds(fisher / factor**2, grad["log_fz_slope"][k])
+            out["phi_bound_deg"][r] = np.degrees(bound.phi_std_rad)
+            out["phi_bound_known_position_deg"][r] = np.degrees(bound.phi_std_known_position_rad)
+            out["diameter_bound_rel"][r] = bound.log_diameter_std
+            out["fz_bound_rel"][r] = bound.log_fz_std
     out["noise_model"] = {
         "speed_edges_m_s": [float(e) for e in edges],
         "order": options.order,
@@ -138,10 +187,13 @@ def genie_metrics(
     diameter_edges,
     pressure_edges,
     speed_edges,
+    estimates: Mapping[str, Mapping[str, np.ndarray]] | None = None,
 ) -> dict[str, Any]:
     """The genie's ROC-AUC and its recall at each detector's false-positive rate, beside the
     detectors', overall and per bin of diameter, pressure, passing speed, and diameter x
-    passing speed, and per speed profile (each profile's leaks against all leak-free traces).
+    passing speed, per speed profile and for recrossed leaks against those passed once (each
+    group's leaks against all leak-free traces); with the bounds of ``genie``, each
+    detector's estimates against them (:func:`estimation_metrics`, under ``estimation``).
 
     Parameters
     ----------
@@ -153,6 +205,10 @@ def genie_metrics(
     diameter_edges, pressure_edges, speed_edges
         Bin edges, mm, bar and m/s (the speed is the passing speed; speeds outside the
         edges count in the end bins).
+    estimates : mapping of name to mapping, optional
+        Each detector's event estimates on the same traces: ``phi`` (rad), ``size`` (``F_z``,
+        N) and optionally ``diameter`` (m). They add the angle's MAE to the recrossed leaks'
+        blocks and, with the bounds, the ``estimation`` block.
     """
     z, d, z_white, d_white = genie["z"], genie["d"], genie["z_white"], genie["d_white"]
     # A speed profile may pass its leak faster or slower than the split's range: its end bins.
@@ -209,6 +265,19 @@ def genie_metrics(
     def binned(values: np.ndarray, edges) -> list[dict[str, Any]]:
         return [{"range": [lo, hi], **block(sel)} for lo, hi, sel in _ranges(values, edges)]
 
+    phi_true = np.asarray(split["phi"][:n], dtype=np.float64)
+
+    def with_phi(sel: np.ndarray) -> dict[str, Any]:
+        """``block(sel)`` with each detector's angle MAE over the group's leaks."""
+        out = block(sel)
+        for name, est in (estimates or {}).items():
+            if name in out["detectors"]:
+                err = np.degrees(angle_error(np.asarray(est["phi"][:n], dtype=np.float64), phi_true))[sel & leak]
+                out["detectors"][name]["phi_mae_deg"] = float(np.mean(err)) if err.size else float("nan")
+        return out
+
+    crossings = np.asarray(genie.get("crossings", np.ones(n)))
+
     everything = np.ones(n, dtype=bool)
     negatives = {
         name: {"n": int(sel.sum()), "z_mean": float(np.mean(z[sel])), "z_std": float(np.std(z[sel]))}
@@ -257,5 +326,135 @@ def genie_metrics(
             {"diameter_mm": [lo, hi], "by_speed_m_s": binned(np.where(sel, speed, np.nan), speed_edges)}
             for lo, hi, sel in _ranges(diameter, diameter_edges)
         ],
+        # Leaks a reversal takes the robot back over (none without reversing profiles).
+        "recrossed": with_phi(crossings >= 2),
+        "crossed_once": with_phi(crossings == 1),
         "noise_model": genie["noise_model"],
+        **(
+            {"estimation": estimation_metrics(split, genie, estimates, diameter_edges, pressure_edges, speed_edges)}
+            if estimates and all(key in genie for key in BOUND_FIELDS)
+            else {}
+        ),
+    }
+
+
+def _rms(values: np.ndarray) -> float:
+    """RMS of the finite ``values`` (a detector without an estimate for a trace gives NaN)."""
+    values = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(values**2))) if values.size else float("nan")
+
+
+def estimation_metrics(
+    split,
+    genie: Mapping[str, np.ndarray],
+    estimates: Mapping[str, Mapping[str, np.ndarray]],
+    diameter_edges,
+    pressure_edges,
+    speed_edges,
+) -> dict[str, Any]:
+    """Each detector's angle, ``F_z`` and diameter errors against their Cramér-Rao bounds under the pipe noise.
+
+    Over the leaks with a finite bound, per bin of diameter x passing speed, diameter,
+    pressure, and the angle's bound: the RMS of the bounds (``phi_bound_rms_deg``; for the
+    sizes the relative ``fz_bound_rms_rel``, ``diameter_bound_rms_rel``), each detector's RMSE
+    (``phi_rmse_deg``; ``fz_log_rmse``, ``diameter_log_rmse``, of ``ln(estimate / truth)``) and
+    its ratio to the bound (``*_ratio``, at least about 1 for an unbiased estimator). The
+    verdict (``phi_verdict``): in every diameter x speed cell of at least
+    :data:`MIN_CELL_LEAKS` leaks whose angle bound is within :data:`PHI_TARGET_BOUND_DEG`,
+    the angle's ratio is at most :data:`PHI_MAX_RATIO`.
+
+    Parameters
+    ----------
+    split, genie, diameter_edges, pressure_edges, speed_edges
+        As :func:`genie_metrics` (``genie`` with :data:`BOUND_FIELDS`).
+    estimates : mapping of name to mapping
+        ``phi`` (rad), ``size`` (N) and optionally ``diameter`` (m) per detector.
+    """
+    n = genie["phi_bound_deg"].size
+    leak = np.asarray(split["leak"][:n])
+    phi_bound = np.asarray(genie["phi_bound_deg"], dtype=np.float64)
+    ok = leak & np.isfinite(phi_bound)
+    diameter_m = np.asarray(split["diameter"][:n], dtype=np.float64)
+    pressure = np.asarray(split["pressure"][:n], dtype=np.float64) / 1e5
+    speed = np.clip(genie["passing_speed"], float(speed_edges[0]), float(speed_edges[-1]))
+    truth = {"size": np.asarray(split["fz_peak"][:n], dtype=np.float64), "diameter": diameter_m}
+    bounds = {"size": genie["fz_bound_rel"], "diameter": genie["diameter_bound_rel"]}
+    errors: dict[str, dict[str, np.ndarray]] = {}
+    phi_true = np.asarray(split["phi"][:n], dtype=np.float64)
+    for name, est in estimates.items():
+        e = {"phi": np.degrees(angle_error(np.asarray(est["phi"][:n], dtype=np.float64), phi_true))}
+        for key in ("size", "diameter"):
+            if est.get(key) is not None:
+                value = np.asarray(est[key][:n], dtype=np.float64)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    e[key] = np.where((value > 0) & (truth[key] > 0), np.log(value / truth[key]), np.nan)
+        errors[name] = e
+    labels = {"size": "fz", "diameter": "diameter"}
+
+    def cell(sel: np.ndarray) -> dict[str, Any]:
+        sel = sel & ok
+        bound_rms = _rms(phi_bound[sel])
+        out: dict[str, Any] = {
+            "leaks": int(sel.sum()),
+            "phi_bound_rms_deg": bound_rms,
+            "phi_bound_known_position_rms_deg": _rms(genie["phi_bound_known_position_deg"][sel]),
+            "fz_bound_rms_rel": _rms(bounds["size"][sel]),
+            "diameter_bound_rms_rel": _rms(bounds["diameter"][sel]),
+            "detectors": {},
+        }
+        for name, e in errors.items():
+            rmse = _rms(e["phi"][sel])
+            entry = {"phi_rmse_deg": rmse, "phi_ratio": rmse / bound_rms if bound_rms > 0 else float("nan")}
+            for key, label in labels.items():
+                if key in e:
+                    valid = sel & np.isfinite(e[key]) & np.isfinite(bounds[key])
+                    err_rms, b_rms = _rms(e[key][valid]), _rms(bounds[key][valid])
+                    entry[f"{label}_log_rmse"] = err_rms
+                    entry[f"{label}_ratio"] = err_rms / b_rms if b_rms > 0 else float("nan")
+            out["detectors"][name] = entry
+        return out
+
+    def binned(values: np.ndarray, edges) -> list[dict[str, Any]]:
+        return [{"range": [lo, hi], **cell(sel)} for lo, hi, sel in _ranges(values, edges)]
+
+    diameter = diameter_m * 1e3
+    by_cell = [
+        {"diameter_mm": [lo, hi], "by_speed_m_s": binned(np.where(sel, speed, np.nan), speed_edges)}
+        for lo, hi, sel in _ranges(diameter, diameter_edges)
+    ]
+    lo_deg, hi_deg = PHI_TARGET_BOUND_DEG
+    judged = [
+        {
+            "diameter_mm": row["diameter_mm"],
+            "speed_m_s": c["range"],
+            "leaks": c["leaks"],
+            "phi_bound_rms_deg": c["phi_bound_rms_deg"],
+            "phi_ratio": {name: d["phi_ratio"] for name, d in c["detectors"].items()},
+        }
+        for row in by_cell
+        for c in row["by_speed_m_s"]
+        if c["leaks"] >= MIN_CELL_LEAKS and lo_deg <= c["phi_bound_rms_deg"] <= hi_deg
+    ]
+    verdict = {
+        name: {
+            "cells": len(judged),
+            "within": sum(1 for c in judged if c["phi_ratio"][name] <= PHI_MAX_RATIO),
+            "worst_ratio": max((c["phi_ratio"][name] for c in judged), default=float("nan")),
+            "met": all(c["phi_ratio"][name] <= PHI_MAX_RATIO for c in judged) if judged else None,
+        }
+        for name in errors
+    }
+    return {
+        **cell(np.ones(n, dtype=bool)),
+        "by_diameter_mm": binned(diameter, diameter_edges),
+        "by_pressure_bar": binned(pressure, pressure_edges),
+        "by_diameter_speed": by_cell,
+        "by_phi_bound_deg": {name: bound_bins(phi_bound[ok], e["phi"][ok]) for name, e in errors.items()},
+        "phi_verdict": {
+            "bound_range_deg": list(PHI_TARGET_BOUND_DEG),
+            "max_ratio": PHI_MAX_RATIO,
+            "min_leaks": MIN_CELL_LEAKS,
+            "cells": judged,
+            "detectors": verdict,
+        },
     }

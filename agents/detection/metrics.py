@@ -5,12 +5,16 @@ Plain NumPy, so the evaluation needs no extra dependency.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.stats
 
 
 # False-positive rates per trace at which the evaluation reports each method's detection rate.
 FIXED_RATES = (0.1, 0.01, 0.001)
+# Bins of a Cramer-Rao bound on phi (deg); the target bins are 0.5-5 deg.
+BOUND_BINS_DEG = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 180.0)
 
 
 def roc_auc(scores_pos: np.ndarray, scores_neg: np.ndarray) -> float:
@@ -72,3 +76,27 @@ def error_summary(errors_rad: np.ndarray) -> dict[str, float]:
         "rmse_deg": float(np.sqrt(np.mean(deg**2))),
         "median_deg": float(np.median(deg)),
     }
+
+
+def bound_bins(bound_deg: np.ndarray, err_deg: np.ndarray, edges=BOUND_BINS_DEG) -> list[dict[str, Any]]:
+    """phi RMSE against the Cramér-Rao bound, per bin of the bound (deg). ``efficiency`` is
+    ``bound_rms / rmse`` (as :func:`leakgym.estimation.crb.efficiency`), ``variance_efficiency``
+    its square, the ratio of variances (0.5: RMSE 1.41x the bound)."""
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (bound_deg >= lo) & (bound_deg < hi)
+        n = int(sel.sum())
+        rmse = float(np.sqrt(np.mean(err_deg[sel] ** 2))) if n else float("nan")
+        bound_rms = float(np.sqrt(np.mean(bound_deg[sel] ** 2))) if n else float("nan")
+        eff = bound_rms / rmse if n and rmse > 0 else float("nan")
+        out.append(
+            {
+                "bound_deg": [float(lo), float(hi)],
+                "n": n,
+                "rmse_deg": rmse,
+                "bound_rmse_deg": bound_rms,
+                "efficiency": eff,
+                "variance_efficiency": eff**2,
+            }
+        )
+    return out

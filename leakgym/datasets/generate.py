@@ -215,10 +215,21 @@ def simulate_task(
     split: str,
     batch: int,
     leaks: str = "drawn",
+    leak_shift: LeakShift | None = None,
+    exact_forces: bool = False,
 ) -> dict[str, np.ndarray]:
     """Batch ``batch`` of ``split`` (:func:`simulate_batch` on its own random stream): the unit
     of work that ``map_batches`` may run in another process."""
-    return simulate_batch(params, sampling, config, n, _batch_rng(seed, split, batch), leaks=leaks)
+    return simulate_batch(
+        params,
+        sampling,
+        config,
+        n,
+        _batch_rng(seed, split, batch),
+        leaks=leaks,
+        leak_shift=leak_shift,
+        exact_forces=exact_forces,
+    )
 
 
 def split_factors(
@@ -254,6 +265,36 @@ def split_tasks(config: DatasetConfig, seed: int, split: str) -> list[tuple]:
 LEAK_MODES = ("drawn", "none", "every")
 
 
+@dataclasses.dataclass(frozen=True)
+class LeakShift:
+    """A change of every simulated leak's parameters, for finite differences of a replay
+    (:func:`.replay.leak_gradients`); each a float or one value per trace.
+
+    Attributes
+    ----------
+    phi_rad : float or (n,) array_like
+        Added to the angle.
+    log_diameter : float or (n,) array_like
+        Added to ``ln(diameter)``.
+    position_m : float or (n,) array_like
+        Added to the leak's axial position.
+    """
+
+    phi_rad: Any = 0.0
+    log_diameter: Any = 0.0
+    position_m: Any = 0.0
+
+    def per_trace(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The three changes as (n,) float64 arrays."""
+        out = []
+        for name in ("phi_rad", "log_diameter", "position_m"):
+            value = np.asarray(getattr(self, name), dtype=np.float64)
+            if value.ndim > 1 or (value.ndim == 1 and value.size != n) or not np.all(np.isfinite(value)):
+                raise ConfigError(f"LeakShift.{name} must be finite, a float or {n} values; got shape {value.shape}")
+            out.append(np.broadcast_to(value, (n,)))
+        return out[0], out[1], out[2]
+
+
 def simulate_batch(
     params: SimulatorParams,
     sampling: SamplingParams,
@@ -261,6 +302,8 @@ def simulate_batch(
     n: int,
     rng: np.random.Generator,
     leaks: str = "drawn",
+    leak_shift: LeakShift | None = None,
+    exact_forces: bool = False,
 ) -> dict[str, np.ndarray]:
     """Simulate ``n`` traces and return their fields (see ``FIELDS``), plus extras.
 
@@ -278,6 +321,12 @@ def simulate_batch(
         own, and in each other trace the leak its row drew, at its feature position, beside
         its joint or deposit). ``"none"`` and ``"every"`` replay a split's passes with and
         without the leak (:mod:`.replay`); the labels stay those of the drawn traces.
+    leak_shift : LeakShift, optional
+        A change of every simulated leak's angle, diameter and position (the labels stay
+        those drawn; ``truth`` is the changed leak's force).
+    exact_forces : bool
+        Return ``forces`` in float64, as simulated, not rounded to the stored float32 (for
+        finite differences of replays).
 
     Returns
     -------
@@ -350,12 +399,21 @@ def simulate_batch(
     confounder_load = np.where(at_joint, d["joint_load"], confounder_load)
     scenarios = []
     with_leak = np.full(n, leaks == "every") | ((kind == KIND_LEAK) & (leaks == "drawn"))
+    d_phi, d_log_diameter, d_position = (leak_shift or LeakShift()).per_trace(n)
     for i in range(n):
         k = int(kind[i])
         rows = []
         if with_leak[i]:
             rows.append(
-                feature_row(FEATURE_LEAK, x_feature[i], d["phi"][i], d["diameter"][i], d["pressure"][i], band, approach)
+                feature_row(
+                    FEATURE_LEAK,
+                    x_feature[i] + d_position[i],
+                    d["phi"][i] + d_phi[i],
+                    d["diameter"][i] * math.exp(d_log_diameter[i]),
+                    d["pressure"][i],
+                    band,
+                    approach,
+                )
             )
         if at_joint[i]:
             joint_position[i] = x_feature[i] + d["joint_offset"][i] * d["joint_size"][i]  # size: bead length
@@ -406,7 +464,7 @@ def simulate_batch(
     nearest = np.argmin(np.abs(kin[..., 0] - x_feature[:, None]), axis=1)
     leak = kind == KIND_LEAK
     out: dict[str, np.ndarray] = dict(
-        forces=forces.astype(np.float32),
+        forces=forces if exact_forces else forces.astype(np.float32),
         speed=kin[..., 1].astype(np.float32),
         pressure=d["pressure"].astype(np.float32),
         direction=d["direction"],

@@ -13,6 +13,10 @@ feature passes: the leak the trace could have held.
 Noise-only traces for the noise model (:func:`noise_traces`) are clean-pipe passes at
 constant speed with the split's noise setting, drawn on a stream of their own.
 
+The same replays with the leak's angle, diameter or position moved by a small step either
+way give the response's derivatives by central differences (:func:`leak_gradients`): the
+Jacobian of the Cramér-Rao bound under the pipe noise (:mod:`leakgym.estimation.pipe_crb`).
+
 "Noise-free" turns off the noise sources of :class:`~leakgym.physics.model_params.NoiseParams`
 (white sensor noise, roughness, vibration, drift, stick-slip) and the ADC quantisation; the
 FSR's deterministic model (preload, compression-only reading, saturation, nonlinear curve,
@@ -22,6 +26,7 @@ hysteresis) stays, so ``s`` is what the sensor would read of the leak without no
 from __future__ import annotations
 
 import dataclasses
+import math
 import zlib
 from collections.abc import Iterator
 from typing import Any
@@ -31,10 +36,10 @@ import numpy as np
 from ..config.checks import ConfigError
 from ..simulator import SimulatorParams
 from .config import KIND_CLEAN, DatasetConfig, SamplingParams
-from .generate import simulate_batch, simulate_task, split_tasks
+from .generate import LeakShift, simulate_batch, simulate_task, split_tasks
 
 # Fields of a replayed batch (see leak_responses).
-REPLAY_FIELDS = ("rows", "quiet", "response", "passing_speed", "passing_sample", "leak_position")
+REPLAY_FIELDS = ("rows", "quiet", "response", "passing_speed", "passing_sample", "leak_position", "crossings")
 
 
 def noise_free(params: SimulatorParams) -> SimulatorParams:
@@ -52,6 +57,13 @@ def _passing(data: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     sample = np.argmin(np.abs(position - np.nan_to_num(target)[:, None]), axis=1)
     speed = np.abs(np.asarray(data["speed"], dtype=np.float64)[np.arange(sample.size), sample])
     return sample, speed
+
+
+def crossings(position: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Times each trace's membrane centre passes its ``target`` (m): 2 or more where a reversal
+    takes the robot back over it within the trace (a recrossed leak)."""
+    side = np.asarray(position, dtype=np.float64) >= np.asarray(target, dtype=np.float64)[:, None]
+    return np.count_nonzero(side[:, 1:] != side[:, :-1], axis=1)
 
 
 def leak_responses(config: DatasetConfig, seed: int, split: str, stop: int | None = None) -> Iterator[dict[str, Any]]:
@@ -74,8 +86,9 @@ def leak_responses(config: DatasetConfig, seed: int, split: str, stop: int | Non
         noise-free pass without the leak (``m0``); ``response`` (n, L, 2) N, the noise-free
         pass with the leak minus ``quiet`` (``s``); ``passing_speed`` (n,) m/s, ``|v|`` when
         the leak (present or hypothetical) is nearest the membrane centre, and
-        ``passing_sample`` (n,) that trace sample; ``leak_position`` (n,) m; and the replay's
-        ``kind`` and ``event_sample`` (to check against the stored labels).
+        ``passing_sample`` (n,) that trace sample; ``leak_position`` (n,) m; ``crossings``
+        (n,), the times the membrane centre passes the leak in the trace (:func:`crossings`);
+        and the replay's ``kind`` and ``event_sample`` (to check against the stored labels).
 
     Raises
     ------
@@ -99,8 +112,100 @@ def leak_responses(config: DatasetConfig, seed: int, split: str, stop: int | Non
             "passing_speed": speed,
             "passing_sample": sample,
             "leak_position": with_leak["leak_position"],
+            "crossings": crossings(with_leak["position"], with_leak["leak_position"]),
             "kind": with_leak["kind"],
             "event_sample": with_leak["event_sample"],
+        }
+        first += n
+
+
+# Parameters of leak_gradients' Jacobian, in its order.
+GRADIENT_PARAMETERS = ("phi_rad", "log_diameter", "position_m")
+
+
+def leak_gradients(
+    config: DatasetConfig,
+    seed: int,
+    split: str,
+    stop: int | None = None,
+    phi_step_rad: float = 1e-3,
+    log_diameter_step: float = 1e-3,
+    position_step_m: float = 2e-5,
+) -> Iterator[dict[str, Any]]:
+    """Derivatives of every trace's noise-free leak response by central differences of the replay.
+
+    The leak of each trace (the drawn one, or for a leak-free trace the one its row drew, as
+    in :func:`leak_responses`) is moved by ``+-h`` in its angle, ``ln`` of its diameter and
+    its axial position, one at a time, and the noise-free pass is simulated again: six
+    replays per batch. Pressure, speed profile and every other feature stay.
+
+    Parameters
+    ----------
+    config, seed, split, stop
+        As :func:`leak_responses`.
+    phi_step_rad, log_diameter_step, position_step_m : float
+        The steps ``h``.
+
+    Yields
+    ------
+    dict
+        Per batch: ``rows`` (n,); ``jacobian`` (n, 3, L, 2), ``ds / dtheta`` for ``theta`` =
+        (phi [rad], ln diameter, position [m]) (:data:`GRADIENT_PARAMETERS`), N per unit;
+        ``fz_peak`` (n,) N, the noise-free leak's peak ``|F_z|`` over the trace (the mean of
+        the two diameter replays'); ``log_fz_slope`` (n,), ``d ln F_z / d ln diameter`` from
+        those two replays; and ``kind``, ``event_sample`` of the replay.
+
+    Raises
+    ------
+    ConfigError
+        Naming the split or the step that does not fit.
+    """
+    if split not in config.splits:
+        raise ConfigError(f"split={split!r}: the dataset has splits {sorted(config.splits)}")
+    steps = {"phi_step_rad": phi_step_rad, "log_diameter_step": log_diameter_step, "position_step_m": position_step_m}
+    for name, value in steps.items():
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ConfigError(f"{name}={value!r} must be a positive number")
+    h = (float(phi_step_rad), float(log_diameter_step), float(position_step_m))
+    first = 0
+    for params, sampling, cfg, n, task_seed, name, batch in split_tasks(config, seed, split):
+        if stop is not None and first >= stop:
+            return
+        quiet_params = noise_free(params)
+        jacobian = np.empty((n, len(h), config.trace_samples(split), 2))
+        peaks = []
+        for k, step in enumerate(h):
+            sides = []
+            for sign in (1.0, -1.0):
+                shift = LeakShift(**{GRADIENT_PARAMETERS[k]: sign * step})
+                sides.append(
+                    simulate_task(
+                        quiet_params,
+                        sampling,
+                        cfg,
+                        n,
+                        task_seed,
+                        name,
+                        batch,
+                        leaks="every",
+                        leak_shift=shift,
+                        exact_forces=True,
+                    )
+                )
+            jacobian[:, k] = (sides[0]["forces"].astype(np.float64) - sides[1]["forces"].astype(np.float64)) / (
+                2 * step
+            )
+            if GRADIENT_PARAMETERS[k] == "log_diameter":
+                peaks = [np.abs(side["truth"][..., 0]).max(axis=1) for side in sides]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            slope = np.log(peaks[0] / peaks[1]) / (2 * h[1])
+        yield {
+            "rows": np.arange(first, first + n),
+            "jacobian": jacobian,
+            "fz_peak": 0.5 * (peaks[0] + peaks[1]),
+            "log_fz_slope": np.where(np.isfinite(slope), slope, np.nan),
+            "kind": sides[0]["kind"],
+            "event_sample": sides[0]["event_sample"],
         }
         first += n
 
