@@ -300,30 +300,42 @@ def test_the_bank_does_not_depend_on_the_blas_thread_count():
 
 def test_the_compiled_window_scan_gives_numpys_reductions():
     """The input check's compiled pass (integer keys of the floats) against NumPy's min and
-    max: random magnitudes, signed zeros, one-signed batches, and non-finite values."""
-    from leakgym.detectors.inputs import _scan_windows
+    max: random magnitudes, signed zeros, one-signed batches, and non-finite values, which
+    its status word flags as NumPy's tests do (and pressures not finite or negative)."""
+    from leakgym.detectors import inputs
 
     rng = np.random.default_rng(3)
     for trial in range(120):
         n, w = int(rng.integers(1, 30)), int(rng.integers(1, 40))
         forces = rng.standard_normal((n, w, 2)) * 10.0 ** float(rng.integers(-300, 300))
         speed = rng.standard_normal((n, w)) * 10.0 ** float(rng.integers(-300, 300))
+        pressure = rng.uniform(0.0, 6e5, n)
         if trial % 3 == 0:
             forces[rng.random(forces.shape) < 0.3] = 0.0
             speed[rng.random(speed.shape) < 0.3] = -0.0
+            pressure[rng.random(n) < 0.3] = -0.0
         if trial % 4 == 1:
             forces = -np.abs(forces) if trial % 8 == 1 else np.abs(forces)
-        force_range, abs_max, abs_min = _scan_windows(forces, speed)
-        assert (force_range[0], force_range[1]) == (forces.min(), forces.max())
-        np.testing.assert_array_equal(abs_max.view(np.int64), np.abs(speed).max(axis=1).view(np.int64))
-        np.testing.assert_array_equal(abs_min.view(np.int64), np.abs(speed).min(axis=1).view(np.int64))
+        scan, status = inputs._scan_windows(forces, speed, pressure)
+        assert status == 0
+        assert (scan[0], scan[1]) == (forces.min(), forces.max())
+        np.testing.assert_array_equal(scan[2 : 2 + n].view(np.int64), np.abs(speed).max(axis=1).view(np.int64))
+        np.testing.assert_array_equal(scan[2 + n :].view(np.int64), np.abs(speed).min(axis=1).view(np.int64))
         for bad in (np.nan, -np.nan, np.inf, -np.inf):
             spoiled = forces.copy()
             spoiled.flat[rng.integers(spoiled.size)] = bad
-            assert not np.isfinite(_scan_windows(spoiled, speed)[0]).all()
+            scan, status = inputs._scan_windows(spoiled, speed, pressure)
+            assert status == inputs.FORCES_NOT_FINITE and not np.isfinite(scan[:2]).all()
             spoiled = speed.copy()
             spoiled.flat[rng.integers(spoiled.size)] = bad
-            assert not np.isfinite(_scan_windows(forces, spoiled)[1]).all()
+            scan, status = inputs._scan_windows(forces, spoiled, pressure)
+            assert status == inputs.SPEED_NOT_FINITE and not np.isfinite(scan[2 : 2 + n]).all()
+            spoiled = pressure.copy()
+            spoiled[rng.integers(n)] = bad
+            assert inputs._scan_windows(forces, speed, spoiled)[1] == inputs.PRESSURE_NOT_FINITE
+        spoiled = pressure.copy()
+        spoiled[rng.integers(n)] = -1e-300
+        assert inputs._scan_windows(forces, speed, spoiled)[1] == inputs.PRESSURE_NEGATIVE
 
 
 def _active_set_every_pass(y, clipped, low, templates, lags, iterations):
@@ -439,3 +451,84 @@ def test_a_windows_outputs_do_not_depend_on_the_rest_of_its_batch_beyond_roundin
             np.testing.assert_allclose(joined, getattr(whole, name), rtol=1e-12, atol=1e-12, err_msg=name)
         strong += int(np.count_nonzero(whole.score >= core.detector.threshold))
     assert strong > 0  # the refit of strong windows was exercised
+
+
+def _numpy_band_scores(detector, forces, speed, pressure):
+    """The window scoring of :meth:`MatchedFilterDetector.analyse` in NumPy calls: the
+    reference of the compiled passes (speed bin, band statistic, normalisation, score)."""
+    from leakgym.detectors.inputs import check_window_batch
+
+    forces, speed, _ = check_window_batch(detector.window_samples, forces, speed, pressure)
+    bank, n = detector.bank, forces.shape[0]
+    abs_speed = np.abs(speed.mean(axis=1))
+    bins = bank.bin_of(abs_speed)
+    y = forces.reshape(n, -1)
+    raw, c, best = bank.statistics(y, bins)
+    stat = bank.normalise(raw, np.abs(speed).max(axis=1), bins)
+    travel = np.log(np.clip(abs_speed, bank.edges[0], bank.edges[-1]) / bank.edges[-1])
+    score = np.maximum(bank.neg_log_survival(stat, bins) + travel, 0.0)
+    score[np.abs(speed).min(axis=1) < detector.standstill_speed] = 0.0
+    clipped = bank.clipped_rows(y)
+    strong = score >= detector.threshold
+    if clipped is not None:
+        strong |= clipped
+    return dict(bins=bins, stat=stat, c=c, lag=bank.lag_start[bins] + best, score=score, strong=strong)
+
+
+def test_the_compiled_window_scoring_has_the_bits_of_numpys(noisy):
+    """``speed_bins`` and ``band_scores`` (compiled passes around the product) against the
+    NumPy calls they replace, bit for bit: leak passes at several speeds (strong windows),
+    reversed, nearly standing and clipped windows, mixed speed bins, windows whose speeds
+    are a strided view, and batches of 1 to 70 rows with both product modes."""
+    from leakgym.detectors.inputs import check_and_scan_windows
+
+    rng = np.random.default_rng(11)
+    w = noisy.window_samples
+    pool_f, pool_v = [], []
+    for speed in (0.15, 0.5, 1.1):
+        out = single_leak_passes(NOISY, speed, np.linspace(0, 2 * np.pi, 4, endpoint=False), 3e-3, 3 * BAR, rng)
+        for end in range(w, out.forces.shape[1], 37):
+            pool_f.append(out.forces[:, end - w : end])
+            pool_v.append(out.kinematics[:, end - w : end, 1])
+    pool_f, pool_v = np.concatenate(pool_f), np.concatenate(pool_v)
+    checked = strong = clipped = 0
+    for trial in range(60):
+        n = int(rng.choice([1, 2, 3, 4, 5, 7, 8, 63, 64, 65, 70]))
+        rows = rng.integers(0, len(pool_f), n)
+        forces, speed = pool_f[rows].copy(), pool_v[rows].copy()
+        if trial % 4 == 1:
+            speed = -speed
+        if trial % 5 == 2:
+            speed[: n // 2 + 1] *= rng.uniform(0.0, 0.2, (n // 2 + 1, 1))
+        if trial % 6 == 3:
+            forces *= rng.uniform(1.0, 30.0, (n, 1, 1))
+        if trial % 7 == 4:
+            padded = np.zeros((n, w + 9))
+            padded[:, 4:-5] = speed
+            speed = padded[:, 4:-5]  # rows of unit stride inside a larger array
+        pressure = np.full(n, 3 * BAR)
+        for invariant in (False, True):
+            det = dataclasses.replace(noisy.bank, batch_invariant=invariant)
+            ref = _numpy_band_scores(_with_bank(noisy, det), forces, speed, pressure)
+            f, v, _, force_range, abs_max, abs_min = check_and_scan_windows(w, forces, speed, pressure)
+            bins, _, uniform, logs = det.speed_bins(v, abs_max)
+            stat, c, lag, score, clip_rows, strong_rows, count = det.band_scores(
+                f.reshape(n, -1), bins, uniform, logs, abs_min, noisy.standstill_speed, force_range, noisy.threshold
+            )
+            assert uniform == (ref["bins"].min() == ref["bins"].max())
+            for name, value in (("bins", bins), ("stat", stat), ("c", c), ("lag", lag), ("score", score)):
+                assert value.dtype == ref[name].dtype and value.tobytes() == ref[name].tobytes(), name
+            np.testing.assert_array_equal(strong_rows, ref["strong"])
+            assert count == int(ref["strong"].sum())
+            checked += n
+            strong += count
+            clipped += 0 if clip_rows is None else int(clip_rows.sum())
+    assert checked > 1000 and strong > 20 and clipped > 5
+
+
+def _with_bank(detector, bank):
+    """A shallow copy of ``detector`` scoring with ``bank``."""
+    other = object.__new__(type(detector))
+    other.__dict__.update(detector.__dict__)
+    other.bank = bank
+    return other

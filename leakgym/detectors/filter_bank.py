@@ -44,25 +44,30 @@ def _best_lag_rows(q, roots, bins, order):
     return stat, c_best, best
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _neg_log_survival_one(x, b, knots, levels, scale):
+    """:meth:`ExponentialTail.neg_log_survival` of one statistic ``x`` in bin ``b``."""
+    size = levels.size
+    count = 0
+    for j in range(knots.shape[1]):
+        if x >= knots[b, j]:
+            count += 1
+    m = min(max(count - 1, 0), size - 2)
+    lo, hi = knots[b, m], knots[b, m + 1]
+    u = (x - lo) / (hi - lo)
+    u = 0.0 if u < 0.0 else u  # np.clip(u, 0, 1): NaN passes
+    u = 1.0 if u > 1.0 else u
+    body = levels[m] + (levels[m + 1] - levels[m]) * u
+    top = knots[b, knots.shape[1] - 1]
+    return levels[size - 1] + (x - top) / scale[b] if x > top else body
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _neg_log_survival_rows(stat, bins, knots, levels, scale):
     """:meth:`FilterBank.neg_log_survival` row by row (the same operations)."""
-    n, size = stat.size, levels.size
-    out = np.empty(n)
-    for i in range(n):
-        b, x = bins[i], stat[i]
-        count = 0
-        for j in range(knots.shape[1]):
-            if x >= knots[b, j]:
-                count += 1
-        m = min(max(count - 1, 0), size - 2)
-        lo, hi = knots[b, m], knots[b, m + 1]
-        u = (x - lo) / (hi - lo)
-        u = 0.0 if u < 0.0 else u  # np.clip(u, 0, 1): NaN passes
-        u = 1.0 if u > 1.0 else u
-        body = levels[m] + (levels[m + 1] - levels[m]) * u
-        top = knots[b, knots.shape[1] - 1]
-        out[i] = levels[size - 1] + (x - top) / scale[b] if x > top else body
+    out = np.empty(stat.size)
+    for i in range(stat.size):
+        out[i] = _neg_log_survival_one(stat[i], bins[i], knots, levels, scale)
     return out
 
 
@@ -79,7 +84,120 @@ def _clipped_rows(y, low, high):
     return out
 
 
+# NumPy sums a contiguous run pairwise: eight partial sums in blocks of up to this many
+# values, halves of longer runs recursively (``pairwise_sum`` in its umath loops).
+PAIRWISE_BLOCK = 128
+
+
+@numba.njit(cache=True)
+def _block_sum(a, n):
+    """``a[:n].sum()`` of a 1-D float64 array with NumPy's bits, for ``n <= PAIRWISE_BLOCK``
+    (one block of its pairwise summation; not recursive, which numba's cache cannot load)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _speed_bins(speed, mean, abs_max, edges, centres):
+    """Per window: the speed bin and direction of its mean speed, and the two ratios whose
+    logarithms the score needs (the same operations as ``bin_of``, ``normalise`` and the
+    travel term in NumPy).
+
+    ``mean`` holds the row means, or is empty to take them here (``speed.mean(axis=1)``'s
+    bits for rows of unit stride and at most ``PAIRWISE_BLOCK`` samples). Returns ``bins``,
+    ``sign``, whether every window is in one bin, and ``ratios`` (2, N):
+    ``clip(|v|_max, bin edges) / v_b`` and ``clip(|mean|, grid) / v_max``."""
+    n, w = speed.shape
+    last = edges.size - 1
+    bins = np.empty(n, dtype=np.int64)
+    sign = np.empty(n)
+    ratios = np.empty((2, n))
+    uniform = True
+    for i in range(n):
+        m = _block_sum(speed[i], w) / w if mean.size == 0 else mean[i]
+        sign[i] = -1.0 if m < 0.0 else 1.0
+        a = abs(m)
+        count = 0
+        for j in range(edges.size):  # np.searchsorted(edges, a, side="right")
+            if edges[j] <= a:
+                count += 1
+        b = min(max(count - 1, 0), centres.size - 1)
+        bins[i] = b
+        uniform &= b == bins[0]
+        v = abs_max[i]
+        v = edges[b] if v < edges[b] else v  # np.clip: the lower bound, then the upper
+        v = edges[b + 1] if v > edges[b + 1] else v
+        ratios[0, i] = v / centres[b]
+        t = edges[0] if a < edges[0] else a
+        t = edges[last] if t > edges[last] else t
+        ratios[1, i] = t / edges[last]
+    return bins, sign, uniform, ratios
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _band_rows(q, roots, sorted_bins, order, bins, lag_start, slope, log_speed):
+    """:func:`_best_lag_rows`, then each window's lag and the exponent of its noise-scale
+    normalisation, ``-alpha_b - beta_b ln(v / v_b)`` (``log_speed``: the logarithms)."""
+    stat, c, best = _best_lag_rows(q, roots, sorted_bins, order)
+    n = stat.size
+    lag = np.empty(n, dtype=np.int64)
+    exponent = np.empty(n)
+    for i in range(n):
+        b = bins[i]
+        lag[i] = lag_start[b] + best[i]
+        exponent[i] = -slope[b, 0] - slope[b, 1] * log_speed[i]
+    return stat, c, lag, exponent
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _score_rows(raw, scale_factor, bins, log_travel, abs_min, standstill, knots, levels, scale, y, clip, threshold):
+    """Each window's normalised statistic, score, clipped flag and strong flag (the score at
+    or above ``threshold``, or clipped) from the band statistic ``raw`` and the noise-scale
+    factor: the operations of ``normalise``, ``neg_log_survival``, the travel term, the
+    standstill rule and ``clipped_rows`` in NumPy. ``clip``: the sensor's bounds, or empty
+    where no reading can be clipped. Returns ``stat, score, clipped, strong, strong count``."""
+    n = raw.size
+    stat, score = np.empty(n), np.empty(n)
+    strong = np.empty(n, dtype=np.bool_)
+    clipped = np.zeros(n, dtype=np.bool_)
+    if clip.size:
+        clipped[:] = _clipped_rows(y, clip[0], clip[1])
+    count = 0
+    for i in range(n):
+        x = raw[i] * scale_factor[i]
+        stat[i] = x
+        s = _neg_log_survival_one(x, bins[i], knots, levels, scale) + log_travel[i]
+        s = 0.0 if s < 0.0 else s  # np.maximum(s, 0.0): NaN passes
+        if abs_min[i] < standstill:
+            s = 0.0
+        score[i] = s
+        strong[i] = s >= threshold or clipped[i]
+        count += strong[i]
+    return stat, score, clipped, strong, count
+
+
 _NO_ORDER = np.empty(0, dtype=np.int64)
+_EMPTY = np.empty(0)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -194,12 +312,110 @@ class FilterBank:
             self._best_lag(q, self.wide_root, sorted_bins, order),
         )
 
-    def _projections(self, y: np.ndarray, bins: np.ndarray, gains: np.ndarray):
+    def speed_bins(self, speed: np.ndarray, abs_max: np.ndarray):
+        """Speed bin and direction of each window's mean speed, and the logarithms the score needs.
+
+        Parameters
+        ----------
+        speed : (N, W) float64
+        abs_max : (N,) float64
+            Each window's largest ``|v|``.
+
+        Returns
+        -------
+        bins : (N,) int64
+            As :meth:`bin_of` of ``|speed.mean(axis=1)|``.
+        sign : (N,) float64
+            -1 where the mean speed is negative, else 1.
+        uniform : bool
+            Every window is in one bin.
+        logs : (2, N) float64
+            ``ln(clip(abs_max, bin edges) / v_b)`` (the noise-scale law of :meth:`normalise`)
+            and ``ln(clip(|mean|, grid) / v_max)`` (the travel term of the score).
+        """
+        # The compiled pass sums a row in NumPy's order where NumPy sums it as one block.
+        own = speed.shape[1] <= PAIRWISE_BLOCK and speed.strides[1] == speed.itemsize
+        mean = _EMPTY if own else speed.mean(axis=1)
+        bins, sign, uniform, ratios = _speed_bins(speed, mean, abs_max, self.edges, self.speeds)
+        return bins, sign, uniform, np.log(ratios, out=ratios)
+
+    def band_scores(self, y, bins, uniform, logs, abs_min, standstill, force_range, threshold):
+        """Band statistic, estimates and score of each flattened window, in three compiled passes
+        around the matrix product and NumPy's ``exp`` (the same bits as :meth:`statistics`,
+        :meth:`normalise`, :meth:`neg_log_survival` and :meth:`clipped_rows` in turn).
+
+        Parameters
+        ----------
+        y : (N, 2W) float64
+        bins, uniform, logs
+            From :meth:`speed_bins`.
+        abs_min : (N,) float64
+            Each window's smallest ``|v|``; below ``standstill`` a window scores 0.
+        force_range : (float, float) or None
+            ``(y.min(), y.max())``.
+        threshold : float
+            Score of a strong window.
+
+        Returns
+        -------
+        stat : (N,) float64
+            Normalised statistic of the best band lag.
+        c : (N, 2) float64
+            ``c_hat`` at that lag (for ``|v|`` templates).
+        lag : (N,) int64
+        score : (N,) float64
+        clipped : (N,) bool or None
+            Windows with a clipped reading; None where the force range rules them out.
+        strong : (N,) bool
+            Score at or above ``threshold``, or clipped.
+        strong_count : int
+        """
+        q, order, sorted_bins = self._projections(y, bins, self.gain, uniform)
+        raw, c, lag, factor = _band_rows(
+            np.ascontiguousarray(q),
+            self.root,
+            sorted_bins,
+            _NO_ORDER if order is None else order,
+            bins,
+            self.lag_start,
+            self.noise_slope,
+            logs[0],
+        )
+        np.exp(factor, out=factor)
+        test_clip = self.clip is not None and force_range is not None
+        if test_clip:
+            lo, hi = force_range
+            test_clip = not (lo > self.clip[0] and hi < self.clip[1])
+        knots, levels, scale = self._tail_tables
+        stat, score, clipped, strong, count = _score_rows(
+            raw,
+            factor,
+            bins,
+            logs[1],
+            abs_min,
+            float(standstill),
+            knots,
+            levels,
+            scale,
+            y,
+            self._clip_bounds if test_clip else _EMPTY,
+            float(threshold),
+        )
+        return stat, c, lag, score, clipped if test_clip else None, strong, int(count)
+
+    @functools.cached_property
+    def _clip_bounds(self) -> np.ndarray:
+        return np.asarray(self.clip, dtype=np.float64)
+
+    def _projections(self, y: np.ndarray, bins: np.ndarray, gains: np.ndarray, uniform: bool | None = None):
         """``q = y Q_b`` as (N, lags, 2), on the rows sorted by bin when several bins are present
-        (then also the order and the sorted bins; else ``None`` and ``bins``)."""
+        (then also the order and the sorted bins; else ``None`` and ``bins``). ``uniform``:
+        whether every row is in one bin, if the caller knows."""
         n = y.shape[0]
         lags = gains.shape[2] // 2
-        if n == 0 or bins.min() == bins.max():
+        if uniform is None:
+            uniform = n == 0 or bins.min() == bins.max()
+        if n == 0 or uniform:
             c = self.matmul(y, gains[bins[0]]) if n else np.empty((0, 2 * lags))
             return c.reshape(n, lags, 2), None, bins
         # One contiguous matrix product per speed bin present, on the rows sorted by bin.

@@ -16,31 +16,48 @@ def _ordered(bits):
     return bits ^ ((bits >> 63) & _ABS)
 
 
+# The bits of +inf: a non-negative float's bits are at or above them when it is inf or NaN.
+_INF = np.int64(0x7FF0_0000_0000_0000)
+# Bits of the status word of :func:`_scan_windows`: an input with a value it refuses.
+FORCES_NOT_FINITE, SPEED_NOT_FINITE, PRESSURE_NOT_FINITE, PRESSURE_NEGATIVE = 1, 2, 4, 8
+
+
 @numba.njit(cache=True)
-def _scan_windows(forces, speed):
+def _scan_windows(forces, speed, pressure):
     """``(forces.min(), forces.max())`` and each row's largest and smallest ``|v|``, as
-    NumPy's reductions give them for finite inputs (exact: a min or max does not round).
-    An input with inf or NaN gives a range or an ``|v|`` that is not finite too, which is
-    all the caller tests. The work runs on the integer keys of :func:`_ordered`."""
+    NumPy's reductions give them for finite inputs (exact: a min or max does not round),
+    in one (2 + 2N,) array (the range, then ``abs_max``, then ``abs_min``), and a status
+    word of the checks that fail (0 when none). An input with inf or NaN gives a range or
+    an ``|v|`` that is not finite too. The work runs on the integer keys of :func:`_ordered`."""
     x = forces.reshape(-1).view(np.int64)
     lo, hi = _ordered(_ABS), _ordered(np.int64(-1))  # the keys of +NaN and -NaN: the extremes
     for i in range(x.size):
         k = _ordered(x[i])
         lo = min(lo, k)
         hi = max(hi, k)
-    force_range = np.empty(2, dtype=np.int64)
-    force_range[0], force_range[1] = _ordered(lo), _ordered(hi)
     n, w = speed.shape
+    out = np.empty(2 + 2 * n, dtype=np.int64)
+    out[0], out[1] = _ordered(lo), _ordered(hi)
+    status = 0
+    if (out[0] & _ABS) >= _INF or (out[1] & _ABS) >= _INF:
+        status |= FORCES_NOT_FINITE
     bits = speed.view(np.int64)
-    abs_max, abs_min = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     for i in range(n):
         top, bottom = np.int64(0), _ABS
         for t in range(w):
             b = bits[i, t] & _ABS  # |v|: non-negative floats order as their bits
             top = max(top, b)
             bottom = min(bottom, b)
-        abs_max[i], abs_min[i] = top, bottom
-    return force_range.view(np.float64), abs_max.view(np.float64), abs_min.view(np.float64)
+        out[2 + i], out[2 + n + i] = top, bottom
+        if top >= _INF:
+            status |= SPEED_NOT_FINITE
+    for i in range(pressure.size):
+        p = pressure[i]
+        if not np.isfinite(p):
+            status |= PRESSURE_NOT_FINITE
+        elif p < 0.0:
+            status |= PRESSURE_NEGATIVE
+    return out.view(np.float64), status
 
 
 def check_window_batch(window_samples: int, forces, speed, pressure) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -60,7 +77,8 @@ def check_and_scan_windows(window_samples: int, forces, speed, pressure):
 
     The min and max propagate NaN and keep inf, so they double as the finiteness test,
     which the matched filter then reuses: one compiled pass over C-contiguous batches
-    (:func:`_scan_windows`), NumPy's reductions otherwise.
+    (:func:`_scan_windows`, which also checks the pressures), NumPy's reductions otherwise;
+    the error messages come from NumPy's tests either way.
     """
     w = window_samples
     forces = np.asarray(forces, dtype=np.float64)
@@ -74,9 +92,11 @@ def check_and_scan_windows(window_samples: int, forces, speed, pressure):
     if pressure.shape != (n,):
         raise ValueError(f"pressure must have shape ({n},), got {pressure.shape}")
     if n and w and forces.flags.c_contiguous and speed.flags.c_contiguous:
-        # One compiled pass instead of five NumPy ones (and no |v| temporary).
-        both, abs_max, abs_min = _scan_windows(forces, speed)
-        force_range = (both[0], both[1])
+        # One compiled pass instead of about ten NumPy calls (and no |v| temporary).
+        scan, status = _scan_windows(forces, speed, pressure)
+        force_range, abs_max, abs_min = (scan[0], scan[1]), scan[2 : 2 + n], scan[2 + n :]
+        if status == 0:
+            return forces, speed, pressure, force_range, abs_max, abs_min
     else:
         force_range = (forces.min(), forces.max()) if n else None
         speed_abs = np.abs(speed)

@@ -31,6 +31,8 @@ from .protocol import DetectorOutput
 from .scan import TraceScan, scan_trace
 from .ml_refine import MLRefiner
 
+_NO_ROWS = np.empty(0, dtype=np.int64)
+
 __all__ = ["FilterBank", "MatchedFilterDetector", "TraceScan", "calibrate_bank", "scan_trace"]
 
 
@@ -211,25 +213,14 @@ class MatchedFilterDetector:
         )
         bank = self.bank
         n = forces.shape[0]
-        mean_speed = speed.mean(axis=1)
-        sign = np.where(mean_speed < 0.0, -1.0, 1.0)
-        abs_speed = np.abs(mean_speed)
-        bins = bank.bin_of(abs_speed)
         y = forces.reshape(n, 2 * self.window_samples)
-        raw, c, best = bank.statistics(y, bins)
-        lag = bank.lag_start[bins] + best
-        stat = bank.normalise(raw, abs_max, bins)
-        # ln(ell(v) / ell_ref) = ln(|v| / v_max), with |v| held to the bank's speed range.
-        travel = np.log(np.clip(abs_speed, bank.edges[0], bank.edges[-1]) / bank.edges[-1])
-        score = np.maximum(bank.neg_log_survival(stat, bins) + travel, 0.0)
+        bins, sign, uniform, logs = bank.speed_bins(speed, abs_max)
         # Windows in which the robot (nearly) stands at some sample score 0 (see the class notes).
-        score[abs_min < self.standstill_speed] = 0.0
+        stat, c, lag, score, clipped, strong, strong_count = bank.band_scores(
+            y, bins, uniform, logs, abs_min, self.standstill_speed, force_range, self.threshold
+        )
         # Strong windows (and any with clipped readings): estimates from a wider lag search.
-        clipped = bank.clipped_rows(y, force_range)
-        strong = score >= self.threshold
-        if clipped is not None:
-            strong |= clipped
-        strong = np.flatnonzero(strong)
+        strong = np.flatnonzero(strong) if strong_count else _NO_ROWS
         if strong.size:
             y_strong = y[strong]
             cut = np.zeros(y_strong.shape, dtype=bool) if clipped is None else bank.clip_mask(y_strong)
