@@ -137,3 +137,46 @@ def test_a_log_parameter_interval_past_float_range_is_unbounded_not_an_error():
 
     assert _exp_or_inf(1000.0) == math.inf
     assert _exp_or_inf(2.0) == math.exp(2.0)
+
+
+def test_the_expected_welch_density_of_a_random_walk_matches_simulated_walks():
+    from scipy.signal import welch
+
+    from leakgym.identify.noise import random_walk_welch
+
+    n, rate = 256, 1000.0
+    expected = random_walk_welch(n, rate)
+    rng = np.random.default_rng(1)
+    walks = np.cumsum(rng.standard_normal((3 * n, 4000)), axis=0)  # each column one walk
+    _, p = welch(walks, fs=rate, window="hann", nperseg=n, noverlap=n // 2, detrend="linear", axis=0)
+    measured = p.mean(axis=1)
+    bins = slice(2, n // 2)
+    # 4000 walks x 5 segments: each bin's mean within a few percent of its expectation.
+    assert np.allclose(measured[bins], expected[bins], rtol=0.06)
+    # The walk's own spectrum 2 T_s / |1 - z|^2 is not what Welch sees at the lowest bins.
+    f = np.arange(1, n // 2 + 1) * rate / n
+    ideal = np.concatenate([[np.inf], 2.0 / rate / np.abs(1.0 - np.exp(-2j * np.pi * f / rate)) ** 2])
+    assert abs(expected[2] / ideal[2] - 1.0) > 0.1
+    assert expected[n // 4] / ideal[n // 4] == pytest.approx(1.0, rel=0.05)
+
+
+def test_a_short_ringing_in_a_long_noisy_tap_still_starts_the_drum_fit_near_its_mode():
+    from leakgym.identify.drum import Tap, second_order_estimates
+    from leakgym.physics import linear
+    from leakgym.physics.drum_params import DrumParams
+
+    drum = DrumParams.paper()
+    c = linear.output_rows(drum.sensor_stiffness * drum.sensor_radius, drum.sensor_angles_rad)[:, [0, 2]]
+    t = np.arange(500) / 1000.0
+    rng = np.random.default_rng(3)
+    taps = []
+    for axis, (wn, zeta) in enumerate(((170.0, 0.12), (120.0, 0.12))):
+        ring = 0.002 * np.exp(-zeta * wn * t) * np.sin(wn * math.sqrt(1 - zeta**2) * t)
+        axes = np.zeros((t.size, 2))
+        axes[:, axis] = ring
+        walk = np.cumsum(rng.standard_normal((t.size, 2)), axis=0) * 1e-4  # drift dominates the long tail
+        y = axes @ c.T + walk + 2e-3 * rng.standard_normal((t.size, 2))
+        taps.append(Tap(t=t, y=y, onset=0.0, noise_std=2e-3, source=f"tap {axis}"))
+    first = second_order_estimates(taps, drum)
+    assert first["wn1"] == pytest.approx(170.0, rel=0.03)
+    assert first["wn2"] == pytest.approx(120.0, rel=0.03)

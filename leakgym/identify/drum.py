@@ -23,6 +23,10 @@ output and the sensor chain (:mod:`.sensor`: preload, hysteresis, FSR curve) to 
 sample of every recording, with per-recording tap rates, onset time and sensor offsets as nuisance
 parameters. Intervals come from the Jacobian at the optimum: the wider of ``s^2 (J^T J)^-1``
 and its Newey-West form, which counts the residuals' correlation over 10 ms.
+
+An axis the taps ring only weakly (its second-order fits fail in the noise) starts the least
+squares from its signals' spectral peak; a value whose interval is still too wide
+(:data:`MAX_DRUM_HALF_WIDTH`) is reported as not identified and kept at the base drum's.
 """
 
 from __future__ import annotations
@@ -46,6 +50,15 @@ from .sensor import sensor_readings
 DRUM_FIELDS = ("wn1", "zeta1", "wn2", "zeta2", "sensor_b_angle_deg")
 Z95 = 1.959963984540054
 HAC_LAG_S = 0.01  # residual correlation counted in the drum's intervals, s
+# Widest 95 % half-widths of an identified drum value (log scale for the modes, rad for the angle).
+MAX_DRUM_HALF_WIDTH = {
+    "wn1": math.log(1.2),
+    "zeta1": math.log(2.0),
+    "wn2": math.log(1.2),
+    "zeta2": math.log(2.0),
+    "sensor_b_angle_deg": math.radians(20.0),
+}
+RINGING_NOISE_MULTIPLE = 5.0  # a tap's ringing, for the first fits: until it sinks below this many noise std
 
 
 @dataclass(frozen=True)
@@ -203,37 +216,67 @@ def _axis_signals(tap: Tap, base: DrumParams) -> np.ndarray:
 
 def second_order_estimates(taps, base: DrumParams) -> dict:
     """Sec. IV-A on each tap: a second-order fit of each axis' signal; the median over the
-    taps whose axis rings clearly (fit residual below 50 %)."""
+    taps whose axis rings clearly (fit residual below 50 %).
+
+    An axis no tap rings clearly enough for that fit (a weak or short ringing in the noise)
+    starts the least squares from the peak of its signals' spectrum and the base drum's
+    damping ratio instead; it is listed under ``"weak_axes"``.
+    """
     out: dict[str, list] = {"wn1": [], "zeta1": [], "wn2": [], "zeta2": []}
-    per_tap = []
+    per_tap, peak_axes = [], []
+    spectra = {0: [], 1: []}
     for tap in taps:
         axes = _axis_signals(tap, base)
-        rates = {}
+        rates, peaks = {}, set()
         for axis, (wn_key, zeta_key) in enumerate((("wn1", "zeta1"), ("wn2", "zeta2"))):
-            keep = tap.t >= tap.onset
+            keep = np.nonzero(tap.t >= tap.onset)[0]
+            y = axes[keep, axis]
+            # Only the ringing: past its decay into the noise the zero crossings are the
+            # noise's, and they would set the fit's starting frequency.
+            tail = y[-max(10, y.size // 3) :]
+            floor = 1.4826 * float(np.median(np.abs(tail - np.median(tail))))
+            loud = np.nonzero(np.abs(y) > RINGING_NOISE_MULTIPLE * floor)[0]
+            end = max(int(loud[-1]) + 1, 16) if loud.size else y.size
+            if loud.size:
+                spectra[axis].append((tap.t[keep][:end], y[:end]))
+            rates[axis] = 0.0
             try:
                 with warnings.catch_warnings():  # an axis a tap hardly excites has no covariance
                     warnings.simplefilter("ignore", OptimizeWarning)
-                    fit = second_order_fit(tap.t[keep], axes[keep, axis])
+                    fit = second_order_fit(tap.t[keep][:end], y[:end])
             except (ValueError, RuntimeError):
-                rates[axis] = 0.0
-                continue
-            if not 0 < fit.zeta < 1:  # no ringing on this axis (a tap about the other one)
-                rates[axis] = 0.0
-                continue
-            if fit.rms_residual < 0.5:
-                out[wn_key].append(fit.wn)
-                out[zeta_key].append(fit.zeta)
-            rates[axis] = fit.amplitude * fit.wd * math.cos(fit.phase)  # initial rate of a pure sine
+                fit = None
+            if fit is not None and 0 < fit.zeta < 1:  # else no ringing on this axis (a tap about the other one)
+                if fit.rms_residual < 0.5:
+                    out[wn_key].append(fit.wn)
+                    out[zeta_key].append(fit.zeta)
+                rates[axis] = fit.amplitude * fit.wd * math.cos(fit.phase)  # initial rate of a pure sine
+            elif loud.size:
+                rates[axis] = float(y[int(np.argmax(np.abs(y[:end])))])  # times wn below: a rate
+                peaks.add(axis)
         per_tap.append(rates)
-    missing = [k for k, v in out.items() if not v]
-    if missing:
-        raise ConfigError(
-            f"no tap excites the {'x' if 'wn1' in missing else 'y'} axis clearly enough for a second-order fit "
-            "(tap the drum about both axes)"
-        )
-    result = {k: float(np.median(v)) for k, v in out.items()}
+        peak_axes.append(peaks)
+    weak = []
+    result = {}
+    wn_base, zeta_base = base.natural_frequencies, base.damping_ratios
+    for axis, (wn_key, zeta_key) in enumerate((("wn1", "zeta1"), ("wn2", "zeta2"))):
+        if out[wn_key]:
+            result[wn_key], result[zeta_key] = float(np.median(out[wn_key])), float(np.median(out[zeta_key]))
+        else:
+            if not spectra[axis]:
+                raise ConfigError(
+                    f"no tap moves the {'xy'[axis]} axis above its noise; the drum cannot be identified "
+                    "(tap the drum about both axes)"
+                )
+            weak.append("xy"[axis])
+            grid = np.linspace(0.3 * wn_base[axis], 3.0 * wn_base[axis], 2000)
+            power = sum(np.abs(np.exp(-1j * np.outer(grid, t)) @ y) ** 2 for t, y in spectra[axis])
+            result[wn_key], result[zeta_key] = float(grid[int(np.argmax(power))]), float(zeta_base[axis])
+        for rates, peaks in zip(per_tap, peak_axes):
+            if axis in peaks:
+                rates[axis] *= result[wn_key]
     result["initial_rates"] = [[r.get(0, 0.0), r.get(1, 0.0)] for r in per_tap]
+    result["weak_axes"] = weak
     return result
 
 
@@ -372,7 +415,22 @@ def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | 
     }
     beta_deg, beta_std = math.degrees(x[4]), math.degrees(std[4])
     estimates["sensor_b_angle_deg"] = Estimate(beta_deg, beta_std, beta_deg - Z95 * beta_std, beta_deg + Z95 * beta_std)
-    drum = drum_from_modes(base, *(math.exp(v) for v in x[:4]), x[4])
+    # What the taps leave too loose (an axis they hardly ring) is reported as not identified
+    # and kept at the base drum's value.
+    wn_base, zeta_base = base.natural_frequencies, base.damping_ratios
+    kept = {
+        "wn1": wn_base[0],
+        "zeta1": zeta_base[0],
+        "wn2": wn_base[1],
+        "zeta2": zeta_base[1],
+        "sensor_b_angle_deg": math.degrees(beta0),
+    }
+    values = []
+    for k, name in enumerate(DRUM_FIELDS):
+        if not Z95 * std[k] <= MAX_DRUM_HALF_WIDTH[name]:
+            estimates[name] = Estimate(kept[name], math.nan, math.nan, math.nan, identified=False)
+        values.append(estimates[name].value)
+    drum = drum_from_modes(base, *values[:4], math.radians(values[4]))
     first = {k: v for k, v in first.items() if k != "initial_rates"}
     return DrumFit(
         estimates=estimates,

@@ -128,7 +128,7 @@ def identify(
     for name, est in drum_fit.estimates.items():
         say(f"  {name} = {est.value:.6g} (95 % interval {est.low:.6g} .. {est.high:.6g})")
     say(f"noise: fitting {len(runs)} run(s) at {', '.join(f'{np.median(np.abs(r.speed)):.2f}' for r in runs)} m/s")
-    noise_fit = fit_noise(runs, drum_fit.drum, base=base.noise, sensor=base.sensor)
+    noise_fit = fit_noise(runs, drum_fit.drum, base=base.noise, sensor=base.sensor, drum_estimates=drum_fit.estimates)
     for name, est in noise_fit.estimates.items():
         text = (
             f"{est.value:.6g} (95 % interval {est.low:.6g} .. {est.high:.6g})" if est.identified else "not identified"
