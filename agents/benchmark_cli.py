@@ -193,7 +193,7 @@ def _trained_agent(args, protocol: BenchmarkProtocol, config, detector, path: Pa
 
     policy, meta = trained_policy(path, config, detector)
     residual = bool(meta.get("residual", False))
-    name = args.name or (str(meta.get("algo", "policy")).lower() + ("-residual" if residual else ""))
+    name = args.name or (str(meta.get("algo", "policy")).lower().replace("_", "-") + ("-residual" if residual else ""))
     recorded = (meta.get("train_config") or {}).get("seed")
     if seed is None:
         seed = recorded

@@ -72,12 +72,19 @@ ENV_NAME = ENV_ID.replace("/", "-")  # rl-zoo3's file-system name of the env id
 
 
 def algorithm_class(name: str):
-    """The SB3 algorithm class for ``"ppo"`` or ``"sac"``."""
+    """The SB3 algorithm class for ``"ppo"``, ``"sac"`` or ``"recurrent_ppo"`` (sb3-contrib's
+    ``RecurrentPPO``, an LSTM policy)."""
     from stable_baselines3 import PPO, SAC
 
+    if name == "recurrent_ppo":
+        try:
+            from sb3_contrib import RecurrentPPO
+        except ImportError:
+            raise CheckpointError("algo='recurrent_ppo' needs sb3-contrib: pip install 'leakgym[recurrent]'") from None
+        return RecurrentPPO
     classes = {"ppo": PPO, "sac": SAC}
     if name not in classes:
-        raise CheckpointError(f"algo={name!r} is not supported; valid: {', '.join(classes)}")
+        raise CheckpointError(f"algo={name!r} is not supported; valid: {', '.join([*classes, 'recurrent_ppo'])}")
     return classes[name]
 
 
@@ -102,7 +109,8 @@ EVAL_SEED_BASE = 2_000_000
 # -- configuration ---------------------------------------------------------------------
 @dataclass(frozen=True)
 class PPOParams:
-    """PPO hyperparameters (SB3's names and meanings; ``n_steps`` per sub-env)."""
+    """PPO hyperparameters (SB3's names and meanings; ``n_steps`` per sub-env), also those of
+    ``RecurrentPPO``, which takes the same ones."""
 
     learning_rate: float = checked(3e-4, POSITIVE)
     n_steps: int = checked(512, integer(minimum=2))
@@ -152,7 +160,9 @@ class SACParams:
         validate(self)
 
 
-HYPERPARAMS = {"ppo": PPOParams, "sac": SACParams}
+HYPERPARAMS = {"ppo": PPOParams, "sac": SACParams, "recurrent_ppo": PPOParams}
+ON_POLICY = ("ppo", "recurrent_ppo")  # PPO's action head and rollout: residual, initial command
+LSTM_KEYS = ("lstm_hidden_size", "n_lstm_layers", "shared_lstm", "enable_critic_lstm")
 
 
 FEATURES = ("all", "scalars")
@@ -183,13 +193,20 @@ class PolicyKwargs:
     orthogonal initialisation, and which observation entries the networks read:
     ``features: all`` (force windows and scalars) or ``scalars`` (the detector's outputs,
     the pipe map and the robot state only; the detector in the loop already condenses the
-    force windows)."""
+    force windows). ``recurrent_ppo`` only: the LSTM's hidden size and layers, whether actor
+    and critic share it, and whether the critic has its own (None: sb3-contrib's defaults,
+    256 units, 1 layer, not shared, critic LSTM on); the MLP of ``net_arch`` sits on the
+    LSTM's output."""
 
     net_arch: tuple[int, ...] = checked((64, 64), each(integer(minimum=1)))
     activation_fn: str = checked("tanh", one_of(ACTIVATIONS))
     log_std_init: float | None = checked(None, optional(FINITE))
     ortho_init: bool = True
     features: str = checked("all", one_of(FEATURES))
+    lstm_hidden_size: int | None = checked(None, optional(integer(minimum=1)))
+    n_lstm_layers: int | None = checked(None, optional(integer(minimum=1)))
+    shared_lstm: bool | None = None
+    enable_critic_lstm: bool | None = None
 
     def __post_init__(self) -> None:
         validate(self)
@@ -201,8 +218,10 @@ class PolicyKwargs:
         out: dict[str, Any] = dict(net_arch=list(self.net_arch), activation_fn=activation[self.activation_fn])
         if self.log_std_init is not None:
             out["log_std_init"] = self.log_std_init
-        if algo == "ppo":
+        if algo in ON_POLICY:
             out["ortho_init"] = self.ortho_init
+        if algo == "recurrent_ppo":
+            out.update({k: getattr(self, k) for k in LSTM_KEYS if getattr(self, k) is not None})
         if self.features == "scalars":
             out["features_extractor_class"] = _scalar_features_class()
         return out
@@ -236,7 +255,7 @@ class TrainConfig:
 
     Parameters
     ----------
-    algo : {"ppo", "sac"}
+    algo : {"ppo", "sac", "recurrent_ppo"}
     n_envs : int
         Sub-environments of the SB3 adapter (robots stepped together).
     n_timesteps : int
@@ -255,7 +274,7 @@ class TrainConfig:
         Initial mean speed command of the policy (the bias of its action head; SB3 starts at
         0, a robot that does not move and so never sees a leak or the end of the pipe).
     residual : bool
-        PPO only: the action is a correction added to the hand-written heuristic's command
+        PPO and RecurrentPPO only: the action is a correction added to the hand-written heuristic's command
         (:mod:`.residual`), and the action head starts at zero, so training starts at the
         heuristic (``initial_command`` is then unused).
     residual_penalty : float
@@ -386,8 +405,13 @@ def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainC
     block["env_kwargs"] = env_kwargs
     cfg = from_dict(TrainConfig, block)
     cfg = dataclasses.replace(cfg, hyperparams=hyper, env_kwargs=to_plain(dict(env_kwargs)), env_id=env_id)
-    if cfg.residual and algo != "ppo":
-        raise ConfigError(f"residual needs algo=ppo, got algo={algo}")
+    if cfg.residual and algo not in ON_POLICY:
+        raise ConfigError(f"residual needs algo=ppo or recurrent_ppo, got algo={algo}")
+    lstm = [k for k in LSTM_KEYS if getattr(cfg.policy_kwargs, k) is not None]
+    if lstm and algo != "recurrent_ppo":
+        raise ConfigError(f"policy_kwargs.{lstm[0]} is an LSTM setting: it needs algo=recurrent_ppo, got algo={algo}")
+    if cfg.policy_kwargs.shared_lstm and cfg.policy_kwargs.enable_critic_lstm is not False:
+        raise ConfigError("policy_kwargs.shared_lstm=true needs enable_critic_lstm: false (one LSTM or two, not both)")
     if cfg.residual_penalty and not cfg.residual:
         raise ConfigError(f"residual_penalty={cfg.residual_penalty} needs residual: true")
     if cfg.residual and cfg.pretrain_episodes:
@@ -406,7 +430,7 @@ def build_train_config(block: Mapping[str, Any], env_id: str = ENV_ID) -> TrainC
         raise ConfigError(
             f"policy={cfg.policy!r} is not a policy of {algo}; valid: {', '.join(algorithm_class(algo).policy_aliases)}"
         )
-    if algo == "ppo":
+    if algo in ON_POLICY:
         rollout = cfg.n_envs * cfg.hyperparams.n_steps
         if cfg.hyperparams.batch_size > rollout:
             raise ConfigError(f"batch_size={cfg.hyperparams.batch_size} exceeds n_envs * n_steps = {rollout}")

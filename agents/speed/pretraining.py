@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .config import TrainConfig
+from .config import ON_POLICY, TrainConfig
 from .envs import _adapter
 from .rollout import run_episodes
 from .baselines import HeuristicParams, HeuristicPolicy
@@ -17,7 +17,7 @@ def set_initial_command(model, algo: str, command: float) -> None:
     import torch
 
     with torch.no_grad():
-        if algo == "ppo":
+        if algo in ON_POLICY:
             model.policy.action_net.bias.fill_(command)  # Gaussian mean, clipped to [-1, 1]
         else:
             model.policy.actor.mu.bias.fill_(math.atanh(command))  # SAC squashes with tanh

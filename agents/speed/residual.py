@@ -23,6 +23,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from .baselines import HeuristicPolicy
+from .recurrent import ModelStep
 
 RESIDUAL_FEATURE = "heuristic_command"
 
@@ -35,7 +36,7 @@ def augmented_space(space: spaces.Box) -> spaces.Box:
 
 
 def zero_action_head(model) -> None:
-    """Zero the PPO action head's weights and bias: the initial mean correction is 0."""
+    """Zero the (recurrent) PPO action head's weights and bias: the initial mean correction is 0."""
     import torch
 
     with torch.no_grad():
@@ -105,12 +106,13 @@ class ResidualPolicy:
 
     def __init__(self, model, normalizer, heuristic: HeuristicPolicy, name: str) -> None:
         self.model, self.normalizer, self.heuristic, self.name = model, normalizer, heuristic, name
+        self.step = ModelStep(model)  # a recurrent model's LSTM state, reset at episode starts
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         obs = np.asarray(observation, dtype=np.float32)
         command, _ = self.heuristic.predict(obs, episode_start=episode_start)
         x = np.concatenate([obs, command], axis=1)
-        delta, _ = self.model.predict(self.normalizer(x), deterministic=True)
+        delta = self.step(self.normalizer(x), episode_start)
         return np.clip(command + delta, -1.0, 1.0).astype(np.float32), None
 
 

@@ -20,21 +20,25 @@ from leakgym.shipped import pretrained_path
 
 from .baselines import HeuristicPolicy
 from .checkpoint import ObservationNormalizer, load_model, read_meta
+from .recurrent import ModelStep
 from .config import env_name
 from .residual import ResidualPolicy, augmented_space
 
 
 class SB3Policy:
     """A trained SB3 model behind the baselines' ``predict`` interface (normalised obs,
-    deterministic actions)."""
+    deterministic actions). A recurrent model's LSTM state is kept inside
+    (:class:`~.recurrent.ModelStep`) and reset at ``episode_start``; the ``state`` argument
+    is ignored and None returned, as the baselines do."""
 
     def __init__(self, model, normalizer: ObservationNormalizer, name: str) -> None:
         self.model = model
         self.normalizer = normalizer
         self.name = name
+        self.step = ModelStep(model)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        action, _ = self.model.predict(self.normalizer(np.asarray(observation)), deterministic=True)
+        action = self.step(self.normalizer(np.asarray(observation)), episode_start)
         return action, None
 
 
