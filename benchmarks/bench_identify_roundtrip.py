@@ -10,8 +10,12 @@ calibrated on the identified simulator against one calibrated on the true simula
 the same traces of the true robot, with their false alarms and leak-free score
 exceedances. Writes ``benchmarks/results/identify_roundtrip.json``.
 
-    python benchmarks/bench_identify_roundtrip.py [--draws 50] [--detector-draws 50] [--seed 0]
+    python benchmarks/bench_identify_roundtrip.py [--draws 50] [--detector-draws 50] [--seed 2000]
     python benchmarks/bench_identify_roundtrip.py --quick   # two draws, short runs, one detector comparison
+
+Draw ``i`` uses seed ``--seed + i``; the result file records the range. Seeds 0-49 measured an
+earlier estimator and 1000-1999 checked the current one while it was written (nothing in it is
+tuned to them), so reported figures come from seeds 2000 and up.
 """
 
 from __future__ import annotations
@@ -88,7 +92,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--draws", type=int, default=50, help="hidden robots (default 50)")
     parser.add_argument("--detector-draws", type=int, default=50, help="of those, how many compare detectors")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first draw (draw i uses seed + i)")
+    parser.add_argument(
+        "--seed", type=int, default=2000, help="seed of the first draw (draw i uses seed + i; default 2000)"
+    )
     parser.add_argument("--run-seconds", type=float, default=8.0, help="length of each leak-free run, s")
     parser.add_argument("--robots-per-speed", type=int, default=8, help="detector traces per speed and draw")
     parser.add_argument("--quick", action="store_true", help="a smoke run: two draws, 3 s runs, one detector check")
@@ -141,6 +147,7 @@ def main() -> None:
         "refused": refused,
         "detector_draws": min(args.detector_draws, args.draws),
         "seed": args.seed,
+        "seed_range": [args.seed, args.seed + args.draws - 1],
         "run_seconds": args.run_seconds,
         "quick": args.quick,
         **summary,

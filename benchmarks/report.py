@@ -499,7 +499,7 @@ def envelope_block(records: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
-ROUNDTRIP_COMMAND = "python benchmarks/bench_identify_roundtrip.py --draws 50 --detector-draws 50"
+ROUNDTRIP_COMMAND = "python benchmarks/bench_identify_roundtrip.py --draws 50 --detector-draws 50 --seed 2000"
 
 
 def _seeds(seeds: list[int]) -> str:

@@ -180,3 +180,22 @@ def test_a_short_ringing_in_a_long_noisy_tap_still_starts_the_drum_fit_near_its_
     first = second_order_estimates(taps, drum)
     assert first["wn1"] == pytest.approx(170.0, rel=0.03)
     assert first["wn2"] == pytest.approx(120.0, rel=0.03)
+
+
+@pytest.mark.slow
+def test_the_taps_identify_the_fsr_hysteresis_fraction():
+    from leakgym.identify.drum import fit_drum
+    from leakgym.identify.synthetic import HiddenParams, simulate_taps
+
+    base = base_simulator()
+    estimates = {}
+    for fraction in (0.05, 0.2):
+        sensor = dataclasses.replace(base.sensor, hysteresis_fraction=fraction)
+        hidden = HiddenParams(dataclasses.replace(base, sensor=sensor))
+        taps = simulate_taps(hidden, np.random.default_rng(4))
+        fit = fit_drum(taps, base=base.drum, sensor=base.sensor)  # starts from the base fraction, 0.1
+        estimates[fraction] = fit.estimates["hysteresis_fraction"]
+        assert fit.sensor.hysteresis_fraction == estimates[fraction].value
+    for fraction, est in estimates.items():
+        assert est.identified and abs(est.value - fraction) < 0.04, (fraction, est)
+    assert estimates[0.05].value < estimates[0.2].value

@@ -8,7 +8,9 @@ What a tap on a drum at rest identifies, and what it cannot:
   (as :meth:`leakgym.physics.drum_params.DrumParams.paper` splits it: a common dashpot and a
   bearing on the other axis);
 - the angle of sensor B relative to sensor A (the ratio of each mode's amplitude on the two
-  sensors fixes it; sensor A's angle is the datum the axes are named from).
+  sensors fixes it; sensor A's angle is the datum the axes are named from);
+- the FSR's hysteresis fraction ``h``, where the sensor model has hysteresis: a tap's swing
+  turns the loop's state over, so the ringing shrinks and lags by more than a fixed gain.
 
 The size of the tap is unknown, so the sensor stiffness and radius (the scale ``k r`` of
 Eq. 13), the spring stiffness and the lever arm ``R`` are not identifiable from free
@@ -31,6 +33,7 @@ squares from its signals' spectral peak; a value whose interval is still too wid
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -58,6 +61,7 @@ MAX_DRUM_HALF_WIDTH = {
     "zeta2": math.log(2.0),
     "sensor_b_angle_deg": math.radians(20.0),
 }
+MAX_HYSTERESIS_HALF_WIDTH = 0.05  # of the FSR hysteresis fraction h
 RINGING_NOISE_MULTIPLE = 5.0  # a tap's ringing, for the first fits: until it sinks below this many noise std
 
 
@@ -180,7 +184,8 @@ class DrumFit:
     Attributes
     ----------
     estimates : dict of str to Estimate
-        ``wn1, zeta1, wn2, zeta2`` (rad/s, -) and ``sensor_b_angle_deg``.
+        ``wn1, zeta1, wn2, zeta2`` (rad/s, -), ``sensor_b_angle_deg`` and (with hysteresis
+        fitted) ``hysteresis_fraction``.
     drum : DrumParams
         The base drum with these modes and sensor angle (:func:`drum_from_modes`).
     second_order : dict
@@ -190,6 +195,8 @@ class DrumFit:
     taps : tuple of Tap
     simulated : tuple of numpy.ndarray
         The fitted model's readings for each tap, (T, 2), N.
+    sensor : SensorParams
+        The FSR model with the identified hysteresis fraction (when identified).
     """
 
     estimates: dict
@@ -198,6 +205,7 @@ class DrumFit:
     residual_std: float
     taps: tuple
     simulated: tuple
+    sensor: SensorParams | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -323,7 +331,9 @@ def _hac_covariance(jac: np.ndarray, residual: np.ndarray, sizes, lags: int, h_i
     return h_inv @ s @ h_inv
 
 
-def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | None = None) -> DrumFit:
+def fit_drum(
+    recordings, base: DrumParams | None = None, sensor: SensorParams | None = None, fit_hysteresis: bool = True
+) -> DrumFit:
     """Identify the drum from impulse recordings (the robot at rest, the drum tapped).
 
     Parameters
@@ -335,6 +345,9 @@ def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | 
     sensor : SensorParams, optional
         The FSR model the readings pass through (default: the v1 sensor, hysteresis and the
         nonlinear curve on).
+    fit_hysteresis : bool
+        Fit the FSR hysteresis fraction too (where ``sensor`` has hysteresis on); the taps'
+        swings turn the loop over, which shows its width.
 
     Returns
     -------
@@ -351,22 +364,27 @@ def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | 
         raise ConfigError("fit_drum needs at least one impulse recording")
     first = second_order_estimates(taps, base)
     alpha, beta0 = base.sensor_angles_rad
-    n_global = 5
+    # The hysteresis loop's width h: a tap's swing turns the loop's state over, so the
+    # ringing's amplitude-dependent shrinking and phase lag show h beyond a mere gain.
+    fit_h = bool(fit_hysteresis and sensor.fsr_effects and sensor.hysteresis)
+    n_global = 6 if fit_h else 5
     x0 = [math.log(first["wn1"]), math.log(first["zeta1"]), math.log(first["wn2"]), math.log(first["zeta2"]), beta0]
+    x0 += [sensor.hysteresis_fraction] if fit_h else []
     for tap, rates in zip(taps, first["initial_rates"]):
         x0 += [rates[0], rates[1], tap.onset, 0.0, 0.0]
     x0 = np.asarray(x0, dtype=np.float64)
-    scale = np.array([0.01, 0.05, 0.01, 0.05, 0.01] + [1.0, 1.0, 1e-4, 1e-3, 1e-3] * len(taps))
+    scale = np.array([0.01, 0.05, 0.01, 0.05, 0.01] + [0.01] * fit_h + [1.0, 1.0, 1e-4, 1e-3, 1e-3] * len(taps))
     scale[n_global:][0::5] = np.maximum(np.abs(x0[n_global::5]), 1e-3)
     scale[n_global:][1::5] = np.maximum(np.abs(x0[n_global + 1 :: 5]), 1e-3)
     sizes = [tap.t.size * 2 for tap in taps]
 
     def model(x):
         drum = drum_from_modes(base, math.exp(x[0]), math.exp(x[1]), math.exp(x[2]), math.exp(x[3]), x[4])
+        chain = dataclasses.replace(sensor, hysteresis_fraction=float(x[5])) if fit_h else sensor
         outs = []
         for i, tap in enumerate(taps):
             p = x[n_global + 5 * i : n_global + 5 * (i + 1)]
-            outs.append(_simulate_tap(drum, sensor, tap.t, p[2], p[:2]) + p[3:5])
+            outs.append(_simulate_tap(drum, chain, tap.t, p[2], p[:2]) + p[3:5])
         return outs
 
     def residuals(x):
@@ -388,6 +406,9 @@ def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | 
     upper[1] = upper[3] = math.log(0.99)
     lower[4], upper[4] = alpha + 1e-3, alpha + math.pi - 1e-3  # B on the half-turn after A: Observability Rule
     x0[4] = min(max(x0[4], lower[4] + 1e-6), upper[4] - 1e-6)
+    if fit_h:  # below the loop's turning scale rho the reading stays monotone in the force
+        lower[5], upper[5] = 0.0, min(1.0, sensor.hysteresis_log_scale)
+        x0[5] = min(max(x0[5], 1e-6), upper[5] - 1e-6)
     sol = least_squares(
         residuals,
         x0,
@@ -431,6 +452,12 @@ def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | 
             estimates[name] = Estimate(kept[name], math.nan, math.nan, math.nan, identified=False)
         values.append(estimates[name].value)
     drum = drum_from_modes(base, *values[:4], math.radians(values[4]))
+    if fit_h:
+        h = Estimate(float(x[5]), float(std[5]), max(float(x[5] - Z95 * std[5]), 0.0), float(x[5] + Z95 * std[5]))
+        if not Z95 * std[5] <= MAX_HYSTERESIS_HALF_WIDTH:
+            h = Estimate(sensor.hysteresis_fraction, math.nan, math.nan, math.nan, identified=False)
+        estimates["hysteresis_fraction"] = h
+        sensor = dataclasses.replace(sensor, hysteresis_fraction=h.value)
     first = {k: v for k, v in first.items() if k != "initial_rates"}
     return DrumFit(
         estimates=estimates,
@@ -439,6 +466,7 @@ def fit_drum(recordings, base: DrumParams | None = None, sensor: SensorParams | 
         residual_std=math.sqrt(s2),
         taps=taps,
         simulated=tuple(model(x)),
+        sensor=sensor,
     )
 
 

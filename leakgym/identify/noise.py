@@ -28,10 +28,10 @@ model's spectra misfit the measured ones. A parameter whose
 95 % interval spans more than a factor of 2 (or 0.4 in the exponent) is reported as not
 identified by these runs and kept at its base value; so is anything no run excites (no
 moving run: roughness, stick-slip, vibration), and the vibration's frequency when its level
-is not identified. Not identified from leak-free runs at all,
-and kept: the FSR hysteresis and curve (at a fixed preload they only rescale small
-signals, which the level of every source absorbs), the stick-slip peak speed, the roughness
-reference speed.
+is not identified. Not identified from leak-free runs at all: the FSR hysteresis fraction
+and curve (at a fixed preload they only rescale small signals, which the level of every
+source absorbs; the hysteresis fraction comes from the taps, :mod:`.drum`), the stick-slip
+peak speed, the roughness reference speed (kept).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """From recordings to an env config overlay: sort taps from runs, fit the drum and the noise, write overlay and report.
 
-The overlay is an environment YAML holding only the identified values (``drum`` and
-``noise`` sections); ``gym.make(ID, config="identified.yaml")``, ``train.py inspect --config``,
+The overlay is an environment YAML holding only the identified values (``drum``, ``noise``
+and ``sensor`` sections); ``gym.make(ID, config="identified.yaml")``, ``train.py inspect --config``,
 a dataset config's ``simulator: identified.yaml`` and a policy's ``env_kwargs.config`` read it
 over the env version's own settings.
 """
@@ -40,7 +40,7 @@ class Identification:
     base: Any  # InspectionConfig
 
     def overlay(self) -> dict:
-        """The env config overlay: the identified drum fields and noise fields."""
+        """The env config overlay: the identified drum fields, noise fields and FSR hysteresis fraction."""
         d = self.drum.drum
         drum = {
             "inertia_xx": float(d.inertia_xx),
@@ -55,7 +55,11 @@ class Identification:
             if est.identified:
                 field = self.noise.correlation_field if name == "roughness_correlation" else name
                 noise[field] = float(est.value)
-        return {"drum": drum, "noise": noise}
+        out = {"drum": drum, "noise": noise}
+        hysteresis = self.drum.estimates.get("hysteresis_fraction")
+        if hysteresis is not None and hysteresis.identified:
+            out["sensor"] = {"hysteresis_fraction": float(hysteresis.value)}
+        return out
 
     def report(self) -> dict:
         return {
@@ -68,7 +72,8 @@ class Identification:
                     "sensor stiffness and radius, spring stiffness and radii, lever arm R (the tap size is unknown)"
                 ),
                 "noise": [n for n, e in self.noise.estimates.items() if not e.identified]
-                + ["hysteresis", "FSR curve", "stick_slip_speed", "roughness_ref_speed"],
+                + [n for n, e in self.drum.estimates.items() if n == "hysteresis_fraction" and not e.identified]
+                + ["FSR curve", "hysteresis turning scale and floor", "stick_slip_speed", "roughness_ref_speed"],
             },
         }
 

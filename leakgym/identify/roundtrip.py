@@ -135,7 +135,11 @@ def round_trip(
             raise AssertionError(f"{paths[fmt]}: the recordings read back differ from those written")
     source_format = FORMATS[seed % len(FORMATS)]
     result = identify(read[source_format], version=version)
-    truth = {**drum_truth(hidden.drum), **noise_truth(hidden.simulator.noise)}
+    truth = {
+        **drum_truth(hidden.drum),
+        "hysteresis_fraction": hidden.simulator.sensor.hysteresis_fraction,
+        **noise_truth(hidden.simulator.noise),
+    }
     estimates = {**result.drum.estimates, **result.noise.estimates}
     covered = {name: (bool(est.covers(truth[name])) if est.identified else None) for name, est in estimates.items()}
     loss = None
