@@ -62,6 +62,7 @@ REWARD_TERMS = ("reward_time", "reward_found", "reward_false_alarm", "reward_mis
 _INFO_LAYOUT = episode.info_layout()
 # Info keys that exist only for robots that raised an alarm this step (NaN elsewhere).
 ALARM_KEYS = ("alarm_position", "alarm_phi", "alarm_size", "alarm_phi_error")
+_ALARM_KEY_SET = frozenset(ALARM_KEYS)
 _SIX_BAR = 6.0e5
 # Up to this many robots a batch-invariant detector scores a decision's windows in one call;
 # past it a call's fixed cost is small beside its rows, and the per-step calls copy nothing.
@@ -154,6 +155,7 @@ class InspectionCore:
             k, w, samples = self.decision_steps, self.det_window, self.sim.samples_per_step
             self._decision_forces = np.empty((k, n, w, 2))
             self._decision_speeds = np.empty((k, n, w))
+            self._decision_pressure = np.empty(k * n)
             run = (n, k * samples, 2)
             self._decision_buffers = (
                 episode.DecisionSteps(
@@ -199,11 +201,13 @@ class InspectionCore:
         if actions.shape not in ((self.n,), (self.n, 1)):
             raise ValueError(f"action must have shape ({self.n}, 1) or ({self.n},), got {actions.shape}")
         actions = actions.reshape(self.n)
-        bad = np.flatnonzero(~np.isfinite(actions))
-        if bad.size:  # name the first few, not every action of a large batch
+        finite = np.isfinite(actions)
+        if not finite.all():  # name the first few, not every action of a large batch
+            bad = np.flatnonzero(~finite)
             shown = ", ".join(f"[{i}]={float(actions[i])}" for i in bad[:5]) + (", ..." if bad.size > 5 else "")
             raise ValueError(f"action must be finite: {bad.size} of {actions.size} entries are not ({shown})")
-        return np.clip(actions, -1.0, 1.0)
+        # np.clip's values for finite input, without its Python wrapper's cost.
+        return np.minimum(np.maximum(actions, -1.0), 1.0)
 
     def step(self, actions, active=None):
         """Advance the active robots one decision: ``decision_steps`` control steps.
@@ -221,6 +225,13 @@ class InspectionCore:
 
     def step_checked(self, commands: np.ndarray, active=None):
         """:meth:`step` with ``commands`` already validated by :meth:`check_action`."""
+        out = self.decide(commands, active)
+        blocks = (out.finfo, out.iinfo, out.binfo)
+        return out.reward, out.terminated, out.truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
+
+    def decide(self, commands: np.ndarray, active=None) -> episode.StepOutput:
+        """:meth:`step_checked`'s decision, returned as the fresh blocks of
+        :class:`.episode.StepOutput` (reward, flags, info rows; :meth:`row_info` reads a robot's)."""
         started = self.state.started
         if active is None:
             active = np.ones(self.n, dtype=bool)
@@ -234,11 +245,18 @@ class InspectionCore:
         out = episode.blank_output(self.n)
         if self.batched_decisions:
             self._batched_decision(commands, active, out)
-            blocks = (out.finfo, out.iinfo, out.binfo)
-            return out.reward, out.terminated, out.truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
-        self._stepwise_decision(commands, active, out)
-        blocks = (out.finfo, out.iinfo, out.binfo)
-        return out.reward, out.terminated, out.truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
+        else:
+            self._stepwise_decision(commands, active, out)
+        return out
+
+    @staticmethod
+    def row_info(out: episode.StepOutput, row: int) -> dict:
+        """One robot's info of a decision as Python scalars, in the info dict's key order;
+        the ``alarm_*`` keys only if it raised an alarm (the single env's info)."""
+        values = (out.finfo[:, row].tolist(), out.iinfo[:, row].tolist(), out.binfo[:, row].tolist())
+        if values[2][episode.B_ALARM]:
+            return {key: values[b][r] for key, b, r in _INFO_LAYOUT}
+        return {key: values[b][r] for key, b, r in _INFO_LAYOUT if key not in _ALARM_KEY_SET}
 
     def _control_step(self, commands, active, first, out: episode.StepOutput) -> None:
         """Advance the active robots one control step, writing (``first``) or merging its
@@ -279,8 +297,10 @@ class InspectionCore:
         sim.time[:] = steps.time[-1]
         forces, speeds = self._decision_forces, self._decision_speeds
         st.push_decision(active, new_forces, new_kinematics, sim.samples_per_step, forces, speeds, steps.positions)
+        pressure = self._decision_pressure
+        pressure.reshape(k_steps, n)[:] = sim.pressure  # each step's windows in turn, as np.tile
         detection = self.detector.score_windows(
-            forces.reshape(k_steps * n, w, 2), speeds.reshape(k_steps * n, w), np.tile(sim.pressure, k_steps)
+            forces.reshape(k_steps * n, w, 2), speeds.reshape(k_steps * n, w), pressure
         )
         shape = (k_steps, n)
         score = _float64(detection.score).reshape(shape)

@@ -10,7 +10,7 @@ from gymnasium.error import ResetNeeded
 
 from .build import RENDER_MODES, build_env_parts
 from .config import InspectionConfig
-from .core import ALARM_KEYS, InspectionCore
+from .core import InspectionCore
 from .render import render_frame
 
 
@@ -219,12 +219,11 @@ class PipeInspectionEnv(gym.Env):
     def step(self, action):
         if self._episode_over:  # gymnasium semantics: an ended episode needs reset() first
             raise ResetNeeded("step() called after the episode ended (terminated or truncated); call reset() first")
-        reward, terminated, truncated, info = self._core.step(np.asarray(action, dtype=np.float64).reshape(1, -1))
-        self._episode_over = bool(terminated[0] or truncated[0])
-        obs = self._core.observe()[0]
-        alarm = bool(info["alarm"][0])
-        info = {key: value[0].item() for key, value in info.items() if alarm or key not in ALARM_KEYS}
-        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+        core = self._core
+        out = core.decide(core.check_action(np.asarray(action, dtype=np.float64).reshape(1, -1)))
+        terminated, truncated = bool(out.terminated[0]), bool(out.truncated[0])
+        self._episode_over = terminated or truncated
+        return core.observe()[0], float(out.reward[0]), terminated, truncated, core.row_info(out, 0)
 
     def render(self):
         if self.render_mode != "rgb_array":

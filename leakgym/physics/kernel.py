@@ -525,8 +525,25 @@ def advance_batch(
     has at least ``PARALLEL_MIN_BATCH`` robots, by this module's per-robot kernel or, where the
     model says so (v4), by the robots-innermost one of ``lanes.py``."""
     if model[mp.M_LANES] > 0.0:
-        kernel = advance_lanes_parallel if drum_state.shape[0] >= PARALLEL_MIN_BATCH else advance_lanes_serial
-        kernel(
+        if drum_state.shape[0] < PARALLEL_MIN_BATCH:  # one thread: no thread count to ask numba for
+            advance_lanes_serial(
+                drum_state,
+                robot_state,
+                counters,
+                keys,
+                drum_table,
+                section_table,
+                features,
+                commands,
+                model,
+                active,
+                forces_out,
+                kinematics_out,
+                truth_out,
+                1,
+            )
+            return
+        advance_lanes_parallel(
             drum_state,
             robot_state,
             counters,
