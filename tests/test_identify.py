@@ -193,7 +193,7 @@ def test_the_taps_identify_the_fsr_hysteresis_fraction():
         sensor = dataclasses.replace(base.sensor, hysteresis_fraction=fraction)
         hidden = HiddenParams(dataclasses.replace(base, sensor=sensor))
         taps = simulate_taps(hidden, np.random.default_rng(4))
-        fit = fit_drum(taps, base=base.drum, sensor=base.sensor)  # starts from the base fraction, 0.1
+        fit = fit_drum(taps, base=base.drum, sensor=base.sensor, fit_hysteresis=True)  # starts from 0.1
         estimates[fraction] = fit.estimates["hysteresis_fraction"]
         assert fit.sensor.hysteresis_fraction == estimates[fraction].value
     for fraction, est in estimates.items():

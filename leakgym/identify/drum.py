@@ -9,8 +9,8 @@ What a tap on a drum at rest identifies, and what it cannot:
   bearing on the other axis);
 - the angle of sensor B relative to sensor A (the ratio of each mode's amplitude on the two
   sensors fixes it; sensor A's angle is the datum the axes are named from);
-- the FSR's hysteresis fraction ``h``, where the sensor model has hysteresis: a tap's swing
-  turns the loop's state over, so the ringing shrinks and lags by more than a fixed gain.
+- optionally (``fit_hysteresis``), the FSR's hysteresis fraction ``h``: a tap's swing turns
+  the loop's state over, so the ringing shrinks and lags by more than a fixed gain.
 
 The size of the tap is unknown, so the sensor stiffness and radius (the scale ``k r`` of
 Eq. 13), the spring stiffness and the lever arm ``R`` are not identifiable from free
@@ -332,7 +332,7 @@ def _hac_covariance(jac: np.ndarray, residual: np.ndarray, sizes, lags: int, h_i
 
 
 def fit_drum(
-    recordings, base: DrumParams | None = None, sensor: SensorParams | None = None, fit_hysteresis: bool = True
+    recordings, base: DrumParams | None = None, sensor: SensorParams | None = None, fit_hysteresis: bool = False
 ) -> DrumFit:
     """Identify the drum from impulse recordings (the robot at rest, the drum tapped).
 
@@ -347,7 +347,9 @@ def fit_drum(
         nonlinear curve on).
     fit_hysteresis : bool
         Fit the FSR hysteresis fraction too (where ``sensor`` has hysteresis on); the taps'
-        swings turn the loop over, which shows its width.
+        swings turn the loop over, which shows its width. Off by default: on simulated taps
+        its 95 % interval held the truth too rarely (two of six draws more than 3 standard
+        errors off), and a wrong fraction rescales every identified noise level.
 
     Returns
     -------

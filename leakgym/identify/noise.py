@@ -30,8 +30,8 @@ identified by these runs and kept at its base value; so is anything no run excit
 moving run: roughness, stick-slip, vibration), and the vibration's frequency when its level
 is not identified. Not identified from leak-free runs at all: the FSR hysteresis fraction
 and curve (at a fixed preload they only rescale small signals, which the level of every
-source absorbs; the hysteresis fraction comes from the taps, :mod:`.drum`), the stick-slip
-peak speed, the roughness reference speed (kept).
+source absorbs; the taps can estimate the hysteresis fraction, :func:`.drum.fit_drum`), the
+stick-slip peak speed, the roughness reference speed (kept).
 """
 
 from __future__ import annotations

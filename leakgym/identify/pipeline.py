@@ -72,7 +72,11 @@ class Identification:
                     "sensor stiffness and radius, spring stiffness and radii, lever arm R (the tap size is unknown)"
                 ),
                 "noise": [n for n, e in self.noise.estimates.items() if not e.identified]
-                + [n for n, e in self.drum.estimates.items() if n == "hysteresis_fraction" and not e.identified]
+                + [
+                    n
+                    for n in ("hysteresis_fraction",)
+                    if not (n in self.drum.estimates and self.drum.estimates[n].identified)
+                ]
                 + ["FSR curve", "hysteresis turning scale and floor", "stick_slip_speed", "roughness_ref_speed"],
             },
         }

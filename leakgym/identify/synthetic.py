@@ -68,9 +68,8 @@ def draw_hidden(rng: np.random.Generator, base: SimulatorParams | None = None, s
     ``0.25 spread``, sensor B's angle by ``3 spread`` degrees; each noise level is scaled
     log-uniformly in ``[0.5, 2]`` (``spread=1``: the span of the datasets' noise
     randomisation), the roughness exponent is uniform in [0, 0.5], the correlation length
-    log-uniform in [2, 10] mm, the vibration frequency per speed uniform in [20, 40] Hz s/m
-    and, where the sensor has hysteresis, its fraction scaled like a noise level (at most
-    0.9 of its turning scale, so the reading stays monotone).
+    log-uniform in [2, 10] mm and the vibration frequency per speed uniform in [20, 40] Hz s/m.
+    The sensor is the base's (identification keeps its hysteresis fraction).
     """
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -102,11 +101,7 @@ def draw_hidden(rng: np.random.Generator, base: SimulatorParams | None = None, s
         vibration_torque_per_speed=n.vibration_torque_per_speed * scale(),
         vibration_hz_per_speed=float(rng.uniform(20.0, 40.0)),
     )
-    sensor = base.sensor
-    if sensor.fsr_effects and sensor.hysteresis:
-        fraction = min(sensor.hysteresis_fraction * scale(), 0.9 * sensor.hysteresis_log_scale, 1.0)
-        sensor = dataclasses.replace(sensor, hysteresis_fraction=fraction)
-    return HiddenParams(dataclasses.replace(base, drum=drum, noise=noise, sensor=sensor))
+    return HiddenParams(dataclasses.replace(base, drum=drum, noise=noise))
 
 
 def simulate_taps(
