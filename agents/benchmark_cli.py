@@ -4,7 +4,9 @@ Every agent plays the protocol's sections (:mod:`leakgym.benchmark.protocol`: th
 recommended env id, 200 held-out sections, the shipped LeakNet in the loop) and gets one
 JSON row per (agent, training seed) in ``benchmarks/results/leaderboard/``: the
 baselines, trained run folders (``--policy RUN [RUN ...]``), or every finished trial of a
-``train.py sweep`` folder (``--sweep SWEEP_DIR``, one row per training seed);
+``train.py sweep`` folder (``--sweep SWEEP_DIR``, one row per training seed; with
+``--select validation`` each trial's checkpoint is chosen on the sweep's validation sections
+first, :mod:`.selection`);
 ``--aggregate`` reads rows and prints rliable's aggregate across seeds
 (:mod:`leakgym.benchmark.aggregate`). ``python -m benchmarks.report`` renders
 ``docs/leaderboard.md`` from the rows.
@@ -39,6 +41,7 @@ def benchmark_parser() -> argparse.ArgumentParser:
         epilog=f"Examples: {prog} --baselines  |  {prog} --policy runs/ppo --training-seed 0  |  "
         f"{prog} --policy pretrained --name ppo-residual-leaknet  |  "
         f"{prog} --sweep runs/sweep/ppo_seeds10_leaknet --name ppo-residual-leaknet  |  "
+        f"{prog} --sweep runs/sweep/ppo_seeds10_leaknet --select validation  |  "
         f"{prog} --aggregate {DEFAULT_ROWS}  |  {prog} --baselines --quick (a few sections, for CI)",
     )
     what = parser.add_argument_group("what to evaluate (one of)")
@@ -73,6 +76,21 @@ def benchmark_parser() -> argparse.ArgumentParser:
     )
     policy = parser.add_argument_group("trained policy")
     policy.add_argument("--best", action="store_true", help="use a run folder's best_model.zip")
+    policy.add_argument(
+        "--select",
+        choices=("validation",),
+        default=None,
+        help="with --sweep: per trial, play every checkpoint (final, best_model.zip, rl_model_<N>_steps.zip) "
+        "on the sweep's validation sections (its evaluation seed and episodes) and enter the one of highest "
+        "mean return; validation returns are cached in each trial folder (or under --out/validation/)",
+    )
+    policy.add_argument(
+        "--validation-episodes",
+        type=int,
+        default=100,
+        metavar="N",
+        help="with --select validation: the first N of the sweep's evaluation sections (default 100)",
+    )
     policy.add_argument(
         "--name", default=None, help="the row's agent name (default: from the checkpoint, e.g. ppo-residual)"
     )
@@ -120,13 +138,21 @@ def _summary(row) -> str:
     )
 
 
-def _agents(args, protocol: BenchmarkProtocol):
+def _agents(args, protocol: BenchmarkProtocol, out: Path):
     """(name, agent, training seed, kind, privileged, description, details) for each row to make."""
     if args.baselines is None:
         runs = _runs(args)  # bad input fails before anything loads
         from leakgym_agents.speed.trained_policy import resolve_policy_path
 
-        runs = [(resolve_policy_path(run, args.best), seed) for run, seed in runs]
+        if args.select is None:
+            runs = [(resolve_policy_path(run, args.best), seed, None) for run, seed, _ in runs]
+        else:
+            from leakgym_agents.selection import validation_protocol
+
+            runs = [
+                (run, seed, validation_protocol(protocol, trial.evaluation, args.validation_episodes, f"trial {run}"))
+                for run, seed, trial in runs
+            ]
     config = protocol.config()
     if args.baselines is not None:
         from leakgym_agents.speed.baselines import HeuristicPolicy, OraclePolicy, constant_speed_grid
@@ -160,8 +186,30 @@ def _agents(args, protocol: BenchmarkProtocol):
 
     detector = env_detector(protocol.detector, config)
     made: dict[tuple[str, int], Path] = {}
-    for path, seed in runs:
+    for path, seed, validation in runs:
+        selection = None
+        if validation is not None:
+            from leakgym_agents.selection import select_checkpoint
+
+            run = Path(path)
+            path, selection = select_checkpoint(
+                run.parent,
+                run,
+                validation,
+                config,
+                detector,
+                out,
+                progress=not args.no_progress,
+                label=f"seed {seed} ({run.parent.name})",
+                log=lambda line: print(line, flush=True),
+            )
         entry = _trained_agent(args, protocol, config, detector, path, seed)
+        if selection is not None:
+            name, agent, seed, kind, privileged, description, details = entry
+            if args.name is None:
+                name += "-selected"
+            description += f", checkpoint chosen on validation ({selection['chosen']})"
+            entry = (name, agent, seed, kind, privileged, description, {**details, "selection": selection})
         key = (entry[0], entry[2])
         if key in made:
             raise ValueError(
@@ -172,20 +220,25 @@ def _agents(args, protocol: BenchmarkProtocol):
         yield entry
 
 
-def _runs(args) -> list[tuple[str, int | None]]:
-    """(run folder or zip, training seed or None for the checkpoint's) of each trained row."""
+def _runs(args) -> list[tuple[str, int | None, object]]:
+    """(run folder or zip, training seed or None for the checkpoint's, the sweep's trial or
+    None) of each trained row."""
+    if args.select is not None and args.sweep is None:
+        raise ValueError("--select validation is for --sweep: validation sections are the sweep's")
+    if args.select is not None and args.best:
+        raise ValueError("--select validation chooses among all checkpoints: leave out --best")
     if args.sweep is not None:
         from leakgym_agents.sweep_trials import sweep_runs
 
         if args.training_seed is not None:
             raise ValueError("--training-seed is not for --sweep: each trial's seed is its row's")
-        return [(os.fspath(r.run_dir), r.seed) for r in sweep_runs(args.sweep)]
+        return [(os.fspath(r.run_dir), r.seed, r) for r in sweep_runs(args.sweep)]
     if args.training_seed is not None and len(args.policy) > 1:
         raise ValueError(
             f"--training-seed names one run's seed, but {len(args.policy)} policies were given: "
             "each then takes its checkpoint's seed"
         )
-    return [(p, args.training_seed) for p in args.policy]
+    return [(p, args.training_seed, None) for p in args.policy]
 
 
 def _trained_agent(args, protocol: BenchmarkProtocol, config, detector, path: Path, seed: int | None):
@@ -261,7 +314,7 @@ def main(argv: list[str]) -> int:
             f"protocol: {protocol.env_id}, {protocol.sections} sections (seeds {protocol.first_seed}.."
             f"{protocol.first_seed + protocol.sections - 1}), detector {protocol.detector}"
         )
-        for name, agent, seed, kind, privileged, description, details in _agents(args, protocol):
+        for name, agent, seed, kind, privileged, description, details in _agents(args, protocol, out):
             results = evaluate_agent(agent, protocol, progress=not args.no_progress, desc=name)
             row = leaderboard_row(
                 name,

@@ -175,12 +175,14 @@ def finished(out: Path, trial: Trial) -> dict[str, Any] | None:
 
 @dataclass(frozen=True)
 class TrialRun:
-    """A finished trial of a stored sweep: its policy's run folder, training seed and config."""
+    """A finished trial of a stored sweep: its policy's run folder, training seed and config,
+    and the held-out sections it was evaluated on (``{"episodes", "seed"}``, None if unrecorded)."""
 
     trial_id: str
     run_dir: Path
     seed: int
     config: str
+    evaluation: dict[str, Any] | None = None
 
 
 def sweep_runs(out: str | os.PathLike) -> list[TrialRun]:
@@ -200,6 +202,7 @@ def sweep_runs(out: str | os.PathLike) -> list[TrialRun]:
     if not trials.is_dir():
         raise FileNotFoundError(f"{os.fspath(root)!r} is not a sweep folder: it has no trials/ folder")
     runs, unfinished = [], []
+    swept = _sweep_evaluation(root)
     for folder in sorted(p for p in trials.iterdir() if p.is_dir()):
         try:
             result = json.loads((folder / "result.json").read_text(encoding="utf-8"))
@@ -209,7 +212,8 @@ def sweep_runs(out: str | os.PathLike) -> list[TrialRun]:
         run_dir = folder / "policy"
         if not run_dir.is_dir():
             raise ValueError(f"trial {os.fspath(folder)!r} is finished but has no policy/ folder")
-        runs.append(TrialRun(folder.name, run_dir, int(result["seed"]), str(result["config"])))
+        evaluation = result.get("evaluation", swept)
+        runs.append(TrialRun(folder.name, run_dir, int(result["seed"]), str(result["config"]), evaluation))
     if unfinished:
         raise ValueError(
             f"sweep {os.fspath(root)!r} has unfinished trials ({', '.join(unfinished)}): "
@@ -227,6 +231,14 @@ def sweep_runs(out: str | os.PathLike) -> list[TrialRun]:
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"sweep {os.fspath(root)!r} has two trials of one seed: {sorted(seeds)}")
     return sorted(runs, key=lambda r: r.seed)
+
+
+def _sweep_evaluation(root: Path) -> dict[str, Any] | None:
+    """The ``evaluation`` block of the sweep's ``sweep.json`` (None if absent or unreadable)."""
+    try:
+        return json.loads((root / "sweep.json").read_text(encoding="utf-8"))["config"]["evaluation"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError):
+        return None
 
 
 def point_value(entry: Mapping[str, Any]) -> float:

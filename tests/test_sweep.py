@@ -238,3 +238,133 @@ def test_benchmark_turns_every_seed_of_a_sweep_into_a_row_and_aggregates_them(ti
     assert agg["runs"] == len(cfg.seeds) and agg["seeds"] == sorted(cfg.seeds)
     assert agg["fraction_above_low"] == pytest.approx(agg["runs_above_low"] / agg["runs"])
     assert agg == aggregate(read_rows([out]))["agents"]["ppo-tiny"]
+
+
+# -- checkpoint selection on the sweep's validation sections ---------------------------
+def test_selection_lists_every_checkpoint_and_refuses_what_cannot_be_validated(tmp_path, capsys):
+    from leakgym.benchmark.protocol import BenchmarkProtocol
+    from leakgym_agents.benchmark_cli import main
+    from leakgym_agents.selection import candidates, validation_protocol
+
+    policy = _fake_trial(tmp_path, "seed0-aaa", 0) / "policy"
+    with pytest.raises(ValueError, match="no checkpoint"):
+        candidates(policy)
+    for name in [
+        "rl_model_10240_steps.zip",
+        "best_model.zip",
+        "rl_model_2048_steps.zip",
+        "rl_model_vecnormalize_2048_steps.pkl",
+    ]:
+        (policy / name).write_bytes(b"")
+    assert [(c.name, c.path.name) for c in candidates(policy)] == [
+        ("best", "best_model.zip"),
+        ("steps_2048", "rl_model_2048_steps.zip"),
+        ("steps_10240", "rl_model_10240_steps.zip"),
+    ]
+    (policy / "leakgym-PipeInspection-v4.zip").write_bytes(b"")
+    assert [c.name for c in candidates(policy)] == ["final", "best", "steps_2048", "steps_10240"]
+
+    protocol = BenchmarkProtocol(sections=3, detector="matched_filter")
+    validation = validation_protocol(protocol, {"seed": 5000, "episodes": 200}, 100, "trial t")
+    assert (validation.first_seed, validation.sections, validation.detector) == (5000, 100, "matched_filter")
+    assert validation.env_id == protocol.env_id
+    for episodes in (0, 201, True):
+        with pytest.raises(ValueError, match="--validation-episodes must be an integer in 1..200"):
+            validation_protocol(protocol, {"seed": 5000, "episodes": 200}, episodes, "trial t")
+    with pytest.raises(ValueError, match="trial t names no evaluation sections"):
+        validation_protocol(protocol, None, 100, "trial t")
+    with pytest.raises(ValueError, match="share 2 with the protocol"):
+        validation_protocol(protocol, {"seed": protocol.first_seed + 1, "episodes": 5}, 5, "trial t")
+
+    args = ["--detector", "matched_filter", "--sections", "1", "--no-progress", "--out", str(tmp_path / "rows")]
+    assert main(["--policy", str(policy), "--select", "validation", *args]) == 2
+    assert "--select validation is for --sweep" in capsys.readouterr().err
+    assert main(["--sweep", str(tmp_path), "--select", "validation", "--best", *args]) == 2
+    assert "leave out --best" in capsys.readouterr().err
+    assert main(["--sweep", str(tmp_path), "--select", "validation", *args]) == 2
+    assert "names no evaluation sections" in capsys.readouterr().err  # the fake trial recorded none
+    (tmp_path / "sweep.json").write_text(json.dumps({"config": {"evaluation": {"episodes": 50, "seed": 5000}}}))
+    assert main(["--sweep", str(tmp_path), "--select", "validation", *args]) == 2
+    assert "in 1..50" in capsys.readouterr().err  # sweep.json's 50 sections, fewer than the default 100
+    assert not (tmp_path / "rows").exists()
+
+
+@pytest.mark.slow
+def test_select_validation_enters_each_trials_best_checkpoint_on_validation(tiny_sweeps, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    import leakgym.benchmark.protocol as protocol_module
+    from leakgym.benchmark.protocol import BenchmarkProtocol, read_rows
+    from leakgym.envs.build import env_detector
+    from leakgym_agents import selection
+    from leakgym_agents.benchmark_cli import main
+    from leakgym_agents.speed.trained_policy import trained_policy
+
+    cfg, folders = tiny_sweeps
+    sweep = tmp_path / "sweep"
+    shutil.copytree(folders["local"], sweep)  # the shared fixture stays as it is
+    real = protocol_module.evaluate_agent
+    played: list[int] = []
+
+    def counted(agent, protocol=None, **kwargs):
+        played.append(protocol.first_seed)
+        return real(agent, protocol, **kwargs)
+
+    monkeypatch.setattr(protocol_module, "evaluate_agent", counted)
+    trials = sorted((sweep / "trials").iterdir())
+    found = {t.name: selection.candidates(t / "policy") for t in trials}
+    assert all({"final", "best"} < {c.name for c in cands} and len(cands) >= 3 for cands in found.values())
+    n_candidates = sum(len(c) for c in found.values())
+
+    def run(out):
+        played.clear()
+        args = ["--sweep", str(sweep), "--select", "validation", "--validation-episodes", "2"]
+        args += ["--detector", "matched_filter", "--sections", "1", "--no-progress", "--out", str(out)]
+        assert main(args) == 0
+        return {r["training_seed"]: r for r in read_rows([out])}, capsys.readouterr().out
+
+    rows, printed = run(tmp_path / "rows")
+    # Every candidate plays the validation sections once; only the chosen one plays the protocol's.
+    assert sorted(played) == [cfg.evaluation.seed] * n_candidates + [protocol_module.FIRST_SEED] * len(trials)
+    assert sorted(rows) == sorted(cfg.seeds) and "chosen:" in printed
+    validation = BenchmarkProtocol(first_seed=cfg.evaluation.seed, sections=2, detector="matched_filter")
+    protocol = BenchmarkProtocol(sections=1, detector="matched_filter")
+    config = protocol.config()
+    detector = env_detector(protocol.detector, config)
+    for trial in trials:
+        (row,) = [r for r in rows.values() if Path(r["details"]["checkpoint"]).parent.parent == trial]
+        assert row["agent"].endswith("-selected")
+        chosen = row["details"]["selection"]
+        assert [c["checkpoint"] for c in chosen["candidates"]] == [str(c.path) for c in found[trial.name]]
+        means = [c["validation_return"] for c in chosen["candidates"]]
+        assert chosen["validation_return"] == max(means)
+        assert chosen["chosen"] == chosen["candidates"][means.index(max(means))]["name"]
+        assert row["details"]["checkpoint"] == chosen["candidates"][means.index(max(means))]["checkpoint"]
+        assert chosen["validation"] == validation.to_dict() and chosen["cache"] == str(trial / "validation.json")
+        # Each validation return and the row itself, played again here.
+        for cand, mean in zip(found[trial.name], means):
+            own = real(trained_policy(cand.path, config, detector)[0], validation)
+            assert mean == pytest.approx(float(np.mean(own.episode_return)))
+        own = real(trained_policy(row["details"]["checkpoint"], config, detector)[0], protocol)
+        assert row["episodes"]["return"] == pytest.approx(own.episode_return.tolist())
+
+    # A rerun reads the cached validation returns and plays only the protocol's sections.
+    again, printed = run(tmp_path / "rows")
+    assert played == [protocol_module.FIRST_SEED] * len(trials) and "(cached)" in printed
+    assert {s: r["details"]["selection"] for s, r in again.items()} == {
+        s: r["details"]["selection"] for s, r in rows.items()
+    }
+
+    # A trial folder that cannot be written keeps its cache under --out instead.
+    for trial in trials:
+        (trial / "validation.json").unlink()
+    monkeypatch.setattr(selection, "_writable", lambda folder: False)
+    elsewhere, _ = run(tmp_path / "rows2")
+    assert sorted(played) == [cfg.evaluation.seed] * n_candidates + [protocol_module.FIRST_SEED] * len(trials)
+    assert not any((t / "validation.json").exists() for t in trials)
+    assert sorted(p.name for p in (tmp_path / "rows2" / "validation").iterdir()) == [f"{t.name}.json" for t in trials]
+    for seed, row in elsewhere.items():
+        moved = {k: v for k, v in row["details"]["selection"].items() if k != "cache"}
+        assert moved == {k: v for k, v in rows[seed]["details"]["selection"].items() if k != "cache"}
+    _, printed = run(tmp_path / "rows2")
+    assert played == [protocol_module.FIRST_SEED] * len(trials) and "(cached)" in printed
