@@ -170,6 +170,15 @@ def _band_rows(q, roots, sorted_bins, order, bins, lag_start, slope, log_speed):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _noise_exponents(bins, slope, log_speed):
+    """``-alpha_b - beta_b ln(v / v_b)`` per window (the exponent of :meth:`FilterBank.normalise`)."""
+    out = np.empty(bins.size)
+    for i in range(bins.size):
+        out[i] = -slope[bins[i], 0] - slope[bins[i], 1] * log_speed[i]
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _score_rows(raw, scale_factor, bins, log_travel, abs_min, standstill, knots, levels, scale, y, clip, threshold):
     """Each window's normalised statistic, score, clipped flag and strong flag (the score at
     or above ``threshold``, or clipped) from the band statistic ``raw`` and the noise-scale
@@ -402,6 +411,32 @@ class FilterBank:
             float(threshold),
         )
         return stat, c, lag, score, clipped if test_clip else None, strong, int(count)
+
+    def noise_factors(self, bins: np.ndarray, logs: np.ndarray) -> np.ndarray:
+        """``1 / rho_b(|v|)`` per window from :meth:`speed_bins`'s ``bins`` and ``logs``: the
+        factor :meth:`normalise` multiplies a statistic by, with its bits."""
+        factor = _noise_exponents(bins, self.noise_slope, logs[0])
+        return np.exp(factor, out=factor)
+
+    def band_score(self, raw, factor, bins, logs, abs_min, standstill):
+        """Normalised statistic and score of band statistics ``raw`` (as in :meth:`band_scores`,
+        which also flags strong and clipped windows), with ``factor`` from :meth:`noise_factors`."""
+        knots, levels, scale = self._tail_tables
+        stat, score, _, _, _ = _score_rows(
+            np.ascontiguousarray(raw, dtype=np.float64),
+            factor,
+            bins,
+            logs[1],
+            abs_min,
+            float(standstill),
+            knots,
+            levels,
+            scale,
+            np.empty((raw.size, 0)),
+            _EMPTY,
+            np.inf,
+        )
+        return stat, score
 
     @functools.cached_property
     def _clip_bounds(self) -> np.ndarray:

@@ -106,21 +106,15 @@ class MatchedFilterInputs:
         if n == 0:
             return out
         bank, det = self.detector.bank, self.detector
-        mean_speed = speed.mean(axis=1)
-        sign = np.where(mean_speed < 0.0, -1.0, 1.0)
-        abs_speed = np.abs(mean_speed)
         speed_abs = np.abs(speed)
-        top_speed = speed_abs.max(axis=1)
-        bins = bank.bin_of(abs_speed)
+        # As MatchedFilterDetector.analyse: the bins, noise scale and travel term in compiled passes.
+        bins, sign, _, logs = bank.speed_bins(speed, speed_abs.max(axis=1))
         y = forces.reshape(n, 2 * w)
         with single_threaded_blas(n, always=self.detector.batch_invariant):
             (raw, _, _), (raw_wide, c, k) = bank.band_and_wide_statistics(y, bins)
-        stat = bank.normalise(raw, top_speed, bins)
-        stat_wide = bank.normalise(raw_wide, top_speed, bins)
-        # As MatchedFilterDetector.analyse: ln(ell(v) / ell_ref) = ln(|v| / v_max).
-        travel = np.log(np.clip(abs_speed, bank.edges[0], bank.edges[-1]) / bank.edges[-1])
-        score = np.maximum(bank.neg_log_survival(stat, bins) + travel, 0.0)
-        score[speed_abs.min(axis=1) < det.standstill_speed] = 0.0
+        factor = bank.noise_factors(bins, logs)
+        stat, score = bank.band_score(raw, factor, bins, logs, speed_abs.min(axis=1), det.standstill_speed)
+        stat_wide = raw_wide * factor
         c = c * sign[:, None]  # the bank's templates are for travel in +z
         phi = np.arctan2(-c[:, 0], c[:, 1])
         out[:, 0] = score
