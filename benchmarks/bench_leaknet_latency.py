@@ -6,6 +6,13 @@ batch size it scores the same windows with the shipped LeakNet through
 (``traced=False``), in alternating rounds in one process, prints the best round of each
 (ms per call, windows/s) and checks that every output has the same bits. ``--batch-invariant``
 measures the environments' v2-v4 mode (padded batches, aligned layers).
+
+``--forward-options`` also times the scoring model's inference alone (forward pass, decoding,
+scores: the traced graph's work) by each CPU inference path at each size: eager, the traced
+graph (the default), the trace frozen and optimised for inference
+(``torch.jit.freeze`` + ``torch.jit.optimize_for_inference``), and ``torch.compile``'s
+inductor (where a C compiler exists; compiled once per batch size, its compile time
+printed), with each path's largest deviation from the eager outputs.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--seconds", type=float, default=0.3, help="time per round and mode")
     parser.add_argument("--batch-invariant", action="store_true")
+    parser.add_argument("--forward-options", action="store_true", help="also time the inference paths of the model")
     args = parser.parse_args(argv)
     import torch
 
@@ -73,8 +81,71 @@ def main(argv: list[str] | None = None) -> int:
             f"{n / best[True]:,.0f} | {'yes' if same else 'NO'} |",
             flush=True,
         )
+    if args.forward_options:
+        forward_options(detectors[False]._scoring_model, args.sizes, args.rounds, args.seconds)
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
+
+
+def forward_options(model, sizes, rounds: int, seconds: float) -> None:
+    """Best ms per call of each inference path of ``model`` (eval mode) at each size, in
+    alternating rounds, and its largest absolute deviation from the eager outputs."""
+    import warnings
+
+    import torch
+
+    from leakgym.learned.traced import _example, _Inference, trace_inference
+
+    wrapper = _Inference(model).eval()
+    generator = torch.Generator().manual_seed(1)
+    paths = {"eager": wrapper}
+    graph = trace_inference(model)
+    if graph is not None:
+        paths["traced"] = graph
+    with warnings.catch_warnings(), torch.inference_mode():
+        warnings.simplefilter("ignore")
+        try:
+            traced = torch.jit.trace(wrapper, _example(model, 4, generator), check_trace=False, strict=False)
+            paths["frozen"] = torch.jit.optimize_for_inference(torch.jit.freeze(traced.eval()))
+        except Exception as error:  # noqa: BLE001 - report and go on without the path
+            print(f"frozen trace unavailable: {error!r}"[:200])
+        try:
+            paths["inductor"] = torch.compile(wrapper, backend="inductor", dynamic=False)
+        except Exception as error:  # noqa: BLE001
+            print(f"inductor unavailable: {error!r}"[:200])
+    print("\n# the model's inference alone, ms per call (max |output - eager| in brackets)")
+    print("| windows | " + " | ".join(paths) + " |")
+    print("|---:|" + "---:|" * len(paths))
+    for n in sizes:
+        inputs = _example(model, n, generator)
+        cells = {}
+        with warnings.catch_warnings(), torch.inference_mode():
+            warnings.simplefilter("ignore")
+            reference = wrapper(*inputs)
+            for name, path in list(paths.items()):
+                start = time.perf_counter()
+                try:
+                    out = path(*inputs)  # inductor compiles this size here
+                except Exception as error:  # noqa: BLE001
+                    print(f"{name} failed at {n} windows: {error!r}"[:200])
+                    continue
+                if name == "inductor":
+                    print(f"inductor compile at {n} windows: {time.perf_counter() - start:.1f} s")
+                deviation = max(
+                    float((a.double() - b.double()).abs().max()) if a.numel() else 0.0
+                    for a, b in zip(out, reference)
+                    if a.is_floating_point()
+                )
+                cells[name] = [float("inf"), deviation]
+            for _ in range(rounds):
+                for name in cells:
+                    calls, start = 0, time.perf_counter()
+                    while time.perf_counter() - start < seconds:
+                        paths[name](*inputs)
+                        calls += 1
+                    cells[name][0] = min(cells[name][0], (time.perf_counter() - start) / calls)
+        row = " | ".join(f"{cells[p][0] * 1e3:.3f} ({cells[p][1]:.1e})" if p in cells else "failed" for p in paths)
+        print(f"| {n} | {row} |", flush=True)
 
 
 if __name__ == "__main__":
