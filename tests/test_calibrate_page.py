@@ -41,9 +41,9 @@ def test_the_page_commands_run_on_the_shipped_example(tmp_path, monkeypatch):
     overlay = yaml.safe_load((tmp_path / "out/identified/identified.yaml").read_text())
     report = json.loads((tmp_path / "out/identified/report.json").read_text())
     assert report["drum"]["estimates"]["wn1"]["identified"]
-    # The sensor section holds the hysteresis fraction exactly when the taps identified it.
-    hysteresis = report["drum"]["estimates"]["hysteresis_fraction"]
-    assert set(overlay) == ({"drum", "noise", "sensor"} if hysteresis["identified"] else {"drum", "noise"})
+    # The command keeps the version's hysteresis fraction: the overlay has no sensor section.
+    assert "hysteresis_fraction" not in report["drum"]["estimates"]
+    assert set(overlay) == {"drum", "noise"}
     manifest = json.loads((tmp_path / "data/calibrated/manifest.json").read_text())
     assert "sensor_noise_std" in json.dumps(manifest)  # the overlay's noise reached the dataset's simulator
     assert (tmp_path / "runs/calibrated/eval/metrics.json").is_file()
