@@ -526,24 +526,10 @@ def advance_batch(
     model says so (v4), by the robots-innermost one of ``lanes.py``."""
     if model[mp.M_LANES] > 0.0:
         if drum_state.shape[0] < PARALLEL_MIN_BATCH:  # one thread: no thread count to ask numba for
-            advance_lanes_serial(
-                drum_state,
-                robot_state,
-                counters,
-                keys,
-                drum_table,
-                section_table,
-                features,
-                commands,
-                model,
-                active,
-                forces_out,
-                kinematics_out,
-                truth_out,
-                1,
-            )
-            return
-        advance_lanes_parallel(
+            lanes_kernel, threads = advance_lanes_serial, 1
+        else:
+            lanes_kernel, threads = advance_lanes_parallel, numba.get_num_threads()
+        lanes_kernel(
             drum_state,
             robot_state,
             counters,
@@ -557,7 +543,7 @@ def advance_batch(
             forces_out,
             kinematics_out,
             truth_out,
-            numba.get_num_threads(),
+            threads,
         )
         return
     kernel = advance_batch_parallel if drum_state.shape[0] >= PARALLEL_MIN_BATCH else advance_batch_serial
