@@ -175,21 +175,32 @@ def run_pipeline(out: Path, profile: Profile, seed: int = 0, progress: bool = Tr
 
 
 def heuristic_verdict(report: dict[str, Any], episodes: int) -> dict[str, Any]:
-    """The trained policy against the heuristic, said only as strongly as its interval allows.
+    """The trained policy against the heuristic, said only as strongly as the evidence allows.
 
-    A small budget's policy can win on one CPU and lose on another, so a win is claimed only
-    when the paired 95 % interval of the return difference (same sections) lies above zero.
+    The paired 95 % interval of the return difference (same sections) covers the evaluation
+    sections only, not the training run. At the quickstart's budget the trained policy
+    depends on the run: another CPU's rounding trains another policy, which can land on the
+    other side of the heuristic. So a win or a loss is claimed only when the interval excludes
+    zero, and always for this run on these sections, with the caveat in the line.
     """
     diff = report["versus_heuristic"]["return_difference"]
     mean, low, high = diff["mean"], diff["low"], diff["high"]
     if low > 0:
-        verdict = "better than the heuristic"
+        verdict = f"better than the heuristic on these {episodes} sections, for this training run only"
     elif high < 0:
-        verdict = "worse than the heuristic"
+        verdict = f"worse than the heuristic on these {episodes} sections, for this training run only"
     else:
         verdict = f"not distinguishable from the heuristic on {episodes} sections (the interval spans 0)"
-    line = f"PPO return minus the heuristic's, paired 95% interval: {mean:+.2f} [{low:+.2f}, {high:+.2f}]: {verdict}"
-    return {"mean": mean, "low": low, "high": high, "verdict": verdict, "line": line}
+    caveat = (
+        "The interval is over evaluation sections, not training runs: at this small budget another CPU "
+        "or seed trains another policy, which may land on the other side of the heuristic "
+        "(`train.py sweep` measures over training seeds)."
+    )
+    line = (
+        f"PPO return minus the heuristic's, paired 95% interval: {mean:+.2f} [{low:+.2f}, {high:+.2f}]: {verdict}.\n"
+        f"{caveat}"
+    )
+    return {"mean": mean, "low": low, "high": high, "verdict": verdict, "caveat": caveat, "line": line}
 
 
 def _detection_summary(metrics: dict[str, Any]) -> dict[str, dict[str, Any]]:

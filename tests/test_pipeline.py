@@ -38,7 +38,7 @@ def test_quickstart_tiny_profile_end_to_end(tmp_path):
 
 @pytest.mark.parametrize(
     ("low", "high", "word"),
-    [(0.2, 1.5, "better"), (-1.5, -0.2, "worse"), (-0.4, 1.2, "not distinguishable")],
+    [(0.2, 1.5, "better"), (-1.5, -0.2, "worse"), (-0.4, 1.2, "not distinguishable"), (-0.0, 0.0, "not")],
 )
 def test_heuristic_verdict_claims_only_what_the_interval_shows(low, high, word):
     from agents.pipeline import heuristic_verdict
@@ -47,5 +47,11 @@ def test_heuristic_verdict_claims_only_what_the_interval_shows(low, high, word):
     verdict = heuristic_verdict(report, 40)
     assert verdict["verdict"].startswith(word)
     assert f"[{low:+.2f}, {high:+.2f}]" in verdict["line"]
-    if word == "not distinguishable":
-        assert "40 sections" in verdict["verdict"] and "better" not in verdict["line"]
+    assert "40 sections" in verdict["verdict"]
+    if word in ("better", "worse"):
+        # A win or a loss holds for this run's policy on these sections, never for the method.
+        assert verdict["verdict"].endswith("for this training run only")
+    else:
+        assert "better" not in verdict["line"] and "worse" not in verdict["line"]
+    # Whatever the interval, the printed line says it does not cover another training run.
+    assert "not training runs" in verdict["line"] and "another CPU" in verdict["line"]
