@@ -265,8 +265,10 @@ def breakdown(env, n: int, decisions: int, vector: bool) -> dict:
     timer.wrap(core.state, "push_samples", "push_windows")
     timer.wrap(core.state, "push_decision", "push_windows")
     timer.wrap(core.detector, "score_windows", "detector")
+    timer.wrap(core, "_decision_ends", "step_ends")  # the core's own calls of the compiled logic, where it has them
     for name in ("detection_step", "reward_step", "decision_logic"):
         timer.wrap(episode, name, "episode_logic")
+        timer.wrap(core, f"_{name}", "episode_logic")
     timer.wrap(core, "_alarms", "alarm_matching")
     timer.wrap(core, "observe", "observation")
     try:

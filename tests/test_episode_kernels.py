@@ -99,3 +99,35 @@ def test_observe_matches_the_numpy_reference_bit_for_bit(version):
             core.sim.robot_state[1, R_POSITION] = -0.35
             obs = core.observe()
         assert obs.tobytes() == reference_observe(core).tobytes()
+
+
+def test_fixed_call_reuses_the_first_overload_and_follows_its_anchor():
+    """``FixedCall`` gives the dispatcher's results, calls the compiled entry point directly
+    while the anchor holds, and types the call again when the anchor changes."""
+    from typing import NamedTuple
+
+    import numba
+
+    from leakgym.envs.fixed_call import FixedCall
+
+    class Record(NamedTuple):
+        a: np.ndarray
+        b: np.ndarray
+
+    @numba.njit
+    def weighted(record, x):
+        return record.a[0] * x + record.b[-1]
+
+    call = FixedCall(weighted)
+    anchor = object()
+    record = Record(np.array([2.0, 3.0]), np.array([5, 7], dtype=np.int64))
+    assert call(anchor, record, 1.5) == weighted(record, 1.5) == 10.0
+    assert call._entry is not weighted  # the overload's entry point, not the dispatcher
+    record.a[0] = -1.0  # the same arrays, new values: read at each call
+    assert call(anchor, record, 4.0) == 3.0
+    other = Record(np.array([0.5], dtype=np.float32), np.array([1.0]))  # new types: a new anchor
+    fresh = object()
+    assert call(fresh, other, 2.0) == weighted(other, 2.0) == 2.0
+    assert call(fresh, other, 4.0) == 3.0
+    plain = FixedCall(lambda x: x + 1)  # any callable: called as it is
+    assert plain(anchor, 1) == 2 and plain(anchor, 2) == 3

@@ -32,7 +32,11 @@ call's fixed cost is most of the step's. A decision in which an episode ends (th
 stops there) is replayed step by step.
 
 The per-row arithmetic of a control step and of the observation runs compiled, in
-:mod:`.episode`; this class keeps the order of the calls and the rare alarm matching.
+:mod:`.episode`; this class keeps the order of the calls and the rare alarm matching. It
+calls those functions through :class:`.fixed_call.FixedCall` (numba types a record of arrays
+in Python at every call, which costs more than a small batch's work): every array it passes
+is its own or is made float64 (int64 for lags), C-contiguous and of a fixed shape first, and
+the records of long-lived arrays are the anchor of those calls.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numba
 import numpy as np
 
 from ..angles import angle_error
@@ -49,6 +54,7 @@ from ..physics.kernel_columns import R_POSITION, R_SPEED
 from ..simulator import BatchSimulator
 from . import episode
 from .config import InspectionConfig
+from .fixed_call import FixedCall
 from .layout import (
     PASSES_SCALE,
     SCORE_HISTORY_MAX,
@@ -67,6 +73,19 @@ _SIX_BAR = 6.0e5
 # Up to this many robots a batch-invariant detector scores a decision's windows in one call;
 # past it a call's fixed cost is small beside its rows, and the per-step calls copy nothing.
 DECISION_BATCH_MAX_ROBOTS = 64
+
+
+@numba.njit(cache=True)
+def _clipped_commands(actions, out):
+    """``np.minimum(np.maximum(actions, -1), 1)`` into ``out`` (the same values for finite
+    input); returns whether every action is finite (``out`` is then complete)."""
+    for i in range(actions.size):
+        x = actions[i]
+        if not np.isfinite(x):
+            return False
+        x = -1.0 if x < -1.0 else x
+        out[i] = 1.0 if x > 1.0 else x
+    return True
 
 
 class InspectionCore:
@@ -145,6 +164,15 @@ class InspectionCore:
         )
         self._end_time = self._reward_params.end_time
         self._observe_params: episode.ObserveParams | None = None  # built by the first observe()
+        # The compiled episode logic, called with fixed argument types (see the module notes).
+        self._detection_step = FixedCall(episode.detection_step)
+        self._reward_step = FixedCall(episode.reward_step)
+        self._decision_ends = FixedCall(episode.decision_ends)
+        self._decision_logic = FixedCall(episode.decision_logic)
+        self._observe_rows = FixedCall(episode.observe_rows)
+        self._state_record: object = None
+        self._sim_record: episode.SimArrays | None = None
+        self._anchor: object = None
         self.batched_decisions = (
             self.decision_steps > 1
             and n <= DECISION_BATCH_MAX_ROBOTS
@@ -201,13 +229,14 @@ class InspectionCore:
         if actions.shape not in ((self.n,), (self.n, 1)):
             raise ValueError(f"action must have shape ({self.n}, 1) or ({self.n},), got {actions.shape}")
         actions = actions.reshape(self.n)
-        finite = np.isfinite(actions)
-        if not finite.all():  # name the first few, not every action of a large batch
-            bad = np.flatnonzero(~finite)
-            shown = ", ".join(f"[{i}]={float(actions[i])}" for i in bad[:5]) + (", ..." if bad.size > 5 else "")
-            raise ValueError(f"action must be finite: {bad.size} of {actions.size} entries are not ({shown})")
-        # np.clip's values for finite input, without its Python wrapper's cost.
-        return np.minimum(np.maximum(actions, -1.0), 1.0)
+        # One compiled pass: np.clip's values for finite input, without NumPy's per-call costs.
+        commands = np.empty(self.n)
+        if _clipped_commands(actions, commands):
+            return commands
+        finite = np.isfinite(actions)  # name the first few, not every action of a large batch
+        bad = np.flatnonzero(~finite)
+        shown = ", ".join(f"[{i}]={float(actions[i])}" for i in bad[:5]) + (", ..." if bad.size > 5 else "")
+        raise ValueError(f"action must be finite: {bad.size} of {actions.size} entries are not ({shown})")
 
     def step(self, actions, active=None):
         """Advance the active robots one decision: ``decision_steps`` control steps.
@@ -229,20 +258,25 @@ class InspectionCore:
         blocks = (out.finfo, out.iinfo, out.binfo)
         return out.reward, out.terminated, out.truncated, {key: blocks[b][row] for key, b, row in _INFO_LAYOUT}
 
-    def decide(self, commands: np.ndarray, active=None) -> episode.StepOutput:
+    def decide(self, commands: np.ndarray, active=None, out: episode.StepOutput | None = None) -> episode.StepOutput:
         """:meth:`step_checked`'s decision, returned as the fresh blocks of
-        :class:`.episode.StepOutput` (reward, flags, info rows; :meth:`row_info` reads a robot's)."""
+        :class:`.episode.StepOutput` (reward, flags, info rows; :meth:`row_info` reads a robot's).
+
+        ``commands`` come from :meth:`check_action` ((N,) float64, C-contiguous). ``out``:
+        blocks of :func:`.episode.blank_output` of N robots to write instead (every entry is
+        written), for a caller that copies what it keeps before the next decision."""
         started = self.state.started
         if active is None:
             active = np.ones(self.n, dtype=bool)
             if not started.all():
                 raise RuntimeError("step() called before reset(): call reset() to start an episode")
         else:
-            active = np.array(active, dtype=bool)  # a copy: the live mask below shrinks in place
+            active = np.array(active, dtype=bool).reshape(self.n)  # a copy: the live mask below shrinks in place
             if not started.all() and not np.all(started[active]):
                 raise RuntimeError("step() called before reset(): call reset() to start an episode")
         # One fresh block per dtype holds the decision's info; the dict's arrays are its rows.
-        out = episode.blank_output(self.n)
+        if out is None:
+            out = episode.blank_output(self.n)
         if self.batched_decisions:
             self._batched_decision(commands, active, out)
         else:
@@ -270,7 +304,7 @@ class InspectionCore:
         detection = self.detector.score_windows(
             st.forces[:, -self.det_window :], st.speeds[:, -self.det_window :], sim.pressure
         )
-        self._episode_step(first, commands, active, detection, previous_speed, st.arrays(), self._sim_arrays(), out)
+        self._episode_step(first, commands, active, detection, previous_speed, out)
 
     def _batched_decision(self, commands, active, out: episode.StepOutput) -> None:
         """:meth:`step_checked`'s control steps with one simulator run and one detector call.
@@ -288,8 +322,17 @@ class InspectionCore:
         saved = (sim.drum_state.copy(), sim.robot_state.copy(), sim.counters.copy())
         speed_before = saved[1][:, R_SPEED]
         sim.advance(commands, active, new_forces, new_kinematics, new_truth)
-        if episode.decision_ends(
-            active, speed_before, sim.robot_state, new_kinematics, sim.time, sim.section_length, self._run_params, steps
+        arrays, sim_arrays, anchor = self._records()
+        if self._decision_ends(
+            anchor,
+            active,
+            speed_before,
+            sim.robot_state,
+            new_kinematics,
+            sim.time,
+            sim.section_length,
+            self._run_params,
+            steps,
         ):
             sim.drum_state[:], sim.robot_state[:], sim.counters[:] = saved
             self._stepwise_decision(commands, active, out)
@@ -313,10 +356,11 @@ class InspectionCore:
             phi=np.remainder(np.asarray(detection.phi, dtype=np.float64), 2.0 * np.pi).reshape(shape),
         )
         params = self._current_detection_params()
-        arrays, sim_arrays, outcome = st.arrays(), self._sim_arrays(), self._alarm_outcome
+        outcome = self._alarm_outcome
         k, resume = 0, False
         while True:
-            k = episode.decision_logic(
+            k = self._decision_logic(
+                anchor,
                 k,
                 resume,
                 active,
@@ -352,32 +396,56 @@ class InspectionCore:
             params = self._detection_params = params._replace(threshold=threshold)
         return params
 
-    def _episode_step(self, first, commands, active, detection, previous_speed, arrays, sim_arrays, out) -> None:
+    def _episode_step(self, first, commands, active, detection, previous_speed, out) -> None:
         """One control step's episode logic on the detector's output ``detection`` of it:
         the angle estimates, the alarm state machine and matching, rewards and info."""
-        st = self.state
+        st, n = self.state, self.n
         np.remainder(np.asarray(detection.phi, dtype=np.float64), 2.0 * np.pi, out=st.phi_hat)
-        score = _float64(detection.score)
-        selection = score if getattr(detection, "selection", None) is None else _float64(detection.selection)
+        score = _float64(detection.score).reshape(n)
+        selection = getattr(detection, "selection", None)
         scored = episode.Detection(
             score=score,
-            selection=selection,
-            lag=np.ascontiguousarray(detection.lag, dtype=np.int64),
-            size=_float64(detection.size),
+            selection=score if selection is None else _float64(selection).reshape(n),
+            lag=np.ascontiguousarray(detection.lag, dtype=np.int64).reshape(n),
+            size=_float64(detection.size).reshape(n),
         )
         outcome = self._alarm_outcome
         params = self._current_detection_params()
-        if episode.detection_step(active, scored, arrays, arrays.positions, sim_arrays, params, outcome):
+        arrays, sim_arrays, anchor = self._records()
+        if self._detection_step(anchor, active, scored, arrays, arrays.positions, sim_arrays, params, outcome):
             self._alarms(np.flatnonzero(outcome.raise_alarm))
-        episode.reward_step(
-            first, active, commands, outcome, previous_speed, arrays, sim_arrays, self._reward_params, out
+        self._reward_step(
+            anchor,
+            first,
+            active,
+            commands,
+            outcome,
+            previous_speed,
+            arrays,
+            sim_arrays,
+            self._reward_params,
+            out,
         )
 
-    def _sim_arrays(self) -> episode.SimArrays:
-        sim = self.sim
-        return episode.SimArrays(
-            robot_state=sim.robot_state, time=sim.time, section_length=sim.section_length, pressure=sim.pressure
-        )
+    def _records(self) -> tuple:
+        """The state's and the simulator's array records, and the anchor of the compiled calls
+        (:class:`.fixed_call.FixedCall`): a new one whenever a record is built again, after an
+        array of the state or the simulator was replaced."""
+        arrays, sim, held = self.state.arrays(), self.sim, self._sim_record
+        if (
+            arrays is not self._state_record
+            or held is None
+            or held.robot_state is not sim.robot_state
+            or held.time is not sim.time
+            or held.section_length is not sim.section_length
+            or held.pressure is not sim.pressure
+        ):
+            self._sim_record = episode.SimArrays(
+                robot_state=sim.robot_state, time=sim.time, section_length=sim.section_length, pressure=sim.pressure
+            )
+            self._state_record = arrays
+            self._anchor = object()
+        return arrays, self._sim_record, self._anchor
 
     def _alarms(self, rows: np.ndarray) -> None:
         """Match the alarms raised in ``rows`` to leaks (see the module notes), into the
@@ -443,7 +511,8 @@ class InspectionCore:
                 bin_m=self.bin_m,
                 passes_scale=PASSES_SCALE,
             )
-        episode.observe_rows(obs, st.arrays(), self._sim_arrays(), cos_phi, sin_phi, params)
+        arrays, sim_arrays, anchor = self._records()
+        self._observe_rows(anchor, obs, arrays, sim_arrays, cos_phi, sin_phi, params)
         return obs
 
 

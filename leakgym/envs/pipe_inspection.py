@@ -11,6 +11,7 @@ from gymnasium.error import ResetNeeded
 from .build import RENDER_MODES, build_env_parts
 from .config import InspectionConfig
 from .core import InspectionCore
+from .episode import blank_output
 from .render import render_frame
 
 
@@ -196,6 +197,8 @@ class PipeInspectionEnv(gym.Env):
         self.observation_space = parts.observation_space
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.config.timing.control_period_s))}
         self._episode_over = False
+        # The decision's output blocks, written afresh by every step (it returns copies: Python scalars).
+        self._out = blank_output(1)
 
     @property
     def core(self) -> InspectionCore:
@@ -220,7 +223,7 @@ class PipeInspectionEnv(gym.Env):
         if self._episode_over:  # gymnasium semantics: an ended episode needs reset() first
             raise ResetNeeded("step() called after the episode ended (terminated or truncated); call reset() first")
         core = self._core
-        out = core.decide(core.check_action(np.asarray(action, dtype=np.float64).reshape(1, -1)))
+        out = core.decide(core.check_action(np.asarray(action, dtype=np.float64).reshape(1, -1)), None, self._out)
         terminated, truncated = bool(out.terminated[0]), bool(out.truncated[0])
         self._episode_over = terminated or truncated
         return core.observe()[0], float(out.reward[0]), terminated, truncated, core.row_info(out, 0)
