@@ -104,6 +104,7 @@ def test_observe_matches_the_numpy_reference_bit_for_bit(version):
 def test_fixed_call_reuses_the_first_overload_and_follows_its_anchor():
     """``FixedCall`` gives the dispatcher's results, calls the compiled entry point directly
     while the anchor holds, and types the call again when the anchor changes."""
+    import pickle
     from typing import NamedTuple
 
     import numba
@@ -129,5 +130,7 @@ def test_fixed_call_reuses_the_first_overload_and_follows_its_anchor():
     fresh = object()
     assert call(fresh, other, 2.0) == weighted(other, 2.0) == 2.0
     assert call(fresh, other, 4.0) == 3.0
+    clone = pickle.loads(pickle.dumps(call))  # the overload is picked again by the copy
+    assert clone(anchor, other, 2.0) == 2.0 and clone._entry is not weighted
     plain = FixedCall(lambda x: x + 1)  # any callable: called as it is
     assert plain(anchor, 1) == 2 and plain(anchor, 2) == 3

@@ -35,6 +35,10 @@ class FixedCall:
         self._entry = dispatcher
         self._anchor = _UNSET
 
+    def __reduce__(self):
+        # The entry point is machine code: a copy picks its overload again on its first call.
+        return type(self), (self._dispatcher,)
+
     def __call__(self, anchor, *args):
         """Call with ``args``; ``anchor`` as described in the module notes."""
         if anchor is self._anchor:
