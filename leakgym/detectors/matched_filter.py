@@ -207,6 +207,24 @@ class MatchedFilterDetector:
             from the wider lag search of :meth:`FilterBank.refine`), and the
             :class:`DetectorOutput` fields ``score``, ``phi``, ``size``, ``lag``.
         """
+        stat, c, bins, strong, score, phi, size, lag = self._estimates(forces, speed, pressure)
+        refined = np.zeros(len(score), dtype=bool)
+        refined[strong] = True
+        return dict(
+            statistic=stat,
+            c1=c[:, 0],
+            c2=c[:, 1],
+            bin=bins,
+            refined=refined,
+            score=score,
+            phi=phi,
+            size=size,
+            lag=lag,
+        )
+
+    def _estimates(self, forces: np.ndarray, speed: np.ndarray, pressure: np.ndarray):
+        """:meth:`analyse`'s work: ``(statistic, c, bin, strong rows, score, phi, size, lag)``,
+        with ``c`` (N, 2) signed for the direction of travel."""
         # The input check's reductions are the force range and each window's |v| range: reused.
         forces, speed, _, force_range, abs_max, abs_min = check_and_scan_windows(
             self.window_samples, forces, speed, pressure
@@ -235,19 +253,7 @@ class MatchedFilterDetector:
                 ml = self.refiner(forces[fit], speed[fit], lag[fit].astype(np.float64))
                 phi[fit], size[fit] = ml["phi"], ml["size"]
                 lag[fit] = np.clip(np.rint(ml["lag"]), 0, self.window_samples - 1).astype(lag.dtype)
-        refined = np.zeros(n, dtype=bool)
-        refined[strong] = True
-        return dict(
-            statistic=stat,
-            c1=c[:, 0],
-            c2=c[:, 1],
-            bin=bins,
-            refined=refined,
-            score=score,
-            phi=phi,
-            size=size,
-            lag=lag,
-        )
+        return stat, c, bins, strong, score, phi, size, lag
 
     def score_windows(self, forces: np.ndarray, speed: np.ndarray, pressure: np.ndarray) -> DetectorOutput:
         """Score a batch of windows (see :class:`leakgym.detectors.LeakDetector`).
@@ -268,7 +274,7 @@ class MatchedFilterDetector:
         """
         # The batch-invariant products need one BLAS thread at any batch size (``products``).
         with single_threaded_blas(len(forces), always=self.batch_invariant):
-            out = self.analyse(forces, speed, pressure)
-        phi = out["phi"]
+            _, _, _, _, score, phi, size, lag = self._estimates(forces, speed, pressure)
         phi = np.where(phi >= 2.0 * np.pi, 0.0, phi)
-        return DetectorOutput(score=out["score"], phi=phi, size=out["size"], lag=out["lag"].astype(np.int64))
+        # The lags are int64 and this call's own: no copy.
+        return DetectorOutput(score=score, phi=phi, size=size, lag=np.asarray(lag, dtype=np.int64))

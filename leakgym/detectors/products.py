@@ -45,9 +45,9 @@ def rows_matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> 
         Written in place when given (as ``np.matmul(a, b, out=out)``).
     """
     n = a.shape[0]
-    if out is None:
-        out = np.empty((n, b.shape[1]), dtype=np.result_type(a, b))
     whole = n - n % ROW_BLOCK
+    if out is None and (whole == n or n >= PAD_COPY_MAX_ROWS):
+        out = np.empty((n, b.shape[1]), dtype=np.result_type(a, b))
     with single_threaded_blas(always=True):
         if whole == n:
             if n:
@@ -58,7 +58,10 @@ def rows_matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> 
             # of b instead of two, which is most of a small product's cost.
             padded = np.zeros((whole + ROW_BLOCK, a.shape[1]), dtype=a.dtype)
             padded[:n] = a
-            out[:] = np.matmul(padded, b)[:n]
+            product = np.matmul(padded, b)
+            if out is None:  # the product's first rows: a C-contiguous view, no copy
+                return product[:n]
+            out[:] = product[:n]
         else:
             if whole:
                 np.matmul(a[:whole], b, out=out[:whole])

@@ -184,6 +184,12 @@ class InspectionCore:
             self._decision_forces = np.empty((k, n, w, 2))
             self._decision_speeds = np.empty((k, n, w))
             self._decision_pressure = np.empty(k * n)
+            # The detector's view of them: the K steps' windows as one batch (and the pressures by step).
+            self._decision_batch = (
+                self._decision_forces.reshape(k * n, w, 2),
+                self._decision_speeds.reshape(k * n, w),
+                self._decision_pressure.reshape(k, n),
+            )
             run = (n, k * samples, 2)
             self._decision_buffers = (
                 episode.DecisionSteps(
@@ -316,7 +322,7 @@ class InspectionCore:
         decision replayed step by step. Otherwise the detector scores every step's windows
         at once and :func:`.episode.decision_logic` runs the steps' episode logic, pausing
         for alarm matching."""
-        st, sim, n, w = self.state, self.sim, self.n, self.det_window
+        st, sim, n = self.state, self.sim, self.n
         k_steps = self.decision_steps
         steps, new_forces, new_kinematics, new_truth = self._decision_buffers
         saved = (sim.drum_state.copy(), sim.robot_state.copy(), sim.counters.copy())
@@ -340,11 +346,9 @@ class InspectionCore:
         sim.time[:] = steps.time[-1]
         forces, speeds = self._decision_forces, self._decision_speeds
         st.push_decision(active, new_forces, new_kinematics, sim.samples_per_step, forces, speeds, steps.positions)
-        pressure = self._decision_pressure
-        pressure.reshape(k_steps, n)[:] = sim.pressure  # each step's windows in turn, as np.tile
-        detection = self.detector.score_windows(
-            forces.reshape(k_steps * n, w, 2), speeds.reshape(k_steps * n, w), pressure
-        )
+        batch_forces, batch_speeds, step_pressure = self._decision_batch
+        step_pressure[:] = sim.pressure  # each step's windows in turn, as np.tile
+        detection = self.detector.score_windows(batch_forces, batch_speeds, self._decision_pressure)
         shape = (k_steps, n)
         score = _float64(detection.score).reshape(shape)
         selection = getattr(detection, "selection", None)
