@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 
 import numba
 import numpy as np
@@ -69,6 +70,19 @@ _INFO_LAYOUT = episode.info_layout()
 # Info keys that exist only for robots that raised an alarm this step (NaN elsewhere).
 ALARM_KEYS = ("alarm_position", "alarm_phi", "alarm_size", "alarm_phi_error")
 _ALARM_KEY_SET = frozenset(ALARM_KEYS)
+
+
+def _row_picker(keys_kept):
+    """The keys of ``keys_kept`` in the info dict's order, and an ``itemgetter`` of their values
+    from a robot's float, int and bool info rows concatenated (as lists) in that order."""
+    offsets = (0, len(episode.FLOAT_INFO), len(episode.FLOAT_INFO) + len(episode.INT_INFO))
+    kept = [(key, offsets[b] + r) for key, b, r in _INFO_LAYOUT if key in keys_kept]
+    return tuple(key for key, _ in kept), operator.itemgetter(*(i for _, i in kept))
+
+
+_ALL_KEYS, _PICK_ALL = _row_picker(frozenset(episode.INFO_ORDER))
+_QUIET_KEYS, _PICK_QUIET = _row_picker(frozenset(episode.INFO_ORDER) - _ALARM_KEY_SET)
+_ALARM_FLAG = len(episode.FLOAT_INFO) + len(episode.INT_INFO) + episode.B_ALARM
 _SIX_BAR = 6.0e5
 # Up to this many robots a batch-invariant detector scores a decision's windows in one call;
 # past it a call's fixed cost is small beside its rows, and the per-step calls copy nothing.
@@ -293,10 +307,10 @@ class InspectionCore:
     def row_info(out: episode.StepOutput, row: int) -> dict:
         """One robot's info of a decision as Python scalars, in the info dict's key order;
         the ``alarm_*`` keys only if it raised an alarm (the single env's info)."""
-        values = (out.finfo[:, row].tolist(), out.iinfo[:, row].tolist(), out.binfo[:, row].tolist())
-        if values[2][episode.B_ALARM]:
-            return {key: values[b][r] for key, b, r in _INFO_LAYOUT}
-        return {key: values[b][r] for key, b, r in _INFO_LAYOUT if key not in _ALARM_KEY_SET}
+        values = out.finfo[:, row].tolist() + out.iinfo[:, row].tolist() + out.binfo[:, row].tolist()
+        if values[_ALARM_FLAG]:
+            return dict(zip(_ALL_KEYS, _PICK_ALL(values)))
+        return dict(zip(_QUIET_KEYS, _PICK_QUIET(values)))
 
     def _control_step(self, commands, active, first, out: episode.StepOutput) -> None:
         """Advance the active robots one control step, writing (``first``) or merging its
