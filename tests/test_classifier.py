@@ -367,6 +367,25 @@ def test_bad_classifier_config_names_the_field(override, message):
         classifier_config(TINY_MODEL, override)
 
 
+def test_the_standstill_guard_option_sets_the_checkpoints_standstill_speed():
+    """``training.standstill_guard`` (default on) stores ``2 v_eps`` as the detector's
+    standstill speed; off stores 0, so every window is scored as the training draws them."""
+    from types import SimpleNamespace
+
+    from leakgym_agents.detection.checkpoints import detector_info
+
+    data = dataset_config(TINY_DATA)
+    dataset = SimpleNamespace(sample_rate_hz=1000.0, config=data)
+    v_eps = data.simulator_params(None).contact.smoothing_speed
+    guarded = detector_info(classifier_config(TINY_MODEL), dataset, 64, 16, None)
+    off = detector_info(classifier_config(TINY_MODEL, {"training": {"standstill_guard": False}}), dataset, 64, 16, None)
+    assert guarded["standstill_speed"] == 2.0 * v_eps > 0.0
+    assert off["standstill_speed"] == 0.0
+    assert {k: v for k, v in off.items() if k != "standstill_speed"} == {
+        k: v for k, v in guarded.items() if k != "standstill_speed"
+    }
+
+
 def test_set_overrides_parse_as_yaml():
     assert parse_overrides(["training.epochs=5", "model.channels=[4, 4]", "tensorboard=false"]) == {
         "training": {"epochs": 5},

@@ -149,6 +149,20 @@ def test_dataset_classifier_evaluate_end_to_end(tmp_path):
             ["evaluate-detector", "--checkpoint", "{tmp}/missing.pt", "--data", "{tmp}", "--out", "{tmp}/e"],
             "does not exist",
         ),
+        (
+            [
+                "evaluate-detector",
+                "--checkpoint",
+                "{tmp}/missing.pt",
+                "--data",
+                "{tmp}",
+                "--out",
+                "{tmp}/e",
+                "--standstill-speed",
+                "-0.01",
+            ],
+            "standstill_speed must be >= 0",
+        ),
     ],
 )
 def test_errors_name_the_problem_and_exit_2(tmp_path, capsys, args, message):
@@ -157,7 +171,12 @@ def test_errors_name_the_problem_and_exit_2(tmp_path, capsys, args, message):
 
 
 def test_help_lists_the_options(capsys):
-    for command, option in (("dataset", "--seed"), ("classifier", "--resume"), ("evaluate-detector", "--km-distance")):
+    for command, option in (
+        ("dataset", "--seed"),
+        ("classifier", "--resume"),
+        ("evaluate-detector", "--km-distance"),
+        ("evaluate-detector", "--standstill-speed"),
+    ):
         with pytest.raises(SystemExit) as exit_:
             main([command, "--help"])
         assert exit_.value.code == 0

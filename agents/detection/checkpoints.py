@@ -51,8 +51,10 @@ def detector_info(
         "sample_rate_hz": dataset.sample_rate_hz,
         "stride": stride,
         "positive_lag_range": list(config.training.positive_lag_range),
-        # windows touching a standstill score 0 (TorchDetector), as in the matched filter
-        "standstill_speed": 2.0 * dataset.config.simulator_params(None).contact.smoothing_speed,
+        # windows touching a standstill score 0 (TorchDetector), as in the matched filter; 0: none
+        "standstill_speed": 2.0 * dataset.config.simulator_params(None).contact.smoothing_speed
+        if config.training.standstill_guard
+        else 0.0,
     }
     if mf_spec is not None:
         info["matched_filter"] = mf_spec

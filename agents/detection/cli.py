@@ -193,6 +193,14 @@ def evaluate_main(argv: list[str]) -> int:
     parser.add_argument("--km-speed", type=float, default=0.5, help="constant speed for that drive, m/s")
     parser.add_argument("--km-envs", type=int, default=32, help="robots driven together for it (default 32)")
     parser.add_argument(
+        "--standstill-speed",
+        type=float,
+        default=None,
+        help="LeakNet's standstill guard, m/s: a window whose |v| falls below it at any sample scores 0 "
+        "(default: the checkpoint's, 0.02 for the shipped model; 0 scores every window, as training "
+        "draws them)",
+    )
+    parser.add_argument(
         "--baselines",
         default="matched_filter,input_reconstruction",
         help="comma-separated baselines (matched_filter, input_reconstruction; '' for none)",
@@ -245,6 +253,7 @@ def evaluate_main(argv: list[str]) -> int:
             km_distance=args.km_distance,
             km_speed=args.km_speed,
             km_envs=args.km_envs,
+            standstill_speed=args.standstill_speed,
             baselines=tuple(s for s in args.baselines.split(",") if s),
             seed=args.seed,
             plots=not args.no_plots,

@@ -63,6 +63,12 @@ class TrainingParams:
     label_every_crossing : bool
         Add, for each such trace, a copy labelled at each other crossing of the leak, so that
         every pass over it is trained as a leak at its own lags (off by default).
+    standstill_guard : bool
+        The checkpoint's ``standstill_speed`` is ``2 v_eps`` (``contact.smoothing_speed``): a
+        window touching a standstill scores 0 in ``TorchDetector`` and in the threshold fit
+        (the default, as the shipped model was trained). False stores 0: every window is
+        scored, as the training draws them whatever their speeds (with stops and reversals in
+        the data, the calls of a leak crossed at a reversal mostly touch the standstill).
     max_train_traces, max_val_traces : int
         Use at most this many traces of each split (0: all).
     train_split, val_split : str
@@ -102,6 +108,7 @@ class TrainingParams:
     out_of_band_fraction: float = checked(0.3, in_range(0, 1, high_open=True))
     skip_recrossed_out_of_band: bool = False
     label_every_crossing: bool = False
+    standstill_guard: bool = True
     max_train_traces: int = checked(0, integer(minimum=0))
     max_val_traces: int = checked(0, integer(minimum=0))
     train_split: str = "train"

@@ -45,7 +45,7 @@ from leakgym.io.integrity import sha256_file
 from leakgym.io.jsonfiles import atomic_write_json, json_safe
 from leakgym.io.locks import locks_output
 from leakgym.learned.detector import TorchDetector
-from leakgym.config.checks import NONNEGATIVE, POSITIVE, ConfigError, checked, integer, validate
+from leakgym.config.checks import NONNEGATIVE, POSITIVE, ConfigError, checked, integer, optional, validate
 from leakgym.provenance import provenance
 
 from leakgym.angles import angle_error
@@ -78,6 +78,7 @@ class EvaluationOptions:
     km_distance: float = checked(2000.0, NONNEGATIVE)
     km_speed: float = checked(0.5, POSITIVE)
     km_envs: int = checked(32, integer(minimum=1))
+    standstill_speed: float | None = checked(None, optional(NONNEGATIVE))
     baselines: tuple[str, ...] = BASELINES
     seed: int = checked(0, integer(minimum=0))
     plots: bool = True
@@ -431,7 +432,8 @@ def evaluate_detector(
     dataset = load_dataset(data)
     config = dataset.config
     params = config.simulator_params(None)
-    detector = TorchDetector.from_checkpoint(checkpoint, params=params)
+    # standstill_speed None keeps the checkpoint's guard; 0 scores every window, as in training
+    detector = TorchDetector.from_checkpoint(checkpoint, params=params, standstill_speed=options.standstill_speed)
     window = detector.window_samples
     if window != dataset.window_samples:
         raise ConfigError(f"checkpoint windows are {window} samples but the dataset's are {dataset.window_samples}")
@@ -444,6 +446,10 @@ def evaluate_detector(
         "data": os.fspath(data),
         "threads": int(__import__("torch").get_num_threads()),
         "thresholds": {name: float(m.threshold) for name, m in methods.items()},
+        # each detector's standstill guard (m/s; 0: off): windows whose |v| falls below it score 0
+        "standstill_speed": {
+            name: float(m.standstill_speed) for name, m in methods.items() if hasattr(m, "standstill_speed")
+        },
         "unavailable_baselines": missing,
         "splits": {},
         "inference": {},
