@@ -1,18 +1,21 @@
-"""Benchmark: a LeakNet call through its traced inference graph against the eager model, side by side.
+"""Benchmark: a LeakNet call by each inference path of ``TorchDetector``, side by side.
 
 Run ``python benchmarks/bench_leaknet_latency.py`` (``--sizes``, ``--threads``). For each
-batch size it scores the same windows with the shipped LeakNet through
-``TorchDetector``'s traced graph (``traced=True``, the default) and eagerly
-(``traced=False``), in alternating rounds in one process, prints the best round of each
-(ms per call, windows/s) and checks that every output has the same bits. ``--batch-invariant``
-measures the environments' v2-v4 mode (padded batches, aligned layers).
+batch size it scores the same windows with the shipped LeakNet through ``TorchDetector``'s
+compiled pass (``forward="compiled"``, the default on a CPU), its traced graph
+(``forward="eager"``, ``traced=True``) and the eager model (``traced=False``), in alternating
+rounds in one process, and prints the best round of each (ms per call, windows/s), whether
+the traced and eager outputs have the same bits, and the compiled outputs' largest deviation
+from the eager ones (absolute, and relative to ``max(1, |eager|)``). ``--batch-invariant``
+measures the environments' v2-v4 mode (padded batches and aligned layers for torch; the
+compiled pass is batch-invariant as it is). The matched-filter inputs are part of each call.
 
 ``--forward-options`` also times the scoring model's inference alone (forward pass, decoding,
 scores: the traced graph's work) by each CPU inference path at each size: eager, the traced
-graph (the default), the trace frozen and optimised for inference
-(``torch.jit.freeze`` + ``torch.jit.optimize_for_inference``), and ``torch.compile``'s
-inductor (where a C compiler exists; compiled once per batch size, its compile time
-printed), with each path's largest deviation from the eager outputs.
+graph, the trace frozen and optimised for inference (``torch.jit.freeze`` +
+``torch.jit.optimize_for_inference``), ``torch.compile``'s inductor (where a C compiler
+exists; compiled once per batch size, its compile time printed) and the compiled pass of
+:mod:`leakgym.learned.compiled`, with each path's largest deviation from the eager outputs.
 """
 
 from __future__ import annotations
@@ -46,54 +49,70 @@ def main(argv: list[str] | None = None) -> int:
     from leakgym.shipped import pretrained_path
 
     torch.set_num_threads(args.threads)
-    detectors = {}
-    for traced in (True, False):
-        detector = TorchDetector.from_checkpoint(
+    modes = {"compiled": ("compiled", True), "traced": ("eager", True), "eager": ("eager", False)}
+    detectors = {
+        mode: TorchDetector.from_checkpoint(
             pretrained_path("classifier"),
             params=build_config(version="v1").simulator,
             batch_invariant=args.batch_invariant,
+            forward=forward,
+            traced=traced,
         )
-        detector.traced = traced
-        detectors[traced] = detector
-    if detectors[True].inference_graph() is None:
-        print("the traced graph could not be built or checked on this machine: both rows are eager")
+        for mode, (forward, traced) in modes.items()
+    }
+    if detectors["traced"].inference_graph() is None:
+        print("the traced graph could not be built or checked on this machine: its row is eager")
     rng = np.random.default_rng(0)
     print(
-        f"# LeakNet per call, traced graph against eager; torch {torch.__version__}, {args.threads} thread(s), "
+        f"# LeakNet per call by inference path; torch {torch.__version__}, {args.threads} thread(s), "
         f"batch_invariant={args.batch_invariant}; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
     )
-    print("| windows | traced ms | eager ms | eager / traced | traced windows/s | same bits |")
-    print("|---:|---:|---:|---:|---:|---|")
+    print(
+        "| windows | compiled ms | traced ms | eager ms | traced / compiled | compiled windows/s "
+        "| traced = eager bits | compiled - eager: abs, rel |"
+    )
+    print("|---:|---:|---:|---:|---:|---:|---|---|")
     for n in args.sizes:
         inputs = _windows(n, rng)
-        outs = {t: d.predict(*inputs) for t, d in detectors.items()}
-        same = all(np.array_equal(outs[True][k], outs[False][k], equal_nan=True) for k in outs[True])
+        outs = {mode: d.predict(*inputs) for mode, d in detectors.items()}
+        same = all(np.array_equal(outs["traced"][k], outs["eager"][k], equal_nan=True) for k in outs["eager"])
+        deviation = [0.0, 0.0]
+        for key, reference in outs["eager"].items():
+            if reference.size:
+                error = np.abs(outs["compiled"][key] - reference)
+                deviation[0] = max(deviation[0], float(error.max()))
+                deviation[1] = max(deviation[1], float((error / np.maximum(1.0, np.abs(reference))).max()))
         best = dict.fromkeys(detectors, float("inf"))
         for _ in range(args.rounds):
-            for traced, detector in detectors.items():
+            for mode, detector in detectors.items():
                 calls, start = 0, time.perf_counter()
                 while time.perf_counter() - start < args.seconds:
                     detector.predict(*inputs)
                     calls += 1
-                best[traced] = min(best[traced], (time.perf_counter() - start) / calls)
+                best[mode] = min(best[mode], (time.perf_counter() - start) / calls)
         print(
-            f"| {n} | {best[True] * 1e3:.3f} | {best[False] * 1e3:.3f} | {best[False] / best[True]:.2f}x | "
-            f"{n / best[True]:,.0f} | {'yes' if same else 'NO'} |",
+            f"| {n} | {best['compiled'] * 1e3:.3f} | {best['traced'] * 1e3:.3f} | {best['eager'] * 1e3:.3f} | "
+            f"{best['traced'] / best['compiled']:.2f}x | {n / best['compiled']:,.0f} | {'yes' if same else 'NO'} | "
+            f"{deviation[0]:.1e}, {deviation[1]:.1e} |",
             flush=True,
         )
     if args.forward_options:
-        forward_options(detectors[False]._scoring_model, args.sizes, args.rounds, args.seconds)
+        eager = detectors["eager"]
+        forward_options(eager._scoring_model, args.sizes, args.rounds, args.seconds, plain=eager.model)
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
 
-def forward_options(model, sizes, rounds: int, seconds: float) -> None:
+def forward_options(model, sizes, rounds: int, seconds: float, plain=None) -> None:
     """Best ms per call of each inference path of ``model`` (eval mode) at each size, in
-    alternating rounds, and its largest absolute deviation from the eager outputs."""
+    alternating rounds, and its largest absolute deviation from the eager outputs. ``plain``:
+    the LeakNet that ``model`` is the scoring twin of (the compiled pass reads its layers)."""
     import warnings
 
     import torch
 
+    from leakgym.learned.compiled import CompiledLeakNet
+    from leakgym.learned.model import OUTPUT_KEYS
     from leakgym.learned.traced import _example, _Inference, trace_inference
 
     wrapper = _Inference(model).eval()
@@ -113,6 +132,13 @@ def forward_options(model, sizes, rounds: int, seconds: float) -> None:
             paths["inductor"] = torch.compile(wrapper, backend="inductor", dynamic=False)
         except Exception as error:  # noqa: BLE001
             print(f"inductor unavailable: {error!r}"[:200])
+    net = CompiledLeakNet(model if plain is None else plain)
+
+    def compiled(*inputs):  # the same outputs as tensors (float64)
+        out = net(*(t.numpy() for t in inputs))
+        return tuple(torch.from_numpy(out[key]) for key in OUTPUT_KEYS)
+
+    paths["compiled"] = compiled
     print("\n# the model's inference alone, ms per call (max |output - eager| in brackets)")
     print("| windows | " + " | ".join(paths) + " |")
     print("|---:|" + "---:|" * len(paths))

@@ -22,10 +22,14 @@ from ..io.errors import CheckpointError
 from ..threads import single_threaded_torch
 from .calibration import interval_half_width
 from .checkpoint import load_model
+from .compiled import CompiledLeakNet
 from .invariance import ROW_BLOCK, pad_rows, row_invariant_model
 from .mf_inputs import MatchedFilterInputs
 from .model import LeakNet, run_model
 from .traced import trace_inference
+
+
+FORWARD_OPTIONS = ("compiled", "eager")
 
 
 class TorchDetector:
@@ -75,9 +79,17 @@ class TorchDetector:
         environments of ``episode.batch_invariant`` (v2 and later) need; the values are the
         same up to rounding. Default False: the bits of earlier versions.
     traced : bool
-        Score through the model's traced inference graph (:mod:`.traced`): the same
-        operations and bits with about 0.5 ms less overhead a call, checked against the
-        eager model when it is built on the first call. Default True; False scores eagerly.
+        With ``forward="eager"``, score through the model's traced inference graph
+        (:mod:`.traced`): the same operations and bits with about 0.5 ms less overhead a
+        call, checked against the eager model when it is built on the first call. Default
+        True; False scores through the interpreter.
+    forward : {"compiled", "eager"}, optional
+        How the network runs. ``"compiled"`` (the default on a CPU device): one compiled
+        pass over the windows (:mod:`.compiled`), in float64 from the model's float32
+        weights, so the outputs differ from the eager model's by its float32 rounding (about
+        1e-6); each window's bits do not depend on the batch, so ``batch_invariant`` needs
+        no padding of the batch for the network. ``"eager"`` (the default on other devices):
+        torch, with the bits of earlier versions.
 
     Attributes
     ----------
@@ -101,10 +113,13 @@ class TorchDetector:
         phi_concentration_power: float = 1.0,
         batch_invariant: bool = False,
         traced: bool = True,
+        forward: str | None = None,
     ) -> None:
         for name, flag in (("batch_invariant", batch_invariant), ("traced", traced)):
             if not isinstance(flag, bool):
                 raise ConfigError(f"TorchDetector.{name} must be true or false, got {flag!r}")
+        if forward is not None and forward not in FORWARD_OPTIONS:
+            raise ConfigError(f"TorchDetector.forward must be one of {FORWARD_OPTIONS} or None, got {forward!r}")
         self.batch_invariant = batch_invariant
         self.traced = traced
         self._graph, self._graph_built = None, False
@@ -124,6 +139,13 @@ class TorchDetector:
         except (RuntimeError, TypeError) as exc:
             raise ConfigError(f"TorchDetector.device={device!r} is not a torch device: {exc}") from None
         self.model = model.to(self.device).eval()
+        if forward is None:
+            forward = "compiled" if self.device.type == "cpu" else "eager"
+        elif forward == "compiled" and self.device.type != "cpu":
+            raise ConfigError(f"TorchDetector.forward='compiled' runs on the CPU, not on device={device!r}")
+        self.forward = forward
+        # The compiled pass reads the weights once, here (a checkpoint's weights do not change).
+        self._compiled = CompiledLeakNet(self.model) if forward == "compiled" else None
         # The network that scores: the model itself, or its row-invariant twin (same weights).
         self._scoring_model = row_invariant_model(self.model) if batch_invariant else self.model
         if batch_invariant and self.batch_size % ROW_BLOCK:
@@ -151,6 +173,12 @@ class TorchDetector:
             else require_finite("TorchDetector.refine_threshold", refine_threshold)
         )
         self.info = dict(info or {})
+
+    @property
+    def implementation(self) -> dict[str, Any]:
+        """The options that change the outputs' rounding, not their meaning (for run metadata):
+        ``forward`` and ``batch_invariant``."""
+        return {"forward": self.forward, "batch_invariant": self.batch_invariant}
 
     def __getstate__(self) -> dict:
         # A traced graph does not pickle; the copy traces its own on its first call.
@@ -184,6 +212,7 @@ class TorchDetector:
         refine_search: float = 4.0,
         batch_invariant: bool = False,
         traced: bool = True,
+        forward: str | None = None,
     ) -> TorchDetector:
         """Load ``path`` (a ``best.pt``) with ``torch.load(weights_only=True)``.
 
@@ -208,9 +237,9 @@ class TorchDetector:
             whole window (``MLRefiner(scan_window=True)``): the network's lag is coarser than
             the matched filter's, and a fit started a pulse-width off can lock onto the
             opposite-sign lobe.
-        batch_invariant, traced : bool
+        batch_invariant, traced, forward
             As for the constructor (an environment's ``detector={"kind": "pretrained",
-            "traced": False}`` scores eagerly).
+            "forward": "eager"}`` scores through torch, with the bits of earlier versions).
         """
         model, data = load_model(path)
         stored = data["detector"]
@@ -279,12 +308,13 @@ class TorchDetector:
             phi_concentration_power=float(power),
             batch_invariant=batch_invariant,
             traced=traced,
+            forward=forward,
         )
 
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(window_samples={self.window_samples}, threshold={self.threshold:.4g}, "
-            f"path={self.info.get('path')!r})"
+            f"forward={self.forward!r}, path={self.info.get('path')!r})"
         )
 
     def _check(self, forces, speed, pressure):
@@ -301,16 +331,12 @@ class TorchDetector:
             raise ValueError(f"pressure must have shape ({n},), got {pressure.shape}")
         return forces, speed, pressure
 
-    def predict(self, forces, speed, pressure) -> dict[str, np.ndarray]:
-        """All outputs: ``score``, ``probability``, ``logit``, ``phi`` (rad), ``fz`` (N),
-        ``diameter`` (m), ``lag`` (samples, fractional), the calibrated ``phi_concentration``
-        and ``phi_half_width_90`` (rad: ``phi`` +- it is the 90 % interval), and ``selection``
-        (the score plus, with ``ModelParams.centring_use: selection``, the centring head's
-        ``log sigma(c)``: of a trace's calls, or of those above the threshold, the estimates are
-        read where it is highest), each (N,) float64."""
-        forces, speed, pressure = self._check(forces, speed, pressure)
+    def _network(self, forces, speed, pressure) -> dict[str, np.ndarray]:
+        """``run_model``'s outputs of checked windows (the network alone), on the scoring path."""
         mf = None if self.mf_inputs is None else self.mf_inputs(forces, speed)
         n = forces.shape[0]
+        if self._compiled is not None:  # its rows are batch-invariant as they are
+            return self._compiled(forces, speed, pressure, mf)
         inputs = (forces, speed, pressure, mf)
         if self.batch_invariant and n:
             inputs = tuple(None if x is None else pad_rows(x) for x in inputs)
@@ -321,11 +347,12 @@ class TorchDetector:
             )
         if out["score"].shape[0] != n:
             out = {key: value[:n] for key, value in out.items()}
-        kappa = out["phi_concentration"]
-        if self.phi_concentration_power != 1.0:
-            kappa = np.power(kappa, self.phi_concentration_power)
-        out["phi_concentration"] = kappa * self.phi_concentration_scale
-        out["phi_half_width_90"] = interval_half_width(out["phi_concentration"], 0.9)
+        return out
+
+    def _scored(self, forces, speed, pressure) -> dict[str, np.ndarray]:
+        """The network's outputs with the standstill rule and the refit applied (not the
+        angle's calibrated concentration)."""
+        out = self._network(forces, speed, pressure)
         centring = out["selection"] - out["score"]  # log sigma(c) where it selects only, else 0
         if self.standstill_speed > 0.0 and out["score"].size:
             out["score"][np.abs(speed).min(axis=1) < self.standstill_speed] = 0.0
@@ -337,9 +364,24 @@ class TorchDetector:
                 out["phi"][strong], out["fz"][strong], out["lag"][strong] = ml["phi"], ml["size"], ml["lag"]
         return out
 
+    def predict(self, forces, speed, pressure) -> dict[str, np.ndarray]:
+        """All outputs: ``score``, ``probability``, ``logit``, ``phi`` (rad), ``fz`` (N),
+        ``diameter`` (m), ``lag`` (samples, fractional), the calibrated ``phi_concentration``
+        and ``phi_half_width_90`` (rad: ``phi`` +- it is the 90 % interval), and ``selection``
+        (the score plus, with ``ModelParams.centring_use: selection``, the centring head's
+        ``log sigma(c)``: of a trace's calls, or of those above the threshold, the estimates are
+        read where it is highest), each (N,) float64."""
+        out = self._scored(*self._check(forces, speed, pressure))
+        kappa = out["phi_concentration"]
+        if self.phi_concentration_power != 1.0:
+            kappa = np.power(kappa, self.phi_concentration_power)
+        out["phi_concentration"] = kappa * self.phi_concentration_scale
+        out["phi_half_width_90"] = interval_half_width(out["phi_concentration"], 0.9)
+        return out
+
     def score_windows(self, forces, speed, pressure) -> DetectorOutput:
         """The detector protocol: score, phi, size (peak ``|F_z|``, N) and lag per window."""
-        out = self.predict(forces, speed, pressure)
+        out = self._scored(*self._check(forces, speed, pressure))
         lag = np.clip(np.rint(out["lag"]), 0, self.window_samples - 1).astype(np.int64)
         return DetectorOutput(
             score=out["score"],
