@@ -162,7 +162,8 @@ def test_the_detector_passes_the_selection_on_and_a_standstill_keeps_only_the_he
     model = _model(centring=True, centring_use="selection").eval()
     forces, speed, pressure = (t.numpy().astype(np.float64) for t in _windows())
     speed[2, 10] = 0.0  # a stop inside window 2
-    detector = TorchDetector(model, threshold=0.1, sample_rate_hz=1000.0, standstill_speed=0.05)
+    # eager: the same path as run_model, so the kept windows compare bit for bit
+    detector = TorchDetector(model, threshold=0.1, sample_rate_hz=1000.0, standstill_speed=0.05, forward="eager")
     raw = run_model(model, forces, speed, pressure)
     out = detector.score_windows(forces, speed, pressure)
     assert out.score[2] == 0.0 and np.all(out.score[[0, 1, 3, 4, 5]] == raw["score"][[0, 1, 3, 4, 5]])
